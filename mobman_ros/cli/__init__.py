@@ -1,0 +1,1 @@
+"""Command-line tools: thin translators from arguments and files to the core."""

@@ -1,0 +1,58 @@
+"""Shared argument handling of the commands."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Callable, Sequence
+
+from ..core.errors import CoreError, ModelSpecError
+from ..core.spec import ModelSpec, load_model
+
+EXIT_USAGE = 2
+EXIT_MODEL = 3
+
+
+class CliError(Exception):
+    """A command-line problem reported to the user as one line, exit code attached."""
+
+    def __init__(self, message: str, code: int = EXIT_USAGE) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def parse_angles(text: str, degrees: bool, key: str = "--theta") -> list[float]:
+    """Parse a comma-separated list of angles into radians."""
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError as err:
+        raise CliError(f"{key}: expected comma-separated numbers, got {text!r}") from err
+    if not all(math.isfinite(v) for v in values):
+        raise CliError(f"{key}: angles must be finite")
+    return [math.radians(v) for v in values] if degrees else values
+
+
+def load_model_or_exit(path: str) -> ModelSpec:
+    """Load a model file; a bad file becomes a :class:`CliError` naming key and reason."""
+    try:
+        return load_model(path)
+    except ModelSpecError as err:
+        raise CliError(f"invalid model {path}: {err}", EXIT_MODEL) from err
+
+
+def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None) -> int:
+    """Run a command body, turning expected errors into a message and an exit code."""
+    try:
+        return main(argv)
+    except CliError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return err.code
+    except CoreError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_MODEL
+
+
+def add_model_argument(parser: argparse.ArgumentParser) -> None:
+    """The positional model-file argument."""
+    parser.add_argument("model", help="model file (YAML, SI units; see config/)")

@@ -1,0 +1,125 @@
+"""mobman-sweep: principal tip variance and joint variances over a pose grid."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from typing import Sequence
+
+import numpy as np
+
+from ..core.sweep import pose_grid, sweep_poses
+from .common import CliError, add_model_argument, load_model_or_exit, parse_angles, run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mobman-sweep",
+        description="Stationary major principal tip variance (and joint variances) over a grid of "
+                    "poses: which poses shake least? Vectorised over the grid.")
+    add_model_argument(parser)
+    parser.add_argument("--grid", required=True,
+                        help='axes "name=start:stop:count,...", joint names from the model, angles in rad '
+                             "(deg with --degrees); last axis varies fastest")
+    parser.add_argument("--theta", default=None,
+                        help="angles of the joints not on the grid, all joints listed, comma-separated "
+                             "(default 0)")
+    parser.add_argument("--degrees", action="store_true", help="--grid and --theta are in degrees")
+    parser.add_argument("--speed", type=float, default=0.0, help="forward speed, m/s (wheeled models)")
+    parser.add_argument("-o", "--output", required=True, help="output .npz file")
+    parser.add_argument("--plot", default=None, help="also write a PNG plot")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+    return parser
+
+
+def parse_grid(text: str, joint_names: Sequence[str], degrees: bool) -> dict[str, np.ndarray]:
+    """Parse ``name=start:stop:count,...`` into ordered axes (rad)."""
+    axes: dict[str, np.ndarray] = {}
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        name, sep, rng = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise CliError(f"--grid: {item!r} is not name=start:stop:count")
+        if name not in joint_names:
+            raise CliError(f"--grid: unknown joint {name!r} (model joints: {', '.join(joint_names)})")
+        if name in axes:
+            raise CliError(f"--grid: joint {name!r} given twice")
+        parts = rng.split(":")
+        if len(parts) != 3:
+            raise CliError(f"--grid: {item!r} is not name=start:stop:count")
+        try:
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+        except ValueError as err:
+            raise CliError(f"--grid: {item!r}: start and stop must be numbers, count an integer") from err
+        if count < 1 or not (math.isfinite(start) and math.isfinite(stop)):
+            raise CliError(f"--grid: {item!r}: count must be >= 1 and bounds finite")
+        values = np.linspace(start, stop, count)
+        axes[name] = np.radians(values) if degrees else values
+    if not axes:
+        raise CliError("--grid: no axes given")
+    return axes
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    spec = load_model_or_exit(args.model)
+    axes = parse_grid(args.grid, spec.joint_names, args.degrees)
+    hold = np.zeros(spec.n_links)
+    if args.theta:
+        values = parse_angles(args.theta, args.degrees)
+        if len(values) != spec.n_links:
+            raise CliError(f"--theta: the model has {spec.n_links} joints, got {len(values)} angle(s)")
+        hold = np.array(values)
+    if not math.isfinite(args.speed):
+        raise CliError("--speed must be finite")
+    theta = pose_grid(spec, axes, hold)
+    shape = tuple(len(v) for v in axes.values())
+    t0 = time.perf_counter()
+
+    def progress(done: int, total: int) -> None:
+        if not args.quiet:
+            print(f"\r{done}/{total} poses", end="", file=sys.stderr, flush=True)
+
+    result = sweep_poses(spec, theta, args.speed, progress=progress)
+    elapsed = time.perf_counter() - t0
+    if not args.quiet:
+        print(file=sys.stderr)
+    grid_arrays = {f"axis_{name}": values for name, values in axes.items()}
+    np.savez_compressed(
+        args.output, axis_names=np.array(list(axes)), theta=result.theta.reshape(shape + (spec.n_links,)),
+        coordinates=np.array(result.coordinates), speed=args.speed,
+        principal_variances=result.principal_variances.reshape(shape + (2,)),
+        major_axis_angle=result.major_axis_angle.reshape(shape),
+        joint_variances=result.joint_variances.reshape(shape + (len(result.coordinates),)),
+        tip_covariance=result.tip_covariance.reshape(shape + (2, 2)),
+        principal_variances_body=result.principal_variances_body.reshape(shape + (2,)),
+        **grid_arrays)
+    best = int(np.argmin(result.principal_variances[:, 0]))
+    worst = int(np.argmax(result.principal_variances[:, 0]))
+    print(f"{theta.shape[0]} poses in {elapsed:.2f} s ({theta.shape[0] / max(elapsed, 1e-9):.0f} poses/s)")
+    for label, idx in (("least shaking", best), ("most shaking", worst)):
+        pose = ", ".join(f"{n}={math.degrees(a):.1f} deg" for n, a in zip(spec.joint_names, result.theta[idx]))
+        print(f"{label}: {pose}: major std {math.sqrt(result.principal_variances[idx, 0]) * 1e3:.4f} mm")
+    print(f"wrote {args.output}")
+    if args.plot:
+        from ..report.sweep_plot import plot_sweep
+
+        values = {"major principal tip variance (m^2)": result.principal_variances[:, 0].reshape(shape)}
+        for i, name in enumerate(result.coordinates):
+            unit = "m^2" if name == "heave" else "rad^2"
+            values[f"variance of {name} ({unit})"] = result.joint_variances[:, i].reshape(shape)
+        plot_sweep(args.plot, axes, values,
+                   title=f"{spec.name or spec.model}" + (f", v = {args.speed:g} m/s" if spec.wheeled else ""))
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``mobman-sweep``."""
+    return run(_main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

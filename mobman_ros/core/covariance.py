@@ -1,0 +1,177 @@
+"""Stationary covariance of joints and tip (MODEL.md 5.1), batched over poses.
+
+The state covariance solves A P + P A^T + Q = 0. Tip covariances follow from
+the tip Jacobians: R_xx = J R_qq J^T (velocities likewise). At v = 0 the road
+does not excite the vehicle: the answer is the vehicle resting on a random
+road (finite, the v -> 0+ limit), never a singular solve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .builder import LinearModel
+from .errors import ModelSpecError
+from .excitation import road_noise_intensity
+from .linalg import check_hurwitz, solve_lyapunov_batched
+from .principal import PrincipalAxes, principal_axes
+from .statespace import StateSpace, build_state_space, rest_state_map, road_height_covariance
+
+#: Below this speed (m/s) the vehicle is treated as at rest.
+REST_SPEED = 1e-9
+
+
+@dataclass(frozen=True)
+class CovarianceResult:
+    """Covariances of the free coordinates and of the tip, for a batch of poses.
+
+    Attributes
+    ----------
+    coordinates : names of the free coordinates.
+    state_covariance : (P, N, N) covariance of [q, qd, road].
+    joint_covariance : (P, f, f) of q (m^2, m rad, rad^2).
+    joint_velocity_covariance : (P, f, f) of qd.
+    tip_covariance_full : (P, 3, 3) of tip (x, z, planar angle), level measure
+        (wheeled) or base frame (non-wheeled).
+    tip_velocity_covariance_full : (P, 3, 3) of the tip rates.
+    tip_covariance_body_full, tip_velocity_covariance_body_full : (P, 3, 3),
+        the body measure (deflection relative to the vehicle body).
+    """
+
+    coordinates: tuple[str, ...]
+    state_covariance: np.ndarray
+    joint_covariance: np.ndarray
+    joint_velocity_covariance: np.ndarray
+    tip_covariance_full: np.ndarray
+    tip_velocity_covariance_full: np.ndarray
+    tip_covariance_body_full: np.ndarray
+    tip_velocity_covariance_body_full: np.ndarray
+
+    @property
+    def tip_covariance(self) -> np.ndarray:
+        """(P, 2, 2) tip displacement covariance in (x, z), m^2."""
+        return self.tip_covariance_full[:, :2, :2]
+
+    @property
+    def tip_velocity_covariance(self) -> np.ndarray:
+        """(P, 2, 2) tip velocity covariance in (x, z), m^2/s^2."""
+        return self.tip_velocity_covariance_full[:, :2, :2]
+
+    @property
+    def tip_covariance_body(self) -> np.ndarray:
+        """(P, 2, 2) body-measure tip displacement covariance, m^2."""
+        return self.tip_covariance_body_full[:, :2, :2]
+
+    @property
+    def principal(self) -> PrincipalAxes:
+        """Principal variances and direction of the tip displacement."""
+        return principal_axes(self.tip_covariance)
+
+    @property
+    def principal_body(self) -> PrincipalAxes:
+        """Principal variances and direction of the body-measure tip displacement."""
+        return principal_axes(self.tip_covariance_body)
+
+
+def result_from_state_covariance(model: LinearModel, P: np.ndarray) -> CovarianceResult:
+    """Project a (P, N, N) state covariance onto joints and tip."""
+    f = model.n_free
+    Rqq = P[:, :f, :f]
+    Rvv = P[:, f:2 * f, f:2 * f]
+    J, Jb = model.tip_jacobian, model.tip_jacobian_body
+
+    def project(Jm: np.ndarray, R: np.ndarray) -> np.ndarray:
+        out = Jm @ R @ np.swapaxes(Jm, -1, -2)
+        return 0.5 * (out + np.swapaxes(out, -1, -2))
+
+    return CovarianceResult(model.coordinates, P, Rqq, Rvv, project(J, Rqq), project(J, Rvv),
+                            project(Jb, Rqq), project(Jb, Rvv))
+
+
+def rest_state_covariance(model: LinearModel) -> np.ndarray:
+    """(P, N, N) state covariance of a wheeled vehicle at rest on the road."""
+    C0 = rest_state_map(model)
+    R = road_height_covariance(model)
+    P0 = C0 @ R @ C0.T
+    return np.broadcast_to(P0, (model.n_poses,) + P0.shape).copy()
+
+
+def leading_order(speed: float, n_road: int) -> tuple[int, int] | tuple[int]:
+    """Road-state indices (leading, trailing) for a direction of travel.
+
+    Driving backward swaps which wheel leads (MODEL.md 5.1).
+    """
+    if n_road == 1:
+        return (0,)
+    return (0, 1) if speed >= 0.0 else (1, 0)
+
+
+def stationary_noise_intensity(model: LinearModel, ss: StateSpace, speed: float) -> np.ndarray:
+    """(P, N, N) intensity Q of the stationary Lyapunov equation at ``speed``.
+
+    Half car: Q = q [B1 B1^T + B2 B2^T + Phi(tau) B1 B2^T + B2 B1^T Phi(tau)^T]
+    with B1 the leading wheel and tau = L / |v|: the trailing wheel meets the
+    road the leading wheel met tau earlier.
+    """
+    spec = model.spec
+    B = ss.noise_inputs
+    if not spec.wheeled:
+        W = np.diag(spec.base_excitation.intensities)
+        return B @ W @ np.swapaxes(B, -1, -2)
+    q = road_noise_intensity(spec.road, speed)
+    if spec.model == "quarter_car":
+        return q * B @ np.swapaxes(B, -1, -2)
+    lead, trail = leading_order(speed, 2)
+    B1, B2 = B[:, :, lead], B[:, :, trail]
+    tau = spec.wheelbase / abs(speed)
+    X = (scipy.linalg.expm(ss.A * tau) @ B1[..., None])[..., 0]
+    Q = (np.einsum("pi,pj->pij", B1, B1) + np.einsum("pi,pj->pij", B2, B2)
+         + np.einsum("pi,pj->pij", X, B2) + np.einsum("pi,pj->pij", B2, X))
+    return q * Q
+
+
+def stationary_covariance(model: LinearModel, speed: float = 0.0) -> CovarianceResult:
+    """Stationary covariance at every pose of ``model``.
+
+    Parameters
+    ----------
+    model
+        Linearised model (any kind, batch of poses).
+    speed
+        Forward speed, m/s (wheeled models; ignored by the non-wheeled one).
+        At ``|speed| <= REST_SPEED`` a wheeled vehicle is at rest.
+
+    Raises
+    ------
+    NoStationaryCovarianceError
+        If a mode is undamped or unstable while excited.
+    """
+    spec = model.spec
+    speed = float(speed)
+    if not np.isfinite(speed):
+        raise ModelSpecError("speed", f"must be finite, got {speed}")
+    if spec.wheeled and abs(speed) <= REST_SPEED:
+        return result_from_state_covariance(model, rest_state_covariance(model))
+    ss = build_state_space(model, speed)
+    Q = stationary_noise_intensity(model, ss, speed)
+    if not np.any(Q):
+        return result_from_state_covariance(model, np.zeros_like(ss.A))
+    check_hurwitz(ss.A, f"model {spec.name or spec.model!r}")
+    P = solve_lyapunov_batched(ss.A, Q)
+    return result_from_state_covariance(model, 0.5 * (P + np.swapaxes(P, -1, -2)))
+
+
+def static_mean_deflection(model: LinearModel, forward_accel: float) -> np.ndarray:
+    """(P, f) steady mean deflection of the free coordinates under constant a_x.
+
+    The solution of K q = f_ax a_x (the transient mean converges to it).
+    """
+    return np.linalg.solve(model.stiffness, (model.forward_accel_input * forward_accel).T).T
+
+
+def mean_tip_deflection(model: LinearModel, mean_q: np.ndarray) -> np.ndarray:
+    """(P, 3) mean tip (x, z, angle) deflection for a mean of the free coordinates."""
+    return np.einsum("pij,pj->pi", model.tip_jacobian, np.atleast_2d(mean_q))

@@ -1,0 +1,137 @@
+"""Small dense primitives: batched Lyapunov solve and Van Loan integrals.
+
+Kept free of model knowledge so each is tested alone.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import scipy.linalg
+
+from .errors import NoStationaryCovarianceError
+
+
+@lru_cache(maxsize=32)
+def _lyapunov_pattern(n: int):
+    """Index pattern of the operator P -> A P + P A^T on the vech of symmetric P.
+
+    Row e of the operator is the (r, c) = (rows[e], cols[e]) entry:
+    (A P + P A^T)_{rc} = sum_k A_{rk} P_{kc} + A_{ck} P_{rk}. Within each of
+    the two sums the (row, unknown) pairs are distinct, so fancy-index
+    accumulation is exact.
+    """
+    rows, cols = np.triu_indices(n)
+    index = np.empty((n, n), dtype=int)
+    index[rows, cols] = np.arange(rows.size)
+    index[cols, rows] = np.arange(rows.size)
+    m = rows.size
+    e = np.repeat(np.arange(m), n)
+    k = np.tile(np.arange(n), m)
+    return rows, cols, index, e, k, index[k, cols[e]], index[rows[e], k]
+
+
+def solve_lyapunov_batched(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Solve A P + P A^T + Q = 0 for symmetric P, batched over leading axes.
+
+    Works on the n(n+1)/2 unknowns of the symmetric solution: the operator
+    restricted to symmetric matrices is assembled by index arithmetic and
+    solved with one batched LU, which vectorises over thousands of poses
+    (a Python loop over ``scipy.linalg.solve_continuous_lyapunov`` does not).
+
+    Parameters
+    ----------
+    A : (..., n, n) state matrices, all Hurwitz (check with :func:`check_hurwitz`).
+    Q : (..., n, n) symmetric intensities.
+
+    Returns
+    -------
+    P : (..., n, n) symmetric solution.
+
+    Raises
+    ------
+    NoStationaryCovarianceError
+        If the operator is singular (an undamped mode).
+    """
+    A = np.asarray(A, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    n = A.shape[-1]
+    batch = np.broadcast_shapes(A.shape[:-2], Q.shape[:-2])
+    A = np.broadcast_to(A, batch + (n, n))
+    Q = np.broadcast_to(Q, batch + (n, n))
+    rows, cols, index, e, k, j1, j2 = _lyapunov_pattern(n)
+    m = rows.size
+    L = np.zeros(batch + (m, m))
+    L[..., e, j1] = A[..., rows[e], k]
+    L[..., e, j2] += A[..., cols[e], k]
+    rhs = -Q[..., rows, cols]
+    try:
+        x = np.linalg.solve(L, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError as err:
+        raise NoStationaryCovarianceError(
+            "the Lyapunov operator is singular: a mode is undamped, so no stationary covariance exists") from err
+    return x[..., index]
+
+
+def van_loan(A: np.ndarray, Q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretisation of dx = A x dt + noise of intensity Q over dt.
+
+    Returns
+    -------
+    Phi : expm(A dt)
+    Qd : int_0^dt expm(A s) Q expm(A s)^T ds
+    """
+    n = A.shape[-1]
+    F = np.zeros((2 * n, 2 * n))
+    F[:n, :n] = -A
+    F[:n, n:] = Q
+    F[n:, n:] = A.T
+    E = scipy.linalg.expm(F * dt)
+    Phi = E[n:, n:].T
+    Qd = Phi @ E[:n, n:]
+    return Phi, 0.5 * (Qd + Qd.T)
+
+
+def van_loan_cross(A1: np.ndarray, A2: np.ndarray, G: np.ndarray, h: float) -> np.ndarray:
+    """int_0^h expm(A1 u) G expm(A2 u)^T du, for two different matrices.
+
+    Needed where one white-noise segment drives two different kernels (the
+    two wheels of a half car crossing the same stretch of road).
+    """
+    n1, n2 = A1.shape[0], A2.shape[0]
+    F = np.zeros((n1 + n2, n1 + n2))
+    F[:n1, :n1] = -A1
+    F[:n1, n1:] = G
+    F[n1:, n1:] = A2.T
+    E = scipy.linalg.expm(F * h)
+    return scipy.linalg.expm(A1 * h) @ E[:n1, n1:]
+
+
+def discretize_input(A: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Phi = expm(A dt) and Gamma = int_0^dt expm(A s) ds @ b (zero-order-hold input).
+
+    Valid for singular A (the road states at rest), unlike A^-1 (Phi - I) b.
+    """
+    n = A.shape[0]
+    b = b.reshape(n, -1)
+    F = np.zeros((n + b.shape[1], n + b.shape[1]))
+    F[:n, :n] = A
+    F[:n, n:] = b
+    E = scipy.linalg.expm(F * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def check_hurwitz(A: np.ndarray, what: str = "the model") -> None:
+    """Raise :class:`NoStationaryCovarianceError` unless every A in the batch is stable."""
+    eig = np.linalg.eigvals(A)
+    scale = np.maximum(np.abs(eig).max(axis=-1, keepdims=True), 1e-300)
+    worst = (eig.real / scale).max(axis=-1)
+    if np.any(worst > -1e-10):
+        idx = np.unravel_index(int(np.argmax(worst)), worst.shape)
+        ev = eig[idx]
+        bad = ev[np.argmax(ev.real)]
+        raise NoStationaryCovarianceError(
+            f"{what} has an undamped or unstable mode (eigenvalue {bad.real:.3g}{bad.imag:+.3g}j 1/s, "
+            f"{abs(bad.imag) / (2 * np.pi):.3g} Hz): no stationary covariance exists; "
+            "add damping or use the transient propagator")

@@ -1,0 +1,306 @@
+"""Nonstationary covariance: an exact step propagator (MODEL.md 5.2, 5.3).
+
+Over each step the pose, the speed and the forward acceleration are held
+constant and dP/dt = A P + P A^T + Q is integrated exactly (Van Loan):
+P <- Phi P Phi^T + Qd. The modulated white-noise envelope is integrated
+exactly too (Omega^2 is a sum of exponentials, so each term is a Van Loan
+integral of a shifted A). The deterministic mean obeys
+D qdd + C qd + K q = f_ax a_x and is stepped with the same transition.
+
+Half car: the trailing wheel rolls over the road the leading wheel met
+earlier, which adds q [X B2^T + B2 X^T] to Q with X(t) = Phi(t, T) B1 (T the
+time the leading wheel stood where the trailing one stands now), or, during
+start-up before the trailing wheel reaches the leading wheel's start point,
+X(t) = Phi(t, 0) c0 e^{-alpha (x0 - x_r(t))} (MODEL.md 5.3). Phi(t, T) is a
+product over a sliding window of past steps, kept by a two-stack queue
+(amortised O(1) matrix products per step, no inverses, no drift). X varies
+within a step; it enters by the trapezoid rule (second order in the step,
+exact at constant speed, so the steady state equals the stationary
+solution).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .builder import LinearModel, build_linear_model, normalize_theta
+from .covariance import (REST_SPEED, CovarianceResult, leading_order, rest_state_covariance,
+                         result_from_state_covariance, stationary_covariance)
+from .errors import ModelSpecError
+from .excitation import modulation_squared_terms, road_noise_intensity
+from .linalg import discretize_input, van_loan
+from .spec import ModelSpec
+from .statespace import StateSpace, build_state_space
+
+
+@dataclass
+class _Step:
+    s0: float  # m travelled at the step start (since the last restart)
+    s1: float  # m at the step end
+    A: np.ndarray
+    speed: float  # |v|, m/s
+    Phi: np.ndarray
+
+
+class _ProductQueue:
+    """FIFO of transition matrices with the ordered product newest @ ... @ oldest."""
+
+    def __init__(self, n: int) -> None:
+        self._eye = np.eye(n)
+        self._front: list[tuple[_Step, np.ndarray]] = []  # top = oldest; agg of itself and newer in front
+        self._back: list[_Step] = []
+        self._back_agg = self._eye
+
+    def __len__(self) -> int:
+        return len(self._front) + len(self._back)
+
+    def push(self, step: _Step) -> None:
+        self._back.append(step)
+        self._back_agg = step.Phi @ self._back_agg
+
+    def pop(self) -> _Step:
+        if not self._front:
+            agg = self._eye
+            for step in reversed(self._back):  # newest first
+                agg = agg @ step.Phi
+                self._front.append((step, agg))
+            self._back.clear()
+            self._back_agg = self._eye
+        return self._front.pop()[0]
+
+    def product(self) -> np.ndarray:
+        front = self._front[-1][1] if self._front else self._eye
+        return self._back_agg @ front
+
+
+class _DelayLine:
+    """Cross-correlation X(t) of the state with the trailing wheel's road innovation."""
+
+    def __init__(self, wheelbase: float, alpha: float, n: int) -> None:
+        self.L = wheelbase
+        self.alpha = alpha
+        self.n = n
+        self.restart(np.zeros(n), direction=1.0)
+
+    def restart(self, c0: np.ndarray, direction: float) -> None:
+        """Start afresh: nothing of the road between the wheels has been driven over."""
+        self.direction = direction
+        self.s = 0.0
+        self.c0 = c0
+        self.phi_since_start = np.eye(self.n)
+        self.queue = _ProductQueue(self.n)
+        self.target: _Step | None = None
+        self.X = c0 * np.exp(-self.alpha * self.L)
+
+    def start_steady(self, A: np.ndarray, B_lead: np.ndarray, speed: float, direction: float) -> None:
+        """History of steady driving at ``speed``: X = expm(A tau) B1 as in the stationary Q."""
+        self.restart(np.zeros(self.n), direction)
+        tau = self.L / speed
+        Phi = scipy.linalg.expm(A * tau)
+        self.target = _Step(0.0, self.L, A, speed, Phi)
+        self.s = self.L
+        self.X = Phi @ B_lead
+
+    def advance(self, A: np.ndarray, Phi: np.ndarray, speed: float, dt: float,
+                B_lead: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Push one step; return X at its start and at its end."""
+        x_start = self.X
+        step = _Step(self.s, self.s + speed * dt, A, speed, Phi)
+        self.s = step.s1
+        goal = self.s - self.L  # where the leading wheel was when it stood at today's trailing wheel
+        if goal < 0.0:
+            self.queue.push(step)
+            self.phi_since_start = Phi @ self.phi_since_start
+            self.X = self.phi_since_start @ self.c0 * np.exp(self.alpha * goal)
+            return x_start, self.X
+        self.queue.push(step)
+        if self.target is None:
+            self.target = self.queue.pop()
+        while goal >= self.target.s1 and len(self.queue):
+            self.target = self.queue.pop()
+        t = self.target
+        partial = (t.s1 - goal) / t.speed if t.speed > 0.0 else 0.0
+        self.X = self.queue.product() @ scipy.linalg.expm(t.A * partial) @ B_lead
+        return x_start, self.X
+
+
+class TransientPropagator:
+    """Step-by-step covariance and mean of one model at a changing pose and speed.
+
+    Parameters
+    ----------
+    spec
+        The model description.
+
+    Examples
+    --------
+    >>> prop = TransientPropagator(spec)                      # doctest: +SKIP
+    >>> prop.initialize(theta, speed=0.0)                     # at rest  # doctest: +SKIP
+    >>> prop.step(0.01, theta, speed=0.01, forward_accel=1.0)  # doctest: +SKIP
+    >>> prop.result().principal.variances                     # doctest: +SKIP
+    """
+
+    def __init__(self, spec: ModelSpec) -> None:
+        self.spec = spec
+        self.time = 0.0
+        self.P: np.ndarray | None = None
+        self.mean: np.ndarray | None = None
+        self.model: LinearModel | None = None
+        self._cache_key: tuple | None = None
+        self._ss: StateSpace | None = None
+        self._delay: _DelayLine | None = None
+
+    # -- helpers -----------------------------------------------------------
+    def _prepare(self, theta: np.ndarray, speed: float) -> StateSpace:
+        key = (tuple(theta.ravel()), abs(speed))
+        if key != self._cache_key:
+            if self.model is None or tuple(self.model.theta.ravel()) != key[0]:
+                self.model = build_linear_model(self.spec, theta)
+            self._ss = build_state_space(self.model, speed)
+            self._cache_key = key
+        return self._ss
+
+    def _lead_inputs(self, ss: StateSpace, speed: float) -> tuple[np.ndarray, np.ndarray]:
+        lead, trail = leading_order(speed, 2)
+        return ss.noise_inputs[0, :, lead], ss.noise_inputs[0, :, trail]
+
+    # -- public API --------------------------------------------------------
+    def initialize(self, theta, speed: float = 0.0, *, forward_accel: float = 0.0,
+                   steady: bool | None = None) -> None:
+        """Set the initial covariance and mean.
+
+        Parameters
+        ----------
+        theta
+            Model joint angles, rad.
+        speed
+            Forward speed, m/s. Wheeled: at rest (|v| ~ 0) the vehicle rests on
+            the road (MODEL.md 5.2); already moving, the stationary solution.
+        forward_accel
+            m/s^2; the initial mean is the static deflection under it.
+        steady
+            Non-wheeled only: start from the stationary covariance (default
+            when the base excitation is not modulated) or from rest (zero).
+        """
+        theta = normalize_theta(self.spec, theta)
+        speed = float(speed)
+        ss = self._prepare(theta, speed)
+        self.time = 0.0
+        N = ss.n_state
+        spec = self.spec
+        if spec.wheeled and abs(speed) <= REST_SPEED:
+            self.P = rest_state_covariance(self.model)[0]
+        elif spec.wheeled:
+            self.P = stationary_covariance(self.model, speed).state_covariance[0]
+        else:
+            if steady is None:
+                steady = spec.base_excitation.modulation is None
+            self.P = stationary_covariance(self.model).state_covariance[0] if steady else np.zeros((N, N))
+        self.mean = np.zeros(N)
+        if forward_accel:
+            f = ss.n_free
+            self.mean[:f] = np.linalg.solve(self.model.stiffness, self.model.forward_accel_input[0] * forward_accel)
+        if spec.model == "half_car":
+            self._delay = _DelayLine(spec.wheelbase, spec.road.alpha, N)
+            direction = 1.0 if speed >= 0.0 else -1.0
+            if abs(speed) <= REST_SPEED:
+                self._delay.restart(self._restart_gain(speed), direction)
+            else:
+                b_lead, _ = self._lead_inputs(ss, speed)
+                self._delay.start_steady(ss.A[0], b_lead, abs(speed), direction)
+
+    def _restart_gain(self, speed: float) -> np.ndarray:
+        """c0 = d y / d y_lead at fixed y_trail: regression of the state on both road heights."""
+        f2 = 2 * self.model.n_free
+        lead, trail = leading_order(speed, 2)
+        idx = [f2 + lead, f2 + trail]
+        Pyy = self.P[np.ix_(idx, idx)]
+        gain = np.linalg.lstsq(Pyy.T, self.P[:, idx].T, rcond=None)[0].T
+        return gain[:, 0]
+
+    def step(self, dt: float, theta, speed: float = 0.0, forward_accel: float = 0.0) -> None:
+        """Advance by ``dt`` seconds with pose, speed and acceleration held constant.
+
+        Raises
+        ------
+        ModelSpecError
+            On a non-positive or non-finite ``dt`` or a non-finite input.
+        RuntimeError
+            If called before :meth:`initialize`.
+        """
+        if self.P is None:
+            raise RuntimeError("initialize() must be called before step()")
+        dt = float(dt)
+        speed = float(speed)
+        forward_accel = float(forward_accel)
+        if not (np.isfinite(dt) and dt > 0.0):
+            raise ModelSpecError("dt", f"must be a positive finite step, got {dt}")
+        if not (np.isfinite(speed) and np.isfinite(forward_accel)):
+            raise ModelSpecError("speed", "speed and acceleration must be finite")
+        theta = normalize_theta(self.spec, theta)
+        ss = self._prepare(theta, speed)
+        A = ss.A[0]
+        B = ss.noise_inputs[0]
+        spec = self.spec
+
+        if not spec.wheeled:
+            Q0 = B @ np.diag(spec.base_excitation.intensities) @ B.T
+            mod = spec.base_excitation.modulation
+            if mod is None:
+                Phi, Qd = van_loan(A, Q0, dt)
+            else:
+                Qd = np.zeros_like(A)
+                eye = np.eye(A.shape[0])
+                for weight, rate in modulation_squared_terms(mod):
+                    _, part = van_loan(A + 0.5 * rate * eye, Q0, dt)
+                    Qd += weight * np.exp(-rate * (self.time + dt)) * part
+                Phi = scipy.linalg.expm(A * dt)
+        else:
+            q = road_noise_intensity(spec.road, speed)
+            if spec.model == "quarter_car":
+                Phi, Qd = van_loan(A, q * np.outer(B[:, 0], B[:, 0]), dt)
+            else:
+                Phi, Qd = self._half_car_step(ss, A, speed, q, dt)
+
+        self.P = Phi @ self.P @ Phi.T + Qd
+        self.P = 0.5 * (self.P + self.P.T)
+        if forward_accel or np.any(self.mean):
+            _, gamma = discretize_input(A, ss.accel_input[0], dt)
+            self.mean = Phi @ self.mean + gamma[:, 0] * forward_accel
+        self.time += dt
+
+    def _half_car_step(self, ss: StateSpace, A: np.ndarray, speed: float, q: float,
+                       dt: float) -> tuple[np.ndarray, np.ndarray]:
+        delay = self._delay
+        direction = delay.direction
+        if abs(speed) > REST_SPEED and np.sign(speed) != direction:
+            delay.restart(self._restart_gain(speed), float(np.sign(speed)))
+        b_lead, b_trail = self._lead_inputs(ss, speed)
+        Phi = scipy.linalg.expm(A * dt)
+        x_start, x_end = delay.advance(A, Phi, abs(speed), dt, b_lead)
+        if q == 0.0:
+            return Phi, np.zeros_like(A)
+        X = 0.5 * (x_start + x_end)
+        Q = q * (np.outer(b_lead, b_lead) + np.outer(b_trail, b_trail)
+                 + np.outer(X, b_trail) + np.outer(b_trail, X))
+        _, Qd = van_loan(A, Q, dt)
+        return Phi, Qd
+
+    def result(self) -> CovarianceResult:
+        """Covariances at the current time, as a batch of one pose."""
+        if self.P is None:
+            raise RuntimeError("initialize() must be called first")
+        return result_from_state_covariance(self.model, self.P[None])
+
+    def mean_state(self) -> np.ndarray:
+        """(N,) deterministic mean of [q, qd, road]."""
+        return self.mean.copy()
+
+    def mean_tip(self) -> np.ndarray:
+        """(3,) mean tip (x, z, angle) deflection, level measure."""
+        f = self.model.n_free
+        return self.model.tip_jacobian[0] @ self.mean[:f]

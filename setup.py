@@ -1,0 +1,43 @@
+"""ament_python package mobman_ros; also installs into a plain venv with pip."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "mobman_ros"
+
+COMMANDS = {
+    "mobman-covariance": "mobman_ros.cli.covariance:main",
+    "mobman-sweep": "mobman_ros.cli.sweep:main",
+}
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "benchmarks"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
+        ("share/" + PACKAGE + "/bags", glob("bags/*.mcap")),
+    ],
+    # config/ and bags/ also ship inside the Python package, so tools find
+    # them without AMENT_PREFIX_PATH (see mobman_ros/resources.py)
+    include_package_data=False,
+    python_requires=">=3.10",
+    install_requires=["numpy>=1.24", "scipy>=1.10", "pyyaml>=6", "matplotlib>=3.6", "setuptools"],
+    extras_require={
+        "ros": [
+            "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp",
+            "ros-jazzy-std-srvs", "mcap>=1.1", "mcap-ros2-support>=0.5",
+        ],
+        "test": ["pytest>=7", "rosbags>=0.10"],
+    },
+    zip_safe=True,
+    maintainer="mobman_ros maintainers",
+    maintainer_email="maintainers@mobman-ros.invalid",
+    description="Tip vibration covariance of flexible mobile manipulators for ROS 2",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={"console_scripts": [f"{name} = {target}" for name, target in COMMANDS.items()]},
+)

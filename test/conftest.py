@@ -1,0 +1,43 @@
+"""Shared fixtures: bundled models and small hand-made ones."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from mobman_ros.core.spec import load_model, parse_model  # noqa: E402
+
+CONFIG = ROOT / "config"
+
+
+@pytest.fixture(scope="session")
+def nonwheeled():
+    return load_model(CONFIG / "nonwheeled_two_link.yaml")
+
+
+@pytest.fixture(scope="session")
+def quarter_car():
+    return load_model(CONFIG / "quarter_car_two_link.yaml")
+
+
+@pytest.fixture(scope="session")
+def half_car():
+    return load_model(CONFIG / "half_car_two_link.yaml")
+
+
+def rod(name, length=1.0, mass=5.0, stiffness=4000.0, damping=8.0, **kw):
+    """A uniform rod link as a model-file mapping."""
+    d = dict(name=name, length=length, mass=mass, com=length / 2, inertia=mass * length ** 2 / 12,
+             stiffness=stiffness, damping=damping)
+    d.update(kw)
+    return d
+
+
+def single_link(q=1.0, **kw):
+    return parse_model(dict(model="nonwheeled", links=[rod("j1", **kw)],
+                            base_excitation=dict(intensity=dict(z=q))))

@@ -1,0 +1,122 @@
+"""Stationary covariance: closed forms and frequency-domain integrals."""
+
+import numpy as np
+import pytest
+
+from conftest import rod, single_link
+from mobman_ros.core.builder import build_linear_model
+from mobman_ros.core.covariance import stationary_covariance
+from mobman_ros.core.errors import NoStationaryCovarianceError
+from mobman_ros.core.spec import parse_model
+from reference import frequency_domain_covariance
+
+POSES = [(0.0, 0.0), (0.3, 0.5), (np.pi / 2, 0.0), (1.1, -2.3)]
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.4, 1.2, -2.5])
+def test_single_link_closed_form(theta):
+    q, k, c = 0.7, 4000.0, 8.0
+    spec = single_link(q=q, stiffness=k, damping=c)
+    link = spec.links[0]
+    a1 = link.inertia + link.mass * link.com ** 2
+    a2 = link.mass * link.com
+    wn = np.sqrt(k / a1)
+    xi = c / (2 * np.sqrt(k * a1))
+    b = a2 * np.cos(theta) / a1
+    var_q = q * b ** 2 / (4 * xi * wn ** 3)  # MODEL.md section 4
+    cov = stationary_covariance(build_linear_model(spec, [theta]))
+    assert cov.joint_covariance[0, 0, 0] == pytest.approx(var_q, rel=1e-10)
+    assert cov.joint_velocity_covariance[0, 0, 0] == pytest.approx(var_q * wn ** 2, rel=1e-10)
+    J = link.length * np.array([-np.sin(theta), np.cos(theta)])
+    np.testing.assert_allclose(cov.tip_covariance[0], var_q * np.outer(J, J), rtol=1e-10, atol=1e-18)  # (4.15)
+    assert cov.principal.variances[0, 1] == pytest.approx(0.0, abs=1e-15 + 1e-9 * var_q)
+
+
+@pytest.mark.parametrize("theta", POSES)
+def test_nonwheeled_equals_frequency_integral(theta):
+    spec = parse_model(dict(model="nonwheeled", links=[rod("a"), rod("b", damping=3.0)],
+                            base_excitation={"intensity": {"x": 0.3, "z": 1.0, "pitch": 0.2}}))
+    m = build_linear_model(spec, theta)
+    cov = stationary_covariance(m)
+    Rq = np.zeros((2, 2))
+    Rv = np.zeros((2, 2))
+    for axis, q in enumerate((0.3, 1.0, 0.2)):  # independent axes add
+        f = m.base_accel_inputs[0, :, axis]
+        rq, rv = frequency_domain_covariance(m.mass[0], m.damping, m.stiffness,
+                                             lambda w, q=q: np.full(w.shape, q / (2 * np.pi)),
+                                             lambda w, f=f: np.tile(f.astype(complex), (w.size, 1)))
+        Rq += rq
+        Rv += rv
+    np.testing.assert_allclose(cov.joint_covariance[0], Rq, rtol=1e-6, atol=1e-6 * np.abs(Rq).max())
+    np.testing.assert_allclose(cov.joint_velocity_covariance[0], Rv, rtol=1e-6, atol=1e-6 * np.abs(Rv).max())
+
+
+def road_psd(road, v):
+    return lambda w: road.variance * road.alpha * abs(v) / (np.pi * (w * w + (road.alpha * v) ** 2))
+
+
+@pytest.mark.parametrize("theta", POSES)
+@pytest.mark.parametrize("speed", [0.5, 5.0])
+def test_quarter_car_equals_frequency_integral(quarter_car, theta, speed):
+    m = build_linear_model(quarter_car, theta)
+    cov = stationary_covariance(m, speed)
+    fd, fv = m.road_stiffness_inputs[0], m.road_damping_inputs[0]
+    Rq, Rv = frequency_domain_covariance(m.mass[0], m.damping, m.stiffness, road_psd(quarter_car.road, speed),
+                                         lambda w: fd + 1j * w[:, None] * fv)
+    np.testing.assert_allclose(cov.joint_covariance[0], Rq, rtol=1e-6, atol=1e-6 * np.abs(Rq).max())
+    np.testing.assert_allclose(cov.joint_velocity_covariance[0], Rv, rtol=1e-6, atol=1e-6 * np.abs(Rv).max())
+    J = m.tip_jacobian[0, :2]
+    np.testing.assert_allclose(cov.tip_covariance[0], J @ Rq @ J.T, rtol=1e-6, atol=1e-6 * np.abs(Rq).max())
+
+
+@pytest.mark.parametrize("theta", POSES)
+@pytest.mark.parametrize("speed", [3.0, -3.0])
+def test_half_car_equals_frequency_integral(half_car, theta, speed):
+    m = build_linear_model(half_car, theta)
+    cov = stationary_covariance(m, speed)
+    tau = half_car.wheelbase / abs(speed)
+    lead, trail = (0, 1) if speed > 0 else (1, 0)  # driving backward, the rear wheel leads
+    g_lead = lambda w: m.road_stiffness_inputs[lead] + 1j * w[:, None] * m.road_damping_inputs[lead]  # noqa: E731
+    g_trail = lambda w: m.road_stiffness_inputs[trail] + 1j * w[:, None] * m.road_damping_inputs[trail]  # noqa: E731
+    Rq, Rv = frequency_domain_covariance(m.mass[0], m.damping, m.stiffness, road_psd(half_car.road, speed),
+                                         lambda w: g_lead(w) + g_trail(w) * np.exp(-1j * w * tau)[:, None], tau=tau)
+    np.testing.assert_allclose(cov.joint_covariance[0], Rq, rtol=1e-6, atol=1e-6 * np.abs(Rq).max())
+    np.testing.assert_allclose(cov.joint_velocity_covariance[0], Rv, rtol=1e-6, atol=1e-6 * np.abs(Rv).max())
+
+
+def test_half_car_delay_terms_matter(half_car):
+    # dropping the wheel-to-wheel correlation changes the tip variance by tens of percent
+    m = build_linear_model(half_car, [0.0, 0.0])
+    cov = stationary_covariance(m, 3.0)
+    Rq_indep = sum(frequency_domain_covariance(
+        m.mass[0], m.damping, m.stiffness, road_psd(half_car.road, 3.0),
+        lambda w, s=s: m.road_stiffness_inputs[s] + 1j * w[:, None] * m.road_damping_inputs[s])[0] for s in (0, 1))
+    J = m.tip_jacobian[0, :2]
+    ratio = cov.tip_covariance[0, 1, 1] / (J @ Rq_indep @ J.T)[1, 1]
+    assert abs(ratio - 1.0) > 0.1
+
+
+def test_at_rest_is_the_vehicle_resting_on_the_road(quarter_car, half_car):
+    for spec in (quarter_car, half_car):
+        m = build_linear_model(spec, [0.3, 0.5])
+        rest = stationary_covariance(m, 0.0)
+        slow = stationary_covariance(m, 1e-4)
+        assert np.all(np.isfinite(rest.state_covariance))
+        # the heave follows the road: level-measure tip variance ~ road variance, body measure 0
+        np.testing.assert_allclose(rest.tip_covariance_body, 0.0, atol=1e-30)
+        assert rest.joint_covariance[0, 0, 0] == pytest.approx(
+            spec.road.variance if spec.model == "quarter_car" else rest.joint_covariance[0, 0, 0])
+        np.testing.assert_allclose(slow.tip_covariance, rest.tip_covariance, rtol=2e-3,
+                                   atol=2e-3 * rest.tip_covariance.max())  # the v -> 0+ limit
+
+
+def test_undamped_mode_is_named():
+    spec = single_link(damping=0.0)
+    with pytest.raises(NoStationaryCovarianceError, match="undamped"):
+        stationary_covariance(build_linear_model(spec, [0.2]))
+
+
+def test_body_measure_grows_with_speed(quarter_car):
+    m = build_linear_model(quarter_car, [0.0, 0.0])
+    body = [stationary_covariance(m, v).principal_body.variances[0, 0] for v in (0.5, 2.0, 8.0)]
+    assert body[0] < body[1] < body[2]

@@ -1,0 +1,48 @@
+"""Dense primitives against scipy and direct quadrature."""
+
+import numpy as np
+import scipy.linalg
+from scipy import integrate
+
+from mobman_ros.core.linalg import discretize_input, solve_lyapunov_batched, van_loan, van_loan_cross
+from reference import lyapunov_loop
+
+RNG = np.random.default_rng(3)
+
+
+def stable(n, batch=()):
+    return RNG.standard_normal(batch + (n, n)) - 3.0 * np.eye(n)
+
+
+def test_batched_lyapunov_equals_bartels_stewart():
+    for n in (1, 2, 5, 9):
+        A = stable(n, (6,))
+        B = RNG.standard_normal((6, n, 2))
+        Q = B @ np.swapaxes(B, -1, -2)
+        np.testing.assert_allclose(solve_lyapunov_batched(A, Q), lyapunov_loop(A, Q), rtol=1e-10, atol=1e-12)
+
+
+def test_van_loan_against_quadrature():
+    A = stable(4)
+    B = RNG.standard_normal((4, 2))
+    Q = B @ B.T
+    Phi, Qd = van_loan(A, Q, 0.3)
+    ref, _ = integrate.quad_vec(lambda s: scipy.linalg.expm(A * s) @ Q @ scipy.linalg.expm(A * s).T, 0, 0.3,
+                                epsrel=1e-12)
+    np.testing.assert_allclose(Phi, scipy.linalg.expm(A * 0.3), rtol=1e-12)
+    np.testing.assert_allclose(Qd, ref, rtol=1e-9, atol=1e-13)
+
+
+def test_van_loan_cross_against_quadrature():
+    A1, A2 = stable(3), stable(4)
+    G = RNG.standard_normal((3, 4))
+    ref, _ = integrate.quad_vec(lambda u: scipy.linalg.expm(A1 * u) @ G @ scipy.linalg.expm(A2 * u).T, 0, 0.7,
+                                epsrel=1e-12)
+    np.testing.assert_allclose(van_loan_cross(A1, A2, G, 0.7), ref, rtol=1e-9, atol=1e-13)
+
+
+def test_zero_order_hold_with_singular_matrix():
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])  # double integrator: A is singular
+    Phi, Gamma = discretize_input(A, np.array([0.0, 1.0]), 2.0)
+    np.testing.assert_allclose(Gamma[:, 0], [2.0, 2.0])  # x = t^2/2, v = t
+    np.testing.assert_allclose(Phi, [[1.0, 2.0], [0.0, 1.0]])

@@ -1,0 +1,105 @@
+"""Nonstationary propagator: steady limits, Duhamel quadrature, ODE mean."""
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+from conftest import single_link
+from mobman_ros.core.builder import build_linear_model
+from mobman_ros.core.covariance import stationary_covariance
+from mobman_ros.core.spec import ModulationSpec
+from mobman_ros.core.transient import TransientPropagator
+from dataclasses import replace
+
+
+@pytest.mark.parametrize("which", ["quarter_car", "half_car"])
+def test_steady_speed_reaches_the_stationary_solution(which, request):
+    spec = request.getfixturevalue(which)
+    theta = [0.3, 0.5]
+    prop = TransientPropagator(spec)
+    prop.initialize(theta, speed=0.0)  # from rest
+    for _ in range(1500):  # 15 s at 4 m/s
+        prop.step(0.01, theta, speed=4.0)
+    ref = stationary_covariance(build_linear_model(spec, theta), 4.0)
+    np.testing.assert_allclose(prop.result().tip_covariance, ref.tip_covariance, rtol=1e-6)
+    # and started already moving, it stays there
+    prop.initialize(theta, speed=4.0)
+    for _ in range(50):
+        prop.step(0.01, theta, speed=4.0)
+    np.testing.assert_allclose(prop.result().state_covariance, ref.state_covariance, rtol=1e-8,
+                               atol=1e-10 * np.abs(ref.state_covariance).max())
+
+
+def test_modulated_single_link_against_duhamel_quadrature():
+    mod = ModulationSpec(W=15.0, a1=0.1, a2=0.5)
+    base = single_link(q=1.0, stiffness=400.0, damping=4.0)
+    spec = replace(base, base_excitation=replace(base.base_excitation, modulation=mod))
+    theta = [0.3]
+    link = spec.links[0]
+    a1 = link.inertia + link.mass * link.com ** 2
+    wn = np.sqrt(link.stiffness / a1)
+    xi = link.damping / (2 * np.sqrt(link.stiffness * a1))
+    wd = wn * np.sqrt(1 - xi ** 2)
+    b = link.mass * link.com * np.cos(theta[0]) / a1
+
+    def h(t):
+        return np.exp(-xi * wn * t) * np.sin(wd * t) / wd
+
+    def omega(t):
+        return mod.W * (np.exp(-mod.a1 * t) - np.exp(-mod.a2 * t))
+
+    prop = TransientPropagator(spec)
+    prop.initialize(theta)  # modulated: starts at rest
+    t = 0.0
+    for t_check in (0.5, 2.0, 6.0, 20.0):
+        while t < t_check - 1e-12:
+            prop.step(0.05, theta)
+            t += 0.05
+        # Var q(t) = q b^2 int_0^t h(t - s)^2 Omega(s)^2 ds  (and h' for the velocity)
+        ref, _ = integrate.quad(lambda s: h(t - s) ** 2 * omega(s) ** 2, 0, t, limit=500, epsrel=1e-11)
+        assert prop.result().joint_covariance[0, 0, 0] == pytest.approx(b ** 2 * ref, rel=1e-8)
+
+
+def test_mean_deflection_against_ode_solver(quarter_car):
+    spec = quarter_car
+    theta = [np.pi / 2, 0.0]  # f_ax is largest with the arm vertical
+    model = build_linear_model(spec, theta)
+    D, C, K, f = model.mass[0], model.damping, model.stiffness, model.forward_accel_input[0]
+
+    def accel(t):
+        return 1.0 if t < 2.0 else -0.5  # accelerate, then brake
+
+    def rhs(t, y):
+        n = D.shape[0]
+        q, qd = y[:n], y[n:]
+        return np.concatenate([qd, np.linalg.solve(D, f * accel(t) - C @ qd - K @ q)])
+
+    sol = integrate.solve_ivp(rhs, (0, 4.0), np.zeros(6), t_eval=[1.0, 2.0, 3.0, 4.0], rtol=1e-11, atol=1e-14,
+                              max_step=0.01)
+    prop = TransientPropagator(spec)
+    prop.initialize(theta)
+    t, speed, k = 0.0, 0.0, 0
+    for _ in range(400):
+        a = accel(t + 0.005)
+        prop.step(0.01, theta, speed=speed + 0.5 * a * 0.01, forward_accel=a)
+        speed += a * 0.01
+        t += 0.01
+        if abs(t - sol.t[k]) < 1e-9:
+            np.testing.assert_allclose(prop.mean_state()[:3], sol.y[:3, k], rtol=1e-7, atol=1e-12)
+            k += 1
+    assert k == 4
+    tip = prop.mean_tip()
+    np.testing.assert_allclose(tip, model.tip_jacobian[0] @ sol.y[:3, -1], rtol=1e-7, atol=1e-12)
+
+
+def test_bad_steps_are_rejected(quarter_car):
+    prop = TransientPropagator(quarter_car)
+    with pytest.raises(RuntimeError):
+        prop.step(0.01, [0, 0], 1.0)
+    prop.initialize([0, 0], 0.0)
+    from mobman_ros.core.errors import ModelSpecError
+    for dt in (0.0, -1.0, float("nan")):
+        with pytest.raises(ModelSpecError):
+            prop.step(dt, [0, 0], 1.0)
+    with pytest.raises(ModelSpecError):
+        prop.step(0.01, [0, float("nan")], 1.0)
