@@ -87,6 +87,10 @@ def _main(argv: Sequence[str] | None) -> int:
     if not args.quiet:
         print(file=sys.stderr)
     grid_arrays = {f"axis_{name}": values for name, values in axes.items()}
+    from pathlib import Path
+
+    for target in filter(None, (args.output, args.plot)):
+        Path(target).parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(
         args.output, axis_names=np.array(list(axes)), theta=result.theta.reshape(shape + (spec.n_links,)),
         coordinates=np.array(result.coordinates), speed=args.speed,

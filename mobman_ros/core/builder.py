@@ -14,6 +14,7 @@ All functions are vectorised over poses: ``theta`` has shape ``(P, n)`` (or
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -123,6 +124,17 @@ def _free_indices(spec: ModelSpec) -> list[int]:
     return [BZ, BTH] + joints
 
 
+@lru_cache(maxsize=16)
+def _chain_masks(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """between[i, j, k] = [j <= k < i], upto[i, j] = [j <= i]."""
+    i_idx = np.arange(n)[:, None, None]
+    j_idx = np.arange(n)[None, :, None]
+    k_idx = np.arange(n)[None, None, :]
+    between = ((j_idx <= k_idx) & (k_idx < i_idx)).astype(float)
+    upto = (np.arange(n)[None, :] <= np.arange(n)[:, None]).astype(float)
+    return between, upto
+
+
 def _kinematics(spec: ModelSpec, theta: np.ndarray, mount: tuple[float, float]):
     """Positions and full-coordinate Jacobians of link centroids and the tip.
 
@@ -150,11 +162,7 @@ def _kinematics(spec: ModelSpec, theta: np.ndarray, mount: tuple[float, float]):
 
     # d(point)/d(q_j) for point = joint_i + d u_i: sum_{j<=k<i} l_k du_k + [j<=i] d du_i
     dseg = lengths[None, :, None] * du  # (P, n, 2)
-    i_idx = np.arange(n)[:, None, None]
-    j_idx = np.arange(n)[None, :, None]
-    k_idx = np.arange(n)[None, None, :]
-    between = ((j_idx <= k_idx) & (k_idx < i_idx)).astype(float)  # (i, j, k)
-    upto = (np.arange(n)[None, :] <= np.arange(n)[:, None]).astype(float)  # (i, j): j <= i
+    between, upto = _chain_masks(n)
     cen_dq = (np.einsum("ijk,pkx->pixj", between, dseg)
               + np.einsum("ij,pix->pixj", upto, coms[None, :, None] * du))  # (P, i, 2, j)
 
@@ -184,12 +192,17 @@ def full_mass_matrix(spec: ModelSpec, theta: np.ndarray) -> np.ndarray:
     """
     theta = normalize_theta(spec, theta)
     mount = spec.body.mount if spec.wheeled and spec.body is not None else (0.0, 0.0)
-    centroid_jac, _, _ = _kinematics(spec, theta, mount)
+    return _mass_from_jacobians(spec, _kinematics(spec, theta, mount)[0])
+
+
+def _mass_from_jacobians(spec: ModelSpec, centroid_jac: np.ndarray) -> np.ndarray:
     masses = np.array([l.mass for l in spec.links])
     inertias = np.array([l.inertia for l in spec.links])
     n = spec.n_links
     full = N_BASE_FULL + n
-    M = np.einsum("i,pixa,pixb->pab", masses, centroid_jac, centroid_jac)
+    P = centroid_jac.shape[0]
+    weighted = (centroid_jac * np.sqrt(masses)[None, :, None, None]).reshape(P, 2 * n, full)
+    M = np.swapaxes(weighted, -1, -2) @ weighted  # sum_i m_i J_i^T J_i
     # angular Jacobian of link i: d phi_i / d b_th = 1, d phi_i / d q_j = [j <= i]
     jw = np.zeros((n, full))
     jw[:, BTH] = 1.0
@@ -223,8 +236,8 @@ def build_linear_model(spec: ModelSpec, theta: np.ndarray | list | tuple, *,
     theta = normalize_theta(spec, theta)
     n = spec.n_links
     mount = spec.body.mount if spec.wheeled and spec.body is not None else (0.0, 0.0)
-    _, tip_full, joint_pos = _kinematics(spec, theta, mount)
-    M = full_mass_matrix(spec, theta)
+    centroid_jac, tip_full, joint_pos = _kinematics(spec, theta, mount)
+    M = _mass_from_jacobians(spec, centroid_jac)
     free = _free_indices(spec)
     nb = len(free) - n
     D = M[:, free][:, :, free]
@@ -271,7 +284,14 @@ def build_linear_model(spec: ModelSpec, theta: np.ndarray | list | tuple, *,
 def check_mass_matrix(D: np.ndarray, theta: np.ndarray) -> None:
     """Raise :class:`SingularMassMatrixError` unless every D in the batch is positive definite."""
     # relative threshold on the smallest eigenvalue: a point mass on a massless
-    # arm segment gives an exactly singular D, rounding makes it ~1e-17
+    # arm segment gives an exactly singular D, rounding makes it ~1e-17.
+    # Cholesky of D shifted down by that threshold is the cheap test.
+    scale = np.abs(np.diagonal(D, axis1=-2, axis2=-1)).max(axis=-1)
+    try:
+        np.linalg.cholesky(D - 1e-12 * scale[:, None, None] * np.eye(D.shape[-1]))
+        return
+    except np.linalg.LinAlgError:
+        pass
     eig = np.linalg.eigvalsh(D)
     bad = eig[:, 0] <= 1e-12 * np.maximum(eig[:, -1], 1e-300)
     if np.any(bad):

@@ -1,0 +1,90 @@
+"""The commands as a user runs them: real processes, files, exit codes."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG
+
+PY = sys.executable
+
+
+def run(*args, check=True):
+    proc = subprocess.run([PY, "-m", *args], capture_output=True, text=True, timeout=300)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+@pytest.mark.parametrize("module", ["mobman_ros.cli.covariance", "mobman_ros.cli.sweep"])
+def test_help(module):
+    assert "usage" in run(module, "--help").stdout
+
+
+def test_covariance_json_single_link_closed_form(tmp_path):
+    model = tmp_path / "one.yaml"
+    model.write_text("model: nonwheeled\nlinks:\n  - {name: j, length: 1.0, mass: 2.0, com: 0.5, inertia: 0.1,"
+                     " stiffness: 900.0, damping: 3.0}\nbase_excitation: {intensity: {z: 0.5}}\n")
+    out = json.loads(run("mobman_ros.cli.covariance", str(model), "--theta", "20", "--degrees", "--json").stdout)
+    for key in ("model", "coordinates", "theta", "speed", "joint_covariance", "joint_velocity_covariance",
+                "tip_covariance", "tip_velocity_covariance", "principal"):
+        assert key in out
+    a1 = 0.1 + 2.0 * 0.25
+    wn, xi = np.sqrt(900.0 / a1), 3.0 / (2 * np.sqrt(900.0 * a1))
+    b = 2.0 * 0.5 * np.cos(np.radians(20)) / a1
+    var_q = 0.5 * b ** 2 / (4 * xi * wn ** 3)
+    assert out["joint_covariance"][0][0] == pytest.approx(var_q, rel=1e-10)
+    assert out["principal"]["variances"][0] == pytest.approx(var_q, rel=1e-9)  # l = 1: |J| = 1
+    # major axis perpendicular to the link
+    assert np.degrees(out["principal"]["major_axis_angle"]) == pytest.approx(110.0 - 180.0, abs=1e-6)
+
+
+def test_covariance_table_and_speed_zero():
+    out = run("mobman_ros.cli.covariance", str(CONFIG / "half_car_two_link.yaml"), "--theta", "0.1,0.2",
+              "--speed", "0").stdout
+    assert "principal std major" in out and "nan" not in out.lower()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--theta", "0.1"], "2 joints"),
+    (["--theta", "a,b"], "comma-separated"),
+])
+def test_covariance_bad_arguments(args, message):
+    proc = run("mobman_ros.cli.covariance", str(CONFIG / "quarter_car_two_link.yaml"), *args, check=False)
+    assert proc.returncode != 0 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_bad_model_file_names_key(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text((CONFIG / "quarter_car_two_link.yaml").read_text().replace("mass: 40.0", "mass: -40.0"))
+    proc = run("mobman_ros.cli.covariance", str(bad), "--theta", "0,0", check=False)
+    assert proc.returncode == 3 and "body.mass" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_undamped_model_is_a_clear_error(tmp_path):
+    model = tmp_path / "undamped.yaml"
+    model.write_text("model: nonwheeled\nlinks:\n  - {name: j, length: 1.0, mass: 2.0, com: 0.5, inertia: 0.1,"
+                     " stiffness: 900.0, damping: 0.0}\nbase_excitation: {intensity: {z: 0.5}}\n")
+    proc = run("mobman_ros.cli.covariance", str(model), "--theta", "0", check=False)
+    assert proc.returncode == 3 and "undamped" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_sweep_writes_npz_and_plot(tmp_path):
+    out, png = tmp_path / "s.npz", tmp_path / "s.png"
+    run("mobman_ros.cli.sweep", str(CONFIG / "nonwheeled_two_link.yaml"), "--grid",
+        "elbow=-180:180:37,shoulder=0:90:3", "--degrees", "-o", str(out), "--plot", str(png), "--quiet")
+    data = np.load(out)
+    assert data["principal_variances"].shape == (37, 3, 2)
+    assert png.stat().st_size > 10000
+    # the thesis: at shoulder 90 deg, elbow 0, the arm moves as a rigid body: no vibration
+    i = int(np.argmin(np.abs(data["axis_elbow"])))
+    assert data["principal_variances"][i, 2, 0] < 1e-6 * data["principal_variances"][:, 0, 0].max()
+
+
+def test_sweep_rejects_unknown_joint(tmp_path):
+    proc = run("mobman_ros.cli.sweep", str(CONFIG / "nonwheeled_two_link.yaml"), "--grid", "wrist=0:1:3",
+               "-o", str(tmp_path / "x.npz"), check=False)
+    assert proc.returncode == 2 and "unknown joint 'wrist'" in proc.stderr
