@@ -58,16 +58,21 @@ def test_mode_reversal_and_sqrt3():
         assert w[1] / w[0] == pytest.approx(np.sqrt(3.0), rel=1e-12)
 
 
+def thesis_wheeled_terms(spec):
+    """a1..a6 of (6.2)-(6.7) = (8.2)-(8.7); (6.3)-(6.6) use the first arm link's length (erratum)."""
+    first, second = spec.links
+    return (spec.body.mass + first.mass + second.mass,
+            first.inertia + first.mass * first.com ** 2 + second.mass * first.length ** 2,
+            second.inertia + second.mass * second.com ** 2,
+            second.mass * second.com * first.length,
+            first.mass * first.com + second.mass * first.length,
+            second.mass * second.com)
+
+
 def test_quarter_car_matches_chapter_6(quarter_car):
     spec = quarter_car
     l2, l3 = spec.links
-    mb = spec.body.mass
-    a1 = mb + l2.mass + l3.mass
-    a2 = l2.inertia + l2.mass * l2.com ** 2 + l3.mass * l2.length ** 2  # (6.3) with l3 -> l2 (erratum)
-    a3 = l3.inertia + l3.mass * l3.com ** 2
-    a4 = l3.mass * l3.com * l2.length
-    a5 = l2.mass * l2.com + l3.mass * l2.length
-    a6 = l3.mass * l3.com
+    a1, a2, a3, a4, a5, a6 = thesis_wheeled_terms(spec)
     for t2, t3 in RNG.uniform(-np.pi, np.pi, (20, 2)):
         m = build_linear_model(spec, [t2, t3])
         c2, c23 = np.cos(t2), np.cos(t2 + t3)
@@ -94,12 +99,7 @@ def test_half_car_matches_chapter_8_corrected(half_car):
     l3, l4 = spec.links
     (sf, sr) = spec.suspensions
     I2 = spec.body.pitch_inertia
-    a1 = spec.body.mass + l3.mass + l4.mass
-    a2 = l3.inertia + l3.mass * l3.com ** 2 + l4.mass * l3.length ** 2
-    a3 = l4.inertia + l4.mass * l4.com ** 2
-    a4 = l4.mass * l3.length * l4.com
-    a5 = l3.mass * l3.com + l4.mass * l3.length
-    a6 = l4.mass * l4.com
+    a1, a2, a3, a4, a5, a6 = thesis_wheeled_terms(spec)  # (8.2)-(8.7)
     for t2, t3 in RNG.uniform(-np.pi, np.pi, (10, 2)):
         m = build_linear_model(spec, [t2, t3])
         c2, c23, c3 = np.cos(t2), np.cos(t2 + t3), np.cos(t3)
