@@ -163,8 +163,9 @@ def _kinematics(spec: ModelSpec, theta: np.ndarray, mount: tuple[float, float]):
     # d(point)/d(q_j) for point = joint_i + d u_i: sum_{j<=k<i} l_k du_k + [j<=i] d du_i
     dseg = lengths[None, :, None] * du  # (P, n, 2)
     between, upto = _chain_masks(n)
-    cen_dq = (np.einsum("ijk,pkx->pixj", between, dseg)
-              + np.einsum("ij,pix->pixj", upto, coms[None, :, None] * du))  # (P, i, 2, j)
+    # (P, i, 2, j): between (i*j, k) @ dseg (P, k, 2), plus the centroid's own term
+    cen_dq = (between.reshape(n * n, n) @ dseg).reshape(P, n, n, 2).transpose(0, 1, 3, 2)
+    cen_dq = cen_dq + (coms[None, :, None] * du)[:, :, :, None] * upto[None, :, None, :]
 
     centroid_jac = np.zeros((P, n, 2, full))
     centroid_jac[:, :, 0, BX] = 1.0
@@ -245,23 +246,7 @@ def build_linear_model(spec: ModelSpec, theta: np.ndarray | list | tuple, *,
     M_fp = M[:, free][:, :, prescribed]
 
     f = len(free)
-    K = np.zeros((f, f))
-    C = np.zeros((f, f))
-    for i, link in enumerate(spec.links):
-        K[nb + i, nb + i] = link.stiffness
-        C[nb + i, nb + i] = link.damping
-    ns = len(spec.suspensions)
-    f_d = np.zeros((ns, f))
-    f_v = np.zeros((ns, f))
-    for s, susp in enumerate(spec.suspensions):
-        e = np.zeros(f)
-        e[0] = 1.0
-        if spec.model == "half_car":
-            e[1] = susp.x
-        K += susp.stiffness * np.outer(e, e)
-        C += susp.damping * np.outer(e, e)
-        f_d[s] = susp.stiffness * e
-        f_v[s] = susp.damping * e
+    K, C, f_d, f_v = _pose_independent(spec)
 
     tip_jac = np.zeros((theta.shape[0], 3, f))
     tip_jac[:, :2, :] = tip_full[:, :, free]
@@ -279,6 +264,38 @@ def build_linear_model(spec: ModelSpec, theta: np.ndarray | list | tuple, *,
         forward_accel_input=-M_fp[:, :, 0], base_accel_inputs=-M_fp,
         tip_jacobian=tip_jac, tip_jacobian_body=tip_body,
         tip_position=joint_pos[:, -1, :], joint_positions=joint_pos)
+
+
+@lru_cache(maxsize=64)
+def _pose_independent(spec: ModelSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """K, C and the road input vectors f_d, f_v: they do not depend on the pose.
+
+    Cached per (frozen, hashable) spec; the arrays are made read-only so a
+    caller cannot corrupt the cache.
+    """
+    n = spec.n_links
+    f = len(_free_indices(spec))
+    nb = f - n
+    K = np.zeros((f, f))
+    C = np.zeros((f, f))
+    for i, link in enumerate(spec.links):
+        K[nb + i, nb + i] = link.stiffness
+        C[nb + i, nb + i] = link.damping
+    ns = len(spec.suspensions)
+    f_d = np.zeros((ns, f))
+    f_v = np.zeros((ns, f))
+    for s, susp in enumerate(spec.suspensions):
+        e = np.zeros(f)
+        e[0] = 1.0
+        if spec.model == "half_car":
+            e[1] = susp.x
+        K += susp.stiffness * np.outer(e, e)
+        C += susp.damping * np.outer(e, e)
+        f_d[s] = susp.stiffness * e
+        f_v[s] = susp.damping * e
+    for arr in (K, C, f_d, f_v):
+        arr.flags.writeable = False
+    return K, C, f_d, f_v
 
 
 def check_mass_matrix(D: np.ndarray, theta: np.ndarray) -> None:
