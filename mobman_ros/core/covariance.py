@@ -11,14 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from .builder import LinearModel
 from .errors import ModelSpecError
-from .excitation import road_noise_intensity
 from .linalg import check_hurwitz, solve_lyapunov_batched
 from .principal import PrincipalAxes, principal_axes
-from .statespace import StateSpace, build_state_space, rest_state_map, road_height_covariance
+from .statespace import (build_state_space, noise_intensity, rest_state_map, road_height_covariance,
+                         steady_delayed_gain)
 
 #: Below this speed (m/s) the vehicle is treated as at rest.
 REST_SPEED = 1e-9
@@ -99,40 +98,6 @@ def rest_state_covariance(model: LinearModel) -> np.ndarray:
     return np.broadcast_to(P0, (model.n_poses,) + P0.shape).copy()
 
 
-def leading_order(speed: float, n_road: int) -> tuple[int, int] | tuple[int]:
-    """Road-state indices (leading, trailing) for a direction of travel.
-
-    Driving backward swaps which wheel leads (MODEL.md 5.1).
-    """
-    if n_road == 1:
-        return (0,)
-    return (0, 1) if speed >= 0.0 else (1, 0)
-
-
-def stationary_noise_intensity(model: LinearModel, ss: StateSpace, speed: float) -> np.ndarray:
-    """(P, N, N) intensity Q of the stationary Lyapunov equation at ``speed``.
-
-    Half car: Q = q [B1 B1^T + B2 B2^T + Phi(tau) B1 B2^T + B2 B1^T Phi(tau)^T]
-    with B1 the leading wheel and tau = L / |v|: the trailing wheel meets the
-    road the leading wheel met tau earlier.
-    """
-    spec = model.spec
-    B = ss.noise_inputs
-    if not spec.wheeled:
-        W = np.diag(spec.base_excitation.intensities)
-        return B @ W @ np.swapaxes(B, -1, -2)
-    q = road_noise_intensity(spec.road, speed)
-    if spec.model == "quarter_car":
-        return q * B @ np.swapaxes(B, -1, -2)
-    lead, trail = leading_order(speed, 2)
-    B1, B2 = B[:, :, lead], B[:, :, trail]
-    tau = spec.wheelbase / abs(speed)
-    X = (scipy.linalg.expm(ss.A * tau) @ B1[..., None])[..., 0]
-    Q = (np.einsum("pi,pj->pij", B1, B1) + np.einsum("pi,pj->pij", B2, B2)
-         + np.einsum("pi,pj->pij", X, B2) + np.einsum("pi,pj->pij", B2, X))
-    return q * Q
-
-
 def stationary_covariance(model: LinearModel, speed: float = 0.0) -> CovarianceResult:
     """Stationary covariance at every pose of ``model``.
 
@@ -156,7 +121,8 @@ def stationary_covariance(model: LinearModel, speed: float = 0.0) -> CovarianceR
     if spec.wheeled and abs(speed) <= REST_SPEED:
         return result_from_state_covariance(model, rest_state_covariance(model))
     ss = build_state_space(model, speed)
-    Q = stationary_noise_intensity(model, ss, speed)
+    gain = steady_delayed_gain(model, ss, speed) if spec.model == "half_car" else None
+    Q = noise_intensity(model, ss, speed, gain)
     if not np.any(Q):
         return result_from_state_covariance(model, np.zeros_like(ss.A))
     check_hurwitz(ss.A, f"model {spec.name or spec.model!r}")

@@ -108,18 +108,37 @@ def van_loan_cross(A1: np.ndarray, A2: np.ndarray, G: np.ndarray, h: float) -> n
     return scipy.linalg.expm(A1 * h) @ E[:n1, n1:]
 
 
+def van_loan_with_input(A: np.ndarray, Q: np.ndarray, b: np.ndarray,
+                        dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phi, Qd of :func:`van_loan` and the zero-order-hold input column Gamma, from one expm.
+
+    The constant input is carried as an extra state with zero dynamics, so
+    the covariance step and the mean step share their matrix exponential.
+    """
+    n = A.shape[0]
+    A_aug = np.zeros((n + 1, n + 1))
+    A_aug[:n, :n] = A
+    A_aug[:n, n] = b
+    Q_aug = np.zeros((n + 1, n + 1))
+    Q_aug[:n, :n] = Q
+    Phi_aug, Qd_aug = van_loan(A_aug, Q_aug, dt)
+    return Phi_aug[:n, :n], Qd_aug[:n, :n], Phi_aug[:n, n]
+
+
 def discretize_input(A: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Phi = expm(A dt) and Gamma = int_0^dt expm(A s) ds @ b (zero-order-hold input).
 
     Valid for singular A (the road states at rest), unlike A^-1 (Phi - I) b.
+    Gamma has the shape of ``b``: (n,) or (n, k).
     """
     n = A.shape[0]
-    b = b.reshape(n, -1)
-    F = np.zeros((n + b.shape[1], n + b.shape[1]))
+    b = np.asarray(b, dtype=float)
+    cols = b.reshape(n, -1)
+    F = np.zeros((n + cols.shape[1], n + cols.shape[1]))
     F[:n, :n] = A
-    F[:n, n:] = b
+    F[:n, n:] = cols
     E = scipy.linalg.expm(F * dt)
-    return E[:n, :n], E[:n, n:]
+    return E[:n, :n], E[:n, n:].reshape(b.shape)
 
 
 def check_hurwitz(A: np.ndarray, what: str = "the model") -> None:

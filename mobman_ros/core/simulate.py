@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import scipy.linalg
@@ -28,7 +29,7 @@ from .errors import ModelSpecError
 from .excitation import modulation_envelope
 from .linalg import van_loan, van_loan_cross
 from .spec import ModelSpec
-from .statespace import build_state_space, rest_state_map
+from .statespace import build_state_space, noise_intensity, rest_state_map
 
 
 @dataclass(frozen=True)
@@ -74,9 +75,8 @@ def simulate_white_base(spec: ModelSpec, theta, dt: float, n_steps: int, n_sampl
         raise ModelSpecError("model", "simulate_white_base needs a nonwheeled model")
     model = build_linear_model(spec, theta)
     ss = build_state_space(model)
-    A, B = ss.A[0], ss.noise_inputs[0]
-    Q = B @ np.diag(spec.base_excitation.intensities) @ B.T
-    Phi, Qd = van_loan(A, Q, dt)
+    A = ss.A[0]
+    Phi, Qd = van_loan(A, noise_intensity(model, ss, 0.0)[0], dt)
     chol = _psd_factor(Qd)
     N = A.shape[0]
     out = np.empty((n_steps + 1, n_samples, N))
@@ -134,88 +134,93 @@ def simulate_road_drive(spec: ModelSpec, theta, schedule: DriveSchedule, n_sampl
     if not np.allclose(extents, dx, rtol=1e-9, atol=0.0):
         raise ModelSpecError("schedule", "every step must cover the same road cell length")
     road = spec.road
-    q_space = 2.0 * road.alpha * road.variance  # spatial innovation intensity, m^2/m
+    a = road.alpha
+    q_space = 2.0 * a * road.variance  # spatial innovation intensity, m^2/m
     model = build_linear_model(spec, theta)
     C0 = rest_state_map(model)
     K = dts.size
 
-    # per-step state-space matrices (equal speeds share them)
-    cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-    steps = []
-    for k in range(K):
-        v = float(speeds[k])
-        if v not in cache:
-            ss = build_state_space(model, v)
-            cache[v] = (ss.A[0], ss.noise_inputs[0])
-        steps.append(cache[v] + (v,))
-    N = steps[0][0].shape[0]
-    phis = [scipy.linalg.expm(A * dt) for (A, _, _), dt in zip(steps, dts)]
+    # Everything below depends on the step speeds only: compute each distinct
+    # matrix once (a constant-speed drive has one of each).
+    @lru_cache(maxsize=None)
+    def system(v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A / v (state matrix per metre), noise inputs, cell transition Phi."""
+        ss = build_state_space(model, v)
+        A_x = ss.A[0] / v
+        return A_x, ss.noise_inputs[0], scipy.linalg.expm(A_x * dx)
+
+    @lru_cache(maxsize=None)
+    def alone(v: float, wheel: int) -> np.ndarray:
+        """Factor of one wheel's contribution over a cell no other wheel shares."""
+        A_x, B, _ = system(v)
+        b = B[:, wheel]
+        return _psd_factor(van_loan(A_x, q_space * np.outer(b, b), dx)[1])
+
+    @lru_cache(maxsize=None)
+    def shared(v_lead: float | None, v_trail: float) -> np.ndarray:
+        """Joint factor of the leading and trailing wheels' contributions over one cell.
+
+        ``v_lead`` None: the cell lay between the wheels at the start, and the
+        leading kernel is the road-height filter e^{-alpha u} alone.
+        """
+        A_r, B_r, _ = system(v_trail)
+        b2 = B_r[:, 1]
+        Q_rr = van_loan(A_r, q_space * np.outer(b2, b2), dx)[1]
+        if v_lead is None:
+            A_f, G = np.array([[-a]]), q_space * b2[None, :]
+            Q_ff = np.array([[road.variance * (1.0 - np.exp(-2.0 * a * dx))]])
+        else:
+            A_f, B_f, _ = system(v_lead)
+            b1 = B_f[:, 0]
+            G = q_space * np.outer(b1, b2)
+            Q_ff = van_loan(A_f, q_space * np.outer(b1, b1), dx)[1]
+        cross = van_loan_cross(A_f, A_r, G, dx)
+        return _psd_factor(np.block([[Q_ff, cross], [cross.T, Q_rr]]))
+
+    v_steps = [float(v) for v in speeds]
+    N = system(v_steps[0])[0].shape[0]
+    boundaries = schedule.time
+    keep_t, keep_x = [0.0], []
+
+    def record(k: int, x: np.ndarray) -> None:
+        if (k + 1) % record_every == 0:
+            keep_t.append(float(boundaries[k + 1]))
+            keep_x.append(x.copy())
 
     if spec.model == "quarter_car":
-        y0 = rng.standard_normal(n_samples) * np.sqrt(road.variance)
-        x = np.outer(y0, C0[:, 0])
-        keep_t, keep_x = [0.0], [x.copy()]
-        t = 0.0
-        for k in range(K):
-            A, B, v = steps[k]
-            b = B[:, 0]
-            _, Qd = van_loan(A / v, q_space * np.outer(b, b), dx)
-            x = x @ phis[k].T + rng.standard_normal((n_samples, N)) @ _psd_factor(Qd).T
-            t += dts[k]
-            if (k + 1) % record_every == 0:
-                keep_t.append(t)
-                keep_x.append(x.copy())
+        x = np.outer(rng.standard_normal(n_samples) * np.sqrt(road.variance), C0[:, 0])
+        keep_x.append(x.copy())
+        for k, v in enumerate(v_steps):
+            x = x @ system(v)[2].T + rng.standard_normal((n_samples, N)) @ alone(v, 0).T
+            record(k, x)
         return np.array(keep_t), np.stack(keep_x)
 
-    # half car: cells between the wheels at the start, then the drive
+    # half car: the cells between the wheels at the start, then the drive
     n_gap = spec.wheelbase / dx
     if abs(n_gap - round(n_gap)) > 1e-6:
         raise ModelSpecError("schedule", f"the wheelbase {spec.wheelbase} m is not a whole number of cells of {dx} m")
     n_gap = int(round(n_gap))
-    a = road.alpha
-    one = np.array([[-a]])
     pending: deque[np.ndarray] = deque()  # trailing-wheel draws for the cells ahead of it
-    # initial stretch: h_j feeds y_f(0); the trailing wheel crosses cell j at step j
     y_r0 = rng.standard_normal(n_samples) * np.sqrt(road.variance)
     y_f0 = np.exp(-a * spec.wheelbase) * y_r0
-    for j in range(n_gap):
-        k_rear = j
-        if k_rear < K:
-            A_r, B_r, v_r = steps[k_rear]
-            b2 = B_r[:, 1]
-            var_h = road.variance * (1.0 - np.exp(-2.0 * a * dx))
-            Q_rr = van_loan(A_r / v_r, q_space * np.outer(b2, b2), dx)[1]
-            cross = van_loan_cross(one, A_r / v_r, q_space * b2[None, :], dx)  # (1, N)
-            joint = np.block([[np.array([[var_h]]), cross], [cross.T, Q_rr]])
-            draw = rng.standard_normal((n_samples, N + 1)) @ _psd_factor(joint).T
-            h, g_r = draw[:, 0], draw[:, 1:]
-            pending.append(g_r)
+    var_h = road.variance * (1.0 - np.exp(-2.0 * a * dx))
+    for j in range(n_gap):  # the trailing wheel crosses start cell j at step j
+        if j < K:
+            draw = rng.standard_normal((n_samples, N + 1)) @ shared(None, v_steps[j]).T
+            h = draw[:, 0]
+            pending.append(draw[:, 1:])
         else:
-            h = rng.standard_normal(n_samples) * np.sqrt(road.variance * (1.0 - np.exp(-2.0 * a * dx)))
+            h = rng.standard_normal(n_samples) * np.sqrt(var_h)
         y_f0 = y_f0 + np.exp(-a * (n_gap - 1 - j) * dx) * h
     x = np.outer(y_f0, C0[:, 0]) + np.outer(y_r0, C0[:, 1])
-    keep_t, keep_x = [0.0], [x.copy()]
-    t = 0.0
-    for k in range(K):
-        A_f, B_f, v_f = steps[k]
-        b1 = B_f[:, 0]
-        Q_ff = van_loan(A_f / v_f, q_space * np.outer(b1, b1), dx)[1]
-        k_rear = k + n_gap
-        if k_rear < K:
-            A_r, B_r, v_r = steps[k_rear]
-            b2 = B_r[:, 1]
-            Q_rr = van_loan(A_r / v_r, q_space * np.outer(b2, b2), dx)[1]
-            cross = van_loan_cross(A_f / v_f, A_r / v_r, q_space * np.outer(b1, b2), dx)
-            joint = np.block([[Q_ff, cross], [cross.T, Q_rr]])
-            draw = rng.standard_normal((n_samples, 2 * N)) @ _psd_factor(joint).T
+    keep_x.append(x.copy())
+    for k, v in enumerate(v_steps):
+        if k + n_gap < K:  # the trailing wheel will cross this cell at step k + n_gap
+            draw = rng.standard_normal((n_samples, 2 * N)) @ shared(v, v_steps[k + n_gap]).T
             g_f = draw[:, :N]
             pending.append(draw[:, N:])
         else:
-            g_f = rng.standard_normal((n_samples, N)) @ _psd_factor(Q_ff).T
-        g_r = pending.popleft()
-        x = x @ phis[k].T + g_f + g_r
-        t += dts[k]
-        if (k + 1) % record_every == 0:
-            keep_t.append(t)
-            keep_x.append(x.copy())
+            g_f = rng.standard_normal((n_samples, N)) @ alone(v, 0).T
+        x = x @ system(v)[2].T + g_f + pending.popleft()
+        record(k, x)
     return np.array(keep_t), np.stack(keep_x)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .builder import LinearModel
+from .excitation import road_noise_intensity
 
 
 @dataclass(frozen=True)
@@ -95,3 +96,52 @@ def road_height_covariance(model: LinearModel) -> np.ndarray:
         rho = np.exp(-road.alpha * spec.wheelbase)
         return road.variance * np.array([[1.0, rho], [rho, 1.0]])
     return np.array([[road.variance]])
+
+
+def leading_order(speed: float, n_road: int) -> tuple[int, ...]:
+    """Road-state indices (leading, trailing) for a direction of travel.
+
+    Driving backward swaps which wheel leads (MODEL.md 5.1).
+    """
+    if n_road == 1:
+        return (0,)
+    return (0, 1) if speed >= 0.0 else (1, 0)
+
+
+def noise_intensity(model: LinearModel, ss: StateSpace, speed: float,
+                    delayed_gain: np.ndarray | None = None) -> np.ndarray:
+    """(P, N, N) white-noise intensity Q of dP/dt = A P + P A^T + Q.
+
+    * non-wheeled: B W B^T with W = diag(q_x, q_z, q_pitch);
+    * quarter car: q B B^T, q = 2 alpha sigma2 |v|;
+    * half car: q [B1 B1^T + B2 B2^T + X B2^T + B2 X^T], B1 the leading wheel.
+      X = ``delayed_gain`` (P, N) is the state's correlation with the trailing
+      wheel's innovation per unit intensity: expm(A tau) B1 in steady driving
+      (:func:`steady_delayed_gain`), a step-wise value while the speed changes.
+    """
+    spec = model.spec
+    B = ss.noise_inputs
+    if not spec.wheeled:
+        return B @ np.diag(spec.base_excitation.intensities) @ np.swapaxes(B, -1, -2)
+    q = road_noise_intensity(spec.road, speed)
+    if spec.model == "quarter_car":
+        return q * B @ np.swapaxes(B, -1, -2)
+    if delayed_gain is None:
+        raise ValueError("the half car needs the delayed gain X of its trailing wheel")
+    lead, trail = leading_order(speed, 2)
+    B1, B2 = B[:, :, lead], B[:, :, trail]
+    X = np.broadcast_to(delayed_gain, B1.shape)
+
+    def outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return a[:, :, None] * b[:, None, :]
+
+    return q * (outer(B1, B1) + outer(B2, B2) + outer(X, B2) + outer(B2, X))
+
+
+def steady_delayed_gain(model: LinearModel, ss: StateSpace, speed: float) -> np.ndarray:
+    """(P, N) X = expm(A tau) B1, tau = L / |v|: the trailing wheel meets the road the leading wheel met tau ago."""
+    import scipy.linalg
+
+    lead, _ = leading_order(speed, 2)
+    tau = model.spec.wheelbase / abs(speed)
+    return (scipy.linalg.expm(ss.A * tau) @ ss.noise_inputs[:, :, lead, None])[..., 0]

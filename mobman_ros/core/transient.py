@@ -27,13 +27,13 @@ import numpy as np
 import scipy.linalg
 
 from .builder import LinearModel, build_linear_model, normalize_theta
-from .covariance import (REST_SPEED, CovarianceResult, leading_order, rest_state_covariance,
-                         result_from_state_covariance, stationary_covariance)
+from .covariance import (REST_SPEED, CovarianceResult, rest_state_covariance, result_from_state_covariance,
+                         stationary_covariance)
 from .errors import ModelSpecError
-from .excitation import modulation_squared_terms, road_noise_intensity
-from .linalg import discretize_input, van_loan
+from .excitation import modulation_squared_terms
+from .linalg import discretize_input, van_loan, van_loan_with_input
 from .spec import ModelSpec
-from .statespace import StateSpace, build_state_space
+from .statespace import StateSpace, build_state_space, leading_order, noise_intensity
 
 
 @dataclass
@@ -243,51 +243,41 @@ class TransientPropagator:
         theta = normalize_theta(self.spec, theta)
         ss = self._prepare(theta, speed)
         A = ss.A[0]
-        B = ss.noise_inputs[0]
+        b_accel = ss.accel_input[0]
         spec = self.spec
+        mod = spec.base_excitation.modulation if not spec.wheeled else None
 
-        if not spec.wheeled:
-            Q0 = B @ np.diag(spec.base_excitation.intensities) @ B.T
-            mod = spec.base_excitation.modulation
-            if mod is None:
-                Phi, Qd = van_loan(A, Q0, dt)
-            else:
-                Qd = np.zeros_like(A)
-                eye = np.eye(A.shape[0])
-                for weight, rate in modulation_squared_terms(mod):
-                    _, part = van_loan(A + 0.5 * rate * eye, Q0, dt)
-                    Qd += weight * np.exp(-rate * (self.time + dt)) * part
-                Phi = scipy.linalg.expm(A * dt)
+        if spec.model == "half_car":
+            Phi, gamma = discretize_input(A, b_accel, dt)
+            Qd = self._half_car_noise(ss, Phi, speed, dt)
+        elif mod is not None:
+            Phi, gamma = discretize_input(A, b_accel, dt)
+            # Omega^2 = sum w e^{-r t}: each term is a Van Loan integral of A + r/2 I
+            Q0 = noise_intensity(self.model, ss, speed)[0]
+            eye = np.eye(A.shape[0])
+            Qd = np.zeros_like(A)
+            for weight, rate in modulation_squared_terms(mod):
+                _, part = van_loan(A + 0.5 * rate * eye, Q0, dt)
+                Qd += weight * np.exp(-rate * (self.time + dt)) * part
         else:
-            q = road_noise_intensity(spec.road, speed)
-            if spec.model == "quarter_car":
-                Phi, Qd = van_loan(A, q * np.outer(B[:, 0], B[:, 0]), dt)
-            else:
-                Phi, Qd = self._half_car_step(ss, A, speed, q, dt)
+            Phi, Qd, gamma = van_loan_with_input(A, noise_intensity(self.model, ss, speed)[0], b_accel, dt)
 
         self.P = Phi @ self.P @ Phi.T + Qd
         self.P = 0.5 * (self.P + self.P.T)
-        if forward_accel or np.any(self.mean):
-            _, gamma = discretize_input(A, ss.accel_input[0], dt)
-            self.mean = Phi @ self.mean + gamma[:, 0] * forward_accel
+        self.mean = Phi @ self.mean + gamma * forward_accel
         self.time += dt
 
-    def _half_car_step(self, ss: StateSpace, A: np.ndarray, speed: float, q: float,
-                       dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def _half_car_noise(self, ss: StateSpace, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
+        """Qd of one half-car step, the delayed cross term by the trapezoid rule."""
         delay = self._delay
-        direction = delay.direction
-        if abs(speed) > REST_SPEED and np.sign(speed) != direction:
+        if abs(speed) > REST_SPEED and np.sign(speed) != delay.direction:
             delay.restart(self._restart_gain(speed), float(np.sign(speed)))
-        b_lead, b_trail = self._lead_inputs(ss, speed)
-        Phi = scipy.linalg.expm(A * dt)
-        x_start, x_end = delay.advance(A, Phi, abs(speed), dt, b_lead)
-        if q == 0.0:
-            return Phi, np.zeros_like(A)
-        X = 0.5 * (x_start + x_end)
-        Q = q * (np.outer(b_lead, b_lead) + np.outer(b_trail, b_trail)
-                 + np.outer(X, b_trail) + np.outer(b_trail, X))
-        _, Qd = van_loan(A, Q, dt)
-        return Phi, Qd
+        b_lead, _ = self._lead_inputs(ss, speed)
+        x_start, x_end = delay.advance(ss.A[0], Phi, abs(speed), dt, b_lead)
+        if abs(speed) <= REST_SPEED:
+            return np.zeros_like(Phi)
+        Q = noise_intensity(self.model, ss, speed, 0.5 * (x_start + x_end)[None])[0]
+        return van_loan(ss.A[0], Q, dt)[1]
 
     def result(self) -> CovarianceResult:
         """Covariances at the current time, as a batch of one pose."""

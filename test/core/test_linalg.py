@@ -4,7 +4,8 @@ import numpy as np
 import scipy.linalg
 from scipy import integrate
 
-from mobman_ros.core.linalg import discretize_input, solve_lyapunov_batched, van_loan, van_loan_cross
+from mobman_ros.core.linalg import (discretize_input, solve_lyapunov_batched, van_loan, van_loan_cross,
+                                    van_loan_with_input)
 from reference import lyapunov_loop
 
 RNG = np.random.default_rng(3)
@@ -44,5 +45,18 @@ def test_van_loan_cross_against_quadrature():
 def test_zero_order_hold_with_singular_matrix():
     A = np.array([[0.0, 1.0], [0.0, 0.0]])  # double integrator: A is singular
     Phi, Gamma = discretize_input(A, np.array([0.0, 1.0]), 2.0)
-    np.testing.assert_allclose(Gamma[:, 0], [2.0, 2.0])  # x = t^2/2, v = t
+    np.testing.assert_allclose(Gamma, [2.0, 2.0])  # x = t^2/2, v = t
     np.testing.assert_allclose(Phi, [[1.0, 2.0], [0.0, 1.0]])
+
+
+def test_van_loan_with_input_equals_the_separate_pieces():
+    # against the quadrature-checked van_loan and a direct quadrature of the ZOH integral
+    A = stable(3)
+    B = RNG.standard_normal((3, 2))
+    b = RNG.standard_normal(3)
+    Phi, Qd, Gamma = van_loan_with_input(A, B @ B.T, b, 0.2)
+    Phi_ref, Qd_ref = van_loan(A, B @ B.T, 0.2)
+    gamma_ref, _ = integrate.quad_vec(lambda s: scipy.linalg.expm(A * s) @ b, 0, 0.2, epsrel=1e-12)
+    np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-12)
+    np.testing.assert_allclose(Qd, Qd_ref, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(Gamma, gamma_ref, rtol=1e-10, atol=1e-14)
