@@ -102,10 +102,22 @@ def test_at_rest_is_the_vehicle_resting_on_the_road(quarter_car, half_car):
         rest = stationary_covariance(m, 0.0)
         slow = stationary_covariance(m, 1e-4)
         assert np.all(np.isfinite(rest.state_covariance))
-        # the heave follows the road: level-measure tip variance ~ road variance, body measure 0
+        # the body sits on undeflected springs: heave + x_s pitch = y_s for every wheel,
+        # the wheels' road heights correlated by e^{-alpha L}; the arm is undeflected
+        var = spec.road.variance
+        if spec.model == "quarter_car":
+            heave_pitch = np.array([[var]])
+        else:
+            (xf, xr), L = (s.x for s in spec.suspensions), spec.wheelbase
+            rho = np.exp(-spec.road.alpha * L)
+            T = np.linalg.inv(np.array([[1.0, xf], [1.0, xr]]))  # (heave, pitch) from (y_f, y_r)
+            heave_pitch = T @ (var * np.array([[1.0, rho], [rho, 1.0]])) @ T.T
+        nb = heave_pitch.shape[0]
+        np.testing.assert_allclose(rest.joint_covariance[0, :nb, :nb], heave_pitch, rtol=1e-12)
+        np.testing.assert_allclose(rest.joint_covariance[0, nb:, :], 0.0, atol=1e-30)
+        np.testing.assert_allclose(rest.joint_velocity_covariance, 0.0, atol=1e-30)
+        # nothing vibrates relative to the body
         np.testing.assert_allclose(rest.tip_covariance_body, 0.0, atol=1e-30)
-        assert rest.joint_covariance[0, 0, 0] == pytest.approx(
-            spec.road.variance if spec.model == "quarter_car" else rest.joint_covariance[0, 0, 0])
         np.testing.assert_allclose(slow.tip_covariance, rest.tip_covariance, rtol=2e-3,
                                    atol=2e-3 * rest.tip_covariance.max())  # the v -> 0+ limit
 
