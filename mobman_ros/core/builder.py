@@ -86,15 +86,6 @@ class LinearModel:
         """Number of free base coordinates (0, 1 or 2)."""
         return self.n_free - self.spec.n_links
 
-    def pose(self, index: int) -> "LinearModel":
-        """The model at one pose of the batch, as a batch of one."""
-        sl = slice(index, index + 1)
-        return LinearModel(
-            self.spec, self.theta[sl], self.coordinates, self.mass[sl], self.damping,
-            self.stiffness, self.road_stiffness_inputs, self.road_damping_inputs,
-            self.forward_accel_input[sl], self.base_accel_inputs[sl], self.tip_jacobian[sl],
-            self.tip_jacobian_body[sl], self.tip_position[sl], self.joint_positions[sl])
-
 
 def normalize_theta(spec: ModelSpec, theta: np.ndarray | list | tuple) -> np.ndarray:
     """Return joint angles as a float array of shape (P, n), checked.

@@ -14,21 +14,6 @@ import numpy as np
 from .spec import ModulationSpec, RoadSpec
 
 
-def white_noise_psd_two_sided(intensity: float) -> float:
-    """Two-sided PSD S0 in rad/s of white noise with intensity q: S0 = q / (2 pi)."""
-    return intensity / (2.0 * np.pi)
-
-
-def white_noise_psd_one_sided_hz(intensity: float) -> float:
-    """One-sided PSD G in (unit)^2/Hz of white noise with intensity q: G = 2 q."""
-    return 2.0 * intensity
-
-
-def intensity_from_psd_one_sided_hz(psd: float) -> float:
-    """Intensity q from a one-sided PSD in (unit)^2/Hz (vibration test specs)."""
-    return psd / 2.0
-
-
 def road_noise_intensity(road: RoadSpec, speed: float) -> float:
     """Intensity 2 alpha sigma2 |v| of the road-height innovation, m^2/s."""
     return 2.0 * road.alpha * road.variance * abs(speed)

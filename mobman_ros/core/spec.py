@@ -11,7 +11,7 @@ a tool loads in every other tool.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -177,10 +177,6 @@ class ModelSpec:
         if self.model != "half_car":
             return 0.0
         return self.suspensions[0].x - self.suspensions[1].x
-
-    def with_links(self, links: "tuple[LinkSpec, ...]") -> "ModelSpec":
-        """Copy with the links replaced (used by identification)."""
-        return replace(self, links=tuple(links))
 
 
 # --------------------------------------------------------------------------

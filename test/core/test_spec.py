@@ -101,3 +101,22 @@ def test_iso8608_mapping_matches_class_psd():
     assert variance * alpha / 3.141592653589793 ** 2 == pytest.approx(256e-6 * 0.1 ** 2)
     # each class is 4x the previous in PSD, hence in variance
     assert iso8608_to_exponential("D", 100.0)[0] == pytest.approx(4 * variance)
+
+
+def test_road_psd_helpers_against_iso_form_and_variance():
+    import numpy as np
+    from scipy import integrate
+
+    from mobman_ros.core.excitation import road_height_psd, road_spatial_psd_hz
+    from mobman_ros.core.spec import RoadSpec
+
+    variance, alpha = iso8608_to_exponential("D", 50.0)
+    road = RoadSpec("iso8608", variance, alpha, "D", 50.0)
+    # far above the cutoff the spatial PSD is the ISO 8608 class line Gd(n0) (n / n0)^-2
+    n = np.array([1.0, 3.0, 10.0])
+    np.testing.assert_allclose(road_spatial_psd_hz(road, n), 1024e-6 * (n / 0.1) ** -2, rtol=2e-3)
+    # one-sided spatial PSD over cycles/m and two-sided temporal PSD over rad/s both integrate to sigma2
+    spatial, _ = integrate.quad(lambda x: road_spatial_psd_hz(road, x), 0, np.inf, limit=500)
+    temporal, _ = integrate.quad(lambda w: road_height_psd(road, 7.0, w), -np.inf, np.inf, limit=500)
+    assert spatial == pytest.approx(variance, rel=1e-6)
+    assert temporal == pytest.approx(variance, rel=1e-6)
