@@ -9,6 +9,8 @@ PACKAGE = "mobman_ros"
 COMMANDS = {
     "mobman-covariance": "mobman_ros.cli.covariance:main",
     "mobman-sweep": "mobman_ros.cli.sweep:main",
+    "mobman-simulate": "mobman_ros.cli.simulate:main",
+    "mobman-process": "mobman_ros.cli.process:main",
 }
 
 setup(
@@ -23,7 +25,7 @@ setup(
     ],
     # config/ and bags/ also ship inside the Python package, so tools find
     # them without AMENT_PREFIX_PATH (see mobman_ros/resources.py)
-    include_package_data=False,
+    package_data={"mobman_ros.bag": ["share/*/msg/*.msg"]},
     python_requires=">=3.10",
     install_requires=["numpy>=1.24", "scipy>=1.10", "pyyaml>=6", "matplotlib>=3.6", "setuptools"],
     extras_require={

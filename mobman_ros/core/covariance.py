@@ -84,7 +84,12 @@ def result_from_state_covariance(model: LinearModel, P: np.ndarray) -> Covarianc
 
     def project(Jm: np.ndarray, R: np.ndarray) -> np.ndarray:
         out = Jm @ R @ np.swapaxes(Jm, -1, -2)
-        return 0.5 * (out + np.swapaxes(out, -1, -2))
+        out = 0.5 * (out + np.swapaxes(out, -1, -2))
+        # a direction with no excitation (the tip's x at rest) comes out as
+        # -1e-22 of rounding: a variance is never negative
+        diag = np.einsum("...ii->...i", out)
+        np.maximum(diag, 0.0, out=diag)
+        return out
 
     return CovarianceResult(model.coordinates, P, Rqq, Rvv, project(J, Rqq), project(J, Rvv),
                             project(Jb, Rqq), project(Jb, Rvv))

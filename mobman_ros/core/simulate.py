@@ -99,6 +99,31 @@ def _psd_factor(S: np.ndarray) -> np.ndarray:
     return V * np.sqrt(np.clip(w, 0.0, None))
 
 
+def _quarter_car_drive(spec: ModelSpec, theta, schedule: DriveSchedule, n_samples: int,
+                       rng: np.random.Generator, record_every: int) -> tuple[np.ndarray, np.ndarray]:
+    """One wheel: each step's innovation is its own, so any schedule (standstill too) is exact."""
+    model = build_linear_model(spec, theta)
+    C0 = rest_state_map(model)
+
+    @lru_cache(maxsize=None)
+    def step(v: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        ss = build_state_space(model, v)
+        Phi, Qd = van_loan(ss.A[0], noise_intensity(model, ss, v)[0], dt)
+        return Phi, _psd_factor(Qd)
+
+    x = np.outer(rng.standard_normal(n_samples) * np.sqrt(spec.road.variance), C0[:, 0])
+    N = x.shape[1]
+    boundaries = schedule.time
+    keep_t, keep_x = [0.0], [x.copy()]
+    for k, (dt, v) in enumerate(zip(schedule.dt, schedule.speed)):
+        Phi, factor = step(abs(float(v)), float(dt))
+        x = x @ Phi.T + rng.standard_normal((n_samples, N)) @ factor.T
+        if (k + 1) % record_every == 0:
+            keep_t.append(float(boundaries[k + 1]))
+            keep_x.append(x.copy())
+    return np.array(keep_t), np.stack(keep_x)
+
+
 def simulate_road_drive(spec: ModelSpec, theta, schedule: DriveSchedule, n_samples: int,
                         rng: np.random.Generator, *, record_every: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Sample paths of a wheeled model driving from rest over a simulated road.
@@ -110,9 +135,10 @@ def simulate_road_drive(spec: ModelSpec, theta, schedule: DriveSchedule, n_sampl
     theta
         Arm pose, rad (held fixed).
     schedule
-        Forward motion, every step covering one road cell of equal length dx
-        (see :func:`cell_schedule_constant_accel`); for the half car the
-        wheelbase must be a whole number of cells.
+        Piecewise-constant forward motion. Quarter car: any schedule,
+        standstill included. Half car: every step covers one road cell of
+        equal length dx (see :func:`cell_schedule_constant_accel`) and the
+        wheelbase is a whole number of cells.
     n_samples
         Number of independent realisations.
     record_every
@@ -127,12 +153,14 @@ def simulate_road_drive(spec: ModelSpec, theta, schedule: DriveSchedule, n_sampl
         raise ModelSpecError("model", "simulate_road_drive needs a wheeled model")
     speeds = np.abs(np.asarray(schedule.speed, dtype=float))
     dts = np.asarray(schedule.dt, dtype=float)
+    if spec.model == "quarter_car":
+        return _quarter_car_drive(spec, theta, schedule, n_samples, rng, record_every)
     extents = speeds * dts
     if np.any(speeds <= 0):
-        raise ModelSpecError("schedule", "every step must move (one road cell per step)")
+        raise ModelSpecError("schedule", "every half-car step must move (one road cell per step)")
     dx = float(extents[0])
     if not np.allclose(extents, dx, rtol=1e-9, atol=0.0):
-        raise ModelSpecError("schedule", "every step must cover the same road cell length")
+        raise ModelSpecError("schedule", "every half-car step must cover the same road cell length")
     road = spec.road
     a = road.alpha
     q_space = 2.0 * a * road.variance  # spatial innovation intensity, m^2/m
@@ -186,14 +214,6 @@ def simulate_road_drive(spec: ModelSpec, theta, schedule: DriveSchedule, n_sampl
         if (k + 1) % record_every == 0:
             keep_t.append(float(boundaries[k + 1]))
             keep_x.append(x.copy())
-
-    if spec.model == "quarter_car":
-        x = np.outer(rng.standard_normal(n_samples) * np.sqrt(road.variance), C0[:, 0])
-        keep_x.append(x.copy())
-        for k, v in enumerate(v_steps):
-            x = x @ system(v)[2].T + rng.standard_normal((n_samples, N)) @ alone(v, 0).T
-            record(k, x)
-        return np.array(keep_t), np.stack(keep_x)
 
     # half car: the cells between the wheels at the start, then the drive
     n_gap = spec.wheelbase / dx

@@ -1,0 +1,157 @@
+"""BagReader: MCAP files or rosbag2 directories, read in log-time order."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+import yaml
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap_ros2.decoder import DecoderFactory
+
+from .errors import BagError
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    """One undecoded message: topic, type name, log time (ns), CDR payload and its schema."""
+
+    topic: str
+    msgtype: str
+    log_time_ns: int
+    data: bytes
+    schema: Schema
+    channel: Channel
+
+
+def _mcap_files(path: Path) -> list[Path]:
+    if path.is_dir():
+        meta = path / "metadata.yaml"
+        if not meta.is_file():
+            raise BagError(f"{path} is a directory without metadata.yaml (not a rosbag2 bag)")
+        try:
+            info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+        except (yaml.YAMLError, KeyError, TypeError) as err:
+            raise BagError(f"{meta} is not a rosbag2 metadata file") from err
+        if info.get("storage_identifier", "mcap") != "mcap":
+            raise BagError(f"{path} uses storage {info.get('storage_identifier')!r}; only mcap is supported")
+        files = [path / rel for rel in info.get("relative_file_paths", [])]
+        if not files:
+            files = sorted(path.glob("*.mcap"))
+        return files
+    if not path.is_file():
+        raise BagError(f"no such bag: {path}")
+    return [path]
+
+
+class BagReader:
+    """Read every message of a bag; a context manager.
+
+    Messages come in log-time order for an intact file. A truncated or
+    corrupted file is read as far as it is readable: what was read is
+    delivered, and :attr:`errors` says what was not.
+
+    Attributes
+    ----------
+    errors : list of str, problems met while reading (empty for an intact bag).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.files = _mcap_files(self.path)
+        self.errors: list[str] = []
+        self._handles: list[Any] = []
+
+    def __enter__(self) -> "BagReader":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for handle in self._handles:
+            handle.close()
+        self._handles.clear()
+
+    def topics(self) -> dict[str, str]:
+        """topic -> message type, from the summaries (or a full pass if there is none)."""
+        out: dict[str, str] = {}
+        for file in self.files:
+            with open(file, "rb") as handle:
+                try:
+                    summary = make_reader(handle).get_summary()
+                except Exception:  # noqa: BLE001 - damaged file: fall back to reading
+                    summary = None
+                if summary is None:
+                    continue
+                for channel in summary.channels.values():
+                    out[channel.topic] = summary.schemas[channel.schema_id].name
+        return out
+
+    def __iter__(self) -> Iterator[RawMessage]:
+        for file in self.files:
+            yield from self._read_file(file)
+
+    def _read_file(self, file: Path) -> Iterator[RawMessage]:
+        handle = open(file, "rb")
+        self._handles.append(handle)
+        summary = None
+        try:
+            summary = make_reader(handle).get_summary()
+        except Exception:  # noqa: BLE001
+            summary = None
+        handle.seek(0)
+        count = 0
+        if summary is not None and summary.chunk_indexes:
+            reader = make_reader(handle)
+            source: Iterable = reader.iter_messages(log_time_order=True)
+        else:
+            # no summary: a file cut short; stream its records until they stop
+            self.errors.append(f"{file.name}: no summary section (truncated or not closed); read sequentially")
+            source = self._stream(handle)
+        try:
+            for schema, channel, message in source:
+                count += 1
+                yield RawMessage(channel.topic, schema.name if schema else "", message.log_time,
+                                 message.data, schema, channel)
+        except Exception as err:  # noqa: BLE001 - report and stop at the damage
+            self.errors.append(f"{file.name}: unreadable after {count} messages: {type(err).__name__}: {err}")
+
+    @staticmethod
+    def _stream(handle: Any) -> Iterator[tuple[Schema, Channel, Message]]:
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        for record in _iter_records(handle):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                channel = channels[record.channel_id]
+                yield schemas.get(channel.schema_id), channel, record
+
+
+def _iter_records(handle: Any) -> Iterator[Any]:
+    from mcap.stream_reader import StreamReader
+
+    yield from StreamReader(handle, skip_magic=False, emit_chunks=False).records
+
+
+def decode_messages(messages: Iterable[RawMessage]) -> Iterator[tuple[RawMessage, Any]]:
+    """Pair each raw message with its decoded object (attributes as the .msg fields).
+
+    Raises
+    ------
+    BagError
+        If a schema is not ros2msg or cannot be parsed.
+    """
+    factory = DecoderFactory()
+    decoders: dict[int, Any] = {}
+    for raw in messages:
+        decoder = decoders.get(raw.schema.id)
+        if decoder is None:
+            decoder = factory.decoder_for(raw.channel.message_encoding, raw.schema)
+            if decoder is None:
+                raise BagError(f"topic {raw.topic}: cannot decode encoding {raw.channel.message_encoding!r} "
+                               f"with schema encoding {raw.schema.encoding!r}")
+            decoders[raw.schema.id] = decoder
+        yield raw, decoder(raw.data)

@@ -1,0 +1,103 @@
+"""BagWriter: one MCAP file in the ROS 2 profile."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+from mcap.writer import CompressionType, Writer
+from mcap.well_known import SchemaEncoding, MessageEncoding
+from mcap_ros2._dynamic import serialize_dynamic
+
+from .errors import BagError
+from .msgdefs import schema_text
+from .qos import PROFILES
+
+
+class BagWriter:
+    """Write ROS 2 messages (plain mappings) to an MCAP file; a context manager.
+
+    Examples
+    --------
+    >>> with BagWriter("out.mcap") as bag:                               # doctest: +SKIP
+    ...     bag.write("/odom", "nav_msgs/msg/Odometry", {...}, t_ns)     # doctest: +SKIP
+    """
+
+    def __init__(self, path: str | Path, *, compression: str = "zstd") -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self._file = open(self.path, "wb")
+        except OSError as err:
+            raise BagError(f"cannot write {self.path}: {err.strerror or err}") from err
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        self._writer = Writer(self._file, compression=comp)
+        self._writer.start(profile="ros2", library="mobman_ros")
+        self._schemas: dict[str, tuple[int, Any]] = {}
+        self._channels: dict[str, tuple[int, str]] = {}
+        self._sequence: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        self._closed = False
+
+    def __enter__(self) -> "BagWriter":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def _schema(self, msgtype: str, given: tuple[str, bytes] | None = None) -> tuple[int, Any]:
+        if msgtype not in self._schemas:
+            encoding, data = given if given is not None else (SchemaEncoding.ROS2, schema_text(msgtype).encode())
+            schema_id = self._writer.register_schema(name=msgtype, encoding=encoding, data=data)
+            encoder = None
+            if given is None:  # a copied schema is only ever written raw
+                try:
+                    encoder = serialize_dynamic(msgtype, data.decode())[msgtype]
+                except Exception as err:  # the vendored parser raises plain exceptions
+                    raise BagError(f"cannot build a CDR encoder for {msgtype}: {err}") from err
+            self._schemas[msgtype] = (schema_id, encoder)
+        return self._schemas[msgtype]
+
+    def add_topic(self, topic: str, msgtype: str, qos: str = "reliable",
+                  schema: tuple[str, bytes] | None = None) -> None:
+        """Register a channel (optional: :meth:`write` does it on first use).
+
+        ``qos`` is a profile name of :data:`~mobman_ros.bag.qos.PROFILES` or a
+        ready offered_qos_profiles string; ``schema`` (encoding, data) copies
+        another bag's schema instead of resolving the type's definition.
+        """
+        if topic in self._channels:
+            if self._channels[topic][1] != msgtype:
+                raise BagError(f"topic {topic} already has type {self._channels[topic][1]}, not {msgtype}")
+            return
+        schema_id, _ = self._schema(msgtype, schema)
+        metadata = {"offered_qos_profiles": PROFILES.get(qos, qos)}
+        channel_id = self._writer.register_channel(topic=topic, message_encoding=MessageEncoding.CDR,
+                                                   schema_id=schema_id, metadata=metadata)
+        self._channels[topic] = (channel_id, msgtype)
+        self._sequence[topic] = 0
+        self.counts[topic] = 0
+
+    def write(self, topic: str, msgtype: str, message: Mapping[str, Any] | Any, log_time_ns: int,
+              *, qos: str = "reliable") -> None:
+        """Encode and write one message; ``log_time_ns`` is the receive time in ns."""
+        self.add_topic(topic, msgtype, qos)
+        _, encoder = self._schemas[msgtype]
+        if encoder is None:
+            raise BagError(f"topic {topic}: type {msgtype} was registered from a copied schema; write it raw")
+        self.write_raw(topic, encoder(message), log_time_ns)
+
+    def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        """Write an already CDR-encoded message to a registered topic."""
+        channel_id, _ = self._channels[topic]
+        self._writer.add_message(channel_id=channel_id, log_time=int(log_time_ns),
+                                 publish_time=int(log_time_ns), sequence=self._sequence[topic], data=data)
+        self._sequence[topic] += 1
+        self.counts[topic] += 1
+
+    def close(self) -> None:
+        """Write the summary (indexes, statistics) and close the file."""
+        if not self._closed:
+            self._writer.finish()
+            self._file.close()
+            self._closed = True

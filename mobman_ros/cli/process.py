@@ -1,0 +1,78 @@
+"""mobman-process: run the tip-variance estimator over a recorded bag."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Sequence
+
+from ..bag.errors import BagError
+from ..estimator.online import EstimatorConfig, EstimatorError
+from ..offline import InputTopics, process_bag
+from ..outputs import OutputConfig
+from .common import CliError, load_model_or_exit, run
+
+EXIT_BAG = 4
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mobman-process",
+        description="Run the tip-variance estimator over a recorded bag (MCAP file or rosbag2 directory), "
+                    "deterministically and faster than real time, and write the node's output topics to a "
+                    "new MCAP. Prints how every input message was used.")
+    parser.add_argument("input", help="input bag: a .mcap file or a rosbag2 directory with metadata.yaml")
+    parser.add_argument("--model", required=True, help="model file (YAML)")
+    parser.add_argument("-o", "--output", required=True, help="output .mcap")
+    parser.add_argument("--mode", choices=("transient", "stationary"), default="transient",
+                        help="transient (default): propagate the covariance; stationary: steady state per pose")
+    parser.add_argument("--joint-states-topic", default="/joint_states")
+    parser.add_argument("--odom-topic", default="/odom")
+    parser.add_argument("--accel-topic", default="",
+                        help="optional geometry_msgs/msg/AccelWithCovarianceStamped (e.g. /accel/filtered)")
+    parser.add_argument("--frame-id", default=None,
+                        help="output frame (default base_footprint for wheeled models, base_link otherwise)")
+    parser.add_argument("--sigma-scale", type=float, default=3.0, help="k of the k-sigma ellipse marker")
+    parser.add_argument("--marker-rate", type=float, default=10.0, help="markers per second at most (0: all)")
+    return parser
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    spec = load_model_or_exit(args.model)
+    frame = args.frame_id or ("base_footprint" if spec.wheeled else "base_link")
+    outputs = OutputConfig(frame_id=frame, sigma_scale=args.sigma_scale, marker_rate=args.marker_rate,
+                           hardware_id=spec.name or spec.model)
+    topics = InputTopics(args.joint_states_topic, args.odom_topic, args.accel_topic)
+    t0 = time.perf_counter()
+    try:
+        report = process_bag(args.input, spec, args.output, estimator=EstimatorConfig(mode=args.mode),
+                             outputs=outputs, topics=topics,
+                             progress=lambda n: print(f"\r{n} messages", end="", file=sys.stderr, flush=True))
+    except EstimatorError as err:
+        raise CliError(str(err)) from err
+    except BagError as err:
+        raise CliError(str(err), EXIT_BAG) from err
+    elapsed = time.perf_counter() - t0
+    print(file=sys.stderr)
+    print("\n".join(report.lines()))
+    speed = report.bag_seconds / elapsed if elapsed > 0 else float("inf")
+    print(f"{report.bag_seconds:.2f} s of bag in {elapsed:.2f} s ({speed:.1f}x real time); wrote {args.output}")
+    if not report.balanced():
+        print("error: input accounting does not balance", file=sys.stderr)
+        return EXIT_BAG
+    if report.errors:
+        print(f"error: the input bag is damaged; processed what was readable ({len(report.errors)} problem(s))",
+              file=sys.stderr)
+        return EXIT_BAG
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``mobman-process``."""
+    return run(_main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

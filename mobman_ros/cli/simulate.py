@@ -1,0 +1,68 @@
+"""mobman-simulate: make recordings (bags) from a model, with ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Sequence
+
+from ..sim.drive import SpeedProfile, simulate_drive
+from ..sim.recording import write_drive_bag
+from .common import CliError, add_model_argument, load_model_or_exit, parse_angles, run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mobman-simulate",
+                                     description="Simulate recordings from a model (Monte Carlo, exact "
+                                                 "discretisation) and write them as ROS 2 MCAP bags.")
+    sub = parser.add_subparsers(dest="what", required=True)
+    drive = sub.add_parser("drive", help="the arm held still while the base moves: /joint_states, /odom "
+                                         "(wheeled) and ground-truth tip topics")
+    add_model_argument(drive)
+    drive.add_argument("-o", "--output", required=True, help="output .mcap")
+    drive.add_argument("--theta", required=True, help="arm pose, model angles, comma-separated (rad)")
+    drive.add_argument("--degrees", action="store_true", help="--theta in degrees")
+    drive.add_argument("--rate", type=float, default=100.0, help="sample rate, Hz (default 100)")
+    drive.add_argument("--duration", type=float, default=None,
+                       help="s (default: the speed profile; half car 8 s; non-wheeled 10 s)")
+    drive.add_argument("--accel", type=float, default=1.0, help="quarter car: m/s^2 (default 1)")
+    drive.add_argument("--cruise-speed", type=float, default=4.0, help="quarter car: m/s (default 4)")
+    drive.add_argument("--cruise-time", type=float, default=6.0, help="quarter car: s (default 6)")
+    drive.add_argument("--speed", type=float, default=2.5,
+                       help="half car: constant speed from a standing start, m/s (default 2.5, adjusted so the "
+                            "wheelbase is a whole number of road cells per sample)")
+    drive.add_argument("--realisations", type=int, default=400,
+                       help="Monte Carlo realisations for the truth covariance (default 400)")
+    drive.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    return parser
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    spec = load_model_or_exit(args.model)
+    theta = parse_angles(args.theta, args.degrees)
+    if len(theta) != spec.n_links:
+        raise CliError(f"--theta: the model has {spec.n_links} joints, got {len(theta)} angle(s)")
+    if args.realisations < 2:
+        raise CliError("--realisations must be at least 2")
+    for name in ("accel", "cruise_speed", "speed", "rate"):
+        if not getattr(args, name) > 0:
+            raise CliError(f"--{name.replace('_', '-')} must be positive")
+    print(f"simulating {args.realisations} realisations ...", file=sys.stderr)
+    profile = SpeedProfile(accel=args.accel, cruise_speed=args.cruise_speed, cruise_time=args.cruise_time)
+    drive = simulate_drive(spec, theta, rate=args.rate, duration=args.duration, profile=profile,
+                           half_car_speed=args.speed, n_realisations=args.realisations, seed=args.seed)
+    counts = write_drive_bag(args.output, spec, drive)
+    for topic, count in sorted(counts.items()):
+        print(f"  {topic:<34} {count:6d} messages")
+    print(f"wrote {args.output} ({drive.times[-1]:.2f} s)")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``mobman-simulate``."""
+    return run(_main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

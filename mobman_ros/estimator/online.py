@@ -1,0 +1,319 @@
+"""The online estimator behind the ``tip_variance`` node and ``mobman-process``.
+
+Inputs are plain values: a joint-state sample (stamp, names, positions), a
+forward speed sample from odometry, optionally a forward acceleration
+sample. Each accepted joint state yields one :class:`Estimate`: the tip's
+nominal position plus mean deflection, the covariance of the tip
+displacement and velocity, and the principal variances and direction.
+
+Modes
+-----
+``transient`` (default): the covariance ODE is propagated exactly from one
+joint-state stamp to the next with the pose it reports and the latest speed
+and acceleration (MODEL.md 5.2), so at steady speed it settles on the
+stationary solution. ``stationary``: the steady state at the current pose
+and speed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.builder import build_linear_model
+from ..core.covariance import REST_SPEED, stationary_covariance, static_mean_deflection
+from ..core.errors import CoreError
+from ..core.principal import principal_axes
+from ..core.spec import ModelSpec
+from ..core.transient import TransientPropagator
+
+#: Where the planar (x, z, angle) entries go in a row-major ROS 6x6 covariance
+#: (x, y, z, rot x, rot y, rot z); rot y = -planar angle (MODEL.md section 2).
+ROS_COVARIANCE_INDEX = (0, 2, 4)
+ROS_COVARIANCE_SIGN = np.array([1.0, 1.0, -1.0])
+
+
+class EstimatorError(ValueError):
+    """A configuration value of the estimator is invalid (names the parameter)."""
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Settings of the estimator (the node's parameters map onto these).
+
+    Attributes
+    ----------
+    mode : "transient" or "stationary".
+    joint_timeout : s; a gap between joint states longer than this re-initialises.
+    odom_timeout : s; odometry older than this (relative to a joint state) is stale.
+    accel_time_constant : s; low-pass time constant of the speed differentiation.
+    rest_speed : m/s; below it (and with |a| below ``accel_threshold``) the base is at rest.
+    accel_threshold : m/s^2; above it the regime is "accelerating".
+    origin : (x, z) m of the model origin (vehicle CG, or mount point for the
+        non-wheeled model) in the output frame.
+    max_step : s; longer joint-state intervals are split into steps of at most this.
+    """
+
+    mode: str = "transient"
+    joint_timeout: float = 0.5
+    odom_timeout: float = 0.5
+    accel_time_constant: float = 0.1
+    rest_speed: float = 0.01
+    accel_threshold: float = 0.05
+    origin: tuple[float, float] = (0.0, 0.0)
+    max_step: float = 0.05
+
+    def validate(self) -> None:
+        """Raise :class:`EstimatorError` naming the first invalid setting."""
+        if self.mode not in ("transient", "stationary"):
+            raise EstimatorError(f"mode: must be 'transient' or 'stationary', got {self.mode!r}")
+        for name in ("joint_timeout", "odom_timeout", "max_step"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise EstimatorError(f"{name}: must be a positive number of seconds, got {value}")
+        for name in ("accel_time_constant", "rest_speed", "accel_threshold"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise EstimatorError(f"{name}: must be >= 0, got {value}")
+        if len(self.origin) != 2 or not all(math.isfinite(v) for v in self.origin):
+            raise EstimatorError(f"origin: must be two finite numbers [x, z], got {self.origin}")
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """A dropped input and why."""
+
+    source: str  # "joint_states", "odometry", "accel"
+    reason: str
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One output of the estimator, for the joint state stamped ``stamp``.
+
+    Attributes
+    ----------
+    stamp : s, the input stamp it answers.
+    theta : (n,) model joint angles, rad.
+    speed, accel : forward speed m/s and acceleration m/s^2 used.
+    regime : "at rest", "stationary" or "accelerating" (non-wheeled: "stationary" / "modulated").
+    tip_position : (3,) x, z, planar angle: nominal plus mean deflection, in the output frame.
+    tip_covariance : (3, 3) covariance of (x, z, angle), m^2 / m rad / rad^2.
+    tip_velocity_covariance : (3, 3).
+    principal_variances : (2,) [major, minor] m^2.
+    major_axis_angle : rad from +x toward +z.
+    joint_positions : (n + 1, 2) nominal joint and tip positions in the output frame.
+    mean_deflection : (3,) mean tip deflection (x, z, angle).
+    update_seconds : wall time of the update.
+    """
+
+    stamp: float
+    theta: np.ndarray
+    speed: float
+    accel: float
+    regime: str
+    tip_position: np.ndarray
+    tip_covariance: np.ndarray
+    tip_velocity_covariance: np.ndarray
+    principal_variances: np.ndarray
+    major_axis_angle: float
+    joint_positions: np.ndarray
+    mean_deflection: np.ndarray
+    update_seconds: float
+
+    def ros_covariance(self, velocity: bool = False) -> list[float]:
+        """Row-major 6x6 ROS covariance with the planar block at x, z, rot y."""
+        src = self.tip_velocity_covariance if velocity else self.tip_covariance
+        out = np.zeros((6, 6))
+        idx = ROS_COVARIANCE_INDEX
+        signed = src * np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN)
+        out[np.ix_(idx, idx)] = signed
+        return out.ravel().tolist()
+
+
+@dataclass
+class _Speed:
+    stamp: float = math.nan
+    speed: float = 0.0
+    accel: float = 0.0
+    accel_stamp: float = math.nan  # of an explicit acceleration sample
+
+
+@dataclass
+class Counters:
+    """Accounting of every input: received, used, and rejected by reason."""
+
+    received: Counter = field(default_factory=Counter)
+    used: Counter = field(default_factory=Counter)
+    rejected: Counter = field(default_factory=Counter)  # (source, reason) -> count
+    published: int = 0
+    reinitialisations: int = 0
+
+
+class TipVarianceEstimator:
+    """Turns joint states and odometry into tip-variance estimates.
+
+    Parameters
+    ----------
+    spec
+        The model.
+    config
+        Settings; validated here.
+
+    Raises
+    ------
+    EstimatorError
+        On an invalid setting.
+    """
+
+    def __init__(self, spec: ModelSpec, config: EstimatorConfig | None = None) -> None:
+        self.spec = spec
+        self.config = config or EstimatorConfig()
+        self.config.validate()
+        self.counters = Counters()
+        self._speed = _Speed()
+        self._prop: TransientPropagator | None = None
+        self._last_stamp: float | None = None
+        self._signs = np.array([l.sign for l in spec.links])
+        self._offsets = np.array([l.offset for l in spec.links])
+        self.last_estimate: Estimate | None = None
+
+    # -- inputs ------------------------------------------------------------
+    def _reject(self, source: str, reason: str) -> Rejection:
+        self.counters.rejected[(source, reason)] += 1
+        return Rejection(source, reason)
+
+    def on_odometry(self, stamp: float, speed: float) -> Rejection | None:
+        """A forward-speed sample (odometry ``twist.twist.linear.x``), m/s at ``stamp`` s."""
+        self.counters.received["odometry"] += 1
+        if not (math.isfinite(stamp) and math.isfinite(speed)):
+            return self._reject("odometry", "non-finite stamp or speed")
+        s = self._speed
+        if math.isfinite(s.stamp):
+            dt = stamp - s.stamp
+            if dt <= 0.0:
+                return self._reject("odometry", "stamp not after the previous one")
+            if not math.isfinite(s.accel_stamp) or stamp - s.accel_stamp > self.config.odom_timeout:
+                # filtered differentiation: first-order low pass of the finite difference
+                raw = (speed - s.speed) / dt
+                if dt > self.config.odom_timeout:
+                    s.accel = 0.0  # after a gap the difference says nothing about now
+                else:
+                    tc = self.config.accel_time_constant
+                    w = 1.0 if tc == 0.0 else 1.0 - math.exp(-dt / tc)
+                    s.accel += w * (raw - s.accel)
+        s.stamp, s.speed = stamp, speed
+        self.counters.used["odometry"] += 1
+        return None
+
+    def on_accel(self, stamp: float, accel: float) -> Rejection | None:
+        """An explicit forward-acceleration sample (m/s^2), e.g. robot_localization's."""
+        self.counters.received["accel"] += 1
+        if not (math.isfinite(stamp) and math.isfinite(accel)):
+            return self._reject("accel", "non-finite stamp or acceleration")
+        if math.isfinite(self._speed.accel_stamp) and stamp <= self._speed.accel_stamp:
+            return self._reject("accel", "stamp not after the previous one")
+        self._speed.accel, self._speed.accel_stamp = accel, stamp
+        self.counters.used["accel"] += 1
+        return None
+
+    def joint_angles(self, names, positions) -> np.ndarray | str:
+        """Model angles from a JointState's names and positions, or the reason they are unusable."""
+        if len(names) != len(positions):
+            return f"{len(names)} names but {len(positions)} positions"
+        index: dict[str, int] = {}
+        for i, name in enumerate(names):
+            if name in index:
+                return f"duplicated joint name {name!r}"
+            index[name] = i
+        theta = np.empty(self.spec.n_links)
+        for k, joint in enumerate(self.spec.joint_names):
+            if joint not in index:
+                return f"missing joint {joint!r}"
+            value = float(positions[index[joint]])
+            if not math.isfinite(value):
+                return f"non-finite position of {joint!r}"
+            theta[k] = value
+        return self._signs * theta + self._offsets
+
+    def on_joint_state(self, stamp: float, names, positions) -> Estimate | Rejection:
+        """Advance to ``stamp`` with the pose of this joint state; return the estimate."""
+        t0 = time.perf_counter()
+        self.counters.received["joint_states"] += 1
+        if not math.isfinite(stamp):
+            return self._reject("joint_states", "non-finite stamp")
+        theta = self.joint_angles(names, positions)
+        if isinstance(theta, str):
+            return self._reject("joint_states", theta)
+        if self._last_stamp is not None and stamp <= self._last_stamp:
+            return self._reject("joint_states", "stamp not after the previous one")
+        speed, accel = 0.0, 0.0
+        if self.spec.wheeled:
+            s = self._speed
+            if not math.isfinite(s.stamp):
+                return self._reject("joint_states", "no odometry yet")
+            if abs(stamp - s.stamp) > self.config.odom_timeout:
+                return self._reject("joint_states", "odometry stale")
+            speed, accel = s.speed, s.accel
+        try:
+            estimate = self._update(stamp, theta, speed, accel)
+        except CoreError as err:
+            return self._reject("joint_states", f"model: {err}")
+        self.counters.used["joint_states"] += 1
+        self.counters.published += 1
+        estimate = _with_cost(estimate, time.perf_counter() - t0)
+        self.last_estimate = estimate
+        return estimate
+
+    # -- core ------------------------------------------------------------------
+    def _update(self, stamp: float, theta: np.ndarray, speed: float, accel: float) -> Estimate:
+        spec = self.spec
+        model = build_linear_model(spec, theta)
+        if self.config.mode == "stationary":
+            cov = stationary_covariance(model, speed)
+            mean_q = static_mean_deflection(model, accel)[0] if spec.wheeled else np.zeros(model.n_free)
+            tip_cov = cov.tip_covariance_full[0]
+            tip_vel = cov.tip_velocity_covariance_full[0]
+            mean_tip = model.tip_jacobian[0] @ mean_q
+        else:
+            gap = None if self._last_stamp is None else stamp - self._last_stamp
+            if self._prop is None or gap > self.config.joint_timeout:
+                if self._prop is not None:
+                    self.counters.reinitialisations += 1
+                self._prop = TransientPropagator(spec)
+                self._prop.initialize(theta, speed, forward_accel=accel)
+            else:
+                n_sub = max(1, math.ceil(gap / self.config.max_step - 1e-9))
+                for _ in range(n_sub):
+                    self._prop.step(gap / n_sub, theta, speed, accel)
+            result = self._prop.result()
+            tip_cov = result.tip_covariance_full[0]
+            tip_vel = result.tip_velocity_covariance_full[0]
+            mean_tip = self._prop.mean_tip()
+        self._last_stamp = stamp
+        origin = np.array(self.config.origin)
+        phi = float(np.sum(theta))
+        nominal = np.array([*(model.tip_position[0] + origin), phi])
+        pa = principal_axes(tip_cov[:2, :2])
+        return Estimate(stamp, theta, speed, accel, self._regime(speed, accel, stamp), nominal + mean_tip,
+                        tip_cov, tip_vel, pa.variances, float(pa.major_axis_angle), model.joint_positions[0] + origin,
+                        mean_tip, 0.0)
+
+    def _regime(self, speed: float, accel: float, stamp: float) -> str:
+        if not self.spec.wheeled:
+            return "modulated" if self.spec.base_excitation.modulation is not None else "stationary"
+        if abs(accel) > self.config.accel_threshold:
+            return "accelerating"
+        if abs(speed) <= max(self.config.rest_speed, REST_SPEED):
+            return "at rest"
+        return "stationary"
+
+
+def _with_cost(estimate: Estimate, seconds: float) -> Estimate:
+    from dataclasses import replace
+
+    return replace(estimate, update_seconds=seconds)

@@ -1,0 +1,202 @@
+"""Message contents of the tip-variance outputs, as plain mappings.
+
+One place decides what every output message says; the bag writer encodes
+these mappings directly and the node fills rclpy messages from them
+(:func:`fill_ros_message`), so offline and live outputs are the same.
+
+Topics (relative names; the node publishes them under its own namespace
+``tip_variance/``):
+
+* ``pose``: geometry_msgs/msg/PoseWithCovarianceStamped, tip position
+  (nominal + mean deflection), covariance per MODEL.md section 2;
+* ``velocity``: geometry_msgs/msg/TwistWithCovarianceStamped, tip velocity
+  covariance (the mean twist is zero);
+* ``principal``: geometry_msgs/msg/Vector3Stamped with x = major variance
+  (m^2), y = minor variance (m^2), z = major-axis angle (rad, from +x toward
+  +z in the arm's plane);
+* ``markers``: visualization_msgs/msg/MarkerArray (ellipse, major axis,
+  links, label);
+* ``/diagnostics``: diagnostic_msgs/msg/DiagnosticArray.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import numpy as np
+
+from .core.principal import PrincipalAxes, ellipse_points
+from .estimator.online import Counters, Estimate
+
+TYPES = {
+    "pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "velocity": "geometry_msgs/msg/TwistWithCovarianceStamped",
+    "principal": "geometry_msgs/msg/Vector3Stamped",
+    "markers": "visualization_msgs/msg/MarkerArray",
+    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "tf_static": "tf2_msgs/msg/TFMessage",
+}
+
+
+def stamp_msg(seconds: float) -> dict[str, int]:
+    """builtin_interfaces/Time from seconds."""
+    sec = math.floor(seconds)
+    nanosec = int(round((seconds - sec) * 1e9))
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return {"sec": int(sec), "nanosec": nanosec}
+
+
+def stamp_seconds(stamp: Any) -> float:
+    """Seconds from a builtin_interfaces/Time (object or mapping)."""
+    sec = stamp["sec"] if isinstance(stamp, Mapping) else stamp.sec
+    nanosec = stamp["nanosec"] if isinstance(stamp, Mapping) else stamp.nanosec
+    return float(sec) + float(nanosec) * 1e-9
+
+
+def header(seconds: float, frame_id: str) -> dict[str, Any]:
+    return {"stamp": stamp_msg(seconds), "frame_id": frame_id}
+
+
+def _pitch_quaternion(planar_angle: float) -> dict[str, float]:
+    # the planar angle is about -y; ROS pitch about +y is its negative
+    pitch = -planar_angle
+    return {"x": 0.0, "y": math.sin(pitch / 2.0), "z": 0.0, "w": math.cos(pitch / 2.0)}
+
+
+def pose_message(est: Estimate, frame_id: str) -> dict[str, Any]:
+    """PoseWithCovarianceStamped of the tip."""
+    x, z, angle = (float(v) for v in est.tip_position)
+    return {"header": header(est.stamp, frame_id),
+            "pose": {"pose": {"position": {"x": x, "y": 0.0, "z": z}, "orientation": _pitch_quaternion(angle)},
+                     "covariance": est.ros_covariance()}}
+
+
+def velocity_message(est: Estimate, frame_id: str) -> dict[str, Any]:
+    """TwistWithCovarianceStamped with the tip velocity covariance."""
+    zero = {"x": 0.0, "y": 0.0, "z": 0.0}
+    return {"header": header(est.stamp, frame_id),
+            "twist": {"twist": {"linear": zero, "angular": zero}, "covariance": est.ros_covariance(velocity=True)}}
+
+
+def principal_message(est: Estimate, frame_id: str) -> dict[str, Any]:
+    """Vector3Stamped: x major variance m^2, y minor variance m^2, z major-axis angle rad."""
+    return {"header": header(est.stamp, frame_id),
+            "vector": {"x": float(est.principal_variances[0]), "y": float(est.principal_variances[1]),
+                       "z": float(est.major_axis_angle)}}
+
+
+def _point(x: float, z: float) -> dict[str, float]:
+    return {"x": float(x), "y": 0.0, "z": float(z)}
+
+
+def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
+    return {"r": r, "g": g, "b": b, "a": a}
+
+
+def _marker(est: Estimate, frame_id: str, marker_id: int, kind: int, **fields: Any) -> dict[str, Any]:
+    base = {"header": header(est.stamp, frame_id), "ns": "tip_variance", "id": marker_id, "type": kind,
+            "action": 0, "pose": {"position": _point(0, 0), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+            "scale": {"x": 0.01, "y": 0.01, "z": 0.01}, "color": _color(1, 1, 1),
+            "lifetime": {"sec": 0, "nanosec": 0}, "frame_locked": False, "points": [], "colors": [],
+            "texture_resource": "", "texture": {"header": header(est.stamp, ""), "format": "", "data": b""},
+            "uv_coordinates": [], "text": "", "mesh_resource": "",
+            "mesh_file": {"filename": "", "data": b""}, "mesh_use_embedded_materials": False}
+    base.update(fields)
+    return base
+
+
+# visualization_msgs/Marker type constants
+ARROW, LINE_STRIP, SPHERE_LIST, TEXT_VIEW_FACING = 0, 4, 7, 9
+
+
+def markers_message(est: Estimate, frame_id: str, sigma_scale: float = 3.0,
+                    exaggeration: float = 1.0) -> dict[str, Any]:
+    """MarkerArray: k-sigma ellipse at the tip, arrow on the major axis, the links, a label.
+
+    ``exaggeration`` scales the ellipse and arrow only (tip vibration is mm,
+    the arm is m); the label gives the true values.
+    """
+    centre = est.tip_position[:2]
+    axes = PrincipalAxes(est.principal_variances * exaggeration ** 2, np.array(est.major_axis_angle))
+    ring = ellipse_points(centre, axes, k=sigma_scale, n=72)
+    semi = axes.ellipse_semi_axes(sigma_scale)
+    direction = np.array([math.cos(est.major_axis_angle), math.sin(est.major_axis_angle)])
+    tail, head = centre - semi[0] * direction, centre + semi[0] * direction
+    std_mm = math.sqrt(max(est.principal_variances[0], 0.0)) * 1e3
+    return {"markers": [
+        _marker(est, frame_id, 0, LINE_STRIP, points=[_point(*p) for p in ring],
+                scale={"x": 0.004, "y": 0.0, "z": 0.0}, color=_color(1.0, 0.3, 0.1)),
+        _marker(est, frame_id, 1, ARROW, points=[_point(*tail), _point(*head)],
+                scale={"x": 0.006, "y": 0.012, "z": 0.02}, color=_color(1.0, 0.8, 0.1)),
+        _marker(est, frame_id, 2, LINE_STRIP, points=[_point(*p) for p in est.joint_positions],
+                scale={"x": 0.02, "y": 0.0, "z": 0.0}, color=_color(0.3, 0.6, 1.0)),
+        _marker(est, frame_id, 3, TEXT_VIEW_FACING,
+                pose={"position": _point(centre[0], centre[1] + 0.15),
+                      "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                scale={"x": 0.0, "y": 0.0, "z": 0.06}, color=_color(1, 1, 1),
+                text=f"major sigma {std_mm:.2f} mm, {est.regime}"),
+    ]}
+
+
+def diagnostics_message(seconds: float, counters: Counters, *, name: str, hardware_id: str,
+                        regime: str, rates: Mapping[str, float], update_seconds: float,
+                        stale: str = "") -> dict[str, Any]:
+    """DiagnosticArray with one status: regime, rates, accounting, update cost."""
+    rejected = sum(counters.rejected.values())
+    level, message = 0, f"publishing, regime {regime}"
+    if stale:
+        level, message = 1, stale
+    elif rejected:
+        level, message = 1, f"{rejected} input(s) dropped; regime {regime}"
+    values = [{"key": "regime", "value": regime},
+              {"key": "published", "value": str(counters.published)},
+              {"key": "reinitialisations", "value": str(counters.reinitialisations)},
+              {"key": "update_cost_ms", "value": f"{update_seconds * 1e3:.3f}"}]
+    for source, rate in sorted(rates.items()):
+        values.append({"key": f"rate_{source}_hz", "value": f"{rate:.2f}"})
+    for source, count in sorted(counters.received.items()):
+        values.append({"key": f"received_{source}", "value": str(count)})
+    for (source, reason), count in sorted(counters.rejected.items()):
+        values.append({"key": f"dropped_{source}: {reason}", "value": str(count)})
+    status = {"level": level, "name": name, "message": message, "hardware_id": hardware_id,
+              "values": values}
+    return {"header": header(seconds, ""), "status": [status]}
+
+
+def tf_static_message(seconds: float, frame_id: str, child: str, origin: tuple[float, float]) -> dict[str, Any]:
+    """TFMessage placing the model origin (vehicle CG or mount point) in ``frame_id``."""
+    return {"transforms": [{"header": header(seconds, frame_id), "child_frame_id": child,
+                            "transform": {"translation": {"x": float(origin[0]), "y": 0.0, "z": float(origin[1])},
+                                          "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}]}
+
+
+def fill_ros_message(msg: Any, data: Mapping[str, Any]) -> Any:
+    """Copy a mapping into an rclpy message object, recursing into fields and sequences."""
+    types = msg.get_fields_and_field_types()
+    for name, value in data.items():
+        if name not in types:
+            continue
+        current = getattr(msg, name)
+        if isinstance(value, Mapping):
+            fill_ros_message(current, value)
+        elif isinstance(value, list) and value and isinstance(value[0], Mapping):
+            cls = _sequence_element_class(msg, name)
+            setattr(msg, name, [fill_ros_message(cls(), item) for item in value])
+        elif types[name] in ("byte", "octet") and isinstance(value, int):
+            setattr(msg, name, bytes([value]))  # rclpy wants bytes for a byte field
+        elif isinstance(value, bytes):
+            setattr(msg, name, list(value))
+        else:
+            setattr(msg, name, value)
+    return msg
+
+
+def _sequence_element_class(msg: Any, name: str) -> type:
+    import importlib
+
+    slot_type = msg.SLOT_TYPES[list(msg.get_fields_and_field_types()).index(name)]
+    value_type = slot_type.value_type
+    module = importlib.import_module(".".join(value_type.namespaces))
+    return getattr(module, value_type.name)

@@ -1,0 +1,169 @@
+"""Offline processing of a recorded bag through the online estimator.
+
+Deterministic and faster than real time: messages are fed in log-time order
+to the same :class:`~mobman_ros.estimator.TipVarianceEstimator` and
+:class:`~mobman_ros.outputs.OutputStage` the node uses, and the outputs are
+written to a new MCAP. Every input message is accounted for: used, rejected
+(with the reason), passed through, or not consumed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from .bag.errors import BagError
+from .bag.reader import BagReader, decode_messages
+from .bag.writer import BagWriter
+from .core.spec import ModelSpec
+from .estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
+from .messages import TYPES, stamp_seconds, tf_static_message
+from .outputs import OutputConfig, OutputStage
+
+
+@dataclass(frozen=True)
+class InputTopics:
+    """Input topic names."""
+
+    joint_states: str = "/joint_states"
+    odometry: str = "/odom"
+    accel: str = ""  # e.g. /accel/filtered (geometry_msgs/msg/AccelWithCovarianceStamped)
+    passthrough: tuple[str, ...] = ("/tf",)
+
+
+@dataclass
+class ProcessReport:
+    """Accounting of a processed bag.
+
+    ``read[topic]`` = ``used + sum(rejected) + passed + not_consumed`` for every topic.
+    """
+
+    read: Counter = field(default_factory=Counter)
+    used: Counter = field(default_factory=Counter)
+    rejected: dict[str, Counter] = field(default_factory=dict)
+    passed: Counter = field(default_factory=Counter)
+    not_consumed: Counter = field(default_factory=Counter)
+    written: Counter = field(default_factory=Counter)
+    errors: list[str] = field(default_factory=list)
+    bag_seconds: float = 0.0
+
+    def reject(self, topic: str, reason: str) -> None:
+        self.rejected.setdefault(topic, Counter())[reason] += 1
+
+    def balanced(self) -> bool:
+        """True when every read message is accounted for."""
+        return all(self.read[t] == self.used[t] + sum(self.rejected.get(t, Counter()).values())
+                   + self.passed[t] + self.not_consumed[t] for t in self.read)
+
+    def lines(self) -> list[str]:
+        """Human-readable table."""
+        out = [f"{'topic':<34} {'read':>7} {'used':>7} {'rejected':>9} {'passed':>7} {'ignored':>8}"]
+        for topic in sorted(self.read):
+            rej = sum(self.rejected.get(topic, Counter()).values())
+            out.append(f"{topic:<34} {self.read[topic]:7d} {self.used[topic]:7d} {rej:9d} "
+                       f"{self.passed[topic]:7d} {self.not_consumed[topic]:8d}")
+            for reason, count in sorted(self.rejected.get(topic, Counter()).items()):
+                out.append(f"    rejected {count}: {reason}")
+        out.append("written:")
+        for topic in sorted(self.written):
+            out.append(f"  {topic:<32} {self.written[topic]:7d}")
+        for err in self.errors:
+            out.append(f"error: {err}")
+        return out
+
+
+def _joint_state(msg) -> tuple[float, list, list]:
+    return stamp_seconds(msg.header.stamp), list(msg.name), list(msg.position)
+
+
+def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path, *,
+                estimator: EstimatorConfig | None = None, outputs: OutputConfig | None = None,
+                topics: InputTopics | None = None,
+                progress: Callable[[int], None] | None = None) -> ProcessReport:
+    """Run the estimator over a bag and write its outputs.
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be opened, is empty, or lacks the needed topics.
+    """
+    topics = topics or InputTopics()
+    est = TipVarianceEstimator(spec, estimator)
+    out_cfg = outputs or OutputConfig(frame_id="base_footprint" if spec.wheeled else "base_link",
+                                      hardware_id=spec.name or spec.model)
+    stage = OutputStage(out_cfg)
+    report = ProcessReport()
+    with BagReader(input_path) as reader:
+        available = reader.topics()
+        if available and topics.joint_states not in available:
+            raise BagError(f"{input_path}: no {topics.joint_states} topic (topics: {', '.join(sorted(available))})")
+        if available and spec.wheeled and topics.odometry not in available:
+            raise BagError(f"{input_path}: a {spec.model} needs {topics.odometry} (topics: "
+                           f"{', '.join(sorted(available))})")
+        with BagWriter(output_path) as writer:
+            wrote_static = False
+            first_ns = last_ns = None
+
+            def emit(items, log_ns):
+                for topic, msgtype, data in items:
+                    writer.write(topic, msgtype, data, log_ns,
+                                 qos="latched" if topic.endswith("markers") else "reliable")
+                    report.written[topic] += 1
+
+            for n, (raw, msg) in enumerate(decode_messages(reader)):
+                topic = raw.topic
+                report.read[topic] += 1
+                first_ns = raw.log_time_ns if first_ns is None else first_ns
+                last_ns = raw.log_time_ns
+                if not wrote_static:
+                    writer.write("/tf_static", TYPES["tf_static"],
+                                 tf_static_message(raw.log_time_ns * 1e-9, out_cfg.frame_id,
+                                                   "tip_variance_model_origin", est.config.origin),
+                                 raw.log_time_ns, qos="latched")
+                    report.written["/tf_static"] += 1
+                    wrote_static = True
+                result: object = None
+                if topic == topics.joint_states:
+                    stamp, names, positions = _joint_state(msg)
+                    stage.note_input("joint_states", stamp)
+                    result = est.on_joint_state(stamp, names, positions)
+                    if not isinstance(result, Rejection):
+                        emit(stage.on_estimate(result), raw.log_time_ns)
+                    now = stamp if math.isfinite(stamp) else raw.log_time_ns * 1e-9
+                    stale = result.reason if isinstance(result, Rejection) and "odometry" in result.reason else ""
+                    emit(stage.on_time(now, est.counters, stale), raw.log_time_ns)
+                elif spec.wheeled and topic == topics.odometry:
+                    stamp = stamp_seconds(msg.header.stamp)
+                    stage.note_input("odometry", stamp)
+                    result = est.on_odometry(stamp, float(msg.twist.twist.linear.x))
+                elif spec.wheeled and topics.accel and topic == topics.accel:
+                    result = est.on_accel(stamp_seconds(msg.header.stamp), float(msg.accel.accel.linear.x))
+                elif topic in topics.passthrough:
+                    _passthrough(writer, raw)
+                    report.passed[topic] += 1
+                    report.written[topic] += 1
+                    continue
+                else:
+                    report.not_consumed[topic] += 1
+                    continue
+                if isinstance(result, Rejection):
+                    report.reject(topic, result.reason)
+                else:
+                    report.used[topic] += 1
+                if progress is not None and n % 1000 == 0:
+                    progress(n)
+        report.errors.extend(reader.errors)
+    if first_ns is None:
+        raise BagError(f"{input_path}: the bag holds no messages")
+    report.bag_seconds = (last_ns - first_ns) * 1e-9
+    return report
+
+
+def _passthrough(writer: BagWriter, raw) -> None:
+    """Copy a message unchanged (same schema, same CDR bytes)."""
+    writer.add_topic(raw.topic, raw.msgtype, raw.channel.metadata.get("offered_qos_profiles", "reliable"),
+                     schema=(raw.schema.encoding, raw.schema.data))
+    writer.write_raw(raw.topic, raw.data, raw.log_time_ns)

@@ -1,0 +1,1 @@
+"""Synthetic recordings with ground truth, made with the core's simulator."""

@@ -1,0 +1,144 @@
+"""Simulated drives: inputs a robot stack would publish, and the true tip motion.
+
+A drive holds the arm still in one pose while the base moves (wheeled: a
+speed profile over a simulated road; non-wheeled: white base acceleration).
+The tip motion comes from Monte Carlo sample paths of the linear model
+(exact discretisation) plus the deterministic mean caused by the forward
+acceleration. One realisation is the recorded "truth"; many give the
+sample covariance of the truth envelope.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.builder import build_linear_model, normalize_theta
+from ..core.errors import ModelSpecError
+from ..core.linalg import discretize_input
+from ..core.simulate import DriveSchedule, simulate_road_drive, simulate_white_base
+from ..core.spec import ModelSpec
+from ..core.statespace import build_state_space
+
+
+@dataclass(frozen=True)
+class SpeedProfile:
+    """Rest, accelerate, cruise, brake, rest (m/s, m/s^2, s)."""
+
+    accel: float = 1.0
+    cruise_speed: float = 4.0
+    cruise_time: float = 6.0
+    rest_before: float = 1.0
+    rest_after: float = 2.0
+
+    @property
+    def duration(self) -> float:
+        ramp = self.cruise_speed / self.accel
+        return self.rest_before + 2 * ramp + self.cruise_time + self.rest_after
+
+    def speed(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        ramp = self.cruise_speed / self.accel
+        t1 = self.rest_before
+        t2, t3 = t1 + ramp, t1 + ramp + self.cruise_time
+        t4 = t3 + ramp
+        return np.select([t < t1, t < t2, t < t3, t < t4],
+                         [0.0, self.accel * (t - t1), self.cruise_speed, self.cruise_speed - self.accel * (t - t3)],
+                         0.0)
+
+    def acceleration(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        ramp = self.cruise_speed / self.accel
+        t1 = self.rest_before
+        t2, t3 = t1 + ramp, t1 + ramp + self.cruise_time
+        t4 = t3 + ramp
+        return np.select([t < t1, t < t2, t < t3, t < t4], [0.0, self.accel, 0.0, -self.accel], 0.0)
+
+
+@dataclass(frozen=True)
+class Drive:
+    """A simulated recording.
+
+    Attributes
+    ----------
+    times : (K + 1,) s from the start.
+    theta : (n,) model joint angles, rad.
+    speed, accel : (K + 1,) forward speed m/s and acceleration m/s^2 at ``times``.
+    truth_tip : (K + 1, 3) one realisation's tip deflection (x, z, angle), mean included.
+    truth_covariance : (K + 1, 3, 3) sample covariance of the tip deflection over the realisations.
+    n_realisations : how many realisations the covariance uses.
+    """
+
+    times: np.ndarray
+    theta: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+    truth_tip: np.ndarray
+    truth_covariance: np.ndarray
+    n_realisations: int
+
+
+def _tip(model, states: np.ndarray) -> np.ndarray:
+    f = model.n_free
+    return states[..., :f] @ model.tip_jacobian[0].T
+
+
+def simulate_drive(spec: ModelSpec, theta, *, rate: float = 100.0, duration: float | None = None,
+                   profile: SpeedProfile | None = None, half_car_speed: float = 2.5,
+                   n_realisations: int = 400, seed: int = 0) -> Drive:
+    """Simulate a drive of ``spec`` with the arm held at ``theta``.
+
+    Quarter car: ``profile`` (default :class:`SpeedProfile`). Half car: a
+    constant speed near ``half_car_speed`` from a standing start (adjusted
+    so the wheelbase is a whole number of road cells per sample). Non-wheeled:
+    ``duration`` seconds of base excitation.
+    """
+    if not (math.isfinite(rate) and rate > 0):
+        raise ModelSpecError("rate", f"must be positive, got {rate}")
+    theta = normalize_theta(spec, theta)[0]
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / rate
+    model = build_linear_model(spec, theta)
+    if spec.model == "nonwheeled":
+        steps = int(round((duration or 10.0) * rate))
+        states = simulate_white_base(spec, theta, dt, steps, n_realisations, rng)
+        times = np.arange(steps + 1) * dt
+        speed = accel = np.zeros(steps + 1)
+    elif spec.model == "quarter_car":
+        profile = profile or SpeedProfile()
+        steps = int(round((duration or profile.duration) * rate))
+        times = np.arange(steps + 1) * dt
+        speed, accel = profile.speed(times), profile.acceleration(times)
+        mid = profile.speed(times[:-1] + dt / 2)
+        _, states = simulate_road_drive(spec, theta, DriveSchedule(np.full(steps, dt), mid), n_realisations, rng)
+    else:
+        cells = max(1, int(round(spec.wheelbase / (half_car_speed * dt))))
+        v = spec.wheelbase / (cells * dt)
+        steps = int(round((duration or 8.0) * rate))
+        times = np.arange(steps + 1) * dt
+        speed, accel = np.full(steps + 1, v), np.zeros(steps + 1)
+        speed[0] = v
+        _, states = simulate_road_drive(spec, theta, DriveSchedule(np.full(steps, dt), np.full(steps, v)),
+                                        n_realisations, rng)
+    tips = _tip(model, states)  # (K + 1, S, 3)
+    mean = _mean_tip(model, times, speed, accel)
+    centred = tips - tips.mean(axis=1, keepdims=True)
+    cov = np.einsum("ksi,ksj->kij", centred, centred) / (tips.shape[1] - 1)
+    return Drive(times, theta, speed, accel, tips[:, 0, :] + mean, cov, tips.shape[1])
+
+
+def _mean_tip(model, times: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> np.ndarray:
+    """Deterministic tip deflection from the forward acceleration (ZOH of a at the step start)."""
+    out = np.zeros((times.size, 3))
+    if not model.spec.wheeled:
+        return out
+    m = None
+    for k in range(times.size - 1):
+        ss = build_state_space(model, speed[k])
+        Phi, gamma = discretize_input(ss.A[0], ss.accel_input[0], times[k + 1] - times[k])
+        m = np.zeros(ss.n_state) if m is None else m
+        m = Phi @ m + gamma * accel[k]
+        out[k + 1] = model.tip_jacobian[0] @ m[:model.n_free]
+    return out
