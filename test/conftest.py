@@ -41,3 +41,28 @@ def rod(name, length=1.0, mass=5.0, stiffness=4000.0, damping=8.0, **kw):
 def single_link(q=1.0, **kw):
     return parse_model(dict(model="nonwheeled", links=[rod("j1", **kw)],
                             base_excitation=dict(intensity=dict(z=q))))
+
+
+MCAP_CHECK = ROOT.parent / "shared" / "tools" / "mcap_check.py"
+
+
+def mcap_check(path):
+    """Run the shared ROS 2 profile checker (two independent decoders) on a bag."""
+    import subprocess
+
+    proc = subprocess.run([sys.executable, str(MCAP_CHECK), str(path)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc.stdout
+
+
+def read_with_rosbags(path):
+    """topic -> list of (log time ns, message) decoded by rosbags, an independent implementation."""
+    from pathlib import Path as _P
+
+    from rosbags.highlevel import AnyReader
+
+    out = {}
+    with AnyReader([_P(path)]) as reader:
+        for conn, t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t, reader.deserialize(raw, conn.msgtype)))
+    return out

@@ -23,7 +23,7 @@ class BagWriter:
     ...     bag.write("/odom", "nav_msgs/msg/Odometry", {...}, t_ns)     # doctest: +SKIP
     """
 
-    def __init__(self, path: str | Path, *, compression: str = "zstd") -> None:
+    def __init__(self, path: str | Path, *, compression: str = "zstd", chunk_size: int = 1024 * 1024) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
@@ -31,7 +31,7 @@ class BagWriter:
         except OSError as err:
             raise BagError(f"cannot write {self.path}: {err.strerror or err}") from err
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
-        self._writer = Writer(self._file, compression=comp)
+        self._writer = Writer(self._file, compression=comp, chunk_size=chunk_size)
         self._writer.start(profile="ros2", library="mobman_ros")
         self._schemas: dict[str, tuple[int, Any]] = {}
         self._channels: dict[str, tuple[int, str]] = {}

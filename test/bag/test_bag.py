@@ -1,0 +1,115 @@
+"""Bags the project writes: ros2 profile, read back by rosbags and the shared checker."""
+
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import mcap_check, read_with_rosbags
+from mobman_ros.bag import BagError, BagReader, BagWriter, decode_messages
+from mobman_ros.bag.msgdefs import SEPARATOR, schema_text
+
+
+def joint_state(t, pos):
+    return {"header": {"stamp": {"sec": int(t), "nanosec": int(round((t % 1) * 1e9))}, "frame_id": ""},
+            "name": ["a", "b"], "position": pos, "velocity": [], "effort": []}
+
+
+def write_sample(path, n=20, chunk_size=1024 * 1024):
+    with BagWriter(path, chunk_size=chunk_size) as bag:
+        for k in range(n):
+            bag.write("/joint_states", "sensor_msgs/msg/JointState", joint_state(k * 0.1, [0.1 * k, -0.2]),
+                      10**9 + k * 10**8, qos="sensor")
+            bag.write("/odom", "nav_msgs/msg/Odometry",
+                      {"header": {"stamp": {"sec": 0, "nanosec": k}, "frame_id": "odom"}, "child_frame_id": "b",
+                       "twist": {"twist": {"linear": {"x": 0.5 * k}}}}, 10**9 + k * 10**8 + 1)
+    return path
+
+
+def test_round_trip_with_rosbags_and_checker(tmp_path):
+    path = write_sample(tmp_path / "a.mcap")
+    out = mcap_check(path)
+    assert "/joint_states" in out and "ok" in out
+    other = read_with_rosbags(path)
+    assert len(other["/joint_states"]) == 20 and len(other["/odom"]) == 20
+    np.testing.assert_allclose(other["/joint_states"][7][1].position, [0.7, -0.2])
+    assert other["/odom"][3][1].twist.twist.linear.x == 1.5
+    with BagReader(path) as reader:
+        ours = [(raw.topic, msg) for raw, msg in decode_messages(reader)]
+        assert reader.errors == []
+    assert [t for t, _ in ours[:4]] == ["/joint_states", "/odom", "/joint_states", "/odom"]  # log-time order
+    assert list(ours[14][1].position) == pytest.approx([0.7, -0.2])
+
+
+def test_schema_text_standard_form():
+    text = schema_text("nav_msgs/msg/Odometry")
+    lines = text.splitlines()
+    deps = [l[5:] for l in lines if l.startswith("MSG: ")]
+    assert "std_msgs/Header" in deps and "geometry_msgs/Vector3" in deps
+    assert len(deps) == len(set(deps))
+    for i, line in enumerate(lines):
+        if line.startswith("MSG: "):
+            assert lines[i - 1] == SEPARATOR
+    with pytest.raises(BagError):
+        schema_text("not_a_pkg/msg/Nothing")
+
+
+def test_qos_metadata_parses(tmp_path):
+    from mcap.reader import make_reader
+
+    path = write_sample(tmp_path / "q.mcap", n=2)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    by_topic = {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"]) for c in summary.channels.values()}
+    assert by_topic["/joint_states"][0]["reliability"] == "best_effort"
+    assert by_topic["/odom"][0]["durability"] == "volatile"
+
+
+def test_rosbag2_directory_input(tmp_path):
+    bag_dir = tmp_path / "rec"
+    bag_dir.mkdir()
+    write_sample(bag_dir / "rec_0.mcap")
+    (bag_dir / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": {
+        "version": 9, "storage_identifier": "mcap", "relative_file_paths": ["rec_0.mcap"]}}))
+    with BagReader(bag_dir) as reader:
+        assert sum(1 for _ in reader) == 40
+    with pytest.raises(BagError, match="metadata.yaml"):
+        BagReader(tmp_path)
+
+
+def test_truncated_bag_reads_what_is_readable(tmp_path):
+    path = write_sample(tmp_path / "t.mcap", n=400, chunk_size=2048)  # many chunks
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    with BagReader(cut) as reader:
+        n = sum(1 for _ in reader)
+        assert any("truncated" in e for e in reader.errors), reader.errors
+    assert 100 < n < 700  # the first half is delivered, the rest reported
+    bad = tmp_path / "bad.mcap"
+    garbled = bytearray(data)
+    garbled[len(data) // 3: len(data) // 3 + 64] = b"\xff" * 64
+    bad.write_bytes(bytes(garbled))
+    with BagReader(bad) as reader:
+        n_bad = sum(1 for _ in reader)
+        assert reader.errors
+    assert n_bad < 800
+
+
+def test_missing_bag():
+    with pytest.raises(BagError, match="no such bag"):
+        BagReader("/nonexistent/x.mcap")
+
+
+def test_copy_keeps_files_independent(tmp_path):
+    # passthrough writes raw bytes under a copied schema: readable by rosbags too
+    src = write_sample(tmp_path / "s.mcap", n=3)
+    dst = tmp_path / "d.mcap"
+    with BagReader(src) as reader, BagWriter(dst) as writer:
+        for raw in reader:
+            writer.add_topic(raw.topic, raw.msgtype, "reliable", schema=(raw.schema.encoding, raw.schema.data))
+            writer.write_raw(raw.topic, raw.data, raw.log_time_ns)
+    mcap_check(dst)
+    assert len(read_with_rosbags(dst)["/odom"]) == 3
+    shutil.rmtree(tmp_path / "none", ignore_errors=True)

@@ -1,0 +1,120 @@
+"""The online estimator: bad inputs are dropped and counted; results against Monte Carlo."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mobman_ros.core.builder import build_linear_model
+from mobman_ros.core.covariance import stationary_covariance
+from mobman_ros.estimator import EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
+from mobman_ros.sim.drive import SpeedProfile, simulate_drive
+
+NAMES = ["shoulder", "elbow"]
+
+
+def fed(spec, **cfg):
+    est = TipVarianceEstimator(spec, EstimatorConfig(**cfg))
+    est.on_odometry(0.0, 2.0)
+    assert not isinstance(est.on_joint_state(0.0, NAMES, [0.1, 0.2]), Rejection)
+    return est
+
+
+@pytest.mark.parametrize("names,positions,reason", [
+    (["shoulder", "wrist"], [0.1, 0.2], "missing joint 'elbow'"),
+    (["shoulder", "elbow", "shoulder"], [0.1, 0.2, 0.3], "duplicated joint name"),
+    (["shoulder", "elbow"], [0.1, float("nan")], "non-finite position"),
+    (["shoulder", "elbow"], [0.1], "2 names but 1 positions"),
+])
+def test_bad_joint_states_are_dropped_and_counted(quarter_car, names, positions, reason):
+    est = fed(quarter_car)
+    est.on_odometry(0.01, 2.0)
+    out = est.on_joint_state(0.01, names, positions)
+    assert isinstance(out, Rejection) and reason in out.reason
+    assert sum(est.counters.rejected.values()) == 1
+    # and it keeps going
+    assert not isinstance(est.on_joint_state(0.01, NAMES, [0.1, 0.2]), Rejection)
+
+
+def test_extra_joints_are_ignored(quarter_car):
+    est = fed(quarter_car)
+    est.on_odometry(0.01, 2.0)
+    out = est.on_joint_state(0.01, ["gripper", "elbow", "shoulder"], [9.0, 0.2, 0.1])
+    assert not isinstance(out, Rejection)
+    np.testing.assert_allclose(out.theta, [0.1, 0.2])
+
+
+def test_stamps_and_staleness(quarter_car):
+    est = fed(quarter_car, odom_timeout=0.2)
+    assert est.on_joint_state(0.0, NAMES, [0.1, 0.2]).reason == "stamp not after the previous one"
+    assert est.on_joint_state(0.5, NAMES, [0.1, 0.2]).reason == "odometry stale"
+    assert est.on_odometry(-1.0, 2.0).reason == "stamp not after the previous one"
+    assert est.on_odometry(0.6, float("nan")).reason == "non-finite stamp or speed"
+    assert est.on_joint_state(float("inf"), NAMES, [0.1, 0.2]).reason == "non-finite stamp"
+    est.on_odometry(0.6, 2.0)
+    assert not isinstance(est.on_joint_state(0.6, NAMES, [0.1, 0.2]), Rejection)
+    assert sum(est.counters.rejected.values()) == 5
+
+
+def test_no_odometry_yet_and_time_jump(quarter_car):
+    est = TipVarianceEstimator(quarter_car)
+    assert est.on_joint_state(0.0, NAMES, [0.1, 0.2]).reason == "no odometry yet"
+    est.on_odometry(0.0, 3.0)
+    est.on_joint_state(0.0, NAMES, [0.1, 0.2])
+    est.on_odometry(10.0, 3.0)
+    out = est.on_joint_state(10.0, NAMES, [0.1, 0.2])  # a 10 s jump: re-initialised, steady at 3 m/s
+    assert est.counters.reinitialisations == 1
+    ref = stationary_covariance(build_linear_model(quarter_car, [0.1, 0.2]), 3.0)
+    np.testing.assert_allclose(out.tip_covariance, ref.tip_covariance_full[0], rtol=1e-9)
+
+
+def test_invalid_config_names_the_setting(quarter_car):
+    with pytest.raises(EstimatorError, match="mode"):
+        TipVarianceEstimator(quarter_car, EstimatorConfig(mode="fast"))
+    with pytest.raises(EstimatorError, match="odom_timeout"):
+        TipVarianceEstimator(quarter_car, EstimatorConfig(odom_timeout=-1.0))
+
+
+def test_ros_covariance_placement(half_car):
+    est = TipVarianceEstimator(half_car, EstimatorConfig(mode="stationary"))
+    est.on_odometry(0.0, 3.0)
+    out = est.on_joint_state(0.0, NAMES, [0.4, 0.3])
+    C = np.array(out.ros_covariance()).reshape(6, 6)
+    R = out.tip_covariance  # (x, z, planar angle)
+    assert C[0, 0] == R[0, 0] and C[2, 2] == R[1, 1] and C[4, 4] == R[2, 2]
+    assert C[0, 2] == R[0, 1]
+    assert C[0, 4] == -R[0, 2] and C[2, 4] == -R[1, 2]  # rot y = -planar angle
+    assert np.all(C[[1, 3, 5], :] == 0) and np.all(C[:, [1, 3, 5]] == 0)
+    assert np.all(np.linalg.eigvalsh(C) > -1e-15)
+
+
+def test_sign_and_offset_map_joint_positions(quarter_car):
+    from dataclasses import replace
+
+    links = (replace(quarter_car.links[0], sign=-1.0, offset=0.5), quarter_car.links[1])
+    spec = replace(quarter_car, links=links)
+    est = TipVarianceEstimator(spec)
+    est.on_odometry(0.0, 1.0)
+    out = est.on_joint_state(0.0, NAMES, [0.2, 0.3])
+    np.testing.assert_allclose(out.theta, [-0.2 + 0.5, 0.3])
+
+
+def test_drive_against_monte_carlo(quarter_car):
+    """Accelerate, cruise, brake: the estimate tracks the sample covariance of 2000 realisations."""
+    rate = 50.0
+    drive = simulate_drive(quarter_car, [0.0, 0.6], rate=rate, n_realisations=2000, seed=4,
+                           profile=SpeedProfile(accel=1.0, cruise_speed=3.0, cruise_time=3.0))
+    est = TipVarianceEstimator(quarter_car)
+    worst = 0.0
+    for k, t in enumerate(drive.times):
+        # odometry: the mean speed of the step just ended, as the simulation drove it
+        v = drive.speed[k] if k == 0 else 0.5 * (drive.speed[k] + drive.speed[k - 1])
+        est.on_odometry(t, v)
+        out = est.on_joint_state(t, NAMES, [0.0, 0.6])
+        assert not isinstance(out, Rejection)
+        for i in (0, 1):
+            var = out.tip_covariance[i, i]
+            if var > 1e-12:
+                z = abs(drive.truth_covariance[k, i, i] - var) / (var * math.sqrt(2.0 / (drive.n_realisations - 1)))
+                worst = max(worst, z)
+    assert worst < 4.5

@@ -1,0 +1,123 @@
+"""mobman-process: accounting, outputs, bad bags."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG, mcap_check, read_with_rosbags
+from mobman_ros.bag import BagError, BagWriter
+from mobman_ros.core.spec import load_model
+from mobman_ros.estimator import TipVarianceEstimator
+from mobman_ros.messages import header
+from mobman_ros.offline import process_bag
+from mobman_ros.sim.drive import SpeedProfile, simulate_drive
+from mobman_ros.sim.recording import EPOCH_NS, write_drive_bag
+
+QC = CONFIG / "quarter_car_two_link.yaml"
+
+
+@pytest.fixture(scope="module")
+def drive_bag(tmp_path_factory):
+    spec = load_model(QC)
+    drive = simulate_drive(spec, [0.2, 0.5], rate=50.0, n_realisations=50, seed=1,
+                           profile=SpeedProfile(cruise_time=1.0, cruise_speed=2.0))
+    path = tmp_path_factory.mktemp("bags") / "drive.mcap"
+    write_drive_bag(path, spec, drive)
+    # a few extra inputs: /tf to pass through, bad joint states to reject
+    with BagWriter(path.with_name("extra.mcap")) as bag:
+        for k in range(3):
+            bag.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [
+                {"header": header(1.0 + k, "odom"), "child_frame_id": "base_footprint",
+                 "transform": {"rotation": {"w": 1.0}}}]}, EPOCH_NS + k)
+    return spec, drive, path
+
+
+def test_accounting_and_outputs(drive_bag, tmp_path):
+    spec, drive, path = drive_bag
+    out = tmp_path / "out.mcap"
+    report = process_bag(path, spec, out)
+    assert report.balanced() and not report.errors
+    n = drive.times.size
+    assert report.used["/joint_states"] == n and report.used["/odom"] == n
+    assert report.not_consumed["/ground_truth/tip_covariance"] == n
+    assert report.written["/tip_variance/pose"] == n
+    mcap_check(out)
+    ours = read_with_rosbags(out)
+    # the processor only translates: its poses equal the estimator fed the same messages directly
+    est = TipVarianceEstimator(spec)
+    direct = []
+    for k, t in enumerate(drive.times):
+        stamp = (EPOCH_NS + round(t * 1e9)) * 1e-9
+        est.on_odometry(stamp, drive.speed[k])
+        direct.append(est.on_joint_state(stamp, list(spec.joint_names), list(drive.theta)))
+    for (t, msg), e in zip(ours["/tip_variance/pose"], direct):
+        np.testing.assert_allclose(np.array(msg.pose.covariance), e.ros_covariance(), rtol=1e-12, atol=0)
+        assert msg.header.frame_id == "base_footprint"
+    diag = ours["/diagnostics"][-1][1].status[0]
+    keys = {v.key: v.value for v in diag.values}
+    assert keys["regime"] in ("at rest", "stationary", "accelerating")
+    assert float(keys["rate_joint_states_hz"]) == pytest.approx(50.0, rel=0.05)
+    principal = ours["/tip_variance/principal"][-1][1].vector
+    assert principal.x == pytest.approx(direct[-1].principal_variances[0])
+
+
+def test_passthrough_and_rejections(tmp_path):
+    spec = load_model(QC)
+    path = tmp_path / "in.mcap"
+    with BagWriter(path) as bag:
+        for k in range(5):
+            t = 1.0 + 0.1 * k
+            ns = int(t * 1e9)
+            bag.write("/odom", "nav_msgs/msg/Odometry", {"header": header(t, "odom"),
+                                                         "twist": {"twist": {"linear": {"x": 1.0}}}}, ns)
+            names = ["shoulder", "elbow"] if k != 2 else ["shoulder", "wrist"]
+            bag.write("/joint_states", "sensor_msgs/msg/JointState",
+                      {"header": header(t, ""), "name": names, "position": [0.1, 0.2]}, ns + 1)
+            bag.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": []}, ns + 2)
+    out = tmp_path / "out.mcap"
+    report = process_bag(path, spec, out)
+    assert report.balanced()
+    assert report.rejected["/joint_states"] == {"missing joint 'elbow'": 1}
+    assert report.passed["/tf"] == 5 and report.used["/joint_states"] == 4
+    assert len(read_with_rosbags(out)["/tf"]) == 5
+
+
+def test_bags_without_the_needed_topics(tmp_path):
+    spec = load_model(QC)
+    empty = tmp_path / "empty.mcap"
+    with BagWriter(empty):
+        pass
+    with pytest.raises(BagError, match="no messages"):
+        process_bag(empty, spec, tmp_path / "o1.mcap")
+    only_odom = tmp_path / "odom.mcap"
+    with BagWriter(only_odom) as bag:
+        bag.write("/odom", "nav_msgs/msg/Odometry", {"header": header(1.0, "odom")}, 1)
+    with pytest.raises(BagError, match="no /joint_states topic"):
+        process_bag(only_odom, spec, tmp_path / "o2.mcap")
+
+
+def run_process(*args):
+    return subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", *map(str, args)],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_cli_truncated_bag_exits_nonzero(drive_bag, tmp_path):
+    spec, drive, path = drive_bag
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    proc = run_process(cut, "--model", QC, "-o", tmp_path / "o.mcap")
+    assert proc.returncode == 4, proc.stdout + proc.stderr
+    assert "damaged" in proc.stderr and "Traceback" not in proc.stderr
+    assert "/joint_states" in proc.stdout  # what was readable is accounted for
+
+
+def test_cli_ok_and_missing_bag(drive_bag, tmp_path):
+    spec, drive, path = drive_bag
+    proc = run_process(path, "--model", QC, "-o", tmp_path / "o.mcap", "--mode", "stationary")
+    assert proc.returncode == 0, proc.stderr
+    assert "real time" in proc.stdout
+    proc = run_process(tmp_path / "nope.mcap", "--model", QC, "-o", tmp_path / "o.mcap")
+    assert proc.returncode == 4 and "no such bag" in proc.stderr
