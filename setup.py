@@ -11,6 +11,7 @@ COMMANDS = {
     "mobman-sweep": "mobman_ros.cli.sweep:main",
     "mobman-simulate": "mobman_ros.cli.simulate:main",
     "mobman-process": "mobman_ros.cli.process:main",
+    "tip_variance": "mobman_ros.nodes.tip_variance:main",
 }
 
 setup(

@@ -66,3 +66,33 @@ def read_with_rosbags(path):
         for conn, t, raw in reader.messages():
             out.setdefault(conn.topic, []).append((t, reader.deserialize(raw, conn.msgtype)))
     return out
+
+
+@pytest.fixture
+def ros(tmp_path):
+    """Start a tip_variance node process with given parameters and a peer on a fresh domain."""
+    import os
+    import subprocess
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent / "nodes"))
+    from ros_peer import DOMAINS, Peer, start_node
+
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    started = []
+
+    def launch(**params):
+        domain = next(DOMAINS)
+        proc = start_node(tmp_path, domain, **params)
+        peer = Peer(domain)
+        started.append((proc, peer))
+        return proc, peer
+
+    yield launch
+    for proc, peer in started:
+        peer.close()
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()

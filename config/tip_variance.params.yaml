@@ -1,0 +1,18 @@
+# Parameters of the tip_variance node (ros2 run mobman_ros tip_variance --ros-args --params-file THIS).
+tip_variance:
+  ros__parameters:
+    model_file: quarter_car_two_link.yaml   # a path, or the name of a bundled config
+    joint_states_topic: /joint_states
+    odom_topic: /odom
+    accel_topic: ""                # e.g. /accel/filtered; empty: differentiate the odometry speed
+    frame_id: ""                   # empty: base_footprint (wheeled) / base_link (non-wheeled)
+    mode: transient                # or stationary
+    publish_rate: 0.0              # 0: one output per JointState
+    sigma_scale: 3.0
+    marker_rate: 10.0
+    marker_exaggeration: 10.0
+    joint_timeout: 0.5
+    odom_timeout: 0.5
+    accel_time_constant: 0.1
+    origin: [0.0, 0.0]
+    diagnostics_period: 1.0

@@ -1,0 +1,1 @@
+"""ROS 2 nodes (rclpy): thin translators between topics and the estimator."""

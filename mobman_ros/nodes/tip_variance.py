@@ -1,0 +1,219 @@
+"""tip_variance: the online tip-vibration covariance node.
+
+Subscribes to ``sensor_msgs/msg/JointState`` and, for wheeled models,
+``nav_msgs/msg/Odometry`` (and optionally an acceleration topic); publishes
+``~/pose``, ``~/velocity``, ``~/principal``, ``~/markers`` and
+``/diagnostics`` (see :mod:`mobman_ros.messages`). The node only translates
+messages and parameters: the estimate comes from
+:class:`mobman_ros.estimator.TipVarianceEstimator`, what is published when
+from :class:`mobman_ros.outputs.OutputStage`, exactly as ``mobman-process``
+does offline.
+
+Run: ``ros2 run mobman_ros tip_variance --ros-args -p model_file:=... `` or,
+in a plain environment, ``tip_variance --ros-args --params-file FILE``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import (AccelWithCovarianceStamped, PoseWithCovarianceStamped, TwistWithCovarianceStamped,
+                               Vector3Stamped)
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data)
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from ..core.errors import ModelSpecError
+from ..core.spec import load_model
+from ..estimator.online import EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
+from ..messages import TYPES, fill_ros_message, stamp_seconds
+from ..outputs import OutputConfig, OutputStage
+from ..resources import resource
+
+MESSAGE_CLASSES = {
+    "geometry_msgs/msg/PoseWithCovarianceStamped": PoseWithCovarianceStamped,
+    "geometry_msgs/msg/TwistWithCovarianceStamped": TwistWithCovarianceStamped,
+    "geometry_msgs/msg/Vector3Stamped": Vector3Stamped,
+    "visualization_msgs/msg/MarkerArray": MarkerArray,
+    "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray,
+}
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     history=HistoryPolicy.KEEP_LAST)
+
+
+class ParameterError(ValueError):
+    """A parameter is invalid: names it and says why."""
+
+
+# name: (default, description, (min, max) or None)
+PARAMETERS = {
+    "model_file": ("", "model file (YAML, SI units): a path, or the name of a bundled config", None),
+    "joint_states_topic": ("/joint_states", "sensor_msgs/msg/JointState input", None),
+    "odom_topic": ("/odom", "nav_msgs/msg/Odometry input (wheeled models); speed = twist.twist.linear.x", None),
+    "accel_topic": ("", "optional geometry_msgs/msg/AccelWithCovarianceStamped input (e.g. /accel/filtered); "
+                        "empty: acceleration by filtered differentiation of the odometry speed", None),
+    "frame_id": ("", "output frame; empty: base_footprint (wheeled) or base_link (non-wheeled)", None),
+    "mode": ("transient", "transient: propagate the covariance ODE; stationary: steady state per pose and speed", None),
+    "publish_rate": (0.0, "Hz; 0: one output per JointState message, > 0: the latest estimate at this rate",
+                     (0.0, 10000.0)),
+    "sigma_scale": (3.0, "k of the k-sigma ellipse marker", (0.1, 100.0)),
+    "marker_rate": (10.0, "markers per second at most; 0: with every estimate", (0.0, 1000.0)),
+    "marker_exaggeration": (10.0, "scale of the ellipse and arrow markers (mm vibration on an arm of m)",
+                            (0.001, 100000.0)),
+    "joint_timeout": (0.5, "s; joint states older than this are stale; a longer gap re-initialises", (1e-3, 3600.0)),
+    "odom_timeout": (0.5, "s; odometry older than this (relative to a joint state) is stale", (1e-3, 3600.0)),
+    "accel_time_constant": (0.1, "s; low-pass time constant of the speed differentiation", (0.0, 100.0)),
+    "origin": ([0.0, 0.0], "[x, z] m of the model origin (vehicle CG or arm mount) in frame_id", None),
+    "diagnostics_period": (1.0, "s between /diagnostics messages", (0.01, 3600.0)),
+}
+
+
+class TipVarianceNode(Node):
+    """The ROS 2 node; raises :class:`ParameterError` on a bad configuration."""
+
+    def __init__(self) -> None:
+        super().__init__("tip_variance")
+        for name, (default, description, bounds) in PARAMETERS.items():
+            descriptor = ParameterDescriptor(description=description)
+            if bounds is not None:
+                descriptor.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1])]
+            self.declare_parameter(name, default, descriptor)
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.spec = _load_model_parameter(p["model_file"])
+        origin = p["origin"]
+        if len(origin) != 2:
+            raise ParameterError(f"origin: must be [x, z], got {list(origin)}")
+        try:
+            config = EstimatorConfig(mode=p["mode"], joint_timeout=p["joint_timeout"], odom_timeout=p["odom_timeout"],
+                                     accel_time_constant=p["accel_time_constant"],
+                                     origin=(float(origin[0]), float(origin[1])))
+            self.estimator = TipVarianceEstimator(self.spec, config)
+        except EstimatorError as err:
+            raise ParameterError(str(err)) from err
+        frame = p["frame_id"] or ("base_footprint" if self.spec.wheeled else "base_link")
+        self.stage = OutputStage(OutputConfig(frame_id=frame, sigma_scale=p["sigma_scale"],
+                                              marker_rate=p["marker_rate"],
+                                              marker_exaggeration=p["marker_exaggeration"],
+                                              diagnostics_period=p["diagnostics_period"], prefix="~",
+                                              name=self.get_fully_qualified_name(),
+                                              hardware_id=self.spec.name or self.spec.model))
+        self.joint_timeout = p["joint_timeout"]
+        self.odom_timeout = p["odom_timeout"]
+        self.publish_rate = p["publish_rate"]
+        self._output_publishers: dict[str, object] = {}
+        self._pending = None
+        self._last_wall: dict[str, float] = {}  # input -> monotonic time of its last message
+        self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, qos_profile_sensor_data)
+        if self.spec.wheeled:
+            self.create_subscription(Odometry, p["odom_topic"], self._on_odometry, qos_profile_sensor_data)
+            if p["accel_topic"]:
+                self.create_subscription(AccelWithCovarianceStamped, p["accel_topic"], self._on_accel,
+                                         qos_profile_sensor_data)
+        for name, qos in (("pose", RELIABLE), ("velocity", RELIABLE), ("principal", RELIABLE), ("markers", LATCHED)):
+            self._output_publishers[self.stage.topic(name)] = self.create_publisher(
+                MESSAGE_CLASSES[TYPES[name]], self.stage.topic(name), qos)
+        self._output_publishers["/diagnostics"] = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        if p["publish_rate"] > 0:
+            self.create_timer(1.0 / p["publish_rate"], self._publish_pending)
+        self.create_timer(p["diagnostics_period"], self._on_timer)
+        self.get_logger().info(f"model {self.spec.name or self.spec.model} ({self.spec.n_links} links, "
+                               f"joints {', '.join(self.spec.joint_names)}), mode {config.mode}, frame {frame}")
+
+    # -- plumbing ------------------------------------------------------------
+    def _send(self, outputs) -> None:
+        for topic, msgtype, data in outputs:
+            self._output_publishers[topic].publish(fill_ros_message(MESSAGE_CLASSES[msgtype](), data))
+
+    # -- callbacks -----------------------------------------------------------
+    def _on_joint_state(self, msg: JointState) -> None:
+        stamp = stamp_seconds(msg.header.stamp)
+        self._last_wall["joint_states"] = time.monotonic()
+        self.stage.note_input("joint_states", stamp)
+        result = self.estimator.on_joint_state(stamp, list(msg.name), list(msg.position))
+        if isinstance(result, Rejection):
+            self.get_logger().debug(f"dropped joint state: {result.reason}")
+        elif self.publish_rate > 0:
+            self._pending = result  # the timer publishes the latest
+        else:
+            self._send(self.stage.on_estimate(result))
+
+    def _publish_pending(self) -> None:
+        if self._pending is not None:
+            self._send(self.stage.on_estimate(self._pending))
+            self._pending = None
+
+    def _on_odometry(self, msg: Odometry) -> None:
+        stamp = stamp_seconds(msg.header.stamp)
+        self._last_wall["odometry"] = time.monotonic()
+        self.stage.note_input("odometry", stamp)
+        result = self.estimator.on_odometry(stamp, float(msg.twist.twist.linear.x))
+        if isinstance(result, Rejection):
+            self.get_logger().debug(f"dropped odometry: {result.reason}")
+
+    def _on_accel(self, msg: AccelWithCovarianceStamped) -> None:
+        self.estimator.on_accel(stamp_seconds(msg.header.stamp), float(msg.accel.accel.linear.x))
+
+    def _on_timer(self) -> None:
+        self._send(self.stage.on_time(self.get_clock().now().nanoseconds * 1e-9, self.estimator.counters,
+                                      self._staleness()))
+
+    def _staleness(self) -> str:
+        """Why no fresh estimates are coming, or "" when inputs are fresh."""
+        now = time.monotonic()
+        checks = [("joint_states", self.joint_timeout)]
+        if self.spec.wheeled:
+            checks.append(("odometry", self.odom_timeout))
+        for source, timeout in checks:
+            last = self._last_wall.get(source)
+            if last is None:
+                return f"no {source} received yet"
+            if now - last > timeout:
+                return f"{source} stale (none for {now - last:.1f} s)"
+        return ""
+
+
+def _load_model_parameter(value: str):
+    if not value:
+        raise ParameterError("model_file: required (a model YAML path or a bundled config name)")
+    path = Path(value)
+    if not path.is_file():
+        try:
+            path = resource("config", value)
+        except FileNotFoundError as err:
+            raise ParameterError(f"model_file: {value!r} is neither a file nor a bundled config") from err
+    try:
+        return load_model(path)
+    except ModelSpecError as err:
+        raise ParameterError(f"model_file: invalid model {path}: {err}") from err
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of the ``tip_variance`` executable."""
+    rclpy.init(args=args)
+    try:
+        node = TipVarianceNode()
+    except ParameterError as err:
+        print(f"[tip_variance] error: parameter {err}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,100 @@
+"""Helpers: a real tip_variance process and a real rclpy participant, over DDS on loopback."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import subprocess
+import sys
+import time
+
+import yaml
+
+DOMAINS = itertools.count(int(os.environ.get("MOBMAN_TEST_DOMAIN_BASE", "120")))
+
+
+class Peer:
+    """The test's side: publishers of the inputs, subscribers of the outputs."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.qos import qos_profile_sensor_data
+
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import JointState
+        from visualization_msgs.msg import MarkerArray
+
+        self.rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("test_peer", context=self.context)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.js = self.node.create_publisher(JointState, "/joint_states", qos_profile_sensor_data)
+        self.odom = self.node.create_publisher(Odometry, "/odom", qos_profile_sensor_data)
+        self.JointState, self.Odometry = JointState, Odometry
+        self.poses, self.diagnostics, self.principal, self.markers = [], [], [], []
+        self.node.create_subscription(PoseWithCovarianceStamped, "/tip_variance/pose", self.poses.append, 100)
+        self.node.create_subscription(Vector3Stamped, "/tip_variance/principal", self.principal.append, 100)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 100)
+        from rclpy.qos import DurabilityPolicy, QoSProfile
+        self.node.create_subscription(MarkerArray, "/tip_variance/markers", self.markers.append,
+                                      QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def wait_for(self, predicate, timeout: float = 10.0) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return predicate()
+
+    def wait_for_node(self, timeout: float = 15.0) -> None:
+        assert self.wait_for(lambda: self.node.count_subscribers("/joint_states") > 0
+                             and self.node.count_publishers("/tip_variance/pose") > 0, timeout), \
+            "the tip_variance node did not appear on DDS"
+        self.spin(0.5)  # let the matching settle both ways
+
+    @staticmethod
+    def stamp(seconds: float):
+        from builtin_interfaces.msg import Time
+
+        return Time(sec=int(seconds // 1), nanosec=int(round((seconds % 1) * 1e9)) % 1_000_000_000)
+
+    def send_odom(self, t: float, speed: float) -> None:
+        msg = self.Odometry()
+        msg.header.stamp = self.stamp(t)
+        msg.twist.twist.linear.x = float(speed)
+        self.odom.publish(msg)
+
+    def send_joints(self, t: float, names, positions) -> None:
+        msg = self.JointState()
+        msg.header.stamp = self.stamp(t)
+        msg.name = list(names)
+        msg.position = [float(p) for p in positions]
+        self.js.publish(msg)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)
+
+
+def start_node(tmp_path, domain: int, **params):
+    config = {"tip_variance": {"ros__parameters": params}}
+    path = tmp_path / f"params_{domain}.yaml"
+    path.write_text(yaml.safe_dump(config))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    return subprocess.Popen([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args",
+                             "--params-file", str(path)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+

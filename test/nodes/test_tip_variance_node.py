@@ -1,0 +1,169 @@
+"""The tip_variance node as a real process over DDS, compared with the core."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG
+from mobman_ros.core.builder import build_linear_model
+from mobman_ros.core.covariance import stationary_covariance
+from mobman_ros.core.spec import load_model
+from mobman_ros.core.transient import TransientPropagator
+from mobman_ros.estimator.online import ROS_COVARIANCE_INDEX, ROS_COVARIANCE_SIGN
+
+NAMES = ["shoulder", "elbow"]
+THETA = [0.3, 0.5]
+QC = str(CONFIG / "quarter_car_two_link.yaml")
+HC = str(CONFIG / "half_car_two_link.yaml")
+
+
+def planar(cov6):
+    C = np.array(cov6).reshape(6, 6)
+    idx = ROS_COVARIANCE_INDEX
+    return C[np.ix_(idx, idx)] * np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN)
+
+
+def by_stamp(peer):
+    return {round(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, 6): m for m in peer.poses}
+
+
+def send(peer, t, speed, names=NAMES, positions=THETA):
+    """Odometry, then the joint state of the same stamp: two topics share no order, so let the first land."""
+    peer.send_odom(t, speed)
+    peer.spin(0.01)
+    peer.send_joints(t, names, positions)
+    peer.spin(0.005)
+
+
+def drive(peer, times, speeds):
+    for t, v in zip(times, speeds):
+        send(peer, t, v)
+
+
+@pytest.mark.parametrize("model,speed", [(QC, 4.0), (HC, 3.0), (QC, 0.0)])
+def test_stationary_mode_equals_the_core(ros, model, speed):
+    proc, peer = ros(model_file=model, mode="stationary")
+    peer.wait_for_node()
+    times = 100.0 + 0.01 * np.arange(20)
+    drive(peer, times, [speed] * 20)
+    assert peer.wait_for(lambda: len(peer.poses) >= 20), f"got {len(peer.poses)} poses"
+    ref = stationary_covariance(build_linear_model(load_model(model), THETA), speed).tip_covariance_full[0]
+    for msg in peer.poses:
+        np.testing.assert_allclose(planar(msg.pose.covariance), ref, rtol=1e-9, atol=1e-15)
+        assert msg.header.frame_id == "base_footprint"
+    def regime():
+        for d in reversed(peer.diagnostics):
+            values = {v.key: v.value for v in d.status[0].values}
+            if int(values["published"]) > 0:
+                return values["regime"]
+        return None
+
+    assert peer.wait_for(lambda: regime() is not None, 5)
+    assert regime() == ("at rest" if speed == 0 else "stationary")
+
+
+def test_transient_accelerating_start_equals_the_propagator(ros):
+    spec = load_model(QC)
+    proc, peer = ros(model_file=QC, accel_time_constant=0.0)
+    peer.wait_for_node()
+    dt, accel = 0.01, 1.0
+    times = 200.0 + dt * np.arange(150)
+    speeds = accel * (times - times[0])
+    # lockstep: each odometry sample lands before its joint state, each pose returns before the next step
+    for k, (t, v) in enumerate(zip(times, speeds)):
+        send(peer, t, v)
+        assert peer.wait_for(lambda: len(peer.poses) >= k + 1, 5), f"no pose for step {k}"
+    got = by_stamp(peer)
+    # the core alone: start at rest, each step held at the newest pose, speed and (differenced) acceleration
+    prop = TransientPropagator(spec)
+    prop.initialize(THETA, 0.0)
+    for k, t in enumerate(times):
+        if k:
+            prop.step(dt, THETA, speeds[k], (speeds[k] - speeds[k - 1]) / dt)
+        msg = got[round(t, 6)]
+        np.testing.assert_allclose(planar(msg.pose.covariance), prop.result().tip_covariance_full[0],
+                                   rtol=1e-7, atol=1e-14)
+        nominal = build_linear_model(spec, THETA).tip_position[0]
+        mean = prop.mean_tip()
+        assert msg.pose.pose.position.x == pytest.approx(nominal[0] + mean[0], abs=1e-12)
+        assert msg.pose.pose.position.z == pytest.approx(nominal[1] + mean[1], abs=1e-12)
+
+
+def test_bad_messages_are_dropped_counted_and_survived(ros):
+    proc, peer = ros(model_file=QC, diagnostics_period=0.2)
+    peer.wait_for_node()
+    t = 300.0
+    send(peer, t, 2.0)
+    bad = [(["shoulder", "wrist"], THETA), (["shoulder", "elbow", "shoulder"], [0.1, 0.2, 0.3]),
+           (NAMES, [0.1, float("nan")]), (NAMES, [0.1])]
+    for k, (names, pos) in enumerate(bad):
+        send(peer, t + 0.01 * (k + 1), 2.0, names, pos)
+    peer.send_joints(t - 5.0, NAMES, THETA)  # stamp going backwards
+    peer.spin(0.05)
+    send(peer, t + 0.1, 2.0)  # still alive
+    assert peer.wait_for(lambda: len(peer.poses) >= 2), f"got {len(peer.poses)} poses"
+    assert proc.poll() is None, "the node died"
+
+    def dropped():
+        if not peer.diagnostics:
+            return 0
+        values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values}
+        return sum(int(v) for k, v in values.items() if k.startswith("dropped_joint_states"))
+
+    assert peer.wait_for(lambda: dropped() == 5, 5), f"dropped {dropped()}"
+    keys = {v.key for v in peer.diagnostics[-1].status[0].values}
+    assert any("missing joint 'elbow'" in k for k in keys)
+    assert any("stamp not after the previous one" in k for k in keys)
+
+
+def test_silence_is_reported_stale(ros):
+    proc, peer = ros(model_file=QC, diagnostics_period=0.2, joint_timeout=0.3)
+    peer.wait_for_node()
+    send(peer, 400.0, 1.0)
+    assert peer.wait_for(lambda: len(peer.poses) >= 1)
+    n = len(peer.poses)
+    peer.spin(1.0)
+    assert len(peer.poses) == n  # nothing new, nothing stale published
+    last = peer.diagnostics[-1].status[0]
+    assert "stale" in last.message and last.level == b"\x01"
+    assert peer.markers, "the latched markers reach a late subscriber"
+
+
+def run_to_exit(tmp_path, **params):
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from ros_peer import DOMAINS, start_node
+
+    proc = start_node(tmp_path, next(DOMAINS), **params)
+    try:
+        out, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError("the node kept running with a bad configuration")
+    return proc.returncode, err
+
+
+def test_bad_model_refuses_to_start(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(open(QC).read().replace("stiffness: 8000.0", "stiffness: -1.0"))
+    code, err = run_to_exit(tmp_path, model_file=str(bad))
+    assert code != 0 and "suspensions[0].stiffness" in err and "> 0" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("params,message", [
+    ({}, "model_file: required"),
+    ({"model_file": "nonexistent.yaml"}, "neither a file nor a bundled config"),
+    ({"model_file": QC, "mode": "fast"}, "mode: must be"),
+])
+def test_bad_parameters_refuse_to_start(tmp_path, params, message):
+    code, err = run_to_exit(tmp_path, **params)
+    assert code != 0 and message in err and "Traceback" not in err
+
+
+def test_bundled_model_name_resolves(ros):
+    proc, peer = ros(model_file="half_car_two_link.yaml", mode="stationary")
+    peer.wait_for_node()
+    send(peer, 500.0, 2.0)
+    assert peer.wait_for(lambda: len(peer.poses) >= 1)
