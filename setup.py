@@ -11,6 +11,8 @@ COMMANDS = {
     "mobman-sweep": "mobman_ros.cli.sweep:main",
     "mobman-simulate": "mobman_ros.cli.simulate:main",
     "mobman-process": "mobman_ros.cli.process:main",
+    "mobman-replay": "mobman_ros.cli.replay:main",
+    "mobman-record": "mobman_ros.cli.record:main",
     "tip_variance": "mobman_ros.nodes.tip_variance:main",
 }
 

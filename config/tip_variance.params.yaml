@@ -15,4 +15,5 @@ tip_variance:
     odom_timeout: 0.5
     accel_time_constant: 0.1
     origin: [0.0, 0.0]
+    pose_tolerance: 1.0e-4        # rad
     diagnostics_period: 1.0

@@ -20,3 +20,32 @@ PROFILES = {
     "sensor": offered_qos_yaml(reliability="best_effort", depth=5),
     "latched": offered_qos_yaml(durability="transient_local", depth=1),
 }
+
+
+def parse_offered_qos(text: str) -> dict[str, object]:
+    """Reliability, durability and depth of the first profile of an offered_qos_profiles string.
+
+    Accepts the string policy names of Jazzy and the integers older
+    distributions wrote (1 reliable / 2 best_effort; 1 transient_local / 2 volatile).
+    Defaults (reliable, volatile, 10) fill what is missing or unparsable.
+    """
+    import yaml
+
+    out: dict[str, object] = {"reliability": "reliable", "durability": "volatile", "depth": 10}
+    try:
+        profiles = yaml.safe_load(text) if text and text.strip() else None
+    except yaml.YAMLError:
+        return out
+    if not isinstance(profiles, list) or not profiles or not isinstance(profiles[0], dict):
+        return out
+    first = profiles[0]
+    rel = first.get("reliability")
+    dur = first.get("durability")
+    out["reliability"] = {1: "reliable", 2: "best_effort"}.get(rel, rel) if rel in (1, 2, "reliable", "best_effort") \
+        else "reliable"
+    out["durability"] = {1: "transient_local", 2: "volatile"}.get(dur, dur) \
+        if dur in (1, 2, "transient_local", "volatile") else "volatile"
+    depth = first.get("depth")
+    if isinstance(depth, int) and depth > 0:
+        out["depth"] = depth
+    return out

@@ -154,11 +154,11 @@ class TransientPropagator:
         self._delay: _DelayLine | None = None
 
     # -- helpers -----------------------------------------------------------
-    def _prepare(self, theta: np.ndarray, speed: float) -> StateSpace:
+    def _prepare(self, theta: np.ndarray, speed: float, model: LinearModel | None = None) -> StateSpace:
         key = (tuple(theta.ravel()), abs(speed))
         if key != self._cache_key:
             if self.model is None or tuple(self.model.theta.ravel()) != key[0]:
-                self.model = build_linear_model(self.spec, theta)
+                self.model = model if model is not None else build_linear_model(self.spec, theta)
             self._ss = build_state_space(self.model, speed)
             self._cache_key = key
         return self._ss
@@ -169,7 +169,7 @@ class TransientPropagator:
 
     # -- public API --------------------------------------------------------
     def initialize(self, theta, speed: float = 0.0, *, forward_accel: float = 0.0,
-                   steady: bool | None = None) -> None:
+                   steady: bool | None = None, model: LinearModel | None = None) -> None:
         """Set the initial covariance and mean.
 
         Parameters
@@ -184,10 +184,12 @@ class TransientPropagator:
         steady
             Non-wheeled only: start from the stationary covariance (default
             when the base excitation is not modulated) or from rest (zero).
+        model
+            The linear model at ``theta`` if the caller has it (saves a rebuild).
         """
         theta = normalize_theta(self.spec, theta)
         speed = float(speed)
-        ss = self._prepare(theta, speed)
+        ss = self._prepare(theta, speed, model)
         self.time = 0.0
         N = ss.n_state
         spec = self.spec
@@ -221,8 +223,11 @@ class TransientPropagator:
         gain = np.linalg.lstsq(Pyy.T, self.P[:, idx].T, rcond=None)[0].T
         return gain[:, 0]
 
-    def step(self, dt: float, theta, speed: float = 0.0, forward_accel: float = 0.0) -> None:
+    def step(self, dt: float, theta, speed: float = 0.0, forward_accel: float = 0.0, *,
+             model: LinearModel | None = None) -> None:
         """Advance by ``dt`` seconds with pose, speed and acceleration held constant.
+
+        ``model``, if given, is the linear model at ``theta`` (saves a rebuild).
 
         Raises
         ------
@@ -241,7 +246,7 @@ class TransientPropagator:
         if not (np.isfinite(speed) and np.isfinite(forward_accel)):
             raise ModelSpecError("speed", "speed and acceleration must be finite")
         theta = normalize_theta(self.spec, theta)
-        ss = self._prepare(theta, speed)
+        ss = self._prepare(theta, speed, model)
         A = ss.A[0]
         b_accel = ss.accel_input[0]
         spec = self.spec

@@ -56,6 +56,9 @@ class EstimatorConfig:
     origin : (x, z) m of the model origin (vehicle CG, or mount point for the
         non-wheeled model) in the output frame.
     max_step : s; longer joint-state intervals are split into steps of at most this.
+    pose_tolerance : rad; the model is rebuilt only when a joint moved more than
+        this since the pose in use (encoder jitter would otherwise rebuild it on
+        every message); 0 rebuilds on any change.
     """
 
     mode: str = "transient"
@@ -66,6 +69,7 @@ class EstimatorConfig:
     accel_threshold: float = 0.05
     origin: tuple[float, float] = (0.0, 0.0)
     max_step: float = 0.05
+    pose_tolerance: float = 1e-4
 
     def validate(self) -> None:
         """Raise :class:`EstimatorError` naming the first invalid setting."""
@@ -75,7 +79,7 @@ class EstimatorConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise EstimatorError(f"{name}: must be a positive number of seconds, got {value}")
-        for name in ("accel_time_constant", "rest_speed", "accel_threshold"):
+        for name in ("accel_time_constant", "rest_speed", "accel_threshold", "pose_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise EstimatorError(f"{name}: must be >= 0, got {value}")
@@ -181,6 +185,7 @@ class TipVarianceEstimator:
         self._signs = np.array([l.sign for l in spec.links])
         self._offsets = np.array([l.offset for l in spec.links])
         self.last_estimate: Estimate | None = None
+        self._pose: tuple[np.ndarray, object] | None = None  # (theta in use, its LinearModel)
 
     # -- inputs ------------------------------------------------------------
     def _reject(self, source: str, reason: str) -> Rejection:
@@ -270,9 +275,15 @@ class TipVarianceEstimator:
         return estimate
 
     # -- core ------------------------------------------------------------------
+    def _pose_in_use(self, theta: np.ndarray):
+        """The pose and model to compute with: rebuilt only when the arm really moved."""
+        if self._pose is None or np.max(np.abs(theta - self._pose[0])) > self.config.pose_tolerance:
+            self._pose = (theta, build_linear_model(self.spec, theta))
+        return self._pose
+
     def _update(self, stamp: float, theta: np.ndarray, speed: float, accel: float) -> Estimate:
         spec = self.spec
-        model = build_linear_model(spec, theta)
+        theta, model = self._pose_in_use(theta)
         if self.config.mode == "stationary":
             cov = stationary_covariance(model, speed)
             mean_q = static_mean_deflection(model, accel)[0] if spec.wheeled else np.zeros(model.n_free)
@@ -285,11 +296,11 @@ class TipVarianceEstimator:
                 if self._prop is not None:
                     self.counters.reinitialisations += 1
                 self._prop = TransientPropagator(spec)
-                self._prop.initialize(theta, speed, forward_accel=accel)
+                self._prop.initialize(theta, speed, forward_accel=accel, model=model)
             else:
                 n_sub = max(1, math.ceil(gap / self.config.max_step - 1e-9))
                 for _ in range(n_sub):
-                    self._prop.step(gap / n_sub, theta, speed, accel)
+                    self._prop.step(gap / n_sub, theta, speed, accel, model=model)
             result = self._prop.result()
             tip_cov = result.tip_covariance_full[0]
             tip_vel = result.tip_velocity_covariance_full[0]

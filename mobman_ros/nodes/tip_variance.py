@@ -26,7 +26,7 @@ from geometry_msgs.msg import (AccelWithCovarianceStamped, PoseWithCovarianceSta
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
@@ -45,6 +45,9 @@ MESSAGE_CLASSES = {
     "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray,
 }
 
+# sensor-data QoS (best effort, volatile) with room for bursts: a burst must not drop inputs
+SENSOR_IN = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,
+                       history=HistoryPolicy.KEEP_LAST)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      history=HistoryPolicy.KEEP_LAST)
@@ -73,6 +76,7 @@ PARAMETERS = {
     "odom_timeout": (0.5, "s; odometry older than this (relative to a joint state) is stale", (1e-3, 3600.0)),
     "accel_time_constant": (0.1, "s; low-pass time constant of the speed differentiation", (0.0, 100.0)),
     "origin": ([0.0, 0.0], "[x, z] m of the model origin (vehicle CG or arm mount) in frame_id", None),
+    "pose_tolerance": (1e-4, "rad; the model is rebuilt only when a joint moved more than this", (0.0, 1.0)),
     "diagnostics_period": (1.0, "s between /diagnostics messages", (0.01, 3600.0)),
 }
 
@@ -94,7 +98,7 @@ class TipVarianceNode(Node):
             raise ParameterError(f"origin: must be [x, z], got {list(origin)}")
         try:
             config = EstimatorConfig(mode=p["mode"], joint_timeout=p["joint_timeout"], odom_timeout=p["odom_timeout"],
-                                     accel_time_constant=p["accel_time_constant"],
+                                     accel_time_constant=p["accel_time_constant"], pose_tolerance=p["pose_tolerance"],
                                      origin=(float(origin[0]), float(origin[1])))
             self.estimator = TipVarianceEstimator(self.spec, config)
         except EstimatorError as err:
@@ -112,12 +116,11 @@ class TipVarianceNode(Node):
         self._output_publishers: dict[str, object] = {}
         self._pending = None
         self._last_wall: dict[str, float] = {}  # input -> monotonic time of its last message
-        self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, qos_profile_sensor_data)
+        self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, SENSOR_IN)
         if self.spec.wheeled:
-            self.create_subscription(Odometry, p["odom_topic"], self._on_odometry, qos_profile_sensor_data)
+            self.create_subscription(Odometry, p["odom_topic"], self._on_odometry, SENSOR_IN)
             if p["accel_topic"]:
-                self.create_subscription(AccelWithCovarianceStamped, p["accel_topic"], self._on_accel,
-                                         qos_profile_sensor_data)
+                self.create_subscription(AccelWithCovarianceStamped, p["accel_topic"], self._on_accel, SENSOR_IN)
         for name, qos in (("pose", RELIABLE), ("velocity", RELIABLE), ("principal", RELIABLE), ("markers", LATCHED)):
             self._output_publishers[self.stage.topic(name)] = self.create_publisher(
                 MESSAGE_CLASSES[TYPES[name]], self.stage.topic(name), qos)

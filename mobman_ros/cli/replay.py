@@ -1,0 +1,128 @@
+"""mobman-replay: publish a bag's messages on live topics with their recorded timing."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from typing import Sequence
+
+from ..bag.errors import BagError
+from ..bag.reader import BagReader
+from .common import CliError, run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mobman-replay",
+        description="Publish a bag's messages (MCAP file or rosbag2 directory) onto live ROS 2 topics with their "
+                    "recorded timing, as `ros2 bag play` would. Messages are published as recorded (CDR bytes), "
+                    "with the QoS recorded in the bag.")
+    parser.add_argument("input", help="bag to play")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    parser.add_argument("--loop", action="store_true", help="play again from the start until interrupted")
+    parser.add_argument("--clock", action="store_true",
+                        help="also publish /clock (rosgraph_msgs/msg/Clock) with the bag time, at 100 Hz")
+    parser.add_argument("--topics", nargs="*", default=None, help="only these topics (default all)")
+    parser.add_argument("--delay", type=float, default=1.0,
+                        help="seconds to wait after creating the publishers, for discovery (default 1)")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+    return parser
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    if not args.rate > 0:
+        raise CliError("--rate must be positive")
+    import rclpy
+
+    from .rosio import message_class, qos_from_offered
+
+    try:
+        reader = BagReader(args.input)
+        topics = reader.topics()
+    except BagError as err:
+        raise CliError(str(err), 4) from err
+    wanted = set(args.topics) if args.topics else None
+    rclpy.init()
+    node = rclpy.create_node("mobman_replay")
+    publishers = {}
+    stop = {"flag": False}
+    signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
+    clock_pub = None
+    if args.clock:
+        from rosgraph_msgs.msg import Clock
+
+        clock_pub = node.create_publisher(Clock, "/clock", 10)
+    published = 0
+    try:
+        # create every publisher first, so discovery happens before the first message
+        with BagReader(args.input) as first_pass:
+            for raw in first_pass:
+                if raw.topic in publishers or (wanted and raw.topic not in wanted):
+                    continue
+                try:
+                    cls = message_class(raw.msgtype)
+                except (ImportError, AttributeError, ValueError):
+                    print(f"warning: {raw.topic}: type {raw.msgtype} is not installed; not played", file=sys.stderr)
+                    publishers[raw.topic] = None
+                    continue
+                qos = qos_from_offered(raw.channel.metadata.get("offered_qos_profiles", ""))
+                publishers[raw.topic] = node.create_publisher(cls, raw.topic, qos)
+                if len(publishers) == len(topics):
+                    break
+        time.sleep(max(args.delay, 0.0))
+        while not stop["flag"]:
+            with BagReader(args.input) as bag:
+                start_wall = time.monotonic()
+                first = None
+                next_clock = 0.0
+                for raw in bag:
+                    if stop["flag"]:
+                        break
+                    pub = publishers.get(raw.topic)
+                    if pub is None:
+                        continue
+                    first = raw.log_time_ns if first is None else first
+                    due = start_wall + (raw.log_time_ns - first) * 1e-9 / args.rate
+                    while True:
+                        now = time.monotonic()
+                        if clock_pub is not None and now >= next_clock:
+                            _publish_clock(clock_pub, first + int((now - start_wall) * args.rate * 1e9))
+                            next_clock = now + 0.01
+                        if now >= due:
+                            break
+                        time.sleep(min(due - now, 0.005))
+                    pub.publish(raw.data)
+                    published += 1
+                    if not args.quiet and published % 500 == 0:
+                        print(f"\r{published} messages", end="", file=sys.stderr, flush=True)
+                for err in bag.errors:
+                    print(f"warning: {err}", file=sys.stderr)
+            if not args.loop:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    if not args.quiet:
+        print(f"\rpublished {published} messages", file=sys.stderr)
+    return 0
+
+
+def _publish_clock(pub, ns: int) -> None:
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    pub.publish(Clock(clock=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``mobman-replay``."""
+    return run(_main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
