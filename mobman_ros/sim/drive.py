@@ -87,14 +87,21 @@ def _tip(model, states: np.ndarray) -> np.ndarray:
 
 def simulate_drive(spec: ModelSpec, theta, *, rate: float = 100.0, duration: float | None = None,
                    profile: SpeedProfile | None = None, half_car_speed: float = 2.5,
-                   n_realisations: int = 400, seed: int = 0) -> Drive:
+                   n_realisations: int = 400, seed: int = 0, burn_in: float | None = None) -> Drive:
     """Simulate a drive of ``spec`` with the arm held at ``theta``.
 
-    Quarter car: ``profile`` (default :class:`SpeedProfile`). Half car: a
-    constant speed near ``half_car_speed`` from a standing start (adjusted
-    so the wheelbase is a whole number of road cells per sample). Non-wheeled:
-    ``duration`` seconds of base excitation.
+    Quarter car: ``profile`` (default :class:`SpeedProfile`), from rest.
+    Half car: a constant speed near ``half_car_speed`` (adjusted so the
+    wheelbase is a whole number of road cells per sample), already driving.
+    Non-wheeled: ``duration`` seconds of base excitation, already shaking.
+    "Already" means ``burn_in`` seconds (default 5 s half car, 10 s
+    non-wheeled, 0 quarter car) are simulated first and dropped, so the
+    recording starts in the stationary state a node assumes for a base that
+    is moving when it starts.
     """
+    if burn_in is None:
+        burn_in = {"quarter_car": 0.0, "half_car": 5.0, "nonwheeled": 10.0}[spec.model]
+    burn = int(round(burn_in * rate))
     if not (math.isfinite(rate) and rate > 0):
         raise ModelSpecError("rate", f"must be positive, got {rate}")
     theta = normalize_theta(spec, theta)[0]
@@ -103,11 +110,13 @@ def simulate_drive(spec: ModelSpec, theta, *, rate: float = 100.0, duration: flo
     model = build_linear_model(spec, theta)
     if spec.model == "nonwheeled":
         steps = int(round((duration or 10.0) * rate))
-        states = simulate_white_base(spec, theta, dt, steps, n_realisations, rng)
+        states = simulate_white_base(spec, theta, dt, steps + burn, n_realisations, rng)[burn:]
         times = np.arange(steps + 1) * dt
         speed = accel = np.zeros(steps + 1)
     elif spec.model == "quarter_car":
         profile = profile or SpeedProfile()
+        if burn:
+            raise ModelSpecError("burn_in", "the quarter-car drive starts from rest; it takes no burn-in")
         steps = int(round((duration or profile.duration) * rate))
         times = np.arange(steps + 1) * dt
         speed, accel = profile.speed(times), profile.acceleration(times)
@@ -119,9 +128,10 @@ def simulate_drive(spec: ModelSpec, theta, *, rate: float = 100.0, duration: flo
         steps = int(round((duration or 8.0) * rate))
         times = np.arange(steps + 1) * dt
         speed, accel = np.full(steps + 1, v), np.zeros(steps + 1)
-        speed[0] = v
-        _, states = simulate_road_drive(spec, theta, DriveSchedule(np.full(steps, dt), np.full(steps, v)),
+        total = steps + burn
+        _, states = simulate_road_drive(spec, theta, DriveSchedule(np.full(total, dt), np.full(total, v)),
                                         n_realisations, rng)
+        states = states[burn:]
     tips = _tip(model, states)  # (K + 1, S, 3)
     mean = _mean_tip(model, times, speed, accel)
     centred = tips - tips.mean(axis=1, keepdims=True)

@@ -1,0 +1,36 @@
+"""The bundled sample bags: ros2 profile, readable by rosbags, and the estimator tracks their truth."""
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG, ROOT, mcap_check, read_with_rosbags
+from mobman_ros.core.spec import load_model
+from mobman_ros.estimator.online import ROS_COVARIANCE_INDEX
+from mobman_ros.offline import process_bag
+
+BAGS = [("quarter_car_drive", "quarter_car_two_link"), ("half_car_drive", "half_car_two_link"),
+        ("ship_deck", "nonwheeled_two_link")]
+
+
+@pytest.mark.parametrize("bag,model", BAGS)
+def test_sample_bag(bag, model, tmp_path):
+    path = ROOT / "bags" / f"{bag}.mcap"
+    assert path.stat().st_size < 5_000_000
+    mcap_check(path)
+    recorded = read_with_rosbags(path)
+    spec = load_model(CONFIG / f"{model}.yaml")
+    out = tmp_path / "out.mcap"
+    report = process_bag(path, spec, out)
+    assert report.balanced() and not report.errors
+    assert sum(report.rejected.get("/joint_states", {}).values()) == 0
+    estimates = {t: np.array(m.pose.covariance).reshape(6, 6) for t, m in read_with_rosbags(out)["/tip_variance/pose"]}
+    truth = {t: np.array(m.pose.covariance).reshape(6, 6) for t, m in recorded["/ground_truth/tip_covariance"]}
+    n = 400  # realisations behind the recorded truth (mobman-simulate's default)
+    worst = 0.0
+    for t, est in estimates.items():
+        for i in ROS_COVARIANCE_INDEX[:2]:
+            if est[i, i] > 1e-14:
+                worst = max(worst, abs(truth[t][i, i] - est[i, i]) / (est[i, i] * math.sqrt(2.0 / (n - 1))))
+    assert worst < 4.5, f"max z {worst:.2f}"
