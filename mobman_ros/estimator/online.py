@@ -9,8 +9,9 @@ displacement and velocity, and the principal variances and direction.
 Modes
 -----
 ``transient`` (default): the covariance ODE is propagated exactly from one
-joint-state stamp to the next with the pose it reports and the latest speed
-and acceleration (MODEL.md 5.2), so at steady speed it settles on the
+joint-state stamp to the next with the pose it reports, the mean of the
+speeds at the two stamps (the latest odometry each time) and the latest
+acceleration (MODEL.md 5.2), so at steady speed it settles on the
 stationary solution. ``stationary``: the steady state at the current pose
 and speed.
 """
@@ -186,6 +187,7 @@ class TipVarianceEstimator:
         self._offsets = np.array([l.offset for l in spec.links])
         self.last_estimate: Estimate | None = None
         self._pose: tuple[np.ndarray, object] | None = None  # (theta in use, its LinearModel)
+        self._speed_at_last_estimate: float | None = None
 
     # -- inputs ------------------------------------------------------------
     def _reject(self, source: str, reason: str) -> Rejection:
@@ -298,14 +300,18 @@ class TipVarianceEstimator:
                 self._prop = TransientPropagator(spec)
                 self._prop.initialize(theta, speed, forward_accel=accel, model=model)
             else:
+                # the step from the last joint state to this one runs at the mean of the speeds at its
+                # ends (trapezoid): holding the newest speed would overstate the road input on a ramp
+                step_speed = 0.5 * (speed + self._speed_at_last_estimate)
                 n_sub = max(1, math.ceil(gap / self.config.max_step - 1e-9))
                 for _ in range(n_sub):
-                    self._prop.step(gap / n_sub, theta, speed, accel, model=model)
+                    self._prop.step(gap / n_sub, theta, step_speed, accel, model=model)
             result = self._prop.result()
             tip_cov = result.tip_covariance_full[0]
             tip_vel = result.tip_velocity_covariance_full[0]
             mean_tip = self._prop.mean_tip()
         self._last_stamp = stamp
+        self._speed_at_last_estimate = speed
         origin = np.array(self.config.origin)
         phi = float(np.sum(theta))
         nominal = np.array([*(model.tip_position[0] + origin), phi])

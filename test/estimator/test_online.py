@@ -107,9 +107,7 @@ def test_drive_against_monte_carlo(quarter_car):
     est = TipVarianceEstimator(quarter_car)
     worst = 0.0
     for k, t in enumerate(drive.times):
-        # odometry: the mean speed of the step just ended, as the simulation drove it
-        v = drive.speed[k] if k == 0 else 0.5 * (drive.speed[k] + drive.speed[k - 1])
-        est.on_odometry(t, v)
+        est.on_odometry(t, drive.speed[k])  # the estimator steps at the mean of consecutive speeds
         out = est.on_joint_state(t, NAMES, [0.0, 0.6])
         assert not isinstance(out, Rejection)
         for i in (0, 1):

@@ -77,12 +77,13 @@ def test_transient_accelerating_start_equals_the_propagator(ros):
         send(peer, t, v)
         assert peer.wait_for(lambda: len(peer.poses) >= k + 1, 5), f"no pose for step {k}"
     got = by_stamp(peer)
-    # the core alone: start at rest, each step held at the newest pose, speed and (differenced) acceleration
+    # the core alone: start at rest; each step at the newest pose, the mean of the speeds at its ends
+    # and the (differenced) acceleration
     prop = TransientPropagator(spec)
     prop.initialize(THETA, 0.0)
     for k, t in enumerate(times):
         if k:
-            prop.step(dt, THETA, speeds[k], (speeds[k] - speeds[k - 1]) / dt)
+            prop.step(dt, THETA, 0.5 * (speeds[k] + speeds[k - 1]), (speeds[k] - speeds[k - 1]) / dt)
         msg = got[round(t, 6)]
         np.testing.assert_allclose(planar(msg.pose.covariance), prop.result().tip_covariance_full[0],
                                    rtol=1e-7, atol=1e-14)
