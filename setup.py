@@ -13,6 +13,7 @@ COMMANDS = {
     "mobman-process": "mobman_ros.cli.process:main",
     "mobman-replay": "mobman_ros.cli.replay:main",
     "mobman-record": "mobman_ros.cli.record:main",
+    "mobman-demo": "mobman_ros.cli.demo:main",
     "tip_variance": "mobman_ros.nodes.tip_variance:main",
 }
 

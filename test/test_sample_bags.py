@@ -27,7 +27,12 @@ def test_sample_bag(bag, model, tmp_path):
     assert sum(report.rejected.get("/joint_states", {}).values()) == 0
     estimates = {t: np.array(m.pose.covariance).reshape(6, 6) for t, m in read_with_rosbags(out)["/tip_variance/pose"]}
     truth = {t: np.array(m.pose.covariance).reshape(6, 6) for t, m in recorded["/ground_truth/tip_covariance"]}
-    n = 400  # realisations behind the recorded truth (mobman-simulate's default)
+    from mobman_ros.bag import BagReader
+    from mobman_ros.sim.recording import TRUTH_METADATA
+
+    with BagReader(path) as reader:
+        n = int(reader.metadata(TRUTH_METADATA)["realisations"])
+    assert n >= 400
     worst = 0.0
     for t, est in estimates.items():
         for i in ROS_COVARIANCE_INDEX[:2]:

@@ -87,6 +87,18 @@ class BagReader:
                     out[channel.topic] = summary.schemas[channel.schema_id].name
         return out
 
+    def metadata(self, name: str) -> dict[str, str]:
+        """The named MCAP metadata record of the first file that has it, or {}."""
+        for file in self.files:
+            with open(file, "rb") as handle:
+                try:
+                    for record in make_reader(handle).iter_metadata():
+                        if record.name == name:
+                            return dict(record.metadata)
+                except Exception:  # noqa: BLE001 - damaged or without a summary
+                    continue
+        return {}
+
     def __iter__(self) -> Iterator[RawMessage]:
         for file in self.files:
             yield from self._read_file(file)

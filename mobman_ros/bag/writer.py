@@ -95,6 +95,10 @@ class BagWriter:
         self._sequence[topic] += 1
         self.counts[topic] += 1
 
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A named MCAP metadata record (string keys and values)."""
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
     def close(self) -> None:
         """Write the summary (indexes, statistics) and close the file."""
         if not self._closed:

@@ -18,6 +18,9 @@ ODOM = "/odom"
 TRUTH_TIP = "/ground_truth/tip_deflection"
 TRUTH_COV = "/ground_truth/tip_covariance"
 
+#: MCAP metadata record describing the ground truth.
+TRUTH_METADATA = "mobman_ground_truth"
+
 #: Bag time of the first sample (2026-01-01T00:00:00Z), ns: stamps look like real ones.
 EPOCH_NS = 1_767_225_600_000_000_000
 
@@ -31,6 +34,8 @@ def write_drive_bag(path: str | Path, spec: ModelSpec, drive: Drive, *, frame_id
                  / np.array([l.sign for l in spec.links])).tolist()
     distance = np.concatenate([[0.0], np.cumsum(0.5 * (drive.speed[1:] + drive.speed[:-1]) * np.diff(drive.times))])
     with BagWriter(path) as bag:
+        bag.add_metadata(TRUTH_METADATA, {"realisations": drive.n_realisations, "model": spec.name or spec.model,
+                                          "theta": ",".join(f"{v:.17g}" for v in drive.theta)})
         for k, t in enumerate(drive.times):
             stamp_ns = start_ns + int(round(t * 1e9))
             seconds = stamp_ns * 1e-9

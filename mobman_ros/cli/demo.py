@@ -1,0 +1,207 @@
+"""mobman-demo: a bundled drive replayed through a live tip_variance node, recorded and reported.
+
+Starts three processes on this machine (the node, a recorder, the replay),
+all on one ROS domain with discovery kept on loopback (the demo is local by
+design; the node itself never forces that), then writes a report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..bag.reader import BagReader, decode_messages
+from ..core.spec import load_model
+from ..estimator.online import ROS_COVARIANCE_INDEX, ROS_COVARIANCE_SIGN
+from ..messages import stamp_seconds
+from ..resources import resource
+from ..sim.recording import JOINT_STATES, ODOM, TRUTH_COV, TRUTH_METADATA
+from .common import CliError, run
+
+OUTPUT_TOPICS = ["/tip_variance/pose", "/tip_variance/principal", "/tip_variance/markers", "/diagnostics"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mobman-demo",
+        description="Replay a bundled drive through a live tip_variance node over DDS, record its outputs and "
+                    "write a report (PNG) of the tip variance against the Monte Carlo truth.")
+    parser.add_argument("--bag", default="quarter_car_drive.mcap", help="a bag path or a bundled bag name")
+    parser.add_argument("--model", default=None, help="model file (default: the bundled model of the bag)")
+    parser.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    parser.add_argument("--rate", type=float, default=1.0, help="replay speed factor (default 1)")
+    parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: a random free-ish one)")
+    return parser
+
+
+BUNDLED_MODELS = {"quarter_car_drive.mcap": "quarter_car_two_link.yaml", "half_car_drive.mcap": "half_car_two_link.yaml",
+                  "ship_deck.mcap": "nonwheeled_two_link.yaml"}
+
+
+def _bag_path(name: str) -> Path:
+    path = Path(name)
+    if path.exists():
+        return path
+    try:
+        return resource("bags", name)
+    except FileNotFoundError as err:
+        raise CliError(str(err)) from err
+
+
+def _spawn(args: list[str], env: dict, log: Path) -> subprocess.Popen:
+    handle = open(log, "w")
+    return subprocess.Popen([sys.executable, "-m", *args], env=env, stdout=handle, stderr=subprocess.STDOUT,
+                            text=True)
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _planar(cov6) -> np.ndarray:
+    C = np.array(cov6).reshape(6, 6)
+    idx = ROS_COVARIANCE_INDEX
+    return (C[np.ix_(idx, idx)] * np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN))[:2, :2]
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    bag = _bag_path(args.bag)
+    model_arg = args.model or BUNDLED_MODELS.get(bag.name)
+    if model_arg is None:
+        raise CliError("--model is needed for a bag that is not bundled")
+    model_path = Path(model_arg) if Path(model_arg).exists() else resource("config", model_arg)
+    spec = load_model(model_path)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    recorded = out / "demo_outputs.mcap"
+    recorded.unlink(missing_ok=True)
+    domain = args.domain if args.domain is not None else random.randint(100, 200)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    print(f"demo: {bag} through tip_variance ({model_path.name}), ROS_DOMAIN_ID={domain}, discovery on loopback")
+
+    node = _spawn(["mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model_path}"], env,
+                  out / "node.log")
+    recorder = _spawn(["mobman_ros.cli.record", str(recorded), *OUTPUT_TOPICS], env, out / "record.log")
+    try:
+        time.sleep(3.0)  # both up and discovered before the first message
+        if node.poll() is not None:
+            raise CliError(f"the node exited: see {out / 'node.log'}")
+        print(f"replaying at {args.rate:g}x ...")
+        replay = subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(bag), "--rate", str(args.rate),
+                                 "--quiet", "--delay", "2", "--topics", JOINT_STATES, ODOM], env=env,
+                                capture_output=True, text=True)
+        if replay.returncode != 0:
+            raise CliError(f"replay failed: {replay.stderr.strip()}")
+        time.sleep(2.0)  # the last outputs and a diagnostics tick
+    finally:
+        _stop(recorder)
+        _stop(node)
+    if not recorded.exists():
+        raise CliError(f"nothing was recorded: see {out / 'record.log'}")
+    return _report(spec, bag, recorded, out)
+
+
+def _report(spec, bag: Path, recorded: Path, out: Path) -> int:
+    from ..report.demo_plot import DemoSeries, plot_demo
+
+    truth_t, truth_cov, speed_t, speed, theta, t0 = [], [], [], [], None, None
+    with BagReader(bag) as reader:
+        n_truth = int(reader.metadata(TRUTH_METADATA).get("realisations", 0))
+        for raw, msg in decode_messages(reader):
+            t = raw.log_time_ns * 1e-9
+            t0 = t if t0 is None else t0
+            if raw.topic == TRUTH_COV:
+                truth_t.append(t - t0)
+                truth_cov.append(_planar(msg.pose.covariance))
+            elif raw.topic == ODOM:
+                speed_t.append(t - t0)
+                speed.append(msg.twist.twist.linear.x)
+            elif raw.topic == JOINT_STATES and theta is None:
+                index = {n: i for i, n in enumerate(msg.name)}
+                theta = np.array([link.sign * msg.position[index[link.name]] + link.offset for link in spec.links])
+    est_t, est_cov, regime_t, regime = [], [], [], []
+    last_diag = None
+    with BagReader(recorded) as reader:
+        for raw, msg in decode_messages(reader):
+            if raw.topic == "/tip_variance/pose":
+                est_t.append(stamp_seconds(msg.header.stamp) - t0)
+                est_cov.append(_planar(msg.pose.covariance))
+            elif raw.topic == "/tip_variance/markers":
+                # the label marker says the regime of its estimate, stamped in drive time
+                label = next((m.text for m in msg.markers if m.text), "")
+                if ", " in label:
+                    regime_t.append(stamp_seconds(msg.markers[0].header.stamp) - t0)
+                    regime.append(label.rsplit(", ", 1)[1])
+            elif raw.topic == "/diagnostics":
+                values = {v.key: v.value for v in msg.status[0].values}
+                if int(values.get("published", "0")) > 0:
+                    last_diag = values
+    if not est_t:
+        print(f"error: the node published no estimates (see {out / 'node.log'})", file=sys.stderr)
+        return 5
+    order = np.argsort(est_t)
+    est_t = np.array(est_t)[order]
+    est_cov = np.array(est_cov)[order]
+    from ..core.principal import principal_axes
+
+    est_std = np.sqrt(principal_axes(est_cov).variances[:, 0])
+    order_r = np.argsort(regime_t)
+    regime_times = np.array(regime_t)[order_r]
+    regime = [regime[i] for i in order_r]
+    series = DemoSeries(est_t, est_std, est_cov, np.array(truth_t), np.array(truth_cov).reshape(-1, 2, 2), n_truth,
+                        np.array(speed_t), np.array(speed), regime_times, regime)
+    span = est_t[-1] - est_t[0]
+    moments = [est_t[0] + f * span for f in (0.03, 0.2, 0.5, 0.8, 0.97)]
+    png = out / "demo_report.png"
+    plot_demo(png, spec, theta, series, moments)
+    if truth_t:
+        truth_std = np.sqrt(principal_axes(np.array(truth_cov)).variances[:, 0])
+        truth_at_est = np.interp(est_t, np.array(truth_t), truth_std)
+    else:  # a bag without ground truth
+        truth_at_est = np.full(est_t.shape, math.nan)
+    print(f"\n{'regime':<14} {'samples':>8} {'node major std':>16} {'truth major std':>16} {'ratio':>7}")
+    labels = _regime_per_sample(est_t, regime_times, regime)
+    for name in dict.fromkeys(labels):
+        mask = np.array([lab == name for lab in labels])
+        e, tr = est_std[mask].mean(), truth_at_est[mask].mean()
+        print(f"{name:<14} {mask.sum():8d} {e * 1e3:13.3f} mm {tr * 1e3:13.3f} mm {e / tr if tr else math.nan:7.3f}")
+    if last_diag:
+        dropped = {k: v for k, v in last_diag.items() if k.startswith("dropped")}
+        print(f"\nnode: received {last_diag.get('received_joint_states')} joint states, published "
+              f"{last_diag.get('published')} estimates, dropped {dropped or 'none'}, "
+              f"update cost {last_diag.get('update_cost_ms')} ms")
+    print(f"\noutputs:\n  {recorded}   (recorded node outputs)\n  {png}   (report)\n  {out / 'node.log'}")
+    return 0
+
+
+def _regime_per_sample(times: np.ndarray, regime_t: np.ndarray, regime: list[str]) -> list[str]:
+    if not regime:
+        return ["(unknown)"] * len(times)
+    idx = np.clip(np.searchsorted(regime_t, times, side="right") - 1, 0, len(regime) - 1)
+    return [regime[i] for i in idx]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``mobman-demo``."""
+    return run(_main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
