@@ -1,7 +1,8 @@
 """Find the bundled config/ and bags/ without AMENT_PREFIX_PATH.
 
 Looked up in order: the source tree (an editable or in-place install), this
-Python's prefix (``share/mobman_ros``, where pip and colcon put data files),
+Python's prefix (``share/mobman_ros``, where pip puts data files), the
+install prefix the package itself sits in (colcon's ``install/mobman_ros``),
 then any ament prefix that happens to be set.
 """
 
@@ -16,7 +17,11 @@ PACKAGE = "mobman_ros"
 
 def share_dirs() -> list[Path]:
     """Candidate roots holding ``config/`` and ``bags/``, most specific first."""
-    roots = [Path(__file__).resolve().parent.parent, Path(sys.prefix) / "share" / PACKAGE]
+    here = Path(__file__).resolve()
+    roots = [here.parent.parent, Path(sys.prefix) / "share" / PACKAGE]
+    # an installed package: <prefix>/lib/pythonX.Y/site-packages/mobman_ros/resources.py
+    if len(here.parents) > 4:
+        roots.append(here.parents[4] / "share" / PACKAGE)
     for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
         if prefix:
             roots.append(Path(prefix) / "share" / PACKAGE)
