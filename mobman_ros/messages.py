@@ -172,31 +172,56 @@ def tf_static_message(seconds: float, frame_id: str, child: str, origin: tuple[f
                                           "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}]}
 
 
+_FIELDS: dict[type, dict[str, tuple[str, Any]]] = {}
+
+
+def _fields(cls: type) -> dict[str, tuple[str, Any]]:
+    """name -> (type string, slot type) of an rclpy message class, cached (the lookups are slow)."""
+    fields = _FIELDS.get(cls)
+    if fields is None:
+        types = cls.get_fields_and_field_types()
+        fields = {name: (types[name], slot) for name, slot in zip(types, cls.SLOT_TYPES)}
+        _FIELDS[cls] = fields
+    return fields
+
+
 def fill_ros_message(msg: Any, data: Mapping[str, Any]) -> Any:
-    """Copy a mapping into an rclpy message object, recursing into fields and sequences."""
-    types = msg.get_fields_and_field_types()
+    """Copy a mapping (as built here) into an rclpy message object, recursing into fields and sequences.
+
+    Runs on every output of the node, so it checks exact builtin types (the
+    mappings come from this module) rather than abstract ones.
+    """
+    fields = _fields(type(msg))
     for name, value in data.items():
-        if name not in types:
+        spec = fields.get(name)
+        if spec is None:
             continue
-        current = getattr(msg, name)
-        if isinstance(value, Mapping):
-            fill_ros_message(current, value)
-        elif isinstance(value, list) and value and isinstance(value[0], Mapping):
-            cls = _sequence_element_class(msg, name)
+        ftype, slot = spec
+        kind = type(value)
+        if kind is dict:
+            fill_ros_message(getattr(msg, name), value)
+        elif kind is list and value and type(value[0]) is dict:
+            cls = _element_class(slot)
             setattr(msg, name, [fill_ros_message(cls(), item) for item in value])
-        elif types[name] in ("byte", "octet") and isinstance(value, int):
+        elif kind is int and ftype in ("byte", "octet"):
             setattr(msg, name, bytes([value]))  # rclpy wants bytes for a byte field
-        elif isinstance(value, bytes):
+        elif kind is bytes:
             setattr(msg, name, list(value))
         else:
             setattr(msg, name, value)
     return msg
 
 
-def _sequence_element_class(msg: Any, name: str) -> type:
-    import importlib
+_ELEMENTS: dict[tuple[str, ...], type] = {}
 
-    slot_type = msg.SLOT_TYPES[list(msg.get_fields_and_field_types()).index(name)]
-    value_type = slot_type.value_type
-    module = importlib.import_module(".".join(value_type.namespaces))
-    return getattr(module, value_type.name)
+
+def _element_class(slot: Any) -> type:
+    value_type = slot.value_type
+    key = (*value_type.namespaces, value_type.name)
+    cls = _ELEMENTS.get(key)
+    if cls is None:
+        import importlib
+
+        cls = getattr(importlib.import_module(".".join(value_type.namespaces)), value_type.name)
+        _ELEMENTS[key] = cls
+    return cls
