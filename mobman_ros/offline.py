@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Callable
 
 from .bag.errors import BagError
-from .bag.reader import BagReader, decode_messages
+from .bag.reader import BagReader, Decoder
 from .bag.writer import BagWriter
 from .core.spec import ModelSpec
 from .estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
@@ -113,8 +113,11 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                                  qos="latched" if topic.endswith("markers") else "reliable")
                     report.written[topic] += 1
 
-            for n, (raw, msg) in enumerate(decode_messages(reader)):
+            decode = Decoder()
+            consumed = {topics.joint_states} | ({topics.odometry, topics.accel} if spec.wheeled else set())
+            for n, raw in enumerate(reader):
                 topic = raw.topic
+                msg = decode(raw) if topic in consumed else None  # decode only what is used
                 report.read[topic] += 1
                 first_ns = raw.log_time_ns if first_ns is None else first_ns
                 last_ns = raw.log_time_ns

@@ -7,7 +7,7 @@ chunk and message indexes and statistics (by the ``mcap`` writer).
 """
 
 from .errors import BagError
-from .reader import BagReader, RawMessage, decode_messages
+from .reader import BagReader, Decoder, RawMessage, decode_messages
 from .writer import BagWriter
 
-__all__ = ["BagError", "BagReader", "RawMessage", "BagWriter", "decode_messages"]
+__all__ = ["BagError", "BagReader", "Decoder", "RawMessage", "BagWriter", "decode_messages"]

@@ -148,22 +148,33 @@ def _iter_records(handle: Any) -> Iterator[Any]:
     yield from StreamReader(handle, skip_magic=False, emit_chunks=False).records
 
 
-def decode_messages(messages: Iterable[RawMessage]) -> Iterator[tuple[RawMessage, Any]]:
-    """Pair each raw message with its decoded object (attributes as the .msg fields).
+class Decoder:
+    """Decodes raw messages to objects, one cached decoder per schema."""
 
-    Raises
-    ------
-    BagError
-        If a schema is not ros2msg or cannot be parsed.
-    """
-    factory = DecoderFactory()
-    decoders: dict[int, Any] = {}
-    for raw in messages:
-        decoder = decoders.get(raw.schema.id)
+    def __init__(self) -> None:
+        self._factory = DecoderFactory()
+        self._decoders: dict[int, Any] = {}
+
+    def __call__(self, raw: RawMessage) -> Any:
+        """The decoded message (attributes as the .msg fields).
+
+        Raises
+        ------
+        BagError
+            If the schema is not ros2msg or cannot be parsed.
+        """
+        decoder = self._decoders.get(raw.schema.id)
         if decoder is None:
-            decoder = factory.decoder_for(raw.channel.message_encoding, raw.schema)
+            decoder = self._factory.decoder_for(raw.channel.message_encoding, raw.schema)
             if decoder is None:
                 raise BagError(f"topic {raw.topic}: cannot decode encoding {raw.channel.message_encoding!r} "
                                f"with schema encoding {raw.schema.encoding!r}")
-            decoders[raw.schema.id] = decoder
-        yield raw, decoder(raw.data)
+            self._decoders[raw.schema.id] = decoder
+        return decoder(raw.data)
+
+
+def decode_messages(messages: Iterable[RawMessage]) -> Iterator[tuple[RawMessage, Any]]:
+    """Pair each raw message with its decoded object."""
+    decode = Decoder()
+    for raw in messages:
+        yield raw, decode(raw)
