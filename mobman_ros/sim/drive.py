@@ -34,27 +34,28 @@ class SpeedProfile:
     rest_after: float = 2.0
 
     @property
-    def duration(self) -> float:
+    def phase_ends(self) -> tuple[float, float, float, float]:
+        """End times (s) of the rest, acceleration, cruise and braking phases."""
         ramp = self.cruise_speed / self.accel
-        return self.rest_before + 2 * ramp + self.cruise_time + self.rest_after
+        t1 = self.rest_before
+        return t1, t1 + ramp, t1 + ramp + self.cruise_time, t1 + 2 * ramp + self.cruise_time
+
+    @property
+    def duration(self) -> float:
+        return self.phase_ends[3] + self.rest_after
+
+    def _phase(self, t: np.ndarray) -> list[np.ndarray]:
+        return [t < end for end in self.phase_ends]
 
     def speed(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
-        ramp = self.cruise_speed / self.accel
-        t1 = self.rest_before
-        t2, t3 = t1 + ramp, t1 + ramp + self.cruise_time
-        t4 = t3 + ramp
-        return np.select([t < t1, t < t2, t < t3, t < t4],
-                         [0.0, self.accel * (t - t1), self.cruise_speed, self.cruise_speed - self.accel * (t - t3)],
-                         0.0)
+        t1, _, t3, _ = self.phase_ends
+        return np.select(self._phase(t), [0.0, self.accel * (t - t1), self.cruise_speed,
+                                          self.cruise_speed - self.accel * (t - t3)], 0.0)
 
     def acceleration(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
-        ramp = self.cruise_speed / self.accel
-        t1 = self.rest_before
-        t2, t3 = t1 + ramp, t1 + ramp + self.cruise_time
-        t4 = t3 + ramp
-        return np.select([t < t1, t < t2, t < t3, t < t4], [0.0, self.accel, 0.0, -self.accel], 0.0)
+        return np.select(self._phase(t), [0.0, self.accel, 0.0, -self.accel], 0.0)
 
 
 @dataclass(frozen=True)
