@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -43,13 +44,16 @@ def single_link(q=1.0, **kw):
                             base_excitation=dict(intensity=dict(z=q))))
 
 
-MCAP_CHECK = ROOT.parent / "shared" / "tools" / "mcap_check.py"
+# the shared ROS 2 profile checker lies beside the clone (../shared/tools), as in CI
+MCAP_CHECK = Path(os.environ.get("MOBMAN_MCAP_CHECK", ROOT.parent / "shared" / "tools" / "mcap_check.py"))
 
 
 def mcap_check(path):
     """Run the shared ROS 2 profile checker (two independent decoders) on a bag."""
     import subprocess
 
+    if not MCAP_CHECK.is_file():
+        pytest.skip(f"the shared MCAP profile checker is not at {MCAP_CHECK} (set MOBMAN_MCAP_CHECK)")
     proc = subprocess.run([sys.executable, str(MCAP_CHECK), str(path)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return proc.stdout
