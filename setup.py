@@ -38,7 +38,7 @@ setup(
             "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp",
             "ros-jazzy-std-srvs", "mcap>=1.1", "mcap-ros2-support>=0.5",
         ],
-        "test": ["pytest>=7", "rosbags>=0.10"],
+        "test": ["pytest>=7", "rosbags>=0.10", "colcon-common-extensions", "ros-jazzy-ament-package"],
     },
     zip_safe=True,
     maintainer="mobman_ros maintainers",
