@@ -14,6 +14,7 @@ COMMANDS = {
     "mobman-replay": "mobman_ros.cli.replay:main",
     "mobman-record": "mobman_ros.cli.record:main",
     "mobman-demo": "mobman_ros.cli.demo:main",
+    "mobman-identify": "mobman_ros.cli.identify:main",
     "tip_variance": "mobman_ros.nodes.tip_variance:main",
 }
 

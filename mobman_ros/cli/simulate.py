@@ -34,11 +34,53 @@ def build_parser() -> argparse.ArgumentParser:
     drive.add_argument("--realisations", type=int, default=400,
                        help="Monte Carlo realisations for the truth covariance (default 400)")
     drive.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    camp = sub.add_parser("campaign", help="a shaker campaign for identification: /joint_states, /base_imu, "
+                                           "/tip_pose (non-wheeled model = the actual robot)")
+    add_model_argument(camp)
+    camp.add_argument("-o", "--output", required=True, help="output .mcap")
+    camp.add_argument("--poses", required=True,
+                      help='poses, model angles, ";"-separated, each comma-separated, e.g. "0,0;10,45.5"')
+    camp.add_argument("--frequencies", required=True,
+                      help="excitation frequencies in Hz, comma-separated; each pose is tested at each")
+    camp.add_argument("--degrees", action="store_true", help="--poses in degrees")
+    camp.add_argument("--amplitude", type=float, default=1.0, help="base acceleration amplitude, m/s^2")
+    camp.add_argument("--axis", choices=("x", "z"), default="z", help="shaker axis (default z)")
+    camp.add_argument("--dwell", type=float, default=8.0, help="s per test")
+    camp.add_argument("--rate", type=float, default=200.0, help="sample rate, Hz")
+    camp.add_argument("--imu-noise", type=float, default=0.01, help="m/s^2")
+    camp.add_argument("--tip-noise", type=float, default=2e-5, help="m (and rad for the angle)")
+    camp.add_argument("--seed", type=int, default=0)
     return parser
+
+
+def _campaign(args) -> int:
+    from ..sim.campaign import CampaignTest, SensorNoise, simulate_campaign, write_campaign_bag
+
+    spec = load_model_or_exit(args.model)
+    poses = [parse_angles(p, args.degrees, "--poses") for p in args.poses.split(";") if p.strip()]
+    for pose in poses:
+        if len(pose) != spec.n_links:
+            raise CliError(f"--poses: the model has {spec.n_links} joints, got {pose}")
+    try:
+        freqs = [float(f) for f in args.frequencies.split(",") if f.strip()]
+    except ValueError as err:
+        raise CliError("--frequencies: comma-separated numbers (Hz)") from err
+    if not freqs or min(freqs) <= 0:
+        raise CliError("--frequencies must be positive")
+    tests = [CampaignTest(tuple(p), 2 * 3.141592653589793 * f, args.axis, args.amplitude) for p in poses for f in freqs]
+    campaign = simulate_campaign(spec, tests, rate=args.rate, dwell=args.dwell,
+                                 noise=SensorNoise(args.imu_noise, args.tip_noise, args.tip_noise), seed=args.seed)
+    counts = write_campaign_bag(args.output, spec, campaign)
+    for topic, count in sorted(counts.items()):
+        print(f"  {topic:<34} {count:6d} messages")
+    print(f"wrote {args.output} ({len(tests)} tests, {campaign.times[-1]:.1f} s)")
+    return 0
 
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    if args.what == "campaign":
+        return _campaign(args)
     spec = load_model_or_exit(args.model)
     theta = parse_angles(args.theta, args.degrees)
     if len(theta) != spec.n_links:

@@ -249,6 +249,7 @@ def identify(spec: ModelSpec, tests: list[HarmonicTest], names: list[str] | None
     rms_before = float(np.sqrt(np.mean(r ** 2)))
     converged = False
     iterations = 0
+    previous_ss = float(np.sum(r ** 2))
     for iterations in range(1, max_iterations + 1):
         P = _stack(tests, propagation_matrix(current, tests, free)) * scale[None, :]
         step, *_ = np.linalg.lstsq(P, r, rcond=None)
@@ -266,9 +267,12 @@ def identify(spec: ModelSpec, tests: list[HarmonicTest], names: list[str] | None
                 trial, r_trial = current, r
                 break
         current, r = trial, r_trial
-        if np.max(np.abs(t * step)) < tolerance:
+        ss = float(np.sum(r ** 2))
+        # converged: the step is negligible, or the residual no longer falls (the optimum, with noise)
+        if np.max(np.abs(t * step)) < tolerance or (t == 1.0 and previous_ss - ss <= 1e-10 * previous_ss):
             converged = True
             break
+        previous_ss = ss
     P = _stack(tests, propagation_matrix(current, tests, free)) * scale[None, :]
     dof = max(n_rows - len(free), 1)
     sigma2 = float(np.sum(r ** 2)) / dof
@@ -340,6 +344,14 @@ def plan_experiment(spec: ModelSpec, candidates: list[HarmonicTest], n: int, nam
         if not improved:
             break
     return chosen
+
+
+def predicted_relative_errors(spec: ModelSpec, tests: list[HarmonicTest], names: list[str]) -> np.ndarray:
+    """Relative standard errors the tests would give each parameter at the nominal model (Fisher information)."""
+    P = _stack(tests, propagation_matrix(spec, tests, names)) * parameter_values(spec, names)[None, :]
+    info = P.T @ P
+    with np.errstate(invalid="ignore"):
+        return np.sqrt(np.clip(np.diag(np.linalg.pinv(info, rcond=1e-12)), 0.0, None))
 
 
 def identifiability_index(spec: ModelSpec, tests: list[HarmonicTest], names: list[str]) -> float:

@@ -1,0 +1,217 @@
+"""mobman-identify: fit dynamic parameter deviations from a shaker campaign bag."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Sequence
+
+import numpy as np
+import yaml
+
+from ..bag.errors import BagError
+from ..core.builder import build_linear_model, modal_frequencies
+from ..core.identify import (KINDS, HarmonicTest, IdentificationError, identifiability_index, parameter_names,
+                             plan_experiment)
+from ..core.spec import model_to_dict
+from ..identification import CampaignConfig, extract_tests, harmonic_tests, report
+from .common import CliError, load_model_or_exit, run
+
+EXIT_NOT_CONVERGED = 5
+DEFAULT_KINDS = ("stiffness", "damping", "first_moment", "joint_inertia")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mobman-identify",
+        description="Find the shaker tests in a campaign bag, extract the complex amplitudes of the base "
+                    "acceleration and the tip motion, and fit the deviations of the dynamic parameters from their "
+                    "nominal values. Writes the corrected model (only when the fit converged) and a report.")
+    parser.add_argument("campaign", nargs="?", help="campaign bag (.mcap or rosbag2 directory); not needed with --plan")
+    parser.add_argument("--model", required=True, help="nominal model file (non-wheeled)")
+    parser.add_argument("-o", "--output", help="corrected model file to write (YAML, same schema)")
+    parser.add_argument("--params", default=None,
+                        help="comma-separated parameters to fit, <link>.<kind> with kind in "
+                             f"{', '.join(KINDS)} (default: every link's {', '.join(DEFAULT_KINDS)})")
+    parser.add_argument("--known", default="",
+                        help="parameters known absolutely, left out of the fit, as name or name=value (SI); "
+                             "base-excited amplitudes fix only ratios of stiffness to inertia, so give at least one, "
+                             "e.g. j1.stiffness=4656 from a static test")
+    parser.add_argument("--json", default=None, help="write the report as JSON")
+    parser.add_argument("--plot", default=None, help="write a PNG of estimates and singular values")
+    parser.add_argument("--plan", type=int, default=None, help="propose N tests (poses and frequencies) maximising Id")
+    cfg = CampaignConfig()
+    parser.add_argument("--joint-states-topic", default=cfg.joint_states_topic)
+    parser.add_argument("--imu-topic", default=cfg.imu_topic)
+    parser.add_argument("--tip-topic", default=cfg.tip_topic)
+    parser.add_argument("--tip-frame", default=cfg.tip_frame, help="frame the tip poses must be in")
+    parser.add_argument("--settle", type=float, default=cfg.settle, help="s skipped at the start of each test")
+    parser.add_argument("--min-duration", type=float, default=cfg.min_duration, help="s of a test after settling")
+    parser.add_argument("--max-joint-speed", type=float, default=cfg.max_joint_speed, help="rad/s: 'still'")
+    parser.add_argument("--min-accel", type=float, default=cfg.min_accel, help="m/s^2: 'excited'")
+    parser.add_argument("--min-r2", type=float, default=cfg.min_r2, help="steady-sinusoid threshold")
+    parser.add_argument("--resonance-margin", type=float, default=cfg.resonance_margin)
+    return parser
+
+
+def _plan(spec, names, n: int) -> int:
+    grid = np.radians(np.arange(-180, 180, 30.0))
+    poses = np.array(np.meshgrid(*[grid] * spec.n_links, indexing="ij")).reshape(spec.n_links, -1).T
+    wn = modal_frequencies(build_linear_model(spec, poses))
+    candidates = []
+    for th, w in zip(poses, wn):
+        for omega in (0.6 * w[0], math.sqrt(w[0] * w[-1]), 1.4 * w[-1]):
+            candidates.append(HarmonicTest(th, float(omega), "z", 1.0, np.zeros(3, complex), np.full(3, 1e-5)))
+    chosen = plan_experiment(spec, candidates, n, names)
+    planned = identifiability_index(spec, [candidates[i] for i in chosen], names)
+    rng = np.random.default_rng(0)
+    randoms = [identifiability_index(spec, [candidates[i] for i in rng.choice(len(candidates), n, replace=False)],
+                                     names) for _ in range(20)]
+    print(f"plan of {n} tests over {len(candidates)} candidates (joint grid 30 deg, 3 frequencies per pose), "
+          f"Id over {len(names)} parameters:")
+    for i in chosen:
+        c = candidates[i]
+        pose = ", ".join(f"{name}={math.degrees(a):.0f} deg" for name, a in zip(spec.joint_names, c.theta))
+        print(f"  {pose}   {c.omega / (2 * math.pi):.3f} Hz")
+    print(f"Id of the plan {planned:.4g}; random plans of the same size: median {np.median(randoms):.4g}, "
+          f"best {max(randoms):.4g} (20 draws)")
+    return 0
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    spec = load_model_or_exit(args.model)
+    if spec.wheeled:
+        raise CliError("identification takes a non-wheeled model (a shaken base)")
+    known, known_values = [], {}
+    for item in filter(None, args.known.split(",")):
+        name, sep, value = item.partition("=")
+        known.append(name)
+        if sep:
+            try:
+                known_values[name] = float(value)
+            except ValueError as err:
+                raise CliError(f"--known: {item!r} is not name=number") from err
+    names = [p for p in args.params.split(",") if p] if args.params else parameter_names(spec, DEFAULT_KINDS)
+    names = [n for n in names if n not in known]
+    for name in names + known:
+        link, _, kind = name.rpartition(".")
+        if link not in spec.joint_names or kind not in KINDS:
+            raise CliError(f"unknown parameter {name!r} (expected <link>.<kind>, links {', '.join(spec.joint_names)}, "
+                           f"kinds {', '.join(KINDS)})")
+    if known_values:
+        from ..core.identify import with_parameters
+
+        spec = with_parameters(spec, list(known_values), list(known_values.values()))
+    if args.plan is not None:
+        if args.plan < 1:
+            raise CliError("--plan needs a positive number of tests")
+        return _plan(spec, names, args.plan)
+    if not args.campaign:
+        raise CliError("a campaign bag is needed (or --plan N)")
+    cfg = CampaignConfig(args.joint_states_topic, args.imu_topic, args.tip_topic, args.tip_frame, args.settle,
+                         args.min_duration, args.max_joint_speed, args.min_accel, args.min_r2, args.resonance_margin)
+    try:
+        records, notes = extract_tests(args.campaign, spec, cfg)
+    except BagError as err:
+        raise CliError(str(err), 4) from err
+    accepted = sum(r.accepted for r in records)
+    print(f"{len(records)} candidate test(s), {accepted} accepted")
+    for r in records:
+        pose = ", ".join(f"{math.degrees(a):.1f}" for a in r.theta)
+        what = (f"{r.omega / (2 * math.pi):.3f} Hz along {r.axis}, |a0| {abs(r.base_amplitude):.3g} m/s^2"
+                if r.accepted else f"rejected: {r.reason}")
+        print(f"  test {r.index}: t {r.t_start:.1f}-{r.t_end:.1f} s, pose [{pose}] deg: {what}")
+    for note in notes:
+        print(f"  note: {note}")
+    if not args.params:
+        from ..identification import default_parameters
+
+        names, dropped = default_parameters(spec, harmonic_tests(records), names)
+        notes.extend(dropped)
+        for note in dropped:
+            print(f"  note: {note}")
+    try:
+        result = _identify(spec, records, names)
+    except IdentificationError as err:
+        if args.json:
+            _write_json(args.json, report(spec, None, records, notes + [str(err)]))
+        raise CliError(str(err), EXIT_NOT_CONVERGED) from err
+    rep = report(spec, result, records, notes)
+    ident = result.identifiability
+    print(f"\nrank {ident.rank} of {len(names)}, Id {ident.Id:.4g}, kappa "
+          + ", ".join("inf" if not math.isfinite(k) else f"{k:.3g}" for k in ident.kappa))
+    print(f"residual rms (noise units): before {result.residual_rms_before:.3g}, after {result.residual_rms_after:.3g}"
+          f" after {result.iterations} iteration(s)")
+    print(f"{'parameter':<28} {'nominal':>12} {'estimate':>12} {'std error':>10}")
+    for i, name in enumerate(result.names):
+        err = "kept" if not result.identified[i] else f"{result.std_error[i]:.3g}"
+        print(f"{name:<28} {result.nominal[i]:12.6g} {result.estimate[i]:12.6g} {err:>10}")
+    if not all(result.identified):
+        print("not identifiable with these tests (kept at nominal): "
+              + ", ".join(n for i, n in enumerate(result.names) if not result.identified[i]))
+    if args.json:
+        _write_json(args.json, rep)
+    if args.plot:
+        _plot(args.plot, result)
+    if not result.converged:
+        print("error: the fit did not converge; no corrected model written", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    if args.output:
+        from pathlib import Path
+
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        corrected = result.corrected(spec)
+        with open(args.output, "w", encoding="utf-8") as f:
+            f.write(f"# corrected by mobman-identify from {args.campaign}\n")
+            yaml.safe_dump(model_to_dict(corrected), f, sort_keys=False)
+        print(f"wrote {args.output}")
+    return 0
+
+
+def _identify(spec, records, names):
+    from ..core.identify import identify
+
+    return identify(spec, harmonic_tests(records), names)
+
+
+def _write_json(path: str, data: dict) -> None:
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=2)
+
+
+def _plot(path: str, result) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    rel = result.estimate / result.nominal - 1.0
+    err = np.where(result.identified, result.std_error / result.nominal, 0.0)
+    colours = ["#1f77b4" if ok else "#bbbbbb" for ok in result.identified]
+    a.bar(range(len(rel)), 100 * rel, yerr=100 * err, color=colours, capsize=3)
+    a.set_xticks(range(len(rel)), result.names, rotation=60, ha="right", fontsize=8)
+    a.set_ylabel("estimate / nominal - 1 (%)")
+    a.set_title("parameter deviations (grey: kept at nominal)")
+    s = result.identifiability.singular_values
+    b.semilogy(range(1, s.size + 1), np.maximum(s, 1e-300), "o-")
+    b.axvline(result.identifiability.rank + 0.5, color="r", ls="--", label=f"rank {result.identifiability.rank}")
+    b.set_xlabel("index")
+    b.set_ylabel("singular value (scaled)")
+    b.legend()
+    b.set_title("singular values of the propagation matrix")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``mobman-identify``."""
+    return run(_main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,172 @@
+"""Harmonic tests found in a recording: segments, frequency, complex amplitudes.
+
+Pure signal processing on sampled arrays (no bag I/O):
+
+* still segments: every joint moves less than a threshold speed, long enough;
+* the settling transient at the start of a segment is skipped;
+* the excitation frequency: the FFT peak of the base acceleration, refined by
+  maximising the least-squares sine fit;
+* complex amplitudes A of each signal s(t) = Re(A e^{i w t}) + c by linear
+  least squares on [cos, sin, 1]; the amplitude noise (std of the real and
+  imaginary part) follows from the fit residual.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+
+@dataclass(frozen=True)
+class SineFit:
+    """Least-squares fit s(t) = Re(amplitude e^{i omega t}) + offset.
+
+    Attributes
+    ----------
+    amplitude : complex.
+    offset : constant part.
+    residual_std : std of what the fit leaves.
+    amplitude_std : std of the real (and of the imaginary) part of the amplitude estimate.
+    r2 : fraction of the variance the sine explains.
+    """
+
+    amplitude: complex
+    offset: float
+    residual_std: float
+    amplitude_std: float
+    r2: float
+
+
+def sine_fit(t: np.ndarray, s: np.ndarray, omega: float) -> SineFit:
+    """Fit one signal at a known frequency (t in s, omega in rad/s)."""
+    t = np.asarray(t, dtype=float)
+    s = np.asarray(s, dtype=float)
+    X = np.stack([np.cos(omega * t), np.sin(omega * t), np.ones_like(t)], axis=1)
+    coef, *_ = np.linalg.lstsq(X, s, rcond=None)
+    resid = s - X @ coef
+    dof = max(t.size - 3, 1)
+    res_std = float(np.sqrt(np.sum(resid ** 2) / dof))
+    # cov(coef) = sigma^2 (X^T X)^-1; the cos and sin coefficients have ~2 sigma^2 / N
+    cov = res_std ** 2 * np.linalg.inv(X.T @ X)
+    amp_std = float(np.sqrt(0.5 * (cov[0, 0] + cov[1, 1])))
+    total = float(np.sum((s - s.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(resid ** 2)) / total if total > 0 else 0.0
+    # a cos + b sin = Re((a - i b) e^{i w t})
+    return SineFit(complex(coef[0], -coef[1]), float(coef[2]), res_std, amp_std, r2)
+
+
+def estimate_frequency(t: np.ndarray, s: np.ndarray) -> float:
+    """Dominant frequency (rad/s) of a sampled sinusoid: FFT peak, refined by the sine fit."""
+    t = np.asarray(t, dtype=float)
+    s = np.asarray(s, dtype=float) - np.mean(s)
+    dt = float(np.median(np.diff(t)))
+    n = s.size
+    window = np.hanning(n)
+    spectrum = np.abs(np.fft.rfft(s * window))
+    freqs = np.fft.rfftfreq(n, dt) * 2 * np.pi
+    k = int(np.argmax(spectrum[1:])) + 1
+    step = freqs[1] - freqs[0]
+
+    def misfit(w: float) -> float:
+        return sine_fit(t, s, w).residual_std
+
+    result = minimize_scalar(misfit, bounds=(max(freqs[k] - 1.5 * step, 1e-6), freqs[k] + 1.5 * step),
+                             method="bounded", options={"xatol": 1e-10 * freqs[k]})
+    # the misfit is flat at its minimum: finish with Gauss-Newton on (a, b, c, omega)
+    w = float(result.x)
+    tc = t - t.mean()  # centred time keeps the omega column well conditioned
+    for _ in range(6):
+        c, sn = np.cos(w * tc), np.sin(w * tc)
+        X = np.stack([c, sn, np.ones_like(tc)], axis=1)
+        a, b, off = np.linalg.lstsq(X, s, rcond=None)[0]
+        J = np.stack([c, sn, np.ones_like(tc), tc * (-a * sn + b * c)], axis=1)
+        delta = np.linalg.lstsq(J, s - X @ [a, b, off], rcond=None)[0]
+        w += float(delta[3])
+        if abs(delta[3]) < 1e-15 * w:
+            break
+    return w
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A still stretch of a recording: sample indices [start, stop) and the mean joint positions."""
+
+    start: int
+    stop: int
+    positions: np.ndarray
+
+
+def still_segments(t: np.ndarray, positions: np.ndarray, *, max_speed: float = 1e-3,
+                   min_duration: float = 3.0, max_gap_factor: float = 3.0) -> tuple[list[Segment], list[str]]:
+    """Segments where every joint is still; also the reasons stretches were cut.
+
+    A gap between samples longer than ``max_gap_factor`` times the median
+    interval (dropped samples) ends a segment.
+    """
+    t = np.asarray(t, dtype=float)
+    positions = np.asarray(positions, dtype=float)
+    if t.size < 3:
+        return [], ["fewer than 3 joint-state samples"]
+    dt = np.diff(t)
+    median = float(np.median(dt))
+    speed = np.max(np.abs(np.diff(positions, axis=0)), axis=1) / np.maximum(dt, 1e-12)
+    still = (speed < max_speed) & (dt < max_gap_factor * median)
+    notes = []
+    if np.any(dt >= max_gap_factor * median):
+        notes.append(f"{int(np.sum(dt >= max_gap_factor * median))} gap(s) of dropped samples split segments")
+    segments = []
+    k = 0
+    while k < still.size:
+        if not still[k]:
+            k += 1
+            continue
+        j = k
+        while j < still.size and still[j]:
+            j += 1
+        start, stop = k, j + 1  # samples k..j are still
+        if t[stop - 1] - t[start] >= min_duration:
+            segments.append(Segment(start, stop, positions[start:stop].mean(axis=0)))
+        k = j
+    return segments, notes
+
+
+def excitation_runs(t: np.ndarray, a: np.ndarray, *, window: float = 1.0, min_amplitude: float = 0.05,
+                    min_r2: float = 0.8, freq_tol: float = 0.02) -> list[tuple[int, int, float]]:
+    """Stretches of one steady excitation frequency: [(start, stop, omega)] as sample indices.
+
+    Short windows (``window`` s, half overlapping) are fitted with a sine; a
+    window counts when the sine explains ``min_r2`` of it with at least
+    ``min_amplitude``; consecutive counted windows whose frequencies agree
+    within ``freq_tol`` form a run. A window straddling a change of frequency
+    fits badly and breaks the run, so does one without excitation.
+    """
+    t = np.asarray(t, dtype=float)
+    a = np.asarray(a, dtype=float)
+    if t.size < 8:
+        return []
+    dt = float(np.median(np.diff(t)))
+    n_win = max(int(round(window / dt)), 8)
+    hop = max(n_win // 2, 1)
+    runs: list[list] = []
+    for start in range(0, t.size - n_win + 1, hop):
+        seg = slice(start, start + n_win)
+        ts, s = t[seg], a[seg]
+        if np.sqrt(2) * np.std(s) < min_amplitude:
+            runs.append(None)
+            continue
+        w = estimate_frequency(ts, s)
+        fit = sine_fit(ts, s, w)
+        ok = fit.r2 >= min_r2 and abs(fit.amplitude) >= min_amplitude
+        runs.append([start, start + n_win, w] if ok else None)
+    out: list[tuple[int, int, float]] = []
+    current = None
+    for item in runs + [None]:
+        if item is not None and current is not None and abs(item[2] / current[2] - 1.0) < freq_tol:
+            current[1] = item[1]
+        else:
+            if current is not None:
+                out.append((current[0], current[1], current[2]))
+            current = list(item) if item is not None else None
+    return out

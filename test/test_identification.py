@@ -1,0 +1,111 @@
+"""Identification from campaign bags: the command end to end, and its bad inputs."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import CONFIG, mcap_check
+from mobman_ros.core.builder import build_linear_model, modal_frequencies
+from mobman_ros.core.identify import HarmonicTest, identify, tip_amplitudes, with_parameters
+from mobman_ros.core.spec import load_model
+from mobman_ros.sim.campaign import CampaignTest, simulate_campaign, write_campaign_bag
+
+NOMINAL = CONFIG / "thesis_arm_nominal.yaml"
+ACTUAL = load_model(CONFIG / "thesis_arm_actual.yaml")
+K1 = ACTUAL.links[0].stiffness
+POSES = np.radians([[0, 0], [10, 45.5], [45, 135], [115, 180]])
+FREQS_HZ = (1.6, 5.5, 12.7)
+
+
+def campaign(path, poses=POSES, freqs=FREQS_HZ, amplitude=1.0, frame="base_link", drop=None, dwell=6.0):
+    tests = [CampaignTest(tuple(p), 2 * math.pi * f, "z", amplitude) for p in poses for f in freqs]
+    c = simulate_campaign(ACTUAL, tests, dwell=dwell, seed=7)
+    if drop is not None:
+        keep = np.ones(c.times.size, bool)
+        keep[drop] = False
+        c = type(c)(c.times[keep], c.theta[keep], c.imu[keep], c.tip[keep])
+    write_campaign_bag(path, ACTUAL, c, frame_id=frame)
+    return path
+
+
+def identify_cli(*args):
+    return subprocess.run([sys.executable, "-m", "mobman_ros.cli.identify", *map(str, args)],
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def campaign_bag(tmp_path_factory):
+    return campaign(tmp_path_factory.mktemp("campaign") / "c.mcap")
+
+
+def test_end_to_end(campaign_bag, tmp_path):
+    mcap_check(campaign_bag)
+    out, rep = tmp_path / "corrected.yaml", tmp_path / "report.json"
+    proc = identify_cli(campaign_bag, "--model", NOMINAL, "--known", f"j1.stiffness={K1}", "-o", out,
+                        "--json", rep, "--plot", tmp_path / "r.png")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads(rep.read_text())
+    for key in ("parameters", "singular_values", "kappa", "rank", "Id", "tests", "residual_rms_before",
+                "residual_rms_after"):
+        assert key in report
+    assert len(report["tests"]) == len(POSES) * len(FREQS_HZ) and all(t["accepted"] for t in report["tests"])
+    corrected = load_model(out)  # loadable by every other tool
+    assert yaml.safe_load(out.read_text())["model"] == "nonwheeled"
+    # the truth of the fitted parameters: what a fit of exact model amplitudes gives (masses stay nominal)
+    params = report["parameters"]
+    names = list(params)
+    spec = with_parameters(load_model(NOMINAL), ["j1.stiffness"], [K1])
+    exact = [HarmonicTest(np.array(t["theta"]), t["omega"], "z", 1.0, np.zeros(3, complex), np.full(3, 1e-9))
+             for t in report["tests"]]
+    x = tip_amplitudes(ACTUAL, exact)
+    exact = [HarmonicTest(e.theta, e.omega, e.axis, e.base_amplitude, x[i], e.noise) for i, e in enumerate(exact)]
+    truth = identify(spec, exact, names).estimate
+    z = [(params[n]["estimate"] - truth[i]) / params[n]["std_error"] for i, n in enumerate(names)]
+    assert max(abs(v) for v in z) < 4.0, z
+    assert report["residual_rms_after"] < report["residual_rms_before"]
+    np.testing.assert_allclose([l.stiffness for l in corrected.links][0], K1)
+
+
+def test_plan(tmp_path):
+    proc = identify_cli("--model", NOMINAL, "--known", "j1.stiffness", "--plan", "5")
+    assert proc.returncode == 0, proc.stderr
+    line = [l for l in proc.stdout.splitlines() if l.startswith("Id of the plan")][0]
+    planned, best_random = float(line.split()[4].rstrip(";")), float(line.split()[-3])
+    assert planned > best_random
+
+
+def test_no_excitation_names_how_many_more(tmp_path):
+    bag = campaign(tmp_path / "quiet.mcap", poses=POSES[:2], freqs=(5.5,), amplitude=0.0)
+    proc = identify_cli(bag, "--model", NOMINAL, "--known", "j1.stiffness", "-o", tmp_path / "x.yaml")
+    assert proc.returncode == 5 and "more test(s) needed" in proc.stderr
+    assert "rejected: no excitation" in proc.stdout and not (tmp_path / "x.yaml").exists()
+
+
+def test_wrong_tip_frame_is_rejected(tmp_path):
+    bag = campaign(tmp_path / "frame.mcap", poses=POSES[:1], freqs=(5.5,), frame="world")
+    proc = identify_cli(bag, "--model", NOMINAL, "--known", "j1.stiffness")
+    assert "tip data in frame ['world'], expected 'base_link'" in proc.stdout and proc.returncode != 0
+
+
+def test_near_resonance_is_rejected(tmp_path):
+    wn = modal_frequencies(build_linear_model(load_model(NOMINAL), POSES[0]))[0]
+    bag = campaign(tmp_path / "res.mcap", poses=POSES[:1], freqs=(wn[0] / (2 * math.pi), 5.5))
+    proc = identify_cli(bag, "--model", NOMINAL, "--known", "j1.stiffness")
+    assert "ill-conditioned" in proc.stdout and "nominal resonance" in proc.stdout
+
+
+def test_no_still_segments(tmp_path):
+    bag = campaign(tmp_path / "short.mcap", poses=POSES[:2], freqs=(5.5,), dwell=1.0)  # never still for long
+    proc = identify_cli(bag, "--model", NOMINAL)
+    assert proc.returncode != 0 and "no still segments" in proc.stdout
+
+
+def test_dropped_samples_are_reported(tmp_path):
+    bag = campaign(tmp_path / "gap.mcap", poses=POSES[:1], freqs=(5.5,), drop=np.arange(1000, 1100))
+    proc = identify_cli(bag, "--model", NOMINAL, "--known", "j1.stiffness")
+    assert "dropped samples" in proc.stdout
