@@ -39,3 +39,19 @@ def test_sample_bag(bag, model, tmp_path):
             if est[i, i] > 1e-14:
                 worst = max(worst, abs(truth[t][i, i] - est[i, i]) / (est[i, i] * math.sqrt(2.0 / (n - 1))))
     assert worst < 4.5, f"max z {worst:.2f}"
+
+
+def test_bundled_campaign_identifies(tmp_path):
+    import subprocess
+    import sys
+
+    path = ROOT / "bags" / "thesis_campaign.mcap"
+    assert path.stat().st_size < 5_000_000
+    mcap_check(path)
+    actual_k1 = load_model(CONFIG / "thesis_arm_actual.yaml").links[0].stiffness
+    proc = subprocess.run([sys.executable, "-m", "mobman_ros.cli.identify", str(path), "--model",
+                           str(CONFIG / "thesis_arm_nominal.yaml"), "--known", f"j1.stiffness={actual_k1}",
+                           "-o", str(tmp_path / "c.yaml")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "15 candidate test(s), 15 accepted" in proc.stdout
+    load_model(tmp_path / "c.yaml")
