@@ -128,8 +128,34 @@ class TipVarianceNode(Node):
         if p["publish_rate"] > 0:
             self.create_timer(1.0 / p["publish_rate"], self._publish_pending)
         self.create_timer(p["diagnostics_period"], self._on_timer)
+        self._estimator_config = config
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"model {self.spec.name or self.spec.model} ({self.spec.n_links} links, "
                                f"joints {', '.join(self.spec.joint_names)}), mode {config.mode}, frame {frame}")
+
+    def _on_set_parameters(self, params):
+        """model_file may change at run time (e.g. a corrected model from identification); the rest may not."""
+        from rcl_interfaces.msg import SetParametersResult
+
+        for param in params:
+            if param.name != "model_file":
+                return SetParametersResult(successful=False,
+                                           reason=f"{param.name} is read at start-up; restart the node to change it")
+        for param in params:
+            try:
+                spec = _load_model_parameter(param.value)
+            except ParameterError as err:
+                return SetParametersResult(successful=False, reason=str(err))
+            if spec.joint_names != self.spec.joint_names or spec.model != self.spec.model:
+                return SetParametersResult(successful=False, reason=(
+                    f"model_file: {param.value} is a {spec.model} with joints {list(spec.joint_names)}; "
+                    f"this node runs a {self.spec.model} with joints {list(self.spec.joint_names)}"))
+            counters = self.estimator.counters
+            self.spec = spec
+            self.estimator = TipVarianceEstimator(spec, self._estimator_config)
+            self.estimator.counters = counters  # the accounting goes on across the swap
+            self.get_logger().info(f"model replaced by {param.value}; the estimate starts afresh")
+        return SetParametersResult(successful=True)
 
     # -- plumbing ------------------------------------------------------------
     def _send(self, outputs) -> None:

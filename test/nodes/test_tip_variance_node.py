@@ -168,3 +168,31 @@ def test_bundled_model_name_resolves(ros):
     peer.wait_for_node()
     send(peer, 500.0, 2.0)
     assert peer.wait_for(lambda: len(peer.poses) >= 1)
+
+
+def test_runtime_parameter_changes(ros, tmp_path):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    proc, peer = ros(model_file=QC)
+    peer.wait_for_node()
+    client = peer.node.create_client(SetParameters, "/tip_variance/set_parameters")
+    assert client.wait_for_service(timeout_sec=10)
+
+    def set_param(name, value):
+        v = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+        future = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
+        assert peer.wait_for(future.done, 10)
+        return future.result().results[0]
+
+    refused = set_param("mode", "stationary")
+    assert not refused.successful and "restart" in refused.reason
+    other = set_param("model_file", str(CONFIG / "nonwheeled_two_link.yaml"))
+    assert not other.successful and "quarter_car" in other.reason
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("model: quarter_car\n")
+    broken = set_param("model_file", str(bad))
+    assert not broken.successful and "links" in broken.reason
+    assert set_param("model_file", QC).successful  # the same kind and joints: accepted
+    send(peer, 700.0, 2.0)
+    assert peer.wait_for(lambda: len(peer.poses) >= 1), "still publishing after the swap"
