@@ -109,3 +109,19 @@ def test_dropped_samples_are_reported(tmp_path):
     bag = campaign(tmp_path / "gap.mcap", poses=POSES[:1], freqs=(5.5,), drop=np.arange(1000, 1100))
     proc = identify_cli(bag, "--model", NOMINAL, "--known", "j1.stiffness")
     assert "dropped samples" in proc.stdout
+
+
+def test_unconverged_fit_writes_no_model(campaign_bag, tmp_path):
+    out = tmp_path / "never.yaml"
+    proc = identify_cli(campaign_bag, "--model", NOMINAL, "--known", f"j1.stiffness={K1}", "-o", out,
+                        "--max-iterations", "1")
+    assert proc.returncode == 5 and "did not converge" in proc.stderr and not out.exists()
+
+
+def test_truth_gives_the_relative_error(campaign_bag, tmp_path):
+    rep = tmp_path / "r.json"
+    proc = identify_cli(campaign_bag, "--model", NOMINAL, "--known", f"j1.stiffness={K1}", "--json", rep,
+                        "--truth", CONFIG / "thesis_arm_actual.yaml")
+    assert proc.returncode == 0, proc.stderr
+    # stiffness and the second link's terms are identified directly; the first link's absorb the masses
+    assert 0.0 <= json.loads(rep.read_text())["relative_error"] < 0.5

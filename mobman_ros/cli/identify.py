@@ -42,6 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--json", default=None, help="write the report as JSON")
     parser.add_argument("--plot", default=None, help="write a PNG of estimates and singular values")
     parser.add_argument("--plan", type=int, default=None, help="propose N tests (poses and frequencies) maximising Id")
+    parser.add_argument("--truth", default=None,
+                        help="the actual model (simulated campaigns): report the thesis's relative error (9.43) of "
+                             "the identified parameters")
+    parser.add_argument("--max-iterations", type=int, default=30, help="Gauss-Newton iterations at most")
     cfg = CampaignConfig()
     parser.add_argument("--joint-states-topic", default=cfg.joint_states_topic)
     parser.add_argument("--imu-topic", default=cfg.imu_topic)
@@ -134,7 +138,7 @@ def _main(argv: Sequence[str] | None) -> int:
         for note in dropped:
             print(f"  note: {note}")
     try:
-        result = _identify(spec, records, names)
+        result = _identify(spec, records, names, args.max_iterations)
     except IdentificationError as err:
         if args.json:
             _write_json(args.json, report(spec, None, records, notes + [str(err)]))
@@ -152,6 +156,14 @@ def _main(argv: Sequence[str] | None) -> int:
     if not all(result.identified):
         print("not identifiable with these tests (kept at nominal): "
               + ", ".join(n for i, n in enumerate(result.names) if not result.identified[i]))
+    if args.truth:
+        from ..core.identify import parameter_values, relative_error
+
+        actual = parameter_values(load_model_or_exit(args.truth), list(result.names))
+        picked = np.array(result.identified)
+        rep["relative_error"] = relative_error(result.estimate[picked], actual[picked])
+        print(f"relative error (9.43) of the identified parameters against {args.truth}: "
+              f"{100 * rep['relative_error']:.3f} %")
     if args.json:
         _write_json(args.json, rep)
     if args.plot:
@@ -171,10 +183,10 @@ def _main(argv: Sequence[str] | None) -> int:
     return 0
 
 
-def _identify(spec, records, names):
+def _identify(spec, records, names, max_iterations: int = 30):
     from ..core.identify import identify
 
-    return identify(spec, harmonic_tests(records), names)
+    return identify(spec, harmonic_tests(records), names, max_iterations=max_iterations)
 
 
 def _write_json(path: str, data: dict) -> None:

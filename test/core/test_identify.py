@@ -131,13 +131,27 @@ def lumped_error(result, spec):
     return relative_error(lumped(result.corrected(spec))[1:], lumped(ACTUAL)[1:])
 
 
-def test_relative_error_beats_table_10_3():
-    # thesis table 10.3, case 1 (the same five poses): 8.58 %; here with 1 % amplitude noise
-    rng = np.random.default_rng(11)
-    scale = np.abs(tip_amplitudes(ACTUAL, make_tests(ACTUAL, CASE1))).mean()
-    errors = [lumped_error(identify(known_k1(), make_tests(ACTUAL, CASE1, noise=0.01 * scale, rng=rng), FREE),
-                           known_k1()) for _ in range(20)]
-    assert np.mean(errors) < 0.0858
+CASES = {  # table 10.2 pose sets (deg) and table 10.3 estimation errors
+    1: ([[0, 0], [10, 45.5], [0, 85.6], [45, 135], [115, 180]], 0.0858),
+    2: ([[0, 90], [170, 45.5], [60, 177], [45, 90], [120, 160], [45, 45]], 0.1487),
+    3: ([[0, 90], [170, 45.5], [60, 177], [45, 90], [120, 160], [45, 45], [66, 204], [130, 140], [37, 53]], 0.1702),
+    4: ([[0, 0], [10, 45.5], [0, 85.6], [45, 135], [115, 180], [90, 90], [90, 45.5], [177, 60], [90, 45],
+         [120, 160], [45, 45]], 2.80),
+    5: ([[0, 90], [90, 45.5], [90, 180], [270, 0], [0, 270], [45, 45], [71, 199], [185, 85], [90, 10], [0, 270],
+         [11, 79], [20, 56], [87, 42]], 2.25),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_relative_error_beats_table_10_3(case):
+    # the same pose sets, with 1 % amplitude noise (the thesis states none)
+    poses, thesis_error = CASES[case]
+    poses = np.radians(poses)
+    rng = np.random.default_rng(11 + case)
+    scale = np.abs(tip_amplitudes(ACTUAL, make_tests(ACTUAL, poses))).mean()
+    errors = [lumped_error(identify(known_k1(), make_tests(ACTUAL, poses, noise=0.01 * scale, rng=rng), FREE),
+                           known_k1()) for _ in range(10)]
+    assert np.mean(errors) < thesis_error
 
 
 def test_planned_tests_estimate_better_than_random_ones():
