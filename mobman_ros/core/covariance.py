@@ -130,9 +130,25 @@ def stationary_covariance(model: LinearModel, speed: float = 0.0) -> CovarianceR
     Q = noise_intensity(model, ss, speed, gain)
     if not np.any(Q):
         return result_from_state_covariance(model, np.zeros_like(ss.A))
-    check_hurwitz(ss.A, f"model {spec.name or spec.model!r}")
+    if not damping_is_definite(model.damping):
+        # some coordinate is undamped: only the eigenvalues can tell whether coupling damps every mode
+        check_hurwitz(ss.A, f"model {spec.name or spec.model!r}")
     P = solve_lyapunov_batched(ss.A, Q)
     return result_from_state_covariance(model, 0.5 * (P + np.swapaxes(P, -1, -2)))
+
+
+def damping_is_definite(C: np.ndarray) -> bool:
+    """True when C is positive definite: with D and K positive definite every mode is then damped.
+
+    (The energy strictly decreases for any motion, so the mechanical system is
+    asymptotically stable; the road states are decoupled and decay at
+    alpha |v|.) Saves the batched eigenvalue check in sweeps.
+    """
+    try:
+        np.linalg.cholesky(C)
+    except np.linalg.LinAlgError:
+        return False
+    return True
 
 
 def static_mean_deflection(model: LinearModel, forward_accel: float) -> np.ndarray:

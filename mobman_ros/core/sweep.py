@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable
 
@@ -39,7 +41,7 @@ class SweepResult:
 
 
 def sweep_poses(spec: ModelSpec, theta: np.ndarray, speed: float = 0.0, *, chunk: int = 4096,
-                progress: Callable[[int, int], None] | None = None) -> SweepResult:
+                progress: Callable[[int, int], None] | None = None, workers: int | None = None) -> SweepResult:
     """Stationary covariance at every pose, in vectorised chunks.
 
     Parameters
@@ -54,18 +56,27 @@ def sweep_poses(spec: ModelSpec, theta: np.ndarray, speed: float = 0.0, *, chunk
         Poses per vectorised batch (bounds the memory of the batched solve).
     progress
         Called as ``progress(done, total)`` after each chunk.
+    workers
+        Threads (default: the CPU count); numpy's linear algebra releases the
+        GIL, so chunks run on all cores.
     """
     theta = normalize_theta(spec, theta)
     total = theta.shape[0]
-    parts = []
-    for start in range(0, total, chunk):
+
+    def one(start: int):
         model = build_linear_model(spec, theta[start:start + chunk])
         cov = stationary_covariance(model, speed)
         pa = cov.principal
-        parts.append((pa.variances, pa.major_axis_angle, cov.joint_covariance, cov.tip_covariance,
-                      cov.principal_body.variances))
-        if progress is not None:
-            progress(min(start + chunk, total), total)
+        return (pa.variances, pa.major_axis_angle, cov.joint_covariance, cov.tip_covariance,
+                cov.principal_body.variances)
+
+    starts = list(range(0, total, chunk))
+    parts = []
+    with ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        for start, part in zip(starts, pool.map(one, starts)):  # in order
+            parts.append(part)
+            if progress is not None:
+                progress(min(start + chunk, total), total)
     var, ang, jc, tc, vb = (np.concatenate(p, axis=0) for p in zip(*parts))
     return SweepResult(theta, spec.coordinates, var, ang, np.diagonal(jc, axis1=1, axis2=2).copy(), jc, tc, vb)
 
