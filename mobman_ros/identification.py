@@ -237,9 +237,67 @@ def report(spec: ModelSpec, result: IdentificationResult | None, records: list[T
     return out
 
 
-def run(bag_path: str | Path, spec: ModelSpec, names: list[str], cfg: CampaignConfig | None = None):
-    """Extract and identify; returns (result, records, notes)."""
+def parse_known(text: str) -> tuple[list[str], dict[str, float]]:
+    """``name`` or ``name=value`` items, comma-separated: (all names, the given values).
+
+    Raises
+    ------
+    ValueError
+        On an item whose value is not a number.
+    """
+    names, values = [], {}
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        name, sep, value = item.partition("=")
+        names.append(name)
+        if sep:
+            try:
+                values[name] = float(value)
+            except ValueError as err:
+                raise ValueError(f"known: {item!r} is not name=number") from err
+    return names, values
+
+
+DEFAULT_KINDS = ("stiffness", "damping", "first_moment", "joint_inertia")
+
+
+@dataclass
+class CampaignRun:
+    """Everything one identification run produced."""
+
+    spec: ModelSpec  # the nominal model with the known values applied
+    records: list[TestRecord]
+    notes: list[str]
+    names: list[str]
+    result: IdentificationResult | None = None
+    error: str = ""
+
+
+def run(bag_path: str | Path, spec: ModelSpec, *, params: list[str] | None = None, known: str = "",
+        cfg: CampaignConfig | None = None, max_iterations: int = 30) -> CampaignRun:
+    """Extract the tests and identify; never raises on bad data (``error`` says what went wrong).
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be read or lacks a topic.
+    ValueError
+        On a malformed ``known``.
+    """
+    from .core.errors import CoreError
+    from .core.identify import parameter_names, with_parameters
+
+    known_names, known_values = parse_known(known)
+    if known_values:
+        spec = with_parameters(spec, list(known_values), list(known_values.values()))
     records, notes = extract_tests(bag_path, spec, cfg)
     tests = harmonic_tests(records)
-    result = identify(spec, tests, names)
-    return result, records, notes
+    names = [n for n in (params or parameter_names(spec, DEFAULT_KINDS)) if n not in known_names]
+    if not params:
+        names, dropped = default_parameters(spec, tests, names)
+        notes = notes + dropped
+    out = CampaignRun(spec, records, notes, names)
+    try:
+        out.result = identify(spec, tests, names, max_iterations=max_iterations)
+    except CoreError as err:
+        out.error = str(err)
+    return out

@@ -13,14 +13,13 @@ import yaml
 
 from ..bag.errors import BagError
 from ..core.builder import build_linear_model, modal_frequencies
-from ..core.identify import (KINDS, HarmonicTest, IdentificationError, identifiability_index, parameter_names,
-                             plan_experiment)
+from ..core.identify import KINDS, HarmonicTest, identifiability_index, parameter_names, plan_experiment
 from ..core.spec import model_to_dict
-from ..identification import CampaignConfig, extract_tests, harmonic_tests, report
+from ..identification import DEFAULT_KINDS, CampaignConfig, parse_known, report
+from ..identification import run as run_campaign
 from .common import CliError, load_model_or_exit, run
 
 EXIT_NOT_CONVERGED = 5
-DEFAULT_KINDS = ("stiffness", "damping", "first_moment", "joint_inertia")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -89,38 +88,36 @@ def _main(argv: Sequence[str] | None) -> int:
     spec = load_model_or_exit(args.model)
     if spec.wheeled:
         raise CliError("identification takes a non-wheeled model (a shaken base)")
-    known, known_values = [], {}
-    for item in filter(None, args.known.split(",")):
-        name, sep, value = item.partition("=")
-        known.append(name)
-        if sep:
-            try:
-                known_values[name] = float(value)
-            except ValueError as err:
-                raise CliError(f"--known: {item!r} is not name=number") from err
-    names = [p for p in args.params.split(",") if p] if args.params else parameter_names(spec, DEFAULT_KINDS)
+    try:
+        known, known_values = parse_known(args.known)
+    except ValueError as err:
+        raise CliError(str(err)) from err
+    params = [p for p in args.params.split(",") if p] if args.params else None
+    names = params or parameter_names(spec, DEFAULT_KINDS)
     names = [n for n in names if n not in known]
     for name in names + known:
         link, _, kind = name.rpartition(".")
         if link not in spec.joint_names or kind not in KINDS:
             raise CliError(f"unknown parameter {name!r} (expected <link>.<kind>, links {', '.join(spec.joint_names)}, "
                            f"kinds {', '.join(KINDS)})")
-    if known_values:
-        from ..core.identify import with_parameters
-
-        spec = with_parameters(spec, list(known_values), list(known_values.values()))
     if args.plan is not None:
         if args.plan < 1:
             raise CliError("--plan needs a positive number of tests")
+        if known_values:
+            from ..core.identify import with_parameters
+
+            spec = with_parameters(spec, list(known_values), list(known_values.values()))
         return _plan(spec, names, args.plan)
     if not args.campaign:
         raise CliError("a campaign bag is needed (or --plan N)")
     cfg = CampaignConfig(args.joint_states_topic, args.imu_topic, args.tip_topic, args.tip_frame, args.settle,
                          args.min_duration, args.max_joint_speed, args.min_accel, args.min_r2, args.resonance_margin)
     try:
-        records, notes = extract_tests(args.campaign, spec, cfg)
+        outcome = run_campaign(args.campaign, spec, params=params, known=args.known, cfg=cfg,
+                               max_iterations=args.max_iterations)
     except BagError as err:
         raise CliError(str(err), 4) from err
+    spec, records, notes, result = outcome.spec, outcome.records, outcome.notes, outcome.result
     accepted = sum(r.accepted for r in records)
     print(f"{len(records)} candidate test(s), {accepted} accepted")
     for r in records:
@@ -130,19 +127,10 @@ def _main(argv: Sequence[str] | None) -> int:
         print(f"  test {r.index}: t {r.t_start:.1f}-{r.t_end:.1f} s, pose [{pose}] deg: {what}")
     for note in notes:
         print(f"  note: {note}")
-    if not args.params:
-        from ..identification import default_parameters
-
-        names, dropped = default_parameters(spec, harmonic_tests(records), names)
-        notes.extend(dropped)
-        for note in dropped:
-            print(f"  note: {note}")
-    try:
-        result = _identify(spec, records, names, args.max_iterations)
-    except IdentificationError as err:
+    if result is None:
         if args.json:
-            _write_json(args.json, report(spec, None, records, notes + [str(err)]))
-        raise CliError(str(err), EXIT_NOT_CONVERGED) from err
+            _write_json(args.json, report(spec, None, records, notes + [outcome.error]))
+        raise CliError(outcome.error, EXIT_NOT_CONVERGED)
     rep = report(spec, result, records, notes)
     ident = result.identifiability
     print(f"\nrank {ident.rank} of {len(names)}, Id {ident.Id:.4g}, kappa "
@@ -181,12 +169,6 @@ def _main(argv: Sequence[str] | None) -> int:
             yaml.safe_dump(model_to_dict(corrected), f, sort_keys=False)
         print(f"wrote {args.output}")
     return 0
-
-
-def _identify(spec, records, names, max_iterations: int = 30):
-    from ..core.identify import identify
-
-    return identify(spec, harmonic_tests(records), names, max_iterations=max_iterations)
 
 
 def _write_json(path: str, data: dict) -> None:

@@ -16,7 +16,6 @@ import sys
 import time
 from pathlib import Path
 
-import rclpy
 import yaml
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue, ParameterDescriptor
 from rcl_interfaces.srv import SetParameters
@@ -27,11 +26,11 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ..bag.errors import BagError
-from ..core.errors import CoreError
-from ..core.identify import parameter_names, with_parameters
 from ..core.spec import model_to_dict
-from ..identification import default_parameters, extract_tests, harmonic_tests, report
-from .tip_variance import ParameterError, _load_model_parameter
+from ..identification import report
+from ..identification import run as run_campaign
+from . import ParameterError, run_node
+from .tip_variance import _load_model_parameter
 
 PARAMETERS = {
     "model_file": ("", "nominal model (non-wheeled): a path or a bundled config name"),
@@ -76,35 +75,16 @@ class IdentificationNode(Node):
         bag = self.get_parameter("bag_path").value
         if not bag:
             return False, "bag_path is empty"
-        spec = self.spec
-        known = {}
-        for item in filter(None, self.get_parameter("known").value.split(",")):
-            name, sep, value = item.partition("=")
-            if sep:
-                try:
-                    known[name] = float(value)
-                except ValueError:
-                    return False, f"known: {item!r} is not name=number"
-            else:
-                known[name] = None
+        params = [p for p in self.get_parameter("params").value.split(",") if p] or None
         try:
-            if any(v is not None for v in known.values()):
-                spec = with_parameters(spec, [n for n, v in known.items() if v is not None],
-                                       [v for v in known.values() if v is not None])
-            records, notes = extract_tests(bag, spec)
-            tests = harmonic_tests(records)
-            wanted = [p for p in self.get_parameter("params").value.split(",") if p]
-            names = wanted or parameter_names(spec, ("stiffness", "damping", "first_moment", "joint_inertia"))
-            names = [n for n in names if n not in known]
-            if not wanted:
-                names, dropped = default_parameters(spec, tests, names)
-                notes += dropped
-            from ..core.identify import identify
-
-            result = identify(spec, tests, names)
-        except (BagError, CoreError, OSError) as err:
+            outcome = run_campaign(bag, self.spec, params=params, known=self.get_parameter("known").value)
+        except (BagError, ValueError, OSError) as err:
             self._publish({"success": False, "error": str(err)})
             return False, f"identification failed: {err}"
+        spec, records, notes, result = outcome.spec, outcome.records, outcome.notes, outcome.result
+        if result is None:
+            self._publish({**report(spec, None, records, notes), "success": False, "error": outcome.error})
+            return False, f"identification failed: {outcome.error}"
         rep = report(spec, result, records, notes)
         rep["success"] = bool(result.converged)
         if not result.converged:
@@ -148,23 +128,7 @@ class IdentificationNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``identification`` executable."""
-    rclpy.init(args=args)
-    try:
-        node = IdentificationNode()
-    except ParameterError as err:
-        print(f"[identification] error: parameter {err}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        executor = rclpy.executors.MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(IdentificationNode, "identification", args, threads=2)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,6 @@ import sys
 import time
 from pathlib import Path
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import (AccelWithCovarianceStamped, PoseWithCovarianceStamped, TwistWithCovarianceStamped,
                                Vector3Stamped)
@@ -36,6 +35,7 @@ from ..estimator.online import EstimatorConfig, EstimatorError, Rejection, TipVa
 from ..messages import TYPES, fill_ros_message, stamp_seconds
 from ..outputs import OutputConfig, OutputStage
 from ..resources import resource
+from . import ParameterError, run_node
 
 MESSAGE_CLASSES = {
     "geometry_msgs/msg/PoseWithCovarianceStamped": PoseWithCovarianceStamped,
@@ -51,10 +51,6 @@ SENSOR_IN = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT, dur
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      history=HistoryPolicy.KEEP_LAST)
-
-
-class ParameterError(ValueError):
-    """A parameter is invalid: names it and says why."""
 
 
 # name: (default, description, (min, max) or None)
@@ -227,21 +223,7 @@ def _load_model_parameter(value: str):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``tip_variance`` executable."""
-    rclpy.init(args=args)
-    try:
-        node = TipVarianceNode()
-    except ParameterError as err:
-        print(f"[tip_variance] error: parameter {err}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(TipVarianceNode, "tip_variance", args)
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ def live(tmp_path, mode):
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(3.0)
-        subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(BAG), "--rate", "2", "--quiet",
+        subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(BAG), "--rate", "1", "--quiet",
                         "--delay", "2", "--topics", "/joint_states", "/odom"], env=env, check=True, timeout=120)
         time.sleep(1.5)
     finally:
