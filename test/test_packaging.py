@@ -70,7 +70,7 @@ def test_colcon_build_and_run(tmp_path):
     out = subprocess.run([sys.executable, str(install / "lib" / "mobman_ros" / "mobman-covariance"),
                           str(install / "share" / "mobman_ros" / "config" / "quarter_car_two_link.yaml"),
                           "--theta", "0,0", "--speed", "3", "--json"], env=run_env, cwd=tmp_path,
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=300)  # compiles the kernels at the new location
     assert out.returncode == 0, out.stderr
     # the installed package finds its bundled files without AMENT_PREFIX_PATH and outside the source tree
     probe = subprocess.run([sys.executable, "-c", "from mobman_ros.resources import resource; "

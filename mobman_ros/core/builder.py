@@ -18,6 +18,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from . import kernels
 from .errors import ModelSpecError, SingularMassMatrixError
 from .spec import ModelSpec
 
@@ -87,20 +88,22 @@ class LinearModel:
         return self.n_free - self.spec.n_links
 
 
-def normalize_theta(spec: ModelSpec, theta: np.ndarray | list | tuple) -> np.ndarray:
-    """Return joint angles as a float array of shape (P, n), checked.
+def normalize_theta(spec: ModelSpec, theta: np.ndarray | list | tuple, *, check_finite: bool = True) -> np.ndarray:
+    """Return joint angles as a contiguous float array of shape (P, n), checked.
+
+    ``check_finite=False`` is for callers that check finiteness themselves.
 
     Raises
     ------
     ModelSpecError
         If the last axis does not match the number of links or values are not finite.
     """
-    arr = np.asarray(theta, dtype=float)
+    arr = np.ascontiguousarray(theta, dtype=float)
     if arr.ndim == 1:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != spec.n_links:
         raise ModelSpecError("theta", f"expected {spec.n_links} joint angle(s) per pose, got shape {np.shape(theta)}")
-    if not np.all(np.isfinite(arr)):
+    if check_finite and not np.isfinite(arr).all():
         raise ModelSpecError("theta", "joint angles must be finite")
     return arr
 
@@ -115,65 +118,48 @@ def _free_indices(spec: ModelSpec) -> list[int]:
     return [BZ, BTH] + joints
 
 
-@lru_cache(maxsize=16)
-def _chain_masks(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """between[i, j, k] = [j <= k < i], upto[i, j] = [j <= i]."""
-    i_idx = np.arange(n)[:, None, None]
-    j_idx = np.arange(n)[None, :, None]
-    k_idx = np.arange(n)[None, None, :]
-    between = ((j_idx <= k_idx) & (k_idx < i_idx)).astype(float)
-    upto = (np.arange(n)[None, :] <= np.arange(n)[:, None]).astype(float)
-    return between, upto
+@dataclass(frozen=True)
+class _ChainData:
+    """The spec as the kernels want it: plain arrays and scalars."""
+
+    lengths: np.ndarray
+    coms: np.ndarray
+    masses: np.ndarray
+    inertias: np.ndarray
+    mount: tuple[float, float]
+    body_mass: float
+    body_pitch_inertia: float
+    free: np.ndarray
+    n_base: int
+    pitch_free: bool
 
 
-def _kinematics(spec: ModelSpec, theta: np.ndarray, mount: tuple[float, float]):
-    """Positions and full-coordinate Jacobians of link centroids and the tip.
+@lru_cache(maxsize=64)
+def _chain_data(spec: ModelSpec) -> _ChainData:
+    def arr(attr: str) -> np.ndarray:
+        return np.array([getattr(link, attr) for link in spec.links], dtype=float)
 
-    Returns
-    -------
-    centroid_jac : (P, n, 2, 3 + n) d(centroid)/d(full coordinates)
-    tip_jac : (P, 2, 3 + n)
-    joint_pos : (P, n + 1, 2) nominal joint positions and tip, from the vehicle CG
+    body = spec.body if spec.wheeled else None
+    free = np.array(_free_indices(spec), dtype=np.int64)
+    return _ChainData(
+        lengths=arr("length"), coms=arr("com"), masses=arr("mass"), inertias=arr("inertia"),
+        mount=tuple(float(x) for x in body.mount) if body is not None else (0.0, 0.0),
+        body_mass=float(body.mass) if body is not None else 0.0,
+        body_pitch_inertia=float(body.pitch_inertia or 0.0) if body is not None else 0.0,
+        free=free, n_base=free.size - spec.n_links, pitch_free=spec.model == "half_car")
+
+
+def _chain(spec: ModelSpec, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Full-coordinate mass matrix (P, 3+n, 3+n), tip Jacobian (P, 2, 3+n), joint positions (P, n+1, 2).
+
+    The kinetic energy of every link (centroid velocity and link rotation)
+    and of the vehicle body over [bx, bz, b_th, q_1..q_n]; base pitch rotates
+    the whole arm about the CG. The non-wheeled base is prescribed, so its
+    own inertia never enters the free equations.
     """
-    n = spec.n_links
-    lengths = np.array([l.length for l in spec.links])
-    coms = np.array([l.com for l in spec.links])
-    hx, hz = mount
-    phi = np.cumsum(theta, axis=1)  # absolute link angles at b_th = 0
-    c, s = np.cos(phi), np.sin(phi)
-    u = np.stack([c, s], axis=-1)  # (P, n, 2) link directions
-    du = np.stack([-s, c], axis=-1)  # d u / d phi
-
-    P = theta.shape[0]
-    full = N_BASE_FULL + n
-    # joint positions: mount + cumulative link vectors
-    seg = lengths[None, :, None] * u
-    joint_pos = np.concatenate([np.zeros((P, 1, 2)), np.cumsum(seg, axis=1)], axis=1)
-    joint_pos = joint_pos + np.array([hx, hz])
-
-    # d(point)/d(q_j) for point = joint_i + d u_i: sum_{j<=k<i} l_k du_k + [j<=i] d du_i
-    dseg = lengths[None, :, None] * du  # (P, n, 2)
-    between, upto = _chain_masks(n)
-    # (P, i, 2, j): between (i*j, k) @ dseg (P, k, 2), plus the centroid's own term
-    cen_dq = (between.reshape(n * n, n) @ dseg).reshape(P, n, n, 2).transpose(0, 1, 3, 2)
-    cen_dq = cen_dq + (coms[None, :, None] * du)[:, :, :, None] * upto[None, :, None, :]
-
-    centroid_jac = np.zeros((P, n, 2, full))
-    centroid_jac[:, :, 0, BX] = 1.0
-    centroid_jac[:, :, 1, BZ] = 1.0
-    # base pitch rotates the whole arm about the CG: R'(0) h + every link angle moves
-    prior = np.cumsum(dseg, axis=1) - dseg  # sum_{k<i} l_k du_k
-    centroid_jac[:, :, :, BTH] = np.array([-hz, hx]) + prior + coms[None, :, None] * du
-    centroid_jac[:, :, :, N_BASE_FULL:] = cen_dq
-
-    tip_jac = np.zeros((P, 2, full))
-    tip_jac[:, 0, BX] = 1.0
-    tip_jac[:, 1, BZ] = 1.0
-    tip_jac[:, :, BTH] = np.array([-hz, hx]) + dseg.sum(axis=1)
-    # d tip / d q_j = sum_{k >= j} l_k du_k
-    tail = np.flip(np.cumsum(np.flip(dseg, axis=1), axis=1), axis=1)  # (P, j, 2)
-    tip_jac[:, :, N_BASE_FULL:] = np.transpose(tail, (0, 2, 1))
-    return centroid_jac, tip_jac, joint_pos
+    d = _chain_data(spec)
+    return kernels.chain_model(theta, d.lengths, d.coms, d.masses, d.inertias, d.mount[0], d.mount[1],
+                               d.body_mass, d.body_pitch_inertia)
 
 
 def full_mass_matrix(spec: ModelSpec, theta: np.ndarray) -> np.ndarray:
@@ -182,29 +168,7 @@ def full_mass_matrix(spec: ModelSpec, theta: np.ndarray) -> np.ndarray:
     Includes the vehicle body for wheeled models (the non-wheeled base is
     prescribed, so its own inertia never enters the free equations).
     """
-    theta = normalize_theta(spec, theta)
-    mount = spec.body.mount if spec.wheeled and spec.body is not None else (0.0, 0.0)
-    return _mass_from_jacobians(spec, _kinematics(spec, theta, mount)[0])
-
-
-def _mass_from_jacobians(spec: ModelSpec, centroid_jac: np.ndarray) -> np.ndarray:
-    masses = np.array([l.mass for l in spec.links])
-    inertias = np.array([l.inertia for l in spec.links])
-    n = spec.n_links
-    full = N_BASE_FULL + n
-    P = centroid_jac.shape[0]
-    weighted = (centroid_jac * np.sqrt(masses)[None, :, None, None]).reshape(P, 2 * n, full)
-    M = np.swapaxes(weighted, -1, -2) @ weighted  # sum_i m_i J_i^T J_i
-    # angular Jacobian of link i: d phi_i / d b_th = 1, d phi_i / d q_j = [j <= i]
-    jw = np.zeros((n, full))
-    jw[:, BTH] = 1.0
-    jw[:, N_BASE_FULL:] = np.tril(np.ones((n, n)))
-    M = M + np.einsum("i,ia,ib->ab", inertias, jw, jw)[None]
-    if spec.wheeled and spec.body is not None:
-        M[:, BX, BX] += spec.body.mass
-        M[:, BZ, BZ] += spec.body.mass
-        M[:, BTH, BTH] += spec.body.pitch_inertia
-    return M
+    return _chain(spec, normalize_theta(spec, theta))[0]
 
 
 def build_linear_model(spec: ModelSpec, theta: np.ndarray | list | tuple, *,
@@ -225,34 +189,20 @@ def build_linear_model(spec: ModelSpec, theta: np.ndarray | list | tuple, *,
     SingularMassMatrixError
         If the free-coordinate mass matrix is not positive definite.
     """
-    theta = normalize_theta(spec, theta)
-    n = spec.n_links
-    mount = spec.body.mount if spec.wheeled and spec.body is not None else (0.0, 0.0)
-    centroid_jac, tip_full, joint_pos = _kinematics(spec, theta, mount)
-    M = _mass_from_jacobians(spec, centroid_jac)
-    free = _free_indices(spec)
-    nb = len(free) - n
-    D = M[:, free][:, :, free]
-    prescribed = [BX, BZ, BTH]
-    M_fp = M[:, free][:, :, prescribed]
-
-    f = len(free)
+    theta = normalize_theta(spec, theta, check_finite=False)
+    d = _chain_data(spec)
+    D, M_fp, fwd, tip_jac, tip_body, joint_pos, positive, finite = kernels.linearize(
+        theta, d.lengths, d.coms, d.masses, d.inertias, d.mount[0], d.mount[1], d.body_mass, d.body_pitch_inertia,
+        d.free, d.n_base, d.pitch_free)
+    if not finite:
+        raise ModelSpecError("theta", "joint angles must be finite")
     K, C, f_d, f_v = _pose_independent(spec)
-
-    tip_jac = np.zeros((theta.shape[0], 3, f))
-    tip_jac[:, :2, :] = tip_full[:, :, free]
-    tip_jac[:, 2, nb:] = 1.0
-    if spec.model == "half_car":
-        tip_jac[:, 2, 1] = 1.0  # pitch rotates the tip too (level measure)
-    tip_body = tip_jac.copy()
-    tip_body[:, :, :nb] = 0.0
-
-    if check:
+    if check and not positive:
         check_mass_matrix(D, theta)
     return LinearModel(
         spec=spec, theta=theta, coordinates=spec.coordinates, mass=D, damping=C, stiffness=K,
         road_stiffness_inputs=f_d, road_damping_inputs=f_v,
-        forward_accel_input=-M_fp[:, :, 0], base_accel_inputs=-M_fp,
+        forward_accel_input=fwd, base_accel_inputs=-M_fp,
         tip_jacobian=tip_jac, tip_jacobian_body=tip_body,
         tip_position=joint_pos[:, -1, :], joint_positions=joint_pos)
 

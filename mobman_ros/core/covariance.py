@@ -8,10 +8,13 @@ road (finite, the v -> 0+ limit), never a singular solve.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
+from . import kernels
 from .builder import LinearModel
 from .errors import ModelSpecError
 from .linalg import check_hurwitz, solve_lyapunov_batched
@@ -77,22 +80,9 @@ class CovarianceResult:
 
 def result_from_state_covariance(model: LinearModel, P: np.ndarray) -> CovarianceResult:
     """Project a (P, N, N) state covariance onto joints and tip."""
-    f = model.n_free
-    Rqq = P[:, :f, :f]
-    Rvv = P[:, f:2 * f, f:2 * f]
-    J, Jb = model.tip_jacobian, model.tip_jacobian_body
-
-    def project(Jm: np.ndarray, R: np.ndarray) -> np.ndarray:
-        out = Jm @ R @ np.swapaxes(Jm, -1, -2)
-        out = 0.5 * (out + np.swapaxes(out, -1, -2))
-        # a direction with no excitation (the tip's x at rest) comes out as
-        # -1e-22 of rounding: a variance is never negative
-        diag = np.einsum("...ii->...i", out)
-        np.maximum(diag, 0.0, out=diag)
-        return out
-
-    return CovarianceResult(model.coordinates, P, Rqq, Rvv, project(J, Rqq), project(J, Rvv),
-                            project(Jb, Rqq), project(Jb, Rvv))
+    # J R J^T, symmetric, variances clipped at 0
+    return CovarianceResult(model.coordinates, P,
+                            *kernels.project_state(P, model.n_free, model.tip_jacobian, model.tip_jacobian_body))
 
 
 def rest_state_covariance(model: LinearModel) -> np.ndarray:
@@ -121,20 +111,19 @@ def stationary_covariance(model: LinearModel, speed: float = 0.0) -> CovarianceR
     """
     spec = model.spec
     speed = float(speed)
-    if not np.isfinite(speed):
+    if not math.isfinite(speed):
         raise ModelSpecError("speed", f"must be finite, got {speed}")
     if spec.wheeled and abs(speed) <= REST_SPEED:
         return result_from_state_covariance(model, rest_state_covariance(model))
     ss = build_state_space(model, speed)
     gain = steady_delayed_gain(model, ss, speed) if spec.model == "half_car" else None
     Q = noise_intensity(model, ss, speed, gain)
-    if not np.any(Q):
-        return result_from_state_covariance(model, np.zeros_like(ss.A))
+    if not spec.wheeled and not any(spec.base_excitation.intensities):
+        return result_from_state_covariance(model, np.zeros_like(ss.A))  # nothing excites the arm
     if not damping_is_definite(model.damping):
         # some coordinate is undamped: only the eigenvalues can tell whether coupling damps every mode
         check_hurwitz(ss.A, f"model {spec.name or spec.model!r}")
-    P = solve_lyapunov_batched(ss.A, Q)
-    return result_from_state_covariance(model, 0.5 * (P + np.swapaxes(P, -1, -2)))
+    return result_from_state_covariance(model, solve_lyapunov_batched(ss.A, Q))  # exactly symmetric
 
 
 def damping_is_definite(C: np.ndarray) -> bool:
@@ -144,8 +133,15 @@ def damping_is_definite(C: np.ndarray) -> bool:
     asymptotically stable; the road states are decoupled and decay at
     alpha |v|.) Saves the batched eigenvalue check in sweeps.
     """
+    C = np.asarray(C, dtype=float)
+    return _definite(C.tobytes(), C.shape[0])
+
+
+@lru_cache(maxsize=64)
+def _definite(data: bytes, n: int) -> bool:
+    # damping matrices repeat (one per model): decide once
     try:
-        np.linalg.cholesky(C)
+        np.linalg.cholesky(np.frombuffer(data).reshape(n, n))
     except np.linalg.LinAlgError:
         return False
     return True

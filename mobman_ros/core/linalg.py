@@ -5,40 +5,19 @@ Kept free of model knowledge so each is tested alone.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
-import scipy.linalg
 
+from . import kernels
 from .errors import NoStationaryCovarianceError
-
-
-@lru_cache(maxsize=32)
-def _lyapunov_pattern(n: int):
-    """Index pattern of the operator P -> A P + P A^T on the vech of symmetric P.
-
-    Row e of the operator is the (r, c) = (rows[e], cols[e]) entry:
-    (A P + P A^T)_{rc} = sum_k A_{rk} P_{kc} + A_{ck} P_{rk}. Within each of
-    the two sums the (row, unknown) pairs are distinct, so fancy-index
-    accumulation is exact.
-    """
-    rows, cols = np.triu_indices(n)
-    index = np.empty((n, n), dtype=int)
-    index[rows, cols] = np.arange(rows.size)
-    index[cols, rows] = np.arange(rows.size)
-    m = rows.size
-    e = np.repeat(np.arange(m), n)
-    k = np.tile(np.arange(n), m)
-    return rows, cols, index, e, k, index[k, cols[e]], index[rows[e], k]
 
 
 def solve_lyapunov_batched(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """Solve A P + P A^T + Q = 0 for symmetric P, batched over leading axes.
 
     Works on the n(n+1)/2 unknowns of the symmetric solution: the operator
-    restricted to symmetric matrices is assembled by index arithmetic and
-    solved with one batched LU, which vectorises over thousands of poses
-    (a Python loop over ``scipy.linalg.solve_continuous_lyapunov`` does not).
+    restricted to symmetric matrices is assembled and LU-solved per matrix in
+    a compiled loop, as fast for one pose as for thousands (a Python loop over
+    ``scipy.linalg.solve_continuous_lyapunov`` is not).
 
     Parameters
     ----------
@@ -57,21 +36,29 @@ def solve_lyapunov_batched(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
     A = np.asarray(A, dtype=float)
     Q = np.asarray(Q, dtype=float)
     n = A.shape[-1]
-    batch = np.broadcast_shapes(A.shape[:-2], Q.shape[:-2])
-    A = np.broadcast_to(A, batch + (n, n))
-    Q = np.broadcast_to(Q, batch + (n, n))
-    rows, cols, index, e, k, j1, j2 = _lyapunov_pattern(n)
-    m = rows.size
-    L = np.zeros(batch + (m, m))
-    L[..., e, j1] = A[..., rows[e], k]
-    L[..., e, j2] += A[..., cols[e], k]
-    rhs = -Q[..., rows, cols]
+    if A.ndim == 3 and A.shape == Q.shape:  # the usual case: no broadcasting to pay for
+        batch = A.shape[:1]
+    else:
+        batch = np.broadcast_shapes(A.shape[:-2], Q.shape[:-2])
+        A = np.broadcast_to(A, batch + (n, n)).reshape(-1, n, n)
+        Q = np.broadcast_to(Q, batch + (n, n)).reshape(-1, n, n)
+    A = np.ascontiguousarray(A)
+    Q = np.ascontiguousarray(Q)
     try:
-        x = np.linalg.solve(L, rhs[..., None])[..., 0]
+        P = kernels.lyapunov(A, Q)
     except np.linalg.LinAlgError as err:
         raise NoStationaryCovarianceError(
             "the Lyapunov operator is singular: a mode is undamped, so no stationary covariance exists") from err
-    return x[..., index]
+    return P.reshape(batch + (n, n))
+
+
+def expm(A: np.ndarray) -> np.ndarray:
+    """Matrix exponential of one (n, n) or a batch (..., n, n) of matrices (compiled Pade 13)."""
+    A = np.asarray(A, dtype=float)
+    if A.ndim == 2:
+        return kernels.expm(np.ascontiguousarray(A))
+    n = A.shape[-1]
+    return kernels.expm_batched(np.ascontiguousarray(A).reshape(-1, n, n)).reshape(A.shape)
 
 
 def van_loan(A: np.ndarray, Q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -87,7 +74,7 @@ def van_loan(A: np.ndarray, Q: np.ndarray, dt: float) -> tuple[np.ndarray, np.nd
     F[:n, :n] = -A
     F[:n, n:] = Q
     F[n:, n:] = A.T
-    E = scipy.linalg.expm(F * dt)
+    E = expm(F * dt)
     Phi = E[n:, n:].T
     Qd = Phi @ E[:n, n:]
     return Phi, 0.5 * (Qd + Qd.T)
@@ -104,8 +91,8 @@ def van_loan_cross(A1: np.ndarray, A2: np.ndarray, G: np.ndarray, h: float) -> n
     F[:n1, :n1] = -A1
     F[:n1, n1:] = G
     F[n1:, n1:] = A2.T
-    E = scipy.linalg.expm(F * h)
-    return scipy.linalg.expm(A1 * h) @ E[:n1, n1:]
+    E = expm(F * h)
+    return expm(A1 * h) @ E[:n1, n1:]
 
 
 def van_loan_with_input(A: np.ndarray, Q: np.ndarray, b: np.ndarray,
@@ -137,7 +124,7 @@ def discretize_input(A: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarra
     F = np.zeros((n + cols.shape[1], n + cols.shape[1]))
     F[:n, :n] = A
     F[:n, n:] = cols
-    E = scipy.linalg.expm(F * dt)
+    E = expm(F * dt)
     return E[:n, :n], E[:n, n:].reshape(b.shape)
 
 

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
+
 
 @dataclass(frozen=True)
 class PrincipalAxes:
@@ -49,18 +51,11 @@ def principal_axes(cov: np.ndarray) -> PrincipalAxes:
     cov = np.asarray(cov, dtype=float)
     if cov.shape[-2:] != (2, 2):
         raise ValueError(f"expected (..., 2, 2) covariances, got shape {cov.shape}")
-    if not np.all(np.isfinite(cov)):
+    batch = cov.shape[:-2]
+    variances, angle, finite = kernels.principal_2x2(np.ascontiguousarray(cov).reshape(-1, 2, 2))
+    if not finite:
         raise ValueError("covariance contains non-finite values")
-    a = cov[..., 0, 0]
-    c = cov[..., 1, 1]
-    b = 0.5 * (cov[..., 0, 1] + cov[..., 1, 0])
-    mean = 0.5 * (a + c)
-    radius = np.hypot(0.5 * (a - c), b)
-    major = mean + radius
-    minor = np.maximum(mean - radius, 0.0)  # rounding can dip below 0 for rank-1 R
-    angle = 0.5 * np.arctan2(2.0 * b, a - c)
-    angle = np.where(angle <= -np.pi / 2 + 1e-15, angle + np.pi, angle)
-    return PrincipalAxes(np.stack([major, minor], axis=-1), angle)
+    return PrincipalAxes(variances.reshape(batch + (2,)), angle.reshape(batch))
 
 
 def ellipse_points(center: np.ndarray, axes: PrincipalAxes, k: float = 1.0,

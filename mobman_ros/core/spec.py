@@ -11,7 +11,7 @@ a tool loads in every other tool.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -144,6 +144,20 @@ class ModelSpec:
     road: RoadSpec | None = None
     base_excitation: BaseExcitationSpec | None = None
     name: str = ""
+
+    def __hash__(self) -> int:
+        # the spec keys the builder's caches on every update: hash the tree once
+        try:
+            return self.__dict__["_hash"]
+        except KeyError:
+            value = hash(tuple(getattr(self, f.name) for f in fields(self)))
+            object.__setattr__(self, "_hash", value)
+            return value
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_hash", None)  # string hashes differ between processes
+        return state
 
     @property
     def wheeled(self) -> bool:

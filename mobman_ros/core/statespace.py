@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .builder import LinearModel
+from .linalg import expm
 from .excitation import road_noise_intensity
 
 
@@ -47,30 +49,17 @@ def build_state_space(model: LinearModel, speed: float = 0.0) -> StateSpace:
     """Assemble A and the input columns at forward speed ``speed`` (m/s, signed)."""
     P, f = model.n_poses, model.n_free
     spec = model.spec
-    s = len(spec.suspensions)
-    N = 2 * f + s
-    Dinv = np.linalg.inv(model.mass)
-    A = np.zeros((P, N, N))
-    A[:, :f, f:2 * f] = np.eye(f)
-    A[:, f:2 * f, :f] = -Dinv @ model.stiffness
-    A[:, f:2 * f, f:2 * f] = -Dinv @ model.damping
     if spec.wheeled:
-        decay = spec.road.alpha * abs(speed)
-        for k in range(s):
-            fd = model.road_stiffness_inputs[k]
-            fv = model.road_damping_inputs[k]
-            A[:, f:2 * f, 2 * f + k] = Dinv @ (fd - decay * fv)
-            A[:, 2 * f + k, 2 * f + k] = -decay
-        B = np.zeros((P, N, s))
-        for k in range(s):
-            B[:, f:2 * f, k] = Dinv @ model.road_damping_inputs[k]
-            B[:, 2 * f + k, k] = 1.0
+        road_k, road_c = model.road_stiffness_inputs, model.road_damping_inputs
+        decay = spec.road.alpha * abs(float(speed))
+        mech = np.zeros((P, f, 0))
     else:
-        B = np.zeros((P, N, 3))
-        B[:, f:2 * f, :] = Dinv @ model.base_accel_inputs
-    accel = np.zeros((P, N))
-    accel[:, f:2 * f] = np.einsum("pij,pj->pi", Dinv, model.forward_accel_input)
-    return StateSpace(A, B, accel, f, s)
+        road_k = road_c = np.zeros((0, f))
+        decay = 0.0
+        mech = np.ascontiguousarray(model.base_accel_inputs)
+    A, B, accel = kernels.state_matrices(model.mass, model.stiffness, model.damping, road_k, road_c, decay, mech,
+                                         model.forward_accel_input)
+    return StateSpace(A, B, accel, f, road_k.shape[0])
 
 
 def rest_state_map(model: LinearModel) -> np.ndarray:
@@ -122,10 +111,10 @@ def noise_intensity(model: LinearModel, ss: StateSpace, speed: float,
     spec = model.spec
     B = ss.noise_inputs
     if not spec.wheeled:
-        return B @ np.diag(spec.base_excitation.intensities) @ np.swapaxes(B, -1, -2)
+        return kernels.noise_covariance(B, np.array(spec.base_excitation.intensities))
     q = road_noise_intensity(spec.road, speed)
     if spec.model == "quarter_car":
-        return q * B @ np.swapaxes(B, -1, -2)
+        return kernels.noise_covariance(B, np.array([q]))
     if delayed_gain is None:
         raise ValueError("the half car needs the delayed gain X of its trailing wheel")
     lead, trail = leading_order(speed, 2)
@@ -140,8 +129,6 @@ def noise_intensity(model: LinearModel, ss: StateSpace, speed: float,
 
 def steady_delayed_gain(model: LinearModel, ss: StateSpace, speed: float) -> np.ndarray:
     """(P, N) X = expm(A tau) B1, tau = L / |v|: the trailing wheel meets the road the leading wheel met tau ago."""
-    import scipy.linalg
-
     lead, _ = leading_order(speed, 2)
     tau = model.spec.wheelbase / abs(speed)
-    return (scipy.linalg.expm(ss.A * tau) @ ss.noise_inputs[:, :, lead, None])[..., 0]
+    return (expm(ss.A * tau) @ ss.noise_inputs[:, :, lead, None])[..., 0]

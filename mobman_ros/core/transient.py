@@ -24,14 +24,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from .builder import LinearModel, build_linear_model, normalize_theta
 from .covariance import (REST_SPEED, CovarianceResult, rest_state_covariance, result_from_state_covariance,
                          stationary_covariance)
 from .errors import ModelSpecError
 from .excitation import modulation_squared_terms
-from .linalg import discretize_input, van_loan, van_loan_with_input
+from .linalg import discretize_input, expm, van_loan, van_loan_with_input
 from .spec import ModelSpec
 from .statespace import StateSpace, build_state_space, leading_order, noise_intensity
 
@@ -99,7 +98,7 @@ class _DelayLine:
         """History of steady driving at ``speed``: X = expm(A tau) B1 as in the stationary Q."""
         self.restart(np.zeros(self.n), direction)
         tau = self.L / speed
-        Phi = scipy.linalg.expm(A * tau)
+        Phi = expm(A * tau)
         self.target = _Step(0.0, self.L, A, speed, Phi)
         self.s = self.L
         self.X = Phi @ B_lead
@@ -123,7 +122,7 @@ class _DelayLine:
             self.target = self.queue.pop()
         t = self.target
         partial = (t.s1 - goal) / t.speed if t.speed > 0.0 else 0.0
-        self.X = self.queue.product() @ scipy.linalg.expm(t.A * partial) @ B_lead
+        self.X = self.queue.product() @ expm(t.A * partial) @ B_lead
         return x_start, self.X
 
 

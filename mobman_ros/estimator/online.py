@@ -189,6 +189,25 @@ class TipVarianceEstimator:
         self._pose: tuple[np.ndarray, object] | None = None  # (theta in use, its LinearModel)
         self._speed_at_last_estimate: float | None = None
 
+    def warm_up(self) -> float:
+        """Run throwaway updates of each kind; return the seconds taken.
+
+        The numerical kernels are compiled on a machine's first run (tens of
+        seconds) and loaded from the cache after that (under a second). A
+        node calls this before it subscribes, so no input waits on a compiler.
+        The estimator's state is not touched.
+        """
+        t0 = time.perf_counter()
+        theta = np.zeros(self.spec.n_links)
+        model = build_linear_model(self.spec, theta)
+        for speed in (0.0, 1.0):
+            stationary_covariance(model, speed).principal
+            prop = TransientPropagator(self.spec)
+            prop.initialize(theta, speed, forward_accel=0.5, model=model)
+            prop.step(0.01, theta, speed + 0.01, 0.5, model=model)
+            prop.result().principal
+        return time.perf_counter() - t0
+
     # -- inputs ------------------------------------------------------------
     def _reject(self, source: str, reason: str) -> Rejection:
         self.counters.rejected[(source, reason)] += 1

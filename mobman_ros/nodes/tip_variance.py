@@ -112,6 +112,7 @@ class TipVarianceNode(Node):
         self._output_publishers: dict[str, object] = {}
         self._pending = None
         self._last_wall: dict[str, float] = {}  # input -> monotonic time of its last message
+        self.get_logger().info(f"numerical kernels ready in {self.estimator.warm_up():.1f} s")
         self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, SENSOR_IN)
         if self.spec.wheeled:
             self.create_subscription(Odometry, p["odom_topic"], self._on_odometry, SENSOR_IN)

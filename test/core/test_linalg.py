@@ -60,3 +60,45 @@ def test_van_loan_with_input_equals_the_separate_pieces():
     np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-12)
     np.testing.assert_allclose(Qd, Qd_ref, rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(Gamma, gamma_ref, rtol=1e-10, atol=1e-14)
+
+
+def test_expm_equals_scipy_over_norms():
+    # the compiled Pade 13 against scipy's (Al-Mohy & Higham 2009) over the
+    # degree switch points and into scaling and squaring, real and batched
+    from mobman_ros.core.linalg import expm
+
+    for norm in (0.0, 1e-3, 0.01, 0.2, 0.9, 2.0, 5.0, 40.0, 900.0):
+        for n in (1, 3, 8, 16):
+            A = RNG.standard_normal((n, n))
+            A *= norm / max(np.abs(A).sum(axis=0).max(), 1e-300)
+            # expm's own condition number grows with the norm: so does the tolerance
+            np.testing.assert_allclose(expm(A), scipy.linalg.expm(A), rtol=1e-13 * max(10.0, norm),
+                                       atol=1e-14)
+    # a stiff stable matrix, the kind Van Loan builds from a damped mode
+    A = np.array([[0.0, 1.0], [-4.0e4, -2.0]])
+    np.testing.assert_allclose(expm(A * 0.05), scipy.linalg.expm(A * 0.05), rtol=1e-9, atol=1e-12)
+    batch = RNG.standard_normal((3, 2, 5, 5))
+    np.testing.assert_allclose(expm(batch), np.array([[scipy.linalg.expm(a) for a in b] for b in batch]),
+                               rtol=1e-12, atol=1e-14)
+
+
+def test_lyapunov_broadcasts_and_takes_any_layout():
+    A = stable(4, (5,))
+    Q = np.eye(4)
+    ref = lyapunov_loop(A, np.broadcast_to(Q, A.shape))
+    np.testing.assert_allclose(solve_lyapunov_batched(A, Q), ref, rtol=1e-10, atol=1e-12)
+    # Fortran-ordered and strided inputs give the same answer
+    np.testing.assert_allclose(solve_lyapunov_batched(np.asfortranarray(A[1]), Q), ref[1], rtol=1e-10)
+    big = np.zeros((5, 8, 8))
+    big[:, ::2, ::2] = A
+    np.testing.assert_allclose(solve_lyapunov_batched(big[:, ::2, ::2], Q), ref, rtol=1e-10, atol=1e-12)
+
+
+def test_lyapunov_names_an_undamped_mode():
+    import pytest
+
+    from mobman_ros.core.errors import NoStationaryCovarianceError
+
+    A = np.array([[0.0, 1.0], [-4.0, 0.0]])  # an undamped oscillator: lambda_i + lambda_j = 0
+    with pytest.raises(NoStationaryCovarianceError, match="undamped"):
+        solve_lyapunov_batched(A, np.diag([0.0, 1.0]))
