@@ -201,8 +201,13 @@ def fill_ros_message(msg: Any, data: Mapping[str, Any]) -> Any:
         if kind is dict:
             fill_ros_message(getattr(msg, name), value)
         elif kind is list and value and type(value[0]) is dict:
-            cls = _element_class(slot)
-            setattr(msg, name, [fill_ros_message(cls(), item) for item in value])
+            current = getattr(msg, name)
+            if len(current) == len(value):  # a reused message: refill its elements, construct none
+                for element, item in zip(current, value):
+                    fill_ros_message(element, item)
+            else:
+                cls = _element_class(slot)
+                setattr(msg, name, [fill_ros_message(cls(), item) for item in value])
         elif kind is int and ftype in ("byte", "octet"):
             setattr(msg, name, bytes([value]))  # rclpy wants bytes for a byte field
         elif kind is bytes:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from .bag.cdr import DECODERS, CdrError, JointStateSample, ScalarSample
 from .bag.errors import BagError
 from .bag.reader import BagReader, Decoder
 from .bag.writer import BagWriter
@@ -75,8 +76,34 @@ class ProcessReport:
         return out
 
 
-def _joint_state(msg) -> tuple[float, list, list]:
-    return stamp_seconds(msg.header.stamp), list(msg.name), list(msg.position)
+def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSample:
+    """The fields the estimator reads from one input message.
+
+    The hand-written decoder of the type when there is one, else (or for an
+    encoding it does not take, e.g. big-endian CDR) the generic decoder.
+
+    Raises
+    ------
+    BagError
+        If the message cannot be decoded as its type.
+    """
+    fast = DECODERS.get(raw.msgtype)
+    if fast is not None and raw.channel.message_encoding == "cdr":
+        try:
+            return fast(raw.data)
+        except CdrError:
+            pass  # let the generic decoder try (and say what is wrong)
+    try:
+        msg = decode(raw)
+        stamp = stamp_seconds(msg.header.stamp)
+        if kind == "joint_states":
+            return JointStateSample(stamp, list(msg.name), list(msg.position))
+        value = msg.twist.twist.linear.x if kind == "odometry" else msg.accel.accel.linear.x
+        return ScalarSample(stamp, float(value))
+    except BagError:
+        raise
+    except Exception as err:  # noqa: BLE001 - any decoder failure is the message's fault
+        raise BagError(f"{type(err).__name__}: {err}") from err
 
 
 def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path, *,
@@ -114,10 +141,13 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                     report.written[topic] += 1
 
             decode = Decoder()
-            consumed = {topics.joint_states} | ({topics.odometry, topics.accel} if spec.wheeled else set())
+            kinds = {topics.joint_states: "joint_states"}
+            if spec.wheeled:
+                kinds[topics.odometry] = "odometry"
+                if topics.accel:
+                    kinds[topics.accel] = "accel"
             for n, raw in enumerate(reader):
                 topic = raw.topic
-                msg = decode(raw) if topic in consumed else None  # decode only what is used
                 report.read[topic] += 1
                 first_ns = raw.log_time_ns if first_ns is None else first_ns
                 last_ns = raw.log_time_ns
@@ -128,22 +158,29 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                                  raw.log_time_ns, qos="latched")
                     report.written["/tf_static"] += 1
                     wrote_static = True
+                kind = kinds.get(topic)
+                sample = None
+                if kind is not None:  # decode only what is used
+                    try:
+                        sample = _read_sample(raw, decode, kind)
+                    except BagError as err:
+                        report.reject(topic, f"undecodable as {raw.msgtype or 'its type'}: {err}")
+                        continue
                 result: object = None
-                if topic == topics.joint_states:
-                    stamp, names, positions = _joint_state(msg)
+                if kind == "joint_states":
+                    stamp = sample.stamp
                     stage.note_input("joint_states", stamp)
-                    result = est.on_joint_state(stamp, names, positions)
+                    result = est.on_joint_state(stamp, sample.names, sample.positions)
                     if not isinstance(result, Rejection):
                         emit(stage.on_estimate(result), raw.log_time_ns)
                     now = stamp if math.isfinite(stamp) else raw.log_time_ns * 1e-9
                     stale = result.reason if isinstance(result, Rejection) and "odometry" in result.reason else ""
                     emit(stage.on_time(now, est.counters, stale), raw.log_time_ns)
-                elif spec.wheeled and topic == topics.odometry:
-                    stamp = stamp_seconds(msg.header.stamp)
-                    stage.note_input("odometry", stamp)
-                    result = est.on_odometry(stamp, float(msg.twist.twist.linear.x))
-                elif spec.wheeled and topics.accel and topic == topics.accel:
-                    result = est.on_accel(stamp_seconds(msg.header.stamp), float(msg.accel.accel.linear.x))
+                elif kind == "odometry":
+                    stage.note_input("odometry", sample.stamp)
+                    result = est.on_odometry(sample.stamp, sample.value)
+                elif kind == "accel":
+                    result = est.on_accel(sample.stamp, sample.value)
                 elif topic in topics.passthrough:
                     _passthrough(writer, raw)
                     report.passed[topic] += 1

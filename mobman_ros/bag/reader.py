@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
 import yaml
+from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 
 from .errors import BagError
@@ -114,8 +117,7 @@ class BagReader:
         handle.seek(0)
         count = 0
         if summary is not None and summary.chunk_indexes:
-            reader = make_reader(handle)
-            source: Iterable = reader.iter_messages(log_time_order=True)
+            source: Iterable = _log_time_ordered(handle, summary)
         else:
             # no summary: a file cut short; stream its records until they stop
             self.errors.append(f"{file.name}: no summary section (truncated or not closed); read sequentially")
@@ -140,6 +142,32 @@ class BagReader:
             elif isinstance(record, Message):
                 channel = channels[record.channel_id]
                 yield schemas.get(channel.schema_id), channel, record
+
+
+def _log_time_ordered(handle: Any, summary: Any) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """Messages of an indexed file in log-time order (ties: file order).
+
+    The same order as ``mcap``'s ``iter_messages(log_time_order=True)``, with
+    a heap of plain tuples (compared in C) instead of its Python-level queue,
+    which cost more than the rest of reading. A chunk is opened only when it
+    may hold a message earlier than the heap's head, so memory stays at
+    about the chunks that overlap in time.
+    """
+    chunks = sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    heap: list[tuple[int, int, int, Message]] = []
+    k = 0
+    while k < len(chunks) or heap:
+        while k < len(chunks) and (not heap or chunks[k].message_start_time <= heap[0][0]):
+            index = chunks[k]
+            handle.seek(index.chunk_start_offset + 1 + 8)  # past the opcode and the record length
+            chunk = Chunk.read(ReadDataStream(handle))
+            for position, record in enumerate(breakup_chunk(chunk)):
+                if isinstance(record, Message):
+                    heapq.heappush(heap, (record.log_time, index.chunk_start_offset, position, record))
+            k += 1
+        record = heapq.heappop(heap)[3]
+        channel = summary.channels[record.channel_id]
+        yield summary.schemas.get(channel.schema_id), channel, record
 
 
 def _iter_records(handle: Any) -> Iterator[Any]:

@@ -9,6 +9,7 @@ from mcap.writer import CompressionType, Writer
 from mcap.well_known import SchemaEncoding, MessageEncoding
 from mcap_ros2._dynamic import serialize_dynamic
 
+from .cdr import ENCODERS
 from .errors import BagError
 from .msgdefs import schema_text
 from .qos import PROFILES
@@ -85,6 +86,9 @@ class BagWriter:
         _, encoder = self._schemas[msgtype]
         if encoder is None:
             raise BagError(f"topic {topic}: type {msgtype} was registered from a copied schema; write it raw")
+        fast = ENCODERS.get(msgtype)
+        if fast is not None and type(message) is dict:
+            encoder = fast  # the hand-written codec of a hot-path type (same bytes, ~20x faster)
         self.write_raw(topic, encoder(message), log_time_ns)
 
     def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:

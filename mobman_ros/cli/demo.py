@@ -22,7 +22,7 @@ import numpy as np
 
 from ..bag.reader import BagReader, decode_messages
 from ..core.spec import load_model
-from ..estimator.online import ROS_COVARIANCE_INDEX, ROS_COVARIANCE_SIGN
+from ..estimator.online import planar_covariance
 from ..messages import stamp_seconds
 from ..resources import resource
 from ..sim.recording import JOINT_STATES, ODOM, TRUTH_COV, TRUTH_METADATA
@@ -75,9 +75,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> None:
 
 
 def _planar(cov6) -> np.ndarray:
-    C = np.array(cov6).reshape(6, 6)
-    idx = ROS_COVARIANCE_INDEX
-    return (C[np.ix_(idx, idx)] * np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN))[:2, :2]
+    return planar_covariance(cov6)[:2, :2]
 
 
 def _main(argv: Sequence[str] | None) -> int:

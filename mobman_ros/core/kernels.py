@@ -447,3 +447,60 @@ def expm_batched(A):
     for p in range(A.shape[0]):
         out[p] = expm(np.ascontiguousarray(A[p]))
     return out
+
+
+@_jit
+def van_loan(A, Q, b, dt):
+    """Exact discretisation over dt of dx = (A x + b u) dt + noise of intensity Q, u held constant.
+
+    The input is carried as an extra state with zero dynamics, so Phi, Qd and
+    the zero-order-hold column share one exponential of the Van Loan block
+    matrix [[-A_aug, Q_aug], [0, A_aug^T]] dt. ``b`` may be all zeros.
+
+    Returns Phi = expm(A dt), Qd = int_0^dt expm(A s) Q expm(A s)^T ds
+    (symmetric) and gamma = int_0^dt expm(A s) ds b.
+    """
+    n = A.shape[0]
+    m = n + 1
+    F = np.zeros((2 * m, 2 * m))
+    for i in range(n):
+        for j in range(n):
+            F[i, j] = -A[i, j] * dt
+            F[i, m + j] = Q[i, j] * dt
+            F[m + j, m + i] = A[i, j] * dt
+        F[i, n] = -b[i] * dt
+        F[m + n, m + i] = b[i] * dt
+    E = expm(F)
+    Phi = np.empty((n, n))
+    gamma = np.empty(n)
+    for i in range(n):
+        for j in range(n):
+            Phi[i, j] = E[m + j, m + i]
+        gamma[i] = E[m + n, m + i]
+    # Qd = Phi_aug E12, restricted to the state block
+    Qd = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            v = 0.0
+            for k in range(m):
+                v += E[m + k, m + i] * E[k, m + j]
+            Qd[i, j] = v
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (Qd[i, j] + Qd[j, i])
+            Qd[i, j] = v
+            Qd[j, i] = v
+    return Phi, Qd, gamma
+
+
+@_jit
+def propagate(P, Phi, Qd):
+    """Phi P Phi^T + Qd, exactly symmetric."""
+    n = P.shape[0]
+    out = Phi @ P @ Phi.T + Qd
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (out[i, j] + out[j, i])
+            out[i, j] = v
+            out[j, i] = v
+    return out

@@ -69,15 +69,8 @@ def van_loan(A: np.ndarray, Q: np.ndarray, dt: float) -> tuple[np.ndarray, np.nd
     Phi : expm(A dt)
     Qd : int_0^dt expm(A s) Q expm(A s)^T ds
     """
-    n = A.shape[-1]
-    F = np.zeros((2 * n, 2 * n))
-    F[:n, :n] = -A
-    F[:n, n:] = Q
-    F[n:, n:] = A.T
-    E = expm(F * dt)
-    Phi = E[n:, n:].T
-    Qd = Phi @ E[:n, n:]
-    return Phi, 0.5 * (Qd + Qd.T)
+    Phi, Qd, _ = van_loan_with_input(A, Q, np.zeros(np.shape(A)[0]), dt)
+    return Phi, Qd
 
 
 def van_loan_cross(A1: np.ndarray, A2: np.ndarray, G: np.ndarray, h: float) -> np.ndarray:
@@ -102,14 +95,10 @@ def van_loan_with_input(A: np.ndarray, Q: np.ndarray, b: np.ndarray,
     The constant input is carried as an extra state with zero dynamics, so
     the covariance step and the mean step share their matrix exponential.
     """
-    n = A.shape[0]
-    A_aug = np.zeros((n + 1, n + 1))
-    A_aug[:n, :n] = A
-    A_aug[:n, n] = b
-    Q_aug = np.zeros((n + 1, n + 1))
-    Q_aug[:n, :n] = Q
-    Phi_aug, Qd_aug = van_loan(A_aug, Q_aug, dt)
-    return Phi_aug[:n, :n], Qd_aug[:n, :n], Phi_aug[:n, n]
+    def arr(x):
+        return np.ascontiguousarray(x, dtype=float)
+
+    return kernels.van_loan(arr(A), arr(Q), arr(b), float(dt))
 
 
 def discretize_input(A: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

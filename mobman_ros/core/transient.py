@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .builder import LinearModel, build_linear_model, normalize_theta
 from .covariance import (REST_SPEED, CovarianceResult, rest_state_covariance, result_from_state_covariance,
                          stationary_covariance)
@@ -266,8 +267,7 @@ class TransientPropagator:
         else:
             Phi, Qd, gamma = van_loan_with_input(A, noise_intensity(self.model, ss, speed)[0], b_accel, dt)
 
-        self.P = Phi @ self.P @ Phi.T + Qd
-        self.P = 0.5 * (self.P + self.P.T)
+        self.P = kernels.propagate(self.P, Phi, Qd)
         self.mean = Phi @ self.mean + gamma * forward_accel
         self.time += dt
 

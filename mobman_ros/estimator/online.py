@@ -36,6 +36,27 @@ from ..core.transient import TransientPropagator
 #: (x, y, z, rot x, rot y, rot z); rot y = -planar angle (MODEL.md section 2).
 ROS_COVARIANCE_INDEX = (0, 2, 4)
 ROS_COVARIANCE_SIGN = np.array([1.0, 1.0, -1.0])
+# flat positions in the row-major 6x6 and signs of the 9 entries of a planar (x, z, angle) covariance
+_ROS_FLAT = [6 * r + c for r in ROS_COVARIANCE_INDEX for c in ROS_COVARIANCE_INDEX]
+_ROS_SIGNS = np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN).ravel()
+
+
+def ros_covariance(planar: np.ndarray) -> list[float]:
+    """Row-major ROS 6x6 covariance (x y z rx ry rz) from a (3, 3) covariance of (x, z, planar angle).
+
+    The planar block goes to x, z and rot-y; the planar angle is about -y,
+    so its cross terms change sign (MODEL.md section 2). The rest is 0.
+    """
+    out = [0.0] * 36
+    for k, value in zip(_ROS_FLAT, (np.asarray(planar, dtype=float).ravel() * _ROS_SIGNS).tolist()):
+        out[k] = value
+    return out
+
+
+def planar_covariance(cov6) -> np.ndarray:
+    """The (3, 3) covariance of (x, z, planar angle) in a ROS 6x6 covariance (inverse of :func:`ros_covariance`)."""
+    flat = np.asarray(cov6, dtype=float).ravel()
+    return (flat[_ROS_FLAT] * _ROS_SIGNS).reshape(3, 3)
 
 
 class EstimatorError(ValueError):
@@ -132,12 +153,7 @@ class Estimate:
 
     def ros_covariance(self, velocity: bool = False) -> list[float]:
         """Row-major 6x6 ROS covariance with the planar block at x, z, rot y."""
-        src = self.tip_velocity_covariance if velocity else self.tip_covariance
-        out = np.zeros((6, 6))
-        idx = ROS_COVARIANCE_INDEX
-        signed = src * np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN)
-        out[np.ix_(idx, idx)] = signed
-        return out.ravel().tolist()
+        return ros_covariance(self.tip_velocity_covariance if velocity else self.tip_covariance)
 
 
 @dataclass
@@ -286,12 +302,11 @@ class TipVarianceEstimator:
                 return self._reject("joint_states", "odometry stale")
             speed, accel = s.speed, s.accel
         try:
-            estimate = self._update(stamp, theta, speed, accel)
+            estimate = self._update(stamp, theta, speed, accel, t0)
         except CoreError as err:
             return self._reject("joint_states", f"model: {err}")
         self.counters.used["joint_states"] += 1
         self.counters.published += 1
-        estimate = _with_cost(estimate, time.perf_counter() - t0)
         self.last_estimate = estimate
         return estimate
 
@@ -302,7 +317,7 @@ class TipVarianceEstimator:
             self._pose = (theta, build_linear_model(self.spec, theta))
         return self._pose
 
-    def _update(self, stamp: float, theta: np.ndarray, speed: float, accel: float) -> Estimate:
+    def _update(self, stamp: float, theta: np.ndarray, speed: float, accel: float, t0: float) -> Estimate:
         spec = self.spec
         theta, model = self._pose_in_use(theta)
         if self.config.mode == "stationary":
@@ -337,7 +352,7 @@ class TipVarianceEstimator:
         pa = principal_axes(tip_cov[:2, :2])
         return Estimate(stamp, theta, speed, accel, self._regime(speed, accel, stamp), nominal + mean_tip,
                         tip_cov, tip_vel, pa.variances, float(pa.major_axis_angle), model.joint_positions[0] + origin,
-                        mean_tip, 0.0)
+                        mean_tip, time.perf_counter() - t0)
 
     def _regime(self, speed: float, accel: float, stamp: float) -> str:
         if not self.spec.wheeled:
@@ -347,9 +362,3 @@ class TipVarianceEstimator:
         if abs(speed) <= max(self.config.rest_speed, REST_SPEED):
             return "at rest"
         return "stationary"
-
-
-def _with_cost(estimate: Estimate, seconds: float) -> Estimate:
-    from dataclasses import replace
-
-    return replace(estimate, update_seconds=seconds)

@@ -110,6 +110,7 @@ class TipVarianceNode(Node):
         self.odom_timeout = p["odom_timeout"]
         self.publish_rate = p["publish_rate"]
         self._output_publishers: dict[str, object] = {}
+        self._messages: dict[str, object] = {}
         self._pending = None
         self._last_wall: dict[str, float] = {}  # input -> monotonic time of its last message
         self.get_logger().info(f"numerical kernels ready in {self.estimator.warm_up():.1f} s")
@@ -157,7 +158,12 @@ class TipVarianceNode(Node):
     # -- plumbing ------------------------------------------------------------
     def _send(self, outputs) -> None:
         for topic, msgtype, data in outputs:
-            self._output_publishers[topic].publish(fill_ros_message(MESSAGE_CLASSES[msgtype](), data))
+            # one message object per topic, refilled: the mappings set every field, publish() serialises
+            # at once, and constructing rclpy messages costs more than filling them
+            msg = self._messages.get(topic)
+            if msg is None:
+                msg = self._messages[topic] = MESSAGE_CLASSES[msgtype]()
+            self._output_publishers[topic].publish(fill_ros_message(msg, data))
 
     # -- callbacks -----------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:

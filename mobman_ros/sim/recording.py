@@ -8,7 +8,7 @@ import numpy as np
 
 from ..bag.writer import BagWriter
 from ..core.spec import ModelSpec
-from ..estimator.online import ROS_COVARIANCE_INDEX, ROS_COVARIANCE_SIGN
+from ..estimator.online import ros_covariance
 from ..messages import header
 from .drive import Drive
 
@@ -55,12 +55,10 @@ def write_drive_bag(path: str | Path, spec: ModelSpec, drive: Drive, *, frame_id
             bag.write(TRUTH_TIP, "geometry_msgs/msg/PointStamped", {
                 "header": header(seconds, frame), "point": {"x": float(tip[0]), "y": 0.0, "z": float(tip[1])}},
                 stamp_ns)
-            cov = np.zeros((6, 6))
-            idx = ROS_COVARIANCE_INDEX
-            cov[np.ix_(idx, idx)] = drive.truth_covariance[k] * np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN)
+            cov = ros_covariance(drive.truth_covariance[k])
             bag.write(TRUTH_COV, "geometry_msgs/msg/PoseWithCovarianceStamped", {
                 "header": header(seconds, frame),
                 "pose": {"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
                                   "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-                         "covariance": cov.ravel().tolist()}}, stamp_ns)
+                         "covariance": cov}}, stamp_ns)
         return dict(bag.counts)

@@ -113,3 +113,23 @@ def test_copy_keeps_files_independent(tmp_path):
     mcap_check(dst)
     assert len(read_with_rosbags(dst)["/odom"]) == 3
     shutil.rmtree(tmp_path / "none", ignore_errors=True)
+
+
+def test_log_time_order_across_overlapping_chunks(tmp_path):
+    # out-of-order log times in small, overlapping chunks: the reader yields log-time order, ties in file
+    # order, the same as mcap's own ordered iteration
+    from mcap.reader import make_reader
+
+    path = tmp_path / "shuffled.mcap"
+    rng = np.random.default_rng(5)
+    times = (10**9 + rng.permutation(400) * 10**6 // 3).tolist()  # repeats: ties
+    with BagWriter(path, chunk_size=600) as bag:
+        for k, t in enumerate(times):
+            bag.write("/joint_states", "sensor_msgs/msg/JointState", joint_state(k, [float(k), 0.0]), t)
+    with BagReader(path) as reader:
+        got = [(m.log_time_ns, decode_messages([m]).__next__()[1].position[0]) for m in reader]
+    expected = sorted((t, float(k)) for k, t in enumerate(times))
+    assert got == expected
+    with open(path, "rb") as f:
+        theirs = [(msg.log_time, msg.sequence) for _, _, msg in make_reader(f).iter_messages(log_time_order=True)]
+    assert [t for t, _ in theirs] == [t for t, _ in got]

@@ -1,0 +1,194 @@
+"""Hand-written CDR codecs for the few message types on the hot path.
+
+mcap_ros2's generic codecs walk the message definition per field in Python
+(50-100 us a message); the types read and written per joint state have a
+fixed layout, so ``struct`` does them in a few microseconds. Everything else
+goes through the generic codecs. Tests check these byte for byte against
+rclpy's serialiser, mcap_ros2 and rosbags.
+
+CDR as ROS 2 uses it: a 4-byte encapsulation header (``00 01 00 00`` for
+little-endian CDR), then the fields, each aligned to its own size counted
+from the end of that header; strings are a uint32 length including the
+terminating NUL, then the bytes and the NUL.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
+
+from .errors import BagError
+
+CDR_LE = b"\x00\x01\x00\x00"
+
+
+class CdrError(BagError):
+    """A payload is not a valid CDR encoding of the expected type."""
+
+
+# -- encoding ---------------------------------------------------------------
+_HEADER = struct.Struct("<iII")
+
+
+def _encode_header(header: Mapping[str, Any]) -> bytearray:
+    """Encapsulation + std_msgs/Header, padded so that a float64 may follow."""
+    stamp = header["stamp"]
+    frame = header["frame_id"].encode()
+    buf = bytearray(CDR_LE)
+    buf += _HEADER.pack(stamp["sec"], stamp["nanosec"], len(frame) + 1)
+    buf += frame
+    buf += b"\0"
+    buf += b"\0" * (-(len(buf) - 4) % 8)
+    return buf
+
+
+def _xyz(v: Mapping[str, float]) -> tuple[float, float, float]:
+    return v["x"], v["y"], v["z"]
+
+
+_POSE_COV = struct.Struct("<7d36d")
+_TWIST_COV = struct.Struct("<6d36d")
+_VECTOR3 = struct.Struct("<3d")
+
+
+def encode_pose_with_covariance_stamped(msg: Mapping[str, Any]) -> bytes:
+    """geometry_msgs/msg/PoseWithCovarianceStamped from its mapping."""
+    pose = msg["pose"]
+    q = pose["pose"]["orientation"]
+    buf = _encode_header(msg["header"])
+    buf += _POSE_COV.pack(*_xyz(pose["pose"]["position"]), q["x"], q["y"], q["z"], q["w"], *pose["covariance"])
+    return bytes(buf)
+
+
+def encode_twist_with_covariance_stamped(msg: Mapping[str, Any]) -> bytes:
+    """geometry_msgs/msg/TwistWithCovarianceStamped from its mapping."""
+    twist = msg["twist"]
+    buf = _encode_header(msg["header"])
+    buf += _TWIST_COV.pack(*_xyz(twist["twist"]["linear"]), *_xyz(twist["twist"]["angular"]), *twist["covariance"])
+    return bytes(buf)
+
+
+def encode_vector3_stamped(msg: Mapping[str, Any]) -> bytes:
+    """geometry_msgs/msg/Vector3Stamped from its mapping."""
+    buf = _encode_header(msg["header"])
+    buf += _VECTOR3.pack(*_xyz(msg["vector"]))
+    return bytes(buf)
+
+
+#: msgtype -> encoder of its mapping (the layout of ``mobman_ros.messages``).
+ENCODERS: dict[str, Callable[[Mapping[str, Any]], bytes]] = {
+    "geometry_msgs/msg/PoseWithCovarianceStamped": encode_pose_with_covariance_stamped,
+    "geometry_msgs/msg/TwistWithCovarianceStamped": encode_twist_with_covariance_stamped,
+    "geometry_msgs/msg/Vector3Stamped": encode_vector3_stamped,
+}
+
+
+# -- decoding ----------------------------------------------------------------
+@dataclass(frozen=True)
+class JointStateSample:
+    """What the estimator reads from a sensor_msgs/msg/JointState."""
+
+    stamp: float  # s
+    names: list[str]
+    positions: list[float]  # rad (or m for prismatic joints)
+
+
+@dataclass(frozen=True)
+class ScalarSample:
+    """A stamped scalar: Odometry twist.twist.linear.x (m/s) or an acceleration's linear.x (m/s^2)."""
+
+    stamp: float  # s
+    value: float
+
+
+_U32 = struct.Struct("<I")
+_F64 = struct.Struct("<d")
+
+
+def _check_encapsulation(data: bytes) -> None:
+    if data[:4] != CDR_LE:
+        raise CdrError(f"not little-endian CDR (encapsulation {data[:4].hex() or 'missing'})")
+
+
+def _string(data: bytes, off: int) -> tuple[str, int]:
+    off += -(off - 4) % 4
+    (n,) = _U32.unpack_from(data, off)
+    off += 4
+    if n == 0 or off + n > len(data) or data[off + n - 1] != 0:
+        raise CdrError(f"bad string at byte {off - 4}")
+    return data[off:off + n - 1].decode(), off + n
+
+
+def _header_stamp(data: bytes) -> tuple[float, int]:
+    """Stamp in seconds and the offset after the frame_id."""
+    _check_encapsulation(data)
+    sec, nanosec, _ = _HEADER.unpack_from(data, 4)
+    _, off = _string(data, 12)
+    return sec + nanosec * 1e-9, off
+
+
+def _align8(off: int) -> int:
+    return off + (-(off - 4) % 8)
+
+
+def _guard(decode: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
+    def wrapped(data: bytes) -> Any:
+        try:
+            return decode(data)
+        except (struct.error, UnicodeDecodeError) as err:
+            raise CdrError(f"truncated or malformed payload ({len(data)} bytes): {err}") from err
+
+    wrapped.__doc__ = decode.__doc__
+    wrapped.__name__ = decode.__name__
+    return wrapped
+
+
+@_guard
+def decode_joint_state(data: bytes) -> JointStateSample:
+    """Stamp, names and positions of a sensor_msgs/msg/JointState (velocity and effort are not read)."""
+    stamp, off = _header_stamp(data)
+    off += -(off - 4) % 4
+    (count,) = _U32.unpack_from(data, off)
+    off += 4
+    if count > len(data):
+        raise CdrError(f"name sequence of {count} in {len(data)} bytes")
+    names = []
+    for _ in range(count):
+        name, off = _string(data, off)
+        names.append(name)
+    off += -(off - 4) % 4
+    (count,) = _U32.unpack_from(data, off)
+    off += 4
+    if count:
+        off = _align8(off)
+    if off + 8 * count > len(data):
+        raise CdrError(f"position sequence of {count} in {len(data)} bytes")
+    positions = list(struct.unpack_from(f"<{count}d", data, off))
+    return JointStateSample(stamp, names, positions)
+
+
+@_guard
+def decode_odometry_speed(data: bytes) -> ScalarSample:
+    """Stamp and twist.twist.linear.x of a nav_msgs/msg/Odometry."""
+    stamp, off = _header_stamp(data)
+    _, off = _string(data, off)  # child_frame_id
+    off = _align8(off) + 8 * (7 + 36)  # past pose.pose and pose.covariance
+    (speed,) = _F64.unpack_from(data, off)
+    return ScalarSample(stamp, speed)
+
+
+@_guard
+def decode_accel_x(data: bytes) -> ScalarSample:
+    """Stamp and accel.accel.linear.x of a geometry_msgs/msg/AccelWithCovarianceStamped."""
+    stamp, off = _header_stamp(data)
+    (accel,) = _F64.unpack_from(data, _align8(off))
+    return ScalarSample(stamp, accel)
+
+
+#: msgtype -> fast decoder of the fields the estimator reads.
+DECODERS: dict[str, Callable[[bytes], Any]] = {
+    "sensor_msgs/msg/JointState": decode_joint_state,
+    "nav_msgs/msg/Odometry": decode_odometry_speed,
+    "geometry_msgs/msg/AccelWithCovarianceStamped": decode_accel_x,
+}

@@ -1,0 +1,110 @@
+"""Hand-written CDR codecs: byte for byte against rclpy's serialiser, mcap_ros2 and rosbags."""
+
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from mobman_ros.bag.cdr import (ENCODERS, CdrError, decode_accel_x, decode_joint_state, decode_odometry_speed)
+from mobman_ros.bag.msgdefs import schema_text
+
+RNG = np.random.default_rng(11)
+
+
+def header(frame):
+    return {"stamp": {"sec": int(RNG.integers(0, 2**31)), "nanosec": int(RNG.integers(0, 10**9))}, "frame_id": frame}
+
+
+def xyz():
+    return {k: float(v) for k, v in zip("xyz", RNG.standard_normal(3))}
+
+
+def samples(msgtype):
+    # frame ids of every length mod 8 exercise every alignment pad
+    for frame in ("", "a", "ab", "odom", "base_footprint", "tip_frame_7", "1234567"):
+        if msgtype.endswith("PoseWithCovarianceStamped"):
+            yield {"header": header(frame), "pose": {"pose": {"position": xyz(), "orientation": {
+                "x": 0.1, "y": -0.2, "z": 0.3, "w": 0.9}}, "covariance": RNG.standard_normal(36).tolist()}}
+        elif msgtype.endswith("TwistWithCovarianceStamped"):
+            yield {"header": header(frame), "twist": {"twist": {"linear": xyz(), "angular": xyz()},
+                                                      "covariance": RNG.standard_normal(36).tolist()}}
+        else:
+            yield {"header": header(frame), "vector": xyz()}
+
+
+@pytest.mark.parametrize("msgtype", sorted(ENCODERS))
+def test_encoders_match_mcap_ros2_and_rclpy(msgtype):
+    from mcap_ros2._dynamic import serialize_dynamic
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from mobman_ros.messages import fill_ros_message
+    from mobman_ros.nodes.tip_variance import MESSAGE_CLASSES
+
+    generic = serialize_dynamic(msgtype, schema_text(msgtype))[msgtype]
+    cls = MESSAGE_CLASSES[msgtype]
+    for msg in samples(msgtype):
+        fast = ENCODERS[msgtype](msg)
+        assert fast == generic(msg)  # both zero the alignment padding
+        filled = fill_ros_message(cls(), msg)
+        # rclpy (Fast CDR) leaves padding bytes uninitialised: compare what they decode to, and the length
+        assert deserialize_message(fast, cls) == filled
+        assert len(fast) == len(serialize_message(filled))
+
+
+def test_encoders_match_rosbags():
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    msg = next(samples("geometry_msgs/msg/Vector3Stamped"))
+    ros = store.types["geometry_msgs/msg/Vector3Stamped"]
+    Header, Time, Vector3 = (store.types[t] for t in ("std_msgs/msg/Header", "builtin_interfaces/msg/Time",
+                                                      "geometry_msgs/msg/Vector3"))
+    obj = ros(header=Header(stamp=Time(**msg["header"]["stamp"]), frame_id=msg["header"]["frame_id"]),
+              vector=Vector3(**msg["vector"]))
+    assert ENCODERS["geometry_msgs/msg/Vector3Stamped"](msg) == bytes(
+        store.serialize_cdr(obj, "geometry_msgs/msg/Vector3Stamped"))
+
+
+def test_decoders_read_rclpy_messages():
+    from geometry_msgs.msg import AccelWithCovarianceStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    for frame in ("", "a", "base_link", "1234567"):
+        for names in ([], ["shoulder"], ["shoulder", "elbow", "wrist_3_joint"]):
+            js = JointState()
+            js.header.stamp.sec, js.header.stamp.nanosec, js.header.frame_id = 17, 123456789, frame
+            js.name = names
+            js.position = RNG.standard_normal(len(names)).tolist()
+            js.velocity = [1.0] * len(names)
+            got = decode_joint_state(serialize_message(js))
+            assert got.names == names and got.positions == list(js.position)
+            assert got.stamp == 17 + 123456789e-9
+        odom = Odometry()
+        odom.header.frame_id, odom.child_frame_id = frame, frame + "_child"
+        odom.header.stamp.sec = 5
+        odom.pose.pose.position.x = 99.0
+        odom.twist.twist.linear.x, odom.twist.twist.linear.y = 2.25, -7.0
+        got = decode_odometry_speed(serialize_message(odom))
+        assert (got.stamp, got.value) == (5.0, 2.25)
+        acc = AccelWithCovarianceStamped()
+        acc.header.frame_id = frame
+        acc.accel.accel.linear.x, acc.accel.accel.linear.y = -1.5, 3.0
+        assert decode_accel_x(serialize_message(acc)).value == -1.5
+
+
+def test_decoders_reject_damaged_payloads():
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    data = serialize_message(JointState(name=["shoulder", "elbow"], position=[0.1, 0.2]))
+    # every cut into the fields it reads (velocity and effort come after the positions and are not read)
+    end = data.index(struct.pack("<d", 0.2)) + 8
+    for cut in range(end):
+        with pytest.raises(CdrError):
+            decode_joint_state(data[:cut])
+    with pytest.raises(CdrError, match="little-endian"):
+        decode_joint_state(b"\x00\x00\x00\x00" + data[4:])  # big-endian: left to the generic decoder
+    assert math.isfinite(decode_joint_state(data).positions[1])
