@@ -92,7 +92,7 @@ def _point(x: float, z: float) -> dict[str, float]:
 
 
 def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
-    return {"r": r, "g": g, "b": b, "a": a}
+    return {"r": float(r), "g": float(g), "b": float(b), "a": float(a)}
 
 
 def _marker(est: Estimate, frame_id: str, marker_id: int, kind: int, **fields: Any) -> dict[str, Any]:
@@ -210,6 +210,8 @@ def fill_ros_message(msg: Any, data: Mapping[str, Any]) -> Any:
                 setattr(msg, name, [fill_ros_message(cls(), item) for item in value])
         elif kind is int and ftype in ("byte", "octet"):
             setattr(msg, name, bytes([value]))  # rclpy wants bytes for a byte field
+        elif kind is int and ftype in ("float", "double"):
+            setattr(msg, name, float(value))  # unchecked, rclpy would serialise an int here as 0.0
         elif kind is bytes:
             setattr(msg, name, list(value))
         else:

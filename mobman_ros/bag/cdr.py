@@ -29,6 +29,8 @@ class CdrError(BagError):
 
 # -- encoding ---------------------------------------------------------------
 _HEADER = struct.Struct("<iII")
+_U32 = struct.Struct("<I")
+_F64 = struct.Struct("<d")
 
 
 def _encode_header(header: Mapping[str, Any]) -> bytearray:
@@ -76,11 +78,86 @@ def encode_vector3_stamped(msg: Mapping[str, Any]) -> bytes:
     return bytes(buf)
 
 
+def _align(buf: bytearray, n: int) -> None:
+    buf += b"\0" * (-(len(buf) - 4) % n)
+
+
+def _put(buf: bytearray, st: struct.Struct, align: int, *values: Any) -> None:
+    _align(buf, align)
+    buf += st.pack(*values)
+
+
+def _put_string(buf: bytearray, text: str) -> None:
+    data = text.encode()
+    _put(buf, _U32, 4, len(data) + 1)
+    buf += data
+    buf += b"\0"
+
+
+def _put_bytes(buf: bytearray, data: bytes) -> None:
+    _put(buf, _U32, 4, len(data))
+    buf += data
+
+
+def _put_header(buf: bytearray, header: Mapping[str, Any]) -> None:
+    _put(buf, _STAMP, 4, header["stamp"]["sec"], header["stamp"]["nanosec"])
+    _put_string(buf, header["frame_id"])
+
+
+_STAMP = struct.Struct("<iI")
+_I32X3 = struct.Struct("<3i")
+_POSE_SCALE = struct.Struct("<10d")
+_RGBA = struct.Struct("<4f")
+_UV = struct.Struct("<2f")
+_BOOL = struct.Struct("<?")
+
+
+def _put_marker(buf: bytearray, m: Mapping[str, Any]) -> None:
+    _put_header(buf, m["header"])
+    _put_string(buf, m["ns"])
+    _put(buf, _I32X3, 4, m["id"], m["type"], m["action"])
+    p, q = m["pose"]["position"], m["pose"]["orientation"]
+    _put(buf, _POSE_SCALE, 8, p["x"], p["y"], p["z"], q["x"], q["y"], q["z"], q["w"], *_xyz(m["scale"]))
+    c = m["color"]
+    _put(buf, _RGBA, 4, c["r"], c["g"], c["b"], c["a"])
+    _put(buf, _STAMP, 4, m["lifetime"]["sec"], m["lifetime"]["nanosec"])
+    buf += _BOOL.pack(m["frame_locked"])
+    _put(buf, _U32, 4, len(m["points"]))
+    for point in m["points"]:
+        _put(buf, _VECTOR3, 8, *_xyz(point))
+    _put(buf, _U32, 4, len(m["colors"]))
+    for c in m["colors"]:
+        _put(buf, _RGBA, 4, c["r"], c["g"], c["b"], c["a"])
+    _put_string(buf, m["texture_resource"])
+    texture = m["texture"]
+    _put_header(buf, texture["header"])
+    _put_string(buf, texture["format"])
+    _put_bytes(buf, texture["data"])
+    _put(buf, _U32, 4, len(m["uv_coordinates"]))
+    for uv in m["uv_coordinates"]:
+        _put(buf, _UV, 4, uv["u"], uv["v"])
+    _put_string(buf, m["text"])
+    _put_string(buf, m["mesh_resource"])
+    _put_string(buf, m["mesh_file"]["filename"])
+    _put_bytes(buf, m["mesh_file"]["data"])
+    buf += _BOOL.pack(m["mesh_use_embedded_materials"])
+
+
+def encode_marker_array(msg: Mapping[str, Any]) -> bytes:
+    """visualization_msgs/msg/MarkerArray from its mapping (every Marker field present)."""
+    buf = bytearray(CDR_LE)
+    _put(buf, _U32, 4, len(msg["markers"]))
+    for marker in msg["markers"]:
+        _put_marker(buf, marker)
+    return bytes(buf)
+
+
 #: msgtype -> encoder of its mapping (the layout of ``mobman_ros.messages``).
 ENCODERS: dict[str, Callable[[Mapping[str, Any]], bytes]] = {
     "geometry_msgs/msg/PoseWithCovarianceStamped": encode_pose_with_covariance_stamped,
     "geometry_msgs/msg/TwistWithCovarianceStamped": encode_twist_with_covariance_stamped,
     "geometry_msgs/msg/Vector3Stamped": encode_vector3_stamped,
+    "visualization_msgs/msg/MarkerArray": encode_marker_array,
 }
 
 
@@ -102,8 +179,6 @@ class ScalarSample:
     value: float
 
 
-_U32 = struct.Struct("<I")
-_F64 = struct.Struct("<d")
 
 
 def _check_encapsulation(data: bytes) -> None:

@@ -8,6 +8,7 @@ import pytest
 
 from mobman_ros.bag.cdr import (ENCODERS, CdrError, decode_accel_x, decode_joint_state, decode_odometry_speed)
 from mobman_ros.bag.msgdefs import schema_text
+from mobman_ros.resources import resource
 
 RNG = np.random.default_rng(11)
 
@@ -29,8 +30,28 @@ def samples(msgtype):
         elif msgtype.endswith("TwistWithCovarianceStamped"):
             yield {"header": header(frame), "twist": {"twist": {"linear": xyz(), "angular": xyz()},
                                                       "covariance": RNG.standard_normal(36).tolist()}}
+        elif msgtype.endswith("MarkerArray"):
+            yield marker_array(frame)
         else:
             yield {"header": header(frame), "vector": xyz()}
+
+
+def marker_array(frame):
+    """The node's markers, plus one marker that fills the fields the node leaves empty."""
+    from mobman_ros import messages
+    from mobman_ros.core import load_model
+    from mobman_ros.estimator import TipVarianceEstimator
+
+    est = TipVarianceEstimator(load_model(resource("config", "quarter_car_two_link.yaml")))
+    est.on_odometry(1.0, 2.0)
+    msg = messages.markers_message(est.on_joint_state(1.0, ["shoulder", "elbow"], [0.1, 0.2]), frame)
+    full = dict(msg["markers"][0], ns="x" * len(frame), colors=[{"r": 0.5, "g": 0.25, "b": 1.0, "a": 0.125}] * 3,
+                uv_coordinates=[{"u": 0.5, "v": 0.75}] * 2, texture_resource="embedded://t",
+                texture={"header": header(frame[::-1]), "format": "png", "data": bytes(range(len(frame) + 3))},
+                mesh_file={"filename": "m.stl", "data": b"\x01\x02\x03"}, mesh_use_embedded_materials=True,
+                frame_locked=True, points=[])
+    msg["markers"].append(full)
+    return msg
 
 
 @pytest.mark.parametrize("msgtype", sorted(ENCODERS))
@@ -47,9 +68,11 @@ def test_encoders_match_mcap_ros2_and_rclpy(msgtype):
         fast = ENCODERS[msgtype](msg)
         assert fast == generic(msg)  # both zero the alignment padding
         filled = fill_ros_message(cls(), msg)
-        # rclpy (Fast CDR) leaves padding bytes uninitialised: compare what they decode to, and the length
-        assert deserialize_message(fast, cls) == filled
-        assert len(fast) == len(serialize_message(filled))
+        # rclpy (Fast CDR) leaves padding bytes uninitialised: compare what both decode to (float32
+        # fields round on the way through), and the length
+        theirs = serialize_message(filled)
+        assert deserialize_message(fast, cls) == deserialize_message(theirs, cls)
+        assert len(fast) == len(theirs)
 
 
 def test_encoders_match_rosbags():
