@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import heapq
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
@@ -11,7 +12,6 @@ import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Schema
-from mcap.stream_reader import breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 
 from .errors import BagError
@@ -123,10 +123,9 @@ class BagReader:
             self.errors.append(f"{file.name}: no summary section (truncated or not closed); read sequentially")
             source = self._stream(handle)
         try:
-            for schema, channel, message in source:
+            for schema, channel, log_time, data in source:
                 count += 1
-                yield RawMessage(channel.topic, schema.name if schema else "", message.log_time,
-                                 message.data, schema, channel)
+                yield RawMessage(channel.topic, schema.name if schema else "", log_time, data, schema, channel)
         except Exception as err:  # noqa: BLE001 - report and stop at the damage
             self.errors.append(f"{file.name}: unreadable after {count} messages: {type(err).__name__}: {err}")
 
@@ -141,33 +140,63 @@ class BagReader:
                 channels[record.id] = record
             elif isinstance(record, Message):
                 channel = channels[record.channel_id]
-                yield schemas.get(channel.schema_id), channel, record
+                yield schemas.get(channel.schema_id), channel, record.log_time, record.data
 
 
-def _log_time_ordered(handle: Any, summary: Any) -> Iterator[tuple[Schema | None, Channel, Message]]:
-    """Messages of an indexed file in log-time order (ties: file order).
+def _log_time_ordered(handle: Any, summary: Any) -> Iterator[tuple[Schema | None, Channel, int, bytes]]:
+    """(schema, channel, log time ns, data) of an indexed file's messages in log-time order (ties: file order).
 
-    The same order as ``mcap``'s ``iter_messages(log_time_order=True)``, with
-    a heap of plain tuples (compared in C) instead of its Python-level queue,
-    which cost more than the rest of reading. A chunk is opened only when it
-    may hold a message earlier than the heap's head, so memory stays at
-    about the chunks that overlap in time.
+    The same order as ``mcap``'s ``iter_messages(log_time_order=True)``, at a
+    fraction of its cost: a heap of plain tuples (compared in C) instead of a
+    Python-level queue, and message records cut out of each chunk with
+    ``struct``. A chunk is opened only when it may hold a message earlier
+    than the heap's head, so memory stays at about the chunks that overlap in
+    time.
     """
     chunks = sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
-    heap: list[tuple[int, int, int, Message]] = []
+    heap: list[tuple[int, int, int, int, bytes]] = []
     k = 0
     while k < len(chunks) or heap:
         while k < len(chunks) and (not heap or chunks[k].message_start_time <= heap[0][0]):
-            index = chunks[k]
-            handle.seek(index.chunk_start_offset + 1 + 8)  # past the opcode and the record length
-            chunk = Chunk.read(ReadDataStream(handle))
-            for position, record in enumerate(breakup_chunk(chunk)):
-                if isinstance(record, Message):
-                    heapq.heappush(heap, (record.log_time, index.chunk_start_offset, position, record))
+            offset = chunks[k].chunk_start_offset
+            handle.seek(offset + 1 + 8)  # past the opcode and the record length
+            for position, (log_time, channel_id, data) in enumerate(_chunk_messages(Chunk.read(ReadDataStream(handle)))):
+                heapq.heappush(heap, (log_time, offset, position, channel_id, data))
             k += 1
-        record = heapq.heappop(heap)[3]
-        channel = summary.channels[record.channel_id]
-        yield summary.schemas.get(channel.schema_id), channel, record
+        log_time, _, _, channel_id, data = heapq.heappop(heap)
+        channel = summary.channels[channel_id]
+        yield summary.schemas.get(channel.schema_id), channel, log_time, data
+
+
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_OP_MESSAGE = 0x05
+
+
+def _chunk_messages(chunk: Chunk) -> Iterator[tuple[int, int, bytes]]:
+    """(log time, channel id, data) of the Message records in a chunk, in record order."""
+    if chunk.compression == "zstd":
+        import zstandard
+
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        import lz4.frame
+
+        data = lz4.frame.decompress(chunk.data)
+    elif not chunk.compression:
+        data = chunk.data
+    else:
+        raise BagError(f"unsupported chunk compression {chunk.compression!r}")
+    off, end = 0, len(data)
+    while off < end:
+        opcode, length = _RECORD_HEAD.unpack_from(data, off)
+        body = off + _RECORD_HEAD.size
+        off = body + length
+        if off > end:
+            raise BagError(f"a record runs past the end of its chunk ({off} > {end} bytes)")
+        if opcode == _OP_MESSAGE:
+            channel_id, _, log_time, _ = _MESSAGE_HEAD.unpack_from(data, body)
+            yield log_time, channel_id, data[body + _MESSAGE_HEAD.size:off]
 
 
 def _iter_records(handle: Any) -> Iterator[Any]:

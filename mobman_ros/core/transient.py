@@ -151,6 +151,8 @@ class TransientPropagator:
         self.model: LinearModel | None = None
         self._cache_key: tuple | None = None
         self._ss: StateSpace | None = None
+        self._step_key: tuple | None = None
+        self._step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._delay: _DelayLine | None = None
 
     # -- helpers -----------------------------------------------------------
@@ -265,7 +267,13 @@ class TransientPropagator:
                 _, part = van_loan(A + 0.5 * rate * eye, Q0, dt)
                 Qd += weight * np.exp(-rate * (self.time + dt)) * part
         else:
-            Phi, Qd, gamma = van_loan_with_input(A, noise_intensity(self.model, ss, speed)[0], b_accel, dt)
+            # at a steady pose, speed and rate the step matrices repeat: keep the last ones (exact)
+            # to 1 us: epoch stamps in float seconds carry 0.24 us of rounding, so equal steps differ there
+            key = (self._cache_key, round(dt * 1e6))
+            if key != self._step_key:
+                self._step = van_loan_with_input(A, noise_intensity(self.model, ss, speed)[0], b_accel, dt)
+                self._step_key = key
+            Phi, Qd, gamma = self._step
 
         self.P = kernels.propagate(self.P, Phi, Qd)
         self.mean = Phi @ self.mean + gamma * forward_accel

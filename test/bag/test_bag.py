@@ -133,3 +133,13 @@ def test_log_time_order_across_overlapping_chunks(tmp_path):
     with open(path, "rb") as f:
         theirs = [(msg.log_time, msg.sequence) for _, _, msg in make_reader(f).iter_messages(log_time_order=True)]
     assert [t for t, _ in theirs] == [t for t, _ in got]
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_every_chunk_compression_reads_back(tmp_path, compression):
+    path = write_sample(tmp_path / f"{compression}.mcap", n=30, chunk_size=500)
+    with BagReader(path) as reader:
+        got = [(m.topic, m.log_time_ns) for m in reader]
+    assert len(got) == 60 and [t for _, t in got] == sorted(t for _, t in got)
+    assert [t for topic, t in got if topic == "/joint_states"] == [10**9 + k * 10**8 for k in range(30)]
+    assert len(read_with_rosbags(path)["/joint_states"]) == 30
