@@ -16,6 +16,19 @@ from mobman_ros.core.spec import load_model, parse_model  # noqa: E402
 CONFIG = ROOT / "config"
 
 
+def pytest_sessionstart(session):
+    """Compile (first run on a machine) or load the numerical kernels once, before any test.
+
+    Otherwise the first node started by a test would spend its start-up
+    compiling while the test's timeouts run.
+    """
+    from mobman_ros.estimator import TipVarianceEstimator
+
+    for model in sorted(CONFIG.glob("*.yaml")):
+        if not model.name.endswith(".params.yaml"):
+            TipVarianceEstimator(load_model(model)).warm_up()
+
+
 @pytest.fixture(scope="session")
 def nonwheeled():
     return load_model(CONFIG / "nonwheeled_two_link.yaml")

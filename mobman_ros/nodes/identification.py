@@ -115,7 +115,7 @@ class IdentificationNode(Node):
             value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=path)
             future = client.call_async(SetParameters.Request(parameters=[Parameter(name="model_file", value=value)]))
             # the answer is handled by the executor's other thread (reentrant group)
-            deadline = time.monotonic() + 10.0
+            deadline = time.monotonic() + 30.0  # a node on its first run may still be compiling
             while not future.done() and time.monotonic() < deadline:
                 time.sleep(0.01)
             if not future.done():

@@ -47,6 +47,11 @@ def test_trigger_report_and_hand_over(tmp_path):
         assert trigger.wait_for_service(timeout_sec=30), "the identification node did not appear"
         getter = node.create_client(GetParameters, "/tip_variance/get_parameters")
         assert getter.wait_for_service(timeout_sec=30)
+        # tip_variance is ready once it publishes (its parameter service exists from the start)
+        end = time.monotonic() + 60
+        while node.count_publishers("/tip_variance/pose") == 0 and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.1)
+        assert node.count_publishers("/tip_variance/pose") > 0, "tip_variance did not finish starting"
         future = trigger.call_async(Trigger.Request())
         executor.spin_until_future_complete(future, timeout_sec=120)
         response = future.result()
