@@ -98,7 +98,10 @@ def normalize_theta(spec: ModelSpec, theta: np.ndarray | list | tuple, *, check_
     ModelSpecError
         If the last axis does not match the number of links or values are not finite.
     """
-    arr = np.ascontiguousarray(theta, dtype=float)
+    if type(theta) is np.ndarray and theta.dtype == np.float64 and theta.flags.c_contiguous:
+        arr = theta  # the per-update case: no conversion to pay for
+    else:
+        arr = np.ascontiguousarray(theta, dtype=float)
     if arr.ndim == 1:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != spec.n_links:
@@ -132,6 +135,7 @@ class _ChainData:
     free: np.ndarray
     n_base: int
     pitch_free: bool
+    coordinates: tuple[str, ...]
 
 
 @lru_cache(maxsize=64)
@@ -146,7 +150,8 @@ def _chain_data(spec: ModelSpec) -> _ChainData:
         mount=tuple(float(x) for x in body.mount) if body is not None else (0.0, 0.0),
         body_mass=float(body.mass) if body is not None else 0.0,
         body_pitch_inertia=float(body.pitch_inertia or 0.0) if body is not None else 0.0,
-        free=free, n_base=free.size - spec.n_links, pitch_free=spec.model == "half_car")
+        free=free, n_base=free.size - spec.n_links, pitch_free=spec.model == "half_car",
+        coordinates=spec.coordinates)
 
 
 def _chain(spec: ModelSpec, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -200,7 +205,7 @@ def build_linear_model(spec: ModelSpec, theta: np.ndarray | list | tuple, *,
     if check and not positive:
         check_mass_matrix(D, theta)
     return LinearModel(
-        spec=spec, theta=theta, coordinates=spec.coordinates, mass=D, damping=C, stiffness=K,
+        spec=spec, theta=theta, coordinates=d.coordinates, mass=D, damping=C, stiffness=K,
         road_stiffness_inputs=f_d, road_damping_inputs=f_v,
         forward_accel_input=fwd, base_accel_inputs=-M_fp,
         tip_jacobian=tip_jac, tip_jacobian_body=tip_body,

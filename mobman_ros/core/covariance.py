@@ -16,11 +16,11 @@ import numpy as np
 
 from . import kernels
 from .builder import LinearModel
-from .errors import ModelSpecError
-from .linalg import check_hurwitz, solve_lyapunov_batched
+from .errors import ModelSpecError, NoStationaryCovarianceError
+from .linalg import SINGULAR_LYAPUNOV, check_hurwitz, solve_lyapunov_batched
 from .principal import PrincipalAxes, principal_axes
-from .statespace import (build_state_space, noise_intensity, rest_state_map, road_height_covariance,
-                         steady_delayed_gain)
+from .statespace import (build_state_space, noise_intensity, noise_weights, rest_state_map, road_height_covariance,
+                         state_space_inputs, steady_delayed_gain)
 
 #: Below this speed (m/s) the vehicle is treated as at rest.
 REST_SPEED = 1e-9
@@ -115,6 +115,19 @@ def stationary_covariance(model: LinearModel, speed: float = 0.0) -> CovarianceR
         raise ModelSpecError("speed", f"must be finite, got {speed}")
     if spec.wheeled and abs(speed) <= REST_SPEED:
         return result_from_state_covariance(model, rest_state_covariance(model))
+    weights = noise_weights(model, speed)
+    if weights is not None and damping_is_definite(model.damping):
+        # the common case in one compiled call: every mode damped, Q = B diag(W) B^T
+        if not weights.any():
+            n_state = 2 * model.n_free + len(spec.suspensions)
+            return result_from_state_covariance(model, np.zeros((model.n_poses, n_state, n_state)))
+        try:
+            blocks = kernels.stationary_solution(model.mass, model.stiffness, model.damping,
+                                                 *state_space_inputs(model, speed), weights,
+                                                 model.tip_jacobian, model.tip_jacobian_body)
+        except np.linalg.LinAlgError as err:
+            raise NoStationaryCovarianceError(SINGULAR_LYAPUNOV) from err
+        return CovarianceResult(model.coordinates, *blocks)
     ss = build_state_space(model, speed)
     gain = steady_delayed_gain(model, ss, speed) if spec.model == "half_car" else None
     Q = noise_intensity(model, ss, speed, gain)

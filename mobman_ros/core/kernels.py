@@ -352,6 +352,19 @@ def project_state(P, f, J, Jb):
 
 
 @_jit
+def stationary_solution(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input, weights, J, Jb):
+    """:func:`state_matrices`, Q = B diag(weights) B^T, :func:`lyapunov` and :func:`project_state` in one call.
+
+    For noise of that form (non-wheeled, quarter car). Returns the state
+    covariance and the six blocks of :func:`project_state`.
+    """
+    A, B, _ = state_matrices(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input)
+    P = lyapunov(A, noise_covariance(B, weights))
+    Rqq, Rvv, tip, tip_v, tip_b, tip_vb = project_state(P, D.shape[1], J, Jb)
+    return P, Rqq, Rvv, tip, tip_v, tip_b, tip_vb
+
+
+@_jit
 def principal_2x2(cov):
     """Closed-form eigen-decomposition of (P, 2, 2) symmetric matrices.
 

@@ -10,6 +10,8 @@ import numpy as np
 from . import kernels
 from .errors import NoStationaryCovarianceError
 
+SINGULAR_LYAPUNOV = "the Lyapunov operator is singular: a mode is undamped, so no stationary covariance exists"
+
 
 def solve_lyapunov_batched(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """Solve A P + P A^T + Q = 0 for symmetric P, batched over leading axes.
@@ -47,8 +49,7 @@ def solve_lyapunov_batched(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
     try:
         P = kernels.lyapunov(A, Q)
     except np.linalg.LinAlgError as err:
-        raise NoStationaryCovarianceError(
-            "the Lyapunov operator is singular: a mode is undamped, so no stationary covariance exists") from err
+        raise NoStationaryCovarianceError(SINGULAR_LYAPUNOV) from err
     return P.reshape(batch + (n, n))
 
 

@@ -45,21 +45,35 @@ class StateSpace:
         return 2 * self.n_free + self.n_road
 
 
-def build_state_space(model: LinearModel, speed: float = 0.0) -> StateSpace:
-    """Assemble A and the input columns at forward speed ``speed`` (m/s, signed)."""
-    P, f = model.n_poses, model.n_free
+def state_space_inputs(model: LinearModel, speed: float) -> tuple:
+    """Arguments of :func:`kernels.state_matrices` after the matrices: road vectors, decay, base inputs, a_x input."""
+    f = model.n_free
     spec = model.spec
     if spec.wheeled:
-        road_k, road_c = model.road_stiffness_inputs, model.road_damping_inputs
-        decay = spec.road.alpha * abs(float(speed))
-        mech = np.zeros((P, f, 0))
-    else:
-        road_k = road_c = np.zeros((0, f))
-        decay = 0.0
-        mech = np.ascontiguousarray(model.base_accel_inputs)
-    A, B, accel = kernels.state_matrices(model.mass, model.stiffness, model.damping, road_k, road_c, decay, mech,
-                                         model.forward_accel_input)
-    return StateSpace(A, B, accel, f, road_k.shape[0])
+        return (model.road_stiffness_inputs, model.road_damping_inputs, spec.road.alpha * abs(float(speed)),
+                np.zeros((model.n_poses, f, 0)), model.forward_accel_input)
+    empty = np.zeros((0, f))
+    return empty, empty, 0.0, np.ascontiguousarray(model.base_accel_inputs), model.forward_accel_input
+
+
+def build_state_space(model: LinearModel, speed: float = 0.0) -> StateSpace:
+    """Assemble A and the input columns at forward speed ``speed`` (m/s, signed)."""
+    inputs = state_space_inputs(model, speed)
+    A, B, accel = kernels.state_matrices(model.mass, model.stiffness, model.damping, *inputs)
+    return StateSpace(A, B, accel, model.n_free, inputs[0].shape[0])
+
+
+def noise_weights(model: LinearModel, speed: float) -> np.ndarray | None:
+    """W with Q = B diag(W) B^T: the base intensities (non-wheeled) or the road's q (quarter car).
+
+    None for the half car, whose Q also holds the wheelbase-delay terms.
+    """
+    spec = model.spec
+    if not spec.wheeled:
+        return np.array(spec.base_excitation.intensities)
+    if spec.model == "quarter_car":
+        return np.array([road_noise_intensity(spec.road, speed)])
+    return None
 
 
 def rest_state_map(model: LinearModel) -> np.ndarray:
@@ -110,11 +124,10 @@ def noise_intensity(model: LinearModel, ss: StateSpace, speed: float,
     """
     spec = model.spec
     B = ss.noise_inputs
-    if not spec.wheeled:
-        return kernels.noise_covariance(B, np.array(spec.base_excitation.intensities))
+    weights = noise_weights(model, speed)
+    if weights is not None:
+        return kernels.noise_covariance(B, weights)
     q = road_noise_intensity(spec.road, speed)
-    if spec.model == "quarter_car":
-        return kernels.noise_covariance(B, np.array([q]))
     if delayed_gain is None:
         raise ValueError("the half car needs the delayed gain X of its trailing wheel")
     lead, trail = leading_order(speed, 2)

@@ -132,3 +132,26 @@ def test_body_measure_grows_with_speed(quarter_car):
     m = build_linear_model(quarter_car, [0.0, 0.0])
     body = [stationary_covariance(m, v).principal_body.variances[0, 0] for v in (0.5, 2.0, 8.0)]
     assert body[0] < body[1] < body[2]
+
+
+def test_quiet_base_gives_zero_covariance_not_a_singular_solve():
+    spec = parse_model(dict(model="nonwheeled", links=[rod("j1")], base_excitation=dict(intensity=dict(z=0.0))))
+    cov = stationary_covariance(build_linear_model(spec, [[0.2], [1.0]]))
+    assert cov.state_covariance.shape == (2, 2, 2)
+    assert not cov.state_covariance.any() and not cov.tip_covariance.any()
+
+
+def test_mode_damped_only_through_coupling_takes_the_eigenvalue_path():
+    # the elbow has no damper of its own but the shoulder's damps it through the mass coupling: C is only
+    # semi-definite, so the compiled fast path is not taken; the general path must agree with scipy
+    import scipy.linalg
+
+    from mobman_ros.core.statespace import build_state_space, noise_intensity
+
+    spec = parse_model(dict(model="nonwheeled", links=[rod("j1"), rod("j2", damping=0.0)],
+                            base_excitation=dict(intensity=dict(z=1.0, x=0.3))))
+    model = build_linear_model(spec, [0.4, 0.9])
+    cov = stationary_covariance(model)
+    ss = build_state_space(model)
+    ref = scipy.linalg.solve_continuous_lyapunov(ss.A[0], -noise_intensity(model, ss, 0.0)[0])
+    np.testing.assert_allclose(cov.state_covariance[0], ref, rtol=1e-8, atol=1e-12 * np.abs(ref).max())
