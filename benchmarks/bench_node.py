@@ -1,13 +1,16 @@
 #!/usr/bin/env python3
 """End-to-end latency of the tip_variance node; prints numbers, asserts nothing.
 
-Starts the node as its own process, publishes Odometry + JointState pairs at
---rate Hz over DDS (loopback only), and times each JointState publish to the
-matching /tip_variance/pose arrival. Reports median, p99, and how many
-updates never came back.
+Three processes over DDS (loopback only): a sender that publishes Odometry +
+JointState pairs at --rate Hz (paced by sleeping, so it does not take a core
+from the node), the node under test, and a receiver that only subscribes to
+/tip_variance/pose and notes when each arrives. Send and arrival times are
+both CLOCK_MONOTONIC (time.perf_counter), so they compare across processes.
+Reports median, p99 and max latency, and the updates that never came back.
 
-The same loop against benchmarks/echo_node.py (a node that only echoes
-the stamp) first gives the floor of this set-up.
+The same loop against benchmarks/echo_node.py (a node that only echoes the
+stamp) first gives the floor of this set-up: Python rclpy and DDS on this
+machine, with nothing computed.
 
 Run: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python benchmarks/bench_node.py [--rate 500] [--seconds 10]
 """
@@ -18,63 +21,114 @@ import argparse
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test" / "nodes"))
+HERE = Path(__file__).resolve().parent
+
+
+def stamp_key(sec: int, nanosec: int) -> int:
+    return sec * 1_000_000_000 + nanosec
+
+
+def receive(out: str, seconds: float) -> None:
+    """Receiver process: note (stamp ns, arrival perf_counter) of every pose until ``seconds`` pass."""
+    import rclpy
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    import signal
+
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("bench_receiver")
+    arrivals: list[tuple[int, float]] = []
+    node.create_subscription(
+        PoseWithCovarianceStamped, "/tip_variance/pose",
+        lambda m: arrivals.append((stamp_key(m.header.stamp.sec, m.header.stamp.nanosec), time.perf_counter())),
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and not stop:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    np.save(out, np.array(arrivals, dtype=float).reshape(-1, 2))
 
 
 def measure(command: list[str], env: dict, args, label: str) -> None:
-    """Start ``command``, publish at the rate, time each JointState to its pose, print the numbers."""
-    from ros_peer import Peer
+    """Start the node and the receiver, publish at the rate, print the latency numbers."""
+    import rclpy
+    from builtin_interfaces.msg import Time
+    from nav_msgs.msg import Odometry
+    from rclpy.context import Context
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
 
-    node = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    peer = Peer(args.domain)
-    sent: dict[float, float] = {}
-    latency: list[float] = []
-    answered: set[float] = set()
+    with tempfile.TemporaryDirectory() as tmp:
+        arrivals_file = str(Path(tmp) / "arrivals.npy")
+        node = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        listen = args.seconds + 90.0  # start-up, the run and the tail
+        receiver = subprocess.Popen([sys.executable, __file__, "--receive", arrivals_file, "--listen", str(listen)],
+                                    env=env)
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=args.domain)
+        sender = rclpy.create_node("bench_sender", context=ctx)
+        js_pub = sender.create_publisher(JointState, "/joint_states", qos_profile_sensor_data)
+        odom_pub = sender.create_publisher(Odometry, "/odom", qos_profile_sensor_data)
+        sent: dict[int, float] = {}
+        try:
+            end = time.monotonic() + 60
+            while time.monotonic() < end and not (sender.count_subscribers("/joint_states") > 0
+                                                  and sender.count_subscribers("/tip_variance/pose") > 0):
+                time.sleep(0.05)
+            time.sleep(1.0)  # let the matching settle both ways
+            period = 1.0 / args.rate
+            rng = np.random.default_rng(0)
 
-    def on_pose(msg) -> None:
-        stamp = round(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, 6)
-        if stamp in sent:
-            latency.append(time.perf_counter() - sent[stamp])
-            answered.add(stamp)
+            def stamp(t: float) -> Time:
+                return Time(sec=int(t), nanosec=int(round((t % 1) * 1e9)) % 1_000_000_000)
 
-    from geometry_msgs.msg import PoseWithCovarianceStamped
-
-    peer.node.create_subscription(PoseWithCovarianceStamped, "/tip_variance/pose", on_pose, 1000)
-    try:
-        peer.wait_for_node(60)
-        period = 1.0 / args.rate
-        # odometry first: a joint state that overtakes the very first odometry is (rightly) dropped
-        peer.send_odom(1000.0 - period, 2.0)
-        peer.spin(0.5)
-        n = int(args.seconds * args.rate)
-        start = time.perf_counter()
-        rng = np.random.default_rng(0)
-        for k in range(n):
-            due = start + k * period
-            # wait in rcl (not a busy loop: the load generator must not take a core from the node),
-            # handling arriving poses meanwhile
-            while (remaining := due - time.perf_counter()) > 0.0:
-                peer.executor.spin_once(timeout_sec=remaining)
-            t = 1000.0 + k * period
-            peer.send_odom(t, 2.0 + 0.5 * np.sin(0.5 * k * period))
-            theta = [0.3 + 1e-3 * rng.standard_normal(), 0.5]  # a moving arm: the model is rebuilt each time
-            sent[round(t, 6)] = time.perf_counter()
-            peer.send_joints(t, ["shoulder", "elbow"], theta)
-        peer.spin(2.0)
-    finally:
-        peer.close()
-        node.terminate()
-        node.wait(timeout=10)
-    lat = np.array(latency) * 1e3
+            odom = Odometry()
+            odom.header.stamp = stamp(1000.0 - period)
+            odom.twist.twist.linear.x = 2.0
+            odom_pub.publish(odom)  # odometry first: a joint state ahead of any odometry is (rightly) dropped
+            time.sleep(0.2)
+            n = int(args.seconds * args.rate)
+            start = time.perf_counter()
+            for k in range(n):
+                due = start + k * period
+                while (remaining := due - time.perf_counter()) > 0.0:
+                    time.sleep(remaining if remaining > 3e-4 else 0.0)
+                t = 1000.0 + k * period
+                odom = Odometry()
+                odom.header.stamp = stamp(t)
+                odom.twist.twist.linear.x = 2.0 + 0.5 * np.sin(0.5 * k * period)
+                odom_pub.publish(odom)
+                js = JointState()
+                js.header.stamp = stamp(t)
+                js.name = ["shoulder", "elbow"]
+                js.position = [0.3 + 1e-3 * rng.standard_normal(), 0.5]  # a moving arm: rebuilt every time
+                sent[stamp_key(js.header.stamp.sec, js.header.stamp.nanosec)] = time.perf_counter()
+                js_pub.publish(js)
+            time.sleep(2.0)
+        finally:
+            node.terminate()
+            node.wait(timeout=10)
+            receiver.terminate()  # it saves what it received and exits
+            receiver.wait(timeout=30)
+            sender.destroy_node()
+            rclpy.shutdown(context=ctx)
+        arrivals = np.load(arrivals_file) if os.path.exists(arrivals_file) else np.zeros((0, 2))
+    got = {int(s): t for s, t in arrivals}
+    lat = np.array([got[s] - t for s, t in sent.items() if s in got]) * 1e3
+    missing = sorted(k for k, s in enumerate(sorted(sent)) if s not in got)
     print(f"{label}, {args.rate:g} Hz JointState (+ Odometry) for {args.seconds:g} s")
-    print(f"  sent {len(sent)}, answered {lat.size}, not answered {len(sent) - lat.size} "
-          f"({100.0 * (len(sent) - lat.size) / max(len(sent), 1):.2f} %)")
-    missing = sorted(k for k, stamp in enumerate(sorted(sent)) if stamp not in answered)
+    print(f"  sent {len(sent)}, answered {lat.size}, not answered {len(missing)} "
+          f"({100.0 * len(missing) / max(len(sent), 1):.2f} %)")
     if missing:
         print(f"  unanswered updates (index): {missing[:10]}{' ...' if len(missing) > 10 else ''}")
     if lat.size:
@@ -89,14 +143,18 @@ def main() -> None:
     parser.add_argument("--mode", default="transient")
     parser.add_argument("--domain", type=int, default=211)
     parser.add_argument("--no-baseline", action="store_true", help="skip the echo-node baseline")
+    parser.add_argument("--receive", help=argparse.SUPPRESS)  # internal: run as the receiver process
+    parser.add_argument("--listen", type=float, default=0.0, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.receive:
+        receive(args.receive, args.listen)
+        return
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain))
-    here = Path(__file__).resolve().parent
     if not args.no_baseline:
-        measure([sys.executable, str(here / "echo_node.py")], env, args,
-                "baseline: echo node (DDS + rclpy + load generator only)")
-    model = here.parent / "config" / "quarter_car_two_link.yaml"
+        measure([sys.executable, str(HERE / "echo_node.py")], env, args,
+                "baseline: echo node (DDS + rclpy only)")
+    model = HERE.parent / "config" / "quarter_car_two_link.yaml"
     measure([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model}",
              "-p", f"mode:={args.mode}", "-p", "pose_tolerance:=0.0"], env, args,
             f"tip_variance node, {args.mode} mode")

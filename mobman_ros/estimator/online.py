@@ -204,6 +204,7 @@ class TipVarianceEstimator:
         self.last_estimate: Estimate | None = None
         self._pose: tuple[np.ndarray, object] | None = None  # (theta in use, its LinearModel)
         self._speed_at_last_estimate: float | None = None
+        self._stationary: tuple | None = None  # (model, speed, result) of the last stationary solve
 
     def warm_up(self) -> float:
         """Run throwaway updates of each kind; return the seconds taken.
@@ -321,7 +322,11 @@ class TipVarianceEstimator:
         spec = self.spec
         theta, model = self._pose_in_use(theta)
         if self.config.mode == "stationary":
-            cov = stationary_covariance(model, speed)
+            # the same pose and speed as last time (an arm at rest, cruise control) give the same answer
+            last = self._stationary
+            if last is None or last[0] is not model or last[1] != speed:
+                last = self._stationary = (model, speed, stationary_covariance(model, speed))
+            cov = last[2]
             mean_q = static_mean_deflection(model, accel)[0] if spec.wheeled else np.zeros(model.n_free)
             tip_cov = cov.tip_covariance_full[0]
             tip_vel = cov.tip_velocity_covariance_full[0]

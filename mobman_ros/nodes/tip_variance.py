@@ -29,6 +29,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from ..bag.cdr import ENCODERS
 from ..core.errors import ModelSpecError
 from ..core.spec import load_model
 from ..estimator.online import EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
@@ -158,6 +159,12 @@ class TipVarianceNode(Node):
     # -- plumbing ------------------------------------------------------------
     def _send(self, outputs) -> None:
         for topic, msgtype, data in outputs:
+            encode = ENCODERS.get(msgtype)
+            if encode is not None:
+                # the per-update types go out already serialised, by the codecs mobman-process writes
+                # bags with: the same bytes live and offline, and a fraction of filling rclpy objects
+                self._output_publishers[topic].publish(encode(data))
+                continue
             # one message object per topic, refilled: the mappings set every field, publish() serialises
             # at once, and constructing rclpy messages costs more than filling them
             msg = self._messages.get(topic)
