@@ -6,7 +6,9 @@ JointState pairs at --rate Hz (paced by sleeping, so it does not take a core
 from the node), the node under test, and a receiver that only subscribes to
 /tip_variance/pose and notes when each arrives. Send and arrival times are
 both CLOCK_MONOTONIC (time.perf_counter), so they compare across processes.
-Reports median, p99 and max latency, and the updates that never came back.
+Reports median, p99 and max latency, and the updates that never came back,
+and the node's own work per update measured in-process (its callbacks
+called directly, real publishers), apart from what DDS and the machine add.
 
 The same loop against benchmarks/echo_node.py (a node that only echoes the
 stamp) first gives the floor of this set-up: Python rclpy and DDS on this
@@ -136,6 +138,46 @@ def measure(command: list[str], env: dict, args, label: str) -> None:
               f"max {lat.max():.3f} ms")
 
 
+def node_work(args) -> None:
+    """The node's own work per update, in this process: its callbacks called directly, real publishers.
+
+    Separates what the node costs from what DDS, rclpy's executor and the
+    machine add (the end-to-end numbers above).
+    """
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+
+    model = HERE.parent / "config" / "quarter_car_two_link.yaml"
+    rclpy.init(args=["--ros-args", "-p", f"model_file:={model}", "-p", f"mode:={args.mode}",
+                     "-p", "pose_tolerance:=0.0"], domain_id=args.domain + 1)
+    from mobman_ros.nodes.tip_variance import TipVarianceNode
+
+    node = TipVarianceNode()
+    rng = np.random.default_rng(0)
+    period = 1.0 / args.rate
+    cost = []
+    for k in range(int(args.seconds * args.rate)):
+        t = 1000.0 + k * period
+        odom = Odometry()
+        odom.header.stamp.sec, odom.header.stamp.nanosec = int(t), int(round((t % 1) * 1e9)) % 1_000_000_000
+        odom.twist.twist.linear.x = 2.0 + 0.5 * np.sin(0.5 * k * period)
+        js = JointState()
+        js.header.stamp = odom.header.stamp
+        js.name = ["shoulder", "elbow"]
+        js.position = [0.3 + 1e-3 * rng.standard_normal(), 0.5]
+        t0 = time.perf_counter()
+        node._on_odometry(odom)
+        node._on_joint_state(js)
+        cost.append(time.perf_counter() - t0)
+    node.destroy_node()
+    rclpy.shutdown()
+    c = np.array(cost) * 1e3
+    print(f"node work per update ({args.mode}, in-process, markers at 10 Hz): median {np.median(c):.3f} ms, "
+          f"p99 {np.percentile(c, 99):.3f} ms, max {c.max():.3f} ms ({100 * c.sum() / (c.size * period * 1e3):.0f} "
+          f"% of one core at {args.rate:g} Hz)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rate", type=float, default=500.0, help="JointState rate, Hz")
@@ -154,6 +196,7 @@ def main() -> None:
     if not args.no_baseline:
         measure([sys.executable, str(HERE / "echo_node.py")], env, args,
                 "baseline: echo node (DDS + rclpy only)")
+    node_work(args)
     model = HERE.parent / "config" / "quarter_car_two_link.yaml"
     measure([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model}",
              "-p", f"mode:={args.mode}", "-p", "pose_tolerance:=0.0"], env, args,

@@ -17,3 +17,4 @@ tip_variance:
     origin: [0.0, 0.0]
     pose_tolerance: 1.0e-4        # rad
     diagnostics_period: 1.0
+    executor: events               # or single (the standard single-threaded executor)

@@ -22,13 +22,36 @@ def run_node(factory: Callable[[], object], name: str, args: list[str] | None = 
         rclpy.try_shutdown()
         return 2
     try:
-        executor = (rclpy.executors.MultiThreadedExecutor(num_threads=threads) if threads > 1
-                    else rclpy.executors.SingleThreadedExecutor())
+        kind = node.get_parameter("executor").value if node.has_parameter("executor") else "single"
+        if threads > 1:
+            executor = rclpy.executors.MultiThreadedExecutor(num_threads=threads)
+        elif kind == "events" and _events_executor() is not None:
+            executor = _events_executor()()
+        else:
+            if kind == "events":
+                node.get_logger().warning("this rclpy has no events executor; using the single-threaded one")
+                kind = "single"
+            executor = rclpy.executors.SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        if kind == "events":
+            while rclpy.ok():
+                # a bounded wait, not spin(): the events executor's spin() does not return on SIGINT or
+                # SIGTERM here; the loop notices the shutdown
+                executor.spin_once(timeout_sec=0.25)
+        else:
+            executor.spin()
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _events_executor():
+    """rclpy's EventsExecutor class, or None where this rclpy has none."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return None
+    return EventsExecutor

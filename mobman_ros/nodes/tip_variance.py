@@ -75,7 +75,10 @@ PARAMETERS = {
     "origin": ([0.0, 0.0], "[x, z] m of the model origin (vehicle CG or arm mount) in frame_id", None),
     "pose_tolerance": (1e-4, "rad; the model is rebuilt only when a joint moved more than this", (0.0, 1.0)),
     "diagnostics_period": (1.0, "s between /diagnostics messages", (0.01, 3600.0)),
+    "executor": ("events", "events: rclpy's events executor (dispatches from C++; the one that keeps up at 500 Hz); "
+                           "single: the standard single-threaded executor", None),
 }
+EXECUTORS = ("events", "single")
 
 
 class TipVarianceNode(Node):
@@ -89,6 +92,8 @@ class TipVarianceNode(Node):
                 descriptor.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1])]
             self.declare_parameter(name, default, descriptor)
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        if p["executor"] not in EXECUTORS:
+            raise ParameterError(f"executor: must be one of {', '.join(EXECUTORS)}, got {p['executor']!r}")
         self.spec = _load_model_parameter(p["model_file"])
         origin = p["origin"]
         if len(origin) != 2:

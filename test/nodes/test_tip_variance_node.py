@@ -21,6 +21,7 @@ HC = str(CONFIG / "half_car_two_link.yaml")
 
 
 def planar(cov6):
+    """The planar block, taken out with the signs of MODEL.md section 2 written out here (not the product's helper)."""
     C = np.array(cov6).reshape(6, 6)
     idx = ROS_COVARIANCE_INDEX
     return C[np.ix_(idx, idx)] * np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN)
@@ -43,9 +44,10 @@ def drive(peer, times, speeds):
         send(peer, t, v)
 
 
-@pytest.mark.parametrize("model,speed", [(QC, 4.0), (HC, 3.0), (QC, 0.0)])
-def test_stationary_mode_equals_the_core(ros, model, speed):
-    proc, peer = ros(model_file=model, mode="stationary")
+@pytest.mark.parametrize("model,speed,executor", [(QC, 4.0, "events"), (HC, 3.0, "events"), (QC, 0.0, "events"),
+                                                   (QC, 4.0, "single")])
+def test_stationary_mode_equals_the_core(ros, model, speed, executor):
+    proc, peer = ros(model_file=model, mode="stationary", executor=executor)
     peer.wait_for_node()
     times = 100.0 + 0.01 * np.arange(20)
     drive(peer, times, [speed] * 20)
@@ -157,6 +159,7 @@ def test_bad_model_refuses_to_start(tmp_path):
     ({}, "model_file: required"),
     ({"model_file": "nonexistent.yaml"}, "neither a file nor a bundled config"),
     ({"model_file": QC, "mode": "fast"}, "mode: must be"),
+    ({"model_file": QC, "executor": "multi"}, "executor: must be one of events, single"),
 ])
 def test_bad_parameters_refuse_to_start(tmp_path, params, message):
     code, err = run_to_exit(tmp_path, **params)
