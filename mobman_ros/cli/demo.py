@@ -64,6 +64,18 @@ def _spawn(args: list[str], env: dict, log: Path) -> subprocess.Popen:
                             text=True)
 
 
+def _wait_until_ready(node: subprocess.Popen, log: Path, timeout: float) -> None:
+    """Until the node has its kernels loaded (it subscribes right after), or fail with where to look."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if node.poll() is not None:
+            raise CliError(f"the node exited: see {log}")
+        if "numerical kernels ready" in log.read_text(errors="replace"):
+            return
+        time.sleep(0.2)
+    raise CliError(f"the node was not ready after {timeout:.0f} s: see {log}")
+
+
 def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> None:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
@@ -91,16 +103,21 @@ def _main(argv: Sequence[str] | None) -> int:
     recorded = out / "demo_outputs.mcap"
     recorded.unlink(missing_ok=True)
     domain = args.domain if args.domain is not None else random.randint(100, 200)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               RCUTILS_LOGGING_BUFFERED_STREAM="0")  # the ready line reaches node.log at once
     print(f"demo: {bag} through tip_variance ({model_path.name}), ROS_DOMAIN_ID={domain}, discovery on loopback")
 
-    node = _spawn(["mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model_path}"], env,
-                  out / "node.log")
+    from ..estimator import TipVarianceEstimator
+
+    print("loading the numerical kernels (compiling them on this machine's first run takes about a minute) ...",
+          flush=True)
+    print(f"  ready in {TipVarianceEstimator(spec).warm_up():.1f} s")
+    node_log = out / "node.log"
+    node = _spawn(["mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model_path}"], env, node_log)
     recorder = _spawn(["mobman_ros.cli.record", str(recorded), *OUTPUT_TOPICS], env, out / "record.log")
     try:
-        time.sleep(3.0)  # both up and discovered before the first message
-        if node.poll() is not None:
-            raise CliError(f"the node exited: see {out / 'node.log'}")
+        _wait_until_ready(node, node_log, timeout=180.0)
+        time.sleep(2.0)  # both up and discovered before the first message
         print(f"replaying at {args.rate:g}x ...")
         replay = subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(bag), "--rate", str(args.rate),
                                  "--quiet", "--delay", "2", "--topics", JOINT_STATES, ODOM], env=env,
