@@ -84,6 +84,41 @@ def test_passthrough_and_rejections(tmp_path):
     assert len(read_with_rosbags(out)["/tf"]) == 5
 
 
+def test_undecodable_and_big_endian_messages(tmp_path):
+    # a damaged payload is rejected and counted, never fatal; a big-endian one (valid CDR the hand-written
+    # decoder does not take) goes to the generic decoder and is used
+    from rosbags.typesys import Stores, get_typestore
+
+    spec = load_model(QC)
+    store = get_typestore(Stores.ROS2_JAZZY)
+    JS, Header, Time = (store.types[t] for t in ("sensor_msgs/msg/JointState", "std_msgs/msg/Header",
+                                                 "builtin_interfaces/msg/Time"))
+    path = tmp_path / "in.mcap"
+    with BagWriter(path) as bag:
+        for k in range(6):
+            t = 1.0 + 0.1 * k
+            ns = int(t * 1e9)
+            bag.write("/odom", "nav_msgs/msg/Odometry", {"header": header(t, "odom"),
+                                                         "twist": {"twist": {"linear": {"x": 1.0}}}}, ns)
+            msg = {"header": header(t, ""), "name": ["shoulder", "elbow"], "position": [0.1, 0.2]}
+            if k == 2:
+                bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+                bag.write_raw("/joint_states", b"\x00\x01\x00\x00\xff\xff", ns + 1)  # cut short
+            elif k == 4:
+                sec, nanosec = msg["header"]["stamp"]["sec"], msg["header"]["stamp"]["nanosec"]
+                big = JS(header=Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=""), name=["shoulder", "elbow"],
+                         position=np.array([0.1, 0.2]), velocity=np.array([]), effort=np.array([]))
+                data = bytes(store.serialize_cdr(big, "sensor_msgs/msg/JointState", little_endian=False))
+                bag.write_raw("/joint_states", data, ns + 1)
+            else:
+                bag.write("/joint_states", "sensor_msgs/msg/JointState", msg, ns + 1)
+    report = process_bag(path, spec, tmp_path / "out.mcap")
+    assert report.balanced()
+    assert report.used["/joint_states"] == 5
+    (reason,) = report.rejected["/joint_states"]
+    assert reason.startswith("undecodable as sensor_msgs/msg/JointState")
+
+
 def test_bags_without_the_needed_topics(tmp_path):
     spec = load_model(QC)
     empty = tmp_path / "empty.mcap"
