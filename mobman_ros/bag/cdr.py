@@ -122,9 +122,12 @@ def _put_marker(buf: bytearray, m: Mapping[str, Any]) -> None:
     _put(buf, _RGBA, 4, c["r"], c["g"], c["b"], c["a"])
     _put(buf, _STAMP, 4, m["lifetime"]["sec"], m["lifetime"]["nanosec"])
     buf += _BOOL.pack(m["frame_locked"])
-    _put(buf, _U32, 4, len(m["points"]))
-    for point in m["points"]:
-        _put(buf, _VECTOR3, 8, *_xyz(point))
+    points = m["points"]
+    _put(buf, _U32, 4, len(points))
+    if points:
+        # 24-byte elements keep the 8-byte alignment of the first: pack them in one call
+        flat = [v for point in points for v in (point["x"], point["y"], point["z"])]
+        _put(buf, struct.Struct(f"<{len(flat)}d"), 8, *flat)
     _put(buf, _U32, 4, len(m["colors"]))
     for c in m["colors"]:
         _put(buf, _RGBA, 4, c["r"], c["g"], c["b"], c["a"])

@@ -205,6 +205,9 @@ class TipVarianceEstimator:
         self._pose: tuple[np.ndarray, object] | None = None  # (theta in use, its LinearModel)
         self._speed_at_last_estimate: float | None = None
         self._stationary: tuple | None = None  # (model, speed, result) of the last stationary solve
+        self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
+        self._slots: list[int] = []
+        self._joint_names = spec.joint_names
 
     def warm_up(self) -> float:
         """Run throwaway updates of each kind; return the seconds taken.
@@ -266,18 +269,24 @@ class TipVarianceEstimator:
 
     def joint_angles(self, names, positions) -> np.ndarray | str:
         """Model angles from a JointState's names and positions, or the reason they are unusable."""
+        names = list(names)
         if len(names) != len(positions):
             return f"{len(names)} names but {len(positions)} positions"
-        index: dict[str, int] = {}
-        for i, name in enumerate(names):
-            if name in index:
-                return f"duplicated joint name {name!r}"
-            index[name] = i
-        theta = np.empty(self.spec.n_links)
-        for k, joint in enumerate(self.spec.joint_names):
-            if joint not in index:
-                return f"missing joint {joint!r}"
-            value = float(positions[index[joint]])
+        if names != self._names:
+            # a new name list (the first, or the publisher changed it): map it to the model's joints once
+            index: dict[str, int] = {}
+            for i, name in enumerate(names):
+                if name in index:
+                    return f"duplicated joint name {name!r}"
+                index[name] = i
+            missing = next((joint for joint in self._joint_names if joint not in index), None)
+            if missing is not None:
+                return f"missing joint {missing!r}"
+            self._names = names
+            self._slots = [index[joint] for joint in self._joint_names]
+        theta = np.empty(len(self._slots))
+        for k, (joint, slot) in enumerate(zip(self._joint_names, self._slots)):
+            value = float(positions[slot])
             if not math.isfinite(value):
                 return f"non-finite position of {joint!r}"
             theta[k] = value
