@@ -63,15 +63,21 @@ def test_accounting_and_outputs(drive_bag, tmp_path):
     assert principal.x == pytest.approx(direct[-1].principal_variances[0])
 
 
+def odometry_ticks(bag, n):
+    """Write an odometry message (1 m/s) every 0.1 s from t = 1 s; yield (k, t s, log time ns) after each."""
+    for k in range(n):
+        t = 1.0 + 0.1 * k
+        ns = int(t * 1e9)
+        bag.write("/odom", "nav_msgs/msg/Odometry", {"header": header(t, "odom"),
+                                                     "twist": {"twist": {"linear": {"x": 1.0}}}}, ns)
+        yield k, t, ns
+
+
 def test_passthrough_and_rejections(tmp_path):
     spec = load_model(QC)
     path = tmp_path / "in.mcap"
     with BagWriter(path) as bag:
-        for k in range(5):
-            t = 1.0 + 0.1 * k
-            ns = int(t * 1e9)
-            bag.write("/odom", "nav_msgs/msg/Odometry", {"header": header(t, "odom"),
-                                                         "twist": {"twist": {"linear": {"x": 1.0}}}}, ns)
+        for k, t, ns in odometry_ticks(bag, 5):
             names = ["shoulder", "elbow"] if k != 2 else ["shoulder", "wrist"]
             bag.write("/joint_states", "sensor_msgs/msg/JointState",
                       {"header": header(t, ""), "name": names, "position": [0.1, 0.2]}, ns + 1)
@@ -95,11 +101,7 @@ def test_undecodable_and_big_endian_messages(tmp_path):
                                                  "builtin_interfaces/msg/Time"))
     path = tmp_path / "in.mcap"
     with BagWriter(path) as bag:
-        for k in range(6):
-            t = 1.0 + 0.1 * k
-            ns = int(t * 1e9)
-            bag.write("/odom", "nav_msgs/msg/Odometry", {"header": header(t, "odom"),
-                                                         "twist": {"twist": {"linear": {"x": 1.0}}}}, ns)
+        for k, t, ns in odometry_ticks(bag, 6):
             msg = {"header": header(t, ""), "name": ["shoulder", "elbow"], "position": [0.1, 0.2]}
             if k == 2:
                 bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
