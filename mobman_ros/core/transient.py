@@ -267,8 +267,8 @@ class TransientPropagator:
                 _, part = van_loan(A + 0.5 * rate * eye, Q0, dt)
                 Qd += weight * np.exp(-rate * (self.time + dt)) * part
         else:
-            # at a steady pose, speed and rate the step matrices repeat: keep the last ones (exact)
-            # to 1 us: epoch stamps in float seconds carry 0.24 us of rounding, so equal steps differ there
+            # at a steady pose, speed and rate the step matrices repeat: keep the last ones. dt is keyed to
+            # 1 us: epoch stamps in float seconds carry 0.24 us of rounding, so equal steps differ there
             key = (self._cache_key, round(dt * 1e6))
             if key != self._step_key:
                 self._step = van_loan_with_input(A, noise_intensity(self.model, ss, speed)[0], b_accel, dt)
