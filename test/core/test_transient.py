@@ -103,3 +103,35 @@ def test_bad_steps_are_rejected(quarter_car):
             prop.step(dt, [0, 0], 1.0)
     with pytest.raises(ModelSpecError):
         prop.step(0.01, [0, float("nan")], 1.0)
+
+
+def test_reused_step_matrices_follow_every_change(quarter_car):
+    # runs of equal steps (the propagator reuses their matrices) broken by a new speed, a new pose, a new dt
+    # and an acceleration, against a recursion built here from scipy's expm of the Van Loan block
+    import scipy.linalg
+
+    from mobman_ros.core.statespace import build_state_space, noise_intensity
+
+    schedule = ([(0.01, [0.3, 0.5], 2.0, 0.0)] * 8 + [(0.01, [0.3, 0.5], 2.5, 0.0)] * 6
+                + [(0.01, [0.6, -0.2], 2.5, 0.0)] * 6 + [(0.004, [0.6, -0.2], 2.5, 0.0)] * 6
+                + [(0.004, [0.6, -0.2], 2.5, 1.5)] * 4 + [(0.01, [0.3, 0.5], 2.0, 0.0)] * 4)
+    prop = TransientPropagator(quarter_car)
+    prop.initialize([0.3, 0.5], speed=2.0)
+    P = prop.result().state_covariance[0].copy()
+    mean = np.zeros(P.shape[0])
+    n = P.shape[0]
+    for dt, theta, speed, accel in schedule:
+        prop.step(dt, theta, speed, accel)
+        model = build_linear_model(quarter_car, theta)
+        ss = build_state_space(model, speed)
+        A, Q, b = ss.A[0], noise_intensity(model, ss, speed)[0], ss.accel_input[0]
+        F = np.zeros((2 * n, 2 * n))
+        F[:n, :n], F[:n, n:], F[n:, n:] = -A, Q, A.T
+        E = scipy.linalg.expm(F * dt)
+        Phi = E[n:, n:].T
+        P = Phi @ P @ Phi.T + Phi @ E[:n, n:]
+        aug = np.zeros((n + 1, n + 1))
+        aug[:n, :n], aug[:n, n] = A, b
+        mean = Phi @ mean + scipy.linalg.expm(aug * dt)[:n, n] * accel
+    np.testing.assert_allclose(prop.result().state_covariance[0], P, rtol=1e-9, atol=1e-12 * np.abs(P).max())
+    np.testing.assert_allclose(prop.mean_state(), mean, rtol=1e-9, atol=1e-15)
