@@ -185,6 +185,8 @@ def main() -> None:
     parser.add_argument("--mode", default="transient")
     parser.add_argument("--domain", type=int, default=211)
     parser.add_argument("--no-baseline", action="store_true", help="skip the echo-node baseline")
+    parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
+                        help="an extra tip_variance parameter (repeatable), e.g. -p marker_rate:=2.0")
     parser.add_argument("--receive", help=argparse.SUPPRESS)  # internal: run as the receiver process
     parser.add_argument("--listen", type=float, default=0.0, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -199,7 +201,8 @@ def main() -> None:
     node_work(args)
     model = HERE.parent / "config" / "quarter_car_two_link.yaml"
     measure([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model}",
-             "-p", f"mode:={args.mode}", "-p", "pose_tolerance:=0.0"], env, args,
+             "-p", f"mode:={args.mode}", "-p", "pose_tolerance:=0.0",
+             *[arg for param in args.param for arg in ("-p", param)]], env, args,
             f"tip_variance node, {args.mode} mode")
 
 
