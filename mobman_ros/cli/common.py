@@ -14,6 +14,42 @@ EXIT_USAGE = 2
 EXIT_MODEL = 3
 
 
+class Progress:
+    """Progress on stderr: one line rewritten in place on a terminal, a line every few seconds otherwise.
+
+    (``\r`` updates written to a log file or a CI console pile up into one endless line.)
+    """
+
+    def __init__(self, unit: str, *, quiet: bool = False, every: float = 5.0) -> None:
+        import time
+
+        self.unit = unit
+        self.quiet = quiet
+        self.every = every
+        self.tty = sys.stderr.isatty()
+        self._clock = time.monotonic
+        self._start = self._last = self._clock()
+        self._shown = False
+
+    def __call__(self, done: int, total: int | None = None) -> None:
+        if self.quiet:
+            return
+        now = self._clock()
+        if not self.tty and now - self._last < self.every:
+            return
+        self._last = now
+        rate = done / max(now - self._start, 1e-9)
+        text = f"{done}/{total} {self.unit}" if total else f"{done} {self.unit}"
+        text += f" ({rate:,.0f}/s)"
+        print(f"\r{text}" if self.tty else text, end="" if self.tty else "\n", file=sys.stderr, flush=True)
+        self._shown = True
+
+    def close(self) -> None:
+        """End the in-place line (terminal only)."""
+        if self.tty and self._shown and not self.quiet:
+            print(file=sys.stderr)
+
+
 class CliError(Exception):
     """A command-line problem reported to the user as one line, exit code attached."""
 

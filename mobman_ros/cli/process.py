@@ -11,7 +11,7 @@ from ..bag.errors import BagError
 from ..estimator.online import EstimatorConfig, EstimatorError
 from ..offline import InputTopics, process_bag
 from ..outputs import OutputConfig
-from .common import CliError, load_model_or_exit, run
+from .common import CliError, Progress, load_model_or_exit, run
 
 EXIT_BAG = 4
 
@@ -46,16 +46,17 @@ def _main(argv: Sequence[str] | None) -> int:
                            hardware_id=spec.name or spec.model)
     topics = InputTopics(args.joint_states_topic, args.odom_topic, args.accel_topic)
     t0 = time.perf_counter()
+    progress = Progress("messages")
     try:
         report = process_bag(args.input, spec, args.output, estimator=EstimatorConfig(mode=args.mode),
-                             outputs=outputs, topics=topics,
-                             progress=lambda n: print(f"\r{n} messages", end="", file=sys.stderr, flush=True))
+                             outputs=outputs, topics=topics, progress=progress)
     except EstimatorError as err:
         raise CliError(str(err)) from err
     except BagError as err:
         raise CliError(str(err), EXIT_BAG) from err
+    finally:
+        progress.close()
     elapsed = time.perf_counter() - t0
-    print(file=sys.stderr)
     print("\n".join(report.lines()))
     speed = report.bag_seconds / elapsed if elapsed > 0 else float("inf")
     print(f"{report.bag_seconds:.2f} s of bag in {elapsed:.2f} s ({speed:.1f}x real time); wrote {args.output}")

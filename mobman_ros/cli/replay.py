@@ -10,7 +10,7 @@ from typing import Sequence
 
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
-from .common import CliError, run
+from .common import CliError, Progress, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,6 +56,7 @@ def _main(argv: Sequence[str] | None) -> int:
 
         clock_pub = node.create_publisher(Clock, "/clock", 10)
     published = 0
+    progress = Progress("messages", quiet=args.quiet)
     try:
         # create every publisher first, so discovery happens before the first message
         with BagReader(args.input) as first_pass:
@@ -96,8 +97,8 @@ def _main(argv: Sequence[str] | None) -> int:
                         time.sleep(min(due - now, 0.005))
                     pub.publish(raw.data)
                     published += 1
-                    if not args.quiet and published % 500 == 0:
-                        print(f"\r{published} messages", end="", file=sys.stderr, flush=True)
+                    if published % 500 == 0:
+                        progress(published)
                 for err in bag.errors:
                     print(f"warning: {err}", file=sys.stderr)
             if not args.loop:
@@ -107,8 +108,9 @@ def _main(argv: Sequence[str] | None) -> int:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+    progress.close()
     if not args.quiet:
-        print(f"\rpublished {published} messages", file=sys.stderr)
+        print(f"published {published} messages", file=sys.stderr)
     return 0
 
 

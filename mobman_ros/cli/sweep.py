@@ -11,7 +11,7 @@ from typing import Sequence
 import numpy as np
 
 from ..core.sweep import pose_grid, sweep_poses
-from .common import CliError, add_model_argument, load_model_or_exit, parse_angles, run
+from .common import CliError, Progress, add_model_argument, load_model_or_exit, parse_angles, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,14 +78,10 @@ def _main(argv: Sequence[str] | None) -> int:
     shape = tuple(len(v) for v in axes.values())
     t0 = time.perf_counter()
 
-    def progress(done: int, total: int) -> None:
-        if not args.quiet:
-            print(f"\r{done}/{total} poses", end="", file=sys.stderr, flush=True)
-
+    progress = Progress("poses", quiet=args.quiet)
     result = sweep_poses(spec, theta, args.speed, progress=progress)
+    progress.close()
     elapsed = time.perf_counter() - t0
-    if not args.quiet:
-        print(file=sys.stderr)
     grid_arrays = {f"axis_{name}": values for name, values in axes.items()}
     from pathlib import Path
 

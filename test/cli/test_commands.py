@@ -88,3 +88,18 @@ def test_sweep_rejects_unknown_joint(tmp_path):
     proc = run("mobman_ros.cli.sweep", str(CONFIG / "nonwheeled_two_link.yaml"), "--grid", "wrist=0:1:3",
                "-o", str(tmp_path / "x.npz"), check=False)
     assert proc.returncode == 2 and "unknown joint 'wrist'" in proc.stderr
+
+
+def test_progress_writes_lines_when_not_a_terminal(capsys):
+    from mobman_ros.cli.common import Progress
+
+    progress = Progress("poses", every=0.0)
+    progress(10, 100)
+    progress(20, 100)
+    progress.close()
+    err = capsys.readouterr().err
+    assert [line.split(" (")[0] for line in err.splitlines()] == ["10/100 poses", "20/100 poses"]
+    assert "\r" not in err
+    quiet = Progress("poses", quiet=True, every=0.0)
+    quiet(1)
+    assert capsys.readouterr().err == ""
