@@ -33,51 +33,6 @@ _U32 = struct.Struct("<I")
 _F64 = struct.Struct("<d")
 
 
-def _encode_header(header: Mapping[str, Any]) -> bytearray:
-    """Encapsulation + std_msgs/Header, padded so that a float64 may follow."""
-    stamp = header["stamp"]
-    frame = header["frame_id"].encode()
-    buf = bytearray(CDR_LE)
-    buf += _HEADER.pack(stamp["sec"], stamp["nanosec"], len(frame) + 1)
-    buf += frame
-    buf += b"\0"
-    buf += b"\0" * (-(len(buf) - 4) % 8)
-    return buf
-
-
-def _xyz(v: Mapping[str, float]) -> tuple[float, float, float]:
-    return v["x"], v["y"], v["z"]
-
-
-_POSE_COV = struct.Struct("<7d36d")
-_TWIST_COV = struct.Struct("<6d36d")
-_VECTOR3 = struct.Struct("<3d")
-
-
-def encode_pose_with_covariance_stamped(msg: Mapping[str, Any]) -> bytes:
-    """geometry_msgs/msg/PoseWithCovarianceStamped from its mapping."""
-    pose = msg["pose"]
-    q = pose["pose"]["orientation"]
-    buf = _encode_header(msg["header"])
-    buf += _POSE_COV.pack(*_xyz(pose["pose"]["position"]), q["x"], q["y"], q["z"], q["w"], *pose["covariance"])
-    return bytes(buf)
-
-
-def encode_twist_with_covariance_stamped(msg: Mapping[str, Any]) -> bytes:
-    """geometry_msgs/msg/TwistWithCovarianceStamped from its mapping."""
-    twist = msg["twist"]
-    buf = _encode_header(msg["header"])
-    buf += _TWIST_COV.pack(*_xyz(twist["twist"]["linear"]), *_xyz(twist["twist"]["angular"]), *twist["covariance"])
-    return bytes(buf)
-
-
-def encode_vector3_stamped(msg: Mapping[str, Any]) -> bytes:
-    """geometry_msgs/msg/Vector3Stamped from its mapping."""
-    buf = _encode_header(msg["header"])
-    buf += _VECTOR3.pack(*_xyz(msg["vector"]))
-    return bytes(buf)
-
-
 def _align(buf: bytearray, n: int) -> None:
     buf += b"\0" * (-(len(buf) - 4) % n)
 
@@ -105,6 +60,48 @@ def _put_header(buf: bytearray, header: Mapping[str, Any]) -> None:
 
 
 _STAMP = struct.Struct("<iI")
+
+
+def _start(header: Mapping[str, Any]) -> bytearray:
+    """Encapsulation and a std_msgs/Header: how every stamped message begins."""
+    buf = bytearray(CDR_LE)
+    _put_header(buf, header)
+    return buf
+
+
+def _xyz(v: Mapping[str, float]) -> tuple[float, float, float]:
+    return v["x"], v["y"], v["z"]
+
+
+_POSE_COV = struct.Struct("<7d36d")
+_TWIST_COV = struct.Struct("<6d36d")
+_VECTOR3 = struct.Struct("<3d")
+
+
+def encode_pose_with_covariance_stamped(msg: Mapping[str, Any]) -> bytes:
+    """geometry_msgs/msg/PoseWithCovarianceStamped from its mapping."""
+    pose = msg["pose"]
+    q = pose["pose"]["orientation"]
+    buf = _start(msg["header"])
+    _put(buf, _POSE_COV, 8, *_xyz(pose["pose"]["position"]), q["x"], q["y"], q["z"], q["w"], *pose["covariance"])
+    return bytes(buf)
+
+
+def encode_twist_with_covariance_stamped(msg: Mapping[str, Any]) -> bytes:
+    """geometry_msgs/msg/TwistWithCovarianceStamped from its mapping."""
+    twist = msg["twist"]
+    buf = _start(msg["header"])
+    _put(buf, _TWIST_COV, 8, *_xyz(twist["twist"]["linear"]), *_xyz(twist["twist"]["angular"]), *twist["covariance"])
+    return bytes(buf)
+
+
+def encode_vector3_stamped(msg: Mapping[str, Any]) -> bytes:
+    """geometry_msgs/msg/Vector3Stamped from its mapping."""
+    buf = _start(msg["header"])
+    _put(buf, _VECTOR3, 8, *_xyz(msg["vector"]))
+    return bytes(buf)
+
+
 _I32X3 = struct.Struct("<3i")
 _POSE_SCALE = struct.Struct("<10d")
 _RGBA = struct.Struct("<4f")
