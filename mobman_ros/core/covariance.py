@@ -116,11 +116,11 @@ def stationary_covariance(model: LinearModel, speed: float = 0.0) -> CovarianceR
     if spec.wheeled and abs(speed) <= REST_SPEED:
         return result_from_state_covariance(model, rest_state_covariance(model))
     weights = noise_weights(model, speed)
+    if weights is not None and not weights.any():  # nothing excites the arm (a quiet base)
+        n_state = 2 * model.n_free + len(spec.suspensions)
+        return result_from_state_covariance(model, np.zeros((model.n_poses, n_state, n_state)))
     if weights is not None and damping_is_definite(model.damping):
         # the common case in one compiled call: every mode damped, Q = B diag(W) B^T
-        if not weights.any():
-            n_state = 2 * model.n_free + len(spec.suspensions)
-            return result_from_state_covariance(model, np.zeros((model.n_poses, n_state, n_state)))
         try:
             blocks = kernels.stationary_solution(model.mass, model.stiffness, model.damping,
                                                  *state_space_inputs(model, speed), weights,
@@ -131,8 +131,6 @@ def stationary_covariance(model: LinearModel, speed: float = 0.0) -> CovarianceR
     ss = build_state_space(model, speed)
     gain = steady_delayed_gain(model, ss, speed) if spec.model == "half_car" else None
     Q = noise_intensity(model, ss, speed, gain)
-    if not spec.wheeled and not any(spec.base_excitation.intensities):
-        return result_from_state_covariance(model, np.zeros_like(ss.A))  # nothing excites the arm
     if not damping_is_definite(model.damping):
         # some coordinate is undamped: only the eigenvalues can tell whether coupling damps every mode
         check_hurwitz(ss.A, f"model {spec.name or spec.model!r}")

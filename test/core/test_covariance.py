@@ -139,6 +139,9 @@ def test_quiet_base_gives_zero_covariance_not_a_singular_solve():
     cov = stationary_covariance(build_linear_model(spec, [[0.2], [1.0]]))
     assert cov.state_covariance.shape == (2, 2, 2)
     assert not cov.state_covariance.any() and not cov.tip_covariance.any()
+    # undamped too: nothing excites it, so there is nothing to be unbounded (not an "undamped" error)
+    quiet_undamped = single_link(q=0.0, damping=0.0)
+    assert not stationary_covariance(build_linear_model(quiet_undamped, [0.3])).state_covariance.any()
 
 
 def test_mode_damped_only_through_coupling_takes_the_eigenvalue_path():
