@@ -76,6 +76,11 @@ class ProcessReport:
         return out
 
 
+#: input kind -> the message type it must be
+INPUT_TYPES = {"joint_states": "sensor_msgs/msg/JointState", "odometry": "nav_msgs/msg/Odometry",
+               "accel": "geometry_msgs/msg/AccelWithCovarianceStamped"}
+
+
 def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSample:
     """The fields the estimator reads from one input message.
 
@@ -85,9 +90,12 @@ def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSa
     Raises
     ------
     BagError
-        If the message cannot be decoded as its type.
+        If the message is of another type, or cannot be decoded as its type.
     """
-    fast = DECODERS.get(raw.msgtype)
+    expected = INPUT_TYPES[kind]
+    if raw.msgtype and raw.msgtype != expected:
+        raise BagError(f"the topic carries {raw.msgtype}, not {expected}")
+    fast = DECODERS.get(expected)
     if fast is not None and raw.channel.message_encoding == "cdr":
         try:
             return fast(raw.data)
@@ -164,7 +172,7 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                     try:
                         sample = _read_sample(raw, decode, kind)
                     except BagError as err:
-                        report.reject(topic, f"undecodable as {raw.msgtype or 'its type'}: {err}")
+                        report.reject(topic, f"undecodable as {INPUT_TYPES[kind]}: {err}")
                         continue
                 result: object = None
                 if kind == "joint_states":

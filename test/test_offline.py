@@ -121,6 +121,20 @@ def test_undecodable_and_big_endian_messages(tmp_path):
     assert reason.startswith("undecodable as sensor_msgs/msg/JointState")
 
 
+def test_input_topic_of_the_wrong_type_is_rejected(tmp_path):
+    # odometry recorded on the joint-state topic: every such message is rejected with both types named
+    spec = load_model(QC)
+    path = tmp_path / "in.mcap"
+    with BagWriter(path) as bag:
+        for k, t, ns in odometry_ticks(bag, 4):
+            bag.write("/joint_states", "nav_msgs/msg/Odometry", {"header": header(t, "odom")}, ns + 1)
+    report = process_bag(path, spec, tmp_path / "out.mcap")
+    assert report.balanced() and report.used["/odom"] == 4 and report.used["/joint_states"] == 0
+    assert report.rejected["/joint_states"] == {
+        "undecodable as sensor_msgs/msg/JointState: the topic carries nav_msgs/msg/Odometry, "
+        "not sensor_msgs/msg/JointState": 4}
+
+
 def test_bags_without_the_needed_topics(tmp_path):
     spec = load_model(QC)
     empty = tmp_path / "empty.mcap"
