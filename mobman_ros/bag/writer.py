@@ -5,12 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
-from mcap.writer import CompressionType, Writer
 from mcap.well_known import SchemaEncoding, MessageEncoding
 from mcap_ros2._dynamic import serialize_dynamic
 
 from .cdr import ENCODERS
 from .errors import BagError
+from .mcap_writer import McapWriter
 from .msgdefs import schema_text
 from .qos import PROFILES
 
@@ -31,12 +31,14 @@ class BagWriter:
             self._file = open(self.path, "wb")
         except OSError as err:
             raise BagError(f"cannot write {self.path}: {err.strerror or err}") from err
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
-        self._writer = Writer(self._file, compression=comp, chunk_size=chunk_size)
-        self._writer.start(profile="ros2", library="mobman_ros")
+        try:
+            self._writer = McapWriter(self._file, profile="ros2", library="mobman_ros", compression=compression,
+                                      chunk_size=chunk_size)
+        except BagError:
+            self._file.close()
+            raise
         self._schemas: dict[str, tuple[int, Any]] = {}
-        self._channels: dict[str, tuple[int, str]] = {}
-        self._sequence: dict[str, int] = {}
+        self._channels: dict[str, list] = {}  # topic -> [channel id, type, next sequence number]
         self.counts: dict[str, int] = {}
         self._closed = False
 
@@ -49,7 +51,7 @@ class BagWriter:
     def _schema(self, msgtype: str, given: tuple[str, bytes] | None = None) -> tuple[int, Any]:
         if msgtype not in self._schemas:
             encoding, data = given if given is not None else (SchemaEncoding.ROS2, schema_text(msgtype).encode())
-            schema_id = self._writer.register_schema(name=msgtype, encoding=encoding, data=data)
+            schema_id = self._writer.add_schema(msgtype, encoding, data)
             encoder = None
             if given is None:  # a copied schema is only ever written raw
                 try:
@@ -73,10 +75,8 @@ class BagWriter:
             return
         schema_id, _ = self._schema(msgtype, schema)
         metadata = {"offered_qos_profiles": PROFILES.get(qos, qos)}
-        channel_id = self._writer.register_channel(topic=topic, message_encoding=MessageEncoding.CDR,
-                                                   schema_id=schema_id, metadata=metadata)
-        self._channels[topic] = (channel_id, msgtype)
-        self._sequence[topic] = 0
+        channel_id = self._writer.add_channel(topic, MessageEncoding.CDR, schema_id, metadata)
+        self._channels[topic] = [channel_id, msgtype, 0]
         self.counts[topic] = 0
 
     def write(self, topic: str, msgtype: str, message: Mapping[str, Any] | Any, log_time_ns: int,
@@ -93,10 +93,10 @@ class BagWriter:
 
     def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """Write an already CDR-encoded message to a registered topic."""
-        channel_id, _ = self._channels[topic]
-        self._writer.add_message(channel_id=channel_id, log_time=int(log_time_ns),
-                                 publish_time=int(log_time_ns), sequence=self._sequence[topic], data=data)
-        self._sequence[topic] += 1
+        channel = self._channels[topic]
+        log_time_ns = int(log_time_ns)
+        self._writer.add_message(channel[0], channel[2], log_time_ns, log_time_ns, data)
+        channel[2] += 1
         self.counts[topic] += 1
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
@@ -106,6 +106,8 @@ class BagWriter:
     def close(self) -> None:
         """Write the summary (indexes, statistics) and close the file."""
         if not self._closed:
-            self._writer.finish()
-            self._file.close()
+            try:
+                self._writer.finish()
+            finally:
+                self._file.close()
             self._closed = True
