@@ -91,16 +91,28 @@ def _point(x: float, z: float) -> dict[str, float]:
     return {"x": float(x), "y": 0.0, "z": float(z)}
 
 
+def _points(xz: np.ndarray) -> np.ndarray:
+    """(n, 3) geometry_msgs/Point array (x, 0, z) from (n, 2) points in the arm's plane.
+
+    Point sequences stay arrays in the mappings: the CDR encoder packs them in
+    one call and :func:`fill_ros_message` turns them into Point objects.
+    """
+    xz = np.asarray(xz, dtype=float)
+    out = np.zeros((len(xz), 3))
+    out[:, 0], out[:, 2] = xz[:, 0], xz[:, 1]
+    return out
+
+
 def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
     return {"r": float(r), "g": float(g), "b": float(b), "a": float(a)}
 
 
-def _marker(est: Estimate, frame_id: str, marker_id: int, kind: int, **fields: Any) -> dict[str, Any]:
-    base = {"header": header(est.stamp, frame_id), "ns": "tip_variance", "id": marker_id, "type": kind,
+def _marker(stamp: dict[str, int], frame_id: str, marker_id: int, kind: int, **fields: Any) -> dict[str, Any]:
+    base = {"header": {"stamp": stamp, "frame_id": frame_id}, "ns": "tip_variance", "id": marker_id, "type": kind,
             "action": 0, "pose": {"position": _point(0, 0), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
             "scale": {"x": 0.01, "y": 0.01, "z": 0.01}, "color": _color(1, 1, 1),
             "lifetime": {"sec": 0, "nanosec": 0}, "frame_locked": False, "points": [], "colors": [],
-            "texture_resource": "", "texture": {"header": header(est.stamp, ""), "format": "", "data": b""},
+            "texture_resource": "", "texture": {"header": {"stamp": stamp, "frame_id": ""}, "format": "", "data": b""},
             "uv_coordinates": [], "text": "", "mesh_resource": "",
             "mesh_file": {"filename": "", "data": b""}, "mesh_use_embedded_materials": False}
     base.update(fields)
@@ -109,6 +121,7 @@ def _marker(est: Estimate, frame_id: str, marker_id: int, kind: int, **fields: A
 
 # visualization_msgs/Marker type constants
 ARROW, LINE_STRIP, SPHERE_LIST, TEXT_VIEW_FACING = 0, 4, 7, 9
+ELLIPSE_POINTS = 72
 
 
 def markers_message(est: Estimate, frame_id: str, sigma_scale: float = 3.0,
@@ -120,19 +133,20 @@ def markers_message(est: Estimate, frame_id: str, sigma_scale: float = 3.0,
     """
     centre = est.tip_position[:2]
     axes = PrincipalAxes(est.principal_variances * exaggeration ** 2, np.array(est.major_axis_angle))
-    ring = ellipse_points(centre, axes, k=sigma_scale, n=72)
+    ring = ellipse_points(centre, axes, k=sigma_scale, n=ELLIPSE_POINTS)
     semi = axes.ellipse_semi_axes(sigma_scale)
     direction = np.array([math.cos(est.major_axis_angle), math.sin(est.major_axis_angle)])
     tail, head = centre - semi[0] * direction, centre + semi[0] * direction
     std_mm = math.sqrt(max(est.principal_variances[0], 0.0)) * 1e3
+    stamp = stamp_msg(est.stamp)
     return {"markers": [
-        _marker(est, frame_id, 0, LINE_STRIP, points=[_point(*p) for p in ring],
+        _marker(stamp, frame_id, 0, LINE_STRIP, points=_points(ring),
                 scale={"x": 0.004, "y": 0.0, "z": 0.0}, color=_color(1.0, 0.3, 0.1)),
-        _marker(est, frame_id, 1, ARROW, points=[_point(*tail), _point(*head)],
+        _marker(stamp, frame_id, 1, ARROW, points=_points(np.stack([tail, head])),
                 scale={"x": 0.006, "y": 0.012, "z": 0.02}, color=_color(1.0, 0.8, 0.1)),
-        _marker(est, frame_id, 2, LINE_STRIP, points=[_point(*p) for p in est.joint_positions],
+        _marker(stamp, frame_id, 2, LINE_STRIP, points=_points(est.joint_positions),
                 scale={"x": 0.02, "y": 0.0, "z": 0.0}, color=_color(0.3, 0.6, 1.0)),
-        _marker(est, frame_id, 3, TEXT_VIEW_FACING,
+        _marker(stamp, frame_id, 3, TEXT_VIEW_FACING,
                 pose={"position": _point(centre[0], centre[1] + 0.15),
                       "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
                 scale={"x": 0.0, "y": 0.0, "z": 0.06}, color=_color(1, 1, 1),
@@ -200,6 +214,9 @@ def fill_ros_message(msg: Any, data: Mapping[str, Any]) -> Any:
         kind = type(value)
         if kind is dict:
             fill_ros_message(getattr(msg, name), value)
+        elif kind is np.ndarray:  # a Point sequence (n, 3), see _points
+            cls = _element_class(slot)
+            setattr(msg, name, [cls(x=x, y=y, z=z) for x, y, z in value.tolist()])
         elif kind is list and value and type(value[0]) is dict:
             current = getattr(msg, name)
             if len(current) == len(value):  # a reused message: refill its elements, construct none

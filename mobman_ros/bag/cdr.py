@@ -18,6 +18,8 @@ import struct
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
+import numpy as np
+
 from .errors import BagError
 
 CDR_LE = b"\x00\x01\x00\x00"
@@ -121,10 +123,14 @@ def _put_marker(buf: bytearray, m: Mapping[str, Any]) -> None:
     buf += _BOOL.pack(m["frame_locked"])
     points = m["points"]
     _put(buf, _U32, 4, len(points))
-    if points:
-        # 24-byte elements keep the 8-byte alignment of the first: pack them in one call
-        flat = [v for point in points for v in (point["x"], point["y"], point["z"])]
-        _put(buf, struct.Struct(f"<{len(flat)}d"), 8, *flat)
+    if len(points):
+        # 24-byte elements keep the 8-byte alignment of the first: pack them in one go
+        _align(buf, 8)
+        if isinstance(points, np.ndarray):  # (n, 3) x y z, as mobman_ros.messages builds them
+            buf += np.ascontiguousarray(points, dtype="<f8").tobytes()
+        else:
+            flat = [v for point in points for v in (point["x"], point["y"], point["z"])]
+            buf += struct.pack(f"<{len(flat)}d", *flat)
     _put(buf, _U32, 4, len(m["colors"]))
     for c in m["colors"]:
         _put(buf, _RGBA, 4, c["r"], c["g"], c["b"], c["a"])

@@ -6,7 +6,9 @@ measured from +x toward +z (MODEL.md 5.4).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -58,12 +60,20 @@ def principal_axes(cov: np.ndarray) -> PrincipalAxes:
     return PrincipalAxes(variances.reshape(batch + (2,)), angle.reshape(batch))
 
 
+@lru_cache(maxsize=8)
+def _unit_circle(n: int) -> np.ndarray:
+    t = np.linspace(0.0, 2.0 * np.pi, n)
+    circle = np.stack([np.cos(t), np.sin(t)], axis=-1)
+    circle.flags.writeable = False
+    return circle
+
+
 def ellipse_points(center: np.ndarray, axes: PrincipalAxes, k: float = 1.0,
                    n: int = 64) -> np.ndarray:
     """Points (n, 2) of the k-sigma ellipse of one covariance around ``center``."""
-    t = np.linspace(0.0, 2.0 * np.pi, n)
     semi = axes.ellipse_semi_axes(k)
     ang = float(axes.major_axis_angle)
-    local = np.stack([semi[0] * np.cos(t), semi[1] * np.sin(t)], axis=-1)
-    rot = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
-    return np.asarray(center, dtype=float) + local @ rot.T
+    c, s = math.cos(ang), math.sin(ang)
+    # rows of the unit circle scaled to the semi-axes, then turned by the major-axis angle
+    rot = np.array([[semi[0] * c, semi[0] * s], [-semi[1] * s, semi[1] * c]])
+    return np.asarray(center, dtype=float) + _unit_circle(n) @ rot

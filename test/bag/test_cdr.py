@@ -54,6 +54,17 @@ def marker_array(frame):
     return msg
 
 
+def plain(value):
+    """The mapping with Point arrays spelled out as dicts, as mcap_ros2's generic encoder wants them."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return [{"x": x, "y": y, "z": z} for x, y, z in value.tolist()]
+    return value
+
+
 @pytest.mark.parametrize("msgtype", sorted(ENCODERS))
 def test_encoders_match_mcap_ros2_and_rclpy(msgtype):
     from mcap_ros2._dynamic import serialize_dynamic
@@ -66,7 +77,8 @@ def test_encoders_match_mcap_ros2_and_rclpy(msgtype):
     cls = MESSAGE_CLASSES[msgtype]
     for msg in samples(msgtype):
         fast = ENCODERS[msgtype](msg)
-        assert fast == generic(msg)  # both zero the alignment padding
+        assert fast == generic(plain(msg))  # both zero the alignment padding
+        assert fast == ENCODERS[msgtype](plain(msg))  # points as arrays or as mappings
         filled = fill_ros_message(cls(), msg)
         # rclpy (Fast CDR) leaves padding bytes uninitialised: compare what both decode to (float32
         # fields round on the way through), and the length
