@@ -78,6 +78,42 @@ class CovarianceResult:
         return principal_axes(self.tip_covariance_body)
 
 
+@dataclass(frozen=True)
+class TipMoments:
+    """Mean and covariances of the tip at one pose and time.
+
+    Attributes
+    ----------
+    mean : (3,) mean tip (x, z, planar angle) deflection, m / rad.
+    covariance : (3, 3) of the tip displacement (x, z, angle).
+    velocity_covariance : (3, 3) of the tip rates.
+    principal : principal axes of the (x, z) block of ``covariance``.
+    """
+
+    mean: np.ndarray
+    covariance: np.ndarray
+    velocity_covariance: np.ndarray
+    principal: PrincipalAxes
+
+
+def tip_moments(model: LinearModel, P: np.ndarray, mean: np.ndarray) -> TipMoments:
+    """Tip moments of a single-pose ``model`` from its (N, N) state covariance and (N,) state mean.
+
+    One compiled call (the per-update path of the estimator); the same
+    projection as :func:`result_from_state_covariance`.
+
+    Raises
+    ------
+    ValueError
+        If the covariance is not finite.
+    """
+    flat = kernels.tip_moments(P, mean, model.tip_jacobian[0])
+    if flat[24] != 1.0:
+        raise ValueError("covariance contains non-finite values")
+    return TipMoments(flat[0:3], flat[3:12].reshape(3, 3), flat[12:21].reshape(3, 3),
+                      PrincipalAxes(flat[21:23], flat[23]))
+
+
 def result_from_state_covariance(model: LinearModel, P: np.ndarray) -> CovarianceResult:
     """Project a (P, N, N) state covariance onto joints and tip."""
     # J R J^T, symmetric, variances clipped at 0

@@ -507,8 +507,8 @@ def van_loan(A, Q, b, dt):
 
 
 @_jit
-def propagate(P, Phi, Qd):
-    """Phi P Phi^T + Qd, exactly symmetric."""
+def propagate(P, mean, Phi, Qd, gamma, accel):
+    """One exact step: Phi P Phi^T + Qd (exactly symmetric) and Phi mean + gamma accel."""
     n = P.shape[0]
     out = Phi @ P @ Phi.T + Qd
     for i in range(n):
@@ -516,4 +516,36 @@ def propagate(P, Phi, Qd):
             v = 0.5 * (out[i, j] + out[j, i])
             out[i, j] = v
             out[j, i] = v
+    return out, Phi @ mean + gamma * accel
+
+
+@_jit
+def tip_moments(P, mean, J):
+    """Tip mean and covariances of one state covariance, with the principal axes, in one flat array.
+
+    J is the (3, f) tip Jacobian. Returns [J mean (3), J Rqq J^T (9),
+    J Rvv J^T (9), major, minor variance of the (x, z) block, major-axis
+    angle, finite (1 or 0)]: one call per update instead of four.
+    """
+    f = J.shape[1]
+    out = np.empty(25)
+    for a in range(3):
+        v = 0.0
+        for c in range(f):
+            v += J[a, c] * mean[c]
+        out[a] = v
+    Jb = np.ascontiguousarray(J).reshape(1, 3, f)
+    Rqq = np.ascontiguousarray(P[:f, :f]).reshape(1, f, f)
+    Rvv = np.ascontiguousarray(P[f:2 * f, f:2 * f]).reshape(1, f, f)
+    tip = project_covariance(Jb, Rqq)
+    tip_v = project_covariance(Jb, Rvv)
+    for a in range(3):
+        for b in range(3):
+            out[3 + 3 * a + b] = tip[0, a, b]
+            out[12 + 3 * a + b] = tip_v[0, a, b]
+    variances, angle, finite = principal_2x2(np.ascontiguousarray(tip[:, :2, :2]))
+    out[21] = variances[0, 0]
+    out[22] = variances[0, 1]
+    out[23] = angle[0]
+    out[24] = 1.0 if finite else 0.0
     return out

@@ -115,7 +115,8 @@ def discretize_input(A: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarra
     F[:n, :n] = A
     F[:n, n:] = cols
     E = expm(F * dt)
-    return E[:n, :n], E[:n, n:].reshape(b.shape)
+    # contiguous copies: the compiled step kernels take C-ordered arrays
+    return np.ascontiguousarray(E[:n, :n]), np.ascontiguousarray(E[:n, n:]).reshape(b.shape)
 
 
 def check_hurwitz(A: np.ndarray, what: str = "the model") -> None:

@@ -21,14 +21,15 @@ solution).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import kernels
 from .builder import LinearModel, build_linear_model, normalize_theta
-from .covariance import (REST_SPEED, CovarianceResult, rest_state_covariance, result_from_state_covariance,
-                         stationary_covariance)
+from .covariance import (REST_SPEED, CovarianceResult, TipMoments, rest_state_covariance,
+                         result_from_state_covariance, stationary_covariance, tip_moments)
 from .errors import ModelSpecError
 from .excitation import modulation_squared_terms
 from .linalg import discretize_input, expm, van_loan, van_loan_with_input
@@ -243,12 +244,14 @@ class TransientPropagator:
         dt = float(dt)
         speed = float(speed)
         forward_accel = float(forward_accel)
-        if not (np.isfinite(dt) and dt > 0.0):
+        if not (math.isfinite(dt) and dt > 0.0):
             raise ModelSpecError("dt", f"must be a positive finite step, got {dt}")
-        if not (np.isfinite(speed) and np.isfinite(forward_accel)):
+        if not (math.isfinite(speed) and math.isfinite(forward_accel)):
             raise ModelSpecError("speed", "speed and acceleration must be finite")
-        theta = normalize_theta(self.spec, theta)
-        ss = self._prepare(theta, speed, model)
+        if model is not None and model is self.model and self._cache_key[1] == abs(speed):
+            ss = self._ss  # the caller's model is the one in use (an arm at rest): nothing to check or rebuild
+        else:
+            ss = self._prepare(normalize_theta(self.spec, theta), speed, model)
         A = ss.A[0]
         b_accel = ss.accel_input[0]
         spec = self.spec
@@ -275,8 +278,7 @@ class TransientPropagator:
                 self._step_key = key
             Phi, Qd, gamma = self._step
 
-        self.P = kernels.propagate(self.P, Phi, Qd)
-        self.mean = Phi @ self.mean + gamma * forward_accel
+        self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         self.time += dt
 
     def _half_car_noise(self, ss: StateSpace, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
@@ -296,6 +298,12 @@ class TransientPropagator:
         if self.P is None:
             raise RuntimeError("initialize() must be called first")
         return result_from_state_covariance(self.model, self.P[None])
+
+    def tip_moments(self) -> TipMoments:
+        """Tip mean, covariances and principal axes now (the cheap per-update summary of :meth:`result`)."""
+        if self.P is None:
+            raise RuntimeError("initialize() must be called first")
+        return tip_moments(self.model, self.P, self.mean)
 
     def mean_state(self) -> np.ndarray:
         """(N,) deterministic mean of [q, qd, road]."""

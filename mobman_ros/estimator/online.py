@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.builder import build_linear_model
+from ..core.builder import LinearModel, build_linear_model
 from ..core.covariance import REST_SPEED, stationary_covariance, static_mean_deflection
 from ..core.errors import CoreError
 from ..core.principal import principal_axes
@@ -41,6 +41,9 @@ _ROS_FLAT = [6 * r + c for r in ROS_COVARIANCE_INDEX for c in ROS_COVARIANCE_IND
 _ROS_SIGNS = np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN).ravel()
 
 
+_ROS_PLACES = list(zip(_ROS_FLAT, _ROS_SIGNS.tolist()))
+
+
 def ros_covariance(planar: np.ndarray) -> list[float]:
     """Row-major ROS 6x6 covariance (x y z rx ry rz) from a (3, 3) covariance of (x, z, planar angle).
 
@@ -48,8 +51,8 @@ def ros_covariance(planar: np.ndarray) -> list[float]:
     so its cross terms change sign (MODEL.md section 2). The rest is 0.
     """
     out = [0.0] * 36
-    for k, value in zip(_ROS_FLAT, (np.asarray(planar, dtype=float).ravel() * _ROS_SIGNS).tolist()):
-        out[k] = value
+    for (k, sign), value in zip(_ROS_PLACES, np.asarray(planar, dtype=float).ravel().tolist()):
+        out[k] = sign * value
     return out
 
 
@@ -117,9 +120,12 @@ class Rejection:
     reason: str
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Estimate:
-    """One output of the estimator, for the joint state stamped ``stamp``.
+    """One output of the estimator, for the joint state stamped ``stamp``; read-only by convention.
+
+    (Not a frozen dataclass: one is built per joint state, and a frozen
+    one's constructor costs several times more.)
 
     Attributes
     ----------
@@ -164,6 +170,17 @@ class _Speed:
     accel_stamp: float = math.nan  # of an explicit acceleration sample
 
 
+@dataclass(frozen=True)
+class _Pose:
+    """The pose in use and what depends only on it."""
+
+    angles: list[float]  # rad
+    array: np.ndarray  # the same, (n,)
+    model: LinearModel
+    nominal_tip: np.ndarray  # (3,) x, z (output frame) and planar angle of the undeflected tip
+    joint_positions: np.ndarray  # (n + 1, 2) in the output frame
+
+
 @dataclass
 class Counters:
     """Accounting of every input: received, used, and rejected by reason."""
@@ -199,10 +216,10 @@ class TipVarianceEstimator:
         self._speed = _Speed()
         self._prop: TransientPropagator | None = None
         self._last_stamp: float | None = None
-        self._signs = np.array([l.sign for l in spec.links])
-        self._offsets = np.array([l.offset for l in spec.links])
+        self._signs = [float(l.sign) for l in spec.links]
+        self._offsets = [float(l.offset) for l in spec.links]
         self.last_estimate: Estimate | None = None
-        self._pose: tuple[np.ndarray, object] | None = None  # (theta in use, its LinearModel)
+        self._pose: _Pose | None = None
         self._speed_at_last_estimate: float | None = None
         self._stationary: tuple | None = None  # (model, speed, result) of the last stationary solve
         self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
@@ -225,7 +242,7 @@ class TipVarianceEstimator:
             prop = TransientPropagator(self.spec)
             prop.initialize(theta, speed, forward_accel=0.5, model=model)
             prop.step(0.01, theta, speed + 0.01, 0.5, model=model)
-            prop.result().principal
+            prop.tip_moments()
         return time.perf_counter() - t0
 
     # -- inputs ------------------------------------------------------------
@@ -267,8 +284,8 @@ class TipVarianceEstimator:
         self.counters.used["accel"] += 1
         return None
 
-    def joint_angles(self, names, positions) -> np.ndarray | str:
-        """Model angles from a JointState's names and positions, or the reason they are unusable."""
+    def joint_angles(self, names, positions) -> list[float] | str:
+        """Model angles (rad) from a JointState's names and positions, or the reason they are unusable."""
         names = list(names)
         if len(names) != len(positions):
             return f"{len(names)} names but {len(positions)} positions"
@@ -284,13 +301,13 @@ class TipVarianceEstimator:
                 return f"missing joint {missing!r}"
             self._names = names
             self._slots = [index[joint] for joint in self._joint_names]
-        theta = np.empty(len(self._slots))
-        for k, (joint, slot) in enumerate(zip(self._joint_names, self._slots)):
+        theta = []
+        for joint, slot, sign, offset in zip(self._joint_names, self._slots, self._signs, self._offsets):
             value = float(positions[slot])
             if not math.isfinite(value):
                 return f"non-finite position of {joint!r}"
-            theta[k] = value
-        return self._signs * theta + self._offsets
+            theta.append(sign * value + offset)
+        return theta
 
     def on_joint_state(self, stamp: float, names, positions) -> Estimate | Rejection:
         """Advance to ``stamp`` with the pose of this joint state; return the estimate."""
@@ -321,24 +338,33 @@ class TipVarianceEstimator:
         return estimate
 
     # -- core ------------------------------------------------------------------
-    def _pose_in_use(self, theta: np.ndarray):
+    def _pose_in_use(self, theta: list[float]) -> _Pose:
         """The pose and model to compute with: rebuilt only when the arm really moved."""
-        if self._pose is None or np.max(np.abs(theta - self._pose[0])) > self.config.pose_tolerance:
-            self._pose = (theta, build_linear_model(self.spec, theta))
-        return self._pose
+        pose = self._pose
+        tol = self.config.pose_tolerance
+        if pose is None or any(abs(a - b) > tol for a, b in zip(theta, pose.angles)):
+            arr = np.array(theta)
+            model = build_linear_model(self.spec, arr)
+            ox, oz = self.config.origin
+            tip = model.tip_position[0]
+            pose = self._pose = _Pose(theta, arr, model, np.array([tip[0] + ox, tip[1] + oz, sum(theta)]),
+                                      model.joint_positions[0] + np.array([ox, oz]))
+        return pose
 
-    def _update(self, stamp: float, theta: np.ndarray, speed: float, accel: float, t0: float) -> Estimate:
+    def _update(self, stamp: float, theta: list[float], speed: float, accel: float, t0: float) -> Estimate:
         spec = self.spec
-        theta, model = self._pose_in_use(theta)
+        pose = self._pose_in_use(theta)
+        model = pose.model
         if self.config.mode == "stationary":
             # the same pose and speed as last time (an arm at rest, cruise control) give the same answer
             last = self._stationary
             if last is None or last[0] is not model or last[1] != speed:
-                last = self._stationary = (model, speed, stationary_covariance(model, speed))
-            cov = last[2]
+                cov = stationary_covariance(model, speed)
+                tip_cov = cov.tip_covariance_full[0]
+                last = self._stationary = (model, speed, tip_cov, cov.tip_velocity_covariance_full[0],
+                                           principal_axes(tip_cov[:2, :2]))
+            _, _, tip_cov, tip_vel, pa = last
             mean_q = static_mean_deflection(model, accel)[0] if spec.wheeled else np.zeros(model.n_free)
-            tip_cov = cov.tip_covariance_full[0]
-            tip_vel = cov.tip_velocity_covariance_full[0]
             mean_tip = model.tip_jacobian[0] @ mean_q
         else:
             gap = None if self._last_stamp is None else stamp - self._last_stamp
@@ -346,26 +372,21 @@ class TipVarianceEstimator:
                 if self._prop is not None:
                     self.counters.reinitialisations += 1
                 self._prop = TransientPropagator(spec)
-                self._prop.initialize(theta, speed, forward_accel=accel, model=model)
+                self._prop.initialize(pose.array, speed, forward_accel=accel, model=model)
             else:
                 # the step from the last joint state to this one runs at the mean of the speeds at its
                 # ends (trapezoid): holding the newest speed would overstate the road input on a ramp
                 step_speed = 0.5 * (speed + self._speed_at_last_estimate)
                 n_sub = max(1, math.ceil(gap / self.config.max_step - 1e-9))
                 for _ in range(n_sub):
-                    self._prop.step(gap / n_sub, theta, step_speed, accel, model=model)
-            result = self._prop.result()
-            tip_cov = result.tip_covariance_full[0]
-            tip_vel = result.tip_velocity_covariance_full[0]
-            mean_tip = self._prop.mean_tip()
+                    self._prop.step(gap / n_sub, pose.array, step_speed, accel, model=model)
+            moments = self._prop.tip_moments()
+            tip_cov, tip_vel, mean_tip, pa = moments.covariance, moments.velocity_covariance, moments.mean, \
+                moments.principal
         self._last_stamp = stamp
         self._speed_at_last_estimate = speed
-        origin = np.array(self.config.origin)
-        phi = float(np.sum(theta))
-        nominal = np.array([*(model.tip_position[0] + origin), phi])
-        pa = principal_axes(tip_cov[:2, :2])
-        return Estimate(stamp, theta, speed, accel, self._regime(speed, accel, stamp), nominal + mean_tip,
-                        tip_cov, tip_vel, pa.variances, float(pa.major_axis_angle), model.joint_positions[0] + origin,
+        return Estimate(stamp, pose.array, speed, accel, self._regime(speed, accel, stamp), pose.nominal_tip + mean_tip,
+                        tip_cov, tip_vel, pa.variances, float(pa.major_axis_angle), pose.joint_positions,
                         mean_tip, time.perf_counter() - t0)
 
     def _regime(self, speed: float, accel: float, stamp: float) -> str:
