@@ -65,26 +65,26 @@ def _pitch_quaternion(planar_angle: float) -> dict[str, float]:
     return {"x": 0.0, "y": math.sin(pitch / 2.0), "z": 0.0, "w": math.cos(pitch / 2.0)}
 
 
-def pose_message(est: Estimate, frame_id: str) -> dict[str, Any]:
-    """PoseWithCovarianceStamped of the tip."""
-    x, z, angle = (float(v) for v in est.tip_position)
-    return {"header": header(est.stamp, frame_id),
+def pose_message(est: Estimate, frame_id: str, head: dict[str, Any] | None = None) -> dict[str, Any]:
+    """PoseWithCovarianceStamped of the tip (``head``: its header, if the caller built it already)."""
+    x, z, angle = est.tip_position.tolist()
+    return {"header": head or header(est.stamp, frame_id),
             "pose": {"pose": {"position": {"x": x, "y": 0.0, "z": z}, "orientation": _pitch_quaternion(angle)},
                      "covariance": est.ros_covariance()}}
 
 
-def velocity_message(est: Estimate, frame_id: str) -> dict[str, Any]:
+def velocity_message(est: Estimate, frame_id: str, head: dict[str, Any] | None = None) -> dict[str, Any]:
     """TwistWithCovarianceStamped with the tip velocity covariance."""
     zero = {"x": 0.0, "y": 0.0, "z": 0.0}
-    return {"header": header(est.stamp, frame_id),
+    return {"header": head or header(est.stamp, frame_id),
             "twist": {"twist": {"linear": zero, "angular": zero}, "covariance": est.ros_covariance(velocity=True)}}
 
 
-def principal_message(est: Estimate, frame_id: str) -> dict[str, Any]:
+def principal_message(est: Estimate, frame_id: str, head: dict[str, Any] | None = None) -> dict[str, Any]:
     """Vector3Stamped: x major variance m^2, y minor variance m^2, z major-axis angle rad."""
-    return {"header": header(est.stamp, frame_id),
-            "vector": {"x": float(est.principal_variances[0]), "y": float(est.principal_variances[1]),
-                       "z": float(est.major_axis_angle)}}
+    major, minor = est.principal_variances.tolist()
+    return {"header": head or header(est.stamp, frame_id),
+            "vector": {"x": major, "y": minor, "z": float(est.major_axis_angle)}}
 
 
 def _point(x: float, z: float) -> dict[str, float]:

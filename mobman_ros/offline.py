@@ -105,7 +105,7 @@ def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSa
         msg = decode(raw)
         stamp = stamp_seconds(msg.header.stamp)
         if kind == "joint_states":
-            return JointStateSample(stamp, list(msg.name), list(msg.position))
+            return JointStateSample(stamp, tuple(msg.name), tuple(msg.position))
         value = msg.twist.twist.linear.x if kind == "odometry" else msg.accel.accel.linear.x
         return ScalarSample(stamp, float(value))
     except BagError:

@@ -51,6 +51,7 @@ class OutputStage:
         self._stamps: dict[str, deque[float]] = {}
         self.last_regime = "waiting for input"
         self.last_cost = 0.0
+        self._topics = {name: self.topic(name) for name in ("pose", "velocity", "principal", "markers")}
 
     def topic(self, name: str) -> str:
         """Full topic of output ``name`` (pose, velocity, principal, markers)."""
@@ -76,16 +77,18 @@ class OutputStage:
         c = self.config
         self.last_regime = est.regime
         self.last_cost = est.update_seconds
+        head = messages.header(est.stamp, c.frame_id)  # one header for the three
         out: list[Output] = [
-            (self.topic("pose"), messages.TYPES["pose"], messages.pose_message(est, c.frame_id)),
-            (self.topic("velocity"), messages.TYPES["velocity"], messages.velocity_message(est, c.frame_id)),
-            (self.topic("principal"), messages.TYPES["principal"], messages.principal_message(est, c.frame_id)),
+            (self._topics["pose"], messages.TYPES["pose"], messages.pose_message(est, c.frame_id, head)),
+            (self._topics["velocity"], messages.TYPES["velocity"], messages.velocity_message(est, c.frame_id, head)),
+            (self._topics["principal"], messages.TYPES["principal"],
+             messages.principal_message(est, c.frame_id, head)),
         ]
         due = (self._last_marker is None or c.marker_rate <= 0
                or est.stamp - self._last_marker >= 1.0 / c.marker_rate - 1e-9)
         if due:
             self._last_marker = est.stamp
-            out.append((self.topic("markers"), messages.TYPES["markers"],
+            out.append((self._topics["markers"], messages.TYPES["markers"],
                         messages.markers_message(est, c.frame_id, c.sigma_scale, c.marker_exaggeration)))
         return out
 

@@ -56,19 +56,32 @@ def _put_bytes(buf: bytearray, data: bytes) -> None:
     buf += data
 
 
+_STAMP = struct.Struct("<iI")
+_PAD = [b"\0" * n for n in range(8)]
+_FRAMES: dict[str, tuple[bytes, int]] = {}  # frame_id -> (its CDR string, its end offset after a stamp)
+
+
+def _frame(frame_id: str) -> tuple[bytes, int]:
+    """The CDR string of a header's frame_id and its end offset (cached: a node has a handful of frames)."""
+    got = _FRAMES.get(frame_id)
+    if got is None:
+        data = frame_id.encode()
+        if len(_FRAMES) > 256:
+            _FRAMES.clear()
+        got = _FRAMES[frame_id] = (_U32.pack(len(data) + 1) + data + b"\0", 4 + 8 + 4 + len(data) + 1)
+    return got
+
+
 def _put_header(buf: bytearray, header: Mapping[str, Any]) -> None:
     _put(buf, _STAMP, 4, header["stamp"]["sec"], header["stamp"]["nanosec"])
     _put_string(buf, header["frame_id"])
 
 
-_STAMP = struct.Struct("<iI")
-
-
-def _start(header: Mapping[str, Any]) -> bytearray:
-    """Encapsulation and a std_msgs/Header: how every stamped message begins."""
-    buf = bytearray(CDR_LE)
-    _put_header(buf, header)
-    return buf
+def _head(header: Mapping[str, Any], align: int) -> bytes:
+    """Encapsulation and a std_msgs/Header, padded for a field of ``align`` bytes: how stamped messages begin."""
+    stamp = header["stamp"]
+    frame, end = _frame(header["frame_id"])
+    return CDR_LE + _STAMP.pack(stamp["sec"], stamp["nanosec"]) + frame + _PAD[-(end - 4) % align]
 
 
 def _xyz(v: Mapping[str, float]) -> tuple[float, float, float]:
@@ -83,25 +96,21 @@ _VECTOR3 = struct.Struct("<3d")
 def encode_pose_with_covariance_stamped(msg: Mapping[str, Any]) -> bytes:
     """geometry_msgs/msg/PoseWithCovarianceStamped from its mapping."""
     pose = msg["pose"]
-    q = pose["pose"]["orientation"]
-    buf = _start(msg["header"])
-    _put(buf, _POSE_COV, 8, *_xyz(pose["pose"]["position"]), q["x"], q["y"], q["z"], q["w"], *pose["covariance"])
-    return bytes(buf)
+    p, q = pose["pose"]["position"], pose["pose"]["orientation"]
+    return _head(msg["header"], 8) + _POSE_COV.pack(p["x"], p["y"], p["z"], q["x"], q["y"], q["z"], q["w"],
+                                                   *pose["covariance"])
 
 
 def encode_twist_with_covariance_stamped(msg: Mapping[str, Any]) -> bytes:
     """geometry_msgs/msg/TwistWithCovarianceStamped from its mapping."""
     twist = msg["twist"]
-    buf = _start(msg["header"])
-    _put(buf, _TWIST_COV, 8, *_xyz(twist["twist"]["linear"]), *_xyz(twist["twist"]["angular"]), *twist["covariance"])
-    return bytes(buf)
+    return _head(msg["header"], 8) + _TWIST_COV.pack(*_xyz(twist["twist"]["linear"]),
+                                                    *_xyz(twist["twist"]["angular"]), *twist["covariance"])
 
 
 def encode_vector3_stamped(msg: Mapping[str, Any]) -> bytes:
     """geometry_msgs/msg/Vector3Stamped from its mapping."""
-    buf = _start(msg["header"])
-    _put(buf, _VECTOR3, 8, *_xyz(msg["vector"]))
-    return bytes(buf)
+    return _head(msg["header"], 8) + _VECTOR3.pack(*_xyz(msg["vector"]))
 
 
 _I32X3 = struct.Struct("<3i")
@@ -173,8 +182,8 @@ class JointStateSample:
     """What the estimator reads from a sensor_msgs/msg/JointState."""
 
     stamp: float  # s
-    names: list[str]
-    positions: list[float]  # rad (or m for prismatic joints)
+    names: tuple[str, ...]
+    positions: tuple[float, ...]  # rad (or m for prismatic joints)
 
 
 @dataclass(frozen=True)
@@ -225,19 +234,32 @@ def _guard(decode: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
     return wrapped
 
 
+# the last name block seen and its names: a publisher sends the same names every time, and the same
+# bytes parse to the same names (CDR strings delimit themselves), so only a changed block is parsed
+_last_names: tuple[bytes, tuple[str, ...]] = (b"", ())
+
+
 @_guard
 def decode_joint_state(data: bytes) -> JointStateSample:
     """Stamp, names and positions of a sensor_msgs/msg/JointState (velocity and effort are not read)."""
+    global _last_names
     stamp, off = _header_stamp(data)
     off += -(off - 4) % 4
-    (count,) = _U32.unpack_from(data, off)
-    off += 4
-    if count > len(data):
-        raise CdrError(f"name sequence of {count} in {len(data)} bytes")
-    names = []
-    for _ in range(count):
-        name, off = _string(data, off)
-        names.append(name)
+    block, names = _last_names
+    if data.startswith(block, off) and block:
+        off += len(block)
+    else:
+        start = off
+        (count,) = _U32.unpack_from(data, off)
+        off += 4
+        if count > len(data):
+            raise CdrError(f"name sequence of {count} in {len(data)} bytes")
+        parsed = []
+        for _ in range(count):
+            name, off = _string(data, off)
+            parsed.append(name)
+        names = tuple(parsed)
+        _last_names = (data[start:off], names)
     off += -(off - 4) % 4
     (count,) = _U32.unpack_from(data, off)
     off += 4
@@ -245,7 +267,7 @@ def decode_joint_state(data: bytes) -> JointStateSample:
         off = _align8(off)
     if off + 8 * count > len(data):
         raise CdrError(f"position sequence of {count} in {len(data)} bytes")
-    positions = list(struct.unpack_from(f"<{count}d", data, off))
+    positions = struct.unpack_from(f"<{count}d", data, off)
     return JointStateSample(stamp, names, positions)
 
 

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import heapq
 import struct
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any, Iterable, Iterator, NamedTuple
 
 import yaml
 from mcap.data_stream import ReadDataStream
@@ -17,15 +16,17 @@ from mcap_ros2.decoder import DecoderFactory
 from .errors import BagError
 
 
-@dataclass(frozen=True)
-class RawMessage:
-    """One undecoded message: topic, type name, log time (ns), CDR payload and its schema."""
+class RawMessage(NamedTuple):
+    """One undecoded message: topic, type name, log time (ns), CDR payload and its schema.
+
+    (A named tuple: one is made per message read, and it costs a fraction of a dataclass.)
+    """
 
     topic: str
     msgtype: str
     log_time_ns: int
     data: bytes
-    schema: Schema
+    schema: Schema | None
     channel: Channel
 
 
@@ -123,14 +124,14 @@ class BagReader:
             self.errors.append(f"{file.name}: no summary section (truncated or not closed); read sequentially")
             source = self._stream(handle)
         try:
-            for schema, channel, log_time, data in source:
+            for raw in source:
                 count += 1
-                yield RawMessage(channel.topic, schema.name if schema else "", log_time, data, schema, channel)
+                yield raw
         except Exception as err:  # noqa: BLE001 - report and stop at the damage
             self.errors.append(f"{file.name}: unreadable after {count} messages: {type(err).__name__}: {err}")
 
     @staticmethod
-    def _stream(handle: Any) -> Iterator[tuple[Schema, Channel, Message]]:
+    def _stream(handle: Any) -> Iterator[RawMessage]:
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
         for record in _iter_records(handle):
@@ -140,40 +141,65 @@ class BagReader:
                 channels[record.id] = record
             elif isinstance(record, Message):
                 channel = channels[record.channel_id]
-                yield schemas.get(channel.schema_id), channel, record.log_time, record.data
+                schema = schemas.get(channel.schema_id)
+                yield RawMessage(channel.topic, schema.name if schema else "", record.log_time, record.data, schema,
+                                 channel)
 
 
-def _log_time_ordered(handle: Any, summary: Any) -> Iterator[tuple[Schema | None, Channel, int, bytes]]:
-    """(schema, channel, log time ns, data) of an indexed file's messages in log-time order (ties: file order).
+def _log_time_ordered(handle: Any, summary: Any) -> Iterator[RawMessage]:
+    """An indexed file's messages in log-time order (ties: file order).
 
     The same order as ``mcap``'s ``iter_messages(log_time_order=True)``, at a
-    fraction of its cost: a heap of plain tuples (compared in C) instead of a
-    Python-level queue, and message records cut out of each chunk with
-    ``struct``. A chunk is opened only when it may hold a message earlier
-    than the heap's head, so memory stays at about the chunks that overlap in
-    time.
+    fraction of its cost: message records are cut out of each chunk with
+    ``struct``; a chunk that ends before the next one begins, with its
+    messages in order (what a recorder writes), is passed on as it is; where
+    chunks overlap in time or a chunk is out of order, a heap of plain tuples
+    (compared in C) merges them. A chunk is opened only when it may hold a
+    message earlier than the heap's head, so memory stays at about the
+    chunks that overlap in time.
     """
+    heads: dict[int, tuple] = {}  # channel id -> (topic, type name, schema, channel)
+    for channel_id, channel in summary.channels.items():
+        schema = summary.schemas.get(channel.schema_id)
+        heads[channel_id] = (channel.topic, schema.name if schema else "", schema, channel)
+
+    def read(chunk_index) -> list[tuple[int, int, bytes]]:
+        handle.seek(chunk_index.chunk_start_offset + 1 + 8)  # past the opcode and the record length
+        return _chunk_messages(Chunk.read(ReadDataStream(handle)))
+
+    def message(channel_id: int, log_time: int, data: bytes) -> RawMessage:
+        topic, msgtype, schema, channel = heads[channel_id]
+        return RawMessage(topic, msgtype, log_time, data, schema, channel)
+
     chunks = sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
     heap: list[tuple[int, int, int, int, bytes]] = []
     k = 0
     while k < len(chunks) or heap:
+        if not heap and (k + 1 == len(chunks) or chunks[k].message_end_time < chunks[k + 1].message_start_time):
+            records = read(chunks[k])
+            times = [r[0] for r in records]
+            if all(a <= b for a, b in zip(times, times[1:])):
+                k += 1
+                for log_time, channel_id, data in records:
+                    topic, msgtype, schema, channel = heads[channel_id]
+                    yield RawMessage(topic, msgtype, log_time, data, schema, channel)
+                continue
         while k < len(chunks) and (not heap or chunks[k].message_start_time <= heap[0][0]):
             offset = chunks[k].chunk_start_offset
-            handle.seek(offset + 1 + 8)  # past the opcode and the record length
-            for position, (log_time, channel_id, data) in enumerate(_chunk_messages(Chunk.read(ReadDataStream(handle)))):
+            for position, (log_time, channel_id, data) in enumerate(read(chunks[k])):
                 heapq.heappush(heap, (log_time, offset, position, channel_id, data))
             k += 1
         log_time, _, _, channel_id, data = heapq.heappop(heap)
-        channel = summary.channels[channel_id]
-        yield summary.schemas.get(channel.schema_id), channel, log_time, data
+        yield message(channel_id, log_time, data)
 
 
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_RECORD_HEAD_SIZE, _MESSAGE_HEAD_SIZE = _RECORD_HEAD.size, _MESSAGE_HEAD.size
 _OP_MESSAGE = 0x05
 
 
-def _chunk_messages(chunk: Chunk) -> Iterator[tuple[int, int, bytes]]:
+def _chunk_messages(chunk: Chunk) -> list[tuple[int, int, bytes]]:
     """(log time, channel id, data) of the Message records in a chunk, in record order."""
     if chunk.compression == "zstd":
         import zstandard
@@ -187,16 +213,19 @@ def _chunk_messages(chunk: Chunk) -> Iterator[tuple[int, int, bytes]]:
         data = chunk.data
     else:
         raise BagError(f"unsupported chunk compression {chunk.compression!r}")
+    out = []
     off, end = 0, len(data)
+    head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
     while off < end:
-        opcode, length = _RECORD_HEAD.unpack_from(data, off)
-        body = off + _RECORD_HEAD.size
+        opcode, length = head(data, off)
+        body = off + _RECORD_HEAD_SIZE
         off = body + length
         if off > end:
             raise BagError(f"a record runs past the end of its chunk ({off} > {end} bytes)")
         if opcode == _OP_MESSAGE:
-            channel_id, _, log_time, _ = _MESSAGE_HEAD.unpack_from(data, body)
-            yield log_time, channel_id, data[body + _MESSAGE_HEAD.size:off]
+            channel_id, _, log_time, _ = message_head(data, body)
+            out.append((log_time, channel_id, data[body + _MESSAGE_HEAD_SIZE:off]))
+    return out
 
 
 def _iter_records(handle: Any) -> Iterator[Any]:

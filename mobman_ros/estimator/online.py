@@ -224,6 +224,7 @@ class TipVarianceEstimator:
         self._stationary: tuple | None = None  # (model, speed, result) of the last stationary solve
         self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
         self._slots: list[int] = []
+        self._names_tuple: tuple[str, ...] | None = None
         self._joint_names = spec.joint_names
 
     def warm_up(self) -> float:
@@ -286,10 +287,12 @@ class TipVarianceEstimator:
 
     def joint_angles(self, names, positions) -> list[float] | str:
         """Model angles (rad) from a JointState's names and positions, or the reason they are unusable."""
-        names = list(names)
         if len(names) != len(positions):
             return f"{len(names)} names but {len(positions)} positions"
-        if names != self._names:
+        given = names
+        if given is self._names_tuple:
+            pass  # the very tuple mapped last time (a decoder hands the same one on): nothing can have changed
+        elif (names := list(given)) != self._names:
             # a new name list (the first, or the publisher changed it): map it to the model's joints once
             index: dict[str, int] = {}
             for i, name in enumerate(names):
@@ -301,6 +304,7 @@ class TipVarianceEstimator:
                 return f"missing joint {missing!r}"
             self._names = names
             self._slots = [index[joint] for joint in self._joint_names]
+        self._names_tuple = given if type(given) is tuple else None
         theta = []
         for joint, slot, sign, offset in zip(self._joint_names, self._slots, self._signs, self._offsets):
             value = float(positions[slot])

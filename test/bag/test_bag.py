@@ -135,6 +135,28 @@ def test_log_time_order_across_overlapping_chunks(tmp_path):
     assert [t for t, _ in theirs] == [t for t, _ in got]
 
 
+def test_log_time_order_with_ordered_disjoint_and_overlapping_chunks(tmp_path):
+    # chunks in order and apart (passed on as they are), one shuffled inside but apart from the rest, and an
+    # interleaved stretch where chunks overlap (merged): the same order as mcap's own ordered iteration
+    from mcap.reader import make_reader
+
+    rng = np.random.default_rng(8)
+    ordered = list(range(0, 200))
+    shuffled = (300 + rng.permutation(100)).tolist()
+    interleaved = [t for pair in zip(range(500, 600), range(550, 650)) for t in pair]
+    times = [10**9 + t * 10**6 for t in ordered + shuffled + [1000] * 3 + interleaved + list(range(700, 800))]
+    path = tmp_path / "mixed.mcap"
+    with BagWriter(path, chunk_size=1500) as bag:
+        for k, t in enumerate(times):
+            bag.write("/joint_states", "sensor_msgs/msg/JointState", joint_state(k, [float(k), 0.0]), t)
+    with BagReader(path) as reader:
+        got = [(m.log_time_ns, decode_messages([m]).__next__()[1].position[0]) for m in reader]
+    assert got == sorted((t, float(k)) for k, t in enumerate(times))
+    with open(path, "rb") as f:
+        theirs = [msg.log_time for _, _, msg in make_reader(f).iter_messages(log_time_order=True)]
+    assert theirs == [t for t, _ in got]
+
+
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
 def test_every_chunk_compression_reads_back(tmp_path, compression):
     path = write_sample(tmp_path / f"{compression}.mcap", n=30, chunk_size=500)

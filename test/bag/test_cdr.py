@@ -101,6 +101,20 @@ def test_encoders_match_rosbags():
         store.serialize_cdr(obj, "geometry_msgs/msg/Vector3Stamped"))
 
 
+def test_joint_state_names_follow_every_change():
+    # the decoder reuses the names of an unchanged name block: a changed one, in any frame, is parsed afresh
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    sequence = [("base", ["a", "b"]), ("base", ["a", "b"]), ("base", ["a", "c"]), ("odom", ["a", "c"]),
+                ("x", ["a", "c"]), ("base", ["a"]), ("base", ["a", "b", "c"]), ("", []), ("", ["a", "b"])]
+    for frame, names in sequence:
+        js = JointState()
+        js.header.frame_id, js.name, js.position = frame, names, [float(len(n)) for n in names]
+        got = decode_joint_state(serialize_message(js))
+        assert got.names == tuple(names) and got.positions == tuple(js.position)
+
+
 def test_decoders_read_rclpy_messages():
     from geometry_msgs.msg import AccelWithCovarianceStamped
     from nav_msgs.msg import Odometry
@@ -115,7 +129,7 @@ def test_decoders_read_rclpy_messages():
             js.position = RNG.standard_normal(len(names)).tolist()
             js.velocity = [1.0] * len(names)
             got = decode_joint_state(serialize_message(js))
-            assert got.names == names and got.positions == list(js.position)
+            assert got.names == tuple(names) and got.positions == tuple(js.position)
             assert got.stamp == 17 + 123456789e-9
         odom = Odometry()
         odom.header.frame_id, odom.child_frame_id = frame, frame + "_child"

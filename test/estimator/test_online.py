@@ -44,6 +44,22 @@ def test_extra_joints_are_ignored(quarter_car):
     np.testing.assert_allclose(out.theta, [0.1, 0.2])
 
 
+def test_name_lists_remapped_when_they_change(quarter_car):
+    # the same tuple object skips the mapping; a new order, a list, or a bad tuple after a good one is mapped afresh
+    est = fed(quarter_car)
+    ordered, swapped = ("shoulder", "elbow"), ("elbow", "shoulder")
+    for k, (names, positions, theta) in enumerate([
+            (ordered, (0.1, 0.2), [0.1, 0.2]), (ordered, (0.3, 0.4), [0.3, 0.4]), (swapped, (0.4, 0.3), [0.3, 0.4]),
+            (ordered, (0.5, 0.6), [0.5, 0.6]), (["elbow", "shoulder"], [0.6, 0.5], [0.5, 0.6]),
+            (swapped, (0.2, 0.1), [0.1, 0.2])]):
+        stamp = 0.01 * (k + 1)
+        est.on_odometry(stamp, 2.0)
+        np.testing.assert_allclose(est.on_joint_state(stamp, names, positions).theta, theta)
+    bad = ("shoulder", "shoulder")
+    assert "duplicated" in est.on_joint_state(1.0, bad, (0.1, 0.2)).reason
+    assert "duplicated" in est.on_joint_state(1.0, bad, (0.1, 0.2)).reason
+
+
 def test_stamps_and_staleness(quarter_car):
     est = fed(quarter_car, odom_timeout=0.2)
     assert est.on_joint_state(0.0, NAMES, [0.1, 0.2]).reason == "stamp not after the previous one"
