@@ -140,7 +140,6 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                            f"{', '.join(sorted(available))})")
         with BagWriter(output_path) as writer:
             wrote_static = False
-            first_ns = last_ns = None
 
             def emit(items, log_ns):
                 for topic, msgtype, data in items:
@@ -154,11 +153,10 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                 kinds[topics.odometry] = "odometry"
                 if topics.accel:
                     kinds[topics.accel] = "accel"
-            for n, raw in enumerate(reader):
+            # only the inputs and the pass-through topics are unpacked; the rest is counted by the reader
+            for n, raw in enumerate(reader.messages(topics=[*kinds, *topics.passthrough])):
                 topic = raw.topic
                 report.read[topic] += 1
-                first_ns = raw.log_time_ns if first_ns is None else first_ns
-                last_ns = raw.log_time_ns
                 if not wrote_static:
                     writer.write("/tf_static", TYPES["tf_static"],
                                  tf_static_message(raw.log_time_ns * 1e-9, out_cfg.frame_id,
@@ -204,9 +202,13 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                 if progress is not None and n % 1000 == 0:
                     progress(n)
         report.errors.extend(reader.errors)
-    if first_ns is None:
+        for topic, count in reader.skipped.items():
+            report.read[topic] += count
+            report.not_consumed[topic] += count
+        span = reader.time_range
+    if span is None:
         raise BagError(f"{input_path}: the bag holds no messages")
-    report.bag_seconds = (last_ns - first_ns) * 1e-9
+    report.bag_seconds = (span[1] - span[0]) * 1e-9
     return report
 
 

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import heapq
 import struct
+from collections import Counter
 from pathlib import Path
-from typing import Any, Iterable, Iterator, NamedTuple
+from typing import Any, Callable, Collection, Iterable, Iterator, NamedTuple
 
 import yaml
 from mcap.data_stream import ReadDataStream
@@ -60,12 +61,18 @@ class BagReader:
     Attributes
     ----------
     errors : list of str, problems met while reading (empty for an intact bag).
+    skipped : Counter, topic -> messages read but not delivered (not among
+        the ``topics`` asked of :meth:`messages`).
+    time_range : (first, last) log time in ns of the messages read so far,
+        delivered or skipped; None before the first.
     """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.files = _mcap_files(self.path)
         self.errors: list[str] = []
+        self.skipped: Counter = Counter()
+        self.time_range: tuple[int, int] | None = None
         self._handles: list[Any] = []
 
     def __enter__(self) -> "BagReader":
@@ -104,10 +111,19 @@ class BagReader:
         return {}
 
     def __iter__(self) -> Iterator[RawMessage]:
-        for file in self.files:
-            yield from self._read_file(file)
+        return self.messages()
 
-    def _read_file(self, file: Path) -> Iterator[RawMessage]:
+    def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+        """Every message (or only those on ``topics``) in log-time order.
+
+        Messages on other topics are read and counted in :attr:`skipped`,
+        never unpacked: a bag's bulky topics cost next to nothing.
+        """
+        wanted = None if topics is None else frozenset(topics)
+        for file in self.files:
+            yield from self._read_file(file, wanted)
+
+    def _read_file(self, file: Path, wanted: frozenset[str] | None) -> Iterator[RawMessage]:
         handle = open(file, "rb")
         self._handles.append(handle)
         summary = None
@@ -118,11 +134,11 @@ class BagReader:
         handle.seek(0)
         count = 0
         if summary is not None and summary.chunk_indexes:
-            source: Iterable = _log_time_ordered(handle, summary)
+            source: Iterable = _log_time_ordered(handle, summary, wanted, self.skipped, self._span)
         else:
             # no summary: a file cut short; stream its records until they stop
             self.errors.append(f"{file.name}: no summary section (truncated or not closed); read sequentially")
-            source = self._stream(handle)
+            source = self._stream(handle, wanted, self.skipped, self._span)
         try:
             for raw in source:
                 count += 1
@@ -130,8 +146,16 @@ class BagReader:
         except Exception as err:  # noqa: BLE001 - report and stop at the damage
             self.errors.append(f"{file.name}: unreadable after {count} messages: {type(err).__name__}: {err}")
 
+    def _span(self, first: int, last: int) -> None:
+        """Widen :attr:`time_range` to [first, last]."""
+        if self.time_range is None:
+            self.time_range = (first, last)
+        else:
+            self.time_range = (min(self.time_range[0], first), max(self.time_range[1], last))
+
     @staticmethod
-    def _stream(handle: Any) -> Iterator[RawMessage]:
+    def _stream(handle: Any, wanted: frozenset[str] | None, skipped: Counter,
+                span: Callable[[int, int], None]) -> Iterator[RawMessage]:
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
         for record in _iter_records(handle):
@@ -141,12 +165,18 @@ class BagReader:
                 channels[record.id] = record
             elif isinstance(record, Message):
                 channel = channels[record.channel_id]
+                span(record.log_time, record.log_time)
+                if wanted is not None and channel.topic not in wanted:
+                    skipped[channel.topic] += 1
+                    continue
                 schema = schemas.get(channel.schema_id)
                 yield RawMessage(channel.topic, schema.name if schema else "", record.log_time, record.data, schema,
                                  channel)
 
 
-def _log_time_ordered(handle: Any, summary: Any) -> Iterator[RawMessage]:
+def _log_time_ordered(handle: Any, summary: Any, wanted: frozenset[str] | None = None,
+                      skipped: Counter | None = None,
+                      span: Callable[[int, int], None] | None = None) -> Iterator[RawMessage]:
     """An indexed file's messages in log-time order (ties: file order).
 
     The same order as ``mcap``'s ``iter_messages(log_time_order=True)``, at a
@@ -158,14 +188,19 @@ def _log_time_ordered(handle: Any, summary: Any) -> Iterator[RawMessage]:
     message earlier than the heap's head, so memory stays at about the
     chunks that overlap in time.
     """
-    heads: dict[int, tuple] = {}  # channel id -> (topic, type name, schema, channel)
+    heads: dict[int, tuple] = {}  # channel id -> (topic, type name, schema, channel), of the wanted channels
     for channel_id, channel in summary.channels.items():
         schema = summary.schemas.get(channel.schema_id)
-        heads[channel_id] = (channel.topic, schema.name if schema else "", schema, channel)
+        if wanted is None or channel.topic in wanted:
+            heads[channel_id] = (channel.topic, schema.name if schema else "", schema, channel)
+    dropped: Counter = Counter()  # channel id -> messages skipped
 
     def read(chunk_index) -> list[tuple[int, int, bytes]]:
         handle.seek(chunk_index.chunk_start_offset + 1 + 8)  # past the opcode and the record length
-        return _chunk_messages(Chunk.read(ReadDataStream(handle)))
+        records = _chunk_messages(Chunk.read(ReadDataStream(handle)), None if wanted is None else heads, dropped)
+        if span is not None:
+            span(chunk_index.message_start_time, chunk_index.message_end_time)
+        return records
 
     def message(channel_id: int, log_time: int, data: bytes) -> RawMessage:
         topic, msgtype, schema, channel = heads[channel_id]
@@ -174,23 +209,40 @@ def _log_time_ordered(handle: Any, summary: Any) -> Iterator[RawMessage]:
     chunks = sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
     heap: list[tuple[int, int, int, int, bytes]] = []
     k = 0
-    while k < len(chunks) or heap:
-        if not heap and (k + 1 == len(chunks) or chunks[k].message_end_time < chunks[k + 1].message_start_time):
-            records = read(chunks[k])
-            times = [r[0] for r in records]
-            if all(a <= b for a, b in zip(times, times[1:])):
+    try:
+        while k < len(chunks) or heap:
+            if not heap and (k + 1 == len(chunks) or _before(chunks[k], chunks[k + 1])):
+                records = read(chunks[k])
+                times = [r[0] for r in records]
+                if all(a <= b for a, b in zip(times, times[1:])):
+                    k += 1
+                    for log_time, channel_id, data in records:
+                        topic, msgtype, schema, channel = heads[channel_id]
+                        yield RawMessage(topic, msgtype, log_time, data, schema, channel)
+                    continue
+            while k < len(chunks) and (not heap or chunks[k].message_start_time <= heap[0][0]):
+                offset = chunks[k].chunk_start_offset
+                for position, (log_time, channel_id, data) in enumerate(read(chunks[k])):
+                    heapq.heappush(heap, (log_time, offset, position, channel_id, data))
                 k += 1
-                for log_time, channel_id, data in records:
-                    topic, msgtype, schema, channel = heads[channel_id]
-                    yield RawMessage(topic, msgtype, log_time, data, schema, channel)
-                continue
-        while k < len(chunks) and (not heap or chunks[k].message_start_time <= heap[0][0]):
-            offset = chunks[k].chunk_start_offset
-            for position, (log_time, channel_id, data) in enumerate(read(chunks[k])):
-                heapq.heappush(heap, (log_time, offset, position, channel_id, data))
-            k += 1
-        log_time, _, _, channel_id, data = heapq.heappop(heap)
-        yield message(channel_id, log_time, data)
+            if heap:
+                log_time, _, _, channel_id, data = heapq.heappop(heap)
+                yield message(channel_id, log_time, data)
+    finally:
+        if skipped is not None:
+            for channel_id, count in dropped.items():
+                channel = summary.channels.get(channel_id)
+                skipped[channel.topic if channel else f"(unknown channel {channel_id})"] += count
+
+
+def _before(chunk, following) -> bool:
+    """True if every message of ``chunk`` comes before every message of the chunks from ``following`` on.
+
+    The chunks are sorted by (start time, file offset); a tie at the boundary
+    goes to the chunk earlier in the file, as the merge orders ties.
+    """
+    end, start = chunk.message_end_time, following.message_start_time
+    return end < start or (end == start and chunk.chunk_start_offset < following.chunk_start_offset)
 
 
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
@@ -199,8 +251,12 @@ _RECORD_HEAD_SIZE, _MESSAGE_HEAD_SIZE = _RECORD_HEAD.size, _MESSAGE_HEAD.size
 _OP_MESSAGE = 0x05
 
 
-def _chunk_messages(chunk: Chunk) -> list[tuple[int, int, bytes]]:
-    """(log time, channel id, data) of the Message records in a chunk, in record order."""
+def _chunk_messages(chunk: Chunk, keep: Collection[int] | None = None,
+                    dropped: Counter | None = None) -> list[tuple[int, int, bytes]]:
+    """(log time, channel id, data) of the Message records in a chunk, in record order.
+
+    With ``keep``, only messages of those channel ids; the others are counted in ``dropped``.
+    """
     if chunk.compression == "zstd":
         import zstandard
 
@@ -224,7 +280,10 @@ def _chunk_messages(chunk: Chunk) -> list[tuple[int, int, bytes]]:
             raise BagError(f"a record runs past the end of its chunk ({off} > {end} bytes)")
         if opcode == _OP_MESSAGE:
             channel_id, _, log_time, _ = message_head(data, body)
-            out.append((log_time, channel_id, data[body + _MESSAGE_HEAD_SIZE:off]))
+            if keep is None or channel_id in keep:
+                out.append((log_time, channel_id, data[body + _MESSAGE_HEAD_SIZE:off]))
+            else:
+                dropped[channel_id] += 1
     return out
 
 

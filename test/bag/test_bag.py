@@ -97,6 +97,24 @@ def test_truncated_bag_reads_what_is_readable(tmp_path):
     assert n_bad < 800
 
 
+@pytest.mark.parametrize("cut", [False, True])
+def test_topic_selection_counts_what_it_skips(tmp_path, cut):
+    # only the asked topics are delivered; the others are counted, and the time range covers both
+    path = write_sample(tmp_path / "t.mcap", n=100, chunk_size=1024)
+    if cut:  # no summary: the sequential reader selects the same way
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) * 3 // 4])
+    with BagReader(path) as reader:
+        everything = [(m.topic, m.log_time_ns) for m in reader]
+    with BagReader(path) as reader:
+        odom = [(m.topic, m.log_time_ns) for m in reader.messages(topics=["/odom"])]
+        skipped, span = dict(reader.skipped), reader.time_range
+    assert odom == [e for e in everything if e[0] == "/odom"] and odom
+    assert skipped == {"/joint_states": sum(1 for t, _ in everything if t == "/joint_states")}
+    assert span[0] == everything[0][1]
+    assert span[1] >= everything[-1][1] if cut else span[1] == everything[-1][1]
+
+
 def test_missing_bag():
     with pytest.raises(BagError, match="no such bag"):
         BagReader("/nonexistent/x.mcap")
