@@ -141,11 +141,9 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
         with BagWriter(output_path) as writer:
             wrote_static = False
 
-            def emit(items, log_ns):
+            def emit(items, log_ns):  # (the writer counts what it writes)
                 for topic, msgtype, data in items:
-                    writer.write(topic, msgtype, data, log_ns,
-                                 qos="latched" if topic.endswith("markers") else "reliable")
-                    report.written[topic] += 1
+                    writer.write(topic, msgtype, data, log_ns, qos="latched" if topic.endswith("markers") else "reliable")
 
             decode = Decoder()
             kinds = {topics.joint_states: "joint_states"}
@@ -162,7 +160,6 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                                  tf_static_message(raw.log_time_ns * 1e-9, out_cfg.frame_id,
                                                    "tip_variance_model_origin", est.config.origin),
                                  raw.log_time_ns, qos="latched")
-                    report.written["/tf_static"] += 1
                     wrote_static = True
                 kind = kinds.get(topic)
                 sample = None
@@ -190,7 +187,6 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                 elif topic in topics.passthrough:
                     _passthrough(writer, raw)
                     report.passed[topic] += 1
-                    report.written[topic] += 1
                     continue
                 else:
                     report.not_consumed[topic] += 1
@@ -201,6 +197,7 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                     report.used[topic] += 1
                 if progress is not None and n % 1000 == 0:
                     progress(n)
+        report.written.update({topic: n for topic, n in writer.counts.items() if n})
         report.errors.extend(reader.errors)
         for topic, count in reader.skipped.items():
             report.read[topic] += count

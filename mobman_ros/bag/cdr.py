@@ -210,12 +210,25 @@ def _string(data: bytes, off: int) -> tuple[str, int]:
     return data[off:off + n - 1].decode(), off + n
 
 
+def _skip_string(data: bytes, off: int) -> int:
+    """The offset after a string that is not read (checked, not decoded)."""
+    off += -(off - 4) % 4
+    (n,) = _U32.unpack_from(data, off)
+    end = off + 4 + n
+    if n == 0 or end > len(data) or data[end - 1] != 0:
+        raise CdrError(f"bad string at byte {off}")
+    return end
+
+
 def _header_stamp(data: bytes) -> tuple[float, int]:
-    """Stamp in seconds and the offset after the frame_id."""
-    _check_encapsulation(data)
-    sec, nanosec, _ = _HEADER.unpack_from(data, 4)
-    _, off = _string(data, 12)
-    return sec + nanosec * 1e-9, off
+    """Stamp in seconds and the offset after the frame_id (not read)."""
+    if data[:4] != CDR_LE:
+        _check_encapsulation(data)
+    sec, nanosec, n = _HEADER.unpack_from(data, 4)
+    end = 16 + n
+    if n == 0 or end > len(data) or data[end - 1] != 0:
+        raise CdrError("bad string at byte 12")
+    return sec + nanosec * 1e-9, end
 
 
 def _align8(off: int) -> int:
@@ -275,7 +288,7 @@ def decode_joint_state(data: bytes) -> JointStateSample:
 def decode_odometry_speed(data: bytes) -> ScalarSample:
     """Stamp and twist.twist.linear.x of a nav_msgs/msg/Odometry."""
     stamp, off = _header_stamp(data)
-    _, off = _string(data, off)  # child_frame_id
+    off = _skip_string(data, off)  # child_frame_id
     off = _align8(off) + 8 * (7 + 36)  # past pose.pose and pose.covariance
     (speed,) = _F64.unpack_from(data, off)
     return ScalarSample(stamp, speed)

@@ -82,7 +82,9 @@ class BagWriter:
     def write(self, topic: str, msgtype: str, message: Mapping[str, Any] | Any, log_time_ns: int,
               *, qos: str = "reliable") -> None:
         """Encode and write one message; ``log_time_ns`` is the receive time in ns."""
-        self.add_topic(topic, msgtype, qos)
+        channel = self._channels.get(topic)
+        if channel is None or channel[1] != msgtype:
+            self.add_topic(topic, msgtype, qos)  # registers it, or says why it cannot
         _, encoder = self._schemas[msgtype]
         if encoder is None:
             raise BagError(f"topic {topic}: type {msgtype} was registered from a copied schema; write it raw")

@@ -110,8 +110,8 @@ def tip_moments(model: LinearModel, P: np.ndarray, mean: np.ndarray) -> TipMomen
     flat = kernels.tip_moments(P, mean, model.tip_jacobian[0])
     if flat[24] != 1.0:
         raise ValueError("covariance contains non-finite values")
-    return TipMoments(flat[0:3], flat[3:12].reshape(3, 3), flat[12:21].reshape(3, 3),
-                      PrincipalAxes(flat[21:23], flat[23]))
+    covariances = flat[3:21].reshape(2, 3, 3)
+    return TipMoments(flat[0:3], covariances[0], covariances[1], PrincipalAxes(flat[21:23], flat[23]))
 
 
 def result_from_state_covariance(model: LinearModel, P: np.ndarray) -> CovarianceResult:
