@@ -31,12 +31,13 @@ class CdrError(BagError):
 
 # -- encoding ---------------------------------------------------------------
 _HEADER = struct.Struct("<iII")
+_PAD = [b"\0" * n for n in range(8)]
 _U32 = struct.Struct("<I")
 _F64 = struct.Struct("<d")
 
 
 def _align(buf: bytearray, n: int) -> None:
-    buf += b"\0" * (-(len(buf) - 4) % n)
+    buf += _PAD[-(len(buf) - 4) % n]
 
 
 def _put(buf: bytearray, st: struct.Struct, align: int, *values: Any) -> None:
@@ -45,10 +46,8 @@ def _put(buf: bytearray, st: struct.Struct, align: int, *values: Any) -> None:
 
 
 def _put_string(buf: bytearray, text: str) -> None:
-    data = text.encode()
-    _put(buf, _U32, 4, len(data) + 1)
-    buf += data
-    buf += b"\0"
+    _align(buf, 4)
+    buf += _frame(text)[0]
 
 
 def _put_bytes(buf: bytearray, data: bytes) -> None:
@@ -57,18 +56,20 @@ def _put_bytes(buf: bytearray, data: bytes) -> None:
 
 
 _STAMP = struct.Struct("<iI")
-_PAD = [b"\0" * n for n in range(8)]
-_FRAMES: dict[str, tuple[bytes, int]] = {}  # frame_id -> (its CDR string, its end offset after a stamp)
+_FRAMES: dict[str, tuple[bytes, int]] = {}  # text -> (its CDR string, its end offset after a stamp)
 
 
-def _frame(frame_id: str) -> tuple[bytes, int]:
-    """The CDR string of a header's frame_id and its end offset (cached: a node has a handful of frames)."""
-    got = _FRAMES.get(frame_id)
+def _frame(text: str) -> tuple[bytes, int]:
+    """The CDR string of ``text`` (a frame_id, a namespace, ...) and where it ends after a header's stamp.
+
+    Cached: a node sends a handful of frames and names over and over.
+    """
+    got = _FRAMES.get(text)
     if got is None:
-        data = frame_id.encode()
+        data = text.encode()
         if len(_FRAMES) > 256:
             _FRAMES.clear()
-        got = _FRAMES[frame_id] = (_U32.pack(len(data) + 1) + data + b"\0", 4 + 8 + 4 + len(data) + 1)
+        got = _FRAMES[text] = (_U32.pack(len(data) + 1) + data + b"\0", 4 + 8 + 4 + len(data) + 1)
     return got
 
 
@@ -120,38 +121,53 @@ _UV = struct.Struct("<2f")
 _BOOL = struct.Struct("<?")
 
 
+_COLOR_LIFETIME_LOCKED = struct.Struct("<4fiI?")
+
+
 def _put_marker(buf: bytearray, m: Mapping[str, Any]) -> None:
-    _put_header(buf, m["header"])
-    _put_string(buf, m["ns"])
-    _put(buf, _I32X3, 4, m["id"], m["type"], m["action"])
-    p, q = m["pose"]["position"], m["pose"]["orientation"]
-    _put(buf, _POSE_SCALE, 8, p["x"], p["y"], p["z"], q["x"], q["y"], q["z"], q["w"], *_xyz(m["scale"]))
-    c = m["color"]
-    _put(buf, _RGBA, 4, c["r"], c["g"], c["b"], c["a"])
-    _put(buf, _STAMP, 4, m["lifetime"]["sec"], m["lifetime"]["nanosec"])
-    buf += _BOOL.pack(m["frame_locked"])
+    # the running alignment is written out where a field needs it (4 for ints and strings, 8 for doubles):
+    # a MarkerArray is ~100 fields, and a call per field was most of its cost
+    pad, string = _PAD, _frame
+    h = m["header"]
+    buf += pad[-(len(buf) - 4) % 4]
+    buf += _STAMP.pack(h["stamp"]["sec"], h["stamp"]["nanosec"])
+    buf += string(h["frame_id"])[0]
+    buf += pad[-(len(buf) - 4) % 4]
+    buf += string(m["ns"])[0]
+    buf += pad[-(len(buf) - 4) % 4]
+    buf += _I32X3.pack(m["id"], m["type"], m["action"])
+    buf += pad[-(len(buf) - 4) % 8]
+    p, q, scale = m["pose"]["position"], m["pose"]["orientation"], m["scale"]
+    buf += _POSE_SCALE.pack(p["x"], p["y"], p["z"], q["x"], q["y"], q["z"], q["w"], scale["x"], scale["y"],
+                            scale["z"])
+    c, life = m["color"], m["lifetime"]  # (8-aligned here: the floats, ints and the bool need no padding)
+    buf += _COLOR_LIFETIME_LOCKED.pack(c["r"], c["g"], c["b"], c["a"], life["sec"], life["nanosec"],
+                                       m["frame_locked"])
     points = m["points"]
-    _put(buf, _U32, 4, len(points))
+    buf += pad[-(len(buf) - 4) % 4]
+    buf += _U32.pack(len(points))
     if len(points):
         # 24-byte elements keep the 8-byte alignment of the first: pack them in one go
-        _align(buf, 8)
+        buf += pad[-(len(buf) - 4) % 8]
         if isinstance(points, np.ndarray):  # (n, 3) x y z, as mobman_ros.messages builds them
             buf += np.ascontiguousarray(points, dtype="<f8").tobytes()
         else:
             flat = [v for point in points for v in (point["x"], point["y"], point["z"])]
             buf += struct.pack(f"<{len(flat)}d", *flat)
-    _put(buf, _U32, 4, len(m["colors"]))
+    buf += pad[-(len(buf) - 4) % 4]
+    buf += _U32.pack(len(m["colors"]))
     for c in m["colors"]:
-        _put(buf, _RGBA, 4, c["r"], c["g"], c["b"], c["a"])
-    _put_string(buf, m["texture_resource"])
+        buf += _RGBA.pack(c["r"], c["g"], c["b"], c["a"])
+    buf += string(m["texture_resource"])[0]  # 4-aligned after a u32 and 16-byte colours
     texture = m["texture"]
     _put_header(buf, texture["header"])
     _put_string(buf, texture["format"])
     _put_bytes(buf, texture["data"])
-    _put(buf, _U32, 4, len(m["uv_coordinates"]))
+    buf += pad[-(len(buf) - 4) % 4]
+    buf += _U32.pack(len(m["uv_coordinates"]))
     for uv in m["uv_coordinates"]:
-        _put(buf, _UV, 4, uv["u"], uv["v"])
-    _put_string(buf, m["text"])
+        buf += _UV.pack(uv["u"], uv["v"])
+    buf += string(m["text"])[0]  # 4-aligned after a u32 and 8-byte pairs
     _put_string(buf, m["mesh_resource"])
     _put_string(buf, m["mesh_file"]["filename"])
     _put_bytes(buf, m["mesh_file"]["data"])
