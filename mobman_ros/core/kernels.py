@@ -308,6 +308,30 @@ def lyapunov(A, Q):
 
 
 @_jit
+def _project_one(J, R, out, JR):
+    """out = J R J^T for one (k, f) J and (f, f) R, symmetrised, diagonal clipped at 0; JR is scratch (k, f)."""
+    k, f = J.shape
+    for a in range(k):
+        for b in range(f):
+            v = 0.0
+            for c in range(f):
+                v += J[a, c] * R[c, b]
+            JR[a, b] = v
+    for a in range(k):
+        for b in range(a, k):
+            v = 0.0
+            w = 0.0
+            for c in range(f):
+                v += JR[a, c] * J[b, c]
+                w += JR[b, c] * J[a, c]
+            v = 0.5 * (v + w)
+            out[a, b] = v
+            out[b, a] = v
+        if out[a, a] < 0.0:
+            out[a, a] = 0.0
+
+
+@_jit
 def project_covariance(J, R):
     """J R J^T for each pose, symmetrised, with the diagonal clipped at 0.
 
@@ -318,24 +342,7 @@ def project_covariance(J, R):
     out = np.empty((P, k, k))
     JR = np.empty((k, f))
     for p in range(P):
-        for a in range(k):
-            for b in range(f):
-                v = 0.0
-                for c in range(f):
-                    v += J[p, a, c] * R[p, c, b]
-                JR[a, b] = v
-        for a in range(k):
-            for b in range(a, k):
-                v = 0.0
-                w = 0.0
-                for c in range(f):
-                    v += JR[a, c] * J[p, b, c]
-                    w += JR[b, c] * J[p, a, c]
-                v = 0.5 * (v + w)
-                out[p, a, b] = v
-                out[p, b, a] = v
-            if out[p, a, a] < 0.0:
-                out[p, a, a] = 0.0
+        _project_one(J[p], R[p], out[p], JR)
     return out
 
 
@@ -365,6 +372,18 @@ def stationary_solution(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input, 
 
 
 @_jit
+def _principal_one(a, b, c):
+    """Major, minor variance and major-axis angle of [[a, b], [b, c]], and whether all were finite."""
+    finite = np.isfinite(a) and np.isfinite(b) and np.isfinite(c)
+    mean = 0.5 * (a + c)
+    radius = np.hypot(0.5 * (a - c), b)
+    ang = 0.5 * np.arctan2(2.0 * b, a - c)
+    if ang <= -np.pi / 2 + 1e-15:
+        ang += np.pi
+    return mean + radius, max(mean - radius, 0.0), ang, finite  # rounding can dip below 0 for rank-1 R
+
+
+@_jit
 def principal_2x2(cov):
     """Closed-form eigen-decomposition of (P, 2, 2) symmetric matrices.
 
@@ -377,19 +396,11 @@ def principal_2x2(cov):
     angle = np.empty(P)
     finite = True
     for p in range(P):
-        a = cov[p, 0, 0]
-        c = cov[p, 1, 1]
-        b = 0.5 * (cov[p, 0, 1] + cov[p, 1, 0])
-        if not (np.isfinite(a) and np.isfinite(b) and np.isfinite(c)):
-            finite = False
-        mean = 0.5 * (a + c)
-        radius = np.hypot(0.5 * (a - c), b)
-        variances[p, 0] = mean + radius
-        variances[p, 1] = max(mean - radius, 0.0)  # rounding can dip below 0 for rank-1 R
-        ang = 0.5 * np.arctan2(2.0 * b, a - c)
-        if ang <= -np.pi / 2 + 1e-15:
-            ang += np.pi
+        major, minor, ang, ok = _principal_one(cov[p, 0, 0], 0.5 * (cov[p, 0, 1] + cov[p, 1, 0]), cov[p, 1, 1])
+        variances[p, 0] = major
+        variances[p, 1] = minor
         angle[p] = ang
+        finite = finite and ok
     return variances, angle, finite
 
 
@@ -508,15 +519,35 @@ def van_loan(A, Q, b, dt):
 
 @_jit
 def propagate(P, mean, Phi, Qd, gamma, accel):
-    """One exact step: Phi P Phi^T + Qd (exactly symmetric) and Phi mean + gamma accel."""
+    """One exact step: Phi P Phi^T + Qd (exactly symmetric) and Phi mean + gamma accel.
+
+    Plain loops: for the 5-15 states of these models a BLAS call costs more
+    than the arithmetic.
+    """
     n = P.shape[0]
-    out = Phi @ P @ Phi.T + Qd
+    work = np.empty((n, n))
     for i in range(n):
-        for j in range(i + 1, n):
-            v = 0.5 * (out[i, j] + out[j, i])
+        for j in range(n):
+            v = 0.0
+            for k in range(n):
+                v += Phi[i, k] * P[k, j]
+            work[i, j] = v
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            v = 0.0
+            for k in range(n):
+                v += work[i, k] * Phi[j, k]
+            v += 0.5 * (Qd[i, j] + Qd[j, i])
             out[i, j] = v
             out[j, i] = v
-    return out, Phi @ mean + gamma * accel
+    new_mean = np.empty(n)
+    for i in range(n):
+        v = gamma[i] * accel
+        for k in range(n):
+            v += Phi[i, k] * mean[k]
+        new_mean[i] = v
+    return out, new_mean
 
 
 @_jit
@@ -528,24 +559,19 @@ def tip_moments(P, mean, J):
     angle, finite (1 or 0)]: one call per update instead of four.
     """
     f = J.shape[1]
-    out = np.empty(25)
+    out = np.zeros(25)
     for a in range(3):
         v = 0.0
         for c in range(f):
             v += J[a, c] * mean[c]
         out[a] = v
-    Jb = np.ascontiguousarray(J).reshape(1, 3, f)
-    Rqq = np.ascontiguousarray(P[:f, :f]).reshape(1, f, f)
-    Rvv = np.ascontiguousarray(P[f:2 * f, f:2 * f]).reshape(1, f, f)
-    tip = project_covariance(Jb, Rqq)
-    tip_v = project_covariance(Jb, Rvv)
-    for a in range(3):
-        for b in range(3):
-            out[3 + 3 * a + b] = tip[0, a, b]
-            out[12 + 3 * a + b] = tip_v[0, a, b]
-    variances, angle, finite = principal_2x2(np.ascontiguousarray(tip[:, :2, :2]))
-    out[21] = variances[0, 0]
-    out[22] = variances[0, 1]
-    out[23] = angle[0]
+    tips = out[3:21].reshape(2, 3, 3)
+    JR = np.empty((3, f))
+    _project_one(J, P[:f, :f], tips[0], JR)
+    _project_one(J, P[f:2 * f, f:2 * f], tips[1], JR)
+    major, minor, ang, finite = _principal_one(out[3], out[4], out[7])
+    out[21] = major
+    out[22] = minor
+    out[23] = ang
     out[24] = 1.0 if finite else 0.0
     return out
