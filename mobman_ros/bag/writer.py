@@ -15,6 +15,19 @@ from .msgdefs import schema_text
 from .qos import PROFILES
 
 
+class _Channel:
+    """A registered topic: its MCAP channel id, type, encoders and the next sequence number."""
+
+    __slots__ = ("channel_id", "msgtype", "encoder", "fast_encoder", "sequence")
+
+    def __init__(self, channel_id: int, msgtype: str, encoder: Any, fast_encoder: Any) -> None:
+        self.channel_id = channel_id
+        self.msgtype = msgtype
+        self.encoder = encoder  # generic (mcap_ros2); None for a copied schema, written raw only
+        self.fast_encoder = fast_encoder  # hand-written (bag.cdr), for mappings of the hot-path types
+        self.sequence = 0
+
+
 class BagWriter:
     """Write ROS 2 messages (plain mappings) to an MCAP file; a context manager.
 
@@ -38,7 +51,7 @@ class BagWriter:
             self._file.close()
             raise
         self._schemas: dict[str, tuple[int, Any]] = {}
-        self._channels: dict[str, list] = {}  # topic -> [channel id, type, next sequence number]
+        self._channels: dict[str, _Channel] = {}
         self.counts: dict[str, int] = {}
         self._closed = False
 
@@ -70,35 +83,36 @@ class BagWriter:
         another bag's schema instead of resolving the type's definition.
         """
         if topic in self._channels:
-            if self._channels[topic][1] != msgtype:
-                raise BagError(f"topic {topic} already has type {self._channels[topic][1]}, not {msgtype}")
+            if self._channels[topic].msgtype != msgtype:
+                raise BagError(f"topic {topic} already has type {self._channels[topic].msgtype}, not {msgtype}")
             return
-        schema_id, _ = self._schema(msgtype, schema)
+        schema_id, encoder = self._schema(msgtype, schema)
         metadata = {"offered_qos_profiles": PROFILES.get(qos, qos)}
         channel_id = self._writer.add_channel(topic, MessageEncoding.CDR, schema_id, metadata)
-        self._channels[topic] = [channel_id, msgtype, 0]
+        self._channels[topic] = _Channel(channel_id, msgtype, encoder, ENCODERS.get(msgtype) if encoder else None)
         self.counts[topic] = 0
 
     def write(self, topic: str, msgtype: str, message: Mapping[str, Any] | Any, log_time_ns: int,
               *, qos: str = "reliable") -> None:
         """Encode and write one message; ``log_time_ns`` is the receive time in ns."""
         channel = self._channels.get(topic)
-        if channel is None or channel[1] != msgtype:
+        if channel is None or channel.msgtype != msgtype:
             self.add_topic(topic, msgtype, qos)  # registers it, or says why it cannot
-        _, encoder = self._schemas[msgtype]
-        if encoder is None:
+            channel = self._channels[topic]
+        if channel.encoder is None:
             raise BagError(f"topic {topic}: type {msgtype} was registered from a copied schema; write it raw")
-        fast = ENCODERS.get(msgtype)
-        if fast is not None and type(message) is dict:
-            encoder = fast  # the hand-written codec of a hot-path type (same bytes, ~20x faster)
-        self.write_raw(topic, encoder(message), log_time_ns)
+        # the hand-written codec of a hot-path type where there is one (same bytes, ~20x faster)
+        encode = channel.fast_encoder if channel.fast_encoder is not None and type(message) is dict else channel.encoder
+        self._add(topic, channel, encode(message), log_time_ns)
 
     def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """Write an already CDR-encoded message to a registered topic."""
-        channel = self._channels[topic]
+        self._add(topic, self._channels[topic], data, log_time_ns)
+
+    def _add(self, topic: str, channel: "_Channel", data: bytes, log_time_ns: int) -> None:
         log_time_ns = int(log_time_ns)
-        self._writer.add_message(channel[0], channel[2], log_time_ns, log_time_ns, data)
-        channel[2] += 1
+        self._writer.add_message(channel.channel_id, channel.sequence, log_time_ns, log_time_ns, data)
+        channel.sequence += 1
         self.counts[topic] += 1
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
