@@ -1,8 +1,12 @@
-"""Message contents of the tip-variance outputs, as plain mappings.
+"""Message contents of the tip-variance outputs.
 
-One place decides what every output message says; the bag writer encodes
-these mappings directly and the node fills rclpy messages from them
-(:func:`fill_ros_message`), so offline and live outputs are the same.
+One place decides what every output message says, for the node and
+``mobman-process`` alike, so live and offline outputs are the same bytes.
+The three messages of every estimate (pose, velocity, principal) are built
+here as CDR payloads straight from the estimate's values; the others
+(markers, diagnostics, /tf_static) as plain mappings, which the bag writer
+encodes and the node encodes or fills into rclpy messages
+(:func:`fill_ros_message`).
 
 Topics (relative names; the node publishes them under its own namespace
 ``tip_variance/``):
@@ -26,6 +30,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .bag import cdr
 from .core.principal import PrincipalAxes, ellipse_points
 from .estimator.online import Counters, Estimate
 
@@ -39,13 +44,19 @@ TYPES = {
 }
 
 
-def stamp_msg(seconds: float) -> dict[str, int]:
-    """builtin_interfaces/Time from seconds."""
+def stamp_parts(seconds: float) -> tuple[int, int]:
+    """builtin_interfaces/Time (sec, nanosec) from seconds."""
     sec = math.floor(seconds)
     nanosec = int(round((seconds - sec) * 1e9))
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
-    return {"sec": int(sec), "nanosec": nanosec}
+    return int(sec), nanosec
+
+
+def stamp_msg(seconds: float) -> dict[str, int]:
+    """builtin_interfaces/Time from seconds."""
+    sec, nanosec = stamp_parts(seconds)
+    return {"sec": sec, "nanosec": nanosec}
 
 
 def stamp_seconds(stamp: Any) -> float:
@@ -59,32 +70,35 @@ def header(seconds: float, frame_id: str) -> dict[str, Any]:
     return {"stamp": stamp_msg(seconds), "frame_id": frame_id}
 
 
-def _pitch_quaternion(planar_angle: float) -> dict[str, float]:
-    # the planar angle is about -y; ROS pitch about +y is its negative
+def _pitch_quaternion(planar_angle: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of the tip's orientation: the planar angle is about -y, ROS pitch about +y is its negative."""
     pitch = -planar_angle
-    return {"x": 0.0, "y": math.sin(pitch / 2.0), "z": 0.0, "w": math.cos(pitch / 2.0)}
+    return 0.0, math.sin(pitch / 2.0), 0.0, math.cos(pitch / 2.0)
 
 
-def pose_message(est: Estimate, frame_id: str, head: dict[str, Any] | None = None) -> dict[str, Any]:
-    """PoseWithCovarianceStamped of the tip (``head``: its header, if the caller built it already)."""
+# The three per-estimate messages are built as CDR payloads from the estimate's values (through the
+# value-level encoders of bag.cdr): they go out with every joint state, and building a mapping first
+# cost more than the estimate. ``stamp`` is (sec, nanosec) when the caller has it already.
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def pose_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None) -> bytes:
+    """PoseWithCovarianceStamped of the tip (nominal + mean deflection), covariance per MODEL.md section 2."""
     x, z, angle = est.tip_position.tolist()
-    return {"header": head or header(est.stamp, frame_id),
-            "pose": {"pose": {"position": {"x": x, "y": 0.0, "z": z}, "orientation": _pitch_quaternion(angle)},
-                     "covariance": est.ros_covariance()}}
+    return cdr.pose_with_covariance_stamped(stamp or stamp_parts(est.stamp), frame_id, (x, 0.0, z),
+                                            _pitch_quaternion(angle), est.ros_covariance())
 
 
-def velocity_message(est: Estimate, frame_id: str, head: dict[str, Any] | None = None) -> dict[str, Any]:
-    """TwistWithCovarianceStamped with the tip velocity covariance."""
-    zero = {"x": 0.0, "y": 0.0, "z": 0.0}
-    return {"header": head or header(est.stamp, frame_id),
-            "twist": {"twist": {"linear": zero, "angular": zero}, "covariance": est.ros_covariance(velocity=True)}}
+def velocity_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None) -> bytes:
+    """TwistWithCovarianceStamped: the mean twist is zero, the covariance is the tip velocity covariance."""
+    return cdr.twist_with_covariance_stamped(stamp or stamp_parts(est.stamp), frame_id, _ZERO3, _ZERO3,
+                                             est.ros_covariance(velocity=True))
 
 
-def principal_message(est: Estimate, frame_id: str, head: dict[str, Any] | None = None) -> dict[str, Any]:
+def principal_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None) -> bytes:
     """Vector3Stamped: x major variance m^2, y minor variance m^2, z major-axis angle rad."""
     major, minor = est.principal_variances.tolist()
-    return {"header": head or header(est.stamp, frame_id),
-            "vector": {"x": major, "y": minor, "z": float(est.major_axis_angle)}}
+    return cdr.vector3_stamped(stamp or stamp_parts(est.stamp), frame_id, (major, minor, float(est.major_axis_angle)))
 
 
 def _point(x: float, z: float) -> dict[str, float]:

@@ -1,9 +1,10 @@
 """What the tip-variance outputs say and when: shared by the node and mobman-process.
 
 :class:`OutputStage` turns estimates and the passage of (input) time into
-``(topic, type, message mapping)`` tuples: pose, velocity and principal for
-every estimate, markers at most ``marker_rate`` per second, diagnostics
-every ``diagnostics_period`` seconds.
+``(topic, type, message)`` tuples, the message a CDR payload (pose,
+velocity and principal, for every estimate) or a mapping (markers, at most
+``marker_rate`` per second; diagnostics every ``diagnostics_period``
+seconds).
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from dataclasses import dataclass
 from . import messages
 from .estimator.online import Counters, Estimate
 
-Output = tuple[str, str, dict]
+#: (topic, message type, CDR payload or mapping of the message)
+Output = tuple[str, str, "bytes | dict"]
 
 
 @dataclass(frozen=True)
@@ -77,12 +79,12 @@ class OutputStage:
         c = self.config
         self.last_regime = est.regime
         self.last_cost = est.update_seconds
-        head = messages.header(est.stamp, c.frame_id)  # one header for the three
+        stamp = messages.stamp_parts(est.stamp)  # one stamp for the three
         out: list[Output] = [
-            (self._topics["pose"], messages.TYPES["pose"], messages.pose_message(est, c.frame_id, head)),
-            (self._topics["velocity"], messages.TYPES["velocity"], messages.velocity_message(est, c.frame_id, head)),
+            (self._topics["pose"], messages.TYPES["pose"], messages.pose_payload(est, c.frame_id, stamp)),
+            (self._topics["velocity"], messages.TYPES["velocity"], messages.velocity_payload(est, c.frame_id, stamp)),
             (self._topics["principal"], messages.TYPES["principal"],
-             messages.principal_message(est, c.frame_id, head)),
+             messages.principal_payload(est, c.frame_id, stamp)),
         ]
         due = (self._last_marker is None or c.marker_rate <= 0
                or est.stamp - self._last_marker >= 1.0 / c.marker_rate - 1e-9)

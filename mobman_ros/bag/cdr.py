@@ -78,11 +78,10 @@ def _put_header(buf: bytearray, header: Mapping[str, Any]) -> None:
     _put_string(buf, header["frame_id"])
 
 
-def _head(header: Mapping[str, Any], align: int) -> bytes:
-    """Encapsulation and a std_msgs/Header, padded for a field of ``align`` bytes: how stamped messages begin."""
-    stamp = header["stamp"]
-    frame, end = _frame(header["frame_id"])
-    return CDR_LE + _STAMP.pack(stamp["sec"], stamp["nanosec"]) + frame + _PAD[-(end - 4) % align]
+def _head(sec: int, nanosec: int, frame_id: str) -> bytes:
+    """Encapsulation and a std_msgs/Header, padded for an 8-byte field: how the stamped messages here begin."""
+    frame, end = _frame(frame_id)
+    return CDR_LE + _STAMP.pack(sec, nanosec) + frame + _PAD[-(end - 4) % 8]
 
 
 def _xyz(v: Mapping[str, float]) -> tuple[float, float, float]:
@@ -94,24 +93,49 @@ _TWIST_COV = struct.Struct("<6d36d")
 _VECTOR3 = struct.Struct("<3d")
 
 
+# value-level encoders: the message from its field values (stamp = (sec, nanosec)); the mapping encoders
+# below and mobman_ros.messages both go through these, so each layout is written down once
+def pose_with_covariance_stamped(stamp: tuple[int, int], frame_id: str, position: tuple[float, float, float],
+                                 orientation: tuple[float, float, float, float], covariance) -> bytes:
+    """geometry_msgs/msg/PoseWithCovarianceStamped; orientation (x, y, z, w), covariance 36 row-major."""
+    return _head(*stamp, frame_id) + _POSE_COV.pack(*position, *orientation, *covariance)
+
+
+def twist_with_covariance_stamped(stamp: tuple[int, int], frame_id: str, linear: tuple[float, float, float],
+                                  angular: tuple[float, float, float], covariance) -> bytes:
+    """geometry_msgs/msg/TwistWithCovarianceStamped; covariance 36 row-major."""
+    return _head(*stamp, frame_id) + _TWIST_COV.pack(*linear, *angular, *covariance)
+
+
+def vector3_stamped(stamp: tuple[int, int], frame_id: str, vector: tuple[float, float, float]) -> bytes:
+    """geometry_msgs/msg/Vector3Stamped."""
+    return _head(*stamp, frame_id) + _VECTOR3.pack(*vector)
+
+
+def _stamp(header: Mapping[str, Any]) -> tuple[int, int]:
+    return header["stamp"]["sec"], header["stamp"]["nanosec"]
+
+
 def encode_pose_with_covariance_stamped(msg: Mapping[str, Any]) -> bytes:
     """geometry_msgs/msg/PoseWithCovarianceStamped from its mapping."""
     pose = msg["pose"]
-    p, q = pose["pose"]["position"], pose["pose"]["orientation"]
-    return _head(msg["header"], 8) + _POSE_COV.pack(p["x"], p["y"], p["z"], q["x"], q["y"], q["z"], q["w"],
-                                                   *pose["covariance"])
+    q = pose["pose"]["orientation"]
+    return pose_with_covariance_stamped(_stamp(msg["header"]), msg["header"]["frame_id"],
+                                        _xyz(pose["pose"]["position"]), (q["x"], q["y"], q["z"], q["w"]),
+                                        pose["covariance"])
 
 
 def encode_twist_with_covariance_stamped(msg: Mapping[str, Any]) -> bytes:
     """geometry_msgs/msg/TwistWithCovarianceStamped from its mapping."""
     twist = msg["twist"]
-    return _head(msg["header"], 8) + _TWIST_COV.pack(*_xyz(twist["twist"]["linear"]),
-                                                    *_xyz(twist["twist"]["angular"]), *twist["covariance"])
+    return twist_with_covariance_stamped(_stamp(msg["header"]), msg["header"]["frame_id"],
+                                         _xyz(twist["twist"]["linear"]), _xyz(twist["twist"]["angular"]),
+                                         twist["covariance"])
 
 
 def encode_vector3_stamped(msg: Mapping[str, Any]) -> bytes:
     """geometry_msgs/msg/Vector3Stamped from its mapping."""
-    return _head(msg["header"], 8) + _VECTOR3.pack(*_xyz(msg["vector"]))
+    return vector3_stamped(_stamp(msg["header"]), msg["header"]["frame_id"], _xyz(msg["vector"]))
 
 
 _I32X3 = struct.Struct("<3i")

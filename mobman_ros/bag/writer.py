@@ -94,11 +94,17 @@ class BagWriter:
 
     def write(self, topic: str, msgtype: str, message: Mapping[str, Any] | Any, log_time_ns: int,
               *, qos: str = "reliable") -> None:
-        """Encode and write one message; ``log_time_ns`` is the receive time in ns."""
+        """Encode and write one message; ``log_time_ns`` is the receive time in ns.
+
+        ``message`` is a mapping, or the message's CDR payload (bytes), written as it is.
+        """
         channel = self._channels.get(topic)
         if channel is None or channel.msgtype != msgtype:
             self.add_topic(topic, msgtype, qos)  # registers it, or says why it cannot
             channel = self._channels[topic]
+        if type(message) is bytes:
+            self._add(topic, channel, message, log_time_ns)
+            return
         if channel.encoder is None:
             raise BagError(f"topic {topic}: type {msgtype} was registered from a copied schema; write it raw")
         # the hand-written codec of a hot-path type where there is one (same bytes, ~20x faster)

@@ -164,10 +164,13 @@ class TipVarianceNode(Node):
     # -- plumbing ------------------------------------------------------------
     def _send(self, outputs) -> None:
         for topic, msgtype, data in outputs:
+            if type(data) is bytes:  # a CDR payload: the same bytes mobman-process writes
+                self._output_publishers[topic].publish(data)
+                continue
             encode = ENCODERS.get(msgtype)
             if encode is not None:
-                # the per-update types go out already serialised, by the codecs mobman-process writes
-                # bags with: the same bytes live and offline, and a fraction of filling rclpy objects
+                # the hot-path types go out serialised by the codecs mobman-process writes bags with:
+                # the same bytes live and offline, and a fraction of filling rclpy objects
                 self._output_publishers[topic].publish(encode(data))
                 continue
             # one message object per topic, refilled: the mappings set every field, publish() serialises

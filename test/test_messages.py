@@ -1,0 +1,66 @@
+"""The per-estimate payloads, decoded by rclpy and rosbags, say what the estimate says (MODEL.md section 2)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mobman_ros import messages
+from mobman_ros.estimator import TipVarianceEstimator
+from mobman_ros.estimator.online import planar_covariance
+
+
+@pytest.fixture(scope="module")
+def estimate(quarter_car):
+    est = TipVarianceEstimator(quarter_car)
+    est.on_odometry(12.25, 3.0)
+    return est.on_joint_state(12.25, ["shoulder", "elbow"], [0.3, -0.7])
+
+
+@pytest.mark.parametrize("frame", ["", "a", "odom", "base_footprint", "1234567"])  # every alignment pad
+def test_payloads_decode_to_the_estimate(estimate, frame):
+    from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, Vector3Stamped
+    from rclpy.serialization import deserialize_message
+
+    pose = deserialize_message(messages.pose_payload(estimate, frame), PoseWithCovarianceStamped)
+    assert (pose.header.stamp.sec, pose.header.stamp.nanosec, pose.header.frame_id) == (12, 250_000_000, frame)
+    p, q = pose.pose.pose.position, pose.pose.pose.orientation
+    x, z, angle = estimate.tip_position
+    assert (p.x, p.y, p.z) == (x, 0.0, z)
+    # a rotation about +y by -angle (the planar angle is about -y)
+    assert (q.x, q.z) == (0.0, 0.0) and math.isclose(2 * math.atan2(q.y, q.w), -angle, abs_tol=1e-15)
+    np.testing.assert_array_equal(planar_covariance(pose.pose.covariance), estimate.tip_covariance)
+    cov6 = np.array(pose.pose.covariance).reshape(6, 6)
+    assert cov6[0, 0] == estimate.tip_covariance[0, 0] and cov6[2, 2] == estimate.tip_covariance[1, 1]
+    assert cov6[0, 4] == -estimate.tip_covariance[0, 2] and cov6[4, 4] == estimate.tip_covariance[2, 2]
+    assert not cov6[[1, 3, 5]].any() and not cov6[:, [1, 3, 5]].any()
+
+    twist = deserialize_message(messages.velocity_payload(estimate, frame), TwistWithCovarianceStamped)
+    assert twist.header.frame_id == frame
+    assert not any(getattr(v, a) for v in (twist.twist.twist.linear, twist.twist.twist.angular) for a in "xyz")
+    np.testing.assert_array_equal(planar_covariance(twist.twist.covariance), estimate.tip_velocity_covariance)
+
+    principal = deserialize_message(messages.principal_payload(estimate, frame), Vector3Stamped)
+    assert principal.header.frame_id == frame
+    assert (principal.vector.x, principal.vector.y, principal.vector.z) == (
+        *estimate.principal_variances, estimate.major_axis_angle)
+
+
+def test_payloads_decode_with_rosbags(estimate):
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    pose = store.deserialize_cdr(messages.pose_payload(estimate, "base_footprint"),
+                                 "geometry_msgs/msg/PoseWithCovarianceStamped")
+    assert pose.header.frame_id == "base_footprint" and pose.pose.pose.position.x == estimate.tip_position[0]
+    principal = store.deserialize_cdr(messages.principal_payload(estimate, "x"), "geometry_msgs/msg/Vector3Stamped")
+    assert principal.vector.x == estimate.principal_variances[0]
+
+
+@pytest.mark.parametrize("seconds,parts", [(0.0, (0, 0)), (1.5, (1, 500_000_000)), (2.9999999999, (3, 0)),
+                                           (-0.25, (-1, 750_000_000)), (1767225600.01, (1767225600, 10_000_000))])
+def test_stamp_parts(seconds, parts):
+    sec, nanosec = messages.stamp_parts(seconds)
+    assert 0 <= nanosec < 1_000_000_000
+    assert sec == parts[0] and abs(nanosec - parts[1]) <= 240  # float seconds carry 0.24 us at epoch times
+    assert messages.stamp_msg(seconds) == {"sec": sec, "nanosec": nanosec}
