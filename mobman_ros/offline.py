@@ -10,17 +10,22 @@ written to a new MCAP. Every input message is accounted for: used, rejected
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
+import os
+import sys
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from .bag.cdr import DECODERS, CdrError, JointStateSample, ScalarSample
 from .bag.errors import BagError
-from .bag.reader import BagReader, Decoder
+from .bag.reader import BagReader, Decoder, RawMessage
 from .bag.writer import BagWriter
 from .core.spec import ModelSpec
-from .estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
+from .estimator.online import Estimate, EstimatorConfig, Rejection, TipVarianceEstimator
 from .messages import TYPES, stamp_seconds, tf_static_message
 from .outputs import OutputConfig, OutputStage
 
@@ -114,18 +119,34 @@ def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSa
         raise BagError(f"{type(err).__name__}: {err}") from err
 
 
+def default_jobs() -> int:
+    """2 where a second process can be forked and there is a second core, else 1."""
+    return 2 if _FORK is not None and (os.cpu_count() or 1) >= 2 else 1
+
+
 def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path, *,
                 estimator: EstimatorConfig | None = None, outputs: OutputConfig | None = None,
-                topics: InputTopics | None = None,
-                progress: Callable[[int], None] | None = None) -> ProcessReport:
+                topics: InputTopics | None = None, progress: Callable[[int], None] | None = None,
+                jobs: int | None = None) -> ProcessReport:
     """Run the estimator over a bag and write its outputs.
+
+    Parameters
+    ----------
+    jobs
+        1: everything in this process. 2: the estimator here, the output
+        messages built and written by a forked second process (about twice
+        as fast on two cores; the same bytes). Default :func:`default_jobs`.
 
     Raises
     ------
     BagError
-        If the bag cannot be opened, is empty, or lacks the needed topics.
+        If the bag cannot be opened, is empty, or lacks the needed topics,
+        or the output cannot be written.
     """
     topics = topics or InputTopics()
+    jobs = default_jobs() if jobs is None else int(jobs)
+    if jobs < 1:
+        raise ValueError(f"jobs: must be 1 or more, got {jobs}")
     est = TipVarianceEstimator(spec, estimator)
     out_cfg = outputs or OutputConfig(frame_id="base_footprint" if spec.wheeled else "base_link",
                                       hardware_id=spec.name or spec.model)
@@ -138,66 +159,12 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
         if available and spec.wheeled and topics.odometry not in available:
             raise BagError(f"{input_path}: a {spec.model} needs {topics.odometry} (topics: "
                            f"{', '.join(sorted(available))})")
-        with BagWriter(output_path) as writer:
-            wrote_static = False
-
-            def emit(items, log_ns):  # (the writer counts what it writes)
-                for topic, msgtype, data in items:
-                    writer.write(topic, msgtype, data, log_ns, qos="latched" if topic.endswith("markers") else "reliable")
-
-            decode = Decoder()
-            kinds = {topics.joint_states: "joint_states"}
-            if spec.wheeled:
-                kinds[topics.odometry] = "odometry"
-                if topics.accel:
-                    kinds[topics.accel] = "accel"
-            # only the inputs and the pass-through topics are unpacked; the rest is counted by the reader
-            for n, raw in enumerate(reader.messages(topics=[*kinds, *topics.passthrough])):
-                topic = raw.topic
-                report.read[topic] += 1
-                if not wrote_static:
-                    writer.write("/tf_static", TYPES["tf_static"],
-                                 tf_static_message(raw.log_time_ns * 1e-9, out_cfg.frame_id,
-                                                   "tip_variance_model_origin", est.config.origin),
-                                 raw.log_time_ns, qos="latched")
-                    wrote_static = True
-                kind = kinds.get(topic)
-                sample = None
-                if kind is not None:  # decode only what is used
-                    try:
-                        sample = _read_sample(raw, decode, kind)
-                    except BagError as err:
-                        report.reject(topic, f"undecodable as {INPUT_TYPES[kind]}: {err}")
-                        continue
-                result: object = None
-                if kind == "joint_states":
-                    stamp = sample.stamp
-                    stage.note_input("joint_states", stamp)
-                    result = est.on_joint_state(stamp, sample.names, sample.positions)
-                    if not isinstance(result, Rejection):
-                        emit(stage.on_estimate(result), raw.log_time_ns)
-                    now = stamp if math.isfinite(stamp) else raw.log_time_ns * 1e-9
-                    stale = result.reason if isinstance(result, Rejection) and "odometry" in result.reason else ""
-                    emit(stage.on_time(now, est.counters, stale), raw.log_time_ns)
-                elif kind == "odometry":
-                    stage.note_input("odometry", sample.stamp)
-                    result = est.on_odometry(sample.stamp, sample.value)
-                elif kind == "accel":
-                    result = est.on_accel(sample.stamp, sample.value)
-                elif topic in topics.passthrough:
-                    _passthrough(writer, raw)
-                    report.passed[topic] += 1
-                    continue
-                else:
-                    report.not_consumed[topic] += 1
-                    continue
-                if isinstance(result, Rejection):
-                    report.reject(topic, result.reason)
-                else:
-                    report.used[topic] += 1
-                if progress is not None and n % 1000 == 0:
-                    progress(n)
-        report.written.update({topic: n for topic, n in writer.counts.items() if n})
+        sink = (_ForkedOutputs if jobs > 1 and _FORK is not None else _Outputs)(output_path, out_cfg, spec.n_links)
+        try:
+            _run(reader, est, stage, sink, topics, report, progress)
+            report.written.update(sink.close())
+        finally:
+            sink.abort()
         report.errors.extend(reader.errors)
         for topic, count in reader.skipped.items():
             report.read[topic] += count
@@ -209,8 +176,234 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
     return report
 
 
-def _passthrough(writer: BagWriter, raw) -> None:
-    """Copy a message unchanged (same schema, same CDR bytes)."""
-    writer.add_topic(raw.topic, raw.msgtype, raw.channel.metadata.get("offered_qos_profiles", "reliable"),
-                     schema=(raw.schema.encoding, raw.schema.data))
-    writer.write_raw(raw.topic, raw.data, raw.log_time_ns)
+def _run(reader: BagReader, est: TipVarianceEstimator, stage: OutputStage, sink: "_Outputs", topics: InputTopics,
+         report: ProcessReport, progress: Callable[[int], None] | None) -> None:
+    """Feed the bag's messages to the estimator in log-time order; hand what comes out to ``sink``."""
+    decode = Decoder()
+    kinds = {topics.joint_states: "joint_states"}
+    if est.spec.wheeled:
+        kinds[topics.odometry] = "odometry"
+        if topics.accel:
+            kinds[topics.accel] = "accel"
+    wrote_static = False
+    # only the inputs and the pass-through topics are unpacked; the rest is counted by the reader
+    for n, raw in enumerate(reader.messages(topics=[*kinds, *topics.passthrough])):
+        topic = raw.topic
+        report.read[topic] += 1
+        if not wrote_static:
+            sink.messages([("/tf_static", TYPES["tf_static"],
+                            tf_static_message(raw.log_time_ns * 1e-9, stage.config.frame_id,
+                                              "tip_variance_model_origin", est.config.origin))], raw.log_time_ns)
+            wrote_static = True
+        kind = kinds.get(topic)
+        sample = None
+        if kind is not None:  # decode only what is used
+            try:
+                sample = _read_sample(raw, decode, kind)
+            except BagError as err:
+                report.reject(topic, f"undecodable as {INPUT_TYPES[kind]}: {err}")
+                continue
+        result: object = None
+        if kind == "joint_states":
+            stamp = sample.stamp
+            stage.note_input("joint_states", stamp)
+            result = est.on_joint_state(stamp, sample.names, sample.positions)
+            if not isinstance(result, Rejection):
+                stage.note_estimate(result)
+                sink.estimate(result, raw.log_time_ns)
+            now = stamp if math.isfinite(stamp) else raw.log_time_ns * 1e-9
+            stale = result.reason if isinstance(result, Rejection) and "odometry" in result.reason else ""
+            diagnostics = stage.on_time(now, est.counters, stale)
+            if diagnostics:
+                sink.messages(diagnostics, raw.log_time_ns)
+        elif kind == "odometry":
+            stage.note_input("odometry", sample.stamp)
+            result = est.on_odometry(sample.stamp, sample.value)
+        elif kind == "accel":
+            result = est.on_accel(sample.stamp, sample.value)
+        elif topic in topics.passthrough:
+            sink.passthrough(raw)
+            report.passed[topic] += 1
+            continue
+        else:
+            report.not_consumed[topic] += 1
+            continue
+        if isinstance(result, Rejection):
+            report.reject(topic, result.reason)
+        else:
+            report.used[topic] += 1
+        if progress is not None and n % 1000 == 0:
+            progress(n)
+
+
+class _Outputs:
+    """Where process_bag's outputs go: built (:class:`OutputStage`) and written to the output bag, in order."""
+
+    def __init__(self, path: str | Path, config: OutputConfig, n_links: int) -> None:
+        self._writer = BagWriter(path)
+        self._stage = OutputStage(config)
+
+    def estimate(self, est: Estimate, log_ns: int) -> None:
+        self.messages(self._stage.on_estimate(est), log_ns)
+
+    def messages(self, items, log_ns: int) -> None:
+        write = self._writer.write
+        for topic, msgtype, data in items:
+            write(topic, msgtype, data, log_ns, qos="latched" if topic in _LATCHED or topic.endswith("markers")
+                  else "reliable")
+
+    def passthrough(self, raw: RawMessage) -> None:
+        """Copy a message unchanged (same schema, same CDR bytes)."""
+        self.register(*_passthrough_topic(raw))
+        self.raw(raw.topic, raw.data, raw.log_time_ns)
+
+    def register(self, topic: str, msgtype: str, qos: str, schema: tuple[str, bytes]) -> None:
+        self._writer.add_topic(topic, msgtype, qos, schema=schema)
+
+    def raw(self, topic: str, data: bytes, log_ns: int) -> None:
+        self._writer.write_raw(topic, data, log_ns)
+
+    def close(self) -> dict[str, int]:
+        """Finish the bag; messages written per topic."""
+        self._writer.close()
+        return {topic: n for topic, n in self._writer.counts.items() if n}
+
+    def abort(self) -> None:
+        self._writer.close()  # (closing twice is a no-op)
+
+
+_LATCHED = frozenset({"/tf_static"})
+_FORK = mp.get_context("fork") if sys.platform.startswith("linux") else None  # spawn would re-import everything
+_BATCH = 256  # joint states per hand-over to the writing process
+
+
+class _ForkedOutputs(_Outputs):
+    """The same outputs, built and written by a forked process: the estimator goes on meanwhile.
+
+    Estimates cross as rows of a float array (pickling their numpy fields
+    one by one cost more than building the messages); everything else as
+    it is, in one ordered list per batch. The child runs :class:`_Outputs`,
+    so the bag is the same, byte for byte, as with one process.
+    """
+
+    def __init__(self, path: str | Path, config: OutputConfig, n_links: int) -> None:
+        self._n = n_links
+        self._width = _row_width(n_links)
+        self._conn, child_end = _FORK.Pipe()
+        self._child = _FORK.Process(target=_write_outputs, args=(child_end, path, config, n_links), daemon=True)
+        self._child.start()
+        child_end.close()
+        self._registered: set[str] = set()
+        try:
+            self._answer()  # the child opened the output bag, or says why not
+        except BagError:
+            self.abort()
+            raise
+        self._new_batch()
+
+    def _new_batch(self) -> None:
+        self._rows = np.empty((_BATCH, self._width))
+        self._ops: list[tuple] = []  # ("e", log ns, row, regime) | ("m", log ns, items) | ("t", ...) | ("r", ...)
+        self._count = 0
+
+    def _answer(self):
+        try:
+            kind, value = self._conn.recv()
+        except EOFError:
+            kind, value = "error", f"the writing process ended (exit code {self._child.exitcode})"
+        if kind == "error":
+            raise BagError(value)
+        return value
+
+    def _send(self) -> None:
+        try:
+            self._conn.send((self._rows[:self._count], self._ops))
+        except (BrokenPipeError, EOFError):
+            self._answer()  # raises with the child's reason
+            raise BagError("the writing process ended early") from None
+        self._new_batch()
+
+    def estimate(self, est: Estimate, log_ns: int) -> None:
+        _pack_estimate(self._rows[self._count], est)
+        self._ops.append(("e", log_ns, self._count, est.regime))
+        self._count += 1
+        if self._count == _BATCH:
+            self._send()
+
+    def messages(self, items, log_ns: int) -> None:
+        self._ops.append(("m", log_ns, list(items)))
+
+    def passthrough(self, raw: RawMessage) -> None:
+        if raw.topic not in self._registered:  # the schema crosses once per topic
+            self._registered.add(raw.topic)
+            self._ops.append(("t", *_passthrough_topic(raw)))
+        self._ops.append(("r", raw.topic, raw.data, raw.log_time_ns))
+
+    def close(self) -> dict[str, int]:
+        self._send()
+        self._conn.send(None)
+        counts = self._answer()
+        self._child.join()
+        return counts
+
+    def abort(self) -> None:
+        if self._child.is_alive():
+            self._child.terminate()
+        self._child.join()
+        self._conn.close()
+
+
+def _write_outputs(conn, path: str | Path, config: OutputConfig, n_links: int) -> None:
+    """The writing process: batches in, the output bag out; answers ("ok" | "error", value)."""
+    try:
+        sink = _Outputs(path, config, n_links)
+    except BagError as err:
+        conn.send(("error", str(err)))
+        return
+    conn.send(("ok", None))
+    try:
+        while (batch := conn.recv()) is not None:
+            rows, ops = batch
+            for op in ops:
+                kind = op[0]
+                if kind == "e":
+                    sink.estimate(_unpack_estimate(rows[op[2]], op[3], n_links), op[1])
+                elif kind == "m":
+                    sink.messages(op[2], op[1])
+                elif kind == "t":
+                    sink.register(*op[1:])
+                else:
+                    sink.raw(*op[1:])
+        conn.send(("ok", sink.close()))
+    except Exception as err:  # noqa: BLE001 - reported to the parent, which raises it
+        conn.send(("error", f"writing {path}: {type(err).__name__}: {err}"))
+    finally:
+        sink.abort()
+
+
+# an Estimate as a float row: stamp, speed, accel, update s, major-axis angle, then the arrays
+def _row_width(n: int) -> int:
+    return 5 + n + 3 + 9 + 9 + 2 + 2 * (n + 1) + 3
+
+
+def _pack_estimate(row: np.ndarray, est: Estimate) -> None:
+    row[0:5] = (est.stamp, est.speed, est.accel, est.update_seconds, est.major_axis_angle)
+    o = 5
+    for part in (est.theta, est.tip_position, est.tip_covariance.ravel(), est.tip_velocity_covariance.ravel(),
+                 est.principal_variances, est.joint_positions.ravel(), est.mean_deflection):
+        row[o:o + part.size] = part
+        o += part.size
+
+
+def _unpack_estimate(row: np.ndarray, regime: str, n: int) -> Estimate:
+    stamp, speed, accel, cost, angle = row[0:5].tolist()
+    o = 5 + n
+    return Estimate(stamp, row[5:o], speed, accel, regime, row[o:o + 3], row[o + 3:o + 12].reshape(3, 3),
+                    row[o + 12:o + 21].reshape(3, 3), row[o + 21:o + 23], angle,
+                    row[o + 23:o + 25 + 2 * n].reshape(n + 1, 2), row[o + 25 + 2 * n:o + 28 + 2 * n], cost)
+
+
+def _passthrough_topic(raw: RawMessage) -> tuple[str, str, str, tuple[str, bytes]]:
+    """(topic, type, offered QoS, schema) to register a copied topic with."""
+    return (raw.topic, raw.msgtype, raw.channel.metadata.get("offered_qos_profiles", "reliable"),
+            (raw.schema.encoding, raw.schema.data))

@@ -74,11 +74,15 @@ class OutputStage:
             out[source] = (len(window) - 1) / span if span > 0 else 0.0
         return out
 
+    def note_estimate(self, est: Estimate) -> None:
+        """Keep what the diagnostics report of the latest estimate (done by :meth:`on_estimate` too)."""
+        self.last_regime = est.regime
+        self.last_cost = est.update_seconds
+
     def on_estimate(self, est: Estimate) -> list[Output]:
         """Outputs for one estimate."""
         c = self.config
-        self.last_regime = est.regime
-        self.last_cost = est.update_seconds
+        self.note_estimate(est)
         stamp = messages.stamp_parts(est.stamp)  # one stamp for the three
         out: list[Output] = [
             (self._topics["pose"], messages.TYPES["pose"], messages.pose_payload(est, c.frame_id, stamp)),
