@@ -78,22 +78,33 @@ class CovarianceResult:
         return principal_axes(self.tip_covariance_body)
 
 
-@dataclass(frozen=True)
 class TipMoments:
-    """Mean and covariances of the tip at one pose and time.
+    """Mean and covariances of the tip at one pose and time (read-only by convention).
 
     Attributes
     ----------
     mean : (3,) mean tip (x, z, planar angle) deflection, m / rad.
     covariance : (3, 3) of the tip displacement (x, z, angle).
     velocity_covariance : (3, 3) of the tip rates.
-    principal : principal axes of the (x, z) block of ``covariance``.
+    principal_variances : (2,) [major, minor] of the (x, z) block of ``covariance``, m^2.
+    major_axis_angle : rad from +x toward +z.
+
+    (A plain slotted class: one is made per estimator update.)
     """
 
-    mean: np.ndarray
-    covariance: np.ndarray
-    velocity_covariance: np.ndarray
-    principal: PrincipalAxes
+    __slots__ = ("mean", "covariance", "velocity_covariance", "principal_variances", "major_axis_angle")
+
+    def __init__(self, flat: np.ndarray) -> None:
+        # the layout of kernels.tip_moments
+        self.mean = flat[0:3]
+        self.covariance, self.velocity_covariance = flat[3:21].reshape(2, 3, 3)
+        self.principal_variances = flat[21:23]
+        self.major_axis_angle = float(flat[23])
+
+    @property
+    def principal(self) -> PrincipalAxes:
+        """Principal axes of the (x, z) block of ``covariance``."""
+        return PrincipalAxes(self.principal_variances, np.array(self.major_axis_angle))
 
 
 def tip_moments(model: LinearModel, P: np.ndarray, mean: np.ndarray) -> TipMoments:
@@ -110,8 +121,7 @@ def tip_moments(model: LinearModel, P: np.ndarray, mean: np.ndarray) -> TipMomen
     flat = kernels.tip_moments(P, mean, model.tip_jacobian[0])
     if flat[24] != 1.0:
         raise ValueError("covariance contains non-finite values")
-    covariances = flat[3:21].reshape(2, 3, 3)
-    return TipMoments(flat[0:3], covariances[0], covariances[1], PrincipalAxes(flat[21:23], flat[23]))
+    return TipMoments(flat)
 
 
 def result_from_state_covariance(model: LinearModel, P: np.ndarray) -> CovarianceResult:

@@ -155,6 +155,8 @@ class TransientPropagator:
         self._step_key: tuple | None = None
         self._step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._delay: _DelayLine | None = None
+        # quarter car, or non-wheeled without modulation: Q is constant while pose and speed are
+        self._steady_kind = spec.model != "half_car" and (spec.wheeled or spec.base_excitation.modulation is None)
 
     # -- helpers -----------------------------------------------------------
     def _prepare(self, theta: np.ndarray, speed: float, model: LinearModel | None = None) -> StateSpace:
@@ -252,34 +254,35 @@ class TransientPropagator:
             ss = self._ss  # the caller's model is the one in use (an arm at rest): nothing to check or rebuild
         else:
             ss = self._prepare(normalize_theta(self.spec, theta), speed, model)
-        A = ss.A[0]
-        b_accel = ss.accel_input[0]
-        spec = self.spec
-        mod = spec.base_excitation.modulation if not spec.wheeled else None
-
-        if spec.model == "half_car":
-            Phi, gamma = discretize_input(A, b_accel, dt)
+        if self._steady_kind:
+            Phi, Qd, gamma = self._steady_step(ss, speed, dt)
+        elif self.spec.model == "half_car":
+            Phi, gamma = discretize_input(ss.A[0], ss.accel_input[0], dt)
             Qd = self._half_car_noise(ss, Phi, speed, dt)
-        elif mod is not None:
-            Phi, gamma = discretize_input(A, b_accel, dt)
+        else:  # a modulated base excitation
+            A = ss.A[0]
+            Phi, gamma = discretize_input(A, ss.accel_input[0], dt)
             # Omega^2 = sum w e^{-r t}: each term is a Van Loan integral of A + r/2 I
             Q0 = noise_intensity(self.model, ss, speed)[0]
             eye = np.eye(A.shape[0])
             Qd = np.zeros_like(A)
-            for weight, rate in modulation_squared_terms(mod):
+            for weight, rate in modulation_squared_terms(self.spec.base_excitation.modulation):
                 _, part = van_loan(A + 0.5 * rate * eye, Q0, dt)
                 Qd += weight * np.exp(-rate * (self.time + dt)) * part
-        else:
-            # at a steady pose, speed and rate the step matrices repeat: keep the last ones. dt is keyed to
-            # 1 us: epoch stamps in float seconds carry 0.24 us of rounding, so equal steps differ there
-            key = (self._cache_key, round(dt * 1e6))
-            if key != self._step_key:
-                self._step = van_loan_with_input(A, noise_intensity(self.model, ss, speed)[0], b_accel, dt)
-                self._step_key = key
-            Phi, Qd, gamma = self._step
-
         self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         self.time += dt
+
+    def _steady_step(self, ss: StateSpace, speed: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Phi, Qd, Gamma of a step with constant noise intensity, kept while pose, speed and dt repeat.
+
+        dt is keyed to 1 us: epoch stamps in float seconds carry 0.24 us of
+        rounding, so equal steps differ there.
+        """
+        key = (self._cache_key, round(dt * 1e6))
+        if key != self._step_key:
+            self._step = van_loan_with_input(ss.A[0], noise_intensity(self.model, ss, speed)[0], ss.accel_input[0], dt)
+            self._step_key = key
+        return self._step
 
     def _half_car_noise(self, ss: StateSpace, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
         """Qd of one half-car step, the delayed cross term by the trapezoid rule."""

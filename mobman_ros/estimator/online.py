@@ -368,6 +368,7 @@ class TipVarianceEstimator:
                 last = self._stationary = (model, speed, tip_cov, cov.tip_velocity_covariance_full[0],
                                            principal_axes(tip_cov[:2, :2]))
             _, _, tip_cov, tip_vel, pa = last
+            variances, angle = pa.variances, float(pa.major_axis_angle)
             mean_q = static_mean_deflection(model, accel)[0] if spec.wheeled else np.zeros(model.n_free)
             mean_tip = model.tip_jacobian[0] @ mean_q
         else:
@@ -385,13 +386,12 @@ class TipVarianceEstimator:
                 for _ in range(n_sub):
                     self._prop.step(gap / n_sub, pose.array, step_speed, accel, model=model)
             moments = self._prop.tip_moments()
-            tip_cov, tip_vel, mean_tip, pa = moments.covariance, moments.velocity_covariance, moments.mean, \
-                moments.principal
+            tip_cov, tip_vel, mean_tip = moments.covariance, moments.velocity_covariance, moments.mean
+            variances, angle = moments.principal_variances, moments.major_axis_angle
         self._last_stamp = stamp
         self._speed_at_last_estimate = speed
         return Estimate(stamp, pose.array, speed, accel, self._regime(speed, accel, stamp), pose.nominal_tip + mean_tip,
-                        tip_cov, tip_vel, pa.variances, float(pa.major_axis_angle), pose.joint_positions,
-                        mean_tip, time.perf_counter() - t0)
+                        tip_cov, tip_vel, variances, angle, pose.joint_positions, mean_tip, time.perf_counter() - t0)
 
     def _regime(self, speed: float, accel: float, stamp: float) -> str:
         if not self.spec.wheeled:
