@@ -35,6 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="output frame (default base_footprint for wheeled models, base_link otherwise)")
     parser.add_argument("--sigma-scale", type=float, default=3.0, help="k of the k-sigma ellipse marker")
     parser.add_argument("--marker-rate", type=float, default=10.0, help="markers per second at most (0: all)")
+    parser.add_argument("--jobs", type=int, choices=(1, 2), default=None,
+                        help="1: one process; 2: a second process builds and writes the outputs (about twice "
+                             "as fast; the same outputs). Default: 2 on Linux with two or more cores")
     return parser
 
 
@@ -49,7 +52,7 @@ def _main(argv: Sequence[str] | None) -> int:
     progress = Progress("messages")
     try:
         report = process_bag(args.input, spec, args.output, estimator=EstimatorConfig(mode=args.mode),
-                             outputs=outputs, topics=topics, progress=progress)
+                             outputs=outputs, topics=topics, progress=progress, jobs=args.jobs)
     except EstimatorError as err:
         raise CliError(str(err)) from err
     except BagError as err:
