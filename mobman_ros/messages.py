@@ -2,11 +2,11 @@
 
 One place decides what every output message says, for the node and
 ``mobman-process`` alike, so live and offline outputs are the same bytes.
-The three messages of every estimate (pose, velocity, principal) are built
-here as CDR payloads straight from the estimate's values; the others
-(markers, diagnostics, /tf_static) as plain mappings, which the bag writer
-encodes and the node encodes or fills into rclpy messages
-(:func:`fill_ros_message`).
+The messages of every estimate (pose, velocity, principal, markers) are
+built here as CDR payloads straight from the estimate's values, through
+the value-level encoders of :mod:`mobman_ros.bag.cdr`; the occasional ones
+(diagnostics, /tf_static) as plain mappings, which the bag writer encodes
+and the node fills into rclpy messages (:func:`fill_ros_message`).
 
 Topics (relative names; the node publishes them under its own namespace
 ``tip_variance/``):
@@ -101,49 +101,27 @@ def principal_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | Non
     return cdr.vector3_stamped(stamp or stamp_parts(est.stamp), frame_id, (major, minor, float(est.major_axis_angle)))
 
 
-def _point(x: float, z: float) -> dict[str, float]:
-    return {"x": float(x), "y": 0.0, "z": float(z)}
-
-
 def _points(xz: np.ndarray) -> np.ndarray:
-    """(n, 3) geometry_msgs/Point array (x, 0, z) from (n, 2) points in the arm's plane.
-
-    Point sequences stay arrays in the mappings: the CDR encoder packs them in
-    one call and :func:`fill_ros_message` turns them into Point objects.
-    """
+    """(n, 3) geometry_msgs/Point array (x, 0, z) from (n, 2) points in the arm's plane."""
     xz = np.asarray(xz, dtype=float)
     out = np.zeros((len(xz), 3))
     out[:, 0], out[:, 2] = xz[:, 0], xz[:, 1]
     return out
 
 
-def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
-    return {"r": float(r), "g": float(g), "b": float(b), "a": float(a)}
-
-
-def _marker(stamp: dict[str, int], frame_id: str, marker_id: int, kind: int, **fields: Any) -> dict[str, Any]:
-    base = {"header": {"stamp": stamp, "frame_id": frame_id}, "ns": "tip_variance", "id": marker_id, "type": kind,
-            "action": 0, "pose": {"position": _point(0, 0), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-            "scale": {"x": 0.01, "y": 0.01, "z": 0.01}, "color": _color(1, 1, 1),
-            "lifetime": {"sec": 0, "nanosec": 0}, "frame_locked": False, "points": [], "colors": [],
-            "texture_resource": "", "texture": {"header": {"stamp": stamp, "frame_id": ""}, "format": "", "data": b""},
-            "uv_coordinates": [], "text": "", "mesh_resource": "",
-            "mesh_file": {"filename": "", "data": b""}, "mesh_use_embedded_materials": False}
-    base.update(fields)
-    return base
-
-
 # visualization_msgs/Marker type constants
 ARROW, LINE_STRIP, SPHERE_LIST, TEXT_VIEW_FACING = 0, 4, 7, 9
 ELLIPSE_POINTS = 72
+MARKER_NS = "tip_variance"
 
 
-def markers_message(est: Estimate, frame_id: str, sigma_scale: float = 3.0,
-                    exaggeration: float = 1.0) -> dict[str, Any]:
-    """MarkerArray: k-sigma ellipse at the tip, arrow on the major axis, the links, a label.
+def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exaggeration: float = 1.0) -> bytes:
+    """MarkerArray (CDR): k-sigma ellipse at the tip, arrow on the major axis, the links, a label.
 
     ``exaggeration`` scales the ellipse and arrow only (tip vibration is mm,
-    the arm is m); the label gives the true values.
+    the arm is m); the label gives the true values. Built as a payload like
+    the per-estimate messages: with markers at 10 Hz, building a mapping of
+    ~100 fields first was a third of what mobman-process spends writing.
     """
     centre = est.tip_position[:2]
     axes = PrincipalAxes(est.principal_variances * exaggeration ** 2, np.array(est.major_axis_angle))
@@ -152,20 +130,18 @@ def markers_message(est: Estimate, frame_id: str, sigma_scale: float = 3.0,
     direction = np.array([math.cos(est.major_axis_angle), math.sin(est.major_axis_angle)])
     tail, head = centre - semi[0] * direction, centre + semi[0] * direction
     std_mm = math.sqrt(max(est.principal_variances[0], 0.0)) * 1e3
-    stamp = stamp_msg(est.stamp)
-    return {"markers": [
-        _marker(stamp, frame_id, 0, LINE_STRIP, points=_points(ring),
-                scale={"x": 0.004, "y": 0.0, "z": 0.0}, color=_color(1.0, 0.3, 0.1)),
-        _marker(stamp, frame_id, 1, ARROW, points=_points(np.stack([tail, head])),
-                scale={"x": 0.006, "y": 0.012, "z": 0.02}, color=_color(1.0, 0.8, 0.1)),
-        _marker(stamp, frame_id, 2, LINE_STRIP, points=_points(est.joint_positions),
-                scale={"x": 0.02, "y": 0.0, "z": 0.0}, color=_color(0.3, 0.6, 1.0)),
-        _marker(stamp, frame_id, 3, TEXT_VIEW_FACING,
-                pose={"position": _point(centre[0], centre[1] + 0.15),
-                      "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-                scale={"x": 0.0, "y": 0.0, "z": 0.06}, color=_color(1, 1, 1),
-                text=f"major sigma {std_mm:.2f} mm, {est.regime}"),
-    ]}
+    stamp = stamp_parts(est.stamp)
+    cx, cz = centre.tolist()
+    return cdr.marker_array([
+        cdr.Marker(stamp, frame_id, MARKER_NS, 0, LINE_STRIP, points=_points(ring), scale=(0.004, 0.0, 0.0),
+                   color=(1.0, 0.3, 0.1, 1.0)),
+        cdr.Marker(stamp, frame_id, MARKER_NS, 1, ARROW, points=_points(np.stack([tail, head])),
+                   scale=(0.006, 0.012, 0.02), color=(1.0, 0.8, 0.1, 1.0)),
+        cdr.Marker(stamp, frame_id, MARKER_NS, 2, LINE_STRIP, points=_points(est.joint_positions),
+                   scale=(0.02, 0.0, 0.0), color=(0.3, 0.6, 1.0, 1.0)),
+        cdr.Marker(stamp, frame_id, MARKER_NS, 3, TEXT_VIEW_FACING, position=(cx, 0.0, cz + 0.15),
+                   scale=(0.0, 0.0, 0.06), text=f"major sigma {std_mm:.2f} mm, {est.regime}"),
+    ])
 
 
 def diagnostics_message(seconds: float, counters: Counters, *, name: str, hardware_id: str,

@@ -2,9 +2,9 @@
 
 :class:`OutputStage` turns estimates and the passage of (input) time into
 ``(topic, type, message)`` tuples, the message a CDR payload (pose,
-velocity and principal, for every estimate) or a mapping (markers, at most
-``marker_rate`` per second; diagnostics every ``diagnostics_period``
-seconds).
+velocity and principal for every estimate, markers at most
+``marker_rate`` per second) or a mapping (diagnostics every
+``diagnostics_period`` seconds).
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ class OutputStage:
         if due:
             self._last_marker = est.stamp
             out.append((self._topics["markers"], messages.TYPES["markers"],
-                        messages.markers_message(est, c.frame_id, c.sigma_scale, c.marker_exaggeration)))
+                        messages.markers_payload(est, c.frame_id, c.sigma_scale, c.marker_exaggeration)))
         return out
 
     def on_time(self, now: float, counters: Counters, stale: str = "") -> list[Output]:

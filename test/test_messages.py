@@ -64,3 +64,44 @@ def test_stamp_parts(seconds, parts):
     assert 0 <= nanosec < 1_000_000_000
     assert sec == parts[0] and abs(nanosec - parts[1]) <= 240  # float seconds carry 0.24 us at epoch times
     assert messages.stamp_msg(seconds) == {"sec": sec, "nanosec": nanosec}
+
+
+@pytest.mark.parametrize("frame", ["", "base_footprint", "abc"])
+def test_markers_payload_draws_the_estimate(estimate, frame):
+    # ellipse and arrow checked against the 2x2 covariance itself (inverse and eigh), not the principal axes
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    k, scale = 3.0, 10.0
+    msg = deserialize_message(messages.markers_payload(estimate, frame, k, scale), MarkerArray)
+    assert [m.id for m in msg.markers] == [0, 1, 2, 3]
+    assert all(m.ns == "tip_variance" and m.header.frame_id == frame and m.action == Marker.ADD for m in msg.markers)
+    assert all((m.header.stamp.sec, m.header.stamp.nanosec) == (12, 250_000_000) for m in msg.markers)
+    ring, arrow, links, label = msg.markers
+    centre = estimate.tip_position[:2]
+    cov = estimate.tip_covariance[:2, :2] * scale ** 2
+    pts = np.array([(p.x, p.y, p.z) for p in ring.points])
+    assert ring.type == Marker.LINE_STRIP and len(pts) == 72 and not pts[:, 1].any()
+    d = pts[:, [0, 2]] - centre
+    np.testing.assert_allclose(np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d), k ** 2, rtol=1e-9)
+    ends = np.array([(p.x, p.z) for p in arrow.points])
+    assert arrow.type == Marker.ARROW and len(ends) == 2
+    np.testing.assert_allclose(ends.mean(axis=0), centre, atol=1e-12)
+    values, vectors = np.linalg.eigh(cov)
+    along = ends[1] - ends[0]
+    np.testing.assert_allclose(np.linalg.norm(along), 2 * k * math.sqrt(values[-1]), rtol=1e-9)
+    assert abs(abs(along @ vectors[:, -1]) - np.linalg.norm(along)) < 1e-9 * np.linalg.norm(along)
+    np.testing.assert_array_equal([(p.x, p.z) for p in links.points], estimate.joint_positions)
+    major_mm = math.sqrt(np.linalg.eigvalsh(estimate.tip_covariance[:2, :2])[-1]) * 1e3
+    assert label.type == Marker.TEXT_VIEW_FACING and label.text == f"major sigma {major_mm:.2f} mm, {estimate.regime}"
+    assert (label.pose.position.x, label.pose.position.z) == (centre[0], centre[1] + 0.15)
+    assert ring.color.r == 1.0 and abs(ring.color.g - 0.3) < 1e-7  # float32
+
+
+def test_markers_payload_decodes_with_rosbags(estimate):
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    msg = store.deserialize_cdr(messages.markers_payload(estimate, "base_footprint"), "visualization_msgs/msg/MarkerArray")
+    assert [m.id for m in msg.markers] == [0, 1, 2, 3] and len(msg.markers[0].points) == 72
+    assert msg.markers[3].text.startswith("major sigma")

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -71,11 +71,6 @@ def _frame(text: str) -> tuple[bytes, int]:
             _FRAMES.clear()
         got = _FRAMES[text] = (_U32.pack(len(data) + 1) + data + b"\0", 4 + 8 + 4 + len(data) + 1)
     return got
-
-
-def _put_header(buf: bytearray, header: Mapping[str, Any]) -> None:
-    _put(buf, _STAMP, 4, header["stamp"]["sec"], header["stamp"]["nanosec"])
-    _put_string(buf, header["frame_id"])
 
 
 def _head(sec: int, nanosec: int, frame_id: str) -> bytes:
@@ -148,63 +143,109 @@ _BOOL = struct.Struct("<?")
 _COLOR_LIFETIME_LOCKED = struct.Struct("<4fiI?")
 
 
-def _put_marker(buf: bytearray, m: Mapping[str, Any]) -> None:
+class Marker(NamedTuple):
+    """The fields of a visualization_msgs/msg/Marker as plain values, for :func:`marker_array`.
+
+    ``stamp`` is (sec, nanosec); ``points`` an (n, 3) array or a sequence of
+    (x, y, z); colours (r, g, b, a); ``texture`` (stamp or None for the
+    marker's, frame_id, format, data); ``mesh_file`` (filename, data).
+    """
+
+    stamp: tuple[int, int]
+    frame_id: str
+    ns: str
+    id: int
+    type: int
+    action: int = 0
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    scale: tuple[float, float, float] = (0.01, 0.01, 0.01)
+    color: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    lifetime: tuple[int, int] = (0, 0)
+    frame_locked: bool = False
+    points: Any = ()
+    colors: Any = ()
+    texture_resource: str = ""
+    texture: tuple = (None, "", "", b"")
+    uv_coordinates: Any = ()
+    text: str = ""
+    mesh_resource: str = ""
+    mesh_file: tuple[str, bytes] = ("", b"")
+    mesh_use_embedded_materials: bool = False
+
+
+def _put_marker(buf: bytearray, m: Marker) -> None:
     # the running alignment is written out where a field needs it (4 for ints and strings, 8 for doubles):
     # a MarkerArray is ~100 fields, and a call per field was most of its cost
     pad, string = _PAD, _frame
-    h = m["header"]
     buf += pad[-(len(buf) - 4) % 4]
-    buf += _STAMP.pack(h["stamp"]["sec"], h["stamp"]["nanosec"])
-    buf += string(h["frame_id"])[0]
+    buf += _STAMP.pack(*m.stamp)
+    buf += string(m.frame_id)[0]
     buf += pad[-(len(buf) - 4) % 4]
-    buf += string(m["ns"])[0]
+    buf += string(m.ns)[0]
     buf += pad[-(len(buf) - 4) % 4]
-    buf += _I32X3.pack(m["id"], m["type"], m["action"])
+    buf += _I32X3.pack(m.id, m.type, m.action)
     buf += pad[-(len(buf) - 4) % 8]
-    p, q, scale = m["pose"]["position"], m["pose"]["orientation"], m["scale"]
-    buf += _POSE_SCALE.pack(p["x"], p["y"], p["z"], q["x"], q["y"], q["z"], q["w"], scale["x"], scale["y"],
-                            scale["z"])
-    c, life = m["color"], m["lifetime"]  # (8-aligned here: the floats, ints and the bool need no padding)
-    buf += _COLOR_LIFETIME_LOCKED.pack(c["r"], c["g"], c["b"], c["a"], life["sec"], life["nanosec"],
-                                       m["frame_locked"])
-    points = m["points"]
+    buf += _POSE_SCALE.pack(*m.position, *m.orientation, *m.scale)
+    # (8-aligned here: the floats, ints and the bool need no padding)
+    buf += _COLOR_LIFETIME_LOCKED.pack(*m.color, *m.lifetime, m.frame_locked)
+    points = m.points
     buf += pad[-(len(buf) - 4) % 4]
     buf += _U32.pack(len(points))
     if len(points):
         # 24-byte elements keep the 8-byte alignment of the first: pack them in one go
         buf += pad[-(len(buf) - 4) % 8]
-        if isinstance(points, np.ndarray):  # (n, 3) x y z, as mobman_ros.messages builds them
-            buf += np.ascontiguousarray(points, dtype="<f8").tobytes()
-        else:
-            flat = [v for point in points for v in (point["x"], point["y"], point["z"])]
-            buf += struct.pack(f"<{len(flat)}d", *flat)
+        buf += np.ascontiguousarray(points, dtype="<f8").reshape(-1, 3).tobytes()
     buf += pad[-(len(buf) - 4) % 4]
-    buf += _U32.pack(len(m["colors"]))
-    for c in m["colors"]:
-        buf += _RGBA.pack(c["r"], c["g"], c["b"], c["a"])
-    buf += string(m["texture_resource"])[0]  # 4-aligned after a u32 and 16-byte colours
-    texture = m["texture"]
-    _put_header(buf, texture["header"])
-    _put_string(buf, texture["format"])
-    _put_bytes(buf, texture["data"])
+    buf += _U32.pack(len(m.colors))
+    for c in m.colors:
+        buf += _RGBA.pack(*c)
+    buf += string(m.texture_resource)[0]  # 4-aligned after a u32 and 16-byte colours
+    texture_stamp, texture_frame, texture_format, texture_data = m.texture
     buf += pad[-(len(buf) - 4) % 4]
-    buf += _U32.pack(len(m["uv_coordinates"]))
-    for uv in m["uv_coordinates"]:
-        buf += _UV.pack(uv["u"], uv["v"])
-    buf += string(m["text"])[0]  # 4-aligned after a u32 and 8-byte pairs
-    _put_string(buf, m["mesh_resource"])
-    _put_string(buf, m["mesh_file"]["filename"])
-    _put_bytes(buf, m["mesh_file"]["data"])
-    buf += _BOOL.pack(m["mesh_use_embedded_materials"])
+    buf += _STAMP.pack(*(texture_stamp or m.stamp))
+    buf += string(texture_frame)[0]
+    _put_string(buf, texture_format)
+    _put_bytes(buf, texture_data)
+    buf += pad[-(len(buf) - 4) % 4]
+    buf += _U32.pack(len(m.uv_coordinates))
+    for uv in m.uv_coordinates:
+        buf += _UV.pack(*uv)
+    buf += string(m.text)[0]  # 4-aligned after a u32 and 8-byte pairs
+    _put_string(buf, m.mesh_resource)
+    _put_string(buf, m.mesh_file[0])
+    _put_bytes(buf, m.mesh_file[1])
+    buf += _BOOL.pack(m.mesh_use_embedded_materials)
+
+
+def marker_array(markers: Sequence[Marker]) -> bytes:
+    """visualization_msgs/msg/MarkerArray from its markers' values."""
+    buf = bytearray(CDR_LE)
+    buf += _U32.pack(len(markers))
+    for marker in markers:
+        _put_marker(buf, marker)
+    return bytes(buf)
+
+
+def _marker_values(m: Mapping[str, Any]) -> Marker:
+    """A Marker mapping (every field present) as values."""
+    p, q, texture = m["pose"]["position"], m["pose"]["orientation"], m["texture"]
+    points = m["points"]
+    if not isinstance(points, np.ndarray):
+        points = [_xyz(point) for point in points]
+    return Marker(_stamp(m["header"]), m["header"]["frame_id"], m["ns"], m["id"], m["type"], m["action"], _xyz(p),
+                  (q["x"], q["y"], q["z"], q["w"]), _xyz(m["scale"]),
+                  tuple(m["color"][k] for k in "rgba"), (m["lifetime"]["sec"], m["lifetime"]["nanosec"]),
+                  m["frame_locked"], points, [tuple(c[k] for k in "rgba") for c in m["colors"]],
+                  m["texture_resource"], (_stamp(texture["header"]), texture["header"]["frame_id"], texture["format"],
+                                          texture["data"]),
+                  [(uv["u"], uv["v"]) for uv in m["uv_coordinates"]], m["text"], m["mesh_resource"],
+                  (m["mesh_file"]["filename"], m["mesh_file"]["data"]), m["mesh_use_embedded_materials"])
 
 
 def encode_marker_array(msg: Mapping[str, Any]) -> bytes:
     """visualization_msgs/msg/MarkerArray from its mapping (every Marker field present)."""
-    buf = bytearray(CDR_LE)
-    _put(buf, _U32, 4, len(msg["markers"]))
-    for marker in msg["markers"]:
-        _put_marker(buf, marker)
-    return bytes(buf)
+    return marker_array([_marker_values(m) for m in msg["markers"]])
 
 
 #: msgtype -> encoder of its mapping (the layout of ``mobman_ros.messages``).

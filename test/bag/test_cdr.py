@@ -36,22 +36,27 @@ def samples(msgtype):
             yield {"header": header(frame), "vector": xyz()}
 
 
-def marker_array(frame):
-    """The node's markers, plus one marker that fills the fields the node leaves empty."""
-    from mobman_ros import messages
-    from mobman_ros.core import load_model
-    from mobman_ros.estimator import TipVarianceEstimator
+def marker(frame, marker_id, **fields):
+    """A Marker mapping with every field, as mcap_ros2's generic encoder wants it."""
+    base = {"header": header(frame), "ns": "tip_variance", "id": marker_id, "type": 4, "action": 0,
+            "pose": {"position": xyz(), "orientation": {"x": 0.0, "y": 0.1, "z": 0.0, "w": 0.99}},
+            "scale": xyz(), "color": {"r": 1.0, "g": 0.5, "b": 0.25, "a": 1.0}, "lifetime": {"sec": 3, "nanosec": 9},
+            "frame_locked": False, "points": [xyz() for _ in range(marker_id)], "colors": [], "texture_resource": "",
+            "texture": {"header": header(""), "format": "", "data": b""}, "uv_coordinates": [], "text": "label" * marker_id,
+            "mesh_resource": "", "mesh_file": {"filename": "", "data": b""}, "mesh_use_embedded_materials": False}
+    base.update(fields)
+    return base
 
-    est = TipVarianceEstimator(load_model(resource("config", "quarter_car_two_link.yaml")))
-    est.on_odometry(1.0, 2.0)
-    msg = messages.markers_message(est.on_joint_state(1.0, ["shoulder", "elbow"], [0.1, 0.2]), frame)
-    full = dict(msg["markers"][0], ns="x" * len(frame), colors=[{"r": 0.5, "g": 0.25, "b": 1.0, "a": 0.125}] * 3,
-                uv_coordinates=[{"u": 0.5, "v": 0.75}] * 2, texture_resource="embedded://t",
-                texture={"header": header(frame[::-1]), "format": "png", "data": bytes(range(len(frame) + 3))},
-                mesh_file={"filename": "m.stl", "data": b"\x01\x02\x03"}, mesh_use_embedded_materials=True,
-                frame_locked=True, points=[])
-    msg["markers"].append(full)
-    return msg
+
+def marker_array(frame):
+    """Markers like the node's (points as mappings and as an array), and one that fills every field."""
+    points = RNG.standard_normal((5, 3))
+    full = marker(frame, 3, ns="x" * len(frame), colors=[{"r": 0.5, "g": 0.25, "b": 1.0, "a": 0.125}] * 3,
+                  uv_coordinates=[{"u": 0.5, "v": 0.75}] * 2, texture_resource="embedded://t",
+                  texture={"header": header(frame[::-1]), "format": "png", "data": bytes(range(len(frame) + 3))},
+                  mesh_file={"filename": "m.stl", "data": b"\x01\x02\x03"}, mesh_use_embedded_materials=True,
+                  frame_locked=True, points=[])
+    return {"markers": [marker(frame, 0), marker(frame, 2), marker(frame, 1, points=points), full]}
 
 
 def plain(value):
