@@ -172,3 +172,84 @@ def test_cli_ok_and_missing_bag(drive_bag, tmp_path):
     assert "real time" in proc.stdout
     proc = run_process(tmp_path / "nope.mcap", "--model", QC, "-o", tmp_path / "o.mcap")
     assert proc.returncode == 4 and "no such bag" in proc.stderr
+
+
+def bag_messages(path):
+    from mobman_ros.bag import BagReader
+
+    with BagReader(path) as reader:
+        return [(m.topic, m.log_time_ns, m.msgtype, m.data) for m in reader]
+
+
+def without_cost(diagnostics_cdr):
+    """A DiagnosticArray with the wall-clock update cost blanked: the one value that differs between runs."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    msg = deserialize_message(diagnostics_cdr, DiagnosticArray)
+    return [(s.level, s.message, [(v.key, v.value) for v in s.values if v.key != "update_cost_ms"])
+            for s in msg.status]
+
+
+@pytest.mark.parametrize("model,mode", [("quarter_car_two_link", "transient"), ("half_car_two_link", "stationary"),
+                                        ("nonwheeled_two_link", "transient")])
+def test_second_process_writes_the_same_bag(tmp_path, model, mode):
+    # jobs 2 (outputs built and written in a forked process) against jobs 1: the same messages in the same
+    # order, byte for byte, the same accounting; passthrough, rejections and diagnostics included
+    from mobman_ros.estimator import EstimatorConfig
+    from mobman_ros.offline import default_jobs
+
+    bag = {"quarter_car_two_link": "quarter_car_drive", "half_car_two_link": "half_car_drive",
+           "nonwheeled_two_link": "ship_deck"}[model]
+    spec = load_model(CONFIG / f"{model}.yaml")
+    path = CONFIG.parent / "bags" / f"{bag}.mcap"
+    if model == "quarter_car_two_link":  # add /tf to pass through and a bad joint state, in time order
+        path = tmp_path / "in.mcap"
+        with BagWriter(path) as bag_out:
+            for raw in bag_messages(CONFIG.parent / "bags" / f"{bag}.mcap"):
+                bag_out.add_topic(raw[0], raw[2])
+                bag_out.write_raw(raw[0], raw[3], raw[1])
+                if raw[0] == "/odom" and raw[1] % 7 == 0:
+                    bag_out.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": []}, raw[1])
+            bag_out.write("/joint_states", "sensor_msgs/msg/JointState",
+                          {"header": header(1.0, ""), "name": ["x"], "position": [0.0]}, raw[1] + 1)
+    reports = [process_bag(path, spec, tmp_path / f"out{jobs}.mcap", estimator=EstimatorConfig(mode=mode), jobs=jobs)
+               for jobs in (1, 2)]
+    assert reports[0].lines() == reports[1].lines() and reports[1].balanced()
+    one, two = bag_messages(tmp_path / "out1.mcap"), bag_messages(tmp_path / "out2.mcap")
+    assert [m[:3] for m in one] == [m[:3] for m in two] and len(one) > 100
+    for a, b in zip(one, two):
+        assert a[3] == b[3] if a[0] != "/diagnostics" else without_cost(a[3]) == without_cost(b[3])
+    if model == "quarter_car_two_link":
+        assert reports[1].passed["/tf"] > 0 and reports[1].rejected["/joint_states"]
+    mcap_check(tmp_path / "out2.mcap")
+    assert default_jobs() in (1, 2)
+
+
+def test_second_process_names_an_unwritable_output(tmp_path, drive_bag):
+    spec, _, path = drive_bag
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    for jobs in (1, 2):
+        with pytest.raises(BagError, match="cannot write"):
+            process_bag(path, spec, blocker / "out.mcap", jobs=jobs)
+    with pytest.raises(ValueError, match="jobs"):
+        process_bag(path, spec, tmp_path / "o.mcap", jobs=0)
+
+
+def test_estimate_rows_round_trip(quarter_car):
+    # the hand-over format of the second process: every field back as it was
+    from dataclasses import fields
+
+    from mobman_ros.offline import _pack_estimate, _row_width, _unpack_estimate
+
+    est = TipVarianceEstimator(quarter_car)
+    for k in range(3):
+        est.on_odometry(1.0 + 0.01 * k, 1.5 * k)
+        e = est.on_joint_state(1.0 + 0.01 * k, ["shoulder", "elbow"], [0.3 * k, -0.2])
+        row = np.empty(_row_width(quarter_car.n_links))
+        _pack_estimate(row, e)
+        back = _unpack_estimate(row, e.regime, quarter_car.n_links)
+        for f in fields(e):
+            a, b = getattr(e, f.name), getattr(back, f.name)
+            assert np.array_equal(a, b) and np.shape(a) == np.shape(b), f.name

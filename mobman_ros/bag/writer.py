@@ -39,8 +39,8 @@ class BagWriter:
 
     def __init__(self, path: str | Path, *, compression: str = "zstd", chunk_size: int = 1024 * 1024) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "wb")
         except OSError as err:
             raise BagError(f"cannot write {self.path}: {err.strerror or err}") from err
