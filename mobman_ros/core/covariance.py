@@ -94,12 +94,27 @@ class TipMoments:
 
     __slots__ = ("mean", "covariance", "velocity_covariance", "principal_variances", "major_axis_angle")
 
-    def __init__(self, flat: np.ndarray) -> None:
-        # the layout of kernels.tip_moments
-        self.mean = flat[0:3]
-        self.covariance, self.velocity_covariance = flat[3:21].reshape(2, 3, 3)
-        self.principal_variances = flat[21:23]
-        self.major_axis_angle = float(flat[23])
+    def __init__(self, mean: np.ndarray, covariance: np.ndarray, velocity_covariance: np.ndarray,
+                 principal_variances: np.ndarray, major_axis_angle: float) -> None:
+        self.mean = mean
+        self.covariance = covariance
+        self.velocity_covariance = velocity_covariance
+        self.principal_variances = principal_variances
+        self.major_axis_angle = major_axis_angle
+
+    @classmethod
+    def from_flat(cls, flat: np.ndarray) -> "TipMoments":
+        """From the output of ``kernels.tip_moments`` (views into it).
+
+        Raises
+        ------
+        ValueError
+            If the covariance was not finite.
+        """
+        if flat[24] != 1.0:
+            raise ValueError("covariance contains non-finite values")
+        covariances = flat[3:21].reshape(2, 3, 3)
+        return cls(flat[0:3], covariances[0], covariances[1], flat[21:23], float(flat[23]))
 
     @property
     def principal(self) -> PrincipalAxes:
@@ -118,10 +133,7 @@ def tip_moments(model: LinearModel, P: np.ndarray, mean: np.ndarray) -> TipMomen
     ValueError
         If the covariance is not finite.
     """
-    flat = kernels.tip_moments(P, mean, model.tip_jacobian[0])
-    if flat[24] != 1.0:
-        raise ValueError("covariance contains non-finite values")
-    return TipMoments(flat)
+    return TipMoments.from_flat(kernels.tip_moments(P, mean, model.tip_jacobian[0]))
 
 
 def result_from_state_covariance(model: LinearModel, P: np.ndarray) -> CovarianceResult:

@@ -575,3 +575,10 @@ def tip_moments(P, mean, J):
     out[23] = ang
     out[24] = 1.0 if finite else 0.0
     return out
+
+
+@_jit
+def step_moments(P, mean, Phi, Qd, gamma, accel, J):
+    """:func:`propagate` then :func:`tip_moments` of the new state: one call per estimator update."""
+    P_new, mean_new = propagate(P, mean, Phi, Qd, gamma, accel)
+    return P_new, mean_new, tip_moments(P_new, mean_new, J)

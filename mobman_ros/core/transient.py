@@ -241,6 +241,29 @@ class TransientPropagator:
         RuntimeError
             If called before :meth:`initialize`.
         """
+        Phi, Qd, gamma, forward_accel = self._step_matrices(dt, theta, speed, forward_accel, model)
+        self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
+        self.time += float(dt)
+
+    def step_moments(self, dt: float, theta, speed: float = 0.0, forward_accel: float = 0.0, *,
+                     model: LinearModel | None = None) -> TipMoments:
+        """:meth:`step`, then :meth:`tip_moments`, in one compiled call (the estimator's per-update path).
+
+        Raises
+        ------
+        ModelSpecError, RuntimeError
+            As :meth:`step`.
+        ValueError
+            If the covariance is not finite.
+        """
+        Phi, Qd, gamma, forward_accel = self._step_matrices(dt, theta, speed, forward_accel, model)
+        self.P, self.mean, flat = kernels.step_moments(self.P, self.mean, Phi, Qd, gamma, forward_accel,
+                                                       self.model.tip_jacobian[0])
+        self.time += float(dt)
+        return TipMoments.from_flat(flat)
+
+    def _step_matrices(self, dt, theta, speed, forward_accel, model) -> tuple:
+        """Phi, Qd, Gamma of a step (checked inputs), and the acceleration as a float."""
         if self.P is None:
             raise RuntimeError("initialize() must be called before step()")
         dt = float(dt)
@@ -269,8 +292,7 @@ class TransientPropagator:
             for weight, rate in modulation_squared_terms(self.spec.base_excitation.modulation):
                 _, part = van_loan(A + 0.5 * rate * eye, Q0, dt)
                 Qd += weight * np.exp(-rate * (self.time + dt)) * part
-        self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
-        self.time += dt
+        return Phi, Qd, gamma, forward_accel
 
     def _steady_step(self, ss: StateSpace, speed: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Phi, Qd, Gamma of a step with constant noise intensity, kept while pose, speed and dt repeat.

@@ -243,6 +243,7 @@ class TipVarianceEstimator:
             prop = TransientPropagator(self.spec)
             prop.initialize(theta, speed, forward_accel=0.5, model=model)
             prop.step(0.01, theta, speed + 0.01, 0.5, model=model)
+            prop.step_moments(0.01, theta, speed + 0.01, 0.5, model=model)
             prop.tip_moments()
         return time.perf_counter() - t0
 
@@ -373,6 +374,7 @@ class TipVarianceEstimator:
             mean_tip = model.tip_jacobian[0] @ mean_q
         else:
             gap = None if self._last_stamp is None else stamp - self._last_stamp
+            moments = None
             if self._prop is None or gap > self.config.joint_timeout:
                 if self._prop is not None:
                     self.counters.reinitialisations += 1
@@ -383,9 +385,11 @@ class TipVarianceEstimator:
                 # ends (trapezoid): holding the newest speed would overstate the road input on a ramp
                 step_speed = 0.5 * (speed + self._speed_at_last_estimate)
                 n_sub = max(1, math.ceil(gap / self.config.max_step - 1e-9))
-                for _ in range(n_sub):
+                for _ in range(n_sub - 1):
                     self._prop.step(gap / n_sub, pose.array, step_speed, accel, model=model)
-            moments = self._prop.tip_moments()
+                moments = self._prop.step_moments(gap / n_sub, pose.array, step_speed, accel, model=model)
+            if moments is None:
+                moments = self._prop.tip_moments()
             tip_cov, tip_vel, mean_tip = moments.covariance, moments.velocity_covariance, moments.mean
             variances, angle = moments.principal_variances, moments.major_axis_angle
         self._last_stamp = stamp
