@@ -15,8 +15,8 @@ import os
 import sys
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 from itertools import islice
+from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
 import numpy as np
@@ -134,9 +134,10 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
     Parameters
     ----------
     jobs
-        1: everything in this process. 2: the estimator here, the output
-        messages built and written by a forked second process (about twice
-        as fast on two cores; the same bytes). Default :func:`default_jobs`.
+        1: everything in this process. 2 (or more): the estimator here, the
+        output messages built and written by a forked second process (about
+        twice as fast on two cores; the same messages). Default
+        :func:`default_jobs`.
 
     Raises
     ------
@@ -366,8 +367,15 @@ class _ForkedOutputs(_Outputs):
         return counts
 
     def abort(self) -> None:
+        """After :meth:`close`, tidy up; before it (an error here), let the child close what it has, then stop it."""
         if self._child.is_alive():
-            self._child.terminate()
+            try:
+                self._conn.send(None)
+            except OSError:
+                pass
+            self._child.join(timeout=30.0)
+            if self._child.is_alive():
+                self._child.terminate()
         self._child.join()
         self._conn.close()
 
