@@ -126,21 +126,20 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
     centre = est.tip_position[:2]
     axes = PrincipalAxes(est.principal_variances * exaggeration ** 2, np.array(est.major_axis_angle))
     ring = ellipse_points(centre, axes, k=sigma_scale, n=ELLIPSE_POINTS)
-    semi = axes.ellipse_semi_axes(sigma_scale)
-    direction = np.array([math.cos(est.major_axis_angle), math.sin(est.major_axis_angle)])
-    tail, head = centre - semi[0] * direction, centre + semi[0] * direction
-    std_mm = math.sqrt(max(est.principal_variances[0], 0.0)) * 1e3
-    stamp = stamp_parts(est.stamp)
+    major = max(float(est.principal_variances[0]), 0.0)
+    half = sigma_scale * exaggeration * math.sqrt(major)  # the arrow spans the major axis of the ellipse
+    dx, dz = half * math.cos(est.major_axis_angle), half * math.sin(est.major_axis_angle)
     cx, cz = centre.tolist()
+    stamp = stamp_parts(est.stamp)
     return cdr.marker_array([
         cdr.Marker(stamp, frame_id, MARKER_NS, 0, LINE_STRIP, points=_points(ring), scale=(0.004, 0.0, 0.0),
                    color=(1.0, 0.3, 0.1, 1.0)),
-        cdr.Marker(stamp, frame_id, MARKER_NS, 1, ARROW, points=_points(np.stack([tail, head])),
+        cdr.Marker(stamp, frame_id, MARKER_NS, 1, ARROW, points=((cx - dx, 0.0, cz - dz), (cx + dx, 0.0, cz + dz)),
                    scale=(0.006, 0.012, 0.02), color=(1.0, 0.8, 0.1, 1.0)),
         cdr.Marker(stamp, frame_id, MARKER_NS, 2, LINE_STRIP, points=_points(est.joint_positions),
                    scale=(0.02, 0.0, 0.0), color=(0.3, 0.6, 1.0, 1.0)),
         cdr.Marker(stamp, frame_id, MARKER_NS, 3, TEXT_VIEW_FACING, position=(cx, 0.0, cz + 0.15),
-                   scale=(0.0, 0.0, 0.06), text=f"major sigma {std_mm:.2f} mm, {est.regime}"),
+                   scale=(0.0, 0.0, 0.06), text=f"major sigma {math.sqrt(major) * 1e3:.2f} mm, {est.regime}"),
     ])
 
 
