@@ -87,11 +87,20 @@ INPUT_TYPES = {"joint_states": "sensor_msgs/msg/JointState", "odometry": "nav_ms
                "accel": "geometry_msgs/msg/AccelWithCovarianceStamped"}
 
 
-def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSample:
+def _fast_decoder(raw: RawMessage, kind: str) -> Callable | None:
+    """The hand-written decoder for an input message of this channel, or None (another type or encoding)."""
+    if raw.msgtype == INPUT_TYPES[kind] and raw.channel.message_encoding == "cdr":
+        return DECODERS.get(raw.msgtype)
+    return None
+
+
+def _read_sample(raw, decode: Decoder, kind: str,
+                 fast: Callable | None | bool = True) -> JointStateSample | ScalarSample:
     """The fields the estimator reads from one input message.
 
-    The hand-written decoder of the type when there is one, else (or for an
-    encoding it does not take, e.g. big-endian CDR) the generic decoder.
+    The hand-written decoder of the type when there is one (``fast``: that
+    decoder, known already, or True to look it up), else (or for an encoding
+    it does not take, e.g. big-endian CDR) the generic decoder.
 
     Raises
     ------
@@ -101,8 +110,9 @@ def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSa
     expected = INPUT_TYPES[kind]
     if raw.msgtype and raw.msgtype != expected:
         raise BagError(f"the topic carries {raw.msgtype}, not {expected}")
-    fast = DECODERS.get(expected)
-    if fast is not None and raw.channel.message_encoding == "cdr":
+    if fast is True:
+        fast = _fast_decoder(raw, kind)
+    if fast is not None:
         try:
             return fast(raw.data)
         except CdrError:
@@ -242,6 +252,7 @@ def _decoded(messages: Iterable[RawMessage], kinds: dict[str, str], decode: Deco
     warm in the caches over a whole batch (a fifth faster than message by message).
     """
     source = iter(messages)
+    fast: dict[int, Callable | None] = {}  # channel id -> its hand-written decoder or None, looked up once
     while chunk := list(islice(source, batch)):
         out = []
         for raw in chunk:
@@ -249,8 +260,12 @@ def _decoded(messages: Iterable[RawMessage], kinds: dict[str, str], decode: Deco
             if kind is None:
                 out.append((raw, None, None))
                 continue
+            channel_id = raw.channel.id
+            decoder = fast.get(channel_id, True)
+            if decoder is True:
+                decoder = fast[channel_id] = _fast_decoder(raw, kind)
             try:
-                out.append((raw, kind, _read_sample(raw, decode, kind)))
+                out.append((raw, kind, _read_sample(raw, decode, kind, decoder)))
             except BagError as err:
                 out.append((raw, kind, err))
         yield from out

@@ -346,14 +346,19 @@ class TipVarianceEstimator:
     def _pose_in_use(self, theta: list[float]) -> _Pose:
         """The pose and model to compute with: rebuilt only when the arm really moved."""
         pose = self._pose
-        tol = self.config.pose_tolerance
-        if pose is None or any(abs(a - b) > tol for a, b in zip(theta, pose.angles)):
-            arr = np.array(theta)
-            model = build_linear_model(self.spec, arr)
-            ox, oz = self.config.origin
-            tip = model.tip_position[0]
-            pose = self._pose = _Pose(theta, arr, model, np.array([tip[0] + ox, tip[1] + oz, sum(theta)]),
-                                      model.joint_positions[0] + np.array([ox, oz]))
+        if pose is not None:
+            tol = self.config.pose_tolerance
+            for a, b in zip(theta, pose.angles):
+                if abs(a - b) > tol:
+                    break
+            else:
+                return pose  # the arm has not moved
+        arr = np.array(theta)
+        model = build_linear_model(self.spec, arr)
+        ox, oz = self.config.origin
+        tip = model.tip_position[0]
+        pose = self._pose = _Pose(theta, arr, model, np.array([tip[0] + ox, tip[1] + oz, sum(theta)]),
+                                  model.joint_positions[0] + np.array([ox, oz]))
         return pose
 
     def _update(self, stamp: float, theta: list[float], speed: float, accel: float, t0: float) -> Estimate:

@@ -8,7 +8,6 @@ import pytest
 
 from mobman_ros.bag.cdr import (ENCODERS, CdrError, decode_accel_x, decode_joint_state, decode_odometry_speed)
 from mobman_ros.bag.msgdefs import schema_text
-from mobman_ros.resources import resource
 
 RNG = np.random.default_rng(11)
 
