@@ -61,7 +61,9 @@ class OutputStage:
 
     def note_input(self, source: str, stamp: float) -> None:
         """Record an input's stamp for the rate estimate (last second)."""
-        window = self._stamps.setdefault(source, deque())
+        window = self._stamps.get(source)
+        if window is None:
+            window = self._stamps[source] = deque()
         window.append(stamp)
         while window and window[0] < stamp - 1.0:
             window.popleft()

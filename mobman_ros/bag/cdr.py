@@ -15,7 +15,6 @@ terminating NUL, then the bytes and the NUL.
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
 from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
@@ -258,17 +257,15 @@ ENCODERS: dict[str, Callable[[Mapping[str, Any]], bytes]] = {
 
 
 # -- decoding ----------------------------------------------------------------
-@dataclass(frozen=True)
-class JointStateSample:
-    """What the estimator reads from a sensor_msgs/msg/JointState."""
+class JointStateSample(NamedTuple):
+    """What the estimator reads from a sensor_msgs/msg/JointState (a named tuple: one per message read)."""
 
     stamp: float  # s
     names: tuple[str, ...]
     positions: tuple[float, ...]  # rad (or m for prismatic joints)
 
 
-@dataclass(frozen=True)
-class ScalarSample:
+class ScalarSample(NamedTuple):
     """A stamped scalar: Odometry twist.twist.linear.x (m/s) or an acceleration's linear.x (m/s^2)."""
 
     stamp: float  # s
