@@ -272,7 +272,10 @@ def _decoded(messages: Iterable[RawMessage], kinds: dict[str, str], decode: Deco
 
 
 class _Outputs:
-    """Where process_bag's outputs go: built (:class:`OutputStage`) and written to the output bag, in order."""
+    """Where process_bag's outputs go: built (:class:`OutputStage`) and written to the output bag, in order.
+
+    (``n_links`` is for :class:`_ForkedOutputs`, which takes the same arguments.)
+    """
 
     def __init__(self, path: str | Path, config: OutputConfig, n_links: int) -> None:
         self._writer = BagWriter(path)
@@ -317,13 +320,13 @@ class _ForkedOutputs(_Outputs):
 
     Estimates cross as rows of a float array (pickling their numpy fields
     one by one cost more than building the messages); everything else as
-    it is, in one ordered list per batch. The child runs :class:`_Outputs`,
-    so the bag is the same, byte for byte, as with one process.
+    it is, in one ordered list per batch. The child runs :class:`_Outputs`
+    on the same inputs in the same order, so the bag holds the same bytes as
+    with one process.
     """
 
     def __init__(self, path: str | Path, config: OutputConfig, n_links: int) -> None:
-        self._n = n_links
-        self._width = _row_width(n_links)
+        self._pose: np.ndarray | None = None  # the theta array of the pose last sent
         self._conn, child_end = _FORK.Pipe()
         self._child = _FORK.Process(target=_write_outputs, args=(child_end, path, config, n_links), daemon=True)
         self._child.start()
@@ -337,8 +340,9 @@ class _ForkedOutputs(_Outputs):
         self._new_batch()
 
     def _new_batch(self) -> None:
-        self._rows = np.empty((_BATCH, self._width))
-        self._ops: list[tuple] = []  # ("e", log ns, row, regime) | ("m", log ns, items) | ("t", ...) | ("r", ...)
+        self._rows = np.empty((_BATCH, ROW_WIDTH))
+        # ("p", theta, joint positions) | ("e", log ns, row, regime) | ("m", log ns, items) | ("t", ...) | ("r", ...)
+        self._ops: list[tuple] = []
         self._count = 0
 
     def _answer(self):
@@ -359,6 +363,9 @@ class _ForkedOutputs(_Outputs):
         self._new_batch()
 
     def estimate(self, est: Estimate, log_ns: int) -> None:
+        if est.theta is not self._pose:  # a new pose: its arrays cross once
+            self._pose = est.theta
+            self._ops.append(("p", est.theta, est.joint_positions))
         _pack_estimate(self._rows[self._count], est)
         self._ops.append(("e", log_ns, self._count, est.regime))
         self._count += 1
@@ -403,13 +410,16 @@ def _write_outputs(conn, path: str | Path, config: OutputConfig, n_links: int) -
         conn.send(("error", str(err)))
         return
     conn.send(("ok", None))
+    pose = (np.zeros(n_links), np.zeros((n_links + 1, 2)))  # (theta, joint positions), sent before the first estimate
     try:
         while (batch := conn.recv()) is not None:
             rows, ops = batch
             for op in ops:
                 kind = op[0]
                 if kind == "e":
-                    sink.estimate(_unpack_estimate(rows[op[2]], op[3], n_links), op[1])
+                    sink.estimate(_unpack_estimate(rows[op[2]], op[3], *pose), op[1])
+                elif kind == "p":
+                    pose = op[1:]
                 elif kind == "m":
                     sink.messages(op[2], op[1])
                 elif kind == "t":
@@ -423,26 +433,26 @@ def _write_outputs(conn, path: str | Path, config: OutputConfig, n_links: int) -
         sink.abort()
 
 
-# an Estimate as a float row: stamp, speed, accel, update s, major-axis angle, then the arrays
-def _row_width(n: int) -> int:
-    return 5 + n + 3 + 9 + 9 + 2 + 2 * (n + 1) + 3
+# An Estimate as a float row: stamp, speed, accel, update s, major-axis angle, tip position, the two covariances,
+# principal variances, mean deflection. Its pose arrays (theta, joint positions) are the pose's own, the same
+# objects while the arm is still: they cross once per pose, not once per estimate.
+ROW_WIDTH = 5 + 3 + 9 + 9 + 2 + 3
 
 
 def _pack_estimate(row: np.ndarray, est: Estimate) -> None:
     row[0:5] = (est.stamp, est.speed, est.accel, est.update_seconds, est.major_axis_angle)
-    o = 5
-    for part in (est.theta, est.tip_position, est.tip_covariance.ravel(), est.tip_velocity_covariance.ravel(),
-                 est.principal_variances, est.joint_positions.ravel(), est.mean_deflection):
-        row[o:o + part.size] = part
-        o += part.size
+    row[5:8] = est.tip_position
+    row[8:17] = est.tip_covariance.ravel()
+    row[17:26] = est.tip_velocity_covariance.ravel()
+    row[26:28] = est.principal_variances
+    row[28:31] = est.mean_deflection
 
 
-def _unpack_estimate(row: np.ndarray, regime: str, n: int) -> Estimate:
+def _unpack_estimate(row: np.ndarray, regime: str, theta: np.ndarray, joint_positions: np.ndarray) -> Estimate:
     stamp, speed, accel, cost, angle = row[0:5].tolist()
-    o = 5 + n
-    return Estimate(stamp, row[5:o], speed, accel, regime, row[o:o + 3], row[o + 3:o + 12].reshape(3, 3),
-                    row[o + 12:o + 21].reshape(3, 3), row[o + 21:o + 23], angle,
-                    row[o + 23:o + 25 + 2 * n].reshape(n + 1, 2), row[o + 25 + 2 * n:o + 28 + 2 * n], cost)
+    covariances = row[8:26].reshape(2, 3, 3)
+    return Estimate(stamp, theta, speed, accel, regime, row[5:8], covariances[0], covariances[1], row[26:28], angle,
+                    joint_positions, row[28:31], cost)
 
 
 def _passthrough_topic(raw: RawMessage) -> tuple[str, str, str, tuple[str, bytes]]:

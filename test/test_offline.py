@@ -238,18 +238,35 @@ def test_second_process_names_an_unwritable_output(tmp_path, drive_bag):
 
 
 def test_estimate_rows_round_trip(quarter_car):
-    # the hand-over format of the second process: every field back as it was
+    # the hand-over format of the second process: every field back as it was (the pose arrays cross apart)
     from dataclasses import fields
 
-    from mobman_ros.offline import _pack_estimate, _row_width, _unpack_estimate
+    from mobman_ros.offline import ROW_WIDTH, _pack_estimate, _unpack_estimate
 
     est = TipVarianceEstimator(quarter_car)
     for k in range(3):
         est.on_odometry(1.0 + 0.01 * k, 1.5 * k)
         e = est.on_joint_state(1.0 + 0.01 * k, ["shoulder", "elbow"], [0.3 * k, -0.2])
-        row = np.empty(_row_width(quarter_car.n_links))
+        row = np.empty(ROW_WIDTH)
         _pack_estimate(row, e)
-        back = _unpack_estimate(row, e.regime, quarter_car.n_links)
+        back = _unpack_estimate(row, e.regime, e.theta.copy(), e.joint_positions.copy())
         for f in fields(e):
             a, b = getattr(e, f.name), getattr(back, f.name)
             assert np.array_equal(a, b) and np.shape(a) == np.shape(b), f.name
+
+
+def test_second_process_follows_a_moving_arm(tmp_path):
+    # the pose arrays cross only when the pose changes: a moving arm's outputs still match one process
+    spec = load_model(QC)
+    path = tmp_path / "in.mcap"
+    with BagWriter(path) as bag:
+        for k, t, ns in odometry_ticks(bag, 40):
+            elbow = 0.2 + (0.05 * (k // 5))  # still for five joint states, then a step
+            bag.write("/joint_states", "sensor_msgs/msg/JointState",
+                      {"header": header(t, ""), "name": ["shoulder", "elbow"], "position": [0.1, elbow]}, ns + 1)
+    for jobs in (1, 2):
+        process_bag(path, spec, tmp_path / f"out{jobs}.mcap", jobs=jobs)
+    one, two = bag_messages(tmp_path / "out1.mcap"), bag_messages(tmp_path / "out2.mcap")
+    assert [m for m in one if m[0] != "/diagnostics"] == [m for m in two if m[0] != "/diagnostics"]
+    links = [m for m in read_with_rosbags(tmp_path / "out2.mcap")["/tip_variance/markers"]]
+    assert len({round(msg.markers[2].points[-1].x, 9) for _, msg in links}) > 3  # the links marker moved
