@@ -221,7 +221,8 @@ class TipVarianceEstimator:
         self.last_estimate: Estimate | None = None
         self._pose: _Pose | None = None
         self._speed_at_last_estimate: float | None = None
-        self._stationary: tuple | None = None  # (model, speed, result) of the last stationary solve
+        # (model, speed, tip covariance, tip velocity covariance, principal axes) of the last stationary solve
+        self._stationary: tuple | None = None
         self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
         self._slots: list[int] = []
         self._names_tuple: tuple[str, ...] | None = None
