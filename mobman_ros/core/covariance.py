@@ -116,11 +116,6 @@ class TipMoments:
         covariances = flat[3:21].reshape(2, 3, 3)
         return cls(flat[0:3], covariances[0], covariances[1], flat[21:23], float(flat[23]))
 
-    @property
-    def principal(self) -> PrincipalAxes:
-        """Principal axes of the (x, z) block of ``covariance``."""
-        return PrincipalAxes(self.principal_variances, np.array(self.major_axis_angle))
-
 
 def tip_moments(model: LinearModel, P: np.ndarray, mean: np.ndarray) -> TipMoments:
     """Tip moments of a single-pose ``model`` from its (N, N) state covariance and (N,) state mean.

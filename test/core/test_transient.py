@@ -135,3 +135,33 @@ def test_reused_step_matrices_follow_every_change(quarter_car):
         mean = Phi @ mean + scipy.linalg.expm(aug * dt)[:n, n] * accel
     np.testing.assert_allclose(prop.result().state_covariance[0], P, rtol=1e-9, atol=1e-12 * np.abs(P).max())
     np.testing.assert_allclose(prop.mean_state(), mean, rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.parametrize("which", ["quarter_car", "half_car"])
+def test_step_moments_against_numpy(which, request):
+    # the estimator's one-call step and tip summary against the plain step and numpy on the state covariance
+    spec = request.getfixturevalue(which)
+    theta = [0.3, -0.4]
+    model = build_linear_model(spec, theta)
+    fused, plain = TransientPropagator(spec), TransientPropagator(spec)
+    for prop in (fused, plain):
+        prop.initialize(theta, 0.0, model=model)
+    for k in range(30):
+        speed, accel = 0.05 * k, 0.5
+        moments = fused.step_moments(0.02, theta, speed, accel, model=model)
+        plain.step(0.02, theta, speed, accel, model=model)
+    np.testing.assert_allclose(fused.P, plain.P, rtol=1e-12, atol=1e-20)
+    f = model.n_free
+    J = model.tip_jacobian[0]
+    tip = J @ plain.P[:f, :f] @ J.T
+    np.testing.assert_allclose(moments.covariance, tip, rtol=1e-10, atol=1e-22)
+    np.testing.assert_allclose(moments.velocity_covariance, J @ plain.P[f:2 * f, f:2 * f] @ J.T, rtol=1e-10,
+                               atol=1e-22)
+    np.testing.assert_allclose(moments.mean, J @ plain.mean[:f], rtol=1e-10, atol=1e-22)
+    values, vectors = np.linalg.eigh(tip[:2, :2])
+    np.testing.assert_allclose(moments.principal_variances, values[::-1], rtol=1e-9)
+    major = vectors[:, -1]
+    assert abs(abs(np.cos(moments.major_axis_angle) * major[0] + np.sin(moments.major_axis_angle) * major[1]) - 1) < 1e-9
+    assert -np.pi / 2 < moments.major_axis_angle <= np.pi / 2
+    again = fused.tip_moments()
+    np.testing.assert_array_equal(again.covariance, moments.covariance)
