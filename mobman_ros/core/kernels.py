@@ -308,15 +308,23 @@ def lyapunov(A, Q):
 
 
 @_jit
+def _matmul_into(A, B, out):
+    """out = A @ B in plain loops (a BLAS call costs more than the arithmetic on these few-state matrices)."""
+    m, k = A.shape
+    n = B.shape[1]
+    for i in range(m):
+        for j in range(n):
+            v = 0.0
+            for c in range(k):
+                v += A[i, c] * B[c, j]
+            out[i, j] = v
+
+
+@_jit
 def _project_one(J, R, out, JR):
     """out = J R J^T for one (k, f) J and (f, f) R, symmetrised, diagonal clipped at 0; JR is scratch (k, f)."""
     k, f = J.shape
-    for a in range(k):
-        for b in range(f):
-            v = 0.0
-            for c in range(f):
-                v += J[a, c] * R[c, b]
-            JR[a, b] = v
+    _matmul_into(J, R, JR)
     for a in range(k):
         for b in range(a, k):
             v = 0.0
@@ -526,12 +534,7 @@ def propagate(P, mean, Phi, Qd, gamma, accel):
     """
     n = P.shape[0]
     work = np.empty((n, n))
-    for i in range(n):
-        for j in range(n):
-            v = 0.0
-            for k in range(n):
-                v += Phi[i, k] * P[k, j]
-            work[i, j] = v
+    _matmul_into(Phi, P, work)
     out = np.empty((n, n))
     for i in range(n):
         for j in range(i, n):
