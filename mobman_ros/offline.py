@@ -15,6 +15,7 @@ import os
 import sys
 from collections import Counter
 from dataclasses import dataclass, field
+from functools import lru_cache
 from itertools import islice
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
@@ -287,8 +288,7 @@ class _Outputs:
     def messages(self, items, log_ns: int) -> None:
         write = self._writer.write
         for topic, msgtype, data in items:
-            write(topic, msgtype, data, log_ns, qos="latched" if topic in _LATCHED or topic.endswith("markers")
-                  else "reliable")
+            write(topic, msgtype, data, log_ns, qos=_qos(topic))
 
     def passthrough(self, raw: RawMessage) -> None:
         """Copy a message unchanged (same schema, same CDR bytes)."""
@@ -310,7 +310,11 @@ class _Outputs:
         self._writer.close()  # (closing twice is a no-op)
 
 
-_LATCHED = frozenset({"/tf_static"})
+@lru_cache(maxsize=64)
+def _qos(topic: str) -> str:
+    """QoS profile an output topic is recorded with: latched for /tf_static and the markers, as the node offers."""
+    return "latched" if topic == "/tf_static" or topic.endswith("markers") else "reliable"
+
 _FORK = mp.get_context("fork") if sys.platform.startswith("linux") else None  # spawn would re-import everything
 _BATCH = 256  # joint states per hand-over to the writing process
 
