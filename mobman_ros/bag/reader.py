@@ -211,6 +211,7 @@ def _log_time_ordered(handle: Any, summary: Any, wanted: frozenset[str] | None =
     k = 0
     try:
         while k < len(chunks) or heap:
+            records = None
             if not heap and (k + 1 == len(chunks) or _before(chunks[k], chunks[k + 1])):
                 records = read(chunks[k])
                 times = [r[0] for r in records]
@@ -222,8 +223,11 @@ def _log_time_ordered(handle: Any, summary: Any, wanted: frozenset[str] | None =
                     continue
             while k < len(chunks) and (not heap or chunks[k].message_start_time <= heap[0][0]):
                 offset = chunks[k].chunk_start_offset
-                for position, (log_time, channel_id, data) in enumerate(read(chunks[k])):
+                if records is None:  # (a chunk just read and found out of order is merged as read, not read again)
+                    records = read(chunks[k])
+                for position, (log_time, channel_id, data) in enumerate(records):
                     heapq.heappush(heap, (log_time, offset, position, channel_id, data))
+                records = None
                 k += 1
             if heap:
                 log_time, _, _, channel_id, data = heapq.heappop(heap)
