@@ -183,3 +183,23 @@ def test_every_chunk_compression_reads_back(tmp_path, compression):
     assert len(got) == 60 and [t for _, t in got] == sorted(t for _, t in got)
     assert [t for topic, t in got if topic == "/joint_states"] == [10**9 + k * 10**8 for k in range(30)]
     assert len(read_with_rosbags(path)["/joint_states"]) == 30
+
+
+def test_each_chunk_is_read_once(tmp_path, monkeypatch):
+    # chunks apart in time but out of order inside are merged as first read, not read a second time
+    from mobman_ros.bag import reader as reader_module
+
+    path = tmp_path / "reversed.mcap"
+    with BagWriter(path) as bag:
+        for block in range(6):
+            for k in reversed(range(15)):
+                bag.write("/joint_states", "sensor_msgs/msg/JointState", joint_state(k, [float(k), 0.0]),
+                          10**9 * (block + 1) + k)
+            bag._writer._close_chunk()  # one chunk per block
+    reads = []
+    original = reader_module._chunk_messages
+    monkeypatch.setattr(reader_module, "_chunk_messages", lambda *a, **kw: reads.append(1) or original(*a, **kw))
+    with BagReader(path) as reader:
+        times = [m.log_time_ns for m in reader]
+    assert times == sorted(times) and len(times) == 90
+    assert len(reads) == 6
