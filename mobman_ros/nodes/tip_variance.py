@@ -29,7 +29,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from ..bag.cdr import ENCODERS
 from ..core.errors import ModelSpecError
 from ..core.spec import load_model
 from ..estimator.online import EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
@@ -164,14 +163,10 @@ class TipVarianceNode(Node):
     # -- plumbing ------------------------------------------------------------
     def _send(self, outputs) -> None:
         for topic, msgtype, data in outputs:
-            if type(data) is bytes:  # a CDR payload: the same bytes mobman-process writes
+            if type(data) is bytes:
+                # a CDR payload (every per-estimate message): the same bytes mobman-process writes, and a
+                # fraction of the cost of filling rclpy objects
                 self._output_publishers[topic].publish(data)
-                continue
-            encode = ENCODERS.get(msgtype)
-            if encode is not None:
-                # the hot-path types go out serialised by the codecs mobman-process writes bags with:
-                # the same bytes live and offline, and a fraction of filling rclpy objects
-                self._output_publishers[topic].publish(encode(data))
                 continue
             # one message object per topic, refilled: the mappings set every field, publish() serialises
             # at once, and constructing rclpy messages costs more than filling them
