@@ -39,18 +39,14 @@ def _align(buf: bytearray, n: int) -> None:
     buf += _PAD[-(len(buf) - 4) % n]
 
 
-def _put(buf: bytearray, st: struct.Struct, align: int, *values: Any) -> None:
-    _align(buf, align)
-    buf += st.pack(*values)
-
-
 def _put_string(buf: bytearray, text: str) -> None:
     _align(buf, 4)
     buf += _frame(text)[0]
 
 
 def _put_bytes(buf: bytearray, data: bytes) -> None:
-    _put(buf, _U32, 4, len(data))
+    _align(buf, 4)
+    buf += _U32.pack(len(data))
     buf += data
 
 
@@ -173,44 +169,45 @@ class Marker(NamedTuple):
     mesh_use_embedded_materials: bool = False
 
 
+def _put_header(buf: bytearray, stamp: tuple[int, int], frame_id: str) -> None:
+    """A std_msgs/Header inside a message (stamp (sec, nanosec), frame_id)."""
+    _align(buf, 4)
+    buf += _STAMP.pack(*stamp)
+    buf += _frame(frame_id)[0]
+
+
+def _put_sequence_length(buf: bytearray, n: int) -> None:
+    _align(buf, 4)
+    buf += _U32.pack(n)
+
+
 def _put_marker(buf: bytearray, m: Marker) -> None:
-    # the running alignment is written out where a field needs it (4 for ints and strings, 8 for doubles):
-    # a MarkerArray is ~100 fields, and a call per field was most of its cost
-    pad, string = _PAD, _frame
-    buf += pad[-(len(buf) - 4) % 4]
-    buf += _STAMP.pack(*m.stamp)
-    buf += string(m.frame_id)[0]
-    buf += pad[-(len(buf) - 4) % 4]
-    buf += string(m.ns)[0]
-    buf += pad[-(len(buf) - 4) % 4]
+    _put_header(buf, m.stamp, m.frame_id)
+    _put_string(buf, m.ns)
+    _align(buf, 4)
     buf += _I32X3.pack(m.id, m.type, m.action)
-    buf += pad[-(len(buf) - 4) % 8]
+    _align(buf, 8)
     buf += _POSE_SCALE.pack(*m.position, *m.orientation, *m.scale)
     # (8-aligned here: the floats, ints and the bool need no padding)
     buf += _COLOR_LIFETIME_LOCKED.pack(*m.color, *m.lifetime, m.frame_locked)
     points = m.points
-    buf += pad[-(len(buf) - 4) % 4]
-    buf += _U32.pack(len(points))
+    _put_sequence_length(buf, len(points))
     if len(points):
         # 24-byte elements keep the 8-byte alignment of the first: pack them in one go
-        buf += pad[-(len(buf) - 4) % 8]
+        _align(buf, 8)
         buf += np.ascontiguousarray(points, dtype="<f8").reshape(-1, 3).tobytes()
-    buf += pad[-(len(buf) - 4) % 4]
-    buf += _U32.pack(len(m.colors))
+    _put_sequence_length(buf, len(m.colors))
     for c in m.colors:
         buf += _RGBA.pack(*c)
-    buf += string(m.texture_resource)[0]  # 4-aligned after a u32 and 16-byte colours
+    _put_string(buf, m.texture_resource)
     texture_stamp, texture_frame, texture_format, texture_data = m.texture
-    buf += pad[-(len(buf) - 4) % 4]
-    buf += _STAMP.pack(*(texture_stamp or m.stamp))
-    buf += string(texture_frame)[0]
+    _put_header(buf, texture_stamp or m.stamp, texture_frame)
     _put_string(buf, texture_format)
     _put_bytes(buf, texture_data)
-    buf += pad[-(len(buf) - 4) % 4]
-    buf += _U32.pack(len(m.uv_coordinates))
+    _put_sequence_length(buf, len(m.uv_coordinates))
     for uv in m.uv_coordinates:
         buf += _UV.pack(*uv)
-    buf += string(m.text)[0]  # 4-aligned after a u32 and 8-byte pairs
+    _put_string(buf, m.text)
     _put_string(buf, m.mesh_resource)
     _put_string(buf, m.mesh_file[0])
     _put_bytes(buf, m.mesh_file[1])
