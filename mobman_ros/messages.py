@@ -76,7 +76,7 @@ def _pitch_quaternion(planar_angle: float) -> tuple[float, float, float, float]:
     return 0.0, math.sin(pitch / 2.0), 0.0, math.cos(pitch / 2.0)
 
 
-# The three per-estimate messages are built as CDR payloads from the estimate's values (through the
+# The per-estimate messages (these three and the markers) are built as CDR payloads from the values (through the
 # value-level encoders of bag.cdr): they go out with every joint state, and building a mapping first
 # cost more than the estimate. ``stamp`` is (sec, nanosec) when the caller has it already.
 _ZERO3 = (0.0, 0.0, 0.0)
