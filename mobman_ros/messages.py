@@ -32,7 +32,7 @@ import numpy as np
 
 from .bag import cdr
 from .core.principal import PrincipalAxes, ellipse_points
-from .estimator.online import Counters, Estimate
+from .estimator.online import Counters, Estimate, ros_covariance_bytes
 
 TYPES = {
     "pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
@@ -78,27 +78,34 @@ def _pitch_quaternion(planar_angle: float) -> tuple[float, float, float, float]:
 
 # The per-estimate messages (these three and the markers) are built as CDR payloads from the values (through the
 # value-level encoders of bag.cdr): they go out with every joint state, and building a mapping first
-# cost more than the estimate. ``stamp`` is (sec, nanosec) when the caller has it already.
+# cost more than the estimate. ``stamp`` is (sec, nanosec) and ``flat`` the estimate's moments as a list when the
+# caller has them already (OutputStage does, for the three).
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
-def pose_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None) -> bytes:
+def pose_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None,
+                 flat: list[float] | None = None) -> bytes:
     """PoseWithCovarianceStamped of the tip (nominal + mean deflection), covariance per MODEL.md section 2."""
-    x, z, angle = est.tip_position.tolist()
+    flat = flat or est.moments.flat.tolist()
+    nx, nz, nangle = est.nominal_tip.tolist()
+    x, z, angle = nx + flat[0], nz + flat[1], nangle + flat[2]  # = est.tip_position
     return cdr.pose_with_covariance_stamped(stamp or stamp_parts(est.stamp), frame_id, (x, 0.0, z),
-                                            _pitch_quaternion(angle), est.ros_covariance())
+                                            _pitch_quaternion(angle), ros_covariance_bytes(flat[3:12]))
 
 
-def velocity_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None) -> bytes:
+def velocity_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None,
+                     flat: list[float] | None = None) -> bytes:
     """TwistWithCovarianceStamped: the mean twist is zero, the covariance is the tip velocity covariance."""
+    flat = flat or est.moments.flat.tolist()
     return cdr.twist_with_covariance_stamped(stamp or stamp_parts(est.stamp), frame_id, _ZERO3, _ZERO3,
-                                             est.ros_covariance(velocity=True))
+                                             ros_covariance_bytes(flat[12:21]))
 
 
-def principal_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None) -> bytes:
+def principal_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None,
+                      flat: list[float] | None = None) -> bytes:
     """Vector3Stamped: x major variance m^2, y minor variance m^2, z major-axis angle rad."""
-    major, minor = est.principal_variances.tolist()
-    return cdr.vector3_stamped(stamp or stamp_parts(est.stamp), frame_id, (major, minor, float(est.major_axis_angle)))
+    flat = flat or est.moments.flat.tolist()
+    return cdr.vector3_stamped(stamp or stamp_parts(est.stamp), frame_id, (flat[21], flat[22], flat[23]))
 
 
 def _points(xz: np.ndarray) -> np.ndarray:

@@ -26,6 +26,8 @@ from .bag.cdr import DECODERS, CdrError, JointStateSample, ScalarSample
 from .bag.errors import BagError
 from .bag.reader import BagReader, Decoder, RawMessage
 from .bag.writer import BagWriter
+from .core.covariance import TipMoments
+from .core.kernels import TIP_MOMENTS_SIZE
 from .core.spec import ModelSpec
 from .estimator.online import Estimate, EstimatorConfig, Rejection, TipVarianceEstimator
 from .messages import TYPES, stamp_seconds, tf_static_message
@@ -345,7 +347,7 @@ class _ForkedOutputs(_Outputs):
 
     def _new_batch(self) -> None:
         self._rows = np.empty((_BATCH, ROW_WIDTH))
-        # ("p", theta, joint positions) | ("e", log ns, row, regime) | ("m", log ns, items) | ("t", ...) | ("r", ...)
+        # ("p", theta, nominal tip, joint positions) | ("e", log ns, row, regime) | ("m", log ns, items) | ("t", ...) | ("r", ...)
         self._ops: list[tuple] = []
         self._count = 0
 
@@ -369,7 +371,7 @@ class _ForkedOutputs(_Outputs):
     def estimate(self, est: Estimate, log_ns: int) -> None:
         if est.theta is not self._pose:  # a new pose: its arrays cross once
             self._pose = est.theta
-            self._ops.append(("p", est.theta, est.joint_positions))
+            self._ops.append(("p", est.theta, est.nominal_tip, est.joint_positions))
         _pack_estimate(self._rows[self._count], est)
         self._ops.append(("e", log_ns, self._count, est.regime))
         self._count += 1
@@ -414,7 +416,8 @@ def _write_outputs(conn, path: str | Path, config: OutputConfig, n_links: int) -
         conn.send(("error", str(err)))
         return
     conn.send(("ok", None))
-    pose = (np.zeros(n_links), np.zeros((n_links + 1, 2)))  # (theta, joint positions), sent before the first estimate
+    # (theta, nominal tip, joint positions), sent before the first estimate
+    pose = (np.zeros(n_links), np.zeros(3), np.zeros((n_links + 1, 2)))
     try:
         while (batch := conn.recv()) is not None:
             rows, ops = batch
@@ -437,26 +440,21 @@ def _write_outputs(conn, path: str | Path, config: OutputConfig, n_links: int) -
         sink.abort()
 
 
-# An Estimate as a float row: stamp, speed, accel, update s, major-axis angle, tip position, the two covariances,
-# principal variances, mean deflection. Its pose arrays (theta, joint positions) are the pose's own, the same
-# objects while the arm is still: they cross once per pose, not once per estimate.
-ROW_WIDTH = 5 + 3 + 9 + 9 + 2 + 3
+# An Estimate as a float row: stamp, speed, accel, update s, then its moments' flat vector. Its pose arrays (theta,
+# nominal tip, joint positions) are the pose's own, the same objects while the arm is still: they cross once per
+# pose, not once per estimate.
+ROW_WIDTH = 4 + TIP_MOMENTS_SIZE
 
 
 def _pack_estimate(row: np.ndarray, est: Estimate) -> None:
-    row[0:5] = (est.stamp, est.speed, est.accel, est.update_seconds, est.major_axis_angle)
-    row[5:8] = est.tip_position
-    row[8:17] = est.tip_covariance.ravel()
-    row[17:26] = est.tip_velocity_covariance.ravel()
-    row[26:28] = est.principal_variances
-    row[28:31] = est.mean_deflection
+    row[0:4] = (est.stamp, est.speed, est.accel, est.update_seconds)
+    row[4:] = est.moments.flat
 
 
-def _unpack_estimate(row: np.ndarray, regime: str, theta: np.ndarray, joint_positions: np.ndarray) -> Estimate:
-    stamp, speed, accel, cost, angle = row[0:5].tolist()
-    covariances = row[8:26].reshape(2, 3, 3)
-    return Estimate(stamp, theta, speed, accel, regime, row[5:8], covariances[0], covariances[1], row[26:28], angle,
-                    joint_positions, row[28:31], cost)
+def _unpack_estimate(row: np.ndarray, regime: str, theta: np.ndarray, nominal_tip: np.ndarray,
+                     joint_positions: np.ndarray) -> Estimate:
+    stamp, speed, accel, cost = row[0:4].tolist()
+    return Estimate(stamp, theta, speed, accel, regime, nominal_tip, TipMoments(row[4:]), joint_positions, cost)
 
 
 def _passthrough_topic(raw: RawMessage) -> tuple[str, str, str, tuple[str, bytes]]:

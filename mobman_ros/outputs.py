@@ -85,12 +85,14 @@ class OutputStage:
         """Outputs for one estimate."""
         c = self.config
         self.note_estimate(est)
-        stamp = messages.stamp_parts(est.stamp)  # one stamp for the three
+        stamp = messages.stamp_parts(est.stamp)  # one stamp and one list of the moments for the three
+        flat = est.moments.flat.tolist()
         out: list[Output] = [
-            (self._topics["pose"], messages.TYPES["pose"], messages.pose_payload(est, c.frame_id, stamp)),
-            (self._topics["velocity"], messages.TYPES["velocity"], messages.velocity_payload(est, c.frame_id, stamp)),
+            (self._topics["pose"], messages.TYPES["pose"], messages.pose_payload(est, c.frame_id, stamp, flat)),
+            (self._topics["velocity"], messages.TYPES["velocity"],
+             messages.velocity_payload(est, c.frame_id, stamp, flat)),
             (self._topics["principal"], messages.TYPES["principal"],
-             messages.principal_payload(est, c.frame_id, stamp)),
+             messages.principal_payload(est, c.frame_id, stamp, flat)),
         ]
         due = (self._last_marker is None or c.marker_rate <= 0
                or est.stamp - self._last_marker >= 1.0 / c.marker_rate - 1e-9)

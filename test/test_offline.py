@@ -249,10 +249,14 @@ def test_estimate_rows_round_trip(quarter_car):
         e = est.on_joint_state(1.0 + 0.01 * k, ["shoulder", "elbow"], [0.3 * k, -0.2])
         row = np.empty(ROW_WIDTH)
         _pack_estimate(row, e)
-        back = _unpack_estimate(row, e.regime, e.theta.copy(), e.joint_positions.copy())
-        for f in fields(e):
-            a, b = getattr(e, f.name), getattr(back, f.name)
-            assert np.array_equal(a, b) and np.shape(a) == np.shape(b), f.name
+        back = _unpack_estimate(row, e.regime, e.theta.copy(), e.nominal_tip.copy(), e.joint_positions.copy())
+        names = [f.name for f in fields(e) if f.name != "moments"] + [
+            "tip_position", "tip_covariance", "tip_velocity_covariance", "principal_variances", "major_axis_angle",
+            "mean_deflection"]
+        for name in names:
+            a, b = getattr(e, name), getattr(back, name)
+            assert np.array_equal(a, b) and np.shape(a) == np.shape(b), name
+        assert np.array_equal(e.moments.flat, back.moments.flat)
 
 
 def test_second_process_follows_a_moving_arm(tmp_path):

@@ -81,30 +81,29 @@ class CovarianceResult:
 class TipMoments:
     """Mean and covariances of the tip at one pose and time (read-only by convention).
 
+    A view of one flat vector as the compiled step writes it (``flat``:
+    mean (3), covariance (9), velocity covariance (9), major and minor
+    variance, major-axis angle, finite flag); one is made per estimator
+    update, and the fields are read far less often than that.
+
     Attributes
     ----------
+    flat : (25,) the vector.
     mean : (3,) mean tip (x, z, planar angle) deflection, m / rad.
     covariance : (3, 3) of the tip displacement (x, z, angle).
     velocity_covariance : (3, 3) of the tip rates.
     principal_variances : (2,) [major, minor] of the (x, z) block of ``covariance``, m^2.
     major_axis_angle : rad from +x toward +z.
-
-    (A plain slotted class: one is made per estimator update.)
     """
 
-    __slots__ = ("mean", "covariance", "velocity_covariance", "principal_variances", "major_axis_angle")
+    __slots__ = ("flat",)
 
-    def __init__(self, mean: np.ndarray, covariance: np.ndarray, velocity_covariance: np.ndarray,
-                 principal_variances: np.ndarray, major_axis_angle: float) -> None:
-        self.mean = mean
-        self.covariance = covariance
-        self.velocity_covariance = velocity_covariance
-        self.principal_variances = principal_variances
-        self.major_axis_angle = major_axis_angle
+    def __init__(self, flat: np.ndarray) -> None:
+        self.flat = flat
 
     @classmethod
     def from_flat(cls, flat: np.ndarray) -> "TipMoments":
-        """From the output of ``kernels.tip_moments`` (views into it).
+        """From the output of ``kernels.tip_moments`` (a view of it).
 
         Raises
         ------
@@ -113,8 +112,40 @@ class TipMoments:
         """
         if flat[24] != 1.0:
             raise ValueError("covariance contains non-finite values")
-        covariances = flat[3:21].reshape(2, 3, 3)
-        return cls(flat[0:3], covariances[0], covariances[1], flat[21:23], float(flat[23]))
+        return cls(flat)
+
+    @classmethod
+    def from_parts(cls, mean: np.ndarray, covariance: np.ndarray, velocity_covariance: np.ndarray,
+                   principal: PrincipalAxes) -> "TipMoments":
+        """From the mean (3,), the two (3, 3) covariances and the principal axes of the (x, z) block."""
+        flat = np.empty(kernels.TIP_MOMENTS_SIZE)
+        flat[0:3] = mean
+        flat[3:12] = np.asarray(covariance).ravel()
+        flat[12:21] = np.asarray(velocity_covariance).ravel()
+        flat[21:23] = principal.variances
+        flat[23] = principal.major_axis_angle
+        flat[24] = 1.0 if np.isfinite(flat[:24]).all() else 0.0
+        return cls(flat)
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.flat[0:3]
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self.flat[3:12].reshape(3, 3)
+
+    @property
+    def velocity_covariance(self) -> np.ndarray:
+        return self.flat[12:21].reshape(3, 3)
+
+    @property
+    def principal_variances(self) -> np.ndarray:
+        return self.flat[21:23]
+
+    @property
+    def major_axis_angle(self) -> float:
+        return float(self.flat[23])
 
 
 def tip_moments(model: LinearModel, P: np.ndarray, mean: np.ndarray) -> TipMoments:

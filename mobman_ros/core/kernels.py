@@ -526,43 +526,51 @@ def van_loan(A, Q, b, dt):
 
 
 @_jit
-def propagate(P, mean, Phi, Qd, gamma, accel):
-    """One exact step: Phi P Phi^T + Qd (exactly symmetric) and Phi mean + gamma accel.
+def _propagate_into(P, mean, Phi, Qd, gamma, accel, P_out, mean_out):
+    """Phi P Phi^T + Qd (exactly symmetric) into P_out, Phi mean + gamma accel into mean_out.
 
-    Plain loops: for the 5-15 states of these models a BLAS call costs more
-    than the arithmetic.
+    P_out may be P itself (P is read only before P_out is written); mean_out must not be mean.
     """
     n = P.shape[0]
     work = np.empty((n, n))
     _matmul_into(Phi, P, work)
-    out = np.empty((n, n))
     for i in range(n):
         for j in range(i, n):
             v = 0.0
             for k in range(n):
                 v += work[i, k] * Phi[j, k]
             v += 0.5 * (Qd[i, j] + Qd[j, i])
-            out[i, j] = v
-            out[j, i] = v
-    new_mean = np.empty(n)
+            P_out[i, j] = v
+            P_out[j, i] = v
     for i in range(n):
         v = gamma[i] * accel
         for k in range(n):
             v += Phi[i, k] * mean[k]
-        new_mean[i] = v
-    return out, new_mean
+        mean_out[i] = v
 
 
 @_jit
-def tip_moments(P, mean, J):
-    """Tip mean and covariances of one state covariance, with the principal axes, in one flat array.
+def propagate(P, mean, Phi, Qd, gamma, accel):
+    """One exact step: Phi P Phi^T + Qd (exactly symmetric) and Phi mean + gamma accel, as new arrays.
 
-    J is the (3, f) tip Jacobian. Returns [J mean (3), J Rqq J^T (9),
-    J Rvv J^T (9), major, minor variance of the (x, z) block, major-axis
-    angle, finite (1 or 0)]: one call per update instead of four.
+    Plain loops: for the 5-15 states of these models a BLAS call costs more
+    than the arithmetic.
     """
+    n = P.shape[0]
+    out = np.empty((n, n))
+    new_mean = np.empty(n)
+    _propagate_into(P, mean, Phi, Qd, gamma, accel, out, new_mean)
+    return out, new_mean
+
+
+#: length of the flat tip-moments vector: mean (3), covariance (9), velocity covariance (9), major, minor
+#: variance, major-axis angle, finite flag
+TIP_MOMENTS_SIZE = 25
+
+
+@_jit
+def _tip_moments_into(P, mean, J, out):
     f = J.shape[1]
-    out = np.zeros(25)
     for a in range(3):
         v = 0.0
         for c in range(f):
@@ -577,11 +585,29 @@ def tip_moments(P, mean, J):
     out[22] = minor
     out[23] = ang
     out[24] = 1.0 if finite else 0.0
+
+
+@_jit
+def tip_moments(P, mean, J):
+    """Tip mean and covariances of one state covariance, with the principal axes, in one flat array.
+
+    J is the (3, f) tip Jacobian. Returns [J mean (3), J Rqq J^T (9),
+    J Rvv J^T (9), major, minor variance of the (x, z) block, major-axis
+    angle, finite (1 or 0)]: one call per update instead of four.
+    """
+    out = np.empty(TIP_MOMENTS_SIZE)
+    _tip_moments_into(P, mean, J, out)
     return out
 
 
 @_jit
-def step_moments(P, mean, Phi, Qd, gamma, accel, J):
-    """:func:`propagate` then :func:`tip_moments` of the new state: one call per estimator update."""
-    P_new, mean_new = propagate(P, mean, Phi, Qd, gamma, accel)
-    return P_new, mean_new, tip_moments(P_new, mean_new, J)
+def step_moments(P, mean, Phi, Qd, gamma, accel, J, out):
+    """:func:`propagate` in place (P and mean updated), then :func:`tip_moments` of the new state into ``out``.
+
+    One call per estimator update, returning nothing: boxing returned arrays
+    cost more than the arithmetic (~1 us each).
+    """
+    new_mean = np.empty(mean.shape[0])
+    _propagate_into(P, mean, Phi, Qd, gamma, accel, P, new_mean)
+    mean[:] = new_mean
+    _tip_moments_into(P, mean, J, out)

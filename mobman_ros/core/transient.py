@@ -199,13 +199,14 @@ class TransientPropagator:
         N = ss.n_state
         spec = self.spec
         if spec.wheeled and abs(speed) <= REST_SPEED:
-            self.P = rest_state_covariance(self.model)[0]
+            P = rest_state_covariance(self.model)[0]
         elif spec.wheeled:
-            self.P = stationary_covariance(self.model, speed).state_covariance[0]
+            P = stationary_covariance(self.model, speed).state_covariance[0]
         else:
             if steady is None:
                 steady = spec.base_excitation.modulation is None
-            self.P = stationary_covariance(self.model).state_covariance[0] if steady else np.zeros((N, N))
+            P = stationary_covariance(self.model).state_covariance[0] if steady else np.zeros((N, N))
+        self.P = np.array(P, dtype=float, order="C")  # our own copy: step_moments updates it in place
         self.mean = np.zeros(N)
         if forward_accel:
             f = ss.n_free
@@ -257,8 +258,9 @@ class TransientPropagator:
             If the covariance is not finite.
         """
         Phi, Qd, gamma, forward_accel = self._step_matrices(dt, theta, speed, forward_accel, model)
-        self.P, self.mean, flat = kernels.step_moments(self.P, self.mean, Phi, Qd, gamma, forward_accel,
-                                                       self.model.tip_jacobian[0])
+        flat = np.empty(kernels.TIP_MOMENTS_SIZE)
+        # P and mean are this propagator's own arrays (see initialize and step): updated in place
+        kernels.step_moments(self.P, self.mean, Phi, Qd, gamma, forward_accel, self.model.tip_jacobian[0], flat)
         self.time += float(dt)
         return TipMoments.from_flat(flat)
 

@@ -19,6 +19,7 @@ and speed.
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -26,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.builder import LinearModel, build_linear_model
-from ..core.covariance import REST_SPEED, stationary_covariance, static_mean_deflection
+from ..core.covariance import REST_SPEED, TipMoments, stationary_covariance, static_mean_deflection
 from ..core.errors import CoreError
 from ..core.principal import principal_axes
 from ..core.spec import ModelSpec
@@ -54,6 +55,21 @@ def ros_covariance(planar: np.ndarray) -> list[float]:
     for (k, sign), value in zip(_ROS_PLACES, np.asarray(planar, dtype=float).ravel().tolist()):
         out[k] = sign * value
     return out
+
+
+# ros_covariance as bytes: the 9 planar entries at their places (they are in increasing order) and zero pad bytes
+# (the bytes of +0.0) for the rest; the node and mobman-process write these with every estimate
+assert _ROS_FLAT == sorted(_ROS_FLAT)
+_ROS_COVARIANCE_BYTES = struct.Struct("<" + "".join("d" if k in _ROS_FLAT else "8x" for k in range(36)))
+_SIGNS = _ROS_SIGNS.tolist()
+
+
+def ros_covariance_bytes(planar: list[float]) -> bytes:
+    """The little-endian float64[36] of :func:`ros_covariance`, from the 9 row-major values of the planar block."""
+    s = _SIGNS
+    return _ROS_COVARIANCE_BYTES.pack(planar[0] * s[0], planar[1] * s[1], planar[2] * s[2], planar[3] * s[3],
+                                      planar[4] * s[4], planar[5] * s[5], planar[6] * s[6], planar[7] * s[7],
+                                      planar[8] * s[8])
 
 
 def planar_covariance(cov6) -> np.ndarray:
@@ -125,7 +141,8 @@ class Estimate:
     """One output of the estimator, for the joint state stamped ``stamp``; read-only by convention.
 
     (Not a frozen dataclass: one is built per joint state, and a frozen
-    one's constructor costs several times more.)
+    one's constructor costs several times more. The tip's moments stay in
+    the one flat vector the compiled step writes; the fields below read it.)
 
     Attributes
     ----------
@@ -133,14 +150,16 @@ class Estimate:
     theta : (n,) model joint angles, rad.
     speed, accel : forward speed m/s and acceleration m/s^2 used.
     regime : "at rest", "stationary" or "accelerating" (non-wheeled: "stationary" / "modulated").
+    nominal_tip : (3,) x, z, planar angle of the undeflected tip in the output frame.
+    moments : the tip's mean deflection, covariances and principal axes (:class:`TipMoments`).
+    joint_positions : (n + 1, 2) nominal joint and tip positions in the output frame.
+    update_seconds : wall time of the update.
     tip_position : (3,) x, z, planar angle: nominal plus mean deflection, in the output frame.
     tip_covariance : (3, 3) covariance of (x, z, angle), m^2 / m rad / rad^2.
     tip_velocity_covariance : (3, 3).
     principal_variances : (2,) [major, minor] m^2.
     major_axis_angle : rad from +x toward +z.
-    joint_positions : (n + 1, 2) nominal joint and tip positions in the output frame.
     mean_deflection : (3,) mean tip deflection (x, z, angle).
-    update_seconds : wall time of the update.
     """
 
     stamp: float
@@ -148,14 +167,34 @@ class Estimate:
     speed: float
     accel: float
     regime: str
-    tip_position: np.ndarray
-    tip_covariance: np.ndarray
-    tip_velocity_covariance: np.ndarray
-    principal_variances: np.ndarray
-    major_axis_angle: float
+    nominal_tip: np.ndarray
+    moments: TipMoments
     joint_positions: np.ndarray
-    mean_deflection: np.ndarray
     update_seconds: float
+
+    @property
+    def tip_position(self) -> np.ndarray:
+        return self.nominal_tip + self.moments.mean
+
+    @property
+    def tip_covariance(self) -> np.ndarray:
+        return self.moments.covariance
+
+    @property
+    def tip_velocity_covariance(self) -> np.ndarray:
+        return self.moments.velocity_covariance
+
+    @property
+    def principal_variances(self) -> np.ndarray:
+        return self.moments.principal_variances
+
+    @property
+    def major_axis_angle(self) -> float:
+        return self.moments.major_axis_angle
+
+    @property
+    def mean_deflection(self) -> np.ndarray:
+        return self.moments.mean
 
     def ros_covariance(self, velocity: bool = False) -> list[float]:
         """Row-major 6x6 ROS covariance with the planar block at x, z, rot y."""
@@ -221,7 +260,7 @@ class TipVarianceEstimator:
         self.last_estimate: Estimate | None = None
         self._pose: _Pose | None = None
         self._speed_at_last_estimate: float | None = None
-        # (model, speed, tip covariance, tip velocity covariance, principal axes) of the last stationary solve
+        # (model, speed, moments' flat vector with a zero mean, mean per m/s^2) of the last stationary solve
         self._stationary: tuple | None = None
         self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
         self._slots: list[int] = []
@@ -372,12 +411,15 @@ class TipVarianceEstimator:
             if last is None or last[0] is not model or last[1] != speed:
                 cov = stationary_covariance(model, speed)
                 tip_cov = cov.tip_covariance_full[0]
-                last = self._stationary = (model, speed, tip_cov, cov.tip_velocity_covariance_full[0],
-                                           principal_axes(tip_cov[:2, :2]))
-            _, _, tip_cov, tip_vel, pa = last
-            variances, angle = pa.variances, float(pa.major_axis_angle)
-            mean_q = static_mean_deflection(model, accel)[0] if spec.wheeled else np.zeros(model.n_free)
-            mean_tip = model.tip_jacobian[0] @ mean_q
+                # the mean deflection is linear in the acceleration: its value per m/s^2 is kept
+                unit_mean = model.tip_jacobian[0] @ static_mean_deflection(model, 1.0)[0] if spec.wheeled else None
+                last = self._stationary = (model, speed, TipMoments.from_parts(
+                    np.zeros(3), tip_cov, cov.tip_velocity_covariance_full[0], principal_axes(tip_cov[:2, :2])).flat,
+                    unit_mean)
+            flat = last[2].copy()
+            if last[3] is not None:
+                flat[0:3] = accel * last[3]
+            moments = TipMoments(flat)
         else:
             gap = None if self._last_stamp is None else stamp - self._last_stamp
             moments = None
@@ -396,12 +438,10 @@ class TipVarianceEstimator:
                 moments = self._prop.step_moments(gap / n_sub, pose.array, step_speed, accel, model=model)
             if moments is None:
                 moments = self._prop.tip_moments()
-            tip_cov, tip_vel, mean_tip = moments.covariance, moments.velocity_covariance, moments.mean
-            variances, angle = moments.principal_variances, moments.major_axis_angle
         self._last_stamp = stamp
         self._speed_at_last_estimate = speed
-        return Estimate(stamp, pose.array, speed, accel, self._regime(speed, accel, stamp), pose.nominal_tip + mean_tip,
-                        tip_cov, tip_vel, variances, angle, pose.joint_positions, mean_tip, time.perf_counter() - t0)
+        return Estimate(stamp, pose.array, speed, accel, self._regime(speed, accel, stamp), pose.nominal_tip, moments,
+                        pose.joint_positions, time.perf_counter() - t0)
 
     def _regime(self, speed: float, accel: float, stamp: float) -> str:
         if not self.spec.wheeled:

@@ -104,6 +104,35 @@ def test_ros_covariance_placement(half_car):
     assert np.all(np.linalg.eigvalsh(C) > -1e-15)
 
 
+def test_ros_covariance_bytes_are_the_packed_list():
+    # the bytes the messages carry equal the 36 doubles of ros_covariance, signed zeros and all
+    import struct
+
+    from mobman_ros.estimator.online import ros_covariance, ros_covariance_bytes
+
+    rng = np.random.default_rng(3)
+    for planar in (rng.normal(size=(3, 3)), np.zeros((3, 3)), -np.zeros((3, 3)), np.full((3, 3), np.inf)):
+        expected = struct.pack("<36d", *ros_covariance(planar))
+        assert ros_covariance_bytes(planar.ravel().tolist()) == expected
+
+
+def test_moments_from_parts_match_the_kernel(quarter_car):
+    # a stationary estimate's moments (from parts) and a transient one's (the kernel) share one layout
+    from mobman_ros.core.covariance import TipMoments
+    from mobman_ros.core.principal import principal_axes
+
+    est = TipVarianceEstimator(quarter_car)
+    est.on_odometry(0.0, 2.0)
+    est.on_joint_state(0.0, NAMES, [0.4, 0.3])
+    est.on_odometry(0.01, 2.0)
+    e = est.on_joint_state(0.01, NAMES, [0.4, 0.3])
+    again = TipMoments.from_parts(e.mean_deflection, e.tip_covariance, e.tip_velocity_covariance,
+                                  principal_axes(e.tip_covariance[:2, :2]))
+    np.testing.assert_allclose(again.flat, e.moments.flat, rtol=1e-9, atol=1e-24)
+    assert again.flat[24] == 1.0 and e.moments.flat[24] == 1.0
+    assert np.array_equal(e.tip_position, e.nominal_tip + e.mean_deflection)
+
+
 def test_sign_and_offset_map_joint_positions(quarter_car):
     from dataclasses import replace
 
