@@ -130,13 +130,15 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
     the per-estimate messages: with markers at 10 Hz, building a mapping of
     ~100 fields first was a third of what mobman-process spends writing.
     """
-    centre = est.tip_position[:2]
-    axes = PrincipalAxes(est.principal_variances * exaggeration ** 2, np.array(est.major_axis_angle))
-    ring = ellipse_points(centre, axes, k=sigma_scale, n=ELLIPSE_POINTS)
-    major = max(float(est.principal_variances[0]), 0.0)
+    flat = est.moments.flat.tolist()
+    nx, nz, _ = est.nominal_tip.tolist()
+    cx, cz = nx + flat[0], nz + flat[1]  # = est.tip_position[:2]
+    major, minor, angle = flat[21], flat[22], flat[23]
+    axes = PrincipalAxes(np.array([major, minor]) * exaggeration ** 2, np.array(angle))
+    ring = ellipse_points(np.array([cx, cz]), axes, k=sigma_scale, n=ELLIPSE_POINTS)
+    major = max(major, 0.0)
     half = sigma_scale * exaggeration * math.sqrt(major)  # the arrow spans the major axis of the ellipse
-    dx, dz = half * math.cos(est.major_axis_angle), half * math.sin(est.major_axis_angle)
-    cx, cz = centre.tolist()
+    dx, dz = half * math.cos(angle), half * math.sin(angle)
     stamp = stamp_parts(est.stamp)
     return cdr.marker_array([
         cdr.Marker(stamp, frame_id, MARKER_NS, 0, LINE_STRIP, points=_points(ring), scale=(0.004, 0.0, 0.0),

@@ -206,23 +206,43 @@ def _put_marker(buf: bytearray, m: Marker) -> None:
     if len(points):
         # 24-byte elements keep the 8-byte alignment of the first: pack them in one go
         _align(buf, 8)
-        buf += np.ascontiguousarray(points, dtype="<f8").reshape(-1, 3).tobytes()
-    _put_sequence_length(buf, len(m.colors))
-    for c in m.colors:
-        buf += _RGBA.pack(*c)
-    _put_string(buf, m.texture_resource)
+        if type(points) is np.ndarray:
+            buf += np.ascontiguousarray(points, dtype="<f8").reshape(-1, 3).tobytes()
+        else:  # a few (x, y, z): struct is quicker than making an array
+            buf += struct.pack(f"<{3 * len(points)}d", *(v for point in points for v in point))
     texture_stamp, texture_frame, texture_format, texture_data = m.texture
-    _put_header(buf, texture_stamp or m.stamp, texture_frame)
-    _put_string(buf, texture_format)
-    _put_bytes(buf, texture_data)
-    _put_sequence_length(buf, len(m.uv_coordinates))
-    for uv in m.uv_coordinates:
-        buf += _UV.pack(*uv)
+    if m.colors or m.texture_resource or texture_frame or texture_format or texture_data or m.uv_coordinates:
+        _put_sequence_length(buf, len(m.colors))
+        for c in m.colors:
+            buf += _RGBA.pack(*c)
+        _put_string(buf, m.texture_resource)
+        _put_header(buf, texture_stamp or m.stamp, texture_frame)
+        _put_string(buf, texture_format)
+        _put_bytes(buf, texture_data)
+        _put_sequence_length(buf, len(m.uv_coordinates))
+        for uv in m.uv_coordinates:
+            buf += _UV.pack(*uv)
+    else:  # (every marker of the node): the same fields, empty, in one go
+        _align(buf, 4)
+        sec, nanosec = texture_stamp or m.stamp
+        buf += _EMPTY_COLORS_TO_UV.pack(0, 1, sec, nanosec, 1, 1, 0, 0)
     _put_string(buf, m.text)
-    _put_string(buf, m.mesh_resource)
-    _put_string(buf, m.mesh_file[0])
-    _put_bytes(buf, m.mesh_file[1])
-    buf += _BOOL.pack(m.mesh_use_embedded_materials)
+    if m.mesh_resource or m.mesh_file[0] or m.mesh_file[1]:
+        _put_string(buf, m.mesh_resource)
+        _put_string(buf, m.mesh_file[0])
+        _put_bytes(buf, m.mesh_file[1])
+        buf += _BOOL.pack(m.mesh_use_embedded_materials)
+    else:
+        _align(buf, 4)
+        buf += _EMPTY_MESH.pack(1, 1, 0, m.mesh_use_embedded_materials)
+
+
+# The empty fields of a Marker, each 4-aligned after the one before (an empty string is its length 1 and a NUL,
+# padded to 4): colors [] | texture_resource "" | texture header stamp (sec, nanosec), frame_id "" | format "" |
+# data [] | uv_coordinates []; and mesh_resource "" | mesh_file filename "", data [] | mesh_use_embedded_materials.
+# (Pad bytes are zeros: each "4x" is an empty string's NUL and its 3 bytes of padding.)
+_EMPTY_COLORS_TO_UV = struct.Struct("<I" "I4x" "iI" "I4x" "I4x" "I" "I")
+_EMPTY_MESH = struct.Struct("<I4x" "I4x" "I" "?")
 
 
 def marker_array(markers: Sequence[Marker]) -> bytes:

@@ -116,7 +116,6 @@ class McapWriter:
 
     def _new_chunk(self) -> None:
         self._chunk = bytearray()
-        self._chunk_messages = 0
         self._chunk_start = 2 ** 64 - 1
         self._chunk_end = 0
         self._chunk_index: dict[int, list[int]] = {}  # channel id -> [log time, offset, log time, offset, ...]
@@ -154,8 +153,6 @@ class McapWriter:
         chunk += _MESSAGE_HEAD.pack(MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
                                     publish_time)
         chunk += data
-        self._channel_counts[channel_id] += 1
-        self._chunk_messages += 1
         if log_time < self._chunk_start:
             self._chunk_start = log_time
         if log_time > self._chunk_end:
@@ -175,7 +172,7 @@ class McapWriter:
 
     def _close_chunk(self) -> None:
         records = bytes(self._chunk)
-        if not self._chunk_messages:
+        if not self._chunk_index:
             if records:  # schemas and channels only: plain records in the data section
                 self._write(records)
                 self._chunk = bytearray()
@@ -191,7 +188,11 @@ class McapWriter:
         chunk_length = self._position - chunk_offset
         index_start = self._position
         offsets = []
+        chunk_messages = 0
         for channel_id, entries in self._chunk_index.items():
+            # (the messages are counted here, per chunk, rather than one by one as they come)
+            self._channel_counts[channel_id] += len(entries) // 2
+            chunk_messages += len(entries) // 2
             offsets.append(_U16.pack(channel_id) + _U64.pack(self._position))
             self._write(_record(MESSAGE_INDEX, _U16.pack(channel_id) + _U32.pack(8 * len(entries))
                                 + struct.pack(f"<{len(entries)}Q", *entries)))
@@ -200,7 +201,7 @@ class McapWriter:
             CHUNK_INDEX, struct.pack("<QQQQ", start, end, chunk_offset, chunk_length) + _U32.pack(len(offset_map))
             + offset_map + _U64.pack(self._position - index_start) + _string(self._compression)
             + _U64.pack(len(compressed)) + _U64.pack(len(records))))
-        self._message_count += self._chunk_messages
+        self._message_count += chunk_messages
         self._start_time = start if self._start_time is None else min(self._start_time, start)
         self._end_time = max(self._end_time, end)
         self._chunk_count += 1

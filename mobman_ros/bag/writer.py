@@ -52,8 +52,12 @@ class BagWriter:
             raise
         self._schemas: dict[str, tuple[int, Any]] = {}
         self._channels: dict[str, _Channel] = {}
-        self.counts: dict[str, int] = {}
         self._closed = False
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """topic -> messages written so far."""
+        return {topic: channel.sequence for topic, channel in self._channels.items()}
 
     def __enter__(self) -> "BagWriter":
         return self
@@ -90,7 +94,6 @@ class BagWriter:
         metadata = {"offered_qos_profiles": PROFILES.get(qos, qos)}
         channel_id = self._writer.add_channel(topic, MessageEncoding.CDR, schema_id, metadata)
         self._channels[topic] = _Channel(channel_id, msgtype, encoder, ENCODERS.get(msgtype) if encoder else None)
-        self.counts[topic] = 0
 
     def write(self, topic: str, msgtype: str, message: Mapping[str, Any] | Any, log_time_ns: int,
               *, qos: str = "reliable") -> None:
@@ -102,24 +105,23 @@ class BagWriter:
         if channel is None or channel.msgtype != msgtype:
             self.add_topic(topic, msgtype, qos)  # registers it, or says why it cannot
             channel = self._channels[topic]
-        if type(message) is bytes:
-            self._add(topic, channel, message, log_time_ns)
-            return
-        if channel.encoder is None:
-            raise BagError(f"topic {topic}: type {msgtype} was registered from a copied schema; write it raw")
-        # the hand-written codec of a hot-path type where there is one (same bytes, ~20x faster)
-        encode = channel.fast_encoder if channel.fast_encoder is not None and type(message) is dict else channel.encoder
-        self._add(topic, channel, encode(message), log_time_ns)
+        if type(message) is not bytes:
+            if channel.encoder is None:
+                raise BagError(f"topic {topic}: type {msgtype} was registered from a copied schema; write it raw")
+            # the hand-written codec of a hot-path type where there is one (same bytes, ~20x faster)
+            fast = channel.fast_encoder
+            message = (fast if fast is not None and type(message) is dict else channel.encoder)(message)
+        log_time_ns = int(log_time_ns)
+        # (the sequence number counts the topic's messages too: see counts)
+        self._writer.add_message(channel.channel_id, channel.sequence, log_time_ns, log_time_ns, message)
+        channel.sequence += 1
 
     def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """Write an already CDR-encoded message to a registered topic."""
-        self._add(topic, self._channels[topic], data, log_time_ns)
-
-    def _add(self, topic: str, channel: "_Channel", data: bytes, log_time_ns: int) -> None:
+        channel = self._channels[topic]
         log_time_ns = int(log_time_ns)
         self._writer.add_message(channel.channel_id, channel.sequence, log_time_ns, log_time_ns, data)
         channel.sequence += 1
-        self.counts[topic] += 1
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """A named MCAP metadata record (string keys and values)."""

@@ -155,6 +155,8 @@ class TransientPropagator:
         self._step_key: tuple | None = None
         self._step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._delay: _DelayLine | None = None
+        # (model, speed, dt in us) of the last steady step_moments: the same again reuses its matrices
+        self._last_steady: tuple | None = None
         # quarter car, or non-wheeled without modulation: Q is constant while pose and speed are
         self._steady_kind = spec.model != "half_car" and (spec.wheeled or spec.base_excitation.modulation is None)
 
@@ -195,6 +197,7 @@ class TransientPropagator:
         theta = normalize_theta(self.spec, theta)
         speed = float(speed)
         ss = self._prepare(theta, speed, model)
+        self._last_steady = None
         self.time = 0.0
         N = ss.n_state
         spec = self.spec
@@ -242,6 +245,7 @@ class TransientPropagator:
         RuntimeError
             If called before :meth:`initialize`.
         """
+        self._last_steady = None  # (this step's matrices replace the cached ones)
         Phi, Qd, gamma, forward_accel = self._step_matrices(dt, theta, speed, forward_accel, model)
         self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         self.time += float(dt)
@@ -257,7 +261,15 @@ class TransientPropagator:
         ValueError
             If the covariance is not finite.
         """
-        Phi, Qd, gamma, forward_accel = self._step_matrices(dt, theta, speed, forward_accel, model)
+        memo = self._last_steady
+        if (memo is not None and model is memo[0] and model is self.model and speed == memo[1]
+                and math.isfinite(dt) and dt > 0.0 and round(dt * 1e6) == memo[2] and math.isfinite(forward_accel)):
+            # the same pose, speed and step as last time (an arm at rest at a steady speed): the same matrices
+            Phi, Qd, gamma = self._step
+            forward_accel = float(forward_accel)
+        else:
+            Phi, Qd, gamma, forward_accel = self._step_matrices(dt, theta, speed, forward_accel, model)
+            self._last_steady = (model, speed, round(dt * 1e6)) if self._steady_kind and model is not None else None
         flat = np.empty(kernels.TIP_MOMENTS_SIZE)
         # P and mean are this propagator's own arrays (see initialize and step): updated in place
         kernels.step_moments(self.P, self.mean, Phi, Qd, gamma, forward_accel, self.model.tip_jacobian[0], flat)

@@ -266,6 +266,10 @@ class TipVarianceEstimator:
         self._slots: list[int] = []
         self._names_tuple: tuple[str, ...] | None = None
         self._joint_names = spec.joint_names
+        # read on every update: kept as plain attributes (spec.wheeled is a property)
+        self._wheeled = spec.wheeled
+        self._stationary_mode = self.config.mode == "stationary"
+        self._rest_speed = max(self.config.rest_speed, REST_SPEED)
 
     def warm_up(self) -> float:
         """Run throwaway updates of each kind; return the seconds taken.
@@ -366,7 +370,7 @@ class TipVarianceEstimator:
         if self._last_stamp is not None and stamp <= self._last_stamp:
             return self._reject("joint_states", "stamp not after the previous one")
         speed, accel = 0.0, 0.0
-        if self.spec.wheeled:
+        if self._wheeled:
             s = self._speed
             if not math.isfinite(s.stamp):
                 return self._reject("joint_states", "no odometry yet")
@@ -405,7 +409,7 @@ class TipVarianceEstimator:
         spec = self.spec
         pose = self._pose_in_use(theta)
         model = pose.model
-        if self.config.mode == "stationary":
+        if self._stationary_mode:
             # the same pose and speed as last time (an arm at rest, cruise control) give the same answer
             last = self._stationary
             if last is None or last[0] is not model or last[1] != speed:
@@ -432,7 +436,8 @@ class TipVarianceEstimator:
                 # the step from the last joint state to this one runs at the mean of the speeds at its
                 # ends (trapezoid): holding the newest speed would overstate the road input on a ramp
                 step_speed = 0.5 * (speed + self._speed_at_last_estimate)
-                n_sub = max(1, math.ceil(gap / self.config.max_step - 1e-9))
+                max_step = self.config.max_step
+                n_sub = 1 if gap <= max_step else math.ceil(gap / max_step - 1e-9)
                 for _ in range(n_sub - 1):
                     self._prop.step(gap / n_sub, pose.array, step_speed, accel, model=model)
                 moments = self._prop.step_moments(gap / n_sub, pose.array, step_speed, accel, model=model)
@@ -444,10 +449,10 @@ class TipVarianceEstimator:
                         pose.joint_positions, time.perf_counter() - t0)
 
     def _regime(self, speed: float, accel: float, stamp: float) -> str:
-        if not self.spec.wheeled:
+        if not self._wheeled:
             return "modulated" if self.spec.base_excitation.modulation is not None else "stationary"
         if abs(accel) > self.config.accel_threshold:
             return "accelerating"
-        if abs(speed) <= max(self.config.rest_speed, REST_SPEED):
+        if abs(speed) <= self._rest_speed:
             return "at rest"
         return "stationary"
