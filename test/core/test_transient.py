@@ -7,6 +7,7 @@ from scipy import integrate
 from conftest import single_link
 from mobman_ros.core.builder import build_linear_model
 from mobman_ros.core.covariance import stationary_covariance
+from mobman_ros.core.errors import ModelSpecError
 from mobman_ros.core.spec import ModulationSpec
 from mobman_ros.core.transient import TransientPropagator
 from dataclasses import replace
@@ -165,3 +166,30 @@ def test_step_moments_against_numpy(which, request):
     assert -np.pi / 2 < moments.major_axis_angle <= np.pi / 2
     again = fused.tip_moments()
     np.testing.assert_array_equal(again.covariance, moments.covariance)
+
+
+def test_repeated_steps_reuse_only_matching_matrices(quarter_car):
+    # step_moments reuses the last step's matrices when pose, speed and dt repeat; a plain step in between with
+    # another dt, a new speed or a new pose must not be answered with them
+    theta, other = [0.3, -0.4], [0.1, 0.2]
+    models = {tuple(theta): build_linear_model(quarter_car, theta), tuple(other): build_linear_model(quarter_car, other)}
+    fused, plain = TransientPropagator(quarter_car), TransientPropagator(quarter_car)
+    for prop in (fused, plain):
+        prop.initialize(theta, 1.0, model=models[tuple(theta)])
+    schedule = [(0.01, 1.0, theta)] * 3 + [("step", 0.03, 1.0, theta)] + [(0.01, 1.0, theta)] * 2 + [
+        (0.01, 1.5, theta), (0.01, 1.5, theta), (0.02, 1.5, theta), (0.01, 1.5, other), (0.01, 1.5, other)]
+    for item in schedule:
+        substep = item[0] == "step"
+        dt, speed, pose = item[1:] if substep else item
+        model = models[tuple(pose)]
+        if substep:
+            fused.step(dt, pose, speed, 0.2, model=model)
+        else:
+            fused.step_moments(dt, pose, speed, 0.2, model=model)
+        plain.step(dt, pose, speed, 0.2, model=model)
+        np.testing.assert_allclose(fused.P, plain.P, rtol=1e-12, atol=1e-24)
+        np.testing.assert_allclose(fused.mean, plain.mean, rtol=1e-12, atol=1e-24)
+    with pytest.raises(ModelSpecError, match="dt"):
+        fused.step_moments(float("nan"), other, 1.5, 0.2, model=models[tuple(other)])
+    with pytest.raises(ModelSpecError, match="speed"):
+        fused.step_moments(0.01, other, 1.5, float("inf"), model=models[tuple(other)])
