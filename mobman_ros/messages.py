@@ -32,7 +32,9 @@ import numpy as np
 
 from .bag import cdr
 from .core.principal import PrincipalAxes, ellipse_points
-from .estimator.online import Counters, Estimate, ros_covariance_bytes
+from .core.covariance import TipMoments
+from .core.kernels import TIP_MOMENTS_SIZE
+from .estimator.online import Counters, Estimate, ros_covariance_batch
 
 TYPES = {
     "pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
@@ -76,36 +78,75 @@ def _pitch_quaternion(planar_angle: float) -> tuple[float, float, float, float]:
     return 0.0, math.sin(pitch / 2.0), 0.0, math.cos(pitch / 2.0)
 
 
-# The per-estimate messages (these three and the markers) are built as CDR payloads from the values (through the
-# value-level encoders of bag.cdr): they go out with every joint state, and building a mapping first
-# cost more than the estimate. ``stamp`` is (sec, nanosec) and ``flat`` the estimate's moments as a list when the
-# caller has them already (OutputStage does, for the three).
-_ZERO3 = (0.0, 0.0, 0.0)
+# The per-estimate messages (these three and the markers) are built as CDR payloads from the values: they go out
+# with every joint state, and building a mapping first cost more than the estimate. The three below are built a
+# batch of estimates at a time (rows, see ESTIMATE_ROW), through cdr.stamped_doubles_batch; one estimate is a
+# batch of one, so the node and mobman-process write them with the same code.
+#: An estimate as a float row: stamp s, speed m/s, accel m/s^2, update s, nominal tip (x, z, angle), then its
+#: moments' flat vector (mean deflection, covariance, velocity covariance, major, minor, angle, finite).
+ESTIMATE_ROW = 4 + 3 + TIP_MOMENTS_SIZE
 
 
-def pose_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None,
-                 flat: list[float] | None = None) -> bytes:
-    """PoseWithCovarianceStamped of the tip (nominal + mean deflection), covariance per MODEL.md section 2."""
-    flat = flat or est.moments.flat.tolist()
-    nx, nz, nangle = est.nominal_tip.tolist()
-    x, z, angle = nx + flat[0], nz + flat[1], nangle + flat[2]  # = est.tip_position
-    return cdr.pose_with_covariance_stamped(stamp or stamp_parts(est.stamp), frame_id, (x, 0.0, z),
-                                            _pitch_quaternion(angle), ros_covariance_bytes(flat[3:12]))
+def pack_estimate(row: np.ndarray, est: Estimate) -> None:
+    """Write ``est`` into a float row of :data:`ESTIMATE_ROW` values."""
+    row[0:4] = (est.stamp, est.speed, est.accel, est.update_seconds)
+    row[4:7] = est.nominal_tip
+    row[7:] = est.moments.flat
 
 
-def velocity_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None,
-                     flat: list[float] | None = None) -> bytes:
-    """TwistWithCovarianceStamped: the mean twist is zero, the covariance is the tip velocity covariance."""
-    flat = flat or est.moments.flat.tolist()
-    return cdr.twist_with_covariance_stamped(stamp or stamp_parts(est.stamp), frame_id, _ZERO3, _ZERO3,
-                                             ros_covariance_bytes(flat[12:21]))
+def unpack_estimate(row: np.ndarray, regime: str, theta: np.ndarray, joint_positions: np.ndarray) -> Estimate:
+    """The estimate of a row (views into it), with the regime and pose arrays that do not travel in rows."""
+    stamp, speed, accel, cost = row[0:4].tolist()
+    return Estimate(stamp, theta, speed, accel, regime, row[4:7], TipMoments(row[7:]), joint_positions, cost)
 
 
-def principal_payload(est: Estimate, frame_id: str, stamp: tuple[int, int] | None = None,
-                      flat: list[float] | None = None) -> bytes:
-    """Vector3Stamped: x major variance m^2, y minor variance m^2, z major-axis angle rad."""
-    flat = flat or est.moments.flat.tolist()
-    return cdr.vector3_stamped(stamp or stamp_parts(est.stamp), frame_id, (flat[21], flat[22], flat[23]))
+def estimate_rows(estimates: list[Estimate]) -> np.ndarray:
+    """(n, ESTIMATE_ROW) rows of the estimates."""
+    rows = np.empty((len(estimates), ESTIMATE_ROW))
+    for row, est in zip(rows, estimates):
+        pack_estimate(row, est)
+    return rows
+
+
+def estimate_payloads(rows: np.ndarray, frame_id: str) -> tuple[list[bytes], list[bytes], list[bytes]]:
+    """Pose, velocity and principal payloads (CDR) of the estimates in ``rows`` (n, ESTIMATE_ROW).
+
+    * pose: PoseWithCovarianceStamped of the tip, nominal plus mean deflection, covariance per MODEL.md section 2;
+    * velocity: TwistWithCovarianceStamped, the mean twist zero, the covariance the tip velocity covariance;
+    * principal: Vector3Stamped, x major variance m^2, y minor variance m^2, z major-axis angle rad.
+    """
+    rows = np.atleast_2d(np.asarray(rows, dtype=float))
+    n = len(rows)
+    if n == 0:
+        return [], [], []
+    stamps = np.array([stamp_parts(t) for t in rows[:, 0].tolist()], dtype=np.int64).reshape(n, 2)
+    sec, nanosec = stamps[:, 0], stamps[:, 1]
+    mean, moments = rows[:, 7:10], rows[:, 7:]
+    pose = np.zeros((n, 43))
+    pose[:, 0] = rows[:, 4] + mean[:, 0]  # x, (y = 0), z of the tip
+    pose[:, 2] = rows[:, 5] + mean[:, 1]
+    pose[:, 3:7] = [_pitch_quaternion(angle) for angle in (rows[:, 6] + mean[:, 2]).tolist()]
+    pose[:, 7:] = ros_covariance_batch(moments[:, 3:12])
+    twist = np.zeros((n, 42))
+    twist[:, 6:] = ros_covariance_batch(moments[:, 12:21])
+    return (cdr.stamped_doubles_batch(sec, nanosec, frame_id, pose),
+            cdr.stamped_doubles_batch(sec, nanosec, frame_id, twist),
+            cdr.stamped_doubles_batch(sec, nanosec, frame_id, moments[:, 21:24]))
+
+
+def pose_payload(est: Estimate, frame_id: str) -> bytes:
+    """PoseWithCovarianceStamped of the tip (see :func:`estimate_payloads`)."""
+    return estimate_payloads(estimate_rows([est]), frame_id)[0][0]
+
+
+def velocity_payload(est: Estimate, frame_id: str) -> bytes:
+    """TwistWithCovarianceStamped of the tip velocity (see :func:`estimate_payloads`)."""
+    return estimate_payloads(estimate_rows([est]), frame_id)[1][0]
+
+
+def principal_payload(est: Estimate, frame_id: str) -> bytes:
+    """Vector3Stamped of the principal variances and the major-axis angle (see :func:`estimate_payloads`)."""
+    return estimate_payloads(estimate_rows([est]), frame_id)[2][0]
 
 
 def _points(xz: np.ndarray) -> np.ndarray:

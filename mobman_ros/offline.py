@@ -26,11 +26,9 @@ from .bag.cdr import DECODERS, CdrError, JointStateSample, ScalarSample
 from .bag.errors import BagError
 from .bag.reader import BagReader, Decoder, RawMessage
 from .bag.writer import BagWriter
-from .core.covariance import TipMoments
-from .core.kernels import TIP_MOMENTS_SIZE
 from .core.spec import ModelSpec
 from .estimator.online import Estimate, EstimatorConfig, Rejection, TipVarianceEstimator
-from .messages import TYPES, stamp_seconds, tf_static_message
+from .messages import ESTIMATE_ROW, TYPES, pack_estimate, stamp_seconds, tf_static_message, unpack_estimate
 from .outputs import OutputConfig, OutputStage
 
 
@@ -274,37 +272,102 @@ def _decoded(messages: Iterable[RawMessage], kinds: dict[str, str], decode: Deco
         yield from out
 
 
+_BATCH = 256  # joint states per batch of outputs (and per hand-over to the writing process)
+
+
 class _Outputs:
     """Where process_bag's outputs go: built (:class:`OutputStage`) and written to the output bag, in order.
 
-    (``n_links`` is for :class:`_ForkedOutputs`, which takes the same arguments.)
+    Estimates wait in a batch as rows (``messages.ESTIMATE_ROW``), the other
+    outputs as ops in between; a full batch is built and written in one go
+    (:meth:`write_batch`: the pose, velocity and principal messages of 256
+    estimates cost a fraction of 256 one at a time). ``n_links`` sizes the
+    pose arrays of the markers until the first estimate brings its own.
     """
 
     def __init__(self, path: str | Path, config: OutputConfig, n_links: int) -> None:
+        self._open(path, config, n_links)
+        self._init_batches()
+
+    def _open(self, path: str | Path, config: OutputConfig, n_links: int) -> None:
         self._writer = BagWriter(path)
         self._stage = OutputStage(config)
+        self._pose = (np.zeros(n_links), np.zeros((n_links + 1, 2)))  # (theta, joint positions) of the batch's rows
+
+    def _init_batches(self) -> None:
+        self._theta: np.ndarray | None = None  # the theta array of the pose last batched
+        self._registered: set[str] = set()
+        self._new_batch()
+
+    def _new_batch(self) -> None:
+        self._rows = np.empty((_BATCH, ESTIMATE_ROW))
+        # ("p", theta, joint positions) | ("e", log ns, regime) | ("m", log ns, items) | ("t", ...) | ("r", ...)
+        self._ops: list[tuple] = []
+        self._count = 0
 
     def estimate(self, est: Estimate, log_ns: int) -> None:
-        self.messages(self._stage.on_estimate(est), log_ns)
+        if est.theta is not self._theta:  # a new pose: its arrays are noted once, not with every row
+            self._theta = est.theta
+            self._ops.append(("p", est.theta, est.joint_positions))
+        pack_estimate(self._rows[self._count], est)
+        self._ops.append(("e", log_ns, est.regime))
+        self._count += 1
+        if self._count == _BATCH:
+            self._flush()
 
     def messages(self, items, log_ns: int) -> None:
+        self._ops.append(("m", log_ns, list(items)))
+
+    def passthrough(self, raw: RawMessage) -> None:
+        """Copy a message unchanged (same schema, same CDR bytes)."""
+        if raw.topic not in self._registered:  # its schema is noted once per topic
+            self._registered.add(raw.topic)
+            self._ops.append(("t", *_passthrough_topic(raw)))
+        self._ops.append(("r", raw.topic, raw.data, raw.log_time_ns))
+
+    def _flush(self) -> None:
+        self.write_batch(self._rows[:self._count], self._ops)
+        self._new_batch()
+
+    def write_batch(self, rows: np.ndarray, ops: list[tuple]) -> None:
+        """Build the batch's messages and write them, in the order of ``ops`` (the k-th "e" is row k)."""
+        rows_info = []  # per row: (regime, (theta, joint positions))
+        pose = self._pose
+        for op in ops:
+            if op[0] == "p":
+                pose = op[1:]
+            elif op[0] == "e":
+                rows_info.append((op[2], pose))
+        self._pose = pose
+
+        def estimate_at(i: int) -> Estimate:
+            regime, (theta, joint_positions) = rows_info[i]
+            return unpack_estimate(rows[i], regime, theta, joint_positions)
+
+        outputs = iter(self._stage.on_estimates(rows, estimate_at))
+        writer = self._writer
+        for op in ops:
+            kind = op[0]
+            if kind == "e":
+                self._write(next(outputs), op[1])
+            elif kind == "m":
+                self._write(op[2], op[1])
+            elif kind == "t":
+                writer.add_topic(op[1], op[2], op[3], schema=op[4])
+            elif kind == "r":
+                writer.write_raw(op[1], op[2], op[3])
+
+    def _write(self, items, log_ns: int) -> None:
         write = self._writer.write
         for topic, msgtype, data in items:
             write(topic, msgtype, data, log_ns, qos=_qos(topic))
 
-    def passthrough(self, raw: RawMessage) -> None:
-        """Copy a message unchanged (same schema, same CDR bytes)."""
-        self.register(*_passthrough_topic(raw))
-        self.raw(raw.topic, raw.data, raw.log_time_ns)
-
-    def register(self, topic: str, msgtype: str, qos: str, schema: tuple[str, bytes]) -> None:
-        self._writer.add_topic(topic, msgtype, qos, schema=schema)
-
-    def raw(self, topic: str, data: bytes, log_ns: int) -> None:
-        self._writer.write_raw(topic, data, log_ns)
-
     def close(self) -> dict[str, int]:
-        """Finish the bag; messages written per topic."""
+        """Write what is left and finish the bag; messages written per topic."""
+        self._flush()
+        return self._finish()
+
+    def _finish(self) -> dict[str, int]:
         self._writer.close()
         return {topic: n for topic, n in self._writer.counts.items() if n}
 
@@ -317,39 +380,30 @@ def _qos(topic: str) -> str:
     """QoS profile an output topic is recorded with: latched for /tf_static and the markers, as the node offers."""
     return "latched" if topic == "/tf_static" or topic.endswith("markers") else "reliable"
 
+
 _FORK = mp.get_context("fork") if sys.platform.startswith("linux") else None  # spawn would re-import everything
-_BATCH = 256  # joint states per hand-over to the writing process
 
 
 class _ForkedOutputs(_Outputs):
     """The same outputs, built and written by a forked process: the estimator goes on meanwhile.
 
-    Estimates cross as rows of a float array (pickling their numpy fields
-    one by one cost more than building the messages); everything else as
-    it is, in one ordered list per batch. The child runs :class:`_Outputs`
-    on the same inputs in the same order, so the bag holds the same bytes as
-    with one process.
+    Each full batch (its rows as one float array, its ops as they are)
+    crosses to the child, which runs :meth:`_Outputs.write_batch` on it: the
+    same code on the same inputs in the same order, so the bag holds the same
+    bytes as with one process.
     """
 
     def __init__(self, path: str | Path, config: OutputConfig, n_links: int) -> None:
-        self._pose: np.ndarray | None = None  # the theta array of the pose last sent
         self._conn, child_end = _FORK.Pipe()
         self._child = _FORK.Process(target=_write_outputs, args=(child_end, path, config, n_links), daemon=True)
         self._child.start()
         child_end.close()
-        self._registered: set[str] = set()
         try:
             self._answer()  # the child opened the output bag, or says why not
         except BagError:
             self.abort()
             raise
-        self._new_batch()
-
-    def _new_batch(self) -> None:
-        self._rows = np.empty((_BATCH, ROW_WIDTH))
-        # ("p", theta, nominal tip, joint positions) | ("e", log ns, row, regime) | ("m", log ns, items) | ("t", ...) | ("r", ...)
-        self._ops: list[tuple] = []
-        self._count = 0
+        self._init_batches()
 
     def _answer(self):
         try:
@@ -360,7 +414,7 @@ class _ForkedOutputs(_Outputs):
             raise BagError(value)
         return value
 
-    def _send(self) -> None:
+    def _flush(self) -> None:
         try:
             self._conn.send((self._rows[:self._count], self._ops))
         except (BrokenPipeError, EOFError):
@@ -368,27 +422,7 @@ class _ForkedOutputs(_Outputs):
             raise BagError("the writing process ended early") from None
         self._new_batch()
 
-    def estimate(self, est: Estimate, log_ns: int) -> None:
-        if est.theta is not self._pose:  # a new pose: its arrays cross once
-            self._pose = est.theta
-            self._ops.append(("p", est.theta, est.nominal_tip, est.joint_positions))
-        _pack_estimate(self._rows[self._count], est)
-        self._ops.append(("e", log_ns, self._count, est.regime))
-        self._count += 1
-        if self._count == _BATCH:
-            self._send()
-
-    def messages(self, items, log_ns: int) -> None:
-        self._ops.append(("m", log_ns, list(items)))
-
-    def passthrough(self, raw: RawMessage) -> None:
-        if raw.topic not in self._registered:  # the schema crosses once per topic
-            self._registered.add(raw.topic)
-            self._ops.append(("t", *_passthrough_topic(raw)))
-        self._ops.append(("r", raw.topic, raw.data, raw.log_time_ns))
-
-    def close(self) -> dict[str, int]:
-        self._send()
+    def _finish(self) -> dict[str, int]:
         self._conn.send(None)
         counts = self._answer()
         self._child.join()
@@ -416,45 +450,14 @@ def _write_outputs(conn, path: str | Path, config: OutputConfig, n_links: int) -
         conn.send(("error", str(err)))
         return
     conn.send(("ok", None))
-    # (theta, nominal tip, joint positions), sent before the first estimate
-    pose = (np.zeros(n_links), np.zeros(3), np.zeros((n_links + 1, 2)))
     try:
         while (batch := conn.recv()) is not None:
-            rows, ops = batch
-            for op in ops:
-                kind = op[0]
-                if kind == "e":
-                    sink.estimate(_unpack_estimate(rows[op[2]], op[3], *pose), op[1])
-                elif kind == "p":
-                    pose = op[1:]
-                elif kind == "m":
-                    sink.messages(op[2], op[1])
-                elif kind == "t":
-                    sink.register(*op[1:])
-                else:
-                    sink.raw(*op[1:])
-        conn.send(("ok", sink.close()))
+            sink.write_batch(*batch)
+        conn.send(("ok", sink._finish()))
     except Exception as err:  # noqa: BLE001 - reported to the parent, which raises it
         conn.send(("error", f"writing {path}: {type(err).__name__}: {err}"))
     finally:
         sink.abort()
-
-
-# An Estimate as a float row: stamp, speed, accel, update s, then its moments' flat vector. Its pose arrays (theta,
-# nominal tip, joint positions) are the pose's own, the same objects while the arm is still: they cross once per
-# pose, not once per estimate.
-ROW_WIDTH = 4 + TIP_MOMENTS_SIZE
-
-
-def _pack_estimate(row: np.ndarray, est: Estimate) -> None:
-    row[0:4] = (est.stamp, est.speed, est.accel, est.update_seconds)
-    row[4:] = est.moments.flat
-
-
-def _unpack_estimate(row: np.ndarray, regime: str, theta: np.ndarray, nominal_tip: np.ndarray,
-                     joint_positions: np.ndarray) -> Estimate:
-    stamp, speed, accel, cost = row[0:4].tolist()
-    return Estimate(stamp, theta, speed, accel, regime, nominal_tip, TipMoments(row[4:]), joint_positions, cost)
 
 
 def _passthrough_topic(raw: RawMessage) -> tuple[str, str, str, tuple[str, bytes]]:

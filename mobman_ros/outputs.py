@@ -9,8 +9,12 @@ velocity and principal for every estimate, markers at most
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
 
 from . import messages
 from .estimator.online import Counters, Estimate
@@ -82,24 +86,34 @@ class OutputStage:
         self.last_cost = est.update_seconds
 
     def on_estimate(self, est: Estimate) -> list[Output]:
-        """Outputs for one estimate."""
-        c = self.config
+        """Outputs for one estimate (a batch of one: see :meth:`on_estimates`)."""
         self.note_estimate(est)
-        stamp = messages.stamp_parts(est.stamp)  # one stamp and one list of the moments for the three
-        flat = est.moments.flat.tolist()
-        out: list[Output] = [
-            (self._topics["pose"], messages.TYPES["pose"], messages.pose_payload(est, c.frame_id, stamp, flat)),
-            (self._topics["velocity"], messages.TYPES["velocity"],
-             messages.velocity_payload(est, c.frame_id, stamp, flat)),
-            (self._topics["principal"], messages.TYPES["principal"],
-             messages.principal_payload(est, c.frame_id, stamp, flat)),
-        ]
-        due = (self._last_marker is None or c.marker_rate <= 0
-               or est.stamp - self._last_marker >= 1.0 / c.marker_rate - 1e-9)
-        if due:
-            self._last_marker = est.stamp
-            out.append((self._topics["markers"], messages.TYPES["markers"],
-                        messages.markers_payload(est, c.frame_id, c.sigma_scale, c.marker_exaggeration)))
+        return self.on_estimates(messages.estimate_rows([est]), lambda i: est)[0]
+
+    def on_estimates(self, rows: np.ndarray, estimate_at: Callable[[int], Estimate]) -> list[list[Output]]:
+        """Outputs for each of a batch of estimates, as rows (``messages.ESTIMATE_ROW``), in order.
+
+        The pose, velocity and principal messages are built for the whole
+        batch at once; ``estimate_at(i)`` gives row i's :class:`Estimate`, asked
+        only for the markers (at most ``marker_rate`` a second). The
+        diagnostics' regime and cost are not noted here (:meth:`note_estimate`).
+        """
+        c = self.config
+        poses, velocities, principals = messages.estimate_payloads(rows, c.frame_id)
+        topics = self._topics
+        pose_topic, velocity_topic, principal_topic = topics["pose"], topics["velocity"], topics["principal"]
+        types = messages.TYPES
+        out: list[list[Output]] = []
+        period = 1.0 / c.marker_rate - 1e-9 if c.marker_rate > 0 else -math.inf  # (0: with every estimate)
+        for i, stamp in enumerate(rows[:, 0].tolist()):
+            items: list[Output] = [(pose_topic, types["pose"], poses[i]),
+                                   (velocity_topic, types["velocity"], velocities[i]),
+                                   (principal_topic, types["principal"], principals[i])]
+            if self._last_marker is None or stamp - self._last_marker >= period:
+                self._last_marker = stamp
+                items.append((topics["markers"], types["markers"], messages.markers_payload(
+                    estimate_at(i), c.frame_id, c.sigma_scale, c.marker_exaggeration)))
+            out.append(items)
         return out
 
     def on_time(self, now: float, counters: Counters, stale: str = "") -> list[Output]:

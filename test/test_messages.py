@@ -46,6 +46,31 @@ def test_payloads_decode_to_the_estimate(estimate, frame):
         *estimate.principal_variances, estimate.major_axis_angle)
 
 
+def test_a_batch_gives_each_estimate_its_own_messages(quarter_car):
+    # many estimates in one batch (moving arm, changing speed, a stamp that rounds up to the next second): row i
+    # is estimate i's message as built alone, and decodes to its stamp and tip position
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.serialization import deserialize_message
+
+    est = TipVarianceEstimator(quarter_car)
+    estimates = []
+    for k in range(40):
+        t = 100.0 + 0.01 * k + (0.0099999999996 if k == 20 else 0.0)
+        est.on_odometry(t, 0.1 * k)
+        estimates.append(est.on_joint_state(t, ["shoulder", "elbow"], [0.3 + 0.01 * k, -0.7]))
+    batch = messages.estimate_payloads(messages.estimate_rows(estimates), "base_footprint")
+    assert [len(part) for part in batch] == [40, 40, 40]
+    for i, e in enumerate(estimates):
+        assert batch[0][i] == messages.pose_payload(e, "base_footprint")
+        assert batch[1][i] == messages.velocity_payload(e, "base_footprint")
+        assert batch[2][i] == messages.principal_payload(e, "base_footprint")
+        pose = deserialize_message(batch[0][i], PoseWithCovarianceStamped)
+        assert (pose.header.stamp.sec, pose.header.stamp.nanosec) == messages.stamp_parts(e.stamp)
+        assert (pose.pose.pose.position.x, pose.pose.pose.position.z) == tuple(e.tip_position[:2])
+        np.testing.assert_array_equal(planar_covariance(pose.pose.covariance), e.tip_covariance)
+    assert len({p for p in batch[0]}) == 40
+
+
 def test_payloads_decode_with_rosbags(estimate):
     from rosbags.typesys import Stores, get_typestore
 

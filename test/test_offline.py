@@ -241,15 +241,15 @@ def test_estimate_rows_round_trip(quarter_car):
     # the hand-over format of the second process: every field back as it was (the pose arrays cross apart)
     from dataclasses import fields
 
-    from mobman_ros.offline import ROW_WIDTH, _pack_estimate, _unpack_estimate
+    from mobman_ros.messages import ESTIMATE_ROW, pack_estimate, unpack_estimate
 
     est = TipVarianceEstimator(quarter_car)
     for k in range(3):
         est.on_odometry(1.0 + 0.01 * k, 1.5 * k)
         e = est.on_joint_state(1.0 + 0.01 * k, ["shoulder", "elbow"], [0.3 * k, -0.2])
-        row = np.empty(ROW_WIDTH)
-        _pack_estimate(row, e)
-        back = _unpack_estimate(row, e.regime, e.theta.copy(), e.nominal_tip.copy(), e.joint_positions.copy())
+        row = np.empty(ESTIMATE_ROW)
+        pack_estimate(row, e)
+        back = unpack_estimate(row, e.regime, e.theta.copy(), e.joint_positions.copy())
         names = [f.name for f in fields(e) if f.name != "moments"] + [
             "tip_position", "tip_covariance", "tip_velocity_covariance", "principal_variances", "major_axis_angle",
             "mean_deflection"]

@@ -113,6 +113,37 @@ def vector3_stamped(stamp: tuple[int, int], frame_id: str, vector: tuple[float, 
     return _head(*stamp, frame_id) + _VECTOR3.pack(*vector)
 
 
+def stamped_doubles_batch(sec: np.ndarray, nanosec: np.ndarray, frame_id: str, values: np.ndarray) -> list[bytes]:
+    """Messages made of a std_msgs/Header and then float64 fields, one per row: the batch form of the three above.
+
+    PoseWithCovarianceStamped is 43 doubles (position, orientation,
+    covariance), TwistWithCovarianceStamped 42, Vector3Stamped 3: ``values``
+    is (n, that many). The same bytes as the encoders above, row by row (a
+    test checks), at a fraction of the cost for hundreds of messages: the
+    header of :func:`_head` is copied into every row and the stamps and the
+    values are written over it as arrays.
+
+    Raises
+    ------
+    CdrError
+        If a stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec).
+    """
+    values = np.ascontiguousarray(values, dtype="<f8")
+    n, k = values.shape
+    sec, nanosec = np.asarray(sec), np.asarray(nanosec)
+    if n and (sec.min() < -2 ** 31 or sec.max() >= 2 ** 31 or nanosec.min() < 0 or nanosec.max() >= 2 ** 32):
+        raise CdrError("a stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec)")
+    head = _head(0, 0, frame_id)  # encapsulation, then the stamp at bytes 4-12, then the frame and padding
+    size = len(head) + 8 * k
+    buf = np.empty((n, size), dtype=np.uint8)
+    buf[:, :len(head)] = np.frombuffer(head, dtype=np.uint8)
+    buf[:, 4:8] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
+    buf[:, 8:12] = nanosec.astype("<u4").view(np.uint8).reshape(n, 4)
+    buf[:, len(head):] = values.view(np.uint8).reshape(n, 8 * k)
+    data = buf.tobytes()
+    return [data[i:i + size] for i in range(0, n * size, size)]
+
+
 def _stamp(header: Mapping[str, Any]) -> tuple[int, int]:
     return header["stamp"]["sec"], header["stamp"]["nanosec"]
 

@@ -19,7 +19,6 @@ and speed.
 from __future__ import annotations
 
 import math
-import struct
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -42,34 +41,22 @@ _ROS_FLAT = [6 * r + c for r in ROS_COVARIANCE_INDEX for c in ROS_COVARIANCE_IND
 _ROS_SIGNS = np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN).ravel()
 
 
-_ROS_PLACES = list(zip(_ROS_FLAT, _ROS_SIGNS.tolist()))
-
-
-def ros_covariance(planar: np.ndarray) -> list[float]:
-    """Row-major ROS 6x6 covariance (x y z rx ry rz) from a (3, 3) covariance of (x, z, planar angle).
+def ros_covariance_batch(planar: np.ndarray) -> np.ndarray:
+    """(n, 36) row-major ROS 6x6 covariances (x y z rx ry rz) from (n, 3, 3) or (n, 9) covariances of (x, z, angle).
 
     The planar block goes to x, z and rot-y; the planar angle is about -y,
     so its cross terms change sign (MODEL.md section 2). The rest is 0.
     """
-    out = [0.0] * 36
-    for (k, sign), value in zip(_ROS_PLACES, np.asarray(planar, dtype=float).ravel().tolist()):
-        out[k] = sign * value
+    planar = np.asarray(planar, dtype=float)
+    planar = planar.reshape(len(planar), 9)
+    out = np.zeros((len(planar), 36))
+    out[:, _ROS_FLAT] = _ROS_SIGNS * planar
     return out
 
 
-# ros_covariance as bytes: the 9 planar entries at their places (they are in increasing order) and zero pad bytes
-# (the bytes of +0.0) for the rest; the node and mobman-process write these with every estimate
-assert _ROS_FLAT == sorted(_ROS_FLAT)
-_ROS_COVARIANCE_BYTES = struct.Struct("<" + "".join("d" if k in _ROS_FLAT else "8x" for k in range(36)))
-_SIGNS = _ROS_SIGNS.tolist()
-
-
-def ros_covariance_bytes(planar: list[float]) -> bytes:
-    """The little-endian float64[36] of :func:`ros_covariance`, from the 9 row-major values of the planar block."""
-    s = _SIGNS
-    return _ROS_COVARIANCE_BYTES.pack(planar[0] * s[0], planar[1] * s[1], planar[2] * s[2], planar[3] * s[3],
-                                      planar[4] * s[4], planar[5] * s[5], planar[6] * s[6], planar[7] * s[7],
-                                      planar[8] * s[8])
+def ros_covariance(planar: np.ndarray) -> list[float]:
+    """Row-major ROS 6x6 covariance from one (3, 3) covariance of (x, z, planar angle): see :func:`ros_covariance_batch`."""
+    return ros_covariance_batch(np.asarray(planar, dtype=float).reshape(1, 9))[0].tolist()
 
 
 def planar_covariance(cov6) -> np.ndarray:

@@ -120,6 +120,32 @@ def test_covariance_given_as_bytes():
         pose_with_covariance_stamped(*args, (0.0, 0.0, 0.0, 1.0), packed[:-8])
 
 
+@pytest.mark.parametrize("frame", ["", "a", "ab", "odom", "base_footprint", "tip_frame_7", "1234567"])
+def test_batch_encoder_matches_the_single_ones(frame):
+    # rows of header + doubles: the same bytes as the struct encoders, message by message, for every alignment
+    from mobman_ros.bag.cdr import (pose_with_covariance_stamped, stamped_doubles_batch,
+                                    twist_with_covariance_stamped, vector3_stamped)
+
+    n = 5
+    sec = RNG.integers(-2 ** 31, 2 ** 31, n)
+    nanosec = RNG.integers(0, 10 ** 9, n)
+    values = RNG.standard_normal((n, 43))
+    values[0, :] = -0.0
+    poses = stamped_doubles_batch(sec, nanosec, frame, values)
+    twists = stamped_doubles_batch(sec, nanosec, frame, values[:, :42])
+    vectors = stamped_doubles_batch(sec, nanosec, frame, values[:, :3])
+    for i in range(n):
+        stamp, v = (int(sec[i]), int(nanosec[i])), values[i].tolist()
+        assert poses[i] == pose_with_covariance_stamped(stamp, frame, v[0:3], v[3:7], v[7:43])
+        assert twists[i] == twist_with_covariance_stamped(stamp, frame, v[0:3], v[3:6], v[6:42])
+        assert vectors[i] == vector3_stamped(stamp, frame, v[0:3])
+    assert stamped_doubles_batch(sec[:0], nanosec[:0], frame, values[:0]) == []
+    with pytest.raises(CdrError, match="stamp"):
+        stamped_doubles_batch(np.array([2 ** 31]), np.array([0]), frame, values[:1])
+    with pytest.raises(CdrError, match="stamp"):
+        stamped_doubles_batch(np.array([0]), np.array([-1]), frame, values[:1])
+
+
 def test_joint_state_names_follow_every_change():
     # the decoder reuses the names of an unchanged name block: a changed one, in any frame, is parsed afresh
     from rclpy.serialization import serialize_message

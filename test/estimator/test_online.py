@@ -104,16 +104,15 @@ def test_ros_covariance_placement(half_car):
     assert np.all(np.linalg.eigvalsh(C) > -1e-15)
 
 
-def test_ros_covariance_bytes_are_the_packed_list():
-    # the bytes the messages carry equal the 36 doubles of ros_covariance, signed zeros and all
-    import struct
-
-    from mobman_ros.estimator.online import ros_covariance, ros_covariance_bytes
+def test_ros_covariance_batch_rows_are_single_ones():
+    from mobman_ros.estimator.online import ros_covariance, ros_covariance_batch
 
     rng = np.random.default_rng(3)
-    for planar in (rng.normal(size=(3, 3)), np.zeros((3, 3)), -np.zeros((3, 3)), np.full((3, 3), np.inf)):
-        expected = struct.pack("<36d", *ros_covariance(planar))
-        assert ros_covariance_bytes(planar.ravel().tolist()) == expected
+    planar = np.concatenate([rng.normal(size=(4, 3, 3)), np.zeros((1, 3, 3)), -np.zeros((1, 3, 3))])
+    batch = ros_covariance_batch(planar)
+    assert batch.shape == (6, 36)
+    for row, one in zip(batch, planar):
+        assert row.tobytes() == np.array(ros_covariance(one)).tobytes()  # signed zeros and all
 
 
 def test_moments_from_parts_match_the_kernel(quarter_car):
