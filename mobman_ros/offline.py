@@ -95,13 +95,12 @@ def _fast_decoder(raw: RawMessage, kind: str) -> Callable | None:
     return None
 
 
-def _read_sample(raw, decode: Decoder, kind: str,
-                 fast: Callable | None | bool = True) -> JointStateSample | ScalarSample:
-    """The fields the estimator reads from one input message.
+def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSample:
+    """The fields the estimator reads from one input message, by the generic decoder.
 
-    The hand-written decoder of the type when there is one (``fast``: that
-    decoder, known already, or True to look it up), else (or for an encoding
-    it does not take, e.g. big-endian CDR) the generic decoder.
+    (The hand-written decoders of :func:`_fast_decoder` do this for the
+    usual CDR inputs; this takes the rest, e.g. big-endian CDR, and says
+    what is wrong with a message neither can read.)
 
     Raises
     ------
@@ -111,13 +110,6 @@ def _read_sample(raw, decode: Decoder, kind: str,
     expected = INPUT_TYPES[kind]
     if raw.msgtype and raw.msgtype != expected:
         raise BagError(f"the topic carries {raw.msgtype}, not {expected}")
-    if fast is True:
-        fast = _fast_decoder(raw, kind)
-    if fast is not None:
-        try:
-            return fast(raw.data)
-        except CdrError:
-            pass  # let the generic decoder try (and say what is wrong)
     try:
         msg = decode(raw)
         stamp = stamp_seconds(msg.header.stamp)
@@ -201,9 +193,11 @@ def _run(reader: BagReader, est: TipVarianceEstimator, stage: OutputStage, sink:
     wrote_static = False
     # only the inputs and the pass-through topics are unpacked; the rest is counted by the reader
     messages = reader.messages(topics=[*kinds, *topics.passthrough])
+    read, used = report.read, report.used
+    note_input, on_joint_state, on_odometry = stage.note_input, est.on_joint_state, est.on_odometry
     for n, (raw, kind, sample) in enumerate(_decoded(messages, kinds, decode)):
         topic = raw.topic
-        report.read[topic] += 1
+        read[topic] += 1
         if not wrote_static:
             sink.messages([("/tf_static", TYPES["tf_static"],
                             tf_static_message(raw.log_time_ns * 1e-9, stage.config.frame_id,
@@ -212,22 +206,23 @@ def _run(reader: BagReader, est: TipVarianceEstimator, stage: OutputStage, sink:
         if isinstance(sample, BagError):
             report.reject(topic, f"undecodable as {INPUT_TYPES[kind]}: {sample}")
             continue
-        result: object = None
         if kind == "joint_states":
             stamp = sample.stamp
-            stage.note_input("joint_states", stamp)
-            result = est.on_joint_state(stamp, sample.names, sample.positions)
-            if not isinstance(result, Rejection):
+            note_input("joint_states", stamp)
+            result = on_joint_state(stamp, sample.names, sample.positions)
+            stale = ""
+            if type(result) is Rejection:
+                stale = result.reason if "odometry" in result.reason else ""
+            else:
                 stage.note_estimate(result)
                 sink.estimate(result, raw.log_time_ns)
-            now = stamp if math.isfinite(stamp) else raw.log_time_ns * 1e-9
-            stale = result.reason if isinstance(result, Rejection) and "odometry" in result.reason else ""
-            diagnostics = stage.on_time(now, est.counters, stale)
+            diagnostics = stage.on_time(stamp if math.isfinite(stamp) else raw.log_time_ns * 1e-9, est.counters,
+                                        stale)
             if diagnostics:
                 sink.messages(diagnostics, raw.log_time_ns)
         elif kind == "odometry":
-            stage.note_input("odometry", sample.stamp)
-            result = est.on_odometry(sample.stamp, sample.value)
+            note_input("odometry", sample.stamp)
+            result = on_odometry(sample.stamp, sample.value)
         elif kind == "accel":
             result = est.on_accel(sample.stamp, sample.value)
         elif topic in topics.passthrough:
@@ -237,10 +232,10 @@ def _run(reader: BagReader, est: TipVarianceEstimator, stage: OutputStage, sink:
         else:
             report.not_consumed[topic] += 1
             continue
-        if isinstance(result, Rejection):
+        if type(result) is Rejection:
             report.reject(topic, result.reason)
         else:
-            report.used[topic] += 1
+            used[topic] += 1
         if progress is not None and n % 1000 == 0:
             progress(n)
 
@@ -253,20 +248,29 @@ def _decoded(messages: Iterable[RawMessage], kinds: dict[str, str], decode: Deco
     warm in the caches over a whole batch (a fifth faster than message by message).
     """
     source = iter(messages)
-    fast: dict[int, Callable | None] = {}  # channel id -> its hand-written decoder or None, looked up once
+    # per channel, looked up once: (the channel, its input kind or None, its hand-written decoder or None); keyed by
+    # the channel object's id and checked against it (ids repeat across the files of a bag)
+    channels: dict[int, tuple] = {}
     while chunk := list(islice(source, batch)):
         out = []
         for raw in chunk:
-            kind = kinds.get(raw.topic)
+            channel = raw.channel
+            entry = channels.get(id(channel))
+            if entry is None or entry[0] is not channel:
+                kind = kinds.get(raw.topic)
+                entry = channels[id(channel)] = (channel, kind, _fast_decoder(raw, kind) if kind else None)
+            _, kind, fast = entry
             if kind is None:
                 out.append((raw, None, None))
                 continue
-            channel_id = raw.channel.id
-            decoder = fast.get(channel_id, True)
-            if decoder is True:
-                decoder = fast[channel_id] = _fast_decoder(raw, kind)
+            if fast is not None:
+                try:
+                    out.append((raw, kind, fast(raw.data)))
+                    continue
+                except CdrError:
+                    pass  # the generic decoder tries (and says what is wrong)
             try:
-                out.append((raw, kind, _read_sample(raw, decode, kind, decoder)))
+                out.append((raw, kind, _read_sample(raw, decode, kind)))
             except BagError as err:
                 out.append((raw, kind, err))
         yield from out

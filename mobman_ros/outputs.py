@@ -10,7 +10,6 @@ velocity and principal for every estimate, markers at most
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -54,7 +53,7 @@ class OutputStage:
         self.config = config
         self._last_marker: float | None = None
         self._last_diag: float | None = None
-        self._stamps: dict[str, deque[float]] = {}
+        self._stamps: dict[str, list[float]] = {}  # source -> stamps of about the last second, oldest first
         self.last_regime = "waiting for input"
         self.last_cost = 0.0
         self._topics = {name: self.topic(name) for name in ("pose", "velocity", "principal", "markers")}
@@ -64,18 +63,23 @@ class OutputStage:
         return f"{self.config.prefix}/{name}"
 
     def note_input(self, source: str, stamp: float) -> None:
-        """Record an input's stamp for the rate estimate (last second)."""
+        """Record an input's stamp for the rate estimate (last second).
+
+        (Runs on every input: the window is trimmed when the rates are read,
+        or when it grows long, not on every stamp.)
+        """
         window = self._stamps.get(source)
         if window is None:
-            window = self._stamps[source] = deque()
+            window = self._stamps[source] = []
         window.append(stamp)
-        while window and window[0] < stamp - 1.0:
-            window.popleft()
+        if len(window) > _TRIM_AT:
+            _trim(window)
 
     def rates(self) -> dict[str, float]:
-        """Input rates over the last second, Hz."""
+        """Input rates over the last second before each source's latest stamp, Hz."""
         out = {}
         for source, window in self._stamps.items():
+            _trim(window)
             span = window[-1] - window[0] if len(window) > 1 else 0.0
             out[source] = (len(window) - 1) / span if span > 0 else 0.0
         return out
@@ -126,3 +130,19 @@ class OutputStage:
                                            regime=self.last_regime, rates=self.rates(),
                                            update_seconds=self.last_cost, stale=stale)
         return [("/diagnostics", messages.TYPES["diagnostics"], msg)]
+
+
+_TRIM_AT = 4096  # stamps a rate window holds before it is trimmed between reads
+
+
+def _trim(window: list[float]) -> None:
+    """Drop the stamps from the oldest up to the first within a second of the latest (all of them after a NaN)."""
+    if not window:
+        return
+    cutoff = window[-1] - 1.0
+    start = 0
+    for stamp in window:
+        if stamp >= cutoff:
+            break
+        start += 1
+    del window[:start]

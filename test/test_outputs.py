@@ -1,0 +1,55 @@
+"""OutputStage: which messages an estimate or a tick of time produces, and the input rates it reports."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mobman_ros import messages
+from mobman_ros.estimator import TipVarianceEstimator
+from mobman_ros.outputs import OutputConfig, OutputStage
+
+
+def test_rates_over_the_last_second():
+    stage = OutputStage(OutputConfig())
+    for k in range(300):  # 3 s at 100 Hz, and odometry at 20 Hz
+        stage.note_input("joint_states", 10.0 + 0.01 * k)
+        if k % 5 == 0:
+            stage.note_input("odometry", 10.0 + 0.01 * k)
+    rates = stage.rates()
+    assert rates["joint_states"] == pytest.approx(100.0, rel=1e-9)
+    assert rates["odometry"] == pytest.approx(20.0, rel=1e-9)
+    # only about a second of stamps is kept once read
+    assert len(stage._stamps["joint_states"]) == 101
+
+
+def test_rates_survive_bad_stamps_and_stay_bounded():
+    stage = OutputStage(OutputConfig())
+    stage.note_input("joint_states", math.nan)
+    assert stage.rates()["joint_states"] == 0.0
+    assert stage.rates()["joint_states"] == 0.0  # an emptied window is read again without error
+    for k in range(20000):  # never read for 40 s at 500 Hz: the window is trimmed as it grows
+        stage.note_input("joint_states", 0.002 * k)
+    assert len(stage._stamps["joint_states"]) <= 4097
+    assert stage.rates()["joint_states"] == pytest.approx(500.0, rel=1e-6)
+
+
+@pytest.mark.parametrize("rate,expected", [(10.0, 10), (0.0, 100), (2.0, 2)])
+def test_markers_at_most_at_their_rate(quarter_car, rate, expected):
+    # one second of estimates at 100 Hz in batches of 7 and singly: markers with the first estimate, then at the rate
+    est = TipVarianceEstimator(quarter_car)
+    estimates = []
+    for k in range(100):
+        est.on_odometry(5.0 + 0.01 * k, 1.0)
+        estimates.append(est.on_joint_state(5.0 + 0.01 * k, ["shoulder", "elbow"], [0.2, 0.4]))
+    batched, single = OutputStage(OutputConfig(marker_rate=rate)), OutputStage(OutputConfig(marker_rate=rate))
+    out_batched = []
+    for start in range(0, 100, 7):
+        part = estimates[start:start + 7]
+        out_batched += batched.on_estimates(messages.estimate_rows(part), lambda i, part=part: part[i])
+    out_single = [single.on_estimate(e) for e in estimates]
+    assert out_batched == out_single
+    marker_stamps = [e.stamp for e, items in zip(estimates, out_single) if len(items) == 4]
+    assert len(marker_stamps) == expected and marker_stamps[0] == estimates[0].stamp
+    assert all(len(items) in (3, 4) for items in out_single)
+    assert np.all(np.diff(marker_stamps) >= 1.0 / max(rate, 100.0) - 1e-9)
