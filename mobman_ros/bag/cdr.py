@@ -417,8 +417,15 @@ def decode_joint_state(data: bytes) -> JointStateSample:
         off = _align8(off)
     if off + 8 * count > len(data):
         raise CdrError(f"position sequence of {count} in {len(data)} bytes")
-    positions = struct.unpack_from(f"<{count}d", data, off)
-    return JointStateSample(stamp, names, positions)
+    unpack = _DOUBLES.get(count)
+    if unpack is None:
+        if len(_DOUBLES) > 64:
+            _DOUBLES.clear()
+        unpack = _DOUBLES[count] = struct.Struct(f"<{count}d").unpack_from
+    return JointStateSample(stamp, names, unpack(data, off))
+
+
+_DOUBLES: dict[int, Callable] = {}  # n -> unpack_from of n little-endian doubles (the struct cache keys on the text)
 
 
 @_guard

@@ -262,8 +262,9 @@ class TransientPropagator:
             If the covariance is not finite.
         """
         memo = self._last_steady
+        # (the chained comparisons are False for NaN and infinities: those go the checked way below)
         if (memo is not None and model is memo[0] and model is self.model and speed == memo[1]
-                and math.isfinite(dt) and dt > 0.0 and round(dt * 1e6) == memo[2] and math.isfinite(forward_accel)):
+                and 0.0 < dt < math.inf and round(dt * 1e6) == memo[2] and -math.inf < forward_accel < math.inf):
             # the same pose, speed and step as last time (an arm at rest at a steady speed): the same matrices
             Phi, Qd, gamma = self._step
             forward_accel = float(forward_accel)
