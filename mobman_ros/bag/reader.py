@@ -6,7 +6,7 @@ import heapq
 import struct
 from collections import Counter
 from pathlib import Path
-from typing import Any, Callable, Collection, Iterable, Iterator, NamedTuple
+from typing import Any, Callable, Collection, Iterable, Iterator, Mapping, NamedTuple
 
 import yaml
 from mcap.data_stream import ReadDataStream
@@ -195,43 +195,36 @@ def _log_time_ordered(handle: Any, summary: Any, wanted: frozenset[str] | None =
             heads[channel_id] = (channel.topic, schema.name if schema else "", schema, channel)
     dropped: Counter = Counter()  # channel id -> messages skipped
 
-    def read(chunk_index) -> list[tuple[int, int, bytes]]:
+    def read(chunk_index) -> list[RawMessage]:
         handle.seek(chunk_index.chunk_start_offset + 1 + 8)  # past the opcode and the record length
-        records = _chunk_messages(Chunk.read(ReadDataStream(handle)), None if wanted is None else heads, dropped)
+        records = _chunk_messages(Chunk.read(ReadDataStream(handle)), heads, dropped)
         if span is not None:
             span(chunk_index.message_start_time, chunk_index.message_end_time)
         return records
 
-    def message(channel_id: int, log_time: int, data: bytes) -> RawMessage:
-        topic, msgtype, schema, channel = heads[channel_id]
-        return RawMessage(topic, msgtype, log_time, data, schema, channel)
-
     chunks = sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
-    heap: list[tuple[int, int, int, int, bytes]] = []
+    heap: list[tuple[int, int, int, RawMessage]] = []
     k = 0
     try:
         while k < len(chunks) or heap:
             records = None
             if not heap and (k + 1 == len(chunks) or _before(chunks[k], chunks[k + 1])):
                 records = read(chunks[k])
-                times = [r[0] for r in records]
+                times = [r[2] for r in records]
                 if all(a <= b for a, b in zip(times, times[1:])):
                     k += 1
-                    for log_time, channel_id, data in records:
-                        topic, msgtype, schema, channel = heads[channel_id]
-                        yield RawMessage(topic, msgtype, log_time, data, schema, channel)
+                    yield from records
                     continue
             while k < len(chunks) and (not heap or chunks[k].message_start_time <= heap[0][0]):
                 offset = chunks[k].chunk_start_offset
                 if records is None:  # (a chunk just read and found out of order is merged as read, not read again)
                     records = read(chunks[k])
-                for position, (log_time, channel_id, data) in enumerate(records):
-                    heapq.heappush(heap, (log_time, offset, position, channel_id, data))
+                for position, raw in enumerate(records):
+                    heapq.heappush(heap, (raw[2], offset, position, raw))
                 records = None
                 k += 1
             if heap:
-                log_time, _, _, channel_id, data = heapq.heappop(heap)
-                yield message(channel_id, log_time, data)
+                yield heapq.heappop(heap)[3]
     finally:
         if skipped is not None:
             for channel_id, count in dropped.items():
@@ -255,11 +248,11 @@ _RECORD_HEAD_SIZE, _MESSAGE_HEAD_SIZE = _RECORD_HEAD.size, _MESSAGE_HEAD.size
 _OP_MESSAGE = 0x05
 
 
-def _chunk_messages(chunk: Chunk, keep: Collection[int] | None = None,
-                    dropped: Counter | None = None) -> list[tuple[int, int, bytes]]:
-    """(log time, channel id, data) of the Message records in a chunk, in record order.
+def _chunk_messages(chunk: Chunk, heads: Mapping[int, tuple], dropped: Counter) -> list[RawMessage]:
+    """The Message records in a chunk, in record order, of the channels in ``heads``; the others counted in ``dropped``.
 
-    With ``keep``, only messages of those channel ids; the others are counted in ``dropped``.
+    ``heads`` maps a channel id to (topic, type name, schema, channel), the
+    rest of its messages' :class:`RawMessage`.
     """
     if chunk.compression == "zstd":
         import zstandard
@@ -276,6 +269,7 @@ def _chunk_messages(chunk: Chunk, keep: Collection[int] | None = None,
     out = []
     off, end = 0, len(data)
     head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    new = tuple.__new__  # RawMessage(...) through its Python-level __new__ costs twice as much
     while off < end:
         opcode, length = head(data, off)
         body = off + _RECORD_HEAD_SIZE
@@ -284,10 +278,12 @@ def _chunk_messages(chunk: Chunk, keep: Collection[int] | None = None,
             raise BagError(f"a record runs past the end of its chunk ({off} > {end} bytes)")
         if opcode == _OP_MESSAGE:
             channel_id, _, log_time, _ = message_head(data, body)
-            if keep is None or channel_id in keep:
-                out.append((log_time, channel_id, data[body + _MESSAGE_HEAD_SIZE:off]))
-            else:
+            channel = heads.get(channel_id)
+            if channel is None:
                 dropped[channel_id] += 1
+                continue
+            topic, msgtype, schema, info = channel
+            out.append(new(RawMessage, (topic, msgtype, log_time, data[body + _MESSAGE_HEAD_SIZE:off], schema, info)))
     return out
 
 
