@@ -2,28 +2,36 @@
 """Offline processing speed of mobman-process; prints numbers, asserts nothing.
 
 Simulates a --minutes long quarter-car drive at --rate Hz (accelerate, cruise,
-brake, repeated; arm held still), writes it as a bag, and times
-process_bag in transient and stationary mode, with the outputs written by a
-second process (jobs 2, the default on two cores) and in one process
-(jobs 1), as a multiple of real time.
+brake, repeated; arm held still), writes it as a bag, then runs the real
+``mobman-process`` command on it in a fresh process per run, in transient and
+stationary mode, with the outputs written by a second process (jobs 2, the
+default on two cores) and in one process (jobs 1). Two figures per run, as a
+multiple of real time:
 
-Run: python benchmarks/bench_offline.py [--minutes 10] [--rate 100]
+* the command's own (what it prints): from opening the bag to the last output
+  written, the numerical kernels' first load in the process included (~0.5 s:
+  numba's set-up and the imports it triggers);
+* the whole command: Python's start and the imports too.
+
+Run: python benchmarks/bench_offline.py [--minutes 10] [--rate 100] [--repeat 1]
 """
 
 from __future__ import annotations
 
 import argparse
+import re
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 from mobman_ros.core.spec import load_model
-from mobman_ros.estimator import EstimatorConfig
-from mobman_ros.offline import process_bag
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
+MODEL = CONFIG / "quarter_car_two_link.yaml"
 
 
 def main() -> None:
@@ -31,10 +39,11 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--rate", type=float, default=100.0)
     parser.add_argument("--jobs", type=int, nargs="+", default=[2, 1],
-                        help="process_bag jobs to time (2: outputs in a second process; 1: one process)")
+                        help="mobman-process --jobs to time (2: outputs in a second process; 1: one process)")
+    parser.add_argument("--repeat", type=int, default=1, help="runs of each configuration")
     args = parser.parse_args()
     print(f"machine speed: a 10^7-step Python loop takes {_python_loop_seconds():.2f} s (compare runs by it)")
-    spec = load_model(CONFIG / "quarter_car_two_link.yaml")
+    spec = load_model(MODEL)
     seconds = args.minutes * 60.0
     profile = SpeedProfile(accel=1.0, cruise_speed=4.0, cruise_time=seconds - 10.0, rest_before=1.0, rest_after=1.0)
     t0 = time.perf_counter()
@@ -42,17 +51,29 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "drive.mcap"
         counts = write_drive_bag(bag, spec, drive)
+        n_joint_states = counts["/joint_states"]
         print(f"simulated and wrote {seconds:.0f} s at {args.rate:g} Hz ({sum(counts.values())} messages, "
               f"{bag.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
         for jobs in args.jobs:
             for mode in ("transient", "stationary"):
-                start = time.perf_counter()
-                report = process_bag(bag, spec, Path(tmp) / f"out_{mode}.mcap", estimator=EstimatorConfig(mode=mode),
-                                     jobs=jobs)
-                elapsed = time.perf_counter() - start
-                n = report.used["/joint_states"]
-                print(f"  jobs {jobs}, {mode:<10} {elapsed:7.1f} s = {report.bag_seconds / elapsed:6.1f}x real time, "
-                      f"{elapsed / n * 1e6:7.1f} us per joint state, accounting balanced: {report.balanced()}")
+                for _ in range(args.repeat):
+                    own, wall = _run_command(bag, Path(tmp) / f"out_{mode}.mcap", mode, jobs)
+                    print(f"  jobs {jobs}, {mode:<10} command {own:5.2f} s = {seconds / own:6.1f}x real time "
+                          f"({own / n_joint_states * 1e6:5.1f} us per joint state); whole command {wall:5.2f} s "
+                          f"= {seconds / wall:6.1f}x")
+
+
+def _run_command(bag: Path, out: Path, mode: str, jobs: int) -> tuple[float, float]:
+    """(the command's own seconds, as it prints them; the wall seconds of the whole command)."""
+    command = [sys.executable, "-m", "mobman_ros.cli.process", str(bag), "--model", str(MODEL), "-o", str(out),
+               "--mode", mode, "--jobs", str(jobs)]
+    start = time.perf_counter()
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - start
+    found = re.search(r"s of bag in ([0-9.]+) s", done.stdout)
+    if done.returncode != 0 or found is None:
+        sys.exit(f"mobman-process failed ({done.returncode}):\n{done.stdout}\n{done.stderr}")
+    return float(found.group(1)), wall
 
 
 def _python_loop_seconds() -> float:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from itertools import islice
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import Callable, Collection, Iterable, Iterator
 
 import numpy as np
 
@@ -157,6 +157,12 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                                       hardware_id=spec.name or spec.model)
     stage = OutputStage(out_cfg)
     report = ProcessReport()
+    kinds = {topics.joint_states: "joint_states"}
+    if spec.wheeled:
+        kinds[topics.odometry] = "odometry"
+        if topics.accel:
+            kinds[topics.accel] = "accel"
+    forked = jobs > 1 and _FORK is not None
     with BagReader(input_path) as reader:
         available = reader.topics()
         if available and topics.joint_states not in available:
@@ -164,74 +170,70 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
         if available and spec.wheeled and topics.odometry not in available:
             raise BagError(f"{input_path}: a {spec.model} needs {topics.odometry} (topics: "
                            f"{', '.join(sorted(available))})")
-        sink = (_ForkedOutputs if jobs > 1 and _FORK is not None else _Outputs)(output_path, out_cfg, spec.n_links)
+        sink = (_ForkedOutputs if forked else _Outputs)(output_path, out_cfg, spec.n_links)
         try:
-            _run(reader, est, stage, sink, topics, report, progress)
-            report.written.update(sink.close())
+            inputs = (_ForkedInputs(input_path, kinds, topics.passthrough) if forked
+                      else _Inputs(reader, kinds, topics.passthrough))
+            try:
+                _run(inputs, est, stage, sink, topics, report, progress)
+                report.written.update(sink.close())
+            finally:
+                inputs.close()
         finally:
             sink.abort()
-        report.errors.extend(reader.errors)
-        for topic, count in reader.skipped.items():
+        report.errors.extend(inputs.errors)
+        for topic, count in inputs.skipped.items():
             report.read[topic] += count
             report.not_consumed[topic] += count
-        span = reader.time_range
+        span = inputs.time_range
     if span is None:
         raise BagError(f"{input_path}: the bag holds no messages")
     report.bag_seconds = (span[1] - span[0]) * 1e-9
     return report
 
 
-def _run(reader: BagReader, est: TipVarianceEstimator, stage: OutputStage, sink: "_Outputs", topics: InputTopics,
-         report: ProcessReport, progress: Callable[[int], None] | None) -> None:
-    """Feed the bag's messages to the estimator in log-time order; hand what comes out to ``sink``."""
-    decode = Decoder()
-    kinds = {topics.joint_states: "joint_states"}
-    if est.spec.wheeled:
-        kinds[topics.odometry] = "odometry"
-        if topics.accel:
-            kinds[topics.accel] = "accel"
+def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, sink: "_Outputs",
+         topics: InputTopics, report: ProcessReport, progress: Callable[[int], None] | None) -> None:
+    """Feed the input items (see :func:`_input_items`) to the estimator in order; hand what comes out to ``sink``."""
     wrote_static = False
-    # only the inputs and the pass-through topics are unpacked; the rest is counted by the reader
-    messages = reader.messages(topics=[*kinds, *topics.passthrough])
     read, used = report.read, report.used
     note_input, on_joint_state, on_odometry = stage.note_input, est.on_joint_state, est.on_odometry
-    for n, (raw, kind, sample) in enumerate(_decoded(messages, kinds, decode)):
-        topic = raw.topic
+    for n, item in enumerate(items):
+        topic, log_ns, kind = item[0], item[1], item[2]
         read[topic] += 1
         if not wrote_static:
             sink.messages([("/tf_static", TYPES["tf_static"],
-                            tf_static_message(raw.log_time_ns * 1e-9, stage.config.frame_id,
-                                              "tip_variance_model_origin", est.config.origin))], raw.log_time_ns)
+                            tf_static_message(log_ns * 1e-9, stage.config.frame_id,
+                                              "tip_variance_model_origin", est.config.origin))], log_ns)
             wrote_static = True
-        if isinstance(sample, BagError):
-            report.reject(topic, f"undecodable as {INPUT_TYPES[kind]}: {sample}")
+        if kind is None:
+            if topic in topics.passthrough:
+                sink.passthrough(*item)
+                report.passed[topic] += 1
+            else:
+                report.not_consumed[topic] += 1
+            continue
+        if item[3] is None:
+            report.reject(topic, f"undecodable as {INPUT_TYPES[kind]}: {item[4]}")
             continue
         if kind == "joint_states":
-            stamp = sample.stamp
+            stamp = item[3]
             note_input("joint_states", stamp)
-            result = on_joint_state(stamp, sample.names, sample.positions)
+            result = on_joint_state(stamp, item[4], item[5])
             stale = ""
             if type(result) is Rejection:
                 stale = result.reason if "odometry" in result.reason else ""
             else:
                 stage.note_estimate(result)
-                sink.estimate(result, raw.log_time_ns)
-            diagnostics = stage.on_time(stamp if math.isfinite(stamp) else raw.log_time_ns * 1e-9, est.counters,
-                                        stale)
+                sink.estimate(result, log_ns)
+            diagnostics = stage.on_time(stamp if math.isfinite(stamp) else log_ns * 1e-9, est.counters, stale)
             if diagnostics:
-                sink.messages(diagnostics, raw.log_time_ns)
+                sink.messages(diagnostics, log_ns)
         elif kind == "odometry":
-            note_input("odometry", sample.stamp)
-            result = on_odometry(sample.stamp, sample.value)
-        elif kind == "accel":
-            result = est.on_accel(sample.stamp, sample.value)
-        elif topic in topics.passthrough:
-            sink.passthrough(raw)
-            report.passed[topic] += 1
-            continue
+            note_input("odometry", item[3])
+            result = on_odometry(item[3], item[4])
         else:
-            report.not_consumed[topic] += 1
-            continue
+            result = est.on_accel(item[3], item[4])
         if type(result) is Rejection:
             report.reject(topic, result.reason)
         else:
@@ -240,14 +242,23 @@ def _run(reader: BagReader, est: TipVarianceEstimator, stage: OutputStage, sink:
             progress(n)
 
 
-def _decoded(messages: Iterable[RawMessage], kinds: dict[str, str], decode: Decoder,
-             batch: int = 256) -> Iterator[tuple[RawMessage, str | None, object]]:
-    """(message, input kind or None, its sample or the BagError that stopped it), in order.
+def _input_items(messages: Iterable[RawMessage], kinds: dict[str, str], passthrough: Collection[str],
+                 batch: int = 256) -> Iterator[tuple]:
+    """The messages as the plain tuples :func:`_run` takes, in order:
 
-    Decoded a batch at a time: the decoders, then the estimator, each stay
-    warm in the caches over a whole batch (a fifth faster than message by message).
+    * an input: (topic, log ns, kind, stamp, names, positions) for a joint
+      state, (topic, log ns, kind, stamp, value) for odometry (forward speed)
+      or an acceleration; (topic, log ns, kind, None, why) if it cannot be
+      decoded;
+    * any other message: (topic, log ns, None, type, offered QoS, (schema
+      encoding, schema data), CDR payload), to copy.
+
+    Plain tuples: they cross to the estimator's process at a fraction of the
+    cost of objects. Decoded a batch at a time (the decoders, then the
+    estimator, stay warm in the caches over a whole batch).
     """
     source = iter(messages)
+    decode = Decoder()
     # per channel, looked up once: (the channel, its input kind or None, its hand-written decoder or None); keyed by
     # the channel object's id and checked against it (ids repeat across the files of a bag)
     channels: dict[int, tuple] = {}
@@ -260,20 +271,133 @@ def _decoded(messages: Iterable[RawMessage], kinds: dict[str, str], decode: Deco
                 kind = kinds.get(raw.topic)
                 entry = channels[id(channel)] = (channel, kind, _fast_decoder(raw, kind) if kind else None)
             _, kind, fast = entry
+            head = (raw.topic, raw.log_time_ns, kind)
             if kind is None:
-                out.append((raw, None, None))
+                out.append(head + _passthrough_topic(raw)[1:] + (raw.data,))
                 continue
             if fast is not None:
                 try:
-                    out.append((raw, kind, fast(raw.data)))
+                    out.append(head + fast(raw.data))
                     continue
                 except CdrError:
                     pass  # the generic decoder tries (and says what is wrong)
             try:
-                out.append((raw, kind, _read_sample(raw, decode, kind)))
+                out.append(head + _read_sample(raw, decode, kind))
             except BagError as err:
-                out.append((raw, kind, err))
+                out.append(head + (None, str(err)))
         yield from out
+
+
+class _Inputs:
+    """The input items of a bag read in this process (:func:`_input_items` over the reader)."""
+
+    def __init__(self, reader: BagReader, kinds: dict[str, str], passthrough: Collection[str]) -> None:
+        self._reader, self._kinds, self._passthrough = reader, kinds, tuple(passthrough)
+
+    def __iter__(self) -> Iterator[tuple]:
+        messages = self._reader.messages(topics=[*self._kinds, *self._passthrough])
+        return _input_items(messages, self._kinds, self._passthrough)
+
+    @property
+    def errors(self) -> list[str]:
+        return self._reader.errors
+
+    @property
+    def skipped(self) -> Counter:
+        return self._reader.skipped
+
+    @property
+    def time_range(self) -> tuple[int, int] | None:
+        return self._reader.time_range
+
+    def close(self) -> None:
+        pass
+
+
+_INPUT_BATCH = 1024  # items per hand-over from the reading process
+_SOCKET_BUFFER = 4 * 1024 * 1024  # bytes: what the reading process may run ahead by, as far as the system allows
+
+
+class _ForkedInputs:
+    """The same input items, read and decoded by a forked process that runs ahead of the estimator.
+
+    It reads through the estimator's start-up (the numerical kernels' first
+    load, half a second) and, after that, on whichever core is free. The
+    child runs :func:`_input_items` on the same bag, so the items are the
+    same as with :class:`_Inputs`. After the last item, :attr:`errors`,
+    :attr:`skipped` and :attr:`time_range` are the child's reader's.
+    """
+
+    def __init__(self, path: str | Path, kinds: dict[str, str], passthrough: Collection[str]) -> None:
+        self._conn, child_end = _FORK.Pipe()
+        for end in (self._conn, child_end):
+            _enlarge_buffers(end)
+        self._child = _FORK.Process(target=_read_inputs, args=(child_end, path, kinds, tuple(passthrough)),
+                                    daemon=True)
+        self._child.start()
+        child_end.close()
+        self.errors: list[str] = []
+        self.skipped: Counter = Counter()
+        self.time_range: tuple[int, int] | None = None
+
+    def __iter__(self) -> Iterator[tuple]:
+        while True:
+            try:
+                message = self._conn.recv()
+            except EOFError:
+                raise BagError(f"the reading process ended (exit code {self._child.exitcode})") from None
+            if message[0] == "items":
+                yield from message[1]
+            elif message[0] == "end":
+                self.errors, self.skipped, self.time_range = message[1:]
+                return
+            else:
+                raise BagError(message[1])
+
+    def close(self) -> None:
+        """Stop the child if it is still reading (the items were not all taken), and tidy up."""
+        if self._child.is_alive():
+            self._child.terminate()
+        self._child.join()
+        self._conn.close()
+
+
+def _enlarge_buffers(conn) -> None:
+    """Give a socket-pair connection large send and receive buffers (best effort: the system caps them)."""
+    import socket
+
+    try:
+        sock = socket.socket(fileno=os.dup(conn.fileno()))
+    except OSError:
+        return
+    try:
+        for option in (socket.SO_SNDBUF, socket.SO_RCVBUF):
+            sock.setsockopt(socket.SOL_SOCKET, option, _SOCKET_BUFFER)
+    except OSError:
+        pass
+    finally:
+        sock.close()
+
+
+def _read_inputs(conn, path: str | Path, kinds: dict[str, str], passthrough: tuple[str, ...]) -> None:
+    """The reading process: the bag's input items out in batches, then ("end", errors, skipped, time range)."""
+    try:
+        with BagReader(path) as reader:
+            batch: list[tuple] = []
+            for item in _Inputs(reader, kinds, passthrough):
+                batch.append(item)
+                if len(batch) == _INPUT_BATCH:
+                    conn.send(("items", batch))
+                    batch = []
+            if batch:
+                conn.send(("items", batch))
+            conn.send(("end", reader.errors, reader.skipped, reader.time_range))
+    except (BrokenPipeError, ConnectionResetError):
+        pass  # the estimator's process stopped taking items (an error there): nothing to report to it
+    except Exception as err:  # noqa: BLE001 - reported to the parent, which raises it
+        conn.send(("error", f"reading {path}: {type(err).__name__}: {err}"))
+    finally:
+        conn.close()
 
 
 _BATCH = 256  # joint states per batch of outputs (and per hand-over to the writing process)
@@ -322,12 +446,13 @@ class _Outputs:
     def messages(self, items, log_ns: int) -> None:
         self._ops.append(("m", log_ns, list(items)))
 
-    def passthrough(self, raw: RawMessage) -> None:
-        """Copy a message unchanged (same schema, same CDR bytes)."""
-        if raw.topic not in self._registered:  # its schema is noted once per topic
-            self._registered.add(raw.topic)
-            self._ops.append(("t", *_passthrough_topic(raw)))
-        self._ops.append(("r", raw.topic, raw.data, raw.log_time_ns))
+    def passthrough(self, topic: str, log_ns: int, kind: None, msgtype: str, qos: str, schema: tuple[str, bytes],
+                    data: bytes) -> None:
+        """Copy a message unchanged (same schema, same CDR bytes): a pass-through item of :func:`_input_items`."""
+        if topic not in self._registered:  # its schema is noted once per topic
+            self._registered.add(topic)
+            self._ops.append(("t", topic, msgtype, qos, schema))
+        self._ops.append(("r", topic, data, log_ns))
 
     def _flush(self) -> None:
         self.write_batch(self._rows[:self._count], self._ops)

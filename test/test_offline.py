@@ -274,3 +274,52 @@ def test_second_process_follows_a_moving_arm(tmp_path):
     assert [m for m in one if m[0] != "/diagnostics"] == [m for m in two if m[0] != "/diagnostics"]
     links = [m for m in read_with_rosbags(tmp_path / "out2.mcap")["/tip_variance/markers"]]
     assert len({round(msg.markers[2].points[-1].x, 9) for _, msg in links}) > 3  # the links marker moved
+
+
+def test_reading_process_gives_the_same_items(tmp_path, drive_bag):
+    # the forked reader hands over exactly what reading here gives: items, errors, skipped topics, time range;
+    # a truncated bag and a bag with pass-through, undecodable and unused topics included
+    from mobman_ros.bag import BagReader
+    from mobman_ros.offline import _ForkedInputs, _Inputs
+
+    _, _, drive = drive_bag
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(drive.read_bytes()[: int(drive.stat().st_size * 0.6)])
+    mixed = tmp_path / "mixed.mcap"
+    with BagWriter(mixed) as bag:
+        for k, t, ns in odometry_ticks(bag, 8):
+            bag.write("/joint_states", "sensor_msgs/msg/JointState",
+                      {"header": header(t, ""), "name": ["shoulder", "elbow"], "position": [0.1, 0.2]}, ns + 1)
+            bag.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": []}, ns + 2)
+            bag.write("/unused", "geometry_msgs/msg/Vector3Stamped", {"header": header(t, ""), "vector": {"x": 1.0}}, ns + 3)
+        bag.add_topic("/odom", "nav_msgs/msg/Odometry")
+        bag.write_raw("/odom", b"\x00\x01\x00\x00\x01", ns + 4)
+    kinds = {"/joint_states": "joint_states", "/odom": "odometry"}
+    for path in (drive, cut, mixed):
+        with BagReader(path) as reader:
+            local = _Inputs(reader, kinds, ("/tf",))
+            here = list(local)
+        forked = _ForkedInputs(path, kinds, ("/tf",))
+        try:
+            there = list(forked)
+        finally:
+            forked.close()
+        assert there == here and len(here) > 10
+        assert (forked.errors, forked.skipped, forked.time_range) == (local.errors, local.skipped, local.time_range)
+    assert forked.skipped["/unused"] == 8 and any(item[3] is None for item in here)  # (mixed: skipped, undecodable)
+
+
+def test_reading_process_stops_with_the_estimator(tmp_path, drive_bag):
+    # items left untaken (an error downstream): close stops the reader; a bag it cannot read is a BagError here
+    from mobman_ros.offline import _ForkedInputs
+
+    _, _, drive = drive_bag
+    forked = _ForkedInputs(drive, {"/joint_states": "joint_states", "/odom": "odometry"}, ())
+    first = next(iter(forked))
+    assert first[2] in ("joint_states", "odometry")
+    forked.close()
+    assert not forked._child.is_alive()
+    missing = _ForkedInputs(tmp_path / "nope.mcap", {"/joint_states": "joint_states"}, ())
+    with pytest.raises(BagError, match="nope.mcap"):
+        list(missing)
+    missing.close()

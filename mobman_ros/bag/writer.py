@@ -108,9 +108,15 @@ class BagWriter:
         if type(message) is not bytes:
             if channel.encoder is None:
                 raise BagError(f"topic {topic}: type {msgtype} was registered from a copied schema; write it raw")
-            # the hand-written codec of a hot-path type where there is one (same bytes, ~20x faster)
+            # the hand-written codec of a hot-path type where there is one (same bytes, ~20x faster); it wants
+            # every field, so a mapping that leaves some to their defaults goes to the generic one
             fast = channel.fast_encoder
-            message = (fast if fast is not None and type(message) is dict else channel.encoder)(message)
+            try:
+                message = (fast if fast is not None and type(message) is dict else channel.encoder)(message)
+            except (KeyError, TypeError):
+                if fast is None:
+                    raise
+                message = channel.encoder(message)
         log_time_ns = int(log_time_ns)
         # (the sequence number counts the topic's messages too: see counts)
         self._writer.add_message(channel.channel_id, channel.sequence, log_time_ns, log_time_ns, message)

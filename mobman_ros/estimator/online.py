@@ -55,7 +55,10 @@ def ros_covariance_batch(planar: np.ndarray) -> np.ndarray:
 
 
 def ros_covariance(planar: np.ndarray) -> list[float]:
-    """Row-major ROS 6x6 covariance from one (3, 3) covariance of (x, z, planar angle): see :func:`ros_covariance_batch`."""
+    """Row-major ROS 6x6 covariance from one (3, 3) covariance of (x, z, planar angle).
+
+    See :func:`ros_covariance_batch`.
+    """
     return ros_covariance_batch(np.asarray(planar, dtype=float).reshape(1, 9))[0].tolist()
 
 

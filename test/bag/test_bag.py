@@ -42,6 +42,20 @@ def test_round_trip_with_rosbags_and_checker(tmp_path):
     assert list(ours[14][1].position) == pytest.approx([0.7, -0.2])
 
 
+def test_partial_mappings_of_hot_path_types(tmp_path):
+    # the hand-written encoders want every field; a mapping that leaves some to their defaults is still written
+    path = tmp_path / "partial.mcap"
+    with BagWriter(path) as bag:
+        bag.write("/v", "geometry_msgs/msg/Vector3Stamped", {"header": {"frame_id": "a"}, "vector": {"x": 2.0}}, 5)
+        bag.write("/p", "geometry_msgs/msg/PoseWithCovarianceStamped", {"pose": {"pose": {"position": {"z": 1.0}}}}, 6)
+    other = read_with_rosbags(path)
+    vector = other["/v"][0][1]
+    assert (vector.header.frame_id, vector.vector.x, vector.vector.y) == ("a", 2.0, 0.0)
+    pose = other["/p"][0][1].pose
+    # (the .msg gives w a default of 1)
+    assert pose.pose.position.z == 1.0 and pose.pose.orientation.w == 1.0 and not pose.covariance.any()
+
+
 def test_schema_text_standard_form():
     text = schema_text("nav_msgs/msg/Odometry")
     lines = text.splitlines()
