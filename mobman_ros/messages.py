@@ -4,7 +4,9 @@ One place decides what every output message says, for the node and
 ``mobman-process`` alike, so live and offline outputs are the same bytes.
 The messages of every estimate (pose, velocity, principal, markers) are
 built here as CDR payloads straight from the estimate's values, through
-the value-level encoders of :mod:`mobman_ros.bag.cdr`; the occasional ones
+the encoders of :mod:`mobman_ros.bag.cdr`: pose, velocity and principal for
+a batch of estimates at a time (one estimate is a batch of one), the
+markers one estimate at a time (they go out at most 10 times a second); the occasional ones
 (diagnostics, /tf_static) as plain mappings, which the bag writer encodes
 and the node fills into rclpy messages (:func:`fill_ros_message`).
 

@@ -124,7 +124,7 @@ def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSa
 
 
 def default_jobs() -> int:
-    """2 where a second process can be forked and there is a second core, else 1."""
+    """2 where processes can be forked and there is a second core, else 1."""
     return 2 if _FORK is not None and (os.cpu_count() or 1) >= 2 else 1
 
 
@@ -138,9 +138,10 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
     ----------
     jobs
         1: everything in this process. 2 (or more): the estimator here, the
-        output messages built and written by a forked second process (about
-        twice as fast on two cores; the same messages). Default
-        :func:`default_jobs`.
+        bag read and decoded by one forked process (it runs ahead, through
+        the estimator's start-up too) and the output messages built and
+        written by another: about twice as fast on two cores, the same
+        messages. Default :func:`default_jobs`.
 
     Raises
     ------

@@ -36,8 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--sigma-scale", type=float, default=3.0, help="k of the k-sigma ellipse marker")
     parser.add_argument("--marker-rate", type=float, default=10.0, help="markers per second at most (0: all)")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=None,
-                        help="1: one process; 2: a second process builds and writes the outputs (about twice "
-                             "as fast; the same outputs). Default: 2 on Linux with two or more cores")
+                        help="1: one process; 2: the estimator in this process, the bag read by a second and "
+                             "the outputs built and written by a third (about twice as fast on two cores; the "
+                             "same outputs). Default: 2 on Linux with two or more cores")
     return parser
 
 
