@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
+import signal
 import sys
 from collections import Counter
 from dataclasses import dataclass, field
@@ -136,6 +137,11 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
 
     Parameters
     ----------
+    progress
+        Called with the number of messages taken so far, every 1000. An
+        exception it raises (KeyboardInterrupt, say) stops the run: the
+        helper processes are stopped and the output bag is closed with what
+        was written, complete and readable.
     jobs
         1: everything in this process. 2 (or more): the estimator here, the
         bag read and decoded by one forked process (it runs ahead, through
@@ -200,6 +206,8 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
     read, used = report.read, report.used
     note_input, on_joint_state, on_odometry = stage.note_input, est.on_joint_state, est.on_odometry
     for n, item in enumerate(items):
+        if progress is not None and n % 1000 == 0:
+            progress(n)
         topic, log_ns, kind = item[0], item[1], item[2]
         read[topic] += 1
         if not wrote_static:
@@ -239,8 +247,6 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
             report.reject(topic, result.reason)
         else:
             used[topic] += 1
-        if progress is not None and n % 1000 == 0:
-            progress(n)
 
 
 def _input_items(messages: Iterable[RawMessage], kinds: dict[str, str], passthrough: Collection[str],
@@ -382,6 +388,7 @@ def _enlarge_buffers(conn) -> None:
 
 def _read_inputs(conn, path: str | Path, kinds: dict[str, str], passthrough: tuple[str, ...]) -> None:
     """The reading process: the bag's input items out in batches, then ("end", errors, skipped, time range)."""
+    _ignore_interrupts()
     try:
         with BagReader(path) as reader:
             batch: list[tuple] = []
@@ -572,8 +579,14 @@ class _ForkedOutputs(_Outputs):
         self._conn.close()
 
 
+def _ignore_interrupts() -> None:
+    """In a forked helper: Ctrl-C is the parent's to handle (it stops the reader and has the writer close the bag)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _write_outputs(conn, path: str | Path, config: OutputConfig, n_links: int) -> None:
     """The writing process: batches in, the output bag out; answers ("ok" | "error", value)."""
+    _ignore_interrupts()
     try:
         sink = _Outputs(path, config, n_links)
     except BagError as err:

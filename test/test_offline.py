@@ -323,3 +323,44 @@ def test_reading_process_stops_with_the_estimator(tmp_path, drive_bag):
     with pytest.raises(BagError, match="nope.mcap"):
         list(missing)
     missing.close()
+
+
+def test_cli_interrupted_closes_the_output(tmp_path):
+    # Ctrl-C mid-bag: exit 130 with a one-line message, no traceback from any of the three processes, and the
+    # output written so far is a complete, readable bag
+    import signal
+    import time
+
+    source = CONFIG.parent / "bags" / "quarter_car_drive.mcap"
+    messages = bag_messages(source)
+    span = messages[-1][1] - messages[0][1] + 10_000_000
+    path = tmp_path / "long.mcap"
+    with BagWriter(path) as bag:  # the sample drive end to end, again and again: tens of seconds of work
+        for k in range(60):
+            for topic, log_ns, msgtype, data in messages:
+                if topic in ("/joint_states", "/odom"):
+                    bag.add_topic(topic, msgtype)
+                    bag.write_raw(topic, _restamped(data, k * span), log_ns + k * span)
+    out = tmp_path / "out.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "mobman_ros.cli.process", str(path), "--model", str(QC),
+                             "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not out.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.5)  # past the start-up, into the bag
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stdout + stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    mcap_check(out)
+    assert len(read_with_rosbags(out)["/tip_variance/pose"]) > 0
+
+
+def _restamped(joint_state_or_odometry_cdr, shift_ns):
+    """The CDR message with its header stamp moved on by shift_ns (the stamp sits right after the encapsulation)."""
+    import struct
+
+    sec, nanosec = struct.unpack_from("<iI", joint_state_or_odometry_cdr, 4)
+    total = sec * 10**9 + nanosec + shift_ns
+    return joint_state_or_odometry_cdr[:4] + struct.pack("<iI", total // 10**9, total % 10**9) + \
+        joint_state_or_odometry_cdr[12:]

@@ -12,6 +12,7 @@ from ..core.spec import ModelSpec, load_model
 
 EXIT_USAGE = 2
 EXIT_MODEL = 3
+EXIT_INTERRUPTED = 130  # (128 + SIGINT, as shells report it)
 
 
 class Progress:
@@ -48,6 +49,37 @@ class Progress:
         """End the in-place line (terminal only)."""
         if self.tty and self._shown and not self.quiet:
             print(file=sys.stderr)
+
+
+class SafeInterrupt:
+    """Ctrl-C noted, then raised as KeyboardInterrupt where the command calls :meth:`check`; a second one at once.
+
+    (An interrupt raised inside a compiled kernel comes out as a SystemError
+    with a long traceback; checked between messages it is a clean stop.)
+    A context manager; the previous SIGINT handler is restored on exit.
+    """
+
+    def __enter__(self) -> "SafeInterrupt":
+        import signal
+
+        self.requested = False
+        self._previous = signal.signal(signal.SIGINT, self._on_interrupt)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        signal.signal(signal.SIGINT, self._previous)
+
+    def _on_interrupt(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt if Ctrl-C came since the start."""
+        if self.requested:
+            raise KeyboardInterrupt
 
 
 class CliError(Exception):
@@ -87,6 +119,9 @@ def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None 
     except CoreError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_MODEL
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 def add_model_argument(parser: argparse.ArgumentParser) -> None:

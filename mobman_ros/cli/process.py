@@ -11,7 +11,7 @@ from ..bag.errors import BagError
 from ..estimator.online import EstimatorConfig, EstimatorError
 from ..offline import InputTopics, process_bag
 from ..outputs import OutputConfig
-from .common import CliError, Progress, load_model_or_exit, run
+from .common import CliError, Progress, SafeInterrupt, load_model_or_exit, run
 
 EXIT_BAG = 4
 
@@ -52,8 +52,13 @@ def _main(argv: Sequence[str] | None) -> int:
     t0 = time.perf_counter()
     progress = Progress("messages")
     try:
-        report = process_bag(args.input, spec, args.output, estimator=EstimatorConfig(mode=args.mode),
-                             outputs=outputs, topics=topics, progress=progress, jobs=args.jobs)
+        with SafeInterrupt() as interrupt:
+            def on_progress(done: int) -> None:  # (every 1000 messages: where Ctrl-C stops the run cleanly)
+                interrupt.check()
+                progress(done)
+
+            report = process_bag(args.input, spec, args.output, estimator=EstimatorConfig(mode=args.mode),
+                                 outputs=outputs, topics=topics, progress=on_progress, jobs=args.jobs)
     except EstimatorError as err:
         raise CliError(str(err)) from err
     except BagError as err:
