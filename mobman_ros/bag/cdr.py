@@ -78,34 +78,23 @@ def _xyz(v: Mapping[str, float]) -> tuple[float, float, float]:
     return v["x"], v["y"], v["z"]
 
 
-_POSE = struct.Struct("<7d")
-_TWIST = struct.Struct("<6d")
-_COVARIANCE = struct.Struct("<36d")
+_POSE_COV = struct.Struct("<7d36d")
+_TWIST_COV = struct.Struct("<6d36d")
 _VECTOR3 = struct.Struct("<3d")
 
 
-def _covariance(values) -> bytes:
-    """A float64[36] field: 36 row-major values, or their 288 little-endian bytes packed already."""
-    if type(values) is bytes:
-        if len(values) != _COVARIANCE.size:
-            raise CdrError(f"a covariance is {_COVARIANCE.size} bytes, got {len(values)}")
-        return values
-    return _COVARIANCE.pack(*values)
-
-
 # value-level encoders: the message from its field values (stamp = (sec, nanosec)); the mapping encoders
-# below and mobman_ros.messages both go through these, so each layout is written down once
+# below and mobman_ros.messages both go through these (or their batch form), so each layout is written down once
 def pose_with_covariance_stamped(stamp: tuple[int, int], frame_id: str, position: tuple[float, float, float],
                                  orientation: tuple[float, float, float, float], covariance) -> bytes:
-    """geometry_msgs/msg/PoseWithCovarianceStamped; orientation (x, y, z, w), covariance 36 row-major
-    (or its bytes)."""
-    return _head(*stamp, frame_id) + _POSE.pack(*position, *orientation) + _covariance(covariance)
+    """geometry_msgs/msg/PoseWithCovarianceStamped; orientation (x, y, z, w), covariance 36 row-major."""
+    return _head(*stamp, frame_id) + _POSE_COV.pack(*position, *orientation, *covariance)
 
 
 def twist_with_covariance_stamped(stamp: tuple[int, int], frame_id: str, linear: tuple[float, float, float],
                                   angular: tuple[float, float, float], covariance) -> bytes:
-    """geometry_msgs/msg/TwistWithCovarianceStamped; covariance 36 row-major (or its bytes)."""
-    return _head(*stamp, frame_id) + _TWIST.pack(*linear, *angular) + _covariance(covariance)
+    """geometry_msgs/msg/TwistWithCovarianceStamped; covariance 36 row-major."""
+    return _head(*stamp, frame_id) + _TWIST_COV.pack(*linear, *angular, *covariance)
 
 
 def vector3_stamped(stamp: tuple[int, int], frame_id: str, vector: tuple[float, float, float]) -> bytes:
@@ -242,7 +231,7 @@ def _put_marker(buf: bytearray, m: Marker) -> None:
         else:  # a few (x, y, z): struct is quicker than making an array
             buf += struct.pack(f"<{3 * len(points)}d", *(v for point in points for v in point))
     texture_stamp, texture_frame, texture_format, texture_data = m.texture
-    if m.colors or m.texture_resource or texture_frame or texture_format or texture_data or m.uv_coordinates:
+    if len(m.colors) or m.texture_resource or texture_frame or texture_format or texture_data or len(m.uv_coordinates):
         _put_sequence_length(buf, len(m.colors))
         for c in m.colors:
             buf += _RGBA.pack(*c)

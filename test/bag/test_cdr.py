@@ -105,21 +105,6 @@ def test_encoders_match_rosbags():
         store.serialize_cdr(obj, "geometry_msgs/msg/Vector3Stamped"))
 
 
-def test_covariance_given_as_bytes():
-    # a covariance packed already (as the estimate's messages carry it) gives the same message; a wrong length is named
-    from mobman_ros.bag.cdr import pose_with_covariance_stamped, twist_with_covariance_stamped
-
-    cov = RNG.standard_normal(36).tolist()
-    packed = struct.pack("<36d", *cov)
-    args = ((5, 6), "base_footprint", (1.0, 2.0, 3.0))
-    assert pose_with_covariance_stamped(*args, (0.0, 0.1, 0.0, 0.99), packed) == pose_with_covariance_stamped(
-        *args, (0.0, 0.1, 0.0, 0.99), cov)
-    assert twist_with_covariance_stamped(*args, (4.0, 5.0, 6.0), packed) == twist_with_covariance_stamped(
-        *args, (4.0, 5.0, 6.0), cov)
-    with pytest.raises(CdrError, match="288 bytes"):
-        pose_with_covariance_stamped(*args, (0.0, 0.0, 0.0, 1.0), packed[:-8])
-
-
 @pytest.mark.parametrize("frame", ["", "a", "ab", "odom", "base_footprint", "tip_frame_7", "1234567"])
 def test_batch_encoder_matches_the_single_ones(frame):
     # rows of header + doubles: the same bytes as the struct encoders, message by message, for every alignment
