@@ -364,3 +364,31 @@ def _restamped(joint_state_or_odometry_cdr, shift_ns):
     total = sec * 10**9 + nanosec + shift_ns
     return joint_state_or_odometry_cdr[:4] + struct.pack("<iI", total // 10**9, total % 10**9) + \
         joint_state_or_odometry_cdr[12:]
+
+
+def test_split_rosbag2_directory_with_channel_ids_swapped(tmp_path):
+    # a rosbag2 directory of two files whose channel ids mean different topics in each: every message is taken as
+    # the input its own file says it is, in one process and in three
+    import yaml
+
+    spec = load_model(QC)
+    bag_dir = tmp_path / "rec"
+    bag_dir.mkdir()
+    for part, first in ((0, "/joint_states"), (1, "/odom")):
+        with BagWriter(bag_dir / f"rec_{part}.mcap") as bag:
+            types = {"/joint_states": "sensor_msgs/msg/JointState", "/odom": "nav_msgs/msg/Odometry"}
+            bag.add_topic(first, types[first])  # channel 1 in this file
+            for k in range(10):
+                t = 1.0 + 1.0 * part + 0.1 * k
+                ns = int(t * 1e9)
+                bag.write("/odom", "nav_msgs/msg/Odometry", {"header": header(t, "odom"),
+                                                             "twist": {"twist": {"linear": {"x": 1.0}}}}, ns)
+                bag.write("/joint_states", "sensor_msgs/msg/JointState",
+                          {"header": header(t, ""), "name": ["shoulder", "elbow"], "position": [0.1, 0.2]}, ns + 1)
+    (bag_dir / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": {
+        "version": 9, "storage_identifier": "mcap", "relative_file_paths": ["rec_0.mcap", "rec_1.mcap"]}}))
+    reports = [process_bag(bag_dir, spec, tmp_path / f"out{jobs}.mcap", jobs=jobs) for jobs in (1, 2)]
+    for report in reports:
+        assert report.balanced() and not report.rejected
+        assert report.used["/joint_states"] == 20 and report.read["/odom"] == 20
+    assert reports[0].lines() == reports[1].lines()
