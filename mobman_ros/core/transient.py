@@ -155,7 +155,7 @@ class TransientPropagator:
         self._step_key: tuple | None = None
         self._step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._delay: _DelayLine | None = None
-        # (model, speed, dt in us) of the last steady step_moments: the same again reuses its matrices
+        # (model, speed, dt in us) of the last steady step: the same again reuses its matrices (_step_matrices)
         self._last_steady: tuple | None = None
         # quarter car, or non-wheeled without modulation: Q is constant while pose and speed are
         self._steady_kind = spec.model != "half_car" and (spec.wheeled or spec.base_excitation.modulation is None)
@@ -245,7 +245,6 @@ class TransientPropagator:
         RuntimeError
             If called before :meth:`initialize`.
         """
-        self._last_steady = None  # (this step's matrices replace the cached ones)
         Phi, Qd, gamma, forward_accel = self._step_matrices(dt, theta, speed, forward_accel, model)
         self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         self.time += float(dt)
@@ -261,16 +260,7 @@ class TransientPropagator:
         ValueError
             If the covariance is not finite.
         """
-        memo = self._last_steady
-        # (the chained comparisons are False for NaN and infinities: those go the checked way below)
-        if (memo is not None and model is memo[0] and model is self.model and speed == memo[1]
-                and 0.0 < dt < math.inf and round(dt * 1e6) == memo[2] and -math.inf < forward_accel < math.inf):
-            # the same pose, speed and step as last time (an arm at rest at a steady speed): the same matrices
-            Phi, Qd, gamma = self._step
-            forward_accel = float(forward_accel)
-        else:
-            Phi, Qd, gamma, forward_accel = self._step_matrices(dt, theta, speed, forward_accel, model)
-            self._last_steady = (model, speed, round(dt * 1e6)) if self._steady_kind and model is not None else None
+        Phi, Qd, gamma, forward_accel = self._step_matrices(dt, theta, speed, forward_accel, model)
         flat = np.empty(kernels.TIP_MOMENTS_SIZE)
         # P and mean are this propagator's own arrays (see initialize and step): updated in place
         kernels.step_moments(self.P, self.mean, Phi, Qd, gamma, forward_accel, self.model.tip_jacobian[0], flat)
@@ -279,6 +269,14 @@ class TransientPropagator:
 
     def _step_matrices(self, dt, theta, speed, forward_accel, model) -> tuple:
         """Phi, Qd, Gamma of a step (checked inputs), and the acceleration as a float."""
+        memo = self._last_steady
+        # (the chained comparisons are False for NaN and infinities: those go the checked way below)
+        if (memo is not None and model is memo[0] and model is self.model and speed == memo[1]
+                and 0.0 < dt < math.inf and round(dt * 1e6) == memo[2] and -math.inf < forward_accel < math.inf):
+            # the same pose, speed and step as the last steady one (an arm at rest at a steady speed): the same
+            # matrices, without the checks and the cache keys of the way below
+            return (*self._step, float(forward_accel))
+        self._last_steady = None
         if self.P is None:
             raise RuntimeError("initialize() must be called before step()")
         dt = float(dt)
@@ -294,6 +292,8 @@ class TransientPropagator:
             ss = self._prepare(normalize_theta(self.spec, theta), speed, model)
         if self._steady_kind:
             Phi, Qd, gamma = self._steady_step(ss, speed, dt)
+            if model is not None:
+                self._last_steady = (model, speed, round(dt * 1e6))
         elif self.spec.model == "half_car":
             Phi, gamma = discretize_input(ss.A[0], ss.accel_input[0], dt)
             Qd = self._half_car_noise(ss, Phi, speed, dt)
