@@ -155,7 +155,7 @@ class TransientPropagator:
         self._step_key: tuple | None = None
         self._step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._delay: _DelayLine | None = None
-        # (model, speed, dt in us) of the last steady step: the same again reuses its matrices (_step_matrices)
+        # (speed, dt in us) of the last steady step: the same again, with the model in use, reuses its matrices
         self._last_steady: tuple | None = None
         # quarter car, or non-wheeled without modulation: Q is constant while pose and speed are
         self._steady_kind = spec.model != "half_car" and (spec.wheeled or spec.base_excitation.modulation is None)
@@ -271,8 +271,9 @@ class TransientPropagator:
         """Phi, Qd, Gamma of a step (checked inputs), and the acceleration as a float."""
         memo = self._last_steady
         # (the chained comparisons are False for NaN and infinities: those go the checked way below)
-        if (memo is not None and model is memo[0] and model is self.model and speed == memo[1]
-                and 0.0 < dt < math.inf and round(dt * 1e6) == memo[2] and -math.inf < forward_accel < math.inf):
+        # (self.model changes only through _prepare below or initialize, which both renew or clear the memo)
+        if (memo is not None and model is not None and model is self.model and speed == memo[0]
+                and 0.0 < dt < math.inf and round(dt * 1e6) == memo[1] and -math.inf < forward_accel < math.inf):
             # the same pose, speed and step as the last steady one (an arm at rest at a steady speed): the same
             # matrices, without the checks and the cache keys of the way below
             return (*self._step, float(forward_accel))
@@ -292,8 +293,7 @@ class TransientPropagator:
             ss = self._prepare(normalize_theta(self.spec, theta), speed, model)
         if self._steady_kind:
             Phi, Qd, gamma = self._steady_step(ss, speed, dt)
-            if model is not None:
-                self._last_steady = (model, speed, round(dt * 1e6))
+            self._last_steady = (speed, round(dt * 1e6))
         elif self.spec.model == "half_car":
             Phi, gamma = discretize_input(ss.A[0], ss.accel_input[0], dt)
             Qd = self._half_car_noise(ss, Phi, speed, dt)

@@ -106,13 +106,28 @@ def test_bad_steps_are_rejected(quarter_car):
         prop.step(0.01, [0, float("nan")], 1.0)
 
 
-def test_reused_step_matrices_follow_every_change(quarter_car):
-    # runs of equal steps (the propagator reuses their matrices) broken by a new speed, a new pose, a new dt
-    # and an acceleration, against a recursion built here from scipy's expm of the Van Loan block
+def scipy_step(spec, P, mean, dt, theta, speed, accel):
+    """One exact step of (P, mean) built here from scipy's expm of the Van Loan block (no propagator code)."""
     import scipy.linalg
 
     from mobman_ros.core.statespace import build_state_space, noise_intensity
 
+    model = build_linear_model(spec, theta)
+    ss = build_state_space(model, speed)
+    A, Q, b = ss.A[0], noise_intensity(model, ss, speed)[0], ss.accel_input[0]
+    n = len(P)
+    F = np.zeros((2 * n, 2 * n))
+    F[:n, :n], F[:n, n:], F[n:, n:] = -A, Q, A.T
+    E = scipy.linalg.expm(F * dt)
+    Phi = E[n:, n:].T
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n], aug[:n, n] = A, b
+    return Phi @ P @ Phi.T + Phi @ E[:n, n:], Phi @ mean + scipy.linalg.expm(aug * dt)[:n, n] * accel
+
+
+def test_reused_step_matrices_follow_every_change(quarter_car):
+    # runs of equal steps (the propagator reuses their matrices) broken by a new speed, a new pose, a new dt
+    # and an acceleration, against a recursion built here from scipy's expm of the Van Loan block
     schedule = ([(0.01, [0.3, 0.5], 2.0, 0.0)] * 8 + [(0.01, [0.3, 0.5], 2.5, 0.0)] * 6
                 + [(0.01, [0.6, -0.2], 2.5, 0.0)] * 6 + [(0.004, [0.6, -0.2], 2.5, 0.0)] * 6
                 + [(0.004, [0.6, -0.2], 2.5, 1.5)] * 4 + [(0.01, [0.3, 0.5], 2.0, 0.0)] * 4)
@@ -120,20 +135,9 @@ def test_reused_step_matrices_follow_every_change(quarter_car):
     prop.initialize([0.3, 0.5], speed=2.0)
     P = prop.result().state_covariance[0].copy()
     mean = np.zeros(P.shape[0])
-    n = P.shape[0]
     for dt, theta, speed, accel in schedule:
         prop.step(dt, theta, speed, accel)
-        model = build_linear_model(quarter_car, theta)
-        ss = build_state_space(model, speed)
-        A, Q, b = ss.A[0], noise_intensity(model, ss, speed)[0], ss.accel_input[0]
-        F = np.zeros((2 * n, 2 * n))
-        F[:n, :n], F[:n, n:], F[n:, n:] = -A, Q, A.T
-        E = scipy.linalg.expm(F * dt)
-        Phi = E[n:, n:].T
-        P = Phi @ P @ Phi.T + Phi @ E[:n, n:]
-        aug = np.zeros((n + 1, n + 1))
-        aug[:n, :n], aug[:n, n] = A, b
-        mean = Phi @ mean + scipy.linalg.expm(aug * dt)[:n, n] * accel
+        P, mean = scipy_step(quarter_car, P, mean, dt, theta, speed, accel)
     np.testing.assert_allclose(prop.result().state_covariance[0], P, rtol=1e-9, atol=1e-12 * np.abs(P).max())
     np.testing.assert_allclose(prop.mean_state(), mean, rtol=1e-9, atol=1e-15)
 
@@ -169,27 +173,30 @@ def test_step_moments_against_numpy(which, request):
 
 
 def test_repeated_steps_reuse_only_matching_matrices(quarter_car):
-    # step_moments reuses the last step's matrices when pose, speed and dt repeat; a plain step in between with
-    # another dt, a new speed or a new pose must not be answered with them
+    # with the caller's model given (the estimator's way), a step that repeats pose, speed and dt reuses the last
+    # step's matrices: plain steps and fused ones mixed, a new dt, a new speed, a new pose must each get their own,
+    # against the scipy recursion; non-finite inputs are still refused
     theta, other = [0.3, -0.4], [0.1, 0.2]
     models = {tuple(theta): build_linear_model(quarter_car, theta), tuple(other): build_linear_model(quarter_car, other)}
-    fused, plain = TransientPropagator(quarter_car), TransientPropagator(quarter_car)
-    for prop in (fused, plain):
-        prop.initialize(theta, 1.0, model=models[tuple(theta)])
+    prop = TransientPropagator(quarter_car)
+    prop.initialize(theta, 1.0, model=models[tuple(theta)])
+    P, mean = prop.P.copy(), prop.mean.copy()
     schedule = [(0.01, 1.0, theta)] * 3 + [("step", 0.03, 1.0, theta)] + [(0.01, 1.0, theta)] * 2 + [
-        (0.01, 1.5, theta), (0.01, 1.5, theta), (0.02, 1.5, theta), (0.01, 1.5, other), (0.01, 1.5, other)]
+        (0.01, 1.5, theta), (0.01, 1.5, theta), (0.02, 1.5, theta), (0.01, 1.5, theta), (0.01, 1.5, other),
+        (0.01, 1.5, other),
+        ("step", 0.01, 1.5, other), (0.01, 1.0, other)]
     for item in schedule:
         substep = item[0] == "step"
         dt, speed, pose = item[1:] if substep else item
         model = models[tuple(pose)]
         if substep:
-            fused.step(dt, pose, speed, 0.2, model=model)
+            prop.step(dt, pose, speed, 0.2, model=model)
         else:
-            fused.step_moments(dt, pose, speed, 0.2, model=model)
-        plain.step(dt, pose, speed, 0.2, model=model)
-        np.testing.assert_allclose(fused.P, plain.P, rtol=1e-12, atol=1e-24)
-        np.testing.assert_allclose(fused.mean, plain.mean, rtol=1e-12, atol=1e-24)
+            prop.step_moments(dt, pose, speed, 0.2, model=model)
+        P, mean = scipy_step(quarter_car, P, mean, dt, pose, speed, 0.2)
+        np.testing.assert_allclose(prop.P, P, rtol=1e-9, atol=1e-12 * np.abs(P).max())
+        np.testing.assert_allclose(prop.mean, mean, rtol=1e-9, atol=1e-15)
     with pytest.raises(ModelSpecError, match="dt"):
-        fused.step_moments(float("nan"), other, 1.5, 0.2, model=models[tuple(other)])
+        prop.step_moments(float("nan"), other, 1.0, 0.2, model=models[tuple(other)])
     with pytest.raises(ModelSpecError, match="speed"):
-        fused.step_moments(0.01, other, 1.5, float("inf"), model=models[tuple(other)])
+        prop.step_moments(0.01, other, 1.0, float("inf"), model=models[tuple(other)])
