@@ -136,21 +136,6 @@ def estimate_payloads(rows: np.ndarray, frame_id: str) -> tuple[list[bytes], lis
             cdr.stamped_doubles_batch(sec, nanosec, frame_id, moments[:, 21:24]))
 
 
-def pose_payload(est: Estimate, frame_id: str) -> bytes:
-    """PoseWithCovarianceStamped of the tip (see :func:`estimate_payloads`)."""
-    return estimate_payloads(estimate_rows([est]), frame_id)[0][0]
-
-
-def velocity_payload(est: Estimate, frame_id: str) -> bytes:
-    """TwistWithCovarianceStamped of the tip velocity (see :func:`estimate_payloads`)."""
-    return estimate_payloads(estimate_rows([est]), frame_id)[1][0]
-
-
-def principal_payload(est: Estimate, frame_id: str) -> bytes:
-    """Vector3Stamped of the principal variances and the major-axis angle (see :func:`estimate_payloads`)."""
-    return estimate_payloads(estimate_rows([est]), frame_id)[2][0]
-
-
 def _points(xz: np.ndarray) -> np.ndarray:
     """(n, 3) geometry_msgs/Point array (x, 0, z) from (n, 2) points in the arm's plane."""
     xz = np.asarray(xz, dtype=float)

@@ -10,6 +10,12 @@ from mobman_ros.estimator import TipVarianceEstimator
 from mobman_ros.estimator.online import planar_covariance
 
 
+def payloads(estimate, frame):
+    """(pose, velocity, principal) CDR payloads of one estimate: a batch of one, as the node builds them."""
+    poses, velocities, principals = messages.estimate_payloads(messages.estimate_rows([estimate]), frame)
+    return poses[0], velocities[0], principals[0]
+
+
 @pytest.fixture(scope="module")
 def estimate(quarter_car):
     est = TipVarianceEstimator(quarter_car)
@@ -22,7 +28,8 @@ def test_payloads_decode_to_the_estimate(estimate, frame):
     from geometry_msgs.msg import PoseWithCovarianceStamped, TwistWithCovarianceStamped, Vector3Stamped
     from rclpy.serialization import deserialize_message
 
-    pose = deserialize_message(messages.pose_payload(estimate, frame), PoseWithCovarianceStamped)
+    pose_cdr, twist_cdr, principal_cdr = payloads(estimate, frame)
+    pose = deserialize_message(pose_cdr, PoseWithCovarianceStamped)
     assert (pose.header.stamp.sec, pose.header.stamp.nanosec, pose.header.frame_id) == (12, 250_000_000, frame)
     p, q = pose.pose.pose.position, pose.pose.pose.orientation
     x, z, angle = estimate.tip_position
@@ -35,12 +42,12 @@ def test_payloads_decode_to_the_estimate(estimate, frame):
     assert cov6[0, 4] == -estimate.tip_covariance[0, 2] and cov6[4, 4] == estimate.tip_covariance[2, 2]
     assert not cov6[[1, 3, 5]].any() and not cov6[:, [1, 3, 5]].any()
 
-    twist = deserialize_message(messages.velocity_payload(estimate, frame), TwistWithCovarianceStamped)
+    twist = deserialize_message(twist_cdr, TwistWithCovarianceStamped)
     assert twist.header.frame_id == frame
     assert not any(getattr(v, a) for v in (twist.twist.twist.linear, twist.twist.twist.angular) for a in "xyz")
     np.testing.assert_array_equal(planar_covariance(twist.twist.covariance), estimate.tip_velocity_covariance)
 
-    principal = deserialize_message(messages.principal_payload(estimate, frame), Vector3Stamped)
+    principal = deserialize_message(principal_cdr, Vector3Stamped)
     assert principal.header.frame_id == frame
     assert (principal.vector.x, principal.vector.y, principal.vector.z) == (
         *estimate.principal_variances, estimate.major_axis_angle)
@@ -61,9 +68,7 @@ def test_a_batch_gives_each_estimate_its_own_messages(quarter_car):
     batch = messages.estimate_payloads(messages.estimate_rows(estimates), "base_footprint")
     assert [len(part) for part in batch] == [40, 40, 40]
     for i, e in enumerate(estimates):
-        assert batch[0][i] == messages.pose_payload(e, "base_footprint")
-        assert batch[1][i] == messages.velocity_payload(e, "base_footprint")
-        assert batch[2][i] == messages.principal_payload(e, "base_footprint")
+        assert (batch[0][i], batch[1][i], batch[2][i]) == payloads(e, "base_footprint")
         pose = deserialize_message(batch[0][i], PoseWithCovarianceStamped)
         assert (pose.header.stamp.sec, pose.header.stamp.nanosec) == messages.stamp_parts(e.stamp)
         assert (pose.pose.pose.position.x, pose.pose.pose.position.z) == tuple(e.tip_position[:2])
@@ -75,10 +80,10 @@ def test_payloads_decode_with_rosbags(estimate):
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
-    pose = store.deserialize_cdr(messages.pose_payload(estimate, "base_footprint"),
+    pose = store.deserialize_cdr(payloads(estimate, "base_footprint")[0],
                                  "geometry_msgs/msg/PoseWithCovarianceStamped")
     assert pose.header.frame_id == "base_footprint" and pose.pose.pose.position.x == estimate.tip_position[0]
-    principal = store.deserialize_cdr(messages.principal_payload(estimate, "x"), "geometry_msgs/msg/Vector3Stamped")
+    principal = store.deserialize_cdr(payloads(estimate, "x")[2], "geometry_msgs/msg/Vector3Stamped")
     assert principal.vector.x == estimate.principal_variances[0]
 
 
