@@ -104,15 +104,36 @@ def test_ros_covariance_placement(half_car):
     assert np.all(np.linalg.eigvalsh(C) > -1e-15)
 
 
-def test_ros_covariance_batch_rows_are_single_ones():
-    from mobman_ros.estimator.online import ros_covariance, ros_covariance_batch
+def test_ros_covariance_batch_places_each_entry():
+    # every row against the placement written out entry by entry (MODEL.md section 2: x, z, rot y = -angle),
+    # bit for bit, signed zeros included
+    from mobman_ros.estimator.online import ros_covariance_batch
 
     rng = np.random.default_rng(3)
     planar = np.concatenate([rng.normal(size=(4, 3, 3)), np.zeros((1, 3, 3)), -np.zeros((1, 3, 3))])
     batch = ros_covariance_batch(planar)
     assert batch.shape == (6, 36)
-    for row, one in zip(batch, planar):
-        assert row.tobytes() == np.array(ros_covariance(one)).tobytes()  # signed zeros and all
+    for row, R in zip(batch, planar):
+        expected = np.zeros((6, 6))
+        for i, a in enumerate((0, 2, 4)):  # x, z, rot y
+            for j, b in enumerate((0, 2, 4)):
+                expected[a, b] = -R[i, j] if (i == 2) != (j == 2) else R[i, j]
+        assert row.tobytes() == expected.ravel().tobytes()
+
+
+def test_stationary_mean_deflection_under_acceleration(quarter_car):
+    # the stationary mode keeps the mean deflection per m/s^2; against K q = f_ax a solved here at each acceleration
+    est = TipVarianceEstimator(quarter_car, EstimatorConfig(mode="stationary"))
+    model = build_linear_model(quarter_car, [0.4, 0.3])
+    for k, accel in enumerate((0.8, -1.7, 0.0, 2.5)):
+        t = 1.0 + 0.01 * k
+        est.on_odometry(t, 3.0)
+        est.on_accel(t, accel)
+        e = est.on_joint_state(t, NAMES, [0.4, 0.3])
+        q = np.linalg.solve(model.stiffness, model.forward_accel_input[0] * accel)  # (one pose: K is (f, f))
+        np.testing.assert_allclose(e.mean_deflection, model.tip_jacobian[0] @ q, rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(e.tip_position, e.nominal_tip + model.tip_jacobian[0] @ q, rtol=1e-12)
+        assert e.accel == accel
 
 
 def test_moments_from_parts_match_the_kernel(quarter_car):
