@@ -106,26 +106,29 @@ class BagWriter:
             self.add_topic(topic, msgtype, qos)  # registers it, or says why it cannot
             channel = self._channels[topic]
         if type(message) is not bytes:
-            if channel.encoder is None:
-                raise BagError(f"topic {topic}: type {msgtype} was registered from a copied schema; write it raw")
-            # the hand-written codec of a hot-path type where there is one (same bytes, ~20x faster); it wants
-            # every field, so a mapping that leaves some to their defaults goes to the generic one
-            fast = channel.fast_encoder
-            try:
-                message = (fast if fast is not None and type(message) is dict else channel.encoder)(message)
-            except (KeyError, TypeError):
-                if fast is None:
-                    raise
-                message = channel.encoder(message)
-        log_time_ns = int(log_time_ns)
-        # (the sequence number counts the topic's messages too: see counts)
-        self._writer.add_message(channel.channel_id, channel.sequence, log_time_ns, log_time_ns, message)
-        channel.sequence += 1
+            message = self._encode(topic, channel, message)
+        self._append(channel, message, log_time_ns)
 
     def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """Write an already CDR-encoded message to a registered topic."""
-        channel = self._channels[topic]
+        self._append(self._channels[topic], data, log_time_ns)
+
+    @staticmethod
+    def _encode(topic: str, channel: "_Channel", message: Any) -> bytes:
+        if channel.encoder is None:
+            raise BagError(f"topic {topic}: type {channel.msgtype} was registered from a copied schema; write it raw")
+        if channel.fast_encoder is not None and type(message) is dict:
+            # the hand-written codec of a hot-path type (same bytes, ~20x faster); it wants every field, so a
+            # mapping that leaves some to their defaults goes to the generic one
+            try:
+                return channel.fast_encoder(message)
+            except (KeyError, TypeError):
+                pass
+        return channel.encoder(message)
+
+    def _append(self, channel: "_Channel", data: bytes, log_time_ns: int) -> None:
         log_time_ns = int(log_time_ns)
+        # (the sequence number counts the topic's messages too: see counts)
         self._writer.add_message(channel.channel_id, channel.sequence, log_time_ns, log_time_ns, data)
         channel.sequence += 1
 
