@@ -16,7 +16,7 @@ import numpy as np
 
 from . import kernels
 from .builder import LinearModel
-from .errors import ModelSpecError, NoStationaryCovarianceError
+from .errors import ModelSpecError, NoStationaryCovarianceError, NumericalError
 from .linalg import SINGULAR_LYAPUNOV, check_hurwitz, solve_lyapunov_batched
 from .principal import PrincipalAxes, principal_axes
 from .statespace import (build_state_space, noise_intensity, noise_weights, rest_state_map, road_height_covariance,
@@ -107,11 +107,11 @@ class TipMoments:
 
         Raises
         ------
-        ValueError
+        NumericalError
             If the covariance was not finite.
         """
         if flat[24] != 1.0:
-            raise ValueError("covariance contains non-finite values")
+            raise NumericalError("covariance contains non-finite values")
         return cls(flat)
 
     @classmethod
@@ -156,7 +156,7 @@ def tip_moments(model: LinearModel, P: np.ndarray, mean: np.ndarray) -> TipMomen
 
     Raises
     ------
-    ValueError
+    NumericalError
         If the covariance is not finite.
     """
     return TipMoments.from_flat(kernels.tip_moments(P, mean, model.tip_jacobian[0]))

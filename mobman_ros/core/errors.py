@@ -33,6 +33,14 @@ class UnphysicalModelError(CoreError):
     """
 
 
+class NumericalError(CoreError, ArithmeticError):
+    """A computation gave non-finite values or failed numerically.
+
+    What inputs far outside the model's range (a speed of 1e300 m/s, say)
+    lead to: no finite answer, so none is returned.
+    """
+
+
 class SingularMassMatrixError(UnphysicalModelError):
     """The mass matrix of the free coordinates is not positive definite."""
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels
-from .errors import NoStationaryCovarianceError
+from .errors import NoStationaryCovarianceError, NumericalError
 
 SINGULAR_LYAPUNOV = "the Lyapunov operator is singular: a mode is undamped, so no stationary covariance exists"
 
@@ -56,10 +56,13 @@ def solve_lyapunov_batched(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
 def expm(A: np.ndarray) -> np.ndarray:
     """Matrix exponential of one (n, n) or a batch (..., n, n) of matrices (compiled Pade 13)."""
     A = np.asarray(A, dtype=float)
-    if A.ndim == 2:
-        return kernels.expm(np.ascontiguousarray(A))
-    n = A.shape[-1]
-    return kernels.expm_batched(np.ascontiguousarray(A).reshape(-1, n, n)).reshape(A.shape)
+    try:
+        if A.ndim == 2:
+            return kernels.expm(np.ascontiguousarray(A))
+        n = A.shape[-1]
+        return kernels.expm_batched(np.ascontiguousarray(A).reshape(-1, n, n)).reshape(A.shape)
+    except np.linalg.LinAlgError as err:  # non-finite entries
+        raise NumericalError(f"matrix exponential: {err}") from err
 
 
 def van_loan(A: np.ndarray, Q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -99,7 +102,10 @@ def van_loan_with_input(A: np.ndarray, Q: np.ndarray, b: np.ndarray,
     def arr(x):
         return np.ascontiguousarray(x, dtype=float)
 
-    return kernels.van_loan(arr(A), arr(Q), arr(b), float(dt))
+    try:
+        return kernels.van_loan(arr(A), arr(Q), arr(b), float(dt))
+    except np.linalg.LinAlgError as err:  # non-finite entries
+        raise NumericalError(f"step discretisation: {err}") from err
 
 
 def discretize_input(A: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

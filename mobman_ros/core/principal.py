@@ -13,6 +13,7 @@ from functools import lru_cache
 import numpy as np
 
 from . import kernels
+from .errors import NumericalError
 
 
 @dataclass(frozen=True)
@@ -48,7 +49,9 @@ def principal_axes(cov: np.ndarray) -> PrincipalAxes:
     Raises
     ------
     ValueError
-        If the trailing shape is not (2, 2) or values are not finite.
+        If the trailing shape is not (2, 2).
+    NumericalError
+        If values are not finite.
     """
     cov = np.asarray(cov, dtype=float)
     if cov.shape[-2:] != (2, 2):
@@ -56,7 +59,7 @@ def principal_axes(cov: np.ndarray) -> PrincipalAxes:
     batch = cov.shape[:-2]
     variances, angle, finite = kernels.principal_2x2(np.ascontiguousarray(cov).reshape(-1, 2, 2))
     if not finite:
-        raise ValueError("covariance contains non-finite values")
+        raise NumericalError("covariance contains non-finite values")
     return PrincipalAxes(variances.reshape(batch + (2,)), angle.reshape(batch))
 
 

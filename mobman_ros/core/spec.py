@@ -134,6 +134,20 @@ class BaseExcitationSpec:
 
 
 @dataclass(frozen=True)
+class LimitsSpec:
+    """The vehicle's physical range (wheeled models): odometry beyond it is rejected as a fault.
+
+    Attributes
+    ----------
+    max_speed : m/s, forward or backward.
+    max_accel : m/s^2, forward acceleration or braking.
+    """
+
+    max_speed: float | None = None
+    max_accel: float | None = None
+
+
+@dataclass(frozen=True)
 class ModelSpec:
     """A whole robot: arm links base to tip, and its base."""
 
@@ -144,6 +158,7 @@ class ModelSpec:
     road: RoadSpec | None = None
     base_excitation: BaseExcitationSpec | None = None
     name: str = ""
+    limits: LimitsSpec = LimitsSpec()
 
     def __hash__(self) -> int:
         # the spec keys the builder's caches on every update: hash the tree once
@@ -325,7 +340,7 @@ def _parse_base_excitation(data: Any, path: str) -> BaseExcitationSpec:
     return BaseExcitationSpec(qx, qz, qp, modulation)
 
 
-_TOP_KEYS = {"model", "name", "description", "links", "body", "suspensions", "road", "base_excitation"}
+_TOP_KEYS = {"model", "name", "description", "links", "body", "suspensions", "road", "base_excitation", "limits"}
 
 
 def parse_model(data: Any) -> ModelSpec:
@@ -361,7 +376,7 @@ def parse_model(data: Any) -> ModelSpec:
 
     wheeled = kind != "nonwheeled"
     if not wheeled:
-        for key in ("body", "suspensions", "road"):
+        for key in ("body", "suspensions", "road", "limits"):
             if key in data:
                 raise ModelSpecError(key, "not used by a nonwheeled model (its base accelerations are given)")
         if "base_excitation" not in data:
@@ -371,6 +386,12 @@ def parse_model(data: Any) -> ModelSpec:
 
     if "base_excitation" in data:
         raise ModelSpecError("base_excitation", f"not used by a {kind} model (the road excites it)")
+    limits = LimitsSpec()
+    if data.get("limits") is not None:
+        ldata = _mapping(data["limits"], "limits")
+        _check_keys(ldata, {"max_speed", "max_accel"}, "limits")
+        limits = LimitsSpec(_number(ldata, "max_speed", "limits", required=False, positive=True),
+                            _number(ldata, "max_accel", "limits", required=False, positive=True))
     if "body" not in data:
         raise ModelSpecError("body", f"missing required key for a {kind} model")
     bdata = _mapping(data["body"], "body")
@@ -411,7 +432,7 @@ def parse_model(data: Any) -> ModelSpec:
     if "road" not in data:
         raise ModelSpecError("road", f"missing required key for a {kind} model")
     road = _parse_road(data["road"], "road")
-    return ModelSpec(kind, links, body=body, suspensions=tuple(suspensions), road=road, name=name)
+    return ModelSpec(kind, links, body=body, suspensions=tuple(suspensions), road=road, name=name, limits=limits)
 
 
 def load_model(path: str | Path) -> ModelSpec:
@@ -462,6 +483,10 @@ def model_to_dict(spec: ModelSpec) -> dict[str, Any]:
                            "cutoff_wavelength": spec.road.cutoff_wavelength}
         else:
             out["road"] = {"type": "exponential", "variance": spec.road.variance, "alpha": spec.road.alpha}
+    limits = {key: value for key, value in (("max_speed", spec.limits.max_speed),
+                                             ("max_accel", spec.limits.max_accel)) if value is not None}
+    if limits:
+        out["limits"] = limits
     if spec.base_excitation is not None:
         be = spec.base_excitation
         exc: dict[str, Any] = {"intensity": {"x": be.intensity_x, "z": be.intensity_z, "pitch": be.intensity_pitch}}
@@ -473,6 +498,6 @@ def model_to_dict(spec: ModelSpec) -> dict[str, Any]:
 
 __all__ = [
     "MODEL_KINDS", "ISO8608_GD_N0", "LinkSpec", "BodySpec", "SuspensionSpec", "RoadSpec",
-    "ModulationSpec", "BaseExcitationSpec", "ModelSpec", "parse_model", "load_model",
+    "ModulationSpec", "BaseExcitationSpec", "LimitsSpec", "ModelSpec", "parse_model", "load_model",
     "model_to_dict", "iso8608_to_exponential",
 ]

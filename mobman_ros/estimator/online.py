@@ -68,6 +68,39 @@ def planar_covariance(cov6) -> np.ndarray:
     return (flat[_ROS_FLAT] * _ROS_SIGNS).reshape(3, 3)
 
 
+#: m/s and m/s^2: the input limits when neither the model file nor the settings give them
+DEFAULT_MAX_SPEED = 30.0
+DEFAULT_MAX_ACCEL = 20.0
+#: rad: a joint position beyond this is no pose (an unset or corrupted value)
+MAX_JOINT_POSITION = 1.0e4
+#: consecutive stamps, each after the one before, that confirm an input's clock jumped back (simulated
+#: time restarted, a bag looped): one stray stamp far ahead must not lock the input out for good
+CLOCK_JUMP_CONFIRM = 5
+
+
+class _StampOrder:
+    """Which stamps of one input to accept: each after the last accepted one, or a confirmed new timeline."""
+
+    __slots__ = ("last", "_run", "_run_last")
+
+    def __init__(self) -> None:
+        self.last: float | None = None
+        self._run = 0
+        self._run_last = -math.inf
+
+    def check(self, stamp: float) -> str:
+        """"forward", "restart" (the clock jumped back, confirmed) or "behind" (reject)."""
+        if self.last is None or stamp > self.last:
+            self._run = 0
+            return "forward"
+        self._run = self._run + 1 if self._run and stamp > self._run_last else 1
+        self._run_last = stamp
+        if self._run >= CLOCK_JUMP_CONFIRM:
+            self._run = 0
+            return "restart"
+        return "behind"
+
+
 class EstimatorError(ValueError):
     """A configuration value of the estimator is invalid (names the parameter)."""
 
@@ -90,6 +123,11 @@ class EstimatorConfig:
     pose_tolerance : rad; the model is rebuilt only when a joint moved more than
         this since the pose in use (encoder jitter would otherwise rebuild it on
         every message); 0 rebuilds on any change.
+    max_speed : m/s; odometry beyond +-this is rejected (a driver's unit bug,
+        a glitch), as the model's linearisation and road model mean nothing there.
+        None: the model file's ``limits.max_speed``, else ``DEFAULT_MAX_SPEED``.
+    max_accel : m/s^2; an acceleration sample, or a speed change implying one,
+        beyond +-this is rejected. None: ``limits.max_accel``, else ``DEFAULT_MAX_ACCEL``.
     """
 
     mode: str = "transient"
@@ -101,15 +139,19 @@ class EstimatorConfig:
     origin: tuple[float, float] = (0.0, 0.0)
     max_step: float = 0.05
     pose_tolerance: float = 1e-4
+    max_speed: float | None = None
+    max_accel: float | None = None
 
     def validate(self) -> None:
         """Raise :class:`EstimatorError` naming the first invalid setting."""
         if self.mode not in ("transient", "stationary"):
             raise EstimatorError(f"mode: must be 'transient' or 'stationary', got {self.mode!r}")
-        for name in ("joint_timeout", "odom_timeout", "max_step"):
+        for name in ("joint_timeout", "odom_timeout", "max_step", "max_speed", "max_accel"):
             value = getattr(self, name)
+            if value is None and name.startswith("max_"):
+                continue
             if not (math.isfinite(value) and value > 0):
-                raise EstimatorError(f"{name}: must be a positive number of seconds, got {value}")
+                raise EstimatorError(f"{name}: must be a positive finite number, got {value}")
         for name in ("accel_time_constant", "rest_speed", "accel_threshold", "pose_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -260,6 +302,11 @@ class TipVarianceEstimator:
         self._wheeled = spec.wheeled
         self._stationary_mode = self.config.mode == "stationary"
         self._rest_speed = max(self.config.rest_speed, REST_SPEED)
+        self._max_speed = _first_set(self.config.max_speed, spec.limits.max_speed, DEFAULT_MAX_SPEED)
+        self._max_accel = _first_set(self.config.max_accel, spec.limits.max_accel, DEFAULT_MAX_ACCEL)
+        self._joint_order = _StampOrder()
+        self._odom_order = _StampOrder()
+        self._accel_order = _StampOrder()
 
     def warm_up(self) -> float:
         """Run throwaway updates of each kind; return the seconds taken.
@@ -291,21 +338,30 @@ class TipVarianceEstimator:
         self.counters.received["odometry"] += 1
         if not (math.isfinite(stamp) and math.isfinite(speed)):
             return self._reject("odometry", "non-finite stamp or speed")
+        if abs(speed) > self._max_speed:
+            return self._reject("odometry", f"speed beyond max_speed ({self._max_speed:g} m/s)")
         s = self._speed
+        order = self._odom_order.check(stamp)
+        if order == "behind":
+            return self._reject("odometry", "stamp not after the previous one")
+        if order == "restart":
+            s.stamp, s.accel = math.nan, 0.0  # a new timeline: nothing to difference against
         if math.isfinite(s.stamp):
             dt = stamp - s.stamp
-            if dt <= 0.0:
-                return self._reject("odometry", "stamp not after the previous one")
             if not math.isfinite(s.accel_stamp) or stamp - s.accel_stamp > self.config.odom_timeout:
                 # filtered differentiation: first-order low pass of the finite difference
                 raw = (speed - s.speed) / dt
                 if dt > self.config.odom_timeout:
-                    s.accel = 0.0  # after a gap the difference says nothing about now
+                    accel = 0.0  # after a gap the difference says nothing about now
+                elif abs(raw) > self._max_accel:
+                    return self._reject("odometry", f"speed change beyond max_accel ({self._max_accel:g} m/s^2)")
                 else:
                     tc = self.config.accel_time_constant
                     w = 1.0 if tc == 0.0 else 1.0 - math.exp(-dt / tc)
-                    s.accel += w * (raw - s.accel)
+                    accel = s.accel + w * (raw - s.accel)
+                s.accel = accel
         s.stamp, s.speed = stamp, speed
+        self._odom_order.last = stamp
         self.counters.used["odometry"] += 1
         return None
 
@@ -314,9 +370,12 @@ class TipVarianceEstimator:
         self.counters.received["accel"] += 1
         if not (math.isfinite(stamp) and math.isfinite(accel)):
             return self._reject("accel", "non-finite stamp or acceleration")
-        if math.isfinite(self._speed.accel_stamp) and stamp <= self._speed.accel_stamp:
+        if abs(accel) > self._max_accel:
+            return self._reject("accel", f"acceleration beyond max_accel ({self._max_accel:g} m/s^2)")
+        if self._accel_order.check(stamp) == "behind":
             return self._reject("accel", "stamp not after the previous one")
         self._speed.accel, self._speed.accel_stamp = accel, stamp
+        self._accel_order.last = stamp
         self.counters.used["accel"] += 1
         return None
 
@@ -345,11 +404,17 @@ class TipVarianceEstimator:
             value = float(positions[slot])
             if not math.isfinite(value):
                 return f"non-finite position of {joint!r}"
+            if abs(value) > MAX_JOINT_POSITION:
+                return f"position of {joint!r} beyond +-{MAX_JOINT_POSITION:g} rad"
             theta.append(sign * value + offset)
         return theta
 
     def on_joint_state(self, stamp: float, names, positions) -> Estimate | Rejection:
-        """Advance to ``stamp`` with the pose of this joint state; return the estimate."""
+        """Advance to ``stamp`` with the pose of this joint state; return the estimate.
+
+        Never raises on input: whatever cannot be used, the core's failures on
+        it included, comes back as a counted :class:`Rejection`.
+        """
         t0 = time.perf_counter()
         self.counters.received["joint_states"] += 1
         if not math.isfinite(stamp):
@@ -357,8 +422,11 @@ class TipVarianceEstimator:
         theta = self.joint_angles(names, positions)
         if isinstance(theta, str):
             return self._reject("joint_states", theta)
-        if self._last_stamp is not None and stamp <= self._last_stamp:
+        order = self._joint_order.check(stamp)
+        if order == "behind":
             return self._reject("joint_states", "stamp not after the previous one")
+        if order == "restart":
+            self._restart()
         speed, accel = 0.0, 0.0
         if self._wheeled:
             s = self._speed
@@ -370,11 +438,24 @@ class TipVarianceEstimator:
         try:
             estimate = self._update(stamp, theta, speed, accel, t0)
         except CoreError as err:
+            self._restart()  # the propagator may be part-way through a step: start afresh at the next input
             return self._reject("joint_states", f"model: {err}")
+        if not _moments_are_valid(estimate.moments):
+            self._restart()
+            return self._reject("joint_states", "model: non-finite or indefinite covariance")
+        self._joint_order.last = stamp
         self.counters.used["joint_states"] += 1
         self.counters.published += 1
         self.last_estimate = estimate
         return estimate
+
+    def _restart(self) -> None:
+        """Forget the propagated state: the next joint state initialises afresh."""
+        if self._prop is not None:
+            self.counters.reinitialisations += 1
+        self._prop = None
+        self._last_stamp = None
+        self._joint_order.last = None
 
     # -- core ------------------------------------------------------------------
     def _pose_in_use(self, theta: list[float]) -> _Pose:
@@ -446,3 +527,35 @@ class TipVarianceEstimator:
         if abs(speed) <= self._rest_speed:
             return "at rest"
         return "stationary"
+
+
+def _first_set(*values):
+    return next(value for value in values if value is not None)
+
+
+def _moments_are_valid(moments: TipMoments) -> bool:
+    """Finite, with positive semi-definite displacement and velocity covariances (to rounding).
+
+    The rounding margin is relative to the largest variance of either: the
+    projections round at the state covariance's scale, so a velocity block
+    that is zero up to rounding may be "indefinite" on its own tiny scale.
+    """
+    flat = moments.flat
+    if flat[24] != 1.0 or not math.isfinite(flat[0] + flat[1] + flat[2]):  # [24]: the kernel's finite flag
+        return False
+    values = flat[3:21].tolist()
+    scale = max(values[0], values[4], values[8], values[9], values[13], values[17])
+    return _is_psd3(values[:9], scale) and _is_psd3(values[9:], scale)
+
+
+def _is_psd3(c: list[float], scale: float, eps: float = 1e-9) -> bool:
+    """Every principal minor of a symmetric 3x3 (row-major) >= 0, to a margin of ``eps * scale`` per variance."""
+    a, b, d, e, f, i = c[0], c[1], c[2], c[4], c[5], c[8]
+    tol = eps * scale
+    if min(a, e, i) < -tol or scale <= 0.0:
+        return scale == 0.0 and not any(c)
+    tol2 = tol * scale
+    if a * e - b * b < -tol2 or a * i - d * d < -tol2 or e * i - f * f < -tol2:
+        return False
+    det = a * (e * i - f * f) - b * (b * i - f * d) + d * (b * f - e * d)
+    return det >= -tol2 * scale
