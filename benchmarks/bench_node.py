@@ -6,7 +6,9 @@ JointState pairs at --rate Hz (paced by sleeping, so it does not take a core
 from the node), the node under test, and a receiver that only subscribes to
 /tip_variance/pose and notes when each arrives. Send and arrival times are
 both CLOCK_MONOTONIC (time.perf_counter), so they compare across processes.
-Reports median, p99 and max latency, and the updates that never came back,
+Reports median, p99 and max latency, and the updates that never came back
+(above the node's sustainable rate it answers the newest joint state and
+counts the ones it skipped: "not answered" is then that count),
 and the node's own work per update measured in-process (its callbacks
 called directly, real publishers), apart from what DDS and the machine add.
 
@@ -14,7 +16,7 @@ The same loop against benchmarks/echo_node.py (a node that only echoes the
 stamp) first gives the floor of this set-up: Python rclpy and DDS on this
 machine, with nothing computed.
 
-Run: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python benchmarks/bench_node.py [--rate 500] [--seconds 10]
+Run: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST python benchmarks/bench_node.py [--rate 500,1000,2000,4000] [--seconds 10]
 """
 
 from __future__ import annotations
@@ -169,6 +171,7 @@ def node_work(args) -> None:
         t0 = time.perf_counter()
         node._on_odometry(odom)
         node._on_joint_state(js)
+        node._answer_joint_state()  # what the node's answer timer runs
         cost.append(time.perf_counter() - t0)
     node.destroy_node()
     rclpy.shutdown()
@@ -180,7 +183,8 @@ def node_work(args) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rate", type=float, default=500.0, help="JointState rate, Hz")
+    parser.add_argument("--rate", default="500,1000,2000,4000",
+                        help="JointState rate(s), Hz, comma-separated (default: %(default)s)")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--mode", default="transient")
     parser.add_argument("--domain", type=int, default=211)
@@ -195,15 +199,19 @@ def main() -> None:
         return
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain))
-    if not args.no_baseline:
-        measure([sys.executable, str(HERE / "echo_node.py")], env, args,
-                "baseline: echo node (DDS + rclpy only)")
+    rates = [float(r) for r in str(args.rate).split(",")]
+    args.rate = rates[0]
     node_work(args)
     model = HERE.parent / "config" / "quarter_car_two_link.yaml"
-    measure([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model}",
-             "-p", f"mode:={args.mode}", "-p", "pose_tolerance:=0.0",
-             *[arg for param in args.param for arg in ("-p", param)]], env, args,
-            f"tip_variance node, {args.mode} mode")
+    for rate in rates:
+        args.rate = rate
+        if not args.no_baseline:
+            measure([sys.executable, str(HERE / "echo_node.py")], env, args,
+                    "baseline: echo node (DDS + rclpy only)")
+        measure([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model}",
+                 "-p", f"mode:={args.mode}", "-p", "pose_tolerance:=0.0",
+                 *[arg for param in args.param for arg in ("-p", param)]], env, args,
+                f"tip_variance node, {args.mode} mode")
 
 
 if __name__ == "__main__":

@@ -198,6 +198,7 @@ def diagnostics_message(seconds: float, counters: Counters, *, name: str, hardwa
         values.append({"key": f"rate_{source}_hz", "value": f"{rate:.2f}"})
     for source, count in sorted(counters.received.items()):
         values.append({"key": f"received_{source}", "value": str(count)})
+        values.append({"key": f"used_{source}", "value": str(counters.used[source])})
     for (source, reason), count in sorted(counters.rejected.items()):
         values.append({"key": f"dropped_{source}: {reason}", "value": str(count)})
     status = {"level": level, "name": name, "message": message, "hardware_id": hardware_id,

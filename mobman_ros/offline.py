@@ -194,6 +194,8 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
             report.not_consumed[topic] += count
         span = inputs.time_range
     if span is None:
+        if report.errors:
+            raise BagError(f"{input_path}: no readable messages ({'; '.join(report.errors)})")
         raise BagError(f"{input_path}: the bag holds no messages")
     report.bag_seconds = (span[1] - span[0]) * 1e-9
     return report

@@ -392,3 +392,34 @@ def test_split_rosbag2_directory_with_channel_ids_swapped(tmp_path):
         assert report.balanced() and not report.rejected
         assert report.used["/joint_states"] == 20 and report.read["/odom"] == 20
     assert reports[0].lines() == reports[1].lines()
+
+
+def test_a_bag_whose_every_chunk_is_damaged_says_so(drive_bag, tmp_path):
+    """Every chunk's compressed data overwritten: no readable messages, N of N chunks damaged, and the error."""
+    from mcap.reader import make_reader
+
+    spec, drive, path = drive_bag
+    data = bytearray(path.read_bytes())
+    with open(path, "rb") as handle:
+        chunks = make_reader(handle).get_summary().chunk_indexes
+    for chunk in chunks:
+        start = chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4  # opcode, length, times, size, crc
+        start += 4 + len(chunk.compression) + 8  # compression string, compressed size
+        data[start:start + 64] = b"\xff" * 64
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    with pytest.raises(BagError) as err:
+        process_bag(damaged, spec, tmp_path / "o.mcap")
+    assert "no readable messages" in str(err.value)
+    assert f"{len(chunks)} of {len(chunks)} chunks damaged" in str(err.value)
+    assert "first: chunk at byte" in str(err.value)
+    # one damaged chunk of several loses its own messages only: the rest is processed, the damage reported
+    if len(chunks) > 1:
+        one = bytearray(path.read_bytes())
+        start = chunks[0].chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4 + 4 + len(chunks[0].compression) + 8
+        one[start:start + 64] = b"\xff" * 64
+        partly = tmp_path / "partly.mcap"
+        partly.write_bytes(bytes(one))
+        report = process_bag(partly, spec, tmp_path / "o2.mcap")
+        assert any(f"1 of {len(chunks)} chunks damaged" in e for e in report.errors)
+        assert 0 < report.used["/joint_states"]

@@ -133,18 +133,22 @@ class BagReader:
             summary = None
         handle.seek(0)
         count = 0
+        damaged: list[str] = []
         if summary is not None and summary.chunk_indexes:
-            source: Iterable = _log_time_ordered(handle, summary, wanted, self.skipped, self._span)
+            source: Iterable = _log_time_ordered(handle, summary, wanted, self.skipped, self._span, damaged)
         else:
-            # no summary: a file cut short; stream its records until they stop
-            self.errors.append(f"{file.name}: no summary section (truncated or not closed); read sequentially")
-            source = self._stream(handle, wanted, self.skipped, self._span)
+            if summary is None:  # a file cut short: stream its records until they stop
+                self.errors.append(f"{file.name}: no summary section (truncated or not closed); read sequentially")
+            source = self._stream(handle, wanted, self.skipped, self._span)  # (or a file without chunks)
         try:
             for raw in source:
                 count += 1
                 yield raw
         except Exception as err:  # noqa: BLE001 - report and stop at the damage
             self.errors.append(f"{file.name}: unreadable after {count} messages: {type(err).__name__}: {err}")
+        if damaged:
+            self.errors.append(f"{file.name}: {len(damaged)} of {len(summary.chunk_indexes)} chunks damaged, "
+                               f"their messages lost (first: {damaged[0]})")
 
     def _span(self, first: int, last: int) -> None:
         """Widen :attr:`time_range` to [first, last]."""
@@ -176,8 +180,12 @@ class BagReader:
 
 def _log_time_ordered(handle: Any, summary: Any, wanted: frozenset[str] | None = None,
                       skipped: Counter | None = None,
-                      span: Callable[[int, int], None] | None = None) -> Iterator[RawMessage]:
+                      span: Callable[[int, int], None] | None = None,
+                      damaged: list[str] | None = None) -> Iterator[RawMessage]:
     """An indexed file's messages in log-time order (ties: file order).
+
+    A chunk that cannot be read (bad compression, cut short) is passed
+    over and its error appended to ``damaged``; the other chunks still are.
 
     The same order as ``mcap``'s ``iter_messages(log_time_order=True)``, at a
     fraction of its cost: message records are cut out of each chunk with
@@ -197,7 +205,13 @@ def _log_time_ordered(handle: Any, summary: Any, wanted: frozenset[str] | None =
 
     def read(chunk_index) -> list[RawMessage]:
         handle.seek(chunk_index.chunk_start_offset + 1 + 8)  # past the opcode and the record length
-        records = _chunk_messages(Chunk.read(ReadDataStream(handle)), heads, dropped)
+        try:
+            records = _chunk_messages(Chunk.read(ReadDataStream(handle)), heads, dropped)
+        except Exception as err:  # noqa: BLE001 - a damaged chunk loses its own messages only
+            if damaged is None:
+                raise
+            damaged.append(f"chunk at byte {chunk_index.chunk_start_offset}: {type(err).__name__}: {err}")
+            return []
         if span is not None:
             span(chunk_index.message_start_time, chunk_index.message_end_time)
         return records

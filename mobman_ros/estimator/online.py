@@ -333,6 +333,11 @@ class TipVarianceEstimator:
         self.counters.rejected[(source, reason)] += 1
         return Rejection(source, reason)
 
+    def on_skipped(self, source: str, reason: str) -> Rejection:
+        """Count an input of ``source`` that was received but never given to the estimator, and why."""
+        self.counters.received[source] += 1
+        return self._reject(source, reason)
+
     def on_odometry(self, stamp: float, speed: float) -> Rejection | None:
         """A forward-speed sample (odometry ``twist.twist.linear.x``), m/s at ``stamp`` s."""
         self.counters.received["odometry"] += 1

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -73,11 +74,17 @@ PARAMETERS = {
     "accel_time_constant": (0.1, "s; low-pass time constant of the speed differentiation", (0.0, 100.0)),
     "origin": ([0.0, 0.0], "[x, z] m of the model origin (vehicle CG or arm mount) in frame_id", None),
     "pose_tolerance": (1e-4, "rad; the model is rebuilt only when a joint moved more than this", (0.0, 1.0)),
+    "max_speed": (0.0, "m/s; odometry faster than this is rejected as a fault; 0: the model file's "
+                       "limits.max_speed, else 30", (0.0, 1000.0)),
+    "max_accel": (0.0, "m/s^2; accelerations (given, or implied by the odometry) beyond this are rejected; "
+                       "0: the model file's limits.max_accel, else 20", (0.0, 1000.0)),
     "diagnostics_period": (1.0, "s between /diagnostics messages", (0.01, 3600.0)),
     "executor": ("events", "events: rclpy's events executor (dispatches from C++; the one that keeps up at 500 Hz); "
                            "single: the standard single-threaded executor", None),
 }
 EXECUTORS = ("events", "single")
+#: rejection reason of a joint state the node had no time for (a newer one had arrived)
+SUPERSEDED = "superseded by a newer joint state (node behind)"
 
 
 class TipVarianceNode(Node):
@@ -100,7 +107,8 @@ class TipVarianceNode(Node):
         try:
             config = EstimatorConfig(mode=p["mode"], joint_timeout=p["joint_timeout"], odom_timeout=p["odom_timeout"],
                                      accel_time_constant=p["accel_time_constant"], pose_tolerance=p["pose_tolerance"],
-                                     origin=(float(origin[0]), float(origin[1])))
+                                     origin=(float(origin[0]), float(origin[1])),
+                                     max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None)
             self.estimator = TipVarianceEstimator(self.spec, config)
         except EstimatorError as err:
             raise ParameterError(str(err)) from err
@@ -118,6 +126,15 @@ class TipVarianceNode(Node):
         self._messages: dict[str, object] = {}
         self._pending = None
         self._last_wall: dict[str, float] = {}  # input -> monotonic time of its last message
+        # Joint states are answered from a zero-period timer armed by their arrival: its event queues behind
+        # every message already waiting, so when the node falls behind it answers the newest joint state
+        # (one exact step over the longer interval) instead of working through a queue of stale ones.
+        # Odometry arriving meanwhile waits with it, so the estimator sees the inputs in arrival order.
+        self._waiting_joints: JointState | None = None
+        self._waiting_odometry: list[Odometry] = []
+        self._odometry_before_joints = 0  # of the waiting odometry, how many arrived before the waiting joint state
+        self._answer_timer = self.create_timer(0.0, self._answer_joint_state)
+        self._answer_timer.cancel()
         self.get_logger().info(f"numerical kernels ready in {self.estimator.warm_up():.1f} s")
         self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, SENSOR_IN)
         if self.spec.wheeled:
@@ -177,16 +194,33 @@ class TipVarianceNode(Node):
 
     # -- callbacks -----------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
-        stamp = stamp_seconds(msg.header.stamp)
         self._last_wall["joint_states"] = time.monotonic()
-        self.stage.note_input("joint_states", stamp)
-        result = self.estimator.on_joint_state(stamp, list(msg.name), list(msg.position))
-        if isinstance(result, Rejection):
-            self.get_logger().debug(f"dropped joint state: {result.reason}")
-        elif self.publish_rate > 0:
-            self._pending = result  # the timer publishes the latest
+        if self._waiting_joints is not None:
+            self.estimator.on_skipped("joint_states", SUPERSEDED)
         else:
-            self._send(self.stage.on_estimate(result))
+            self._answer_timer.reset()
+        self._waiting_joints = msg
+        self._odometry_before_joints = len(self._waiting_odometry)
+
+    def _answer_joint_state(self) -> None:
+        self._answer_timer.cancel()
+        msg, self._waiting_joints = self._waiting_joints, None
+        waiting, self._waiting_odometry = self._waiting_odometry, []
+        for odom in waiting[:self._odometry_before_joints]:
+            self._use_odometry(odom)
+        if msg is not None:
+            with self._guarded("joint_states"):
+                stamp = stamp_seconds(msg.header.stamp)
+                self.stage.note_input("joint_states", stamp)
+                result = self.estimator.on_joint_state(stamp, msg.name, msg.position)
+                if isinstance(result, Rejection):
+                    self.get_logger().debug(f"dropped joint state: {result.reason}")
+                elif self.publish_rate > 0:
+                    self._pending = result  # the timer publishes the latest
+                else:
+                    self._send(self.stage.on_estimate(result))
+        for odom in waiting[self._odometry_before_joints:]:
+            self._use_odometry(odom)
 
     def _publish_pending(self) -> None:
         if self._pending is not None:
@@ -194,15 +228,33 @@ class TipVarianceNode(Node):
             self._pending = None
 
     def _on_odometry(self, msg: Odometry) -> None:
-        stamp = stamp_seconds(msg.header.stamp)
         self._last_wall["odometry"] = time.monotonic()
-        self.stage.note_input("odometry", stamp)
-        result = self.estimator.on_odometry(stamp, float(msg.twist.twist.linear.x))
-        if isinstance(result, Rejection):
-            self.get_logger().debug(f"dropped odometry: {result.reason}")
+        if self._waiting_joints is not None:
+            self._waiting_odometry.append(msg)
+        else:
+            self._use_odometry(msg)
+
+    def _use_odometry(self, msg: Odometry) -> None:
+        with self._guarded("odometry"):
+            stamp = stamp_seconds(msg.header.stamp)
+            self.stage.note_input("odometry", stamp)
+            result = self.estimator.on_odometry(stamp, msg.twist.twist.linear.x)
+            if isinstance(result, Rejection):
+                self.get_logger().debug(f"dropped odometry: {result.reason}")
 
     def _on_accel(self, msg: AccelWithCovarianceStamped) -> None:
-        self.estimator.on_accel(stamp_seconds(msg.header.stamp), float(msg.accel.accel.linear.x))
+        with self._guarded("accel"):
+            self.estimator.on_accel(stamp_seconds(msg.header.stamp), msg.accel.accel.linear.x)
+
+    @contextmanager
+    def _guarded(self, source: str):
+        """The last line of defence: an exception in a callback would stop the node; count and report it."""
+        try:
+            yield
+        except Exception as err:  # noqa: BLE001 - nothing an input does may take the node down
+            self.estimator.on_skipped(source, f"internal error: {type(err).__name__}")
+            self.get_logger().error(f"{source} message dropped on an internal error: {err!r}",
+                                    throttle_duration_sec=10.0)
 
     def _on_timer(self) -> None:
         self._send(self.stage.on_time(self.get_clock().now().nanoseconds * 1e-9, self.estimator.counters,

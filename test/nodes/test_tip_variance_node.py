@@ -199,3 +199,117 @@ def test_runtime_parameter_changes(ros, tmp_path):
     assert set_param("model_file", QC).successful  # the same kind and joints: accepted
     send(peer, 700.0, 2.0)
     assert peer.wait_for(lambda: len(peer.poses) >= 1), "still publishing after the swap"
+
+
+def _absurd_float(rng):
+    pick = rng.integers(6)
+    if pick == 0:
+        return float(rng.choice([np.nan, np.inf, -np.inf, 0.0, -0.0, 5e-324]))
+    if pick == 1:
+        return float(rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(-320, 308))
+    return float(rng.normal(0.0, [1.0, 10.0, 100.0, 1e6][pick - 2]))
+
+
+def test_a_flood_of_absurd_messages_is_survived(ros):
+    """Thousands of random, huge, tiny, NaN and infinite values, names, lengths and stamps, as fast as they go.
+
+    The node stays up, every pose it publishes has a finite, positive semi-definite 6x6 covariance, every
+    input it received is accounted for as used or dropped, and good input afterwards is answered again.
+    """
+    from ros_peer import Peer  # noqa: F401 (the fixture's helpers are on the path)
+    from builtin_interfaces.msg import Time
+
+    proc, peer = ros(model_file=HC, diagnostics_period=0.2)
+    peer.wait_for_node()
+    rng = np.random.default_rng(11)
+    names_pool = NAMES + ["gripper", "", "shoulder ", "é"]
+    n_sent = {"joint_states": 0, "odometry": 0}
+    for k in range(3000):
+        stamp = Time(sec=int(rng.integers(-2 ** 31, 2 ** 31)), nanosec=int(rng.integers(0, 2 ** 32)))
+        if rng.random() < 0.5:
+            msg = peer.Odometry()
+            msg.header.stamp = stamp
+            msg.twist.twist.linear.x = _absurd_float(rng)
+            peer.odom.publish(msg)
+            n_sent["odometry"] += 1
+        else:
+            msg = peer.JointState()
+            msg.header.stamp = stamp
+            if rng.random() < 0.5:
+                msg.name = list(NAMES)
+                msg.position = [_absurd_float(rng), _absurd_float(rng)]
+            else:
+                msg.name = [str(rng.choice(names_pool)) for _ in range(rng.integers(0, 5))]
+                msg.position = [_absurd_float(rng) for _ in range(rng.integers(0, 5))]
+            peer.js.publish(msg)
+            n_sent["joint_states"] += 1
+        if k % 200 == 0:
+            peer.spin(0.001)
+    peer.spin(0.5)
+    n_flood = len(peer.poses)
+    for k in range(40):  # good input again: answered once its timeline is confirmed
+        send(peer, 6000.0 + 0.01 * k, 1.5)
+    assert peer.wait_for(lambda: any(abs(p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 - 6000.39) < 1e-6
+                                     for p in peer.poses), 10), "good input after the flood is not answered"
+    assert proc.poll() is None, "the node died"
+    assert len(peer.poses) > n_flood
+    for msg in peer.poses:
+        C = np.array(msg.pose.covariance).reshape(6, 6)
+        assert np.isfinite(C).all()
+        np.testing.assert_array_equal(C, C.T)
+        assert np.linalg.eigvalsh(C).min() >= -1e-9 * max(np.abs(C).max(), 1e-300)
+        p = msg.pose.pose.position
+        assert np.isfinite([p.x, p.y, p.z]).all()
+
+    def accounts():
+        if not peer.diagnostics:
+            return None
+        values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values}
+        out = {}
+        for source in ("joint_states", "odometry"):
+            dropped = sum(int(v) for key, v in values.items() if key.startswith(f"dropped_{source}: "))
+            out[source] = (int(values.get(f"received_{source}", 0)), int(values.get(f"used_{source}", 0)), dropped)
+        return out
+
+    # best-effort QoS may lose some of the flood on the way; what arrived is all accounted for
+    expected = {"joint_states": n_sent["joint_states"] + 40, "odometry": n_sent["odometry"] + 40}
+    assert peer.wait_for(lambda: (a := accounts()) is not None and all(
+        a[s][0] == a[s][1] + a[s][2] and a[s][0] >= 0.5 * expected[s] for s in a), 5), accounts()
+    got = accounts()
+    assert got["joint_states"][2] > 0 and got["odometry"][2] > 0
+    assert not any("internal error" in v.key for v in peer.diagnostics[-1].status[0].values)
+
+
+def test_joint_states_faster_than_the_node_are_coalesced(ros):
+    """A burst the node cannot answer one by one: the newest is answered, each skipped one is counted."""
+    proc, peer = ros(model_file=QC, diagnostics_period=0.2, marker_rate=0.0)
+    peer.wait_for_node()
+    peer.send_odom(700.0, 2.0)
+    peer.spin(0.05)
+    n = 400
+    for k in range(n):  # no spinning: the whole burst is queued at the node before it answers
+        peer.send_joints(700.0 + 1e-4 * k, NAMES, [0.3 + 1e-3 * (k % 7), 0.5])
+    last = round(700.0 + 1e-4 * (n - 1), 6)
+    assert peer.wait_for(lambda: last in by_stamp(peer), 10), "the newest joint state was not answered"
+    assert proc.poll() is None
+
+    def counts():
+        values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values} if peer.diagnostics else {}
+        return (int(values.get("received_joint_states", 0)), int(values.get("used_joint_states", 0)),
+                int(values.get("dropped_joint_states: superseded by a newer joint state (node behind)", 0)))
+
+    # (best effort with a 100-deep queue: not all of the burst need arrive; all that arrives is accounted for)
+    assert peer.wait_for(lambda: counts()[0] >= 100 and counts()[0] == counts()[1] + counts()[2], 5), counts()
+    received, used, skipped = counts()
+    assert skipped > 0, "nothing was coalesced: the burst was answered one by one"
+    assert used == len(by_stamp(peer)), "every joint state used is answered once"
+    # each answer is the exact step from the previous answered stamp to its own, at the pose it carries
+    stamps = sorted(by_stamp(peer))
+    ref_prop = TransientPropagator(load_model(QC))
+    got = by_stamp(peer)
+    theta_of = {round(700.0 + 1e-4 * k, 6): [0.3 + 1e-3 * (k % 7), 0.5] for k in range(n)}
+    ref_prop.initialize(theta_of[stamps[0]], 2.0)
+    for prev, t in zip(stamps, stamps[1:]):
+        ref_prop.step(t - prev, theta_of[t], 2.0, 0.0)
+    np.testing.assert_allclose(planar(got[stamps[-1]].pose.covariance), ref_prop.result().tip_covariance_full[0],
+                               rtol=1e-6, atol=1e-14)
