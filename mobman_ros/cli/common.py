@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 from typing import Callable, Sequence
 
@@ -109,10 +110,29 @@ def load_model_or_exit(path: str) -> ModelSpec:
         raise CliError(f"invalid model {path}: {err}", EXIT_MODEL) from err
 
 
+_NEGATIVE_LIST = re.compile(r"^-[\d.][\d.eE+-]*[,;:]")  # "-0.3,0.5", "-10,45;0,90", "theta=-1:1:5" values
+
+
+def attach_negative_lists(argv: Sequence[str]) -> list[str]:
+    """``--theta -0.3,0.5`` as ``--theta=-0.3,0.5``.
+
+    argparse takes a value that starts with a minus for an option unless it
+    is a single number, so a list of numbers that starts negative (the
+    common case for angles) would be refused; no option looks like that.
+    """
+    out: list[str] = []
+    for token in argv:
+        if out and _NEGATIVE_LIST.match(token) and out[-1].startswith("--") and "=" not in out[-1]:
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
+
+
 def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None) -> int:
     """Run a command body, turning expected errors into a message and an exit code."""
     try:
-        return main(argv)
+        return main(attach_negative_lists(sys.argv[1:] if argv is None else argv))
     except CliError as err:
         print(f"error: {err}", file=sys.stderr)
         return err.code

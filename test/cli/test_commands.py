@@ -103,3 +103,16 @@ def test_progress_writes_lines_when_not_a_terminal(capsys):
     quiet = Progress("poses", quiet=True, every=0.0)
     quiet(1)
     assert capsys.readouterr().err == ""
+
+
+def test_negative_angle_lists_are_values_not_options(tmp_path):
+    """``--theta -0.3,0.5`` works as ``--theta=-0.3,0.5`` does (argparse alone takes it for an option)."""
+    model = str(CONFIG / "quarter_car_two_link.yaml")
+    spaced = json.loads(run("mobman_ros.cli.covariance", model, "--theta", "-0.3,0.5", "--speed", "-2", "--json").stdout)
+    joined = json.loads(run("mobman_ros.cli.covariance", model, "--theta=-0.3,0.5", "--speed=-2", "--json").stdout)
+    assert spaced["theta"] == [-0.3, 0.5] and spaced == joined
+    from mobman_ros.cli.common import attach_negative_lists
+
+    assert attach_negative_lists(["--poses", "-10,45.5;45,135", "--degrees", "--frequencies", "1.6,5.5"]) == \
+        ["--poses=-10,45.5;45,135", "--degrees", "--frequencies", "1.6,5.5"]
+    assert attach_negative_lists(["--theta", "-1e-3,2", "-o", "x"]) == ["--theta=-1e-3,2", "-o", "x"]
