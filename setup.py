@@ -34,13 +34,16 @@ setup(
     # them without AMENT_PREFIX_PATH (see mobman_ros/resources.py)
     package_data={"mobman_ros.bag": ["share/*/msg/*.msg"]},
     python_requires=">=3.10",
-    install_requires=["numpy>=1.24", "scipy>=1.10", "numba>=0.59", "pyyaml>=6", "matplotlib>=3.6", "setuptools"],
+    install_requires=["numpy>=1.24", "scipy>=1.10", "numba>=0.59", "pyyaml>=6", "matplotlib>=3.6", "setuptools",
+                      "urdfdom-py>=1.2", "xacro>=1.13"],
     extras_require={
         "ros": [
             "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp",
             "ros-jazzy-std-srvs", "mcap>=1.1", "mcap-ros2-support>=0.5",
         ],
-        "test": ["pytest>=7", "rosbags>=0.10", "colcon-common-extensions", "ros-jazzy-ament-package"],
+        # pin: pinocchio, the independent reference of the spatial rigid-body terms (tests only)
+        "test": ["pytest>=7", "rosbags>=0.10", "colcon-common-extensions", "ros-jazzy-ament-package",
+                 "hypothesis>=6", "pin>=3"],
     },
     zip_safe=True,
     maintainer="mobman_ros maintainers",

@@ -102,10 +102,12 @@ def parse_angles(text: str, degrees: bool, key: str = "--theta") -> list[float]:
     return [math.radians(v) for v in values] if degrees else values
 
 
-def load_model_or_exit(path: str) -> ModelSpec:
-    """Load a model file; a bad file becomes a :class:`CliError` naming key and reason."""
+def load_model_or_exit(path: str, spatial: bool = False) -> ModelSpec:
+    """Load a model file (``spatial``: a URDF chain model too); a bad file is a :class:`CliError` naming key and reason."""
+    from ..core.spatial_spec import load_any_model
+
     try:
-        return load_model(path)
+        return load_any_model(path) if spatial else load_model(path)
     except ModelSpecError as err:
         raise CliError(f"invalid model {path}: {err}", EXIT_MODEL) from err
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..core.builder import build_linear_model
 from ..core.covariance import stationary_covariance
+from ..core.spatial import spatial_stationary_covariance
 from .common import CliError, add_model_argument, load_model_or_exit, parse_angles, run
 
 
@@ -22,7 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "for one pose (and forward speed), with its principal variances and direction.")
     add_model_argument(parser)
     parser.add_argument("--theta", required=True,
-                        help="model joint angles, base to tip, comma-separated (rad unless --degrees)")
+                        help="model joint angles, base to tip, comma-separated (rad unless --degrees); for a URDF "
+                             "chain model the URDF joint positions in chain order")
     parser.add_argument("--degrees", action="store_true", help="--theta is in degrees")
     parser.add_argument("--speed", type=float, default=0.0,
                         help="forward speed in m/s (wheeled models; default 0 = at rest)")
@@ -67,8 +69,68 @@ def covariance_report(spec, theta: list[float], speed: float, sigma: float) -> d
     }
 
 
+def spatial_covariance_report(spec, theta: list[float], sigma: float) -> dict:
+    """The JSON-ready result of one pose of a URDF chain model (root frame, SI units)."""
+    cov = spatial_stationary_covariance(spec, theta)
+    principal = cov.principal
+    return {
+        "model": spec.model,
+        "name": spec.name,
+        "spatial": True,
+        "urdf": spec.urdf,
+        "joints": list(spec.joint_names),
+        "coordinates": list(cov.coordinates),
+        "theta": list(map(float, theta)),
+        "speed": None,
+        "joint_covariance": cov.joint_covariance.tolist(),
+        "joint_velocity_covariance": cov.joint_velocity_covariance.tolist(),
+        "tip_covariance": cov.tip_covariance.tolist(),
+        "tip_orientation_covariance": cov.tip_orientation_covariance.tolist(),
+        # a shaken base: the tip's motion relative to the base is its own elastic deflection
+        "tip_covariance_body": cov.tip_covariance.tolist(),
+        "tip_velocity_covariance": cov.tip_velocity_covariance.tolist(),
+        "tip_pose_covariance": cov.tip_pose_covariance.tolist(),
+        "tip_position": cov.kinematics.tip_pose[:3, 3].tolist(),
+        "principal": {
+            "variances": principal.variances.tolist(),
+            "std": principal.std.tolist(),
+            "axes": principal.axes.tolist(),
+            "sigma": sigma,
+            "ellipsoid_semi_axes": principal.ellipsoid_semi_axes(sigma).tolist(),
+        },
+        "units": {"tip_covariance": "m^2", "tip_orientation_covariance": "rad^2",
+                  "tip_velocity_covariance": "m^2/s^2", "theta": "rad (URDF positions)",
+                  "tip_pose_covariance": "x y z rot_x rot_y rot_z, root frame",
+                  "axes": "columns, root frame, major to minor"},
+    }
+
+
+def format_spatial_table(report: dict) -> str:
+    """Readable text of :func:`spatial_covariance_report`."""
+    lines = [f"model {report['model']} (URDF chain {report['urdf']})" + (f", {report['name']}" if report["name"] else "")]
+    lines.append("pose  " + ", ".join(f"{j}={math.degrees(t):.2f} deg" for j, t in zip(report["joints"], report["theta"])))
+    lines.append("")
+    lines.append("joint deflection std (displacement, velocity)")
+    jc, jv = np.array(report["joint_covariance"]), np.array(report["joint_velocity_covariance"])
+    for i, name in enumerate(report["coordinates"]):
+        lines.append(f"  {name:<22} {math.sqrt(max(jc[i, i], 0.0)):.4e} rad  {math.sqrt(max(jv[i, i], 0.0)):.4e} rad/s")
+    lines.append("")
+    lines.append("tip displacement covariance (x, y, z; chain root frame), m^2")
+    for row in report["tip_covariance"]:
+        lines.append("  " + "  ".join(f"{v: .4e}" for v in row))
+    p = report["principal"]
+    axes = np.array(p["axes"])
+    lines.append("")
+    for k, label in enumerate(("major", "middle", "minor")):
+        lines.append(f"principal std {label:<6} {p['std'][k] * 1e3:.4f} mm along "
+                     f"({axes[0, k]: .3f}, {axes[1, k]: .3f}, {axes[2, k]: .3f})")
+    return "\n".join(lines)
+
+
 def format_table(report: dict) -> str:
     """Readable text of :func:`covariance_report`."""
+    if report.get("spatial"):
+        return format_spatial_table(report)
     lines = [f"model {report['model']}" + (f" ({report['name']})" if report["name"] else "")]
     lines.append("pose  " + ", ".join(f"{c}={math.degrees(t):.2f} deg" for c, t in
                                       zip(report["coordinates"][-len(report["theta"]):], report["theta"])))
@@ -98,7 +160,7 @@ def format_table(report: dict) -> str:
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    spec = load_model_or_exit(args.model)
+    spec = load_model_or_exit(args.model, spatial=True)
     theta = parse_angles(args.theta, args.degrees)
     if len(theta) != spec.n_links:
         raise CliError(f"--theta: the model has {spec.n_links} joints ({', '.join(spec.joint_names)}), "
@@ -107,7 +169,12 @@ def _main(argv: Sequence[str] | None) -> int:
         raise CliError("--speed must be finite")
     if not (math.isfinite(args.sigma) and args.sigma > 0):
         raise CliError("--sigma must be a positive number")
-    report = covariance_report(spec, theta, args.speed, args.sigma)
+    if getattr(spec, "spatial", False):
+        if args.speed:
+            raise CliError("--speed: a URDF chain model has a shaken (non-wheeled) base, no forward speed")
+        report = spatial_covariance_report(spec, theta, args.sigma)
+    else:
+        report = covariance_report(spec, theta, args.speed, args.sigma)
     if args.json:
         json.dump(report, sys.stdout, indent=2)
         sys.stdout.write("\n")

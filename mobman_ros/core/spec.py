@@ -390,8 +390,8 @@ def parse_model(data: Any) -> ModelSpec:
     if data.get("limits") is not None:
         ldata = _mapping(data["limits"], "limits")
         _check_keys(ldata, {"max_speed", "max_accel"}, "limits")
-        limits = LimitsSpec(_number(ldata, "max_speed", "limits", required=False, positive=True),
-                            _number(ldata, "max_accel", "limits", required=False, positive=True))
+        limits = LimitsSpec(*(_number(ldata, key, "limits", positive=True) if key in ldata else None
+                              for key in ("max_speed", "max_accel")))
     if "body" not in data:
         raise ModelSpecError("body", f"missing required key for a {kind} model")
     bdata = _mapping(data["body"], "body")
@@ -436,27 +436,34 @@ def parse_model(data: Any) -> ModelSpec:
 
 
 def load_model(path: str | Path) -> ModelSpec:
-    """Read and validate a YAML model file.
+    """Read and validate a YAML model file of a planar model.
 
     Raises
     ------
     ModelSpecError
         If the file cannot be read or parsed, or the model is invalid.
     """
+    data = read_model_file(path)
+    if isinstance(data, Mapping) and "urdf" in data:
+        raise ModelSpecError("urdf", f"{path} is a URDF chain model: so far only mobman-covariance takes those "
+                                     "(the node, the sweep and the bag tools take planar models)")
+    return parse_model(data)
+
+
+def read_model_file(path: str | Path) -> Any:
+    """The decoded YAML of a model file (no validation)."""
     import yaml
 
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as err:
         raise ModelSpecError("", f"cannot read model file {path}: {err.strerror or err}") from err
-    try:
-        data = yaml.safe_load(text)
     except yaml.YAMLError as err:
         raise ModelSpecError("", f"model file {path} is not valid YAML: {err}") from err
     if data is None:
         raise ModelSpecError("", f"model file {path} is empty")
-    return parse_model(data)
+    return data
 
 
 def model_to_dict(spec: ModelSpec) -> dict[str, Any]:

@@ -116,3 +116,33 @@ def test_negative_angle_lists_are_values_not_options(tmp_path):
     assert attach_negative_lists(["--poses", "-10,45.5;45,135", "--degrees", "--frequencies", "1.6,5.5"]) == \
         ["--poses=-10,45.5;45,135", "--degrees", "--frequencies", "1.6,5.5"]
     assert attach_negative_lists(["--theta", "-1e-3,2", "-o", "x"]) == ["--theta=-1e-3,2", "-o", "x"]
+
+
+def test_covariance_of_a_urdf_chain_model(tmp_path):
+    """mobman-covariance on a URDF chain: 3-D keys; the planar arm as a URDF gives the planar command's numbers."""
+    from core.test_spatial import planar_arm_urdf, spatial_model_file
+    from mobman_ros.core.spec import load_model
+
+    planar = load_model(CONFIG / "nonwheeled_two_link.yaml")
+    joints = {l.name: {"stiffness": l.stiffness, "damping": l.damping} for l in planar.links}
+    spatial_model_file(tmp_path, planar_arm_urdf(planar), joints, {"z": 1.0}, "mount", "tip")
+    got = json.loads(run("mobman_ros.cli.covariance", str(tmp_path / "arm.yaml"), "--theta", "-0.3,0.5",
+                         "--json").stdout)
+    ref = json.loads(run("mobman_ros.cli.covariance", str(CONFIG / "nonwheeled_two_link.yaml"), "--theta",
+                         "-0.3,0.5", "--json").stdout)
+    assert got["spatial"] and got["joints"] == ["shoulder", "elbow"]
+    for key, shape in (("tip_covariance", (3, 3)), ("tip_orientation_covariance", (3, 3)),
+                       ("tip_covariance_body", (3, 3)), ("tip_velocity_covariance", (3, 3)),
+                       ("tip_pose_covariance", (6, 6))):
+        assert np.shape(got[key]) == shape, key
+    assert np.shape(got["principal"]["variances"]) == (3,) and np.shape(got["principal"]["axes"]) == (3, 3)
+    tip = np.array(got["tip_covariance"])
+    np.testing.assert_allclose(tip[np.ix_([0, 2], [0, 2])], ref["tip_covariance"], rtol=1e-9)
+    np.testing.assert_allclose(got["principal"]["variances"][:2], ref["principal"]["variances"], rtol=1e-9)
+    np.testing.assert_allclose(got["joint_covariance"], ref["joint_covariance"], rtol=1e-9)
+    assert "principal std major" in run("mobman_ros.cli.covariance", str(tmp_path / "arm.yaml"),
+                                        "--theta", "0,0").stdout
+    # the commands that take planar models only say so, exit 3
+    proc = run("mobman_ros.cli.sweep", str(tmp_path / "arm.yaml"), "--grid", "shoulder=0:1:3", "-o",
+               str(tmp_path / "s.npz"), check=False)
+    assert proc.returncode == 3 and "URDF chain model" in proc.stderr

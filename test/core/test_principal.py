@@ -39,5 +39,7 @@ def test_ellipse_points_lie_on_the_ellipse():
 def test_rejects_bad_shapes():
     with pytest.raises(ValueError):
         principal_axes(np.eye(3))
-    with pytest.raises(ValueError):
+    from mobman_ros.core.errors import NumericalError
+
+    with pytest.raises(NumericalError, match="non-finite"):
         principal_axes(np.full((2, 2), np.nan))

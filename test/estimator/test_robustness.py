@@ -119,6 +119,9 @@ def test_limits_come_from_the_settings_the_model_or_the_default(quarter_car):
     assert est.on_odometry(0.0, 5.5) is None
     est = TipVarianceEstimator(quarter_car)
     assert est.on_odometry(0.0, 30.0) is None and est.on_odometry(1.0, 30.5) is not None
+    data["limits"] = {"max_accel": 2.0}  # the other limit keeps its default
+    est = TipVarianceEstimator(parse_model(data))
+    assert est.on_odometry(0.0, 29.0) is None and est.on_odometry(1.0, 30.5) is not None
 
 
 def test_position_out_of_range_is_rejected(quarter_car):
