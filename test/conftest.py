@@ -65,8 +65,9 @@ def mcap_check(path):
     """Run the shared ROS 2 profile checker (two independent decoders) on a bag."""
     import subprocess
 
-    if not MCAP_CHECK.is_file():
-        pytest.skip(f"the shared MCAP profile checker is not at {MCAP_CHECK} (set MOBMAN_MCAP_CHECK)")
+    # it is always beside the clone (CI lays shared/ there): a missing checker is a broken set-up, not a skip,
+    # which would silently drop the checks that follow it in the calling test
+    assert MCAP_CHECK.is_file(), f"the shared MCAP profile checker is not at {MCAP_CHECK} (set MOBMAN_MCAP_CHECK)"
     proc = subprocess.run([sys.executable, str(MCAP_CHECK), str(path)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return proc.stdout

@@ -25,12 +25,6 @@ def drive_bag(tmp_path_factory):
                            profile=SpeedProfile(cruise_time=1.0, cruise_speed=2.0))
     path = tmp_path_factory.mktemp("bags") / "drive.mcap"
     write_drive_bag(path, spec, drive)
-    # a few extra inputs: /tf to pass through, bad joint states to reject
-    with BagWriter(path.with_name("extra.mcap")) as bag:
-        for k in range(3):
-            bag.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [
-                {"header": header(1.0 + k, "odom"), "child_frame_id": "base_footprint",
-                 "transform": {"rotation": {"w": 1.0}}}]}, EPOCH_NS + k)
     return spec, drive, path
 
 
@@ -197,7 +191,6 @@ def test_second_process_writes_the_same_bag(tmp_path, model, mode):
     # jobs 2 (outputs built and written in a forked process) against jobs 1: the same messages in the same
     # order, byte for byte, the same accounting; passthrough, rejections and diagnostics included
     from mobman_ros.estimator import EstimatorConfig
-    from mobman_ros.offline import default_jobs
 
     bag = {"quarter_car_two_link": "quarter_car_drive", "half_car_two_link": "half_car_drive",
            "nonwheeled_two_link": "ship_deck"}[model]
@@ -223,7 +216,6 @@ def test_second_process_writes_the_same_bag(tmp_path, model, mode):
     if model == "quarter_car_two_link":
         assert reports[1].passed["/tf"] > 0 and reports[1].rejected["/joint_states"]
     mcap_check(tmp_path / "out2.mcap")
-    assert default_jobs() in (1, 2)
 
 
 def test_second_process_names_an_unwritable_output(tmp_path, drive_bag):

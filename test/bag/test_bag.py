@@ -1,6 +1,5 @@
 """Bags the project writes: ros2 profile, read back by rosbags and the shared checker."""
 
-import shutil
 
 import numpy as np
 import pytest
@@ -144,7 +143,6 @@ def test_copy_keeps_files_independent(tmp_path):
             writer.write_raw(raw.topic, raw.data, raw.log_time_ns)
     mcap_check(dst)
     assert len(read_with_rosbags(dst)["/odom"]) == 3
-    shutil.rmtree(tmp_path / "none", ignore_errors=True)
 
 
 def test_log_time_order_across_overlapping_chunks(tmp_path):

@@ -216,7 +216,6 @@ def test_a_flood_of_absurd_messages_is_survived(ros):
     The node stays up, every pose it publishes has a finite, positive semi-definite 6x6 covariance, every
     input it received is accounted for as used or dropped, and good input afterwards is answered again.
     """
-    from ros_peer import Peer  # noqa: F401 (the fixture's helpers are on the path)
     from builtin_interfaces.msg import Time
 
     proc, peer = ros(model_file=HC, diagnostics_period=0.2)
