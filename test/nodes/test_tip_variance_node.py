@@ -155,6 +155,18 @@ def test_bad_model_refuses_to_start(tmp_path):
     assert code != 0 and "suspensions[0].stiffness" in err and "> 0" in err and "Traceback" not in err
 
 
+def test_a_urdf_chain_model_is_refused_plainly(tmp_path):
+    """Not taken by the node yet: it says so and does not start (exit 2), rather than run a wrong model."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from core.test_spatial import planar_arm_urdf, spatial_model_file
+
+    planar = load_model(str(CONFIG / "nonwheeled_two_link.yaml"))
+    joints = {l.name: {"stiffness": l.stiffness, "damping": l.damping} for l in planar.links}
+    spatial_model_file(tmp_path, planar_arm_urdf(planar), joints, {"z": 1.0}, "mount", "tip")
+    code, err = run_to_exit(tmp_path, model_file=str(tmp_path / "arm.yaml"))
+    assert code == 2 and "model_file" in err and "URDF chain model" in err and "Traceback" not in err
+
+
 @pytest.mark.parametrize("params,message", [
     ({}, "model_file: required"),
     ({"model_file": "nonexistent.yaml"}, "neither a file nor a bundled config"),
