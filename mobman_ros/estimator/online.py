@@ -545,12 +545,12 @@ def _moments_are_valid(moments: TipMoments) -> bool:
     projections round at the state covariance's scale, so a velocity block
     that is zero up to rounding may be "indefinite" on its own tiny scale.
     """
-    flat = moments.flat
-    if flat[24] != 1.0 or not math.isfinite(flat[0] + flat[1] + flat[2]):  # [24]: the kernel's finite flag
+    cov = moments.covariance.ravel().tolist()
+    vel = moments.velocity_covariance.ravel().tolist()
+    if not math.isfinite(sum(cov) + sum(vel) + sum(moments.mean.tolist())):  # (a sum with a NaN or inf is not)
         return False
-    values = flat[3:21].tolist()
-    scale = max(values[0], values[4], values[8], values[9], values[13], values[17])
-    return _is_psd3(values[:9], scale) and _is_psd3(values[9:], scale)
+    scale = max(cov[0], cov[4], cov[8], vel[0], vel[4], vel[8])
+    return _is_psd3(cov, scale) and _is_psd3(vel, scale)
 
 
 def _is_psd3(c: list[float], scale: float, eps: float = 1e-9) -> bool:
