@@ -286,7 +286,6 @@ class TipVarianceEstimator:
         self.counters = Counters()
         self._speed = _Speed()
         self._prop: TransientPropagator | None = None
-        self._last_stamp: float | None = None
         self._signs = [float(l.sign) for l in spec.links]
         self._offsets = [float(l.offset) for l in spec.links]
         self.last_estimate: Estimate | None = None
@@ -459,7 +458,6 @@ class TipVarianceEstimator:
         if self._prop is not None:
             self.counters.reinitialisations += 1
         self._prop = None
-        self._last_stamp = None
         self._joint_order.last = None
 
     # -- core ------------------------------------------------------------------
@@ -501,7 +499,8 @@ class TipVarianceEstimator:
                 flat[0:3] = accel * last[3]
             moments = TipMoments(flat)
         else:
-            gap = None if self._last_stamp is None else stamp - self._last_stamp
+            last = self._joint_order.last  # the stamp of the last joint state answered
+            gap = None if last is None else stamp - last
             moments = None
             if self._prop is None or gap > self.config.joint_timeout:
                 if self._prop is not None:
@@ -519,7 +518,6 @@ class TipVarianceEstimator:
                 moments = self._prop.step_moments(gap / n_sub, pose.array, step_speed, accel, model=model)
             if moments is None:
                 moments = self._prop.tip_moments()
-        self._last_stamp = stamp
         self._speed_at_last_estimate = speed
         return Estimate(stamp, pose.array, speed, accel, self._regime(speed, accel, stamp), pose.nominal_tip, moments,
                         pose.joint_positions, time.perf_counter() - t0)
@@ -556,9 +554,11 @@ def _moments_are_valid(moments: TipMoments) -> bool:
 def _is_psd3(c: list[float], scale: float, eps: float = 1e-9) -> bool:
     """Every principal minor of a symmetric 3x3 (row-major) >= 0, to a margin of ``eps * scale`` per variance."""
     a, b, d, e, f, i = c[0], c[1], c[2], c[4], c[5], c[8]
-    tol = eps * scale
-    if min(a, e, i) < -tol or scale <= 0.0:
+    if scale <= 0.0:
         return scale == 0.0 and not any(c)
+    tol = eps * scale
+    if min(a, e, i) < -tol:
+        return False
     tol2 = tol * scale
     if a * e - b * b < -tol2 or a * i - d * d < -tol2 or e * i - f * f < -tol2:
         return False
