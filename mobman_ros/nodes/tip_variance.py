@@ -129,10 +129,12 @@ class TipVarianceNode(Node):
         # Joint states are answered from a zero-period timer armed by their arrival: its event queues behind
         # every message already waiting, so when the node falls behind it answers the newest joint state
         # (one exact step over the longer interval) instead of working through a queue of stale ones.
-        # Odometry arriving meanwhile waits with it, so the estimator sees the inputs in arrival order.
+        # Odometry and accelerations arriving meanwhile wait with it, so the estimator sees the inputs in
+        # arrival order.
         self._waiting_joints: JointState | None = None
-        self._waiting_odometry: list[Odometry] = []
-        self._odometry_before_joints = 0  # of the waiting odometry, how many arrived before the waiting joint state
+        self._waiting_stamp = 0.0  # s, of the waiting joint state
+        self._held: list[tuple] = []  # (use, message) of the other inputs that arrived meanwhile, in order
+        self._held_before_joints = 0  # of those, how many arrived before the waiting joint state
         self._answer_timer = self.create_timer(0.0, self._answer_joint_state)
         self._answer_timer.cancel()
         self.get_logger().info(f"numerical kernels ready in {self.estimator.warm_up():.1f} s")
@@ -195,32 +197,39 @@ class TipVarianceNode(Node):
     # -- callbacks -----------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
         self._last_wall["joint_states"] = time.monotonic()
+        stamp = stamp_seconds(msg.header.stamp)
+        self.stage.note_input("joint_states", stamp)  # the input rate counts every arrival, answered or not
         if self._waiting_joints is not None:
             self.estimator.on_skipped("joint_states", SUPERSEDED)
         else:
             self._answer_timer.reset()
-        self._waiting_joints = msg
-        self._odometry_before_joints = len(self._waiting_odometry)
+        self._waiting_joints, self._waiting_stamp = msg, stamp
+        self._held_before_joints = len(self._held)
+
+    def _hold_or_use(self, use, msg) -> None:
+        """Use a non-joint input now, or after the waiting joint state if it arrived after that one."""
+        if self._waiting_joints is not None:
+            self._held.append((use, msg))
+        else:
+            use(msg)
 
     def _answer_joint_state(self) -> None:
         self._answer_timer.cancel()
         msg, self._waiting_joints = self._waiting_joints, None
-        waiting, self._waiting_odometry = self._waiting_odometry, []
-        for odom in waiting[:self._odometry_before_joints]:
-            self._use_odometry(odom)
+        held, self._held = self._held, []
+        for use, other in held[:self._held_before_joints]:
+            use(other)
         if msg is not None:
             with self._guarded("joint_states"):
-                stamp = stamp_seconds(msg.header.stamp)
-                self.stage.note_input("joint_states", stamp)
-                result = self.estimator.on_joint_state(stamp, msg.name, msg.position)
+                result = self.estimator.on_joint_state(self._waiting_stamp, msg.name, msg.position)
                 if isinstance(result, Rejection):
                     self.get_logger().debug(f"dropped joint state: {result.reason}")
                 elif self.publish_rate > 0:
                     self._pending = result  # the timer publishes the latest
                 else:
                     self._send(self.stage.on_estimate(result))
-        for odom in waiting[self._odometry_before_joints:]:
-            self._use_odometry(odom)
+        for use, other in held[self._held_before_joints:]:
+            use(other)
 
     def _publish_pending(self) -> None:
         if self._pending is not None:
@@ -229,10 +238,7 @@ class TipVarianceNode(Node):
 
     def _on_odometry(self, msg: Odometry) -> None:
         self._last_wall["odometry"] = time.monotonic()
-        if self._waiting_joints is not None:
-            self._waiting_odometry.append(msg)
-        else:
-            self._use_odometry(msg)
+        self._hold_or_use(self._use_odometry, msg)
 
     def _use_odometry(self, msg: Odometry) -> None:
         with self._guarded("odometry"):
@@ -243,6 +249,9 @@ class TipVarianceNode(Node):
                 self.get_logger().debug(f"dropped odometry: {result.reason}")
 
     def _on_accel(self, msg: AccelWithCovarianceStamped) -> None:
+        self._hold_or_use(self._use_accel, msg)
+
+    def _use_accel(self, msg: AccelWithCovarianceStamped) -> None:
         with self._guarded("accel"):
             self.estimator.on_accel(stamp_seconds(msg.header.stamp), msg.accel.accel.linear.x)
 

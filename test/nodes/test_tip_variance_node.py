@@ -313,6 +313,10 @@ def test_joint_states_faster_than_the_node_are_coalesced(ros):
     assert peer.wait_for(lambda: counts()[0] >= 100 and counts()[0] == counts()[1] + counts()[2], 5), counts()
     received, used, skipped = counts()
     assert skipped > 0, "nothing was coalesced: the burst was answered one by one"
+    # the input rate is of what arrived (stamps 0.1 ms apart, some lost on the way: about 1e4 * received / n Hz),
+    # not of what was answered (a few over the burst's 40 ms: about 100 Hz)
+    rate = float({v.key: v.value for v in peer.diagnostics[-1].status[0].values}["rate_joint_states_hz"])
+    assert 0.5e4 * received / n < rate < 1.01e4, (rate, received)
     assert used == len(by_stamp(peer)), "every joint state used is answered once"
     # each answer is the exact step from the previous answered stamp to its own, at the pose it carries
     stamps = sorted(by_stamp(peer))
