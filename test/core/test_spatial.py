@@ -186,8 +186,8 @@ def test_spatial_covariance_equals_the_frequency_domain_integral(tmp_path):
     (lambda x: x.replace('<mass value="8.0"/>', '<mass value="0.0"/>'), "urdf", "link 'l2': <mass> must be positive"),
     (lambda x: x.replace('ixx="0.03" iyy="0.4" izz="0.41"', 'ixx="0.03" iyy="0.4" izz="-0.41"'), "urdf",
      "not positive semi-definite"),
-    (lambda x: x.replace('ixx="0.03" iyy="0.4" izz="0.41"', 'ixx="0.01" iyy="0.4" izz="0.41" '.replace(
-        'ixx="0.01"', 'ixx="0.001"').replace('izz="0.41"', 'izz="0.9"')), "urdf", "triangle inequality"),
+    (lambda x: x.replace('ixx="0.03" iyy="0.4" izz="0.41"', 'ixx="0.001" iyy="0.4" izz="0.9"'), "urdf",
+     "triangle inequality"),  # positive definite, but 0.001 + 0.4 < 0.9
     (lambda x: x.replace("</robot>", ""), "urdf", "does not parse as URDF"),
 ])
 def test_impossible_urdfs_are_refused_by_element(tmp_path, change, key, message):
