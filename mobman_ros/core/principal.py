@@ -16,8 +16,23 @@ from . import kernels
 from .errors import NumericalError
 
 
+class _PrincipalVariances:
+    """What follows from principal variances alone (``variances``, major first)."""
+
+    variances: np.ndarray
+
+    @property
+    def std(self) -> np.ndarray:
+        """Principal standard deviations, major first."""
+        return np.sqrt(self.variances)
+
+    def semi_axes(self, k: float = 1.0) -> np.ndarray:
+        """k-sigma semi-axes of the ellipse (ellipsoid), major first."""
+        return k * self.std
+
+
 @dataclass(frozen=True)
-class PrincipalAxes:
+class PrincipalAxes(_PrincipalVariances):
     """Principal decomposition of a batch of 2 x 2 covariances.
 
     Attributes
@@ -29,14 +44,33 @@ class PrincipalAxes:
     variances: np.ndarray
     major_axis_angle: np.ndarray
 
-    @property
-    def std(self) -> np.ndarray:
-        """(..., 2) principal standard deviations."""
-        return np.sqrt(self.variances)
+    ellipse_semi_axes = _PrincipalVariances.semi_axes
 
-    def ellipse_semi_axes(self, k: float = 1.0) -> np.ndarray:
-        """(..., 2) k-sigma ellipse semi-axes [major, minor]."""
-        return k * self.std
+
+@dataclass(frozen=True)
+class SpatialPrincipalAxes(_PrincipalVariances):
+    """Eigen-decomposition of a 3 x 3 covariance.
+
+    Attributes
+    ----------
+    variances : (3,) major, middle, minor, m^2.
+    axes : (3, 3) right-handed; column k the direction of ``variances[k]``.
+    """
+
+    variances: np.ndarray
+    axes: np.ndarray
+
+    ellipsoid_semi_axes = _PrincipalVariances.semi_axes
+
+
+def principal_axes_3d(cov: np.ndarray) -> SpatialPrincipalAxes:
+    """Principal variances (major, middle, minor) and a right-handed eigenvector frame of a 3 x 3 covariance."""
+    values, vectors = np.linalg.eigh(np.asarray(cov, dtype=float))
+    order = values.argsort()[::-1]
+    values, vectors = np.clip(values[order], 0.0, None), vectors[:, order]
+    if np.linalg.det(vectors) < 0:
+        vectors[:, 2] = -vectors[:, 2]
+    return SpatialPrincipalAxes(values, vectors)
 
 
 def principal_axes(cov: np.ndarray) -> PrincipalAxes:

@@ -28,6 +28,7 @@ import numpy as np
 from .chain import Chain
 from .errors import ModelSpecError, NoStationaryCovarianceError
 from .linalg import check_hurwitz
+from .principal import SpatialPrincipalAxes, principal_axes_3d
 
 
 @dataclass(frozen=True)
@@ -114,32 +115,6 @@ def chain_kinematics(chain: Chain, theta) -> ChainKinematics:
     tip = (frames[-1] if n else np.eye(4)) @ chain.tip_transform
     Jv, Jw = _point_jacobian(tip[:3, 3], n, axes_w, origins_w, n)
     return ChainKinematics(0.5 * (M + M.T), np.vstack([Jv, Jw]), tip, np.vstack([origins_w, tip[:3, 3]]))
-
-
-@dataclass(frozen=True)
-class SpatialPrincipalAxes:
-    """Eigen-decomposition of a 3 x 3 tip covariance: variances major to minor, axes as right-handed columns."""
-
-    variances: np.ndarray  # (3,) m^2
-    axes: np.ndarray  # (3, 3), column k the direction of variances[k]
-
-    @property
-    def std(self) -> np.ndarray:
-        return np.sqrt(self.variances)
-
-    def ellipsoid_semi_axes(self, k: float = 1.0) -> np.ndarray:
-        """(3,) k-sigma semi-axes, m."""
-        return k * self.std
-
-
-def principal_axes_3d(cov: np.ndarray) -> SpatialPrincipalAxes:
-    """Principal variances (major, middle, minor) and a right-handed eigenvector frame of a 3 x 3 covariance."""
-    values, vectors = np.linalg.eigh(np.asarray(cov, dtype=float))
-    order = values.argsort()[::-1]
-    values, vectors = np.clip(values[order], 0.0, None), vectors[:, order]
-    if np.linalg.det(vectors) < 0:
-        vectors[:, 2] = -vectors[:, 2]
-    return SpatialPrincipalAxes(values, vectors)
 
 
 @dataclass(frozen=True)
