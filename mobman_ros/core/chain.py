@@ -123,28 +123,28 @@ def _parse(xml: str, where: str):
         raise ModelSpecError("urdf", f"{where} does not parse as URDF: {err}") from err
 
 
-def _inertia_of(link, key: str) -> tuple[float, np.ndarray, np.ndarray] | None:
+def _inertia_of(link) -> tuple[float, np.ndarray, np.ndarray] | None:
     """(mass, inertial frame, centroidal inertia) of a link, None for a link without <inertial> (a frame)."""
     inertial = link.inertial
     if inertial is None:
         return None
     mass = float(inertial.mass) if inertial.mass is not None else 0.0
     if not (math.isfinite(mass) and mass > 0.0):
-        raise ModelSpecError(key, f"link {link.name!r}: <mass> must be positive, got {mass}")
+        raise ModelSpecError("urdf", f"link {link.name!r}: <mass> must be positive, got {mass}")
     i = inertial.inertia
     if i is None:
-        raise ModelSpecError(key, f"link {link.name!r}: <inertial> without <inertia>")
+        raise ModelSpecError("urdf", f"link {link.name!r}: <inertial> without <inertia>")
     tensor = np.array([[i.ixx, i.ixy, i.ixz], [i.ixy, i.iyy, i.iyz], [i.ixz, i.iyz, i.izz]], dtype=float)
     if not np.isfinite(tensor).all():
-        raise ModelSpecError(key, f"link {link.name!r}: <inertia> must be finite")
+        raise ModelSpecError("urdf", f"link {link.name!r}: <inertia> must be finite")
     principal = np.linalg.eigvalsh(tensor)
     scale = max(float(np.abs(principal).max()), 1e-300)
     if principal.min() < -1e-9 * scale:
-        raise ModelSpecError(key, f"link {link.name!r}: <inertia> is not positive semi-definite "
+        raise ModelSpecError("urdf", f"link {link.name!r}: <inertia> is not positive semi-definite "
                                   f"(principal moments {principal.tolist()})")
     a, b, c = principal
     if a + b < c - 1e-9 * scale:  # a rigid body's principal moments obey the triangle inequality
-        raise ModelSpecError(key, f"link {link.name!r}: <inertia> breaks the triangle inequality "
+        raise ModelSpecError("urdf", f"link {link.name!r}: <inertia> breaks the triangle inequality "
                                   f"(principal moments {principal.tolist()}: {a:.6g} + {b:.6g} < {c:.6g})")
     return mass, _pose(inertial.origin), tensor
 
@@ -203,7 +203,7 @@ def chain_from_urdf(xml: str, root: str, tip: str, where: str = "urdf") -> Chain
     children: dict[str, list] = {}
     for joint in robot.joints:
         children.setdefault(joint.parent, []).append(joint)
-    stack = [name for name in on_chain]
+    stack = list(on_chain)
     while stack:
         link = stack.pop()
         frame, T = frame_of[link]
@@ -215,11 +215,9 @@ def chain_from_urdf(xml: str, root: str, tip: str, where: str = "urdf") -> Chain
 
     bodies = []
     for link, (frame, T) in frame_of.items():
-        inertia = _inertia_of(links[link], "urdf")
+        inertia = _inertia_of(links[link])
         if inertia is not None:
             mass, local, tensor = inertia
             bodies.append(Body(link, frame, T @ local, mass, tensor))
-    tip_frame, tip_T = frame_of[tip]
-    assert tip_frame == len(names) - 1
     return Chain(root, tip, tuple(names), np.array(origins).reshape(-1, 4, 4), np.array(axes).reshape(-1, 3),
-                 tip_T, tuple(bodies))
+                 frame_of[tip][1], tuple(bodies))
