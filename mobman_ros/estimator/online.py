@@ -332,9 +332,11 @@ class TipVarianceEstimator:
         self.counters.rejected[(source, reason)] += 1
         return Rejection(source, reason)
 
-    def on_skipped(self, source: str, reason: str) -> Rejection:
-        """Count an input of ``source`` that was received but never given to the estimator, and why."""
-        self.counters.received[source] += 1
+    def on_skipped(self, source: str, reason: str, *, counted: bool = False) -> Rejection:
+        """Count an input of ``source`` that was not used, and why: one never given to the estimator, or
+        (``counted``) one it had already counted as received when something failed."""
+        if not counted:
+            self.counters.received[source] += 1
         return self._reject(source, reason)
 
     def on_odometry(self, stamp: float, speed: float) -> Rejection | None:

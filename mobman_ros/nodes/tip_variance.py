@@ -258,10 +258,12 @@ class TipVarianceNode(Node):
     @contextmanager
     def _guarded(self, source: str):
         """The last line of defence: an exception in a callback would stop the node; count and report it."""
+        received = self.estimator.counters.received[source]
         try:
             yield
         except Exception as err:  # noqa: BLE001 - nothing an input does may take the node down
-            self.estimator.on_skipped(source, f"internal error: {type(err).__name__}")
+            self.estimator.on_skipped(source, f"internal error: {type(err).__name__}",
+                                      counted=self.estimator.counters.received[source] != received)
             self.get_logger().error(f"{source} message dropped on an internal error: {err!r}",
                                     throttle_duration_sec=10.0)
 

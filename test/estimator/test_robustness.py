@@ -163,3 +163,14 @@ def test_an_impossible_model_is_a_counted_rejection(nonwheeled):
         out = est.on_joint_state(0.01 * k, NAMES, [0.1, 0.2])
         assert isinstance(out, Rejection) and out.reason.startswith("model: ") and "undamped" in out.reason
     assert est.counters.rejected[("joint_states", out.reason)] == 3
+
+
+def test_skipped_inputs_are_counted_once(quarter_car):
+    """An input never given to the estimator is received and rejected; one it had counted is rejected only."""
+    est = TipVarianceEstimator(quarter_car)
+    est.on_skipped("joint_states", "superseded")
+    est.counters.received["accel"] += 1  # what on_accel counts on entry, before a failure part-way through
+    est.on_skipped("accel", "internal error: KeyError", counted=True)
+    c = est.counters
+    assert (c.received["joint_states"], c.rejected[("joint_states", "superseded")]) == (1, 1)
+    assert (c.received["accel"], c.used["accel"], c.rejected[("accel", "internal error: KeyError")]) == (1, 0, 1)
