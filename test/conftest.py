@@ -24,8 +24,11 @@ def pytest_sessionstart(session):
     """
     from mobman_ros.estimator import TipVarianceEstimator
 
+    from mobman_ros.core.spatial_spec import is_spatial
+    from mobman_ros.core.spec import read_model_file
+
     for model in sorted(CONFIG.glob("*.yaml")):
-        if not model.name.endswith(".params.yaml"):
+        if not model.name.endswith(".params.yaml") and not is_spatial(read_model_file(model)):
             TipVarianceEstimator(load_model(model)).warm_up()
 
 

@@ -69,10 +69,15 @@ def covariance_report(spec, theta: list[float], speed: float, sigma: float) -> d
     }
 
 
-def spatial_covariance_report(spec, theta: list[float], sigma: float) -> dict:
-    """The JSON-ready result of one pose of a URDF chain model (root frame, SI units)."""
-    cov = spatial_stationary_covariance(spec, theta)
-    principal = cov.principal
+def spatial_covariance_report(spec, theta: list[float], speed: float, sigma: float) -> dict:
+    """The JSON-ready result of one pose of a URDF chain model (vehicle or root frame, SI units)."""
+    cov = spatial_stationary_covariance(spec, theta, speed)
+    frame = "vehicle frame (x forward, y left, z up; origin at the body CG)" if spec.wheeled else "chain root frame"
+
+    def principal(axes) -> dict:
+        return {"variances": axes.variances.tolist(), "std": axes.std.tolist(), "axes": axes.axes.tolist(),
+                "sigma": sigma, "ellipsoid_semi_axes": axes.ellipsoid_semi_axes(sigma).tolist()}
+
     return {
         "model": spec.model,
         "name": spec.name,
@@ -81,27 +86,23 @@ def spatial_covariance_report(spec, theta: list[float], sigma: float) -> dict:
         "joints": list(spec.joint_names),
         "coordinates": list(cov.coordinates),
         "theta": list(map(float, theta)),
-        "speed": None,
+        "speed": float(speed) if spec.wheeled else None,
+        "frame": frame,
         "joint_covariance": cov.joint_covariance.tolist(),
         "joint_velocity_covariance": cov.joint_velocity_covariance.tolist(),
         "tip_covariance": cov.tip_covariance.tolist(),
         "tip_orientation_covariance": cov.tip_orientation_covariance.tolist(),
-        # a shaken base: the tip's motion relative to the base is its own elastic deflection
-        "tip_covariance_body": cov.tip_covariance.tolist(),
+        "tip_covariance_body": cov.tip_covariance_body.tolist(),
         "tip_velocity_covariance": cov.tip_velocity_covariance.tolist(),
         "tip_pose_covariance": cov.tip_pose_covariance.tolist(),
-        "tip_position": cov.kinematics.tip_pose[:3, 3].tolist(),
-        "principal": {
-            "variances": principal.variances.tolist(),
-            "std": principal.std.tolist(),
-            "axes": principal.axes.tolist(),
-            "sigma": sigma,
-            "ellipsoid_semi_axes": principal.ellipsoid_semi_axes(sigma).tolist(),
-        },
+        "tip_pose_covariance_body": cov.tip_pose_covariance_body.tolist(),
+        "tip_position": cov.model.tip_pose[:3, 3].tolist(),
+        "principal": principal(cov.principal),
+        "principal_body": principal(cov.principal_body),
         "units": {"tip_covariance": "m^2", "tip_orientation_covariance": "rad^2",
-                  "tip_velocity_covariance": "m^2/s^2", "theta": "rad (URDF positions)",
-                  "tip_pose_covariance": "x y z rot_x rot_y rot_z, root frame",
-                  "axes": "columns, root frame, major to minor"},
+                  "tip_velocity_covariance": "m^2/s^2", "theta": "rad (URDF positions)", "speed": "m/s",
+                  "tip_pose_covariance": f"x y z rot_x rot_y rot_z, {frame}",
+                  "axes": "columns, major to minor", "coordinates": "heave m; roll, pitch rad (REP-103); joints rad"},
     }
 
 
@@ -109,21 +110,28 @@ def format_spatial_table(report: dict) -> str:
     """Readable text of :func:`spatial_covariance_report`."""
     lines = [f"model {report['model']} (URDF chain {report['urdf']})" + (f", {report['name']}" if report["name"] else "")]
     lines.append("pose  " + ", ".join(f"{j}={math.degrees(t):.2f} deg" for j, t in zip(report["joints"], report["theta"])))
+    if report["speed"] is not None:
+        lines.append(f"speed {report['speed']:.3f} m/s")
     lines.append("")
-    lines.append("joint deflection std (displacement, velocity)")
+    lines.append("coordinate std (displacement, velocity)")
     jc, jv = np.array(report["joint_covariance"]), np.array(report["joint_velocity_covariance"])
     for i, name in enumerate(report["coordinates"]):
-        lines.append(f"  {name:<22} {math.sqrt(max(jc[i, i], 0.0)):.4e} rad  {math.sqrt(max(jv[i, i], 0.0)):.4e} rad/s")
+        unit = ("m", "m/s") if name == "heave" else ("rad", "rad/s")
+        lines.append(f"  {name:<22} {math.sqrt(max(jc[i, i], 0.0)):.4e} {unit[0]:<4} "
+                     f"{math.sqrt(max(jv[i, i], 0.0)):.4e} {unit[1]}")
     lines.append("")
-    lines.append("tip displacement covariance (x, y, z; chain root frame), m^2")
+    lines.append(f"tip displacement covariance (x, y, z; {report['frame']}), m^2")
     for row in report["tip_covariance"]:
         lines.append("  " + "  ".join(f"{v: .4e}" for v in row))
-    p = report["principal"]
-    axes = np.array(p["axes"])
-    lines.append("")
-    for k, label in enumerate(("major", "middle", "minor")):
-        lines.append(f"principal std {label:<6} {p['std'][k] * 1e3:.4f} mm along "
-                     f"({axes[0, k]: .3f}, {axes[1, k]: .3f}, {axes[2, k]: .3f})")
+    measures = [("principal", "")] + ([("principal_body", " (relative to the body)")] if report["speed"] is not None
+                                      else [])
+    for key, label in measures:
+        p = report[key]
+        axes = np.array(p["axes"])
+        lines.append("")
+        for k, which in enumerate(("major", "middle", "minor")):
+            lines.append(f"principal std{label} {which:<6} {p['std'][k] * 1e3:.4f} mm along "
+                         f"({axes[0, k]: .3f}, {axes[1, k]: .3f}, {axes[2, k]: .3f})")
     return "\n".join(lines)
 
 
@@ -169,10 +177,10 @@ def _main(argv: Sequence[str] | None) -> int:
         raise CliError("--speed must be finite")
     if not (math.isfinite(args.sigma) and args.sigma > 0):
         raise CliError("--sigma must be a positive number")
+    if args.speed and not spec.wheeled:
+        raise CliError(f"--speed: a {spec.model} model has a shaken base, no forward speed")
     if getattr(spec, "spatial", False):
-        if args.speed:
-            raise CliError("--speed: a URDF chain model has a shaken (non-wheeled) base, no forward speed")
-        report = spatial_covariance_report(spec, theta, args.sigma)
+        report = spatial_covariance_report(spec, theta, args.speed, args.sigma)
     else:
         report = covariance_report(spec, theta, args.speed, args.sigma)
     if args.json:

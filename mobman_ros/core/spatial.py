@@ -1,18 +1,21 @@
-"""Spatial chains on a shaken base (MODEL.md section 8): mass matrix, tip Jacobian, stationary covariance.
+"""Spatial chains on any base (MODEL.md section 8): mass matrix, tip Jacobian, covariance.
 
 One model (:class:`~mobman_ros.core.spatial_spec.SpatialModelSpec`: a URDF
-chain with flexible joints), algorithms over it:
+chain with flexible joints on a shaken base or a wheeled body), algorithms
+over it:
 
 * :func:`chain_kinematics`: at a pose, the rigid-body mass matrix over the
   base's six velocity coordinates [v_x, v_y, v_z, w_x, w_y, w_z] (at the
   chain root's origin, root axes) and the chain joints, ``sum m Jv^T Jv +
   Jw^T I Jw`` over every body (full inertia tensors), and the tip frame's
-  6 x (6 + n) geometric Jacobian (rows: linear, then angular velocity, in
-  root axes);
-* :func:`spatial_stationary_covariance`: the non-wheeled base, its six
-  accelerations white with the model's intensities; the joint deflections
-  obey ``D qdd + C qd + K q = -M_qp a`` and the stationary state covariance
-  solves the Lyapunov equation by Bartels-Stewart (scipy), O(N^3).
+  6 x (6 + n) geometric Jacobian (rows: linear, then angular velocity);
+* :func:`build_spatial_model`: the free coordinates' equations of motion:
+  the chain's terms moved to the body's CG and axes, the body's own
+  inertia, the corners' springs and dampers (heave, roll, pitch);
+* :func:`spatial_stationary_covariance`: the Lyapunov solution by
+  Bartels-Stewart (scipy), O(N^3): white base accelerations, or two road
+  tracks with the delay between the corners on each and the correlation
+  across them; the vehicle at rest on a random road at v = 0.
 
 Checked against pinocchio (``crba``, ``getFrameJacobian``) on URDFs this
 code never wrote, against the planar builder on planar chains, and against
@@ -26,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .chain import Chain
-from .errors import ModelSpecError, NoStationaryCovarianceError
+from .spatial_spec import BODY_COLUMNS
+from .errors import ModelSpecError, NoStationaryCovarianceError, SingularMassMatrixError
 from .linalg import check_hurwitz
 from .principal import SpatialPrincipalAxes, principal_axes_3d
 
@@ -117,31 +121,228 @@ def chain_kinematics(chain: Chain, theta) -> ChainKinematics:
     return ChainKinematics(0.5 * (M + M.T), np.vstack([Jv, Jw]), tip, np.vstack([origins_w, tip[:3, 3]]))
 
 
-@dataclass(frozen=True)
-class SpatialCovariance:
-    """Stationary covariances of a spatial chain at one pose.
+def _twist_map(mount: np.ndarray) -> np.ndarray:
+    """(6, 6) from the body twist [v; w] at the CG (body axes) to the chain root's twist (root axes)."""
+    R, p = mount[:3, :3], mount[:3, 3]
+    T = np.zeros((6, 6))
+    T[:3, :3] = R.T
+    T[:3, 3:] = -R.T @ _skew(p)  # v_root = R^T (v + w x p)
+    T[3:, 3:] = R.T
+    return T
+
+
+@dataclass(frozen=True, eq=False)
+class SpatialLinearModel:
+    """Linearised equations of motion of a spatial model's free coordinates at one pose.
+
+    ``mass @ qdd + damping @ qd + stiffness @ q = inputs`` with
+
+    * non-wheeled: ``base_accel_inputs @ a``, a the six root-frame base accelerations;
+    * wheeled: ``road_stiffness_inputs.T @ r + road_damping_inputs.T @ rd + forward_accel_input * a_x``,
+      r the road heights under the corners.
 
     Attributes
     ----------
-    coordinates : the free coordinates (the flexible joints).
-    joint_covariance, joint_velocity_covariance : (f, f) of the deflections and their rates.
-    tip_pose_covariance : (6, 6) of the tip's [x, y, z, rot x, rot y, rot z] small motion, root frame
-        (ROS order), m^2 / m rad / rad^2.
-    tip_twist_covariance : (6, 6) of its [linear; angular] velocity.
-    kinematics : the rigid-body terms at the pose.
+    spec : the model.
+    theta : (n,) URDF joint positions, rad.
+    coordinates : the free coordinates: body (heave m, roll and pitch rad, REP-103) then flexible joints.
+    mass, damping, stiffness : (f, f).
+    road_stiffness_inputs, road_damping_inputs : (c, f) k_i e_i and c_i e_i per corner (wheeled; else (0, f)).
+    forward_accel_input : (f,) -M_f,vx.
+    base_accel_inputs : (f, 6) -M_f,base (non-wheeled).
+    tip_jacobian : (6, f) tip [displacement; rotation] per coordinate, vehicle frame (level measure) or root frame.
+    tip_jacobian_body : (6, f) the same with the body columns zeroed (the deflection relative to the body).
+    tip_pose : (4, 4) nominal tip in the vehicle frame (origin at the CG) or the root frame.
+    joint_positions : (n + 1, 3) joint origins and the tip, same frame.
     """
 
+    spec: object
+    theta: np.ndarray
     coordinates: tuple[str, ...]
-    joint_covariance: np.ndarray
-    joint_velocity_covariance: np.ndarray
+    mass: np.ndarray
+    damping: np.ndarray
+    stiffness: np.ndarray
+    road_stiffness_inputs: np.ndarray
+    road_damping_inputs: np.ndarray
+    forward_accel_input: np.ndarray
+    base_accel_inputs: np.ndarray
+    tip_jacobian: np.ndarray
+    tip_jacobian_body: np.ndarray
+    tip_pose: np.ndarray
+    joint_positions: np.ndarray
+
+    @property
+    def n_free(self) -> int:
+        return len(self.coordinates)
+
+
+def build_spatial_model(spec, theta) -> SpatialLinearModel:
+    """Linearise a spatial model at joint positions ``theta`` (URDF positions, rad, chain order).
+
+    Raises
+    ------
+    ModelSpecError
+        If ``theta`` has the wrong length or is not finite.
+    SingularMassMatrixError
+        If the free coordinates' mass matrix is singular (a joint that moves no mass).
+    """
+    kin = chain_kinematics(spec.chain, theta)
+    n = spec.n_links
+    M, J = kin.mass_matrix, kin.tip_jacobian
+    tip_pose, points = kin.tip_pose, kin.joint_positions
+    vehicle = spec.vehicle
+    if vehicle is not None:
+        mount = vehicle.mount
+        T = np.eye(6 + n)
+        T[:6, :6] = _twist_map(mount)
+        M = T.T @ M @ T
+        M[:6, :6] += np.diag([vehicle.mass] * 3 + [vehicle.roll_inertia, vehicle.pitch_inertia, 0.0])
+        R = np.kron(np.eye(2), mount[:3, :3])
+        J = R @ J @ T
+        tip_pose = mount @ tip_pose
+        points = points @ mount[:3, :3].T + mount[:3, 3]
+    body = [BODY_COLUMNS[c] for c in spec.base_coordinates]
+    free = np.array(body + [6 + i for i in spec.flexible_indices], dtype=int)
+    nb = len(body)
+    D = M[np.ix_(free, free)]
+    try:
+        np.linalg.cholesky(D)
+    except np.linalg.LinAlgError as err:
+        raise SingularMassMatrixError("the mass matrix of the free coordinates is singular at this pose: a joint "
+                                      "moves no mass (a massless link?)") from err
+    f = free.size
+    K = np.zeros((f, f))
+    C = np.zeros((f, f))
+    K[nb:, nb:] = np.diag([j.stiffness for j in spec.flexible_joints])
+    C[nb:, nb:] = np.diag([j.damping for j in spec.flexible_joints])
+    corners = vehicle.corners if vehicle is not None else ()
+    f_d = np.zeros((len(corners), f))
+    f_v = np.zeros((len(corners), f))
+    for i, corner in enumerate(corners):
+        # deflection_i = z + phi y_i - theta x_i - r_i (MODEL.md section 8)
+        lever = {"heave": 1.0, "roll": corner.y, "pitch": -corner.x}
+        e = np.zeros(f)
+        e[:nb] = [lever[c] for c in spec.base_coordinates]
+        K += corner.stiffness * np.outer(e, e)
+        C += corner.damping * np.outer(e, e)
+        f_d[i], f_v[i] = corner.stiffness * e, corner.damping * e
+    J_level = J[:, free]
+    J_body = J_level.copy()
+    J_body[:, :nb] = 0.0
+    return SpatialLinearModel(spec, np.asarray(theta, dtype=float), spec.coordinates, 0.5 * (D + D.T), C, K, f_d,
+                              f_v, -M[free, 0], -M[free, :6], J_level, J_body, tip_pose, points)
+
+
+@dataclass(frozen=True)
+class SpatialStateSpace:
+    """y' = A y + B nu + accel_input a_x, y = [q (f), qd (f), road heights (c)]."""
+
+    A: np.ndarray
+    noise_inputs: np.ndarray  # (N, w): the corners' road innovations, or the six base accelerations
+    accel_input: np.ndarray  # (N,)
+
+
+def spatial_state_space(model: SpatialLinearModel, speed: float = 0.0) -> SpatialStateSpace:
+    """State space at forward speed ``speed`` (m/s): the road height under corner i obeys
+    rd_i = -alpha |v| r_i + nu_i, and its damper sees that rate."""
+    f = model.n_free
+    c = model.road_stiffness_inputs.shape[0]
+    Dinv = np.linalg.inv(model.mass)
+    A = np.zeros((2 * f + c, 2 * f + c))
+    A[:f, f:2 * f] = np.eye(f)
+    A[f:2 * f, :f] = -Dinv @ model.stiffness
+    A[f:2 * f, f:2 * f] = -Dinv @ model.damping
+    accel = np.zeros(2 * f + c)
+    accel[f:2 * f] = Dinv @ model.forward_accel_input
+    if not c:
+        B = np.zeros((2 * f, 6))
+        B[f:] = Dinv @ model.base_accel_inputs
+        return SpatialStateSpace(A, B, accel)
+    decay = model.spec.vehicle.road.alpha * abs(float(speed))
+    A[f:2 * f, 2 * f:] = Dinv @ (model.road_stiffness_inputs - decay * model.road_damping_inputs).T
+    A[2 * f:, 2 * f:] = -decay * np.eye(c)
+    B = np.zeros((2 * f + c, c))
+    B[f:2 * f] = Dinv @ model.road_damping_inputs.T
+    B[2 * f:] = np.eye(c)
+    return SpatialStateSpace(A, B, accel)
+
+
+def track_correlations(vehicle) -> np.ndarray:
+    """(c, c) rho_ij of the corners' tracks: 1 on the same track, track_correlation across."""
+    track = np.array([corner.track for corner in vehicle.corners])
+    return np.where(track[:, None] == track[None, :], 1.0, vehicle.track_correlation)
+
+
+def road_noise_intensity_matrix(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> np.ndarray:
+    """(N, N) Q of A P + P A^T + Q = 0 on the road, the delays between corners included.
+
+    Corner k meets a point of its track d = (x_k - x_j) / v before corner j meets the same point of
+    its own, so E[y(t) nu_j(t)] = X_j = sum_k q rho_kj c_kj expm(A d) B_k over every k that leads j
+    (c = 1, or 1/2 at d = 0), and Q = sum_j X_j B_j^T + B_j X_j^T (MODEL.md section 8).
+    """
+    from scipy.linalg import expm
+
+    vehicle = model.spec.vehicle
+    q = 2.0 * vehicle.road.alpha * vehicle.road.variance * abs(speed)
+    x = np.array([corner.x for corner in vehicle.corners])
+    rho = track_correlations(vehicle)
+    B = ss.noise_inputs
+    X = 0.5 * q * B @ (rho * (x[:, None] == x[None, :]))  # corners side by side (d = 0): half each
+    propagators = {}
+    for k in range(x.size):
+        for j in range(x.size):
+            lead = (x[k] - x[j]) / speed
+            if lead > 0.0:
+                if lead not in propagators:
+                    propagators[lead] = expm(ss.A * lead)
+                X[:, j] += q * rho[k, j] * (propagators[lead] @ B[:, k])
+    return X @ B.T + B @ X.T
+
+
+@dataclass(frozen=True)
+class SpatialCovariance:
+    """Covariances of a spatial model's free coordinates and tip at one pose.
+
+    Attributes
+    ----------
+    model : the linearised model.
+    state_covariance : (N, N) of [q, qd, road heights].
+    tip_pose_covariance : (6, 6) of the tip's [x, y, z, rot x, rot y, rot z] small motion (ROS order),
+        m^2 / m rad / rad^2: the level measure in the vehicle frame, or the root frame of a shaken base.
+    tip_pose_covariance_body : (6, 6) the body measure (relative to the vehicle body).
+    tip_twist_covariance, tip_twist_covariance_body : (6, 6) of the tip's [linear; angular] velocity.
+    """
+
+    model: SpatialLinearModel
+    state_covariance: np.ndarray
     tip_pose_covariance: np.ndarray
+    tip_pose_covariance_body: np.ndarray
     tip_twist_covariance: np.ndarray
-    kinematics: ChainKinematics
+    tip_twist_covariance_body: np.ndarray
+
+    @property
+    def coordinates(self) -> tuple[str, ...]:
+        return self.model.coordinates
+
+    @property
+    def joint_covariance(self) -> np.ndarray:
+        """(f, f) of the free coordinates."""
+        f = self.model.n_free
+        return self.state_covariance[:f, :f]
+
+    @property
+    def joint_velocity_covariance(self) -> np.ndarray:
+        f = self.model.n_free
+        return self.state_covariance[f:2 * f, f:2 * f]
 
     @property
     def tip_covariance(self) -> np.ndarray:
         """(3, 3) of the tip position (x, y, z), m^2."""
         return self.tip_pose_covariance[:3, :3]
+
+    @property
+    def tip_covariance_body(self) -> np.ndarray:
+        return self.tip_pose_covariance_body[:3, :3]
 
     @property
     def tip_orientation_covariance(self) -> np.ndarray:
@@ -157,48 +358,78 @@ class SpatialCovariance:
     def principal(self) -> SpatialPrincipalAxes:
         return principal_axes_3d(self.tip_covariance)
 
-
-def flexible_matrices(spec, kin: ChainKinematics):
-    """(D, C, K, F, J) over the flexible joints: mass, damping, stiffness, base coupling M_qp, tip Jacobian."""
-    idx = 6 + np.array(spec.flexible_indices, dtype=int)
-    D = kin.mass_matrix[np.ix_(idx, idx)]
-    F = kin.mass_matrix[idx, :6]
-    K = np.diag([j.stiffness for j in spec.flexible_joints])
-    C = np.diag([j.damping for j in spec.flexible_joints])
-    return D, C, K, F, kin.tip_jacobian[:, idx]
+    @property
+    def principal_body(self) -> SpatialPrincipalAxes:
+        return principal_axes_3d(self.tip_covariance_body)
 
 
-def spatial_stationary_covariance(spec, theta) -> SpatialCovariance:
-    """Stationary covariance of a non-wheeled spatial model at joint positions ``theta`` (rad, chain order).
+def spatial_covariance_from_state(model: SpatialLinearModel, P: np.ndarray) -> SpatialCovariance:
+    """Project a state covariance onto the tip (J P J^T), both measures."""
+    f = model.n_free
+    Pqq, Pvv = P[:f, :f], P[f:2 * f, f:2 * f]
+    J, Jb = model.tip_jacobian, model.tip_jacobian_body
+    return SpatialCovariance(model, P, J @ Pqq @ J.T, Jb @ Pqq @ Jb.T, J @ Pvv @ J.T, Jb @ Pvv @ Jb.T)
+
+
+def rest_state_covariance(model: SpatialLinearModel) -> np.ndarray:
+    """(N, N) state covariance of a wheeled vehicle at rest on a random road (MODEL.md 5.2, both tracks).
+
+    The body sits statically on its springs over the road heights, whose covariance is
+    rho_ij sigma2 e^{-alpha |x_i - x_j|}; nothing moves, the arm is not deflected.
+    """
+    vehicle = model.spec.vehicle
+    f = model.n_free
+    c = len(vehicle.corners)
+    x = np.array([corner.x for corner in vehicle.corners])
+    heights = (vehicle.road.variance * track_correlations(vehicle)
+               * np.exp(-vehicle.road.alpha * np.abs(x[:, None] - x[None, :])))
+    C0 = np.zeros((2 * f + c, c))
+    C0[:f] = np.linalg.solve(model.stiffness, model.road_stiffness_inputs.T)
+    C0[2 * f:] = np.eye(c)
+    return C0 @ heights @ C0.T
+
+
+def spatial_stationary_covariance(spec, theta, speed: float = 0.0) -> SpatialCovariance:
+    """Stationary covariance of a spatial model at joint positions ``theta`` (rad, chain order).
+
+    Parameters
+    ----------
+    spec : the model (any base).
+    theta : URDF joint positions, chain order.
+    speed : forward speed, m/s (wheeled; at ``|speed| <= REST_SPEED`` the vehicle rests on the road).
 
     Raises
     ------
     SingularMassMatrixError, NoStationaryCovarianceError
-        If the flexible joints' mass matrix is singular, or a mode is undamped.
+        If the free coordinates' mass matrix is singular, or an excited mode is undamped.
+    ModelSpecError
+        If ``theta`` or ``speed`` is malformed.
     """
     from scipy.linalg import solve_continuous_lyapunov
 
-    from .errors import SingularMassMatrixError
+    from .covariance import REST_SPEED
 
-    kin = chain_kinematics(spec.chain, theta)
-    D, C, K, F, J = flexible_matrices(spec, kin)
-    f = D.shape[0]
-    try:
-        np.linalg.cholesky(D)
-    except np.linalg.LinAlgError as err:
-        raise SingularMassMatrixError("the flexible joints' mass matrix is singular at this pose: a joint moves "
-                                      "no mass (a massless link?)") from err
-    Dinv = np.linalg.inv(D)
-    A = np.block([[np.zeros((f, f)), np.eye(f)], [-Dinv @ K, -Dinv @ C]])
-    B = np.vstack([np.zeros((f, 6)), -Dinv @ F])
-    Q = B @ np.diag(spec.intensities) @ B.T
-    if not Q.any():
-        P = np.zeros((2 * f, 2 * f))
+    speed = float(speed)
+    if not np.isfinite(speed):
+        raise ModelSpecError("speed", f"must be finite, got {speed}")
+    model = build_spatial_model(spec, theta)
+    if spec.wheeled and abs(speed) <= REST_SPEED:
+        return spatial_covariance_from_state(model, rest_state_covariance(model))
+    ss = spatial_state_space(model, speed)
+    if spec.wheeled:
+        Q = road_noise_intensity_matrix(model, ss, speed)
     else:
-        check_hurwitz(A, f"model {spec.name or spec.model!r}")
-        P = solve_continuous_lyapunov(A, -Q)
-        P = 0.5 * (P + P.T)
+        B = ss.noise_inputs
+        Q = B @ np.diag(spec.intensities) @ B.T
+    if not Q.any():
+        return spatial_covariance_from_state(model, np.zeros_like(ss.A))
+    check_hurwitz(ss.A, f"model {spec.name or spec.model!r}")
+    P = solve_continuous_lyapunov(ss.A, -Q)  # Bartels-Stewart, O(N^3)
     if not np.isfinite(P).all():
         raise NoStationaryCovarianceError("the stationary covariance is not finite")
-    Pqq, Pvv = P[:f, :f], P[f:, f:]
-    return SpatialCovariance(spec.flexible_names, Pqq, Pvv, J @ Pqq @ J.T, J @ Pvv @ J.T, kin)
+    return spatial_covariance_from_state(model, 0.5 * (P + P.T))
+
+
+def spatial_mean_deflection(model: SpatialLinearModel, forward_accel: float) -> np.ndarray:
+    """(f,) steady mean deflection of the free coordinates under a constant forward acceleration, K q = f_ax a_x."""
+    return np.linalg.solve(model.stiffness, model.forward_accel_input * float(forward_accel))

@@ -1,19 +1,27 @@
-"""Model files of spatial chains: a URDF, the chain in it, each joint's flexibility, the base's excitation.
+"""Model files of spatial chains: a URDF, the chain in it, each joint's flexibility, the base.
 
 ```yaml
-model: nonwheeled
+model: full_car                      # nonwheeled | quarter_car | half_car | full_car
 urdf: arm.urdf                       # relative to this file; .xacro expanded
 chain: {root: base_link, tip: tool0}
 joints:                              # every chain joint
   shoulder_pan_joint: {stiffness: 4.0e4, damping: 25.0}
   wrist_3_joint: {rigid: true}
-base_excitation:                     # root-frame accelerations of the root origin, white
+body:                                # wheeled: the sprung body
+  mass: 95.0
+  inertia: {roll: 4.1, pitch: 9.7}   # kg m^2 about its CG
+  mount: {xyz: [0.21, -0.05, 0.24], rpy: [0, 0, 0.25]}   # chain root in the body frame (origin at the CG)
+suspensions:                         # each corner {x, y, stiffness, damping}, from the CG
+  - {x: 0.52, y: 0.31, stiffness: 2.9e4, damping: 1.1e3}
+road: {type: exponential, variance: 1.4e-4, alpha: 0.41, track_correlation: 0.55}
+base_excitation:                     # non-wheeled: root-frame accelerations of the root origin, white
   intensity: {x: 0.2, y: 0.1, z: 1.0, roll: 0.01, pitch: 0.03, yaw: 0.0}
 ```
 
-Joint positions are the URDF's, in chain order. So far the non-wheeled
-base only (MODEL.md section 8); wheeled spatial models are refused with
-that said.
+Joint positions are the URDF's, in chain order (MODEL.md section 8). A
+quarter car has one corner, a half car two on the centre line (front
+first), a full car three or more off it, left (y > 0) and right (y < 0)
+wheels on their own road tracks.
 """
 
 from __future__ import annotations
@@ -22,12 +30,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from .chain import Chain, chain_from_urdf, load_urdf_text
+import numpy as np
+
+from .chain import Chain, chain_from_urdf, load_urdf_text, transform
 from .errors import ModelSpecError
-from .spec import ModelSpec, _check_keys, _mapping, _number, parse_model, read_model_file
+from .spec import (LimitsSpec, ModelSpec, RoadSpec, _check_keys, _is_number, _mapping, _number, _parse_road,
+                   parse_limits, parse_model, read_model_file)
 
 #: the base's six acceleration axes, in the order of the mass matrix's base columns
 BASE_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+
+#: free body coordinates of each wheeled base: name -> column of the base twist [v (3), w (3)]
+BODY_COORDINATES = {"quarter_car": ("heave",), "half_car": ("heave", "pitch"),
+                    "full_car": ("heave", "roll", "pitch")}
+BODY_COLUMNS = {"heave": 2, "roll": 3, "pitch": 4}
+WHEELED_KINDS = tuple(BODY_COORDINATES)
 
 
 @dataclass(frozen=True)
@@ -40,19 +57,62 @@ class SpatialJointSpec:
     rigid: bool = False
 
 
+@dataclass(frozen=True)
+class CornerSpec:
+    """One wheel's suspension: (x, y) from the CG in m, vertical stiffness N/m, damping N s/m."""
+
+    x: float
+    y: float
+    stiffness: float
+    damping: float
+
+    @property
+    def track(self) -> int:
+        """Road track under the wheel: 0 left (y >= 0; the one track of quarter and half cars), 1 right."""
+        return 0 if self.y >= 0.0 else 1
+
+
+@dataclass(frozen=True, eq=False)
+class VehicleSpec:
+    """The sprung body of a wheeled base, its corners and the road.
+
+    Attributes
+    ----------
+    mass : kg.
+    roll_inertia, pitch_inertia : kg m^2 about the CG (x and y axes).
+    mount : (4, 4) the chain root's frame in the body frame (origin at the CG, x forward, z up).
+    corners : the suspensions.
+    road : each track's profile.
+    track_correlation : rho of the left and right tracks (1 with one track).
+    """
+
+    mass: float
+    roll_inertia: float
+    pitch_inertia: float
+    mount: np.ndarray
+    corners: tuple[CornerSpec, ...]
+    road: RoadSpec
+    track_correlation: float = 1.0
+
+
 @dataclass(frozen=True, eq=False)
 class SpatialModelSpec:
-    """A spatial chain model: the URDF chain, its joints' flexibility, the base excitation."""
+    """A spatial chain model: the URDF chain, its joints' flexibility, the base and its excitation."""
 
     model: str
     chain: Chain
     joints: tuple[SpatialJointSpec, ...]
-    intensities: tuple[float, ...]  # (6,) base acceleration intensities, BASE_AXES order
+    intensities: tuple[float, ...]  # (6,) base acceleration intensities, BASE_AXES order (non-wheeled)
     name: str = ""
     urdf: str = ""
+    vehicle: VehicleSpec | None = None
+    limits: LimitsSpec = LimitsSpec()
 
-    wheeled = False
     spatial = True
+
+    @property
+    def wheeled(self) -> bool:
+        return self.vehicle is not None
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -75,11 +135,18 @@ class SpatialModelSpec:
         return tuple(j.name for j in self.flexible_joints)
 
     @property
+    def base_coordinates(self) -> tuple[str, ...]:
+        """The free body coordinates (heave, roll, pitch; none for a shaken base)."""
+        return BODY_COORDINATES.get(self.model, ())
+
+    @property
     def coordinates(self) -> tuple[str, ...]:
-        return self.flexible_names
+        return self.base_coordinates + self.flexible_names
 
 
-_TOP_KEYS = {"model", "name", "description", "urdf", "chain", "joints", "base_excitation"}
+_TOP_KEYS = {"model", "name", "description", "urdf", "chain", "joints", "base_excitation", "body", "suspensions",
+             "road", "limits"}
+_WHEELED_KEYS = ("body", "suspensions", "road", "limits")
 
 
 def is_spatial(data: Any) -> bool:
@@ -97,11 +164,9 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".") -> SpatialModelSp
     """
     data = _mapping(data, "(top level)")
     kind = data.get("model")
-    if kind in ("quarter_car", "half_car", "full_car"):
-        raise ModelSpecError("model", f"a URDF chain on a {kind} is not modelled yet: only model: nonwheeled "
-                                      "takes a urdf so far")
-    if kind != "nonwheeled":
-        raise ModelSpecError("model", f"must be nonwheeled for a URDF chain, got {kind!r}")
+    if kind != "nonwheeled" and kind not in WHEELED_KINDS:
+        raise ModelSpecError("model", f"unknown model {kind!r} (expected one of: nonwheeled, "
+                                      f"{', '.join(WHEELED_KINDS)})")
     _check_keys(data, _TOP_KEYS, "")
     name = data.get("name", "")
     if not isinstance(name, str):
@@ -118,13 +183,27 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".") -> SpatialModelSp
     chain = chain_from_urdf(load_urdf_text(path), chain_data["root"], chain_data["tip"], where=str(path))
     if not chain.n_joints:
         raise ModelSpecError("chain", f"no revolute or continuous joint between {chain.root!r} and {chain.tip!r}")
-    joints_data = _mapping(data.get("joints"), "joints")
+    joints = _parse_joints(data.get("joints"), chain)
+    if kind == "nonwheeled":
+        for key in _WHEELED_KEYS:
+            if key in data:
+                raise ModelSpecError(key, "not used by a nonwheeled model (its base accelerations are given)")
+        return SpatialModelSpec(kind, chain, joints, _parse_intensities(data.get("base_excitation")), name,
+                                str(path))
+    if "base_excitation" in data:
+        raise ModelSpecError("base_excitation", f"not used by a {kind} model (the road excites it)")
+    return SpatialModelSpec(kind, chain, joints, (0.0,) * len(BASE_AXES), name, str(path),
+                            _parse_vehicle(data, kind), parse_limits(data.get("limits")))
+
+
+def _parse_joints(data: Any, chain: Chain) -> tuple[SpatialJointSpec, ...]:
+    data = _mapping(data, "joints")
     joints = []
     for joint in chain.joint_names:
         path_key = f"joints.{joint}"
-        if joint not in joints_data:
+        if joint not in data:
             raise ModelSpecError(path_key, "missing: every chain joint needs {stiffness, damping} or {rigid: true}")
-        item = _mapping(joints_data[joint], path_key)
+        item = _mapping(data[joint], path_key)
         _check_keys(item, {"stiffness", "damping", "rigid"}, path_key)
         rigid = item.get("rigid", False)
         if not isinstance(rigid, bool):
@@ -136,19 +215,92 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".") -> SpatialModelSp
             continue
         joints.append(SpatialJointSpec(joint, _number(item, "stiffness", path_key, positive=True),
                                        _number(item, "damping", path_key, nonnegative=True)))
-    extra = sorted(set(joints_data) - set(chain.joint_names))
+    extra = sorted(set(data) - set(chain.joint_names))
     if extra:
         raise ModelSpecError(f"joints.{extra[0]}", f"not a revolute or continuous joint of the chain "
                                                    f"{chain.root} -> {chain.tip} ({', '.join(chain.joint_names)})")
-    if not any(not j.rigid for j in joints):
+    if all(j.rigid for j in joints):
         raise ModelSpecError("joints", "every chain joint is rigid: nothing can vibrate")
-    exc = _mapping(data.get("base_excitation"), "base_excitation")
+    return tuple(joints)
+
+
+def _parse_intensities(data: Any) -> tuple[float, ...]:
+    exc = _mapping(data, "base_excitation")
     _check_keys(exc, {"intensity"}, "base_excitation")
     intensity = _mapping(exc.get("intensity"), "base_excitation.intensity")
     _check_keys(intensity, set(BASE_AXES), "base_excitation.intensity")
-    q = tuple(_number(intensity, axis, "base_excitation.intensity", required=False, nonnegative=True)
-              for axis in BASE_AXES)
-    return SpatialModelSpec(kind, chain, tuple(joints), q, name, str(path))
+    return tuple(_number(intensity, axis, "base_excitation.intensity", required=False, nonnegative=True)
+                 for axis in BASE_AXES)
+
+
+def _vector3(data: Mapping[str, Any], key: str, path: str) -> tuple[float, float, float]:
+    value = data.get(key, [0.0, 0.0, 0.0])
+    if (not isinstance(value, (list, tuple)) or len(value) != 3
+            or not all(_is_number(v) and np.isfinite(v) for v in value)):
+        raise ModelSpecError(f"{path}.{key}", f"must be three finite numbers, got {value!r}")
+    return tuple(float(v) for v in value)
+
+
+def _parse_vehicle(data: Mapping[str, Any], kind: str) -> VehicleSpec:
+    for key in ("body", "suspensions", "road"):
+        if key not in data:
+            raise ModelSpecError(key, f"missing required key for a {kind} model")
+    body = _mapping(data["body"], "body")
+    _check_keys(body, {"mass", "inertia", "mount"}, "body")
+    mass = _number(body, "mass", "body", positive=True)
+    needed = [c for c in BODY_COORDINATES[kind] if c != "heave"]
+    inertia = _mapping(body.get("inertia", {}), "body.inertia")
+    _check_keys(inertia, {"roll", "pitch"}, "body.inertia")
+    roll, pitch = (_number(inertia, axis, "body.inertia", required=axis in needed, positive=axis in needed,
+                           nonnegative=True) for axis in ("roll", "pitch"))
+    mount = _mapping(body.get("mount", {}), "body.mount")
+    _check_keys(mount, {"xyz", "rpy"}, "body.mount")
+    mount_frame = transform(_vector3(mount, "xyz", "body.mount"), _vector3(mount, "rpy", "body.mount"))
+    corners = _parse_corners(data["suspensions"], kind)
+    road_data = dict(_mapping(data["road"], "road"))
+    rho = 1.0
+    if kind == "full_car":
+        if "track_correlation" not in road_data:
+            raise ModelSpecError("road.track_correlation", "missing required key for a full_car: the correlation "
+                                                           "of the left and right tracks' profiles, -1 to 1")
+        rho = _number(road_data, "track_correlation", "road")
+        if not -1.0 <= rho <= 1.0:
+            raise ModelSpecError("road.track_correlation", f"must be within [-1, 1], got {rho}")
+        del road_data["track_correlation"]
+    elif "track_correlation" in road_data:
+        raise ModelSpecError("road.track_correlation", f"a {kind} runs on one track")
+    return VehicleSpec(mass, roll, pitch, mount_frame, corners, _parse_road(road_data, "road"), rho)
+
+
+def _parse_corners(data: Any, kind: str) -> tuple[CornerSpec, ...]:
+    if not isinstance(data, list):
+        raise ModelSpecError("suspensions", f"must be a list of corners, got {type(data).__name__}")
+    fewest, most = {"quarter_car": (1, 1), "half_car": (2, 2), "full_car": (3, None)}[kind]
+    if not fewest <= len(data) <= (most or len(data)):
+        wanted = f"exactly {fewest}" if most else f"{fewest} or more"
+        raise ModelSpecError("suspensions", f"a {kind} needs {wanted} corner(s), got {len(data)}")
+    corners = []
+    for i, item in enumerate(data):
+        path = f"suspensions[{i}]"
+        item = _mapping(item, path)
+        _check_keys(item, {"x", "y", "stiffness", "damping"}, path)
+        x = _number(item, "x", path, required=kind != "quarter_car")
+        y = _number(item, "y", path, required=kind == "full_car")
+        if kind != "full_car" and y != 0.0:
+            raise ModelSpecError(f"{path}.y", f"a {kind}'s wheels run on the centre line (y = 0), got {y}")
+        if kind == "full_car" and y == 0.0:
+            raise ModelSpecError(f"{path}.y", "a full_car wheel is on the left (y > 0) or right (y < 0) track")
+        corners.append(CornerSpec(x, y, _number(item, "stiffness", path, positive=True),
+                                  _number(item, "damping", path, nonnegative=True)))
+    if kind == "half_car" and not corners[0].x > 0.0 > corners[1].x:
+        raise ModelSpecError("suspensions", f"a half_car's front corner is ahead of the CG (x > 0) and its rear "
+                                            f"behind (x < 0), got x = {corners[0].x}, {corners[1].x}")
+    if kind == "full_car":
+        support = np.array([[1.0, c.y, -c.x] for c in corners])
+        if np.linalg.matrix_rank(support) < 3:
+            raise ModelSpecError("suspensions", "the corners lie on one line: nothing holds the body in roll or "
+                                                "pitch")
+    return tuple(corners)
 
 
 def load_any_model(path: str | Path) -> ModelSpec | SpatialModelSpec:

@@ -343,6 +343,16 @@ def _parse_base_excitation(data: Any, path: str) -> BaseExcitationSpec:
 _TOP_KEYS = {"model", "name", "description", "links", "body", "suspensions", "road", "base_excitation", "limits"}
 
 
+def parse_limits(data: Any) -> LimitsSpec:
+    """The optional ``limits`` mapping of a wheeled model (None: no limits given)."""
+    if data is None:
+        return LimitsSpec()
+    data = _mapping(data, "limits")
+    _check_keys(data, {"max_speed", "max_accel"}, "limits")
+    return LimitsSpec(*(_number(data, key, "limits", positive=True) if key in data else None
+                        for key in ("max_speed", "max_accel")))
+
+
 def parse_model(data: Any) -> ModelSpec:
     """Validate a decoded model mapping and build a :class:`ModelSpec`.
 
@@ -386,12 +396,7 @@ def parse_model(data: Any) -> ModelSpec:
 
     if "base_excitation" in data:
         raise ModelSpecError("base_excitation", f"not used by a {kind} model (the road excites it)")
-    limits = LimitsSpec()
-    if data.get("limits") is not None:
-        ldata = _mapping(data["limits"], "limits")
-        _check_keys(ldata, {"max_speed", "max_accel"}, "limits")
-        limits = LimitsSpec(*(_number(ldata, key, "limits", positive=True) if key in ldata else None
-                              for key in ("max_speed", "max_accel")))
+    limits = parse_limits(data.get("limits"))
     if "body" not in data:
         raise ModelSpecError("body", f"missing required key for a {kind} model")
     bdata = _mapping(data["body"], "body")
@@ -450,13 +455,27 @@ def load_model(path: str | Path) -> ModelSpec:
     return parse_model(data)
 
 
+def _yaml_loader():
+    """A safe YAML loader that reads ``3.0e4`` as the number YAML 1.2 says it is (PyYAML, YAML 1.1, reads a string)."""
+    import re
+
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(
+        r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789"))
+    return Loader
+
+
 def read_model_file(path: str | Path) -> Any:
     """The decoded YAML of a model file (no validation)."""
     import yaml
 
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_yaml_loader())
     except OSError as err:
         raise ModelSpecError("", f"cannot read model file {path}: {err.strerror or err}") from err
     except yaml.YAMLError as err:

@@ -142,7 +142,28 @@ def test_covariance_of_a_urdf_chain_model(tmp_path):
     np.testing.assert_allclose(got["joint_covariance"], ref["joint_covariance"], rtol=1e-9)
     assert "principal std major" in run("mobman_ros.cli.covariance", str(tmp_path / "arm.yaml"),
                                         "--theta", "0,0").stdout
+    proc = run("mobman_ros.cli.covariance", str(tmp_path / "arm.yaml"), "--theta", "0,0", "--speed", "1",
+               check=False)
+    assert proc.returncode == 2 and "--speed: a nonwheeled model has a shaken base" in proc.stderr
     # the commands that take planar models only say so, exit 3
     proc = run("mobman_ros.cli.sweep", str(tmp_path / "arm.yaml"), "--grid", "shoulder=0:1:3", "-o",
                str(tmp_path / "s.npz"), check=False)
     assert proc.returncode == 3 and "URDF chain model" in proc.stderr
+
+
+def test_covariance_of_the_bundled_ur5e_on_a_full_car():
+    """The bundled UR5e on a four-wheeled base: the vehicle-frame keys, both measures, the command's numbers
+    those of the core."""
+    from mobman_ros.core.spatial import spatial_stationary_covariance
+    from mobman_ros.core.spatial_spec import load_any_model
+
+    theta = "0,-1.2,1.6,-1.9,-1.57,0"
+    got = json.loads(run("mobman_ros.cli.covariance", str(CONFIG / "ur5e_husky.yaml"), "--theta", theta,
+                         "--speed", "0.8", "--json").stdout)
+    assert got["model"] == "full_car" and got["speed"] == 0.8 and got["frame"].startswith("vehicle frame")
+    assert got["coordinates"][:3] == ["heave", "roll", "pitch"] and len(got["joints"]) == 6
+    ref = spatial_stationary_covariance(load_any_model(CONFIG / "ur5e_husky.yaml"),
+                                        [float(t) for t in theta.split(",")], 0.8)
+    np.testing.assert_allclose(got["tip_pose_covariance"], ref.tip_pose_covariance, rtol=1e-12)
+    np.testing.assert_allclose(got["tip_covariance_body"], ref.tip_covariance_body, rtol=1e-12)
+    assert got["principal_body"]["variances"][0] < got["principal"]["variances"][0]

@@ -10,7 +10,8 @@ from mobman_ros.core.builder import build_linear_model
 from mobman_ros.core.chain import chain_from_urdf
 from mobman_ros.core.covariance import stationary_covariance
 from mobman_ros.core.errors import ModelSpecError
-from mobman_ros.core.spatial import chain_kinematics, flexible_matrices, spatial_stationary_covariance
+from mobman_ros.core.spatial import (build_spatial_model, chain_kinematics, spatial_mean_deflection,
+                                     spatial_stationary_covariance)
 from mobman_ros.core.spatial_spec import parse_spatial_model
 
 
@@ -92,6 +93,19 @@ def test_mass_matrix_and_jacobian_equal_pinocchio(theta):
     np.testing.assert_allclose(kin.tip_pose, tip, rtol=0, atol=1e-13)
 
 
+@pytest.mark.parametrize("theta", [[0.0, -1.2, 1.6, -1.9, -1.57, 0.0], [0.9, -0.3, 2.4, 0.7, 1.1, -2.0]])
+def test_the_bundled_ur5e_equals_pinocchio(theta):
+    from pathlib import Path
+
+    xml = (Path(__file__).resolve().parents[2] / "config" / "ur5e" / "ur5e.urdf").read_text()
+    chain = chain_from_urdf(xml, "base_link", "tool0")
+    kin = chain_kinematics(chain, theta)
+    M, J, tip = pinocchio_terms(xml, theta, "tool0")
+    np.testing.assert_allclose(kin.mass_matrix, M, rtol=0, atol=1e-12 * np.abs(M).max())
+    np.testing.assert_allclose(kin.tip_jacobian, J, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(kin.tip_pose, tip, rtol=0, atol=1e-13)
+
+
 def planar_arm_urdf(spec):
     """The planar model's links as a URDF chain in the x-z plane: axes along -y (MODEL.md section 2)."""
     parts = [link_xml("mount")]
@@ -144,7 +158,8 @@ def frequency_domain_covariance(spec, theta):
     """R_qq = int H F W F^T H^H dw / (2 pi), H = (K - w^2 D + i w C)^-1: shares only the rigid-body terms."""
     from scipy.integrate import quad_vec
 
-    D, C, K, F, _ = flexible_matrices(spec, chain_kinematics(spec.chain, theta))
+    model = build_spatial_model(spec, theta)
+    D, C, K, F = model.mass, model.damping, model.stiffness, -model.base_accel_inputs
     W = np.diag(spec.intensities)
     modes = np.sqrt(np.abs(np.linalg.eigvals(np.linalg.solve(D, K))))
 
@@ -205,7 +220,12 @@ def test_impossible_urdfs_are_refused_by_element(tmp_path, change, key, message)
     (lambda d: d["chain"].update(tip="nowhere"), "chain.tip", "has no link 'nowhere'"),
     (lambda d: d["chain"].update(root="l3", tip="l1"), "chain.tip", "not reachable from the root"),
     (lambda d: d["joints"]["j1"].update(stiffness=0.0), "joints.j1.stiffness", "must be > 0"),
-    (lambda d: d.update(model="half_car"), "model", "not modelled yet"),
+    (lambda d: d.update(model="half_car"), "base_excitation", "not used by a half_car model"),
+    (lambda d: d.update(model="half_car", base_excitation=None) or d.pop("base_excitation"), "body",
+     "missing required key for a half_car"),
+    (lambda d: d.update(model="tricycle"), "model", "unknown model 'tricycle'"),
+    (lambda d: d.update(road={"type": "exponential", "variance": 1e-4, "alpha": 0.4}), "road",
+     "not used by a nonwheeled model"),
 ])
 def test_bad_spatial_model_files_name_the_key(tmp_path, edit, key, message):
     joints = {j: {"stiffness": 1e4, "damping": 5.0} for j in ("j1", "j2", "j3", "j4")}
@@ -214,3 +234,236 @@ def test_bad_spatial_model_files_name_the_key(tmp_path, edit, key, message):
     with pytest.raises(ModelSpecError) as err:
         parse_spatial_model(data, tmp_path)
     assert err.value.key == key and message in str(err.value)
+
+
+# --- wheeled bases ---------------------------------------------------------------------------------------------
+
+def wheeled_model_file(tmp_path, xml, joints, root, tip, kind, body, corners, road, name="car"):
+    (tmp_path / f"{name}.urdf").write_text(xml)
+    data = {"model": kind, "urdf": f"{name}.urdf", "chain": {"root": root, "tip": tip}, "joints": joints,
+            "body": body, "suspensions": corners, "road": road}
+    (tmp_path / f"{name}.yaml").write_text(yaml.safe_dump(data))
+    return data
+
+
+def planar_as_spatial(tmp_path, planar, name="planar"):
+    """A planar wheeled model written as a URDF chain on the same body, corners on the centre line."""
+    joints = {l.name: {"stiffness": l.stiffness, "damping": l.damping} for l in planar.links}
+    body = {"mass": planar.body.mass, "inertia": {"pitch": planar.body.pitch_inertia},
+            "mount": {"xyz": [planar.body.mount[0], 0.0, planar.body.mount[1]]}}
+    corners = [{"x": s.x, "stiffness": s.stiffness, "damping": s.damping} for s in planar.suspensions]
+    road = {"type": "exponential", "variance": planar.road.variance, "alpha": planar.road.alpha}
+    return parse_spatial_model(wheeled_model_file(tmp_path, planar_arm_urdf(planar), joints, "mount", "tip",
+                                                  planar.model, body, corners, road, name), tmp_path)
+
+
+#: planar (x, z, angle) -> spatial pose rows (x, z, rot y), rot y = -angle; planar pitch b_th = -REP-103 pitch
+PLANE_ROWS, PLANE_SIGN = [0, 2, 4], np.array([1.0, 1.0, -1.0])
+
+
+@pytest.mark.parametrize("kind", ["quarter_car", "half_car"])
+@pytest.mark.parametrize("speed", [2.0, -1.5, 0.0])
+def test_a_planar_chain_on_a_wheeled_body_equals_the_planar_builder(tmp_path, quarter_car, half_car, kind, speed):
+    planar = {"quarter_car": quarter_car, "half_car": half_car}[kind]
+    spatial = planar_as_spatial(tmp_path, planar)
+    assert spatial.coordinates == planar.coordinates
+    theta = [0.4, -0.9]
+    got = spatial_stationary_covariance(spatial, theta, speed)
+    ref_model = build_linear_model(planar, theta)
+    ref = stationary_covariance(ref_model, speed)
+    flip = np.array([-1.0 if c == "pitch" else 1.0 for c in planar.coordinates])
+    scale = np.abs(ref.joint_covariance[0]).max()
+    np.testing.assert_allclose(got.joint_covariance, ref.joint_covariance[0] * np.outer(flip, flip), rtol=0,
+                               atol=1e-10 * scale)
+    np.testing.assert_allclose(got.joint_velocity_covariance, ref.joint_velocity_covariance[0] * np.outer(flip, flip),
+                               rtol=0, atol=1e-10 * np.abs(ref.joint_velocity_covariance[0]).max())
+    for measure, planar_cov in (("tip_pose_covariance", ref.tip_covariance_full),
+                                ("tip_pose_covariance_body", ref.tip_covariance_body_full)):
+        cov = getattr(got, measure)
+        np.testing.assert_allclose(cov[np.ix_(PLANE_ROWS, PLANE_ROWS)], planar_cov[0] * np.outer(PLANE_SIGN, PLANE_SIGN),
+                                   rtol=0, atol=1e-10 * np.abs(planar_cov[0]).max())
+    # and the mean deflection under a forward acceleration
+    from mobman_ros.core.covariance import static_mean_deflection
+
+    mean = spatial_mean_deflection(got.model, 1.3)
+    np.testing.assert_allclose(mean, static_mean_deflection(ref_model, 1.3)[0] * flip, rtol=1e-10, atol=1e-16)
+
+
+#: a full car's corners, staggered so that every pair of wheels has its own delay
+CORNERS = [{"x": 0.52, "y": 0.31, "stiffness": 2.9e4, "damping": 1.1e3},
+           {"x": 0.50, "y": -0.33, "stiffness": 3.1e4, "damping": 1.0e3},
+           {"x": -0.45, "y": 0.30, "stiffness": 2.6e4, "damping": 0.9e3},
+           {"x": -0.47, "y": -0.29, "stiffness": 2.7e4, "damping": 1.2e3}]
+ARM_JOINTS = {"j1": {"stiffness": 4.0e4, "damping": 30.0}, "j2": {"stiffness": 2.5e4, "damping": 20.0},
+              "j3": {"rigid": True}, "j4": {"stiffness": 3.0e3, "damping": 4.0}}
+FULL_BODY = {"mass": 95.0, "inertia": {"roll": 4.1, "pitch": 9.7},
+             "mount": {"xyz": [0.21, -0.05, 0.24], "rpy": [0.02, -0.03, 0.25]}}
+
+
+def full_car(tmp_path, rho=0.55, corners=CORNERS):
+    road = {"type": "exponential", "variance": 1.4e-4, "alpha": 0.41, "track_correlation": rho}
+    return parse_spatial_model(wheeled_model_file(tmp_path, SPATIAL_ARM, ARM_JOINTS, "base", "tool", "full_car",
+                                                  FULL_BODY, corners, road), tmp_path)
+
+
+def road_frequency_domain_covariance(spec, theta, speed):
+    """R = int H G S G^H H^H dw over both tracks (MODEL.md section 8), written from the model's definition.
+
+    S_ij = rho_ij S(w) e^{i w (d_i - d_j)}, G_(:,i) = (k_i + i w c_i) e_i, e_i = [1, y_i, -x_i, 0...]; K and C
+    assembled here from the corners and joints. The velocity integrand tends to A_ij S(w) e^{i w (d_i - d_j)},
+    A_ij = c_i c_j D^-1 e_i e_j^T D^-1, whose integral is closed (rho_ij A_ij sigma2 e^{-alpha |v| |d_i - d_j|}):
+    it is subtracted so that what quad integrates decays.
+    """
+    from scipy.integrate import quad_vec
+
+    D = build_spatial_model(spec, theta).mass  # the rigid-body terms, checked against pinocchio above
+    vehicle = spec.vehicle
+    f, nb = D.shape[0], 3
+    E = np.zeros((len(vehicle.corners), f))
+    for i, c in enumerate(vehicle.corners):
+        E[i, :3] = 1.0, c.y, -c.x
+    k = np.array([c.stiffness for c in vehicle.corners])
+    c = np.array([c.damping for c in vehicle.corners])
+    K = E.T @ np.diag(k) @ E + np.diag([0.0] * nb + [j.stiffness for j in spec.flexible_joints])
+    C = E.T @ np.diag(c) @ E + np.diag([0.0] * nb + [j.damping for j in spec.flexible_joints])
+    same_side = np.sign([c.y for c in vehicle.corners])
+    rho = np.where(same_side[:, None] == same_side[None, :], 1.0, vehicle.track_correlation)
+    delay = np.array([c.x for c in vehicle.corners]) / speed
+    phase = delay[:, None] - delay[None, :]
+    a, var = vehicle.road.alpha * abs(speed), vehicle.road.variance
+    Dinv_E = np.linalg.solve(D, E.T)  # (f, c)
+    A = np.einsum("ai,bj,i,j->ijab", Dinv_E, Dinv_E, c, c)  # (c, c, f, f)
+    modes = np.sqrt(np.abs(np.linalg.eigvals(np.linalg.solve(D, K))))
+
+    def integrand(u, power):  # w = tan(u) maps [0, pi/2) onto [0, inf)
+        w = math.tan(u)
+        HG = np.linalg.solve(K - w * w * D + 1j * w * C, E.T * (k + 1j * w * c))  # (f, c)
+        S = var * a / (math.pi * (w * w + a * a)) * rho * np.exp(1j * w * phase)
+        terms = w ** power * np.einsum("ai,bj->ijab", HG, HG.conj())
+        if power == 2:
+            terms = terms - A
+        return np.einsum("ij,ijab->ab", S, terms).real * (1.0 + w * w)
+
+    points = sorted({math.atan(m) for m in modes} | {math.atan(a)})
+    out = []
+    for power in (0, 2):
+        value, _ = quad_vec(lambda u: integrand(u, power), 0.0, math.pi / 2, points=points, epsrel=1e-7,
+                            epsabs=0.0, limit=20000)
+        value = 2.0 * value  # the integrand at -w is the conjugate of that at w
+        if power == 2:
+            value = value + np.einsum("ij,ijab->ab", rho * var * np.exp(-a * np.abs(phase)), A)
+        out.append(value)
+    return out
+
+
+@pytest.mark.parametrize("speed", [1.7, -0.9])
+def test_full_car_covariance_equals_the_frequency_domain_integral(tmp_path, speed):
+    spec = full_car(tmp_path)
+    assert spec.coordinates == ("heave", "roll", "pitch", "j1", "j2", "j4")
+    got = spatial_stationary_covariance(spec, SPATIAL_THETA, speed)
+    Rqq, Rvv = road_frequency_domain_covariance(spec, SPATIAL_THETA, speed)
+    # (reached: 5.7e-10 and 1.0e-8 of the largest entry, the quadrature's error at epsrel 1e-7; 2e-13 and 7e-11
+    # at 1e-10, in 30 s a speed)
+    np.testing.assert_allclose(got.joint_covariance, Rqq, rtol=0, atol=2e-9 * np.abs(Rqq).max())
+    np.testing.assert_allclose(got.joint_velocity_covariance, Rvv, rtol=0, atol=3e-8 * np.abs(Rvv).max())
+
+
+def test_a_symmetric_full_car_on_one_road_equals_the_half_car(tmp_path, half_car):
+    """rho = 1 and mirror-symmetric corners of half the stiffness: roll is never excited, the rest is the half car."""
+    half = planar_as_spatial(tmp_path, half_car, "half")
+    corners = [{"x": s.x, "y": side * 0.4, "stiffness": s.stiffness / 2, "damping": s.damping / 2}
+               for s in half_car.suspensions for side in (1.0, -1.0)]
+    road = {"type": "exponential", "variance": half_car.road.variance, "alpha": half_car.road.alpha,
+            "track_correlation": 1.0}
+    body = {"mass": half_car.body.mass, "inertia": {"roll": 3.0, "pitch": half_car.body.pitch_inertia},
+            "mount": {"xyz": [half_car.body.mount[0], 0.0, half_car.body.mount[1]]}}
+    joints = {l.name: {"stiffness": l.stiffness, "damping": l.damping} for l in half_car.links}
+    full = parse_spatial_model(wheeled_model_file(tmp_path, planar_arm_urdf(half_car), joints, "mount", "tip",
+                                                  "full_car", body, corners, road, "full"), tmp_path)
+    theta = [0.4, -0.9]
+    for speed in (1.2, -2.0, 0.0):
+        got = spatial_stationary_covariance(full, theta, speed)
+        ref = spatial_stationary_covariance(half, theta, speed)
+        keep = [0, 2, 3, 4]  # heave, pitch, the joints: roll (1) dropped
+        assert got.joint_covariance[1, 1] < 1e-12 * got.joint_covariance[0, 0]
+        np.testing.assert_allclose(got.joint_covariance[np.ix_(keep, keep)], ref.joint_covariance, rtol=0,
+                                   atol=1e-10 * np.abs(ref.joint_covariance).max())
+        np.testing.assert_allclose(got.tip_pose_covariance, ref.tip_pose_covariance, rtol=0,
+                                   atol=1e-10 * np.abs(ref.tip_pose_covariance).max())
+        np.testing.assert_allclose(got.tip_pose_covariance_body, ref.tip_pose_covariance_body, rtol=0,
+                                   atol=1e-10 * np.abs(ref.tip_pose_covariance_body).max())
+
+
+def test_turning_the_pan_joint_under_vertical_excitation_rotates_the_covariance(tmp_path):
+    """z excitation only: the first joint (a vertical axis) turned by phi turns the arm and its covariance about z."""
+    intensity = {"z": 1.0}
+    spec = parse_spatial_model(spatial_model_file(tmp_path, SPATIAL_ARM, ARM_JOINTS, intensity, "base", "tool"),
+                               tmp_path)
+    ref = spatial_stationary_covariance(spec, SPATIAL_THETA)
+    for phi in (0.7, math.pi / 2, -2.4):
+        c, s = math.cos(phi), math.sin(phi)
+        Rz = np.kron(np.eye(2), [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        got = spatial_stationary_covariance(spec, [SPATIAL_THETA[0] + phi] + SPATIAL_THETA[1:])
+        np.testing.assert_allclose(got.joint_covariance, ref.joint_covariance, rtol=0,
+                                   atol=1e-10 * np.abs(ref.joint_covariance).max())
+        np.testing.assert_allclose(got.tip_pose_covariance, Rz @ ref.tip_pose_covariance @ Rz.T, rtol=0,
+                                   atol=1e-10 * np.abs(ref.tip_pose_covariance).max())
+    # with x excitation the physics changes with the pan: the same rotation does not hold
+    spec_x = parse_spatial_model(spatial_model_file(tmp_path, SPATIAL_ARM, ARM_JOINTS, {"x": 1.0, "z": 1.0}, "base",
+                                                    "tool"), tmp_path)
+    a = spatial_stationary_covariance(spec_x, SPATIAL_THETA).joint_covariance
+    b = spatial_stationary_covariance(spec_x, [SPATIAL_THETA[0] + math.pi / 2] + SPATIAL_THETA[1:]).joint_covariance
+    assert np.abs(a - b).max() > 0.01 * np.abs(a).max()
+
+
+def test_the_full_car_at_rest_is_the_slow_limit_of_driving(tmp_path):
+    """At v = 0 the body rests on both tracks' random heights; driving ever slower tends to it."""
+    spec = full_car(tmp_path)
+    rest = spatial_stationary_covariance(spec, SPATIAL_THETA, 0.0)
+    assert np.abs(rest.joint_covariance[3:]).max() == 0.0  # the arm is not deflected at rest
+    errors = []
+    for speed in (1e-3, 1e-4):
+        slow = spatial_stationary_covariance(spec, SPATIAL_THETA, speed)
+        errors.append(np.abs(slow.tip_pose_covariance - rest.tip_pose_covariance).max()
+                      / np.abs(rest.tip_pose_covariance).max())
+    # (reached: 1.4e-5 and 1.4e-6, linear in v)
+    assert errors[1] < 3e-6 and errors[1] < 0.15 * errors[0]
+
+
+@pytest.mark.parametrize("edit,key,message", [
+    (lambda d: d["road"].pop("track_correlation"), "road.track_correlation", "missing required key for a full_car"),
+    (lambda d: d["road"].update(track_correlation=1.5), "road.track_correlation", "within [-1, 1]"),
+    (lambda d: d["suspensions"][2].update(y=0.0), "suspensions[2].y", "left (y > 0) or right (y < 0)"),
+    (lambda d: d["suspensions"].pop(), "suspensions", None),  # three corners are a valid full car
+    (lambda d: d.update(suspensions=d["suspensions"][:2]), "suspensions", "3 or more corner(s), got 2"),
+    (lambda d: [c.update(x=0.1 * i, y=0.2 + 0.1 * i) for i, c in enumerate(d["suspensions"])], "suspensions",
+     "lie on one line"),
+    (lambda d: d["body"]["inertia"].pop("roll"), "body.inertia.roll", "missing required key"),
+    (lambda d: d["body"]["mount"].update(xyz=[0.1, 0.2]), "body.mount.xyz", "three finite numbers"),
+    (lambda d: d.update(model="half_car", suspensions=[{"x": 0.5, "stiffness": 1e4, "damping": 1e2},
+                                                       {"x": -0.5, "stiffness": 1e4, "damping": 1e2}]),
+     "road.track_correlation", "runs on one track"),
+    (lambda d: d.update(base_excitation={"intensity": {"z": 1.0}}), "base_excitation", "the road excites it"),
+    (lambda d: d.update(limits={"max_speed": -1.0}), "limits.max_speed", "must be > 0"),
+])
+def test_bad_wheeled_spatial_model_files_name_the_key(tmp_path, edit, key, message):
+    road = {"type": "exponential", "variance": 1.4e-4, "alpha": 0.41, "track_correlation": 0.5}
+    data = wheeled_model_file(tmp_path, SPATIAL_ARM, ARM_JOINTS, "base", "tool", "full_car",
+                              {"mass": 95.0, "inertia": {"roll": 4.1, "pitch": 9.7}, "mount": {"xyz": [0, 0, 0.2]}},
+                              [dict(c) for c in CORNERS], road)
+    edit(data)
+    if message is None:
+        assert len(parse_spatial_model(data, tmp_path).vehicle.corners) == 3
+        return
+    with pytest.raises(ModelSpecError) as err:
+        parse_spatial_model(data, tmp_path)
+    assert err.value.key == key and message in str(err.value)
+
+
+def test_half_car_corners_must_straddle_the_centre_of_gravity(tmp_path, half_car):
+    planar_as_spatial(tmp_path, half_car, "ok")
+    data = yaml.safe_load((tmp_path / "ok.yaml").read_text())
+    data["suspensions"].reverse()
+    with pytest.raises(ModelSpecError) as err:
+        parse_spatial_model(data, tmp_path)
+    assert err.value.key == "suspensions" and "front corner is ahead of the CG" in str(err.value)
