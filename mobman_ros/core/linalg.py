@@ -98,14 +98,26 @@ def van_loan_with_input(A: np.ndarray, Q: np.ndarray, b: np.ndarray,
 
     The constant input is carried as an extra state with zero dynamics, so
     the covariance step and the mean step share their matrix exponential.
+    A step long against the fastest decay (where expm(-A dt), inside Van
+    Loan's block, would amplify rounding by more than 1e3) is made of two
+    halves, exactly: Qd(2h) = Phi(h) Qd(h) Phi(h)^T + Qd(h).
     """
     def arr(x):
         return np.ascontiguousarray(x, dtype=float)
 
+    A, Q, b = arr(A), arr(Q), arr(b)
     try:
-        return kernels.van_loan(arr(A), arr(Q), arr(b), float(dt))
+        Phi, Qd, gamma, growth = kernels.van_loan(A, Q, b, float(dt))
     except np.linalg.LinAlgError as err:  # non-finite entries
         raise NumericalError(f"step discretisation: {err}") from err
+    if not growth > VAN_LOAN_GROWTH:  # (NaN included: the caller checks the result)
+        return Phi, Qd, gamma
+    Phi, Qd, gamma = van_loan_with_input(A, Q, b, 0.5 * float(dt))
+    return Phi @ Phi, Phi @ Qd @ Phi.T + Qd, Phi @ gamma + gamma
+
+
+#: largest amplification of rounding accepted in one Van Loan exponential (3 of 16 digits)
+VAN_LOAN_GROWTH = 1e3
 
 
 def discretize_input(A: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -77,7 +77,7 @@ class _ProductQueue:
         return self._back_agg @ front
 
 
-class _DelayLine:
+class DelayLine:
     """Cross-correlation X(t) of the state with the trailing wheel's road innovation."""
 
     def __init__(self, wheelbase: float, alpha: float, n: int) -> None:
@@ -154,7 +154,7 @@ class TransientPropagator:
         self._ss: StateSpace | None = None
         self._step_key: tuple | None = None
         self._step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._delay: _DelayLine | None = None
+        self._delay: DelayLine | None = None
         # (speed, dt in us) of the last steady step: the same again, with the model in use, reuses its matrices
         self._last_steady: tuple | None = None
         # quarter car, or non-wheeled without modulation: Q is constant while pose and speed are
@@ -215,7 +215,7 @@ class TransientPropagator:
             f = ss.n_free
             self.mean[:f] = np.linalg.solve(self.model.stiffness, self.model.forward_accel_input[0] * forward_accel)
         if spec.model == "half_car":
-            self._delay = _DelayLine(spec.wheelbase, spec.road.alpha, N)
+            self._delay = DelayLine(spec.wheelbase, spec.road.alpha, N)
             direction = 1.0 if speed >= 0.0 else -1.0
             if abs(speed) <= REST_SPEED:
                 self._delay.restart(self._restart_gain(speed), direction)

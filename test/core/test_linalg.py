@@ -1,5 +1,7 @@
 """Dense primitives against scipy and direct quadrature."""
 
+import math
+
 import numpy as np
 import scipy.linalg
 from scipy import integrate
@@ -60,6 +62,31 @@ def test_van_loan_with_input_equals_the_separate_pieces():
     np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-12)
     np.testing.assert_allclose(Qd, Qd_ref, rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(Gamma, gamma_ref, rtol=1e-10, atol=1e-14)
+
+
+def test_a_long_step_of_a_fast_decaying_system_stays_exact(tmp_path, monkeypatch):
+    """The full car of the spatial tests over 0.3 s: inside Van Loan's block expm(-A dt) is huge; the step is made
+    of halves. Against Qd = X - Phi X Phi^T, A X + X A^T + Q = 0 (exact for constant Q and a Hurwitz A)."""
+    from core.test_spatial import SPATIAL_THETA, full_car
+    from mobman_ros.core import linalg
+    from mobman_ros.core.spatial import build_spatial_model, spatial_state_space
+
+    ss = spatial_state_space(build_spatial_model(full_car(tmp_path), SPATIAL_THETA), 1.3)
+    A, B = ss.A, ss.noise_inputs
+    Q = B @ B.T
+    X = scipy.linalg.solve_continuous_lyapunov(A, -Q)
+
+    def error(dt):
+        Phi, Qd, gamma = van_loan_with_input(A, Q, ss.accel_input, dt)
+        E = scipy.linalg.expm(A * dt)
+        ref = X - E @ X @ E.T
+        np.testing.assert_allclose(Phi, E, rtol=0, atol=1e-11 * np.abs(E).max())
+        return np.abs(Qd - ref).max() / np.abs(ref).max()
+
+    for dt in (0.003, 0.05, 0.3):
+        assert error(dt) < 1e-10, dt  # (reached: 6e-12 to 3e-11, the reference's own rounding at short steps)
+    monkeypatch.setattr(linalg, "VAN_LOAN_GROWTH", math.inf)
+    assert error(0.3) > 1e-3  # one exponential cannot take the long step
 
 
 def test_expm_equals_scipy_over_norms():

@@ -300,9 +300,9 @@ FULL_BODY = {"mass": 95.0, "inertia": {"roll": 4.1, "pitch": 9.7},
              "mount": {"xyz": [0.21, -0.05, 0.24], "rpy": [0.02, -0.03, 0.25]}}
 
 
-def full_car(tmp_path, rho=0.55, corners=CORNERS):
+def full_car(tmp_path, rho=0.55, corners=CORNERS, joints=ARM_JOINTS):
     road = {"type": "exponential", "variance": 1.4e-4, "alpha": 0.41, "track_correlation": rho}
-    return parse_spatial_model(wheeled_model_file(tmp_path, SPATIAL_ARM, ARM_JOINTS, "base", "tool", "full_car",
+    return parse_spatial_model(wheeled_model_file(tmp_path, SPATIAL_ARM, joints, "base", "tool", "full_car",
                                                   FULL_BODY, corners, road), tmp_path)
 
 

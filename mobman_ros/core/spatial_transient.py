@@ -1,0 +1,167 @@
+"""Nonstationary covariance of spatial models: the exact step propagator on any base (MODEL.md 5.2, 5.3, 8).
+
+The same scheme as :mod:`~mobman_ros.core.transient` (Van Loan steps with
+pose, speed and acceleration held over each step; the mean stepped with
+the same transition), over the spatial builder's state [q, qd, road
+heights under every corner].
+
+Road delays: corner j's innovation is the road that every corner k ahead
+of it on either track met before, at L = |x_k - x_j| behind it, with
+correlation rho_kj (1 on the same track). One delay line per leading
+corner and distance keeps X = Phi(t, T) B_k (T: when corner k stood where
+corner j stands now). In the start-up from rest, before corner k has been
+there, the road corner j meets is correlated with the initial heights of
+every corner ahead of it: with corner k's at rho_kj q e^{-alpha (L - s)},
+which enters through the state's regression on k's initial height
+(``gain[:, k]``); the initial state depends on all the corners' heights.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .covariance import REST_SPEED
+from .errors import ModelSpecError
+from .linalg import discretize_input, van_loan, van_loan_with_input
+from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, rest_state_covariance,
+                      spatial_covariance_from_state, spatial_mean_deflection, spatial_state_space,
+                      spatial_stationary_covariance, track_correlations)
+from .transient import DelayLine
+
+
+class SpatialTransientPropagator:
+    """Step-by-step covariance and mean of a spatial model at a changing pose and speed.
+
+    Examples
+    --------
+    >>> prop = SpatialTransientPropagator(spec)                 # doctest: +SKIP
+    >>> prop.initialize(theta, speed=0.0)                       # at rest  # doctest: +SKIP
+    >>> prop.step(0.01, theta, speed=0.01, forward_accel=1.0)   # doctest: +SKIP
+    >>> prop.result().principal.variances                       # doctest: +SKIP
+    """
+
+    def __init__(self, spec) -> None:
+        self.spec = spec
+        self.time = 0.0
+        self.P: np.ndarray | None = None
+        self.mean: np.ndarray | None = None
+        self.model: SpatialLinearModel | None = None
+        self._ss_key: tuple | None = None
+        self._ss = None
+        self._lines: dict[tuple[int, float], DelayLine] = {}
+        self._direction = 1.0
+        if spec.wheeled:
+            vehicle = spec.vehicle
+            self._x = np.array([corner.x for corner in vehicle.corners])
+            self._rho = track_correlations(vehicle)
+            self._side_by_side = self._rho * (self._x[:, None] == self._x[None, :])
+
+    def _prepare(self, theta, speed: float):
+        theta = tuple(float(t) for t in np.asarray(theta, dtype=float).ravel())
+        if self.model is None or tuple(self.model.theta) != theta:
+            self.model = build_spatial_model(self.spec, theta)
+            self._ss_key = None
+        if self._ss_key != abs(speed):
+            self._ss = spatial_state_space(self.model, speed)
+            self._ss_key = abs(speed)
+        return self._ss
+
+    def initialize(self, theta, speed: float = 0.0, *, forward_accel: float = 0.0) -> None:
+        """Start at rest on the road (wheeled, |v| ~ 0) or from the stationary solution at ``speed``.
+
+        The mean starts at the static deflection under ``forward_accel`` (m/s^2).
+        """
+        speed = float(speed)
+        ss = self._prepare(theta, speed)
+        self.time = 0.0
+        if self.spec.wheeled and abs(speed) <= REST_SPEED:
+            self.P = rest_state_covariance(self.model)
+        else:
+            self.P = spatial_stationary_covariance(self.spec, self.model.theta, speed).state_covariance.copy()
+        self.mean = np.zeros(ss.A.shape[0])
+        f = self.model.n_free
+        if forward_accel:
+            self.mean[:f] = spatial_mean_deflection(self.model, forward_accel)
+        if self.spec.wheeled:
+            self._direction = 1.0 if speed >= 0.0 else -1.0
+            self._restart_lines(ss, speed, steady=abs(speed) > REST_SPEED)
+
+    def _restart_lines(self, ss, speed: float, steady: bool) -> None:
+        """One delay line per leading corner and distance, for the direction of travel."""
+        vehicle = self.spec.vehicle
+        f2 = 2 * self.model.n_free
+        lead = self._direction * (self._x[:, None] - self._x[None, :])  # lead[k, j] > 0: k ahead of j
+        if not steady:
+            road = slice(f2, f2 + self._x.size)
+            # regression of the state on the corners' heights: d y / d r_k with the other heights held
+            gain = np.linalg.lstsq(self.P[road, road], self.P[road, :], rcond=None)[0].T
+        self._lines = {}
+        for k, j in zip(*np.nonzero(lead > 0.0)):
+            key = (int(k), float(lead[k, j]))
+            if key in self._lines:
+                continue
+            line = DelayLine(key[1], vehicle.road.alpha, ss.A.shape[0])
+            if steady:
+                line.start_steady(ss.A, ss.noise_inputs[:, k], abs(speed), self._direction)
+            else:
+                line.restart(gain[:, k], self._direction)
+            self._lines[key] = line
+
+    def step(self, dt: float, theta, speed: float = 0.0, forward_accel: float = 0.0) -> None:
+        """Advance by ``dt`` seconds with pose, speed and acceleration held constant.
+
+        Raises
+        ------
+        ModelSpecError
+            On a non-positive or non-finite ``dt`` or a non-finite input.
+        RuntimeError
+            If called before :meth:`initialize`.
+        """
+        if self.P is None:
+            raise RuntimeError("initialize() must be called before step()")
+        dt, speed, forward_accel = float(dt), float(speed), float(forward_accel)
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ModelSpecError("dt", f"must be a positive finite step, got {dt}")
+        if not (math.isfinite(speed) and math.isfinite(forward_accel)):
+            raise ModelSpecError("speed", "speed and acceleration must be finite")
+        ss = self._prepare(theta, speed)
+        if not self.spec.wheeled:
+            B = ss.noise_inputs
+            Phi, Qd, gamma = van_loan_with_input(ss.A, B @ np.diag(self.spec.intensities) @ B.T, ss.accel_input, dt)
+        else:
+            Phi, gamma = discretize_input(ss.A, ss.accel_input, dt)
+            Qd = self._road_noise(ss, Phi, speed, dt)
+        self.P = Phi @ self.P @ Phi.T + Qd
+        self.P = 0.5 * (self.P + self.P.T)
+        self.mean = Phi @ self.mean + gamma * forward_accel
+        self.time += dt
+
+    def _road_noise(self, ss, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
+        """Qd of one step: every pair's delayed term by the trapezoid rule (X varies within the step)."""
+        if abs(speed) > REST_SPEED and np.sign(speed) != self._direction:
+            self._direction = float(np.sign(speed))
+            self._restart_lines(ss, speed, steady=False)
+        B = ss.noise_inputs
+        averaged = {key: 0.5 * sum(line.advance(ss.A, Phi, abs(speed), dt, B[:, key[0]]))
+                    for key, line in self._lines.items()}
+        if abs(speed) <= REST_SPEED:
+            return np.zeros_like(Phi)
+        vehicle = self.spec.vehicle
+        q = 2.0 * vehicle.road.alpha * vehicle.road.variance * abs(speed)
+        X = 0.5 * q * B @ self._side_by_side
+        lead = self._direction * (self._x[:, None] - self._x[None, :])
+        for k, j in zip(*np.nonzero(lead > 0.0)):
+            X[:, j] += q * self._rho[k, j] * averaged[(int(k), float(lead[k, j]))]
+        return van_loan(ss.A, X @ B.T + B @ X.T, dt)[1]
+
+    def result(self) -> SpatialCovariance:
+        """Covariances now."""
+        if self.P is None:
+            raise RuntimeError("initialize() must be called first")
+        return spatial_covariance_from_state(self.model, self.P)
+
+    def mean_tip(self) -> np.ndarray:
+        """(6,) mean tip [displacement; rotation] deflection, level measure (root frame for a shaken base)."""
+        return self.model.tip_jacobian @ self.mean[:self.model.n_free]

@@ -1,0 +1,112 @@
+"""The spatial step propagator: steady driving, the planar propagator, the half car inside a full car."""
+
+import numpy as np
+import pytest
+
+from mobman_ros.core.builder import build_linear_model
+from mobman_ros.core.spatial import spatial_stationary_covariance
+from mobman_ros.core.spatial_transient import SpatialTransientPropagator
+from mobman_ros.core.transient import TransientPropagator
+
+from core.test_spatial import SPATIAL_THETA, full_car, planar_as_spatial
+
+
+def test_steady_driving_keeps_the_stationary_covariance(tmp_path):
+    """Started stationary at a constant speed, steps of any length keep it: the delay lines' steady state."""
+    spec = full_car(tmp_path)
+    for speed in (1.3, -0.8):
+        ref = spatial_stationary_covariance(spec, SPATIAL_THETA, speed).state_covariance
+        prop = SpatialTransientPropagator(spec)
+        prop.initialize(SPATIAL_THETA, speed)
+        for dt in (0.01, 0.003, 0.05, 0.02, 0.3, 1.0):
+            prop.step(dt, SPATIAL_THETA, speed)
+        np.testing.assert_allclose(prop.P, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+
+
+def test_driving_off_from_rest_tends_to_the_stationary_covariance(tmp_path):
+    spec = full_car(tmp_path)
+    prop = SpatialTransientPropagator(spec)
+    prop.initialize(SPATIAL_THETA, 0.0, forward_accel=0.5)
+    v = 0.0
+    while v < 1.5:  # 0.5 m/s^2 to 1.5 m/s, then hold it for 30 s
+        prop.step(0.01, SPATIAL_THETA, v + 0.0025, 0.5)
+        v += 0.005
+    for _ in range(3000):
+        prop.step(0.01, SPATIAL_THETA, 1.5, 0.0)
+    ref = spatial_stationary_covariance(spec, SPATIAL_THETA, 1.5)
+    np.testing.assert_allclose(prop.result().tip_pose_covariance, ref.tip_pose_covariance, rtol=0,
+                               atol=1e-6 * np.abs(ref.tip_pose_covariance).max())
+    assert np.abs(prop.mean_tip()).max() < 1e-9  # the mean deflection of the acceleration has died out
+
+
+def drive(prop, theta, schedule):
+    """(speed, accel) per 10 ms step; the state covariance after each."""
+    out = []
+    for v, a in schedule:
+        prop.step(0.01, theta, v, a)
+        out.append(prop.P.copy())
+    return out
+
+
+#: from rest at 1 m/s^2 for 2 s, steady for 1 s, braking to a stop and reversing
+SCHEDULE = ([(0.01 * k + 0.005, 1.0) for k in range(200)] + [(2.0, 0.0)] * 100
+            + [(2.0 - 0.02 * k - 0.01, -2.0) for k in range(160)])
+
+
+def test_a_planar_half_car_through_the_spatial_propagator_equals_the_planar_one(tmp_path, half_car):
+    """From rest, accelerating, braking and reversing: the spatial propagator on the planar chain gives the planar
+    propagator's covariance (whose start-up term is checked by Monte Carlo)."""
+    spatial = planar_as_spatial(tmp_path, half_car)
+    theta = [0.4, -0.9]
+    planar = TransientPropagator(half_car)
+    planar.initialize(theta, 0.0)
+    model = build_linear_model(half_car, theta)
+    prop = SpatialTransientPropagator(spatial)
+    prop.initialize(theta, 0.0)
+    f = model.n_free
+    flip = np.ones(2 * f + 2)
+    flip[[1, f + 1]] = -1.0  # planar pitch is minus the REP-103 pitch
+    for k, (v, a) in enumerate(SCHEDULE):
+        planar.step(0.01, theta, v, a)
+        prop.step(0.01, theta, v, a)
+        if k % 40 == 0 or k == len(SCHEDULE) - 1:
+            ref = planar.P * np.outer(flip, flip)
+            np.testing.assert_allclose(prop.P, ref, rtol=0, atol=1e-10 * np.abs(ref).max(), err_msg=f"step {k}")
+            np.testing.assert_allclose(prop.mean, planar.mean * flip, rtol=0,
+                                       atol=1e-10 * max(np.abs(planar.mean).max(), 1e-300))
+
+
+def test_a_symmetric_full_car_on_one_road_drives_as_the_half_car(tmp_path, half_car):
+    from core.test_spatial import planar_arm_urdf, wheeled_model_file
+    from mobman_ros.core.spatial_spec import parse_spatial_model
+
+    half = planar_as_spatial(tmp_path, half_car, "half")
+    corners = [{"x": s.x, "y": side * 0.4, "stiffness": s.stiffness / 2, "damping": s.damping / 2}
+               for s in half_car.suspensions for side in (1.0, -1.0)]
+    road = {"type": "exponential", "variance": half_car.road.variance, "alpha": half_car.road.alpha,
+            "track_correlation": 1.0}
+    body = {"mass": half_car.body.mass, "inertia": {"roll": 3.0, "pitch": half_car.body.pitch_inertia},
+            "mount": {"xyz": [half_car.body.mount[0], 0.0, half_car.body.mount[1]]}}
+    joints = {l.name: {"stiffness": l.stiffness, "damping": l.damping} for l in half_car.links}
+    full = parse_spatial_model(wheeled_model_file(tmp_path, planar_arm_urdf(half_car), joints, "mount", "tip",
+                                                  "full_car", body, corners, road, "full"), tmp_path)
+    theta = [0.4, -0.9]
+    a, b = SpatialTransientPropagator(full), SpatialTransientPropagator(half)
+    a.initialize(theta, 0.0)
+    b.initialize(theta, 0.0)
+    for v, acc in SCHEDULE[::4]:
+        a.step(0.04, theta, v, acc)
+        b.step(0.04, theta, v, acc)
+        ra, rb = a.result(), b.result()
+        np.testing.assert_allclose(ra.tip_pose_covariance, rb.tip_pose_covariance, rtol=0,
+                                   atol=1e-10 * np.abs(rb.tip_pose_covariance).max())
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.01, float("nan"), float("inf")])
+def test_bad_steps_are_refused(tmp_path, bad):
+    from mobman_ros.core.errors import ModelSpecError
+
+    prop = SpatialTransientPropagator(full_car(tmp_path))
+    prop.initialize(SPATIAL_THETA, 1.0)
+    with pytest.raises(ModelSpecError):
+        prop.step(bad, SPATIAL_THETA, 1.0)
