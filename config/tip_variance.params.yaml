@@ -2,6 +2,7 @@
 tip_variance:
   ros__parameters:
     model_file: quarter_car_two_link.yaml   # a path, or the name of a bundled config
+    robot_description_topic: /robot_description   # the URDF, for a chain model without urdf:
     joint_states_topic: /joint_states
     odom_topic: /odom
     accel_topic: ""                # e.g. /accel/filtered; empty: differentiate the odometry speed

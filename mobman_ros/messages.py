@@ -14,14 +14,16 @@ Topics (relative names; the node publishes them under its own namespace
 ``tip_variance/``):
 
 * ``pose``: geometry_msgs/msg/PoseWithCovarianceStamped, tip position
-  (nominal + mean deflection), covariance per MODEL.md section 2;
+  (nominal + mean deflection), covariance per MODEL.md section 2 (the full
+  6 x 6 for a spatial model);
 * ``velocity``: geometry_msgs/msg/TwistWithCovarianceStamped, tip velocity
   covariance (the mean twist is zero);
 * ``principal``: geometry_msgs/msg/Vector3Stamped with x = major variance
   (m^2), y = minor variance (m^2), z = major-axis angle (rad, from +x toward
-  +z in the arm's plane);
+  +z in the arm's plane); for a spatial (URDF) model x, y, z = major, middle
+  and minor variances (m^2);
 * ``markers``: visualization_msgs/msg/MarkerArray (ellipse, major axis,
-  links, label);
+  links, label; for a spatial model the k-sigma ellipsoid, links, label);
 * ``/diagnostics``: diagnostic_msgs/msg/DiagnosticArray.
 """
 
@@ -37,6 +39,7 @@ from .core.principal import PrincipalAxes, ellipse_points
 from .core.covariance import TipMoments
 from .core.kernels import TIP_MOMENTS_SIZE
 from .estimator.online import Counters, Estimate, ros_covariance_batch
+from .estimator.spatial import SpatialEstimate
 
 TYPES = {
     "pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
@@ -177,6 +180,69 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
                    scale=(0.02, 0.0, 0.0), color=(0.3, 0.6, 1.0, 1.0)),
         cdr.Marker(stamp, frame_id, MARKER_NS, 3, TEXT_VIEW_FACING, position=(cx, 0.0, cz + 0.15),
                    scale=(0.0, 0.0, 0.06), text=f"major sigma {math.sqrt(major) * 1e3:.2f} mm, {est.regime}"),
+    ])
+
+
+def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation matrix (Shepperd: the largest of the four as pivot)."""
+    m = np.asarray(R, dtype=float)
+    t = np.trace(m)
+    k = int(np.argmax([t, m[0, 0], m[1, 1], m[2, 2]]))
+    if k == 0:
+        w = 0.5 * math.sqrt(1.0 + t)
+        x, y, z = (m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w), (m[1, 0] - m[0, 1]) / (4 * w)
+    elif k == 1:
+        x = 0.5 * math.sqrt(1.0 + 2 * m[0, 0] - t)
+        w, y, z = (m[2, 1] - m[1, 2]) / (4 * x), (m[0, 1] + m[1, 0]) / (4 * x), (m[0, 2] + m[2, 0]) / (4 * x)
+    elif k == 2:
+        y = 0.5 * math.sqrt(1.0 + 2 * m[1, 1] - t)
+        w, x, z = (m[0, 2] - m[2, 0]) / (4 * y), (m[0, 1] + m[1, 0]) / (4 * y), (m[1, 2] + m[2, 1]) / (4 * y)
+    else:
+        z = 0.5 * math.sqrt(1.0 + 2 * m[2, 2] - t)
+        w, x, y = (m[1, 0] - m[0, 1]) / (4 * z), (m[0, 2] + m[2, 0]) / (4 * z), (m[1, 2] + m[2, 1]) / (4 * z)
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    return float(x), float(y), float(z), float(w)
+
+
+def spatial_estimate_payloads(est: SpatialEstimate, frame_id: str) -> tuple[bytes, bytes, bytes]:
+    """Pose, velocity and principal payloads (CDR) of a spatial model's estimate.
+
+    * pose: the tip frame (nominal plus mean deflection) and the full 6 x 6 covariance (x y z rot x rot y rot z);
+    * velocity: the mean twist zero, the 6 x 6 velocity covariance;
+    * principal: Vector3Stamped of the major, middle and minor variances, m^2 (the axes: the ellipsoid marker).
+    """
+    stamp = stamp_parts(est.stamp)
+    pose = cdr.pose_with_covariance_stamped(stamp, frame_id, tuple(est.tip_position.tolist()),
+                                            _quaternion(est.tip_orientation), est.pose_covariance.ravel().tolist())
+    twist = cdr.twist_with_covariance_stamped(stamp, frame_id, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                              est.twist_covariance.ravel().tolist())
+    return pose, twist, cdr.vector3_stamped(stamp, frame_id, tuple(est.principal.variances.tolist()))
+
+
+SPHERE = 2
+
+
+def spatial_markers_payload(est: SpatialEstimate, frame_id: str, sigma_scale: float = 3.0,
+                            exaggeration: float = 1.0) -> bytes:
+    """MarkerArray (CDR) of a spatial estimate: the k-sigma ellipsoid at the tip, the links, a label.
+
+    The ellipsoid is a SPHERE marker whose orientation is the principal axes' frame (right-handed) and whose
+    scale is 2 k sqrt(variance) per axis, times ``exaggeration`` (MODEL.md section 8); Foxglove's own
+    covariance display is an axis-aligned sphere of the diagonal, this is the true shape.
+    """
+    p = est.principal
+    semi = p.ellipsoid_semi_axes(sigma_scale) * exaggeration
+    centre = tuple(est.tip_position.tolist())
+    stamp = stamp_parts(est.stamp)
+    major = math.sqrt(max(float(p.variances[0]), 0.0))
+    return cdr.marker_array([
+        cdr.Marker(stamp, frame_id, MARKER_NS, 0, SPHERE, position=centre, orientation=_quaternion(p.axes),
+                   scale=tuple(float(max(2.0 * a, 1e-6)) for a in semi), color=(1.0, 0.3, 0.1, 0.6)),
+        cdr.Marker(stamp, frame_id, MARKER_NS, 2, LINE_STRIP, points=est.joint_positions, scale=(0.02, 0.0, 0.0),
+                   color=(0.3, 0.6, 1.0, 1.0)),
+        cdr.Marker(stamp, frame_id, MARKER_NS, 3, TEXT_VIEW_FACING, position=(centre[0], centre[1], centre[2] + 0.15),
+                   scale=(0.0, 0.0, 0.06), text=f"major sigma {major * 1e3:.2f} mm, {est.regime}"),
     ])
 
 

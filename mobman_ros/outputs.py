@@ -17,6 +17,7 @@ import numpy as np
 
 from . import messages
 from .estimator.online import Counters, Estimate
+from .estimator.spatial import SpatialEstimate
 
 #: (topic, message type, CDR payload or mapping of the message)
 Output = tuple[str, str, "bytes | dict"]
@@ -89,10 +90,28 @@ class OutputStage:
         self.last_regime = est.regime
         self.last_cost = est.update_seconds
 
-    def on_estimate(self, est: Estimate) -> list[Output]:
-        """Outputs for one estimate (a batch of one: see :meth:`on_estimates`)."""
+    def on_estimate(self, est: Estimate | SpatialEstimate) -> list[Output]:
+        """Outputs for one estimate (a planar one as a batch of one: see :meth:`on_estimates`)."""
         self.note_estimate(est)
-        return self.on_estimates(messages.estimate_rows([est]), lambda i: est)[0]
+        if not getattr(est, "spatial", False):
+            return self.on_estimates(messages.estimate_rows([est]), lambda i: est)[0]
+        c, topics, types = self.config, self._topics, messages.TYPES
+        pose, velocity, principal = messages.spatial_estimate_payloads(est, c.frame_id)
+        items: list[Output] = [(topics["pose"], types["pose"], pose), (topics["velocity"], types["velocity"], velocity),
+                               (topics["principal"], types["principal"], principal)]
+        if self._marker_due(est.stamp):
+            items.append((topics["markers"], types["markers"], messages.spatial_markers_payload(
+                est, c.frame_id, c.sigma_scale, c.marker_exaggeration)))
+        return items
+
+    def _marker_due(self, stamp: float) -> bool:
+        """Markers at most ``marker_rate`` a second (0: with every estimate); notes the one sent."""
+        rate = self.config.marker_rate
+        period = 1.0 / rate - 1e-9 if rate > 0 else -math.inf
+        if self._last_marker is None or stamp - self._last_marker >= period:
+            self._last_marker = stamp
+            return True
+        return False
 
     def on_estimates(self, rows: np.ndarray, estimate_at: Callable[[int], Estimate]) -> list[list[Output]]:
         """Outputs for each of a batch of estimates, as rows (``messages.ESTIMATE_ROW``), in order.
@@ -108,13 +127,11 @@ class OutputStage:
         pose_topic, velocity_topic, principal_topic = topics["pose"], topics["velocity"], topics["principal"]
         types = messages.TYPES
         out: list[list[Output]] = []
-        period = 1.0 / c.marker_rate - 1e-9 if c.marker_rate > 0 else -math.inf  # (0: with every estimate)
         for i, stamp in enumerate(rows[:, 0].tolist()):
             items: list[Output] = [(pose_topic, types["pose"], poses[i]),
                                    (velocity_topic, types["velocity"], velocities[i]),
                                    (principal_topic, types["principal"], principals[i])]
-            if self._last_marker is None or stamp - self._last_marker >= period:
-                self._last_marker = stamp
+            if self._marker_due(stamp):
                 items.append((topics["markers"], types["markers"], messages.markers_payload(
                     estimate_at(i), c.frame_id, c.sigma_scale, c.marker_exaggeration)))
             out.append(items)

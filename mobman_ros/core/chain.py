@@ -17,6 +17,7 @@ import io
 import math
 from contextlib import redirect_stderr
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +71,26 @@ class Chain:
     @property
     def n_joints(self) -> int:
         return len(self.joint_names)
+
+    @cached_property
+    def body_arrays(self) -> "BodyArrays":
+        """The bodies as stacked arrays, for the vectorised kinematics."""
+        carrier = np.array([b.frame for b in self.bodies], dtype=int)
+        return BodyArrays(carrier, np.arange(self.n_joints)[None, :] <= carrier[:, None],
+                          np.array([b.transform for b in self.bodies]).reshape(-1, 4, 4),
+                          np.array([b.mass for b in self.bodies], dtype=float),
+                          np.array([b.inertia for b in self.bodies]).reshape(-1, 3, 3))
+
+
+@dataclass(frozen=True)
+class BodyArrays:
+    """A chain's bodies, stacked: b bodies, n joints."""
+
+    carrier: np.ndarray  # (b,) index of the carrying joint, -1 for the root
+    carried: np.ndarray  # (b, n) which joints move each body
+    transforms: np.ndarray  # (b, 4, 4) inertial frames in the carrying frames
+    masses: np.ndarray  # (b,) kg
+    inertias: np.ndarray  # (b, 3, 3) about the centroids, inertial axes
 
 
 def rotation_rpy(rpy) -> np.ndarray:

@@ -490,9 +490,7 @@ def van_loan(A, Q, b, dt):
     matrix [[-A_aug, Q_aug], [0, A_aug^T]] dt. ``b`` may be all zeros.
 
     Returns Phi = expm(A dt), Qd = int_0^dt expm(A s) Q expm(A s)^T ds
-    (symmetric), gamma = int_0^dt expm(A s) ds b, and the largest entry of
-    the block expm(-A dt): Qd is Phi times a block of the same exponential,
-    so that growth is the factor by which its rounding is amplified.
+    (symmetric) and gamma = int_0^dt expm(A s) ds b.
     """
     n = A.shape[0]
     m = n + 1
@@ -524,11 +522,7 @@ def van_loan(A, Q, b, dt):
             v = 0.5 * (Qd[i, j] + Qd[j, i])
             Qd[i, j] = v
             Qd[j, i] = v
-    growth = 0.0
-    for i in range(m):
-        for j in range(m):
-            growth = max(growth, abs(E[i, j]))
-    return Phi, Qd, gamma, growth
+    return Phi, Qd, gamma
 
 
 @_jit

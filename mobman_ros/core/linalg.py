@@ -5,6 +5,8 @@ Kept free of model knowledge so each is tested alone.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import kernels
@@ -98,26 +100,27 @@ def van_loan_with_input(A: np.ndarray, Q: np.ndarray, b: np.ndarray,
 
     The constant input is carried as an extra state with zero dynamics, so
     the covariance step and the mean step share their matrix exponential.
-    A step long against the fastest decay (where expm(-A dt), inside Van
-    Loan's block, would amplify rounding by more than 1e3) is made of two
-    halves, exactly: Qd(2h) = Phi(h) Qd(h) Phi(h)^T + Qd(h).
+    Van Loan's block holds expm(-A dt), which grows with the modes' decay,
+    up to e^(-trace(A) dt), and Qd is computed through it: a step whose
+    bound exceeds :data:`VAN_LOAN_GROWTH` is made of two halves, exactly,
+    Qd(2h) = Phi(h) Qd(h) Phi(h)^T + Qd(h).
     """
     def arr(x):
         return np.ascontiguousarray(x, dtype=float)
 
     A, Q, b = arr(A), arr(Q), arr(b)
+    if -float(np.trace(A)) * dt > _LOG_GROWTH:
+        Phi, Qd, gamma = van_loan_with_input(A, Q, b, 0.5 * float(dt))
+        return Phi @ Phi, Phi @ Qd @ Phi.T + Qd, Phi @ gamma + gamma
     try:
-        Phi, Qd, gamma, growth = kernels.van_loan(A, Q, b, float(dt))
+        return kernels.van_loan(A, Q, b, float(dt))
     except np.linalg.LinAlgError as err:  # non-finite entries
         raise NumericalError(f"step discretisation: {err}") from err
-    if not growth > VAN_LOAN_GROWTH:  # (NaN included: the caller checks the result)
-        return Phi, Qd, gamma
-    Phi, Qd, gamma = van_loan_with_input(A, Q, b, 0.5 * float(dt))
-    return Phi @ Phi, Phi @ Qd @ Phi.T + Qd, Phi @ gamma + gamma
 
 
-#: largest amplification of rounding accepted in one Van Loan exponential (3 of 16 digits)
+#: largest growth of expm(-A dt) accepted in one Van Loan exponential (3 of 16 digits)
 VAN_LOAN_GROWTH = 1e3
+_LOG_GROWTH = math.log(VAN_LOAN_GROWTH)
 
 
 def discretize_input(A: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -67,18 +67,31 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def _point_jacobian(point: np.ndarray, n_carrying: int, axes_w: np.ndarray, origins_w: np.ndarray,
-                    n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(3, 6 + n) linear and angular Jacobians of a point moving with the body carried by joints 0..n_carrying-1."""
-    Jv = np.zeros((3, 6 + n))
-    Jw = np.zeros((3, 6 + n))
-    Jv[:, :3] = np.eye(3)
-    Jv[:, 3:6] = -_skew(point)  # v + w x p
-    Jw[:, 3:6] = np.eye(3)
-    if n_carrying:
-        z = axes_w[:n_carrying]
-        Jv[:, 6:6 + n_carrying] = np.cross(z, point - origins_w[:n_carrying]).T
-        Jw[:, 6:6 + n_carrying] = z.T
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a x b of (..., 3) arrays (np.cross costs more than the arithmetic at these sizes)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _point_jacobians(points: np.ndarray, carried: np.ndarray, axes_w: np.ndarray, origins_w: np.ndarray,
+                     n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 3, 6 + n) linear and angular Jacobians of k points, point i moved by joints j with carried[i, j]."""
+    k = points.shape[0]
+    Jv = np.zeros((k, 3, 6 + n))
+    Jw = np.zeros((k, 3, 6 + n))
+    Jv[:, :, :3] = np.eye(3)
+    # v + w x p: the angular base columns carry -skew(p)
+    px, py, pz = points[:, 0], points[:, 1], points[:, 2]
+    Jv[:, 0, 4], Jv[:, 0, 5] = pz, -py
+    Jv[:, 1, 3], Jv[:, 1, 5] = -pz, px
+    Jv[:, 2, 3], Jv[:, 2, 4] = py, -px
+    Jw[:, :, 3:6] = np.eye(3)
+    if n:
+        lever = _cross(axes_w[None, :, :], points[:, None, :] - origins_w[None, :, :])  # (k, n, 3)
+        mask = carried[:, :, None]
+        Jv[:, :, 6:] = np.swapaxes(lever * mask, 1, 2)
+        Jw[:, :, 6:] = np.swapaxes(np.broadcast_to(axes_w, (k, n, 3)) * mask, 1, 2)
     return Jv, Jw
 
 
@@ -97,10 +110,11 @@ def chain_kinematics(chain: Chain, theta) -> ChainKinematics:
                                       f"got {theta.size}")
     if not np.isfinite(theta).all():
         raise ModelSpecError("theta", "joint positions must be finite")
-    frames = np.empty((n, 4, 4))  # each joint's child frame in the root frame
+    frames = np.empty((n + 1, 4, 4))  # the root frame, then each joint's child frame, in the root frame
+    frames[0] = np.eye(4)
     axes_w = np.empty((n, 3))
     origins_w = np.empty((n, 3))
-    T = np.eye(4)
+    T = frames[0]
     for j in range(n):
         T = T @ chain.origins[j]
         axes_w[j] = T[:3, :3] @ chain.axes[j]
@@ -108,17 +122,16 @@ def chain_kinematics(chain: Chain, theta) -> ChainKinematics:
         R = np.eye(4)
         R[:3, :3] = _axis_rotation(chain.axes[j], theta[j])
         T = T @ R
-        frames[j] = T
-    M = np.zeros((6 + n, 6 + n))
-    for body in chain.bodies:
-        carrier = frames[body.frame] if body.frame >= 0 else np.eye(4)
-        pose = carrier @ body.transform
-        Jv, Jw = _point_jacobian(pose[:3, 3], body.frame + 1, axes_w, origins_w, n)
-        inertia = pose[:3, :3] @ body.inertia @ pose[:3, :3].T
-        M += body.mass * Jv.T @ Jv + Jw.T @ inertia @ Jw
-    tip = (frames[-1] if n else np.eye(4)) @ chain.tip_transform
-    Jv, Jw = _point_jacobian(tip[:3, 3], n, axes_w, origins_w, n)
-    return ChainKinematics(0.5 * (M + M.T), np.vstack([Jv, Jw]), tip, np.vstack([origins_w, tip[:3, 3]]))
+        frames[j + 1] = T
+    data = chain.body_arrays
+    poses = frames[data.carrier + 1] @ data.transforms  # (b, 4, 4) each body's inertial frame
+    Jv, Jw = _point_jacobians(poses[:, :3, 3], data.carried, axes_w, origins_w, n)
+    R = poses[:, :3, :3]
+    inertia = R @ data.inertias @ np.swapaxes(R, 1, 2)
+    M = np.einsum("k,kia,kic->ac", data.masses, Jv, Jv) + np.einsum("kia,kij,kjc->ac", Jw, inertia, Jw)
+    tip = frames[n] @ chain.tip_transform
+    Jv, Jw = _point_jacobians(tip[None, :3, 3], np.ones((1, n), dtype=bool), axes_w, origins_w, n)
+    return ChainKinematics(0.5 * (M + M.T), np.vstack([Jv[0], Jw[0]]), tip, np.vstack([origins_w, tip[:3, 3]]))
 
 
 def _twist_map(mount: np.ndarray) -> np.ndarray:
@@ -389,7 +402,8 @@ def rest_state_covariance(model: SpatialLinearModel) -> np.ndarray:
     return C0 @ heights @ C0.T
 
 
-def spatial_stationary_covariance(spec, theta, speed: float = 0.0) -> SpatialCovariance:
+def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
+                                  model: SpatialLinearModel | None = None) -> SpatialCovariance:
     """Stationary covariance of a spatial model at joint positions ``theta`` (rad, chain order).
 
     Parameters
@@ -397,6 +411,7 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0) -> SpatialCov
     spec : the model (any base).
     theta : URDF joint positions, chain order.
     speed : forward speed, m/s (wheeled; at ``|speed| <= REST_SPEED`` the vehicle rests on the road).
+    model : the linear model at ``theta``, if the caller has it (saves a rebuild).
 
     Raises
     ------
@@ -412,7 +427,8 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0) -> SpatialCov
     speed = float(speed)
     if not np.isfinite(speed):
         raise ModelSpecError("speed", f"must be finite, got {speed}")
-    model = build_spatial_model(spec, theta)
+    if model is None:
+        model = build_spatial_model(spec, theta)
     if spec.wheeled and abs(speed) <= REST_SPEED:
         return spatial_covariance_from_state(model, rest_state_covariance(model))
     ss = spatial_state_space(model, speed)

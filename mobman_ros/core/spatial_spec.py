@@ -150,12 +150,19 @@ _WHEELED_KEYS = ("body", "suspensions", "road", "limits")
 
 
 def is_spatial(data: Any) -> bool:
-    """True for a decoded model file that names a URDF."""
-    return isinstance(data, Mapping) and "urdf" in data
+    """True for a decoded model file of a URDF chain (it names a URDF, or a chain in the robot's own)."""
+    return isinstance(data, Mapping) and ("urdf" in data or "chain" in data)
 
 
-def parse_spatial_model(data: Any, base_dir: str | Path = ".") -> SpatialModelSpec:
+def needs_robot_description(data: Any) -> bool:
+    """True for a spatial model file without ``urdf``: the URDF comes from the robot (``robot_description``)."""
+    return is_spatial(data) and "urdf" not in data
+
+
+def parse_spatial_model(data: Any, base_dir: str | Path = ".", urdf_text: str | None = None) -> SpatialModelSpec:
     """Validate a decoded spatial model mapping (URDF paths relative to ``base_dir``).
+
+    ``urdf_text``: the robot's URDF (a ``robot_description``) for a model file without ``urdf``.
 
     Raises
     ------
@@ -171,16 +178,23 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".") -> SpatialModelSp
     name = data.get("name", "")
     if not isinstance(name, str):
         raise ModelSpecError("name", "must be a string")
-    urdf = data["urdf"]
-    if not isinstance(urdf, str) or not urdf:
-        raise ModelSpecError("urdf", f"must be a path to a .urdf or .xacro file, got {urdf!r}")
-    path = Path(urdf) if Path(urdf).is_absolute() else Path(base_dir) / urdf
+    if "urdf" in data:
+        urdf = data["urdf"]
+        if not isinstance(urdf, str) or not urdf:
+            raise ModelSpecError("urdf", f"must be a path to a .urdf or .xacro file, got {urdf!r}")
+        path = str(Path(urdf) if Path(urdf).is_absolute() else Path(base_dir) / urdf)
+        xml = load_urdf_text(path)
+    elif urdf_text is None:
+        raise ModelSpecError("urdf", "missing: a path to the robot's URDF (or run the node, which takes the URDF "
+                                     "from robot_description)")
+    else:
+        path, xml = "robot_description", urdf_text
     chain_data = _mapping(data.get("chain"), "chain")
     _check_keys(chain_data, {"root", "tip"}, "chain")
     for key in ("root", "tip"):
         if not isinstance(chain_data.get(key), str):
             raise ModelSpecError(f"chain.{key}", "required: a link name of the URDF")
-    chain = chain_from_urdf(load_urdf_text(path), chain_data["root"], chain_data["tip"], where=str(path))
+    chain = chain_from_urdf(xml, chain_data["root"], chain_data["tip"], where=path)
     if not chain.n_joints:
         raise ModelSpecError("chain", f"no revolute or continuous joint between {chain.root!r} and {chain.tip!r}")
     joints = _parse_joints(data.get("joints"), chain)
@@ -188,11 +202,10 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".") -> SpatialModelSp
         for key in _WHEELED_KEYS:
             if key in data:
                 raise ModelSpecError(key, "not used by a nonwheeled model (its base accelerations are given)")
-        return SpatialModelSpec(kind, chain, joints, _parse_intensities(data.get("base_excitation")), name,
-                                str(path))
+        return SpatialModelSpec(kind, chain, joints, _parse_intensities(data.get("base_excitation")), name, path)
     if "base_excitation" in data:
         raise ModelSpecError("base_excitation", f"not used by a {kind} model (the road excites it)")
-    return SpatialModelSpec(kind, chain, joints, (0.0,) * len(BASE_AXES), name, str(path),
+    return SpatialModelSpec(kind, chain, joints, (0.0,) * len(BASE_AXES), name, path,
                             _parse_vehicle(data, kind), parse_limits(data.get("limits")))
 
 

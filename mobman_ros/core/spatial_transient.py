@@ -58,28 +58,34 @@ class SpatialTransientPropagator:
             self._rho = track_correlations(vehicle)
             self._side_by_side = self._rho * (self._x[:, None] == self._x[None, :])
 
-    def _prepare(self, theta, speed: float):
-        theta = tuple(float(t) for t in np.asarray(theta, dtype=float).ravel())
-        if self.model is None or tuple(self.model.theta) != theta:
-            self.model = build_spatial_model(self.spec, theta)
-            self._ss_key = None
+    def _prepare(self, theta, speed: float, model: SpatialLinearModel | None = None):
+        if model is not None and model is not self.model:
+            self.model, self._ss_key = model, None
+        elif model is None:
+            theta = tuple(float(t) for t in np.asarray(theta, dtype=float).ravel())
+            if self.model is None or tuple(self.model.theta) != theta:
+                self.model = build_spatial_model(self.spec, theta)
+                self._ss_key = None
         if self._ss_key != abs(speed):
             self._ss = spatial_state_space(self.model, speed)
             self._ss_key = abs(speed)
         return self._ss
 
-    def initialize(self, theta, speed: float = 0.0, *, forward_accel: float = 0.0) -> None:
+    def initialize(self, theta, speed: float = 0.0, *, forward_accel: float = 0.0,
+                   model: SpatialLinearModel | None = None) -> None:
         """Start at rest on the road (wheeled, |v| ~ 0) or from the stationary solution at ``speed``.
 
-        The mean starts at the static deflection under ``forward_accel`` (m/s^2).
+        The mean starts at the static deflection under ``forward_accel`` (m/s^2). ``model``, if given, is the
+        linear model at ``theta`` (saves a rebuild).
         """
         speed = float(speed)
-        ss = self._prepare(theta, speed)
+        ss = self._prepare(theta, speed, model)
         self.time = 0.0
         if self.spec.wheeled and abs(speed) <= REST_SPEED:
             self.P = rest_state_covariance(self.model)
         else:
-            self.P = spatial_stationary_covariance(self.spec, self.model.theta, speed).state_covariance.copy()
+            self.P = spatial_stationary_covariance(self.spec, self.model.theta, speed,
+                                                   model=self.model).state_covariance.copy()
         self.mean = np.zeros(ss.A.shape[0])
         f = self.model.n_free
         if forward_accel:
@@ -109,8 +115,9 @@ class SpatialTransientPropagator:
                 line.restart(gain[:, k], self._direction)
             self._lines[key] = line
 
-    def step(self, dt: float, theta, speed: float = 0.0, forward_accel: float = 0.0) -> None:
-        """Advance by ``dt`` seconds with pose, speed and acceleration held constant.
+    def step(self, dt: float, theta, speed: float = 0.0, forward_accel: float = 0.0, *,
+             model: SpatialLinearModel | None = None) -> None:
+        """Advance by ``dt`` seconds with pose, speed and acceleration held constant (``model``: as initialize).
 
         Raises
         ------
@@ -126,7 +133,7 @@ class SpatialTransientPropagator:
             raise ModelSpecError("dt", f"must be a positive finite step, got {dt}")
         if not (math.isfinite(speed) and math.isfinite(forward_accel)):
             raise ModelSpecError("speed", "speed and acceleration must be finite")
-        ss = self._prepare(theta, speed)
+        ss = self._prepare(theta, speed, model)
         if not self.spec.wheeled:
             B = ss.noise_inputs
             Phi, Qd, gamma = van_loan_with_input(ss.A, B @ np.diag(self.spec.intensities) @ B.T, ss.accel_input, dt)

@@ -449,9 +449,9 @@ def load_model(path: str | Path) -> ModelSpec:
         If the file cannot be read or parsed, or the model is invalid.
     """
     data = read_model_file(path)
-    if isinstance(data, Mapping) and "urdf" in data:
-        raise ModelSpecError("urdf", f"{path} is a URDF chain model: so far only mobman-covariance takes those "
-                                     "(the node, the sweep and the bag tools take planar models)")
+    if isinstance(data, Mapping) and ("urdf" in data or "chain" in data):
+        raise ModelSpecError("urdf", f"{path} is a URDF chain model: this command takes planar models so far "
+                                     "(mobman-covariance and the tip_variance node take both)")
     return parse_model(data)
 
 

@@ -286,8 +286,17 @@ class TipVarianceEstimator:
         self.counters = Counters()
         self._speed = _Speed()
         self._prop: TransientPropagator | None = None
-        self._signs = [float(l.sign) for l in spec.links]
-        self._offsets = [float(l.offset) for l in spec.links]
+        # a spatial (URDF) model takes the URDF positions as they are; its computation is SpatialCore's
+        self._spatial = getattr(spec, "spatial", False)
+        links = () if self._spatial else spec.links
+        self._signs = [float(l.sign) for l in links] or [1.0] * spec.n_links
+        self._offsets = [float(l.offset) for l in links] or [0.0] * spec.n_links
+        self._core = None
+        if self._spatial:
+            from .spatial import SpatialCore
+
+            ox, oz = self.config.origin
+            self._core = SpatialCore(spec, (ox, 0.0, oz), self.config.pose_tolerance, self.config.mode == "stationary")
         self.last_estimate: Estimate | None = None
         self._pose: _Pose | None = None
         self._speed_at_last_estimate: float | None = None
@@ -316,6 +325,9 @@ class TipVarianceEstimator:
         The estimator's state is not touched.
         """
         t0 = time.perf_counter()
+        if self._core is not None:
+            self._core.warm_up()
+            return time.perf_counter() - t0
         theta = np.zeros(self.spec.n_links)
         model = build_linear_model(self.spec, theta)
         for speed in (0.0, 1.0):
@@ -446,7 +458,7 @@ class TipVarianceEstimator:
         except CoreError as err:
             self._restart()  # the propagator may be part-way through a step: start afresh at the next input
             return self._reject("joint_states", f"model: {err}")
-        if not _moments_are_valid(estimate.moments):
+        if not (estimate.is_valid() if self._spatial else _moments_are_valid(estimate.moments)):
             self._restart()
             return self._reject("joint_states", "model: non-finite or indefinite covariance")
         self._joint_order.last = stamp
@@ -457,9 +469,11 @@ class TipVarianceEstimator:
 
     def _restart(self) -> None:
         """Forget the propagated state: the next joint state initialises afresh."""
-        if self._prop is not None:
+        if self._prop is not None or (self._core is not None and self._core.propagating):
             self.counters.reinitialisations += 1
         self._prop = None
+        if self._core is not None:
+            self._core.restart()
         self._joint_order.last = None
 
     # -- core ------------------------------------------------------------------
@@ -483,6 +497,13 @@ class TipVarianceEstimator:
 
     def _update(self, stamp: float, theta: list[float], speed: float, accel: float, t0: float) -> Estimate:
         spec = self.spec
+        if self._core is not None:
+            last = self._joint_order.last
+            gap = None if last is None or stamp - last > self.config.joint_timeout else stamp - last
+            if gap is None and self._core.propagating:
+                self.counters.reinitialisations += 1
+            return self._core.update(stamp, gap, theta, speed, accel, self.config.max_step,
+                                     self._regime(speed, accel, stamp), t0)
         pose = self._pose_in_use(theta)
         model = pose.model
         if self._stationary_mode:
@@ -526,7 +547,8 @@ class TipVarianceEstimator:
 
     def _regime(self, speed: float, accel: float, stamp: float) -> str:
         if not self._wheeled:
-            return "modulated" if self.spec.base_excitation.modulation is not None else "stationary"
+            modulated = not self._spatial and self.spec.base_excitation.modulation is not None
+            return "modulated" if modulated else "stationary"
         if abs(accel) > self.config.accel_threshold:
             return "accelerating"
         if abs(speed) <= self._rest_speed:

@@ -49,7 +49,10 @@ class IdentificationNode(Node):
         super().__init__("identification")
         for name, (default, description) in PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
-        self.spec = _load_model_parameter(self.get_parameter("model_file").value)
+        source = _load_model_parameter(self.get_parameter("model_file").value)
+        if source.waiting or getattr(source.spec, "spatial", False):
+            raise ParameterError("model_file: identification takes planar models so far (links:), not a URDF chain")
+        self.spec = source.spec
         if self.spec.wheeled:
             raise ParameterError("model_file: identification takes a non-wheeled model (a shaken base)")
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)

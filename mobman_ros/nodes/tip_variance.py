@@ -19,6 +19,7 @@ import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
+from typing import NamedTuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import (AccelWithCovarianceStamped, PoseWithCovarianceStamped, TwistWithCovarianceStamped,
@@ -28,11 +29,13 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from ..core.errors import ModelSpecError
-from ..core.spec import load_model
-from ..estimator.online import EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
+from ..core.spatial_spec import is_spatial, needs_robot_description, parse_spatial_model
+from ..core.spec import parse_model, read_model_file
+from ..estimator.online import Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
 from ..messages import TYPES, fill_ros_message, stamp_seconds
 from ..outputs import OutputConfig, OutputStage
 from ..resources import resource
@@ -56,7 +59,11 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
 
 # name: (default, description, (min, max) or None)
 PARAMETERS = {
-    "model_file": ("", "model file (YAML, SI units): a path, or the name of a bundled config", None),
+    "model_file": ("", "model file (YAML, SI units): a path, or the name of a bundled config; a URDF chain model "
+                       "without urdf takes the robot's URDF from robot_description_topic", None),
+    "robot_description_topic": ("/robot_description", "std_msgs/msg/String URDF (transient local, as "
+                                                      "robot_state_publisher publishes it), for a chain model "
+                                                      "without urdf", None),
     "joint_states_topic": ("/joint_states", "sensor_msgs/msg/JointState input", None),
     "odom_topic": ("/odom", "nav_msgs/msg/Odometry input (wheeled models); speed = twist.twist.linear.x", None),
     "accel_topic": ("", "optional geometry_msgs/msg/AccelWithCovarianceStamped input (e.g. /accel/filtered); "
@@ -85,6 +92,8 @@ PARAMETERS = {
 EXECUTORS = ("events", "single")
 #: rejection reason of a joint state the node had no time for (a newer one had arrived)
 SUPERSEDED = "superseded by a newer joint state (node behind)"
+#: rejection reason of an input that arrived before the chain model had its URDF
+WAITING_FOR_URDF = "waiting for robot_description"
 
 
 class TipVarianceNode(Node):
@@ -100,25 +109,32 @@ class TipVarianceNode(Node):
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
         if p["executor"] not in EXECUTORS:
             raise ParameterError(f"executor: must be one of {', '.join(EXECUTORS)}, got {p['executor']!r}")
-        self.spec = _load_model_parameter(p["model_file"])
+        source = _load_model_parameter(p["model_file"])
         origin = p["origin"]
         if len(origin) != 2:
             raise ParameterError(f"origin: must be [x, z], got {list(origin)}")
+        config = EstimatorConfig(mode=p["mode"], joint_timeout=p["joint_timeout"], odom_timeout=p["odom_timeout"],
+                                 accel_time_constant=p["accel_time_constant"], pose_tolerance=p["pose_tolerance"],
+                                 origin=(float(origin[0]), float(origin[1])),
+                                 max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None)
         try:
-            config = EstimatorConfig(mode=p["mode"], joint_timeout=p["joint_timeout"], odom_timeout=p["odom_timeout"],
-                                     accel_time_constant=p["accel_time_constant"], pose_tolerance=p["pose_tolerance"],
-                                     origin=(float(origin[0]), float(origin[1])),
-                                     max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None)
-            self.estimator = TipVarianceEstimator(self.spec, config)
+            config.validate()
         except EstimatorError as err:
             raise ParameterError(str(err)) from err
-        frame = p["frame_id"] or ("base_footprint" if self.spec.wheeled else "base_link")
+        self._estimator_config = config
+        self._counters = Counters()  # the accounting goes on across model swaps and robot descriptions
+        self._model_source = source
+        self._description_error = ""
+        self.spec = None if source.waiting else source.spec
+        self.estimator: TipVarianceEstimator | None = None
+        wheeled = source.data.get("model", "nonwheeled") != "nonwheeled"
+        frame = p["frame_id"] or ("base_footprint" if wheeled else "base_link")
         self.stage = OutputStage(OutputConfig(frame_id=frame, sigma_scale=p["sigma_scale"],
                                               marker_rate=p["marker_rate"],
                                               marker_exaggeration=p["marker_exaggeration"],
                                               diagnostics_period=p["diagnostics_period"], prefix="~",
                                               name=self.get_fully_qualified_name(),
-                                              hardware_id=self.spec.name or self.spec.model))
+                                              hardware_id=source.data.get("name") or str(source.data.get("model"))))
         self.joint_timeout = p["joint_timeout"]
         self.odom_timeout = p["odom_timeout"]
         self.publish_rate = p["publish_rate"]
@@ -137,9 +153,14 @@ class TipVarianceNode(Node):
         self._held_before_joints = 0  # of those, how many arrived before the waiting joint state
         self._answer_timer = self.create_timer(0.0, self._answer_joint_state)
         self._answer_timer.cancel()
-        self.get_logger().info(f"numerical kernels ready in {self.estimator.warm_up():.1f} s")
+        if self.spec is not None:
+            self._start_estimator(self.spec)
+        else:
+            self.get_logger().warn(f"waiting for the robot's URDF on {p['robot_description_topic']}")
+        if source.waiting:
+            self.create_subscription(String, p["robot_description_topic"], self._on_robot_description, LATCHED)
         self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, SENSOR_IN)
-        if self.spec.wheeled:
+        if wheeled:
             self.create_subscription(Odometry, p["odom_topic"], self._on_odometry, SENSOR_IN)
             if p["accel_topic"]:
                 self.create_subscription(AccelWithCovarianceStamped, p["accel_topic"], self._on_accel, SENSOR_IN)
@@ -150,10 +171,36 @@ class TipVarianceNode(Node):
         if p["publish_rate"] > 0:
             self.create_timer(1.0 / p["publish_rate"], self._publish_pending)
         self.create_timer(p["diagnostics_period"], self._on_timer)
-        self._estimator_config = config
+        self._wheeled = wheeled
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.get_logger().info(f"model {self.spec.name or self.spec.model} ({self.spec.n_links} links, "
-                               f"joints {', '.join(self.spec.joint_names)}), mode {config.mode}, frame {frame}")
+        self.get_logger().info(f"mode {config.mode}, frame {frame}")
+
+    def _start_estimator(self, spec) -> None:
+        """A fresh estimate for ``spec``; the accounting goes on."""
+        self.spec = spec
+        self.estimator = TipVarianceEstimator(spec, self._estimator_config)
+        self.estimator.counters = self._counters
+        self.get_logger().info(f"model {spec.name or spec.model} ({spec.n_links} joints: "
+                               f"{', '.join(spec.joint_names)}), numerical kernels ready in "
+                               f"{self.estimator.warm_up():.1f} s")
+
+    def _on_robot_description(self, msg: String) -> None:
+        """A URDF for the chain model (robot_state_publisher's): build the model, or say why not and wait."""
+        source = self._model_source
+        try:
+            spec = parse_spatial_model(source.data, source.base_dir, urdf_text=msg.data)
+        except ModelSpecError as err:
+            self._description_error = f"robot_description rejected: {err}"
+            self.get_logger().error(self._description_error)
+            return
+        except Exception as err:  # noqa: BLE001 - a malformed description must not take the node down
+            self._description_error = f"robot_description rejected: {type(err).__name__}: {err}"
+            self.get_logger().error(self._description_error)
+            return
+        self._description_error = ""
+        if self.spec is not None and spec.joint_names != self.spec.joint_names:
+            self.get_logger().warn(f"new robot_description: chain joints {list(spec.joint_names)}")
+        self._start_estimator(spec)
 
     def _on_set_parameters(self, params):
         """model_file may change at run time (e.g. a corrected model from identification); the rest may not."""
@@ -165,17 +212,19 @@ class TipVarianceNode(Node):
                                            reason=f"{param.name} is read at start-up; restart the node to change it")
         for param in params:
             try:
-                spec = _load_model_parameter(param.value)
+                source = _load_model_parameter(param.value)
             except ParameterError as err:
                 return SetParametersResult(successful=False, reason=str(err))
+            if source.waiting or self.spec is None:
+                return SetParametersResult(successful=False, reason="model_file: a model that takes its URDF from "
+                                                                    "robot_description is set at start-up")
+            spec = source.spec
             if spec.joint_names != self.spec.joint_names or spec.model != self.spec.model:
                 return SetParametersResult(successful=False, reason=(
                     f"model_file: {param.value} is a {spec.model} with joints {list(spec.joint_names)}; "
                     f"this node runs a {self.spec.model} with joints {list(self.spec.joint_names)}"))
-            counters = self.estimator.counters
-            self.spec = spec
-            self.estimator = TipVarianceEstimator(spec, self._estimator_config)
-            self.estimator.counters = counters  # the accounting goes on across the swap
+            self._model_source = source
+            self._start_estimator(spec)
             self.get_logger().info(f"model replaced by {param.value}; the estimate starts afresh")
         return SetParametersResult(successful=True)
 
@@ -195,10 +244,20 @@ class TipVarianceNode(Node):
             self._output_publishers[topic].publish(fill_ros_message(msg, data))
 
     # -- callbacks -----------------------------------------------------------
+    def _dropped_before_model(self, source: str) -> bool:
+        """Count an input that arrived before there is a model (no URDF yet): True if so."""
+        if self.estimator is not None:
+            return False
+        self._counters.received[source] += 1
+        self._counters.rejected[(source, WAITING_FOR_URDF)] += 1
+        return True
+
     def _on_joint_state(self, msg: JointState) -> None:
         self._last_wall["joint_states"] = time.monotonic()
         stamp = stamp_seconds(msg.header.stamp)
         self.stage.note_input("joint_states", stamp)  # the input rate counts every arrival, answered or not
+        if self._dropped_before_model("joint_states"):
+            return
         if self._waiting_joints is not None:
             self.estimator.on_skipped("joint_states", SUPERSEDED)
         else:
@@ -238,7 +297,8 @@ class TipVarianceNode(Node):
 
     def _on_odometry(self, msg: Odometry) -> None:
         self._last_wall["odometry"] = time.monotonic()
-        self._hold_or_use(self._use_odometry, msg)
+        if not self._dropped_before_model("odometry"):
+            self._hold_or_use(self._use_odometry, msg)
 
     def _use_odometry(self, msg: Odometry) -> None:
         with self._guarded("odometry"):
@@ -249,7 +309,8 @@ class TipVarianceNode(Node):
                 self.get_logger().debug(f"dropped odometry: {result.reason}")
 
     def _on_accel(self, msg: AccelWithCovarianceStamped) -> None:
-        self._hold_or_use(self._use_accel, msg)
+        if not self._dropped_before_model("accel"):
+            self._hold_or_use(self._use_accel, msg)
 
     def _use_accel(self, msg: AccelWithCovarianceStamped) -> None:
         with self._guarded("accel"):
@@ -268,14 +329,16 @@ class TipVarianceNode(Node):
                                     throttle_duration_sec=10.0)
 
     def _on_timer(self) -> None:
-        self._send(self.stage.on_time(self.get_clock().now().nanoseconds * 1e-9, self.estimator.counters,
+        self._send(self.stage.on_time(self.get_clock().now().nanoseconds * 1e-9, self._counters,
                                       self._staleness()))
 
     def _staleness(self) -> str:
         """Why no fresh estimates are coming, or "" when inputs are fresh."""
+        if self.estimator is None:
+            return self._description_error or f"{WAITING_FOR_URDF}: nothing is published until it arrives"
         now = time.monotonic()
         checks = [("joint_states", self.joint_timeout)]
-        if self.spec.wheeled:
+        if self._wheeled:
             checks.append(("odometry", self.odom_timeout))
         for source, timeout in checks:
             last = self._last_wall.get(source)
@@ -286,7 +349,19 @@ class TipVarianceNode(Node):
         return ""
 
 
-def _load_model_parameter(value: str):
+class ModelSource(NamedTuple):
+    """The decoded model file; ``spec`` its model, or None while it waits for the robot's URDF."""
+
+    data: dict
+    base_dir: Path
+    spec: object | None
+
+    @property
+    def waiting(self) -> bool:
+        return self.spec is None
+
+
+def _load_model_parameter(value: str) -> ModelSource:
     if not value:
         raise ParameterError("model_file: required (a model YAML path or a bundled config name)")
     path = Path(value)
@@ -296,7 +371,11 @@ def _load_model_parameter(value: str):
         except FileNotFoundError as err:
             raise ParameterError(f"model_file: {value!r} is neither a file nor a bundled config") from err
     try:
-        return load_model(path)
+        data = read_model_file(path)
+        base = path.resolve().parent
+        if needs_robot_description(data):
+            return ModelSource(data, base, None)
+        return ModelSource(data, base, parse_spatial_model(data, base) if is_spatial(data) else parse_model(data))
     except ModelSpecError as err:
         raise ParameterError(f"model_file: invalid model {path}: {err}") from err
 

@@ -85,7 +85,7 @@ def test_a_long_step_of_a_fast_decaying_system_stays_exact(tmp_path, monkeypatch
 
     for dt in (0.003, 0.05, 0.3):
         assert error(dt) < 1e-10, dt  # (reached: 6e-12 to 3e-11, the reference's own rounding at short steps)
-    monkeypatch.setattr(linalg, "VAN_LOAN_GROWTH", math.inf)
+    monkeypatch.setattr(linalg, "_LOG_GROWTH", math.inf)
     assert error(0.3) > 1e-3  # one exponential cannot take the long step
 
 

@@ -155,16 +155,74 @@ def test_bad_model_refuses_to_start(tmp_path):
     assert code != 0 and "suspensions[0].stiffness" in err and "> 0" in err and "Traceback" not in err
 
 
-def test_a_urdf_chain_model_is_refused_plainly(tmp_path):
-    """Not taken by the node yet: it says so and does not start (exit 2), rather than run a wrong model."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from core.test_spatial import planar_arm_urdf, spatial_model_file
+UR5E_THETA = [0.4, -1.2, 1.6, -1.9, -1.57, 0.0]
 
-    planar = load_model(str(CONFIG / "nonwheeled_two_link.yaml"))
-    joints = {l.name: {"stiffness": l.stiffness, "damping": l.damping} for l in planar.links}
-    spatial_model_file(tmp_path, planar_arm_urdf(planar), joints, {"z": 1.0}, "mount", "tip")
-    code, err = run_to_exit(tmp_path, model_file=str(tmp_path / "arm.yaml"))
-    assert code == 2 and "model_file" in err and "URDF chain model" in err and "Traceback" not in err
+
+def test_a_chain_model_takes_its_urdf_from_robot_description(ros, tmp_path):
+    """The bundled UR5e base model without its urdf key: the node starts, warns and publishes nothing until the
+    URDF arrives on /robot_description (published after the node started, transient local as
+    robot_state_publisher does), then answers JointState with extra joints with the core's 6 x 6 covariance,
+    an ellipsoid marker and the 3 principal variances; a joint state without a chain joint is a counted rejection."""
+    import yaml
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from mobman_ros.core.spatial import spatial_stationary_covariance
+    from mobman_ros.core.spatial_spec import load_any_model, parse_spatial_model
+    from mobman_ros.core.spec import read_model_file
+
+    data = read_model_file(CONFIG / "ur5e_husky.yaml")
+    del data["urdf"]
+    (tmp_path / "ur5e_no_urdf.yaml").write_text(yaml.safe_dump(data))
+    ref_spec = load_any_model(CONFIG / "ur5e_husky.yaml")
+    assert parse_spatial_model(data, tmp_path, (CONFIG / "ur5e" / "ur5e.urdf").read_text()).joint_names \
+        == ref_spec.joint_names
+    proc, peer = ros(model_file=str(tmp_path / "ur5e_no_urdf.yaml"), mode="stationary")
+    peer.wait_for_node()
+    names = ["gripper_finger"] + list(ref_spec.joint_names) + ["camera_pan"]  # extra joints, other order
+    positions = [0.01] + UR5E_THETA + [0.3]
+    send(peer, 50.0, 0.6, names, positions)
+
+    def warned():
+        return any(s.level == b"\x01" and "waiting for robot_description" in s.message
+                   for d in peer.diagnostics for s in d.status)
+    assert peer.wait_for(warned, 10), f"no WARN while the URDF is missing: {peer.diagnostics[-1:]}"
+    assert not peer.poses
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    description = peer.node.create_publisher(String, "/robot_description", qos)
+    description.publish(String(data=(CONFIG / "ur5e" / "ur5e.urdf").read_text()))
+    times = 51.0 + 0.01 * np.arange(1, 11)
+
+    def answered():
+        send(peer, float(times[0]), 0.6, names, positions)
+        return len(peer.poses) > 0
+    assert peer.wait_for(answered, 30), "no pose after the URDF arrived"
+    peer.poses.clear()
+    for t in times[1:]:
+        send(peer, float(t), 0.6, names, positions)
+    send(peer, 52.0, 0.6, names[2:], positions[2:])  # the shoulder pan joint is missing
+    assert peer.wait_for(lambda: len(peer.poses) >= 9)
+    ref = spatial_stationary_covariance(ref_spec, UR5E_THETA, 0.6)
+    for msg in peer.poses:
+        np.testing.assert_allclose(np.reshape(msg.pose.covariance, (6, 6)), ref.tip_pose_covariance, rtol=1e-9,
+                                   atol=1e-12 * np.abs(ref.tip_pose_covariance).max())
+    np.testing.assert_allclose([peer.principal[-1].vector.x, peer.principal[-1].vector.y,
+                                peer.principal[-1].vector.z], ref.principal.variances, rtol=1e-9)
+    assert peer.wait_for(lambda: peer.markers and any(m.type == 2 for m in peer.markers[-1].markers))
+    sphere = next(m for m in peer.markers[-1].markers if m.type == 2)
+    semi = np.sort([sphere.scale.x, sphere.scale.y, sphere.scale.z])[::-1] / 2  # k sigma times the exaggeration
+    np.testing.assert_allclose(semi, 3.0 * 10.0 * np.sqrt(ref.principal.variances), rtol=1e-6)
+
+    def dropped_missing():
+        for d in reversed(peer.diagnostics):
+            values = {v.key: v.value for v in d.status[0].values}
+            if values.get("dropped_joint_states: missing joint 'shoulder_pan_joint'") == "1":
+                return values
+        return None
+    assert peer.wait_for(lambda: dropped_missing() is not None, 10)
+    values = dropped_missing()
+    assert int(values["dropped_joint_states: waiting for robot_description"]) >= 1
+    assert proc.poll() is None
 
 
 @pytest.mark.parametrize("params,message", [

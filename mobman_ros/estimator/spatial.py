@@ -1,0 +1,170 @@
+"""The estimator's computation for spatial (URDF chain) models: poses, covariances, one estimate per joint state.
+
+:class:`~mobman_ros.estimator.online.TipVarianceEstimator` handles the
+inputs (ranges, stamps, odometry, accounting) for every model; for a
+spatial model it hands the pose, speed and acceleration of each accepted
+joint state to :class:`SpatialCore`, which answers with a
+:class:`SpatialEstimate`: the stationary solution at the pose and speed, or
+the transient propagator stepped from the last joint state.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.chain import rotation_rpy
+from ..core.principal import SpatialPrincipalAxes, principal_axes_3d
+from ..core.spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, spatial_mean_deflection,
+                            spatial_stationary_covariance)
+from ..core.spatial_transient import SpatialTransientPropagator
+
+
+@dataclass(slots=True)
+class SpatialEstimate:
+    """One output for a spatial model, for the joint state stamped ``stamp``; read-only by convention.
+
+    Frames: the vehicle frame (x forward, y left, z up, origin at the body's CG) of a wheeled model, the
+    chain root's of a shaken base, shifted by the estimator's ``origin``.
+
+    Attributes
+    ----------
+    stamp : s.
+    theta : (n,) URDF joint positions, rad.
+    speed, accel : m/s and m/s^2 used.
+    regime : "at rest", "stationary", "accelerating".
+    nominal_tip : (4, 4) the undeflected tip frame.
+    mean : (6,) mean tip [displacement m; rotation rad] deflection.
+    pose_covariance : (6, 6) of [x, y, z, rot x, rot y, rot z] (ROS order), level measure.
+    twist_covariance : (6, 6) of the tip's [linear; angular] velocity.
+    pose_covariance_body : (6, 6) relative to the vehicle body.
+    principal : principal variances (major, middle, minor) and axes of the position block.
+    joint_positions : (n + 1, 3) joint origins and the tip.
+    update_seconds : wall time of the update.
+    """
+
+    stamp: float
+    theta: np.ndarray
+    speed: float
+    accel: float
+    regime: str
+    nominal_tip: np.ndarray
+    mean: np.ndarray
+    pose_covariance: np.ndarray
+    twist_covariance: np.ndarray
+    pose_covariance_body: np.ndarray
+    principal: SpatialPrincipalAxes
+    joint_positions: np.ndarray
+    update_seconds: float
+
+    spatial = True
+
+    @property
+    def tip_position(self) -> np.ndarray:
+        """(3,) nominal tip plus mean deflection, m."""
+        return self.nominal_tip[:3, 3] + self.mean[:3]
+
+    @property
+    def tip_orientation(self) -> np.ndarray:
+        """(3, 3) the tip frame's rotation, the mean small rotation applied."""
+        return rotation_rpy(self.mean[3:]) @ self.nominal_tip[:3, :3]
+
+    @property
+    def principal_variances(self) -> np.ndarray:
+        return self.principal.variances
+
+    def is_valid(self) -> bool:
+        """Finite, every covariance positive semi-definite to rounding (a margin of 1e-9 of its largest variance)."""
+        for cov in (self.pose_covariance, self.twist_covariance):
+            if not np.isfinite(cov).all():
+                return False
+            scale = float(np.abs(np.diag(cov)).max())
+            if np.linalg.eigvalsh(cov)[0] < -1e-9 * scale:
+                return False
+        return bool(np.isfinite(self.mean).all())
+
+
+@dataclass(frozen=True)
+class _SpatialPose:
+    angles: list[float]
+    array: np.ndarray
+    model: SpatialLinearModel
+    nominal_tip: np.ndarray
+    joint_positions: np.ndarray
+
+
+class SpatialCore:
+    """Pose, stationary solution and transient propagation of one spatial model (no input handling)."""
+
+    def __init__(self, spec, origin=(0.0, 0.0, 0.0), pose_tolerance: float = 1e-4, stationary: bool = False) -> None:
+        self.spec = spec
+        self._origin = np.asarray(origin, dtype=float)
+        self._tolerance = pose_tolerance
+        self._stationary_mode = stationary
+        self._pose: _SpatialPose | None = None
+        self._prop: SpatialTransientPropagator | None = None
+        self._last_speed = 0.0
+        self._stationary: tuple | None = None  # (model, speed, covariance) of the last stationary solve
+
+    def warm_up(self) -> None:
+        """One update of each kind (compiles what the propagator uses on a machine's first run)."""
+        theta = np.zeros(self.spec.n_links)
+        for speed in (0.0, 1.0):
+            prop = SpatialTransientPropagator(self.spec)
+            prop.initialize(theta, speed, forward_accel=0.5)
+            prop.step(0.01, theta, speed + 0.01, 0.5)
+            prop.result().principal
+
+    def restart(self) -> None:
+        """Forget the propagated state."""
+        self._prop = None
+
+    @property
+    def propagating(self) -> bool:
+        return self._prop is not None
+
+    def _pose_in_use(self, theta: list[float]) -> _SpatialPose:
+        pose = self._pose
+        if pose is not None and all(abs(a - b) <= self._tolerance for a, b in zip(theta, pose.angles)):
+            return pose
+        arr = np.array(theta)
+        model = build_spatial_model(self.spec, arr)
+        tip = model.tip_pose.copy()
+        tip[:3, 3] += self._origin
+        pose = self._pose = _SpatialPose(theta, arr, model, tip, model.joint_positions + self._origin)
+        return pose
+
+    def update(self, stamp: float, gap: float | None, theta: list[float], speed: float, accel: float,
+               max_step: float, regime: str, t0: float) -> SpatialEstimate:
+        """The estimate at ``stamp``; ``gap`` s since the last one answered (None: initialise)."""
+        pose = self._pose_in_use(theta)
+        model = pose.model
+        if self._stationary_mode:
+            last = self._stationary
+            if last is None or last[0] is not model or last[1] != speed:
+                cov = spatial_stationary_covariance(self.spec, pose.array, speed, model=model)
+                last = self._stationary = (model, speed, cov)
+            cov: SpatialCovariance = last[2]
+            mean_q = spatial_mean_deflection(model, accel) if self.spec.wheeled else np.zeros(model.n_free)
+            mean = model.tip_jacobian @ mean_q
+        else:
+            if self._prop is None or gap is None:
+                self._prop = SpatialTransientPropagator(self.spec)
+                self._prop.initialize(pose.array, speed, forward_accel=accel, model=model)
+            else:
+                step_speed = 0.5 * (speed + self._last_speed)  # the mean of the speeds at the step's ends
+                n_sub = 1 if gap <= max_step else math.ceil(gap / max_step - 1e-9)
+                for _ in range(n_sub):
+                    self._prop.step(gap / n_sub, pose.array, step_speed, accel, model=model)
+            cov = self._prop.result()
+            mean = self._prop.mean_tip()
+        self._last_speed = speed
+        position = cov.tip_pose_covariance[:3, :3]
+        return SpatialEstimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, mean,
+                               cov.tip_pose_covariance, cov.tip_twist_covariance, cov.tip_pose_covariance_body,
+                               principal_axes_3d(position), pose.joint_positions, time.perf_counter() - t0)
+
+
