@@ -64,7 +64,7 @@ def parse_grid(text: str, joint_names: Sequence[str], degrees: bool) -> dict[str
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    spec = load_model_or_exit(args.model)
+    spec = load_model_or_exit(args.model, spatial=True)
     axes = parse_grid(args.grid, spec.joint_names, args.degrees)
     hold = np.zeros(spec.n_links)
     if args.theta:
@@ -74,6 +74,8 @@ def _main(argv: Sequence[str] | None) -> int:
         hold = np.array(values)
     if not math.isfinite(args.speed):
         raise CliError("--speed must be finite")
+    if args.speed and not spec.wheeled:
+        raise CliError(f"--speed: a {spec.model} model has a shaken base, no forward speed")
     theta = pose_grid(spec, axes, hold)
     shape = tuple(len(v) for v in axes.values())
     t0 = time.perf_counter()
@@ -87,15 +89,18 @@ def _main(argv: Sequence[str] | None) -> int:
 
     for target in filter(None, (args.output, args.plot)):
         Path(target).parent.mkdir(parents=True, exist_ok=True)
+    # spatial models: three principal variances, their axes instead of an angle, the 3 x 3 tip covariance
+    d = 3 if getattr(spec, "spatial", False) else 2
+    directions = ({"principal_axes": result.major_axis_angle.reshape(shape + (3, 3))} if d == 3
+                  else {"major_axis_angle": result.major_axis_angle.reshape(shape)})
     np.savez_compressed(
         args.output, axis_names=np.array(list(axes)), theta=result.theta.reshape(shape + (spec.n_links,)),
         coordinates=np.array(result.coordinates), speed=args.speed,
-        principal_variances=result.principal_variances.reshape(shape + (2,)),
-        major_axis_angle=result.major_axis_angle.reshape(shape),
+        principal_variances=result.principal_variances.reshape(shape + (d,)),
         joint_variances=result.joint_variances.reshape(shape + (len(result.coordinates),)),
-        tip_covariance=result.tip_covariance.reshape(shape + (2, 2)),
-        principal_variances_body=result.principal_variances_body.reshape(shape + (2,)),
-        **grid_arrays)
+        tip_covariance=result.tip_covariance.reshape(shape + (d, d)),
+        principal_variances_body=result.principal_variances_body.reshape(shape + (d,)),
+        **directions, **grid_arrays)
     best = int(np.argmin(result.principal_variances[:, 0]))
     worst = int(np.argmax(result.principal_variances[:, 0]))
     print(f"{theta.shape[0]} poses in {elapsed:.2f} s ({theta.shape[0] / max(elapsed, 1e-9):.0f} poses/s)")

@@ -31,7 +31,7 @@ import numpy as np
 from .chain import Chain
 from .spatial_spec import BODY_COLUMNS
 from .errors import ModelSpecError, NoStationaryCovarianceError, SingularMassMatrixError
-from .linalg import check_hurwitz
+from .linalg import check_hurwitz, expm
 from .principal import SpatialPrincipalAxes, principal_axes_3d
 
 
@@ -293,8 +293,6 @@ def road_noise_intensity_matrix(model: SpatialLinearModel, ss: SpatialStateSpace
     its own, so E[y(t) nu_j(t)] = X_j = sum_k q rho_kj c_kj expm(A d) B_k over every k that leads j
     (c = 1, or 1/2 at d = 0), and Q = sum_j X_j B_j^T + B_j X_j^T (MODEL.md section 8).
     """
-    from scipy.linalg import expm
-
     vehicle = model.spec.vehicle
     q = 2.0 * vehicle.road.alpha * vehicle.road.variance * abs(speed)
     x = np.array([corner.x for corner in vehicle.corners])
@@ -422,7 +420,7 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
     """
     from scipy.linalg import solve_continuous_lyapunov
 
-    from .covariance import REST_SPEED
+    from .covariance import REST_SPEED, damping_is_definite
 
     speed = float(speed)
     if not np.isfinite(speed):
@@ -439,7 +437,9 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
         Q = B @ np.diag(spec.intensities) @ B.T
     if not Q.any():
         return spatial_covariance_from_state(model, np.zeros_like(ss.A))
-    check_hurwitz(ss.A, f"model {spec.name or spec.model!r}")
+    if not damping_is_definite(model.damping):
+        # some coordinate is undamped: only the eigenvalues can tell whether coupling damps every mode
+        check_hurwitz(ss.A, f"model {spec.name or spec.model!r}")
     P = solve_continuous_lyapunov(ss.A, -Q)  # Bartels-Stewart, O(N^3)
     if not np.isfinite(P).all():
         raise NoStationaryCovarianceError("the stationary covariance is not finite")

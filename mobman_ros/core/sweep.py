@@ -11,6 +11,7 @@ import numpy as np
 
 from .builder import build_linear_model, normalize_theta
 from .covariance import stationary_covariance
+from .spatial import spatial_stationary_covariance
 from .spec import ModelSpec
 
 
@@ -22,12 +23,13 @@ class SweepResult:
     ----------
     theta : (P, n) model joint angles, rad.
     coordinates : names of the free coordinates.
-    principal_variances : (P, 2) [major, minor] tip variance, m^2.
-    major_axis_angle : (P,) rad from +x toward +z.
+    principal_variances : (P, 2) [major, minor] tip variance, m^2; (P, 3) major, middle, minor of a spatial model.
+    major_axis_angle : (P,) rad from +x toward +z (planar); for a spatial model (P, 3, 3) the principal axes
+        (columns, major to minor).
     joint_variances : (P, f) variances of the free coordinates.
     joint_covariance : (P, f, f).
-    tip_covariance : (P, 2, 2) m^2.
-    principal_variances_body : (P, 2) body-measure principal variances, m^2.
+    tip_covariance : (P, 2, 2) m^2 (x, z); (P, 3, 3) (x, y, z) of a spatial model.
+    principal_variances_body : (P, 2) or (P, 3) body-measure principal variances, m^2.
     """
 
     theta: np.ndarray
@@ -60,6 +62,9 @@ def sweep_poses(spec: ModelSpec, theta: np.ndarray, speed: float = 0.0, *, chunk
         Threads (default: the CPU count); numpy's linear algebra releases the
         GIL, so chunks run on all cores.
     """
+    if getattr(spec, "spatial", False):
+        return _sweep_spatial(spec, np.asarray(theta, dtype=float), speed, chunk=min(chunk, 256), progress=progress,
+                              workers=workers)
     theta = normalize_theta(spec, theta)
     total = theta.shape[0]
 
@@ -94,3 +99,44 @@ def pose_grid(spec: ModelSpec, axes: dict[str, np.ndarray], hold: np.ndarray) ->
     for name, values in zip(axes, mesh):
         theta[:, names.index(name)] = values.ravel()
     return theta
+
+
+def _spatial_chunk(spec, theta: np.ndarray, speed: float) -> tuple:
+    """The stationary solution pose by pose (the spatial builder is not vectorised over poses)."""
+    out = []
+    for pose in theta:
+        cov = spatial_stationary_covariance(spec, pose, speed)
+        p, pb = cov.principal, cov.principal_body
+        out.append((p.variances, p.axes, cov.joint_covariance, cov.tip_covariance, pb.variances))
+    return tuple(np.array(part) for part in zip(*out))
+
+
+def _sweep_spatial(spec, theta: np.ndarray, speed: float, *, chunk: int, progress, workers) -> SweepResult:
+    """:func:`sweep_poses` of a spatial model: chunks of poses on worker processes (the loop holds the GIL)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    if theta.ndim != 2 or theta.shape[1] != spec.n_links:
+        from .errors import ModelSpecError
+
+        raise ModelSpecError("theta", f"expected {spec.n_links} joint angle(s) per pose, got shape {theta.shape}")
+    total = theta.shape[0]
+    starts = list(range(0, total, chunk))
+    workers = min(workers or os.cpu_count() or 1, len(starts))
+    parts = []
+    if workers <= 1:
+        results = (_spatial_chunk(spec, theta[s:s + chunk], speed) for s in starts)
+        pool = None
+    else:
+        pool = ProcessPoolExecutor(max_workers=workers)
+        results = pool.map(_spatial_chunk, [spec] * len(starts), [theta[s:s + chunk] for s in starts],
+                           [speed] * len(starts))
+    try:
+        for start, part in zip(starts, results):
+            parts.append(part)
+            if progress is not None:
+                progress(min(start + chunk, total), total)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    var, axes, jc, tc, vb = (np.concatenate(p, axis=0) for p in zip(*parts))
+    return SweepResult(theta, spec.coordinates, var, axes, np.diagonal(jc, axis1=1, axis2=2).copy(), jc, tc, vb)

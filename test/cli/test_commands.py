@@ -146,9 +146,28 @@ def test_covariance_of_a_urdf_chain_model(tmp_path):
                check=False)
     assert proc.returncode == 2 and "--speed: a nonwheeled model has a shaken base" in proc.stderr
     # the commands that take planar models only say so, exit 3
-    proc = run("mobman_ros.cli.sweep", str(tmp_path / "arm.yaml"), "--grid", "shoulder=0:1:3", "-o",
-               str(tmp_path / "s.npz"), check=False)
+    proc = run("mobman_ros.cli.identify", str(tmp_path / "x.mcap"), "--model", str(tmp_path / "arm.yaml"),
+               check=False)
     assert proc.returncode == 3 and "URDF chain model" in proc.stderr
+
+
+def test_sweep_of_a_urdf_chain_model(tmp_path):
+    """mobman-sweep on the bundled UR5e full car: three principal variances, their axes, the core's numbers."""
+    from mobman_ros.core.spatial import spatial_stationary_covariance
+    from mobman_ros.core.spatial_spec import load_any_model
+
+    out = tmp_path / "s.npz"
+    run("mobman_ros.cli.sweep", str(CONFIG / "ur5e_husky.yaml"), "--grid",
+        "shoulder_pan_joint=-1.5:1.5:4,elbow_joint=1.0:2.0:3", "--theta", "0,-1.2,1.6,-1.9,-1.57,0",
+        "--speed", "0.8", "-o", str(out), "--quiet")
+    data = np.load(out)
+    assert data["principal_variances"].shape == (4, 3, 3) and data["principal_axes"].shape == (4, 3, 3, 3)
+    assert data["tip_covariance"].shape == (4, 3, 3, 3)
+    spec = load_any_model(CONFIG / "ur5e_husky.yaml")
+    for i, j in ((0, 0), (2, 1), (3, 2)):
+        ref = spatial_stationary_covariance(spec, data["theta"][i, j], 0.8)
+        np.testing.assert_allclose(data["principal_variances"][i, j], ref.principal.variances, rtol=1e-10)
+        np.testing.assert_allclose(data["tip_covariance"][i, j], ref.tip_covariance, rtol=1e-10)
 
 
 def test_covariance_of_the_bundled_ur5e_on_a_full_car():

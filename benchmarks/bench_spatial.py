@@ -1,0 +1,87 @@
+#!/usr/bin/env python3
+"""Benchmark of the spatial (URDF chain) core; prints numbers, asserts nothing.
+
+The bundled UR5e on a four-wheeled base (config/ur5e_husky.yaml: 6 joints on a full car, 18 + 4 states):
+
+* one stationary update (new pose and speed -> tip principal variances), median and p99;
+* one transient step (new pose every step, and the same pose), median and p99;
+* the estimator's whole update per joint state while the arm pans;
+* a pose sweep through mobman-sweep's core, 1 and 2 worker processes, poses/s.
+
+Run: python benchmarks/bench_spatial.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mobman_ros.core.spatial import build_spatial_model, spatial_stationary_covariance
+from mobman_ros.core.spatial_spec import load_any_model
+from mobman_ros.core.spatial_transient import SpatialTransientPropagator
+from mobman_ros.core.sweep import sweep_poses
+from mobman_ros.estimator import EstimatorConfig, TipVarianceEstimator
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+POSE = np.array([0.0, -1.2, 1.6, -1.9, -1.57, 0.0])
+
+
+def timeit(fn, n):
+    times = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter()
+        fn(i)
+        times[i] = time.perf_counter() - t0
+    return np.median(times) * 1e6, np.percentile(times, 99) * 1e6
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions and a smaller sweep")
+    args = parser.parse_args()
+    reps = 200 if args.quick else 2000
+    spec = load_any_model(CONFIG / "ur5e_husky.yaml")
+    rng = np.random.default_rng(0)
+    poses = POSE + rng.uniform(-0.5, 0.5, (reps, 6))
+    speeds = rng.uniform(0.2, 1.0, reps)
+    print(f"{spec.name}: {len(spec.coordinates)} free coordinates, {2 * len(spec.coordinates) + 4} states")
+    spatial_stationary_covariance(spec, POSE, 0.5)
+    med, p99 = timeit(lambda i: spatial_stationary_covariance(spec, poses[i], speeds[i]).principal, reps)
+    print(f"  stationary update, new pose and speed: median {med:.0f} us, p99 {p99:.0f} us (aim < 150 us)")
+    med, p99 = timeit(lambda i: build_spatial_model(spec, poses[i]), reps)
+    print(f"    of which the model at a new pose: median {med:.0f} us")
+    prop = SpatialTransientPropagator(spec)
+    prop.initialize(POSE, 0.5)
+    med, p99 = timeit(lambda i: prop.step(0.002, poses[i], 0.5 + 0.001 * (i % 100), 0.5), reps)
+    print(f"  transient step, new pose: median {med:.0f} us, p99 {p99:.0f} us (aim < 150 us)")
+    model = build_spatial_model(spec, POSE)
+    med, p99 = timeit(lambda i: prop.step(0.002, POSE, 0.5, 0.0, model=model), reps)
+    print(f"  transient step, the same pose and speed: median {med:.0f} us, p99 {p99:.0f} us")
+    est = TipVarianceEstimator(spec, EstimatorConfig())
+    est.warm_up()
+    names = list(spec.joint_names)
+    theta = POSE.copy()
+
+    def update(i):
+        t = 0.002 * (i + 1)
+        est.on_odometry(t, 0.5)
+        theta[0] = 0.5 * np.sin(t)
+        est.on_joint_state(t, names, theta.tolist())
+
+    med, p99 = timeit(update, reps)
+    print(f"  estimator, one joint state while the arm pans (transient): median {med:.0f} us, p99 {p99:.0f} us")
+    n = 400 if args.quick else 4000
+    grid = POSE + np.zeros((n, 6))
+    grid[:, 0] = np.linspace(-np.pi, np.pi, n)
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        sweep_poses(spec, grid, 0.8, workers=workers)
+        print(f"  sweep, {workers} worker process(es): {n / (time.perf_counter() - t0):.0f} poses/s "
+              f"(aim 10,000 on two cores)")
+
+
+if __name__ == "__main__":
+    main()
