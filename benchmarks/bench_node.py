@@ -98,7 +98,7 @@ def measure(command: list[str], env: dict, args, label: str) -> None:
 
             odom = Odometry()
             odom.header.stamp = stamp(1000.0 - period)
-            odom.twist.twist.linear.x = 2.0
+            odom.twist.twist.linear.x = args.speed
             odom_pub.publish(odom)  # odometry first: a joint state ahead of any odometry is (rightly) dropped
             time.sleep(0.2)
             n = int(args.seconds * args.rate)
@@ -110,12 +110,12 @@ def measure(command: list[str], env: dict, args, label: str) -> None:
                 t = 1000.0 + k * period
                 odom = Odometry()
                 odom.header.stamp = stamp(t)
-                odom.twist.twist.linear.x = 2.0 + 0.5 * np.sin(0.5 * k * period)
+                odom.twist.twist.linear.x = args.speed * (1.0 + 0.25 * np.sin(0.5 * k * period))
                 odom_pub.publish(odom)
                 js = JointState()
                 js.header.stamp = stamp(t)
-                js.name = ["shoulder", "elbow"]
-                js.position = [0.3 + 1e-3 * rng.standard_normal(), 0.5]  # a moving arm: rebuilt every time
+                js.name = args.joint_names
+                js.position = [args.pose[0] + 1e-3 * rng.standard_normal()] + args.pose[1:]  # a moving arm
                 sent[stamp_key(js.header.stamp.sec, js.header.stamp.nanosec)] = time.perf_counter()
                 js_pub.publish(js)
             time.sleep(2.0)
@@ -150,8 +150,7 @@ def node_work(args) -> None:
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import JointState
 
-    model = HERE.parent / "config" / "quarter_car_two_link.yaml"
-    rclpy.init(args=["--ros-args", "-p", f"model_file:={model}", "-p", f"mode:={args.mode}",
+    rclpy.init(args=["--ros-args", "-p", f"model_file:={args.model}", "-p", f"mode:={args.mode}",
                      "-p", "pose_tolerance:=0.0"], domain_id=args.domain + 1)
     from mobman_ros.nodes.tip_variance import TipVarianceNode
 
@@ -163,11 +162,11 @@ def node_work(args) -> None:
         t = 1000.0 + k * period
         odom = Odometry()
         odom.header.stamp.sec, odom.header.stamp.nanosec = int(t), int(round((t % 1) * 1e9)) % 1_000_000_000
-        odom.twist.twist.linear.x = 2.0 + 0.5 * np.sin(0.5 * k * period)
+        odom.twist.twist.linear.x = args.speed * (1.0 + 0.25 * np.sin(0.5 * k * period))
         js = JointState()
         js.header.stamp = odom.header.stamp
-        js.name = ["shoulder", "elbow"]
-        js.position = [0.3 + 1e-3 * rng.standard_normal(), 0.5]
+        js.name = args.joint_names
+        js.position = [args.pose[0] + 1e-3 * rng.standard_normal()] + args.pose[1:]
         t0 = time.perf_counter()
         node._on_odometry(odom)
         node._on_joint_state(js)
@@ -181,12 +180,19 @@ def node_work(args) -> None:
           f"% of one core at {args.rate:g} Hz)")
 
 
+#: the pose held (the first joint jitters by 1e-3 rad) per number of joints: the planar two-link's, the UR5e's
+POSES = {2: [0.3, 0.5], 6: [0.0, -1.2, 1.6, -1.9, -1.57, 0.0]}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rate", default="500,1000,2000,4000",
                         help="JointState rate(s), Hz, comma-separated (default: %(default)s)")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--mode", default="transient")
+    parser.add_argument("--speed", type=float, default=2.0, help="mean forward speed, m/s (default 2)")
+    parser.add_argument("--model", default=str(HERE.parent / "config" / "quarter_car_two_link.yaml"),
+                        help="model file (default: the bundled quarter car; config/ur5e_husky.yaml for the UR5e)")
     parser.add_argument("--domain", type=int, default=211)
     parser.add_argument("--no-baseline", action="store_true", help="skip the echo-node baseline")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
@@ -201,8 +207,13 @@ def main() -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain))
     rates = [float(r) for r in str(args.rate).split(",")]
     args.rate = rates[0]
+    from mobman_ros.core.spatial_spec import load_any_model
+
+    spec = load_any_model(args.model)
+    args.joint_names = list(spec.joint_names)
+    args.pose = POSES.get(len(args.joint_names), [0.3] * len(args.joint_names))
     node_work(args)
-    model = HERE.parent / "config" / "quarter_car_two_link.yaml"
+    model = args.model
     for rate in rates:
         args.rate = rate
         if not args.no_baseline:

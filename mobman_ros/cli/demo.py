@@ -25,7 +25,7 @@ from ..core.spec import load_model
 from ..estimator.online import planar_covariance
 from ..messages import stamp_seconds
 from ..resources import resource
-from ..sim.recording import JOINT_STATES, ODOM, TRUTH_COV, TRUTH_METADATA
+from ..sim.recording import EPOCH_NS, JOINT_STATES, ODOM, TRUTH_COV, TRUTH_METADATA
 from .common import CliError, run
 
 OUTPUT_TOPICS = ["/tip_variance/pose", "/tip_variance/principal", "/tip_variance/markers", "/diagnostics"]
@@ -35,12 +35,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mobman-demo",
         description="Replay a bundled drive through a live tip_variance node over DDS, record its outputs and "
-                    "write a report (PNG) of the tip variance against the Monte Carlo truth.")
+                    "write a report (PNG) of the tip variance against the Monte Carlo truth; then the bundled UR5e "
+                    "on a four-wheeled base panning while it drives, its tip ellipsoid against the core (PNG).")
     parser.add_argument("--bag", default="quarter_car_drive.mcap", help="a bag path or a bundled bag name")
     parser.add_argument("--model", default=None, help="model file (default: the bundled model of the bag)")
     parser.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     parser.add_argument("--rate", type=float, default=1.0, help="replay speed factor (default 1)")
     parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: a random free-ish one)")
+    parser.add_argument("--no-pan", action="store_true",
+                        help="skip the spatial part (the bundled UR5e on a four-wheeled base panning while it drives)")
     return parser
 
 
@@ -130,7 +133,102 @@ def _main(argv: Sequence[str] | None) -> int:
         _stop(node)
     if not recorded.exists():
         raise CliError(f"nothing was recorded: see {out / 'record.log'}")
-    return _report(spec, bag, recorded, out)
+    status = _report(spec, bag, recorded, out)
+    if status == 0 and not args.no_pan:
+        status = _pan_demo(out, env, args.rate)
+    return status
+
+
+#: the spatial part of the demo: the bundled UR5e on a four-wheeled base, panning at a steady speed
+PAN_MODEL = "ur5e_husky.yaml"
+PAN_POSE = (0.0, -1.2, 1.6, -1.9, -1.57, 0.0)
+PAN_SPEED = 0.8  # m/s
+PAN_SECONDS, PAN_RATE = 8.0, 50.0  # s, Hz
+
+
+def _write_pan_bag(path: Path, spec) -> None:
+    """/joint_states (the pan from -90 to +90 deg) and /odom (a steady speed) at PAN_RATE."""
+    from ..bag.writer import BagWriter
+    from ..messages import header
+
+    n = int(PAN_SECONDS * PAN_RATE)
+    with BagWriter(path) as bag:
+        for k in range(n + 1):
+            t = k / PAN_RATE
+            stamp_ns = EPOCH_NS + int(round(t * 1e9))
+            seconds = stamp_ns * 1e-9
+            pose = list(PAN_POSE)
+            pose[0] = -math.pi / 2 + math.pi * t / PAN_SECONDS
+            bag.write(ODOM, "nav_msgs/msg/Odometry", {
+                "header": header(seconds, "odom"), "child_frame_id": "base_footprint",
+                "pose": {"pose": {"position": {"x": PAN_SPEED * t, "y": 0.0, "z": 0.0},
+                                  "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}, "covariance": [0.0] * 36},
+                "twist": {"twist": {"linear": {"x": PAN_SPEED, "y": 0.0, "z": 0.0},
+                                    "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}, "covariance": [0.0] * 36}}, stamp_ns)
+            bag.write(JOINT_STATES, "sensor_msgs/msg/JointState", {
+                "header": header(seconds, ""), "name": list(spec.joint_names), "position": pose,
+                "velocity": [0.0] * len(pose), "effort": []}, stamp_ns, qos="sensor")
+
+
+def _pan_demo(out: Path, env: dict, rate: float) -> int:
+    """The UR5e panning while its base drives: live node, recorded, its ellipsoid against the core."""
+    from ..core.spatial import spatial_stationary_covariance
+    from ..core.spatial_spec import load_any_model
+    from ..report.pan_plot import PanSeries, plot_pan
+
+    model_path = resource("config", PAN_MODEL)
+    spec = load_any_model(model_path)
+    pan_bag, recorded = out / "ur5e_pan_input.mcap", out / "ur5e_pan_outputs.mcap"
+    _write_pan_bag(pan_bag, spec)
+    recorded.unlink(missing_ok=True)
+    print(f"\ndemo, spatial: {spec.name} panning at {PAN_SPEED} m/s through tip_variance ({PAN_MODEL})")
+    node_log = out / "ur5e_node.log"
+    node = _spawn(["mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model_path}"], env, node_log)
+    recorder = _spawn(["mobman_ros.cli.record", str(recorded), *OUTPUT_TOPICS], env, out / "ur5e_record.log")
+    try:
+        _wait_until_ready(node, node_log, timeout=180.0)
+        time.sleep(2.0)
+        replay = subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(pan_bag), "--rate", str(rate),
+                                 "--quiet", "--delay", "2", "--topics", JOINT_STATES, ODOM], env=env,
+                                capture_output=True, text=True)
+        if replay.returncode != 0:
+            raise CliError(f"replay failed: {replay.stderr.strip()}")
+        time.sleep(2.0)
+    finally:
+        _stop(recorder)
+        _stop(node)
+    poses = []
+    with BagReader(recorded) as reader:
+        for raw, msg in decode_messages(reader):
+            if raw.topic == "/tip_variance/pose":
+                p = msg.pose.pose.position
+                poses.append((stamp_seconds(msg.header.stamp), np.reshape(msg.pose.covariance, (6, 6))[:3, :3],
+                              (p.x, p.y, p.z)))
+    if not poses:
+        print(f"error: the node published no estimates (see {node_log})", file=sys.stderr)
+        return 5
+    poses.sort(key=lambda item: item[0])
+    start = EPOCH_NS * 1e-9
+    pan = np.array([-math.pi / 2 + math.pi * (t - start) / PAN_SECONDS for t, _, _ in poses])
+    from ..core.spatial import build_spatial_model
+
+    reference, joints = [], []
+    for angle in pan:
+        theta = (angle,) + PAN_POSE[1:]
+        reference.append(spatial_stationary_covariance(spec, theta, PAN_SPEED).tip_covariance)
+        joints.append(build_spatial_model(spec, theta).joint_positions)
+    series = PanSeries(pan, np.array([c for _, c, _ in poses]), np.array(reference),
+                       np.array([tip for _, _, tip in poses]), np.array(joints))
+    png = out / "ur5e_pan.png"
+    plot_pan(png, series, f"{spec.name}: tip vibration while the arm pans at {PAN_SPEED} m/s")
+    print(f"{'pan (deg)':>10} {'node major std':>16} {'core major std':>16} {'ratio':>7}")
+    for k in np.linspace(0, len(pan) - 1, 7).round().astype(int):
+        node_std = math.sqrt(np.linalg.eigvalsh(series.covariance[k])[-1])
+        core_std = math.sqrt(np.linalg.eigvalsh(series.reference[k])[-1])
+        print(f"{math.degrees(pan[k]):10.1f} {node_std * 1e3:13.3f} mm {core_std * 1e3:13.3f} mm "
+              f"{node_std / core_std:7.3f}")
+    print(f"\noutputs:\n  {recorded}   (recorded node outputs)\n  {png}   (report)\n  {node_log}")
+    return 0
 
 
 def _report(spec, bag: Path, recorded: Path, out: Path) -> int:
