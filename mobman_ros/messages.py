@@ -77,6 +77,12 @@ def header(seconds: float, frame_id: str) -> dict[str, Any]:
     return {"stamp": stamp_msg(seconds), "frame_id": frame_id}
 
 
+def header_ns(stamp_ns: int, frame_id: str) -> dict[str, Any]:
+    """A std_msgs/Header stamped exactly ``stamp_ns`` (float seconds near 2026 keep only ~0.24 us)."""
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": frame_id}
+
+
 def _pitch_quaternion(planar_angle: float) -> tuple[float, float, float, float]:
     """(x, y, z, w) of the tip's orientation: the planar angle is about -y, ROS pitch about +y is its negative."""
     pitch = -planar_angle

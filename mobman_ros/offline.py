@@ -29,6 +29,7 @@ from .bag.reader import BagReader, Decoder, RawMessage
 from .bag.writer import BagWriter
 from .core.spec import ModelSpec
 from .estimator.online import Estimate, EstimatorConfig, Rejection, TipVarianceEstimator
+from .estimator.spatial import SpatialEstimate
 from .messages import ESTIMATE_ROW, TYPES, pack_estimate, stamp_seconds, tf_static_message, unpack_estimate
 from .outputs import OutputConfig, OutputStage
 
@@ -440,10 +441,16 @@ class _Outputs:
     def _new_batch(self) -> None:
         self._rows = np.empty((_BATCH, ESTIMATE_ROW))
         # ("p", theta, joint positions) | ("e", log ns, regime) | ("m", log ns, items) | ("t", ...) | ("r", ...)
+        # | ("s", log ns, spatial estimate)
         self._ops: list[tuple] = []
         self._count = 0
 
-    def estimate(self, est: Estimate, log_ns: int) -> None:
+    def estimate(self, est: Estimate | SpatialEstimate, log_ns: int) -> None:
+        if est.spatial:  # a spatial model's estimate: its messages are built one at a time, in order
+            self._ops.append(("s", log_ns, est))
+            if len(self._ops) >= 4 * _BATCH:
+                self._flush()
+            return
         if est.theta is not self._theta:  # a new pose: its arrays are noted once, not with every row
             self._theta = est.theta
             self._ops.append(("p", est.theta, est.joint_positions))
@@ -491,6 +498,8 @@ class _Outputs:
                 self._write(next(outputs), op[1])
             elif kind == "m":
                 self._write(op[2], op[1])
+            elif kind == "s":
+                self._write(self._stage.on_estimate(op[2]), op[1])
             elif kind == "t":
                 writer.add_topic(op[1], op[2], op[3], schema=op[4])
             elif kind == "r":

@@ -93,7 +93,7 @@ class OutputStage:
     def on_estimate(self, est: Estimate | SpatialEstimate) -> list[Output]:
         """Outputs for one estimate (a planar one as a batch of one: see :meth:`on_estimates`)."""
         self.note_estimate(est)
-        if not getattr(est, "spatial", False):
+        if not est.spatial:
             return self.on_estimates(messages.estimate_rows([est]), lambda i: est)[0]
         c, topics, types = self.config, self._topics, messages.TYPES
         pose, velocity, principal = messages.spatial_estimate_payloads(est, c.frame_id)

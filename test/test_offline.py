@@ -28,6 +28,12 @@ def drive_bag(tmp_path_factory):
     return spec, drive, path
 
 
+def decoded_stamp(t: float) -> float:
+    """Seconds of the header stamp the simulator writes at ``t`` s into its drive, as a reader decodes it."""
+    sec, nanosec = divmod(EPOCH_NS + int(round(t * 1e9)), 1_000_000_000)
+    return float(sec) + float(nanosec) * 1e-9
+
+
 def test_accounting_and_outputs(drive_bag, tmp_path):
     spec, drive, path = drive_bag
     out = tmp_path / "out.mcap"
@@ -43,7 +49,7 @@ def test_accounting_and_outputs(drive_bag, tmp_path):
     est = TipVarianceEstimator(spec)
     direct = []
     for k, t in enumerate(drive.times):
-        stamp = (EPOCH_NS + round(t * 1e9)) * 1e-9
+        stamp = decoded_stamp(t)
         est.on_odometry(stamp, drive.speed[k])
         direct.append(est.on_joint_state(stamp, list(spec.joint_names), list(drive.theta)))
     for (t, msg), e in zip(ours["/tip_variance/pose"], direct):
@@ -415,3 +421,44 @@ def test_a_bag_whose_every_chunk_is_damaged_says_so(drive_bag, tmp_path):
         report = process_bag(partly, spec, tmp_path / "o2.mcap")
         assert any(f"1 of {len(chunks)} chunks damaged" in e for e in report.errors)
         assert 0 < report.used["/joint_states"]
+
+
+def test_a_urdf_chain_model_through_a_bag(tmp_path):
+    """The UR5e full car panning and speeding up: mobman-process writes, for every joint state, the estimator's own
+    6 x 6 covariance (the estimator fed directly, a separate run), read back by rosbags; one and two processes
+    write the same messages (the diagnostics' update cost aside)."""
+    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.sim.recording import write_input_bag
+
+    spec = load_any_model(CONFIG / "ur5e_husky.yaml")
+    times = np.arange(301) / 100.0
+    positions = np.tile([0.0, -1.2, 1.6, -1.9, -1.57, 0.0], (times.size, 1))
+    positions[:, 0] = 0.8 * np.sin(times)
+    speeds = np.minimum(0.4 * times, 0.9)
+    bag = tmp_path / "pan.mcap"
+    write_input_bag(bag, spec.joint_names, times, positions, speeds)
+    outs = []
+    for jobs in (1, 2):
+        out = tmp_path / f"out{jobs}.mcap"
+        report = process_bag(bag, spec, out, jobs=jobs)
+        assert report.balanced() and report.used["/joint_states"] == times.size
+        outs.append(out)
+    one, two = bag_messages(outs[0]), bag_messages(outs[1])
+    assert [m[:3] for m in one] == [m[:3] for m in two]
+    for a, b in zip(one, two):
+        assert a[3] == b[3] if a[0] != "/diagnostics" else without_cost(a[3]) == without_cost(b[3])
+    mcap_check(outs[1])
+    est = TipVarianceEstimator(spec)
+    ref = []
+    for k, t in enumerate(times):
+        stamp = decoded_stamp(t)
+        est.on_odometry(stamp, speeds[k])
+        ref.append(est.on_joint_state(stamp, spec.joint_names, positions[k].tolist()))
+    poses = read_with_rosbags(outs[0])["/tip_variance/pose"]
+    assert len(poses) == times.size
+    for (_, msg), r in zip(poses, ref):
+        np.testing.assert_allclose(np.reshape(msg.pose.covariance, (6, 6)), r.pose_covariance, rtol=0,
+                                   atol=1e-12 * np.abs(r.pose_covariance).max())
+        np.testing.assert_allclose([msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z],
+                                   r.tip_position, rtol=0, atol=1e-12)
+    assert any(m.type == 2 for _, msg in read_with_rosbags(outs[0])["/tip_variance/markers"] for m in msg.markers)

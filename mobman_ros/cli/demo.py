@@ -148,26 +148,12 @@ PAN_SECONDS, PAN_RATE = 8.0, 50.0  # s, Hz
 
 def _write_pan_bag(path: Path, spec) -> None:
     """/joint_states (the pan from -90 to +90 deg) and /odom (a steady speed) at PAN_RATE."""
-    from ..bag.writer import BagWriter
-    from ..messages import header
+    from ..sim.recording import write_input_bag
 
-    n = int(PAN_SECONDS * PAN_RATE)
-    with BagWriter(path) as bag:
-        for k in range(n + 1):
-            t = k / PAN_RATE
-            stamp_ns = EPOCH_NS + int(round(t * 1e9))
-            seconds = stamp_ns * 1e-9
-            pose = list(PAN_POSE)
-            pose[0] = -math.pi / 2 + math.pi * t / PAN_SECONDS
-            bag.write(ODOM, "nav_msgs/msg/Odometry", {
-                "header": header(seconds, "odom"), "child_frame_id": "base_footprint",
-                "pose": {"pose": {"position": {"x": PAN_SPEED * t, "y": 0.0, "z": 0.0},
-                                  "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}, "covariance": [0.0] * 36},
-                "twist": {"twist": {"linear": {"x": PAN_SPEED, "y": 0.0, "z": 0.0},
-                                    "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}, "covariance": [0.0] * 36}}, stamp_ns)
-            bag.write(JOINT_STATES, "sensor_msgs/msg/JointState", {
-                "header": header(seconds, ""), "name": list(spec.joint_names), "position": pose,
-                "velocity": [0.0] * len(pose), "effort": []}, stamp_ns, qos="sensor")
+    times = np.arange(int(PAN_SECONDS * PAN_RATE) + 1) / PAN_RATE
+    positions = np.tile(PAN_POSE, (times.size, 1))
+    positions[:, 0] = -math.pi / 2 + math.pi * times / PAN_SECONDS
+    write_input_bag(path, spec.joint_names, times, positions, np.full(times.size, PAN_SPEED))
 
 
 def _pan_demo(out: Path, env: dict, rate: float) -> int:

@@ -204,6 +204,8 @@ class Estimate:
     joint_positions: np.ndarray
     update_seconds: float
 
+    spatial = False
+
     @property
     def tip_position(self) -> np.ndarray:
         return self.nominal_tip + self.moments.mean

@@ -9,7 +9,7 @@ import numpy as np
 from ..bag.writer import BagWriter
 from ..core.spec import ModelSpec
 from ..estimator.online import ros_covariance
-from ..messages import header
+from ..messages import header_ns
 from .drive import Drive
 
 #: Topics of a simulated recording.
@@ -32,33 +32,59 @@ def write_drive_bag(path: str | Path, spec: ModelSpec, drive: Drive, *, frame_id
     names = list(spec.joint_names)
     positions = ((drive.theta - np.array([l.offset for l in spec.links]))
                  / np.array([l.sign for l in spec.links])).tolist()
-    distance = np.concatenate([[0.0], np.cumsum(0.5 * (drive.speed[1:] + drive.speed[:-1]) * np.diff(drive.times))])
+    distance = _distance(drive.times, drive.speed)
     with BagWriter(path) as bag:
         bag.add_metadata(TRUTH_METADATA, {"realisations": drive.n_realisations, "model": spec.name or spec.model,
                                           "theta": ",".join(f"{v:.17g}" for v in drive.theta)})
         for k, t in enumerate(drive.times):
             stamp_ns = start_ns + int(round(t * 1e9))
-            seconds = stamp_ns * 1e-9
             if spec.wheeled:
-                bag.write(ODOM, "nav_msgs/msg/Odometry", {
-                    "header": header(seconds, "odom"), "child_frame_id": frame,
-                    "pose": {"pose": {"position": {"x": float(distance[k]), "y": 0.0, "z": 0.0},
-                                      "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-                             "covariance": [0.0] * 36},
-                    "twist": {"twist": {"linear": {"x": float(drive.speed[k]), "y": 0.0, "z": 0.0},
-                                        "angular": {"x": 0.0, "y": 0.0, "z": 0.0}},
-                              "covariance": [0.0] * 36}}, stamp_ns)
-            bag.write(JOINT_STATES, "sensor_msgs/msg/JointState", {
-                "header": header(seconds, ""), "name": names, "position": positions,
-                "velocity": [0.0] * len(names), "effort": []}, stamp_ns, qos="sensor")
+                _write_odometry(bag, stamp_ns, frame, distance[k], drive.speed[k])
+            _write_joint_state(bag, stamp_ns, names, positions)
             tip = drive.truth_tip[k]
             bag.write(TRUTH_TIP, "geometry_msgs/msg/PointStamped", {
-                "header": header(seconds, frame), "point": {"x": float(tip[0]), "y": 0.0, "z": float(tip[1])}},
+                "header": header_ns(stamp_ns, frame), "point": {"x": float(tip[0]), "y": 0.0, "z": float(tip[1])}},
                 stamp_ns)
             cov = ros_covariance(drive.truth_covariance[k])
             bag.write(TRUTH_COV, "geometry_msgs/msg/PoseWithCovarianceStamped", {
-                "header": header(seconds, frame),
+                "header": header_ns(stamp_ns, frame),
                 "pose": {"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
                                   "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
                          "covariance": cov}}, stamp_ns)
         return dict(bag.counts)
+
+
+def write_input_bag(path: str | Path, joint_names, times: np.ndarray, positions: np.ndarray,
+                    speeds: np.ndarray | None = None, *, start_ns: int = EPOCH_NS) -> dict[str, int]:
+    """A bag of the node's inputs only: /joint_states (``positions`` (K, n) at ``times`` s) and, given
+    ``speeds``, /odom with that forward speed at the same stamps; counts per topic."""
+    times = np.asarray(times, dtype=float)
+    with BagWriter(path) as bag:
+        if speeds is not None:
+            distance = _distance(times, np.asarray(speeds, dtype=float))
+        for k, t in enumerate(times.tolist()):
+            stamp_ns = start_ns + int(round(t * 1e9))
+            if speeds is not None:
+                _write_odometry(bag, stamp_ns, "base_footprint", distance[k], speeds[k])
+            _write_joint_state(bag, stamp_ns, list(joint_names), [float(v) for v in positions[k]])
+        return dict(bag.counts)
+
+
+def _distance(times: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+    """Distance travelled at each stamp (trapezoid rule), m."""
+    return np.concatenate([[0.0], np.cumsum(0.5 * (speeds[1:] + speeds[:-1]) * np.diff(times))])
+
+
+def _write_odometry(bag: BagWriter, stamp_ns: int, child_frame: str, distance: float, speed: float) -> None:
+    bag.write(ODOM, "nav_msgs/msg/Odometry", {
+        "header": header_ns(stamp_ns, "odom"), "child_frame_id": child_frame,
+        "pose": {"pose": {"position": {"x": float(distance), "y": 0.0, "z": 0.0},
+                          "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}, "covariance": [0.0] * 36},
+        "twist": {"twist": {"linear": {"x": float(speed), "y": 0.0, "z": 0.0},
+                            "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}, "covariance": [0.0] * 36}}, stamp_ns)
+
+
+def _write_joint_state(bag: BagWriter, stamp_ns: int, names: list[str], positions: list[float]) -> None:
+    bag.write(JOINT_STATES, "sensor_msgs/msg/JointState", {
+        "header": header_ns(stamp_ns, ""), "name": names, "position": positions,
+        "velocity": [0.0] * len(names), "effort": []}, stamp_ns, qos="sensor")
