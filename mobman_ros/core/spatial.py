@@ -379,7 +379,12 @@ def spatial_covariance_from_state(model: SpatialLinearModel, P: np.ndarray) -> S
     f = model.n_free
     Pqq, Pvv = P[:f, :f], P[f:2 * f, f:2 * f]
     J, Jb = model.tip_jacobian, model.tip_jacobian_body
-    return SpatialCovariance(model, P, J @ Pqq @ J.T, Jb @ Pqq @ Jb.T, J @ Pvv @ J.T, Jb @ Pvv @ Jb.T)
+
+    def project(G: np.ndarray, C: np.ndarray) -> np.ndarray:
+        X = G @ C @ G.T
+        return 0.5 * (X + X.T)  # exactly symmetric, as a covariance message must be
+
+    return SpatialCovariance(model, P, project(J, Pqq), project(Jb, Pqq), project(J, Pvv), project(Jb, Pvv))
 
 
 def rest_state_covariance(model: SpatialLinearModel) -> np.ndarray:

@@ -76,6 +76,16 @@ class SpatialEstimate:
     def principal_variances(self) -> np.ndarray:
         return self.principal.variances
 
+    @property
+    def tip_covariance(self) -> np.ndarray:
+        """(3, 3) of the tip position (x, y, z), m^2."""
+        return self.pose_covariance[:3, :3]
+
+    @property
+    def tip_velocity_covariance(self) -> np.ndarray:
+        """(3, 3) of the tip's linear velocity, m^2/s^2."""
+        return self.twist_covariance[:3, :3]
+
     def is_valid(self) -> bool:
         """Finite, every covariance positive semi-definite to rounding (a margin of 1e-9 of its largest variance)."""
         for cov in (self.pose_covariance, self.twist_covariance):

@@ -71,8 +71,23 @@ def feed(est, seq):
         assert c.received[source] == c.used[source] + rejected
 
 
+@pytest.fixture(scope="module")
+def spatial_full_car(tmp_path_factory, half_car):
+    """The planar two-link arm as a URDF chain on a four-wheeled body (joints shoulder, elbow)."""
+    from core.test_spatial import planar_arm_urdf, wheeled_model_file
+    from mobman_ros.core.spatial_spec import parse_spatial_model
+
+    path = tmp_path_factory.mktemp("spatial")
+    corners = [{"x": x, "y": y, "stiffness": 4000.0, "damping": 150.0} for x in (0.6, -0.7) for y in (0.4, -0.4)]
+    joints = {l.name: {"stiffness": l.stiffness, "damping": l.damping} for l in half_car.links}
+    road = {"type": "exponential", "variance": 1e-4, "alpha": 0.45, "track_correlation": 0.5}
+    body = {"mass": 40.0, "inertia": {"roll": 4.0, "pitch": 10.0}, "mount": {"xyz": [0.2, 0.1, 0.3]}}
+    return parse_spatial_model(wheeled_model_file(path, planar_arm_urdf(half_car), joints, "mount", "tip", "full_car",
+                                                  body, corners, road), path)
+
+
 @pytest.mark.parametrize("mode", ["transient", "stationary"])
-@pytest.mark.parametrize("model", ["quarter_car", "half_car", "nonwheeled"])
+@pytest.mark.parametrize("model", ["quarter_car", "half_car", "nonwheeled", "spatial_full_car"])
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seq=events())
 def test_any_input_sequence_is_survived(request, model, mode, seq):
