@@ -25,17 +25,10 @@ from mobman_ros.core.spatial_transient import SpatialTransientPropagator
 from mobman_ros.core.sweep import sweep_poses
 from mobman_ros.estimator import EstimatorConfig, TipVarianceEstimator
 
+from bench_core import timeit  # (the scripts' folder is on the path)
+
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 POSE = np.array([0.0, -1.2, 1.6, -1.9, -1.57, 0.0])
-
-
-def timeit(fn, n):
-    times = np.empty(n)
-    for i in range(n):
-        t0 = time.perf_counter()
-        fn(i)
-        times[i] = time.perf_counter() - t0
-    return np.median(times) * 1e6, np.percentile(times, 99) * 1e6
 
 
 def main() -> None:

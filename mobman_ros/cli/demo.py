@@ -89,6 +89,29 @@ def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> None:
             proc.wait()
 
 
+def _live_run(model_path: Path, bag: Path, recorded: Path, out: Path, prefix: str, env: dict, rate: float) -> Path:
+    """A live tip_variance node and a recorder, the bag's inputs replayed into them; returns the node's log."""
+    node_log = out / f"{prefix}node.log"
+    node = _spawn(["mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model_path}"], env, node_log)
+    recorder = _spawn(["mobman_ros.cli.record", str(recorded), *OUTPUT_TOPICS], env, out / f"{prefix}record.log")
+    try:
+        _wait_until_ready(node, node_log, timeout=180.0)
+        time.sleep(2.0)  # both up and discovered before the first message
+        print(f"replaying at {rate:g}x ...")
+        replay = subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(bag), "--rate", str(rate),
+                                 "--quiet", "--delay", "2", "--topics", JOINT_STATES, ODOM], env=env,
+                                capture_output=True, text=True)
+        if replay.returncode != 0:
+            raise CliError(f"replay failed: {replay.stderr.strip()}")
+        time.sleep(2.0)  # the last outputs and a diagnostics tick
+    finally:
+        _stop(recorder)
+        _stop(node)
+    if not recorded.exists():
+        raise CliError(f"nothing was recorded: see {out / f'{prefix}record.log'}")
+    return node_log
+
+
 def _planar(cov6) -> np.ndarray:
     return planar_covariance(cov6)[:2, :2]
 
@@ -115,24 +138,7 @@ def _main(argv: Sequence[str] | None) -> int:
     print("loading the numerical kernels (compiling them on this machine's first run takes about a minute) ...",
           flush=True)
     print(f"  ready in {TipVarianceEstimator(spec).warm_up():.1f} s")
-    node_log = out / "node.log"
-    node = _spawn(["mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model_path}"], env, node_log)
-    recorder = _spawn(["mobman_ros.cli.record", str(recorded), *OUTPUT_TOPICS], env, out / "record.log")
-    try:
-        _wait_until_ready(node, node_log, timeout=180.0)
-        time.sleep(2.0)  # both up and discovered before the first message
-        print(f"replaying at {args.rate:g}x ...")
-        replay = subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(bag), "--rate", str(args.rate),
-                                 "--quiet", "--delay", "2", "--topics", JOINT_STATES, ODOM], env=env,
-                                capture_output=True, text=True)
-        if replay.returncode != 0:
-            raise CliError(f"replay failed: {replay.stderr.strip()}")
-        time.sleep(2.0)  # the last outputs and a diagnostics tick
-    finally:
-        _stop(recorder)
-        _stop(node)
-    if not recorded.exists():
-        raise CliError(f"nothing was recorded: see {out / 'record.log'}")
+    _live_run(model_path, bag, recorded, out, "", env, args.rate)
     status = _report(spec, bag, recorded, out)
     if status == 0 and not args.no_pan:
         status = _pan_demo(out, env, args.rate)
@@ -168,21 +174,7 @@ def _pan_demo(out: Path, env: dict, rate: float) -> int:
     _write_pan_bag(pan_bag, spec)
     recorded.unlink(missing_ok=True)
     print(f"\ndemo, spatial: {spec.name} panning at {PAN_SPEED} m/s through tip_variance ({PAN_MODEL})")
-    node_log = out / "ur5e_node.log"
-    node = _spawn(["mobman_ros.nodes.tip_variance", "--ros-args", "-p", f"model_file:={model_path}"], env, node_log)
-    recorder = _spawn(["mobman_ros.cli.record", str(recorded), *OUTPUT_TOPICS], env, out / "ur5e_record.log")
-    try:
-        _wait_until_ready(node, node_log, timeout=180.0)
-        time.sleep(2.0)
-        replay = subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(pan_bag), "--rate", str(rate),
-                                 "--quiet", "--delay", "2", "--topics", JOINT_STATES, ODOM], env=env,
-                                capture_output=True, text=True)
-        if replay.returncode != 0:
-            raise CliError(f"replay failed: {replay.stderr.strip()}")
-        time.sleep(2.0)
-    finally:
-        _stop(recorder)
-        _stop(node)
+    node_log = _live_run(model_path, pan_bag, recorded, out, "ur5e_", env, rate)
     poses = []
     with BagReader(recorded) as reader:
         for raw, msg in decode_messages(reader):

@@ -368,9 +368,9 @@ def test_full_car_covariance_equals_the_frequency_domain_integral(tmp_path, spee
     np.testing.assert_allclose(got.joint_velocity_covariance, Rvv, rtol=0, atol=3e-8 * np.abs(Rvv).max())
 
 
-def test_a_symmetric_full_car_on_one_road_equals_the_half_car(tmp_path, half_car):
-    """rho = 1 and mirror-symmetric corners of half the stiffness: roll is never excited, the rest is the half car."""
-    half = planar_as_spatial(tmp_path, half_car, "half")
+def symmetric_full_car(tmp_path, half_car):
+    """The planar half car's arm and body as a full car: mirror-symmetric corners of half the stiffness and
+    damping at y = +-0.4 m, one road under both tracks; and the half car itself, through the spatial builder."""
     corners = [{"x": s.x, "y": side * 0.4, "stiffness": s.stiffness / 2, "damping": s.damping / 2}
                for s in half_car.suspensions for side in (1.0, -1.0)]
     road = {"type": "exponential", "variance": half_car.road.variance, "alpha": half_car.road.alpha,
@@ -380,6 +380,12 @@ def test_a_symmetric_full_car_on_one_road_equals_the_half_car(tmp_path, half_car
     joints = {l.name: {"stiffness": l.stiffness, "damping": l.damping} for l in half_car.links}
     full = parse_spatial_model(wheeled_model_file(tmp_path, planar_arm_urdf(half_car), joints, "mount", "tip",
                                                   "full_car", body, corners, road, "full"), tmp_path)
+    return full, planar_as_spatial(tmp_path, half_car, "half")
+
+
+def test_a_symmetric_full_car_on_one_road_equals_the_half_car(tmp_path, half_car):
+    """rho = 1 and mirror-symmetric corners of half the stiffness: roll is never excited, the rest is the half car."""
+    full, half = symmetric_full_car(tmp_path, half_car)
     theta = [0.4, -0.9]
     for speed in (1.2, -2.0, 0.0):
         got = spatial_stationary_covariance(full, theta, speed)

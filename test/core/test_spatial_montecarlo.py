@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from core.test_montecarlo import Z_MAX
-from core.test_spatial import ARM_JOINTS, FULL_BODY, SPATIAL_ARM, SPATIAL_THETA, full_car, link_xml
+from core.test_spatial import ARM_JOINTS, FULL_BODY, SPATIAL_ARM, SPATIAL_THETA, full_car, link_xml, pinocchio_terms
 from mobman_ros.core.spatial import build_spatial_model, spatial_stationary_covariance
 from mobman_ros.core.spatial_transient import SpatialTransientPropagator
 
@@ -19,8 +19,6 @@ from mobman_ros.core.spatial_transient import SpatialTransientPropagator
 def test_the_whole_vehicle_equals_pinocchio(tmp_path):
     """The arm mounted on the body (its mass and inertia at the CG): D, the forward-acceleration input and the
     level tip Jacobian over heave, roll, pitch and the joints, from pinocchio's free-flyer at the CG."""
-    import pinocchio as pin
-
     spec = full_car(tmp_path)
     model = build_spatial_model(spec, SPATIAL_THETA)
     b = spec.vehicle
@@ -29,25 +27,11 @@ def test_the_whole_vehicle_equals_pinocchio(tmp_path):
     fixed = (f'<joint name="mount" type="fixed"><parent link="body"/><child link="base"/><origin '
              f'xyz="{" ".join(map(str, mount["xyz"]))}" rpy="{" ".join(map(str, mount["rpy"]))}"/></joint>')
     xml = SPATIAL_ARM.replace('<robot name="test">', '<robot name="test">' + body + fixed)
-    pm = pin.buildModelFromXML(xml, pin.JointModelFreeFlyer())
-    data = pm.createData()
-    q = pin.neutral(pm)
-    for name, value in zip(("j1", "j2", "j3", "j4"), SPATIAL_THETA):
-        joint = pm.getJointId(name)
-        if pm.nqs[joint] == 2:
-            q[pm.idx_qs[joint]:pm.idx_qs[joint] + 2] = math.cos(value), math.sin(value)
-        else:
-            q[pm.idx_qs[joint]] = value
-    M = pin.crba(pm, data, q)
-    M = np.triu(M) + np.triu(M, 1).T
-    pin.computeJointJacobians(pm, data, q)
-    pin.updateFramePlacements(pm, data)
-    J = pin.getFrameJacobian(pm, data, pm.getFrameId("tool"), pin.LOCAL_WORLD_ALIGNED)
-    free = [2, 3, 4] + [pm.idx_vs[pm.getJointId(n)] for n in ("j1", "j2", "j4")]
+    M, J, tip = pinocchio_terms(xml, SPATIAL_THETA, "tool", skip=("camera_tilt",))
+    free = [2, 3, 4, 6, 7, 9]  # heave, roll, pitch; j1, j2, j4 (j3 rigid) after the base's six
     np.testing.assert_allclose(model.mass, M[np.ix_(free, free)], rtol=0, atol=1e-12 * np.abs(M).max())
     np.testing.assert_allclose(model.forward_accel_input, -M[free, 0], rtol=0, atol=1e-12 * np.abs(M).max())
     np.testing.assert_allclose(model.tip_jacobian, J[:, free], rtol=0, atol=1e-13)
-    tip = data.oMf[pm.getFrameId("tool")].homogeneous
     np.testing.assert_allclose(model.tip_pose, tip, rtol=0, atol=1e-13)
 
 

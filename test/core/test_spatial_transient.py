@@ -8,7 +8,7 @@ from mobman_ros.core.spatial import spatial_stationary_covariance
 from mobman_ros.core.spatial_transient import SpatialTransientPropagator
 from mobman_ros.core.transient import TransientPropagator
 
-from core.test_spatial import SPATIAL_THETA, full_car, planar_as_spatial
+from core.test_spatial import SPATIAL_THETA, full_car, planar_as_spatial, symmetric_full_car
 
 
 def test_steady_driving_keeps_the_stationary_covariance(tmp_path):
@@ -77,19 +77,7 @@ def test_a_planar_half_car_through_the_spatial_propagator_equals_the_planar_one(
 
 
 def test_a_symmetric_full_car_on_one_road_drives_as_the_half_car(tmp_path, half_car):
-    from core.test_spatial import planar_arm_urdf, wheeled_model_file
-    from mobman_ros.core.spatial_spec import parse_spatial_model
-
-    half = planar_as_spatial(tmp_path, half_car, "half")
-    corners = [{"x": s.x, "y": side * 0.4, "stiffness": s.stiffness / 2, "damping": s.damping / 2}
-               for s in half_car.suspensions for side in (1.0, -1.0)]
-    road = {"type": "exponential", "variance": half_car.road.variance, "alpha": half_car.road.alpha,
-            "track_correlation": 1.0}
-    body = {"mass": half_car.body.mass, "inertia": {"roll": 3.0, "pitch": half_car.body.pitch_inertia},
-            "mount": {"xyz": [half_car.body.mount[0], 0.0, half_car.body.mount[1]]}}
-    joints = {l.name: {"stiffness": l.stiffness, "damping": l.damping} for l in half_car.links}
-    full = parse_spatial_model(wheeled_model_file(tmp_path, planar_arm_urdf(half_car), joints, "mount", "tip",
-                                                  "full_car", body, corners, road, "full"), tmp_path)
+    full, half = symmetric_full_car(tmp_path, half_car)
     theta = [0.4, -0.9]
     a, b = SpatialTransientPropagator(full), SpatialTransientPropagator(half)
     a.initialize(theta, 0.0)
