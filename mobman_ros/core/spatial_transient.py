@@ -18,17 +18,14 @@ which enters through the state's regression on k's initial height
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .covariance import REST_SPEED
-from .errors import ModelSpecError
 from .linalg import discretize_input, van_loan, van_loan_with_input
 from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, rest_state_covariance,
                       spatial_covariance_from_state, spatial_mean_deflection, spatial_state_space,
                       spatial_stationary_covariance, track_correlations)
-from .transient import DelayLine
+from .transient import DelayLine, checked_step
 
 
 class SpatialTransientPropagator:
@@ -126,13 +123,7 @@ class SpatialTransientPropagator:
         RuntimeError
             If called before :meth:`initialize`.
         """
-        if self.P is None:
-            raise RuntimeError("initialize() must be called before step()")
-        dt, speed, forward_accel = float(dt), float(speed), float(forward_accel)
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ModelSpecError("dt", f"must be a positive finite step, got {dt}")
-        if not (math.isfinite(speed) and math.isfinite(forward_accel)):
-            raise ModelSpecError("speed", "speed and acceleration must be finite")
+        dt, speed, forward_accel = checked_step(self.P, dt, speed, forward_accel)
         ss = self._prepare(theta, speed, model)
         if not self.spec.wheeled:
             B = ss.noise_inputs

@@ -128,6 +128,26 @@ class DelayLine:
         return x_start, self.X
 
 
+def checked_step(P, dt, speed, forward_accel) -> tuple[float, float, float]:
+    """A step's dt, speed and acceleration as floats, checked; ``P`` the propagator's state (None: not started).
+
+    Raises
+    ------
+    ModelSpecError
+        On a non-positive or non-finite ``dt`` or a non-finite speed or acceleration.
+    RuntimeError
+        If the propagator was not initialised.
+    """
+    if P is None:
+        raise RuntimeError("initialize() must be called before step()")
+    dt, speed, forward_accel = float(dt), float(speed), float(forward_accel)
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ModelSpecError("dt", f"must be a positive finite step, got {dt}")
+    if not (math.isfinite(speed) and math.isfinite(forward_accel)):
+        raise ModelSpecError("speed", "speed and acceleration must be finite")
+    return dt, speed, forward_accel
+
+
 class TransientPropagator:
     """Step-by-step covariance and mean of one model at a changing pose and speed.
 
@@ -278,15 +298,7 @@ class TransientPropagator:
             # matrices, without the checks and the cache keys of the way below
             return (*self._step, float(forward_accel))
         self._last_steady = None
-        if self.P is None:
-            raise RuntimeError("initialize() must be called before step()")
-        dt = float(dt)
-        speed = float(speed)
-        forward_accel = float(forward_accel)
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ModelSpecError("dt", f"must be a positive finite step, got {dt}")
-        if not (math.isfinite(speed) and math.isfinite(forward_accel)):
-            raise ModelSpecError("speed", "speed and acceleration must be finite")
+        dt, speed, forward_accel = checked_step(self.P, dt, speed, forward_accel)
         if model is not None and model is self.model and self._cache_key[1] == abs(speed):
             ss = self._ss  # the caller's model is the one in use (an arm at rest): nothing to check or rebuild
         else:
