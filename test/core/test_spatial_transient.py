@@ -53,19 +53,22 @@ SCHEDULE = ([(0.01 * k + 0.005, 1.0) for k in range(200)] + [(2.0, 0.0)] * 100
             + [(2.0 - 0.02 * k - 0.01, -2.0) for k in range(160)])
 
 
-def test_a_planar_half_car_through_the_spatial_propagator_equals_the_planar_one(tmp_path, half_car):
+@pytest.mark.parametrize("kind", ["quarter_car", "half_car"])
+def test_a_planar_car_through_the_spatial_propagator_equals_the_planar_one(tmp_path, request, kind):
     """From rest, accelerating, braking and reversing: the spatial propagator on the planar chain gives the planar
     propagator's covariance (whose start-up term is checked by Monte Carlo)."""
-    spatial = planar_as_spatial(tmp_path, half_car)
+    spec = request.getfixturevalue(kind)
+    spatial = planar_as_spatial(tmp_path, spec)
     theta = [0.4, -0.9]
-    planar = TransientPropagator(half_car)
+    planar = TransientPropagator(spec)
     planar.initialize(theta, 0.0)
-    model = build_linear_model(half_car, theta)
+    model = build_linear_model(spec, theta)
     prop = SpatialTransientPropagator(spatial)
     prop.initialize(theta, 0.0)
     f = model.n_free
-    flip = np.ones(2 * f + 2)
-    flip[[1, f + 1]] = -1.0  # planar pitch is minus the REP-103 pitch
+    flip = np.ones(2 * f + len(spec.suspensions))
+    if kind == "half_car":
+        flip[[1, f + 1]] = -1.0  # planar pitch is minus the REP-103 pitch
     for k, (v, a) in enumerate(SCHEDULE):
         planar.step(0.01, theta, v, a)
         prop.step(0.01, theta, v, a)

@@ -161,7 +161,7 @@ UR5E_THETA = [0.4, -1.2, 1.6, -1.9, -1.57, 0.0]
 def test_a_chain_model_takes_its_urdf_from_robot_description(ros, tmp_path):
     """The bundled UR5e base model without its urdf key: the node starts, warns and publishes nothing until the
     URDF arrives on /robot_description (published after the node started, transient local as
-    robot_state_publisher does), then answers JointState with extra joints with the core's 6 x 6 covariance,
+    robot_state_publisher does; a broken one first, which it reports and waits on), then answers JointState with extra joints with the core's 6 x 6 covariance,
     an ellipsoid marker and the 3 principal variances; a joint state without a chain joint is a counted rejection."""
     import yaml
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -190,6 +190,13 @@ def test_a_chain_model_takes_its_urdf_from_robot_description(ros, tmp_path):
     assert not peer.poses
     qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     description = peer.node.create_publisher(String, "/robot_description", qos)
+    description.publish(String(data="<robot name='broken'>"))  # a description the model cannot use
+
+    def rejected():
+        return any(s.level == b"\x01" and "robot_description rejected" in s.message and "does not parse" in s.message
+                   for d in peer.diagnostics for s in d.status)
+    assert peer.wait_for(rejected, 10), f"a bad URDF was not reported: {peer.diagnostics[-1:]}"
+    assert not peer.poses and proc.poll() is None
     description.publish(String(data=(CONFIG / "ur5e" / "ur5e.urdf").read_text()))
     times = 51.0 + 0.01 * np.arange(1, 11)
 
