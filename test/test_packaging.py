@@ -1,6 +1,7 @@
 """Packaging: the launch file (checked without `launch`), and a colcon build that runs."""
 
 import ast
+import json
 import os
 import shutil
 import subprocess
@@ -72,6 +73,12 @@ def test_colcon_build_and_run(tmp_path):
                           "--theta", "0,0", "--speed", "3", "--json"], env=run_env, cwd=tmp_path,
                          capture_output=True, text=True, timeout=300)  # compiles the kernels at the new location
     assert out.returncode == 0, out.stderr
+    # the bundled URDF chain model finds its URDF where it is installed
+    out = subprocess.run([sys.executable, str(install / "lib" / "mobman_ros" / "mobman-covariance"),
+                          str(install / "share" / "mobman_ros" / "config" / "ur5e_husky.yaml"),
+                          "--theta", "0,-1.2,1.6,-1.9,-1.57,0", "--speed", "0.5", "--json"], env=run_env, cwd=tmp_path,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and str(install / "share") in json.loads(out.stdout)["urdf"], out.stderr
     # the installed package finds its bundled files without AMENT_PREFIX_PATH and outside the source tree
     probe = subprocess.run([sys.executable, "-c", "from mobman_ros.resources import resource; "
                             "print(resource('bags', 'quarter_car_drive.mcap'))"],
