@@ -124,4 +124,5 @@ def test_truth_gives_the_relative_error(campaign_bag, tmp_path):
                         "--truth", CONFIG / "thesis_arm_actual.yaml")
     assert proc.returncode == 0, proc.stderr
     # stiffness and the second link's terms are identified directly; the first link's absorb the masses
-    assert 0.0 <= json.loads(rep.read_text())["relative_error"] < 0.5
+    # (reached: 0.063, the first link's terms absorbing its mass; the campaign is simulated with a fixed seed)
+    assert 0.0 <= json.loads(rep.read_text())["relative_error"] < 0.19

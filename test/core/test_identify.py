@@ -131,27 +131,29 @@ def lumped_error(result, spec):
     return relative_error(lumped(result.corrected(spec))[1:], lumped(ACTUAL)[1:])
 
 
-CASES = {  # table 10.2 pose sets (deg) and table 10.3 estimation errors
-    1: ([[0, 0], [10, 45.5], [0, 85.6], [45, 135], [115, 180]], 0.0858),
-    2: ([[0, 90], [170, 45.5], [60, 177], [45, 90], [120, 160], [45, 45]], 0.1487),
-    3: ([[0, 90], [170, 45.5], [60, 177], [45, 90], [120, 160], [45, 45], [66, 204], [130, 140], [37, 53]], 0.1702),
+CASES = {  # table 10.2 pose sets (deg), table 10.3 estimation errors, and the mean error reached here
+    1: ([[0, 0], [10, 45.5], [0, 85.6], [45, 135], [115, 180]], 0.0858, 0.0030),
+    2: ([[0, 90], [170, 45.5], [60, 177], [45, 90], [120, 160], [45, 45]], 0.1487, 0.0023),
+    3: ([[0, 90], [170, 45.5], [60, 177], [45, 90], [120, 160], [45, 45], [66, 204], [130, 140], [37, 53]], 0.1702,
+        0.0020),
     4: ([[0, 0], [10, 45.5], [0, 85.6], [45, 135], [115, 180], [90, 90], [90, 45.5], [177, 60], [90, 45],
-         [120, 160], [45, 45]], 2.80),
+         [120, 160], [45, 45]], 2.80, 0.0015),
     5: ([[0, 90], [90, 45.5], [90, 180], [270, 0], [0, 270], [45, 45], [71, 199], [185, 85], [90, 10], [0, 270],
-         [11, 79], [20, 56], [87, 42]], 2.25),
+         [11, 79], [20, 56], [87, 42]], 2.25, 0.0021),
 }
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_relative_error_beats_table_10_3(case):
-    # the same pose sets, with 1 % amplitude noise (the thesis states none)
-    poses, thesis_error = CASES[case]
+    # the same pose sets, with 1 % amplitude noise (the thesis states none): far below the thesis's errors, and
+    # within 3x of the mean reached over these 10 seeded repetitions
+    poses, thesis_error, reached = CASES[case]
     poses = np.radians(poses)
     rng = np.random.default_rng(11 + case)
     scale = np.abs(tip_amplitudes(ACTUAL, make_tests(ACTUAL, poses))).mean()
     errors = [lumped_error(identify(known_k1(), make_tests(ACTUAL, poses, noise=0.01 * scale, rng=rng), FREE),
                            known_k1()) for _ in range(10)]
-    assert np.mean(errors) < thesis_error
+    assert np.mean(errors) < min(thesis_error, 3.0 * reached)
 
 
 def test_planned_tests_estimate_better_than_random_ones():
