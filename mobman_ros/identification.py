@@ -19,7 +19,7 @@ import numpy as np
 from .bag.errors import BagError
 from .bag.reader import BagReader, Decoder
 from .core.builder import build_linear_model, modal_frequencies
-from .core.harmonic import estimate_frequency, excitation_runs, sine_fit, still_segments
+from .core.harmonic import estimate_frequency, excitation_runs, sine_fit, still_segments, transient_bias
 from .core.identify import HarmonicTest, IdentificationResult, identify
 from .core.spec import ModelSpec
 from .messages import stamp_seconds
@@ -33,8 +33,9 @@ class CampaignConfig:
     imu_topic: str = "/base_imu"
     tip_topic: str = "/tip_pose"
     tip_frame: str = "base_link"
-    settle: float = 2.0  # s skipped at the start of a still segment
-    min_duration: float = 3.0  # s of a still segment, settle excluded
+    settle: float = 2.0  # s skipped at the start of each test
+    min_duration: float | None = None  # s of a test after settling; None: min_cycles of its frequency
+    min_cycles: float = 3.0  # cycles of the excitation a test needs after settling (when min_duration is None)
     max_joint_speed: float = 1e-3  # rad/s
     min_accel: float = 0.05  # m/s^2 amplitude of the excitation
     min_r2: float = 0.9  # fraction of the base acceleration a sine must explain
@@ -57,6 +58,7 @@ class TestRecord:
     tip_amplitude: list[complex] = field(default_factory=list)
     noise: list[float] = field(default_factory=list)
     r2: dict[str, float] = field(default_factory=dict)
+    transient_bias: float = math.nan  # bound on the amplitudes' bias by the free response (nominal model)
 
     def to_json(self) -> dict:
         def c(z: complex) -> dict:
@@ -67,7 +69,8 @@ class TestRecord:
         if self.accepted or not math.isnan(self.omega):
             out.update({"omega": self.omega, "frequency_hz": self.omega / (2 * math.pi), "axis": self.axis,
                         "base_amplitude": c(self.base_amplitude),
-                        "tip_amplitude": [c(z) for z in self.tip_amplitude], "noise": self.noise, "r2": self.r2})
+                        "tip_amplitude": [c(z) for z in self.tip_amplitude], "noise": self.noise, "r2": self.r2,
+                        "transient_bias": self.transient_bias})
         return out
 
 
@@ -121,13 +124,14 @@ def extract_tests(bag_path: str | Path, spec: ModelSpec, cfg: CampaignConfig | N
     """Candidate tests of a campaign bag, each accepted or rejected with the reason; plus notes."""
     cfg = cfg or CampaignConfig()
     (jt, jv), (it, iv, iframes), (tt, tv, tframes), errors = _read(bag_path, spec, cfg)
-    segments, notes = still_segments(jt, jv, max_speed=cfg.max_joint_speed,
-                                     min_duration=cfg.settle + cfg.min_duration)
+    shortest = cfg.settle + (cfg.min_duration if cfg.min_duration is not None else 0.5)
+    segments, notes = still_segments(jt, jv, max_speed=cfg.max_joint_speed, min_duration=shortest)
     del iframes  # the IMU frame is the base frame by contract; only the tip frame is checked
     notes = errors + notes
     if not segments:
         notes.append("no still segments: the joints never stayed still long enough "
-                     f"({cfg.settle + cfg.min_duration:g} s below {cfg.max_joint_speed:g} rad/s)")
+                     f"({shortest:g} s below {cfg.max_joint_speed:g} rad/s; --settle, --min-duration, "
+                     "--max-joint-speed)")
     records = []
     origin = float(jt[0])
     for seg in segments:
@@ -147,12 +151,18 @@ def extract_tests(bag_path: str | Path, spec: ModelSpec, cfg: CampaignConfig | N
             rec.reason = f"no excitation (no steady base acceleration above {cfg.min_accel:g} m/s^2)"
             records.append(rec)
             continue
-        for r0, r1, _ in runs:
+        for r0, r1, omega in runs:
             t0, t1 = ti_seg[r0] + cfg.settle, ti_seg[r1 - 1]
             rec = TestRecord(len(records), float(t0 - origin), float(t1 - origin), seg.positions.tolist())
             records.append(rec)
-            if t1 - t0 < cfg.min_duration:
-                rec.reason = f"steady excitation lasts {t1 - t0 + cfg.settle:.1f} s, under settle + min duration"
+            if cfg.min_duration is not None:
+                needed, why = cfg.min_duration, "--min-duration"
+            else:
+                needed = cfg.min_cycles * 2.0 * math.pi / omega
+                why = f"--min-cycles {cfg.min_cycles:g} at {omega / (2 * math.pi):.2f} Hz; or --min-duration"
+            if t1 - t0 < needed:
+                rec.reason = (f"steady excitation lasts {t1 - t0 + cfg.settle:.1f} s; needs {cfg.settle + needed:.1f} "
+                              f"s: --settle {cfg.settle:g} s + {needed:.1f} s ({why})")
                 continue
             _evaluate(rec, spec, cfg, seg.positions, t0, t1, it, iv[:, axis_index], ("x", "z")[axis_index],
                       tt, tv, tframes)
@@ -187,6 +197,7 @@ def _evaluate(rec, spec, cfg, theta, t0, t1, it, acc, axis, tt, tv, tframes) -> 
     rec.tip_amplitude = [f.amplitude for f in fits]
     rec.noise = [max(f.amplitude_std, 1e-15) for f in fits]
     rec.r2.update({name: f.r2 for name, f in zip(("tip_x", "tip_z", "tip_rot"), fits)})
+    rec.transient_bias = transient_bias(spec, theta, omega, axis, cfg.settle, t1 - t0)
     rec.accepted = True
 
 

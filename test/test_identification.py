@@ -126,3 +126,20 @@ def test_truth_gives_the_relative_error(campaign_bag, tmp_path):
     # stiffness and the second link's terms are identified directly; the first link's absorb the masses
     # (reached: 0.063, the first link's terms absorbing its mass; the campaign is simulated with a fixed seed)
     assert 0.0 <= json.loads(rep.read_text())["relative_error"] < 0.19
+
+
+def test_short_tests_are_refused_with_what_they_need(tmp_path):
+    """4 s tests at 1.3 and 2.4 Hz: the default (2 s settle, then 3 cycles) refuses the 1.3 Hz ones saying what was
+    needed, what was there and which flags change it; the flags accept them, and each test's bound on the bias its
+    free response leaves is reported (the thesis arm is damped at 0.4 %: several per cent after 1.5 s)."""
+    bag = campaign(tmp_path / "short.mcap", poses=POSES[:2], freqs=(1.3, 2.4), dwell=4.0)
+    proc = identify_cli(bag, "--model", NOMINAL, "--known", f"j1.stiffness={K1}")
+    lines = [line for line in proc.stdout.splitlines() if "rejected" in line]
+    assert len(lines) == 2 and all("needs" in line and "--settle 2 s" in line and "--min-cycles 3 at 1.30 Hz" in line
+                                   for line in lines), proc.stdout
+    rep = tmp_path / "r.json"
+    proc = identify_cli(bag, "--model", NOMINAL, "--known", f"j1.stiffness={K1}", "--settle", "1.5",
+                        "--min-duration", "2", "--json", rep)
+    tests = json.loads(rep.read_text())["tests"]
+    assert len(tests) == 4 and all(t["accepted"] for t in tests)
+    assert all(t["transient_bias"] > 0.01 for t in tests) and "may still bias its amplitudes" in proc.stdout

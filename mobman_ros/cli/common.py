@@ -149,3 +149,12 @@ def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None 
 def add_model_argument(parser: argparse.ArgumentParser) -> None:
     """The positional model-file argument."""
     parser.add_argument("model", help="model file (YAML, SI units; see config/)")
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """--help with every default that means something shown (not None, empty or a plain flag's False)."""
+
+    def _get_help_string(self, action):
+        if action.default in (None, "", False, argparse.SUPPRESS) or "%(default)" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)

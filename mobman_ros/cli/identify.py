@@ -17,14 +17,16 @@ from ..core.identify import KINDS, HarmonicTest, identifiability_index, paramete
 from ..core.spec import model_to_dict
 from ..identification import DEFAULT_KINDS, CampaignConfig, parse_known, report
 from ..identification import run as run_campaign
-from .common import CliError, load_model_or_exit, run
+from .common import CliError, DefaultsHelpFormatter, load_model_or_exit, run
 
 EXIT_NOT_CONVERGED = 5
+#: a test's bound on the bias left by the free response above which the report says so
+TRANSIENT_WARNING = 0.01
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="mobman-identify",
+        prog="mobman-identify", formatter_class=DefaultsHelpFormatter,
         description="Find the shaker tests in a campaign bag, extract the complex amplitudes of the base "
                     "acceleration and the tip motion, and fit the deviations of the dynamic parameters from their "
                     "nominal values. Writes the corrected model (only when the fit converged) and a report.")
@@ -46,16 +48,22 @@ def build_parser() -> argparse.ArgumentParser:
                              "the identified parameters")
     parser.add_argument("--max-iterations", type=int, default=30, help="Gauss-Newton iterations at most")
     cfg = CampaignConfig()
-    parser.add_argument("--joint-states-topic", default=cfg.joint_states_topic)
-    parser.add_argument("--imu-topic", default=cfg.imu_topic)
-    parser.add_argument("--tip-topic", default=cfg.tip_topic)
+    parser.add_argument("--joint-states-topic", default=cfg.joint_states_topic, help="sensor_msgs/msg/JointState")
+    parser.add_argument("--imu-topic", default=cfg.imu_topic, help="sensor_msgs/msg/Imu of the base, gravity included")
+    parser.add_argument("--tip-topic", default=cfg.tip_topic, help="geometry_msgs/msg/PoseStamped of the tip")
     parser.add_argument("--tip-frame", default=cfg.tip_frame, help="frame the tip poses must be in")
-    parser.add_argument("--settle", type=float, default=cfg.settle, help="s skipped at the start of each test")
-    parser.add_argument("--min-duration", type=float, default=cfg.min_duration, help="s of a test after settling")
+    parser.add_argument("--settle", type=float, default=cfg.settle,
+                        help="s skipped at the start of each test (the report bounds the bias the free response "
+                             "still leaves, from the nominal model)")
+    parser.add_argument("--min-duration", type=float, default=cfg.min_duration,
+                        help="s of a test after settling; default: --min-cycles of the test's frequency")
+    parser.add_argument("--min-cycles", type=float, default=cfg.min_cycles,
+                        help="cycles of the excitation a test needs after settling (without --min-duration)")
     parser.add_argument("--max-joint-speed", type=float, default=cfg.max_joint_speed, help="rad/s: 'still'")
     parser.add_argument("--min-accel", type=float, default=cfg.min_accel, help="m/s^2: 'excited'")
     parser.add_argument("--min-r2", type=float, default=cfg.min_r2, help="steady-sinusoid threshold")
-    parser.add_argument("--resonance-margin", type=float, default=cfg.resonance_margin)
+    parser.add_argument("--resonance-margin", type=float, default=cfg.resonance_margin,
+                        help="relative distance to a nominal natural frequency below which a test is refused")
     return parser
 
 
@@ -110,8 +118,13 @@ def _main(argv: Sequence[str] | None) -> int:
         return _plan(spec, names, args.plan)
     if not args.campaign:
         raise CliError("a campaign bag is needed (or --plan N)")
-    cfg = CampaignConfig(args.joint_states_topic, args.imu_topic, args.tip_topic, args.tip_frame, args.settle,
-                         args.min_duration, args.max_joint_speed, args.min_accel, args.min_r2, args.resonance_margin)
+    if args.settle < 0 or (args.min_duration is not None and args.min_duration <= 0) or args.min_cycles <= 0:
+        raise CliError("--settle must be >= 0, --min-duration and --min-cycles > 0")
+    cfg = CampaignConfig(joint_states_topic=args.joint_states_topic, imu_topic=args.imu_topic,
+                         tip_topic=args.tip_topic, tip_frame=args.tip_frame, settle=args.settle,
+                         min_duration=args.min_duration, min_cycles=args.min_cycles,
+                         max_joint_speed=args.max_joint_speed, min_accel=args.min_accel, min_r2=args.min_r2,
+                         resonance_margin=args.resonance_margin)
     try:
         outcome = run_campaign(args.campaign, spec, params=params, known=args.known, cfg=cfg,
                                max_iterations=args.max_iterations)
@@ -124,6 +137,9 @@ def _main(argv: Sequence[str] | None) -> int:
         pose = ", ".join(f"{math.degrees(a):.1f}" for a in r.theta)
         what = (f"{r.omega / (2 * math.pi):.3f} Hz along {r.axis}, |a0| {abs(r.base_amplitude):.3g} m/s^2"
                 if r.accepted else f"rejected: {r.reason}")
+        if r.accepted and r.transient_bias > TRANSIENT_WARNING:
+            what += (f"; the free response may still bias its amplitudes by up to {100 * r.transient_bias:.1f} % "
+                     "(nominal model; a longer --settle and longer tests lower it)")
         print(f"  test {r.index}: t {r.t_start:.1f}-{r.t_end:.1f} s, pose [{pose}] deg: {what}")
     for note in notes:
         print(f"  note: {note}")

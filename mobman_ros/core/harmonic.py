@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 from scipy.optimize import minimize_scalar
 
@@ -170,3 +172,43 @@ def excitation_runs(t: np.ndarray, a: np.ndarray, *, window: float = 1.0, min_am
                 out.append((current[0], current[1], current[2]))
             current = list(item) if item is not None else None
     return out
+
+
+def transient_bias(spec, theta, omega: float, axis: str, settle: float, window: float) -> float:
+    """Bound on the relative bias of a tip amplitude fitted ``settle`` s after a shaker started from rest.
+
+    The nominal model's response to a base acceleration cos(omega t) from rest is the forced response plus
+    a free one that starts at minus the forced state and decays mode by mode. Fitted with a sine at omega
+    over ``window`` s, mode k's free response leaks into the amplitude by at most
+    a_k e^{-sigma_k settle} min(1, 3 / (|omega_k - omega| window)) (a_k its tip amplitude, sigma_k its decay
+    rate); the bound is the largest of these over the forced tip amplitude (x and z). A lightly damped arm
+    needs long tests: the thesis arm's 2.8 Hz mode (damping 0.4 %) leaves several per cent after 10 s.
+
+    Parameters
+    ----------
+    spec : the planar, non-wheeled model.
+    theta : (n,) model joint angles, rad.
+    omega : rad/s, the excitation.
+    axis : "x", "z" or "pitch", the excited base axis.
+    settle, window : s, from the shaker's start to the fit window, and the window's length.
+    """
+    from .builder import build_linear_model
+    from .statespace import build_state_space
+
+    model = build_linear_model(spec, np.asarray(theta, dtype=float))
+    ss = build_state_space(model)
+    A = ss.A[0]
+    b = ss.noise_inputs[0][:, ("x", "z", "pitch").index(axis)]
+    f = model.n_free
+    J = model.tip_jacobian[0][:2]  # the tip's x and z
+    forced = np.linalg.solve(1j * omega * np.eye(A.shape[0]) - A, b)
+    lam, U = np.linalg.eig(A)
+    c = np.linalg.solve(U, -forced.real)  # the free response starts at minus the forced state at t = 0
+    worst = 0.0
+    for k in range(lam.size):
+        if lam[k].imag < 0.0:
+            continue  # a conjugate pair is counted once, with twice the amplitude
+        amplitude = (2.0 if lam[k].imag > 0.0 else 1.0) * np.linalg.norm(J @ U[:f, k] * c[k])
+        leakage = min(1.0, 3.0 / max(abs(lam[k].imag - omega) * window, 1e-300))
+        worst = max(worst, amplitude * leakage * math.exp(lam[k].real * settle))
+    return worst / float(np.linalg.norm(J @ forced[:f]))

@@ -43,3 +43,35 @@ def test_still_segments_and_dropped_samples():
     gappy = np.delete(np.arange(t.size), np.arange(1500, 1520))  # 0.2 s dropped in the second segment
     segs, notes = still_segments(t[gappy], pos[gappy], min_duration=3.0)
     assert "dropped samples" in notes[0] and len(segs) == 3
+
+
+def test_the_transient_bias_bound_holds_and_is_not_vacuous():
+    """Noise-free shaker tests on the nominal thesis arm from rest: the amplitude fitted after a settling time
+    is biased by the free response by at most the bound, and the bound is reached within a factor of 2."""
+    import math
+
+    from conftest import CONFIG
+    from mobman_ros.core.builder import build_linear_model
+    from mobman_ros.core.harmonic import sine_fit, transient_bias
+    from mobman_ros.core.spec import load_model
+    from mobman_ros.core.statespace import build_state_space
+    from mobman_ros.sim.campaign import CampaignTest, SensorNoise, simulate_campaign
+
+    spec = load_model(CONFIG / "thesis_arm_nominal.yaml")
+    ratios = []
+    for theta in ((0.0, 0.0), (0.5, 1.2)):
+        for hz in (1.3, 2.4, 10.0, 35.0):
+            w = 2 * math.pi * hz
+            camp = simulate_campaign(spec, [CampaignTest(theta, w, "z", 1.0)], dwell=30.0, move_time=0.5,
+                                     noise=SensorNoise(0.0, 0.0, 0.0))
+            model = build_linear_model(spec, theta)
+            ss = build_state_space(model)
+            forced = model.tip_jacobian[0][:2] @ np.linalg.solve(1j * w * np.eye(ss.n_state) - ss.A[0],
+                                                                  ss.noise_inputs[0][:, 1])[:model.n_free]
+            window = 3.0 / hz
+            for settle in (1.5, 6.0, 24.0):
+                sel = (camp.times >= 0.5 + settle) & (camp.times <= 0.5 + settle + window)
+                fitted = [abs(sine_fit(camp.times[sel], camp.tip[sel, c], w).amplitude) for c in (0, 1)]
+                bias = max(abs(fitted[c] - abs(forced[c])) for c in (0, 1)) / np.linalg.norm(forced)
+                ratios.append(bias / transient_bias(spec, theta, w, "z", settle, window))
+    assert max(ratios) <= 1.0 and max(ratios) > 0.5  # (reached: 0.81)
