@@ -153,7 +153,8 @@ def extract_tests(bag_path: str | Path, spec: ModelSpec, cfg: CampaignConfig | N
             continue
         for r0, r1, omega in runs:
             t0, t1 = ti_seg[r0] + cfg.settle, ti_seg[r1 - 1]
-            rec = TestRecord(len(records), float(t0 - origin), float(t1 - origin), seg.positions.tolist())
+            shown = t0 if t1 >= t0 else ti_seg[r0]  # a run shorter than the settling time: where it starts
+            rec = TestRecord(len(records), float(shown - origin), float(t1 - origin), seg.positions.tolist())
             records.append(rec)
             if cfg.min_duration is not None:
                 needed, why = cfg.min_duration, "--min-duration"

@@ -99,10 +99,13 @@ def test_near_resonance_is_rejected(tmp_path):
     assert "ill-conditioned" in proc.stdout and "nominal resonance" in proc.stdout
 
 
-def test_no_still_segments(tmp_path):
+def test_tests_too_short_are_named(tmp_path):
     bag = campaign(tmp_path / "short.mcap", poses=POSES[:2], freqs=(5.5,), dwell=1.0)  # never still for long
     proc = identify_cli(bag, "--model", NOMINAL)
-    assert proc.returncode != 0 and "no still segments" in proc.stdout
+    assert proc.returncode != 0 and "1 candidate test(s), 0 accepted" in proc.stdout
+    # the first test's pose is held through its move too: still long enough, but excited for 1 s only
+    assert "steady excitation lasts 1.0 s; needs 2.5 s: --settle 2 s + 0.5 s (--min-cycles 3 at 5.50 Hz" \
+        in proc.stdout
 
 
 def test_dropped_samples_are_reported(tmp_path):
