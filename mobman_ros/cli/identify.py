@@ -149,7 +149,9 @@ def _main(argv: Sequence[str] | None) -> int:
         raise CliError(outcome.error, EXIT_NOT_CONVERGED)
     rep = report(spec, result, records, notes)
     ident = result.identifiability
-    print(f"\nrank {ident.rank} of {len(names)}, Id {ident.Id:.4g}, kappa "
+    left_out = [n for n in names if n not in result.names]
+    print(f"\nrank {ident.rank} of the {len(result.names)} parameters fitted"
+          + (f" ({', '.join(left_out)} not fitted: see the notes)" if left_out else "") + f", Id {ident.Id:.4g}, kappa "
           + ", ".join("inf" if not math.isfinite(k) else f"{k:.3g}" for k in ident.kappa))
     print(f"residual rms (noise units): before {result.residual_rms_before:.3g}, after {result.residual_rms_after:.3g}"
           f" after {result.iterations} iteration(s)")
@@ -205,13 +207,24 @@ def _plot(path: str, result) -> None:
     a.bar(range(len(rel)), 100 * rel, yerr=100 * err, color=colours, capsize=3)
     a.set_xticks(range(len(rel)), result.names, rotation=60, ha="right", fontsize=8)
     a.set_ylabel("estimate / nominal - 1 (%)")
-    a.set_title("parameter deviations (grey: kept at nominal)")
-    s = result.identifiability.singular_values
-    b.semilogy(range(1, s.size + 1), np.maximum(s, 1e-300), "o-")
-    b.axvline(result.identifiability.rank + 0.5, color="r", ls="--", label=f"rank {result.identifiability.rank}")
+    kept = not all(result.identified)
+    a.set_title("parameter deviations" + (" (grey: not identifiable, kept at nominal)" if kept else ""))
+    # one singular value per fitted parameter: those the tests cannot see are zero (drawn at the floor)
+    n = len(result.names)
+    s = np.zeros(n)
+    given = result.identifiability.singular_values[:n]
+    s[:given.size] = given
+    floor = max(float(s[s > 0].min()) if np.any(s > 0) else 1.0, 1e-300) * 1e-3
+    seen = s > 0
+    b.semilogy(np.arange(1, n + 1)[seen], s[seen], "o-", color="#1f77b4", label="singular value")
+    if not seen.all():
+        b.semilogy(np.arange(1, n + 1)[~seen], np.full((~seen).sum(), floor), "o", mfc="none", color="#1f77b4",
+                   label="zero (a direction no test sees)")
+    rank = result.identifiability.rank
+    b.axvline(rank + 0.5, color="r", ls="--", label=f"rank {rank} of {n}")
     b.set_xlabel("index")
     b.set_ylabel("singular value (scaled)")
-    b.legend()
+    b.legend(fontsize=8)
     b.set_title("singular values of the propagation matrix")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

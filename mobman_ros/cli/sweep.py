@@ -29,7 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--degrees", action="store_true", help="--grid and --theta are in degrees")
     parser.add_argument("--speed", type=float, default=0.0, help="forward speed, m/s (wheeled models)")
     parser.add_argument("-o", "--output", required=True, help="output .npz file")
-    parser.add_argument("--plot", default=None, help="also write a PNG plot")
+    parser.add_argument("--plot", default=None, help="also write a PNG plot (standard deviations, mm and deg)")
+    parser.add_argument("--variance", action="store_true", help="plot variances (m^2, rad^2) instead")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
 
@@ -111,10 +112,17 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.plot:
         from ..report.sweep_plot import plot_sweep
 
-        values = {"major principal tip variance (m^2)": result.principal_variances[:, 0].reshape(shape)}
-        for i, name in enumerate(result.coordinates):
-            unit = "m^2" if name == "heave" else "rad^2"
-            values[f"variance of {name} ({unit})"] = result.joint_variances[:, i].reshape(shape)
+        if args.variance:
+            values = {"major principal tip variance (m^2)": result.principal_variances[:, 0].reshape(shape)}
+            for i, name in enumerate(result.coordinates):
+                unit = "m^2" if name == "heave" else "rad^2"
+                values[f"variance of {name} ({unit})"] = result.joint_variances[:, i].reshape(shape)
+        else:  # standard deviations, in the units a person reads: mm and degrees
+            values = {"major principal tip std (mm)": 1e3 * np.sqrt(result.principal_variances[:, 0]).reshape(shape)}
+            for i, name in enumerate(result.coordinates):
+                std = np.sqrt(np.clip(result.joint_variances[:, i], 0.0, None)).reshape(shape)
+                values[f"std of {name} ({'mm' if name == 'heave' else 'deg'})"] = (
+                    1e3 * std if name == "heave" else np.degrees(std))
         plot_sweep(args.plot, axes, values,
                    title=f"{spec.name or spec.model}" + (f", v = {args.speed:g} m/s" if spec.wheeled else ""))
         print(f"wrote {args.plot}")
