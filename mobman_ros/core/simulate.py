@@ -1,25 +1,29 @@
-"""Monte Carlo sample paths of the linearised models (exact discretisation).
+"""Monte Carlo sample paths of the linearised models, with a discretisation of their own.
 
 Used to check the analytic covariances independently (sample paths, not
-moment equations) and, later, to make sample bags with ground-truth tip
-motion.
+moment equations) and to make sample bags with ground-truth tip motion.
+Nothing here shares code with the propagator but the builder's matrices
+(D, C, K and the input vectors): the state matrices are assembled from the
+second-order equations here, and the exponentials are scipy's.
 
-* White base excitation: x_{k+1} = Phi x_k + g_k, g_k ~ N(0, Qd) from the
-  exact Van Loan discretisation (optionally scaled by a modulation envelope
-  evaluated per step, which is then an approximation of the envelope only).
-* Road excitation: the road is simulated in space, cell by cell. Each moving
-  step covers one cell of length dx; the white spatial innovation of a cell
-  drives the leading wheel when it crosses the cell and, for the half car,
-  the trailing wheel L / dx cells later: both contributions are drawn as one
-  joint Gaussian vector, so the delay correlation is exact. The start from
-  rest draws the road between the wheels too (MODEL.md 5.3).
+* White base excitation: x_{k+1} = Phi x_k + g_k, g_k ~ N(0, Qd), Phi and
+  Qd from scipy.linalg.expm of Van Loan's block (optionally scaled by a
+  modulation envelope at the step midpoint, an approximation of the
+  envelope only).
+* Road excitation: the road profile itself is drawn in space (the
+  exponential model's exact AR(1) from point to point): the stretch the
+  wheels stand on at the start on a 1 mm grid, then at every position the
+  front wheel reaches; the rear wheel of a half car drives over the same
+  road (MODEL.md 5.3), interpolated between the drawn points. The equations
+  of motion are integrated by RK4 in the momentum form p = D qd - F_v^T r
+  (F_v the dampers' input vectors), which needs the road heights only,
+  never their rough derivative.
 """
 
 from __future__ import annotations
 
-from collections import deque
+import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 import scipy.linalg
@@ -27,9 +31,15 @@ import scipy.linalg
 from .builder import build_linear_model
 from .errors import ModelSpecError
 from .excitation import modulation_envelope
-from .linalg import van_loan, van_loan_cross
 from .spec import ModelSpec
-from .statespace import build_state_space, noise_intensity, rest_state_map
+
+#: m, the grid of the road the wheels stand on at the start
+ROAD_GRID = 1e-3
+#: the RK4 step times the fastest rate of the model (its highest natural frequency, or damping over mass):
+#: RK4's error per step is then ~1e-5 of the state
+RK4_RESOLUTION = 0.2
+#: realisations integrated at a time (bounds the memory of the road window)
+BATCH = 5000
 
 
 @dataclass(frozen=True)
@@ -63,6 +73,11 @@ def cell_schedule_constant_speed(speed: float, dx: float, n_cells: int) -> Drive
     return DriveSchedule(dt, np.full(n_cells, float(speed)))
 
 
+def _mechanics(model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """D, C, K of the free coordinates (the builder's, one pose)."""
+    return model.mass[0], model.damping, model.stiffness
+
+
 def simulate_white_base(spec: ModelSpec, theta, dt: float, n_steps: int, n_samples: int,
                         rng: np.random.Generator, *, steady_start: np.ndarray | None = None) -> np.ndarray:
     """Sample paths of a non-wheeled model under white base acceleration.
@@ -74,11 +89,16 @@ def simulate_white_base(spec: ModelSpec, theta, dt: float, n_steps: int, n_sampl
     if spec.wheeled:
         raise ModelSpecError("model", "simulate_white_base needs a nonwheeled model")
     model = build_linear_model(spec, theta)
-    ss = build_state_space(model)
-    A = ss.A[0]
-    Phi, Qd = van_loan(A, noise_intensity(model, ss, 0.0)[0], dt)
-    chol = _psd_factor(Qd)
-    N = A.shape[0]
+    D, C, K = _mechanics(model)
+    f = D.shape[0]
+    Dinv = np.linalg.inv(D)
+    A = np.block([[np.zeros((f, f)), np.eye(f)], [-Dinv @ K, -Dinv @ C]])
+    B = np.vstack([np.zeros((f, 3)), Dinv @ model.base_accel_inputs[0]])
+    Q = B @ np.diag(spec.base_excitation.intensities) @ B.T
+    N = 2 * f
+    E = scipy.linalg.expm(np.block([[-A, Q], [np.zeros((N, N)), A.T]]) * dt)  # Van Loan
+    Phi = E[N:, N:].T
+    chol = _psd_factor(Phi @ E[:N, N:])
     out = np.empty((n_steps + 1, n_samples, N))
     x = np.zeros((n_samples, N)) if steady_start is None else rng.standard_normal((n_samples, N)) @ _psd_factor(steady_start).T
     out[0] = x
@@ -99,29 +119,62 @@ def _psd_factor(S: np.ndarray) -> np.ndarray:
     return V * np.sqrt(np.clip(w, 0.0, None))
 
 
-def _quarter_car_drive(spec: ModelSpec, theta, schedule: DriveSchedule, n_samples: int,
-                       rng: np.random.Generator, record_every: int) -> tuple[np.ndarray, np.ndarray]:
-    """One wheel: each step's innovation is its own, so any schedule (standstill too) is exact."""
-    model = build_linear_model(spec, theta)
-    C0 = rest_state_map(model)
+class _RoadWindow:
+    """One track's profile, drawn exactly where the wheels go, ahead of the front one; dropped behind the rear.
 
-    @lru_cache(maxsize=None)
-    def step(v: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        ss = build_state_space(model, v)
-        Phi, Qd = van_loan(ss.A[0], noise_intensity(model, ss, v)[0], dt)
-        return Phi, _psd_factor(Qd)
+    The exponential road is an Ornstein-Uhlenbeck process in space: from one point to the next, dx ahead,
+    h' = e^{-alpha dx} h + sqrt(variance (1 - e^{-2 alpha dx})) xi, exact for any dx. The stretch the wheels
+    stand on at the start is drawn on a grid of ROAD_GRID; beyond it a point is drawn at every new position a
+    wheel reaches (the front wheel's path, exactly); positions between drawn points are interpolated.
+    """
 
-    x = np.outer(rng.standard_normal(n_samples) * np.sqrt(spec.road.variance), C0[:, 0])
-    N = x.shape[1]
-    boundaries = schedule.time
-    keep_t, keep_x = [0.0], [x.copy()]
-    for k, (dt, v) in enumerate(zip(schedule.dt, schedule.speed)):
-        Phi, factor = step(abs(float(v)), float(dt))
-        x = x @ Phi.T + rng.standard_normal((n_samples, N)) @ factor.T
-        if (k + 1) % record_every == 0:
-            keep_t.append(float(boundaries[k + 1]))
-            keep_x.append(x.copy())
-    return np.array(keep_t), np.stack(keep_x)
+    def __init__(self, variance: float, alpha: float, start: float, stop: float, n: int,
+                 rng: np.random.Generator) -> None:
+        self.variance, self.alpha, self.rng = variance, alpha, rng
+        grid = np.linspace(start, stop, max(2, int(math.ceil((stop - start) / ROAD_GRID)) + 1))
+        self.pos = np.empty(max(4096, 2 * grid.size))
+        self.rows = np.empty((self.pos.size, n))
+        self.count = 0
+        self._append(grid[:1], rng.standard_normal((1, n)) * math.sqrt(variance))
+        self._extend(grid[1:])
+
+    def _append(self, pos: np.ndarray, rows: np.ndarray) -> None:
+        end = self.count + pos.size
+        if end > self.pos.size:  # grow by doubling: appending one point a step must not copy the window each time
+            size = max(2 * self.pos.size, end)
+            self.pos = np.concatenate([self.pos[:self.count], np.empty(size - self.count)])
+            self.rows = np.concatenate([self.rows[:self.count], np.empty((size - self.count, self.rows.shape[1]))])
+        self.pos[self.count:end] = pos
+        self.rows[self.count:end] = rows
+        self.count = end
+
+    def _extend(self, ahead: np.ndarray) -> None:
+        """Draw the profile at increasing positions beyond the last one drawn."""
+        h, last = self.rows[self.count - 1], self.pos[self.count - 1]
+        new = np.empty((ahead.size, self.rows.shape[1]))
+        for k, p in enumerate(ahead.tolist()):
+            decay = math.exp(-self.alpha * (p - last))
+            h = decay * h + math.sqrt(self.variance * (1.0 - decay * decay)) * self.rng.standard_normal(h.size)
+            new[k], last = h, p
+        self._append(ahead, new)
+
+    def heights(self, positions: np.ndarray) -> np.ndarray:
+        """(len(positions), n) heights under the given positions."""
+        beyond = np.unique(positions[positions > self.pos[self.count - 1]])
+        if beyond.size:
+            self._extend(beyond)
+        pos = self.pos[:self.count]
+        j = np.clip(np.searchsorted(pos, positions, side="right") - 1, 0, self.count - 2)
+        w = ((positions - pos[j]) / (pos[j + 1] - pos[j]))[:, None]
+        return (1.0 - w) * self.rows[j] + w * self.rows[j + 1]
+
+    def drop_before(self, position: float) -> None:
+        """Forget the road behind ``position`` (no wheel comes back there)."""
+        keep = int(np.searchsorted(self.pos[:self.count], position)) - 2
+        if keep > 2048:  # in blocks: moving the window on every step would cost more than the rest
+            self.pos[:self.count - keep] = self.pos[keep:self.count]
+            self.rows[:self.count - keep] = self.rows[keep:self.count]
+            self.count -= keep
 
 
 def simulate_road_drive(spec: ModelSpec, theta, schedule: DriveSchedule, n_samples: int,
@@ -135,10 +188,7 @@ def simulate_road_drive(spec: ModelSpec, theta, schedule: DriveSchedule, n_sampl
     theta
         Arm pose, rad (held fixed).
     schedule
-        Piecewise-constant forward motion. Quarter car: any schedule,
-        standstill included. Half car: every step covers one road cell of
-        equal length dx (see :func:`cell_schedule_constant_accel`) and the
-        wheelbase is a whole number of cells.
+        Piecewise-constant forward motion (standstill and reversing included).
     n_samples
         Number of independent realisations.
     record_every
@@ -147,100 +197,63 @@ def simulate_road_drive(spec: ModelSpec, theta, schedule: DriveSchedule, n_sampl
     Returns
     -------
     times : (R,) s
-    states : (R, n_samples, N) sampled [q, qd, road heights]
+    states : (R, n_samples, N) sampled [q, qd, road heights under the suspensions]; the deterministic mean
+        of the forward acceleration is not included.
     """
     if not spec.wheeled:
         raise ModelSpecError("model", "simulate_road_drive needs a wheeled model")
-    speeds = np.abs(np.asarray(schedule.speed, dtype=float))
-    dts = np.asarray(schedule.dt, dtype=float)
-    if spec.model == "quarter_car":
-        return _quarter_car_drive(spec, theta, schedule, n_samples, rng, record_every)
-    extents = speeds * dts
-    if np.any(speeds <= 0):
-        raise ModelSpecError("schedule", "every half-car step must move (one road cell per step)")
-    dx = float(extents[0])
-    if not np.allclose(extents, dx, rtol=1e-9, atol=0.0):
-        raise ModelSpecError("schedule", "every half-car step must cover the same road cell length")
-    road = spec.road
-    a = road.alpha
-    q_space = 2.0 * a * road.variance  # spatial innovation intensity, m^2/m
     model = build_linear_model(spec, theta)
-    C0 = rest_state_map(model)
-    K = dts.size
+    dts = np.asarray(schedule.dt, dtype=float)
+    speeds = np.asarray(schedule.speed, dtype=float)
+    record = [k for k in range(dts.size) if (k + 1) % record_every == 0]
+    times = np.concatenate([[0.0], schedule.time[1:][record]])
+    parts = []
+    for start in range(0, n_samples, BATCH):
+        parts.append(_road_batch(spec, model, dts, speeds, min(BATCH, n_samples - start), rng, set(record)))
+    return times, np.concatenate(parts, axis=1)
 
-    # Everything below depends on the step speeds only: compute each distinct
-    # matrix once (a constant-speed drive has one of each).
-    @lru_cache(maxsize=None)
-    def system(v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A / v (state matrix per metre), noise inputs, cell transition Phi."""
-        ss = build_state_space(model, v)
-        A_x = ss.A[0] / v
-        return A_x, ss.noise_inputs[0], scipy.linalg.expm(A_x * dx)
 
-    @lru_cache(maxsize=None)
-    def alone(v: float, wheel: int) -> np.ndarray:
-        """Factor of one wheel's contribution over a cell no other wheel shares."""
-        A_x, B, _ = system(v)
-        b = B[:, wheel]
-        return _psd_factor(van_loan(A_x, q_space * np.outer(b, b), dx)[1])
+def _road_batch(spec: ModelSpec, model, dts: np.ndarray, speeds: np.ndarray, n: int, rng: np.random.Generator,
+                record: set[int]) -> np.ndarray:
+    """(R, n, N) recorded states of n realisations (see :func:`simulate_road_drive`)."""
+    D, C, K = _mechanics(model)
+    Dinv = np.linalg.inv(D)
+    Fd, Fv = model.road_stiffness_inputs.T, model.road_damping_inputs.T  # (f, wheels)
+    x = np.array([s.x for s in spec.suspensions])
+    travelled = np.concatenate([[0.0], np.cumsum(speeds * dts)])
+    forward_only = bool((speeds >= 0.0).all())  # else the road behind is kept: the wheels come back over it
+    road = _RoadWindow(spec.road.variance, spec.road.alpha, float(x.min() + travelled.min() - 2 * ROAD_GRID),
+                       float(x.max()), n, rng)
+    distance = 0.0
 
-    @lru_cache(maxsize=None)
-    def shared(v_lead: float | None, v_trail: float) -> np.ndarray:
-        """Joint factor of the leading and trailing wheels' contributions over one cell.
+    def heights(at: float) -> np.ndarray:  # (wheels, n)
+        return road.heights(at + x)
 
-        ``v_lead`` None: the cell lay between the wheels at the start, and the
-        leading kernel is the road-height filter e^{-alpha u} alone.
-        """
-        A_r, B_r, _ = system(v_trail)
-        b2 = B_r[:, 1]
-        Q_rr = van_loan(A_r, q_space * np.outer(b2, b2), dx)[1]
-        if v_lead is None:
-            A_f, G = np.array([[-a]]), q_space * b2[None, :]
-            Q_ff = np.array([[road.variance * (1.0 - np.exp(-2.0 * a * dx))]])
-        else:
-            A_f, B_f, _ = system(v_lead)
-            b1 = B_f[:, 0]
-            G = q_space * np.outer(b1, b2)
-            Q_ff = van_loan(A_f, q_space * np.outer(b1, b1), dx)[1]
-        cross = van_loan_cross(A_f, A_r, G, dx)
-        return _psd_factor(np.block([[Q_ff, cross], [cross.T, Q_rr]]))
+    def rate(q: np.ndarray, p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        qd = Dinv @ (p + Fv @ r)
+        return qd, -C @ qd - K @ q + Fd @ r
 
-    v_steps = [float(v) for v in speeds]
-    N = system(v_steps[0])[0].shape[0]
-    boundaries = schedule.time
-    keep_t, keep_x = [0.0], []
-
-    def record(k: int, x: np.ndarray) -> None:
-        if (k + 1) % record_every == 0:
-            keep_t.append(float(boundaries[k + 1]))
-            keep_x.append(x.copy())
-
-    # half car: the cells between the wheels at the start, then the drive
-    n_gap = spec.wheelbase / dx
-    if abs(n_gap - round(n_gap)) > 1e-6:
-        raise ModelSpecError("schedule", f"the wheelbase {spec.wheelbase} m is not a whole number of cells of {dx} m")
-    n_gap = int(round(n_gap))
-    pending: deque[np.ndarray] = deque()  # trailing-wheel draws for the cells ahead of it
-    y_r0 = rng.standard_normal(n_samples) * np.sqrt(road.variance)
-    y_f0 = np.exp(-a * spec.wheelbase) * y_r0
-    var_h = road.variance * (1.0 - np.exp(-2.0 * a * dx))
-    for j in range(n_gap):  # the trailing wheel crosses start cell j at step j
-        if j < K:
-            draw = rng.standard_normal((n_samples, N + 1)) @ shared(None, v_steps[j]).T
-            h = draw[:, 0]
-            pending.append(draw[:, 1:])
-        else:
-            h = rng.standard_normal(n_samples) * np.sqrt(var_h)
-        y_f0 = y_f0 + np.exp(-a * (n_gap - 1 - j) * dx) * h
-    x = np.outer(y_f0, C0[:, 0]) + np.outer(y_r0, C0[:, 1])
-    keep_x.append(x.copy())
-    for k, v in enumerate(v_steps):
-        if k + n_gap < K:  # the trailing wheel will cross this cell at step k + n_gap
-            draw = rng.standard_normal((n_samples, 2 * N)) @ shared(v, v_steps[k + n_gap]).T
-            g_f = draw[:, :N]
-            pending.append(draw[:, N:])
-        else:
-            g_f = rng.standard_normal((n_samples, N)) @ alone(v, 0).T
-        x = x @ system(v)[2].T + g_f + pending.popleft()
-        record(k, x)
-    return np.array(keep_t), np.stack(keep_x)
+    r = heights(0.0)
+    q = np.linalg.solve(K, Fd @ r)  # resting on the springs, nothing moving
+    p = -Fv @ r
+    out = [np.vstack([q, Dinv @ (p + Fv @ r), r]).T.copy()]
+    fastest = max(math.sqrt(max(np.linalg.eigvals(Dinv @ K).real.max(), 0.0)), np.linalg.eigvals(Dinv @ C).real.max())
+    longest = RK4_RESOLUTION / fastest
+    for k, (dt, v) in enumerate(zip(dts.tolist(), speeds.tolist())):
+        n_sub = max(1, math.ceil(dt / longest - 1e-9))
+        h = dt / n_sub
+        for _ in range(n_sub):
+            r0, r_half, r1 = heights(distance), heights(distance + 0.5 * v * h), heights(distance + v * h)
+            k1 = rate(q, p, r0)
+            k2 = rate(q + 0.5 * h * k1[0], p + 0.5 * h * k1[1], r_half)
+            k3 = rate(q + 0.5 * h * k2[0], p + 0.5 * h * k2[1], r_half)
+            k4 = rate(q + h * k3[0], p + h * k3[1], r1)
+            q = q + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+            p = p + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+            distance += v * h
+        if k in record:
+            r = heights(distance)
+            out.append(np.vstack([q, Dinv @ (p + Fv @ r), r]).T.copy())
+        if forward_only:
+            road.drop_before(distance + x.min())
+    return np.stack(out)

@@ -25,7 +25,7 @@ from .linalg import discretize_input, van_loan, van_loan_with_input
 from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, rest_state_covariance,
                       spatial_covariance_from_state, spatial_mean_deflection, spatial_state_space,
                       spatial_stationary_covariance, track_correlations)
-from .transient import DelayLine, checked_step
+from .transient import DelayLine, checked_step, compose_steps, delay_pieces, split_step
 
 
 class SpatialTransientPropagator:
@@ -48,6 +48,7 @@ class SpatialTransientPropagator:
         self._ss_key: tuple | None = None
         self._ss = None
         self._lines: dict[tuple[int, float], DelayLine] = {}
+        self._fastest: tuple = (None, 0.0)  # (state space, its largest |eigenvalue|, 1/s)
         self._direction = 1.0
         if spec.wheeled:
             vehicle = spec.vehicle
@@ -129,18 +130,25 @@ class SpatialTransientPropagator:
             B = ss.noise_inputs
             Phi, Qd, gamma = van_loan_with_input(ss.A, B @ np.diag(self.spec.intensities) @ B.T, ss.accel_input, dt)
         else:
-            Phi, gamma = discretize_input(ss.A, ss.accel_input, dt)
-            Qd = self._road_noise(ss, Phi, speed, dt)
+            if abs(speed) > REST_SPEED and np.sign(speed) != self._direction:
+                self._direction = float(np.sign(speed))
+                self._restart_lines(ss, speed, steady=False)
+            if self._fastest[0] is not ss:
+                self._fastest = (ss, float(np.abs(np.linalg.eigvals(ss.A)).max()))
+            pieces = []
+            cuts = split_step(dt, [line.crossing(abs(speed), dt) for line in self._lines.values()])
+            for h in delay_pieces(cuts, self._fastest[1]):
+                Phi_h, gamma_h = discretize_input(ss.A, ss.accel_input, h)
+                pieces.append((Phi_h, self._road_noise(ss, Phi_h, speed, h), gamma_h))
+            Phi, Qd, gamma = compose_steps(pieces)
         self.P = Phi @ self.P @ Phi.T + Qd
         self.P = 0.5 * (self.P + self.P.T)
         self.mean = Phi @ self.mean + gamma * forward_accel
         self.time += dt
 
     def _road_noise(self, ss, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
-        """Qd of one step: every pair's delayed term by the trapezoid rule (X varies within the step)."""
-        if abs(speed) > REST_SPEED and np.sign(speed) != self._direction:
-            self._direction = float(np.sign(speed))
-            self._restart_lines(ss, speed, steady=False)
+        """Qd of one step: every pair's delayed term by the trapezoid rule (X varies within the step, smoothly:
+        the step is cut where a line's X jumps, see :meth:`DelayLine.crossing`)."""
         B = ss.noise_inputs
         averaged = {key: 0.5 * sum(line.advance(ss.A, Phi, abs(speed), dt, B[:, key[0]]))
                     for key, line in self._lines.items()}

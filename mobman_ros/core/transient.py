@@ -96,6 +96,17 @@ class DelayLine:
         self.target: _Step | None = None
         self.X = c0 * np.exp(-self.alpha * self.L)
 
+    def crossing(self, speed: float, dt: float) -> float | None:
+        """Time into a step (``dt`` s at ``speed`` m/s) when the trailing wheel reaches the leading wheel's start.
+
+        There X jumps, from the start-up form to Phi B1 (the state's correlation with the initial height is not
+        its response to the innovation there), so a step that straddles it is cut there: the trapezoid rule is
+        exact only for an X that changes smoothly.
+        """
+        if speed > 0.0 and self.s < self.L < self.s + speed * dt:
+            return (self.L - self.s) / speed
+        return None
+
     def start_steady(self, A: np.ndarray, B_lead: np.ndarray, speed: float, direction: float) -> None:
         """History of steady driving at ``speed``: X = expm(A tau) B1 as in the stationary Q."""
         self.restart(np.zeros(self.n), direction)
@@ -126,6 +137,37 @@ class DelayLine:
         partial = (t.s1 - goal) / t.speed if t.speed > 0.0 else 0.0
         self.X = self.queue.product() @ expm(t.A * partial) @ B_lead
         return x_start, self.X
+
+
+def split_step(dt: float, cuts) -> list[float]:
+    """Lengths of the pieces of a step of ``dt`` s cut at the times in ``cuts`` (None, or outside (0, dt): ignored)."""
+    inside = sorted({c for c in cuts if c is not None and 1e-12 * dt < c < dt * (1.0 - 1e-12)})
+    edges = [0.0] + inside + [dt]
+    return [b - a for a, b in zip(edges[:-1], edges[1:])]
+
+
+#: rad: the most a mode turns within one piece of a step with delay terms. X, the state's correlation with a
+#: trailing wheel's innovation, moves with the modes, and the trapezoid rule carries it through a piece. The
+#: bundled half car (80 rad/s) driving off at 3 m/s in 16.7 ms steps (1.3 rad): 4.1 % of sqrt(var_i var_j)
+#: off the converged covariance in one step (Monte Carlo of its own saw it, z = 4.8); at 0.25 rad 0.55 %
+DELAY_RESOLUTION = 0.25
+
+
+def delay_pieces(lengths: list[float], rate: float) -> list[float]:
+    """Each piece cut into equal parts short enough that the fastest ``rate`` (1/s) turns DELAY_RESOLUTION."""
+    out = []
+    for h in lengths:
+        n = max(1, math.ceil(h * rate / DELAY_RESOLUTION - 1e-9))
+        out.extend([h / n] * n)
+    return out
+
+
+def compose_steps(pieces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Phi, Qd, Gamma) of consecutive pieces (each its own (Phi, Qd, Gamma)) as one step, exactly."""
+    Phi, Qd, gamma = pieces[0]
+    for Phi_h, Qd_h, gamma_h in pieces[1:]:
+        Phi, Qd, gamma = Phi_h @ Phi, Phi_h @ Qd @ Phi_h.T + Qd_h, Phi_h @ gamma + gamma_h
+    return Phi, Qd, gamma
 
 
 def checked_step(P, dt, speed, forward_accel) -> tuple[float, float, float]:
@@ -175,6 +217,7 @@ class TransientPropagator:
         self._step_key: tuple | None = None
         self._step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._delay: DelayLine | None = None
+        self._fastest: tuple = (None, 0.0)  # (state space, its fastest rate)
         # (speed, dt in us) of the last steady step: the same again, with the model in use, reuses its matrices
         self._last_steady: tuple | None = None
         # quarter car, or non-wheeled without modulation: Q is constant while pose and speed are
@@ -189,6 +232,12 @@ class TransientPropagator:
             self._ss = build_state_space(self.model, speed)
             self._cache_key = key
         return self._ss
+
+    def _fastest_rate(self, ss: StateSpace) -> float:
+        """1/s, the largest |eigenvalue| of the state matrix in use (once per pose and speed)."""
+        if self._fastest[0] is not ss:
+            self._fastest = (ss, float(np.abs(np.linalg.eigvals(ss.A[0])).max()))
+        return self._fastest[1]
 
     def _lead_inputs(self, ss: StateSpace, speed: float) -> tuple[np.ndarray, np.ndarray]:
         lead, trail = leading_order(speed, 2)
@@ -307,8 +356,14 @@ class TransientPropagator:
             Phi, Qd, gamma = self._steady_step(ss, speed, dt)
             self._last_steady = (speed, round(dt * 1e6))
         elif self.spec.model == "half_car":
-            Phi, gamma = discretize_input(ss.A[0], ss.accel_input[0], dt)
-            Qd = self._half_car_noise(ss, Phi, speed, dt)
+            delay = self._delay
+            if abs(speed) > REST_SPEED and np.sign(speed) != delay.direction:
+                delay.restart(self._restart_gain(speed), float(np.sign(speed)))
+            pieces = []
+            for h in delay_pieces(split_step(dt, [delay.crossing(abs(speed), dt)]), self._fastest_rate(ss)):
+                Phi_h, gamma_h = discretize_input(ss.A[0], ss.accel_input[0], h)
+                pieces.append((Phi_h, self._half_car_noise(ss, Phi_h, speed, h), gamma_h))
+            Phi, Qd, gamma = compose_steps(pieces)
         else:  # a modulated base excitation
             A = ss.A[0]
             Phi, gamma = discretize_input(A, ss.accel_input[0], dt)
@@ -336,8 +391,6 @@ class TransientPropagator:
     def _half_car_noise(self, ss: StateSpace, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
         """Qd of one half-car step, the delayed cross term by the trapezoid rule."""
         delay = self._delay
-        if abs(speed) > REST_SPEED and np.sign(speed) != delay.direction:
-            delay.restart(self._restart_gain(speed), float(np.sign(speed)))
         b_lead, _ = self._lead_inputs(ss, speed)
         x_start, x_end = delay.advance(ss.A[0], Phi, abs(speed), dt, b_lead)
         if abs(speed) <= REST_SPEED:
