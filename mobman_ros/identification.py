@@ -97,7 +97,7 @@ def _read(bag_path: str | Path, spec: ModelSpec, cfg: CampaignConfig):
                                    f"({', '.join(spec.joint_names)})") from err
                 pos = np.array(msg.position)[index]
                 joints.t.append(stamp_seconds(msg.header.stamp))
-                joints.values.append([l.sign * p + l.offset for l, p in zip(spec.links, pos)])
+                joints.values.append(spec.model_angles(pos))
             elif raw.topic == cfg.imu_topic:
                 msg = decode(raw)
                 imu.t.append(stamp_seconds(msg.header.stamp))

@@ -38,7 +38,7 @@ from .bag import cdr
 from .core.principal import PrincipalAxes, ellipse_points
 from .core.covariance import TipMoments
 from .core.kernels import TIP_MOMENTS_SIZE
-from .estimator.online import Counters, Estimate, ros_covariance_batch
+from .estimator.online import Counters, Estimate
 from .estimator.spatial import SpatialEstimate
 
 TYPES = {
@@ -49,6 +49,42 @@ TYPES = {
     "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "tf_static": "tf2_msgs/msg/TFMessage",
 }
+
+
+#: Where the planar (x, z, angle) entries go in a row-major ROS 6x6 covariance
+#: (x, y, z, rot x, rot y, rot z); rot y = -planar angle (MODEL.md section 2).
+ROS_COVARIANCE_INDEX = (0, 2, 4)
+ROS_COVARIANCE_SIGN = np.array([1.0, 1.0, -1.0])
+# flat positions in the row-major 6x6 and signs of the 9 entries of a planar (x, z, angle) covariance
+_ROS_FLAT = [6 * r + c for r in ROS_COVARIANCE_INDEX for c in ROS_COVARIANCE_INDEX]
+_ROS_SIGNS = np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN).ravel()
+
+
+def ros_covariance_batch(planar: np.ndarray) -> np.ndarray:
+    """(n, 36) row-major ROS 6x6 covariances (x y z rx ry rz) from (n, 3, 3) or (n, 9) covariances of (x, z, angle).
+
+    The planar block goes to x, z and rot-y; the planar angle is about -y,
+    so its cross terms change sign (MODEL.md section 2). The rest is 0.
+    """
+    planar = np.asarray(planar, dtype=float)
+    planar = planar.reshape(len(planar), 9)
+    out = np.zeros((len(planar), 36))
+    out[:, _ROS_FLAT] = _ROS_SIGNS * planar
+    return out
+
+
+def ros_covariance(planar: np.ndarray) -> list[float]:
+    """Row-major ROS 6x6 covariance from one (3, 3) covariance of (x, z, planar angle).
+
+    See :func:`ros_covariance_batch`.
+    """
+    return ros_covariance_batch(np.asarray(planar, dtype=float).reshape(1, 9))[0].tolist()
+
+
+def planar_covariance(cov6) -> np.ndarray:
+    """The (3, 3) covariance of (x, z, planar angle) in a ROS 6x6 covariance (inverse of :func:`ros_covariance`)."""
+    flat = np.asarray(cov6, dtype=float).ravel()
+    return (flat[_ROS_FLAT] * _ROS_SIGNS).reshape(3, 3)
 
 
 def stamp_parts(seconds: float) -> tuple[int, int]:

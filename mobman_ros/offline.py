@@ -31,7 +31,7 @@ from .core.spec import ModelSpec
 from .estimator.online import Estimate, EstimatorConfig, Rejection, TipVarianceEstimator
 from .estimator.spatial import SpatialEstimate
 from .messages import ESTIMATE_ROW, TYPES, pack_estimate, stamp_seconds, tf_static_message, unpack_estimate
-from .outputs import OutputConfig, OutputStage
+from .outputs import OutputConfig, OutputStage, default_frame
 
 
 @dataclass(frozen=True)
@@ -161,7 +161,7 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
     if jobs < 1:
         raise ValueError(f"jobs: must be 1 or more, got {jobs}")
     est = TipVarianceEstimator(spec, estimator)
-    out_cfg = outputs or OutputConfig(frame_id="base_footprint" if spec.wheeled else "base_link",
+    out_cfg = outputs or OutputConfig(frame_id=default_frame(spec.wheeled),
                                       hardware_id=spec.name or spec.model)
     stage = OutputStage(out_cfg)
     report = ProcessReport()

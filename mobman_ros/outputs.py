@@ -23,6 +23,11 @@ from .estimator.spatial import SpatialEstimate
 Output = tuple[str, str, "bytes | dict"]
 
 
+def default_frame(wheeled: bool) -> str:
+    """The output frame when none is given (REP-105): the vehicle's footprint, or the shaken base itself."""
+    return "base_footprint" if wheeled else "base_link"
+
+
 @dataclass(frozen=True)
 class OutputConfig:
     """Settings of the outputs.
@@ -37,7 +42,7 @@ class OutputConfig:
     prefix : topic prefix of the estimates.
     """
 
-    frame_id: str = "base_footprint"
+    frame_id: str = default_frame(True)
     sigma_scale: float = 3.0
     marker_rate: float = 10.0
     marker_exaggeration: float = 10.0

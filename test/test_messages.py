@@ -7,7 +7,7 @@ import pytest
 
 from mobman_ros import messages
 from mobman_ros.estimator import TipVarianceEstimator
-from mobman_ros.estimator.online import planar_covariance
+from mobman_ros.messages import planar_covariance
 
 
 def payloads(estimate, frame):

@@ -10,7 +10,7 @@ from conftest import CONFIG, mcap_check, read_with_rosbags
 from mobman_ros.bag import BagError, BagWriter
 from mobman_ros.core.spec import load_model
 from mobman_ros.estimator import TipVarianceEstimator
-from mobman_ros.messages import header
+from mobman_ros.messages import header, ros_covariance
 from mobman_ros.offline import process_bag
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import EPOCH_NS, write_drive_bag
@@ -53,7 +53,7 @@ def test_accounting_and_outputs(drive_bag, tmp_path):
         est.on_odometry(stamp, drive.speed[k])
         direct.append(est.on_joint_state(stamp, list(spec.joint_names), list(drive.theta)))
     for (t, msg), e in zip(ours["/tip_variance/pose"], direct):
-        np.testing.assert_allclose(np.array(msg.pose.covariance), e.ros_covariance(), rtol=1e-12, atol=0)
+        np.testing.assert_allclose(np.array(msg.pose.covariance), ros_covariance(e.tip_covariance), rtol=1e-12, atol=0)
         assert msg.header.frame_id == "base_footprint"
     diag = ours["/diagnostics"][-1][1].status[0]
     keys = {v.key: v.value for v in diag.values}

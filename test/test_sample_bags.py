@@ -7,7 +7,7 @@ import pytest
 
 from conftest import CONFIG, ROOT, mcap_check, read_with_rosbags
 from mobman_ros.core.spec import load_model
-from mobman_ros.estimator.online import ROS_COVARIANCE_INDEX
+from mobman_ros.messages import ROS_COVARIANCE_INDEX
 from mobman_ros.offline import process_bag
 
 BAGS = [("quarter_car_drive", "quarter_car_two_link"), ("half_car_drive", "half_car_two_link"),

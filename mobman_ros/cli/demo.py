@@ -22,8 +22,7 @@ import numpy as np
 
 from ..bag.reader import BagReader, decode_messages
 from ..core.spec import load_model
-from ..estimator.online import planar_covariance
-from ..messages import stamp_seconds
+from ..messages import planar_covariance, stamp_seconds
 from ..resources import resource
 from ..sim.recording import EPOCH_NS, JOINT_STATES, ODOM, TRUTH_COV, TRUTH_METADATA
 from .common import CliError, run
@@ -226,7 +225,7 @@ def _report(spec, bag: Path, recorded: Path, out: Path) -> int:
                 speed.append(msg.twist.twist.linear.x)
             elif raw.topic == JOINT_STATES and theta is None:
                 index = {n: i for i, n in enumerate(msg.name)}
-                theta = np.array([link.sign * msg.position[index[link.name]] + link.offset for link in spec.links])
+                theta = spec.model_angles([msg.position[index[name]] for name in spec.joint_names])
     est_t, est_cov, regime_t, regime = [], [], [], []
     last_diag = None
     with BagReader(recorded) as reader:

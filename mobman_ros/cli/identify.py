@@ -9,12 +9,11 @@ import sys
 from typing import Sequence
 
 import numpy as np
-import yaml
 
 from ..bag.errors import BagError
 from ..core.builder import build_linear_model, modal_frequencies
 from ..core.identify import KINDS, HarmonicTest, identifiability_index, parameter_names, plan_experiment
-from ..core.spec import model_to_dict
+from ..core.spec import write_model_file
 from ..identification import DEFAULT_KINDS, CampaignConfig, parse_known, report
 from ..identification import run as run_campaign
 from .common import CliError, DefaultsHelpFormatter, load_model_or_exit, run
@@ -178,13 +177,7 @@ def _main(argv: Sequence[str] | None) -> int:
         print("error: the fit did not converge; no corrected model written", file=sys.stderr)
         return EXIT_NOT_CONVERGED
     if args.output:
-        from pathlib import Path
-
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        corrected = result.corrected(spec)
-        with open(args.output, "w", encoding="utf-8") as f:
-            f.write(f"# corrected by mobman-identify from {args.campaign}\n")
-            yaml.safe_dump(model_to_dict(corrected), f, sort_keys=False)
+        write_model_file(args.output, result.corrected(spec), f"corrected by mobman-identify from {args.campaign}")
         print(f"wrote {args.output}")
     return 0
 

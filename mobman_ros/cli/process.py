@@ -10,7 +10,7 @@ from typing import Sequence
 from ..bag.errors import BagError
 from ..estimator.online import EstimatorConfig, EstimatorError
 from ..offline import InputTopics, process_bag
-from ..outputs import OutputConfig
+from ..outputs import OutputConfig, default_frame
 from .common import CliError, Progress, SafeInterrupt, load_model_or_exit, run
 
 EXIT_BAG = 4
@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     spec = load_model_or_exit(args.model, spatial=True)
-    frame = args.frame_id or ("base_footprint" if spec.wheeled else "base_link")
+    frame = args.frame_id or default_frame(spec.wheeled)
     outputs = OutputConfig(frame_id=frame, sigma_scale=args.sigma_scale, marker_rate=args.marker_rate,
                            hardware_id=spec.name or spec.model)
     topics = InputTopics(args.joint_states_topic, args.odom_topic, args.accel_topic)

@@ -15,6 +15,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
+
 from .errors import ModelSpecError
 
 MODEL_KINDS = ("nonwheeled", "quarter_car", "half_car")
@@ -188,6 +190,16 @@ class ModelSpec:
     def joint_names(self) -> tuple[str, ...]:
         """JointState names, base to tip."""
         return tuple(link.name for link in self.links)
+
+    def model_angles(self, positions) -> np.ndarray:
+        """Model angles theta = sign * position + offset (rad) of JointState positions, last axis in link order."""
+        signs = np.array([link.sign for link in self.links])
+        return signs * np.asarray(positions, dtype=float) + np.array([link.offset for link in self.links])
+
+    def joint_positions(self, theta) -> np.ndarray:
+        """JointState positions of model angles (the inverse of :meth:`model_angles`)."""
+        offsets = np.array([link.offset for link in self.links])
+        return (np.asarray(theta, dtype=float) - offsets) / np.array([link.sign for link in self.links])
 
     @property
     def base_coordinates(self) -> tuple[str, ...]:
@@ -483,6 +495,16 @@ def read_model_file(path: str | Path) -> Any:
     if data is None:
         raise ModelSpecError("", f"model file {path} is empty")
     return data
+
+
+def write_model_file(path: str | Path, spec: ModelSpec, comment: str = "") -> None:
+    """Write ``spec`` as a model file (the same schema, loadable by every tool), ``comment`` as its first line."""
+    import yaml
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text((f"# {comment}\n" if comment else "") + yaml.safe_dump(model_to_dict(spec), sort_keys=False),
+                    encoding="utf-8")
 
 
 def model_to_dict(spec: ModelSpec) -> dict[str, Any]:

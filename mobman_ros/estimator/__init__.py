@@ -5,8 +5,6 @@ results are the same for the same messages. Bad inputs are dropped and
 counted with a reason, never raised.
 """
 
-from .online import (EstimatorConfig, Estimate, EstimatorError, Rejection, TipVarianceEstimator,
-                     ROS_COVARIANCE_INDEX)
+from .online import EstimatorConfig, Estimate, EstimatorError, Rejection, TipVarianceEstimator
 
-__all__ = ["EstimatorConfig", "Estimate", "EstimatorError", "Rejection", "TipVarianceEstimator",
-           "ROS_COVARIANCE_INDEX"]
+__all__ = ["EstimatorConfig", "Estimate", "EstimatorError", "Rejection", "TipVarianceEstimator"]

@@ -32,42 +32,6 @@ from ..core.principal import principal_axes
 from ..core.spec import ModelSpec
 from ..core.transient import TransientPropagator
 
-#: Where the planar (x, z, angle) entries go in a row-major ROS 6x6 covariance
-#: (x, y, z, rot x, rot y, rot z); rot y = -planar angle (MODEL.md section 2).
-ROS_COVARIANCE_INDEX = (0, 2, 4)
-ROS_COVARIANCE_SIGN = np.array([1.0, 1.0, -1.0])
-# flat positions in the row-major 6x6 and signs of the 9 entries of a planar (x, z, angle) covariance
-_ROS_FLAT = [6 * r + c for r in ROS_COVARIANCE_INDEX for c in ROS_COVARIANCE_INDEX]
-_ROS_SIGNS = np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN).ravel()
-
-
-def ros_covariance_batch(planar: np.ndarray) -> np.ndarray:
-    """(n, 36) row-major ROS 6x6 covariances (x y z rx ry rz) from (n, 3, 3) or (n, 9) covariances of (x, z, angle).
-
-    The planar block goes to x, z and rot-y; the planar angle is about -y,
-    so its cross terms change sign (MODEL.md section 2). The rest is 0.
-    """
-    planar = np.asarray(planar, dtype=float)
-    planar = planar.reshape(len(planar), 9)
-    out = np.zeros((len(planar), 36))
-    out[:, _ROS_FLAT] = _ROS_SIGNS * planar
-    return out
-
-
-def ros_covariance(planar: np.ndarray) -> list[float]:
-    """Row-major ROS 6x6 covariance from one (3, 3) covariance of (x, z, planar angle).
-
-    See :func:`ros_covariance_batch`.
-    """
-    return ros_covariance_batch(np.asarray(planar, dtype=float).reshape(1, 9))[0].tolist()
-
-
-def planar_covariance(cov6) -> np.ndarray:
-    """The (3, 3) covariance of (x, z, planar angle) in a ROS 6x6 covariance (inverse of :func:`ros_covariance`)."""
-    flat = np.asarray(cov6, dtype=float).ravel()
-    return (flat[_ROS_FLAT] * _ROS_SIGNS).reshape(3, 3)
-
-
 #: m/s and m/s^2: the input limits when neither the model file nor the settings give them
 DEFAULT_MAX_SPEED = 30.0
 DEFAULT_MAX_ACCEL = 20.0
@@ -230,9 +194,6 @@ class Estimate:
     def mean_deflection(self) -> np.ndarray:
         return self.moments.mean
 
-    def ros_covariance(self, velocity: bool = False) -> list[float]:
-        """Row-major 6x6 ROS covariance with the planar block at x, z, rot y."""
-        return ros_covariance(self.tip_velocity_covariance if velocity else self.tip_covariance)
 
 
 @dataclass

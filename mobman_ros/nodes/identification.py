@@ -16,7 +16,6 @@ import sys
 import time
 from pathlib import Path
 
-import yaml
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue, ParameterDescriptor
 from rcl_interfaces.srv import SetParameters
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -26,7 +25,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ..bag.errors import BagError
-from ..core.spec import model_to_dict
+from ..core.spec import write_model_file
 from ..identification import report
 from ..identification import run as run_campaign
 from . import ParameterError, run_node
@@ -94,9 +93,7 @@ class IdentificationNode(Node):
             self._publish(rep)
             return False, "the fit did not converge; no corrected model written"
         out = Path(self.get_parameter("output_file").value or Path(bag).with_suffix(".corrected.yaml"))
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(f"# corrected by the identification node from {bag}\n"
-                       + yaml.safe_dump(model_to_dict(result.corrected(spec)), sort_keys=False))
+        write_model_file(out, result.corrected(spec), f"corrected by the identification node from {bag}")
         rep["corrected_model"] = str(out)
         message = f"rank {result.identifiability.rank}, {sum(r.accepted for r in records)} tests; wrote {out}"
         target = self.get_parameter("tip_variance_node").value

@@ -37,7 +37,7 @@ from ..core.spatial_spec import is_spatial, needs_robot_description, parse_spati
 from ..core.spec import parse_model, read_model_file
 from ..estimator.online import Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
 from ..messages import TYPES, fill_ros_message, stamp_seconds
-from ..outputs import OutputConfig, OutputStage
+from ..outputs import OutputConfig, OutputStage, default_frame
 from ..resources import resource
 from . import ParameterError, run_node
 
@@ -128,7 +128,7 @@ class TipVarianceNode(Node):
         self.spec = None if source.waiting else source.spec
         self.estimator: TipVarianceEstimator | None = None
         wheeled = source.data.get("model", "nonwheeled") != "nonwheeled"
-        frame = p["frame_id"] or ("base_footprint" if wheeled else "base_link")
+        frame = p["frame_id"] or default_frame(wheeled)
         self.stage = OutputStage(OutputConfig(frame_id=frame, sigma_scale=p["sigma_scale"],
                                               marker_rate=p["marker_rate"],
                                               marker_exaggeration=p["marker_exaggeration"],

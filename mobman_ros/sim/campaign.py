@@ -120,15 +120,13 @@ def write_campaign_bag(path: str | Path, spec: ModelSpec, campaign: Campaign, *,
                        start_ns: int = 1_767_225_600_000_000_000) -> dict[str, int]:
     """Write /joint_states, /base_imu (sensor_msgs/Imu) and /tip_pose (geometry_msgs/PoseStamped)."""
     names = list(spec.joint_names)
-    signs = np.array([l.sign for l in spec.links])
-    offsets = np.array([l.offset for l in spec.links])
     with BagWriter(path) as bag:
         for k, t in enumerate(campaign.times):
             ns = start_ns + int(round(t * 1e9))
             sec = ns * 1e-9
             bag.write(CAMPAIGN_TOPICS["joint_states"], "sensor_msgs/msg/JointState", {
                 "header": header(sec, ""), "name": names,
-                "position": ((campaign.theta[k] - offsets) / signs).tolist()}, ns, qos="sensor")
+                "position": spec.joint_positions(campaign.theta[k]).tolist()}, ns, qos="sensor")
             ax, ay, az = (float(v) for v in campaign.imu[k])
             bag.write(CAMPAIGN_TOPICS["imu"], "sensor_msgs/msg/Imu", {
                 "header": header(sec, frame_id), "orientation": {"w": 1.0},

@@ -8,8 +8,8 @@ import numpy as np
 
 from ..bag.writer import BagWriter
 from ..core.spec import ModelSpec
-from ..estimator.online import ros_covariance
-from ..messages import header_ns
+from ..messages import header_ns, ros_covariance
+from ..outputs import default_frame
 from .drive import Drive
 
 #: Topics of a simulated recording.
@@ -28,10 +28,9 @@ EPOCH_NS = 1_767_225_600_000_000_000
 def write_drive_bag(path: str | Path, spec: ModelSpec, drive: Drive, *, frame_id: str | None = None,
                     start_ns: int = EPOCH_NS) -> dict[str, int]:
     """Write /joint_states, /odom (wheeled) and the ground-truth topics; return counts per topic."""
-    frame = frame_id or ("base_footprint" if spec.wheeled else "base_link")
+    frame = frame_id or default_frame(spec.wheeled)
     names = list(spec.joint_names)
-    positions = ((drive.theta - np.array([l.offset for l in spec.links]))
-                 / np.array([l.sign for l in spec.links])).tolist()
+    positions = spec.joint_positions(drive.theta).tolist()
     distance = _distance(drive.times, drive.speed)
     with BagWriter(path) as bag:
         bag.add_metadata(TRUTH_METADATA, {"realisations": drive.n_realisations, "model": spec.name or spec.model,
@@ -65,7 +64,7 @@ def write_input_bag(path: str | Path, joint_names, times: np.ndarray, positions:
         for k, t in enumerate(times.tolist()):
             stamp_ns = start_ns + int(round(t * 1e9))
             if speeds is not None:
-                _write_odometry(bag, stamp_ns, "base_footprint", distance[k], speeds[k])
+                _write_odometry(bag, stamp_ns, default_frame(True), distance[k], speeds[k])
             _write_joint_state(bag, stamp_ns, list(joint_names), [float(v) for v in positions[k]])
         return dict(bag.counts)
 

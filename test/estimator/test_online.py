@@ -9,6 +9,7 @@ from mobman_ros.core.builder import build_linear_model
 from mobman_ros.core.covariance import stationary_covariance
 from mobman_ros.estimator import EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
+from mobman_ros.messages import ros_covariance
 
 NAMES = ["shoulder", "elbow"]
 
@@ -95,7 +96,7 @@ def test_ros_covariance_placement(half_car):
     est = TipVarianceEstimator(half_car, EstimatorConfig(mode="stationary"))
     est.on_odometry(0.0, 3.0)
     out = est.on_joint_state(0.0, NAMES, [0.4, 0.3])
-    C = np.array(out.ros_covariance()).reshape(6, 6)
+    C = np.array(ros_covariance(out.tip_covariance)).reshape(6, 6)
     R = out.tip_covariance  # (x, z, planar angle)
     assert C[0, 0] == R[0, 0] and C[2, 2] == R[1, 1] and C[4, 4] == R[2, 2]
     assert C[0, 2] == R[0, 1]
@@ -107,7 +108,7 @@ def test_ros_covariance_placement(half_car):
 def test_ros_covariance_batch_places_each_entry():
     # every row against the placement written out entry by entry (MODEL.md section 2: x, z, rot y = -angle),
     # bit for bit, signed zeros included
-    from mobman_ros.estimator.online import ros_covariance_batch
+    from mobman_ros.messages import ros_covariance_batch
 
     rng = np.random.default_rng(3)
     planar = np.concatenate([rng.normal(size=(4, 3, 3)), np.zeros((1, 3, 3)), -np.zeros((1, 3, 3))])

@@ -12,7 +12,7 @@ from mobman_ros.core.builder import build_linear_model
 from mobman_ros.core.covariance import stationary_covariance
 from mobman_ros.core.spec import load_model
 from mobman_ros.core.transient import TransientPropagator
-from mobman_ros.estimator.online import ROS_COVARIANCE_INDEX, ROS_COVARIANCE_SIGN
+from mobman_ros.messages import ROS_COVARIANCE_INDEX, ROS_COVARIANCE_SIGN
 
 NAMES = ["shoulder", "elbow"]
 THETA = [0.3, 0.5]
