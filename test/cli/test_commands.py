@@ -19,7 +19,7 @@ def run(*args, check=True):
     return proc
 
 
-@pytest.mark.parametrize("module", ["mobman_ros.cli.covariance", "mobman_ros.cli.sweep"])
+@pytest.mark.parametrize("module", ["mobman_ros.cli.covariance", "mobman_ros.cli.sweep", "mobman_ros.cli.speed_limit"])
 def test_help(module):
     assert "usage" in run(module, "--help").stdout
 
@@ -186,3 +186,25 @@ def test_covariance_of_the_bundled_ur5e_on_a_full_car():
     np.testing.assert_allclose(got["tip_pose_covariance"], ref.tip_pose_covariance, rtol=1e-12)
     np.testing.assert_allclose(got["tip_covariance_body"], ref.tip_covariance_body, rtol=1e-12)
     assert got["principal_body"]["variances"][0] < got["principal"]["variances"][0]
+
+
+def test_speed_limit_command():
+    """mobman-speed-limit: the core's numbers, the issue's JSON keys, a bad tolerance refused naming the flag."""
+    from mobman_ros.core.decisions import acceleration_limit, speed_limit
+    from mobman_ros.core.spatial_spec import load_any_model
+
+    got = json.loads(run("mobman_ros.cli.speed_limit", str(CONFIG / "half_car_two_link.yaml"), "--theta",
+                         "1.2,-0.5", "--tolerance", "0.0154", "--json").stdout)
+    for key in ("speed_limit", "limited", "sigma_major_at_limit", "acceleration_limit", "tolerance", "sigma_level",
+                "measure"):
+        assert key in got
+    spec = load_any_model(CONFIG / "half_car_two_link.yaml")
+    assert got["speed_limit"] == speed_limit(spec, [1.2, -0.5], 0.0154).speed_limit
+    assert got["acceleration_limit"] == acceleration_limit(spec, [1.2, -0.5], 0.0154).acceleration_limit
+    assert got["measure"] == "body" and got["sigma_level"] == 2.0 and got["limited"] is True
+    text = run("mobman_ros.cli.speed_limit", str(CONFIG / "ur5e_husky.yaml"), "--theta", "0,-1.2,1.6,-1.9,-1.57,0",
+               "--tolerance", "0.05").stdout
+    assert "not limited by the tolerance up to 1 m/s" in text
+    proc = run("mobman_ros.cli.speed_limit", str(CONFIG / "quarter_car_two_link.yaml"), "--theta", "0,0.6",
+               "--tolerance", "-1", check=False)
+    assert proc.returncode == 2 and "--tolerance: must be a positive number" in proc.stderr
