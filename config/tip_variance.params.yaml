@@ -21,3 +21,7 @@ tip_variance:
     max_accel: 0.0                 # m/s^2; 0: the model's limits.max_accel, else 20
     diagnostics_period: 1.0
     executor: events               # or single (the standard single-threaded executor)
+    tolerance: 0.0                 # m: the k-sigma major vibration ~/speed_limit keeps; 0: no speed limit
+    sigma_level: 2.0
+    measure: body                  # body | level | velocity
+    speed_limit_period: 1.0        # s: recomputed at most this often, when the pose moved

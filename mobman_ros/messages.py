@@ -290,7 +290,7 @@ def spatial_markers_payload(est: SpatialEstimate, frame_id: str, sigma_scale: fl
 
 def diagnostics_message(seconds: float, counters: Counters, *, name: str, hardware_id: str,
                         regime: str, rates: Mapping[str, float], update_seconds: float,
-                        stale: str = "") -> dict[str, Any]:
+                        stale: str = "", extra: Mapping[str, str] | None = None) -> dict[str, Any]:
     """DiagnosticArray with one status: regime, rates, accounting, update cost."""
     rejected = sum(counters.rejected.values())
     level, message = 0, f"publishing, regime {regime}"
@@ -309,6 +309,7 @@ def diagnostics_message(seconds: float, counters: Counters, *, name: str, hardwa
         values.append({"key": f"used_{source}", "value": str(counters.used[source])})
     for (source, reason), count in sorted(counters.rejected.items()):
         values.append({"key": f"dropped_{source}: {reason}", "value": str(count)})
+    values.extend({"key": key, "value": value} for key, value in (extra or {}).items())
     status = {"level": level, "name": name, "message": message, "hardware_id": hardware_id,
               "values": values}
     return {"header": header(seconds, ""), "status": [status]}

@@ -142,15 +142,16 @@ class OutputStage:
             out.append(items)
         return out
 
-    def on_time(self, now: float, counters: Counters, stale: str = "") -> list[Output]:
-        """Diagnostics when due at time ``now`` (s)."""
+    def on_time(self, now: float, counters: Counters, stale: str = "",
+                extra: dict[str, str] | None = None) -> list[Output]:
+        """Diagnostics when due at time ``now`` (s); ``extra`` key-values are added."""
         c = self.config
         if self._last_diag is not None and now - self._last_diag < c.diagnostics_period - 1e-9:
             return []
         self._last_diag = now
         msg = messages.diagnostics_message(now, counters, name=c.name, hardware_id=c.hardware_id,
                                            regime=self.last_regime, rates=self.rates(),
-                                           update_seconds=self.last_cost, stale=stale)
+                                           update_seconds=self.last_cost, stale=stale, extra=extra)
         return [("/diagnostics", messages.TYPES["diagnostics"], msg)]
 
 

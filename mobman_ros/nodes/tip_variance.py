@@ -21,6 +21,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
 
+import numpy as np
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import (AccelWithCovarianceStamped, PoseWithCovarianceStamped, TwistWithCovarianceStamped,
                                Vector3Stamped)
@@ -29,10 +31,11 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64, String
 from visualization_msgs.msg import MarkerArray
 
-from ..core.errors import ModelSpecError
+from ..core.decisions import MEASURES, speed_limit
+from ..core.errors import CoreError, ModelSpecError
 from ..core.spatial_spec import is_spatial, needs_robot_description, parse_spatial_model
 from ..core.spec import parse_model, read_model_file
 from ..estimator.online import Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
@@ -86,6 +89,13 @@ PARAMETERS = {
     "max_accel": (0.0, "m/s^2; accelerations (given, or implied by the odometry) beyond this are rejected; "
                        "0: the model file's limits.max_accel, else 20", (0.0, 1000.0)),
     "diagnostics_period": (1.0, "s between /diagnostics messages", (0.01, 3600.0)),
+    "tolerance": (0.0, "m (m/s for measure velocity): the k-sigma major vibration ~/speed_limit keeps; 0: no speed "
+                       "limit", (0.0, 100.0)),
+    "sigma_level": (2.0, "k of the speed limit's k-sigma", (0.01, 100.0)),
+    "measure": ("body", "the vibration the speed limit bounds: body (relative to the vehicle), level or velocity",
+                None),
+    "speed_limit_period": (1.0, "s: the speed limit is recomputed at most this often, when the pose moved",
+                           (0.01, 3600.0)),
     "executor": ("events", "events: rclpy's events executor (dispatches from C++; the one that keeps up at 500 Hz); "
                            "single: the standard single-threaded executor", None),
 }
@@ -107,6 +117,8 @@ class TipVarianceNode(Node):
                 descriptor.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1])]
             self.declare_parameter(name, default, descriptor)
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        if p["measure"] not in MEASURES:
+            raise ParameterError(f"measure: must be one of {', '.join(MEASURES)}, got {p['measure']!r}")
         if p["executor"] not in EXECUTORS:
             raise ParameterError(f"executor: must be one of {', '.join(EXECUTORS)}, got {p['executor']!r}")
         source = _load_model_parameter(p["model_file"])
@@ -172,12 +184,22 @@ class TipVarianceNode(Node):
             self.create_timer(1.0 / p["publish_rate"], self._publish_pending)
         self.create_timer(p["diagnostics_period"], self._on_timer)
         self._wheeled = wheeled
+        # the speed limit: computed off the update path (a worker thread), at most every speed_limit_period
+        self._limit = {name: p[name] for name in ("tolerance", "sigma_level", "measure", "max_speed")}
+        self._limit_theta = None  # the pose of the limit published (or being computed)
+        self._limit_job = None
+        self._limit_text = "off (tolerance 0)"
+        self._limit_pool = None
+        if wheeled:
+            self._speed_limit_pub = self.create_publisher(Float64, "~/speed_limit", LATCHED)
+            self.create_timer(p["speed_limit_period"], self._on_speed_limit_timer)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"mode {config.mode}, frame {frame}")
 
     def _start_estimator(self, spec) -> None:
         """A fresh estimate for ``spec``; the accounting goes on."""
         self.spec = spec
+        self._limit_theta = None  # a new model: the speed limit is recomputed
         self.estimator = TipVarianceEstimator(spec, self._estimator_config)
         self.estimator.counters = self._counters
         self.get_logger().info(f"model {spec.name or spec.model} ({spec.n_links} joints: "
@@ -206,11 +228,19 @@ class TipVarianceNode(Node):
         """model_file may change at run time (e.g. a corrected model from identification); the rest may not."""
         from rcl_interfaces.msg import SetParametersResult
 
+        limit = dict(self._limit)
         for param in params:
-            if param.name != "model_file":
+            if param.name in ("tolerance", "sigma_level", "measure", "max_speed"):
+                if param.name == "measure" and param.value not in MEASURES:
+                    return SetParametersResult(successful=False,
+                                               reason=f"measure: must be one of {', '.join(MEASURES)}")
+                limit[param.name] = param.value
+            elif param.name != "model_file":
                 return SetParametersResult(successful=False,
                                            reason=f"{param.name} is read at start-up; restart the node to change it")
-        for param in params:
+        if limit != self._limit:
+            self._limit, self._limit_theta = limit, None  # takes effect at once: recomputed at the next tick
+        for param in (p for p in params if p.name == "model_file"):
             try:
                 source = _load_model_parameter(param.value)
             except ParameterError as err:
@@ -329,8 +359,44 @@ class TipVarianceNode(Node):
                                     throttle_duration_sec=10.0)
 
     def _on_timer(self) -> None:
+        extra = {"speed_limit": self._limit_text} if self._wheeled else None
         self._send(self.stage.on_time(self.get_clock().now().nanoseconds * 1e-9, self._counters,
-                                      self._staleness()))
+                                      self._staleness(), extra))
+
+    def _on_speed_limit_timer(self) -> None:
+        """Publish a finished speed limit; start the next when the pose moved (or the settings changed)."""
+        job = self._limit_job
+        if job is not None:
+            if not job.done():
+                return
+            self._limit_job = None
+            try:
+                result = job.result()
+            except Exception as err:  # noqa: BLE001 - a failed computation is reported, never the node's end
+                self._limit_text = f"error: {err}" if isinstance(err, CoreError) else f"internal error: {err!r}"
+                self.get_logger().warn(f"speed limit: {self._limit_text}", throttle_duration_sec=10.0)
+            else:
+                self._speed_limit_pub.publish(Float64(data=float(result.speed_limit)))
+                self._limit_text = (f"{result.speed_limit:.4g} m/s" if result.limited
+                                    else f"not limited up to {result.max_speed:g} m/s")
+        limit = self._limit
+        estimate = self.estimator.last_estimate if self.estimator is not None else None
+        if limit["tolerance"] <= 0.0 or estimate is None:
+            if limit["tolerance"] <= 0.0:
+                self._limit_text = "off (tolerance 0)"
+            return
+        theta = np.asarray(estimate.theta, dtype=float)
+        moved = (self._limit_theta is None or theta.shape != self._limit_theta.shape
+                 or np.abs(theta - self._limit_theta).max() > self._estimator_config.pose_tolerance)
+        if moved:
+            if self._limit_pool is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._limit_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="speed_limit")
+            self._limit_theta = theta
+            self._limit_job = self._limit_pool.submit(speed_limit, self.spec, theta, limit["tolerance"],
+                                                      sigma_level=limit["sigma_level"],
+                                                      max_speed=limit["max_speed"] or None, measure=limit["measure"])
 
     def _staleness(self) -> str:
         """Why no fresh estimates are coming, or "" when inputs are fresh."""

@@ -278,6 +278,53 @@ def test_runtime_parameter_changes(ros, tmp_path):
     assert peer.wait_for(lambda: len(peer.poses) >= 1), "still publishing after the swap"
 
 
+def test_the_speed_limit_follows_the_pose_and_the_tolerance(ros):
+    """~/speed_limit (Float64, transient local): the core's limit for the pose the joint states report, recomputed
+    when the arm moves and at once when the tolerance is changed at run time; in /diagnostics too."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import Float64
+
+    from mobman_ros.core.decisions import speed_limit
+
+    proc, peer = ros(model_file=QC, mode="stationary", tolerance=0.02, speed_limit_period=0.2)
+    limits = []
+    peer.node.create_subscription(Float64, "/tip_variance/speed_limit", lambda m: limits.append(m.data),
+                                  QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    peer.wait_for_node()
+    spec = load_model(QC)
+
+    def hold(theta, t0):
+        for k in range(10):
+            send(peer, t0 + 0.01 * k, 2.0, positions=theta)
+        peer.spin(0.3)
+
+    hold(THETA, 300.0)
+    expected = speed_limit(spec, THETA, 0.02).speed_limit
+    assert peer.wait_for(lambda: limits and limits[-1] == pytest.approx(expected, rel=1e-12), 15), (limits, expected)
+    moved = [THETA[0] + 0.4, THETA[1]]
+    hold(moved, 310.0)
+    expected = speed_limit(spec, moved, 0.02).speed_limit
+    assert peer.wait_for(lambda: limits[-1] == pytest.approx(expected, rel=1e-12), 15), (limits, expected)
+    client = peer.node.create_client(SetParameters, "/tip_variance/set_parameters")
+    assert client.wait_for_service(timeout_sec=10)
+    value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=0.01)
+    future = client.call_async(SetParameters.Request(parameters=[Parameter(name="tolerance", value=value)]))
+    assert peer.wait_for(future.done, 10) and future.result().results[0].successful
+    expected = speed_limit(spec, moved, 0.01).speed_limit
+    assert peer.wait_for(lambda: limits[-1] == pytest.approx(expected, rel=1e-12), 15), (limits, expected)
+
+    def reported():
+        for d in reversed(peer.diagnostics):
+            values = {v.key: v.value for v in d.status[0].values}
+            if values.get("speed_limit", "").endswith("m/s"):
+                return values["speed_limit"]
+        return None
+    assert peer.wait_for(lambda: reported() == f"{expected:.4g} m/s", 10), reported()
+    assert proc.poll() is None
+
+
 def _absurd_float(rng):
     pick = rng.integers(6)
     if pick == 0:
