@@ -102,6 +102,15 @@ def parse_angles(text: str, degrees: bool, key: str = "--theta") -> list[float]:
     return [math.radians(v) for v in values] if degrees else values
 
 
+def parse_pose(spec, text: str, degrees: bool) -> list[float]:
+    """``--theta`` of a model: one angle per joint (rad), or a :class:`CliError` naming the joints."""
+    theta = parse_angles(text, degrees)
+    if len(theta) != spec.n_links:
+        raise CliError(f"--theta: the model has {spec.n_links} joints ({', '.join(spec.joint_names)}), "
+                       f"got {len(theta)} angle(s)")
+    return theta
+
+
 def load_model_or_exit(path: str, spatial: bool = False) -> ModelSpec:
     """Load a model file (``spatial``: a URDF chain model too); a bad file is a :class:`CliError` naming key and reason."""
     from ..core.spatial_spec import load_any_model

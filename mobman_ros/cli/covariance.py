@@ -13,7 +13,7 @@ import numpy as np
 from ..core.builder import build_linear_model
 from ..core.covariance import stationary_covariance
 from ..core.spatial import spatial_stationary_covariance
-from .common import CliError, add_model_argument, load_model_or_exit, parse_angles, run
+from .common import CliError, add_model_argument, load_model_or_exit, parse_pose, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -169,10 +169,7 @@ def format_table(report: dict) -> str:
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     spec = load_model_or_exit(args.model, spatial=True)
-    theta = parse_angles(args.theta, args.degrees)
-    if len(theta) != spec.n_links:
-        raise CliError(f"--theta: the model has {spec.n_links} joints ({', '.join(spec.joint_names)}), "
-                       f"got {len(theta)} angle(s)")
+    theta = parse_pose(spec, args.theta, args.degrees)
     if not math.isfinite(args.speed):
         raise CliError("--speed must be finite")
     if not (math.isfinite(args.sigma) and args.sigma > 0):

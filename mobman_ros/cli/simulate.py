@@ -8,7 +8,7 @@ from typing import Sequence
 
 from ..sim.drive import SpeedProfile, simulate_drive
 from ..sim.recording import write_drive_bag
-from .common import CliError, add_model_argument, load_model_or_exit, parse_angles, run
+from .common import CliError, add_model_argument, load_model_or_exit, parse_angles, parse_pose, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,9 +82,7 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.what == "campaign":
         return _campaign(args)
     spec = load_model_or_exit(args.model)
-    theta = parse_angles(args.theta, args.degrees)
-    if len(theta) != spec.n_links:
-        raise CliError(f"--theta: the model has {spec.n_links} joints, got {len(theta)} angle(s)")
+    theta = parse_pose(spec, args.theta, args.degrees)
     if args.realisations < 2:
         raise CliError("--realisations must be at least 2")
     for name in ("accel", "cruise_speed", "speed", "rate"):

@@ -9,7 +9,7 @@ import sys
 from typing import Sequence
 
 from ..core.decisions import MEASURES, acceleration_limit, speed_limit
-from .common import CliError, DefaultsHelpFormatter, add_model_argument, load_model_or_exit, parse_angles, run
+from .common import CliError, DefaultsHelpFormatter, add_model_argument, load_model_or_exit, parse_pose, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,10 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     spec = load_model_or_exit(args.model, spatial=True)
-    theta = parse_angles(args.theta, args.degrees)
-    if len(theta) != spec.n_links:
-        raise CliError(f"--theta: the model has {spec.n_links} joints ({', '.join(spec.joint_names)}), "
-                       f"got {len(theta)} angle(s)")
+    theta = parse_pose(spec, args.theta, args.degrees)
     for flag, value in (("--tolerance", args.tolerance), ("--sigma-level", args.sigma_level),
                         ("--max-speed", 1.0 if args.max_speed is None else args.max_speed)):
         if not (math.isfinite(value) and value > 0):

@@ -11,7 +11,7 @@ from typing import Sequence
 import numpy as np
 
 from ..core.sweep import pose_grid, sweep_poses
-from .common import CliError, Progress, add_model_argument, load_model_or_exit, parse_angles, run
+from .common import CliError, Progress, add_model_argument, load_model_or_exit, parse_pose, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,10 +69,7 @@ def _main(argv: Sequence[str] | None) -> int:
     axes = parse_grid(args.grid, spec.joint_names, args.degrees)
     hold = np.zeros(spec.n_links)
     if args.theta:
-        values = parse_angles(args.theta, args.degrees)
-        if len(values) != spec.n_links:
-            raise CliError(f"--theta: the model has {spec.n_links} joints, got {len(values)} angle(s)")
-        hold = np.array(values)
+        hold = np.array(parse_pose(spec, args.theta, args.degrees))
     if not math.isfinite(args.speed):
         raise CliError("--speed must be finite")
     if args.speed and not spec.wheeled:
