@@ -31,6 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-o", "--output", required=True, help="output .npz file")
     parser.add_argument("--plot", default=None, help="also write a PNG plot (standard deviations, mm and deg)")
     parser.add_argument("--variance", action="store_true", help="plot variances (m^2, rad^2) instead")
+    parser.add_argument("--speed-limit", type=float, default=None, metavar="TOL",
+                        help="also the speed limit at every pose for a tolerance TOL in m (see mobman-speed-limit: "
+                             "2-sigma, body measure, up to the model's limits.max_speed): saved as speed_limit, "
+                             "plotted")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
 
@@ -81,6 +85,20 @@ def _main(argv: Sequence[str] | None) -> int:
     progress = Progress("poses", quiet=args.quiet)
     result = sweep_poses(spec, theta, args.speed, progress=progress)
     progress.close()
+    limits = None
+    if args.speed_limit is not None:
+        from ..core.decisions import speed_limit
+
+        if not (math.isfinite(args.speed_limit) and args.speed_limit > 0):
+            raise CliError(f"--speed-limit: must be a positive tolerance in m, got {args.speed_limit:g}")
+        if not spec.wheeled:
+            raise CliError(f"--speed-limit: a {spec.model} model has no forward speed to limit")
+        progress = Progress("speed limits", quiet=args.quiet)
+        limits = np.empty(theta.shape[0])
+        for i, pose in enumerate(theta):
+            limits[i] = speed_limit(spec, pose, args.speed_limit).speed_limit
+            progress(i + 1, theta.shape[0])
+        progress.close()
     elapsed = time.perf_counter() - t0
     grid_arrays = {f"axis_{name}": values for name, values in axes.items()}
     from pathlib import Path
@@ -98,13 +116,16 @@ def _main(argv: Sequence[str] | None) -> int:
         joint_variances=result.joint_variances.reshape(shape + (len(result.coordinates),)),
         tip_covariance=result.tip_covariance.reshape(shape + (d, d)),
         principal_variances_body=result.principal_variances_body.reshape(shape + (d,)),
-        **directions, **grid_arrays)
+        **directions, **grid_arrays, **({} if limits is None else {"speed_limit": limits.reshape(shape)}))
     best = int(np.argmin(result.principal_variances[:, 0]))
     worst = int(np.argmax(result.principal_variances[:, 0]))
     print(f"{theta.shape[0]} poses in {elapsed:.2f} s ({theta.shape[0] / max(elapsed, 1e-9):.0f} poses/s)")
     for label, idx in (("least shaking", best), ("most shaking", worst)):
         pose = ", ".join(f"{n}={math.degrees(a):.1f} deg" for n, a in zip(spec.joint_names, result.theta[idx]))
         print(f"{label}: {pose}: major std {math.sqrt(result.principal_variances[idx, 0]) * 1e3:.4f} mm")
+    if limits is not None:
+        print(f"speed limit for {args.speed_limit * 1e3:g} mm (2-sigma, body measure): {limits.min():.3g} to "
+              f"{limits.max():.3g} m/s over the grid")
     print(f"wrote {args.output}")
     if args.plot:
         from ..report.sweep_plot import plot_sweep
@@ -120,6 +141,8 @@ def _main(argv: Sequence[str] | None) -> int:
                 std = np.sqrt(np.clip(result.joint_variances[:, i], 0.0, None)).reshape(shape)
                 values[f"std of {name} ({'mm' if name == 'heave' else 'deg'})"] = (
                     1e3 * std if name == "heave" else np.degrees(std))
+        if limits is not None:
+            values[f"speed limit for {args.speed_limit * 1e3:g} mm (m/s)"] = limits.reshape(shape)
         plot_sweep(args.plot, axes, values,
                    title=f"{spec.name or spec.model}" + (f", v = {args.speed:g} m/s" if spec.wheeled else ""))
         print(f"wrote {args.plot}")

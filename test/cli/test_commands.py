@@ -208,3 +208,21 @@ def test_speed_limit_command():
     proc = run("mobman_ros.cli.speed_limit", str(CONFIG / "quarter_car_two_link.yaml"), "--theta", "0,0.6",
                "--tolerance", "-1", check=False)
     assert proc.returncode == 2 and "--tolerance: must be a positive number" in proc.stderr
+
+
+def test_sweep_with_the_speed_limit(tmp_path):
+    """mobman-sweep --speed-limit: the limit at every pose is the core's, saved and plotted."""
+    from mobman_ros.core.decisions import speed_limit
+    from mobman_ros.core.spec import load_model
+
+    out = tmp_path / "s.npz"
+    run("mobman_ros.cli.sweep", str(CONFIG / "half_car_two_link.yaml"), "--grid", "shoulder=-3:3:4,elbow=-2:2:2",
+        "--speed-limit", "0.01", "-o", str(out), "--plot", str(tmp_path / "s.png"), "--quiet")
+    data = np.load(out)
+    spec = load_model(CONFIG / "half_car_two_link.yaml")
+    assert data["speed_limit"].shape == (4, 2) and (tmp_path / "s.png").stat().st_size > 0
+    for i, j in ((0, 0), (3, 1)):
+        assert data["speed_limit"][i, j] == speed_limit(spec, data["theta"][i, j], 0.01).speed_limit
+    proc = run("mobman_ros.cli.sweep", str(CONFIG / "nonwheeled_two_link.yaml"), "--grid", "shoulder=0:1:2",
+               "--speed-limit", "0.01", "-o", str(out), check=False)
+    assert proc.returncode == 2 and "no forward speed to limit" in proc.stderr
