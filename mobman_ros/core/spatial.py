@@ -31,6 +31,7 @@ import numpy as np
 from .chain import Chain
 from .spatial_spec import BODY_COLUMNS
 from .errors import ModelSpecError, NoStationaryCovarianceError, SingularMassMatrixError
+from .excitation import road_noise_intensity
 from .linalg import check_hurwitz, expm
 from .principal import SpatialPrincipalAxes, principal_axes_3d
 
@@ -286,28 +287,35 @@ def track_correlations(vehicle) -> np.ndarray:
     return np.where(track[:, None] == track[None, :], 1.0, vehicle.track_correlation)
 
 
-def road_noise_intensity_matrix(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> np.ndarray:
-    """(N, N) Q of A P + P A^T + Q = 0 on the road, the delays between corners included.
+def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, gain) -> np.ndarray:
+    """(N, N) Q of the corners' road innovations, the delays between the corners included.
 
-    Corner k meets a point of its track d = (x_k - x_j) / v before corner j meets the same point of
-    its own, so E[y(t) nu_j(t)] = X_j = sum_k q rho_kj c_kj expm(A d) B_k over every k that leads j
-    (c = 1, or 1/2 at d = 0), and Q = sum_j X_j B_j^T + B_j X_j^T (MODEL.md section 8).
+    Corner k meets a point of its track L = |x_k - x_j| (in the direction of travel) before corner j meets the
+    same point of its own, so E[y(t) nu_j(t)] = X_j = q (sum_k rho_kj gain(k, L) + 1/2 sum of the corners side
+    by side rho_kj B_k) and Q = sum_j X_j B_j^T + B_j X_j^T (MODEL.md section 8). ``gain(k, L)`` is the state's
+    response to corner k's innovation met L behind: expm(A L / |v|) B_k in steady driving, the delay line's
+    value while the speed changes.
     """
-    vehicle = model.spec.vehicle
-    q = 2.0 * vehicle.road.alpha * vehicle.road.variance * abs(speed)
+    q = road_noise_intensity(vehicle.road, speed)
     x = np.array([corner.x for corner in vehicle.corners])
     rho = track_correlations(vehicle)
-    B = ss.noise_inputs
-    X = 0.5 * q * B @ (rho * (x[:, None] == x[None, :]))  # corners side by side (d = 0): half each
-    propagators = {}
-    for k in range(x.size):
-        for j in range(x.size):
-            lead = (x[k] - x[j]) / speed
-            if lead > 0.0:
-                if lead not in propagators:
-                    propagators[lead] = expm(ss.A * lead)
-                X[:, j] += q * rho[k, j] * (propagators[lead] @ B[:, k])
+    X = 0.5 * q * B @ (rho * (x[:, None] == x[None, :]))
+    lead = np.sign(speed) * (x[:, None] - x[None, :])  # lead[k, j] > 0: k ahead of j
+    for k, j in zip(*np.nonzero(lead > 0.0)):
+        X[:, j] += q * rho[k, j] * gain(int(k), float(lead[k, j]))
     return X @ B.T + B @ X.T
+
+
+def road_noise_intensity_matrix(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> np.ndarray:
+    """(N, N) Q of A P + P A^T + Q = 0 in steady driving at ``speed`` (see :func:`delayed_road_intensity`)."""
+    propagators = {}
+
+    def gain(k: int, lead: float) -> np.ndarray:
+        if lead not in propagators:
+            propagators[lead] = expm(ss.A * (lead / abs(speed)))
+        return propagators[lead] @ ss.noise_inputs[:, k]
+
+    return delayed_road_intensity(model.spec.vehicle, ss.noise_inputs, speed, gain)
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from .covariance import REST_SPEED
 from .linalg import discretize_input, van_loan, van_loan_with_input
 from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, rest_state_covariance,
                       spatial_covariance_from_state, spatial_mean_deflection, spatial_state_space,
-                      spatial_stationary_covariance, track_correlations)
+                      spatial_stationary_covariance, delayed_road_intensity)
 from .transient import DelayLine, checked_step, compose_steps, delay_pieces, split_step
 
 
@@ -51,10 +51,7 @@ class SpatialTransientPropagator:
         self._fastest: tuple = (None, 0.0)  # (state space, its largest |eigenvalue|, 1/s)
         self._direction = 1.0
         if spec.wheeled:
-            vehicle = spec.vehicle
-            self._x = np.array([corner.x for corner in vehicle.corners])
-            self._rho = track_correlations(vehicle)
-            self._side_by_side = self._rho * (self._x[:, None] == self._x[None, :])
+            self._x = np.array([corner.x for corner in spec.vehicle.corners])
 
     def _prepare(self, theta, speed: float, model: SpatialLinearModel | None = None):
         if model is not None and model is not self.model:
@@ -154,13 +151,8 @@ class SpatialTransientPropagator:
                     for key, line in self._lines.items()}
         if abs(speed) <= REST_SPEED:
             return np.zeros_like(Phi)
-        vehicle = self.spec.vehicle
-        q = 2.0 * vehicle.road.alpha * vehicle.road.variance * abs(speed)
-        X = 0.5 * q * B @ self._side_by_side
-        lead = self._direction * (self._x[:, None] - self._x[None, :])
-        for k, j in zip(*np.nonzero(lead > 0.0)):
-            X[:, j] += q * self._rho[k, j] * averaged[(int(k), float(lead[k, j]))]
-        return van_loan(ss.A, X @ B.T + B @ X.T, dt)[1]
+        Q = delayed_road_intensity(self.spec.vehicle, B, speed, lambda k, lead: averaged[(k, lead)])
+        return van_loan(ss.A, Q, dt)[1]
 
     def result(self) -> SpatialCovariance:
         """Covariances now."""
