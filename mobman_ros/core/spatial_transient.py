@@ -25,7 +25,7 @@ from .linalg import discretize_input, van_loan, van_loan_with_input
 from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, rest_state_covariance,
                       spatial_covariance_from_state, spatial_mean_deflection, spatial_state_space,
                       spatial_stationary_covariance, delayed_road_intensity)
-from .transient import DelayLine, checked_step, compose_steps, delay_pieces, split_step
+from .transient import DelayLine, checked_step, compose_steps, delay_pieces, mechanical_rate, split_step
 
 
 class SpatialTransientPropagator:
@@ -48,7 +48,7 @@ class SpatialTransientPropagator:
         self._ss_key: tuple | None = None
         self._ss = None
         self._lines: dict[tuple[int, float], DelayLine] = {}
-        self._fastest: tuple = (None, 0.0)  # (state space, its largest |eigenvalue|, 1/s)
+        self._fastest: tuple = (None, 0.0)  # (model, its mechanical rate, 1/s)
         self._direction = 1.0
         if spec.wheeled:
             self._x = np.array([corner.x for corner in spec.vehicle.corners])
@@ -130,11 +130,12 @@ class SpatialTransientPropagator:
             if abs(speed) > REST_SPEED and np.sign(speed) != self._direction:
                 self._direction = float(np.sign(speed))
                 self._restart_lines(ss, speed, steady=False)
-            if self._fastest[0] is not ss:
-                self._fastest = (ss, float(np.abs(np.linalg.eigvals(ss.A)).max()))
+            if self._fastest[0] is not self.model:  # once per pose: the speed changes with every odometry sample
+                self._fastest = (self.model, mechanical_rate(ss.A, self.model.n_free))
+            rate = self._fastest[1] + self.spec.vehicle.road.alpha * abs(speed)
             pieces = []
             cuts = split_step(dt, [line.crossing(abs(speed), dt) for line in self._lines.values()])
-            for h in delay_pieces(cuts, self._fastest[1]):
+            for h in delay_pieces(cuts, rate):
                 Phi_h, gamma_h = discretize_input(ss.A, ss.accel_input, h)
                 pieces.append((Phi_h, self._road_noise(ss, Phi_h, speed, h), gamma_h))
             Phi, Qd, gamma = compose_steps(pieces)

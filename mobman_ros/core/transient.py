@@ -153,6 +153,11 @@ def split_step(dt: float, cuts) -> list[float]:
 DELAY_RESOLUTION = 0.25
 
 
+def mechanical_rate(A: np.ndarray, n_free: int) -> float:
+    """1/s, the largest |eigenvalue| of the mechanical block [q, qd] of a state matrix."""
+    return float(np.abs(np.linalg.eigvals(A[:2 * n_free, :2 * n_free])).max())
+
+
 def delay_pieces(lengths: list[float], rate: float) -> list[float]:
     """Each piece cut into equal parts short enough that the fastest ``rate`` (1/s) turns DELAY_RESOLUTION."""
     out = []
@@ -217,7 +222,7 @@ class TransientPropagator:
         self._step_key: tuple | None = None
         self._step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._delay: DelayLine | None = None
-        self._fastest: tuple = (None, 0.0)  # (state space, its fastest rate)
+        self._fastest: tuple = (None, 0.0)  # (model, its mechanical rate)
         # (speed, dt in us) of the last steady step: the same again, with the model in use, reuses its matrices
         self._last_steady: tuple | None = None
         # quarter car, or non-wheeled without modulation: Q is constant while pose and speed are
@@ -233,11 +238,12 @@ class TransientPropagator:
             self._cache_key = key
         return self._ss
 
-    def _fastest_rate(self, ss: StateSpace) -> float:
-        """1/s, the largest |eigenvalue| of the state matrix in use (once per pose and speed)."""
-        if self._fastest[0] is not ss:
-            self._fastest = (ss, float(np.abs(np.linalg.eigvals(ss.A[0])).max()))
-        return self._fastest[1]
+    def _fastest_rate(self, ss: StateSpace, speed: float) -> float:
+        """1/s, a bound on the fastest rate of the state matrix: its mechanical block's largest |eigenvalue| (once
+        per pose: the speed changes with every odometry sample) plus the road's alpha |v|."""
+        if self._fastest[0] is not self.model:
+            self._fastest = (self.model, mechanical_rate(ss.A[0], self.model.n_free))
+        return self._fastest[1] + self.spec.road.alpha * abs(speed)
 
     def _lead_inputs(self, ss: StateSpace, speed: float) -> tuple[np.ndarray, np.ndarray]:
         lead, trail = leading_order(speed, 2)
@@ -360,7 +366,7 @@ class TransientPropagator:
             if abs(speed) > REST_SPEED and np.sign(speed) != delay.direction:
                 delay.restart(self._restart_gain(speed), float(np.sign(speed)))
             pieces = []
-            for h in delay_pieces(split_step(dt, [delay.crossing(abs(speed), dt)]), self._fastest_rate(ss)):
+            for h in delay_pieces(split_step(dt, [delay.crossing(abs(speed), dt)]), self._fastest_rate(ss, speed)):
                 Phi_h, gamma_h = discretize_input(ss.A[0], ss.accel_input[0], h)
                 pieces.append((Phi_h, self._half_car_noise(ss, Phi_h, speed, h), gamma_h))
             Phi, Qd, gamma = compose_steps(pieces)
