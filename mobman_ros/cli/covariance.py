@@ -176,7 +176,7 @@ def _main(argv: Sequence[str] | None) -> int:
         raise CliError("--sigma must be a positive number")
     if args.speed and not spec.wheeled:
         raise CliError(f"--speed: a {spec.model} model has a shaken base, no forward speed")
-    if getattr(spec, "spatial", False):
+    if spec.spatial:
         report = spatial_covariance_report(spec, theta, args.speed, args.sigma)
     else:
         report = covariance_report(spec, theta, args.speed, args.sigma)

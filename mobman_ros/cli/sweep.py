@@ -106,7 +106,7 @@ def _main(argv: Sequence[str] | None) -> int:
     for target in filter(None, (args.output, args.plot)):
         Path(target).parent.mkdir(parents=True, exist_ok=True)
     # spatial models: three principal variances, their axes instead of an angle, the 3 x 3 tip covariance
-    d = 3 if getattr(spec, "spatial", False) else 2
+    d = 3 if spec.spatial else 2
     directions = ({"principal_axes": result.major_axis_angle.reshape(shape + (3, 3))} if d == 3
                   else {"major_axis_angle": result.major_axis_angle.reshape(shape)})
     np.savez_compressed(

@@ -37,19 +37,33 @@ def _checked(spec, tolerance: float, sigma_level: float, measure: str) -> None:
         raise ModelSpecError("measure", f"must be one of {', '.join(MEASURES)}, got {measure!r}")
 
 
-def major_sigma(spec, theta, speed: float, measure: str = "body") -> float:
-    """sqrt of the major principal variance of the stationary tip motion at ``speed`` (m, or m/s for velocity)."""
-    if getattr(spec, "spatial", False):
+def linear_model(spec, theta):
+    """The model linearised at ``theta``, planar or spatial: built once for the many speeds of a scan."""
+    if spec.spatial:
+        from .spatial import build_spatial_model
+
+        return build_spatial_model(spec, theta)
+    from .builder import build_linear_model
+
+    return build_linear_model(spec, theta)
+
+
+def major_sigma(spec, theta, speed: float, measure: str = "body", *, model=None) -> float:
+    """sqrt of the major principal variance of the stationary tip motion at ``speed`` (m, or m/s for velocity).
+
+    ``model``: :func:`linear_model` at ``theta``, if the caller has it.
+    """
+    model = linear_model(spec, theta) if model is None else model
+    if spec.spatial:
         from .spatial import spatial_stationary_covariance
 
-        cov = spatial_stationary_covariance(spec, theta, speed)
+        cov = spatial_stationary_covariance(spec, theta, speed, model=model)
         block = {"body": cov.tip_covariance_body, "level": cov.tip_covariance,
                  "velocity": cov.tip_velocity_covariance}[measure]
     else:
-        from .builder import build_linear_model
         from .covariance import stationary_covariance
 
-        cov = stationary_covariance(build_linear_model(spec, theta), speed)
+        cov = stationary_covariance(model, speed)
         block = {"body": cov.tip_covariance_body, "level": cov.tip_covariance,
                  "velocity": cov.tip_velocity_covariance}[measure][0]
     return math.sqrt(max(float(np.linalg.eigvalsh(block)[-1]), 0.0))
@@ -102,24 +116,26 @@ def speed_limit(spec, theta, tolerance: float, *, sigma_level: float = 2.0, max_
         raise ModelSpecError("max_speed", f"must be positive, got {max_speed}")
     low = top * 1e-3
     grid = np.unique(np.concatenate([np.geomspace(low, top, points), np.linspace(low, top, points)]))
+    model = linear_model(spec, theta)  # the pose is the same at every speed
+
+    def sigma(v: float) -> float:
+        return major_sigma(spec, theta, v, measure, model=model)
 
     def excess(v: float) -> float:
-        return sigma_level * major_sigma(spec, theta, v, measure) - tolerance
+        return sigma_level * sigma(v) - tolerance
 
     previous = None
     for v in grid.tolist():
         if excess(v) > 0.0:
             if previous is None:
-                return SpeedLimit(0.0, True, major_sigma(spec, theta, v, measure), tolerance, sigma_level,
-                                  measure, top, low)
+                return SpeedLimit(0.0, True, sigma(v), tolerance, sigma_level, measure, top, low)
             lo, hi = previous, v
             while hi - lo > 1e-6 * hi:
                 mid = 0.5 * (lo + hi)
                 lo, hi = (lo, mid) if excess(mid) > 0.0 else (mid, hi)
-            return SpeedLimit(lo, True, major_sigma(spec, theta, lo, measure), tolerance, sigma_level, measure,
-                              top, low)
+            return SpeedLimit(lo, True, sigma(lo), tolerance, sigma_level, measure, top, low)
         previous = v
-    return SpeedLimit(top, False, major_sigma(spec, theta, top, measure), tolerance, sigma_level, measure, top, low)
+    return SpeedLimit(top, False, sigma(top), tolerance, sigma_level, measure, top, low)
 
 
 @dataclass(frozen=True)
@@ -141,7 +157,7 @@ def acceleration_limit(spec, theta, tolerance: float, *, measure: str = "body") 
     _checked(spec, tolerance, 1.0, measure)
     from scipy.linalg import expm
 
-    if getattr(spec, "spatial", False):
+    if spec.spatial:
         from .spatial import build_spatial_model, spatial_state_space
 
         model = build_spatial_model(spec, theta)

@@ -162,6 +162,8 @@ class ModelSpec:
     name: str = ""
     limits: LimitsSpec = LimitsSpec()
 
+    spatial = False  # a planar chain (SpatialModelSpec: a URDF chain)
+
     def __hash__(self) -> int:
         # the spec keys the builder's caches on every update: hash the tree once
         try:

@@ -62,7 +62,7 @@ def sweep_poses(spec: ModelSpec, theta: np.ndarray, speed: float = 0.0, *, chunk
         Threads (default: the CPU count); numpy's linear algebra releases the
         GIL, so chunks run on all cores.
     """
-    if getattr(spec, "spatial", False):
+    if spec.spatial:
         return _sweep_spatial(spec, np.asarray(theta, dtype=float), speed, chunk=min(chunk, 256), progress=progress,
                               workers=workers)
     theta = normalize_theta(spec, theta)

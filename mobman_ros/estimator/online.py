@@ -250,7 +250,7 @@ class TipVarianceEstimator:
         self._speed = _Speed()
         self._prop: TransientPropagator | None = None
         # a spatial (URDF) model takes the URDF positions as they are; its computation is SpatialCore's
-        self._spatial = getattr(spec, "spatial", False)
+        self._spatial = spec.spatial
         links = () if self._spatial else spec.links
         self._signs = [float(l.sign) for l in links] or [1.0] * spec.n_links
         self._offsets = [float(l.offset) for l in links] or [0.0] * spec.n_links

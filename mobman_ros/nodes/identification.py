@@ -49,7 +49,7 @@ class IdentificationNode(Node):
         for name, (default, description) in PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         source = _load_model_parameter(self.get_parameter("model_file").value)
-        if source.waiting or getattr(source.spec, "spatial", False):
+        if source.waiting or source.spec.spatial:
             raise ParameterError("model_file: identification takes planar models so far (links:), not a URDF chain")
         self.spec = source.spec
         if self.spec.wheeled:
