@@ -36,7 +36,7 @@ setup(
     # them without AMENT_PREFIX_PATH (see mobman_ros/resources.py)
     package_data={"mobman_ros.bag": ["share/*/msg/*.msg"]},
     python_requires=">=3.10",
-    install_requires=["numpy>=1.24", "scipy>=1.10", "numba>=0.59", "pyyaml>=6", "matplotlib>=3.6", "setuptools",
+    install_requires=["numpy>=1.24", "scipy>=1.11", "numba>=0.59", "pyyaml>=6", "matplotlib>=3.6", "setuptools",
                       "urdfdom-py>=1.2", "xacro>=1.13"],
     extras_require={
         "ros": [

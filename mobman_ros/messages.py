@@ -226,25 +226,10 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
 
 
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation matrix (Shepperd: the largest of the four as pivot)."""
-    m = np.asarray(R, dtype=float)
-    t = np.trace(m)
-    k = int(np.argmax([t, m[0, 0], m[1, 1], m[2, 2]]))
-    if k == 0:
-        w = 0.5 * math.sqrt(1.0 + t)
-        x, y, z = (m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w), (m[1, 0] - m[0, 1]) / (4 * w)
-    elif k == 1:
-        x = 0.5 * math.sqrt(1.0 + 2 * m[0, 0] - t)
-        w, y, z = (m[2, 1] - m[1, 2]) / (4 * x), (m[0, 1] + m[1, 0]) / (4 * x), (m[0, 2] + m[2, 0]) / (4 * x)
-    elif k == 2:
-        y = 0.5 * math.sqrt(1.0 + 2 * m[1, 1] - t)
-        w, x, z = (m[0, 2] - m[2, 0]) / (4 * y), (m[0, 1] + m[1, 0]) / (4 * y), (m[1, 2] + m[2, 1]) / (4 * y)
-    else:
-        z = 0.5 * math.sqrt(1.0 + 2 * m[2, 2] - t)
-        w, x, y = (m[1, 0] - m[0, 1]) / (4 * z), (m[0, 2] + m[2, 0]) / (4 * z), (m[1, 2] + m[2, 1]) / (4 * z)
-    if w < 0:
-        x, y, z, w = -x, -y, -z, -w
-    return float(x), float(y), float(z), float(w)
+    """(x, y, z, w), w >= 0, of a rotation matrix."""
+    from scipy.spatial.transform import Rotation
+
+    return tuple(float(v) for v in Rotation.from_matrix(R).as_quat(canonical=True))
 
 
 def spatial_estimate_payloads(est: SpatialEstimate, frame_id: str) -> tuple[bytes, bytes, bytes]:

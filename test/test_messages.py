@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import CONFIG
 from mobman_ros import messages
 from mobman_ros.estimator import TipVarianceEstimator
 from mobman_ros.messages import planar_covariance
@@ -135,3 +136,41 @@ def test_markers_payload_decodes_with_rosbags(estimate):
     msg = store.deserialize_cdr(messages.markers_payload(estimate, "base_footprint"), "visualization_msgs/msg/MarkerArray")
     assert [m.id for m in msg.markers] == [0, 1, 2, 3] and len(msg.markers[0].points) == 72
     assert msg.markers[3].text.startswith("major sigma")
+
+
+def test_spatial_pose_and_ellipsoid_orientations():
+    """A spatial estimate's pose and SPHERE marker: their quaternions, turned back into matrices by the formula
+    written here, are the tip frame (the mean rotation vector applied by Rodrigues) and the principal axes; the
+    ellipsoid's scale is 2 k sqrt(variance) per axis."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.estimator import TipVarianceEstimator
+    from mobman_ros.messages import spatial_estimate_payloads, spatial_markers_payload
+
+    spec = load_any_model(CONFIG / "ur5e_husky.yaml")
+    est = TipVarianceEstimator(spec)
+    theta = [0.7, -1.1, 1.5, -1.8, -1.4, 0.3]
+    for k in range(30):
+        est.on_odometry(0.01 * k, 0.02 * k)
+        out = est.on_joint_state(0.01 * k, spec.joint_names, theta)
+
+    def matrix(q):  # unit quaternion (x, y, z, w) -> rotation matrix
+        x, y, z, w = q.x, q.y, q.z, q.w
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+    pose = deserialize_message(spatial_estimate_payloads(out, "base_footprint")[0], PoseWithCovarianceStamped)
+    r = out.mean[3:]
+    angle = np.linalg.norm(r)
+    K = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]]) / max(angle, 1e-300)
+    mean_rotation = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    np.testing.assert_allclose(matrix(pose.pose.pose.orientation), mean_rotation @ out.nominal_tip[:3, :3], atol=1e-12)
+    markers = deserialize_message(spatial_markers_payload(out, "base_footprint", 3.0, 10.0), MarkerArray).markers
+    sphere = next(m for m in markers if m.type == 2)
+    np.testing.assert_allclose(matrix(sphere.pose.orientation), out.principal.axes, atol=1e-12)
+    np.testing.assert_allclose([sphere.scale.x, sphere.scale.y, sphere.scale.z],
+                               2 * 3.0 * 10.0 * np.sqrt(out.principal.variances), rtol=1e-12)

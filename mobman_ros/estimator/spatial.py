@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.chain import rotation_rpy
 from ..core.principal import SpatialPrincipalAxes, principal_axes_3d
 from ..core.spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, spatial_mean_deflection,
                             spatial_stationary_covariance)
@@ -69,8 +68,10 @@ class SpatialEstimate:
 
     @property
     def tip_orientation(self) -> np.ndarray:
-        """(3, 3) the tip frame's rotation, the mean small rotation applied."""
-        return rotation_rpy(self.mean[3:]) @ self.nominal_tip[:3, :3]
+        """(3, 3) the tip frame's rotation, the mean small rotation (a rotation vector) applied."""
+        from scipy.spatial.transform import Rotation
+
+        return Rotation.from_rotvec(self.mean[3:]).as_matrix() @ self.nominal_tip[:3, :3]
 
     @property
     def principal_variances(self) -> np.ndarray:

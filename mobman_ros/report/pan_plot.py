@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.principal import principal_axes_3d
+from ..core.principal import ellipse_points, principal_axes, principal_axes_3d
 
 
 @dataclass(frozen=True)
@@ -27,14 +27,6 @@ class PanSeries:
     reference: np.ndarray
     tips: np.ndarray
     joints: np.ndarray
-
-
-def _ellipse(cov2: np.ndarray, k: float, n: int = 72) -> np.ndarray:
-    """(n, 2) the k-sigma ellipse of a 2 x 2 covariance, about the origin."""
-    values, vectors = np.linalg.eigh(cov2)
-    t = np.linspace(0.0, 2.0 * np.pi, n)
-    circle = np.stack([np.cos(t), np.sin(t)])
-    return (vectors @ (k * np.sqrt(np.clip(values, 0.0, None))[:, None] * circle)).T
 
 
 def plot_pan(path: str | Path, series: PanSeries, title: str, marks: int = 5, exaggeration: float = 5.0,
@@ -66,8 +58,8 @@ def plot_pan(path: str | Path, series: PanSeries, title: str, marks: int = 5, ex
         for k in picks:
             pts = series.joints[k][:, rows]
             view.plot(pts[:, 0], pts[:, 1], "-", color="#1f77b4", lw=1.2, alpha=0.6)
-            ring = series.tips[k, list(rows)] + exaggeration * _ellipse(series.covariance[k][np.ix_(rows, rows)],
-                                                                         sigma)
+            axes = principal_axes(series.covariance[k][np.ix_(rows, rows)] * exaggeration ** 2)
+            ring = ellipse_points(series.tips[k, list(rows)], axes, k=sigma)
             view.plot(ring[:, 0], ring[:, 1], color="#d62728", lw=1.3)
             view.annotate(f"{deg[k]:.0f} deg", series.tips[k, list(rows)], fontsize=7, ha="center", va="bottom")
         view.set_aspect("equal")
