@@ -443,13 +443,8 @@ class TipVarianceEstimator:
     def _pose_in_use(self, theta: list[float]) -> _Pose:
         """The pose and model to compute with: rebuilt only when the arm really moved."""
         pose = self._pose
-        if pose is not None:
-            tol = self.config.pose_tolerance
-            for a, b in zip(theta, pose.angles):
-                if abs(a - b) > tol:
-                    break
-            else:
-                return pose  # the arm has not moved
+        if pose is not None and not pose_moved(theta, pose.angles, self.config.pose_tolerance):
+            return pose
         arr = np.array(theta)
         model = build_linear_model(self.spec, arr)
         ox, oz = self.config.origin
@@ -517,6 +512,14 @@ class TipVarianceEstimator:
         if abs(speed) <= self._rest_speed:
             return "at rest"
         return "stationary"
+
+
+def pose_moved(theta, angles, tolerance: float) -> bool:
+    """True when a joint of ``theta`` is more than ``tolerance`` (rad) from ``angles`` (the pose in use)."""
+    for a, b in zip(theta, angles):
+        if abs(a - b) > tolerance:
+            return True
+    return False
 
 
 def _first_set(*values):

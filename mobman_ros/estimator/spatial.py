@@ -20,6 +20,7 @@ from ..core.principal import SpatialPrincipalAxes, principal_axes_3d
 from ..core.spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, spatial_mean_deflection,
                             spatial_stationary_covariance)
 from ..core.spatial_transient import SpatialTransientPropagator
+from .online import pose_moved
 
 
 @dataclass(slots=True)
@@ -139,7 +140,7 @@ class SpatialCore:
 
     def _pose_in_use(self, theta: list[float]) -> _SpatialPose:
         pose = self._pose
-        if pose is not None and all(abs(a - b) <= self._tolerance for a, b in zip(theta, pose.angles)):
+        if pose is not None and not pose_moved(theta, pose.angles, self._tolerance):
             return pose
         arr = np.array(theta)
         model = build_spatial_model(self.spec, arr)

@@ -38,7 +38,8 @@ from ..core.decisions import MEASURES, speed_limit
 from ..core.errors import CoreError, ModelSpecError
 from ..core.spatial_spec import is_spatial, needs_robot_description, parse_spatial_model
 from ..core.spec import parse_model, read_model_file
-from ..estimator.online import Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
+from ..estimator.online import (Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator,
+                                pose_moved)
 from ..messages import TYPES, fill_ros_message, stamp_seconds
 from ..outputs import OutputConfig, OutputStage, default_frame
 from ..resources import resource
@@ -385,10 +386,8 @@ class TipVarianceNode(Node):
             if limit["tolerance"] <= 0.0:
                 self._limit_text = "off (tolerance 0)"
             return
-        theta = np.asarray(estimate.theta, dtype=float)
-        moved = (self._limit_theta is None or theta.shape != self._limit_theta.shape
-                 or np.abs(theta - self._limit_theta).max() > self._estimator_config.pose_tolerance)
-        if moved:
+        theta = np.array(estimate.theta, dtype=float)
+        if self._limit_theta is None or pose_moved(theta, self._limit_theta, self._estimator_config.pose_tolerance):
             if self._limit_pool is None:
                 from concurrent.futures import ThreadPoolExecutor
 
