@@ -131,7 +131,7 @@ class SpatialTransientPropagator:
                 self._direction = float(np.sign(speed))
                 self._restart_lines(ss, speed, steady=False)
             if self._fastest[0] is not self.model:  # once per pose: the speed changes with every odometry sample
-                self._fastest = (self.model, mechanical_rate(ss.A, self.model.n_free))
+                self._fastest = (self.model, mechanical_rate(ss.A, ss.noise_inputs, self.model.tip_jacobian[:3]))
             rate = self._fastest[1] + self.spec.vehicle.road.alpha * abs(speed)
             pieces = []
             cuts = split_step(dt, [line.crossing(abs(speed), dt) for line in self._lines.values()])

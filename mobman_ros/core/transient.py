@@ -146,16 +146,28 @@ def split_step(dt: float, cuts) -> list[float]:
     return [b - a for a, b in zip(edges[:-1], edges[1:])]
 
 
-#: rad: the most a mode turns within one piece of a step with delay terms. X, the state's correlation with a
-#: trailing wheel's innovation, moves with the modes, and the trapezoid rule carries it through a piece. The
-#: bundled half car (80 rad/s) driving off at 3 m/s in 16.7 ms steps (1.3 rad): 4.1 % of sqrt(var_i var_j)
-#: off the converged covariance in one step (Monte Carlo of its own saw it, z = 4.8); at 0.25 rad 0.55 %
-DELAY_RESOLUTION = 0.25
+#: rad: the most a mode turns within one piece of a step with delay terms, weighted by its share of the tip's
+#: response (see :func:`mechanical_rate`). X, the state's correlation with a trailing wheel's innovation, moves
+#: with the modes, and the trapezoid rule carries it through a piece. The bundled half car (80 rad/s) driving
+#: off at 3 m/s in 16.7 ms steps (1.3 rad): 4.1 % of sqrt(var_i var_j) off the converged covariance in one step
+#: (a Monte Carlo of its own saw it, z = 4.8); at 0.08 0.59 %. The UR5e full car's update at 500 Hz: 2 ms
+#: (12 ms when every mode cut the steps, 0.6 ms uncut)
+DELAY_RESOLUTION = 0.08
 
 
-def mechanical_rate(A: np.ndarray, n_free: int) -> float:
-    """1/s, the largest |eigenvalue| of the mechanical block [q, qd] of a state matrix."""
-    return float(np.abs(np.linalg.eigvals(A[:2 * n_free, :2 * n_free])).max())
+def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray) -> float:
+    """1/s, the rate that cuts steps with delay terms: max_k |lambda_k| sqrt(s_k) over the mechanical modes.
+
+    s_k is mode k's share of the tip's response to the road's innovations (its tip displacement amplitude over
+    the largest mode's, J the tip position rows): the trapezoid's error in a mode grows as (lambda_k h)^2 and
+    reaches the tip in proportion to s_k, so a mode the tip hardly feels (the UR5e's 627 Hz wrist roll about
+    the tool axis) does not cut the steps that the modes it does feel need.
+    """
+    f = J.shape[1]
+    lam, V = np.linalg.eig(A[:2 * f, :2 * f])
+    amplitude = np.abs(np.linalg.solve(V, B[:2 * f])).max(axis=1) * np.linalg.norm(J @ V[:f], axis=0)
+    share = amplitude / amplitude.max() if amplitude.max() > 0.0 else np.ones(lam.size)
+    return float((np.abs(lam) * np.sqrt(share)).max())
 
 
 def delay_pieces(lengths: list[float], rate: float) -> list[float]:
@@ -242,7 +254,7 @@ class TransientPropagator:
         """1/s, a bound on the fastest rate of the state matrix: its mechanical block's largest |eigenvalue| (once
         per pose: the speed changes with every odometry sample) plus the road's alpha |v|."""
         if self._fastest[0] is not self.model:
-            self._fastest = (self.model, mechanical_rate(ss.A[0], self.model.n_free))
+            self._fastest = (self.model, mechanical_rate(ss.A[0], ss.noise_inputs[0], self.model.tip_jacobian[0][:2]))
         return self._fastest[1] + self.spec.road.alpha * abs(speed)
 
     def _lead_inputs(self, ss: StateSpace, speed: float) -> tuple[np.ndarray, np.ndarray]:
