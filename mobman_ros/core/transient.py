@@ -170,11 +170,19 @@ def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray) -> float:
     return float((np.abs(lam) * np.sqrt(share)).max())
 
 
+#: at most this many parts per piece: a node that falls behind steps over longer intervals, and a cost that grew
+#: with the interval put it further behind (the UR5e fed at 500 Hz answered 3 % of the joint states, latency
+#: median 44 ms; capped, 49 %, 5.5 ms); beyond it the trapezoid carries X through longer parts, accuracy traded
+#: for staying current
+MAX_DELAY_PARTS = 4
+
+
 def delay_pieces(lengths: list[float], rate: float) -> list[float]:
-    """Each piece cut into equal parts short enough that the fastest ``rate`` (1/s) turns DELAY_RESOLUTION."""
+    """Each piece cut into equal parts short enough that ``rate`` (1/s) turns at most DELAY_RESOLUTION, at most
+    MAX_DELAY_PARTS of them."""
     out = []
     for h in lengths:
-        n = max(1, math.ceil(h * rate / DELAY_RESOLUTION - 1e-9))
+        n = min(max(1, math.ceil(h * rate / DELAY_RESOLUTION - 1e-9)), MAX_DELAY_PARTS)
         out.extend([h / n] * n)
     return out
 
