@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mobman_ros.blas import one_blas_thread
 from mobman_ros.core.spatial import build_spatial_model, spatial_stationary_covariance
 from mobman_ros.core.spatial_spec import load_any_model
 from mobman_ros.core.spatial_transient import SpatialTransientPropagator
@@ -35,6 +36,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and a smaller sweep")
     args = parser.parse_args()
+    one_blas_thread()  # as the commands and nodes run (mobman_ros.blas)
     reps = 200 if args.quick else 2000
     spec = load_any_model(CONFIG / "ur5e_husky.yaml")
     rng = np.random.default_rng(0)
@@ -66,7 +68,7 @@ def main() -> None:
 
     med, p99 = timeit(update, reps)
     print(f"  estimator, one joint state while the arm pans (transient): median {med:.0f} us, p99 {p99:.0f} us")
-    n = 400 if args.quick else 4000
+    n = 2000 if args.quick else 20000
     grid = POSE + np.zeros((n, 6))
     grid[:, 0] = np.linspace(-np.pi, np.pi, n)
     for workers in (1, 2):

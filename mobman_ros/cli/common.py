@@ -10,6 +10,7 @@ from typing import Callable, Sequence
 
 from ..core.errors import CoreError, ModelSpecError
 from ..core.spec import ModelSpec, load_model
+from ..blas import one_blas_thread
 
 EXIT_USAGE = 2
 EXIT_MODEL = 3
@@ -142,6 +143,7 @@ def attach_negative_lists(argv: Sequence[str]) -> list[str]:
 
 def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None) -> int:
     """Run a command body, turning expected errors into a message and an exit code."""
+    one_blas_thread()
     try:
         return main(attach_negative_lists(sys.argv[1:] if argv is None else argv))
     except CliError as err:

@@ -611,3 +611,91 @@ def step_moments(P, mean, Phi, Qd, gamma, accel, J, out):
     _propagate_into(P, mean, Phi, Qd, gamma, accel, P, new_mean)
     mean[:] = new_mean
     _tip_moments_into(P, mean, J, out)
+
+
+@_jit
+def spatial_chain(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias):
+    """Rigid-body terms of a spatial chain over the base twist and the joints (see core.spatial.chain_kinematics).
+
+    Parameters
+    ----------
+    theta : (P, n) joint positions, rad.
+    origins : (n, 4, 4) each joint's frame in the previous one's; axes : (n, 3) unit axes in the joint frames.
+    tip_transform : (4, 4) tip in the last joint's frame.
+    carrier : (b,) each body's carrying joint (-1: the root); transforms : (b, 4, 4) inertial frames there.
+    masses : (b,); inertias : (b, 3, 3) centroidal, inertial axes.
+
+    Returns
+    -------
+    M : (P, 6 + n, 6 + n); J : (P, 6, 6 + n) tip [linear; angular]; tip : (P, 4, 4);
+    points : (P, n + 1, 3) joint origins and the tip, all in the root frame.
+    """
+    P, n = theta.shape
+    F = 6 + n
+    M = np.zeros((P, F, F))
+    J = np.zeros((P, 6, F))
+    tips = np.empty((P, 4, 4))
+    points = np.empty((P, n + 1, 3))
+    frames = np.empty((n + 1, 4, 4))
+    axes_w = np.empty((n, 3))
+    Jv = np.zeros((3, F))
+    Jw = np.zeros((3, F))
+    Rot = np.zeros((4, 4))
+    Rot[3, 3] = 1.0
+    for p in range(P):
+        T = np.eye(4)
+        frames[0] = T
+        for j in range(n):
+            T = T @ origins[j]
+            x, y, z = axes[j, 0], axes[j, 1], axes[j, 2]
+            for r in range(3):
+                axes_w[j, r] = T[r, 0] * x + T[r, 1] * y + T[r, 2] * z
+                points[p, j, r] = T[r, 3]
+            c, s = np.cos(theta[p, j]), np.sin(theta[p, j])
+            C = 1.0 - c
+            Rot[0, 0], Rot[0, 1], Rot[0, 2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
+            Rot[1, 0], Rot[1, 1], Rot[1, 2] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
+            Rot[2, 0], Rot[2, 1], Rot[2, 2] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
+            T = T @ Rot
+            frames[j + 1] = T
+        tip = frames[n] @ tip_transform
+        tips[p] = tip
+        for r in range(3):
+            points[p, n, r] = tip[r, 3]
+        for k in range(carrier.size + 1):
+            if k < carrier.size:
+                pose = frames[carrier[k] + 1] @ transforms[k]
+                last = carrier[k]
+            else:
+                pose = tip
+                last = n - 1
+            px, py, pz = pose[0, 3], pose[1, 3], pose[2, 3]
+            Jv[:, :] = 0.0
+            Jw[:, :] = 0.0
+            for r in range(3):
+                Jv[r, r] = 1.0
+                Jw[r, 3 + r] = 1.0
+            # v + w x p: the angular base columns carry -skew(p)
+            Jv[0, 4], Jv[0, 5] = pz, -py
+            Jv[1, 3], Jv[1, 5] = -pz, px
+            Jv[2, 3], Jv[2, 4] = py, -px
+            for j in range(last + 1):
+                ax, ay, az = axes_w[j, 0], axes_w[j, 1], axes_w[j, 2]
+                dx, dy, dz = px - points[p, j, 0], py - points[p, j, 1], pz - points[p, j, 2]
+                Jv[0, 6 + j] = ay * dz - az * dy
+                Jv[1, 6 + j] = az * dx - ax * dz
+                Jv[2, 6 + j] = ax * dy - ay * dx
+                Jw[0, 6 + j], Jw[1, 6 + j], Jw[2, 6 + j] = ax, ay, az
+            if k == carrier.size:
+                J[p, :3] = Jv
+                J[p, 3:] = Jw
+                continue
+            R = np.ascontiguousarray(pose[:3, :3])
+            Iw = R @ inertias[k] @ np.ascontiguousarray(R.T)
+            M[p] += masses[k] * (Jv.T @ Jv) + Jw.T @ (Iw @ Jw)
+        for a in range(F):
+            for b in range(a + 1, F):
+                v = 0.5 * (M[p, a, b] + M[p, b, a])
+                M[p, a, b] = v
+                M[p, b, a] = v
+    return M, J, tips, points

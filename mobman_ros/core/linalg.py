@@ -142,7 +142,11 @@ def discretize_input(A: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarra
 
 def check_hurwitz(A: np.ndarray, what: str = "the model") -> None:
     """Raise :class:`NoStationaryCovarianceError` unless every A in the batch is stable."""
-    eig = np.linalg.eigvals(A)
+    check_eigenvalues(np.linalg.eigvals(A), what)
+
+
+def check_eigenvalues(eig: np.ndarray, what: str = "the model") -> None:
+    """Raise :class:`NoStationaryCovarianceError` unless every eigenvalue of the (..., n) batch decays."""
     scale = np.maximum(np.abs(eig).max(axis=-1, keepdims=True), 1e-300)
     worst = (eig.real / scale).max(axis=-1)
     if np.any(worst > -1e-10):

@@ -64,12 +64,11 @@ class SpatialPrincipalAxes(_PrincipalVariances):
 
 
 def principal_axes_3d(cov: np.ndarray) -> SpatialPrincipalAxes:
-    """Principal variances (major, middle, minor) and a right-handed eigenvector frame of a 3 x 3 covariance."""
+    """Principal variances (major, middle, minor) and a right-handed eigenvector frame of (..., 3, 3) covariances."""
     values, vectors = np.linalg.eigh(np.asarray(cov, dtype=float))
-    order = values.argsort()[::-1]
-    values, vectors = np.clip(values[order], 0.0, None), vectors[:, order]
-    if np.linalg.det(vectors) < 0:
-        vectors[:, 2] = -vectors[:, 2]
+    values, vectors = np.clip(values[..., ::-1], 0.0, None), vectors[..., ::-1].copy()  # eigh: ascending
+    flip = np.linalg.det(vectors) < 0
+    vectors[..., 2] = np.where(flip[..., None], -vectors[..., 2], vectors[..., 2])
     return SpatialPrincipalAxes(values, vectors)
 
 

@@ -21,11 +21,11 @@ from __future__ import annotations
 import numpy as np
 
 from .covariance import REST_SPEED
-from .linalg import discretize_input, van_loan, van_loan_with_input
-from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, rest_state_covariance,
-                      spatial_covariance_from_state, spatial_mean_deflection, spatial_state_space,
-                      spatial_stationary_covariance, delayed_road_intensity)
-from .transient import DelayLine, checked_step, compose_steps, delay_pieces, mechanical_rate, split_step
+from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, delayed_road_intensity, road_geometry,
+                      rest_state_covariance, spatial_covariance_from_state, spatial_mean_deflection,
+                      spatial_state_space, spatial_stationary_covariance, state_dynamics)
+from .transient import (DelayLine, checked_step, compose_steps, delay_pieces, mechanical_rate,
+                        split_step)
 
 
 class SpatialTransientPropagator:
@@ -47,11 +47,12 @@ class SpatialTransientPropagator:
         self.model: SpatialLinearModel | None = None
         self._ss_key: tuple | None = None
         self._ss = None
+        self._dynamics = None
         self._lines: dict[tuple[int, float], DelayLine] = {}
         self._fastest: tuple = (None, 0.0)  # (model, its mechanical rate, 1/s)
         self._direction = 1.0
         if spec.wheeled:
-            self._x = np.array([corner.x for corner in spec.vehicle.corners])
+            self._n_corners = len(spec.vehicle.corners)
 
     def _prepare(self, theta, speed: float, model: SpatialLinearModel | None = None):
         if model is not None and model is not self.model:
@@ -63,6 +64,7 @@ class SpatialTransientPropagator:
                 self._ss_key = None
         if self._ss_key != abs(speed):
             self._ss = spatial_state_space(self.model, speed)
+            self._dynamics = state_dynamics(self.model, self._ss, speed)
             self._ss_key = abs(speed)
         return self._ss
 
@@ -93,19 +95,18 @@ class SpatialTransientPropagator:
         """One delay line per leading corner and distance, for the direction of travel."""
         vehicle = self.spec.vehicle
         f2 = 2 * self.model.n_free
-        lead = self._direction * (self._x[:, None] - self._x[None, :])  # lead[k, j] > 0: k ahead of j
         if not steady:
-            road = slice(f2, f2 + self._x.size)
+            road = slice(f2, f2 + self._n_corners)
             # regression of the state on the corners' heights: d y / d r_k with the other heights held
             gain = np.linalg.lstsq(self.P[road, road], self.P[road, :], rcond=None)[0].T
         self._lines = {}
-        for k, j in zip(*np.nonzero(lead > 0.0)):
-            key = (int(k), float(lead[k, j]))
+        for k, _, lead in road_geometry(vehicle).leads[self._direction]:
+            key = (k, lead)
             if key in self._lines:
                 continue
             line = DelayLine(key[1], vehicle.road.alpha, ss.A.shape[0])
             if steady:
-                line.start_steady(ss.A, ss.noise_inputs[:, k], abs(speed), self._direction)
+                line.start_steady(self._dynamics, ss.noise_inputs[:, k], abs(speed), self._direction)
             else:
                 line.restart(gain[:, k], self._direction)
             self._lines[key] = line
@@ -123,37 +124,49 @@ class SpatialTransientPropagator:
         """
         dt, speed, forward_accel = checked_step(self.P, dt, speed, forward_accel)
         ss = self._prepare(theta, speed, model)
+        dynamics = self._dynamics
         if not self.spec.wheeled:
             B = ss.noise_inputs
-            Phi, Qd, gamma = van_loan_with_input(ss.A, B @ np.diag(self.spec.intensities) @ B.T, ss.accel_input, dt)
+            Phi, gamma = dynamics.discretize(dt, ss.accel_input)
+            Qd = dynamics.noise((B * np.asarray(self.spec.intensities)) @ B.T, dt)
         else:
             if abs(speed) > REST_SPEED and np.sign(speed) != self._direction:
                 self._direction = float(np.sign(speed))
                 self._restart_lines(ss, speed, steady=False)
-            if self._fastest[0] is not self.model:  # once per pose: the speed changes with every odometry sample
-                self._fastest = (self.model, mechanical_rate(ss.A, ss.noise_inputs, self.model.tip_jacobian[:3]))
-            rate = self._fastest[1] + self.spec.vehicle.road.alpha * abs(speed)
+            rate = self._mechanical_rate(ss, speed) * max((line.turn_factor(abs(speed)) for line in self._lines.values()),
+                                                                default=0.0)
             pieces = []
             cuts = split_step(dt, [line.crossing(abs(speed), dt) for line in self._lines.values()])
+            discretized = {}  # the parts of a piece are of one length
             for h in delay_pieces(cuts, rate):
-                Phi_h, gamma_h = discretize_input(ss.A, ss.accel_input, h)
-                pieces.append((Phi_h, self._road_noise(ss, Phi_h, speed, h), gamma_h))
+                if h not in discretized:
+                    discretized[h] = dynamics.discretize(h, ss.accel_input)
+                Phi_h, gamma_h = discretized[h]
+                pieces.append((Phi_h, self._road_noise(ss, dynamics, Phi_h, speed, h), gamma_h))
             Phi, Qd, gamma = compose_steps(pieces)
         self.P = Phi @ self.P @ Phi.T + Qd
         self.P = 0.5 * (self.P + self.P.T)
         self.mean = Phi @ self.mean + gamma * forward_accel
         self.time += dt
 
-    def _road_noise(self, ss, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
+    def _mechanical_rate(self, ss, speed: float) -> float:
+        """1/s, the modes' bound on how fast X turns (see :func:`~mobman_ros.core.transient.mechanical_rate`)."""
+        if self._fastest[0] is not self.model:
+            modes, usable = self.model.mechanical_modes
+            self._fastest = (self.model, mechanical_rate(ss.A, ss.noise_inputs, self.model.tip_jacobian[:3],
+                                                         modes if usable else None))
+        return self._fastest[1] + self.spec.vehicle.road.alpha * abs(speed)
+
+    def _road_noise(self, ss, dynamics, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
         """Qd of one step: every pair's delayed term by the trapezoid rule (X varies within the step, smoothly:
         the step is cut where a line's X jumps, see :meth:`DelayLine.crossing`)."""
         B = ss.noise_inputs
-        averaged = {key: 0.5 * sum(line.advance(ss.A, Phi, abs(speed), dt, B[:, key[0]]))
+        averaged = {key: 0.5 * sum(line.advance(dynamics, Phi, abs(speed), dt, B[:, key[0]]))
                     for key, line in self._lines.items()}
         if abs(speed) <= REST_SPEED:
             return np.zeros_like(Phi)
         Q = delayed_road_intensity(self.spec.vehicle, B, speed, lambda k, lead: averaged[(k, lead)])
-        return van_loan(ss.A, Q, dt)[1]
+        return dynamics.noise(Q, dt)
 
     def result(self) -> SpatialCovariance:
         """Covariances now."""

@@ -102,18 +102,18 @@ def pose_grid(spec: ModelSpec, axes: dict[str, np.ndarray], hold: np.ndarray) ->
 
 
 def _spatial_chunk(spec, theta: np.ndarray, speed: float) -> tuple:
-    """The stationary solution pose by pose (the spatial builder is not vectorised over poses)."""
-    out = []
-    for pose in theta:
-        cov = spatial_stationary_covariance(spec, pose, speed)
-        p, pb = cov.principal, cov.principal_body
-        out.append((p.variances, p.axes, cov.joint_covariance, cov.tip_covariance, pb.variances))
-    return tuple(np.array(part) for part in zip(*out))
+    """The stationary solution of a batch of poses."""
+    cov = spatial_stationary_covariance(spec, theta, speed)
+    p, pb = cov.principal, cov.principal_body
+    return p.variances, p.axes, cov.joint_covariance, cov.tip_covariance, pb.variances
 
 
 def _sweep_spatial(spec, theta: np.ndarray, speed: float, *, chunk: int, progress, workers) -> SweepResult:
-    """:func:`sweep_poses` of a spatial model: chunks of poses on worker processes (the loop holds the GIL)."""
+    """:func:`sweep_poses` of a spatial model: chunks of poses on worker processes (numpy's small batched
+    operations hold the GIL)."""
     from concurrent.futures import ProcessPoolExecutor
+
+    from ..blas import one_blas_thread
 
     if theta.ndim != 2 or theta.shape[1] != spec.n_links:
         from .errors import ModelSpecError
@@ -127,7 +127,7 @@ def _sweep_spatial(spec, theta: np.ndarray, speed: float, *, chunk: int, progres
         results = (_spatial_chunk(spec, theta[s:s + chunk], speed) for s in starts)
         pool = None
     else:
-        pool = ProcessPoolExecutor(max_workers=workers)
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=one_blas_thread)
         results = pool.map(_spatial_chunk, [spec] * len(starts), [theta[s:s + chunk] for s in starts],
                            [speed] * len(starts))
     try:

@@ -32,7 +32,8 @@ from .covariance import (REST_SPEED, CovarianceResult, TipMoments, rest_state_co
                          result_from_state_covariance, stationary_covariance, tip_moments)
 from .errors import ModelSpecError
 from .excitation import modulation_squared_terms
-from .linalg import discretize_input, expm, van_loan, van_loan_with_input
+from .dynamics import DenseDynamics
+from .linalg import discretize_input, van_loan, van_loan_with_input
 from .spec import ModelSpec
 from .statespace import StateSpace, build_state_space, leading_order, noise_intensity
 
@@ -41,7 +42,7 @@ from .statespace import StateSpace, build_state_space, leading_order, noise_inte
 class _Step:
     s0: float  # m travelled at the step start (since the last restart)
     s1: float  # m at the step end
-    A: np.ndarray
+    dynamics: object  # the step's state dynamics (core.dynamics: transition, response)
     speed: float  # |v|, m/s
     Phi: np.ndarray
 
@@ -107,20 +108,28 @@ class DelayLine:
             return (self.L - self.s) / speed
         return None
 
-    def start_steady(self, A: np.ndarray, B_lead: np.ndarray, speed: float, direction: float) -> None:
+    def turn_factor(self, speed: float) -> float:
+        """How fast X turns now, as a fraction of the state's modes: 1 before the trailing wheel has reached the
+        leading wheel's start (X = Phi(t, 0) c0 ...), |1 - v / v_T| after (``speed``: |v| now)."""
+        if self.s < self.L or self.target is None or self.target.speed <= 0.0:
+            return 1.0
+        return abs(1.0 - speed / self.target.speed)
+
+    def start_steady(self, dynamics, B_lead: np.ndarray, speed: float, direction: float) -> None:
         """History of steady driving at ``speed``: X = expm(A tau) B1 as in the stationary Q."""
         self.restart(np.zeros(self.n), direction)
         tau = self.L / speed
-        Phi = expm(A * tau)
-        self.target = _Step(0.0, self.L, A, speed, Phi)
+        Phi = dynamics.transition(tau)
+        self.target = _Step(0.0, self.L, dynamics, speed, Phi)
         self.s = self.L
         self.X = Phi @ B_lead
 
-    def advance(self, A: np.ndarray, Phi: np.ndarray, speed: float, dt: float,
+    def advance(self, dynamics, Phi: np.ndarray, speed: float, dt: float,
                 B_lead: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Push one step; return X at its start and at its end."""
+        """Push one step (``dynamics``: its state's, see :mod:`~mobman_ros.core.dynamics`; ``Phi`` its
+        transition); return X at its start and at its end."""
         x_start = self.X
-        step = _Step(self.s, self.s + speed * dt, A, speed, Phi)
+        step = _Step(self.s, self.s + speed * dt, dynamics, speed, Phi)
         self.s = step.s1
         goal = self.s - self.L  # where the leading wheel was when it stood at today's trailing wheel
         if goal < 0.0:
@@ -135,7 +144,7 @@ class DelayLine:
             self.target = self.queue.pop()
         t = self.target
         partial = (t.s1 - goal) / t.speed if t.speed > 0.0 else 0.0
-        self.X = self.queue.product() @ expm(t.A * partial) @ B_lead
+        self.X = self.queue.product() @ t.dynamics.response(partial, B_lead)
         return x_start, self.X
 
 
@@ -146,26 +155,31 @@ def split_step(dt: float, cuts) -> list[float]:
     return [b - a for a, b in zip(edges[:-1], edges[1:])]
 
 
-#: rad: the most a mode turns within one piece of a step with delay terms, weighted by its share of the tip's
-#: response (see :func:`mechanical_rate`). X, the state's correlation with a trailing wheel's innovation, moves
-#: with the modes, and the trapezoid rule carries it through a piece. The bundled half car (80 rad/s) driving
-#: off at 3 m/s in 16.7 ms steps (1.3 rad): 4.1 % of sqrt(var_i var_j) off the converged covariance in one step
-#: (a Monte Carlo of its own saw it, z = 4.8); at 0.08 0.59 %. The UR5e full car's update at 500 Hz: 2 ms
-#: (12 ms when every mode cut the steps, 0.6 ms uncut)
+#: rad: the most X, the state's correlation with a trailing wheel's innovation, turns within one piece of a step
+#: with delay terms (the trapezoid rule carries it through a piece). X turns with the modes after a start from
+#: rest, and in driving at the rate |1 - v / v_T| of them (X = Phi(t, T) B_lead with dT/dt = v / v_T, v_T the
+#: speed when the leading wheel stood where the trailing one is now): not at all at a steady speed (see
+#: :meth:`DelayLine.turn_factor`). The bundled half car (80 rad/s) driving off at 3 m/s in 16.7 ms steps
+#: (1.3 rad): 4.1 % of sqrt(var_i var_j) off the converged covariance in one step (a Monte Carlo of its own saw
+#: it, z = 4.8); at 0.08 0.59 %
 DELAY_RESOLUTION = 0.08
 
 
-def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray) -> float:
+def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray, modes=None) -> float:
     """1/s, the rate that cuts steps with delay terms: max_k |lambda_k| sqrt(s_k) over the mechanical modes.
 
     s_k is mode k's share of the tip's response to the road's innovations (its tip displacement amplitude over
-    the largest mode's, J the tip position rows): the trapezoid's error in a mode grows as (lambda_k h)^2 and
+    the largest mode's, J the tip position rows; ``modes``: the block's, if at hand): the trapezoid's error in a mode grows as (lambda_k h)^2 and
     reaches the tip in proportion to s_k, so a mode the tip hardly feels (the UR5e's 627 Hz wrist roll about
     the tool axis) does not cut the steps that the modes it does feel need.
     """
     f = J.shape[1]
-    lam, V = np.linalg.eig(A[:2 * f, :2 * f])
-    amplitude = np.abs(np.linalg.solve(V, B[:2 * f])).max(axis=1) * np.linalg.norm(J @ V[:f], axis=0)
+    if modes is None:
+        lam, V = np.linalg.eig(A[:2 * f, :2 * f])
+        modal_inputs = np.linalg.solve(V, B[:2 * f])
+    else:  # the mechanical block's modes (core.dynamics.ModalDynamics), already at hand
+        lam, V, modal_inputs = modes.lam, modes.V, modes.W @ B[:2 * f]
+    amplitude = np.abs(modal_inputs).max(axis=1) * np.linalg.norm(J @ V[:f], axis=0)
     share = amplitude / amplitude.max() if amplitude.max() > 0.0 else np.ones(lam.size)
     return float((np.abs(lam) * np.sqrt(share)).max())
 
@@ -316,7 +330,7 @@ class TransientPropagator:
                 self._delay.restart(self._restart_gain(speed), direction)
             else:
                 b_lead, _ = self._lead_inputs(ss, speed)
-                self._delay.start_steady(ss.A[0], b_lead, abs(speed), direction)
+                self._delay.start_steady(DenseDynamics(ss.A[0]), b_lead, abs(speed), direction)
 
     def _restart_gain(self, speed: float) -> np.ndarray:
         """c0 = d y / d y_lead at fixed y_trail: regression of the state on both road heights."""
@@ -385,8 +399,9 @@ class TransientPropagator:
             delay = self._delay
             if abs(speed) > REST_SPEED and np.sign(speed) != delay.direction:
                 delay.restart(self._restart_gain(speed), float(np.sign(speed)))
+            rate = self._fastest_rate(ss, speed) * delay.turn_factor(abs(speed))
             pieces = []
-            for h in delay_pieces(split_step(dt, [delay.crossing(abs(speed), dt)]), self._fastest_rate(ss, speed)):
+            for h in delay_pieces(split_step(dt, [delay.crossing(abs(speed), dt)]), rate):
                 Phi_h, gamma_h = discretize_input(ss.A[0], ss.accel_input[0], h)
                 pieces.append((Phi_h, self._half_car_noise(ss, Phi_h, speed, h), gamma_h))
             Phi, Qd, gamma = compose_steps(pieces)
@@ -418,7 +433,7 @@ class TransientPropagator:
         """Qd of one half-car step, the delayed cross term by the trapezoid rule."""
         delay = self._delay
         b_lead, _ = self._lead_inputs(ss, speed)
-        x_start, x_end = delay.advance(ss.A[0], Phi, abs(speed), dt, b_lead)
+        x_start, x_end = delay.advance(DenseDynamics(ss.A[0]), Phi, abs(speed), dt, b_lead)
         if abs(speed) <= REST_SPEED:
             return np.zeros_like(Phi)
         Q = noise_intensity(self.model, ss, speed, 0.5 * (x_start + x_end)[None])[0]

@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from typing import Callable
 
+from ..blas import one_blas_thread
+
 
 class ParameterError(ValueError):
     """A parameter is invalid: names it and says why."""
@@ -14,6 +16,7 @@ def run_node(factory: Callable[[], object], name: str, args: list[str] | None = 
     """Start a node; a bad configuration is one line on stderr and exit code 2, never a traceback."""
     import rclpy
 
+    one_blas_thread()
     rclpy.init(args=args)
     try:
         node = factory()

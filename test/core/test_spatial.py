@@ -1,6 +1,7 @@
 """Spatial chains from URDF: against pinocchio, the planar builder and the frequency-domain integral."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -95,7 +96,6 @@ def test_mass_matrix_and_jacobian_equal_pinocchio(theta):
 
 @pytest.mark.parametrize("theta", [[0.0, -1.2, 1.6, -1.9, -1.57, 0.0], [0.9, -0.3, 2.4, 0.7, 1.1, -2.0]])
 def test_the_bundled_ur5e_equals_pinocchio(theta):
-    from pathlib import Path
 
     xml = (Path(__file__).resolve().parents[2] / "config" / "ur5e" / "ur5e.urdf").read_text()
     chain = chain_from_urdf(xml, "base_link", "tool0")
@@ -473,3 +473,36 @@ def test_half_car_corners_must_straddle_the_centre_of_gravity(tmp_path, half_car
     with pytest.raises(ModelSpecError) as err:
         parse_spatial_model(data, tmp_path)
     assert err.value.key == "suspensions" and "front corner is ahead of the CG" in str(err.value)
+
+
+@pytest.mark.parametrize("speed", [0.8, -1.1, 0.0])
+def test_a_batch_of_poses_equals_pose_by_pose_and_solves_the_lyapunov_equation(speed):
+    """The bundled UR5e full car: a batch of poses (what a sweep runs) equals one pose at a time, and the modal
+    solution solves A P + P A^T + Q = 0 (Q through Pade exponentials) as well as scipy's Bartels-Stewart does.
+
+    The equation is ill-conditioned here (lightly damped modes 3 decades apart): the two solutions differ by up
+    to 2e-7 of the largest entry though each leaves a residual of 1e-10 of Q (the modal one 0.9e-10 at most,
+    Bartels-Stewart's 3.8e-10)."""
+    from mobman_ros.core.dynamics import DenseDynamics
+    from mobman_ros.core.spatial import road_noise_intensity_matrix, stationary_state, spatial_state_space
+    from mobman_ros.core.spatial_spec import load_any_model
+
+    spec = load_any_model(Path(__file__).resolve().parents[2] / "config" / "ur5e_husky.yaml")
+    poses = np.array([0.0, -1.2, 1.6, -1.9, -1.57, 0.0]) + np.random.default_rng(3).uniform(-1.0, 1.0, (5, 6))
+    batch = spatial_stationary_covariance(spec, poses, speed)
+    for i, pose in enumerate(poses):
+        one = spatial_stationary_covariance(spec, pose, speed)
+        np.testing.assert_allclose(batch.state_covariance[i], one.state_covariance, rtol=0,
+                                   atol=1e-13 * np.abs(one.state_covariance).max())
+        np.testing.assert_allclose(batch.principal.variances[i], one.principal.variances, rtol=1e-12)
+        if not speed:
+            continue
+        ss = spatial_state_space(one.model, speed)
+        dense = DenseDynamics(ss.A)
+        Q = road_noise_intensity_matrix(spec.vehicle, ss, speed, dense)
+
+        def residual(P):
+            return np.abs(ss.A @ P + P @ ss.A.T + Q).max() / np.abs(Q).max()
+
+        assert residual(one.state_covariance) < 2e-10
+        assert residual(one.state_covariance) < 2 * residual(stationary_state(spec, ss, speed, dense))

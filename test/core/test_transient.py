@@ -200,3 +200,22 @@ def test_repeated_steps_reuse_only_matching_matrices(quarter_car):
         prop.step_moments(float("nan"), other, 1.0, 0.2, model=models[tuple(other)])
     with pytest.raises(ModelSpecError, match="speed"):
         prop.step_moments(0.01, other, 1.0, float("inf"), model=models[tuple(other)])
+
+
+def test_accelerating_half_car_steps_as_finely_as_the_delay_turns(half_car):
+    """Driving at 0.5 m/s, then 3 m/s^2 for a second in 16.7 ms steps: the delay term X turns at |1 - v/v_T| of
+    the modes while the speed changes, and the steps are cut for it (DelayLine.turn_factor). Against 0.1 ms
+    steps (converged: 5e-8 from 0.05 ms): 7.2e-4 of sqrt(P_ii P_jj) (the speed held over each step); uncut in
+    driving 2.1e-3."""
+    theta = [0.0, 0.6]
+
+    def drive(dt: float) -> np.ndarray:
+        prop = TransientPropagator(half_car)
+        prop.initialize(theta, 0.5)
+        for k in range(int(round(1.0 / dt))):
+            prop.step(dt, theta, 0.5 + 3.0 * (k + 0.5) * dt, 3.0)
+        return prop.P
+
+    ref = drive(1e-4)
+    d = np.sqrt(np.diag(ref))
+    assert np.abs((drive(1 / 60) - ref) / np.outer(d, d)).max() < 1e-3

@@ -1,0 +1,105 @@
+"""Modal forms against the dense ones (Pade, Van Loan, Bartels-Stewart) and against quadrature."""
+
+import numpy as np
+import pytest
+from scipy import integrate
+from scipy.linalg import expm as scipy_expm, solve_continuous_lyapunov
+
+from mobman_ros.core.dynamics import DenseDynamics, mechanical_modes, with_road_modes
+from mobman_ros.core.errors import NoStationaryCovarianceError
+
+
+def damped_system(n: int, seed: int) -> np.ndarray:
+    """[[0, I], [-K, -C]] with random SPD K and C: a stable second-order system of n coordinates."""
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(size=(n, n)), rng.normal(size=(n, n))
+    K, C = a @ a.T + n * np.eye(n), 0.2 * (b @ b.T) + 0.1 * np.eye(n)
+    return np.block([[np.zeros((n, n)), np.eye(n)], [-K, -C]])
+
+
+def road_system(seed: int, decay: float) -> np.ndarray:
+    """The mechanical block coupled to c = 3 road states decaying at ``decay`` (block triangular)."""
+    A_m = damped_system(4, seed)
+    rng = np.random.default_rng(seed + 1)
+    A = np.zeros((11, 11))
+    A[:8, :8] = A_m
+    A[4:8, 8:] = rng.normal(size=(4, 3))
+    A[8:, 8:] = -decay * np.eye(3)
+    return A
+
+
+def test_modal_operations_equal_the_dense_ones():
+    A = damped_system(5, 0)
+    modes, ok = mechanical_modes(A)
+    assert ok
+    rng = np.random.default_rng(1)
+    b = rng.normal(size=10)
+    G = rng.normal(size=(10, 3))
+    Q = G @ G.T
+    dense = DenseDynamics(A)
+    np.testing.assert_allclose(modes.transition(0.37), scipy_expm(0.37 * A), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(modes.response(0.37, b), scipy_expm(0.37 * A) @ b, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(modes.response(0.37, G), scipy_expm(0.37 * A) @ G, rtol=0, atol=1e-12)
+    for got, want in zip(modes.discretize(0.05, b), dense.discretize(0.05, b)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max())
+    np.testing.assert_allclose(modes.noise(Q, 0.05), dense.noise(Q, 0.05), rtol=0, atol=1e-13)
+    P = modes.lyapunov(Q)
+    np.testing.assert_allclose(P, solve_continuous_lyapunov(A, -Q), rtol=0, atol=1e-12 * np.abs(P).max())
+    np.testing.assert_allclose(A @ P + P @ A.T + Q, 0.0, atol=1e-11 * np.abs(Q).max())
+
+
+def test_noise_integral_against_quadrature():
+    A = damped_system(3, 2)
+    modes, _ = mechanical_modes(A)
+    Q = np.diag([0.0, 0.0, 0.0, 1.0, 2.0, 0.5])
+    want = integrate.quad_vec(lambda s: scipy_expm(A * s) @ Q @ scipy_expm(A * s).T, 0.0, 0.4, epsrel=1e-12)[0]
+    np.testing.assert_allclose(modes.noise(Q, 0.4), want, rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("decay", [0.0, 0.4, 7.0])
+def test_road_modes_in_closed_form_equal_an_eigendecomposition(decay):
+    """The road modes appended to the mechanical ones, with a resting road (decay 0) too."""
+    A = road_system(3, decay)
+    mech, ok = mechanical_modes(A[:8, :8])
+    modes, road_ok = with_road_modes(mech, A, decay)
+    assert ok and road_ok
+    np.testing.assert_allclose(modes.V @ np.diag(modes.lam) @ modes.W, A, rtol=0, atol=1e-12 * np.abs(A).max())
+    np.testing.assert_allclose(modes.W @ modes.V, np.eye(11), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(modes.transition(0.8), scipy_expm(0.8 * A), rtol=0, atol=1e-12)
+    G = np.random.default_rng(4).normal(size=(11, 2))
+    np.testing.assert_allclose(modes.noise(G @ G.T, 0.02), DenseDynamics(A).noise(G @ G.T, 0.02), rtol=0,
+                               atol=1e-14)
+
+
+def test_a_defective_matrix_is_left_to_the_dense_form():
+    """Critically damped: one eigenvalue twice with one eigenvector; the modes are refused, not used."""
+    A = np.array([[0.0, 1.0], [-4.0, -4.0]])
+    _, ok = mechanical_modes(A)
+    assert not ok
+
+
+def test_a_road_decay_on_a_real_mechanical_eigenvalue_is_left_to_the_dense_form():
+    A = np.zeros((3, 3))
+    A[:2, :2] = [[0.0, 1.0], [-2.0, -3.0]]  # eigenvalues -1 and -2
+    A[1, 2] = 1.0
+    mech, ok = mechanical_modes(A[:2, :2])
+    assert ok
+    assert not with_road_modes(mech, A, 2.0 * (1 + 1e-12))[1]
+    assert with_road_modes(mech, A, 1.5)[1]
+
+
+def test_batched_modes_equal_one_by_one():
+    A = np.stack([damped_system(3, s) for s in range(4)])
+    modes, ok = mechanical_modes(A)
+    assert ok.all()
+    Q = np.eye(6)
+    P = modes.lyapunov(Q)
+    for i in range(4):
+        np.testing.assert_allclose(P[i], solve_continuous_lyapunov(A[i], -Q), rtol=0, atol=1e-12 * np.abs(P[i]).max())
+
+
+def test_an_undamped_mode_is_named():
+    A = np.array([[0.0, 1.0], [-4.0, 0.0]])
+    modes, _ = mechanical_modes(A)
+    with pytest.raises(NoStationaryCovarianceError, match="undamped"):
+        modes.check_stable("the test model")
