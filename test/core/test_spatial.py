@@ -506,3 +506,37 @@ def test_a_batch_of_poses_equals_pose_by_pose_and_solves_the_lyapunov_equation(s
 
         assert residual(one.state_covariance) < 2e-10
         assert residual(one.state_covariance) < 2 * residual(stationary_state(spec, ss, speed, dense))
+
+
+def test_ill_conditioned_modes_fall_back_to_the_dense_forms(monkeypatch):
+    """Where the eigenvectors are too ill-conditioned to trust (here: all of them, COND_LIMIT = 1), the
+    stationary solution (a batch, pose by pose) and the transient steps use Pade and Bartels-Stewart, and agree
+    with the modal forms to the Lyapunov equation's own conditioning (see above)."""
+    from mobman_ros.core import dynamics
+    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.core.spatial_transient import SpatialTransientPropagator
+
+    spec = load_any_model(Path(__file__).resolve().parents[2] / "config" / "ur5e_husky.yaml")
+    poses = np.array([0.0, -1.2, 1.6, -1.9, -1.57, 0.0]) + np.random.default_rng(3).uniform(-1.0, 1.0, (3, 6))
+
+    def run():
+        cov = spatial_stationary_covariance(spec, poses, 0.8).state_covariance
+        prop = SpatialTransientPropagator(spec)
+        prop.initialize(poses[0], 0.0)
+        for k in range(50):
+            prop.step(0.01, poses[0], 0.04 * k, 4.0)
+        return cov, prop.P
+
+    modal = run()
+    monkeypatch.setattr(dynamics, "COND_LIMIT", 1.0)
+    assert isinstance(spatial_state_space_dynamics(spec, poses[0], 0.8), dynamics.DenseDynamics)
+    dense = run()
+    for a, b, tolerance in zip(modal, dense, (1e-7, 1e-9)):  # (reached 1.9e-8 and 1.2e-10)
+        np.testing.assert_allclose(b, a, rtol=0, atol=tolerance * np.abs(a).max())
+
+
+def spatial_state_space_dynamics(spec, theta, speed):
+    from mobman_ros.core.spatial import spatial_state_space, state_dynamics
+
+    model = build_spatial_model(spec, theta)
+    return state_dynamics(model, spatial_state_space(model, speed), speed)
