@@ -195,8 +195,16 @@ ELLIPSE_POINTS = 72
 MARKER_NS = "tip_variance"
 
 
-def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exaggeration: float = 1.0) -> bytes:
-    """MarkerArray (CDR): k-sigma ellipse at the tip, arrow on the major axis, the links, a label.
+def _label(major_sigma: float, regime: str, note: str) -> str:
+    """The marker label: the true major sigma (m, shown in mm), the regime, and the node's decisions if any."""
+    text = f"major sigma {major_sigma * 1e3:.2f} mm, {regime}"
+    return f"{text}\n{note}" if note else text
+
+
+def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exaggeration: float = 1.0,
+                    note: str = "") -> bytes:
+    """MarkerArray (CDR): k-sigma ellipse at the tip, arrow on the major axis, the links, a label (``note``: a
+    second line, e.g. the speed limit).
 
     ``exaggeration`` scales the ellipse and arrow only (tip vibration is mm,
     the arm is m); the label gives the true values. Built as a payload like
@@ -221,7 +229,7 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
         cdr.Marker(stamp, frame_id, MARKER_NS, 2, LINE_STRIP, points=_points(est.joint_positions),
                    scale=(0.02, 0.0, 0.0), color=(0.3, 0.6, 1.0, 1.0)),
         cdr.Marker(stamp, frame_id, MARKER_NS, 3, TEXT_VIEW_FACING, position=(cx, 0.0, cz + 0.15),
-                   scale=(0.0, 0.0, 0.06), text=f"major sigma {math.sqrt(major) * 1e3:.2f} mm, {est.regime}"),
+                   scale=(0.0, 0.0, 0.06), text=_label(math.sqrt(major), est.regime, note)),
     ])
 
 
@@ -251,8 +259,9 @@ SPHERE = 2
 
 
 def spatial_markers_payload(est: SpatialEstimate, frame_id: str, sigma_scale: float = 3.0,
-                            exaggeration: float = 1.0) -> bytes:
-    """MarkerArray (CDR) of a spatial estimate: the k-sigma ellipsoid at the tip, the links, a label.
+                            exaggeration: float = 1.0, note: str = "") -> bytes:
+    """MarkerArray (CDR) of a spatial estimate: the k-sigma ellipsoid at the tip, the links, a label (``note``:
+    as :func:`markers_payload`).
 
     The ellipsoid is a SPHERE marker whose orientation is the principal axes' frame (right-handed) and whose
     scale is 2 k sqrt(variance) per axis, times ``exaggeration`` (MODEL.md section 8); Foxglove's own
@@ -269,7 +278,7 @@ def spatial_markers_payload(est: SpatialEstimate, frame_id: str, sigma_scale: fl
         cdr.Marker(stamp, frame_id, MARKER_NS, 2, LINE_STRIP, points=est.joint_positions, scale=(0.02, 0.0, 0.0),
                    color=(0.3, 0.6, 1.0, 1.0)),
         cdr.Marker(stamp, frame_id, MARKER_NS, 3, TEXT_VIEW_FACING, position=(centre[0], centre[1], centre[2] + 0.15),
-                   scale=(0.0, 0.0, 0.06), text=f"major sigma {major * 1e3:.2f} mm, {est.regime}"),
+                   scale=(0.0, 0.0, 0.06), text=_label(major, est.regime, note)),
     ])
 
 

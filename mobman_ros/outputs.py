@@ -63,6 +63,7 @@ class OutputStage:
         self.last_regime = "waiting for input"
         self.last_cost = 0.0
         self._topics = {name: self.topic(name) for name in ("pose", "velocity", "principal", "markers")}
+        self.marker_note = ""  # a second line of the marker label (the node's speed limit and settled gate)
 
     def topic(self, name: str) -> str:
         """Full topic of output ``name`` (pose, velocity, principal, markers)."""
@@ -106,7 +107,7 @@ class OutputStage:
                                (topics["principal"], types["principal"], principal)]
         if self._marker_due(est.stamp):
             items.append((topics["markers"], types["markers"], messages.spatial_markers_payload(
-                est, c.frame_id, c.sigma_scale, c.marker_exaggeration)))
+                est, c.frame_id, c.sigma_scale, c.marker_exaggeration, self.marker_note)))
         return items
 
     def _marker_due(self, stamp: float) -> bool:
@@ -138,7 +139,7 @@ class OutputStage:
                                    (principal_topic, types["principal"], principals[i])]
             if self._marker_due(stamp):
                 items.append((topics["markers"], types["markers"], messages.markers_payload(
-                    estimate_at(i), c.frame_id, c.sigma_scale, c.marker_exaggeration)))
+                    estimate_at(i), c.frame_id, c.sigma_scale, c.marker_exaggeration, self.marker_note)))
             out.append(items)
         return out
 

@@ -10,6 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..core.decisions import MEASURES
 from ..core.sweep import pose_grid, sweep_poses
 from .common import CliError, Progress, add_model_argument, load_model_or_exit, parse_pose, run
 
@@ -32,9 +33,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--plot", default=None, help="also write a PNG plot (standard deviations, mm and deg)")
     parser.add_argument("--variance", action="store_true", help="plot variances (m^2, rad^2) instead")
     parser.add_argument("--speed-limit", type=float, default=None, metavar="TOL",
-                        help="also the speed limit at every pose for a tolerance TOL in m (see mobman-speed-limit: "
-                             "2-sigma, body measure, up to the model's limits.max_speed): saved as speed_limit, "
-                             "plotted")
+                        help="also the speed limit at every pose for a tolerance TOL in m (see mobman-speed-limit; "
+                             "up to the model's limits.max_speed): saved as speed_limit, plotted")
+    parser.add_argument("--sigma-level", type=float, default=2.0, help="k of the speed limit's k-sigma")
+    parser.add_argument("--measure", choices=MEASURES, default="body",
+                        help="the vibration the speed limit bounds: body (relative to the vehicle), level or velocity "
+                             "(then TOL is in m/s)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
 
@@ -91,12 +95,15 @@ def _main(argv: Sequence[str] | None) -> int:
 
         if not (math.isfinite(args.speed_limit) and args.speed_limit > 0):
             raise CliError(f"--speed-limit: must be a positive tolerance in m, got {args.speed_limit:g}")
+        if not (math.isfinite(args.sigma_level) and args.sigma_level > 0):
+            raise CliError(f"--sigma-level: must be positive, got {args.sigma_level:g}")
         if not spec.wheeled:
             raise CliError(f"--speed-limit: a {spec.model} model has no forward speed to limit")
         progress = Progress("speed limits", quiet=args.quiet)
         limits = np.empty(theta.shape[0])
         for i, pose in enumerate(theta):
-            limits[i] = speed_limit(spec, pose, args.speed_limit).speed_limit
+            limits[i] = speed_limit(spec, pose, args.speed_limit, sigma_level=args.sigma_level,
+                                    measure=args.measure).speed_limit
             progress(i + 1, theta.shape[0])
         progress.close()
     elapsed = time.perf_counter() - t0
@@ -124,8 +131,8 @@ def _main(argv: Sequence[str] | None) -> int:
         pose = ", ".join(f"{n}={math.degrees(a):.1f} deg" for n, a in zip(spec.joint_names, result.theta[idx]))
         print(f"{label}: {pose}: major std {math.sqrt(result.principal_variances[idx, 0]) * 1e3:.4f} mm")
     if limits is not None:
-        print(f"speed limit for {args.speed_limit * 1e3:g} mm (2-sigma, body measure): {limits.min():.3g} to "
-              f"{limits.max():.3g} m/s over the grid")
+        print(f"speed limit for {_tolerance_text(args)} ({args.sigma_level:g}-sigma, {args.measure} measure): "
+              f"{limits.min():.3g} to {limits.max():.3g} m/s over the grid")
     print(f"wrote {args.output}")
     if args.plot:
         from ..report.sweep_plot import plot_sweep
@@ -142,11 +149,16 @@ def _main(argv: Sequence[str] | None) -> int:
                 values[f"std of {name} ({'mm' if name == 'heave' else 'deg'})"] = (
                     1e3 * std if name == "heave" else np.degrees(std))
         if limits is not None:
-            values[f"speed limit for {args.speed_limit * 1e3:g} mm (m/s)"] = limits.reshape(shape)
+            values[f"speed limit for {_tolerance_text(args)} (m/s)"] = limits.reshape(shape)
         plot_sweep(args.plot, axes, values,
                    title=f"{spec.name or spec.model}" + (f", v = {args.speed:g} m/s" if spec.wheeled else ""))
         print(f"wrote {args.plot}")
     return 0
+
+
+def _tolerance_text(args) -> str:
+    """The speed limit's tolerance as a person reads it: mm, or mm/s for the velocity measure."""
+    return f"{args.speed_limit * 1e3:g} mm" + ("/s" if args.measure == "velocity" else "")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -189,3 +189,56 @@ def acceleration_limit(spec, theta, tolerance: float, *, measure: str = "body") 
         x = Phi @ x + gamma
         peak = max(peak, float(np.linalg.norm(J @ x[:f])))
     return AccelerationLimit(tolerance / peak, tolerance / static, peak / static)
+
+
+@dataclass
+class SettledGate:
+    """Whether the tip has settled: k sigma_major and the mean deflection both within the tolerance.
+
+    Hysteresis and a dwell time keep the answer from chattering: the gate opens (settled) once both stay at
+    or below ``(1 - hysteresis) * tolerance`` for ``dwell`` seconds without a break, and closes as soon as
+    either exceeds ``tolerance``.
+
+    Attributes
+    ----------
+    tolerance : m (m/s for the velocity measure), > 0.
+    sigma_level : k, > 0.
+    hysteresis : fraction of the tolerance, in [0, 1).
+    dwell : s, >= 0.
+    settled : the answer now.
+    """
+
+    tolerance: float
+    sigma_level: float = 2.0
+    hysteresis: float = 0.1
+    dwell: float = 0.5
+    settled: bool = False
+    _below_since: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.tolerance) and self.tolerance > 0):
+            raise ModelSpecError("tolerance", f"must be a positive number, got {self.tolerance}")
+        if not (math.isfinite(self.sigma_level) and self.sigma_level > 0):
+            raise ModelSpecError("sigma_level", f"must be positive, got {self.sigma_level}")
+        if not (math.isfinite(self.hysteresis) and 0.0 <= self.hysteresis < 1.0):
+            raise ModelSpecError("settled_hysteresis", f"must be in [0, 1), got {self.hysteresis}")
+        if not (math.isfinite(self.dwell) and self.dwell >= 0.0):
+            raise ModelSpecError("settled_dwell", f"must be >= 0 s, got {self.dwell}")
+
+    def worst(self, sigma_major: float, mean: float) -> float:
+        """max(k sigma_major, |mean|): what is held against the tolerance."""
+        return max(self.sigma_level * sigma_major, abs(mean))
+
+    def update(self, stamp: float, sigma_major: float, mean: float) -> bool:
+        """The answer after an estimate at ``stamp`` (s) with ``sigma_major`` and ``mean`` deflection (m)."""
+        worst = self.worst(sigma_major, mean)
+        if not math.isfinite(worst) or worst > self.tolerance:
+            self.settled, self._below_since = False, None
+        elif worst <= (1.0 - self.hysteresis) * self.tolerance:
+            if self._below_since is None or stamp < self._below_since:
+                self._below_since = stamp
+            if stamp - self._below_since >= self.dwell:
+                self.settled = True
+        elif not self.settled:
+            self._below_since = None  # in the hysteresis band, not yet settled: the dwell starts again below it
+        return self.settled

@@ -22,6 +22,7 @@ import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -92,6 +93,8 @@ class EstimatorConfig:
         None: the model file's ``limits.max_speed``, else ``DEFAULT_MAX_SPEED``.
     max_accel : m/s^2; an acceleration sample, or a speed change implying one,
         beyond +-this is rejected. None: ``limits.max_accel``, else ``DEFAULT_MAX_ACCEL``.
+    body_moments : planar models: also project each estimate on the body measure (what
+        :meth:`Estimate.deflection` needs for ``measure="body"``); spatial estimates always carry it.
     """
 
     mode: str = "transient"
@@ -105,6 +108,7 @@ class EstimatorConfig:
     pose_tolerance: float = 1e-4
     max_speed: float | None = None
     max_accel: float | None = None
+    body_moments: bool = False
 
     def validate(self) -> None:
         """Raise :class:`EstimatorError` naming the first invalid setting."""
@@ -150,6 +154,8 @@ class Estimate:
     moments : the tip's mean deflection, covariances and principal axes (:class:`TipMoments`).
     joint_positions : (n + 1, 2) nominal joint and tip positions in the output frame.
     update_seconds : wall time of the update.
+    body_covariance, body_mean : (2, 2) and (2,) of the tip's (x, z) relative to the vehicle body (with
+        ``EstimatorConfig.body_moments``; else None).
     tip_position : (3,) x, z, planar angle: nominal plus mean deflection, in the output frame.
     tip_covariance : (3, 3) covariance of (x, z, angle), m^2 / m rad / rad^2.
     tip_velocity_covariance : (3, 3).
@@ -167,8 +173,21 @@ class Estimate:
     moments: TipMoments
     joint_positions: np.ndarray
     update_seconds: float
+    body_covariance: np.ndarray | None = None
+    body_mean: np.ndarray | None = None
 
     spatial = False
+
+    def deflection(self, measure: str) -> tuple[float, float]:
+        """(sigma_major, |mean|) of the tip's (x, z) motion in ``measure`` (core.decisions.MEASURES): m, or
+        m/s and 0 for the velocity (whose mean is 0 in the quasi-static deflection)."""
+        if measure == "level":
+            return major_and_mean(self.moments.covariance[:2, :2], self.moments.mean[:2])
+        if measure == "velocity":
+            return major_and_mean(self.moments.velocity_covariance[:2, :2], None)
+        if self.body_covariance is None:
+            raise EstimatorError("measure body: the estimator was not asked for body moments (body_moments)")
+        return major_and_mean(self.body_covariance, self.body_mean)
 
     @property
     def tip_position(self) -> np.ndarray:
@@ -264,7 +283,7 @@ class TipVarianceEstimator:
         self._pose: _Pose | None = None
         self._speed_at_last_estimate: float | None = None
         # (model, speed, moments' flat vector with a zero mean, mean per m/s^2) of the last stationary solve
-        self._stationary: tuple | None = None
+        self._stationary: _StationaryMemo | None = None
         self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
         self._slots: list[int] = []
         self._names_tuple: tuple[str, ...] | None = None
@@ -464,21 +483,19 @@ class TipVarianceEstimator:
                                      self._regime(speed, accel, stamp), t0)
         pose = self._pose_in_use(theta)
         model = pose.model
+        body_cov = body_mean = None
         if self._stationary_mode:
             # the same pose and speed as last time (an arm at rest, cruise control) give the same answer
-            last = self._stationary
-            if last is None or last[0] is not model or last[1] != speed:
-                cov = stationary_covariance(model, speed)
-                tip_cov = cov.tip_covariance_full[0]
-                # the mean deflection is linear in the acceleration: its value per m/s^2 is kept
-                unit_mean = model.tip_jacobian[0] @ static_mean_deflection(model, 1.0)[0] if spec.wheeled else None
-                last = self._stationary = (model, speed, TipMoments.from_parts(
-                    np.zeros(3), tip_cov, cov.tip_velocity_covariance_full[0], principal_axes(tip_cov[:2, :2])).flat,
-                    unit_mean)
-            flat = last[2].copy()
-            if last[3] is not None:
-                flat[0:3] = accel * last[3]
+            memo = self._stationary
+            if memo is None or memo.model is not model or memo.speed != speed:
+                memo = self._stationary = _stationary_memo(spec, model, speed)
+            flat = memo.flat.copy()
+            if memo.unit_mean is not None:
+                flat[0:3] = accel * memo.unit_mean
             moments = TipMoments(flat)
+            if self.config.body_moments:
+                body_cov = memo.body_covariance
+                body_mean = accel * memo.unit_body_mean if memo.unit_body_mean is not None else np.zeros(2)
         else:
             last = self._joint_order.last  # the stamp of the last joint state answered
             gap = None if last is None else stamp - last
@@ -499,9 +516,14 @@ class TipVarianceEstimator:
                 moments = self._prop.step_moments(gap / n_sub, pose.array, step_speed, accel, model=model)
             if moments is None:
                 moments = self._prop.tip_moments()
+            if self.config.body_moments:
+                Jb = model.tip_jacobian_body[0][:2]
+                f = Jb.shape[1]
+                body_cov = Jb @ self._prop.P[:f, :f] @ Jb.T
+                body_mean = Jb @ self._prop.mean[:f]
         self._speed_at_last_estimate = speed
         return Estimate(stamp, pose.array, speed, accel, self._regime(speed, accel, stamp), pose.nominal_tip, moments,
-                        pose.joint_positions, time.perf_counter() - t0)
+                        pose.joint_positions, time.perf_counter() - t0, body_cov, body_mean)
 
     def _regime(self, speed: float, accel: float, stamp: float) -> str:
         if not self._wheeled:
@@ -512,6 +534,36 @@ class TipVarianceEstimator:
         if abs(speed) <= self._rest_speed:
             return "at rest"
         return "stationary"
+
+
+class _StationaryMemo(NamedTuple):
+    """The stationary answer at one pose and speed (an arm at rest at a steady speed asks it again and again)."""
+
+    model: object
+    speed: float
+    flat: np.ndarray  # TipMoments' vector at zero acceleration
+    unit_mean: np.ndarray | None  # (3,) mean tip deflection per m/s^2 (wheeled)
+    body_covariance: np.ndarray  # (2, 2) of the tip's (x, z), body measure
+    unit_body_mean: np.ndarray | None  # (2,) its mean per m/s^2 (wheeled)
+
+
+def _stationary_memo(spec, model, speed: float) -> _StationaryMemo:
+    cov = stationary_covariance(model, speed)
+    tip_cov = cov.tip_covariance_full[0]
+    flat = TipMoments.from_parts(np.zeros(3), tip_cov, cov.tip_velocity_covariance_full[0],
+                                 principal_axes(tip_cov[:2, :2])).flat
+    if not spec.wheeled:
+        return _StationaryMemo(model, speed, flat, None, cov.tip_covariance_body_full[0][:2, :2], None)
+    # the mean deflection is linear in the acceleration: its value per m/s^2 is kept
+    unit = static_mean_deflection(model, 1.0)[0]
+    return _StationaryMemo(model, speed, flat, model.tip_jacobian[0] @ unit, cov.tip_covariance_body_full[0][:2, :2],
+                           model.tip_jacobian_body[0][:2] @ unit)
+
+
+def major_and_mean(cov: np.ndarray, mean: np.ndarray | None) -> tuple[float, float]:
+    """sqrt of the largest eigenvalue of ``cov`` and |mean| (0 for None)."""
+    major = float(np.linalg.eigvalsh(cov)[-1])
+    return math.sqrt(max(major, 0.0)), (float(np.linalg.norm(mean)) if mean is not None else 0.0)
 
 
 def pose_moved(theta, angles, tolerance: float) -> bool:

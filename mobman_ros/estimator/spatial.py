@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from ..core.principal import SpatialPrincipalAxes, principal_axes_3d
 from ..core.spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, spatial_mean_deflection,
                             spatial_stationary_covariance)
 from ..core.spatial_transient import SpatialTransientPropagator
-from .online import pose_moved
+from .online import major_and_mean, pose_moved
 
 
 @dataclass(slots=True)
@@ -41,6 +42,7 @@ class SpatialEstimate:
     pose_covariance : (6, 6) of [x, y, z, rot x, rot y, rot z] (ROS order), level measure.
     twist_covariance : (6, 6) of the tip's [linear; angular] velocity.
     pose_covariance_body : (6, 6) relative to the vehicle body.
+    body_mean : (3,) mean tip displacement relative to the vehicle body, m.
     principal : principal variances (major, middle, minor) and axes of the position block.
     joint_positions : (n + 1, 3) joint origins and the tip.
     update_seconds : wall time of the update.
@@ -56,6 +58,7 @@ class SpatialEstimate:
     pose_covariance: np.ndarray
     twist_covariance: np.ndarray
     pose_covariance_body: np.ndarray
+    body_mean: np.ndarray
     principal: SpatialPrincipalAxes
     joint_positions: np.ndarray
     update_seconds: float
@@ -88,6 +91,15 @@ class SpatialEstimate:
         """(3, 3) of the tip's linear velocity, m^2/s^2."""
         return self.twist_covariance[:3, :3]
 
+    def deflection(self, measure: str) -> tuple[float, float]:
+        """(sigma_major, |mean|) of the tip position in ``measure`` (core.decisions.MEASURES): m, or m/s and 0
+        for the velocity."""
+        if measure == "level":
+            return math.sqrt(float(self.principal.variances[0])), float(np.linalg.norm(self.mean[:3]))
+        if measure == "velocity":
+            return major_and_mean(self.twist_covariance[:3, :3], None)
+        return major_and_mean(self.pose_covariance_body[:3, :3], self.body_mean)
+
     def is_valid(self) -> bool:
         """Finite, every covariance positive semi-definite to rounding (a margin of 1e-9 of its largest variance)."""
         for cov in (self.pose_covariance, self.twist_covariance):
@@ -119,7 +131,7 @@ class SpatialCore:
         self._pose: _SpatialPose | None = None
         self._prop: SpatialTransientPropagator | None = None
         self._last_speed = 0.0
-        self._stationary: tuple | None = None  # (model, speed, covariance) of the last stationary solve
+        self._stationary: _Stationary | None = None
 
     def warm_up(self) -> None:
         """One update of each kind (compiles what the propagator uses on a machine's first run)."""
@@ -156,12 +168,11 @@ class SpatialCore:
         model = pose.model
         if self._stationary_mode:
             last = self._stationary
-            if last is None or last[0] is not model or last[1] != speed:
-                cov = spatial_stationary_covariance(self.spec, pose.array, speed, model=model)
-                last = self._stationary = (model, speed, cov)
-            cov: SpatialCovariance = last[2]
+            if last is None or last.model is not model or last.speed != speed:
+                last = self._stationary = _Stationary(model, speed, spatial_stationary_covariance(
+                    self.spec, pose.array, speed, model=model))
+            cov: SpatialCovariance = last.covariance
             mean_q = spatial_mean_deflection(model, accel) if self.spec.wheeled else np.zeros(model.n_free)
-            mean = model.tip_jacobian @ mean_q
         else:
             if self._prop is None or gap is None:
                 self._prop = SpatialTransientPropagator(self.spec)
@@ -172,11 +183,18 @@ class SpatialCore:
                 for _ in range(n_sub):
                     self._prop.step(gap / n_sub, pose.array, step_speed, accel, model=model)
             cov = self._prop.result()
-            mean = self._prop.mean_tip()
+            mean_q = self._prop.mean[:model.n_free]
         self._last_speed = speed
         position = cov.tip_pose_covariance[:3, :3]
-        return SpatialEstimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, mean,
+        return SpatialEstimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, model.tip_jacobian @ mean_q,
                                cov.tip_pose_covariance, cov.tip_twist_covariance, cov.tip_pose_covariance_body,
-                               principal_axes_3d(position), pose.joint_positions, time.perf_counter() - t0)
+                               model.tip_jacobian_body[:3] @ mean_q, principal_axes_3d(position),
+                               pose.joint_positions, time.perf_counter() - t0)
 
 
+class _Stationary(NamedTuple):
+    """The last stationary solution: an arm at rest at a steady speed asks for it again and again."""
+
+    model: SpatialLinearModel
+    speed: float
+    covariance: SpatialCovariance

@@ -31,10 +31,10 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, String
+from std_msgs.msg import Bool, Float64, String
 from visualization_msgs.msg import MarkerArray
 
-from ..core.decisions import MEASURES, speed_limit
+from ..core.decisions import MEASURES, SettledGate, speed_limit
 from ..core.errors import CoreError, ModelSpecError
 from ..core.spatial_spec import is_spatial, needs_robot_description, parse_spatial_model
 from ..core.spec import parse_model, read_model_file
@@ -90,17 +90,23 @@ PARAMETERS = {
     "max_accel": (0.0, "m/s^2; accelerations (given, or implied by the odometry) beyond this are rejected; "
                        "0: the model file's limits.max_accel, else 20", (0.0, 1000.0)),
     "diagnostics_period": (1.0, "s between /diagnostics messages", (0.01, 3600.0)),
-    "tolerance": (0.0, "m (m/s for measure velocity): the k-sigma major vibration ~/speed_limit keeps; 0: no speed "
-                       "limit", (0.0, 100.0)),
-    "sigma_level": (2.0, "k of the speed limit's k-sigma", (0.01, 100.0)),
-    "measure": ("body", "the vibration the speed limit bounds: body (relative to the vehicle), level or velocity",
+    "tolerance": (0.0, "m (m/s for measure velocity): the k-sigma major vibration (and mean deflection) that "
+                       "~/speed_limit keeps and ~/settled waits for; 0: neither is published", (0.0, 100.0)),
+    "sigma_level": (2.0, "k of the k-sigma held against the tolerance", (0.01, 100.0)),
+    "measure": ("body", "the vibration held against the tolerance: body (relative to the vehicle), level or velocity",
                 None),
+    "settled_hysteresis": (0.1, "fraction of the tolerance: ~/settled turns true below (1 - this) x tolerance and "
+                                "false above the tolerance", (0.0, 0.99)),
+    "settled_dwell": (0.5, "s: ~/settled turns true only after this long below (1 - settled_hysteresis) x tolerance",
+                      (0.0, 3600.0)),
     "speed_limit_period": (1.0, "s: the speed limit is recomputed at most this often, when the pose moved",
                            (0.01, 3600.0)),
     "executor": ("events", "events: rclpy's events executor (dispatches from C++; the one that keeps up at 500 Hz); "
                            "single: the standard single-threaded executor", None),
 }
 EXECUTORS = ("events", "single")
+#: the parameters of the speed limit and the settled gate, changeable at run time
+DECISION_PARAMETERS = ("tolerance", "sigma_level", "measure", "max_speed", "settled_hysteresis", "settled_dwell")
 #: rejection reason of a joint state the node had no time for (a newer one had arrived)
 SUPERSEDED = "superseded by a newer joint state (node behind)"
 #: rejection reason of an input that arrived before the chain model had its URDF
@@ -129,7 +135,8 @@ class TipVarianceNode(Node):
         config = EstimatorConfig(mode=p["mode"], joint_timeout=p["joint_timeout"], odom_timeout=p["odom_timeout"],
                                  accel_time_constant=p["accel_time_constant"], pose_tolerance=p["pose_tolerance"],
                                  origin=(float(origin[0]), float(origin[1])),
-                                 max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None)
+                                 max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None,
+                                 body_moments=True)
         try:
             config.validate()
         except EstimatorError as err:
@@ -186,7 +193,7 @@ class TipVarianceNode(Node):
         self.create_timer(p["diagnostics_period"], self._on_timer)
         self._wheeled = wheeled
         # the speed limit: computed off the update path (a worker thread), at most every speed_limit_period
-        self._limit = {name: p[name] for name in ("tolerance", "sigma_level", "measure", "max_speed")}
+        self._limit = {name: p[name] for name in DECISION_PARAMETERS}
         self._limit_theta = None  # the pose of the limit published (or being computed)
         self._limit_job = None
         self._limit_text = "off (tolerance 0)"
@@ -194,6 +201,12 @@ class TipVarianceNode(Node):
         if wheeled:
             self._speed_limit_pub = self.create_publisher(Float64, "~/speed_limit", LATCHED)
             self.create_timer(p["speed_limit_period"], self._on_speed_limit_timer)
+        # the settled gate: on every estimate, published when it changes
+        self._settled_pub = self.create_publisher(Bool, "~/settled", LATCHED)
+        self._gate: SettledGate | None = None
+        self._settled_published: bool | None = None
+        self._gate_text = "off (tolerance 0)"
+        self._new_gate()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"mode {config.mode}, frame {frame}")
 
@@ -231,7 +244,7 @@ class TipVarianceNode(Node):
 
         limit = dict(self._limit)
         for param in params:
-            if param.name in ("tolerance", "sigma_level", "measure", "max_speed"):
+            if param.name in DECISION_PARAMETERS:
                 if param.name == "measure" and param.value not in MEASURES:
                     return SetParametersResult(successful=False,
                                                reason=f"measure: must be one of {', '.join(MEASURES)}")
@@ -241,6 +254,7 @@ class TipVarianceNode(Node):
                                            reason=f"{param.name} is read at start-up; restart the node to change it")
         if limit != self._limit:
             self._limit, self._limit_theta = limit, None  # takes effect at once: recomputed at the next tick
+            self._new_gate()
         for param in (p for p in params if p.name == "model_file"):
             try:
                 source = _load_model_parameter(param.value)
@@ -314,10 +328,12 @@ class TipVarianceNode(Node):
                 result = self.estimator.on_joint_state(self._waiting_stamp, msg.name, msg.position)
                 if isinstance(result, Rejection):
                     self.get_logger().debug(f"dropped joint state: {result.reason}")
-                elif self.publish_rate > 0:
-                    self._pending = result  # the timer publishes the latest
                 else:
-                    self._send(self.stage.on_estimate(result))
+                    self._update_gate(result)
+                    if self.publish_rate > 0:
+                        self._pending = result  # the timer publishes the latest
+                    else:
+                        self._send(self.stage.on_estimate(result))
         for use, other in held[self._held_before_joints:]:
             use(other)
 
@@ -359,8 +375,49 @@ class TipVarianceNode(Node):
             self.get_logger().error(f"{source} message dropped on an internal error: {err!r}",
                                     throttle_duration_sec=10.0)
 
+    def _new_gate(self) -> None:
+        """The settled gate for the current settings (none at tolerance 0); it starts unsettled."""
+        s = self._limit
+        self._gate = None
+        self._gate_text = "off (tolerance 0)"
+        if s["tolerance"] > 0.0:
+            self._gate = SettledGate(s["tolerance"], s["sigma_level"], s["settled_hysteresis"], s["settled_dwell"])
+            self._gate_text = "no (no estimate yet)"
+            self._publish_settled(False)
+        self._refresh_note()
+
+    def _update_gate(self, estimate) -> None:
+        gate = self._gate
+        if gate is None:
+            return
+        measure = self._limit["measure"]
+        sigma, mean = estimate.deflection(measure)
+        settled = gate.update(estimate.stamp, sigma, mean)
+        unit = "mm/s" if measure == "velocity" else "mm"
+        self._gate_text = (f"{'yes' if settled else 'no'} ({gate.sigma_level:g} sigma {gate.sigma_level * sigma * 1e3:.2f} "
+                           f"{unit}, mean {mean * 1e3:.2f} {unit}, tolerance {gate.tolerance * 1e3:.2f} {unit}, "
+                           f"{measure})")
+        if settled != self._settled_published:
+            self._publish_settled(settled)
+            self._refresh_note()
+
+    def _publish_settled(self, settled: bool) -> None:
+        self._settled_pub.publish(Bool(data=bool(settled)))
+        self._settled_published = settled
+
+    def _refresh_note(self) -> None:
+        """The second line of the marker label: the speed limit and the settled gate, when on."""
+        parts = []
+        if self._wheeled and self._limit["tolerance"] > 0.0:
+            parts.append(f"speed limit {self._limit_text}")
+        if self._gate is not None:
+            parts.append("settled" if self._gate.settled else "not settled")
+        self.stage.marker_note = ", ".join(parts)
+
     def _on_timer(self) -> None:
-        extra = {"speed_limit": self._limit_text} if self._wheeled else None
+        extra = {"settled": self._gate_text}
+        if self._wheeled:
+            extra["speed_limit"] = self._limit_text
         self._send(self.stage.on_time(self.get_clock().now().nanoseconds * 1e-9, self._counters,
                                       self._staleness(), extra))
 
@@ -380,6 +437,7 @@ class TipVarianceNode(Node):
                 self._speed_limit_pub.publish(Float64(data=float(result.speed_limit)))
                 self._limit_text = (f"{result.speed_limit:.4g} m/s" if result.limited
                                     else f"not limited up to {result.max_speed:g} m/s")
+                self._refresh_note()
         limit = self._limit
         estimate = self.estimator.last_estimate if self.estimator is not None else None
         if limit["tolerance"] <= 0.0 or estimate is None:

@@ -223,6 +223,14 @@ def test_sweep_with_the_speed_limit(tmp_path):
     assert data["speed_limit"].shape == (4, 2) and (tmp_path / "s.png").stat().st_size > 0
     for i, j in ((0, 0), (3, 1)):
         assert data["speed_limit"][i, j] == speed_limit(spec, data["theta"][i, j], 0.01).speed_limit
+    run("mobman_ros.cli.sweep", str(CONFIG / "half_car_two_link.yaml"), "--grid", "shoulder=-3:3:4,elbow=-2:2:2",
+        "--speed-limit", "0.05", "--sigma-level", "3", "--measure", "velocity", "-o", str(out), "--quiet")
+    data = np.load(out)
+    assert data["speed_limit"][3, 1] == speed_limit(spec, data["theta"][3, 1], 0.05, sigma_level=3.0,
+                                                    measure="velocity").speed_limit
     proc = run("mobman_ros.cli.sweep", str(CONFIG / "nonwheeled_two_link.yaml"), "--grid", "shoulder=0:1:2",
                "--speed-limit", "0.01", "-o", str(out), check=False)
     assert proc.returncode == 2 and "no forward speed to limit" in proc.stderr
+    proc = run("mobman_ros.cli.sweep", str(CONFIG / "half_car_two_link.yaml"), "--grid", "shoulder=0:1:2",
+               "--speed-limit", "0.01", "--sigma-level", "0", "-o", str(out), check=False)
+    assert proc.returncode == 2 and "--sigma-level: must be positive" in proc.stderr

@@ -98,3 +98,32 @@ def test_acceleration_limit_equals_an_ode_solution():
     assert got.quasi_static == pytest.approx(5e-3 / static, rel=1e-12)
     assert got.acceleration_limit == pytest.approx(5e-3 / peak, rel=4e-5)  # (reached: 1.2e-5, the sampled peak)
     assert 1.0 < got.overshoot <= 2.0 + 1e-9
+
+
+def test_the_settled_gate_waits_for_the_dwell_and_holds_through_the_hysteresis_band():
+    from mobman_ros.core.decisions import SettledGate
+
+    gate = SettledGate(tolerance=0.01, sigma_level=2.0, hysteresis=0.2, dwell=0.5)
+    assert gate.update(0.0, 0.006, 0.0) is False  # 2 sigma = 12 mm > 10 mm
+    assert gate.update(0.1, 0.0035, 0.0) is False  # 7 mm <= 8 mm: the dwell starts
+    assert gate.update(0.5, 0.0035, 0.0) is False  # 0.4 s below
+    assert gate.update(0.6, 0.0035, 0.0) is True  # 0.5 s below
+    assert gate.update(0.7, 0.0045, 0.0) is True  # 9 mm: in the band, still settled
+    assert gate.update(0.8, 0.0, 0.0101) is False  # the mean alone exceeds
+    assert gate.update(0.9, 0.0045, 0.0) is False  # in the band: not settled again without the dwell
+    assert gate.update(1.0, 0.001, 0.0) is False  # below from 1.0 s
+    assert gate.update(1.4, 0.0045, 0.0) is False  # back in the band: the dwell is broken
+    assert gate.update(1.6, 0.001, 0.0) is False
+    assert gate.update(2.1, 0.001, 0.0) is True
+    assert gate.update(2.2, float("nan"), 0.0) is False  # a non-finite reading is never settled
+
+
+@pytest.mark.parametrize("key,kwargs", [("tolerance", {"tolerance": 0.0}), ("tolerance", {"tolerance": -1.0}),
+                                        ("sigma_level", {"tolerance": 0.01, "sigma_level": 0.0}),
+                                        ("settled_hysteresis", {"tolerance": 0.01, "hysteresis": 1.0}),
+                                        ("settled_dwell", {"tolerance": 0.01, "dwell": -0.1})])
+def test_a_bad_settled_gate_is_refused_by_name(key, kwargs):
+    from mobman_ros.core.decisions import SettledGate
+
+    with pytest.raises(ModelSpecError, match=key):
+        SettledGate(**kwargs)

@@ -182,3 +182,27 @@ def test_drive_against_monte_carlo(quarter_car):
                 z = abs(drive.truth_covariance[k, i, i] - var) / (var * math.sqrt(2.0 / (drive.n_realisations - 1)))
                 worst = max(worst, z)
     assert worst < 4.5
+
+
+@pytest.mark.parametrize("model", ["half_car_two_link.yaml", "ur5e_husky.yaml"])
+@pytest.mark.parametrize("mode", ["stationary", "transient"])
+def test_the_deflection_of_each_measure_at_a_steady_speed_is_the_stationary_one(model, mode):
+    """What the settled gate reads: sqrt of the major variance in each measure, and the mean deflection, against
+    the stationary solution (the transient estimate starts from it and stays at a steady speed)."""
+    from pathlib import Path
+
+    from mobman_ros.core.decisions import major_sigma
+    from mobman_ros.core.spatial_spec import load_any_model
+
+    spec = load_any_model(Path(__file__).resolve().parents[2] / "config" / model)
+    theta = [0.3, 0.5] if spec.n_links == 2 else [0.0, -1.2, 1.6, -1.9, -1.57, 0.0]
+    est = TipVarianceEstimator(spec, EstimatorConfig(mode=mode, body_moments=True))
+    out = None
+    for k in range(5):
+        est.on_odometry(10.0 + 0.01 * k, 0.8)
+        out = est.on_joint_state(10.0 + 0.01 * k, list(spec.joint_names), theta)
+    assert not isinstance(out, Rejection)
+    for measure in ("body", "level", "velocity"):
+        sigma, mean = out.deflection(measure)
+        assert sigma == pytest.approx(major_sigma(spec, theta, 0.8, measure), rel=1e-9), measure
+        assert mean == pytest.approx(0.0, abs=1e-12)

@@ -325,6 +325,61 @@ def test_the_speed_limit_follows_the_pose_and_the_tolerance(ros):
     assert proc.poll() is None
 
 
+def test_settled_flips_as_the_vibration_decays_after_stopping(ros):
+    """~/settled (Bool, transient local): false while driving at 2 m/s, true once the body-measure 2-sigma
+    deflection and the mean have stayed below 90 % of the tolerance for the dwell time after the stop; when that
+    happens is worked out here from the core propagator, stepped as the estimator steps it."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import Bool
+
+    spec = load_model(QC)
+    dt, k_sigma, dwell, band = 0.02, 2.0, 0.2, 0.9
+    speeds = np.concatenate([np.full(40, 2.0), 2.0 - 4.0 * dt * np.arange(1, 26), np.zeros(60)])
+    times = 400.0 + dt * np.arange(speeds.size)
+    # the core alone: the body measure's k sigma and mean at each joint state
+    model = build_linear_model(spec, THETA)
+    Jb = model.tip_jacobian_body[0][:2]
+    f = Jb.shape[1]
+    prop = TransientPropagator(spec)
+    prop.initialize(THETA, speeds[0])
+    worst = []
+    for k in range(speeds.size):
+        if k:
+            prop.step(dt, THETA, 0.5 * (speeds[k] + speeds[k - 1]), (speeds[k] - speeds[k - 1]) / dt)
+        sigma = np.sqrt(np.linalg.eigvalsh(Jb @ prop.P[:f, :f] @ Jb.T)[-1])
+        worst.append(max(k_sigma * sigma, np.linalg.norm(Jb @ prop.mean[:f])))
+    tolerance = 0.3 * worst[30]  # exceeded while driving, met long after the stop
+    below = [w <= band * tolerance for w in worst]
+    start = next(k for k in range(len(below)) if all(below[k:]))
+    flip = next(k for k in range(start, len(below)) if times[k] - times[start] >= dwell - 1e-9)
+
+    proc, peer = ros(model_file=QC, accel_time_constant=0.0, tolerance=float(tolerance), sigma_level=k_sigma,
+                     settled_dwell=dwell, settled_hysteresis=1.0 - band, measure="body")
+    states = []  # (settled, poses received when it arrived)
+    peer.node.create_subscription(Bool, "/tip_variance/settled", lambda m: states.append((m.data, len(peer.poses))),
+                                  QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    peer.wait_for_node()
+    for k, (t, v) in enumerate(zip(times, speeds)):
+        send(peer, t, v)
+        assert peer.wait_for(lambda: len(peer.poses) >= k + 1, 5), f"no pose for step {k}"
+    peer.spin(0.3)
+    assert states and states[0][0] is False, states
+    flips = [count for (value, count) in states if value]
+    assert len(flips) == 1, states
+    # published with the pose of joint state `flip` (index flip, so flip + 1 poses), give or take one in transit
+    assert flip <= flips[0] <= flip + 2, (flips, flip)
+    assert states[-1][0] is True
+
+    def reported():
+        return {v.key: v.value for v in peer.diagnostics[-1].status[0].values}["settled"] if peer.diagnostics else ""
+
+    assert peer.wait_for(lambda: reported().startswith("yes"), 5), reported()
+    labels = [m.text for arr in peer.markers for m in arr.markers if m.text]
+    assert any(text.endswith(", not settled") for text in labels), labels[:3]
+    assert labels[-1].endswith(" m/s, settled") and "\nspeed limit " in labels[-1], labels[-1]
+    assert proc.poll() is None
+
+
 def _absurd_float(rng):
     pick = rng.integers(6)
     if pick == 0:
