@@ -253,8 +253,10 @@ class TipVarianceNode(Node):
                 return SetParametersResult(successful=False,
                                            reason=f"{param.name} is read at start-up; restart the node to change it")
         if limit != self._limit:
-            self._limit, self._limit_theta = limit, None  # takes effect at once: recomputed at the next tick
+            self._limit, self._limit_theta = limit, None
             self._new_gate()
+            if self._wheeled:
+                self._on_speed_limit_timer()  # takes effect at once: the new limit's computation starts now
         for param in (p for p in params if p.name == "model_file"):
             try:
                 source = _load_model_parameter(param.value)

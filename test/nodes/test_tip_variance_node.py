@@ -322,6 +322,12 @@ def test_the_speed_limit_follows_the_pose_and_the_tolerance(ros):
                 return values["speed_limit"]
         return None
     assert peer.wait_for(lambda: reported() == f"{expected:.4g} m/s", 10), reported()
+    for name, bad in (("tolerance", -0.01), ("sigma_level", 0.0)):  # outside the parameters' ranges: refused
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=bad)
+        future = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=value)]))
+        assert peer.wait_for(future.done, 10) and not future.result().results[0].successful, name
+    hold(moved, 320.0)
+    assert limits[-1] == pytest.approx(expected, rel=1e-12)
     assert proc.poll() is None
 
 
