@@ -38,6 +38,7 @@ from .bag import cdr
 from .core.principal import PrincipalAxes, ellipse_points
 from .core.covariance import TipMoments
 from .core.kernels import TIP_MOMENTS_SIZE
+from .core.kernels import moments as M
 from .estimator.online import Counters, Estimate
 from .estimator.spatial import SpatialEstimate
 
@@ -129,22 +130,26 @@ def _pitch_quaternion(planar_angle: float) -> tuple[float, float, float, float]:
 # with every joint state, and building a mapping first cost more than the estimate. The three below are built a
 # batch of estimates at a time (rows, see ESTIMATE_ROW), through cdr.stamped_doubles_batch; one estimate is a
 # batch of one, so the node and mobman-process write them with the same code.
-#: An estimate as a float row: stamp s, speed m/s, accel m/s^2, update s, nominal tip (x, z, angle), then its
-#: moments' flat vector (mean deflection, covariance, velocity covariance, major, minor, angle, finite).
-ESTIMATE_ROW = 4 + 3 + TIP_MOMENTS_SIZE
+# An estimate as a float row, the one layout (by these names): stamp s, speed m/s, accel m/s^2, update s,
+#: then the nominal tip (x, z, planar angle), then its moments' flat vector (core.kernels.moments' layout)
+ROW_STAMP, ROW_SPEED, ROW_ACCEL, ROW_COST = 0, 1, 2, 3
+ROW_NOMINAL = 4
+ROW_MOMENTS = 7
+ESTIMATE_ROW = ROW_MOMENTS + TIP_MOMENTS_SIZE
 
 
 def pack_estimate(row: np.ndarray, est: Estimate) -> None:
     """Write ``est`` into a float row of :data:`ESTIMATE_ROW` values."""
-    row[0:4] = (est.stamp, est.speed, est.accel, est.update_seconds)
-    row[4:7] = est.nominal_tip
-    row[7:] = est.moments.flat
+    row[ROW_STAMP], row[ROW_SPEED], row[ROW_ACCEL], row[ROW_COST] = est.stamp, est.speed, est.accel, est.update_seconds
+    row[ROW_NOMINAL:ROW_NOMINAL + 3] = est.nominal_tip
+    row[ROW_MOMENTS:] = est.moments.flat
 
 
 def unpack_estimate(row: np.ndarray, regime: str, theta: np.ndarray, joint_positions: np.ndarray) -> Estimate:
     """The estimate of a row (views into it), with the regime and pose arrays that do not travel in rows."""
-    stamp, speed, accel, cost = row[0:4].tolist()
-    return Estimate(stamp, theta, speed, accel, regime, row[4:7], TipMoments(row[7:]), joint_positions, cost)
+    stamp, speed, accel, cost = (float(row[i]) for i in (ROW_STAMP, ROW_SPEED, ROW_ACCEL, ROW_COST))
+    return Estimate(stamp, theta, speed, accel, regime, row[ROW_NOMINAL:ROW_NOMINAL + 3],
+                    TipMoments(row[ROW_MOMENTS:]), joint_positions, cost)
 
 
 def estimate_rows(estimates: list[Estimate]) -> np.ndarray:
@@ -166,19 +171,19 @@ def estimate_payloads(rows: np.ndarray, frame_id: str) -> tuple[list[bytes], lis
     n = len(rows)
     if n == 0:
         return [], [], []
-    stamps = np.array([stamp_parts(t) for t in rows[:, 0].tolist()], dtype=np.int64).reshape(n, 2)
+    stamps = np.array([stamp_parts(t) for t in rows[:, ROW_STAMP].tolist()], dtype=np.int64).reshape(n, 2)
     sec, nanosec = stamps[:, 0], stamps[:, 1]
-    mean, moments = rows[:, 7:10], rows[:, 7:]
+    moments = rows[:, ROW_MOMENTS:]
+    tip = rows[:, ROW_NOMINAL:ROW_NOMINAL + 3] + moments[:, M.MEAN:M.MEAN + 3]  # x, z, angle
     pose = np.zeros((n, 43))
-    pose[:, 0] = rows[:, 4] + mean[:, 0]  # x, (y = 0), z of the tip
-    pose[:, 2] = rows[:, 5] + mean[:, 1]
-    pose[:, 3:7] = [_pitch_quaternion(angle) for angle in (rows[:, 6] + mean[:, 2]).tolist()]
-    pose[:, 7:] = ros_covariance_batch(moments[:, 3:12])
+    pose[:, 0], pose[:, 2] = tip[:, 0], tip[:, 1]  # (y = 0)
+    pose[:, 3:7] = [_pitch_quaternion(angle) for angle in tip[:, 2].tolist()]
+    pose[:, 7:] = ros_covariance_batch(moments[:, M.COVARIANCE:M.COVARIANCE + 9])
     twist = np.zeros((n, 42))
-    twist[:, 6:] = ros_covariance_batch(moments[:, 12:21])
+    twist[:, 6:] = ros_covariance_batch(moments[:, M.VELOCITY_COVARIANCE:M.VELOCITY_COVARIANCE + 9])
     return (cdr.stamped_doubles_batch(sec, nanosec, frame_id, pose),
             cdr.stamped_doubles_batch(sec, nanosec, frame_id, twist),
-            cdr.stamped_doubles_batch(sec, nanosec, frame_id, moments[:, 21:24]))
+            cdr.stamped_doubles_batch(sec, nanosec, frame_id, moments[:, M.MAJOR:M.ANGLE + 1]))
 
 
 def _points(xz: np.ndarray) -> np.ndarray:
@@ -213,8 +218,8 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
     """
     flat = est.moments.flat.tolist()
     nx, nz, _ = est.nominal_tip.tolist()
-    cx, cz = nx + flat[0], nz + flat[1]  # = est.tip_position[:2]
-    major, minor, angle = flat[21], flat[22], flat[23]
+    cx, cz = nx + flat[M.MEAN], nz + flat[M.MEAN + 1]  # = est.tip_position[:2]
+    major, minor, angle = flat[M.MAJOR], flat[M.MINOR], flat[M.ANGLE]
     axes = PrincipalAxes(np.array([major, minor]) * exaggeration ** 2, np.array(angle))
     ring = ellipse_points(np.array([cx, cz]), axes, k=sigma_scale, n=ELLIPSE_POINTS)
     major = max(major, 0.0)

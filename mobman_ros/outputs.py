@@ -133,7 +133,7 @@ class OutputStage:
         pose_topic, velocity_topic, principal_topic = topics["pose"], topics["velocity"], topics["principal"]
         types = messages.TYPES
         out: list[list[Output]] = []
-        for i, stamp in enumerate(rows[:, 0].tolist()):
+        for i, stamp in enumerate(rows[:, messages.ROW_STAMP].tolist()):
             items: list[Output] = [(pose_topic, types["pose"], poses[i]),
                                    (velocity_topic, types["velocity"], velocities[i]),
                                    (principal_topic, types["principal"], principals[i])]

@@ -15,6 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from . import kernels
+from .kernels.moments import ANGLE, COVARIANCE, FINITE, MAJOR, MEAN, MINOR, VELOCITY_COVARIANCE
 from .builder import LinearModel
 from .errors import ModelSpecError, NoStationaryCovarianceError, NumericalError
 from .linalg import SINGULAR_LYAPUNOV, check_hurwitz, solve_lyapunov_batched
@@ -81,10 +82,9 @@ class CovarianceResult:
 class TipMoments:
     """Mean and covariances of the tip at one pose and time (read-only by convention).
 
-    A view of one flat vector as the compiled step writes it (``flat``:
-    mean (3), covariance (9), velocity covariance (9), major and minor
-    variance, major-axis angle, finite flag); one is made per estimator
-    update, and the fields are read far less often than that.
+    A view of one flat vector as the compiled step writes it (``flat``, its
+    layout in :mod:`~mobman_ros.core.kernels.moments`); one is made per
+    estimator update, and the fields are read far less often than that.
 
     Attributes
     ----------
@@ -110,7 +110,7 @@ class TipMoments:
         NumericalError
             If the covariance was not finite.
         """
-        if flat[24] != 1.0:
+        if flat[FINITE] != 1.0:
             raise NumericalError("covariance contains non-finite values")
         return cls(flat)
 
@@ -119,33 +119,33 @@ class TipMoments:
                    principal: PrincipalAxes) -> "TipMoments":
         """From the mean (3,), the two (3, 3) covariances and the principal axes of the (x, z) block."""
         flat = np.empty(kernels.TIP_MOMENTS_SIZE)
-        flat[0:3] = mean
-        flat[3:12] = np.asarray(covariance).ravel()
-        flat[12:21] = np.asarray(velocity_covariance).ravel()
-        flat[21:23] = principal.variances
-        flat[23] = principal.major_axis_angle
-        flat[24] = 1.0 if np.isfinite(flat[:24]).all() else 0.0
+        flat[MEAN:MEAN + 3] = mean
+        flat[COVARIANCE:COVARIANCE + 9] = np.asarray(covariance).ravel()
+        flat[VELOCITY_COVARIANCE:VELOCITY_COVARIANCE + 9] = np.asarray(velocity_covariance).ravel()
+        flat[MAJOR], flat[MINOR] = principal.variances
+        flat[ANGLE] = principal.major_axis_angle
+        flat[FINITE] = 1.0 if np.isfinite(flat[:FINITE]).all() else 0.0
         return cls(flat)
 
     @property
     def mean(self) -> np.ndarray:
-        return self.flat[0:3]
+        return self.flat[MEAN:MEAN + 3]
 
     @property
     def covariance(self) -> np.ndarray:
-        return self.flat[3:12].reshape(3, 3)
+        return self.flat[COVARIANCE:COVARIANCE + 9].reshape(3, 3)
 
     @property
     def velocity_covariance(self) -> np.ndarray:
-        return self.flat[12:21].reshape(3, 3)
+        return self.flat[VELOCITY_COVARIANCE:VELOCITY_COVARIANCE + 9].reshape(3, 3)
 
     @property
     def principal_variances(self) -> np.ndarray:
-        return self.flat[21:23]
+        return self.flat[MAJOR:MINOR + 1]
 
     @property
     def major_axis_angle(self) -> float:
-        return float(self.flat[23])
+        return float(self.flat[ANGLE])
 
 
 def tip_moments(model: LinearModel, P: np.ndarray, mean: np.ndarray) -> TipMoments:

@@ -489,10 +489,9 @@ class TipVarianceEstimator:
             memo = self._stationary
             if memo is None or memo.model is not model or memo.speed != speed:
                 memo = self._stationary = _stationary_memo(spec, model, speed)
-            flat = memo.flat.copy()
+            moments = TipMoments(memo.flat.copy())
             if memo.unit_mean is not None:
-                flat[0:3] = accel * memo.unit_mean
-            moments = TipMoments(flat)
+                moments.mean[:] = accel * memo.unit_mean  # (a view into the moments' vector)
             if self.config.body_moments:
                 body_cov = memo.body_covariance
                 body_mean = accel * memo.unit_body_mean if memo.unit_body_mean is not None else np.zeros(2)

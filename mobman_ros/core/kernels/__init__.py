@@ -1,0 +1,23 @@
+"""Compiled inner loops (numba): one code path for one pose and for a sweep.
+
+Each kernel loops over a leading batch axis, so the single-pose update of a
+node and a sweep over 100,000 poses run the same code. With many small
+matrices (7 x 7 here) numpy spends its time in per-call overhead (5-10 us a
+call on a small VM); compiled loops do not. Kernels release the GIL, so sweep
+threads run on all cores. ``cache=True`` keeps the compiled code next to the
+source (or in numba's user cache when that is read-only), so only the first
+run on a machine pays the compile time.
+
+The kernels take and return plain float64 arrays and know nothing of model
+specs; the modules that call them own shapes, names and error messages.
+"""
+
+from .chain import chain_model, linearize, partition_free, spatial_chain
+from .expm import expm, expm_batched, van_loan
+from .lyapunov import lyapunov, project_covariance, project_state, stationary_solution
+from .moments import TIP_MOMENTS_SIZE, principal_2x2, propagate, step_moments, tip_moments
+from .statespace import noise_covariance, state_matrices
+
+__all__ = ["TIP_MOMENTS_SIZE", "chain_model", "expm", "expm_batched", "linearize", "lyapunov", "noise_covariance",
+           "partition_free", "principal_2x2", "project_covariance", "project_state", "propagate", "spatial_chain",
+           "state_matrices", "stationary_solution", "step_moments", "tip_moments", "van_loan"]

@@ -1,0 +1,82 @@
+"""State matrices of the planar models and the white-noise intensity B diag(w) B^T."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .compiled import jit as _jit
+
+
+@_jit
+def noise_covariance(B, weights):
+    """Q = B diag(weights) B^T for each (N, w) input matrix of a (P, N, w) batch."""
+    P, N, w = B.shape
+    Q = np.zeros((P, N, N))
+    for p in range(P):
+        for k in range(w):
+            wk = weights[k]
+            if wk == 0.0:
+                continue
+            for a in range(N):
+                v = wk * B[p, a, k]
+                if v == 0.0:
+                    continue
+                for b in range(N):
+                    Q[p, a, b] += v * B[p, b, k]
+    return Q
+
+
+@_jit
+def state_matrices(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input):
+    """State matrix and input columns of y = [q, qd, road] (see statespace).
+
+    Parameters
+    ----------
+    D : (P, f, f) mass; K, C : (f, f).
+    road_k, road_c : (s, f) road input vectors f_d, f_v (s = 0 without road).
+    decay : alpha |v|, 1/s, the road states' decay rate.
+    mech_inputs : (P, f, w) input columns acting through D^-1 (base
+        accelerations); w = 0 for wheeled models, whose noise inputs are the
+        road innovations.
+    fwd_input : (P, f) forward-acceleration input.
+
+    Returns
+    -------
+    A : (P, N, N); B : (P, N, s + w); accel : (P, N).
+    """
+    P, f, _ = D.shape
+    s = road_k.shape[0]
+    w = mech_inputs.shape[2]
+    N = 2 * f + s
+    A = np.zeros((P, N, N))
+    B = np.zeros((P, N, s + w))
+    accel = np.zeros((P, N))
+    rhs = np.empty((f, 2 * f + 2 * s + w + 1))
+    for p in range(P):
+        # one solve for every column that D^-1 multiplies
+        for a in range(f):
+            for b in range(f):
+                rhs[a, b] = K[a, b]
+                rhs[a, f + b] = C[a, b]
+            for k in range(s):
+                rhs[a, 2 * f + k] = road_k[k, a] - decay * road_c[k, a]
+                rhs[a, 2 * f + s + k] = road_c[k, a]
+            for k in range(w):
+                rhs[a, 2 * f + 2 * s + k] = mech_inputs[p, a, k]
+            rhs[a, 2 * f + 2 * s + w] = fwd_input[p, a]
+        X = np.linalg.solve(D[p], rhs)
+        for a in range(f):
+            A[p, a, f + a] = 1.0
+            for b in range(f):
+                A[p, f + a, b] = -X[a, b]
+                A[p, f + a, f + b] = -X[a, f + b]
+            for k in range(s):
+                A[p, f + a, 2 * f + k] = X[a, 2 * f + k]
+                B[p, f + a, k] = X[a, 2 * f + s + k]
+            for k in range(w):
+                B[p, f + a, s + k] = X[a, 2 * f + 2 * s + k]
+            accel[p, f + a] = X[a, 2 * f + 2 * s + w]
+        for k in range(s):
+            A[p, 2 * f + k, 2 * f + k] = -decay
+            B[p, 2 * f + k, k] = 1.0
+    return A, B, accel
