@@ -278,7 +278,8 @@ def test_reading_process_gives_the_same_items(tmp_path, drive_bag):
     # the forked reader hands over exactly what reading here gives: items, errors, skipped topics, time range;
     # a truncated bag and a bag with pass-through, undecodable and unused topics included
     from mobman_ros.bag import BagReader
-    from mobman_ros.offline import _ForkedInputs, _Inputs
+    from mobman_ros.offline.inputs import ForkedInputs, Inputs
+    from mobman_ros.offline.items import UndecodableInput
 
     _, _, drive = drive_bag
     cut = tmp_path / "cut.mcap"
@@ -295,29 +296,30 @@ def test_reading_process_gives_the_same_items(tmp_path, drive_bag):
     kinds = {"/joint_states": "joint_states", "/odom": "odometry"}
     for path in (drive, cut, mixed):
         with BagReader(path) as reader:
-            local = _Inputs(reader, kinds, ("/tf",))
+            local = Inputs(reader, kinds, ("/tf",))
             here = list(local)
-        forked = _ForkedInputs(path, kinds, ("/tf",))
+        forked = ForkedInputs(path, kinds, ("/tf",))
         try:
             there = list(forked)
         finally:
             forked.close()
         assert there == here and len(here) > 10
         assert (forked.errors, forked.skipped, forked.time_range) == (local.errors, local.skipped, local.time_range)
-    assert forked.skipped["/unused"] == 8 and any(item[3] is None for item in here)  # (mixed: skipped, undecodable)
+    assert forked.skipped["/unused"] == 8 and any(type(item) is UndecodableInput for item in here)  # (mixed: skipped, undecodable)
 
 
 def test_reading_process_stops_with_the_estimator(tmp_path, drive_bag):
     # items left untaken (an error downstream): close stops the reader; a bag it cannot read is a BagError here
-    from mobman_ros.offline import _ForkedInputs
+    from mobman_ros.offline.inputs import ForkedInputs
+    from mobman_ros.offline.items import JointStateInput, ScalarInput
 
     _, _, drive = drive_bag
-    forked = _ForkedInputs(drive, {"/joint_states": "joint_states", "/odom": "odometry"}, ())
+    forked = ForkedInputs(drive, {"/joint_states": "joint_states", "/odom": "odometry"}, ())
     first = next(iter(forked))
-    assert first[2] in ("joint_states", "odometry")
+    assert type(first) in (JointStateInput, ScalarInput)
     forked.close()
     assert not forked._child.is_alive()
-    missing = _ForkedInputs(tmp_path / "nope.mcap", {"/joint_states": "joint_states"}, ())
+    missing = ForkedInputs(tmp_path / "nope.mcap", {"/joint_states": "joint_states"}, ())
     with pytest.raises(BagError, match="nope.mcap"):
         list(missing)
     missing.close()

@@ -1,0 +1,160 @@
+"""process_bag: the estimator's loop over a bag's input items, its outputs handed to the writer."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+from ..bag.errors import BagError
+from ..bag.reader import BagReader
+from ..core.spec import ModelSpec
+from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
+from ..messages import TYPES, tf_static_message
+from ..outputs import OutputConfig, OutputStage, default_frame
+from .fork import FORK
+from .inputs import INPUT_TYPES, ForkedInputs, Inputs
+from .items import JointStateInput, OtherMessage, ScalarInput
+from .outputs import ForkedOutputs, Outputs
+from .report import ProcessReport
+
+
+@dataclass(frozen=True)
+class InputTopics:
+    """Input topic names."""
+
+    joint_states: str = "/joint_states"
+    odometry: str = "/odom"
+    accel: str = ""  # e.g. /accel/filtered (geometry_msgs/msg/AccelWithCovarianceStamped)
+    passthrough: tuple[str, ...] = ("/tf",)
+
+
+def default_jobs() -> int:
+    """2 where processes can be forked and there is a second core, else 1."""
+    return 2 if FORK is not None and (os.cpu_count() or 1) >= 2 else 1
+
+
+def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path, *,
+                estimator: EstimatorConfig | None = None, outputs: OutputConfig | None = None,
+                topics: InputTopics | None = None, progress: Callable[[int], None] | None = None,
+                jobs: int | None = None) -> ProcessReport:
+    """Run the estimator over a bag and write its outputs.
+
+    Parameters
+    ----------
+    progress
+        Called with the number of messages taken so far, every 1000. An
+        exception it raises (KeyboardInterrupt, say) stops the run: the
+        helper processes are stopped and the output bag is closed with what
+        was written, complete and readable.
+    jobs
+        1: everything in this process. 2 (or more): the estimator here, the
+        bag read and decoded by one forked process (it runs ahead, through
+        the estimator's start-up too) and the output messages built and
+        written by another: about twice as fast on two cores, the same
+        messages. Default :func:`default_jobs`.
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be opened, is empty, or lacks the needed topics,
+        or the output cannot be written.
+    """
+    topics = topics or InputTopics()
+    jobs = default_jobs() if jobs is None else int(jobs)
+    if jobs < 1:
+        raise ValueError(f"jobs: must be 1 or more, got {jobs}")
+    est = TipVarianceEstimator(spec, estimator)
+    out_cfg = outputs or OutputConfig(frame_id=default_frame(spec.wheeled),
+                                      hardware_id=spec.name or spec.model)
+    stage = OutputStage(out_cfg)
+    report = ProcessReport()
+    kinds = {topics.joint_states: "joint_states"}
+    if spec.wheeled:
+        kinds[topics.odometry] = "odometry"
+        if topics.accel:
+            kinds[topics.accel] = "accel"
+    forked = jobs > 1 and FORK is not None
+    with BagReader(input_path) as reader:
+        available = reader.topics()
+        if available and topics.joint_states not in available:
+            raise BagError(f"{input_path}: no {topics.joint_states} topic (topics: {', '.join(sorted(available))})")
+        if available and spec.wheeled and topics.odometry not in available:
+            raise BagError(f"{input_path}: a {spec.model} needs {topics.odometry} (topics: "
+                           f"{', '.join(sorted(available))})")
+        sink = (ForkedOutputs if forked else Outputs)(output_path, out_cfg, spec.n_links)
+        try:
+            inputs = (ForkedInputs(input_path, kinds, topics.passthrough) if forked
+                      else Inputs(reader, kinds, topics.passthrough))
+            try:
+                _run(inputs, est, stage, sink, topics, report, progress)
+                report.written.update(sink.close())
+            finally:
+                inputs.close()
+        finally:
+            sink.abort()
+        report.errors.extend(inputs.errors)
+        for topic, count in inputs.skipped.items():
+            report.read[topic] += count
+            report.not_consumed[topic] += count
+        span = inputs.time_range
+    if span is None:
+        if report.errors:
+            raise BagError(f"{input_path}: no readable messages ({'; '.join(report.errors)})")
+        raise BagError(f"{input_path}: the bag holds no messages")
+    report.bag_seconds = (span[1] - span[0]) * 1e-9
+    return report
+
+
+def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, sink: Outputs,
+         topics: InputTopics, report: ProcessReport, progress: Callable[[int], None] | None) -> None:
+    """Feed the input items (:mod:`.items`) to the estimator in order; hand what comes out to ``sink``."""
+    wrote_static = False
+    read, used = report.read, report.used
+    note_input, on_joint_state, on_odometry = stage.note_input, est.on_joint_state, est.on_odometry
+    for n, item in enumerate(items):
+        if progress is not None and n % 1000 == 0:
+            progress(n)
+        topic, log_ns = item.topic, item.log_ns
+        read[topic] += 1
+        if not wrote_static:
+            sink.messages([("/tf_static", TYPES["tf_static"],
+                            tf_static_message(log_ns * 1e-9, stage.config.frame_id,
+                                              "tip_variance_model_origin", est.config.origin))], log_ns)
+            wrote_static = True
+        kind = type(item)
+        if kind is JointStateInput:
+            stamp = item.stamp
+            note_input("joint_states", stamp)
+            result = on_joint_state(stamp, item.names, item.positions)
+            stale = ""
+            if type(result) is Rejection:
+                stale = result.reason if "odometry" in result.reason else ""
+            else:
+                stage.note_estimate(result)
+                sink.estimate(result, log_ns)
+            diagnostics = stage.on_time(stamp if math.isfinite(stamp) else log_ns * 1e-9, est.counters, stale)
+            if diagnostics:
+                sink.messages(diagnostics, log_ns)
+        elif kind is ScalarInput:
+            if item.kind == "odometry":
+                note_input("odometry", item.stamp)
+                result = on_odometry(item.stamp, item.value)
+            else:
+                result = est.on_accel(item.stamp, item.value)
+        elif kind is OtherMessage:
+            if topic in topics.passthrough:
+                sink.passthrough(item)
+                report.passed[topic] += 1
+            else:
+                report.not_consumed[topic] += 1
+            continue
+        else:  # UndecodableInput
+            report.reject(topic, f"undecodable as {INPUT_TYPES[item.kind]}: {item.reason}")
+            continue
+        if type(result) is Rejection:
+            report.reject(topic, result.reason)
+        else:
+            used[topic] += 1
