@@ -11,8 +11,7 @@ from typing import Sequence
 import numpy as np
 
 from ..bag.errors import BagError
-from ..core.builder import build_linear_model, modal_frequencies
-from ..core.identify import KINDS, HarmonicTest, identifiability_index, parameter_names, plan_experiment
+from ..core.identify import KINDS, parameter_names, plan_on_grid
 from ..core.spec import write_model_file
 from ..identification import DEFAULT_KINDS, CampaignConfig, parse_known, report
 from ..identification import run as run_campaign
@@ -67,26 +66,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _plan(spec, names, n: int) -> int:
-    grid = np.radians(np.arange(-180, 180, 30.0))
-    poses = np.array(np.meshgrid(*[grid] * spec.n_links, indexing="ij")).reshape(spec.n_links, -1).T
-    wn = modal_frequencies(build_linear_model(spec, poses))
-    candidates = []
-    for th, w in zip(poses, wn):
-        for omega in (0.6 * w[0], math.sqrt(w[0] * w[-1]), 1.4 * w[-1]):
-            candidates.append(HarmonicTest(th, float(omega), "z", 1.0, np.zeros(3, complex), np.full(3, 1e-5)))
-    chosen = plan_experiment(spec, candidates, n, names)
-    planned = identifiability_index(spec, [candidates[i] for i in chosen], names)
-    rng = np.random.default_rng(0)
-    randoms = [identifiability_index(spec, [candidates[i] for i in rng.choice(len(candidates), n, replace=False)],
-                                     names) for _ in range(20)]
-    print(f"plan of {n} tests over {len(candidates)} candidates (joint grid 30 deg, 3 frequencies per pose), "
-          f"Id over {len(names)} parameters:")
-    for i in chosen:
-        c = candidates[i]
-        pose = ", ".join(f"{name}={math.degrees(a):.0f} deg" for name, a in zip(spec.joint_names, c.theta))
-        print(f"  {pose}   {c.omega / (2 * math.pi):.3f} Hz")
-    print(f"Id of the plan {planned:.4g}; random plans of the same size: median {np.median(randoms):.4g}, "
-          f"best {max(randoms):.4g} (20 draws)")
+    plan = plan_on_grid(spec, names, n)
+    print(f"plan of {n} tests over {len(plan.candidates)} candidates (joint grid {plan.grid_step_deg:g} deg, "
+          f"3 frequencies per pose), Id over {len(names)} parameters:")
+    for test in plan.chosen:
+        pose = ", ".join(f"{name}={math.degrees(a):.0f} deg" for name, a in zip(spec.joint_names, test.theta))
+        print(f"  {pose}   {test.omega / (2 * math.pi):.3f} Hz")
+    print(f"Id of the plan {plan.index:.4g}; random plans of the same size: median {np.median(plan.random_indices):.4g}, "
+          f"best {max(plan.random_indices):.4g} ({len(plan.random_indices)} draws)")
     return 0
 
 
@@ -172,7 +159,9 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.json:
         _write_json(args.json, rep)
     if args.plot:
-        _plot(args.plot, result)
+        from ..report.identification_plot import plot_identification
+
+        plot_identification(args.plot, result)
     if not result.converged:
         print("error: the fit did not converge; no corrected model written", file=sys.stderr)
         return EXIT_NOT_CONVERGED
@@ -185,43 +174,6 @@ def _main(argv: Sequence[str] | None) -> int:
 def _write_json(path: str, data: dict) -> None:
     with open(path, "w", encoding="utf-8") as f:
         json.dump(data, f, indent=2)
-
-
-def _plot(path: str, result) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
-    rel = result.estimate / result.nominal - 1.0
-    err = np.where(result.identified, result.std_error / result.nominal, 0.0)
-    colours = ["#1f77b4" if ok else "#bbbbbb" for ok in result.identified]
-    a.bar(range(len(rel)), 100 * rel, yerr=100 * err, color=colours, capsize=3)
-    a.set_xticks(range(len(rel)), result.names, rotation=60, ha="right", fontsize=8)
-    a.set_ylabel("estimate / nominal - 1 (%)")
-    kept = not all(result.identified)
-    a.set_title("parameter deviations" + (" (grey: not identifiable, kept at nominal)" if kept else ""))
-    # one singular value per fitted parameter: those the tests cannot see are zero (drawn at the floor)
-    n = len(result.names)
-    s = np.zeros(n)
-    given = result.identifiability.singular_values[:n]
-    s[:given.size] = given
-    floor = max(float(s[s > 0].min()) if np.any(s > 0) else 1.0, 1e-300) * 1e-3
-    seen = s > 0
-    b.semilogy(np.arange(1, n + 1)[seen], s[seen], "o-", color="#1f77b4", label="singular value")
-    if not seen.all():
-        b.semilogy(np.arange(1, n + 1)[~seen], np.full((~seen).sum(), floor), "o", mfc="none", color="#1f77b4",
-                   label="zero (a direction no test sees)")
-    rank = result.identifiability.rank
-    b.axvline(rank + 0.5, color="r", ls="--", label=f"rank {rank} of {n}")
-    b.set_xlabel("index")
-    b.set_ylabel("singular value (scaled)")
-    b.legend(fontsize=8)
-    b.set_title("singular values of the propagation matrix")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg
 
-from .builder import build_linear_model
+from .builder import build_linear_model, modal_frequencies
 from .errors import CoreError
 from .spec import ModelSpec
 
@@ -357,3 +357,41 @@ def predicted_relative_errors(spec: ModelSpec, tests: list[HarmonicTest], names:
 def identifiability_index(spec: ModelSpec, tests: list[HarmonicTest], names: list[str]) -> float:
     """Id (9.37) of a test set over ``names``."""
     return identifiability(spec, tests, names, rank=len(names)).Id
+
+
+@dataclass(frozen=True)
+class GridPlan:
+    """An experiment planned over a grid of poses (:func:`plan_on_grid`).
+
+    Attributes
+    ----------
+    candidates : the tests considered: every pose of the grid at three frequencies (below the first mode,
+        between the first and last, above the last).
+    chosen : the tests of the plan.
+    index : the plan's identifiability index.
+    random_indices : the index of random plans of the same size, for comparison.
+    grid_step_deg : the grid's step, deg.
+    """
+
+    candidates: list
+    chosen: list
+    index: float
+    random_indices: list
+    grid_step_deg: float
+
+
+def plan_on_grid(spec: ModelSpec, names: list[str], n: int, *, step_deg: float = 30.0, draws: int = 20,
+                 seed: int = 0) -> GridPlan:
+    """Plan ``n`` tests for ``names`` over a joint grid of ``step_deg``, and compare with ``draws`` random plans."""
+    grid = np.radians(np.arange(-180, 180, step_deg))
+    poses = np.array(np.meshgrid(*[grid] * spec.n_links, indexing="ij")).reshape(spec.n_links, -1).T
+    wn = modal_frequencies(build_linear_model(spec, poses))
+    candidates = []
+    for th, w in zip(poses, wn):
+        for omega in (0.6 * w[0], math.sqrt(w[0] * w[-1]), 1.4 * w[-1]):
+            candidates.append(HarmonicTest(th, float(omega), "z", 1.0, np.zeros(3, complex), np.full(3, 1e-5)))
+    chosen = [candidates[i] for i in plan_experiment(spec, candidates, n, names)]
+    rng = np.random.default_rng(seed)
+    randoms = [identifiability_index(spec, [candidates[i] for i in rng.choice(len(candidates), n, replace=False)],
+                                     names) for _ in range(draws)]
+    return GridPlan(candidates, chosen, identifiability_index(spec, chosen, names), randoms, step_deg)
