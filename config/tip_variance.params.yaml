@@ -21,7 +21,9 @@ tip_variance:
     max_accel: 0.0                 # m/s^2; 0: the model's limits.max_accel, else 20
     diagnostics_period: 1.0
     executor: events               # or single (the standard single-threaded executor)
-    tolerance: 0.0                 # m: the k-sigma major vibration ~/speed_limit keeps; 0: no speed limit
+    tolerance: 0.0                 # m: the k-sigma vibration ~/speed_limit keeps and ~/settled waits for; 0: off
     sigma_level: 2.0
     measure: body                  # body | level | velocity
     speed_limit_period: 1.0        # s: recomputed at most this often, when the pose moved
+    settled_hysteresis: 0.1        # ~/settled turns true below (1 - this) x tolerance, false above it
+    settled_dwell: 0.5             # s below that before ~/settled turns true

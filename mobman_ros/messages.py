@@ -321,17 +321,10 @@ def tf_static_message(seconds: float, frame_id: str, child: str, origin: tuple[f
                                           "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}]}
 
 
-_FIELDS: dict[type, dict[str, tuple[str, Any]]] = {}
-
-
 def _fields(cls: type) -> dict[str, tuple[str, Any]]:
-    """name -> (type string, slot type) of an rclpy message class, cached (the lookups are slow)."""
-    fields = _FIELDS.get(cls)
-    if fields is None:
-        types = cls.get_fields_and_field_types()
-        fields = {name: (types[name], slot) for name, slot in zip(types, cls.SLOT_TYPES)}
-        _FIELDS[cls] = fields
-    return fields
+    """name -> (type string, slot type) of an rclpy message class."""
+    types = cls.get_fields_and_field_types()
+    return {name: (types[name], slot) for name, slot in zip(types, cls.SLOT_TYPES)}
 
 
 def fill_ros_message(msg: Any, data: Mapping[str, Any]) -> Any:
@@ -371,16 +364,8 @@ def fill_ros_message(msg: Any, data: Mapping[str, Any]) -> Any:
     return msg
 
 
-_ELEMENTS: dict[tuple[str, ...], type] = {}
-
-
 def _element_class(slot: Any) -> type:
-    value_type = slot.value_type
-    key = (*value_type.namespaces, value_type.name)
-    cls = _ELEMENTS.get(key)
-    if cls is None:
-        import importlib
+    import importlib
 
-        cls = getattr(importlib.import_module(".".join(value_type.namespaces)), value_type.name)
-        _ELEMENTS[key] = cls
-    return cls
+    value_type = slot.value_type
+    return getattr(importlib.import_module(".".join(value_type.namespaces)), value_type.name)

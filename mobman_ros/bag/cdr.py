@@ -313,9 +313,6 @@ class JointStateSample(NamedTuple):
     positions: tuple[float, ...]  # rad (or m for prismatic joints)
 
 
-_new = tuple.__new__  # a named tuple made this way skips its Python-level __new__ (half the cost, once per message)
-
-
 class ScalarSample(NamedTuple):
     """A stamped scalar: Odometry twist.twist.linear.x (m/s) or an acceleration's linear.x (m/s^2)."""
 
@@ -414,7 +411,7 @@ def decode_joint_state(data: bytes) -> JointStateSample:
         if len(_DOUBLES) > 64:
             _DOUBLES.clear()
         unpack = _DOUBLES[count] = struct.Struct(f"<{count}d").unpack_from
-    return _new(JointStateSample, (stamp, names, unpack(data, off)))
+    return JointStateSample(stamp, names, unpack(data, off))
 
 
 _DOUBLES: dict[int, Callable] = {}  # n -> unpack_from of n little-endian doubles (the struct cache keys on the text)
@@ -427,7 +424,7 @@ def decode_odometry_speed(data: bytes) -> ScalarSample:
     off = _skip_string(data, off)  # child_frame_id
     off = _align8(off) + 8 * (7 + 36)  # past pose.pose and pose.covariance
     (speed,) = _F64.unpack_from(data, off)
-    return _new(ScalarSample, (stamp, speed))
+    return ScalarSample(stamp, speed)
 
 
 @_guard
@@ -435,7 +432,7 @@ def decode_accel_x(data: bytes) -> ScalarSample:
     """Stamp and accel.accel.linear.x of a geometry_msgs/msg/AccelWithCovarianceStamped."""
     stamp, off = _header_stamp(data)
     (accel,) = _F64.unpack_from(data, _align8(off))
-    return _new(ScalarSample, (stamp, accel))
+    return ScalarSample(stamp, accel)
 
 
 #: msgtype -> fast decoder of the fields the estimator reads.

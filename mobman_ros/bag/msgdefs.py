@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import re
 import sys
-from functools import lru_cache
 from pathlib import Path
 
 from .errors import BagError
@@ -35,7 +34,6 @@ def _share_dirs() -> list[Path]:
     return dirs
 
 
-@lru_cache(maxsize=None)
 def _msg_file(package: str, name: str) -> str:
     for share in _share_dirs():
         path = share / package / "msg" / f"{name}.msg"
@@ -66,7 +64,6 @@ def _dependencies(package: str, text: str) -> list[tuple[str, str]]:
     return deps
 
 
-@lru_cache(maxsize=None)
 def schema_text(msgtype: str) -> str:
     """ros2msg schema text of ``pkg/msg/Type`` with all dependencies appended."""
     try:

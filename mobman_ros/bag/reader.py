@@ -283,7 +283,6 @@ def _chunk_messages(chunk: Chunk, heads: Mapping[int, tuple], dropped: Counter) 
     out = []
     off, end = 0, len(data)
     head, message_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
-    new = tuple.__new__  # RawMessage(...) through its Python-level __new__ costs twice as much
     while off < end:
         opcode, length = head(data, off)
         body = off + _RECORD_HEAD_SIZE
@@ -297,7 +296,7 @@ def _chunk_messages(chunk: Chunk, heads: Mapping[int, tuple], dropped: Counter) 
                 dropped[channel_id] += 1
                 continue
             topic, msgtype, schema, info = channel
-            out.append(new(RawMessage, (topic, msgtype, log_time, data[body + _MESSAGE_HEAD_SIZE:off], schema, info)))
+            out.append(RawMessage(topic, msgtype, log_time, data[body + _MESSAGE_HEAD_SIZE:off], schema, info))
     return out
 
 

@@ -17,7 +17,6 @@ import io
 import math
 from contextlib import redirect_stderr
 from dataclasses import dataclass
-from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +57,7 @@ class Chain:
     axes : (n, 3) unit rotation axes, in each joint's frame.
     tip_transform : (4, 4) the tip link's frame in the last joint's frame (the root's without joints).
     bodies : every rigid body that moves with the chain.
+    body_arrays : the same, stacked (:func:`stack_bodies`).
     """
 
     root: str
@@ -67,20 +67,11 @@ class Chain:
     axes: np.ndarray
     tip_transform: np.ndarray
     bodies: tuple[Body, ...]
+    body_arrays: "BodyArrays"  # the bodies stacked, for the compiled kinematics
 
     @property
     def n_joints(self) -> int:
         return len(self.joint_names)
-
-    @cached_property
-    def body_arrays(self) -> "BodyArrays":
-        """The bodies as stacked arrays, for the vectorised kinematics."""
-        carrier = np.array([b.frame for b in self.bodies], dtype=int)
-        return BodyArrays(carrier, np.arange(self.n_joints)[None, :] <= carrier[:, None],
-                          np.array([b.transform for b in self.bodies]).reshape(-1, 4, 4),
-                          np.array([b.mass for b in self.bodies], dtype=float),
-                          np.array([b.inertia for b in self.bodies]).reshape(-1, 3, 3))
-
 
 @dataclass(frozen=True)
 class BodyArrays:
@@ -91,6 +82,15 @@ class BodyArrays:
     transforms: np.ndarray  # (b, 4, 4) inertial frames in the carrying frames
     masses: np.ndarray  # (b,) kg
     inertias: np.ndarray  # (b, 3, 3) about the centroids, inertial axes
+
+
+def stack_bodies(bodies, n_joints: int) -> BodyArrays:
+    """The bodies as stacked arrays."""
+    carrier = np.array([b.frame for b in bodies], dtype=int)
+    return BodyArrays(carrier, np.arange(n_joints)[None, :] <= carrier[:, None],
+                      np.array([b.transform for b in bodies]).reshape(-1, 4, 4),
+                      np.array([b.mass for b in bodies], dtype=float),
+                      np.array([b.inertia for b in bodies]).reshape(-1, 3, 3))
 
 
 def rotation_rpy(rpy) -> np.ndarray:
@@ -241,4 +241,4 @@ def chain_from_urdf(xml: str, root: str, tip: str, where: str = "urdf") -> Chain
             mass, local, tensor = inertia
             bodies.append(Body(link, frame, T @ local, mass, tensor))
     return Chain(root, tip, tuple(names), np.array(origins).reshape(-1, 4, 4), np.array(axes).reshape(-1, 3),
-                 frame_of[tip][1], tuple(bodies))
+                 frame_of[tip][1], tuple(bodies), stack_bodies(bodies, len(names)))

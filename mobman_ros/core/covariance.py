@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
@@ -229,14 +228,8 @@ def damping_is_definite(C: np.ndarray) -> bool:
     alpha |v|.) Saves the batched eigenvalue check in sweeps.
     """
     C = np.asarray(C, dtype=float)
-    return _definite(C.tobytes(), C.shape[0])
-
-
-@lru_cache(maxsize=64)
-def _definite(data: bytes, n: int) -> bool:
-    # damping matrices repeat (one per model): decide once
     try:
-        np.linalg.cholesky(np.frombuffer(data).reshape(n, n))
+        np.linalg.cholesky(C)
     except np.linalg.LinAlgError:
         return False
     return True

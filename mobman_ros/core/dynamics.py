@@ -30,7 +30,6 @@ the stationary update 0.94 ms dense -> see README; the transient step
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
@@ -92,31 +91,22 @@ class ModalDynamics:
         """expm(A t) and the zero-order-hold input int_0^t expm(A s) ds b."""
         return self.transition(t), self._through(_phi1(self.lam, t), b)
 
-    @cached_property
-    def _W_h(self) -> np.ndarray:
-        return _herm(self.W)
+    def _modal(self, Q: np.ndarray) -> np.ndarray:
+        return self.W @ Q @ _herm(self.W)
 
-    @cached_property
-    def _V_h(self) -> np.ndarray:
-        return _herm(self.V)
-
-    @cached_property
     def _pairs(self) -> np.ndarray:
         """lam_i + conj lam_j."""
         return self.lam[..., :, None] + np.conj(self.lam[..., None, :])
-
-    def _modal(self, Q: np.ndarray) -> np.ndarray:
-        return self.W @ Q @ self._W_h
 
     def noise(self, Q: np.ndarray, t: float) -> np.ndarray:
         """int_0^t expm(A s) Q expm(A s)^T ds, symmetric."""
         e = np.exp(self.lam * t)
         growth = e[..., :, None] * np.conj(e[..., None, :])
-        return _real_symmetric(self.V @ (self._modal(Q) * _phi1(self._pairs, t, growth)) @ self._V_h)
+        return _real_symmetric(self.V @ (self._modal(Q) * _phi1(self._pairs(), t, growth)) @ _herm(self.V))
 
     def lyapunov(self, Q: np.ndarray) -> np.ndarray:
         """P of A P + P A^T + Q = 0 (A Hurwitz: see :meth:`check_stable`)."""
-        return _real_symmetric(self.V @ (-self._modal(Q) / self._pairs) @ self._V_h)
+        return _real_symmetric(self.V @ (-self._modal(Q) / self._pairs()) @ _herm(self.V))
 
     def check_stable(self, what: str) -> None:
         """Raise :class:`NoStationaryCovarianceError` unless every mode decays."""

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
@@ -96,12 +95,9 @@ def principal_axes(cov: np.ndarray) -> PrincipalAxes:
     return PrincipalAxes(variances.reshape(batch + (2,)), angle.reshape(batch))
 
 
-@lru_cache(maxsize=8)
 def _unit_circle(n: int) -> np.ndarray:
     t = np.linspace(0.0, 2.0 * np.pi, n)
-    circle = np.stack([np.cos(t), np.sin(t)], axis=-1)
-    circle.flags.writeable = False
-    return circle
+    return np.stack([np.cos(t), np.sin(t)], axis=-1)
 
 
 def ellipse_points(center: np.ndarray, axes: PrincipalAxes, k: float = 1.0,

@@ -257,8 +257,6 @@ class TransientPropagator:
         self._step: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._delay: DelayLine | None = None
         self._fastest: tuple = (None, 0.0)  # (model, its mechanical rate)
-        # (speed, dt in us) of the last steady step: the same again, with the model in use, reuses its matrices
-        self._last_steady: tuple | None = None
         # quarter car, or non-wheeled without modulation: Q is constant while pose and speed are
         self._steady_kind = spec.model != "half_car" and (spec.wheeled or spec.base_excitation.modulation is None)
 
@@ -306,7 +304,6 @@ class TransientPropagator:
         theta = normalize_theta(self.spec, theta)
         speed = float(speed)
         ss = self._prepare(theta, speed, model)
-        self._last_steady = None
         self.time = 0.0
         N = ss.n_state
         spec = self.spec
@@ -378,15 +375,6 @@ class TransientPropagator:
 
     def _step_matrices(self, dt, theta, speed, forward_accel, model) -> tuple:
         """Phi, Qd, Gamma of a step (checked inputs), and the acceleration as a float."""
-        memo = self._last_steady
-        # (the chained comparisons are False for NaN and infinities: those go the checked way below)
-        # (self.model changes only through _prepare below or initialize, which both renew or clear the memo)
-        if (memo is not None and model is not None and model is self.model and speed == memo[0]
-                and 0.0 < dt < math.inf and round(dt * 1e6) == memo[1] and -math.inf < forward_accel < math.inf):
-            # the same pose, speed and step as the last steady one (an arm at rest at a steady speed): the same
-            # matrices, without the checks and the cache keys of the way below
-            return (*self._step, float(forward_accel))
-        self._last_steady = None
         dt, speed, forward_accel = checked_step(self.P, dt, speed, forward_accel)
         if model is not None and model is self.model and self._cache_key[1] == abs(speed):
             ss = self._ss  # the caller's model is the one in use (an arm at rest): nothing to check or rebuild
@@ -394,7 +382,6 @@ class TransientPropagator:
             ss = self._prepare(normalize_theta(self.spec, theta), speed, model)
         if self._steady_kind:
             Phi, Qd, gamma = self._steady_step(ss, speed, dt)
-            self._last_steady = (speed, round(dt * 1e6))
         elif self.spec.model == "half_car":
             delay = self._delay
             if abs(speed) > REST_SPEED and np.sign(speed) != delay.direction:
@@ -424,7 +411,7 @@ class TransientPropagator:
         rounding, so equal steps differ there.
         """
         key = (self._cache_key, round(dt * 1e6))
-        if key != self._step_key:
+        if key != self._step_key:  # kept: an arm at rest at a steady speed, an update 31 -> 9 us (quarter car)
             self._step = van_loan_with_input(ss.A[0], noise_intensity(self.model, ss, speed)[0], ss.accel_input[0], dt)
             self._step_key = key
         return self._step
