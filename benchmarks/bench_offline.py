@@ -26,7 +26,10 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from mobman_ros.core.spec import load_model
+from mobman_ros.messages import ESTIMATE_ROW
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
 
@@ -41,7 +44,10 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, nargs="+", default=[2, 1],
                         help="mobman-process --jobs to time (2: outputs in a second process; 1: one process)")
     parser.add_argument("--repeat", type=int, default=1, help="runs of each configuration")
+    parser.add_argument("--no-io", dest="io", action="store_false",
+                        help="skip the comparison of the hand-written bag I/O with the libraries")
     args = parser.parse_args()
+    reference = None
     print(f"machine speed: a 10^7-step Python loop takes {_python_loop_seconds():.2f} s (compare runs by it)")
     spec = load_model(MODEL)
     seconds = args.minutes * 60.0
@@ -61,6 +67,102 @@ def main() -> None:
                     print(f"  jobs {jobs}, {mode:<10} command {own:5.2f} s = {seconds / own:6.1f}x real time "
                           f"({own / n_joint_states * 1e6:5.1f} us per joint state); whole command {wall:5.2f} s "
                           f"= {seconds / wall:6.1f}x")
+                    if jobs == 1 and mode == "transient":
+                        reference = own
+        if args.io:
+            if reference is None:
+                reference, _ = _run_command(bag, Path(tmp) / "out_transient.mcap", "transient", 1)
+            _io_comparison(bag, Path(tmp) / "out_transient.mcap", Path(tmp), reference, seconds)
+
+
+def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, seconds: float) -> None:
+    """The hand-written bag I/O (bag/reader.py's chunk reader, bag/cdr.py's codecs, bag/mcap_writer.py) against
+    the libraries doing the same work on the same files, and what each would make of the whole command
+    (jobs 1, transient: its time less the hand-written part's, plus the library's)."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.typesys import Stores, get_typestore
+
+    from mobman_ros.bag import BagReader, BagWriter
+    from mobman_ros.bag.cdr import DECODERS
+
+    inputs = ["/joint_states", "/odom"]
+
+    def timed(fn) -> float:
+        start = time.perf_counter()
+        fn()
+        return time.perf_counter() - start
+
+    def read_ours():
+        with BagReader(bag) as reader:
+            for raw in reader.messages(topics=inputs):
+                DECODERS[raw.msgtype](raw.data)
+
+    def read_mcap_ros2():
+        with open(bag, "rb") as f:
+            for _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=inputs):
+                pass
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+
+    def read_mcap_rosbags():
+        with open(bag, "rb") as f:
+            for schema, _, message in make_reader(f).iter_messages(topics=inputs):
+                store.deserialize_cdr(message.data, schema.name)
+
+    with BagReader(outputs) as reader:
+        written = [(raw.topic, raw.msgtype, raw.log_time_ns, raw.data, raw.schema) for raw in reader.messages()]
+    per_estimate = [m for m in written if m[0] in ("/tip_variance/pose", "/tip_variance/velocity",
+                                                   "/tip_variance/principal")]
+
+    def write_ours():
+        with BagWriter(tmp / "io_ours.mcap") as out:
+            for topic, msgtype, log_ns, data, _ in written:
+                if topic not in out.counts:
+                    out.add_topic(topic, msgtype)
+                out.write_raw(topic, data, log_ns)
+
+    def write_mcap():
+        with open(tmp / "io_mcap.mcap", "wb") as f:
+            writer = Writer(f, compression=CompressionType.ZSTD)
+            writer.start("ros2", "mobman_ros")
+            channels = {}
+            for topic, msgtype, log_ns, data, schema in written:
+                if topic not in channels:
+                    sid = writer.register_schema(msgtype, schema.encoding, schema.data)
+                    channels[topic] = writer.register_channel(topic, "cdr", sid)
+                writer.add_message(channels[topic], log_ns, data, log_ns)
+            writer.finish()
+
+    decoded = [(m[1], store.deserialize_cdr(m[3], m[1])) for m in per_estimate]
+
+    def encode_rosbags():
+        for msgtype, msg in decoded:
+            store.serialize_cdr(msg, msgtype)
+
+    def encode_ours():
+        from mobman_ros.messages import estimate_payloads
+
+        rows = np.zeros((256, ESTIMATE_ROW))
+        for _ in range(0, len(per_estimate) // 3, 256):
+            estimate_payloads(rows, "base_footprint")
+
+    parts = [("read and decode the inputs", read_ours, [("mcap + mcap-ros2", read_mcap_ros2),
+                                                        ("mcap + rosbags", read_mcap_rosbags)]),
+             ("write the outputs (MCAP records)", write_ours, [("mcap Writer", write_mcap)]),
+             ("encode the per-estimate messages (CDR)", encode_ours, [("rosbags", encode_rosbags)])]
+    print(f"hand-written bag I/O against the libraries, the same files (whole command, jobs 1, transient: "
+          f"{command_seconds:.2f} s = {seconds / command_seconds:.0f}x real time):")
+    for what, ours, libraries in parts:
+        t_ours = timed(ours)
+        print(f"  {what}: hand-written {t_ours:.2f} s")
+        for name, lib in libraries:
+            t_lib = timed(lib)
+            whole = command_seconds - t_ours + t_lib
+            print(f"    {name:<18} {t_lib:.2f} s: the command would take {whole:.2f} s "
+                  f"({seconds / whole:.0f}x real time; the hand-written part makes it {whole / command_seconds:.2f}x "
+                  f"faster)")
 
 
 def _run_command(bag: Path, out: Path, mode: str, jobs: int) -> tuple[float, float]:
