@@ -76,15 +76,14 @@ def main() -> None:
 
 
 def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, seconds: float) -> None:
-    """The hand-written bag I/O (bag/reader.py's chunk reader, bag/cdr.py's codecs, bag/mcap_writer.py) against
+    """The hand-written bag I/O (bag/reader.py's chunk reader, bag/cdr.py's codecs) against
     the libraries doing the same work on the same files, and what each would make of the whole command
     (jobs 1, transient: its time less the hand-written part's, plus the library's)."""
     from mcap.reader import make_reader
-    from mcap.writer import CompressionType, Writer
     from mcap_ros2.decoder import DecoderFactory
     from rosbags.typesys import Stores, get_typestore
 
-    from mobman_ros.bag import BagReader, BagWriter
+    from mobman_ros.bag import BagReader
     from mobman_ros.bag.cdr import DECODERS
 
     inputs = ["/joint_states", "/odom"]
@@ -116,25 +115,6 @@ def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, 
     per_estimate = [m for m in written if m[0] in ("/tip_variance/pose", "/tip_variance/velocity",
                                                    "/tip_variance/principal")]
 
-    def write_ours():
-        with BagWriter(tmp / "io_ours.mcap") as out:
-            for topic, msgtype, log_ns, data, _ in written:
-                if topic not in out.counts:
-                    out.add_topic(topic, msgtype)
-                out.write_raw(topic, data, log_ns)
-
-    def write_mcap():
-        with open(tmp / "io_mcap.mcap", "wb") as f:
-            writer = Writer(f, compression=CompressionType.ZSTD)
-            writer.start("ros2", "mobman_ros")
-            channels = {}
-            for topic, msgtype, log_ns, data, schema in written:
-                if topic not in channels:
-                    sid = writer.register_schema(msgtype, schema.encoding, schema.data)
-                    channels[topic] = writer.register_channel(topic, "cdr", sid)
-                writer.add_message(channels[topic], log_ns, data, log_ns)
-            writer.finish()
-
     decoded = [(m[1], store.deserialize_cdr(m[3], m[1])) for m in per_estimate]
 
     def encode_rosbags():
@@ -150,7 +130,6 @@ def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, 
 
     parts = [("read and decode the inputs", read_ours, [("mcap + mcap-ros2", read_mcap_ros2),
                                                         ("mcap + rosbags", read_mcap_rosbags)]),
-             ("write the outputs (MCAP records)", write_ours, [("mcap Writer", write_mcap)]),
              ("encode the per-estimate messages (CDR)", encode_ours, [("rosbags", encode_rosbags)])]
     print(f"hand-written bag I/O against the libraries, the same files (whole command, jobs 1, transient: "
           f"{command_seconds:.2f} s = {seconds / command_seconds:.0f}x real time):")

@@ -6,12 +6,14 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from mcap.well_known import SchemaEncoding, MessageEncoding
+from mcap.writer import CompressionType, Writer
 from mcap_ros2._dynamic import serialize_dynamic
 
 from .cdr import ENCODERS
 from .errors import BagError
-from .mcap_writer import McapWriter
 from .msgdefs import schema_text
+
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 from .qos import PROFILES
 
 
@@ -44,12 +46,11 @@ class BagWriter:
             self._file = open(self.path, "wb")
         except OSError as err:
             raise BagError(f"cannot write {self.path}: {err.strerror or err}") from err
-        try:
-            self._writer = McapWriter(self._file, profile="ros2", library="mobman_ros", compression=compression,
-                                      chunk_size=chunk_size)
-        except BagError:
+        if compression not in _COMPRESSION:
             self._file.close()
-            raise
+            raise BagError(f"compression: must be one of {', '.join(_COMPRESSION)}, got {compression!r}")
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self._writer.start(profile="ros2", library="mobman_ros")
         self._schemas: dict[str, tuple[int, Any]] = {}
         self._channels: dict[str, _Channel] = {}
         self._closed = False
@@ -68,7 +69,7 @@ class BagWriter:
     def _schema(self, msgtype: str, given: tuple[str, bytes] | None = None) -> tuple[int, Any]:
         if msgtype not in self._schemas:
             encoding, data = given if given is not None else (SchemaEncoding.ROS2, schema_text(msgtype).encode())
-            schema_id = self._writer.add_schema(msgtype, encoding, data)
+            schema_id = self._writer.register_schema(msgtype, encoding, data)
             encoder = None
             if given is None:  # a copied schema is only ever written raw
                 try:
@@ -92,7 +93,7 @@ class BagWriter:
             return
         schema_id, encoder = self._schema(msgtype, schema)
         metadata = {"offered_qos_profiles": PROFILES.get(qos, qos)}
-        channel_id = self._writer.add_channel(topic, MessageEncoding.CDR, schema_id, metadata)
+        channel_id = self._writer.register_channel(topic, MessageEncoding.CDR, schema_id, metadata)
         self._channels[topic] = _Channel(channel_id, msgtype, encoder, ENCODERS.get(msgtype) if encoder else None)
 
     def write(self, topic: str, msgtype: str, message: Mapping[str, Any] | Any, log_time_ns: int,
@@ -129,7 +130,7 @@ class BagWriter:
     def _append(self, channel: "_Channel", data: bytes, log_time_ns: int) -> None:
         log_time_ns = int(log_time_ns)
         # (the sequence number counts the topic's messages too: see counts)
-        self._writer.add_message(channel.channel_id, channel.sequence, log_time_ns, log_time_ns, data)
+        self._writer.add_message(channel.channel_id, log_time_ns, data, log_time_ns, channel.sequence)
         channel.sequence += 1
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:

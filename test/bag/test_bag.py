@@ -201,17 +201,21 @@ def test_each_chunk_is_read_once(tmp_path, monkeypatch):
     # chunks apart in time but out of order inside are merged as first read, not read a second time
     from mobman_ros.bag import reader as reader_module
 
+    from mcap.reader import make_reader
+
     path = tmp_path / "reversed.mcap"
-    with BagWriter(path) as bag:
+    with BagWriter(path, chunk_size=1000) as bag:  # small chunks, each out of order inside
         for block in range(6):
             for k in reversed(range(15)):
                 bag.write("/joint_states", "sensor_msgs/msg/JointState", joint_state(k, [float(k), 0.0]),
                           10**9 * (block + 1) + k)
-            bag._writer._close_chunk()  # one chunk per block
+    with open(path, "rb") as f:
+        chunks = len(make_reader(f).get_summary().chunk_indexes)
+    assert chunks > 3
     reads = []
     original = reader_module._chunk_messages
     monkeypatch.setattr(reader_module, "_chunk_messages", lambda *a, **kw: reads.append(1) or original(*a, **kw))
     with BagReader(path) as reader:
         times = [m.log_time_ns for m in reader]
     assert times == sorted(times) and len(times) == 90
-    assert len(reads) == 6
+    assert len(reads) == chunks

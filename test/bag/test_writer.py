@@ -1,13 +1,10 @@
-"""The record-level MCAP writer, read back by mcap (with CRC checks), rosbags and the shared checker."""
-
-import io
+"""BagWriter (mcap's Writer in the ROS 2 profile), read back by mcap (with CRC checks), rosbags and the shared checker."""
 
 import numpy as np
 import pytest
 
 from conftest import mcap_check, read_with_rosbags
 from mobman_ros.bag import BagError, BagReader, BagWriter
-from mobman_ros.bag.mcap_writer import McapWriter
 from mobman_ros.bag.msgdefs import schema_text
 
 RNG = np.random.default_rng(3)
@@ -75,39 +72,6 @@ def test_rosbags_and_the_profile_checker_read_it(tmp_path):
         assert reader.metadata("mobman") == {"k": "v", "n": "300"}
 
 
-def test_message_indexes_locate_every_message(tmp_path):
-    # read each chunk's message index records and check each (log time, offset) against the record there
-    import struct
-
-    import zstandard
-    from mcap.reader import make_reader
-
-    path = tmp_path / "w.mcap"
-    written(path)
-    blob = path.read_bytes()
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    seen = 0
-    for index in summary.chunk_indexes:
-        head = index.chunk_start_offset + 9
-        start, end, size, _crc, clen = struct.unpack_from("<QQQII", blob, head)
-        comp = blob[head + 32:head + 32 + clen].decode()
-        (dlen,) = struct.unpack_from("<Q", blob, head + 32 + clen)
-        data = blob[head + 40 + clen:head + 40 + clen + dlen]
-        records = zstandard.decompress(data, size) if comp == "zstd" else data
-        assert index.chunk_length == 9 + 40 + clen + dlen
-        for channel_id, offset in index.message_index_offsets.items():
-            opcode, _length, cid, nbytes = struct.unpack_from("<BQHI", blob, offset)
-            assert opcode == 0x07 and cid == channel_id
-            entries = struct.unpack_from(f"<{nbytes // 8}Q", blob, offset + 15)
-            for log_time, at in zip(entries[::2], entries[1::2]):
-                op, _, mcid, _, mtime = struct.unpack_from("<BQHIQ", records, at)
-                assert (op, mcid, mtime) == (0x05, channel_id, log_time)
-                assert start <= log_time <= end
-                seen += 1
-    assert seen == 300
-
-
 def test_empty_file_is_valid(tmp_path):
     from mcap.reader import make_reader
 
@@ -120,25 +84,6 @@ def test_empty_file_is_valid(tmp_path):
         assert list(reader.iter_messages()) == []
 
 
-def test_schemas_only_chunk_goes_to_the_data_section():
-    # a channel registered after the last message still reaches a streaming reader
-    from mcap.stream_reader import StreamReader
-
-    buf = io.BytesIO()
-    writer = McapWriter(buf, profile="ros2")
-    schema = writer.add_schema("x/msg/Y", "ros2msg", b"int32 a")
-    writer.add_message(writer.add_channel("/one", "cdr", schema), 0, 5, 5, b"\x00\x01\x00\x00")
-    writer.add_metadata("m", {})  # closes the chunk
-    writer.add_channel("/two", "cdr", schema)
-    writer.finish()
-    buf.seek(0)
-    names = [type(r).__name__ for r in StreamReader(buf, validate_crcs=True).records]
-    assert names.count("Channel") >= 2 and names[-1] == "Footer"
-
-
-def test_bad_use_is_named():
+def test_a_bad_compression_is_named(tmp_path):
     with pytest.raises(BagError, match="compression"):
-        McapWriter(io.BytesIO(), compression="brotli")
-    writer = McapWriter(io.BytesIO())
-    with pytest.raises(BagError, match="unregistered channel 3"):
-        writer.add_message(3, 0, 0, 0, b"")
+        BagWriter(tmp_path / "x.mcap", compression="brotli")
