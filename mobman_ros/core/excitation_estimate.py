@@ -1,0 +1,355 @@
+"""The excitation estimated from a base IMU (MODEL.md section 4): road roughness, or base acceleration intensities.
+
+The IMU is modelled as it samples: each accelerometer sample is the mean
+acceleration over its sample period T, i.e. (v(t + T) - v(t)) / T of the
+velocity at its mounting point, each gyro sample the mean angular rate.
+
+* Wheeled: the model's own response from the road to the body's vertical
+  velocity at the current pose and speed, H_i(w) = i w e_heave (K - w^2 M
+  + i w C)^-1 (f_d,i + i w f_v,i) per corner, with each corner's delay and
+  track correlation, gives the spectrum of the vertical IMU samples per unit
+  road variance, G(f) (one-sided, per Hz, aliases folded in). The measured
+  spectrum is sigma2 G(f) plus the sensor's noise floor; sigma2 is fitted per
+  Welch segment in a band (the band's power over the model's, robust to the
+  notches the axles' delays cut and the window's leakage fills), and its
+  confidence interval comes from the spread of the non-overlapping segments'
+  estimates (Student t), so it
+  carries the number of averages and the fit. ``alpha`` is fitted on a grid
+  when asked (the spectrum's shape; its interval by jackknife over the
+  segments).
+* Non-wheeled: the sample means of white acceleration of intensity q are
+  white with one-sided PSD 2 q per Hz; the angular accelerations come from
+  the differenced mean rates, whose spectrum is q sinc^4(pi f / fs) (folded)
+  per unit intensity. Each axis's q per segment, then as above.
+
+Pure computation: arrays in, small result classes out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import CoreError
+
+#: ISO 8608 classes by the geometric mean of Gd(n0), m^3 (MODEL.md section 4)
+ISO8608 = {"A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6, "E": 4096e-6, "F": 16384e-6, "G": 65536e-6,
+           "H": 262144e-6}
+BASE_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+#: below this speed the road does not move the vehicle: nothing to estimate
+MIN_SPEED = 0.1
+
+
+class ExcitationError(CoreError, ValueError):
+    """The signals cannot give an estimate: says why (too short, not finite, the vehicle at rest...)."""
+
+
+@dataclass(frozen=True)
+class EstimateSettings:
+    """How the spectra are estimated.
+
+    Attributes
+    ----------
+    window : s, the Welch segment length.
+    overlap : fraction of a segment shared with the next, in [0, 1).
+    band : (low, high) Hz of the fit; None: from 2 / window to 0.4 x the sample rate.
+    accel_noise_density, gyro_noise_density : the sensor's white noise, (m/s^2)/sqrt(Hz) and (rad/s)/sqrt(Hz)
+        (one-sided); subtracted from the spectra.
+    fit_alpha : also fit the road's alpha (wheeled).
+    min_segments : the fewest segments an estimate is made from.
+    """
+
+    window: float = 10.0
+    overlap: float = 0.5
+    band: tuple[float, float] | None = None
+    accel_noise_density: float = 0.0
+    gyro_noise_density: float = 0.0
+    fit_alpha: bool = False
+    min_segments: int = 4
+
+    def checked_band(self, fs: float) -> tuple[float, float]:
+        low, high = self.band if self.band is not None else (2.0 / self.window, 0.4 * fs)
+        high = min(high, 0.5 * fs)
+        if not (0.0 <= low < high):
+            raise ExcitationError(f"band: ({low:g}, {high:g}) Hz is empty at a sample rate of {fs:g} Hz")
+        return low, high
+
+
+@dataclass(frozen=True)
+class Interval:
+    """An estimate with its 95 % confidence interval."""
+
+    value: float
+    low: float
+    high: float
+
+
+@dataclass(frozen=True)
+class RoadEstimate:
+    """Road roughness from the body's vertical IMU signal.
+
+    Attributes
+    ----------
+    variance : sigma2, m^2, with its 95 % interval.
+    alpha : 1/m, fitted (with its interval) or the model's (interval None).
+    iso8608_class : the class of Gd(n0) = sigma2 alpha / (pi^2 n0^2), n0 = 0.1 cycles/m.
+    speed : m/s, the mean of the stretches' speeds.
+    segments : Welch segments averaged.
+    band : Hz.
+    """
+
+    variance: Interval
+    alpha: float
+    alpha_ci95: tuple[float, float] | None
+    iso8608_class: str
+    speed: float
+    segments: int
+    band: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class BaseEstimate:
+    """White base acceleration intensities per axis (BASE_AXES), (m/s^2)^2 s or (rad/s^2)^2 s."""
+
+    intensity: dict[str, Interval]
+    segments: int
+    band: tuple[float, float]
+
+
+def segment_spectra(signal: np.ndarray, fs: float, settings: EstimateSettings) -> tuple[np.ndarray, np.ndarray]:
+    """(freqs Hz, (K, F) one-sided PSDs per Hz) of the Welch segments of ``signal`` (Hann, mean removed).
+
+    Raises
+    ------
+    ExcitationError
+        If the signal is not finite or too short for ``settings.min_segments`` segments.
+    """
+    from scipy.signal import spectrogram
+
+    signal = np.asarray(signal, dtype=float)
+    if not np.isfinite(signal).all():
+        raise ExcitationError("the IMU signal holds non-finite samples")
+    n = int(round(settings.window * fs))
+    step = max(1, int(round(n * (1.0 - settings.overlap))))
+    if n < 8 or signal.size < n:
+        raise ExcitationError(f"{signal.size / fs:.3g} s of IMU data is shorter than one {settings.window:g} s "
+                              "window")
+    segments = 1 + (signal.size - n) // step
+    if segments < settings.min_segments:
+        raise ExcitationError(f"{signal.size / fs:.3g} s of IMU data gives {segments} window(s) of "
+                              f"{settings.window:g} s; at least {settings.min_segments} are needed")
+    freqs, _, psd = spectrogram(signal, fs=fs, window="hann", nperseg=n, noverlap=n - step, detrend="constant",
+                                scaling="density", mode="psd")
+    return freqs, psd.T
+
+
+def _interval(per_segment: np.ndarray, overlap: float) -> Interval:
+    """The mean of the per-segment estimates, and a 95 % interval from the spread of the segments that do not
+    overlap (Student t): overlapping segments share their data, and their spread would understate it."""
+    from scipy.stats import t as student
+
+    stride = max(1, int(round(1.0 / (1.0 - overlap))))
+    apart = per_segment[::stride]
+    k = apart.size
+    mean = float(per_segment.mean())
+    half = float(student.ppf(0.975, k - 1) * apart.std(ddof=1) / math.sqrt(k)) if k > 1 else math.inf
+    return Interval(mean, mean - half, mean + half)
+
+
+def _corner_geometry(spec) -> tuple[np.ndarray, np.ndarray]:
+    """(x of each corner from the CG, m; (c, c) track correlations) of a planar or spatial wheeled model."""
+    if spec.spatial:
+        from .spatial import road_geometry
+
+        geometry = road_geometry(spec.vehicle)
+        return geometry.x, geometry.rho
+    x = np.array([s.x for s in spec.suspensions], dtype=float)
+    return x, np.ones((x.size, x.size))
+
+
+def heave_velocity_spectrum(model, speed: float, omega: np.ndarray, alpha: float | None = None, *,
+                            coherent: bool = True) -> np.ndarray:
+    """Two-sided PSD per rad/s of the body's heave velocity per unit road variance, at ``omega`` (rad/s).
+
+    S(w) = sum_ij H_i rho_ij e^{-i w (d_i - d_j)} conj(H_j) S_r(w): corner i's response H_i, delay d_i behind
+    the leading corner, track correlations rho_ij, S_r = alpha v / (pi (w^2 + alpha^2 v^2)) (MODEL.md section 4).
+    ``coherent=False`` keeps the diagonal only (the level about which the delays' interference oscillates).
+    """
+    spec = model.spec
+    road = spec.vehicle.road if spec.spatial else spec.road
+    alpha = road.alpha if alpha is None else float(alpha)
+    v = abs(float(speed))
+    M = model.mass[0] if model.mass.ndim == 3 else model.mass
+    K, C = model.stiffness, model.damping
+    f_d, f_v = model.road_stiffness_inputs, model.road_damping_inputs  # (c, f)
+    heave = list(model.coordinates).index("heave")
+    x, rho = _corner_geometry(spec)
+    delay = ((x.max() - x) if speed >= 0 else (x - x.min())) / v
+    w = np.asarray(omega, dtype=float).ravel()
+    Z = K[None] - w[:, None, None] ** 2 * M[None] + 1j * w[:, None, None] * C[None]  # (W, f, f)
+    forcing = (f_d[None] + 1j * w[:, None, None] * f_v[None]).transpose(0, 2, 1)  # (W, f, c)
+    H = 1j * w[:, None] * np.linalg.solve(Z, forcing)[:, heave, :]  # (W, c) heave velocity per corner height
+    road_psd = alpha * v / (np.pi * (w ** 2 + (alpha * v) ** 2))
+    if not coherent:
+        return (np.abs(H) ** 2 * np.diag(rho)[None, :]).sum(axis=1) * road_psd
+    Hd = H * np.exp(-1j * w[:, None] * delay[None, :])
+    return np.einsum("wi,ij,wj->w", Hd, rho, Hd.conj()).real * road_psd
+
+
+def road_response(model, speed: float, freqs: np.ndarray, fs: float, alpha: float | None = None,
+                  aliases: int = 8) -> np.ndarray:
+    """(F,) G(f): the one-sided PSD per Hz of the vertical IMU samples at the CG per unit road variance.
+
+    The samples are (v(t + T) - v(t)) / T, whose spectrum 4 sin^2(w T / 2) / T^2 S_v(w) folds every alias
+    w + 2 pi m / T onto w: the +-``aliases`` nearest are summed, the rest by their A / w^2 tail in closed form
+    (trigamma), A the incoherent level's w^2 S_v at the outermost alias.
+    """
+    from scipy.special import polygamma
+
+    T = 1.0 / fs
+    f = np.asarray(freqs, dtype=float)
+    m = np.arange(-aliases, aliases + 1)
+    w = 2.0 * np.pi * (f[:, None] + fs * m[None, :])  # (F, 2 aliases + 1)
+    folded = heave_velocity_spectrum(model, speed, w, alpha).reshape(w.shape).sum(axis=1)
+    edge = 2.0 * np.pi * fs * (aliases + 0.5)
+    level = edge ** 2 * float(heave_velocity_spectrum(model, speed, np.array([edge]), alpha, coherent=False)[0])
+    a = f * T  # w T / 2 pi
+    tail = level * T ** 2 / (4 * np.pi ** 2) * (polygamma(1, aliases + 1 + a) + polygamma(1, aliases + 1 - a))
+    S_y = (2.0 * np.sin(np.pi * a) / T) ** 2 * (folded + tail)
+    return 4.0 * np.pi * S_y  # two-sided per rad/s -> one-sided per Hz
+
+
+def iso8608_class(variance: float, alpha: float) -> str:
+    """The ISO 8608 class (A-H) of an exponential road: Gd(n0) = sigma2 alpha / (pi^2 n0^2), n0 = 0.1 cycles/m."""
+    gd = variance * alpha / (math.pi ** 2 * 0.1 ** 2)
+    if not gd > 0:
+        return "A"
+    names = list(ISO8608)
+    k = int(round(math.log(gd / ISO8608["A"], 4.0)))  # the classes are a factor 4 apart: the nearest in log
+    return names[min(max(k, 0), len(names) - 1)]
+
+
+class Stretch(NamedTuple):
+    """Vertical IMU samples (m/s^2, sample means, gravity included) over a stretch driven at one speed."""
+
+    accel_z: np.ndarray
+    speed: float  # m/s
+
+
+def estimate_road(model, stretches, fs: float, settings: EstimateSettings = EstimateSettings()) -> RoadEstimate:
+    """Road variance (and alpha) from the vertical accelerometer at the body's CG.
+
+    ``stretches``: :class:`Stretch` es (or one), each driven at a steady speed; their Welch segments are pooled,
+    each against the model's response at its own speed. ``model``: the model linearised at the arm's pose.
+
+    Raises
+    ------
+    ExcitationError
+        When no stretch is driven (|speed| < MIN_SPEED: the road moves nothing) or long enough, or a signal is
+        not finite.
+    """
+    if isinstance(stretches, Stretch):
+        stretches = [stretches]
+    low, high = settings.checked_band(fs)
+    parts, why = [], []
+    for stretch in stretches:
+        speed = float(stretch.speed)
+        if not (math.isfinite(speed) and abs(speed) >= MIN_SPEED):
+            why.append(f"at {speed:g} m/s the road does not move the vehicle, so the IMU says nothing of it")
+            continue
+        try:
+            freqs, psd = segment_spectra(stretch.accel_z, fs, replace(settings, min_segments=1))
+        except ExcitationError as err:
+            why.append(str(err))
+            continue
+        band = (freqs >= low) & (freqs <= high) & (freqs > 0)
+        if band.sum() < 3:
+            raise ExcitationError(f"band ({low:g}, {high:g}) Hz holds {int(band.sum())} frequency bin(s) of the "
+                                  f"{settings.window:g} s windows; widen it or lengthen the windows")
+        parts.append((psd[:, band] - settings.accel_noise_density ** 2, freqs[band], speed))
+    segments = sum(p[0].shape[0] for p in parts)
+    if segments < settings.min_segments:
+        raise ExcitationError(f"{segments} window(s) of {settings.window:g} s at a steady speed; at least "
+                              f"{settings.min_segments} are needed" + (f" ({'; '.join(why)})" if why else ""))
+    spec = model.spec
+    alpha0 = (spec.vehicle.road if spec.spatial else spec.road).alpha
+
+    def per_segment(alpha: float) -> np.ndarray:
+        # the band's power over the model's: leakage only moves power between neighbouring bins, and the notches
+        # the delays cut into a multi-axle spectrum (which leakage fills) weigh nothing
+        out = [rows.sum(axis=1) / road_response(model, speed, f, fs, alpha).sum() for rows, f, speed in parts]
+        return np.concatenate(out)
+
+    alpha, alpha_ci = alpha0, None
+    if settings.fit_alpha:
+        grid = alpha0 * np.geomspace(0.05, 20.0, 61)
+        # each alpha's misfit of the log spectra, with sigma2 at its best for that alpha
+        shapes = [np.array([road_response(model, speed, f, fs, a) for a in grid]) for _, f, speed in parts]
+
+        def best(keep: list[np.ndarray]) -> float:
+            misfit = np.zeros(grid.size)
+            for rows, shape in zip(keep, shapes):
+                mean = np.maximum(rows.mean(axis=0), 1e-300)
+                scale = (mean[None, :] / shape).mean(axis=1, keepdims=True)
+                misfit += ((np.log(mean)[None, :] - np.log(scale * shape)) ** 2).sum(axis=1)
+            return float(grid[int(np.argmin(misfit))])
+
+        rows_all = [p[0] for p in parts]
+        alpha = best(rows_all)
+        # jackknife over the segments (each left out in turn, from its stretch)
+        estimates = []
+        for i, rows in enumerate(rows_all):
+            for j in range(rows.shape[0]):
+                if rows.shape[0] > 1:
+                    estimates.append(best(rows_all[:i] + [np.delete(rows, j, axis=0)] + rows_all[i + 1:]))
+        k = len(estimates)
+        if k > 1:
+            loo = np.array(estimates)
+            spread = math.sqrt((k - 1) / k * ((loo - loo.mean()) ** 2).sum())
+            alpha_ci = (max(alpha - 1.96 * spread, 0.0), alpha + 1.96 * spread)
+    variance = _interval(per_segment(alpha), settings.overlap)
+    speeds = [speed for _, _, speed in parts]
+    return RoadEstimate(variance, alpha, alpha_ci, iso8608_class(max(variance.value, 0.0), alpha),
+                        float(np.mean(speeds)), segments, (low, high))
+
+
+def _differenced_rate_response(freqs: np.ndarray, fs: float, aliases: int = 4) -> np.ndarray:
+    """Per unit angular-acceleration intensity, the one-sided PSD per Hz of differenced mean rates: 2 sinc^4."""
+    x = np.pi * (np.asarray(freqs, dtype=float)[:, None] + fs * np.arange(-aliases, aliases + 1)[None, :]) / fs
+    return 2.0 * (np.sinc(x / np.pi) ** 4).sum(axis=1)
+
+
+def estimate_base(accel: np.ndarray, gyro: np.ndarray | None, fs: float,
+                  settings: EstimateSettings = EstimateSettings()) -> BaseEstimate:
+    """White base acceleration intensities from a base IMU: ``accel`` (n, 3) sample-mean accelerations (m/s^2,
+    gravity included: it is a constant), ``gyro`` (n, 3) sample-mean rates (rad/s) or None (linear axes only).
+
+    Raises
+    ------
+    ExcitationError
+        On a signal too short or not finite.
+    """
+    accel = np.asarray(accel, dtype=float).reshape(-1, 3)
+    low, high = settings.checked_band(fs)
+    out = {}
+    segments = 0
+    for i, axis in enumerate(BASE_AXES[:3]):
+        freqs, psd = segment_spectra(accel[:, i], fs, settings)
+        band = (freqs >= low) & (freqs <= high) & (freqs > 0)
+        out[axis] = _interval(((psd[:, band] - settings.accel_noise_density ** 2) / 2.0).mean(axis=1), settings.overlap)
+        segments = psd.shape[0]
+    if gyro is not None:
+        gyro = np.asarray(gyro, dtype=float).reshape(-1, 3)
+        rates = np.diff(gyro, axis=0) * fs
+        for i, axis in enumerate(BASE_AXES[3:]):
+            freqs, psd = segment_spectra(rates[:, i], fs, settings)
+            band = (freqs >= low) & (freqs <= high) & (freqs > 0)
+            f = freqs[band]
+            # the sensor's white rate noise, differenced: 2 (1 - cos 2 pi f / fs) fs^2 times its density squared
+            noise = settings.gyro_noise_density ** 2 * 2.0 * (1.0 - np.cos(2 * np.pi * f / fs)) * fs ** 2
+            out[axis] = _interval(((psd[:, band] - noise) / _differenced_rate_response(f, fs)).mean(axis=1),
+                                  settings.overlap)
+    return BaseEstimate(out, segments, (low, high))

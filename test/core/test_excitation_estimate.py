@@ -1,0 +1,139 @@
+"""Excitation from a base IMU: the model's spectra against the Lyapunov solution and an exact discretisation,
+and the estimates against Monte Carlo drives (the simulator's own road and RK4) and their stated confidence."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+from conftest import CONFIG
+from mobman_ros.core.builder import build_linear_model
+from mobman_ros.core.covariance import stationary_covariance
+from mobman_ros.core.excitation_estimate import (EstimateSettings, ExcitationError, Stretch, estimate_base,
+                                                 estimate_road, heave_velocity_spectrum, iso8608_class,
+                                                 road_response)
+from mobman_ros.core.linalg import van_loan
+from mobman_ros.core.simulate import DriveSchedule, simulate_road_drive
+from mobman_ros.core.spec import load_model
+from mobman_ros.core.statespace import build_state_space, noise_intensity
+
+THETA = [0.3, 0.5]
+
+
+def heave_velocity_variance(model, speed: float) -> float:
+    """int S_v dw over all w, per unit road variance: a fine trapezoid to 1e5 rad/s (the delays make S_v
+    oscillate with a period of 5-10 rad/s) and the tail beyond, where S_v falls as A / w^2, in closed form from
+    its incoherent level."""
+    W = 1e5
+    w = np.linspace(0.0, W, 2000001)
+    level = heave_velocity_spectrum(model, speed, np.array([W]), coherent=False)[0]
+    return 2.0 * (integrate.trapezoid(heave_velocity_spectrum(model, speed, w), w) + level * W)
+
+
+@pytest.mark.parametrize("name", ["quarter_car_two_link.yaml", "half_car_two_link.yaml"])
+def test_the_heave_velocity_spectrum_integrates_to_the_lyapunov_variance(name):
+    spec = load_model(CONFIG / name)
+    model = build_linear_model(spec, THETA)
+    P = stationary_covariance(model, 2.0).state_covariance[0]
+    f, h = model.n_free, list(model.coordinates).index("heave")
+    total = heave_velocity_variance(model, 2.0) * spec.road.variance
+    assert total == pytest.approx(P[f + h, f + h], rel=1e-8)  # (reached 1.3e-12 and 1.3e-9)
+
+
+def test_the_full_car_spectrum_integrates_to_the_lyapunov_variance(tmp_path):
+    """Four corners on two tracks, their delays and the cross-track correlation (reached 4.3e-8)."""
+    from core.test_spatial import SPATIAL_THETA, full_car
+    from mobman_ros.core.spatial import build_spatial_model, spatial_stationary_covariance
+
+    spec = full_car(tmp_path, rho=0.55)
+    model = build_spatial_model(spec, SPATIAL_THETA)
+    P = spatial_stationary_covariance(spec, SPATIAL_THETA, 1.5).state_covariance
+    f, h = model.n_free, list(model.coordinates).index("heave")
+    assert heave_velocity_variance(model, 1.5) * spec.vehicle.road.variance == pytest.approx(P[f + h, f + h],
+                                                                                            rel=1e-7)
+
+
+def test_the_sampled_imu_spectrum_integrates_to_the_exact_discrete_variance():
+    """The IMU's samples (v(t + T) - v(t)) / T of the quarter car, its aliases folded: the variance of the exact
+    discretisation, C [(Phi - I) P (Phi - I)^T + Qd] C^T / T^2 (reached 3.5e-7)."""
+    spec = load_model(CONFIG / "quarter_car_two_link.yaml")
+    model = build_linear_model(spec, THETA)
+    fs, v = 100.0, 2.0
+    ss = build_state_space(model, v)
+    A = ss.A[0]
+    Phi, Qd = van_loan(A, noise_intensity(model, ss, v)[0], 1.0 / fs)
+    P = stationary_covariance(model, v).state_covariance[0]
+    c = np.zeros(A.shape[0])
+    c[model.n_free + list(model.coordinates).index("heave")] = 1.0
+    D = Phi - np.eye(A.shape[0])
+    exact = (c @ D @ P @ D.T @ c + c @ Qd @ c) * fs ** 2
+    total = integrate.quad(lambda f: road_response(model, v, np.array([f]), fs)[0], 0.0, fs / 2, limit=500,
+                           epsrel=1e-10)[0]
+    assert total * spec.road.variance == pytest.approx(exact, rel=2e-6)
+
+
+def _drive_imu(spec, speed, seconds, n, seed, fs=100.0):
+    """n Monte Carlo drives at a steady speed (the simulator's own road and RK4): the vertical IMU samples at the
+    CG (the mean acceleration over each sample: the velocity's difference over T), gravity included."""
+    dt = 1.0 / fs
+    if spec.model == "half_car":  # a whole number of road cells between the axles
+        speed = spec.wheelbase / (max(1, round(spec.wheelbase / (speed * dt))) * dt)
+    burn, steps = int(20 * fs), int(seconds * fs)
+    _, states = simulate_road_drive(spec, THETA, DriveSchedule(np.full(burn + steps, dt), np.full(burn + steps, speed)),
+                                    n, np.random.default_rng(seed))
+    model = build_linear_model(spec, THETA)
+    velocity = states[burn:, :, model.n_free + list(model.coordinates).index("heave")]
+    return model, speed, np.diff(velocity, axis=0) * fs + 9.81
+
+
+@pytest.mark.parametrize("name", ["quarter_car_two_link.yaml", "half_car_two_link.yaml"])
+def test_the_road_variance_is_recovered_within_its_stated_confidence(name):
+    """16 drives of 200 s at 2 m/s: each drive's 95 % interval holds the truth (at least 13 of 16: the chance of
+    fewer, were the interval honest, is 0.7 %), and the mean of the estimates is the truth within 3 standard
+    errors (reached: 16/16 and 15/16, means 1.000 and 0.997 of the truth)."""
+    spec = load_model(CONFIG / name)
+    model, speed, imu = _drive_imu(spec, 2.0, 200.0, 16, 7)
+    truth = spec.road.variance
+    estimates = [estimate_road(model, Stretch(imu[:, s], speed), 100.0) for s in range(imu.shape[1])]
+    held = sum(e.variance.low <= truth <= e.variance.high for e in estimates)
+    values = np.array([e.variance.value for e in estimates])
+    assert held >= 13, [(e.variance.low / truth, e.variance.high / truth) for e in estimates]
+    assert abs(values.mean() - truth) < 3 * values.std(ddof=1) / math.sqrt(values.size)
+    assert estimates[0].segments >= 30 and estimates[0].iso8608_class == iso8608_class(truth, spec.road.alpha)
+
+
+def test_stretches_at_other_speeds_pool_and_rest_is_refused():
+    spec = load_model(CONFIG / "quarter_car_two_link.yaml")
+    model, _, slow = _drive_imu(spec, 1.0, 100.0, 1, 3)
+    _, _, fast = _drive_imu(spec, 3.0, 100.0, 1, 4)
+    pooled = estimate_road(model, [Stretch(slow[:, 0], 1.0), Stretch(fast[:, 0], 3.0),
+                                   Stretch(np.full(2000, 9.81), 0.0)], 100.0)
+    assert pooled.variance.low <= spec.road.variance <= pooled.variance.high
+    assert pooled.segments == 2 * 19 and pooled.speed == pytest.approx(2.0)
+    with pytest.raises(ExcitationError, match="at 0 m/s the road does not move the vehicle"):
+        estimate_road(model, Stretch(np.full(5000, 9.81), 0.0), 100.0)
+    with pytest.raises(ExcitationError, match="non-finite"):
+        estimate_road(model, Stretch(np.r_[slow[:1000, 0], np.nan, slow[1000:, 0]], 1.0), 100.0)
+    with pytest.raises(ExcitationError, match="shorter than one 10 s window"):
+        estimate_road(model, Stretch(slow[:500, 0], 1.0), 100.0)
+
+
+def test_base_intensities_are_recovered_within_their_stated_confidence():
+    """A base IMU under white accelerations: each sample the mean over its period (drawn on a 20x finer grid),
+    the angular ones seen through the mean rates; 12 records of 300 s, each interval holding the truth in at
+    least 10 of 12 per axis."""
+    fs, sub, seconds = 100.0, 20, 300.0
+    q = {"x": 0.2, "y": 0.1, "z": 1.0, "roll": 0.01, "pitch": 0.03, "yaw": 0.005}
+    rng = np.random.default_rng(11)
+    held = dict.fromkeys(q, 0)
+    for _ in range(12):
+        h = 1.0 / (fs * sub)
+        fine = rng.standard_normal((int(seconds * fs) * sub, 6)) * np.sqrt(np.array(list(q.values())) / h)
+        accel = fine[:, :3].reshape(-1, sub, 3).mean(axis=1) + np.array([0.0, 0.0, 9.81])
+        rate = np.cumsum(fine[:, 3:], axis=0) * h
+        gyro = rate.reshape(-1, sub, 3).mean(axis=1)
+        est = estimate_base(accel, gyro, fs, EstimateSettings(window=10.0, band=(0.5, 40.0)))
+        for axis, truth in q.items():
+            held[axis] += est.intensity[axis].low <= truth <= est.intensity[axis].high
+    assert all(n >= 10 for n in held.values()), held
