@@ -16,6 +16,7 @@ COMMANDS = {
     "mobman-demo": "mobman_ros.cli.demo:main",
     "mobman-identify": "mobman_ros.cli.identify:main",
     "mobman-speed-limit": "mobman_ros.cli.speed_limit:main",
+    "mobman-excitation": "mobman_ros.cli.excitation:main",
     "tip_variance": "mobman_ros.nodes.tip_variance:main",
     "identification": "mobman_ros.nodes.identification:main",
 }

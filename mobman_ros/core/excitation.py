@@ -13,6 +13,9 @@ import numpy as np
 
 from .spec import ModulationSpec, RoadSpec
 
+#: m/s^2, standard gravity (what an IMU at rest reads along +z)
+GRAVITY = 9.80665
+
 
 def road_noise_intensity(road: RoadSpec, speed: float) -> float:
     """Intensity 2 alpha sigma2 |v| of the road-height innovation, m^2/s."""

@@ -254,17 +254,16 @@ def estimate_road(model, stretches, fs: float, settings: EstimateSettings = Esti
     if isinstance(stretches, Stretch):
         stretches = [stretches]
     low, high = settings.checked_band(fs)
-    parts, why = [], []
+    parts, at_rest, short = [], 0, 0
     for stretch in stretches:
         speed = float(stretch.speed)
         if not (math.isfinite(speed) and abs(speed) >= MIN_SPEED):
-            why.append(f"at {speed:g} m/s the road does not move the vehicle, so the IMU says nothing of it")
+            at_rest += 1
             continue
-        try:
-            freqs, psd = segment_spectra(stretch.accel_z, fs, replace(settings, min_segments=1))
-        except ExcitationError as err:
-            why.append(str(err))
+        if len(stretch.accel_z) < settings.window * fs:
+            short += 1
             continue
+        freqs, psd = segment_spectra(stretch.accel_z, fs, replace(settings, min_segments=1))
         band = (freqs >= low) & (freqs <= high) & (freqs > 0)
         if band.sum() < 3:
             raise ExcitationError(f"band ({low:g}, {high:g}) Hz holds {int(band.sum())} frequency bin(s) of the "
@@ -272,6 +271,8 @@ def estimate_road(model, stretches, fs: float, settings: EstimateSettings = Esti
         parts.append((psd[:, band] - settings.accel_noise_density ** 2, freqs[band], speed))
     segments = sum(p[0].shape[0] for p in parts)
     if segments < settings.min_segments:
+        why = ([f"{at_rest} stretch(es) at rest, where the road does not move the vehicle"] if at_rest else []) + (
+            [f"{short} stretch(es) at a steady speed shorter than a window"] if short else [])
         raise ExcitationError(f"{segments} window(s) of {settings.window:g} s at a steady speed; at least "
                               f"{settings.min_segments} are needed" + (f" ({'; '.join(why)})" if why else ""))
     spec = model.spec

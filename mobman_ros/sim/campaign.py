@@ -20,11 +20,11 @@ import scipy.linalg
 from ..bag.writer import BagWriter
 from ..core.builder import build_linear_model
 from ..core.errors import ModelSpecError
+from ..core.excitation import GRAVITY
 from ..core.spec import ModelSpec
 from ..core.statespace import build_state_space
 from ..messages import header
 
-GRAVITY = 9.80665
 AXES = {"x": 0, "z": 1, "pitch": 2}
 
 

@@ -70,6 +70,10 @@ class Drive:
     truth_tip : (K + 1, 3) one realisation's tip deflection (x, z, angle), mean included.
     truth_covariance : (K + 1, 3, 3) sample covariance of the tip deflection over the realisations.
     n_realisations : how many realisations the covariance uses.
+    imu_vertical : (K + 1,) the recorded realisation's body heave acceleration at the CG as an IMU samples it,
+        the mean over each sample period ending at ``times`` (the velocity's difference over the period; the
+        first sample repeats the second), m/s^2, without gravity; zeros for a non-wheeled base.
+    imu_pitch_rate : (K + 1,) its mean pitch rate over each period (REP-103: positive nose down), rad/s.
     """
 
     times: np.ndarray
@@ -79,6 +83,8 @@ class Drive:
     truth_tip: np.ndarray
     truth_covariance: np.ndarray
     n_realisations: int
+    imu_vertical: np.ndarray
+    imu_pitch_rate: np.ndarray
 
 
 def _tip(model, states: np.ndarray) -> np.ndarray:
@@ -137,7 +143,25 @@ def simulate_drive(spec: ModelSpec, theta, *, rate: float = 100.0, duration: flo
     mean = _mean_tip(model, times, speed, accel)
     centred = tips - tips.mean(axis=1, keepdims=True)
     cov = np.einsum("ksi,ksj->kij", centred, centred) / (tips.shape[1] - 1)
-    return Drive(times, theta, speed, accel, tips[:, 0, :] + mean, cov, tips.shape[1])
+    vertical, pitch_rate = _imu(model, times, states[:, 0, :])
+    return Drive(times, theta, speed, accel, tips[:, 0, :] + mean, cov, tips.shape[1], vertical, pitch_rate)
+
+
+def _imu(model, times: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What a body IMU at the CG samples: mean heave acceleration and pitch rate over each sample period."""
+    if not model.spec.wheeled:
+        return np.zeros(times.size), np.zeros(times.size)
+    coordinates = list(model.coordinates)
+    f = model.n_free
+
+    def mean_rate(series: np.ndarray) -> np.ndarray:
+        out = np.diff(series) / np.diff(times)
+        return np.concatenate([out[:1], out])
+
+    vertical = mean_rate(states[:, f + coordinates.index("heave")])
+    if "pitch" not in coordinates:
+        return vertical, np.zeros(times.size)
+    return vertical, -mean_rate(states[:, coordinates.index("pitch")])  # the planar pitch is minus REP-103's
 
 
 def _mean_tip(model, times: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> np.ndarray:

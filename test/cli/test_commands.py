@@ -19,7 +19,8 @@ def run(*args, check=True):
     return proc
 
 
-@pytest.mark.parametrize("module", ["mobman_ros.cli.covariance", "mobman_ros.cli.sweep", "mobman_ros.cli.speed_limit"])
+@pytest.mark.parametrize("module", ["mobman_ros.cli.covariance", "mobman_ros.cli.sweep", "mobman_ros.cli.speed_limit",
+                                    "mobman_ros.cli.excitation"])
 def test_help(module):
     assert "usage" in run(module, "--help").stdout
 

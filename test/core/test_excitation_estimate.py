@@ -111,11 +111,11 @@ def test_stretches_at_other_speeds_pool_and_rest_is_refused():
                                    Stretch(np.full(2000, 9.81), 0.0)], 100.0)
     assert pooled.variance.low <= spec.road.variance <= pooled.variance.high
     assert pooled.segments == 2 * 19 and pooled.speed == pytest.approx(2.0)
-    with pytest.raises(ExcitationError, match="at 0 m/s the road does not move the vehicle"):
+    with pytest.raises(ExcitationError, match="1 stretch\\(es\\) at rest, where the road does not move the vehicle"):
         estimate_road(model, Stretch(np.full(5000, 9.81), 0.0), 100.0)
     with pytest.raises(ExcitationError, match="non-finite"):
         estimate_road(model, Stretch(np.r_[slow[:1000, 0], np.nan, slow[1000:, 0]], 1.0), 100.0)
-    with pytest.raises(ExcitationError, match="shorter than one 10 s window"):
+    with pytest.raises(ExcitationError, match="1 stretch\\(es\\) at a steady speed shorter than a window"):
         estimate_road(model, Stretch(slow[:500, 0], 1.0), 100.0)
 
 

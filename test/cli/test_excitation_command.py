@@ -1,0 +1,63 @@
+"""mobman-excitation on a simulated drive whose body IMU the simulator writes (sample means, gravity, noise)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from conftest import CONFIG, mcap_check, read_with_rosbags
+from mobman_ros.core.spec import load_model
+from mobman_ros.sim.drive import SpeedProfile, simulate_drive
+from mobman_ros.sim.recording import write_drive_bag
+
+QC = CONFIG / "quarter_car_two_link.yaml"
+
+
+@pytest.fixture(scope="module")
+def imu_bag(tmp_path_factory):
+    """Rest, accelerate to 2 m/s, cruise 150 s, brake, rest: the IMU at 100 Hz, 0.01 m/s^2 of noise a sample."""
+    spec = load_model(QC)
+    drive = simulate_drive(spec, [0.3, 0.5], rate=100.0, n_realisations=2, seed=3,
+                           profile=SpeedProfile(accel=1.0, cruise_speed=2.0, cruise_time=150.0, rest_before=5.0,
+                                                rest_after=5.0))
+    path = tmp_path_factory.mktemp("imu") / "drive.mcap"
+    write_drive_bag(path, spec, drive, imu_topic="/base_imu", imu_noise=0.01)
+    return spec, drive, path
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "mobman_ros.cli.excitation", *map(str, args)], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_the_road_variance_of_a_drive_and_its_windows(imu_bag, tmp_path):
+    spec, drive, path = imu_bag
+    assert "ok" in mcap_check(path)
+    imu = read_with_rosbags(path)["/base_imu"]
+    assert len(imu) == drive.times.size
+    assert imu[100][1].linear_acceleration.z == pytest.approx(9.80665 + drive.imu_vertical[100], abs=0.06)
+    out = tmp_path / "e.json"
+    proc = run(path, "--model", QC, "--json", out, "--plot", tmp_path / "e.png", "--window", "50")
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(out.read_text())
+    road = got["road"]
+    low, high = road["variance_ci95"]
+    assert low <= spec.road.variance <= high and low < road["variance"] < high
+    assert road["iso8608_class"] == "C" and road["alpha"] == spec.road.alpha and road["alpha_ci95"] is None
+    assert road["speed"] == pytest.approx(2.0, abs=1e-3) and road["segments"] >= 20
+    windows = got["windows"]
+    assert [w["t_start"] for w in windows] == pytest.approx([0.0, 50.0, 100.0, 150.0])
+    estimated = [w for w in windows if "road" in w]
+    assert len(estimated) >= 2 and all("error" in w for w in windows if "road" not in w)
+    assert (tmp_path / "e.png").stat().st_size > 0 and "ISO 8608 class C" in proc.stdout
+
+
+def test_what_the_bag_lacks_is_named(imu_bag, tmp_path):
+    _, _, path = imu_bag
+    proc = run(path, "--model", QC, "--imu-topic", "/nope")
+    assert proc.returncode == 4 and "no (finite) messages on /nope" in proc.stderr
+    proc = run(path, "--model", QC, "--segment", "400")
+    assert proc.returncode == 2 and "no estimate" in proc.stderr and "shorter than a window" in proc.stderr
+    proc = run(path, "--model", QC, "--band", "3")
+    assert proc.returncode == 2 and "--band: expected LOW,HIGH" in proc.stderr
