@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -29,6 +29,7 @@ import numpy as np
 from ..core.builder import LinearModel, build_linear_model
 from ..core.covariance import REST_SPEED, TipMoments, stationary_covariance, static_mean_deflection
 from ..core.errors import CoreError
+from ..core.kernels.moments import COVARIANCE, MAJOR, MINOR, VELOCITY_COVARIANCE
 from ..core.principal import principal_axes
 from ..core.spec import ModelSpec
 from ..core.transient import TransientPropagator
@@ -177,6 +178,15 @@ class Estimate:
     body_mean: np.ndarray | None = None
 
     spatial = False
+
+    def scaled(self, ratio: float) -> "Estimate":
+        """This estimate for an excitation ``ratio`` times the model's: every covariance scales with it (they are
+        linear in the excitation's intensity), the mean deflection does not."""
+        flat = self.moments.flat.copy()
+        for start, size in ((COVARIANCE, 9), (VELOCITY_COVARIANCE, 9), (MAJOR, 1), (MINOR, 1)):
+            flat[start:start + size] *= ratio
+        return replace(self, moments=TipMoments(flat),
+                       body_covariance=None if self.body_covariance is None else self.body_covariance * ratio)
 
     def deflection(self, measure: str) -> tuple[float, float]:
         """(sigma_major, |mean|) of the tip's (x, z) motion in ``measure`` (core.decisions.MEASURES): m, or

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -90,6 +90,13 @@ class SpatialEstimate:
     def tip_velocity_covariance(self) -> np.ndarray:
         """(3, 3) of the tip's linear velocity, m^2/s^2."""
         return self.twist_covariance[:3, :3]
+
+    def scaled(self, ratio: float) -> "SpatialEstimate":
+        """This estimate for an excitation ``ratio`` times the model's (see :meth:`Estimate.scaled`)."""
+        return replace(self, pose_covariance=self.pose_covariance * ratio,
+                       twist_covariance=self.twist_covariance * ratio,
+                       pose_covariance_body=self.pose_covariance_body * ratio,
+                       principal=SpatialPrincipalAxes(self.principal.variances * ratio, self.principal.axes))
 
     def deflection(self, measure: str) -> tuple[float, float]:
         """(sigma_major, |mean|) of the tip position in ``measure`` (core.decisions.MEASURES): m, or m/s and 0

@@ -30,7 +30,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Bool, Float64, String
 from visualization_msgs.msg import MarkerArray
 
@@ -38,9 +38,11 @@ from ..core.decisions import MEASURES, SettledGate, speed_limit
 from ..core.errors import CoreError, ModelSpecError
 from ..core.spatial_spec import is_spatial, needs_robot_description, parse_spatial_model
 from ..core.spec import parse_model, read_model_file
+from ..core.excitation_estimate import EstimateSettings
+from ..estimator.excitation import ExcitationSettings, OnlineRoadExcitation
 from ..estimator.online import (Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator,
                                 pose_moved)
-from ..messages import TYPES, fill_ros_message, stamp_seconds
+from ..messages import TYPES, fill_ros_message, stamp_parts, stamp_seconds
 from ..outputs import OutputConfig, OutputStage, default_frame
 from ..resources import resource
 from . import ParameterError, run_node
@@ -101,6 +103,18 @@ PARAMETERS = {
                       (0.0, 3600.0)),
     "speed_limit_period": (1.0, "s: the speed limit is recomputed at most this often, when the pose moved",
                            (0.01, 3600.0)),
+    "estimate_excitation": (False, "wheeled models: estimate the road variance online from imu_topic and scale the "
+                                   "published covariances by it (they are linear in it)", None),
+    "imu_topic": ("/base_imu", "sensor_msgs/msg/Imu on the vehicle body at its CG, body axes, gravity included "
+                               "(with estimate_excitation)", None),
+    "excitation_window": (60.0, "s of IMU samples an estimate uses", (5.0, 3600.0)),
+    "excitation_segment": (10.0, "s, the Welch segment of the estimate", (0.5, 600.0)),
+    "excitation_period": (5.0, "s between estimates (off the update path)", (0.05, 3600.0)),
+    "excitation_max_age": (120.0, "s (IMU time): an older estimate falls back to the model file's", (1.0, 1.0e6)),
+    "excitation_max_relative_ci": (0.5, "an estimate is used only if the half-width of its 95 % interval is within "
+                                        "this fraction of it", (0.01, 10.0)),
+    "imu_noise_density": (0.0, "(m/s^2)/sqrt(Hz), the accelerometer's white noise (one-sided), subtracted",
+                          (0.0, 10.0)),
     "executor": ("events", "events: rclpy's events executor (dispatches from C++; the one that keeps up at 500 Hz); "
                            "single: the standard single-threaded executor", None),
 }
@@ -207,6 +221,21 @@ class TipVarianceNode(Node):
         self._settled_published: bool | None = None
         self._gate_text = "off (tolerance 0)"
         self._new_gate()
+        # the road's roughness from the body IMU: buffered here, estimated on a worker thread at its own rate
+        self._excitation: OnlineRoadExcitation | None = None
+        self._excitation_job = None
+        self._excitation_pool = None
+        self._band_pub = None
+        if wheeled and p["estimate_excitation"]:
+            self._excitation_settings = ExcitationSettings(
+                window=p["excitation_window"], period=p["excitation_period"], max_age=p["excitation_max_age"],
+                max_relative_ci=p["excitation_max_relative_ci"],
+                estimate=EstimateSettings(window=p["excitation_segment"], accel_noise_density=p["imu_noise_density"]))
+            if self.spec is not None:
+                self._new_excitation()
+            self.create_subscription(Imu, p["imu_topic"], self._on_imu, SENSOR_IN)
+            self._band_pub = self.create_publisher(Vector3Stamped, "~/principal_ci95", RELIABLE)
+            self.create_timer(p["excitation_period"], self._on_excitation_timer)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"mode {config.mode}, frame {frame}")
 
@@ -216,6 +245,8 @@ class TipVarianceNode(Node):
         self._limit_theta = None  # a new model: the speed limit is recomputed
         self.estimator = TipVarianceEstimator(spec, self._estimator_config)
         self.estimator.counters = self._counters
+        if getattr(self, "_band_pub", None) is not None and self._excitation is None:
+            self._new_excitation()
         self.get_logger().info(f"model {spec.name or spec.model} ({spec.n_links} joints: "
                                f"{', '.join(spec.joint_names)}), numerical kernels ready in "
                                f"{self.estimator.warm_up():.1f} s")
@@ -331,6 +362,7 @@ class TipVarianceNode(Node):
                 if isinstance(result, Rejection):
                     self.get_logger().debug(f"dropped joint state: {result.reason}")
                 else:
+                    result = self._with_excitation(result)
                     self._update_gate(result)
                     if self.publish_rate > 0:
                         self._pending = result  # the timer publishes the latest
@@ -356,6 +388,8 @@ class TipVarianceNode(Node):
             result = self.estimator.on_odometry(stamp, msg.twist.twist.linear.x)
             if isinstance(result, Rejection):
                 self.get_logger().debug(f"dropped odometry: {result.reason}")
+            elif self._excitation is not None:
+                self._excitation.note_speed(msg.twist.twist.linear.x)
 
     def _on_accel(self, msg: AccelWithCovarianceStamped) -> None:
         if not self._dropped_before_model("accel"):
@@ -376,6 +410,69 @@ class TipVarianceNode(Node):
                                       counted=self.estimator.counters.received[source] != received)
             self.get_logger().error(f"{source} message dropped on an internal error: {err!r}",
                                     throttle_duration_sec=10.0)
+
+    def _new_excitation(self) -> None:
+        road = self.spec.vehicle.road if self.spec.spatial else self.spec.road
+        self._excitation = OnlineRoadExcitation(road.variance, self._excitation_settings)
+
+    def _on_imu(self, msg: Imu) -> None:
+        if self._dropped_before_model("imu") or self._excitation is None:
+            return
+        with self._guarded("imu"):
+            self._counters.received["imu"] += 1
+            reason = self._excitation.on_imu(stamp_seconds(msg.header.stamp), msg.linear_acceleration.z)
+            if reason:
+                self.estimator.on_skipped("imu", reason, counted=True)
+            else:
+                self._counters.used["imu"] += 1
+
+    def _on_excitation_timer(self) -> None:
+        """Take a finished estimate; start the next on a snapshot of the buffer."""
+        excitation, job = self._excitation, self._excitation_job
+        if excitation is None:
+            return
+        if job is not None:
+            if not job.done():
+                return
+            self._excitation_job = None
+            try:
+                estimate, stamp = job.result()
+                excitation.accept(estimate, stamp)
+            except Exception as err:  # noqa: BLE001 - no estimate is a status, never the node's end
+                excitation.fail(str(err) if isinstance(err, CoreError) else f"internal error: {err!r}")
+        stretches = excitation.snapshot()
+        estimate = self.estimator.last_estimate if self.estimator is not None else None
+        if stretches is None or estimate is None:
+            return
+        if self._excitation_pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._excitation_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="excitation")
+        from ..core.decisions import linear_model
+
+        spec, theta, stamp, rate = (self.spec, np.array(estimate.theta, dtype=float), excitation.latest_stamp(),
+                                    excitation.rate())
+
+        def run():
+            return excitation.estimate(linear_model(spec, theta), stretches, rate), stamp
+
+        self._excitation_job = self._excitation_pool.submit(run)
+
+    def _with_excitation(self, estimate):
+        """The estimate scaled to the road variance in use; its major variance's 95 % band published."""
+        excitation = self._excitation
+        if excitation is None:
+            return estimate
+        ratio, low, high = excitation.scale(estimate.stamp)
+        if excitation.current(estimate.stamp) is None:
+            return estimate
+        major = float(estimate.principal_variances[0])
+        msg = Vector3Stamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_parts(estimate.stamp)
+        msg.header.frame_id = self.stage.config.frame_id
+        msg.vector.x, msg.vector.y, msg.vector.z = major * low, major * high, ratio
+        self._band_pub.publish(msg)
+        return estimate.scaled(ratio)
 
     def _new_gate(self) -> None:
         """The settled gate for the current settings (none at tolerance 0); it starts unsettled."""
@@ -418,6 +515,8 @@ class TipVarianceNode(Node):
 
     def _on_timer(self) -> None:
         extra = {"settled": self._gate_text}
+        if self._excitation is not None:
+            extra["excitation"] = self._excitation.status(self._excitation.latest_stamp())
         if self._wheeled:
             extra["speed_limit"] = self._limit_text
         self._send(self.stage.on_time(self.get_clock().now().nanoseconds * 1e-9, self._counters,

@@ -24,7 +24,7 @@ class Peer:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseWithCovarianceStamped, Vector3Stamped
         from nav_msgs.msg import Odometry
-        from sensor_msgs.msg import JointState
+        from sensor_msgs.msg import Imu, JointState
         from visualization_msgs.msg import MarkerArray
 
         self.rclpy = rclpy
@@ -35,8 +35,10 @@ class Peer:
         self.executor.add_node(self.node)
         self.js = self.node.create_publisher(JointState, "/joint_states", qos_profile_sensor_data)
         self.odom = self.node.create_publisher(Odometry, "/odom", qos_profile_sensor_data)
-        self.JointState, self.Odometry = JointState, Odometry
-        self.poses, self.diagnostics, self.principal, self.markers = [], [], [], []
+        self.imu = self.node.create_publisher(Imu, "/base_imu", qos_profile_sensor_data)
+        self.JointState, self.Odometry, self.Imu = JointState, Odometry, Imu
+        self.poses, self.diagnostics, self.principal, self.markers, self.bands = [], [], [], [], []
+        self.node.create_subscription(Vector3Stamped, "/tip_variance/principal_ci95", self.bands.append, 100)
         self.node.create_subscription(PoseWithCovarianceStamped, "/tip_variance/pose", self.poses.append, 100)
         self.node.create_subscription(Vector3Stamped, "/tip_variance/principal", self.principal.append, 100)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 100)
@@ -74,6 +76,13 @@ class Peer:
         msg.header.stamp = self.stamp(t)
         msg.twist.twist.linear.x = float(speed)
         self.odom.publish(msg)
+
+    def send_imu(self, t: float, accel_z: float) -> None:
+        msg = self.Imu()
+        msg.header.stamp = self.stamp(t)
+        msg.header.frame_id = "base_link"
+        msg.linear_acceleration.z = float(accel_z)
+        self.imu.publish(msg)
 
     def send_joints(self, t: float, names, positions) -> None:
         msg = self.JointState()

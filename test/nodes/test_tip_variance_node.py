@@ -386,6 +386,62 @@ def test_settled_flips_as_the_vibration_decays_after_stopping(ros):
     assert proc.poll() is None
 
 
+def test_the_road_estimated_from_the_imu_scales_what_is_published(ros):
+    """A drive on a road 4x as rough as the model file says, its body IMU fed with the other inputs: once the
+    node has estimated the road (on its worker, from 40 s of IMU), the published covariance is the model's
+    stationary one times the estimated ratio, whose 95 % interval holds 4; /diagnostics says which excitation is
+    in use; a non-finite IMU sample is a counted rejection."""
+    from dataclasses import replace
+
+    from mobman_ros.core.excitation import GRAVITY
+    from mobman_ros.sim.drive import SpeedProfile, simulate_drive
+
+    spec = load_model(QC)
+    rough = replace(spec, road=replace(spec.road, variance=4.0 * spec.road.variance))
+    rate = 50.0
+    drive = simulate_drive(rough, THETA, rate=rate, n_realisations=2, seed=5,
+                           profile=SpeedProfile(accel=2.0, cruise_speed=2.0, cruise_time=50.0, rest_before=0.2,
+                                                rest_after=0.0))
+    proc, peer = ros(model_file=QC, mode="stationary", estimate_excitation=True, excitation_window=40.0,
+                     excitation_segment=5.0, excitation_period=0.2, diagnostics_period=0.2)
+    peer.wait_for_node()
+    t0 = 500.0
+    for k, t in enumerate(drive.times[:-1].tolist()):  # (the last sample: the braking starts)
+        peer.send_odom(t0 + t, drive.speed[k])
+        peer.spin(0.001)
+        peer.send_imu(t0 + t, GRAVITY + drive.imu_vertical[k] if k else float("nan"))
+        peer.send_joints(t0 + t, NAMES, THETA)
+        peer.spin(0.002)
+
+    def status():
+        for d in reversed(peer.diagnostics):
+            values = {v.key: v.value for v in d.status[0].values}
+            if "excitation" in values:
+                return values
+        return {}
+
+    assert peer.wait_for(lambda: status().get("excitation", "").startswith("estimated"), 30), status()
+    assert any(k.startswith("dropped_imu") for k in status()), status()
+    end = t0 + drive.times[-1]
+    n = len(peer.poses)
+    for k in range(5):  # at cruise, with the estimate in use
+        t = end + 0.02 * (k + 1)
+        peer.send_odom(t, 2.0)
+        peer.spin(0.005)
+        peer.send_joints(t, NAMES, THETA)
+        peer.spin(0.01)
+    assert peer.wait_for(lambda: len(peer.poses) >= n + 5 and len(peer.bands) >= 5, 10)
+    model = stationary_covariance(build_linear_model(spec, THETA), 2.0)
+    band = peer.bands[-1]
+    ratio = band.vector.z
+    np.testing.assert_allclose(planar(peer.poses[-1].pose.covariance), ratio * model.tip_covariance_full[0],
+                               rtol=1e-9, atol=1e-18)
+    major = float(model.principal.variances[0, 0])
+    low, high = band.vector.x / major, band.vector.y / major
+    assert low <= 4.0 <= high and 2.0 < ratio < 8.0, (low, ratio, high)
+    assert proc.poll() is None
+
+
 def _absurd_float(rng):
     pick = rng.integers(6)
     if pick == 0:
