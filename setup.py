@@ -17,6 +17,7 @@ COMMANDS = {
     "mobman-identify": "mobman_ros.cli.identify:main",
     "mobman-speed-limit": "mobman_ros.cli.speed_limit:main",
     "mobman-excitation": "mobman_ros.cli.excitation:main",
+    "mobman-fleet": "mobman_ros.cli.fleet:main",
     "tip_variance": "mobman_ros.nodes.tip_variance:main",
     "identification": "mobman_ros.nodes.identification:main",
 }
@@ -44,6 +45,8 @@ setup(
             "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp",
             "ros-jazzy-std-srvs", "mcap>=1.1", "mcap-ros2-support>=0.5",
         ],
+        # a fleet's bags on Ray, its report as Parquet (mobman-fleet); nothing else imports them
+        "fleet": ["ray>=2.9", "pyarrow>=14"],
         # pin: pinocchio, the independent reference of the spatial rigid-body terms (tests only)
         "test": ["pytest>=7", "rosbags>=0.10", "colcon-common-extensions", "ros-jazzy-ament-package",
                  "hypothesis>=6", "pin>=3"],

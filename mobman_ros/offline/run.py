@@ -39,7 +39,7 @@ def default_jobs() -> int:
 def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path, *,
                 estimator: EstimatorConfig | None = None, outputs: OutputConfig | None = None,
                 topics: InputTopics | None = None, progress: Callable[[int], None] | None = None,
-                jobs: int | None = None) -> ProcessReport:
+                jobs: int | None = None, observer: Callable[[object], None] | None = None) -> ProcessReport:
     """Run the estimator over a bag and write its outputs.
 
     Parameters
@@ -55,6 +55,8 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
         the estimator's start-up too) and the output messages built and
         written by another: about twice as fast on two cores, the same
         messages. Default :func:`default_jobs`.
+    observer
+        Called with every estimate, in order (what a fleet report summarises).
 
     Raises
     ------
@@ -89,7 +91,7 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
             inputs = (ForkedInputs(input_path, kinds, topics.passthrough) if forked
                       else Inputs(reader, kinds, topics.passthrough))
             try:
-                _run(inputs, est, stage, sink, topics, report, progress)
+                _run(inputs, est, stage, sink, topics, report, progress, observer)
                 report.written.update(sink.close())
             finally:
                 inputs.close()
@@ -109,7 +111,8 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
 
 
 def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, sink: Outputs,
-         topics: InputTopics, report: ProcessReport, progress: Callable[[int], None] | None) -> None:
+         topics: InputTopics, report: ProcessReport, progress: Callable[[int], None] | None,
+         observer: Callable[[object], None] | None = None) -> None:
     """Feed the input items (:mod:`.items`) to the estimator in order; hand what comes out to ``sink``."""
     wrote_static = False
     read, used = report.read, report.used
@@ -135,6 +138,8 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
             else:
                 stage.note_estimate(result)
                 sink.estimate(result, log_ns)
+                if observer is not None:
+                    observer(result)
             diagnostics = stage.on_time(stamp if math.isfinite(stamp) else log_ns * 1e-9, est.counters, stale)
             if diagnostics:
                 sink.messages(diagnostics, log_ns)

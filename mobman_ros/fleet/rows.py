@@ -1,0 +1,95 @@
+"""A bag's summary rows (pure): per regime, the tip's major sigma percentiles, time above a tolerance, the worst.
+
+One row for the whole bag (``regime`` "all") and one per regime the
+estimator reported ("at rest", "stationary", "accelerating"; a non-wheeled
+base "stationary" or "modulated"). Each estimate stands for the time since
+the previous one (the first for none).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: the table's columns, in order
+COLUMNS = ("bag", "model", "regime", "duration", "distance", "estimates", "time_above_tolerance",
+           "sigma_major_p50", "sigma_major_p95", "sigma_major_p99", "sigma_major_max",
+           "body_sigma_major_p50", "body_sigma_major_p95", "body_sigma_major_p99", "body_sigma_major_max",
+           "worst_speed", "worst_theta", "messages_read", "messages_rejected", "error")
+
+
+@dataclass
+class Samples:
+    """What the fleet keeps of each estimate of a bag (appended in order)."""
+
+    stamp: list
+    regime: list
+    speed: list
+    sigma: list  # m, major, level measure
+    body_sigma: list  # m, major, body measure
+    theta: list
+
+    @classmethod
+    def empty(cls) -> "Samples":
+        return cls([], [], [], [], [], [])
+
+    def add(self, estimate) -> None:
+        self.stamp.append(estimate.stamp)
+        self.regime.append(estimate.regime)
+        self.speed.append(estimate.speed)
+        self.sigma.append(estimate.deflection("level")[0])
+        self.body_sigma.append(estimate.deflection("body")[0])
+        self.theta.append([float(v) for v in estimate.theta])
+
+
+def bag_key(path: str | Path) -> str:
+    """What identifies a bag between runs: its path, size and modification time."""
+    path = Path(path).resolve()
+    stat = path.stat() if path.is_file() else max((p.stat() for p in path.rglob("*") if p.is_file()),
+                                                   key=lambda s: s.st_mtime_ns, default=path.stat())
+    size = stat.st_size if path.is_file() else sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    return hashlib.sha1(f"{path}|{size}|{stat.st_mtime_ns}".encode()).hexdigest()[:16]
+
+
+def _percentiles(values: np.ndarray, prefix: str) -> dict:
+    names = ("p50", "p95", "p99")
+    if values.size == 0:
+        return {f"{prefix}_{n}": math.nan for n in names + ("max",)}
+    out = {f"{prefix}_{n}": float(np.percentile(values, q)) for n, q in zip(names, (50, 95, 99))}
+    out[f"{prefix}_max"] = float(values.max())
+    return out
+
+
+def error_row(bag: str, model: str, error: str) -> dict:
+    """The one row of a bag that could not be processed."""
+    row = dict.fromkeys(COLUMNS, math.nan)
+    row.update(bag=bag, model=model, regime="all", estimates=0, messages_read=0, messages_rejected=0,
+               worst_theta="", error=error)
+    return row
+
+
+def bag_rows(bag: str, model: str, samples: Samples, tolerance: float, read: int, rejected: int) -> list[dict]:
+    """The bag's rows: "all", then each regime in the order first met."""
+    t = np.asarray(samples.stamp, dtype=float)
+    dt = np.r_[0.0, np.diff(t)] if t.size else t
+    speed = np.asarray(samples.speed, dtype=float)
+    sigma = np.asarray(samples.sigma, dtype=float)
+    body = np.asarray(samples.body_sigma, dtype=float)
+    regimes = np.asarray(samples.regime, dtype=object)
+    rows = []
+    for regime in ["all"] + list(dict.fromkeys(samples.regime)):
+        sel = np.ones(t.size, dtype=bool) if regime == "all" else regimes == regime
+        worst = int(np.argmax(np.where(sel, sigma, -np.inf))) if sel.any() else None
+        row = {"bag": bag, "model": model, "regime": regime, "duration": float(dt[sel].sum()),
+               "distance": float((np.abs(speed) * dt)[sel].sum()), "estimates": int(sel.sum()),
+               "time_above_tolerance": float(dt[sel & (sigma > tolerance)].sum()),
+               **_percentiles(sigma[sel], "sigma_major"), **_percentiles(body[sel], "body_sigma_major"),
+               "worst_speed": float(speed[worst]) if worst is not None else math.nan,
+               "worst_theta": ",".join(f"{v:.6g}" for v in samples.theta[worst]) if worst is not None else "",
+               "messages_read": read, "messages_rejected": rejected, "error": ""}
+        rows.append(row)
+    return rows

@@ -1,0 +1,110 @@
+"""mobman-fleet: the same rows as mobman-process bag by bag, sequential or on Ray, resumable after a kill."""
+
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG, read_with_rosbags
+from mobman_ros.core.spec import load_model
+from mobman_ros.sim.drive import SpeedProfile, simulate_drive
+from mobman_ros.sim.recording import write_drive_bag
+
+QC = CONFIG / "quarter_car_two_link.yaml"
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    """Six bags: five short quarter-car drives (poses and roads of their own) and one damaged beyond reading."""
+    spec = load_model(QC)
+    root = tmp_path_factory.mktemp("fleet") / "bags"
+    root.mkdir()
+    for k in range(5):
+        drive = simulate_drive(spec, [0.2 * k, 0.5], rate=50.0, n_realisations=2, seed=k,
+                               profile=SpeedProfile(accel=2.0, cruise_speed=2.0 + k, cruise_time=3.0,
+                                                    rest_before=0.5, rest_after=0.5))
+        write_drive_bag(root / f"robot{k}.mcap", spec, drive)
+    (root / "robot5.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 40)
+    return root
+
+
+def fleet_cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "mobman_ros.cli.fleet", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def same_rows(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert x.keys() == y.keys()
+        for key in x:
+            if isinstance(x[key], float) and math.isnan(x[key]):
+                assert isinstance(y[key], float) and math.isnan(y[key]), key
+            else:
+                assert x[key] == y[key], (key, x[key], y[key])
+
+
+def test_ray_and_sequential_give_mobman_process_rows(fleet, tmp_path):
+    from mobman_ros.fleet.report import read_table
+
+    proc = fleet_cli(fleet, "--model", QC, "-o", tmp_path / "seq", "--sequential", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    sequential = read_table(tmp_path / "seq" / "fleet.parquet")
+    proc = fleet_cli(fleet, "--model", QC, "-o", tmp_path / "ray", "--jobs", "2", "--quiet", "--outputs",
+                     tmp_path / "out")
+    assert proc.returncode == 0, proc.stderr
+    on_ray = read_table(tmp_path / "ray" / "fleet.parquet")
+    same_rows(sequential, on_ray)
+    assert "6 bag(s): 5 processed, 1 failed" in proc.stdout and (tmp_path / "ray" / "summary.png").stat().st_size
+    whole = [r for r in on_ray if r["regime"] == "all"]
+    assert [r["bag"].rsplit("/", 1)[-1] for r in whole] == [f"robot{k}.mcap" for k in range(6)]
+    assert whole[5]["error"] and whole[5]["estimates"] == 0
+    assert {r["regime"] for r in on_ray} == {"all", "at rest", "accelerating", "stationary"}
+    # the same numbers as mobman-process's own output for that bag (its principal topic: the major variance)
+    first = [r for r in on_ray if r["bag"].endswith("robot1.mcap")]
+    principal = read_with_rosbags(tmp_path / "out" / "robot1_tip_variance.mcap")["/tip_variance/principal"]
+    major = np.sqrt([m.vector.x for _, m in principal])
+    assert first[0]["sigma_major_max"] == pytest.approx(major.max(), rel=1e-12)
+    assert first[0]["sigma_major_p50"] == pytest.approx(np.percentile(major, 50), rel=1e-12)
+    assert first[0]["estimates"] == major.size and first[0]["messages_rejected"] == 0
+    regimes = {r["regime"]: r for r in first}
+    assert sum(r["duration"] for k, r in regimes.items() if k != "all") == pytest.approx(first[0]["duration"])
+    # 3 s at 3 m/s and the ramps to and from it at 2 m/s^2: 9 + 4.5 m (each estimate stands for the step before it)
+    assert first[0]["distance"] == pytest.approx(13.5, rel=0.01)
+
+
+def test_a_killed_run_resumes_without_computing_twice(fleet, tmp_path):
+    from mobman_ros.fleet.report import read_table
+
+    report = tmp_path / "r"
+    cmd = [sys.executable, "-m", "mobman_ros.cli.fleet", str(fleet), "--model", str(QC), "-o", str(report),
+           "--jobs", "1", "--quiet"]
+    first = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and len(list((report / "bags").glob("*.json"))) < 2:
+        time.sleep(0.05)
+    first.kill()
+    first.wait()
+    done = len(list((report / "bags").glob("*.json")))
+    assert 2 <= done < 6 and not (report / "fleet.parquet").exists()
+    proc = fleet_cli(fleet, "--model", QC, "-o", report, "--jobs", "2", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert f"computed {6 - done} bag(s), {done} already done" in proc.stdout
+    proc = fleet_cli(fleet, "--model", QC, "-o", tmp_path / "fresh", "--sequential", "--quiet")
+    same_rows(read_table(report / "fleet.parquet"), read_table(tmp_path / "fresh" / "fleet.parquet"))
+
+
+def test_models_are_chosen_by_glob_or_robot_name(tmp_path):
+    from pathlib import Path
+
+    from mobman_ros.fleet.run import ModelChoice
+
+    choice = ModelChoice("default.yaml", (("*/ships/*.mcap", "ship.yaml"), ("r7", "r7.yaml"), ("husky", "h.yaml")))
+    assert choice.for_bag(Path("/data/ships/deck1.mcap")) == "ship.yaml"
+    assert choice.for_bag(Path("/data/robots/r7/run3.mcap")) == "r7.yaml"
+    assert choice.for_bag(Path("/data/husky_2026-12-01.mcap")) == "h.yaml"
+    assert choice.for_bag(Path("/data/huskyx.mcap")) == "default.yaml"
+    assert ModelChoice(None, (("r7", "r7.yaml"),)).for_bag(Path("/data/r8/a.mcap")) is None
