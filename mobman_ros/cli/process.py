@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from typing import Sequence
 
 from ..bag.errors import BagError
+from ..core.excitation_estimate import EstimateSettings
+from ..estimator.excitation import ExcitationSettings
 from ..estimator.online import EstimatorConfig, EstimatorError
 from ..offline import InputTopics, process_bag
 from ..outputs import OutputConfig, default_frame
@@ -35,6 +38,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help="output frame (default base_footprint for wheeled models, base_link otherwise)")
     parser.add_argument("--sigma-scale", type=float, default=3.0, help="k of the k-sigma ellipse marker")
     parser.add_argument("--marker-rate", type=float, default=10.0, help="markers per second at most (0: all)")
+    parser.add_argument("--estimate-excitation", action="store_true",
+                        help="wheeled models: estimate the road variance from --imu-topic as the node does, scale "
+                             "the covariances by it, write /tip_variance/principal_ci95")
+    parser.add_argument("--imu-topic", default="/base_imu", help="sensor_msgs/msg/Imu on the body at its CG")
+    parser.add_argument("--excitation-window", type=float, default=60.0, help="s of IMU an estimate uses")
+    parser.add_argument("--excitation-segment", type=float, default=10.0, help="s, the Welch segment")
+    parser.add_argument("--excitation-period", type=float, default=5.0, help="s of bag between estimates")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=None,
                         help="1: one process; 2: the estimator in this process, the bag read by a second and "
                              "the outputs built and written by a third (about twice as fast on two cores; the "
@@ -48,7 +58,16 @@ def _main(argv: Sequence[str] | None) -> int:
     frame = args.frame_id or default_frame(spec.wheeled)
     outputs = OutputConfig(frame_id=frame, sigma_scale=args.sigma_scale, marker_rate=args.marker_rate,
                            hardware_id=spec.name or spec.model)
-    topics = InputTopics(args.joint_states_topic, args.odom_topic, args.accel_topic)
+    topics = InputTopics(args.joint_states_topic, args.odom_topic, args.accel_topic, imu=args.imu_topic)
+    excitation = None
+    if args.estimate_excitation:
+        for flag, value in (("--excitation-window", args.excitation_window),
+                            ("--excitation-segment", args.excitation_segment),
+                            ("--excitation-period", args.excitation_period)):
+            if not (math.isfinite(value) and value > 0):
+                raise CliError(f"{flag}: must be positive, got {value:g}")
+        excitation = ExcitationSettings(window=args.excitation_window, period=args.excitation_period,
+                                        estimate=EstimateSettings(window=args.excitation_segment))
     t0 = time.perf_counter()
     progress = Progress("messages")
     try:
@@ -58,7 +77,8 @@ def _main(argv: Sequence[str] | None) -> int:
                 progress(done)
 
             report = process_bag(args.input, spec, args.output, estimator=EstimatorConfig(mode=args.mode),
-                                 outputs=outputs, topics=topics, progress=on_progress, jobs=args.jobs)
+                                 outputs=outputs, topics=topics, progress=on_progress, jobs=args.jobs,
+                                 excitation=excitation)
     except EstimatorError as err:
         raise CliError(str(err)) from err
     except BagError as err:

@@ -134,6 +134,19 @@ class OnlineRoadExcitation:
         v = est.variance
         return v.value / self.model_variance, max(v.low, 0.0) / self.model_variance, v.high / self.model_variance
 
+    def apply(self, estimate):
+        """(the estimate scaled to the road variance in use, or as it is; (low, high) of its major variance's 95 %
+        band and the ratio, or None while the model file's excitation is in use)."""
+        if self.current(estimate.stamp) is None:
+            return estimate, None
+        ratio, low, high = self.scale(estimate.stamp)
+        major = float(estimate.principal_variances[0])
+        return estimate.scaled(ratio), (major * low, major * high, ratio)
+
+    def due(self, stamp: float, last: float) -> bool:
+        """True when an estimate made at ``last`` (IMU time) is ``period`` old at ``stamp``."""
+        return stamp - last >= self.settings.period
+
     def status(self, stamp: float) -> str:
         """Which excitation is in use and why, for /diagnostics."""
         est = self.current(stamp)

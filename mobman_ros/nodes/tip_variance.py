@@ -460,19 +460,16 @@ class TipVarianceNode(Node):
 
     def _with_excitation(self, estimate):
         """The estimate scaled to the road variance in use; its major variance's 95 % band published."""
-        excitation = self._excitation
-        if excitation is None:
+        if self._excitation is None:
             return estimate
-        ratio, low, high = excitation.scale(estimate.stamp)
-        if excitation.current(estimate.stamp) is None:
-            return estimate
-        major = float(estimate.principal_variances[0])
-        msg = Vector3Stamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_parts(estimate.stamp)
-        msg.header.frame_id = self.stage.config.frame_id
-        msg.vector.x, msg.vector.y, msg.vector.z = major * low, major * high, ratio
-        self._band_pub.publish(msg)
-        return estimate.scaled(ratio)
+        estimate, band = self._excitation.apply(estimate)
+        if band is not None:
+            msg = Vector3Stamped()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_parts(estimate.stamp)
+            msg.header.frame_id = self.stage.config.frame_id
+            msg.vector.x, msg.vector.y, msg.vector.z = band
+            self._band_pub.publish(msg)
+        return estimate
 
     def _new_gate(self) -> None:
         """The settled gate for the current settings (none at tolerance 0); it starts unsettled."""

@@ -23,7 +23,7 @@ from .items import (HelperError, InputBatch, InputEnd, JointStateInput, OtherMes
 
 #: input kind -> the message type it must be
 INPUT_TYPES = {"joint_states": "sensor_msgs/msg/JointState", "odometry": "nav_msgs/msg/Odometry",
-               "accel": "geometry_msgs/msg/AccelWithCovarianceStamped"}
+               "accel": "geometry_msgs/msg/AccelWithCovarianceStamped", "imu": "sensor_msgs/msg/Imu"}
 
 
 def _fast_decoder(raw: RawMessage, kind: str) -> Callable | None:
@@ -49,7 +49,8 @@ def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSa
         stamp = stamp_seconds(msg.header.stamp)
         if kind == "joint_states":
             return JointStateSample(stamp, tuple(msg.name), tuple(msg.position))
-        value = msg.twist.twist.linear.x if kind == "odometry" else msg.accel.accel.linear.x
+        value = {"odometry": lambda: msg.twist.twist.linear.x, "accel": lambda: msg.accel.accel.linear.x,
+                 "imu": lambda: msg.linear_acceleration.z}[kind]()
         return ScalarSample(stamp, float(value))
     except BagError:
         raise

@@ -22,11 +22,11 @@ class JointStateInput(NamedTuple):
 
 
 class ScalarInput(NamedTuple):
-    """Odometry (its forward speed, m/s) or an acceleration (m/s^2)."""
+    """Odometry (its forward speed, m/s), an acceleration (m/s^2), or a body IMU's vertical acceleration (m/s^2)."""
 
     topic: str
     log_ns: int
-    kind: str  # "odometry" or "accel"
+    kind: str  # "odometry", "accel" or "imu"
     stamp: float
     value: float
 

@@ -12,7 +12,9 @@ from ..bag.errors import BagError
 from ..bag.reader import BagReader
 from ..core.spec import ModelSpec
 from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
-from ..messages import TYPES, tf_static_message
+from ..bag import cdr
+from ..estimator.excitation import ExcitationSettings, OnlineRoadExcitation
+from ..messages import TYPES, stamp_parts, tf_static_message
 from ..outputs import OutputConfig, OutputStage, default_frame
 from .fork import FORK
 from .inputs import INPUT_TYPES, ForkedInputs, Inputs
@@ -29,6 +31,7 @@ class InputTopics:
     odometry: str = "/odom"
     accel: str = ""  # e.g. /accel/filtered (geometry_msgs/msg/AccelWithCovarianceStamped)
     passthrough: tuple[str, ...] = ("/tf",)
+    imu: str = "/base_imu"  # sensor_msgs/msg/Imu on the body, read with an excitation estimate
 
 
 def default_jobs() -> int:
@@ -39,7 +42,8 @@ def default_jobs() -> int:
 def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path, *,
                 estimator: EstimatorConfig | None = None, outputs: OutputConfig | None = None,
                 topics: InputTopics | None = None, progress: Callable[[int], None] | None = None,
-                jobs: int | None = None, observer: Callable[[object], None] | None = None) -> ProcessReport:
+                jobs: int | None = None, observer: Callable[[object], None] | None = None,
+                excitation: ExcitationSettings | None = None) -> ProcessReport:
     """Run the estimator over a bag and write its outputs.
 
     Parameters
@@ -57,6 +61,10 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
         messages. Default :func:`default_jobs`.
     observer
         Called with every estimate, in order (what a fleet report summarises).
+    excitation
+        Wheeled models: estimate the road variance from ``topics.imu`` as the node does with
+        ``estimate_excitation`` (every ``period`` s of the bag, inline), scale the covariances by it while it is
+        in use, and write ``principal_ci95``.
 
     Raises
     ------
@@ -78,6 +86,8 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
         kinds[topics.odometry] = "odometry"
         if topics.accel:
             kinds[topics.accel] = "accel"
+        if excitation is not None and topics.imu:
+            kinds[topics.imu] = "imu"
     forked = jobs > 1 and FORK is not None
     with BagReader(input_path) as reader:
         available = reader.topics()
@@ -91,7 +101,11 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
             inputs = (ForkedInputs(input_path, kinds, topics.passthrough) if forked
                       else Inputs(reader, kinds, topics.passthrough))
             try:
-                _run(inputs, est, stage, sink, topics, report, progress, observer)
+                online = None
+                if excitation is not None and spec.wheeled:
+                    online = OnlineRoadExcitation((spec.vehicle.road if spec.spatial else spec.road).variance,
+                                                  excitation)
+                _run(inputs, est, stage, sink, topics, report, progress, observer, online)
                 report.written.update(sink.close())
             finally:
                 inputs.close()
@@ -112,9 +126,11 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
 
 def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, sink: Outputs,
          topics: InputTopics, report: ProcessReport, progress: Callable[[int], None] | None,
-         observer: Callable[[object], None] | None = None) -> None:
+         observer: Callable[[object], None] | None = None, online: OnlineRoadExcitation | None = None) -> None:
     """Feed the input items (:mod:`.items`) to the estimator in order; hand what comes out to ``sink``."""
     wrote_static = False
+    estimated_at = -math.inf  # IMU time of the last excitation estimate
+    extra = None
     read, used = report.read, report.used
     note_input, on_joint_state, on_odometry = stage.note_input, est.on_joint_state, est.on_odometry
     for n, item in enumerate(items):
@@ -136,17 +152,33 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
             if type(result) is Rejection:
                 stale = result.reason if "odometry" in result.reason else ""
             else:
+                if online is not None:
+                    result, band = online.apply(result)
+                    if band is not None:
+                        sink.messages([(stage.topic("principal_ci95"), "geometry_msgs/msg/Vector3Stamped",
+                                        cdr.vector3_stamped(stamp_parts(result.stamp), stage.config.frame_id,
+                                                            band))], log_ns)
+                    extra = {"excitation": online.status(online.latest_stamp())}
                 stage.note_estimate(result)
                 sink.estimate(result, log_ns)
                 if observer is not None:
                     observer(result)
-            diagnostics = stage.on_time(stamp if math.isfinite(stamp) else log_ns * 1e-9, est.counters, stale)
+            diagnostics = stage.on_time(stamp if math.isfinite(stamp) else log_ns * 1e-9, est.counters, stale,
+                                        extra)
             if diagnostics:
                 sink.messages(diagnostics, log_ns)
         elif kind is ScalarInput:
             if item.kind == "odometry":
                 note_input("odometry", item.stamp)
                 result = on_odometry(item.stamp, item.value)
+                if online is not None and type(result) is not Rejection:
+                    online.note_speed(item.value)
+            elif item.kind == "imu":
+                reason = online.on_imu(item.stamp, item.value)
+                result = Rejection("imu", reason) if reason else None
+                if not reason and online.due(item.stamp, estimated_at):
+                    estimated_at = item.stamp
+                    _estimate_excitation(online, est)
             else:
                 result = est.on_accel(item.stamp, item.value)
         elif kind is OtherMessage:
@@ -163,3 +195,18 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
             report.reject(topic, result.reason)
         else:
             used[topic] += 1
+
+
+def _estimate_excitation(online: OnlineRoadExcitation, est: TipVarianceEstimator) -> None:
+    """An estimate of the road now, inline (as the node's worker does it), at the arm's current pose."""
+    from ..core.decisions import linear_model
+    from ..core.errors import CoreError
+
+    stretches, last = online.snapshot(), est.last_estimate
+    if stretches is None or last is None:
+        return
+    try:
+        online.accept(online.estimate(linear_model(est.spec, last.theta), stretches, online.rate()),
+                      online.latest_stamp())
+    except CoreError as err:
+        online.fail(str(err))

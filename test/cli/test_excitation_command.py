@@ -61,3 +61,36 @@ def test_what_the_bag_lacks_is_named(imu_bag, tmp_path):
     assert proc.returncode == 2 and "no estimate" in proc.stderr and "shorter than a window" in proc.stderr
     proc = run(path, "--model", QC, "--band", "3")
     assert proc.returncode == 2 and "--band: expected LOW,HIGH" in proc.stderr
+
+
+def test_mobman_process_estimates_the_road_as_the_node_does(imu_bag, tmp_path):
+    """--estimate-excitation: the IMU read and accounted for, the covariances at cruise scaled by the estimated
+    ratio, the band written; every estimate of the cruise near the road simulated (the model file's: ratio 1;
+    a 40 s estimate's spread is ~4 %, the intervals' coverage is the core tests')."""
+    import numpy as np
+
+    from mobman_ros.core.builder import build_linear_model
+    from mobman_ros.core.covariance import stationary_covariance
+    from mobman_ros.messages import planar_covariance
+
+    spec, drive, path = imu_bag
+    out = tmp_path / "o.mcap"
+    proc = subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", str(path), "--model", str(QC), "-o",
+                           str(out), "--mode", "stationary", "--estimate-excitation", "--excitation-window", "40",
+                           "--excitation-segment", "5", "--jobs", "1"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    imu_line = [line for line in proc.stdout.splitlines() if line.startswith("/base_imu")][0].split()
+    assert imu_line[1] == imu_line[2] == str(drive.times.size)  # read = used
+    got = read_with_rosbags(out)
+    bands = got["/tip_variance/principal_ci95"]
+    assert len(bands) > 1000
+    last_t, band = bands[-1 - 1200]  # 12 s before the end: at cruise (braking 2 s and rest 5 s follow it)
+    ratio = band.vector.z
+    model = stationary_covariance(build_linear_model(spec, [0.3, 0.5]), 2.0)
+    major = float(model.principal.variances[0, 0])
+    assert band.vector.x < ratio * major < band.vector.y
+    cruise_ratios = {round(b.vector.z, 12) for _, b in bands[-1 - 12000:-1 - 1200]}
+    assert len(cruise_ratios) >= 10 and all(0.8 < r < 1.25 for r in cruise_ratios), sorted(cruise_ratios)
+    pose = dict(got["/tip_variance/pose"])[last_t]
+    np.testing.assert_allclose(planar_covariance(pose.pose.covariance), ratio * model.tip_covariance_full[0],
+                               rtol=1e-9, atol=1e-18)

@@ -137,3 +137,25 @@ def test_base_intensities_are_recovered_within_their_stated_confidence():
         for axis, truth in q.items():
             held[axis] += est.intensity[axis].low <= truth <= est.intensity[axis].high
     assert all(n >= 10 for n in held.values()), held
+
+
+def test_a_step_in_the_road_class_is_tracked_within_a_window():
+    """100 s on a class-C road, then 100 s on one 16 times as rough (class E): each 40 s window wholly on one
+    road holds that road's variance in its interval, so the estimate follows the change within one window."""
+    from dataclasses import replace
+
+    spec = load_model(CONFIG / "quarter_car_two_link.yaml")
+    rough = replace(spec, road=replace(spec.road, variance=16.0 * spec.road.variance))
+    model, speed, smooth_imu = _drive_imu(spec, 2.0, 100.0, 1, 21)
+    _, _, rough_imu = _drive_imu(rough, 2.0, 100.0, 1, 22)
+    imu = np.concatenate([smooth_imu[:, 0], rough_imu[:, 0]])
+    fs, window = 100.0, 40.0
+    n = int(window * fs)
+    for start in range(0, imu.size - n + 1, n // 2):
+        end = start + n
+        if start < 10000 < end:
+            continue  # a window across the step: a mix of the two
+        truth = spec.road.variance if end <= 10000 else rough.road.variance
+        est = estimate_road(model, Stretch(imu[start:end], speed), fs, EstimateSettings(window=5.0))
+        assert est.variance.low <= truth <= est.variance.high, (start / fs, est.variance, truth)
+        assert est.iso8608_class == ("C" if end <= 10000 else "E")

@@ -1,0 +1,47 @@
+#!/usr/bin/env python3
+"""The cost of one road estimate from a body IMU (what the node runs on its worker every excitation_period);
+prints numbers, asserts nothing.
+
+60 s of 100 Hz vertical IMU samples (white noise stands in: the cost does not depend on the values), 10 s
+segments with half overlap, the default band: for the quarter car and the bundled UR5e full car, the variance
+alone and with alpha fitted.
+
+Run: python benchmarks/bench_excitation.py
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mobman_ros.blas import one_blas_thread
+from mobman_ros.core.decisions import linear_model
+from mobman_ros.core.excitation_estimate import EstimateSettings, Stretch, estimate_road
+from mobman_ros.core.spatial_spec import load_any_model
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+
+def main() -> None:
+    one_blas_thread()
+    imu = 9.81 + 0.1 * np.random.default_rng(0).standard_normal(6000)
+    for name, theta in (("quarter_car_two_link.yaml", [0.3, 0.5]),
+                        ("ur5e_husky.yaml", [0.0, -1.2, 1.6, -1.9, -1.57, 0.0])):
+        spec = load_any_model(CONFIG / name)
+        model = linear_model(spec, theta)
+        for fit in (False, True):
+            settings = EstimateSettings(window=10.0, fit_alpha=fit)
+            estimate_road(model, Stretch(imu, 1.0), 100.0, settings)
+            runs = 5 if fit else 20
+            start = time.perf_counter()
+            for _ in range(runs):
+                estimate_road(model, Stretch(imu, 1.0), 100.0, settings)
+            cost = (time.perf_counter() - start) / runs
+            print(f"{spec.name or spec.model}: 60 s of IMU, {'variance and alpha' if fit else 'variance'}: "
+                  f"{cost * 1e3:.1f} ms an estimate")
+
+
+if __name__ == "__main__":
+    main()
