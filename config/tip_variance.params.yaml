@@ -29,6 +29,7 @@ tip_variance:
     settled_dwell: 0.5             # s below that before ~/settled turns true
     estimate_excitation: false     # wheeled: estimate the road variance from imu_topic, scale the covariances
     imu_topic: /base_imu           # sensor_msgs/msg/Imu at the body's CG, body axes, gravity included
+    imu_frame_id: ""               # a message in another frame is rejected; empty: any
     excitation_window: 60.0        # s of IMU an estimate uses
     excitation_segment: 10.0       # s, its Welch segment
     excitation_period: 5.0         # s between estimates (a worker thread)

@@ -107,6 +107,7 @@ PARAMETERS = {
                                    "published covariances by it (they are linear in it)", None),
     "imu_topic": ("/base_imu", "sensor_msgs/msg/Imu on the vehicle body at its CG, body axes, gravity included "
                                "(with estimate_excitation)", None),
+    "imu_frame_id": ("", "the IMU's frame: a message in another is rejected; empty: any", None),
     "excitation_window": (60.0, "s of IMU samples an estimate uses", (5.0, 3600.0)),
     "excitation_segment": (10.0, "s, the Welch segment of the estimate", (0.5, 600.0)),
     "excitation_period": (5.0, "s between estimates (off the update path)", (0.05, 3600.0)),
@@ -233,6 +234,7 @@ class TipVarianceNode(Node):
                 estimate=EstimateSettings(window=p["excitation_segment"], accel_noise_density=p["imu_noise_density"]))
             if self.spec is not None:
                 self._new_excitation()
+            self._imu_frame = p["imu_frame_id"]
             self.create_subscription(Imu, p["imu_topic"], self._on_imu, SENSOR_IN)
             self._band_pub = self.create_publisher(Vector3Stamped, "~/principal_ci95", RELIABLE)
             self.create_timer(p["excitation_period"], self._on_excitation_timer)
@@ -420,7 +422,11 @@ class TipVarianceNode(Node):
             return
         with self._guarded("imu"):
             self._counters.received["imu"] += 1
-            reason = self._excitation.on_imu(stamp_seconds(msg.header.stamp), msg.linear_acceleration.z)
+            frame = self._imu_frame
+            if frame and msg.header.frame_id != frame:
+                reason = f"IMU in frame {msg.header.frame_id!r}, not {frame!r}"
+            else:
+                reason = self._excitation.on_imu(stamp_seconds(msg.header.stamp), msg.linear_acceleration.z)
             if reason:
                 self.estimator.on_skipped("imu", reason, counted=True)
             else:

@@ -36,6 +36,7 @@ class Peer:
         self.js = self.node.create_publisher(JointState, "/joint_states", qos_profile_sensor_data)
         self.odom = self.node.create_publisher(Odometry, "/odom", qos_profile_sensor_data)
         self.imu = self.node.create_publisher(Imu, "/base_imu", qos_profile_sensor_data)
+        self.imu_frame = "base_link"
         self.JointState, self.Odometry, self.Imu = JointState, Odometry, Imu
         self.poses, self.diagnostics, self.principal, self.markers, self.bands = [], [], [], [], []
         self.node.create_subscription(Vector3Stamped, "/tip_variance/principal_ci95", self.bands.append, 100)
@@ -80,7 +81,7 @@ class Peer:
     def send_imu(self, t: float, accel_z: float) -> None:
         msg = self.Imu()
         msg.header.stamp = self.stamp(t)
-        msg.header.frame_id = "base_link"
+        msg.header.frame_id = self.imu_frame
         msg.linear_acceleration.z = float(accel_z)
         self.imu.publish(msg)
 

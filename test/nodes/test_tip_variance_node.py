@@ -403,7 +403,7 @@ def test_the_road_estimated_from_the_imu_scales_what_is_published(ros):
                            profile=SpeedProfile(accel=2.0, cruise_speed=2.0, cruise_time=50.0, rest_before=0.2,
                                                 rest_after=0.0))
     proc, peer = ros(model_file=QC, mode="stationary", estimate_excitation=True, excitation_window=40.0,
-                     excitation_segment=5.0, excitation_period=0.2, diagnostics_period=0.2)
+                     excitation_segment=5.0, excitation_period=0.2, diagnostics_period=0.2, imu_frame_id="base_link")
     peer.wait_for_node()
     t0 = 500.0
     for k, t in enumerate(drive.times[:-1].tolist()):  # (the last sample: the braking starts)
@@ -421,7 +421,10 @@ def test_the_road_estimated_from_the_imu_scales_what_is_published(ros):
         return {}
 
     assert peer.wait_for(lambda: status().get("excitation", "").startswith("estimated"), 30), status()
-    assert any(k.startswith("dropped_imu") for k in status()), status()
+    assert any(k.startswith("dropped_imu") and "non-finite" in k for k in status()), status()
+    peer.imu_frame = "odom"
+    peer.send_imu(t0 + drive.times[-1] + 0.01, GRAVITY)
+    assert peer.wait_for(lambda: any("IMU in frame 'odom'" in k for k in status()), 5), status()
     end = t0 + drive.times[-1]
     n = len(peer.poses)
     for k in range(5):  # at cruise, with the estimate in use
