@@ -28,9 +28,9 @@
   <exec_depend>urdfdom_py</exec_depend>
   <exec_depend>xacro</exec_depend>
   <exec_depend>python3-threadpoolctl</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>pinocchio</test_depend>
 

@@ -39,7 +39,8 @@ setup(
     package_data={"mobman_ros.bag": ["share/*/msg/*.msg"]},
     python_requires=">=3.10",
     install_requires=["numpy>=1.24", "scipy>=1.11", "numba>=0.59", "pyyaml>=6", "matplotlib>=3.6", "setuptools",
-                      "urdfdom-py>=1.2", "xacro>=1.13", "threadpoolctl>=3"],
+                      "urdfdom-py>=1.2", "xacro>=1.13", "threadpoolctl>=3",
+                      "rosbags>=0.10"],
     extras_require={
         "ros": [
             "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp",

@@ -7,9 +7,9 @@ from typing import Any, Mapping
 
 from mcap.well_known import SchemaEncoding, MessageEncoding
 from mcap.writer import CompressionType, Writer
-from mcap_ros2._dynamic import serialize_dynamic
 
 from .cdr import ENCODERS
+from .encode import encoder_for
 from .errors import BagError
 from .msgdefs import schema_text
 
@@ -25,7 +25,7 @@ class _Channel:
     def __init__(self, channel_id: int, msgtype: str, encoder: Any, fast_encoder: Any) -> None:
         self.channel_id = channel_id
         self.msgtype = msgtype
-        self.encoder = encoder  # generic (mcap_ros2); None for a copied schema, written raw only
+        self.encoder = encoder  # generic (rosbags, bag.encode); None for a copied schema, written raw only
         self.fast_encoder = fast_encoder  # hand-written (bag.cdr), for mappings of the hot-path types
         self.sequence = 0
 
@@ -72,10 +72,7 @@ class BagWriter:
             schema_id = self._writer.register_schema(msgtype, encoding, data)
             encoder = None
             if given is None:  # a copied schema is only ever written raw
-                try:
-                    encoder = serialize_dynamic(msgtype, data.decode())[msgtype]
-                except Exception as err:  # the vendored parser raises plain exceptions
-                    raise BagError(f"cannot build a CDR encoder for {msgtype}: {err}") from err
+                encoder = encoder_for(msgtype, data.decode())
             self._schemas[msgtype] = (schema_id, encoder)
         return self._schemas[msgtype]
 
