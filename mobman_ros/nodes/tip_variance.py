@@ -220,7 +220,6 @@ class TipVarianceNode(Node):
         self._settled_pub = self.create_publisher(Bool, "~/settled", LATCHED)
         self._gate: SettledGate | None = None
         self._settled_published: bool | None = None
-        self._gate_text = "off (tolerance 0)"
         self._new_gate()
         # the road's roughness from the body IMU: buffered here, estimated on a worker thread at its own rate
         self._excitation: OnlineRoadExcitation | None = None
@@ -481,10 +480,9 @@ class TipVarianceNode(Node):
         """The settled gate for the current settings (none at tolerance 0); it starts unsettled."""
         s = self._limit
         self._gate = None
-        self._gate_text = "off (tolerance 0)"
+        self._gate_reading = None  # (sigma, mean, measure) of the last estimate the gate read
         if s["tolerance"] > 0.0:
             self._gate = SettledGate(s["tolerance"], s["sigma_level"], s["settled_hysteresis"], s["settled_dwell"])
-            self._gate_text = "no (no estimate yet)"
             self._publish_settled(False)
         self._refresh_note()
 
@@ -495,10 +493,7 @@ class TipVarianceNode(Node):
         measure = self._limit["measure"]
         sigma, mean = estimate.deflection(measure)
         settled = gate.update(estimate.stamp, sigma, mean)
-        unit = "mm/s" if measure == "velocity" else "mm"
-        self._gate_text = (f"{'yes' if settled else 'no'} ({gate.sigma_level:g} sigma {gate.sigma_level * sigma * 1e3:.2f} "
-                           f"{unit}, mean {mean * 1e3:.2f} {unit}, tolerance {gate.tolerance * 1e3:.2f} {unit}, "
-                           f"{measure})")
+        self._gate_reading = (sigma, mean, measure)  # (said in words at the diagnostics' rate, not per update)
         if settled != self._settled_published:
             self._publish_settled(settled)
             self._refresh_note()
@@ -516,8 +511,20 @@ class TipVarianceNode(Node):
             parts.append("settled" if self._gate.settled else "not settled")
         self.stage.marker_note = ", ".join(parts)
 
+    def _gate_text(self) -> str:
+        """The settled gate's last reading, for /diagnostics."""
+        gate = self._gate
+        if gate is None:
+            return "off (tolerance 0)"
+        if self._gate_reading is None:
+            return "no (no estimate yet)"
+        sigma, mean, measure = self._gate_reading
+        unit = "mm/s" if measure == "velocity" else "mm"
+        return (f"{'yes' if gate.settled else 'no'} ({gate.sigma_level:g} sigma {gate.sigma_level * sigma * 1e3:.2f} "
+                f"{unit}, mean {mean * 1e3:.2f} {unit}, tolerance {gate.tolerance * 1e3:.2f} {unit}, {measure})")
+
     def _on_timer(self) -> None:
-        extra = {"settled": self._gate_text}
+        extra = {"settled": self._gate_text()}
         if self._excitation is not None:
             extra["excitation"] = self._excitation.status(self._excitation.latest_stamp())
         if self._wheeled:

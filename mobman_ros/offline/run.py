@@ -158,7 +158,6 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
                         sink.messages([(stage.topic("principal_ci95"), "geometry_msgs/msg/Vector3Stamped",
                                         cdr.vector3_stamped(stamp_parts(result.stamp), stage.config.frame_id,
                                                             band))], log_ns)
-                    extra = {"excitation": online.status(online.latest_stamp())}
                 stage.note_estimate(result)
                 sink.estimate(result, log_ns)
                 if observer is not None:
@@ -179,6 +178,8 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
                 if not reason and online.due(item.stamp, estimated_at):
                     estimated_at = item.stamp
                     _estimate_excitation(online, est)
+                    # said at the estimates' rate (its age to the period), not formatted per joint state
+                    extra = {"excitation": online.status(item.stamp)}
             else:
                 result = est.on_accel(item.stamp, item.value)
         elif kind is OtherMessage:
