@@ -69,7 +69,11 @@ class OnlineRoadExcitation:
             return "no odometry yet (the IMU's speed is unknown)"
         samples = self._samples
         if samples and stamp <= samples[-1][0]:
-            return "IMU stamp not after the previous one"
+            if samples[-1][0] - stamp <= self.settings.window:
+                return "IMU stamp not after the previous one"
+            # more than a window back: a new timeline (a bag looped, a clock reset, or the last sample's stamp
+            # was a stray far ahead); the buffer starts again rather than refusing every sample from now on
+            samples.clear()
         samples.append((stamp, accel_z, self._speed))
         while samples and samples[0][0] < stamp - self.settings.window:
             samples.popleft()

@@ -44,3 +44,16 @@ def test_an_estimate_is_used_while_fresh_and_certain_enough():
     assert np.allclose(online.scale(20.0), (2.0, 1.8, 2.2)) and online.status(20.0).startswith("estimated")
     assert online.scale(41.0) == (1.0, 1.0, 1.0)  # 31 s old
     assert "31 s old" in online.status(41.0) and online.status(41.0).startswith("model file")
+
+
+def test_a_stray_stamp_far_ahead_does_not_lock_the_buffer_out():
+    online = OnlineRoadExcitation(1e-4, ExcitationSettings(window=10.0))
+    online.note_speed(2.0)
+    for k in range(500):
+        assert online.on_imu(0.01 * k, 9.8) == ""
+    assert online.on_imu(1.0e9, 9.8) == ""  # a broken stamp: everything before it falls out of the window
+    assert online.on_imu(5.0, 9.8) == ""  # far behind it: a new timeline, not a refusal
+    assert online.on_imu(4.99, 9.8) == "IMU stamp not after the previous one"
+    for k in range(1, 1100):
+        assert online.on_imu(5.0 + 0.01 * k, 9.8) == ""
+    assert sum(len(s.accel_z) for s in online.snapshot()) in (1000, 1001)  # (the edge of 10 s, in floats)
