@@ -1,11 +1,10 @@
 """The excitation estimated over a recorded bag: its IMU, odometry and joint states read, cut and estimated.
 
 Wheeled models: the IMU's vertical acceleration, cut into stretches of a
-steady speed (odometry interpolated at the IMU's stamps; a stretch ends
-where the speed moves by more than ``speed_band`` of itself, or drops below
-:data:`~mobman_ros.core.excitation_estimate.MIN_SPEED`, or the samples have
-a gap), each against the model's response at its speed, at the arm's median
-pose. Non-wheeled: the base IMU's accelerations and rates. An estimate over
+steady speed (odometry interpolated at the IMU's stamps;
+:func:`~mobman_ros.core.excitation_estimate.steady_stretches`), each against
+the model's response at its speed, at the arm's median pose; the stretches
+at rest are counted and left out. Non-wheeled: the base IMU's accelerations and rates. An estimate over
 the whole bag, and one per window of ``window`` seconds (or the reason a
 window has none).
 """
@@ -20,8 +19,8 @@ import numpy as np
 
 from .bag import BagError, BagReader
 from .bag.reader import Decoder
-from .core.excitation_estimate import (MIN_SPEED, BaseEstimate, EstimateSettings, ExcitationError, RoadEstimate,
-                                       Stretch, estimate_base, estimate_road)
+from .core.excitation_estimate import (BaseEstimate, EstimateSettings, ExcitationError, RoadEstimate, estimate_base,
+                                       estimate_road, steady_stretches)
 from .messages import stamp_seconds
 
 
@@ -100,19 +99,6 @@ def _read(path: str | Path, spec, topics: BagTopics):
     return (np.array(imu.t), np.array(imu.values)), (np.array(odom.t), np.array(odom.values)), theta, notes
 
 
-def _stretches(t: np.ndarray, accel_z: np.ndarray, speed: np.ndarray, fs: float, speed_band: float) -> list[Stretch]:
-    """Runs of samples at a steady speed (within ``speed_band`` of the run's first), without gaps."""
-    out, start = [], 0
-    gap = np.r_[False, np.diff(t) > 1.5 / fs]
-    for k in range(1, t.size + 1):
-        end = k == t.size or gap[k] or abs(speed[k] - speed[start]) > speed_band * max(abs(speed[start]), MIN_SPEED)
-        if end:
-            if abs(speed[start:k]).min() >= MIN_SPEED:
-                out.append(Stretch(accel_z[start:k], float(speed[start:k].mean())))
-            start = k
-    return out
-
-
 def estimate_bag(path: str | Path, spec, *, topics: BagTopics = BagTopics(),
                  settings: EstimateSettings = EstimateSettings(), window: float = 60.0,
                  speed_band: float = 0.05) -> BagExcitation:
@@ -138,7 +124,8 @@ def estimate_bag(path: str | Path, spec, *, topics: BagTopics = BagTopics(),
         speed = np.interp(t, t_odom, v_odom)
 
         def run(sel: np.ndarray):
-            return estimate_road(model, _stretches(t[sel], imu[sel, 2], speed[sel], fs, speed_band), fs, settings)
+            return estimate_road(model, steady_stretches(t[sel], imu[sel, 2], speed[sel], fs, speed_band), fs,
+                                settings)
     else:
         def run(sel: np.ndarray):
             return estimate_base(imu[sel, :3], imu[sel, 3:], fs, settings)

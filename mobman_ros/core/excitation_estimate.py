@@ -239,6 +239,19 @@ class Stretch(NamedTuple):
     speed: float  # m/s
 
 
+def steady_stretches(t: np.ndarray, accel_z: np.ndarray, speed: np.ndarray, fs: float,
+                     speed_band: float = 0.05) -> list[Stretch]:
+    """Samples cut into stretches of a steady speed: a stretch ends at a gap (over 1.5 sample periods) or where
+    the speed moves by more than ``speed_band`` of the stretch's first (or of MIN_SPEED, near rest)."""
+    out, start = [], 0
+    for k in range(1, t.size + 1):
+        if (k == t.size or t[k] - t[k - 1] > 1.5 / fs
+                or abs(speed[k] - speed[start]) > speed_band * max(abs(speed[start]), MIN_SPEED)):
+            out.append(Stretch(np.asarray(accel_z[start:k]), float(np.mean(speed[start:k]))))
+            start = k
+    return out
+
+
 def estimate_road(model, stretches, fs: float, settings: EstimateSettings = EstimateSettings()) -> RoadEstimate:
     """Road variance (and alpha) from the vertical accelerometer at the body's CG.
 

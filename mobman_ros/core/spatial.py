@@ -278,12 +278,19 @@ def spatial_state_space(model: SpatialLinearModel, speed: float = 0.0, *, road: 
     return SpatialStateSpace(A, B, accel)
 
 
-def state_dynamics(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float):
-    """The state's dynamics at ``speed`` for one pose: modal (see :mod:`~mobman_ros.core.dynamics`), or dense
-    where the eigenvectors are ill-conditioned."""
+def state_modes(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> tuple[ModalDynamics, np.ndarray]:
+    """The state's modes at ``speed`` (any batch of poses; the road's appended for a wheeled model) and where they
+    are usable (see :mod:`~mobman_ros.core.dynamics`)."""
     modes, ok = model.mechanical_modes
-    if ok and model.spec.wheeled:
-        modes, ok = with_road_modes(modes, ss.A, model.spec.vehicle.road.alpha * abs(float(speed)))
+    if model.spec.wheeled:
+        modes, road_ok = with_road_modes(modes, ss.A, model.spec.vehicle.road.alpha * abs(float(speed)))
+        ok = ok & road_ok
+    return modes, ok
+
+
+def state_dynamics(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float):
+    """The state's dynamics at ``speed`` for one pose: modal, or dense where the eigenvectors are ill-conditioned."""
+    modes, ok = state_modes(model, ss, speed)
     return modes if ok else DenseDynamics(ss.A)
 
 
@@ -481,10 +488,7 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
     if not model.batch_shape:
         return spatial_covariance_from_state(model, stationary_state(spec, ss, speed,
                                                                       state_dynamics(model, ss, speed)))
-    modes, ok = model.mechanical_modes
-    if spec.wheeled:
-        modes, road_ok = with_road_modes(modes, ss.A, spec.vehicle.road.alpha * abs(speed))
-        ok = ok & road_ok
+    modes, ok = state_modes(model, ss, speed)
     P = stationary_state(spec, ss, speed, modes)
     for index in zip(*np.nonzero(~ok)):  # ill-conditioned eigenvectors: Bartels-Stewart, pose by pose
         P[index] = stationary_state(spec, ss.at(index), speed, DenseDynamics(ss.A[index]))

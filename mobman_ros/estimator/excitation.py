@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.excitation import GRAVITY
-from ..core.excitation_estimate import MIN_SPEED, EstimateSettings, RoadEstimate, Stretch, estimate_road
+from ..core.excitation_estimate import EstimateSettings, RoadEstimate, Stretch, estimate_road, steady_stretches
 
 #: m/s^2: a sample beyond this is a saturated or broken sensor (16 g, the usual full scale)
 SATURATION = 16.0 * GRAVITY
@@ -85,16 +85,8 @@ class OnlineRoadExcitation:
         if not samples or samples[-1][0] - samples[0][0] < 0.9 * self.settings.window:
             return None
         data = np.array(samples)
-        t, a, v = data[:, 0], data[:, 1], data[:, 2]
-        fs = self.sample_rate(t)
-        out, start = [], 0
-        band = self.settings.speed_band
-        for k in range(1, t.size + 1):
-            if k == t.size or t[k] - t[k - 1] > 1.5 / fs or abs(v[k] - v[start]) > band * max(abs(v[start]),
-                                                                                               MIN_SPEED):
-                out.append(Stretch(a[start:k], float(v[start:k].mean())))
-                start = k
-        return out
+        t = data[:, 0]
+        return steady_stretches(t, data[:, 1], data[:, 2], self.sample_rate(t), self.settings.speed_band)
 
     @staticmethod
     def sample_rate(stamps: np.ndarray) -> float:

@@ -49,10 +49,10 @@ class Samples:
 def bag_key(path: str | Path) -> str:
     """What identifies a bag between runs: its path, size and modification time."""
     path = Path(path).resolve()
-    stat = path.stat() if path.is_file() else max((p.stat() for p in path.rglob("*") if p.is_file()),
-                                                   key=lambda s: s.st_mtime_ns, default=path.stat())
-    size = stat.st_size if path.is_file() else sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
-    return hashlib.sha1(f"{path}|{size}|{stat.st_mtime_ns}".encode()).hexdigest()[:16]
+    stats = [path.stat()] if path.is_file() else [p.stat() for p in path.rglob("*") if p.is_file()]
+    size = sum(s.st_size for s in stats)  # (a rosbag2 directory: all its files)
+    mtime = max((s.st_mtime_ns for s in stats), default=path.stat().st_mtime_ns)
+    return hashlib.sha1(f"{path}|{size}|{mtime}".encode()).hexdigest()[:16]
 
 
 def _percentiles(values: np.ndarray, prefix: str) -> dict:

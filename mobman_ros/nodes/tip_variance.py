@@ -188,6 +188,14 @@ class TipVarianceNode(Node):
         self._held_before_joints = 0  # of those, how many arrived before the waiting joint state
         self._answer_timer = self.create_timer(0.0, self._answer_joint_state)
         self._answer_timer.cancel()
+        # the road's roughness from the body IMU: buffered here, estimated on a worker thread at its own rate
+        self._excitation: OnlineRoadExcitation | None = None
+        self._excitation_settings = None
+        if wheeled and p["estimate_excitation"]:
+            self._excitation_settings = ExcitationSettings(
+                window=p["excitation_window"], period=p["excitation_period"], max_age=p["excitation_max_age"],
+                max_relative_ci=p["excitation_max_relative_ci"],
+                estimate=EstimateSettings(window=p["excitation_segment"], accel_noise_density=p["imu_noise_density"]))
         if self.spec is not None:
             self._start_estimator(self.spec)
         else:
@@ -221,18 +229,9 @@ class TipVarianceNode(Node):
         self._gate: SettledGate | None = None
         self._settled_published: bool | None = None
         self._new_gate()
-        # the road's roughness from the body IMU: buffered here, estimated on a worker thread at its own rate
-        self._excitation: OnlineRoadExcitation | None = None
         self._excitation_job = None
         self._excitation_pool = None
-        self._band_pub = None
-        if wheeled and p["estimate_excitation"]:
-            self._excitation_settings = ExcitationSettings(
-                window=p["excitation_window"], period=p["excitation_period"], max_age=p["excitation_max_age"],
-                max_relative_ci=p["excitation_max_relative_ci"],
-                estimate=EstimateSettings(window=p["excitation_segment"], accel_noise_density=p["imu_noise_density"]))
-            if self.spec is not None:
-                self._new_excitation()
+        if self._excitation_settings is not None:
             self._imu_frame = p["imu_frame_id"]
             self.create_subscription(Imu, p["imu_topic"], self._on_imu, SENSOR_IN)
             self._band_pub = self.create_publisher(Vector3Stamped, "~/principal_ci95", RELIABLE)
@@ -246,8 +245,12 @@ class TipVarianceNode(Node):
         self._limit_theta = None  # a new model: the speed limit is recomputed
         self.estimator = TipVarianceEstimator(spec, self._estimator_config)
         self.estimator.counters = self._counters
-        if getattr(self, "_band_pub", None) is not None and self._excitation is None:
-            self._new_excitation()
+        if self._excitation_settings is not None:
+            road = spec.vehicle.road if spec.spatial else spec.road
+            if self._excitation is None:
+                self._excitation = OnlineRoadExcitation(road.variance, self._excitation_settings)
+            else:  # the estimate is the road's own variance: its scale follows the new model file's
+                self._excitation.model_variance = road.variance
         self.get_logger().info(f"model {spec.name or spec.model} ({spec.n_links} joints: "
                                f"{', '.join(spec.joint_names)}), numerical kernels ready in "
                                f"{self.estimator.warm_up():.1f} s")
@@ -411,10 +414,6 @@ class TipVarianceNode(Node):
                                       counted=self.estimator.counters.received[source] != received)
             self.get_logger().error(f"{source} message dropped on an internal error: {err!r}",
                                     throttle_duration_sec=10.0)
-
-    def _new_excitation(self) -> None:
-        road = self.spec.vehicle.road if self.spec.spatial else self.spec.road
-        self._excitation = OnlineRoadExcitation(road.variance, self._excitation_settings)
 
     def _on_imu(self, msg: Imu) -> None:
         if self._dropped_before_model("imu") or self._excitation is None:
