@@ -80,7 +80,7 @@ def _main(argv: Sequence[str] | None) -> int:
     print(f"{result.imu_samples} IMU samples at {result.sample_rate:.4g} Hz, {est.segments} segment(s) of "
           f"{args.segment:g} s, band {est.band[0]:.3g}-{est.band[1]:.3g} Hz")
     if isinstance(est, RoadEstimate):
-        road = spec.vehicle.road if spec.spatial else spec.road
+        road = spec.road
         v = est.variance
         print(f"road variance {v.value:.4g} m^2 (95 % {v.low:.4g} to {v.high:.4g}; sigma {math.sqrt(max(v.value, 0)) * 1e3:.3g} mm), "
               f"ISO 8608 class {est.iso8608_class}, at {est.speed:.3g} m/s mean; the model file says {road.variance:.4g}")

@@ -18,13 +18,12 @@ new speed costs O(N^2 c), not an eigendecomposition
 The modal form is only as good as its eigenvectors: a (nearly) defective
 matrix (a critically damped mode) or a road decay that meets a real
 mechanical eigenvalue makes V ill-conditioned, and :func:`mechanical_modes`
-and :func:`with_road_modes` then return None; callers use
-:class:`DenseDynamics` (Pade exponentials and Bartels-Stewart), which needs
-no eigenvectors.
+and :func:`with_road_modes` say so (their second value False there);
+callers then use :class:`DenseDynamics` (Pade exponentials and
+Bartels-Stewart), which needs no eigenvectors.
 
-Measured on the bundled UR5e full car (22 states, benchmarks/bench_spatial.py):
-the stationary update 0.94 ms dense -> see README; the transient step
-1.5 ms -> see README.
+Measured on the bundled UR5e full car (22 states, benchmarks/bench_spatial.py, one BLAS thread): the stationary
+update 0.75 ms (dense) -> 0.4-0.5 ms, the transient step at one pose 1.5 ms -> 0.13-0.24 ms.
 """
 
 from __future__ import annotations

@@ -179,7 +179,7 @@ def heave_velocity_spectrum(model, speed: float, omega: np.ndarray, alpha: float
     ``coherent=False`` keeps the diagonal only (the level about which the delays' interference oscillates).
     """
     spec = model.spec
-    road = spec.vehicle.road if spec.spatial else spec.road
+    road = spec.road
     alpha = road.alpha if alpha is None else float(alpha)
     v = abs(float(speed))
     M = model.mass[0] if model.mass.ndim == 3 else model.mass
@@ -289,7 +289,7 @@ def estimate_road(model, stretches, fs: float, settings: EstimateSettings = Esti
         raise ExcitationError(f"{segments} window(s) of {settings.window:g} s at a steady speed; at least "
                               f"{settings.min_segments} are needed" + (f" ({'; '.join(why)})" if why else ""))
     spec = model.spec
-    alpha0 = (spec.vehicle.road if spec.spatial else spec.road).alpha
+    alpha0 = spec.road.alpha
 
     def per_segment(alpha: float) -> np.ndarray:
         # the band's power over the model's: leakage only moves power between neighbouring bins, and the notches

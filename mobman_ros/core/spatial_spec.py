@@ -115,6 +115,11 @@ class SpatialModelSpec:
         return self.vehicle is not None
 
     @property
+    def road(self) -> RoadSpec | None:
+        """The road under a wheeled model (as a planar model's ``road``), None for a shaken base."""
+        return self.vehicle.road if self.vehicle is not None else None
+
+    @property
     def joint_names(self) -> tuple[str, ...]:
         return self.chain.joint_names
 

@@ -246,7 +246,7 @@ class TipVarianceNode(Node):
         self.estimator = TipVarianceEstimator(spec, self._estimator_config)
         self.estimator.counters = self._counters
         if self._excitation_settings is not None:
-            road = spec.vehicle.road if spec.spatial else spec.road
+            road = spec.road
             if self._excitation is None:
                 self._excitation = OnlineRoadExcitation(road.variance, self._excitation_settings)
             else:  # the estimate is the road's own variance: its scale follows the new model file's

@@ -103,8 +103,7 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
             try:
                 online = None
                 if excitation is not None and spec.wheeled:
-                    online = OnlineRoadExcitation((spec.vehicle.road if spec.spatial else spec.road).variance,
-                                                  excitation)
+                    online = OnlineRoadExcitation(spec.road.variance, excitation)
                 _run(inputs, est, stage, sink, topics, report, progress, observer, online)
                 report.written.update(sink.close())
             finally:

@@ -30,7 +30,7 @@ def plot_excitation(path: str, result, spec) -> None:
         whole = result.estimate.variance
         ax.axhspan(sigma_mm(whole.low), sigma_mm(whole.high), color="#1f77b4", alpha=0.15,
                    label=f"whole bag, ISO 8608 class {result.estimate.iso8608_class}")
-        road = spec.vehicle.road if spec.spatial else spec.road
+        road = spec.road
         ax.axhline(sigma_mm(road.variance), color="k", ls="--", label="model file")
         ax.set_ylabel("road sigma (mm)")
     else:
