@@ -91,6 +91,8 @@ def process_one(bag: str, model_path: str, outputs: str | None, tolerance: float
                                  observer=samples.add)
     except (BagError, CoreError, OSError) as err:
         return {"rows": [error_row(name, str(model_path), str(err))], "sigmas": []}
+    except Exception as err:  # noqa: BLE001 - one bag's failure of any kind is its row, never the run's end
+        return {"rows": [error_row(name, str(model_path), f"{type(err).__name__}: {err}")], "sigmas": []}
     read = sum(report.read.values())
     rejected = sum(sum(c.values()) for c in report.rejected.values())
     rows = bag_rows(name, str(model_path), samples, tolerance, read, rejected)

@@ -444,8 +444,12 @@ class TipVarianceNode(Node):
                 excitation.accept(estimate, stamp)
             except Exception as err:  # noqa: BLE001 - no estimate is a status, never the node's end
                 excitation.fail(str(err) if isinstance(err, CoreError) else f"internal error: {err!r}")
-        stretches = excitation.snapshot()
         estimate = self.estimator.last_estimate if self.estimator is not None else None
+        try:
+            stretches = excitation.snapshot()
+        except Exception as err:  # noqa: BLE001 - as a failed estimate: said, never the node's end
+            excitation.fail(f"internal error: {err!r}")
+            return
         if stretches is None or estimate is None:
             return
         if self._excitation_pool is None:

@@ -8,12 +8,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
+import numpy as np
+
+from ..bag import cdr
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
 from ..core.spec import ModelSpec
-from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
-from ..bag import cdr
 from ..estimator.excitation import ExcitationSettings, OnlineRoadExcitation
+from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
 from ..messages import TYPES, stamp_parts, tf_static_message
 from ..outputs import OutputConfig, OutputStage, default_frame
 from .fork import FORK
@@ -208,5 +210,5 @@ def _estimate_excitation(online: OnlineRoadExcitation, est: TipVarianceEstimator
     try:
         online.accept(online.estimate(linear_model(est.spec, last.theta), stretches, online.rate()),
                       online.latest_stamp())
-    except CoreError as err:
+    except (CoreError, np.linalg.LinAlgError) as err:  # no estimate is a status, never the run's end
         online.fail(str(err))
