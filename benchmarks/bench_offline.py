@@ -115,13 +115,20 @@ def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, 
     per_estimate = [m for m in written if m[0] in ("/tip_variance/pose", "/tip_variance/velocity",
                                                    "/tip_variance/principal")]
 
-    decoded = [(m[1], store.deserialize_cdr(m[3], m[1])) for m in per_estimate]
+    from mobman_ros.messages import pose_payload, twist_payload, vector3_payload
 
-    def encode_rosbags():
-        for msgtype, msg in decoded:
-            store.serialize_cdr(msg, msgtype)
+    decoded = [store.deserialize_cdr(m[3], m[1]) for m in per_estimate]
 
-    def encode_ours():
+    def encode_rosbags():  # the same messages built as rosbags objects and serialised by rosbags
+        for pose, twist, principal in zip(decoded[0::3], decoded[1::3], decoded[2::3]):
+            stamp = (pose.header.stamp.sec, pose.header.stamp.nanosec)
+            p, q = pose.pose.pose.position, pose.pose.pose.orientation
+            pose_payload(stamp, "base_footprint", (p.x, p.y, p.z), (q.x, q.y, q.z, q.w), pose.pose.covariance)
+            twist_payload(stamp, "base_footprint", twist.twist.covariance)
+            v = principal.vector
+            vector3_payload(stamp, "base_footprint", (v.x, v.y, v.z))
+
+    def encode_ours():  # the same number of messages, a batch of 256 estimates at a time as mobman-process does
         from mobman_ros.messages import estimate_payloads
 
         rows = np.zeros((256, ESTIMATE_ROW))
@@ -130,7 +137,7 @@ def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, 
 
     parts = [("read and decode the inputs", read_ours, [("mcap + mcap-ros2", read_mcap_ros2),
                                                         ("mcap + rosbags", read_mcap_rosbags)]),
-             ("encode the per-estimate messages (CDR)", encode_ours, [("rosbags", encode_rosbags)])]
+             ("encode the planar per-estimate messages (CDR)", encode_ours, [("rosbags", encode_rosbags)])]
     print(f"hand-written bag I/O against the libraries, the same files (whole command, jobs 1, transient: "
           f"{command_seconds:.2f} s = {seconds / command_seconds:.0f}x real time):")
     for what, ours, libraries in parts:

@@ -3,12 +3,15 @@
 One place decides what every output message says, for the node and
 ``mobman-process`` alike, so live and offline outputs are the same bytes.
 The messages of every estimate (pose, velocity, principal, markers) are
-built here as CDR payloads straight from the estimate's values, through
-the encoders of :mod:`mobman_ros.bag.cdr`: pose, velocity and principal for
-a batch of estimates at a time (one estimate is a batch of one), the
-markers one estimate at a time (they go out at most 10 times a second); the occasional ones
-(diagnostics, /tf_static) as plain mappings, which the bag writer encodes
-and the node fills into rclpy messages (:func:`fill_ros_message`).
+built here as CDR payloads from the estimate's values: the node publishes
+them and ``mobman-process`` writes them. A planar model's pose, velocity
+and principal go a batch of estimates at a time through
+:func:`mobman_ros.bag.cdr.stamped_doubles_batch` (one estimate is a batch
+of one); the rest are rosbags message objects serialised by rosbags
+(:func:`mobman_ros.bag.encode.serialize`). The
+occasional ones (diagnostics, /tf_static) are plain mappings, which the bag
+writer encodes and the node fills into rclpy messages
+(:func:`fill_ros_message`).
 
 Topics (relative names; the node publishes them under its own namespace
 ``tip_variance/``):
@@ -34,7 +37,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .bag import cdr
+from .bag.cdr import stamped_doubles_batch
+from .bag.encode import serialize, typestore
 from .core.principal import PrincipalAxes, ellipse_points
 from .core.covariance import TipMoments
 from .core.kernels import TIP_MOMENTS_SIZE
@@ -126,10 +130,43 @@ def _pitch_quaternion(planar_angle: float) -> tuple[float, float, float, float]:
     return 0.0, math.sin(pitch / 2.0), 0.0, math.cos(pitch / 2.0)
 
 
-# The per-estimate messages (these three and the markers) are built as CDR payloads from the values: they go out
-# with every joint state, and building a mapping first cost more than the estimate. The three below are built a
-# batch of estimates at a time (rows, see ESTIMATE_ROW), through cdr.stamped_doubles_batch; one estimate is a
-# batch of one, so the node and mobman-process write them with the same code.
+def _header(stamp: tuple[int, int], frame_id: str) -> Any:
+    T = typestore().types
+    return T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](*stamp), frame_id)
+
+
+def _vector3(cls: str, xyz) -> Any:
+    return typestore().types[cls](*(float(v) for v in xyz))
+
+
+def pose_payload(stamp: tuple[int, int], frame_id: str, position, orientation, covariance: np.ndarray) -> bytes:
+    """PoseWithCovarianceStamped (CDR): position (x, y, z) m, orientation (x, y, z, w), covariance (36,)."""
+    T = typestore().types
+    pose = T["geometry_msgs/msg/Pose"](_vector3("geometry_msgs/msg/Point", position),
+                                       T["geometry_msgs/msg/Quaternion"](*(float(v) for v in orientation)))
+    return serialize(T["geometry_msgs/msg/PoseWithCovarianceStamped"](
+        _header(stamp, frame_id), T["geometry_msgs/msg/PoseWithCovariance"](pose, _doubles(covariance))))
+
+
+def twist_payload(stamp: tuple[int, int], frame_id: str, covariance: np.ndarray) -> bytes:
+    """TwistWithCovarianceStamped (CDR) of a zero mean twist and its covariance (36,)."""
+    T = typestore().types
+    zero = _vector3("geometry_msgs/msg/Vector3", (0.0, 0.0, 0.0))
+    return serialize(T["geometry_msgs/msg/TwistWithCovarianceStamped"](
+        _header(stamp, frame_id),
+        T["geometry_msgs/msg/TwistWithCovariance"](T["geometry_msgs/msg/Twist"](zero, zero), _doubles(covariance))))
+
+
+def vector3_payload(stamp: tuple[int, int], frame_id: str, vector) -> bytes:
+    """Vector3Stamped (CDR)."""
+    return serialize(typestore().types["geometry_msgs/msg/Vector3Stamped"](
+        _header(stamp, frame_id), _vector3("geometry_msgs/msg/Vector3", vector)))
+
+
+def _doubles(values) -> np.ndarray:
+    return np.ascontiguousarray(values, dtype=np.float64)
+
+
 # An estimate as a float row, the one layout (by these names): stamp s, speed m/s, accel m/s^2, update s,
 #: then the nominal tip (x, z, planar angle), then its moments' flat vector (core.kernels.moments' layout)
 ROW_STAMP, ROW_SPEED, ROW_ACCEL, ROW_COST = 0, 1, 2, 3
@@ -181,9 +218,9 @@ def estimate_payloads(rows: np.ndarray, frame_id: str) -> tuple[list[bytes], lis
     pose[:, 7:] = ros_covariance_batch(moments[:, M.COVARIANCE:M.COVARIANCE + 9])
     twist = np.zeros((n, 42))
     twist[:, 6:] = ros_covariance_batch(moments[:, M.VELOCITY_COVARIANCE:M.VELOCITY_COVARIANCE + 9])
-    return (cdr.stamped_doubles_batch(sec, nanosec, frame_id, pose),
-            cdr.stamped_doubles_batch(sec, nanosec, frame_id, twist),
-            cdr.stamped_doubles_batch(sec, nanosec, frame_id, moments[:, M.MAJOR:M.ANGLE + 1]))
+    return (stamped_doubles_batch(sec, nanosec, frame_id, pose),
+            stamped_doubles_batch(sec, nanosec, frame_id, twist),
+            stamped_doubles_batch(sec, nanosec, frame_id, moments[:, M.MAJOR:M.ANGLE + 1]))
 
 
 def _points(xz: np.ndarray) -> np.ndarray:
@@ -200,6 +237,40 @@ ELLIPSE_POINTS = 72
 MARKER_NS = "tip_variance"
 
 
+def _marker(stamp: tuple[int, int], frame_id: str, marker_id: int, kind: int, *, points=(),
+            position=(0.0, 0.0, 0.0), orientation=(0.0, 0.0, 0.0, 1.0), scale=(0.01, 0.01, 0.01),
+            color=(1.0, 1.0, 1.0, 1.0), text: str = "") -> Any:
+    """A visualization_msgs/Marker (action ADD, namespace MARKER_NS, no lifetime, no texture or mesh); ``points``
+    (n, 3) or a sequence of (x, y, z)."""
+    T = typestore().types
+    point = T["geometry_msgs/msg/Point"]
+    empty = np.zeros(0, dtype=np.uint8)
+    header = _header(stamp, frame_id)
+    return T["visualization_msgs/msg/Marker"](
+        header, MARKER_NS, marker_id, kind, 0,
+        T["geometry_msgs/msg/Pose"](_vector3("geometry_msgs/msg/Point", position),
+                                    T["geometry_msgs/msg/Quaternion"](*(float(v) for v in orientation))),
+        _vector3("geometry_msgs/msg/Vector3", scale), T["std_msgs/msg/ColorRGBA"](*(float(v) for v in color)),
+        T["builtin_interfaces/msg/Duration"](0, 0), False,
+        [point(*xyz) for xyz in np.asarray(points, dtype=float).reshape(-1, 3).tolist()], [], "",
+        T["sensor_msgs/msg/CompressedImage"](header, "", empty), [], text, "",
+        T["visualization_msgs/msg/MeshFile"]("", empty), False)
+
+
+def _marker_array(markers: list) -> bytes:
+    return serialize(typestore().types["visualization_msgs/msg/MarkerArray"](markers))
+
+
+def warm_up() -> None:
+    """Build rosbags' serialisers of the per-estimate types now (~0.3 s on a first call), not on the first estimate:
+    a node busy with that would lose the inputs that queue meanwhile."""
+    stamp = (0, 0)
+    pose_payload(stamp, "", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), np.zeros(36))
+    twist_payload(stamp, "", np.zeros(36))
+    vector3_payload(stamp, "", (0.0, 0.0, 0.0))
+    _marker_array([_marker(stamp, "", 0, LINE_STRIP, points=np.zeros((2, 3)), text="")])
+
+
 def _label(major_sigma: float, regime: str, note: str) -> str:
     """The marker label: the true major sigma (m, shown in mm), the regime, and the node's decisions if any."""
     text = f"major sigma {major_sigma * 1e3:.2f} mm, {regime}"
@@ -212,9 +283,7 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
     second line, e.g. the speed limit).
 
     ``exaggeration`` scales the ellipse and arrow only (tip vibration is mm,
-    the arm is m); the label gives the true values. Built as a payload like
-    the per-estimate messages: with markers at 10 Hz, building a mapping of
-    ~100 fields first was a third of what mobman-process spends writing.
+    the arm is m); the label gives the true values.
     """
     flat = est.moments.flat.tolist()
     nx, nz, _ = est.nominal_tip.tolist()
@@ -226,15 +295,15 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
     half = sigma_scale * exaggeration * math.sqrt(major)  # the arrow spans the major axis of the ellipse
     dx, dz = half * math.cos(angle), half * math.sin(angle)
     stamp = stamp_parts(est.stamp)
-    return cdr.marker_array([
-        cdr.Marker(stamp, frame_id, MARKER_NS, 0, LINE_STRIP, points=_points(ring), scale=(0.004, 0.0, 0.0),
-                   color=(1.0, 0.3, 0.1, 1.0)),
-        cdr.Marker(stamp, frame_id, MARKER_NS, 1, ARROW, points=((cx - dx, 0.0, cz - dz), (cx + dx, 0.0, cz + dz)),
-                   scale=(0.006, 0.012, 0.02), color=(1.0, 0.8, 0.1, 1.0)),
-        cdr.Marker(stamp, frame_id, MARKER_NS, 2, LINE_STRIP, points=_points(est.joint_positions),
-                   scale=(0.02, 0.0, 0.0), color=(0.3, 0.6, 1.0, 1.0)),
-        cdr.Marker(stamp, frame_id, MARKER_NS, 3, TEXT_VIEW_FACING, position=(cx, 0.0, cz + 0.15),
-                   scale=(0.0, 0.0, 0.06), text=_label(math.sqrt(major), est.regime, note)),
+    return _marker_array([
+        _marker(stamp, frame_id, 0, LINE_STRIP, points=_points(ring), scale=(0.004, 0.0, 0.0),
+                color=(1.0, 0.3, 0.1, 1.0)),
+        _marker(stamp, frame_id, 1, ARROW, points=((cx - dx, 0.0, cz - dz), (cx + dx, 0.0, cz + dz)),
+                scale=(0.006, 0.012, 0.02), color=(1.0, 0.8, 0.1, 1.0)),
+        _marker(stamp, frame_id, 2, LINE_STRIP, points=_points(est.joint_positions),
+                scale=(0.02, 0.0, 0.0), color=(0.3, 0.6, 1.0, 1.0)),
+        _marker(stamp, frame_id, 3, TEXT_VIEW_FACING, position=(cx, 0.0, cz + 0.15),
+                scale=(0.0, 0.0, 0.06), text=_label(math.sqrt(major), est.regime, note)),
     ])
 
 
@@ -253,11 +322,10 @@ def spatial_estimate_payloads(est: SpatialEstimate, frame_id: str) -> tuple[byte
     * principal: Vector3Stamped of the major, middle and minor variances, m^2 (the axes: the ellipsoid marker).
     """
     stamp = stamp_parts(est.stamp)
-    pose = cdr.pose_with_covariance_stamped(stamp, frame_id, tuple(est.tip_position.tolist()),
-                                            _quaternion(est.tip_orientation), est.pose_covariance.ravel().tolist())
-    twist = cdr.twist_with_covariance_stamped(stamp, frame_id, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                                              est.twist_covariance.ravel().tolist())
-    return pose, twist, cdr.vector3_stamped(stamp, frame_id, tuple(est.principal.variances.tolist()))
+    return (pose_payload(stamp, frame_id, est.tip_position, _quaternion(est.tip_orientation),
+                         est.pose_covariance.ravel()),
+            twist_payload(stamp, frame_id, est.twist_covariance.ravel()),
+            vector3_payload(stamp, frame_id, est.principal.variances))
 
 
 SPHERE = 2
@@ -277,13 +345,13 @@ def spatial_markers_payload(est: SpatialEstimate, frame_id: str, sigma_scale: fl
     centre = tuple(est.tip_position.tolist())
     stamp = stamp_parts(est.stamp)
     major = math.sqrt(max(float(p.variances[0]), 0.0))
-    return cdr.marker_array([
-        cdr.Marker(stamp, frame_id, MARKER_NS, 0, SPHERE, position=centre, orientation=_quaternion(p.axes),
-                   scale=tuple(float(max(2.0 * a, 1e-6)) for a in semi), color=(1.0, 0.3, 0.1, 0.6)),
-        cdr.Marker(stamp, frame_id, MARKER_NS, 2, LINE_STRIP, points=est.joint_positions, scale=(0.02, 0.0, 0.0),
-                   color=(0.3, 0.6, 1.0, 1.0)),
-        cdr.Marker(stamp, frame_id, MARKER_NS, 3, TEXT_VIEW_FACING, position=(centre[0], centre[1], centre[2] + 0.15),
-                   scale=(0.0, 0.0, 0.06), text=_label(major, est.regime, note)),
+    return _marker_array([
+        _marker(stamp, frame_id, 0, SPHERE, position=centre, orientation=_quaternion(p.axes),
+                scale=tuple(float(max(2.0 * a, 1e-6)) for a in semi), color=(1.0, 0.3, 0.1, 0.6)),
+        _marker(stamp, frame_id, 2, LINE_STRIP, points=est.joint_positions, scale=(0.02, 0.0, 0.0),
+                color=(0.3, 0.6, 1.0, 1.0)),
+        _marker(stamp, frame_id, 3, TEXT_VIEW_FACING, position=(centre[0], centre[1], centre[2] + 0.15),
+                scale=(0.0, 0.0, 0.06), text=_label(major, est.regime, note)),
     ])
 
 

@@ -64,6 +64,7 @@ class OutputStage:
         self.last_cost = 0.0
         self._topics = {name: self.topic(name) for name in ("pose", "velocity", "principal", "markers")}
         self.marker_note = ""  # a second line of the marker label (the node's speed limit and settled gate)
+        messages.warm_up()
 
     def topic(self, name: str) -> str:
         """Full topic of output ``name`` (pose, velocity, principal, markers)."""

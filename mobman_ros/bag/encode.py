@@ -1,13 +1,16 @@
-"""Generic CDR encoding of a message given as a mapping, through rosbags' typestore (a public API).
+"""CDR encoding through rosbags' typestore (a public API): of its message objects, and of mappings.
 
-The mapping's fields are those of the .msg; a field left out takes its
-default (zero, empty, or a default nested message), as ROS does. Types the
-typestore lacks are registered from the definitions this package finds
-(:mod:`.msgdefs`).
+:func:`serialize` encodes a message object of :func:`typestore`'s types
+(how :mod:`mobman_ros.messages` builds the per-estimate outputs). For a
+message given as a mapping (:func:`encoder_for`), the mapping's fields are
+those of the .msg; a field left out takes its default (zero, empty, or a
+default nested message), as ROS does. Types the typestore lacks are
+registered from the definitions this package finds (:mod:`.msgdefs`).
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -19,10 +22,17 @@ _DTYPES = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8
            "uint64": np.uint64, "float32": np.float32, "float64": np.float64}
 
 
-def _store():
+@lru_cache(maxsize=1)  # building the store parses every Jazzy type: ~0.2 s, once a process, not per message
+def typestore():
+    """rosbags' typestore of ROS 2 Jazzy (its ``types`` are the message classes)."""
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
+
+
+def serialize(message: Any) -> bytes:
+    """The CDR payload (little-endian) of a message object of :func:`typestore`'s types."""
+    return bytes(typestore().serialize_cdr(message, message.__msgtype__))
 
 
 def _defaults(msgtype: str, definition: str) -> dict[str, dict[str, str]]:
@@ -42,7 +52,7 @@ def _defaults(msgtype: str, definition: str) -> dict[str, dict[str, str]]:
 
 def encoder_for(msgtype: str, definition: str) -> Callable[[Mapping[str, Any]], bytes]:
     """A function from a mapping of ``msgtype`` to its CDR payload (``definition``: its ros2msg schema text)."""
-    store = _store()
+    store = typestore()
     defaults = _defaults(msgtype, definition)
     if msgtype not in store.fielddefs:
         from rosbags.typesys import get_types_from_msg

@@ -8,7 +8,6 @@ from typing import Any, Mapping
 from mcap.well_known import SchemaEncoding, MessageEncoding
 from mcap.writer import CompressionType, Writer
 
-from .cdr import ENCODERS
 from .encode import encoder_for
 from .errors import BagError
 from .msgdefs import schema_text
@@ -20,13 +19,12 @@ from .qos import PROFILES
 class _Channel:
     """A registered topic: its MCAP channel id, type, encoders and the next sequence number."""
 
-    __slots__ = ("channel_id", "msgtype", "encoder", "fast_encoder", "sequence")
+    __slots__ = ("channel_id", "msgtype", "encoder", "sequence")
 
-    def __init__(self, channel_id: int, msgtype: str, encoder: Any, fast_encoder: Any) -> None:
+    def __init__(self, channel_id: int, msgtype: str, encoder: Any) -> None:
         self.channel_id = channel_id
         self.msgtype = msgtype
-        self.encoder = encoder  # generic (rosbags, bag.encode); None for a copied schema, written raw only
-        self.fast_encoder = fast_encoder  # hand-written (bag.cdr), for mappings of the hot-path types
+        self.encoder = encoder  # rosbags (bag.encode); None for a copied schema, written raw only
         self.sequence = 0
 
 
@@ -91,7 +89,7 @@ class BagWriter:
         schema_id, encoder = self._schema(msgtype, schema)
         metadata = {"offered_qos_profiles": PROFILES.get(qos, qos)}
         channel_id = self._writer.register_channel(topic, MessageEncoding.CDR, schema_id, metadata)
-        self._channels[topic] = _Channel(channel_id, msgtype, encoder, ENCODERS.get(msgtype) if encoder else None)
+        self._channels[topic] = _Channel(channel_id, msgtype, encoder)
 
     def write(self, topic: str, msgtype: str, message: Mapping[str, Any] | Any, log_time_ns: int,
               *, qos: str = "reliable") -> None:
@@ -115,13 +113,6 @@ class BagWriter:
     def _encode(topic: str, channel: "_Channel", message: Any) -> bytes:
         if channel.encoder is None:
             raise BagError(f"topic {topic}: type {channel.msgtype} was registered from a copied schema; write it raw")
-        if channel.fast_encoder is not None and type(message) is dict:
-            # the hand-written codec of a hot-path type (same bytes, ~20x faster); it wants every field, so a
-            # mapping that leaves some to their defaults goes to the generic one
-            try:
-                return channel.fast_encoder(message)
-            except (KeyError, TypeError):
-                pass
         return channel.encoder(message)
 
     def _append(self, channel: "_Channel", data: bytes, log_time_ns: int) -> None:

@@ -193,10 +193,25 @@ class SpatialLinearModel:
     def batch_shape(self) -> tuple[int, ...]:
         return self.theta.shape[:-1]
 
+    @cached_property  # one inverse per pose for every speed's state space
+    def inverse_mass(self) -> np.ndarray:
+        return np.linalg.inv(self.mass)
+
+    @cached_property
+    def mechanical_matrix(self) -> np.ndarray:
+        """(..., 2f, 2f) the state matrix of [q, qd] (the same at every speed)."""
+        f = self.n_free
+        Dinv = self.inverse_mass
+        A = np.zeros(self.batch_shape + (2 * f, 2 * f))
+        A[..., :f, f:] = np.eye(f)
+        A[..., f:, :f] = -Dinv @ self.stiffness
+        A[..., f:, f:] = -Dinv @ self.damping
+        return A
+
     @cached_property  # an eigendecomposition per pose, not per speed: a transient step 0.6 -> 0.2 ms (UR5e full car)
     def mechanical_modes(self) -> tuple[ModalDynamics, np.ndarray]:
         """Modes of the mechanical states [q, qd] (the pose's, at any speed) and where they are usable."""
-        return mechanical_modes(spatial_state_space(self, 0.0, road=False).A)
+        return mechanical_modes(self.mechanical_matrix)
 
 
 def build_spatial_model(spec, theta) -> SpatialLinearModel:
@@ -250,17 +265,15 @@ class SpatialStateSpace:
         return SpatialStateSpace(self.A[index], self.noise_inputs[index], self.accel_input[index])
 
 
-def spatial_state_space(model: SpatialLinearModel, speed: float = 0.0, *, road: bool = True) -> SpatialStateSpace:
+def spatial_state_space(model: SpatialLinearModel, speed: float = 0.0) -> SpatialStateSpace:
     """State space at forward speed ``speed`` (m/s): the road height under corner i obeys
-    rd_i = -alpha |v| r_i + nu_i, and its damper sees that rate (``road=False``: the mechanical states only)."""
+    rd_i = -alpha |v| r_i + nu_i, and its damper sees that rate."""
     f = model.n_free
-    c = model.road_stiffness_inputs.shape[0] if road else 0
+    c = model.road_stiffness_inputs.shape[0]
     batch = model.batch_shape
-    Dinv = np.linalg.inv(model.mass)
+    Dinv = model.inverse_mass
     A = np.zeros(batch + (2 * f + c, 2 * f + c))
-    A[..., :f, f:2 * f] = np.eye(f)
-    A[..., f:2 * f, :f] = -Dinv @ model.stiffness
-    A[..., f:2 * f, f:2 * f] = -Dinv @ model.damping
+    A[..., :2 * f, :2 * f] = model.mechanical_matrix
     accel = np.zeros(batch + (2 * f + c,))
     accel[..., f:2 * f] = (Dinv @ model.forward_accel_input[..., None])[..., 0]
     if not model.spec.wheeled:

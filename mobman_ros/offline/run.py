@@ -10,13 +10,12 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from ..bag import cdr
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
 from ..core.spec import ModelSpec
 from ..estimator.excitation import ExcitationSettings, OnlineRoadExcitation
 from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
-from ..messages import TYPES, stamp_parts, tf_static_message
+from ..messages import TYPES, stamp_parts, tf_static_message, vector3_payload
 from ..outputs import OutputConfig, OutputStage, default_frame
 from .fork import FORK
 from .inputs import INPUT_TYPES, ForkedInputs, Inputs
@@ -157,7 +156,7 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
                     result, band = online.apply(result)
                     if band is not None:
                         sink.messages([(stage.topic("principal_ci95"), "geometry_msgs/msg/Vector3Stamped",
-                                        cdr.vector3_stamped(stamp_parts(result.stamp), stage.config.frame_id,
+                                        vector3_payload(stamp_parts(result.stamp), stage.config.frame_id,
                                                             band))], log_ns)
                 stage.note_estimate(result)
                 sink.estimate(result, log_ns)
