@@ -4,11 +4,17 @@ The IMU is modelled as it samples: each accelerometer sample is the mean
 acceleration over its sample period T, i.e. (v(t + T) - v(t)) / T of the
 velocity at its mounting point, each gyro sample the mean angular rate.
 
-* Wheeled: the model's own response from the road to the body's vertical
-  velocity at the current pose and speed, H_i(w) = i w e_heave (K - w^2 M
-  + i w C)^-1 (f_d,i + i w f_v,i) per corner, with each corner's delay and
-  track correlation, gives the spectrum of the vertical IMU samples per unit
-  road variance, G(f) (one-sided, per Hz, aliases folded in). The measured
+* Wheeled: the model's own response from the road to the IMU's z
+  accelerometer at the current pose and speed gives the spectrum of its
+  samples per unit road variance, G(f) (one-sided, per Hz, aliases folded
+  in). The IMU sits where the model file's ``imu`` puts it on the body (at
+  the CG with the body's axes by default): its reading is u . a_p + g
+  (u_y phi - u_x theta) for its z axis u, a_p the acceleration of its point
+  and phi, theta the body's roll and pitch (gravity seen by a tilted
+  sensor), i.e. d qdd + t q over the free coordinates (:func:`imu_rows`).
+  Per corner, the sample means are those of a "velocity" H_i(w) = (i w d +
+  t / (i w)) (K - w^2 M + i w C)^-1 (f_d,i + i w f_v,i), with each corner's
+  delay and track correlation. The measured
   spectrum is sigma2 G(f) plus the sensor's noise floor; sigma2 is fitted per
   Welch segment in a band (the band's power over the model's, robust to the
   notches the axles' delays cut and the window's leakage fills), and its
@@ -34,6 +40,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import CoreError
+from .excitation import GRAVITY
 
 #: ISO 8608 classes by the geometric mean of Gd(n0), m^3 (MODEL.md section 4)
 ISO8608 = {"A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6, "E": 4096e-6, "F": 16384e-6, "G": 65536e-6,
@@ -89,7 +96,7 @@ class Interval:
 
 @dataclass(frozen=True)
 class RoadEstimate:
-    """Road roughness from the body's vertical IMU signal.
+    """Road roughness from the base IMU's z accelerometer.
 
     Attributes
     ----------
@@ -170,9 +177,35 @@ def _corner_geometry(spec) -> tuple[np.ndarray, np.ndarray]:
     return x, np.ones((x.size, x.size))
 
 
-def heave_velocity_spectrum(model, speed: float, omega: np.ndarray, alpha: float | None = None, *,
-                            coherent: bool = True) -> np.ndarray:
-    """Two-sided PSD per rad/s of the body's heave velocity per unit road variance, at ``omega`` (rad/s).
+def imu_rows(model) -> tuple[np.ndarray, np.ndarray]:
+    """(f,) rows d and t of the IMU's z accelerometer over the free coordinates: reading = d qdd + t q (+ g u_z).
+
+    The IMU's point p (``spec.imu.xyz``) moves by [theta p_z, -phi p_z, z + phi p_y - theta p_x] (small roll phi
+    about +x, pitch theta about +y, heave z); its z axis u (``spec.imu.rpy``) reads the acceleration along u, and
+    gravity tilted by the body: g (u_y phi - u_x theta). A planar model's pitch is nose up, about -y.
+    """
+    spec = model.spec
+    coordinates = list(model.coordinates)
+
+    def row(name: str) -> np.ndarray:
+        e = np.zeros(len(coordinates))
+        if name in coordinates:
+            e[coordinates.index(name)] = 1.0
+        return e
+
+    heave, roll = row("heave"), row("roll")
+    pitch = row("pitch") * (1.0 if spec.spatial else -1.0)
+    px, py, pz = spec.imu.xyz
+    u = spec.imu.rotation[:, 2]
+    displacement = u[0] * pz * pitch - u[1] * pz * roll + u[2] * (heave + py * roll - px * pitch)
+    return displacement, GRAVITY * (u[1] * roll - u[0] * pitch)
+
+
+def imu_velocity_spectrum(model, speed: float, omega: np.ndarray, alpha: float | None = None, *,
+                          coherent: bool = True) -> np.ndarray:
+    """Two-sided PSD per rad/s, per unit road variance, of the IMU's z reading over i w (a "velocity" whose
+    differences over a sample period are the samples; the body's heave velocity for the default mount), at
+    ``omega`` (rad/s).
 
     S(w) = sum_ij H_i rho_ij e^{-i w (d_i - d_j)} conj(H_j) S_r(w): corner i's response H_i, delay d_i behind
     the leading corner, track correlations rho_ij, S_r = alpha v / (pi (w^2 + alpha^2 v^2)) (MODEL.md section 4).
@@ -185,13 +218,16 @@ def heave_velocity_spectrum(model, speed: float, omega: np.ndarray, alpha: float
     M = model.mass[0] if model.mass.ndim == 3 else model.mass
     K, C = model.stiffness, model.damping
     f_d, f_v = model.road_stiffness_inputs, model.road_damping_inputs  # (c, f)
-    heave = list(model.coordinates).index("heave")
     x, rho = _corner_geometry(spec)
     delay = ((x.max() - x) if speed >= 0 else (x - x.min())) / v
     w = np.asarray(omega, dtype=float).ravel()
     Z = K[None] - w[:, None, None] ** 2 * M[None] + 1j * w[:, None, None] * C[None]  # (W, f, f)
     forcing = (f_d[None] + 1j * w[:, None, None] * f_v[None]).transpose(0, 2, 1)  # (W, f, c)
-    H = 1j * w[:, None] * np.linalg.solve(Z, forcing)[:, heave, :]  # (W, c) heave velocity per corner height
+    response = np.linalg.solve(Z, forcing)  # (W, f, c) the coordinates per corner height
+    displacement, tilt = imu_rows(model)
+    H = 1j * w[:, None] * np.einsum("f,wfc->wc", displacement, response)
+    if tilt.any():
+        H += np.einsum("f,wfc->wc", tilt, response) / (1j * w[:, None])
     road_psd = alpha * v / (np.pi * (w ** 2 + (alpha * v) ** 2))
     if not coherent:
         return (np.abs(H) ** 2 * np.diag(rho)[None, :]).sum(axis=1) * road_psd
@@ -201,7 +237,7 @@ def heave_velocity_spectrum(model, speed: float, omega: np.ndarray, alpha: float
 
 def road_response(model, speed: float, freqs: np.ndarray, fs: float, alpha: float | None = None,
                   aliases: int = 8) -> np.ndarray:
-    """(F,) G(f): the one-sided PSD per Hz of the vertical IMU samples at the CG per unit road variance.
+    """(F,) G(f): the one-sided PSD per Hz of the IMU's z samples per unit road variance.
 
     The samples are (v(t + T) - v(t)) / T, whose spectrum 4 sin^2(w T / 2) / T^2 S_v(w) folds every alias
     w + 2 pi m / T onto w: the +-``aliases`` nearest are summed, the rest by their A / w^2 tail in closed form
@@ -213,9 +249,9 @@ def road_response(model, speed: float, freqs: np.ndarray, fs: float, alpha: floa
     f = np.asarray(freqs, dtype=float)
     m = np.arange(-aliases, aliases + 1)
     w = 2.0 * np.pi * (f[:, None] + fs * m[None, :])  # (F, 2 aliases + 1)
-    folded = heave_velocity_spectrum(model, speed, w, alpha).reshape(w.shape).sum(axis=1)
+    folded = imu_velocity_spectrum(model, speed, w, alpha).reshape(w.shape).sum(axis=1)
     edge = 2.0 * np.pi * fs * (aliases + 0.5)
-    level = edge ** 2 * float(heave_velocity_spectrum(model, speed, np.array([edge]), alpha, coherent=False)[0])
+    level = edge ** 2 * float(imu_velocity_spectrum(model, speed, np.array([edge]), alpha, coherent=False)[0])
     a = f * T  # w T / 2 pi
     tail = level * T ** 2 / (4 * np.pi ** 2) * (polygamma(1, aliases + 1 + a) + polygamma(1, aliases + 1 - a))
     S_y = (2.0 * np.sin(np.pi * a) / T) ** 2 * (folded + tail)
@@ -253,7 +289,7 @@ def steady_stretches(t: np.ndarray, accel_z: np.ndarray, speed: np.ndarray, fs: 
 
 
 def estimate_road(model, stretches, fs: float, settings: EstimateSettings = EstimateSettings()) -> RoadEstimate:
-    """Road variance (and alpha) from the vertical accelerometer at the body's CG.
+    """Road variance (and alpha) from the base IMU's z accelerometer (where the model file's ``imu`` puts it).
 
     ``stretches``: :class:`Stretch` es (or one), each driven at a steady speed; their Welch segments are pooled,
     each against the model's response at its own speed. ``model``: the model linearised at the arm's pose.

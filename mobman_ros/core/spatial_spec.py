@@ -34,8 +34,8 @@ import numpy as np
 
 from .chain import Chain, chain_from_urdf, load_urdf_text, transform
 from .errors import ModelSpecError
-from .spec import (LimitsSpec, ModelSpec, RoadSpec, _check_keys, _is_number, _mapping, _number, _parse_road,
-                   parse_limits, parse_model, read_model_file)
+from .spec import (ImuMount, LimitsSpec, ModelSpec, RoadSpec, _check_keys, _mapping, _number,
+                   _parse_road, parse_imu_mount, parse_limits, parse_model, read_model_file, vector3)
 
 #: the base's six acceleration axes, in the order of the mass matrix's base columns
 BASE_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -107,6 +107,7 @@ class SpatialModelSpec:
     urdf: str = ""
     vehicle: VehicleSpec | None = None
     limits: LimitsSpec = LimitsSpec()
+    imu: ImuMount = ImuMount()
 
     spatial = True
 
@@ -150,7 +151,7 @@ class SpatialModelSpec:
 
 
 _TOP_KEYS = {"model", "name", "description", "urdf", "chain", "joints", "base_excitation", "body", "suspensions",
-             "road", "limits"}
+             "road", "limits", "imu"}
 _WHEELED_KEYS = ("body", "suspensions", "road", "limits")
 
 
@@ -207,11 +208,13 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".", urdf_text: str | 
         for key in _WHEELED_KEYS:
             if key in data:
                 raise ModelSpecError(key, "not used by a nonwheeled model (its base accelerations are given)")
-        return SpatialModelSpec(kind, chain, joints, _parse_intensities(data.get("base_excitation")), name, path)
+        return SpatialModelSpec(kind, chain, joints, _parse_intensities(data.get("base_excitation")), name, path,
+                                imu=parse_imu_mount(data.get("imu"), False))
     if "base_excitation" in data:
         raise ModelSpecError("base_excitation", f"not used by a {kind} model (the road excites it)")
     return SpatialModelSpec(kind, chain, joints, (0.0,) * len(BASE_AXES), name, path,
-                            _parse_vehicle(data, kind), parse_limits(data.get("limits")))
+                            _parse_vehicle(data, kind), parse_limits(data.get("limits")),
+                            parse_imu_mount(data.get("imu"), True))
 
 
 def _parse_joints(data: Any, chain: Chain) -> tuple[SpatialJointSpec, ...]:
@@ -251,14 +254,6 @@ def _parse_intensities(data: Any) -> tuple[float, ...]:
                  for axis in BASE_AXES)
 
 
-def _vector3(data: Mapping[str, Any], key: str, path: str) -> tuple[float, float, float]:
-    value = data.get(key, [0.0, 0.0, 0.0])
-    if (not isinstance(value, (list, tuple)) or len(value) != 3
-            or not all(_is_number(v) and np.isfinite(v) for v in value)):
-        raise ModelSpecError(f"{path}.{key}", f"must be three finite numbers, got {value!r}")
-    return tuple(float(v) for v in value)
-
-
 def _parse_vehicle(data: Mapping[str, Any], kind: str) -> VehicleSpec:
     for key in ("body", "suspensions", "road"):
         if key not in data:
@@ -273,7 +268,7 @@ def _parse_vehicle(data: Mapping[str, Any], kind: str) -> VehicleSpec:
                            nonnegative=True) for axis in ("roll", "pitch"))
     mount = _mapping(body.get("mount", {}), "body.mount")
     _check_keys(mount, {"xyz", "rpy"}, "body.mount")
-    mount_frame = transform(_vector3(mount, "xyz", "body.mount"), _vector3(mount, "rpy", "body.mount"))
+    mount_frame = transform(vector3(mount, "xyz", "body.mount"), vector3(mount, "rpy", "body.mount"))
     corners = _parse_corners(data["suspensions"], kind)
     road_data = dict(_mapping(data["road"], "road"))
     rho = 1.0

@@ -150,6 +150,23 @@ class LimitsSpec:
 
 
 @dataclass(frozen=True)
+class ImuMount:
+    """Where a base IMU sits (the model file's ``imu``): its origin ``xyz`` (m) and axes ``rpy`` (rad, URDF
+    convention) in the body frame of a wheeled model (x forward, y left, z up, origin at the CG), the chain root's
+    frame of a shaken base. The default: at the origin, with its axes."""
+
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """(3, 3) the IMU's axes in the body frame (columns)."""
+        from .chain import rotation_rpy
+
+        return rotation_rpy(self.rpy)
+
+
+@dataclass(frozen=True)
 class ModelSpec:
     """A whole robot: arm links base to tip, and its base."""
 
@@ -161,6 +178,7 @@ class ModelSpec:
     base_excitation: BaseExcitationSpec | None = None
     name: str = ""
     limits: LimitsSpec = LimitsSpec()
+    imu: ImuMount = ImuMount()
 
     spatial = False  # a planar chain (SpatialModelSpec: a URDF chain)
 
@@ -354,7 +372,30 @@ def _parse_base_excitation(data: Any, path: str) -> BaseExcitationSpec:
     return BaseExcitationSpec(qx, qz, qp, modulation)
 
 
-_TOP_KEYS = {"model", "name", "description", "links", "body", "suspensions", "road", "base_excitation", "limits"}
+_TOP_KEYS = {"model", "name", "description", "links", "body", "suspensions", "road", "base_excitation", "limits",
+             "imu"}
+
+
+def vector3(data: Mapping[str, Any], key: str, path: str) -> tuple[float, float, float]:
+    """``data[key]``: three finite numbers (default zeros)."""
+    value = data.get(key, [0.0, 0.0, 0.0])
+    if (not isinstance(value, (list, tuple)) or len(value) != 3
+            or not all(_is_number(v) and math.isfinite(v) for v in value)):
+        raise ModelSpecError(f"{path}.{key}", f"must be three finite numbers, got {value!r}")
+    return tuple(float(v) for v in value)
+
+
+def parse_imu_mount(data: Any, wheeled: bool) -> ImuMount:
+    """The optional ``imu: {xyz, rpy}`` of a model file (a shaken base's IMU: at the chain root, its axes)."""
+    if data is None:
+        return ImuMount()
+    data = _mapping(data, "imu")
+    _check_keys(data, {"xyz", "rpy"}, "imu")
+    mount = ImuMount(vector3(data, "xyz", "imu"), vector3(data, "rpy", "imu"))
+    if not wheeled and mount != ImuMount():
+        raise ModelSpecError("imu", "a nonwheeled model's IMU is taken at the chain root with the root's axes "
+                                    "(an IMU placed elsewhere is modelled on a wheeled body only)")
+    return mount
 
 
 def parse_limits(data: Any) -> LimitsSpec:
@@ -406,7 +447,7 @@ def parse_model(data: Any) -> ModelSpec:
         if "base_excitation" not in data:
             raise ModelSpecError("base_excitation", "missing required key for a nonwheeled model")
         return ModelSpec(kind, links, base_excitation=_parse_base_excitation(data["base_excitation"], "base_excitation"),
-                         name=name)
+                         name=name, imu=parse_imu_mount(data.get("imu"), False))
 
     if "base_excitation" in data:
         raise ModelSpecError("base_excitation", f"not used by a {kind} model (the road excites it)")
@@ -451,7 +492,8 @@ def parse_model(data: Any) -> ModelSpec:
     if "road" not in data:
         raise ModelSpecError("road", f"missing required key for a {kind} model")
     road = _parse_road(data["road"], "road")
-    return ModelSpec(kind, links, body=body, suspensions=tuple(suspensions), road=road, name=name, limits=limits)
+    return ModelSpec(kind, links, body=body, suspensions=tuple(suspensions), road=road, name=name, limits=limits,
+                     imu=parse_imu_mount(data.get("imu"), True))
 
 
 def load_model(path: str | Path) -> ModelSpec:
@@ -543,11 +585,13 @@ def model_to_dict(spec: ModelSpec) -> dict[str, Any]:
         if be.modulation is not None:
             exc["modulation"] = {"W": be.modulation.W, "a1": be.modulation.a1, "a2": be.modulation.a2}
         out["base_excitation"] = exc
+    if spec.imu != ImuMount():
+        out["imu"] = {"xyz": list(spec.imu.xyz), "rpy": list(spec.imu.rpy)}
     return out
 
 
 __all__ = [
     "MODEL_KINDS", "ISO8608_GD_N0", "LinkSpec", "BodySpec", "SuspensionSpec", "RoadSpec",
-    "ModulationSpec", "BaseExcitationSpec", "LimitsSpec", "ModelSpec", "parse_model", "load_model",
+    "ModulationSpec", "BaseExcitationSpec", "LimitsSpec", "ImuMount", "ModelSpec", "parse_model", "load_model",
     "model_to_dict", "iso8608_to_exponential",
 ]

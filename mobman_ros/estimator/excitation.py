@@ -26,6 +26,8 @@ from ..core.excitation_estimate import EstimateSettings, RoadEstimate, Stretch, 
 
 #: m/s^2: a sample beyond this is a saturated or broken sensor (16 g, the usual full scale)
 SATURATION = 16.0 * GRAVITY
+#: s of input time without an IMU sample that the status reports as the IMU's silence
+SILENCE = 1.0
 
 
 @dataclass(frozen=True)
@@ -144,13 +146,20 @@ class OnlineRoadExcitation:
         return stamp - last >= self.settings.period
 
     def status(self, stamp: float) -> str:
-        """Which excitation is in use and why, for /diagnostics."""
+        """Which excitation is in use at ``stamp`` (s, the inputs' time) and why, for /diagnostics; an IMU silent for
+        over SILENCE s by then is said (its last estimate stays in use until ``max_age``)."""
+        last = self.latest_stamp()
+        if last == -math.inf:
+            silence = "; no IMU sample yet"
+        else:
+            silence = f"; the IMU silent for {stamp - last:.1f} s" if stamp - last > SILENCE else ""
         est = self.current(stamp)
         if est is not None:
             v = est.variance
             return (f"estimated: road variance {v.value:.3g} m^2 (95 % {v.low:.3g} to {v.high:.3g}), ISO 8608 class "
-                    f"{est.iso8608_class}, {stamp - self.in_use_stamp:.0f} s old, from {est.segments} segment(s)")
+                    f"{est.iso8608_class}, {stamp - self.in_use_stamp:.0f} s old, from {est.segments} segment(s)"
+                    + silence)
         why = self.last_failure or "no estimate yet"
         if self.in_use is not None:
             why = f"the last estimate is {stamp - self.in_use_stamp:.0f} s old; {why}"
-        return f"model file: road variance {self.model_variance:.3g} m^2 ({why})"
+        return f"model file: road variance {self.model_variance:.3g} m^2 ({why}{silence})"

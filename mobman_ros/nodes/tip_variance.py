@@ -15,6 +15,7 @@ in a plain environment, ``tip_variance --ros-args --params-file FILE``.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from contextlib import contextmanager
@@ -529,7 +530,10 @@ class TipVarianceNode(Node):
     def _on_timer(self) -> None:
         extra = {"settled": self._gate_text()}
         if self._excitation is not None:
-            extra["excitation"] = self._excitation.status(self._excitation.latest_stamp())
+            last = self.estimator.last_estimate if self.estimator is not None else None
+            # the inputs' time: the newest IMU sample or joint state (an IMU gone silent falls behind)
+            now = max(self._excitation.latest_stamp(), last.stamp if last is not None else -math.inf)
+            extra["excitation"] = self._excitation.status(now)
         if self._wheeled:
             extra["speed_limit"] = self._limit_text
         self._send(self.stage.on_time(self.get_clock().now().nanoseconds * 1e-9, self._counters,

@@ -70,10 +70,11 @@ class Drive:
     truth_tip : (K + 1, 3) one realisation's tip deflection (x, z, angle), mean included.
     truth_covariance : (K + 1, 3, 3) sample covariance of the tip deflection over the realisations.
     n_realisations : how many realisations the covariance uses.
-    imu_vertical : (K + 1,) the recorded realisation's body heave acceleration at the CG as an IMU samples it,
-        the mean over each sample period ending at ``times`` (the velocity's difference over the period; the
-        first sample repeats the second), m/s^2, without gravity; zeros for a non-wheeled base.
-    imu_pitch_rate : (K + 1,) its mean pitch rate over each period (REP-103: positive nose down), rad/s.
+    imu_accel : (K + 1, 3) what the base IMU (where the model file's ``imu`` puts it) reads on the recorded
+        realisation, in its own axes: the specific force, gravity included, m/s^2, each sample the mean over the
+        sample period ending at ``times`` (the first sample repeats the second); a shaken base's IMU reads
+        gravity only.
+    imu_gyro : (K + 1, 3) its mean angular rate over each period, rad/s, in its axes.
     """
 
     times: np.ndarray
@@ -83,8 +84,8 @@ class Drive:
     truth_tip: np.ndarray
     truth_covariance: np.ndarray
     n_realisations: int
-    imu_vertical: np.ndarray
-    imu_pitch_rate: np.ndarray
+    imu_accel: np.ndarray
+    imu_gyro: np.ndarray
 
 
 def _tip(model, states: np.ndarray) -> np.ndarray:
@@ -143,25 +144,62 @@ def simulate_drive(spec: ModelSpec, theta, *, rate: float = 100.0, duration: flo
     mean = _mean_tip(model, times, speed, accel)
     centred = tips - tips.mean(axis=1, keepdims=True)
     cov = np.einsum("ksi,ksj->kij", centred, centred) / (tips.shape[1] - 1)
-    vertical, pitch_rate = _imu(model, times, states[:, 0, :])
-    return Drive(times, theta, speed, accel, tips[:, 0, :] + mean, cov, tips.shape[1], vertical, pitch_rate)
+    imu_accel, imu_gyro = imu_samples(model, times, states[:, 0, :], accel)
+    return Drive(times, theta, speed, accel, tips[:, 0, :] + mean, cov, tips.shape[1], imu_accel, imu_gyro)
 
 
-def _imu(model, times: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """What a body IMU at the CG samples: mean heave acceleration and pitch rate over each sample period."""
+def imu_samples(model, times: np.ndarray, states: np.ndarray, forward_accel: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """What the base IMU samples on one realisation (``states`` (K + 1, N) at ``times``): (K + 1, 3) its mean
+    specific force over each sample period, gravity included, and (K + 1, 3) its mean angular rate, both in its
+    own axes (see :class:`Drive`).
+
+    The body moves as a rigid body (heave, and roll and pitch as rotation matrices); the IMU's point moves with
+    it, and gravity is seen in the body's turning axes, its mean over a period by Simpson's rule with the
+    midpoint attitude from the cubic through the period's ends. ``forward_accel``: the vehicle's, m/s^2.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from ..core.excitation import GRAVITY
+
+    mount = model.spec.imu
+    R_imu = mount.rotation
+    K1 = times.size
     if not model.spec.wheeled:
-        return np.zeros(times.size), np.zeros(times.size)
+        return np.tile(R_imu.T @ np.array([0.0, 0.0, GRAVITY]), (K1, 1)), np.zeros((K1, 3))
     coordinates = list(model.coordinates)
     f = model.n_free
 
-    def mean_rate(series: np.ndarray) -> np.ndarray:
-        out = np.diff(series) / np.diff(times)
-        return np.concatenate([out[:1], out])
+    def series(name: str, rate: bool, sign: float = 1.0) -> np.ndarray:
+        if name not in coordinates:
+            return np.zeros(K1)
+        return sign * states[:, coordinates.index(name) + (f if rate else 0)]
 
-    vertical = mean_rate(states[:, f + coordinates.index("heave")])
-    if "pitch" not in coordinates:
-        return vertical, np.zeros(times.size)
-    return vertical, -mean_rate(states[:, coordinates.index("pitch")])  # the planar pitch is minus REP-103's
+    pitch_sign = 1.0 if model.spec.spatial else -1.0  # REP-103 pitch is about +y; the planar pitch is nose up
+    rotvec = np.stack([series("roll", False), series("pitch", False, pitch_sign), np.zeros(K1)], axis=1)
+    rates = np.stack([series("roll", True), series("pitch", True, pitch_sign), np.zeros(K1)], axis=1)
+
+    def attitude(rv: np.ndarray) -> np.ndarray:
+        return Rotation.from_rotvec(rv).as_matrix()
+
+    R_body = attitude(rotvec)
+    velocity = np.cross(rates, R_body @ np.asarray(mount.xyz))  # the IMU point's, world axes
+    velocity[:, 2] += series("heave", True)
+    dt = np.diff(times)[:, None]
+    mean_accel = np.diff(velocity, axis=0) / dt
+    if forward_accel is not None:
+        mean_accel[:, 0] += np.asarray(forward_accel, dtype=float)[1:]
+    mid = 0.5 * (rotvec[1:] + rotvec[:-1]) + dt * (rates[:-1] - rates[1:]) / 8.0
+    R_mid = attitude(mid)
+
+    def gravity(R: np.ndarray) -> np.ndarray:  # R^T [0, 0, g]: the up axis in the body's axes
+        return GRAVITY * R[:, 2, :]
+
+    g_mean = (gravity(R_body[:-1]) + 4.0 * gravity(R_mid) + gravity(R_body[1:])) / 6.0
+    specific = np.einsum("kji,kj->ki", R_mid, mean_accel) + g_mean  # body axes
+    mean_rate = np.diff(rotvec, axis=0) / dt  # (small angles: the body rate)
+    accel_out, gyro_out = specific @ R_imu, mean_rate @ R_imu  # the IMU's axes: R_imu^T x, row by row
+    return np.concatenate([accel_out[:1], accel_out]), np.concatenate([gyro_out[:1], gyro_out])
 
 
 def _mean_tip(model, times: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> np.ndarray:

@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 
 from ..bag.writer import BagWriter
-from ..core.excitation import GRAVITY
 from ..core.spec import ModelSpec
 from ..messages import header_ns, ros_covariance
 from ..outputs import default_frame
@@ -31,15 +30,15 @@ def write_drive_bag(path: str | Path, spec: ModelSpec, drive: Drive, *, frame_id
                     seed: int = 0) -> dict[str, int]:
     """Write /joint_states, /odom (wheeled) and the ground-truth topics; return counts per topic.
 
-    ``imu_topic``: also a body IMU there (sensor_msgs/msg/Imu at the CG, body axes, frame ``base_link``): the
-    drive's sample-mean heave acceleration with gravity and white noise of ``imu_noise`` m/s^2 per sample, the
-    forward acceleration, the pitch rate.
+    ``imu_topic``: also the base IMU there (sensor_msgs/msg/Imu, frame ``base_link``, placed as the model file's
+    ``imu`` says): the drive's sample-mean specific force (gravity included) with white noise of ``imu_noise``
+    m/s^2 per sample and axis, and its mean angular rate (:func:`~mobman_ros.sim.drive.imu_samples`).
     """
     frame = frame_id or default_frame(spec.wheeled)
     names = list(spec.joint_names)
     positions = spec.joint_positions(drive.theta).tolist()
     distance = _distance(drive.times, drive.speed)
-    noise = imu_noise * np.random.default_rng(seed).standard_normal(drive.times.size)
+    accel = drive.imu_accel + imu_noise * np.random.default_rng(seed).standard_normal(drive.imu_accel.shape)
     with BagWriter(path) as bag:
         bag.add_metadata(TRUTH_METADATA, {"realisations": drive.n_realisations, "model": spec.name or spec.model,
                                           "theta": ",".join(f"{v:.17g}" for v in drive.theta)})
@@ -53,10 +52,9 @@ def write_drive_bag(path: str | Path, spec: ModelSpec, drive: Drive, *, frame_id
                     "header": header_ns(stamp_ns, "base_link"),
                     "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
                     "orientation_covariance": [-1.0] + [0.0] * 8,  # (no orientation estimate: REP-145)
-                    "angular_velocity": {"x": 0.0, "y": float(drive.imu_pitch_rate[k]), "z": 0.0},
+                    "angular_velocity": dict(zip("xyz", drive.imu_gyro[k].tolist())),
                     "angular_velocity_covariance": [0.0] * 9,
-                    "linear_acceleration": {"x": float(drive.accel[k]), "y": 0.0,
-                                            "z": float(drive.imu_vertical[k] + GRAVITY + noise[k])},
+                    "linear_acceleration": dict(zip("xyz", accel[k].tolist())),
                     "linear_acceleration_covariance": [imu_noise ** 2, 0.0, 0.0, 0.0, imu_noise ** 2, 0.0,
                                                        0.0, 0.0, imu_noise ** 2]}, stamp_ns)
             tip = drive.truth_tip[k]

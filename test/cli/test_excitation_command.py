@@ -36,7 +36,7 @@ def test_the_road_variance_of_a_drive_and_its_windows(imu_bag, tmp_path):
     assert "ok" in mcap_check(path)
     imu = read_with_rosbags(path)["/base_imu"]
     assert len(imu) == drive.times.size
-    assert imu[100][1].linear_acceleration.z == pytest.approx(9.80665 + drive.imu_vertical[100], abs=0.06)
+    assert imu[100][1].linear_acceleration.z == pytest.approx(drive.imu_accel[100, 2], abs=0.06)
     out = tmp_path / "e.json"
     proc = run(path, "--model", QC, "--json", out, "--plot", tmp_path / "e.png", "--window", "50")
     assert proc.returncode == 0, proc.stderr

@@ -2,6 +2,7 @@
 and the estimates against Monte Carlo drives (the simulator's own road and RK4) and their stated confidence."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,33 +12,34 @@ from conftest import CONFIG
 from mobman_ros.core.builder import build_linear_model
 from mobman_ros.core.covariance import stationary_covariance
 from mobman_ros.core.excitation_estimate import (EstimateSettings, ExcitationError, Stretch, estimate_base,
-                                                 estimate_road, heave_velocity_spectrum, iso8608_class,
+                                                 estimate_road, imu_velocity_spectrum, iso8608_class,
                                                  road_response)
 from mobman_ros.core.linalg import van_loan
 from mobman_ros.core.simulate import DriveSchedule, simulate_road_drive
-from mobman_ros.core.spec import load_model
+from mobman_ros.core.spec import ImuMount, load_model
 from mobman_ros.core.statespace import build_state_space, noise_intensity
+from mobman_ros.sim.drive import imu_samples
 
 THETA = [0.3, 0.5]
 
 
-def heave_velocity_variance(model, speed: float) -> float:
+def imu_velocity_variance(model, speed: float) -> float:
     """int S_v dw over all w, per unit road variance: a fine trapezoid to 1e5 rad/s (the delays make S_v
     oscillate with a period of 5-10 rad/s) and the tail beyond, where S_v falls as A / w^2, in closed form from
     its incoherent level."""
     W = 1e5
     w = np.linspace(0.0, W, 2000001)
-    level = heave_velocity_spectrum(model, speed, np.array([W]), coherent=False)[0]
-    return 2.0 * (integrate.trapezoid(heave_velocity_spectrum(model, speed, w), w) + level * W)
+    level = imu_velocity_spectrum(model, speed, np.array([W]), coherent=False)[0]
+    return 2.0 * (integrate.trapezoid(imu_velocity_spectrum(model, speed, w), w) + level * W)
 
 
 @pytest.mark.parametrize("name", ["quarter_car_two_link.yaml", "half_car_two_link.yaml"])
-def test_the_heave_velocity_spectrum_integrates_to_the_lyapunov_variance(name):
+def test_the_imu_velocity_spectrum_integrates_to_the_lyapunov_variance(name):
     spec = load_model(CONFIG / name)
     model = build_linear_model(spec, THETA)
     P = stationary_covariance(model, 2.0).state_covariance[0]
     f, h = model.n_free, list(model.coordinates).index("heave")
-    total = heave_velocity_variance(model, 2.0) * spec.road.variance
+    total = imu_velocity_variance(model, 2.0) * spec.road.variance
     assert total == pytest.approx(P[f + h, f + h], rel=1e-8)  # (reached 1.3e-12 and 1.3e-9)
 
 
@@ -50,7 +52,7 @@ def test_the_full_car_spectrum_integrates_to_the_lyapunov_variance(tmp_path):
     model = build_spatial_model(spec, SPATIAL_THETA)
     P = spatial_stationary_covariance(spec, SPATIAL_THETA, 1.5).state_covariance
     f, h = model.n_free, list(model.coordinates).index("heave")
-    assert heave_velocity_variance(model, 1.5) * spec.vehicle.road.variance == pytest.approx(P[f + h, f + h],
+    assert imu_velocity_variance(model, 1.5) * spec.vehicle.road.variance == pytest.approx(P[f + h, f + h],
                                                                                             rel=1e-7)
 
 
@@ -74,8 +76,8 @@ def test_the_sampled_imu_spectrum_integrates_to_the_exact_discrete_variance():
 
 
 def _drive_imu(spec, speed, seconds, n, seed, fs=100.0):
-    """n Monte Carlo drives at a steady speed (the simulator's own road and RK4): the vertical IMU samples at the
-    CG (the mean acceleration over each sample: the velocity's difference over T), gravity included."""
+    """n Monte Carlo drives at a steady speed (the simulator's own road and RK4): the IMU's z samples where the
+    model puts it (the simulator's rigid-body IMU: the mean specific force over each sample), gravity included."""
     dt = 1.0 / fs
     if spec.model == "half_car":  # a whole number of road cells between the axles
         speed = spec.wheelbase / (max(1, round(spec.wheelbase / (speed * dt))) * dt)
@@ -83,8 +85,9 @@ def _drive_imu(spec, speed, seconds, n, seed, fs=100.0):
     _, states = simulate_road_drive(spec, THETA, DriveSchedule(np.full(burn + steps, dt), np.full(burn + steps, speed)),
                                     n, np.random.default_rng(seed))
     model = build_linear_model(spec, THETA)
-    velocity = states[burn:, :, model.n_free + list(model.coordinates).index("heave")]
-    return model, speed, np.diff(velocity, axis=0) * fs + 9.81
+    times = dt * np.arange(steps + 1)
+    imu = np.stack([imu_samples(model, times, states[burn:, s, :])[0][1:, 2] for s in range(n)], axis=1)
+    return model, speed, imu
 
 
 @pytest.mark.parametrize("name", ["quarter_car_two_link.yaml", "half_car_two_link.yaml"])
@@ -101,6 +104,41 @@ def test_the_road_variance_is_recovered_within_its_stated_confidence(name):
     assert held >= 13, [(e.variance.low / truth, e.variance.high / truth) for e in estimates]
     assert abs(values.mean() - truth) < 3 * values.std(ddof=1) / math.sqrt(values.size)
     assert estimates[0].segments >= 30 and estimates[0].iso8608_class == iso8608_class(truth, spec.road.alpha)
+
+
+#: an IMU ahead of the CG, above it and tilted 0.15 rad nose down (it feels the body's pitch, its surge at the
+#: IMU's height and gravity tilting with the body)
+MOUNT = ImuMount(xyz=(0.6, 0.0, 0.3), rpy=(0.0, 0.15, 0.0))
+
+
+def test_an_imu_off_the_cg_sees_the_lyapunov_variance_of_its_point():
+    """Placed off the CG and not tilted, the IMU's "velocity" is its point's vertical velocity: the spectrum
+    integrates to the Lyapunov variance of that (reached 1.0e-9)."""
+    spec = replace(load_model(CONFIG / "half_car_two_link.yaml"), imu=ImuMount(xyz=(0.6, 0.0, 0.3)))
+    model = build_linear_model(spec, THETA)
+    P = stationary_covariance(model, 2.0).state_covariance[0]
+    f, coordinates = model.n_free, list(model.coordinates)
+    d = np.zeros(f)
+    d[coordinates.index("heave")], d[coordinates.index("pitch")] = 1.0, 0.6  # z + x pitch (planar: nose up)
+    truth = d @ P[f:2 * f, f:2 * f] @ d
+    assert imu_velocity_variance(model, 2.0) * spec.road.variance == pytest.approx(truth, rel=3e-9)
+
+
+def test_a_placed_and_tilted_imu_recovers_the_road_and_the_cg_assumption_does_not():
+    """16 drives of 200 s of the half car, its IMU at MOUNT: the estimate through the mount holds the truth in
+    at least 13 of 16 intervals, its mean within 3 standard errors; read as if at the CG, level, the same
+    samples put the road at 2.4 times the truth (reached: 16/16, mean 1.005 of the truth, 2.5 standard errors;
+    seeds 6 and 7: 1.005 and 0.996, 1.8 and -1.7; read at the CG: 2.44)."""
+    spec = replace(load_model(CONFIG / "half_car_two_link.yaml"), imu=MOUNT)
+    model, speed, imu = _drive_imu(spec, 2.0, 200.0, 16, 5)
+    truth = spec.road.variance
+    estimates = [estimate_road(model, Stretch(imu[:, s], speed), 100.0) for s in range(imu.shape[1])]
+    values = np.array([e.variance.value for e in estimates])
+    assert sum(e.variance.low <= truth <= e.variance.high for e in estimates) >= 13
+    assert abs(values.mean() - truth) < 3 * values.std(ddof=1) / math.sqrt(values.size)
+    at_cg = build_linear_model(replace(spec, imu=ImuMount()), THETA)
+    naive = np.mean([estimate_road(at_cg, Stretch(imu[:, s], speed), 100.0).variance.value for s in range(16)])
+    assert naive / truth > 2.0
 
 
 def test_stretches_at_other_speeds_pool_and_rest_is_refused():

@@ -540,3 +540,23 @@ def spatial_state_space_dynamics(spec, theta, speed):
 
     model = build_spatial_model(spec, theta)
     return state_dynamics(model, spatial_state_space(model, speed), speed)
+
+
+def test_a_spatial_model_file_places_its_imu(tmp_path):
+    from conftest import CONFIG
+    from mobman_ros.core.spec import ImuMount, read_model_file
+
+    data = dict(read_model_file(CONFIG / "ur5e_husky.yaml"))
+    data["imu"] = {"xyz": [0.1, -0.2, 0.35], "rpy": [0.0, 0.0, 1.5707963267948966]}
+    spec = parse_spatial_model(data, CONFIG)
+    assert spec.imu == ImuMount((0.1, -0.2, 0.35), (0.0, 0.0, math.pi / 2))
+    assert parse_spatial_model({k: v for k, v in data.items() if k != "imu"}, CONFIG).imu == ImuMount()
+    data["imu"] = {"xyz": [0.1, "up", 0.35]}
+    with pytest.raises(ModelSpecError) as err:
+        parse_spatial_model(data, CONFIG)
+    assert err.value.key == "imu.xyz"
+    joints = {j: {"stiffness": 1e4, "damping": 5.0} for j in ("j1", "j2", "j3", "j4")}
+    shaken = spatial_model_file(tmp_path, SPATIAL_ARM, joints, {"z": 1.0}, "base", "tool")
+    with pytest.raises(ModelSpecError, match="taken at the chain root") as err:
+        parse_spatial_model({**shaken, "imu": {"rpy": [0.1, 0.0, 0.0]}}, tmp_path)
+    assert err.value.key == "imu"

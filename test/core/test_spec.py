@@ -1,13 +1,14 @@
 """Model files: validation names the key and the reason; round trip."""
 
 import copy
+import math
 
 import pytest
 import yaml
 
 from conftest import CONFIG, rod
 from mobman_ros.core.errors import ModelSpecError
-from mobman_ros.core.spec import iso8608_to_exponential, load_model, model_to_dict, parse_model
+from mobman_ros.core.spec import ImuMount, iso8608_to_exponential, load_model, model_to_dict, parse_model
 
 QUARTER = yaml.safe_load((CONFIG / "quarter_car_two_link.yaml").read_text())
 HALF = yaml.safe_load((CONFIG / "half_car_two_link.yaml").read_text())
@@ -61,6 +62,22 @@ def test_half_car_rejections(path, value, key, reason):
     assert info.value.key == key and reason in str(info.value)
 
 
+def test_the_imu_is_placed_by_the_model_file():
+    spec = parse_model(mutated(HALF, ("imu",), {"xyz": [0.6, 0.0, 0.3], "rpy": [0.0, 0.15, 0.0]}))
+    assert spec.imu.xyz == (0.6, 0.0, 0.3) and spec.imu.rpy == (0.0, 0.15, 0.0)
+    # its z axis tilted 0.15 rad toward +x (a rotation about +y)
+    assert spec.imu.rotation[:, 2] == pytest.approx([math.sin(0.15), 0.0, math.cos(0.15)])
+    assert parse_model(model_to_dict(spec)) == spec
+    assert parse_model(HALF).imu == ImuMount()  # default: at the CG, the body's axes
+    for value, key, reason in [({"xyz": [0.6, 0.0]}, "imu.xyz", "three finite numbers"),
+                               ({"rpy": [0.0, float("nan"), 0.0]}, "imu.rpy", "three finite numbers"),
+                               ({"where": "roof"}, "imu.where", "unknown key"),
+                               ([0.6, 0.0, 0.3], "imu", "must be a mapping")]:
+        with pytest.raises(ModelSpecError) as info:
+            parse_model(mutated(HALF, ("imu",), value))
+        assert info.value.key == key and reason in str(info.value)
+
+
 def test_nonwheeled_rejects_road_and_needs_excitation():
     with pytest.raises(ModelSpecError, match="road"):
         parse_model(dict(model="nonwheeled", links=[rod("a")], base_excitation={"intensity": {"z": 1}},
@@ -72,6 +89,10 @@ def test_nonwheeled_rejects_road_and_needs_excitation():
         parse_model(dict(model="nonwheeled", links=[rod("a")],
                          base_excitation={"intensity": {"z": 1}, "modulation": {"W": 1, "a1": 0.5, "a2": 0.1}}))
     assert info.value.key == "base_excitation.modulation.a2"
+    with pytest.raises(ModelSpecError, match="taken at the chain root") as info:
+        parse_model(dict(model="nonwheeled", links=[rod("a")], base_excitation={"intensity": {"z": 1}},
+                         imu={"xyz": [0.1, 0.0, 0.0]}))
+    assert info.value.key == "imu"
 
 
 def test_duplicate_joint_names():

@@ -44,6 +44,19 @@ def test_an_estimate_is_used_while_fresh_and_certain_enough():
     assert np.allclose(online.scale(20.0), (2.0, 1.8, 2.2)) and online.status(20.0).startswith("estimated")
     assert online.scale(41.0) == (1.0, 1.0, 1.0)  # 31 s old
     assert "31 s old" in online.status(41.0) and online.status(41.0).startswith("model file")
+    assert online.status(41.0).endswith("; no IMU sample yet)")
+
+
+def test_an_imu_gone_silent_is_said_and_its_estimate_kept_until_max_age():
+    online = OnlineRoadExcitation(1e-4, ExcitationSettings(max_age=30.0))
+    online.note_speed(2.0)
+    for k in range(200):
+        online.on_imu(10.0 + 0.01 * k, 9.8)
+    assert online.accept(road(2e-4, 1.8e-4, 2.2e-4), 11.99)
+    assert "silent" not in online.status(12.5)  # half a second: not yet silence
+    assert online.status(20.0).startswith("estimated") and online.status(20.0).endswith("; the IMU silent for 8.0 s")
+    assert online.scale(20.0)[0] == 2.0  # the last good estimate, in use
+    assert online.status(45.0).startswith("model file") and "the IMU silent for 33.0 s" in online.status(45.0)
 
 
 def test_a_stray_stamp_far_ahead_does_not_lock_the_buffer_out():

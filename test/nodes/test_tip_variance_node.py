@@ -390,7 +390,8 @@ def test_the_road_estimated_from_the_imu_scales_what_is_published(ros):
     """A drive on a road 4x as rough as the model file says, its body IMU fed with the other inputs: once the
     node has estimated the road (on its worker, from 40 s of IMU), the published covariance is the model's
     stationary one times the estimated ratio, whose 95 % interval holds 4; /diagnostics says which excitation is
-    in use; a non-finite IMU sample is a counted rejection."""
+    in use, and that the IMU went silent (the last estimate kept); a non-finite IMU sample, or one in another
+    frame, is a counted rejection."""
     from dataclasses import replace
 
     from mobman_ros.core.excitation import GRAVITY
@@ -409,7 +410,7 @@ def test_the_road_estimated_from_the_imu_scales_what_is_published(ros):
     for k, t in enumerate(drive.times[:-1].tolist()):  # (the last sample: the braking starts)
         peer.send_odom(t0 + t, drive.speed[k])
         peer.spin(0.001)
-        peer.send_imu(t0 + t, GRAVITY + drive.imu_vertical[k] if k else float("nan"))
+        peer.send_imu(t0 + t, drive.imu_accel[k, 2] if k else float("nan"))
         peer.send_joints(t0 + t, NAMES, THETA)
         peer.spin(0.002)
 
@@ -427,8 +428,8 @@ def test_the_road_estimated_from_the_imu_scales_what_is_published(ros):
     assert peer.wait_for(lambda: any("IMU in frame 'odom'" in k for k in status()), 5), status()
     end = t0 + drive.times[-1]
     n = len(peer.poses)
-    for k in range(5):  # at cruise, with the estimate in use
-        t = end + 0.02 * (k + 1)
+    for k in range(5):  # at cruise, with the estimate in use, the IMU silent for 2.5 s by the last
+        t = end + 0.5 * (k + 1)
         peer.send_odom(t, 2.0)
         peer.spin(0.005)
         peer.send_joints(t, NAMES, THETA)
@@ -442,6 +443,9 @@ def test_the_road_estimated_from_the_imu_scales_what_is_published(ros):
     major = float(model.principal.variances[0, 0])
     low, high = band.vector.x / major, band.vector.y / major
     assert low <= 4.0 <= high and 2.0 < ratio < 8.0, (low, ratio, high)
+    # the IMU's silence is said, and its last estimate kept (until excitation_max_age)
+    assert peer.wait_for(lambda: "the IMU silent for 2.5 s" in status().get("excitation", ""), 5), status()
+    assert status()["excitation"].startswith("estimated")
     assert proc.poll() is None
 
 
