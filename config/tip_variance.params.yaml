@@ -27,12 +27,15 @@ tip_variance:
     speed_limit_period: 1.0        # s: recomputed at most this often, when the pose moved
     settled_hysteresis: 0.1        # ~/settled turns true below (1 - this) x tolerance, false above it
     settled_dwell: 0.5             # s below that before ~/settled turns true
-    estimate_excitation: false     # wheeled: estimate the road variance from imu_topic, scale the covariances
-    imu_topic: /base_imu           # sensor_msgs/msg/Imu at the body's CG, body axes, gravity included
+    estimate_excitation: false     # estimate the road variance (wheeled) or the base's intensities from imu_topic
+    imu_topic: /base_imu           # sensor_msgs/msg/Imu where the model file's imu puts it, gravity included
     imu_frame_id: ""               # a message in another frame is rejected; empty: any
     excitation_window: 60.0        # s of IMU an estimate uses
     excitation_segment: 10.0       # s, its Welch segment
+    excitation_overlap: 0.5        # of a segment shared with the next
+    excitation_band_low: 0.0       # Hz, the fit's band (0: from 2 / excitation_segment)
+    excitation_band_high: 0.0      # Hz (0: to 0.4 x the IMU's rate)
     excitation_period: 5.0         # s between estimates (a worker thread)
-    excitation_max_age: 120.0      # s: an older estimate falls back to the model file's road
+    excitation_max_age: 120.0      # s: an older estimate falls back to the model file's excitation
     excitation_max_relative_ci: 0.5  # used only if its 95 % interval is within +-this of it
     imu_noise_density: 0.0         # (m/s^2)/sqrt(Hz), subtracted

@@ -71,8 +71,10 @@ def _read(path: str | Path, spec, topics: BagTopics):
             t = stamp_seconds(msg.header.stamp)
             if raw.topic == topics.imu:
                 a, w = msg.linear_acceleration, msg.angular_velocity
-                row = [a.x, a.y, a.z, w.x, w.y, w.z]
-                if not all(math.isfinite(v) for v in row + [t]):
+                # (angular_velocity_covariance[0] = -1: the message has no rates, REP-145)
+                rates = [math.nan] * 3 if msg.angular_velocity_covariance[0] == -1.0 else [w.x, w.y, w.z]
+                row = [a.x, a.y, a.z, *rates]
+                if not all(math.isfinite(v) for v in row[:3] + [t]) or any(math.isinf(v) for v in row[3:]):
                     bad_imu += 1
                     continue
                 imu.t.append(t)
@@ -94,6 +96,9 @@ def _read(path: str | Path, spec, topics: BagTopics):
     if not joints.t:
         raise BagError(f"{path}: no {topics.joint_states} message names every chain joint ({', '.join(names)})")
     notes = [f"{bad_imu} IMU message(s) with non-finite values left out"] if bad_imu else []
+    if np.isnan(np.array(imu.values)[:, 3:]).any():
+        notes.append("the IMU's angular rates are missing (REP-145) or not finite in some messages: the estimate "
+                     "goes without them")
     positions = np.median(np.array(joints.values), axis=0)
     theta = positions if spec.spatial else spec.model_angles(positions)
     return (np.array(imu.t), np.array(imu.values)), (np.array(odom.t), np.array(odom.values)), theta, notes
@@ -124,11 +129,16 @@ def estimate_bag(path: str | Path, spec, *, topics: BagTopics = BagTopics(),
         speed = np.interp(t, t_odom, v_odom)
 
         def run(sel: np.ndarray):
-            return estimate_road(model, steady_stretches(t[sel], imu[sel, 2], speed[sel], fs, speed_band), fs,
-                                settings)
+            roll_rate = imu[sel, 3] if settings.fit_track_correlation else None
+            if roll_rate is not None and np.isnan(roll_rate).any():
+                raise ExcitationError("fit_track_correlation: the IMU's messages carry no roll rate (REP-145)")
+            return estimate_road(model, steady_stretches(t[sel], imu[sel, 2], speed[sel], fs, speed_band, roll_rate),
+                                 fs, settings)
     else:
+        rates = None if np.isnan(imu[:, 3:]).any() else imu[:, 3:]
+
         def run(sel: np.ndarray):
-            return estimate_base(imu[sel, :3], imu[sel, 3:], fs, settings)
+            return estimate_base(imu[sel, :3], None if rates is None else rates[sel], fs, settings)
 
     whole = run(np.ones(t.size, dtype=bool))
     windows = []
@@ -151,7 +161,10 @@ def estimate_json(estimate: RoadEstimate | BaseEstimate) -> dict:
     if isinstance(estimate, RoadEstimate):
         return {"road": {"variance": estimate.variance.value, "variance_ci95": _interval_pair(estimate.variance),
                          "alpha": estimate.alpha, "alpha_ci95": list(estimate.alpha_ci95) if estimate.alpha_ci95
-                         else None, "iso8608_class": estimate.iso8608_class, "speed": estimate.speed,
+                         else None, "track_correlation": estimate.track_correlation,
+                         "track_correlation_ci95": (list(estimate.track_correlation_ci95)
+                                                    if estimate.track_correlation_ci95 else None),
+                         "iso8608_class": estimate.iso8608_class, "speed": estimate.speed,
                          "segments": estimate.segments, "band_hz": list(estimate.band)}}
     return {"base_excitation": {"intensity": {k: v.value for k, v in estimate.intensity.items()},
                                 "intensity_ci95": {k: _interval_pair(v) for k, v in estimate.intensity.items()},

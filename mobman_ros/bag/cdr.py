@@ -44,6 +44,14 @@ class JointStateSample(NamedTuple):
     positions: tuple[float, ...]  # rad (or m for prismatic joints)
 
 
+class ImuSample(NamedTuple):
+    """What the excitation estimate reads from a sensor_msgs/msg/Imu."""
+
+    stamp: float  # s
+    accel: tuple[float, float, float]  # m/s^2, gravity included
+    rates: tuple[float, float, float] | None  # rad/s; None: the message has none (REP-145)
+
+
 class ScalarSample(NamedTuple):
     """A stamped scalar: Odometry twist.twist.linear.x (m/s) or an acceleration's linear.x (m/s^2)."""
 

@@ -23,8 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "variance (and alpha with --fit-alpha) through the model's own response from the road to the "
                     "body at each steady speed driven, with its ISO 8608 class; for a non-wheeled model the white "
                     "base acceleration intensities. Each with its 95 %% confidence interval, over the whole bag "
-                    "and per window. The IMU is at the body's CG (wheeled) or the chain root (non-wheeled), "
-                    "body axes, gravity included.")
+                    "and per window. The IMU is where the model file's imu puts it (default: the body's CG, "
+                    "wheeled, or the chain root, non-wheeled, with their axes), gravity included.")
     parser.add_argument("bag", help="MCAP file or rosbag2 directory")
     parser.add_argument("--model", required=True, help="model file (YAML): the model whose excitation is estimated")
     parser.add_argument("--imu-topic", default="/base_imu", help="sensor_msgs/msg/Imu topic")
@@ -40,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gyro-noise-density", type=float, default=0.0,
                         help="(rad/s)/sqrt(Hz), the gyro's white noise (one-sided), subtracted")
     parser.add_argument("--fit-alpha", action="store_true", help="also fit the road's alpha (wheeled)")
+    parser.add_argument("--fit-track-correlation", action="store_true",
+                        help="also fit the full car's track correlation, from the IMU's roll rate (its x gyro) with "
+                             "its vertical acceleration")
     parser.add_argument("--json", default=None, metavar="OUT.json", help="write the estimates as JSON")
     parser.add_argument("--plot", default=None, metavar="OUT.png", help="plot the windows' estimates")
     return parser
@@ -62,7 +65,7 @@ def _settings(args) -> EstimateSettings:
         raise CliError(f"--overlap: must be in [0, 1), got {args.overlap:g}")
     return EstimateSettings(window=args.segment, overlap=args.overlap, band=band,
                             accel_noise_density=args.accel_noise_density, gyro_noise_density=args.gyro_noise_density,
-                            fit_alpha=args.fit_alpha)
+                            fit_alpha=args.fit_alpha, fit_track_correlation=args.fit_track_correlation)
 
 
 def _main(argv: Sequence[str] | None) -> int:

@@ -39,9 +39,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--sigma-scale", type=float, default=3.0, help="k of the k-sigma ellipse marker")
     parser.add_argument("--marker-rate", type=float, default=10.0, help="markers per second at most (0: all)")
     parser.add_argument("--estimate-excitation", action="store_true",
-                        help="wheeled models: estimate the road variance from --imu-topic as the node does, scale "
-                             "the covariances by it, write /tip_variance/principal_ci95")
-    parser.add_argument("--imu-topic", default="/base_imu", help="sensor_msgs/msg/Imu on the body at its CG")
+                        help="estimate the excitation from --imu-topic as the node does (a wheeled model's road "
+                             "variance: the covariances scaled by it; a shaken base's intensities: the model run "
+                             "with them), write /tip_variance/principal_ci95")
+    parser.add_argument("--imu-topic", default="/base_imu",
+                        help="sensor_msgs/msg/Imu on the body or base, where the model file's imu puts it "
+                             "(default %(default)s)")
     parser.add_argument("--excitation-window", type=float, default=60.0, help="s of IMU an estimate uses")
     parser.add_argument("--excitation-segment", type=float, default=10.0, help="s, the Welch segment")
     parser.add_argument("--excitation-period", type=float, default=5.0, help="s of bag between estimates")

@@ -62,10 +62,12 @@ class EstimateSettings:
     ----------
     window : s, the Welch segment length.
     overlap : fraction of a segment shared with the next, in [0, 1).
-    band : (low, high) Hz of the fit; None: from 2 / window to 0.4 x the sample rate.
+    band : (low, high) Hz of the fit; None: from 2 / window to 0.4 x the sample rate (an infinite high: to that).
     accel_noise_density, gyro_noise_density : the sensor's white noise, (m/s^2)/sqrt(Hz) and (rad/s)/sqrt(Hz)
         (one-sided); subtracted from the spectra.
     fit_alpha : also fit the road's alpha (wheeled).
+    fit_track_correlation : also fit the full car's track correlation, from the roll rate with the vertical
+        acceleration (each stretch's ``roll_rate`` needed).
     min_segments : the fewest segments an estimate is made from.
     """
 
@@ -75,11 +77,12 @@ class EstimateSettings:
     accel_noise_density: float = 0.0
     gyro_noise_density: float = 0.0
     fit_alpha: bool = False
+    fit_track_correlation: bool = False
     min_segments: int = 4
 
     def checked_band(self, fs: float) -> tuple[float, float]:
-        low, high = self.band if self.band is not None else (2.0 / self.window, 0.4 * fs)
-        high = min(high, 0.5 * fs)
+        low, high = self.band if self.band is not None else (2.0 / self.window, math.inf)
+        high = min(high if math.isfinite(high) else 0.4 * fs, 0.5 * fs)
         if not (0.0 <= low < high):
             raise ExcitationError(f"band: ({low:g}, {high:g}) Hz is empty at a sample rate of {fs:g} Hz")
         return low, high
@@ -106,6 +109,7 @@ class RoadEstimate:
     speed : m/s, the mean of the stretches' speeds.
     segments : Welch segments averaged.
     band : Hz.
+    track_correlation : the full car's, fitted (with its 95 % interval) or the model's (interval None).
     """
 
     variance: Interval
@@ -115,6 +119,8 @@ class RoadEstimate:
     speed: float
     segments: int
     band: tuple[float, float]
+    track_correlation: float = 1.0
+    track_correlation_ci95: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -166,15 +172,23 @@ def _interval(per_segment: np.ndarray, overlap: float) -> Interval:
     return Interval(mean, mean - half, mean + half)
 
 
-def _corner_geometry(spec) -> tuple[np.ndarray, np.ndarray]:
-    """(x of each corner from the CG, m; (c, c) track correlations) of a planar or spatial wheeled model."""
+def _corner_geometry(spec, tracks: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(x of each corner from the CG, m; (c, c) weights of the corner pairs) of a planar or spatial wheeled model:
+    the track correlations rho_ij, or with ``tracks`` "same" the same-track pairs' (1, else 0), "cross" the
+    cross-track pairs' per unit correlation (1, else 0)."""
     if spec.spatial:
         from .spatial import road_geometry
 
         geometry = road_geometry(spec.vehicle)
-        return geometry.x, geometry.rho
-    x = np.array([s.x for s in spec.suspensions], dtype=float)
-    return x, np.ones((x.size, x.size))
+        x, rho = geometry.x, geometry.rho
+        side = np.array([corner.track for corner in spec.vehicle.corners])
+        same = side[:, None] == side[None, :]
+    else:
+        x = np.array([s.x for s in spec.suspensions], dtype=float)
+        rho = np.ones((x.size, x.size))
+        same = rho > 0
+    weights = {None: rho, "same": same.astype(float), "cross": (~same).astype(float)}
+    return x, weights[tracks]
 
 
 def imu_rows(model) -> tuple[np.ndarray, np.ndarray]:
@@ -201,15 +215,27 @@ def imu_rows(model) -> tuple[np.ndarray, np.ndarray]:
     return displacement, GRAVITY * (u[1] * roll - u[0] * pitch)
 
 
+def roll_rows(model) -> np.ndarray:
+    """(f,) the row of the IMU's x gyro's angle over the free coordinates: its reading is this times qd (the body's
+    roll and pitch about the IMU's x axis)."""
+    coordinates = list(model.coordinates)
+    rotation = np.zeros((3, len(coordinates)))  # the body's small rotation vector per coordinate
+    for axis, name in ((0, "roll"), (1, "pitch")):
+        if name in coordinates:
+            rotation[axis, coordinates.index(name)] = 1.0 if (model.spec.spatial or name == "roll") else -1.0
+    return model.spec.imu.rotation[:, 0] @ rotation
+
+
 def imu_velocity_spectrum(model, speed: float, omega: np.ndarray, alpha: float | None = None, *,
-                          coherent: bool = True) -> np.ndarray:
-    """Two-sided PSD per rad/s, per unit road variance, of the IMU's z reading over i w (a "velocity" whose
-    differences over a sample period are the samples; the body's heave velocity for the default mount), at
-    ``omega`` (rad/s).
+                          coherent: bool = True, channel: str = "accel", tracks: str | None = None) -> np.ndarray:
+    """Two-sided PSD per rad/s, per unit road variance, of a "velocity" whose differences over a sample period,
+    over the period, are an IMU channel's samples, at ``omega`` (rad/s): the z accelerometer's reading over i w
+    (``channel`` "accel"; the body's heave velocity for the default mount) or the x gyro's angle ("roll_rate").
 
     S(w) = sum_ij H_i rho_ij e^{-i w (d_i - d_j)} conj(H_j) S_r(w): corner i's response H_i, delay d_i behind
     the leading corner, track correlations rho_ij, S_r = alpha v / (pi (w^2 + alpha^2 v^2)) (MODEL.md section 4).
-    ``coherent=False`` keeps the diagonal only (the level about which the delays' interference oscillates).
+    ``coherent=False`` keeps the diagonal only (the level about which the delays' interference oscillates);
+    ``tracks`` "same" or "cross" keeps the same-track pairs, or the cross-track ones per unit correlation.
     """
     spec = model.spec
     road = spec.road
@@ -218,16 +244,19 @@ def imu_velocity_spectrum(model, speed: float, omega: np.ndarray, alpha: float |
     M = model.mass[0] if model.mass.ndim == 3 else model.mass
     K, C = model.stiffness, model.damping
     f_d, f_v = model.road_stiffness_inputs, model.road_damping_inputs  # (c, f)
-    x, rho = _corner_geometry(spec)
+    x, rho = _corner_geometry(spec, tracks)
     delay = ((x.max() - x) if speed >= 0 else (x - x.min())) / v
     w = np.asarray(omega, dtype=float).ravel()
     Z = K[None] - w[:, None, None] ** 2 * M[None] + 1j * w[:, None, None] * C[None]  # (W, f, f)
     forcing = (f_d[None] + 1j * w[:, None, None] * f_v[None]).transpose(0, 2, 1)  # (W, f, c)
     response = np.linalg.solve(Z, forcing)  # (W, f, c) the coordinates per corner height
-    displacement, tilt = imu_rows(model)
-    H = 1j * w[:, None] * np.einsum("f,wfc->wc", displacement, response)
-    if tilt.any():
-        H += np.einsum("f,wfc->wc", tilt, response) / (1j * w[:, None])
+    if channel == "roll_rate":
+        H = np.einsum("f,wfc->wc", roll_rows(model), response).astype(complex)
+    else:
+        displacement, tilt = imu_rows(model)
+        H = 1j * w[:, None] * np.einsum("f,wfc->wc", displacement, response)
+        if tilt.any():
+            H += np.einsum("f,wfc->wc", tilt, response) / (1j * w[:, None])
     road_psd = alpha * v / (np.pi * (w ** 2 + (alpha * v) ** 2))
     if not coherent:
         return (np.abs(H) ** 2 * np.diag(rho)[None, :]).sum(axis=1) * road_psd
@@ -236,8 +265,9 @@ def imu_velocity_spectrum(model, speed: float, omega: np.ndarray, alpha: float |
 
 
 def road_response(model, speed: float, freqs: np.ndarray, fs: float, alpha: float | None = None,
-                  aliases: int = 8) -> np.ndarray:
-    """(F,) G(f): the one-sided PSD per Hz of the IMU's z samples per unit road variance.
+                  aliases: int = 8, *, channel: str = "accel", tracks: str | None = None) -> np.ndarray:
+    """(F,) G(f): the one-sided PSD per Hz of the IMU's z samples per unit road variance (``channel``, ``tracks``:
+    see :func:`imu_velocity_spectrum`).
 
     The samples are (v(t + T) - v(t)) / T, whose spectrum 4 sin^2(w T / 2) / T^2 S_v(w) folds every alias
     w + 2 pi m / T onto w: the +-``aliases`` nearest are summed, the rest by their A / w^2 tail in closed form
@@ -249,9 +279,10 @@ def road_response(model, speed: float, freqs: np.ndarray, fs: float, alpha: floa
     f = np.asarray(freqs, dtype=float)
     m = np.arange(-aliases, aliases + 1)
     w = 2.0 * np.pi * (f[:, None] + fs * m[None, :])  # (F, 2 aliases + 1)
-    folded = imu_velocity_spectrum(model, speed, w, alpha).reshape(w.shape).sum(axis=1)
+    folded = imu_velocity_spectrum(model, speed, w, alpha, channel=channel, tracks=tracks).reshape(w.shape).sum(axis=1)
     edge = 2.0 * np.pi * fs * (aliases + 0.5)
-    level = edge ** 2 * float(imu_velocity_spectrum(model, speed, np.array([edge]), alpha, coherent=False)[0])
+    level = edge ** 2 * float(imu_velocity_spectrum(model, speed, np.array([edge]), alpha, coherent=False,
+                                                    channel=channel, tracks=tracks)[0])
     a = f * T  # w T / 2 pi
     tail = level * T ** 2 / (4 * np.pi ** 2) * (polygamma(1, aliases + 1 + a) + polygamma(1, aliases + 1 - a))
     S_y = (2.0 * np.sin(np.pi * a) / T) ** 2 * (folded + tail)
@@ -269,21 +300,24 @@ def iso8608_class(variance: float, alpha: float) -> str:
 
 
 class Stretch(NamedTuple):
-    """Vertical IMU samples (m/s^2, sample means, gravity included) over a stretch driven at one speed."""
+    """The IMU's z samples (m/s^2, sample means, gravity included) over a stretch driven at one speed, and its x
+    gyro's (rad/s, mean rates) when the track correlation is fitted."""
 
     accel_z: np.ndarray
     speed: float  # m/s
+    roll_rate: np.ndarray | None = None
 
 
 def steady_stretches(t: np.ndarray, accel_z: np.ndarray, speed: np.ndarray, fs: float,
-                     speed_band: float = 0.05) -> list[Stretch]:
+                     speed_band: float = 0.05, roll_rate: np.ndarray | None = None) -> list[Stretch]:
     """Samples cut into stretches of a steady speed: a stretch ends at a gap (over 1.5 sample periods) or where
     the speed moves by more than ``speed_band`` of the stretch's first (or of MIN_SPEED, near rest)."""
     out, start = [], 0
     for k in range(1, t.size + 1):
         if (k == t.size or t[k] - t[k - 1] > 1.5 / fs
                 or abs(speed[k] - speed[start]) > speed_band * max(abs(speed[start]), MIN_SPEED)):
-            out.append(Stretch(np.asarray(accel_z[start:k]), float(np.mean(speed[start:k]))))
+            out.append(Stretch(np.asarray(accel_z[start:k]), float(np.mean(speed[start:k])),
+                               None if roll_rate is None else np.asarray(roll_rate[start:k])))
             start = k
     return out
 
@@ -302,6 +336,8 @@ def estimate_road(model, stretches, fs: float, settings: EstimateSettings = Esti
     """
     if isinstance(stretches, Stretch):
         stretches = [stretches]
+    if settings.fit_track_correlation and model.spec.model != "full_car":
+        raise ExcitationError(f"fit_track_correlation: a {model.spec.model} runs on one track")
     low, high = settings.checked_band(fs)
     parts, at_rest, short = [], 0, 0
     for stretch in stretches:
@@ -317,7 +353,13 @@ def estimate_road(model, stretches, fs: float, settings: EstimateSettings = Esti
         if band.sum() < 3:
             raise ExcitationError(f"band ({low:g}, {high:g}) Hz holds {int(band.sum())} frequency bin(s) of the "
                                   f"{settings.window:g} s windows; widen it or lengthen the windows")
-        parts.append((psd[:, band] - settings.accel_noise_density ** 2, freqs[band], speed))
+        roll = None
+        if settings.fit_track_correlation:
+            if stretch.roll_rate is None:
+                raise ExcitationError("fit_track_correlation: every stretch needs the IMU's roll rate (its x gyro)")
+            roll = segment_spectra(stretch.roll_rate, fs, replace(settings, min_segments=1))[1][:, band]
+            roll = roll - settings.gyro_noise_density ** 2
+        parts.append((psd[:, band] - settings.accel_noise_density ** 2, freqs[band], speed, roll))
     segments = sum(p[0].shape[0] for p in parts)
     if segments < settings.min_segments:
         why = ([f"{at_rest} stretch(es) at rest, where the road does not move the vehicle"] if at_rest else []) + (
@@ -330,14 +372,14 @@ def estimate_road(model, stretches, fs: float, settings: EstimateSettings = Esti
     def per_segment(alpha: float) -> np.ndarray:
         # the band's power over the model's: leakage only moves power between neighbouring bins, and the notches
         # the delays cut into a multi-axle spectrum (which leakage fills) weigh nothing
-        out = [rows.sum(axis=1) / road_response(model, speed, f, fs, alpha).sum() for rows, f, speed in parts]
+        out = [rows.sum(axis=1) / road_response(model, speed, f, fs, alpha).sum() for rows, f, speed, _ in parts]
         return np.concatenate(out)
 
     alpha, alpha_ci = alpha0, None
     if settings.fit_alpha:
         grid = alpha0 * np.geomspace(0.05, 20.0, 61)
         # each alpha's misfit of the log spectra, with sigma2 at its best for that alpha
-        shapes = [np.array([road_response(model, speed, f, fs, a) for a in grid]) for _, f, speed in parts]
+        shapes = [np.array([road_response(model, speed, f, fs, a) for a in grid]) for _, f, speed, _ in parts]
 
         def best(keep: list[np.ndarray]) -> float:
             misfit = np.zeros(grid.size)
@@ -360,10 +402,53 @@ def estimate_road(model, stretches, fs: float, settings: EstimateSettings = Esti
             loo = np.array(estimates)
             spread = math.sqrt((k - 1) / k * ((loo - loo.mean()) ** 2).sum())
             alpha_ci = (max(alpha - 1.96 * spread, 0.0), alpha + 1.96 * spread)
-    variance = _interval(per_segment(alpha), settings.overlap)
-    speeds = [speed for _, _, speed in parts]
+    rho, rho_ci = (spec.vehicle.track_correlation if spec.spatial else 1.0), None
+    if settings.fit_track_correlation:
+        variance, rho, rho_ci = _fit_track_correlation(model, parts, fs, alpha, settings.overlap)
+    else:
+        variance = _interval(per_segment(alpha), settings.overlap)
+    speeds = [speed for _, _, speed, _ in parts]
     return RoadEstimate(variance, alpha, alpha_ci, iso8608_class(max(variance.value, 0.0), alpha),
-                        float(np.mean(speeds)), segments, (low, high))
+                        float(np.mean(speeds)), segments, (low, high), rho, rho_ci)
+
+
+def _fit_track_correlation(model, parts, fs: float, alpha: float, overlap: float
+                           ) -> tuple[Interval, float, tuple[float, float]]:
+    """sigma2 and rho from the vertical acceleration and the roll rate together: each segment's band power of
+    either is sigma2 (A_same + rho A_cross) of the model's same-track and cross-track parts (the heave sees the
+    tracks' sum, the roll their difference), two equations for (sigma2, sigma2 rho) per segment. The interval of
+    rho by jackknife over the segments that do not overlap."""
+    first, second = [], []
+    for rows, f, speed, roll in parts:
+        A = np.array([[road_response(model, speed, f, fs, alpha, channel=channel, tracks=tracks).sum()
+                       for tracks in ("same", "cross")] for channel in ("accel", "roll_rate")])
+        solved = np.linalg.solve(A, np.vstack([rows.sum(axis=1), roll.sum(axis=1)]))  # (2, segments)
+        first.append(solved[0])
+        second.append(solved[1])
+    x1, x2 = np.concatenate(first), np.concatenate(second)
+    rho = float(np.clip(x2.sum() / x1.sum(), -1.0, 1.0))
+    stride = max(1, int(round(1.0 / (1.0 - overlap))))
+    a1, a2 = x1[::stride], x2[::stride]
+    k = a1.size
+    if k < 2:
+        return _interval(x1, overlap), rho, (-1.0, 1.0)
+    loo = (a2.sum() - a2) / (a1.sum() - a1)
+    spread = math.sqrt((k - 1) / k * ((loo - loo.mean()) ** 2).sum())
+    return _interval(x1, overlap), rho, (max(rho - 1.96 * spread, -1.0), min(rho + 1.96 * spread, 1.0))
+
+
+def with_base_intensities(spec, intensity) -> object:
+    """A non-wheeled ``spec`` with the base acceleration intensities of ``intensity`` (BASE_AXES keys; an axis not
+    given keeps the spec's, a negative one is 0). A planar model has x, z and pitch only."""
+    def value(axis: str, own: float) -> float:
+        return max(float(intensity.get(axis, own)), 0.0)
+
+    if spec.spatial:
+        return replace(spec, intensities=tuple(value(axis, q) for axis, q in zip(BASE_AXES, spec.intensities)))
+    be = spec.base_excitation
+    return replace(spec, base_excitation=replace(be, intensity_x=value("x", be.intensity_x),
+                                                 intensity_z=value("z", be.intensity_z),
+                                                 intensity_pitch=value("pitch", be.intensity_pitch)))
 
 
 def _differenced_rate_response(freqs: np.ndarray, fs: float, aliases: int = 4) -> np.ndarray:

@@ -1,4 +1,7 @@
-"""The road roughness estimated online from a body IMU (no ROS): buffered samples, a periodic estimate, its use.
+"""The excitation estimated online from a base IMU (no ROS): buffered samples, a periodic estimate, its use.
+
+A wheeled model's road roughness (:class:`OnlineRoadExcitation`), or a shaken base's acceleration intensities
+(:class:`OnlineBaseExcitation`, which see).
 
 The node buffers the IMU's vertical samples (each with the speed driven),
 asks :meth:`OnlineRoadExcitation.snapshot` for a copy at its own low rate,
@@ -18,11 +21,13 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..core.excitation import GRAVITY
-from ..core.excitation_estimate import EstimateSettings, RoadEstimate, Stretch, estimate_road, steady_stretches
+from ..core.excitation_estimate import (BASE_AXES, BaseEstimate, EstimateSettings, RoadEstimate, Stretch, estimate_base,
+                                        estimate_road, steady_stretches, with_base_intensities)
 
 #: m/s^2: a sample beyond this is a saturated or broken sensor (16 g, the usual full scale)
 SATURATION = 16.0 * GRAVITY
@@ -45,17 +50,94 @@ class ExcitationSettings:
     estimate: EstimateSettings = EstimateSettings()
 
 
-class OnlineRoadExcitation:
+class _OnlineExcitation:
+    """The shared part: the buffer of the last ``window`` s of IMU samples, the estimate in use and its age."""
+
+    def __init__(self, settings: ExcitationSettings) -> None:
+        self.settings = settings
+        self._samples: deque = deque()  # (stamp s, the sample's values...), oldest first
+        self.in_use = None
+        self.in_use_stamp = -math.inf
+        self.last_failure = ""
+
+    def _buffer(self, stamp: float, values: tuple) -> str:
+        """Append one sample; "" if kept, else why not."""
+        samples = self._samples
+        if samples and stamp <= samples[-1][0]:
+            if samples[-1][0] - stamp <= self.settings.window:
+                return "IMU stamp not after the previous one"
+            # more than a window back: a new timeline (a bag looped, a clock reset, or the last sample's stamp
+            # was a stray far ahead); the buffer starts again rather than refusing every sample from now on
+            samples.clear()
+        samples.append((stamp, *values))
+        while samples and samples[0][0] < stamp - self.settings.window:
+            samples.popleft()
+        return ""
+
+    def _held(self) -> np.ndarray | None:
+        """The buffer as rows (a copy), or None while less than a window is held."""
+        samples = self._samples
+        if not samples or samples[-1][0] - samples[0][0] < 0.9 * self.settings.window:
+            return None
+        return np.array(samples)
+
+    @staticmethod
+    def sample_rate(stamps: np.ndarray) -> float:
+        return 1.0 / float(np.median(np.diff(stamps)))
+
+    def rate(self) -> float:
+        """Hz, the buffered samples' rate."""
+        return self.sample_rate(np.array([sample[0] for sample in self._samples]))
+
+    def latest_stamp(self) -> float:
+        return self._samples[-1][0] if self._samples else -math.inf
+
+    def _use(self, estimate, stamp: float) -> None:
+        self.in_use, self.in_use_stamp, self.last_failure = estimate, stamp, ""
+
+    def fail(self, reason: str) -> None:
+        self.last_failure = reason
+
+    def current(self, stamp: float):
+        """The estimate in use at ``stamp`` (s), or None (the model file's excitation)."""
+        if self.in_use is not None and stamp - self.in_use_stamp <= self.settings.max_age:
+            return self.in_use
+        return None
+
+    def due(self, stamp: float, last: float) -> bool:
+        """True when an estimate made at ``last`` (IMU time) is ``period`` old at ``stamp``."""
+        return stamp - last >= self.settings.period
+
+    def status(self, stamp: float) -> str:
+        """Which excitation is in use at ``stamp`` (s, the inputs' time) and why, for /diagnostics; an IMU silent for
+        over SILENCE s by then is said (its last estimate stays in use until ``max_age``)."""
+        last = self.latest_stamp()
+        if last == -math.inf:
+            silence = "; no IMU sample yet"
+        else:
+            silence = f"; the IMU silent for {stamp - last:.1f} s" if stamp - last > SILENCE else ""
+        est = self.current(stamp)
+        if est is not None:
+            return f"estimated: {self._describe(est)}, {stamp - self.in_use_stamp:.0f} s old" + silence
+        why = self.last_failure or "no estimate yet"
+        if self.in_use is not None:
+            why = f"the last estimate is {stamp - self.in_use_stamp:.0f} s old; {why}"
+        return f"model file: {self._model_file_text()} ({why}{silence})"
+
+    def _describe(self, estimate) -> str:
+        raise NotImplementedError
+
+    def _model_file_text(self) -> str:
+        raise NotImplementedError
+
+
+class OnlineRoadExcitation(_OnlineExcitation):
     """Buffer, snapshot, accept and apply road-variance estimates of one wheeled model."""
 
     def __init__(self, model_variance: float, settings: ExcitationSettings = ExcitationSettings()) -> None:
+        super().__init__(settings)
         self.model_variance = float(model_variance)
-        self.settings = settings
-        self._samples: deque = deque()  # (stamp s, vertical acceleration m/s^2, speed m/s)
         self._speed = math.nan
-        self.in_use: RoadEstimate | None = None
-        self.in_use_stamp = -math.inf
-        self.last_failure = ""
 
     def note_speed(self, speed: float) -> None:
         """The forward speed now (m/s; from accepted odometry)."""
@@ -69,37 +151,15 @@ class OnlineRoadExcitation:
             return f"IMU beyond {SATURATION:.0f} m/s^2 (saturated)"
         if not math.isfinite(self._speed):
             return "no odometry yet (the IMU's speed is unknown)"
-        samples = self._samples
-        if samples and stamp <= samples[-1][0]:
-            if samples[-1][0] - stamp <= self.settings.window:
-                return "IMU stamp not after the previous one"
-            # more than a window back: a new timeline (a bag looped, a clock reset, or the last sample's stamp
-            # was a stray far ahead); the buffer starts again rather than refusing every sample from now on
-            samples.clear()
-        samples.append((stamp, accel_z, self._speed))
-        while samples and samples[0][0] < stamp - self.settings.window:
-            samples.popleft()
-        return ""
+        return self._buffer(stamp, (accel_z, self._speed))
 
     def snapshot(self) -> list[Stretch] | None:
         """The buffered samples as stretches of steady speed (a copy), or None while less than a window is held."""
-        samples = self._samples
-        if not samples or samples[-1][0] - samples[0][0] < 0.9 * self.settings.window:
+        data = self._held()
+        if data is None:
             return None
-        data = np.array(samples)
         t = data[:, 0]
         return steady_stretches(t, data[:, 1], data[:, 2], self.sample_rate(t), self.settings.speed_band)
-
-    @staticmethod
-    def sample_rate(stamps: np.ndarray) -> float:
-        return 1.0 / float(np.median(np.diff(stamps)))
-
-    def rate(self) -> float:
-        """Hz, the buffered samples' rate."""
-        return self.sample_rate(np.array([sample[0] for sample in self._samples]))
-
-    def latest_stamp(self) -> float:
-        return self._samples[-1][0] if self._samples else -math.inf
 
     def estimate(self, model, stretches: list[Stretch], fs: float) -> RoadEstimate:
         """The estimate of a snapshot (pure: for a worker thread). Raises ExcitationError when there is none."""
@@ -112,17 +172,8 @@ class OnlineRoadExcitation:
             self.last_failure = (f"the estimate {v.value:.3g} m^2 (95 % {v.low:.3g} to {v.high:.3g}) is too uncertain "
                                  f"to use (max_relative_ci {self.settings.max_relative_ci:g})")
             return False
-        self.in_use, self.in_use_stamp, self.last_failure = estimate, stamp, ""
+        self._use(estimate, stamp)
         return True
-
-    def fail(self, reason: str) -> None:
-        self.last_failure = reason
-
-    def current(self, stamp: float) -> RoadEstimate | None:
-        """The estimate in use at ``stamp`` (s), or None (the model file's excitation)."""
-        if self.in_use is not None and stamp - self.in_use_stamp <= self.settings.max_age:
-            return self.in_use
-        return None
 
     def scale(self, stamp: float) -> tuple[float, float, float]:
         """(ratio, its 95 % low, high) of the road variance in use to the model file's (1, 1, 1 for the file's)."""
@@ -141,25 +192,109 @@ class OnlineRoadExcitation:
         major = float(estimate.principal_variances[0])
         return estimate.scaled(ratio), (major * low, major * high, ratio)
 
-    def due(self, stamp: float, last: float) -> bool:
-        """True when an estimate made at ``last`` (IMU time) is ``period`` old at ``stamp``."""
-        return stamp - last >= self.settings.period
+    def _describe(self, est: RoadEstimate) -> str:
+        v = est.variance
+        return (f"road variance {v.value:.3g} m^2 (95 % {v.low:.3g} to {v.high:.3g}), ISO 8608 class "
+                f"{est.iso8608_class}, from {est.segments} segment(s)")
 
-    def status(self, stamp: float) -> str:
-        """Which excitation is in use at ``stamp`` (s, the inputs' time) and why, for /diagnostics; an IMU silent for
-        over SILENCE s by then is said (its last estimate stays in use until ``max_age``)."""
-        last = self.latest_stamp()
-        if last == -math.inf:
-            silence = "; no IMU sample yet"
-        else:
-            silence = f"; the IMU silent for {stamp - last:.1f} s" if stamp - last > SILENCE else ""
-        est = self.current(stamp)
-        if est is not None:
-            v = est.variance
-            return (f"estimated: road variance {v.value:.3g} m^2 (95 % {v.low:.3g} to {v.high:.3g}), ISO 8608 class "
-                    f"{est.iso8608_class}, {stamp - self.in_use_stamp:.0f} s old, from {est.segments} segment(s)"
-                    + silence)
-        why = self.last_failure or "no estimate yet"
-        if self.in_use is not None:
-            why = f"the last estimate is {stamp - self.in_use_stamp:.0f} s old; {why}"
-        return f"model file: road variance {self.model_variance:.3g} m^2 ({why}{silence})"
+    def _model_file_text(self) -> str:
+        return f"road variance {self.model_variance:.3g} m^2"
+
+
+class BaseExcitationInUse(NamedTuple):
+    """A shaken base's estimate with what it makes of the tip: the model with the estimated intensities, and the
+    major tip variance (m^2) at the pose of the estimate for the intensities' 95 % lows, values and highs (the
+    covariance grows with every intensity, so these bound it) and for the model file's."""
+
+    estimate: BaseEstimate
+    spec: object
+    major: tuple[float, float, float]
+    major_model_file: float
+
+
+class OnlineBaseExcitation(_OnlineExcitation):
+    """Buffer, snapshot, accept and apply a shaken base's acceleration intensities (one non-wheeled model).
+
+    Each axis is linear in its own intensity, not the covariance as a whole in one number: an estimate in use
+    replaces the model's intensities (:func:`~mobman_ros.core.excitation_estimate.with_base_intensities`), and its
+    band is the tip's major variance at the intervals' lows and highs. Without rates (the message's
+    angular_velocity_covariance[0] = -1, REP-145) the angular intensities stay the model file's.
+    """
+
+    def __init__(self, spec, settings: ExcitationSettings = ExcitationSettings()) -> None:
+        super().__init__(settings)
+        self.model_spec = spec
+
+    def on_imu(self, stamp: float, accel, gyro=None) -> str:
+        """Buffer one sample: ``accel`` (3,) m/s^2 (gravity included), ``gyro`` (3,) rad/s or None."""
+        accel = tuple(float(a) for a in accel)
+        gyro = (math.nan,) * 3 if gyro is None else tuple(float(g) for g in gyro)
+        if not (math.isfinite(stamp) and all(map(math.isfinite, accel))
+                and (all(map(math.isfinite, gyro)) or all(map(math.isnan, gyro)))):
+            return "non-finite IMU sample"
+        if max(map(abs, accel)) > SATURATION:
+            return f"IMU beyond {SATURATION:.0f} m/s^2 (saturated)"
+        return self._buffer(stamp, accel + gyro)
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray | None, float] | None:
+        """(accel (n, 3), gyro (n, 3) or None, Hz) of the buffer, or None while less than a window is held."""
+        data = self._held()
+        if data is None:
+            return None
+        gyro = data[:, 4:7]
+        return data[:, 1:4], (None if np.isnan(gyro).any() else gyro), self.sample_rate(data[:, 0])
+
+    def estimate(self, snapshot, theta) -> BaseExcitationInUse:
+        """The intensities of a snapshot and the tip variance they make at ``theta`` (pure: for a worker
+        thread). Raises ExcitationError when there is none."""
+        from ..core.decisions import major_sigma
+
+        accel, gyro, fs = snapshot
+        est = estimate_base(accel, gyro, fs, self.settings.estimate)
+        axes = [axis for axis in BASE_AXES if axis in est.intensity]
+
+        def major(pick) -> float:
+            spec = with_base_intensities(self.model_spec, {axis: pick(est.intensity[axis]) for axis in axes})
+            return major_sigma(spec, theta, 0.0, "level") ** 2
+
+        spec = with_base_intensities(self.model_spec, {axis: est.intensity[axis].value for axis in axes})
+        return BaseExcitationInUse(est, spec, (major(lambda i: i.low), major(lambda i: i.value),
+                                               major(lambda i: i.high)),
+                                   major_sigma(self.model_spec, theta, 0.0, "level") ** 2)
+
+    def accept(self, result: BaseExcitationInUse, stamp: float) -> bool:
+        """Use ``result`` if the tip's major variance is known within ``max_relative_ci``; True if used."""
+        low, value, high = result.major
+        if not (value > 0 and (high - low) / 2.0 <= self.settings.max_relative_ci * value):
+            self.last_failure = (f"the estimate puts the tip's major variance at {value:.3g} m^2 (95 % {low:.3g} to "
+                                 f"{high:.3g}): too uncertain to use (max_relative_ci "
+                                 f"{self.settings.max_relative_ci:g})")
+            return False
+        self._use(result, stamp)
+        return True
+
+    def spec_in_use(self, stamp: float):
+        """The model with the intensities in use at ``stamp``: estimated, or the model file's."""
+        result = self.current(stamp)
+        return self.model_spec if result is None else result.spec
+
+    def band(self, estimate, stamp: float) -> tuple[float, float, float] | None:
+        """(low, high) of ``estimate``'s major variance's 95 % band and its ratio to the model file's excitation's,
+        or None while the model file's is in use."""
+        result = self.current(stamp)
+        if result is None:
+            return None
+        low, value, high = result.major
+        major = float(estimate.principal_variances[0])
+        return major * low / value, major * high / value, value / result.major_model_file
+
+    def _describe(self, result: BaseExcitationInUse) -> str:
+        words = ", ".join(f"{axis} {i.value:.3g} (95 % {i.low:.3g} to {i.high:.3g})"
+                          for axis, i in result.estimate.intensity.items())
+        return f"base intensities {words}, from {result.estimate.segments} segment(s)"
+
+    def _model_file_text(self) -> str:
+        spec = self.model_spec
+        values = (dict(zip(BASE_AXES, spec.intensities)) if spec.spatial else
+                  dict(zip(("x", "z", "pitch"), spec.base_excitation.intensities)))
+        return "base intensities " + ", ".join(f"{axis} {q:.3g}" for axis, q in values.items())

@@ -40,7 +40,7 @@ from ..core.errors import CoreError, ModelSpecError
 from ..core.spatial_spec import is_spatial, needs_robot_description, parse_spatial_model
 from ..core.spec import parse_model, read_model_file
 from ..core.excitation_estimate import EstimateSettings
-from ..estimator.excitation import ExcitationSettings, OnlineRoadExcitation
+from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import (Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator,
                                 pose_moved)
 from ..messages import TYPES, fill_ros_message, stamp_parts, stamp_seconds
@@ -104,13 +104,18 @@ PARAMETERS = {
                       (0.0, 3600.0)),
     "speed_limit_period": (1.0, "s: the speed limit is recomputed at most this often, when the pose moved",
                            (0.01, 3600.0)),
-    "estimate_excitation": (False, "wheeled models: estimate the road variance online from imu_topic and scale the "
-                                   "published covariances by it (they are linear in it)", None),
-    "imu_topic": ("/base_imu", "sensor_msgs/msg/Imu on the vehicle body at its CG, body axes, gravity included "
-                               "(with estimate_excitation)", None),
+    "estimate_excitation": (False, "estimate the excitation online from imu_topic: a wheeled model's road variance "
+                                   "(the published covariances scaled by it: they are linear in it), a shaken "
+                                   "base's acceleration intensities (the model run with them)", None),
+    "imu_topic": ("/base_imu", "sensor_msgs/msg/Imu on the vehicle body or the base, where the model file's imu puts "
+                               "it (default: the CG or the chain root, their axes), gravity included (with "
+                               "estimate_excitation)", None),
     "imu_frame_id": ("", "the IMU's frame: a message in another is rejected; empty: any", None),
     "excitation_window": (60.0, "s of IMU samples an estimate uses", (5.0, 3600.0)),
     "excitation_segment": (10.0, "s, the Welch segment of the estimate", (0.5, 600.0)),
+    "excitation_overlap": (0.5, "fraction of a Welch segment shared with the next", (0.0, 0.9)),
+    "excitation_band_low": (0.0, "Hz, the fit's band from; 0: from 2 / excitation_segment", (0.0, 1.0e4)),
+    "excitation_band_high": (0.0, "Hz, the fit's band to; 0: to 0.4 x the IMU's rate", (0.0, 1.0e4)),
     "excitation_period": (5.0, "s between estimates (off the update path)", (0.05, 3600.0)),
     "excitation_max_age": (120.0, "s (IMU time): an older estimate falls back to the model file's", (1.0, 1.0e6)),
     "excitation_max_relative_ci": (0.5, "an estimate is used only if the half-width of its 95 % interval is within "
@@ -190,13 +195,16 @@ class TipVarianceNode(Node):
         self._answer_timer = self.create_timer(0.0, self._answer_joint_state)
         self._answer_timer.cancel()
         # the road's roughness from the body IMU: buffered here, estimated on a worker thread at its own rate
-        self._excitation: OnlineRoadExcitation | None = None
+        self._excitation: OnlineRoadExcitation | OnlineBaseExcitation | None = None
         self._excitation_settings = None
-        if wheeled and p["estimate_excitation"]:
+        if p["estimate_excitation"]:
             self._excitation_settings = ExcitationSettings(
                 window=p["excitation_window"], period=p["excitation_period"], max_age=p["excitation_max_age"],
                 max_relative_ci=p["excitation_max_relative_ci"],
-                estimate=EstimateSettings(window=p["excitation_segment"], accel_noise_density=p["imu_noise_density"]))
+                estimate=EstimateSettings(window=p["excitation_segment"], overlap=p["excitation_overlap"],
+                                          band=_band(p["excitation_band_low"], p["excitation_band_high"],
+                                                     p["excitation_segment"]),
+                                          accel_noise_density=p["imu_noise_density"]))
         if self.spec is not None:
             self._start_estimator(self.spec)
         else:
@@ -241,20 +249,27 @@ class TipVarianceNode(Node):
         self.get_logger().info(f"mode {config.mode}, frame {frame}")
 
     def _start_estimator(self, spec) -> None:
-        """A fresh estimate for ``spec``; the accounting goes on."""
+        """A fresh estimate for the model file's ``spec``; the accounting goes on."""
+        self._run_estimator(spec)
+        if self._excitation_settings is not None:
+            if not spec.wheeled:
+                # a new model file's intensities: the estimate starts again from them
+                self._excitation = OnlineBaseExcitation(spec, self._excitation_settings)
+            elif self._excitation is None:
+                self._excitation = OnlineRoadExcitation(spec.road.variance, self._excitation_settings)
+            else:  # the estimate is the road's own variance: its scale follows the new model file's
+                self._excitation.model_variance = spec.road.variance
+        self.get_logger().info(f"model {spec.name or spec.model} ({spec.n_links} joints: "
+                               f"{', '.join(spec.joint_names)}), numerical kernels ready in "
+                               f"{self.estimator.warm_up():.1f} s")
+
+    def _run_estimator(self, spec) -> None:
+        """Estimate with ``spec`` from the next joint state on (the model file's, or a shaken base's with the
+        intensities estimated from its IMU: the propagation starts again from their stationary state)."""
         self.spec = spec
         self._limit_theta = None  # a new model: the speed limit is recomputed
         self.estimator = TipVarianceEstimator(spec, self._estimator_config)
         self.estimator.counters = self._counters
-        if self._excitation_settings is not None:
-            road = spec.road
-            if self._excitation is None:
-                self._excitation = OnlineRoadExcitation(road.variance, self._excitation_settings)
-            else:  # the estimate is the road's own variance: its scale follows the new model file's
-                self._excitation.model_variance = road.variance
-        self.get_logger().info(f"model {spec.name or spec.model} ({spec.n_links} joints: "
-                               f"{', '.join(spec.joint_names)}), numerical kernels ready in "
-                               f"{self.estimator.warm_up():.1f} s")
 
     def _on_robot_description(self, msg: String) -> None:
         """A URDF for the chain model (robot_state_publisher's): build the model, or say why not and wait."""
@@ -424,8 +439,12 @@ class TipVarianceNode(Node):
             frame = self._imu_frame
             if frame and msg.header.frame_id != frame:
                 reason = f"IMU in frame {msg.header.frame_id!r}, not {frame!r}"
-            else:
+            elif self._wheeled:
                 reason = self._excitation.on_imu(stamp_seconds(msg.header.stamp), msg.linear_acceleration.z)
+            else:
+                a, w = msg.linear_acceleration, msg.angular_velocity
+                rates = None if msg.angular_velocity_covariance[0] == -1.0 else (w.x, w.y, w.z)  # REP-145: none
+                reason = self._excitation.on_imu(stamp_seconds(msg.header.stamp), (a.x, a.y, a.z), rates)
             if reason:
                 self.estimator.on_skipped("imu", reason, counted=True)
             else:
@@ -446,12 +465,18 @@ class TipVarianceNode(Node):
             except Exception as err:  # noqa: BLE001 - no estimate is a status, never the node's end
                 excitation.fail(str(err) if isinstance(err, CoreError) else f"internal error: {err!r}")
         estimate = self.estimator.last_estimate if self.estimator is not None else None
+        if not self._wheeled and self.estimator is not None:
+            # a shaken base runs with the intensities in use: a new estimate's, or the model file's once it aged
+            now = max(excitation.latest_stamp(), estimate.stamp if estimate is not None else -math.inf)
+            wanted = excitation.spec_in_use(now)
+            if wanted is not self.spec:
+                self._run_estimator(wanted)
         try:
-            stretches = excitation.snapshot()
+            snapshot = excitation.snapshot()
         except Exception as err:  # noqa: BLE001 - as a failed estimate: said, never the node's end
             excitation.fail(f"internal error: {err!r}")
             return
-        if stretches is None or estimate is None:
+        if snapshot is None or estimate is None:
             return
         if self._excitation_pool is None:
             from concurrent.futures import ThreadPoolExecutor
@@ -463,7 +488,9 @@ class TipVarianceNode(Node):
                                     excitation.rate())
 
         def run():
-            return excitation.estimate(linear_model(spec, theta), stretches, rate), stamp
+            if not spec.wheeled:
+                return excitation.estimate(snapshot, theta), stamp
+            return excitation.estimate(linear_model(spec, theta), snapshot, rate), stamp
 
         self._excitation_job = self._excitation_pool.submit(run)
 
@@ -471,7 +498,10 @@ class TipVarianceNode(Node):
         """The estimate scaled to the road variance in use; its major variance's 95 % band published."""
         if self._excitation is None:
             return estimate
-        estimate, band = self._excitation.apply(estimate)
+        if self._wheeled:
+            estimate, band = self._excitation.apply(estimate)
+        else:  # (the estimator runs with the intensities in use)
+            band = self._excitation.band(estimate, estimate.stamp)
         if band is not None:
             msg = Vector3Stamped()
             msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_parts(estimate.stamp)
@@ -620,6 +650,15 @@ def _load_model_parameter(value: str) -> ModelSource:
     except ModelSpecError as err:
         raise ParameterError(f"model_file: invalid model {path}: {err}") from err
 
+
+def _band(low: float, high: float, segment: float) -> tuple[float, float] | None:
+    """The excitation fit's band from its parameters (0: the default end; both 0: None, the default band)."""
+    if low == 0.0 and high == 0.0:
+        return None
+    low = low or 2.0 / segment
+    if high and not high > low:
+        raise ParameterError(f"excitation_band_high: must be above the band's low end {low:g} Hz, got {high:g}")
+    return low, high or math.inf
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``tip_variance`` executable."""

@@ -13,12 +13,12 @@ from itertools import islice
 from pathlib import Path
 from typing import Callable, Collection, Iterable, Iterator, NamedTuple
 
-from ..bag.cdr import DECODERS, CdrError, JointStateSample, ScalarSample
+from ..bag.cdr import DECODERS, CdrError, ImuSample, JointStateSample, ScalarSample
 from ..bag.errors import BagError
 from ..bag.reader import BagReader, Decoder, RawMessage
 from ..messages import stamp_seconds
 from .fork import FORK, enlarge_buffers, ignore_interrupts
-from .items import (HelperError, InputBatch, InputEnd, JointStateInput, OtherMessage, ScalarInput,
+from .items import (HelperError, ImuInput, InputBatch, InputEnd, JointStateInput, OtherMessage, ScalarInput,
                     UndecodableInput)
 
 #: input kind -> the message type it must be
@@ -33,7 +33,7 @@ def _fast_decoder(raw: RawMessage, kind: str) -> Callable | None:
     return None
 
 
-def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSample:
+def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ImuSample | ScalarSample:
     """The fields the estimator reads from one input message, by the generic decoder.
 
     Raises
@@ -49,8 +49,11 @@ def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ScalarSa
         stamp = stamp_seconds(msg.header.stamp)
         if kind == "joint_states":
             return JointStateSample(stamp, tuple(msg.name), tuple(msg.position))
-        value = {"odometry": lambda: msg.twist.twist.linear.x, "accel": lambda: msg.accel.accel.linear.x,
-                 "imu": lambda: msg.linear_acceleration.z}[kind]()
+        if kind == "imu":
+            a, w = msg.linear_acceleration, msg.angular_velocity
+            rates = None if msg.angular_velocity_covariance[0] == -1.0 else (float(w.x), float(w.y), float(w.z))
+            return ImuSample(stamp, (float(a.x), float(a.y), float(a.z)), rates)
+        value = {"odometry": lambda: msg.twist.twist.linear.x, "accel": lambda: msg.accel.accel.linear.x}[kind]()
         return ScalarSample(stamp, float(value))
     except BagError:
         raise
@@ -100,6 +103,8 @@ def input_items(messages: Iterable[RawMessage], kinds: dict[str, str], batch: in
                     continue
             if kind == "joint_states":
                 out.append(JointStateInput(raw.topic, raw.log_time_ns, *sample))
+            elif kind == "imu":
+                out.append(ImuInput(raw.topic, raw.log_time_ns, *sample))
             else:
                 out.append(ScalarInput(raw.topic, raw.log_time_ns, kind, *sample))
         yield from out

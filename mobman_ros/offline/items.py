@@ -22,13 +22,23 @@ class JointStateInput(NamedTuple):
 
 
 class ScalarInput(NamedTuple):
-    """Odometry (its forward speed, m/s), an acceleration (m/s^2), or a body IMU's vertical acceleration (m/s^2)."""
+    """Odometry (its forward speed, m/s) or an acceleration (m/s^2)."""
 
     topic: str
     log_ns: int
-    kind: str  # "odometry", "accel" or "imu"
+    kind: str  # "odometry" or "accel"
     stamp: float
     value: float
+
+
+class ImuInput(NamedTuple):
+    """A base IMU's sample (see :class:`mobman_ros.bag.cdr.ImuSample`)."""
+
+    topic: str
+    log_ns: int
+    stamp: float
+    accel: tuple
+    rates: tuple | None
 
 
 class UndecodableInput(NamedTuple):

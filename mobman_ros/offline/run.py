@@ -13,13 +13,13 @@ import numpy as np
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
 from ..core.spec import ModelSpec
-from ..estimator.excitation import ExcitationSettings, OnlineRoadExcitation
+from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
 from ..messages import TYPES, stamp_parts, tf_static_message, vector3_payload
 from ..outputs import OutputConfig, OutputStage, default_frame
 from .fork import FORK
 from .inputs import INPUT_TYPES, ForkedInputs, Inputs
-from .items import JointStateInput, OtherMessage, ScalarInput
+from .items import ImuInput, JointStateInput, OtherMessage, ScalarInput
 from .outputs import ForkedOutputs, Outputs
 from .report import ProcessReport
 
@@ -63,9 +63,10 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
     observer
         Called with every estimate, in order (what a fleet report summarises).
     excitation
-        Wheeled models: estimate the road variance from ``topics.imu`` as the node does with
-        ``estimate_excitation`` (every ``period`` s of the bag, inline), scale the covariances by it while it is
-        in use, and write ``principal_ci95``.
+        Estimate the excitation from ``topics.imu`` as the node does with ``estimate_excitation`` (every
+        ``period`` s of the bag, inline): a wheeled model's road variance, the covariances scaled by it while it
+        is in use; a shaken base's intensities, the model run with them while in use; and write
+        ``principal_ci95``.
 
     Raises
     ------
@@ -87,8 +88,8 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
         kinds[topics.odometry] = "odometry"
         if topics.accel:
             kinds[topics.accel] = "accel"
-        if excitation is not None and topics.imu:
-            kinds[topics.imu] = "imu"
+    if excitation is not None and topics.imu:
+        kinds[topics.imu] = "imu"
     forked = jobs > 1 and FORK is not None
     with BagReader(input_path) as reader:
         available = reader.topics()
@@ -103,8 +104,9 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
                       else Inputs(reader, kinds, topics.passthrough))
             try:
                 online = None
-                if excitation is not None and spec.wheeled:
-                    online = OnlineRoadExcitation(spec.road.variance, excitation)
+                if excitation is not None:
+                    online = (OnlineRoadExcitation(spec.road.variance, excitation) if spec.wheeled
+                              else OnlineBaseExcitation(spec, excitation))
                 _run(inputs, est, stage, sink, topics, report, progress, observer, online)
                 report.written.update(sink.close())
             finally:
@@ -126,13 +128,15 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
 
 def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, sink: Outputs,
          topics: InputTopics, report: ProcessReport, progress: Callable[[int], None] | None,
-         observer: Callable[[object], None] | None = None, online: OnlineRoadExcitation | None = None) -> None:
+         observer: Callable[[object], None] | None = None,
+         online: OnlineRoadExcitation | OnlineBaseExcitation | None = None) -> None:
     """Feed the input items (:mod:`.items`) to the estimator in order; hand what comes out to ``sink``."""
     wrote_static = False
     estimated_at = -math.inf  # IMU time of the last excitation estimate
     extra = None
     read, used = report.read, report.used
     note_input, on_joint_state, on_odometry = stage.note_input, est.on_joint_state, est.on_odometry
+    shaken = isinstance(online, OnlineBaseExcitation)
     for n, item in enumerate(items):
         if progress is not None and n % 1000 == 0:
             progress(n)
@@ -147,13 +151,20 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
         if kind is JointStateInput:
             stamp = item.stamp
             note_input("joint_states", stamp)
+            if shaken and online.spec_in_use(stamp) is not est.spec:
+                # a shaken base runs with the intensities in use (as the node does): an estimate's, or the file's
+                est = _restarted(est, online.spec_in_use(stamp))
+                on_joint_state, on_odometry = est.on_joint_state, est.on_odometry
             result = on_joint_state(stamp, item.names, item.positions)
             stale = ""
             if type(result) is Rejection:
                 stale = result.reason if "odometry" in result.reason else ""
             else:
                 if online is not None:
-                    result, band = online.apply(result)
+                    if shaken:
+                        band = online.band(result, result.stamp)
+                    else:
+                        result, band = online.apply(result)
                     if band is not None:
                         sink.messages([(stage.topic("principal_ci95"), "geometry_msgs/msg/Vector3Stamped",
                                         vector3_payload(stamp_parts(result.stamp), stage.config.frame_id,
@@ -172,16 +183,17 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
                 result = on_odometry(item.stamp, item.value)
                 if online is not None and type(result) is not Rejection:
                     online.note_speed(item.value)
-            elif item.kind == "imu":
-                reason = online.on_imu(item.stamp, item.value)
-                result = Rejection("imu", reason) if reason else None
-                if not reason and online.due(item.stamp, estimated_at):
-                    estimated_at = item.stamp
-                    _estimate_excitation(online, est)
-                    # said at the estimates' rate (its age to the period), not formatted per joint state
-                    extra = {"excitation": online.status(item.stamp)}
             else:
                 result = est.on_accel(item.stamp, item.value)
+        elif kind is ImuInput:
+            reason = (online.on_imu(item.stamp, item.accel, item.rates) if shaken
+                      else online.on_imu(item.stamp, item.accel[2]))
+            result = Rejection("imu", reason) if reason else None
+            if not reason and online.due(item.stamp, estimated_at):
+                estimated_at = item.stamp
+                _estimate_excitation(online, est)
+                # said at the estimates' rate (its age to the period), not formatted per joint state
+                extra = {"excitation": online.status(item.stamp)}
         elif kind is OtherMessage:
             if topic in topics.passthrough:
                 sink.passthrough(item)
@@ -198,16 +210,26 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
             used[topic] += 1
 
 
-def _estimate_excitation(online: OnlineRoadExcitation, est: TipVarianceEstimator) -> None:
-    """An estimate of the road now, inline (as the node's worker does it), at the arm's current pose."""
+def _restarted(est: TipVarianceEstimator, spec) -> TipVarianceEstimator:
+    """An estimator of ``spec`` with ``est``'s settings and accounting (its propagation starts again)."""
+    new = TipVarianceEstimator(spec, est.config)
+    new.counters = est.counters
+    return new
+
+
+def _estimate_excitation(online: OnlineRoadExcitation | OnlineBaseExcitation, est: TipVarianceEstimator) -> None:
+    """An estimate of the excitation now, inline (as the node's worker does it), at the arm's current pose."""
     from ..core.decisions import linear_model
     from ..core.errors import CoreError
 
-    stretches, last = online.snapshot(), est.last_estimate
-    if stretches is None or last is None:
+    snapshot, last = online.snapshot(), est.last_estimate
+    if snapshot is None or last is None:
         return
     try:
-        online.accept(online.estimate(linear_model(est.spec, last.theta), stretches, online.rate()),
-                      online.latest_stamp())
+        if isinstance(online, OnlineBaseExcitation):
+            online.accept(online.estimate(snapshot, last.theta), online.latest_stamp())
+        else:
+            online.accept(online.estimate(linear_model(est.spec, last.theta), snapshot, online.rate()),
+                          online.latest_stamp())
     except (CoreError, np.linalg.LinAlgError) as err:  # no estimate is a status, never the run's end
         online.fail(str(err))

@@ -45,6 +45,7 @@ def test_the_road_variance_of_a_drive_and_its_windows(imu_bag, tmp_path):
     low, high = road["variance_ci95"]
     assert low <= spec.road.variance <= high and low < road["variance"] < high
     assert road["iso8608_class"] == "C" and road["alpha"] == spec.road.alpha and road["alpha_ci95"] is None
+    assert road["track_correlation"] == 1.0 and road["track_correlation_ci95"] is None  # (one track)
     assert road["speed"] == pytest.approx(2.0, abs=1e-3) and road["segments"] >= 20
     windows = got["windows"]
     assert [w["t_start"] for w in windows] == pytest.approx([0.0, 50.0, 100.0, 150.0])
@@ -61,6 +62,8 @@ def test_what_the_bag_lacks_is_named(imu_bag, tmp_path):
     assert proc.returncode == 2 and "no estimate" in proc.stderr and "shorter than a window" in proc.stderr
     proc = run(path, "--model", QC, "--band", "3")
     assert proc.returncode == 2 and "--band: expected LOW,HIGH" in proc.stderr
+    proc = run(path, "--model", QC, "--fit-track-correlation")
+    assert proc.returncode == 2 and "a quarter_car runs on one track" in proc.stderr
 
 
 def test_mobman_process_estimates_the_road_as_the_node_does(imu_bag, tmp_path):
@@ -94,3 +97,54 @@ def test_mobman_process_estimates_the_road_as_the_node_does(imu_bag, tmp_path):
     pose = dict(got["/tip_variance/pose"])[last_t]
     np.testing.assert_allclose(planar_covariance(pose.pose.covariance), ratio * model.tip_covariance_full[0],
                                rtol=1e-9, atol=1e-18)
+
+
+def test_mobman_process_runs_a_shaken_base_with_the_intensities_of_its_imu(tmp_path):
+    """A non-wheeled arm held still on a base shaken 4x as hard as its model file says (white vertical
+    acceleration, 100 Hz sample means, no rates): --estimate-excitation accounts for every IMU message, and once
+    estimated the poses carry the stationary covariance of the estimated intensities, whose ratio to the file's
+    sits in the written band, and the band holds 4 (jobs 1 and 2 alike)."""
+    import math
+
+    import numpy as np
+
+    from mobman_ros.bag import BagWriter
+    from mobman_ros.core.builder import build_linear_model
+    from mobman_ros.core.covariance import stationary_covariance
+    from mobman_ros.core.excitation import GRAVITY
+    from mobman_ros.messages import header_ns, planar_covariance
+
+    nw = CONFIG / "nonwheeled_two_link.yaml"
+    rng = np.random.default_rng(8)
+    path = tmp_path / "shaken.mcap"
+    fs, n = 100.0, 3000
+    with BagWriter(path) as bag:
+        for k in range(n):
+            stamp_ns = 1_000_000_000_000 + k * 10_000_000
+            bag.write("/base_imu", "sensor_msgs/msg/Imu", {
+                "header": header_ns(stamp_ns, "base_link"), "orientation_covariance": [-1.0] + [0.0] * 8,
+                "angular_velocity_covariance": [-1.0] + [0.0] * 8,
+                "linear_acceleration": {"x": 0.0, "y": 0.0, "z": GRAVITY + math.sqrt(4.0 * fs) * rng.standard_normal()}},
+                stamp_ns)
+            if k % 10 == 0:
+                bag.write("/joint_states", "sensor_msgs/msg/JointState", {
+                    "header": header_ns(stamp_ns, ""), "name": ["shoulder", "elbow"], "position": [0.3, 0.5]},
+                    stamp_ns)
+    file_major = float(stationary_covariance(build_linear_model(load_model(nw), [0.3, 0.5])).principal.variances[0, 0])
+    for jobs in ("1", "2"):
+        out = tmp_path / f"o{jobs}.mcap"
+        proc = subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", str(path), "--model", str(nw), "-o",
+                               str(out), "--mode", "stationary", "--estimate-excitation", "--excitation-window", "20",
+                               "--excitation-segment", "2", "--excitation-period", "1", "--jobs", jobs],
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        imu_line = [line for line in proc.stdout.splitlines() if line.startswith("/base_imu")][0].split()
+        assert imu_line[1] == imu_line[2] == str(n)  # read = used
+        got = read_with_rosbags(out)
+        bands = got["/tip_variance/principal_ci95"]
+        assert len(bands) >= 50
+        t, band = bands[-1]
+        pose = dict(got["/tip_variance/pose"])[t]
+        published = np.linalg.eigvalsh(planar_covariance(pose.pose.covariance)[:2, :2])[-1]
+        assert published / file_major == pytest.approx(band.vector.z, rel=1e-6)
+        assert band.vector.x / file_major <= 4.0 <= band.vector.y / file_major

@@ -141,6 +141,50 @@ def test_a_placed_and_tilted_imu_recovers_the_road_and_the_cg_assumption_does_no
     assert naive / truth > 2.0
 
 
+def test_the_full_car_road_is_recovered_through_a_placed_imu(tmp_path):
+    """8 Monte Carlo drives of 60 s of the full car at 1.5 m/s (the test simulator of its own: two correlated
+    tracks on a 0.5 mm grid, RK4), its IMU 0.3 m ahead, 0.2 m left and 0.25 m above the CG (it feels heave,
+    roll and pitch): every interval holds the truth in at least 6 of 8 (fewer has a chance of 0.6 % were they
+    honest), the mean within 3 standard errors (reached: 8 of 8, mean 1.003 of the truth, 0.3 standard errors;
+    on a 2 mm grid the simulated road lacks the 60-150 Hz the samples fold into the band: 0.956). With the roll
+    rate too, a model that takes the tracks as uncorrelated finds their correlation of 0.6: every interval holds
+    it and the variance (reached: 8 of 8 each; means 0.580, -1.0 standard errors, and 1.000)."""
+    from core.test_spatial import ARM_JOINTS, CORNERS, FULL_BODY, SPATIAL_ARM, SPATIAL_THETA, wheeled_model_file
+    from core.test_spatial_montecarlo import simulate_full_car
+    from mobman_ros.core.spatial import build_spatial_model
+    from mobman_ros.core.spatial_spec import parse_spatial_model
+
+    road = {"type": "exponential", "variance": 4e-5, "alpha": 2.0, "track_correlation": 0.6}
+    spec = parse_spatial_model(wheeled_model_file(tmp_path, SPATIAL_ARM, dict(ARM_JOINTS, j4={"rigid": True}),
+                                                  "base", "tool", "full_car", FULL_BODY, CORNERS, road), tmp_path)
+    spec = replace(spec, imu=ImuMount(xyz=(0.3, 0.2, 0.25)))
+    fs, n, burn = 100.0, 8, 5.0
+    times = burn + np.arange(int(60 * fs) + 1) / fs
+    paths = simulate_full_car(spec, SPATIAL_THETA, 0.0, times[-1], 1e-3, n, np.random.default_rng(2),
+                              tuple(times.tolist()), dx=5e-4, speed=1.5)
+    states = np.stack([paths[t] for t in times.tolist()])  # (K, n, 2f)
+    model = build_spatial_model(spec, SPATIAL_THETA)
+    truth = spec.vehicle.road.variance
+    imu = [imu_samples(model, times, states[:, s, :]) for s in range(n)]
+    estimates = [estimate_road(model, Stretch(accel[1:, 2], 1.5), fs) for accel, _ in imu]
+    values = np.array([e.variance.value for e in estimates])
+    assert sum(e.variance.low <= truth <= e.variance.high for e in estimates) >= 6
+    assert abs(values.mean() - truth) < 3 * values.std(ddof=1) / math.sqrt(n)
+    uncorrelated = replace(spec, vehicle=replace(spec.vehicle, track_correlation=0.0))
+    believed = build_spatial_model(uncorrelated, SPATIAL_THETA)
+    fits = [estimate_road(believed, Stretch(accel[1:, 2], 1.5, gyro[1:, 0]), fs,
+                          EstimateSettings(fit_track_correlation=True)) for accel, gyro in imu]
+    rho = np.array([e.track_correlation for e in fits])
+    assert sum(e.track_correlation_ci95[0] <= 0.6 <= e.track_correlation_ci95[1] for e in fits) >= 6
+    assert sum(e.variance.low <= truth <= e.variance.high for e in fits) >= 6
+    assert abs(rho.mean() - 0.6) < 3 * rho.std(ddof=1) / math.sqrt(n)
+    with pytest.raises(ExcitationError, match="needs the IMU's roll rate"):
+        estimate_road(believed, Stretch(imu[0][0][1:, 2], 1.5), fs, EstimateSettings(fit_track_correlation=True))
+    half = build_linear_model(load_model(CONFIG / "half_car_two_link.yaml"), THETA)
+    with pytest.raises(ExcitationError, match="a half_car runs on one track"):
+        estimate_road(half, Stretch(imu[0][0][1:, 2], 1.5), fs, EstimateSettings(fit_track_correlation=True))
+
+
 def test_stretches_at_other_speeds_pool_and_rest_is_refused():
     spec = load_model(CONFIG / "quarter_car_two_link.yaml")
     model, _, slow = _drive_imu(spec, 1.0, 100.0, 1, 3)

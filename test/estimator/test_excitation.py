@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from mobman_ros.core.excitation_estimate import Interval, RoadEstimate
 from mobman_ros.estimator.excitation import ExcitationSettings, OnlineRoadExcitation
@@ -70,3 +71,58 @@ def test_a_stray_stamp_far_ahead_does_not_lock_the_buffer_out():
     for k in range(1, 1100):
         assert online.on_imu(5.0 + 0.01 * k, 9.8) == ""
     assert sum(len(s.accel_z) for s in online.snapshot()) in (1000, 1001)  # (the edge of 10 s, in floats)
+
+
+def test_a_shaken_base_is_run_with_the_intensities_of_its_imu():
+    """White vertical base acceleration 4x the model file's, sampled as means over each period: the estimate in
+    use is the model with those intensities (x and y from the IMU, pitch kept: no rates), its tip band holds
+    4x the file's major variance, and it ages out back to the file's after max_age."""
+    from conftest import CONFIG
+    from mobman_ros.core.decisions import major_sigma
+    from mobman_ros.core.spec import load_model
+    from mobman_ros.estimator.excitation import OnlineBaseExcitation
+
+    spec = load_model(CONFIG / "nonwheeled_two_link.yaml")
+    online = OnlineBaseExcitation(spec, ExcitationSettings(window=30.0, max_age=10.0))
+    assert online.on_imu(0.0, (0.0, math.nan, 9.8)) == "non-finite IMU sample"
+    assert online.on_imu(0.0, (0.0, 0.0, 9.8), (0.0, math.inf, 0.0)) == "non-finite IMU sample"
+    assert online.on_imu(0.0, (200.0, 0.0, 9.8)).startswith("IMU beyond")
+    assert online.status(0.0).startswith("model file: base intensities x 0, z 1, pitch 0")
+    rng = np.random.default_rng(4)
+    fs = 100.0
+    for k in range(int(31 * fs)):
+        assert online.on_imu(k / fs, (0.0, 0.0, 9.8 + math.sqrt(4.0 * fs) * rng.standard_normal())) == ""
+    accel, gyro, rate = online.snapshot()
+    assert gyro is None and rate == pytest.approx(fs) and accel.shape[1] == 3 and accel.shape[0] in (3000, 3001)
+    theta = [0.3, 0.5]
+    result = online.estimate((accel, gyro, rate), theta)
+    z = result.estimate.intensity["z"]
+    assert z.low <= 4.0 <= z.high and "pitch" not in result.estimate.intensity
+    assert result.spec.base_excitation.intensities == (0.0, pytest.approx(z.value), 0.0)
+    file_major = major_sigma(spec, theta, 0.0, "level") ** 2
+    assert result.major_model_file == pytest.approx(file_major, rel=1e-12)
+    low, value, high = result.major
+    assert low <= 4.0 * file_major <= high and value == pytest.approx(z.value * file_major, rel=1e-9)
+    assert online.accept(result, 31.0) and online.spec_in_use(35.0) is result.spec
+    assert online.status(35.0).startswith("estimated: base intensities x 0 (95 % 0 to 0), y 0")
+    assert online.spec_in_use(42.0) is spec  # 11 s old
+
+
+def test_base_intensities_replace_a_models_own():
+    from conftest import CONFIG
+    from core.test_spatial import SPATIAL_ARM, spatial_model_file
+    from mobman_ros.core.excitation_estimate import with_base_intensities
+    from mobman_ros.core.spatial_spec import parse_spatial_model
+    from mobman_ros.core.spec import load_model
+
+    planar = load_model(CONFIG / "nonwheeled_two_link.yaml")
+    got = with_base_intensities(planar, {"x": 0.5, "z": -1.0, "roll": 3.0})
+    assert got.base_excitation.intensities == (0.5, 0.0, 0.0) and planar.base_excitation.intensities == (0.0, 1.0, 0.0)
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        joints = {j: {"stiffness": 1e4, "damping": 5.0} for j in ("j1", "j2", "j3", "j4")}
+        spatial = parse_spatial_model(spatial_model_file(Path(tmp), SPATIAL_ARM, joints, {"z": 1.0, "yaw": 0.2},
+                                                         "base", "tool"), tmp)
+    assert with_base_intensities(spatial, {"x": 0.5, "z": 2.0}).intensities == (0.5, 0.0, 2.0, 0.0, 0.0, 0.2)

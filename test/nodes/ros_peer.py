@@ -78,11 +78,17 @@ class Peer:
         msg.twist.twist.linear.x = float(speed)
         self.odom.publish(msg)
 
-    def send_imu(self, t: float, accel_z: float) -> None:
+    def send_imu(self, t: float, accel_z: float, accel_xy=(0.0, 0.0), rates=None) -> None:
+        """An Imu message; ``rates`` None: no angular rates (angular_velocity_covariance[0] = -1, REP-145)."""
         msg = self.Imu()
         msg.header.stamp = self.stamp(t)
         msg.header.frame_id = self.imu_frame
+        msg.linear_acceleration.x, msg.linear_acceleration.y = (float(a) for a in accel_xy)
         msg.linear_acceleration.z = float(accel_z)
+        if rates is None:
+            msg.angular_velocity_covariance[0] = -1.0
+        else:
+            msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(w) for w in rates)
         self.imu.publish(msg)
 
     def send_joints(self, t: float, names, positions) -> None:

@@ -1,5 +1,6 @@
 """The tip_variance node as a real process over DDS, compared with the core."""
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -448,6 +449,49 @@ def test_the_road_estimated_from_the_imu_scales_what_is_published(ros):
     assert status()["excitation"].startswith("estimated")
     assert proc.poll() is None
 
+
+def test_a_shaken_base_runs_with_the_intensities_its_imu_says(ros):
+    """The non-wheeled two-link on a base shaken 4x as hard as its model file says (white vertical acceleration,
+    each IMU sample the mean over its period): once the node has estimated the intensities (20 s of IMU, no
+    rates: the pitch intensity stays the file's), it publishes the stationary covariance of the estimated
+    intensities, whose ratio to the file's sits inside its 95 % band, and that band holds 4; /diagnostics names
+    the intensities in use."""
+    from mobman_ros.core.excitation import GRAVITY
+
+    nw = str(CONFIG / "nonwheeled_two_link.yaml")
+    proc, peer = ros(model_file=nw, mode="stationary", estimate_excitation=True, excitation_window=20.0,
+                     excitation_segment=2.0, excitation_period=0.2, diagnostics_period=0.2)
+    peer.wait_for_node()
+    fs, q = 100.0, 4.0  # Hz; (m/s^2)^2 s, the file says 1.0
+    rng = np.random.default_rng(3)
+    t0 = 300.0
+    for k in range(int(24 * fs)):
+        t = t0 + k / fs
+        peer.send_imu(t, GRAVITY + math.sqrt(q * fs) * rng.standard_normal())
+        if k % 10 == 0:
+            peer.send_joints(t, NAMES, THETA)
+        peer.spin(0.0015)
+
+    def status():
+        for d in reversed(peer.diagnostics):
+            values = {v.key: v.value for v in d.status[0].values}
+            if "excitation" in values:
+                return values["excitation"]
+        return ""
+
+    assert peer.wait_for(lambda: status().startswith("estimated: base intensities"), 30), status()
+    n_poses, n_bands = len(peer.poses), len(peer.bands)
+    for k in range(3):
+        peer.send_joints(t0 + 24.0 + 0.1 * k, NAMES, THETA)
+        peer.spin(0.05)
+    assert peer.wait_for(lambda: len(peer.poses) >= n_poses + 3 and len(peer.bands) >= n_bands + 3, 10)
+    file_major = stationary_covariance(build_linear_model(load_model(nw), THETA)).principal.variances[0, 0]
+    published = planar(peer.poses[-1].pose.covariance)[:2, :2]
+    band = peer.bands[-1].vector
+    assert np.linalg.eigvalsh(published)[-1] / file_major == pytest.approx(band.z, rel=1e-6)
+    assert band.x / file_major <= 4.0 <= band.y / file_major and band.x <= band.z * file_major <= band.y, band
+    assert " z 4" in status() or " z 3" in status(), status()  # (x, y, z estimated; no rates, no angular axes)
+    assert proc.poll() is None
 
 def _absurd_float(rng):
     pick = rng.integers(6)
