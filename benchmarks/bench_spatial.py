@@ -43,6 +43,9 @@ def main() -> None:
     poses = POSE + rng.uniform(-0.5, 0.5, (reps, 6))
     speeds = rng.uniform(0.2, 1.0, reps)
     print(f"{spec.name}: {len(spec.coordinates)} free coordinates, {2 * len(spec.coordinates) + 4} states")
+    scale = _machine_scale()
+    print(f"  this machine now: scipy's Lyapunov solve at 20 states takes {scale * 110:.0f} us, {scale:.1f}x the "
+          f"issue's 110 us (compare the aims at that scale)")
     spatial_stationary_covariance(spec, POSE, 0.5)
     med, p99 = timeit(lambda i: spatial_stationary_covariance(spec, poses[i], speeds[i]).principal, reps)
     print(f"  stationary update, new pose and speed: median {med:.0f} us, p99 {p99:.0f} us (aim < 150 us)")
@@ -76,6 +79,18 @@ def main() -> None:
         sweep_poses(spec, grid, 0.8, workers=workers)
         print(f"  sweep, {workers} worker process(es): {n / (time.perf_counter() - t0):.0f} poses/s "
               f"(aim 10,000 on two cores)")
+
+
+def _machine_scale() -> float:
+    """This machine's speed now against the one the aims were set on, where scipy's solve_continuous_lyapunov
+    took ~110 us for 20 states (one BLAS thread): the ratio of the medians."""
+    from scipy.linalg import solve_continuous_lyapunov
+
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((20, 20)) - 8.0 * np.eye(20)
+    Q = np.eye(20)
+    med, _ = timeit(lambda i: solve_continuous_lyapunov(A, Q), 300)
+    return med / 110.0
 
 
 if __name__ == "__main__":

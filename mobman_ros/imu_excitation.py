@@ -19,7 +19,7 @@ import numpy as np
 
 from .bag import BagError, BagReader
 from .bag.reader import Decoder
-from .core.excitation_estimate import (BaseEstimate, EstimateSettings, ExcitationError, RoadEstimate, estimate_base,
+from .core.excitation_estimate import (BaseEstimate, base_intensities, EstimateSettings, ExcitationError, RoadEstimate, estimate_base,
                                        estimate_road, steady_stretches)
 from .messages import stamp_seconds
 
@@ -138,7 +138,8 @@ def estimate_bag(path: str | Path, spec, *, topics: BagTopics = BagTopics(),
         rates = None if np.isnan(imu[:, 3:]).any() else imu[:, 3:]
 
         def run(sel: np.ndarray):
-            return estimate_base(imu[sel, :3], None if rates is None else rates[sel], fs, settings)
+            return estimate_base(imu[sel, :3], None if rates is None else rates[sel], fs, settings, mount=spec.imu,
+                                 angular=base_intensities(spec))
 
     whole = run(np.ones(t.size, dtype=bool))
     windows = []

@@ -308,10 +308,11 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
 
 
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
-    """(x, y, z, w), w >= 0, of a rotation matrix."""
+    """(x, y, z, w), w >= 0, of a rotation matrix orthonormal to rounding (the chain's, eigh's axes)."""
     from scipy.spatial.transform import Rotation
 
-    return tuple(float(v) for v in Rotation.from_matrix(R).as_quat(canonical=True))
+    # assume_valid skips scipy's orthonormalisation: 145 -> 30 us, a tenth of a UR5e node update
+    return tuple(float(v) for v in Rotation.from_matrix(R, assume_valid=True).as_quat(canonical=True))
 
 
 def spatial_estimate_payloads(est: SpatialEstimate, frame_id: str) -> tuple[bytes, bytes, bytes]:

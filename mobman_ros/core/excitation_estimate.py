@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import NamedTuple
+from typing import Mapping, NamedTuple
 
 import numpy as np
 
@@ -437,6 +437,13 @@ def _fit_track_correlation(model, parts, fs: float, alpha: float, overlap: float
     return _interval(x1, overlap), rho, (max(rho - 1.96 * spread, -1.0), min(rho + 1.96 * spread, 1.0))
 
 
+def base_intensities(spec) -> dict[str, float]:
+    """A non-wheeled model's base acceleration intensities by axis (BASE_AXES; a planar model's x, z, pitch)."""
+    if spec.spatial:
+        return dict(zip(BASE_AXES, spec.intensities))
+    return dict(zip(("x", "z", "pitch"), spec.base_excitation.intensities))
+
+
 def with_base_intensities(spec, intensity) -> object:
     """A non-wheeled ``spec`` with the base acceleration intensities of ``intensity`` (BASE_AXES keys; an axis not
     given keeps the spec's, a negative one is 0). A planar model has x, z and pitch only."""
@@ -458,33 +465,60 @@ def _differenced_rate_response(freqs: np.ndarray, fs: float, aliases: int = 4) -
 
 
 def estimate_base(accel: np.ndarray, gyro: np.ndarray | None, fs: float,
-                  settings: EstimateSettings = EstimateSettings()) -> BaseEstimate:
+                  settings: EstimateSettings = EstimateSettings(), *, mount=None,
+                  angular: Mapping[str, float] | None = None) -> BaseEstimate:
     """White base acceleration intensities from a base IMU: ``accel`` (n, 3) sample-mean accelerations (m/s^2,
     gravity included: it is a constant), ``gyro`` (n, 3) sample-mean rates (rad/s) or None (linear axes only).
+
+    ``mount`` (:class:`~mobman_ros.core.spec.ImuMount`, default at the root with its axes): where the IMU sits on
+    the base. Its accelerometer reads G (a + alpha x p) and its gyro G omega (G its axes' rotation from the root's,
+    p its position): with independent white axes each reading's level is sum_j G_ij^2 q_j (+ (G [p]x)_ik^2 q_alpha_k
+    for the accelerometer), solved per segment for the root's six intensities. Without rates, the angular
+    intensities ``angular`` (the model's; 0 if not given) stand in for the lever's share.
 
     Raises
     ------
     ExcitationError
-        On a signal too short or not finite.
+        On a signal too short or not finite, or IMU axes that mix the base's so that they cannot be told apart.
     """
+    from .chain import rotation_rpy
+
     accel = np.asarray(accel, dtype=float).reshape(-1, 3)
     low, high = settings.checked_band(fs)
-    out = {}
-    segments = 0
-    for i, axis in enumerate(BASE_AXES[:3]):
-        freqs, psd = segment_spectra(accel[:, i], fs, settings)
+    xyz, rpy = (mount.xyz, mount.rpy) if mount is not None else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    G = rotation_rpy(rpy).T  # root axes -> the IMU's
+    p = np.asarray(xyz, dtype=float)
+    lever = -G @ np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])  # G (alpha x p) = lever alpha
+    mixing = G ** 2
+    if np.linalg.cond(mixing) > 1e8:
+        raise ExcitationError(f"imu.rpy {list(rpy)}: the IMU's axes mix the base's so that their intensities cannot "
+                              "be told apart (rotate it by other than 45 degrees, or align it with the root)")
+
+    def levels(signal: np.ndarray, response) -> np.ndarray:
+        freqs, psd = segment_spectra(signal, fs, settings)
         band = (freqs >= low) & (freqs <= high) & (freqs > 0)
-        out[axis] = _interval(((psd[:, band] - settings.accel_noise_density ** 2) / 2.0).mean(axis=1), settings.overlap)
-        segments = psd.shape[0]
+        noise, gain = response(freqs[band])
+        return ((psd[:, band] - noise) / gain).mean(axis=1)
+
+    accel_noise = settings.accel_noise_density ** 2
+    measured = np.stack([levels(accel[:, i], lambda f: (accel_noise, 2.0)) for i in range(3)], axis=1)  # (K, 3)
+    out = {}
     if gyro is not None:
-        gyro = np.asarray(gyro, dtype=float).reshape(-1, 3)
-        rates = np.diff(gyro, axis=0) * fs
-        for i, axis in enumerate(BASE_AXES[3:]):
-            freqs, psd = segment_spectra(rates[:, i], fs, settings)
-            band = (freqs >= low) & (freqs <= high) & (freqs > 0)
-            f = freqs[band]
+        rates = np.diff(np.asarray(gyro, dtype=float).reshape(-1, 3), axis=0) * fs
+
+        def rate_response(f: np.ndarray):
             # the sensor's white rate noise, differenced: 2 (1 - cos 2 pi f / fs) fs^2 times its density squared
             noise = settings.gyro_noise_density ** 2 * 2.0 * (1.0 - np.cos(2 * np.pi * f / fs)) * fs ** 2
-            out[axis] = _interval(((psd[:, band] - noise) / _differenced_rate_response(f, fs)).mean(axis=1),
-                                  settings.overlap)
-    return BaseEstimate(out, segments, (low, high))
+            return noise, _differenced_rate_response(f, fs)
+
+        rotation = np.stack([levels(rates[:, i], rate_response) for i in range(3)], axis=1)
+        k = min(len(rotation), len(measured))
+        measured, q_alpha = measured[:k], np.linalg.solve(mixing, rotation[:k].T).T  # (K, 3)
+        for i, axis in enumerate(BASE_AXES[3:]):
+            out[axis] = _interval(q_alpha[:, i], settings.overlap)
+    else:
+        q_alpha = np.array([(angular or {}).get(axis, 0.0) for axis in BASE_AXES[3:]])[None, :]
+    q_linear = np.linalg.solve(mixing, (measured - q_alpha @ (lever ** 2).T).T).T
+    for i, axis in enumerate(BASE_AXES[:3]):
+        out[axis] = _interval(q_linear[:, i], settings.overlap)
+    return BaseEstimate({axis: out[axis] for axis in BASE_AXES if axis in out}, len(measured), (low, high))

@@ -209,12 +209,12 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".", urdf_text: str | 
             if key in data:
                 raise ModelSpecError(key, "not used by a nonwheeled model (its base accelerations are given)")
         return SpatialModelSpec(kind, chain, joints, _parse_intensities(data.get("base_excitation")), name, path,
-                                imu=parse_imu_mount(data.get("imu"), False))
+                                imu=parse_imu_mount(data.get("imu")))
     if "base_excitation" in data:
         raise ModelSpecError("base_excitation", f"not used by a {kind} model (the road excites it)")
     return SpatialModelSpec(kind, chain, joints, (0.0,) * len(BASE_AXES), name, path,
                             _parse_vehicle(data, kind), parse_limits(data.get("limits")),
-                            parse_imu_mount(data.get("imu"), True))
+                            parse_imu_mount(data.get("imu")))
 
 
 def _parse_joints(data: Any, chain: Chain) -> tuple[SpatialJointSpec, ...]:

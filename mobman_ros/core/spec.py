@@ -385,17 +385,13 @@ def vector3(data: Mapping[str, Any], key: str, path: str) -> tuple[float, float,
     return tuple(float(v) for v in value)
 
 
-def parse_imu_mount(data: Any, wheeled: bool) -> ImuMount:
-    """The optional ``imu: {xyz, rpy}`` of a model file (a shaken base's IMU: at the chain root, its axes)."""
+def parse_imu_mount(data: Any) -> ImuMount:
+    """The optional ``imu: {xyz, rpy}`` of a model file."""
     if data is None:
         return ImuMount()
     data = _mapping(data, "imu")
     _check_keys(data, {"xyz", "rpy"}, "imu")
-    mount = ImuMount(vector3(data, "xyz", "imu"), vector3(data, "rpy", "imu"))
-    if not wheeled and mount != ImuMount():
-        raise ModelSpecError("imu", "a nonwheeled model's IMU is taken at the chain root with the root's axes "
-                                    "(an IMU placed elsewhere is modelled on a wheeled body only)")
-    return mount
+    return ImuMount(vector3(data, "xyz", "imu"), vector3(data, "rpy", "imu"))
 
 
 def parse_limits(data: Any) -> LimitsSpec:
@@ -447,7 +443,7 @@ def parse_model(data: Any) -> ModelSpec:
         if "base_excitation" not in data:
             raise ModelSpecError("base_excitation", "missing required key for a nonwheeled model")
         return ModelSpec(kind, links, base_excitation=_parse_base_excitation(data["base_excitation"], "base_excitation"),
-                         name=name, imu=parse_imu_mount(data.get("imu"), False))
+                         name=name, imu=parse_imu_mount(data.get("imu")))
 
     if "base_excitation" in data:
         raise ModelSpecError("base_excitation", f"not used by a {kind} model (the road excites it)")
@@ -493,7 +489,7 @@ def parse_model(data: Any) -> ModelSpec:
         raise ModelSpecError("road", f"missing required key for a {kind} model")
     road = _parse_road(data["road"], "road")
     return ModelSpec(kind, links, body=body, suspensions=tuple(suspensions), road=road, name=name, limits=limits,
-                     imu=parse_imu_mount(data.get("imu"), True))
+                     imu=parse_imu_mount(data.get("imu")))
 
 
 def load_model(path: str | Path) -> ModelSpec:

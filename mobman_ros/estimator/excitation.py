@@ -26,8 +26,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.excitation import GRAVITY
-from ..core.excitation_estimate import (BASE_AXES, BaseEstimate, EstimateSettings, RoadEstimate, Stretch, estimate_base,
-                                        estimate_road, steady_stretches, with_base_intensities)
+from ..core.excitation_estimate import (BASE_AXES, BaseEstimate, EstimateSettings, RoadEstimate, Stretch,
+                                        base_intensities, estimate_base, estimate_road, steady_stretches,
+                                        with_base_intensities)
 
 #: m/s^2: a sample beyond this is a saturated or broken sensor (16 g, the usual full scale)
 SATURATION = 16.0 * GRAVITY
@@ -250,7 +251,8 @@ class OnlineBaseExcitation(_OnlineExcitation):
         from ..core.decisions import major_sigma
 
         accel, gyro, fs = snapshot
-        est = estimate_base(accel, gyro, fs, self.settings.estimate)
+        est = estimate_base(accel, gyro, fs, self.settings.estimate, mount=self.model_spec.imu,
+                            angular=base_intensities(self.model_spec))
         axes = [axis for axis in BASE_AXES if axis in est.intensity]
 
         def major(pick) -> float:
@@ -294,7 +296,5 @@ class OnlineBaseExcitation(_OnlineExcitation):
         return f"base intensities {words}, from {result.estimate.segments} segment(s)"
 
     def _model_file_text(self) -> str:
-        spec = self.model_spec
-        values = (dict(zip(BASE_AXES, spec.intensities)) if spec.spatial else
-                  dict(zip(("x", "z", "pitch"), spec.base_excitation.intensities)))
+        values = base_intensities(self.model_spec)
         return "base intensities " + ", ".join(f"{axis} {q:.3g}" for axis, q in values.items())

@@ -201,24 +201,36 @@ def test_stretches_at_other_speeds_pool_and_rest_is_refused():
         estimate_road(model, Stretch(slow[:500, 0], 1.0), 100.0)
 
 
-def test_base_intensities_are_recovered_within_their_stated_confidence():
+@pytest.mark.parametrize("mount", [None, ImuMount(xyz=(0.4, -0.3, 0.5), rpy=(0.3, -0.2, 0.6))])
+def test_base_intensities_are_recovered_within_their_stated_confidence(mount):
     """A base IMU under white accelerations: each sample the mean over its period (drawn on a 20x finer grid),
     the angular ones seen through the mean rates; 12 records of 300 s, each interval holding the truth in at
-    least 10 of 12 per axis."""
+    least 10 of 12 per axis. Placed off the root and turned, it reads the turned acceleration of its point
+    (a + alpha x p, the rates turned likewise), from which the root's six are recovered as well."""
+    from mobman_ros.core.chain import rotation_rpy
+
     fs, sub, seconds = 100.0, 20, 300.0
     q = {"x": 0.2, "y": 0.1, "z": 1.0, "roll": 0.01, "pitch": 0.03, "yaw": 0.005}
+    G = rotation_rpy(mount.rpy).T if mount else np.eye(3)  # the root's axes to the IMU's
+    p = np.array(mount.xyz) if mount else np.zeros(3)
     rng = np.random.default_rng(11)
     held = dict.fromkeys(q, 0)
     for _ in range(12):
         h = 1.0 / (fs * sub)
         fine = rng.standard_normal((int(seconds * fs) * sub, 6)) * np.sqrt(np.array(list(q.values())) / h)
-        accel = fine[:, :3].reshape(-1, sub, 3).mean(axis=1) + np.array([0.0, 0.0, 9.81])
-        rate = np.cumsum(fine[:, 3:], axis=0) * h
+        at_point = (fine[:, :3] + np.cross(fine[:, 3:], p)) @ G.T + G @ np.array([0.0, 0.0, 9.81])
+        accel = at_point.reshape(-1, sub, 3).mean(axis=1)
+        rate = (np.cumsum(fine[:, 3:], axis=0) * h) @ G.T
         gyro = rate.reshape(-1, sub, 3).mean(axis=1)
-        est = estimate_base(accel, gyro, fs, EstimateSettings(window=10.0, band=(0.5, 40.0)))
+        est = estimate_base(accel, gyro, fs, EstimateSettings(window=10.0, band=(0.5, 40.0)), mount=mount)
         for axis, truth in q.items():
             held[axis] += est.intensity[axis].low <= truth <= est.intensity[axis].high
     assert all(n >= 10 for n in held.values()), held
+
+
+def test_imu_axes_that_cannot_be_told_apart_are_refused():
+    with pytest.raises(ExcitationError, match="cannot be told apart"):
+        estimate_base(np.zeros((6000, 3)), None, 100.0, mount=ImuMount(rpy=(0.0, 0.0, math.pi / 4)))
 
 
 def test_a_step_in_the_road_class_is_tracked_within_a_window():

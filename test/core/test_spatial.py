@@ -557,6 +557,4 @@ def test_a_spatial_model_file_places_its_imu(tmp_path):
     assert err.value.key == "imu.xyz"
     joints = {j: {"stiffness": 1e4, "damping": 5.0} for j in ("j1", "j2", "j3", "j4")}
     shaken = spatial_model_file(tmp_path, SPATIAL_ARM, joints, {"z": 1.0}, "base", "tool")
-    with pytest.raises(ModelSpecError, match="taken at the chain root") as err:
-        parse_spatial_model({**shaken, "imu": {"rpy": [0.1, 0.0, 0.0]}}, tmp_path)
-    assert err.value.key == "imu"
+    assert parse_spatial_model({**shaken, "imu": {"rpy": [0.1, 0.0, 0.0]}}, tmp_path).imu.rpy == (0.1, 0.0, 0.0)

@@ -89,10 +89,9 @@ def test_nonwheeled_rejects_road_and_needs_excitation():
         parse_model(dict(model="nonwheeled", links=[rod("a")],
                          base_excitation={"intensity": {"z": 1}, "modulation": {"W": 1, "a1": 0.5, "a2": 0.1}}))
     assert info.value.key == "base_excitation.modulation.a2"
-    with pytest.raises(ModelSpecError, match="taken at the chain root") as info:
-        parse_model(dict(model="nonwheeled", links=[rod("a")], base_excitation={"intensity": {"z": 1}},
-                         imu={"xyz": [0.1, 0.0, 0.0]}))
-    assert info.value.key == "imu"
+    shaken = parse_model(dict(model="nonwheeled", links=[rod("a")], base_excitation={"intensity": {"z": 1}},
+                              imu={"xyz": [0.1, 0.0, 0.0]}))
+    assert shaken.imu == ImuMount((0.1, 0.0, 0.0)) and parse_model(model_to_dict(shaken)) == shaken
 
 
 def test_duplicate_joint_names():
