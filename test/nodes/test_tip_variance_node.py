@@ -589,8 +589,10 @@ def test_joint_states_faster_than_the_node_are_coalesced(ros):
         return (int(values.get("received_joint_states", 0)), int(values.get("used_joint_states", 0)),
                 int(values.get("dropped_joint_states: superseded by a newer joint state (node behind)", 0)))
 
-    # (best effort with a 100-deep queue: not all of the burst need arrive; all that arrives is accounted for)
-    assert peer.wait_for(lambda: counts()[0] >= 100 and counts()[0] == counts()[1] + counts()[2], 5), counts()
+    # (best effort with a 100-deep queue: not all of the burst need arrive; all that arrives is accounted for;
+    # a diagnostics message may predate the last answers: wait for one that has them all)
+    assert peer.wait_for(lambda: counts()[0] >= 100 and counts()[0] == counts()[1] + counts()[2]
+                         and counts()[1] == len(by_stamp(peer)), 5), (counts(), len(by_stamp(peer)))
     received, used, skipped = counts()
     assert skipped > 0, "nothing was coalesced: the burst was answered one by one"
     # the input rate is of what arrived (stamps 0.1 ms apart, some lost on the way: about 1e4 * received / n Hz),
