@@ -262,8 +262,9 @@ def _marker_array(markers: list) -> bytes:
 
 
 def warm_up() -> None:
-    """Build rosbags' serialisers of the per-estimate types now (~0.3 s on a first call), not on the first estimate:
-    a node busy with that would lose the inputs that queue meanwhile."""
+    """Build rosbags' serialisers of the per-estimate types (~0.3 s on a first call) and import scipy's rotations
+    (~0.1 s) now, not on the first estimate: a node busy with that would lose the inputs that queue meanwhile."""
+    _quaternion(np.eye(3))
     stamp = (0, 0)
     pose_payload(stamp, "", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), np.zeros(36))
     twist_payload(stamp, "", np.zeros(36))
