@@ -99,24 +99,20 @@ def test_mobman_process_estimates_the_road_as_the_node_does(imu_bag, tmp_path):
                                rtol=1e-9, atol=1e-18)
 
 
-def test_mobman_process_runs_a_shaken_base_with_the_intensities_of_its_imu(tmp_path):
+@pytest.fixture(scope="module")
+def shaken_bag(tmp_path_factory):
     """A non-wheeled arm held still on a base shaken 4x as hard as its model file says (white vertical
-    acceleration, 100 Hz sample means, no rates): --estimate-excitation accounts for every IMU message, and once
-    estimated the poses carry the stationary covariance of the estimated intensities, whose ratio to the file's
-    sits in the written band, and the band holds 4 (jobs 1 and 2 alike)."""
+    acceleration, 100 Hz sample means, no rates: REP-145), 30 s, joint states at 10 Hz."""
     import math
 
     import numpy as np
 
     from mobman_ros.bag import BagWriter
-    from mobman_ros.core.builder import build_linear_model
-    from mobman_ros.core.covariance import stationary_covariance
     from mobman_ros.core.excitation import GRAVITY
-    from mobman_ros.messages import header_ns, planar_covariance
+    from mobman_ros.messages import header_ns
 
-    nw = CONFIG / "nonwheeled_two_link.yaml"
     rng = np.random.default_rng(8)
-    path = tmp_path / "shaken.mcap"
+    path = tmp_path_factory.mktemp("shaken") / "shaken.mcap"
     fs, n = 100.0, 3000
     with BagWriter(path) as bag:
         for k in range(n):
@@ -130,6 +126,37 @@ def test_mobman_process_runs_a_shaken_base_with_the_intensities_of_its_imu(tmp_p
                 bag.write("/joint_states", "sensor_msgs/msg/JointState", {
                     "header": header_ns(stamp_ns, ""), "name": ["shoulder", "elbow"], "position": [0.3, 0.5]},
                     stamp_ns)
+    return path, n
+
+
+def test_the_intensities_of_a_shaken_base_without_rates(shaken_bag, tmp_path):
+    """mobman-excitation on a base IMU without rates: the linear axes estimated (z's interval holds 4), the
+    angular ones not (the note says why)."""
+    path, _ = shaken_bag
+    out = tmp_path / "e.json"
+    proc = run(path, "--model", CONFIG / "nonwheeled_two_link.yaml", "--json", out, "--window", "15",
+               "--segment", "2")
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(out.read_text())
+    base = got["base_excitation"]
+    assert set(base["intensity"]) == {"x", "y", "z"}
+    low, high = base["intensity_ci95"]["z"]
+    assert low <= 4.0 <= high and base["intensity"]["x"] == 0.0
+    assert any("angular rates are missing" in note for note in got["notes"]), got["notes"]
+
+
+def test_mobman_process_runs_a_shaken_base_with_the_intensities_of_its_imu(shaken_bag, tmp_path):
+    """--estimate-excitation on the shaken base: every IMU message accounted for, and once estimated the poses
+    carry the stationary covariance of the estimated intensities, whose ratio to the file's sits in the written
+    band, and the band holds 4 (jobs 1 and 2 alike)."""
+    import numpy as np
+
+    from mobman_ros.core.builder import build_linear_model
+    from mobman_ros.core.covariance import stationary_covariance
+    from mobman_ros.messages import planar_covariance
+
+    nw = CONFIG / "nonwheeled_two_link.yaml"
+    path, n = shaken_bag
     file_major = float(stationary_covariance(build_linear_model(load_model(nw), [0.3, 0.5])).principal.variances[0, 0])
     for jobs in ("1", "2"):
         out = tmp_path / f"o{jobs}.mcap"
