@@ -19,9 +19,9 @@ import numpy as np
 
 from .bag import BagError, BagReader
 from .bag.reader import Decoder
-from .core.excitation_estimate import (BaseEstimate, base_intensities, EstimateSettings, ExcitationError, RoadEstimate, estimate_base,
-                                       estimate_road, steady_stretches)
-from .messages import stamp_seconds
+from .core.excitation_estimate import (BaseEstimate, EstimateSettings, ExcitationError, RoadEstimate, base_intensities,
+                                       estimate_base, estimate_road, steady_stretches)
+from .messages import imu_readings, stamp_seconds
 
 
 @dataclass(frozen=True)
@@ -70,10 +70,8 @@ def _read(path: str | Path, spec, topics: BagTopics):
             msg = decode(raw)
             t = stamp_seconds(msg.header.stamp)
             if raw.topic == topics.imu:
-                a, w = msg.linear_acceleration, msg.angular_velocity
-                # (angular_velocity_covariance[0] = -1: the message has no rates, REP-145)
-                rates = [math.nan] * 3 if msg.angular_velocity_covariance[0] == -1.0 else [w.x, w.y, w.z]
-                row = [a.x, a.y, a.z, *rates]
+                accel, rates = imu_readings(msg)
+                row = [*accel, *(rates or (math.nan,) * 3)]  # (NaN rates: the message has none)
                 if not all(math.isfinite(v) for v in row[:3] + [t]) or any(math.isinf(v) for v in row[3:]):
                     bad_imu += 1
                     continue

@@ -114,6 +114,14 @@ def stamp_seconds(stamp: Any) -> float:
     return float(sec) + float(nanosec) * 1e-9
 
 
+def imu_readings(msg: Any) -> tuple[tuple[float, float, float], tuple[float, float, float] | None]:
+    """(linear acceleration m/s^2, angular rates rad/s or None) of a sensor_msgs/Imu (rclpy or rosbags object);
+    None where the message says it has no rates (angular_velocity_covariance[0] = -1, REP-145)."""
+    a, w = msg.linear_acceleration, msg.angular_velocity
+    rates = None if msg.angular_velocity_covariance[0] == -1.0 else (float(w.x), float(w.y), float(w.z))
+    return (float(a.x), float(a.y), float(a.z)), rates
+
+
 def header(seconds: float, frame_id: str) -> dict[str, Any]:
     return {"stamp": stamp_msg(seconds), "frame_id": frame_id}
 

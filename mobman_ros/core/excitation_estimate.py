@@ -426,13 +426,19 @@ def _fit_track_correlation(model, parts, fs: float, alpha: float, overlap: float
         first.append(solved[0])
         second.append(solved[1])
     x1, x2 = np.concatenate(first), np.concatenate(second)
+    if not x1.sum() > 0.0:
+        raise ExcitationError("the vertical acceleration and the roll rate show no road: nothing to fit the track "
+                              "correlation to")
     rho = float(np.clip(x2.sum() / x1.sum(), -1.0, 1.0))
     stride = max(1, int(round(1.0 / (1.0 - overlap))))
     a1, a2 = x1[::stride], x2[::stride]
     k = a1.size
     if k < 2:
         return _interval(x1, overlap), rho, (-1.0, 1.0)
-    loo = (a2.sum() - a2) / (a1.sum() - a1)
+    rest = a1.sum() - a1
+    if not (rest > 0.0).all():  # one segment holds all the road: no spread to tell
+        return _interval(x1, overlap), rho, (-1.0, 1.0)
+    loo = (a2.sum() - a2) / rest
     spread = math.sqrt((k - 1) / k * ((loo - loo.mean()) ** 2).sum())
     return _interval(x1, overlap), rho, (max(rho - 1.96 * spread, -1.0), min(rho + 1.96 * spread, 1.0))
 

@@ -93,6 +93,21 @@ class _OnlineExcitation:
     def latest_stamp(self) -> float:
         return self._samples[-1][0] if self._samples else -math.inf
 
+    def on_imu_message(self, stamp: float, accel, rates) -> str:
+        """Buffer what this estimate reads of one IMU message: ``accel`` (3,) m/s^2, ``rates`` (3,) rad/s or None
+        (REP-145: none); "" if kept, else why not (a counted rejection for the caller)."""
+        raise NotImplementedError
+
+    def estimate_snapshot(self, snapshot, spec, theta):
+        """The estimate of a :meth:`snapshot` for ``spec`` at the pose ``theta`` (pure: for a worker thread; the
+        sample rate read with the snapshot). Raises ExcitationError when there is none."""
+        raise NotImplementedError
+
+    def spec_in_use(self, stamp: float, spec):
+        """The model the estimator runs with at ``stamp``: ``spec`` (the model file's, a road's scale applied to
+        its outputs: :meth:`apply`), unless the estimate replaces it."""
+        return spec
+
     def _use(self, estimate, stamp: float) -> None:
         self.in_use, self.in_use_stamp, self.last_failure = estimate, stamp, ""
 
@@ -154,17 +169,28 @@ class OnlineRoadExcitation(_OnlineExcitation):
             return "no odometry yet (the IMU's speed is unknown)"
         return self._buffer(stamp, (accel_z, self._speed))
 
-    def snapshot(self) -> list[Stretch] | None:
-        """The buffered samples as stretches of steady speed (a copy), or None while less than a window is held."""
+    def on_imu_message(self, stamp: float, accel, rates) -> str:
+        return self.on_imu(stamp, accel[2])
+
+    def snapshot(self) -> tuple[list[Stretch], float] | None:
+        """The buffered samples as stretches of steady speed (a copy) and their rate (Hz), or None while less than
+        a window is held."""
         data = self._held()
         if data is None:
             return None
         t = data[:, 0]
-        return steady_stretches(t, data[:, 1], data[:, 2], self.sample_rate(t), self.settings.speed_band)
+        fs = self.sample_rate(t)
+        return steady_stretches(t, data[:, 1], data[:, 2], fs, self.settings.speed_band), fs
 
     def estimate(self, model, stretches: list[Stretch], fs: float) -> RoadEstimate:
-        """The estimate of a snapshot (pure: for a worker thread). Raises ExcitationError when there is none."""
+        """The estimate of the stretches (pure: for a worker thread). Raises ExcitationError when there is none."""
         return estimate_road(model, stretches, fs, self.settings.estimate)
+
+    def estimate_snapshot(self, snapshot, spec, theta) -> RoadEstimate:
+        from ..core.decisions import linear_model
+
+        stretches, fs = snapshot
+        return self.estimate(linear_model(spec, theta), stretches, fs)
 
     def accept(self, estimate: RoadEstimate, stamp: float) -> bool:
         """Use ``estimate`` (made of samples up to ``stamp``) if its interval is narrow enough; True if used."""
@@ -226,6 +252,9 @@ class OnlineBaseExcitation(_OnlineExcitation):
         super().__init__(settings)
         self.model_spec = spec
 
+    def on_imu_message(self, stamp: float, accel, rates) -> str:
+        return self.on_imu(stamp, accel, rates)
+
     def on_imu(self, stamp: float, accel, gyro=None) -> str:
         """Buffer one sample: ``accel`` (3,) m/s^2 (gravity included), ``gyro`` (3,) rad/s or None."""
         accel = tuple(float(a) for a in accel)
@@ -255,14 +284,18 @@ class OnlineBaseExcitation(_OnlineExcitation):
                             angular=base_intensities(self.model_spec))
         axes = [axis for axis in BASE_AXES if axis in est.intensity]
 
-        def major(pick) -> float:
-            spec = with_base_intensities(self.model_spec, {axis: pick(est.intensity[axis]) for axis in axes})
+        def at(pick):
+            return with_base_intensities(self.model_spec, {axis: pick(est.intensity[axis]) for axis in axes})
+
+        def major(spec) -> float:
             return major_sigma(spec, theta, 0.0, "level") ** 2
 
-        spec = with_base_intensities(self.model_spec, {axis: est.intensity[axis].value for axis in axes})
-        return BaseExcitationInUse(est, spec, (major(lambda i: i.low), major(lambda i: i.value),
-                                               major(lambda i: i.high)),
-                                   major_sigma(self.model_spec, theta, 0.0, "level") ** 2)
+        spec = at(lambda i: i.value)
+        return BaseExcitationInUse(est, spec, (major(at(lambda i: i.low)), major(spec), major(at(lambda i: i.high))),
+                                   major(self.model_spec))
+
+    def estimate_snapshot(self, snapshot, spec, theta) -> BaseExcitationInUse:
+        return self.estimate(snapshot, theta)
 
     def accept(self, result: BaseExcitationInUse, stamp: float) -> bool:
         """Use ``result`` if the tip's major variance is known within ``max_relative_ci``; True if used."""
@@ -275,20 +308,26 @@ class OnlineBaseExcitation(_OnlineExcitation):
         self._use(result, stamp)
         return True
 
-    def spec_in_use(self, stamp: float):
+    def spec_in_use(self, stamp: float, spec=None):
         """The model with the intensities in use at ``stamp``: estimated, or the model file's."""
         result = self.current(stamp)
         return self.model_spec if result is None else result.spec
 
+    def apply(self, estimate):
+        """(the estimate as it is: the estimator already runs with the intensities in use; its band as
+        :meth:`band`), as :meth:`OnlineRoadExcitation.apply`."""
+        return estimate, self.band(estimate, estimate.stamp)
+
     def band(self, estimate, stamp: float) -> tuple[float, float, float] | None:
-        """(low, high) of ``estimate``'s major variance's 95 % band and its ratio to the model file's excitation's,
-        or None while the model file's is in use."""
+        """(low, high) of ``estimate``'s major variance's 95 % band and its ratio to the model file's excitation's
+        (inf where the model file's moves the tip not at all), or None while the model file's is in use."""
         result = self.current(stamp)
         if result is None:
             return None
-        low, value, high = result.major
+        low, value, high = result.major  # (value > 0: see accept)
         major = float(estimate.principal_variances[0])
-        return major * low / value, major * high / value, value / result.major_model_file
+        ratio = value / result.major_model_file if result.major_model_file > 0.0 else math.inf
+        return major * low / value, major * high / value, ratio
 
     def _describe(self, result: BaseExcitationInUse) -> str:
         words = ", ".join(f"{axis} {i.value:.3g} (95 % {i.low:.3g} to {i.high:.3g})"

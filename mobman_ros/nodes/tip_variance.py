@@ -43,7 +43,7 @@ from ..core.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import (Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator,
                                 pose_moved)
-from ..messages import TYPES, fill_ros_message, stamp_parts, stamp_seconds
+from ..messages import TYPES, fill_ros_message, imu_readings, stamp_parts, stamp_seconds
 from ..outputs import OutputConfig, OutputStage, default_frame
 from ..resources import resource
 from . import ParameterError, run_node
@@ -439,12 +439,8 @@ class TipVarianceNode(Node):
             frame = self._imu_frame
             if frame and msg.header.frame_id != frame:
                 reason = f"IMU in frame {msg.header.frame_id!r}, not {frame!r}"
-            elif self._wheeled:
-                reason = self._excitation.on_imu(stamp_seconds(msg.header.stamp), msg.linear_acceleration.z)
             else:
-                a, w = msg.linear_acceleration, msg.angular_velocity
-                rates = None if msg.angular_velocity_covariance[0] == -1.0 else (w.x, w.y, w.z)  # REP-145: none
-                reason = self._excitation.on_imu(stamp_seconds(msg.header.stamp), (a.x, a.y, a.z), rates)
+                reason = self._excitation.on_imu_message(stamp_seconds(msg.header.stamp), *imu_readings(msg))
             if reason:
                 self.estimator.on_skipped("imu", reason, counted=True)
             else:
@@ -465,10 +461,10 @@ class TipVarianceNode(Node):
             except Exception as err:  # noqa: BLE001 - no estimate is a status, never the node's end
                 excitation.fail(str(err) if isinstance(err, CoreError) else f"internal error: {err!r}")
         estimate = self.estimator.last_estimate if self.estimator is not None else None
-        if not self._wheeled and self.estimator is not None:
+        if self.estimator is not None:
             # a shaken base runs with the intensities in use: a new estimate's, or the model file's once it aged
             now = max(excitation.latest_stamp(), estimate.stamp if estimate is not None else -math.inf)
-            wanted = excitation.spec_in_use(now)
+            wanted = excitation.spec_in_use(now, self.spec)
             if wanted is not self.spec:
                 self._run_estimator(wanted)
         try:
@@ -482,26 +478,19 @@ class TipVarianceNode(Node):
             from concurrent.futures import ThreadPoolExecutor
 
             self._excitation_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="excitation")
-        from ..core.decisions import linear_model
-
-        spec, theta, stamp, rate = (self.spec, np.array(estimate.theta, dtype=float), excitation.latest_stamp(),
-                                    excitation.rate())
+        spec, theta, stamp = self.spec, np.array(estimate.theta, dtype=float), excitation.latest_stamp()
 
         def run():
-            if not spec.wheeled:
-                return excitation.estimate(snapshot, theta), stamp
-            return excitation.estimate(linear_model(spec, theta), snapshot, rate), stamp
+            return excitation.estimate_snapshot(snapshot, spec, theta), stamp
 
         self._excitation_job = self._excitation_pool.submit(run)
 
     def _with_excitation(self, estimate):
-        """The estimate scaled to the road variance in use; its major variance's 95 % band published."""
+        """The estimate with the excitation in use (a road's scale; a shaken base's estimator runs with it); its
+        major variance's 95 % band published."""
         if self._excitation is None:
             return estimate
-        if self._wheeled:
-            estimate, band = self._excitation.apply(estimate)
-        else:  # (the estimator runs with the intensities in use)
-            band = self._excitation.band(estimate, estimate.stamp)
+        estimate, band = self._excitation.apply(estimate)
         if band is not None:
             msg = Vector3Stamped()
             msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_parts(estimate.stamp)

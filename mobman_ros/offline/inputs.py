@@ -16,7 +16,7 @@ from typing import Callable, Collection, Iterable, Iterator, NamedTuple
 from ..bag.cdr import DECODERS, CdrError, ImuSample, JointStateSample, ScalarSample
 from ..bag.errors import BagError
 from ..bag.reader import BagReader, Decoder, RawMessage
-from ..messages import stamp_seconds
+from ..messages import imu_readings, stamp_seconds
 from .fork import FORK, enlarge_buffers, ignore_interrupts
 from .items import (HelperError, ImuInput, InputBatch, InputEnd, JointStateInput, OtherMessage, ScalarInput,
                     UndecodableInput)
@@ -50,9 +50,7 @@ def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ImuSampl
         if kind == "joint_states":
             return JointStateSample(stamp, tuple(msg.name), tuple(msg.position))
         if kind == "imu":
-            a, w = msg.linear_acceleration, msg.angular_velocity
-            rates = None if msg.angular_velocity_covariance[0] == -1.0 else (float(w.x), float(w.y), float(w.z))
-            return ImuSample(stamp, (float(a.x), float(a.y), float(a.z)), rates)
+            return ImuSample(stamp, *imu_readings(msg))
         value = {"odometry": lambda: msg.twist.twist.linear.x, "accel": lambda: msg.accel.accel.linear.x}[kind]()
         return ScalarSample(stamp, float(value))
     except BagError:

@@ -136,7 +136,6 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
     extra = None
     read, used = report.read, report.used
     note_input, on_joint_state, on_odometry = stage.note_input, est.on_joint_state, est.on_odometry
-    shaken = isinstance(online, OnlineBaseExcitation)
     for n, item in enumerate(items):
         if progress is not None and n % 1000 == 0:
             progress(n)
@@ -151,9 +150,10 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
         if kind is JointStateInput:
             stamp = item.stamp
             note_input("joint_states", stamp)
-            if shaken and online.spec_in_use(stamp) is not est.spec:
+            wanted = online.spec_in_use(stamp, est.spec) if online is not None else est.spec
+            if wanted is not est.spec:
                 # a shaken base runs with the intensities in use (as the node does): an estimate's, or the file's
-                est = _restarted(est, online.spec_in_use(stamp))
+                est = _restarted(est, wanted)
                 on_joint_state, on_odometry = est.on_joint_state, est.on_odometry
             result = on_joint_state(stamp, item.names, item.positions)
             stale = ""
@@ -161,10 +161,7 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
                 stale = result.reason if "odometry" in result.reason else ""
             else:
                 if online is not None:
-                    if shaken:
-                        band = online.band(result, result.stamp)
-                    else:
-                        result, band = online.apply(result)
+                    result, band = online.apply(result)
                     if band is not None:
                         sink.messages([(stage.topic("principal_ci95"), "geometry_msgs/msg/Vector3Stamped",
                                         vector3_payload(stamp_parts(result.stamp), stage.config.frame_id,
@@ -186,8 +183,7 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
             else:
                 result = est.on_accel(item.stamp, item.value)
         elif kind is ImuInput:
-            reason = (online.on_imu(item.stamp, item.accel, item.rates) if shaken
-                      else online.on_imu(item.stamp, item.accel[2]))
+            reason = online.on_imu_message(item.stamp, item.accel, item.rates)
             result = Rejection("imu", reason) if reason else None
             if not reason and online.due(item.stamp, estimated_at):
                 estimated_at = item.stamp
@@ -219,17 +215,12 @@ def _restarted(est: TipVarianceEstimator, spec) -> TipVarianceEstimator:
 
 def _estimate_excitation(online: OnlineRoadExcitation | OnlineBaseExcitation, est: TipVarianceEstimator) -> None:
     """An estimate of the excitation now, inline (as the node's worker does it), at the arm's current pose."""
-    from ..core.decisions import linear_model
     from ..core.errors import CoreError
 
     snapshot, last = online.snapshot(), est.last_estimate
     if snapshot is None or last is None:
         return
     try:
-        if isinstance(online, OnlineBaseExcitation):
-            online.accept(online.estimate(snapshot, last.theta), online.latest_stamp())
-        else:
-            online.accept(online.estimate(linear_model(est.spec, last.theta), snapshot, online.rate()),
-                          online.latest_stamp())
+        online.accept(online.estimate_snapshot(snapshot, est.spec, last.theta), online.latest_stamp())
     except (CoreError, np.linalg.LinAlgError) as err:  # no estimate is a status, never the run's end
         online.fail(str(err))

@@ -30,7 +30,8 @@ def test_the_buffer_holds_a_window_in_stretches_of_steady_speed():
         assert online.on_imu(0.01 * k, 9.8) == ""
         if k == 500:
             assert online.snapshot() is None  # 5 s: less than a window
-    stretches = online.snapshot()
+    stretches, fs = online.snapshot()
+    assert fs == online.rate()
     assert [round(s.speed, 6) for s in stretches] == [1.0, 2.0]
     assert sum(len(s.accel_z) for s in stretches) == 1000  # the newest 10 s (the oldest at the edge dropped)
     assert math.isclose(online.rate(), 100.0, rel_tol=1e-9)
@@ -70,7 +71,7 @@ def test_a_stray_stamp_far_ahead_does_not_lock_the_buffer_out():
     assert online.on_imu(4.99, 9.8) == "IMU stamp not after the previous one"
     for k in range(1, 1100):
         assert online.on_imu(5.0 + 0.01 * k, 9.8) == ""
-    assert sum(len(s.accel_z) for s in online.snapshot()) in (1000, 1001)  # (the edge of 10 s, in floats)
+    assert sum(len(s.accel_z) for s in online.snapshot()[0]) in (1000, 1001)  # (the edge of 10 s, in floats)
 
 
 def test_a_shaken_base_is_run_with_the_intensities_of_its_imu():
@@ -126,3 +127,44 @@ def test_base_intensities_replace_a_models_own():
         spatial = parse_spatial_model(spatial_model_file(Path(tmp), SPATIAL_ARM, joints, {"z": 1.0, "yaw": 0.2},
                                                          "base", "tool"), tmp)
     assert with_base_intensities(spatial, {"x": 0.5, "z": 2.0}).intensities == (0.5, 0.0, 2.0, 0.0, 0.0, 0.2)
+
+
+def test_a_model_file_that_shakes_nothing_gives_an_infinite_ratio_not_an_error():
+    """A shaken base whose model file says no shaking at all: the estimate from its IMU is used and banded, its
+    ratio to the file's infinite (a division by zero would drop every joint state as an internal error)."""
+    from conftest import CONFIG
+    from mobman_ros.core.excitation_estimate import with_base_intensities
+    from mobman_ros.core.spec import load_model
+    from mobman_ros.estimator.excitation import OnlineBaseExcitation
+
+    still = with_base_intensities(load_model(CONFIG / "nonwheeled_two_link.yaml"), {"z": 0.0})
+    online = OnlineBaseExcitation(still, ExcitationSettings(window=30.0))
+    rng = np.random.default_rng(5)
+    for k in range(3100):
+        online.on_imu(k / 100.0, (0.0, 0.0, 9.8 + 20.0 * rng.standard_normal()))
+    result = online.estimate(online.snapshot(), [0.3, 0.5])
+    assert result.major_model_file == 0.0 and online.accept(result, 31.0)
+
+    class Estimate:  # (what band reads of an estimate)
+        principal_variances = np.array([result.major[1], 0.0])
+
+    low, high, ratio = online.band(Estimate, 31.0)
+    assert low < result.major[1] < high and ratio == math.inf
+
+
+def test_a_roadless_signal_is_refused_by_the_track_correlation_fit():
+    from core.test_spatial import ARM_JOINTS, CORNERS, FULL_BODY, SPATIAL_ARM, SPATIAL_THETA, wheeled_model_file
+    from mobman_ros.core.excitation_estimate import EstimateSettings, ExcitationError, Stretch, estimate_road
+    from mobman_ros.core.spatial import build_spatial_model
+    from mobman_ros.core.spatial_spec import parse_spatial_model
+    import tempfile
+    from pathlib import Path
+
+    road = {"type": "exponential", "variance": 4e-5, "alpha": 2.0, "track_correlation": 0.6}
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = parse_spatial_model(wheeled_model_file(Path(tmp), SPATIAL_ARM, dict(ARM_JOINTS, j4={"rigid": True}),
+                                                      "base", "tool", "full_car", FULL_BODY, CORNERS, road), tmp)
+    model = build_spatial_model(spec, SPATIAL_THETA)
+    flat = np.full(6000, 9.81)
+    with pytest.raises(ExcitationError, match="show no road"):
+        estimate_road(model, Stretch(flat, 1.5, np.zeros(6000)), 100.0, EstimateSettings(fit_track_correlation=True))
