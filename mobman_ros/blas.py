@@ -10,7 +10,14 @@ from __future__ import annotations
 
 
 def one_blas_thread() -> None:
-    """Limit the BLAS libraries loaded in this process to one thread (threadpoolctl)."""
+    """Limit numpy's and scipy's BLAS libraries to one thread (threadpoolctl).
+
+    scipy's is a library of its own, loaded with scipy.linalg, and the compiled kernels' matrix products and
+    LAPACK calls go through it (numba binds scipy's BLAS), so it is loaded here first: a limit reaches only the
+    libraries loaded when it is set.
+    """
+    import numpy  # noqa: F401  (loads numpy's BLAS)
+    import scipy.linalg  # noqa: F401  (loads scipy's)
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1, user_api="blas")

@@ -32,36 +32,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .errors import NoStationaryCovarianceError, NumericalError
 from .linalg import check_eigenvalues, check_hurwitz, discretize_input, expm, van_loan
 
 #: largest 1-norm condition number of the eigenvectors accepted for the modal form (10 digits of 16 left)
 COND_LIMIT = 1e6
-
-
-def _phi1(z: np.ndarray, t: float, growth: np.ndarray | None = None) -> np.ndarray:
-    """(e^{z t} - 1) / z, with its limit t at z = 0; ``growth``: e^{z t} if already at hand.
-
-    Below |z t| = 1e-4 by its series (error under 5e-14 of it), above by the difference (rounding under 1e-12).
-    """
-    zt = z * t
-    if growth is None:
-        growth = np.exp(zt)
-    small = np.abs(zt) < 1e-4  # (few: the road's own modes at a crawl)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = (growth - 1.0) / z
-    if small.any():
-        out[small] = t * (1.0 + zt[small] * (0.5 + zt[small] / 6.0))
-    return out
-
-
-def _herm(X: np.ndarray) -> np.ndarray:
-    return np.conj(np.swapaxes(X, -1, -2))
-
-
-def _real_symmetric(X: np.ndarray) -> np.ndarray:
-    X = X.real
-    return 0.5 * (X + np.swapaxes(X, -1, -2))
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,40 +48,56 @@ class ModalDynamics:
     V: np.ndarray
     W: np.ndarray
 
+    def flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """lam, V, W with the batch's leading axes flattened into one, as the kernels take them."""
+        n = self.lam.shape[-1]
+        return self.lam.reshape(-1, n), self.V.reshape(-1, n, n), self.W.reshape(-1, n, n)
+
+    def _square(self, X: np.ndarray) -> np.ndarray:
+        """(P, N, N) of an (N, N) or batched X, as the kernels take it."""
+        n = self.lam.shape[-1]
+        if X.ndim == 2 and self.lam.ndim == 1:
+            return np.ascontiguousarray(X)[None]
+        shape = self.lam.shape[:-1] + (n, n)
+        return np.ascontiguousarray(np.broadcast_to(X, shape) if X.shape != shape else X).reshape(-1, n, n)
+
     def transition(self, t: float) -> np.ndarray:
         """expm(A t), real."""
-        return ((self.V * np.exp(self.lam * t)[..., None, :]) @ self.W).real
+        return kernels.modal_transition(*self.flat(), float(t)).reshape(self.V.shape)
 
     def response(self, t: float, b: np.ndarray) -> np.ndarray:
         """expm(A t) @ b for b (..., N) or (..., N, k), real."""
         return self._through(np.exp(self.lam * t), b)
 
     def _through(self, weights: np.ndarray, b: np.ndarray) -> np.ndarray:
+        cols, shape, vector = self._columns(b)
+        _, V, W = self.flat()
+        out = kernels.modal_through(V, W, weights.reshape(-1, V.shape[-1]), cols).reshape(shape)
+        return out[..., 0] if vector else out
+
+    def _columns(self, b: np.ndarray) -> tuple[np.ndarray, tuple[int, ...], bool]:
+        """b (..., N) or (..., N, k) as the kernels' (P, N, k), the result's shape, and whether b was a vector."""
+        n = self.lam.shape[-1]
         vector = b.ndim == self.lam.ndim
         cols = b[..., None] if vector else b
-        out = (self.V @ (weights[..., :, None] * (self.W @ cols))).real
-        return out[..., 0] if vector else out
+        shape = self.lam.shape[:-1] + (n, cols.shape[-1])
+        cols = np.ascontiguousarray(np.broadcast_to(cols, shape) if cols.shape != shape else cols, dtype=float)
+        return cols.reshape(-1, n, shape[-1]), shape, vector
 
     def discretize(self, t: float, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """expm(A t) and the zero-order-hold input int_0^t expm(A s) ds b."""
-        return self.transition(t), self._through(_phi1(self.lam, t), b)
-
-    def _modal(self, Q: np.ndarray) -> np.ndarray:
-        return self.W @ Q @ _herm(self.W)
-
-    def _pairs(self) -> np.ndarray:
-        """lam_i + conj lam_j."""
-        return self.lam[..., :, None] + np.conj(self.lam[..., None, :])
+        cols, shape, vector = self._columns(b)
+        Phi, gamma = kernels.modal_discretize(*self.flat(), float(t), cols)
+        gamma = gamma.reshape(shape)
+        return Phi.reshape(self.V.shape), gamma[..., 0] if vector else gamma
 
     def noise(self, Q: np.ndarray, t: float) -> np.ndarray:
         """int_0^t expm(A s) Q expm(A s)^T ds, symmetric."""
-        e = np.exp(self.lam * t)
-        growth = e[..., :, None] * np.conj(e[..., None, :])
-        return _real_symmetric(self.V @ (self._modal(Q) * _phi1(self._pairs(), t, growth)) @ _herm(self.V))
+        return kernels.modal_noise(*self.flat(), self._square(Q), float(t)).reshape(self.V.shape)
 
     def lyapunov(self, Q: np.ndarray) -> np.ndarray:
         """P of A P + P A^T + Q = 0 (A Hurwitz: see :meth:`check_stable`)."""
-        return _real_symmetric(self.V @ (-self._modal(Q) / self._pairs()) @ _herm(self.V))
+        return kernels.modal_lyapunov(*self.flat(), self._square(Q)).reshape(self.V.shape)
 
     def check_stable(self, what: str) -> None:
         """Raise :class:`NoStationaryCovarianceError` unless every mode decays."""
@@ -142,28 +134,25 @@ class DenseDynamics:
         check_hurwitz(self.A, what)
 
 
-def _well_conditioned(V: np.ndarray, W: np.ndarray) -> np.ndarray:
-    """(...,) True where ||V||_1 ||W||_1 (W = V^-1) is below COND_LIMIT and everything is finite."""
-    cond = np.abs(V).sum(axis=-2).max(axis=-1) * np.abs(W).sum(axis=-2).max(axis=-1)
-    return np.isfinite(cond) & (cond < COND_LIMIT)
-
-
 def mechanical_modes(A: np.ndarray) -> tuple[ModalDynamics, np.ndarray]:
     """Modes of (..., N, N) A and (...,) where they are usable (False: use :class:`DenseDynamics` there)."""
-    if not np.isfinite(A).all():
-        raise NumericalError("state matrix: non-finite entries")
-    lam, V = np.linalg.eig(A)
-    ok = np.ones(lam.shape[:-1], dtype=bool)
     try:
-        W = np.linalg.inv(V)
-    except np.linalg.LinAlgError:  # exactly defective somewhere in the batch: invert one by one
-        W = np.empty_like(V)
-        for idx in np.ndindex(*lam.shape[:-1]):
+        lam, V = np.linalg.eig(A)
+    except np.linalg.LinAlgError as err:  # non-finite entries
+        raise NumericalError(f"state matrix: {err}") from err
+    lam, V = lam.astype(complex, copy=False), V.astype(complex, copy=False)  # (real when every mode is)
+    batch, n = lam.shape[:-1], lam.shape[-1]
+    flat = V.reshape(-1, n, n)
+    try:
+        W, ok = kernels.inverse_modes(flat, COND_LIMIT)
+    except np.linalg.LinAlgError:  # exactly defective somewhere in the batch: one by one
+        W, ok = np.full_like(flat, np.nan), np.zeros(flat.shape[0], dtype=bool)
+        for p in range(flat.shape[0]):
             try:
-                W[idx] = np.linalg.inv(V[idx])
+                W[p:p + 1], ok[p:p + 1] = kernels.inverse_modes(flat[p:p + 1], COND_LIMIT)
             except np.linalg.LinAlgError:
-                W[idx], ok[idx] = np.nan, False
-    return ModalDynamics(lam, V, W), ok & _well_conditioned(V, W)
+                pass
+    return ModalDynamics(lam, V, W.reshape(V.shape)), ok.reshape(batch)
 
 
 def with_road_modes(mech: ModalDynamics, A: np.ndarray, decay: float) -> tuple[ModalDynamics, np.ndarray]:
@@ -172,19 +161,8 @@ def with_road_modes(mech: ModalDynamics, A: np.ndarray, decay: float) -> tuple[M
     Returns the modal form and (...,) where it is usable: False where -decay (nearly) meets a mechanical
     eigenvalue, so that the road vectors blow up.
     """
-    n = mech.lam.shape[-1]
-    c = A.shape[-1] - n
-    gap = mech.lam + decay
-    G = (mech.W @ A[..., :n, n:]) / gap[..., :, None]  # W_m A_r / (lam_m + d)
-    batch = mech.lam.shape[:-1]
-    V = np.zeros(batch + (n + c, n + c), dtype=complex)
-    W = np.zeros_like(V)
-    V[..., :n, :n] = mech.V
-    V[..., :n, n:] = -mech.V @ G
-    W[..., :n, :n] = mech.W
-    W[..., :n, n:] = G
-    idx = np.arange(n, n + c)
-    V[..., idx, idx] = 1.0
-    W[..., idx, idx] = 1.0
-    lam = np.concatenate([mech.lam, np.full(batch + (c,), -decay, dtype=complex)], axis=-1)
-    return ModalDynamics(lam, V, W), _well_conditioned(V, W)
+    batch, N = mech.lam.shape[:-1], A.shape[-1]
+    A = np.ascontiguousarray(np.broadcast_to(A, batch + (N, N)) if A.shape[:-2] != batch else A)
+    lam, V, W, ok = kernels.road_modes(*mech.flat(), A.reshape(-1, N, N), float(decay), COND_LIMIT)
+    return (ModalDynamics(lam.reshape(batch + (N,)), V.reshape(batch + (N, N)), W.reshape(batch + (N, N))),
+            ok.reshape(batch))

@@ -147,6 +147,8 @@ def check_hurwitz(A: np.ndarray, what: str = "the model") -> None:
 
 def check_eigenvalues(eig: np.ndarray, what: str = "the model") -> None:
     """Raise :class:`NoStationaryCovarianceError` unless every eigenvalue of the (..., n) batch decays."""
+    if eig.ndim == 1 and eig.real.max() < -1e-10 * np.abs(eig).max():  # one system, stable: the common case, fast
+        return
     scale = np.maximum(np.abs(eig).max(axis=-1, keepdims=True), 1e-300)
     worst = (eig.real / scale).max(axis=-1)
     if np.any(worst > -1e-10):
@@ -157,3 +159,9 @@ def check_eigenvalues(eig: np.ndarray, what: str = "the model") -> None:
             f"{what} has an undamped or unstable mode (eigenvalue {bad.real:.3g}{bad.imag:+.3g}j 1/s, "
             f"{abs(bad.imag) / (2 * np.pi):.3g} Hz): no stationary covariance exists; "
             "add damping or use the transient propagator")
+
+
+def semidefinite(cov: np.ndarray, rel_margin: float = 1e-9) -> bool:
+    """Whether a symmetric (n, n) covariance is finite and positive semi-definite to rounding: its smallest
+    eigenvalue at least -rel_margin times its largest variance."""
+    return bool(kernels.semidefinite_to(np.asarray(cov, dtype=float), float(rel_margin)))

@@ -63,12 +63,23 @@ class SpatialPrincipalAxes(_PrincipalVariances):
 
 
 def principal_axes_3d(cov: np.ndarray) -> SpatialPrincipalAxes:
-    """Principal variances (major, middle, minor) and a right-handed eigenvector frame of (..., 3, 3) covariances."""
-    values, vectors = np.linalg.eigh(np.asarray(cov, dtype=float))
-    values, vectors = np.clip(values[..., ::-1], 0.0, None), vectors[..., ::-1].copy()  # eigh: ascending
-    flip = np.linalg.det(vectors) < 0
-    vectors[..., 2] = np.where(flip[..., None], -vectors[..., 2], vectors[..., 2])
-    return SpatialPrincipalAxes(values, vectors)
+    """Principal variances (major, middle, minor) and a right-handed eigenvector frame of (..., 3, 3) covariances.
+
+    Raises
+    ------
+    ValueError
+        If the trailing shape is not (3, 3).
+    NumericalError
+        If values are not finite.
+    """
+    cov = np.asarray(cov, dtype=float)
+    if cov.shape[-2:] != (3, 3):
+        raise ValueError(f"expected (..., 3, 3) covariances, got shape {cov.shape}")
+    batch = cov.shape[:-2]
+    variances, axes, finite = kernels.principal_3x3(np.ascontiguousarray(cov).reshape(-1, 3, 3))
+    if not finite:
+        raise NumericalError("covariance contains non-finite values")
+    return SpatialPrincipalAxes(variances.reshape(batch + (3,)), axes.reshape(batch + (3, 3)))
 
 
 def principal_axes(cov: np.ndarray) -> PrincipalAxes:

@@ -36,9 +36,11 @@ import numpy as np
 from . import kernels
 from .chain import Chain
 from .spatial_spec import BODY_COLUMNS
+from . import dynamics as dynamics_settings
 from .dynamics import DenseDynamics, ModalDynamics, mechanical_modes, with_road_modes
 from .errors import ModelSpecError, SingularMassMatrixError
 from .excitation import road_noise_intensity
+from .linalg import check_eigenvalues
 from .principal import SpatialPrincipalAxes, principal_axes_3d
 
 
@@ -60,6 +62,17 @@ class ChainKinematics:
     joint_positions: np.ndarray
 
 
+def _checked_theta(chain: Chain, theta) -> np.ndarray:
+    theta = np.asarray(theta, dtype=float)
+    n = chain.n_joints
+    if theta.ndim == 0 or theta.shape[-1] != n:
+        raise ModelSpecError("theta", f"expected {n} joint position(s) ({', '.join(chain.joint_names)}), "
+                                      f"got shape {theta.shape}")
+    if not np.isfinite(theta).all():
+        raise ModelSpecError("theta", "joint positions must be finite")
+    return theta
+
+
 def chain_kinematics(chain: Chain, theta) -> ChainKinematics:
     """Mass matrix and tip Jacobian of ``chain`` at joint positions ``theta`` (URDF positions, rad), base level.
 
@@ -70,13 +83,8 @@ def chain_kinematics(chain: Chain, theta) -> ChainKinematics:
     ModelSpecError
         If ``theta`` has the wrong length or is not finite.
     """
-    theta = np.asarray(theta, dtype=float)
+    theta = _checked_theta(chain, theta)
     n = chain.n_joints
-    if theta.ndim == 0 or theta.shape[-1] != n:
-        raise ModelSpecError("theta", f"expected {n} joint position(s) ({', '.join(chain.joint_names)}), "
-                                      f"got shape {theta.shape}")
-    if not np.isfinite(theta).all():
-        raise ModelSpecError("theta", "joint positions must be finite")
     batch = theta.shape[:-1]
     data = chain.body_arrays
     M, J, tip, points = kernels.spatial_chain(np.ascontiguousarray(theta.reshape(-1, n)), chain.origins,
@@ -107,9 +115,10 @@ class _PoseFreeTerms:
     damping: np.ndarray
     road_stiffness_inputs: np.ndarray  # (c, f)
     road_damping_inputs: np.ndarray
-    twist_map: np.ndarray | None  # (6 + n, 6 + n) body CG twist and joints -> root twist and joints
-    body_inertia: np.ndarray | None  # (6, 6) the body's own, over the CG twist
-    mount_rotation: np.ndarray | None  # (6, 6) the mount's rotation on [linear; angular] rows
+    twist_map: np.ndarray  # (6 + n, 6 + n) body CG twist and joints -> root twist and joints (a shaken base: I)
+    body_inertia: np.ndarray  # (6, 6) the body's own, over the CG twist (a shaken base: 0)
+    mount_rotation: np.ndarray  # (6, 6) the mount's rotation on [linear; angular] rows (a shaken base: I)
+    mount: np.ndarray  # (4, 4) the chain root in the body frame (a shaken base: I)
 
 
 @lru_cache(maxsize=16)  # a stationary update at a new pose 540 -> 430 us (UR5e full car, measured)
@@ -134,12 +143,13 @@ def _pose_free_terms(spec) -> _PoseFreeTerms:
         K += corner.stiffness * np.outer(e, e)
         C += corner.damping * np.outer(e, e)
         f_d[i], f_v[i] = corner.stiffness * e, corner.damping * e
-    if vehicle is None:
-        return _PoseFreeTerms(free, nb, K, C, f_d, f_v, None, None, None)
     T = np.eye(6 + n)
+    if vehicle is None:
+        return _PoseFreeTerms(free, nb, K, C, f_d, f_v, T, np.zeros((6, 6)), np.eye(6), np.eye(4))
     T[:6, :6] = _twist_map(vehicle.mount)
     inertia = np.diag([vehicle.mass] * 3 + [vehicle.roll_inertia, vehicle.pitch_inertia, 0.0])
-    return _PoseFreeTerms(free, nb, K, C, f_d, f_v, T, inertia, np.kron(np.eye(2), vehicle.mount[:3, :3]))
+    return _PoseFreeTerms(free, nb, K, C, f_d, f_v, T, inertia, np.kron(np.eye(2), vehicle.mount[:3, :3]),
+                          np.array(vehicle.mount, dtype=float))
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,6 +171,7 @@ class SpatialLinearModel:
     theta : (n,) URDF joint positions, rad.
     coordinates : the free coordinates: body (heave m, roll and pitch rad, REP-103) then flexible joints.
     mass : (f, f); damping, stiffness : (f, f).
+    mechanical_matrix : (2f, 2f) the state matrix of [q, qd] (the same at every speed).
     road_stiffness_inputs, road_damping_inputs : (c, f) k_i e_i and c_i e_i per corner (wheeled; else (0, f)).
     forward_accel_input : (f,) -M_f,vx.
     base_accel_inputs : (f, 6) -M_f,base (non-wheeled).
@@ -176,6 +187,7 @@ class SpatialLinearModel:
     mass: np.ndarray
     damping: np.ndarray
     stiffness: np.ndarray
+    mechanical_matrix: np.ndarray
     road_stiffness_inputs: np.ndarray
     road_damping_inputs: np.ndarray
     forward_accel_input: np.ndarray
@@ -193,21 +205,6 @@ class SpatialLinearModel:
     def batch_shape(self) -> tuple[int, ...]:
         return self.theta.shape[:-1]
 
-    @cached_property  # with mechanical_matrix: a step at a new speed, same pose 365 -> 319 us (UR5e full car)
-    def inverse_mass(self) -> np.ndarray:
-        return np.linalg.inv(self.mass)
-
-    @cached_property
-    def mechanical_matrix(self) -> np.ndarray:
-        """(..., 2f, 2f) the state matrix of [q, qd] (the same at every speed)."""
-        f = self.n_free
-        Dinv = self.inverse_mass
-        A = np.zeros(self.batch_shape + (2 * f, 2 * f))
-        A[..., :f, f:] = np.eye(f)
-        A[..., f:, :f] = -Dinv @ self.stiffness
-        A[..., f:, f:] = -Dinv @ self.damping
-        return A
-
     @cached_property  # an eigendecomposition per pose, not per speed: a transient step 0.6 -> 0.2 ms (UR5e full car)
     def mechanical_modes(self) -> tuple[ModalDynamics, np.ndarray]:
         """Modes of the mechanical states [q, qd] (the pose's, at any speed) and where they are usable."""
@@ -224,32 +221,25 @@ def build_spatial_model(spec, theta) -> SpatialLinearModel:
     SingularMassMatrixError
         If the free coordinates' mass matrix is singular (a joint that moves no mass).
     """
-    kin = chain_kinematics(spec.chain, theta)
+    chain = spec.chain
+    theta = _checked_theta(chain, theta)
+    n = chain.n_joints
     terms = _pose_free_terms(spec)
-    M, J = kin.mass_matrix, kin.tip_jacobian
-    tip_pose, points = kin.tip_pose, kin.joint_positions
-    vehicle = spec.vehicle
-    if vehicle is not None:
-        mount, T = vehicle.mount, terms.twist_map
-        M = T.T @ M @ T
-        M[..., :6, :6] += terms.body_inertia
-        J = terms.mount_rotation @ J @ T
-        tip_pose = mount @ tip_pose
-        points = points @ mount[:3, :3].T + mount[:3, 3]
-    free, nb = terms.free, terms.n_body
-    D = M[..., free[:, None], free[None, :]]
-    try:
-        np.linalg.cholesky(D)
-    except np.linalg.LinAlgError as err:
+    data = chain.body_arrays
+    D, A, fwd, base, J, J_body, tip, points, positive = kernels.spatial_linearize(
+        np.ascontiguousarray(theta.reshape(-1, n)), chain.origins, chain.axes, chain.tip_transform, data.carrier,
+        data.transforms, data.masses, data.inertias, terms.twist_map, terms.body_inertia, terms.mount_rotation,
+        terms.mount, terms.free, terms.n_body, terms.stiffness, terms.damping)
+    if not positive.all():
         raise SingularMassMatrixError("the mass matrix of the free coordinates is singular at this pose: a joint "
-                                      "moves no mass (a massless link?)") from err
-    J_level = J[..., :, free]
-    J_body = J_level.copy()
-    J_body[..., :, :nb] = 0.0
-    return SpatialLinearModel(spec, np.asarray(theta, dtype=float), spec.coordinates,
-                              0.5 * (D + np.swapaxes(D, -1, -2)), terms.damping, terms.stiffness,
-                              terms.road_stiffness_inputs, terms.road_damping_inputs, -M[..., free, 0],
-                              -M[..., free, :6], J_level, J_body, tip_pose, points)
+                                      "moves no mass (a massless link?)")
+    batch = theta.shape[:-1]
+    f = terms.free.size
+    return SpatialLinearModel(spec, theta, spec.coordinates, D.reshape(batch + (f, f)), terms.damping,
+                              terms.stiffness, A.reshape(batch + (2 * f, 2 * f)), terms.road_stiffness_inputs, terms.road_damping_inputs,
+                              fwd.reshape(batch + (f,)), base.reshape(batch + (f, 6)), J.reshape(batch + (6, f)),
+                              J_body.reshape(batch + (6, f)), tip.reshape(batch + (4, 4)),
+                              points.reshape(batch + points.shape[1:]))
 
 
 @dataclass(frozen=True)
@@ -260,35 +250,26 @@ class SpatialStateSpace:
     noise_inputs: np.ndarray  # (N, w): the corners' road innovations, or the six base accelerations
     accel_input: np.ndarray  # (N,)
 
-    def at(self, index) -> "SpatialStateSpace":
-        """One pose of a batch."""
-        return SpatialStateSpace(self.A[index], self.noise_inputs[index], self.accel_input[index])
+    def pose(self, p: int) -> "SpatialStateSpace":
+        """Pose ``p`` of the batch, its leading axes flattened (C order)."""
+        N = self.A.shape[-1]
+        return SpatialStateSpace(self.A.reshape(-1, N, N)[p], self.noise_inputs.reshape(-1, N, self.noise_inputs.shape[-1])[p],
+                                 self.accel_input.reshape(-1, N)[p])
 
 
 def spatial_state_space(model: SpatialLinearModel, speed: float = 0.0) -> SpatialStateSpace:
     """State space at forward speed ``speed`` (m/s): the road height under corner i obeys
     rd_i = -alpha |v| r_i + nu_i, and its damper sees that rate."""
     f = model.n_free
-    c = model.road_stiffness_inputs.shape[0]
     batch = model.batch_shape
-    Dinv = model.inverse_mass
-    A = np.zeros(batch + (2 * f + c, 2 * f + c))
-    A[..., :2 * f, :2 * f] = model.mechanical_matrix
-    accel = np.zeros(batch + (2 * f + c,))
-    accel[..., f:2 * f] = (Dinv @ model.forward_accel_input[..., None])[..., 0]
-    if not model.spec.wheeled:
-        B = np.zeros(batch + (2 * f, 6))
-        B[..., f:, :] = Dinv @ model.base_accel_inputs
-        return SpatialStateSpace(A, B, accel)
-    B = np.zeros(batch + (2 * f + c, c))
-    if not c:
-        return SpatialStateSpace(A, B, accel)
-    decay = model.spec.vehicle.road.alpha * abs(float(speed))
-    A[..., f:2 * f, 2 * f:] = Dinv @ (model.road_stiffness_inputs - decay * model.road_damping_inputs).T
-    A[..., 2 * f:, 2 * f:] = -decay * np.eye(c)
-    B[..., f:2 * f, :] = Dinv @ model.road_damping_inputs.T
-    B[..., 2 * f:, :] = np.eye(c)
-    return SpatialStateSpace(A, B, accel)
+    wheeled = model.spec.wheeled
+    decay = model.spec.vehicle.road.alpha * abs(float(speed)) if wheeled else 0.0
+    base = model.base_accel_inputs.reshape(-1, f, 6)
+    A, B, accel = kernels.state_matrices(model.mass.reshape(-1, f, f), model.stiffness, model.damping,
+                                         model.road_stiffness_inputs, model.road_damping_inputs, decay,
+                                         base[:, :, :0] if wheeled else base, model.forward_accel_input.reshape(-1, f))
+    N = A.shape[-1]
+    return SpatialStateSpace(A.reshape(batch + (N, N)), B.reshape(batch + (N, B.shape[-1])), accel.reshape(batch + (N,)))
 
 
 def state_modes(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> tuple[ModalDynamics, np.ndarray]:
@@ -320,6 +301,8 @@ class RoadGeometry:
     rho: np.ndarray  # (c, c) track correlations
     side_by_side: np.ndarray  # (c, c) 1/2 rho where x_i = x_j
     leads: dict  # direction (+1, -1) -> [(k, j, L)]: corner k a distance L ahead of corner j
+    lead_corners: dict  # direction -> (k, j) of those leads, int arrays, as the kernels take them
+    lead_distances: dict  # direction -> L of those leads, m
 
 
 @lru_cache(maxsize=16)  # 20 us a call, one per part of a transient step of ~200 us (UR5e full car, measured)
@@ -331,7 +314,10 @@ def road_geometry(vehicle) -> RoadGeometry:
     for direction in (1.0, -1.0):
         lead = direction * (x[:, None] - x[None, :])  # lead[k, j] > 0: k ahead of j
         leads[direction] = [(int(k), int(j), float(lead[k, j])) for k, j in zip(*np.nonzero(lead > 0.0))]
-    return RoadGeometry(x, rho, 0.5 * rho * (x[:, None] == x[None, :]), leads)
+    lead_corners = {d: (np.array([k for k, _, _ in pairs], dtype=np.int64), np.array([j for _, j, _ in pairs], dtype=np.int64))
+                    for d, pairs in leads.items()}
+    lead_distances = {d: np.array([lead for _, _, lead in pairs], dtype=float) for d, pairs in leads.items()}
+    return RoadGeometry(x, rho, 0.5 * rho * (x[:, None] == x[None, :]), leads, lead_corners, lead_distances)
 
 
 def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, gain) -> np.ndarray:
@@ -345,14 +331,19 @@ def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, gain) -> np.nda
     """
     q = road_noise_intensity(vehicle.road, speed)
     geometry = road_geometry(vehicle)
-    X = q * B @ geometry.side_by_side
+    leads = geometry.leads[1.0 if speed >= 0.0 else -1.0]
     gains = {}
-    for k, j, lead in geometry.leads[1.0 if speed >= 0.0 else -1.0]:
-        if (k, lead) not in gains:  # a leading corner's response, shared by the corners behind it on both tracks
+    for k, _, lead in leads:  # a leading corner's response, shared by the corners behind it on both tracks
+        if (k, lead) not in gains:
             gains[(k, lead)] = gain(k, lead)
-        X[..., :, j] += q * geometry.rho[k, j] * gains[(k, lead)]
-    XB = X @ np.swapaxes(B, -1, -2)
-    return XB + np.swapaxes(XB, -1, -2)
+    batch, (N, c) = B.shape[:-2], B.shape[-2:]
+    G = np.zeros(batch + (len(leads), N))
+    for e, (k, _, lead) in enumerate(leads):
+        G[..., e, :] = gains[(k, lead)]
+    k, j = geometry.lead_corners[1.0 if speed >= 0.0 else -1.0]
+    B = np.ascontiguousarray(B).reshape(-1, N, c)
+    Q = kernels.delayed_intensity(B, q, geometry.side_by_side, geometry.rho, k, j, G.reshape(len(B), len(leads), N))
+    return Q.reshape(batch + (N, N))
 
 
 def road_noise_intensity_matrix(vehicle, ss: SpatialStateSpace, speed: float, dynamics) -> np.ndarray:
@@ -427,16 +418,14 @@ class SpatialCovariance:
 
 
 def spatial_covariance_from_state(model: SpatialLinearModel, P: np.ndarray) -> SpatialCovariance:
-    """Project a state covariance onto the tip (J P J^T), both measures."""
-    f = model.n_free
-    Pqq, Pvv = P[..., :f, :f], P[..., f:2 * f, f:2 * f]
-    J, Jb = model.tip_jacobian, model.tip_jacobian_body
-
-    def project(G: np.ndarray, C: np.ndarray) -> np.ndarray:
-        X = G @ C @ np.swapaxes(G, -1, -2)
-        return 0.5 * (X + np.swapaxes(X, -1, -2))  # exactly symmetric, as a covariance message must be
-
-    return SpatialCovariance(model, P, project(J, Pqq), project(Jb, Pqq), project(J, Pvv), project(Jb, Pvv))
+    """Project a state covariance onto the tip (J P J^T, exactly symmetric, as a covariance message must be), both
+    measures."""
+    f, N = model.n_free, P.shape[-1]
+    batch = P.shape[:-2]
+    _, _, pose, twist, pose_body, twist_body = kernels.project_state(
+        np.ascontiguousarray(P).reshape(-1, N, N), f, model.tip_jacobian.reshape(-1, 6, f),
+        model.tip_jacobian_body.reshape(-1, 6, f))
+    return SpatialCovariance(model, P, *(X.reshape(batch + (6, 6)) for X in (pose, pose_body, twist, twist_body)))
 
 
 def rest_state_covariance(model: SpatialLinearModel) -> np.ndarray:
@@ -498,14 +487,38 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
     if spec.wheeled and abs(speed) <= REST_SPEED:
         return spatial_covariance_from_state(model, rest_state_covariance(model))
     ss = spatial_state_space(model, speed)
-    if not model.batch_shape:
-        return spatial_covariance_from_state(model, stationary_state(spec, ss, speed,
-                                                                      state_dynamics(model, ss, speed)))
-    modes, ok = state_modes(model, ss, speed)
-    P = stationary_state(spec, ss, speed, modes)
-    for index in zip(*np.nonzero(~ok)):  # ill-conditioned eigenvectors: Bartels-Stewart, pose by pose
-        P[index] = stationary_state(spec, ss.at(index), speed, DenseDynamics(ss.A[index]))
-    return spatial_covariance_from_state(model, P)
+    modes, ok = model.mechanical_modes
+    if spec.wheeled:
+        P, road_ok = _steady_road_state(model, ss, modes, speed)
+        ok = ok & road_ok
+    else:
+        P = stationary_state(spec, ss, speed, modes)
+    if not ok.all():  # ill-conditioned eigenvectors: Bartels-Stewart, pose by pose
+        P = P.reshape((-1,) + P.shape[-2:])
+        for p in np.flatnonzero(~ok):
+            one = ss.pose(p)
+            P[p] = stationary_state(spec, one, speed, DenseDynamics(one.A))
+    return spatial_covariance_from_state(model, P.reshape(ss.A.shape))
+
+
+def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: ModalDynamics,
+                       speed: float) -> tuple[np.ndarray, np.ndarray]:
+    """The modal stationary state of a wheeled model in steady driving (kernels.steady_road_state) and where the
+    modal form was usable (elsewhere P is not computed)."""
+    vehicle = model.spec.vehicle
+    q = road_noise_intensity(vehicle.road, speed)
+    batch, N = ss.A.shape[:-2], ss.A.shape[-1]
+    if q == 0.0:
+        return np.zeros(ss.A.shape), np.ones(batch, dtype=bool)
+    check_eigenvalues(mech.lam, f"model {model.spec.name or model.spec.model!r}")
+    f2 = mech.lam.shape[-1]
+    geometry = road_geometry(vehicle)
+    direction = 1.0 if speed >= 0.0 else -1.0
+    k, j = geometry.lead_corners[direction]
+    P, ok = kernels.steady_road_state(*mech.flat(), ss.A.reshape(-1, N, N), ss.noise_inputs.reshape(-1, N, N - f2),
+                                      vehicle.road.alpha * abs(speed), q, geometry.side_by_side, geometry.rho, k, j,
+                                      geometry.lead_distances[direction], abs(speed), dynamics_settings.COND_LIMIT)
+    return P.reshape(ss.A.shape), ok.reshape(batch)
 
 
 def spatial_mean_deflection(model: SpatialLinearModel, forward_accel: float) -> np.ndarray:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .covariance import REST_SPEED
 from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, delayed_road_intensity, road_geometry,
                       rest_state_covariance, spatial_covariance_from_state, spatial_mean_deflection,
@@ -48,7 +49,8 @@ class SpatialTransientPropagator:
         self._ss_key: tuple | None = None
         self._ss = None
         self._dynamics = None
-        self._lines: dict[tuple[int, float], DelayLine] = {}
+        self._lines: dict[float, DelayLine] = {}  # by how far its corners lead
+        self._leading: dict[float, list[int]] = {}  # the corners that lead by each distance
         self._fastest: tuple = (None, 0.0)  # (model, its mechanical rate, 1/s)
         self._direction = 1.0
         if spec.wheeled:
@@ -99,17 +101,17 @@ class SpatialTransientPropagator:
             road = slice(f2, f2 + self._n_corners)
             # regression of the state on the corners' heights: d y / d r_k with the other heights held
             gain = np.linalg.lstsq(self.P[road, road], self.P[road, :], rcond=None)[0].T
-        self._lines = {}
+        self._lines, self._leading = {}, {}
         for k, _, lead in road_geometry(vehicle).leads[self._direction]:
-            key = (k, lead)
-            if key in self._lines:
-                continue
-            line = DelayLine(key[1], vehicle.road.alpha, ss.A.shape[0])
+            if k not in self._leading.setdefault(lead, []):
+                self._leading[lead].append(k)
+        for lead, corners in self._leading.items():  # one line for every corner that leads by this distance
+            line = DelayLine(lead, vehicle.road.alpha, ss.A.shape[0])
             if steady:
-                line.start_steady(self._dynamics, ss.noise_inputs[:, k], abs(speed), self._direction)
+                line.start_steady(self._dynamics, ss.noise_inputs[:, corners], abs(speed), self._direction)
             else:
-                line.restart(gain[:, k], self._direction)
-            self._lines[key] = line
+                line.restart(gain[:, corners], self._direction)
+            self._lines[lead] = line
 
     def step(self, dt: float, theta, speed: float = 0.0, forward_accel: float = 0.0, *,
              model: SpatialLinearModel | None = None) -> None:
@@ -144,9 +146,8 @@ class SpatialTransientPropagator:
                 Phi_h, gamma_h = discretized[h]
                 pieces.append((Phi_h, self._road_noise(ss, dynamics, Phi_h, speed, h), gamma_h))
             Phi, Qd, gamma = compose_steps(pieces)
-        self.P = Phi @ self.P @ Phi.T + Qd
-        self.P = 0.5 * (self.P + self.P.T)
-        self.mean = Phi @ self.mean + gamma * forward_accel
+        self.P, self.mean = kernels.propagate(self.P, self.mean, np.ascontiguousarray(Phi), np.ascontiguousarray(Qd),
+                                              np.ascontiguousarray(gamma), forward_accel)
         self.time += dt
 
     def _mechanical_rate(self, ss, speed: float) -> float:
@@ -161,8 +162,11 @@ class SpatialTransientPropagator:
         """Qd of one step: every pair's delayed term by the trapezoid rule (X varies within the step, smoothly:
         the step is cut where a line's X jumps, see :meth:`DelayLine.crossing`)."""
         B = ss.noise_inputs
-        averaged = {key: 0.5 * sum(line.advance(dynamics, Phi, abs(speed), dt, B[:, key[0]]))
-                    for key, line in self._lines.items()}
+        averaged = {}
+        for lead, line in self._lines.items():
+            corners = self._leading[lead]
+            mid = 0.5 * sum(line.advance(dynamics, Phi, abs(speed), dt, B[:, corners]))
+            averaged.update({(k, lead): mid[:, i] for i, k in enumerate(corners)})
         if abs(speed) <= REST_SPEED:
             return np.zeros_like(Phi)
         Q = delayed_road_intensity(self.spec.vehicle, B, speed, lambda k, lead: averaged[(k, lead)])

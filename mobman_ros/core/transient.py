@@ -79,7 +79,11 @@ class _ProductQueue:
 
 
 class DelayLine:
-    """Cross-correlation X(t) of the state with the trailing wheel's road innovation."""
+    """Cross-correlation X(t) of the state with the trailing wheel's road innovation.
+
+    X is (n,), or (n, m) for m leading corners at the same distance (their columns share the line's transitions:
+    ``c0`` and ``B_lead`` then carry one column each).
+    """
 
     def __init__(self, wheelbase: float, alpha: float, n: int) -> None:
         self.L = wheelbase
@@ -176,12 +180,11 @@ def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray, modes=None) -> 
     f = J.shape[1]
     if modes is None:
         lam, V = np.linalg.eig(A[:2 * f, :2 * f])
-        modal_inputs = np.linalg.solve(V, B[:2 * f])
+        lam, V = lam.astype(complex), V.astype(complex)
+        W = np.linalg.inv(V)
     else:  # the mechanical block's modes (core.dynamics.ModalDynamics), already at hand
-        lam, V, modal_inputs = modes.lam, modes.V, modes.W @ B[:2 * f]
-    amplitude = np.abs(modal_inputs).max(axis=1) * np.linalg.norm(J @ V[:f], axis=0)
-    share = amplitude / amplitude.max() if amplitude.max() > 0.0 else np.ones(lam.size)
-    return float((np.abs(lam) * np.sqrt(share)).max())
+        lam, V, W = modes.lam, modes.V, modes.W
+    return float(kernels.fastest_felt_rate(lam, V, W, np.ascontiguousarray(B[:2 * f]), np.ascontiguousarray(J)))
 
 
 #: at most this many parts per piece: a node that falls behind steps over longer intervals, and a cost that grew

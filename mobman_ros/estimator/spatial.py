@@ -17,6 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..core.linalg import semidefinite
 from ..core.principal import SpatialPrincipalAxes, principal_axes_3d
 from ..core.spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, spatial_mean_deflection,
                             spatial_stationary_covariance)
@@ -109,13 +110,8 @@ class SpatialEstimate:
 
     def is_valid(self) -> bool:
         """Finite, every covariance positive semi-definite to rounding (a margin of 1e-9 of its largest variance)."""
-        for cov in (self.pose_covariance, self.twist_covariance):
-            if not np.isfinite(cov).all():
-                return False
-            scale = float(np.abs(np.diag(cov)).max())
-            if np.linalg.eigvalsh(cov)[0] < -1e-9 * scale:
-                return False
-        return bool(np.isfinite(self.mean).all())
+        return (semidefinite(self.pose_covariance) and semidefinite(self.twist_covariance)
+                and bool(np.isfinite(self.mean).all()))
 
 
 @dataclass(frozen=True)
@@ -141,13 +137,13 @@ class SpatialCore:
         self._stationary: _Stationary | None = None
 
     def warm_up(self) -> None:
-        """One update of each kind (compiles what the propagator uses on a machine's first run)."""
-        theta = np.zeros(self.spec.n_links)
+        """Throwaway updates of each kind, on a core of their own (loads or compiles every kernel an update uses,
+        checks included: the first one loaded from numba's cache takes ~10 ms)."""
+        theta = [0.0] * self.spec.n_links
         for speed in (0.0, 1.0):
-            prop = SpatialTransientPropagator(self.spec)
-            prop.initialize(theta, speed, forward_accel=0.5)
-            prop.step(0.01, theta, speed + 0.01, 0.5)
-            prop.result().principal
+            core = SpatialCore(self.spec, stationary=self._stationary_mode)
+            for stamp, gap in ((0.0, None), (0.01, 0.01)):
+                core.update(stamp, gap, theta, speed + stamp, 0.5, 0.01, "warm-up", time.perf_counter()).is_valid()
 
     def restart(self) -> None:
         """Forget the propagated state."""

@@ -181,6 +181,19 @@ def linearize(theta, lengths, coms, masses, inertias, mount_x, mount_z, body_mas
 
 
 @_jit
+def _compose(A, B, out):
+    """out = A @ B for 4 x 4 homogeneous transforms (plain loops: a BLAS call costs more at this size)."""
+    for r in range(3):
+        for c in range(4):
+            v = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
+            out[r, c] = v + A[r, 3] if c == 3 else v
+    out[3, 0] = 0.0
+    out[3, 1] = 0.0
+    out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+@_jit
 def spatial_chain(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias):
     """Rigid-body terms of a spatial chain over the base twist and the joints (see core.spatial.chain_kinematics).
 
@@ -209,11 +222,14 @@ def spatial_chain(theta, origins, axes, tip_transform, carrier, transforms, mass
     Jw = np.zeros((3, F))
     Rot = np.zeros((4, 4))
     Rot[3, 3] = 1.0
+    T = np.empty((4, 4))
+    pose = np.empty((4, 4))
+    Iw = np.empty((3, 3))
+    IJ = np.empty((3, F))
     for p in range(P):
-        T = np.eye(4)
-        frames[0] = T
+        frames[0] = np.eye(4)
         for j in range(n):
-            T = T @ origins[j]
+            _compose(frames[j], origins[j], T)
             x, y, z = axes[j, 0], axes[j, 1], axes[j, 2]
             for r in range(3):
                 axes_w[j, r] = T[r, 0] * x + T[r, 1] * y + T[r, 2] * z
@@ -223,18 +239,16 @@ def spatial_chain(theta, origins, axes, tip_transform, carrier, transforms, mass
             Rot[0, 0], Rot[0, 1], Rot[0, 2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
             Rot[1, 0], Rot[1, 1], Rot[1, 2] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
             Rot[2, 0], Rot[2, 1], Rot[2, 2] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
-            T = T @ Rot
-            frames[j + 1] = T
-        tip = frames[n] @ tip_transform
-        tips[p] = tip
+            _compose(T, Rot, frames[j + 1])
+        _compose(frames[n], tip_transform, tips[p])
         for r in range(3):
-            points[p, n, r] = tip[r, 3]
+            points[p, n, r] = tips[p, r, 3]
         for k in range(carrier.size + 1):
             if k < carrier.size:
-                pose = frames[carrier[k] + 1] @ transforms[k]
+                _compose(frames[carrier[k] + 1], transforms[k], pose)
                 last = carrier[k]
             else:
-                pose = tip
+                pose[:, :] = tips[p]
                 last = n - 1
             px, py, pz = pose[0, 3], pose[1, 3], pose[2, 3]
             Jv[:, :] = 0.0
@@ -257,12 +271,92 @@ def spatial_chain(theta, origins, axes, tip_transform, carrier, transforms, mass
                 J[p, :3] = Jv
                 J[p, 3:] = Jw
                 continue
-            R = np.ascontiguousarray(pose[:3, :3])
-            Iw = R @ inertias[k] @ np.ascontiguousarray(R.T)
-            M[p] += masses[k] * (Jv.T @ Jv) + Jw.T @ (Iw @ Jw)
+            # Iw = R I R^T (world axes), then M += m Jv^T Jv + Jw^T Iw Jw over the columns that move the body
+            for a in range(3):
+                for b in range(3):
+                    v = 0.0
+                    for u in range(3):
+                        for w in range(3):
+                            v += pose[a, u] * inertias[k, u, w] * pose[b, w]
+                    Iw[a, b] = v
+            cols = 7 + last
+            for a in range(3):
+                for c2 in range(cols):
+                    IJ[a, c2] = Iw[a, 0] * Jw[0, c2] + Iw[a, 1] * Jw[1, c2] + Iw[a, 2] * Jw[2, c2]
+            m = masses[k]
+            for a in range(cols):
+                for b in range(a, cols):
+                    v = m * (Jv[0, a] * Jv[0, b] + Jv[1, a] * Jv[1, b] + Jv[2, a] * Jv[2, b])
+                    v += Jw[0, a] * IJ[0, b] + Jw[1, a] * IJ[1, b] + Jw[2, a] * IJ[2, b]
+                    M[p, a, b] += v
         for a in range(F):
             for b in range(a + 1, F):
-                v = 0.5 * (M[p, a, b] + M[p, b, a])
-                M[p, a, b] = v
-                M[p, b, a] = v
+                M[p, b, a] = M[p, a, b]
     return M, J, tips, points
+
+
+@_jit
+def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map,
+                      body_inertia, rotation, mount, free, n_body, K, C):
+    """:func:`spatial_chain`, moved to the body, and the free coordinates' blocks (see core.spatial).
+
+    Parameters
+    ----------
+    theta ... inertias : as :func:`spatial_chain`.
+    twist_map : (6 + n, 6 + n) body CG twist and joints -> root twist and joints (identity: a shaken base).
+    body_inertia : (6, 6) the body's own over its CG twist (zeros: a shaken base).
+    rotation : (6, 6) the mount's rotation on [linear; angular] rows; mount : (4, 4) root in the body frame.
+    free : (f,) columns of the free coordinates among [base twist (6), joints (n)]; n_body : how many are the body's.
+    K, C : (f, f) stiffness and damping.
+
+    Returns
+    -------
+    D : (P, f, f) mass (exactly symmetric); A : (P, 2f, 2f) the state matrix of [q, qd], [[0, I], -D^-1 [K, C]]
+    (where D is positive definite); fwd : (P, f) -M_f,vx; base : (P, f, 6) -M_f,base;
+    J, J_body : (P, 6, f) tip [displacement; rotation] per free coordinate (J_body without the body's columns);
+    tip : (P, 4, 4); points : (P, n + 1, 3) in the body (or root) frame; positive : (P,) D positive definite.
+    """
+    M, Jc, tips, pts = spatial_chain(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias)
+    P = M.shape[0]
+    f = free.size
+    D = np.empty((P, f, f))
+    fwd = np.empty((P, f))
+    base = np.empty((P, f, 6))
+    J = np.empty((P, 6, f))
+    J_body = np.empty((P, 6, f))
+    tip = np.empty((P, 4, 4))
+    points = np.empty(pts.shape)
+    positive = np.empty(P, dtype=np.bool_)
+    A = np.zeros((P, 2 * f, 2 * f))
+    KC = np.empty((f, 2 * f))
+    KC[:, :f] = K
+    KC[:, f:] = C
+    T_t = np.ascontiguousarray(twist_map.T)
+    R = np.ascontiguousarray(mount[:3, :3])
+    for p in range(P):
+        Mv = T_t @ M[p] @ twist_map
+        Mv[:6, :6] += body_inertia
+        Jv = rotation @ Jc[p] @ twist_map
+        tip[p] = mount @ tips[p]
+        for i in range(pts.shape[1]):
+            for r in range(3):
+                v = mount[r, 3]
+                for c in range(3):
+                    v += R[r, c] * pts[p, i, c]
+                points[p, i, r] = v
+        for a in range(f):
+            for b in range(f):
+                D[p, a, b] = 0.5 * (Mv[free[a], free[b]] + Mv[free[b], free[a]])
+            fwd[p, a] = -Mv[free[a], 0]
+            for b in range(6):
+                base[p, a, b] = -Mv[free[a], b]
+                J[p, b, a] = Jv[b, free[a]]
+                J_body[p, b, a] = Jv[b, free[a]] if a >= n_body else 0.0
+        positive[p] = _is_positive_definite(D[p], 1e-12)
+        if positive[p]:
+            X = np.linalg.solve(D[p], KC)
+            for a in range(f):
+                A[p, a, f + a] = 1.0
+                for b in range(2 * f):
+                    A[p, f + a, b] = -X[a, b]
+    return D, A, fwd, base, J, J_body, tip, points, positive

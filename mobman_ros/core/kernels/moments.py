@@ -135,3 +135,44 @@ def step_moments(P, mean, Phi, Qd, gamma, accel, J, out):
     _propagate_into(P, mean, Phi, Qd, gamma, accel, P, new_mean)
     mean[:] = new_mean
     _tip_moments_into(P, mean, J, out)
+
+
+@_jit
+def principal_3x3(cov):
+    """Eigen-decomposition of (P, 3, 3) symmetric matrices: (P, 3) variances, largest first, clipped at 0, and
+    (P, 3, 3) right-handed axes (column k the direction of variance k); ``finite`` False if any input is not."""
+    P = cov.shape[0]
+    variances = np.empty((P, 3))
+    axes = np.empty((P, 3, 3))
+    finite = True
+    for p in range(P):
+        C = np.ascontiguousarray(cov[p])
+        if not np.isfinite(C).all():
+            finite = False
+            variances[p] = np.nan
+            axes[p] = np.nan
+            continue
+        values, vectors = np.linalg.eigh(C)  # ascending
+        for k in range(3):
+            variances[p, k] = max(values[2 - k], 0.0)
+            for r in range(3):
+                axes[p, r, k] = vectors[r, 2 - k]
+        a = axes[p]
+        det = (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]) - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+               + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
+        if det < 0.0:
+            for r in range(3):
+                a[r, 2] = -a[r, 2]
+    return variances, axes, finite
+
+
+@_jit
+def semidefinite_to(C, rel_margin):
+    """Whether symmetric C is finite with its smallest eigenvalue >= -rel_margin * max |diag C| (positive
+    semi-definite to rounding)."""
+    if not np.isfinite(C).all():
+        return False
+    scale = 0.0
+    for i in range(C.shape[0]):
+        scale = max(scale, abs(C[i, i]))
+    return np.linalg.eigvalsh(np.ascontiguousarray(C))[0] >= -rel_margin * scale

@@ -1,0 +1,308 @@
+"""A linear system's modal algebra, A = V diag(lam) W (W = V^-1), over a batch (see core.dynamics).
+
+The eigendecomposition itself is numpy's (LAPACK); these loops do the rest
+of a covariance update in a few calls, each over a (P, ...) batch, with
+complex lam (P, N), V and W (P, N, N).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .compiled import jit as _jit
+
+
+@_jit
+def _condition_ok(V, W, limit):
+    """||V||_1 ||W||_1 below ``limit``, everything finite."""
+    n = V.shape[0]
+    nv = 0.0
+    nw = 0.0
+    for j in range(n):
+        sv = 0.0
+        sw = 0.0
+        for i in range(n):
+            sv += abs(V[i, j])
+            sw += abs(W[i, j])
+        nv = max(nv, sv)
+        nw = max(nw, sw)
+    cond = nv * nw
+    return np.isfinite(cond) and cond < limit
+
+
+@_jit
+def inverse_modes(V, limit):
+    """W = V^-1 for each pose and where the modal form is usable (1-norm condition below ``limit``).
+
+    Raises numpy's LinAlgError if some V is exactly singular (the caller then goes pose by pose).
+    """
+    P = V.shape[0]
+    W = np.empty_like(V)
+    ok = np.empty(P, dtype=np.bool_)
+    for p in range(P):
+        W[p] = np.linalg.inv(V[p])
+        ok[p] = _condition_ok(V[p], W[p], limit)
+    return W, ok
+
+
+@_jit
+def _road_modes_into(lam_m, V_m, W_m, A_r, decay, limit, lam, V, W):
+    """One system's modes with its road's (see :func:`road_modes`) into lam, V, W (zeroed); whether usable."""
+    n = lam_m.size
+    c = A_r.shape[1]
+    G = W_m @ np.ascontiguousarray(A_r).astype(np.complex128)
+    for i in range(n):
+        g = 1.0 / (lam_m[i] + decay)
+        for k in range(c):
+            G[i, k] *= g
+    VG = V_m @ G
+    for i in range(n):
+        lam[i] = lam_m[i]
+        for j in range(n):
+            V[i, j] = V_m[i, j]
+            W[i, j] = W_m[i, j]
+        for k in range(c):
+            V[i, n + k] = -VG[i, k]
+            W[i, n + k] = G[i, k]
+    for k in range(c):
+        lam[n + k] = -decay
+        V[n + k, n + k] = 1.0
+        W[n + k, n + k] = 1.0
+    return _condition_ok(V, W, limit)
+
+
+@_jit
+def road_modes(lam_m, V_m, W_m, A, decay, limit):
+    """Modes of (P, N, N) A = [[A_m, A_r], [0, -decay I]] from A_m's (n of them).
+
+    The road modes are at -decay with vectors [-(A_m + decay)^-1 A_r e_k; e_k]: W = [[W_m, G], [0, I]],
+    V = [[V_m, -V_m G], [0, I]], G = W_m A_r / (lam_m + decay). Returns lam, V, W and where usable.
+    """
+    P, n = lam_m.shape
+    N = A.shape[2]
+    lam = np.empty((P, N), dtype=np.complex128)
+    V = np.zeros((P, N, N), dtype=np.complex128)
+    W = np.zeros((P, N, N), dtype=np.complex128)
+    ok = np.empty(P, dtype=np.bool_)
+    for p in range(P):
+        ok[p] = _road_modes_into(lam_m[p], V_m[p], W_m[p], A[p, :n, n:], decay, limit, lam[p], V[p], W[p])
+    return lam, V, W, ok
+
+
+@_jit
+def _response_into(lam, V, W, t, b, out):
+    """out = Re(V diag(e^{lam t}) W b) for one system and one real column b."""
+    n = lam.size
+    w = np.empty(n, dtype=np.complex128)
+    for i in range(n):
+        v = 0j
+        for k in range(n):
+            v += W[i, k] * b[k]
+        w[i] = v * np.exp(lam[i] * t)
+    for i in range(n):
+        v = 0j
+        for k in range(n):
+            v += V[i, k] * w[k]
+        out[i] = v.real
+
+
+@_jit
+def _delayed_intensity_into(B, q, side_by_side, rho, lead_k, lead_j, gains, Q):
+    """One system's :func:`delayed_intensity` into Q."""
+    N, c = B.shape
+    X = q * (B @ side_by_side)
+    for e in range(lead_k.size):
+        k, j = lead_k[e], lead_j[e]
+        for a in range(N):
+            X[a, j] += q * rho[k, j] * gains[e, a]
+    for a in range(N):
+        for b in range(a, N):
+            v = 0.0
+            for j in range(c):
+                v += X[a, j] * B[b, j] + B[a, j] * X[b, j]
+            Q[a, b] = v
+            Q[b, a] = v
+
+
+@_jit
+def delayed_intensity(B, q, side_by_side, rho, lead_k, lead_j, gains):
+    """Q = X B^T + B X^T, X_j = q (sum_k side_by_side_kj B_k + sum_e rho_{k_e j} gains_e) (core.spatial).
+
+    B : (P, N, c) the corners' innovation columns; gains : (P, E, N) the state's response to the leading
+    corner k_e of each lead e, met behind corner j_e.
+    """
+    P, N, c = B.shape
+    Q = np.empty((P, N, N))
+    for p in range(P):
+        _delayed_intensity_into(np.ascontiguousarray(B[p]), q, side_by_side, rho, lead_k, lead_j, gains[p], Q[p])
+    return Q
+
+
+@_jit
+def _lyapunov_into(lam, V, W, Q, out):
+    N = lam.size
+    S = W @ Q.astype(np.complex128) @ np.ascontiguousarray(np.conj(W).T)
+    for i in range(N):
+        for j in range(N):
+            S[i, j] = -S[i, j] / (lam[i] + np.conj(lam[j]))
+    X = V @ S @ np.ascontiguousarray(np.conj(V).T)
+    for i in range(N):
+        for j in range(i, N):
+            v = 0.5 * (X[i, j].real + X[j, i].real)
+            out[i, j] = v
+            out[j, i] = v
+
+
+@_jit
+def modal_lyapunov(lam, V, W, Q):
+    """P of A P + P A^T + Q = 0 for each pose: V [-(W Q W^H)_ij / (lam_i + conj lam_j)] V^H, real symmetric."""
+    P, N = lam.shape
+    out = np.empty((P, N, N))
+    for p in range(P):
+        _lyapunov_into(lam[p], V[p], W[p], np.ascontiguousarray(Q[p]), out[p])
+    return out
+
+
+@_jit
+def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, rho, lead_k, lead_j, lead_L, speed, limit):
+    """Stationary state covariance in steady driving at ``speed`` (m/s, > 0) for each pose: the road's modes
+    (:func:`road_modes`), the delays' gains expm(A L_e / v) B_k, :func:`delayed_intensity` and
+    :func:`modal_lyapunov` in one pass. Returns P (P, N, N) and where the modal form was usable (elsewhere P is
+    not computed)."""
+    P, N, c = B.shape
+    E = lead_k.size
+    out = np.zeros((P, N, N))
+    ok = np.empty(P, dtype=np.bool_)
+    lam = np.empty(N, dtype=np.complex128)
+    V = np.empty((N, N), dtype=np.complex128)
+    W = np.empty((N, N), dtype=np.complex128)
+    gains = np.empty((E, N))
+    Q = np.empty((N, N))
+    for p in range(P):
+        V[:, :] = 0.0
+        W[:, :] = 0.0
+        ok[p] = _road_modes_into(lam_m[p], V_m[p], W_m[p], A[p, :lam_m.shape[1], lam_m.shape[1]:], decay, limit, lam,
+                                 V, W)
+        if not ok[p]:
+            continue
+        Bp = np.ascontiguousarray(B[p])
+        for e in range(E):
+            _response_into(lam, V, W, lead_L[e] / speed, np.ascontiguousarray(Bp[:, lead_k[e]]), gains[e])
+        _delayed_intensity_into(Bp, q, side_by_side, rho, lead_k, lead_j, gains, Q)
+        _lyapunov_into(lam, V, W, Q, out[p])
+    return out, ok
+
+
+@_jit
+def _phi1(z, t, growth):
+    """(e^{z t} - 1) / z with its limit t at z = 0, ``growth`` = e^{z t}: below |z t| = 1e-4 by its series
+    (error under 5e-14 of it), above by the difference (rounding under 1e-12)."""
+    zt = z * t
+    if abs(zt) < 1e-4:
+        return t * (1.0 + zt * (0.5 + zt / 6.0))
+    return (growth - 1.0) / z
+
+
+@_jit
+def _transition_into(lam, V, W, t, out):
+    N = lam.size
+    VE = np.empty((N, N), dtype=np.complex128)
+    for j in range(N):
+        e = np.exp(lam[j] * t)
+        for i in range(N):
+            VE[i, j] = V[i, j] * e
+    out[:, :] = (VE @ W).real
+
+
+@_jit
+def _through_into(V, W, weights, b, out):
+    Wb = W @ b.astype(np.complex128)
+    for i in range(Wb.shape[0]):
+        for c in range(Wb.shape[1]):
+            Wb[i, c] *= weights[i]
+    out[:, :] = (V @ Wb).real
+
+
+@_jit
+def modal_transition(lam, V, W, t):
+    """(P, N, N) expm(A t) = Re(V diag(e^{lam t}) W)."""
+    P, N = lam.shape
+    out = np.empty((P, N, N))
+    for p in range(P):
+        _transition_into(lam[p], V[p], W[p], t, out[p])
+    return out
+
+
+@_jit
+def modal_through(V, W, weights, b):
+    """(P, N, k) Re(V diag(weights) W b) for real (P, N, k) b and complex (P, N) weights."""
+    P, N, k = b.shape
+    out = np.empty((P, N, k))
+    for p in range(P):
+        _through_into(V[p], W[p], weights[p], np.ascontiguousarray(b[p]), out[p])
+    return out
+
+
+@_jit
+def modal_discretize(lam, V, W, t, b):
+    """expm(A t) (P, N, N) and the zero-order-hold input int_0^t expm(A s) ds b (P, N, k) for real (P, N, k) b."""
+    P, N, k = b.shape
+    Phi = np.empty((P, N, N))
+    gamma = np.empty((P, N, k))
+    weights = np.empty(N, dtype=np.complex128)
+    for p in range(P):
+        _transition_into(lam[p], V[p], W[p], t, Phi[p])
+        for i in range(N):
+            weights[i] = _phi1(lam[p, i], t, np.exp(lam[p, i] * t))
+        _through_into(V[p], W[p], weights, np.ascontiguousarray(b[p]), gamma[p])
+    return Phi, gamma
+
+
+@_jit
+def modal_noise(lam, V, W, Q, t):
+    """(P, N, N) int_0^t expm(A s) Q expm(A s)^T ds = V [(W Q W^H)_ij phi1(lam_i + conj lam_j, t)] V^H, real
+    symmetric."""
+    P, N = lam.shape
+    out = np.empty((P, N, N))
+    e = np.empty(N, dtype=np.complex128)
+    for p in range(P):
+        Wp = W[p]
+        S = Wp @ np.ascontiguousarray(Q[p]).astype(np.complex128) @ np.ascontiguousarray(np.conj(Wp).T)
+        for i in range(N):
+            e[i] = np.exp(lam[p, i] * t)
+        for i in range(N):
+            for j in range(N):
+                S[i, j] *= _phi1(lam[p, i] + np.conj(lam[p, j]), t, e[i] * np.conj(e[j]))
+        X = V[p] @ S @ np.ascontiguousarray(np.conj(V[p]).T)
+        for i in range(N):
+            for j in range(i, N):
+                v = 0.5 * (X[i, j].real + X[j, i].real)
+                out[p, i, j] = v
+                out[p, j, i] = v
+    return out
+
+
+@_jit
+def fastest_felt_rate(lam, V, W, B, J):
+    """max_k |lam_k| sqrt(s_k) for one system's modes (core.transient.mechanical_rate): s_k is mode k's tip
+    amplitude, max_w |(W B)_kw| ||J V_k||, over the largest mode's. B : (N, w) real inputs; J : (r, f) tip rows on
+    the first f states."""
+    N = lam.size
+    r, f = J.shape
+    WB = W @ np.ascontiguousarray(B).astype(np.complex128)
+    JV = J.astype(np.complex128) @ np.ascontiguousarray(V[:f, :])
+    amplitude = np.empty(N)
+    for k in range(N):
+        a = 0.0
+        for w in range(WB.shape[1]):
+            a = max(a, abs(WB[k, w]))
+        n2 = 0.0
+        for i in range(r):
+            n2 += abs(JV[i, k]) ** 2
+        amplitude[k] = a * np.sqrt(n2)
+    top = amplitude.max()
+    rate = 0.0
+    for k in range(N):
+        share = amplitude[k] / top if top > 0.0 else 1.0
+        rate = max(rate, abs(lam[k]) * np.sqrt(share))
+    return rate
