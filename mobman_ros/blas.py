@@ -16,8 +16,10 @@ def one_blas_thread() -> None:
     LAPACK calls go through it (numba binds scipy's BLAS), so it is loaded here first: a limit reaches only the
     libraries loaded when it is set.
     """
-    import numpy  # noqa: F401  (loads numpy's BLAS)
-    import scipy.linalg  # noqa: F401  (loads scipy's)
+    import importlib
+
     from threadpoolctl import threadpool_limits
 
+    for module in ("numpy", "scipy.linalg"):  # each loads its BLAS
+        importlib.import_module(module)
     threadpool_limits(1, user_api="blas")

@@ -270,9 +270,8 @@ def _marker_array(markers: list) -> bytes:
 
 
 def warm_up() -> None:
-    """Build rosbags' serialisers of the per-estimate types (~0.3 s on a first call) and import scipy's rotations
-    (~0.1 s) now, not on the first estimate: a node busy with that would lose the inputs that queue meanwhile."""
-    _quaternion(np.eye(3))
+    """Build rosbags' serialisers of the per-estimate types (~0.3 s on a first call) now, not on the first
+    estimate: a node busy with that would lose the inputs that queue meanwhile."""
     stamp = (0, 0)
     pose_payload(stamp, "", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), np.zeros(36))
     twist_payload(stamp, "", np.zeros(36))
@@ -316,12 +315,38 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
     ])
 
 
+# The quaternions are written out here, not taken from scipy's Rotation: a spatial estimate's three payloads
+# 100 -> 35 us, ~8 % of a UR5e node's update (checked against scipy in test_messages)
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
-    """(x, y, z, w), w >= 0, of a rotation matrix orthonormal to rounding (the chain's, eigh's axes)."""
-    from scipy.spatial.transform import Rotation
+    """(x, y, z, w), w >= 0, of a rotation matrix orthonormal to rounding (the chain's, eigh's axes): Shepperd's
+    method, from the largest of the four squared components."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(R, dtype=float).tolist()
+    trace = m00 + m11 + m22
+    if trace >= max(m00, m11, m22):
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = ((m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s)
+    elif m00 >= m11 and m00 >= m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
+    elif m11 >= m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        q = ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        q = ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
+    return q if q[3] >= 0.0 else tuple(-v for v in q)
 
-    # assume_valid skips scipy's orthonormalisation: 145 -> 30 us, a tenth of a UR5e node update
-    return tuple(float(v) for v in Rotation.from_matrix(R, assume_valid=True).as_quat(canonical=True))
+
+def _turned(rotation_vector, q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    """The quaternion of a small rotation (a rotation vector, rad, in the same axes) applied after q; w >= 0."""
+    a, b, c = (float(v) for v in rotation_vector)
+    angle = math.sqrt(a * a + b * b + c * c)
+    k = 0.5 - angle * angle / 48.0 if angle < 1e-4 else math.sin(0.5 * angle) / angle  # sin(angle / 2) / angle
+    pw, px, py, pz = math.cos(0.5 * angle), k * a, k * b, k * c
+    x, y, z, w = q
+    out = (pw * x + px * w + py * z - pz * y, pw * y - px * z + py * w + pz * x,
+           pw * z + px * y - py * x + pz * w, pw * w - px * x - py * y - pz * z)
+    return out if out[3] >= 0.0 else tuple(-v for v in out)
 
 
 def spatial_estimate_payloads(est: SpatialEstimate, frame_id: str) -> tuple[bytes, bytes, bytes]:
@@ -332,8 +357,8 @@ def spatial_estimate_payloads(est: SpatialEstimate, frame_id: str) -> tuple[byte
     * principal: Vector3Stamped of the major, middle and minor variances, m^2 (the axes: the ellipsoid marker).
     """
     stamp = stamp_parts(est.stamp)
-    return (pose_payload(stamp, frame_id, est.tip_position, _quaternion(est.tip_orientation),
-                         est.pose_covariance.ravel()),
+    orientation = _turned(est.mean[3:], _quaternion(est.nominal_tip[:3, :3]))
+    return (pose_payload(stamp, frame_id, est.tip_position, orientation, est.pose_covariance.ravel()),
             twist_payload(stamp, frame_id, est.twist_covariance.ravel()),
             vector3_payload(stamp, frame_id, est.principal.variances))
 

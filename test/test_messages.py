@@ -174,3 +174,25 @@ def test_spatial_pose_and_ellipsoid_orientations():
     np.testing.assert_allclose(matrix(sphere.pose.orientation), out.principal.axes, atol=1e-12)
     np.testing.assert_allclose([sphere.scale.x, sphere.scale.y, sphere.scale.z],
                                2 * 3.0 * 10.0 * np.sqrt(out.principal.variances), rtol=1e-12)
+
+
+def test_quaternions_equal_scipys():
+    """The pose's quaternions against scipy's Rotation: from matrices (every branch of Shepperd's method: turns
+    near 0 and pi about each axis, random ones) and a small rotation vector applied after; w >= 0."""
+    from scipy.spatial.transform import Rotation
+
+    from mobman_ros.messages import _quaternion, _turned
+
+    rng = np.random.default_rng(2)
+    vectors = [np.zeros(3)] + [np.pi * (1 - 1e-9) * e for e in np.eye(3)] + [0.1 * e for e in np.eye(3)]
+    vectors += list(Rotation.random(200, random_state=3).as_rotvec())
+    for v in vectors:
+        R = Rotation.from_rotvec(v)
+        want = R.as_quat(canonical=True)
+        np.testing.assert_allclose(_quaternion(R.as_matrix()), want if want[3] > 1e-12 else np.abs(want),
+                                   atol=1e-12)
+        for small in (rng.normal(scale=1e-3, size=3), rng.normal(scale=1e-6, size=3), np.zeros(3)):
+            got = np.array(_turned(small, _quaternion(R.as_matrix())))
+            ref = (Rotation.from_rotvec(small) * R).as_quat()
+            assert got[3] >= 0.0
+            np.testing.assert_allclose(got, ref * np.sign(ref @ got), atol=1e-12)

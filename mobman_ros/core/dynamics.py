@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dgeev
 
 from . import kernels
 from .errors import NoStationaryCovarianceError, NumericalError
@@ -136,23 +137,31 @@ class DenseDynamics:
 
 def mechanical_modes(A: np.ndarray) -> tuple[ModalDynamics, np.ndarray]:
     """Modes of (..., N, N) A and (...,) where they are usable (False: use :class:`DenseDynamics` there)."""
+    if not np.isfinite(A).all():
+        raise NumericalError("state matrix: non-finite entries")
+    batch, n = A.shape[:-2], A.shape[-1]
+    flat = A.reshape(-1, n, n)
+    P = flat.shape[0]
+    wr, wi, vr = np.empty((P, n)), np.empty((P, n)), np.empty((P, n, n))
+    converged = np.empty(P, dtype=bool)
+    for p in range(P):  # LAPACK's own eig, not numpy's wrapper: a UR5e full car's stationary update 340 -> 315 us
+        wr[p], wi[p], _, vr[p], info = dgeev(flat[p], compute_vl=0)
+        converged[p] = info == 0
     try:
-        lam, V = np.linalg.eig(A)
-    except np.linalg.LinAlgError as err:  # non-finite entries
-        raise NumericalError(f"state matrix: {err}") from err
-    lam, V = lam.astype(complex, copy=False), V.astype(complex, copy=False)  # (real when every mode is)
-    batch, n = lam.shape[:-1], lam.shape[-1]
-    flat = V.reshape(-1, n, n)
-    try:
-        W, ok = kernels.inverse_modes(flat, COND_LIMIT)
+        lam, V, W, ok = kernels.real_modes(wr, wi, vr, converged, COND_LIMIT)
     except np.linalg.LinAlgError:  # exactly defective somewhere in the batch: one by one
-        W, ok = np.full_like(flat, np.nan), np.zeros(flat.shape[0], dtype=bool)
-        for p in range(flat.shape[0]):
+        lam, V = np.empty((P, n), dtype=complex), np.empty((P, n, n), dtype=complex)
+        W, ok = np.full_like(V, np.nan), np.zeros(P, dtype=bool)
+        for p in range(P):
+            one = slice(p, p + 1)
             try:
-                W[p:p + 1], ok[p:p + 1] = kernels.inverse_modes(flat[p:p + 1], COND_LIMIT)
+                lam[one], V[one], W[one], ok[one] = kernels.real_modes(wr[one], wi[one], vr[one], converged[one],
+                                                                       COND_LIMIT)
             except np.linalg.LinAlgError:
-                pass
-    return ModalDynamics(lam, V, W.reshape(V.shape)), ok.reshape(batch)
+                lam[one], V[one], _, _ = kernels.real_modes(wr[one], wi[one], vr[one], np.zeros(1, dtype=bool),
+                                                            COND_LIMIT)
+    return (ModalDynamics(lam.reshape(batch + (n,)), V.reshape(batch + (n, n)), W.reshape(batch + (n, n))),
+            ok.reshape(batch))
 
 
 def with_road_modes(mech: ModalDynamics, A: np.ndarray, decay: float) -> tuple[ModalDynamics, np.ndarray]:

@@ -65,21 +65,21 @@ class SpatialPrincipalAxes(_PrincipalVariances):
 def principal_axes_3d(cov: np.ndarray) -> SpatialPrincipalAxes:
     """Principal variances (major, middle, minor) and a right-handed eigenvector frame of (..., 3, 3) covariances.
 
-    Raises
-    ------
-    ValueError
-        If the trailing shape is not (3, 3).
-    NumericalError
-        If values are not finite.
+    Raises ValueError and NumericalError as :func:`principal_axes` does, for a trailing shape other than (3, 3).
     """
+    batch, (variances, axes) = _decomposed(cov, 3, kernels.principal_3x3)
+    return SpatialPrincipalAxes(variances.reshape(batch + (3,)), axes.reshape(batch + (3, 3)))
+
+
+def _decomposed(cov, n: int, kernel) -> tuple[tuple[int, ...], tuple[np.ndarray, np.ndarray]]:
+    """The batch shape of (..., n, n) covariances and ``kernel``'s two outputs over them, checked."""
     cov = np.asarray(cov, dtype=float)
-    if cov.shape[-2:] != (3, 3):
-        raise ValueError(f"expected (..., 3, 3) covariances, got shape {cov.shape}")
-    batch = cov.shape[:-2]
-    variances, axes, finite = kernels.principal_3x3(np.ascontiguousarray(cov).reshape(-1, 3, 3))
+    if cov.shape[-2:] != (n, n):
+        raise ValueError(f"expected (..., {n}, {n}) covariances, got shape {cov.shape}")
+    *out, finite = kernel(np.ascontiguousarray(cov).reshape(-1, n, n))
     if not finite:
         raise NumericalError("covariance contains non-finite values")
-    return SpatialPrincipalAxes(variances.reshape(batch + (3,)), axes.reshape(batch + (3, 3)))
+    return cov.shape[:-2], tuple(out)
 
 
 def principal_axes(cov: np.ndarray) -> PrincipalAxes:
@@ -96,13 +96,7 @@ def principal_axes(cov: np.ndarray) -> PrincipalAxes:
     NumericalError
         If values are not finite.
     """
-    cov = np.asarray(cov, dtype=float)
-    if cov.shape[-2:] != (2, 2):
-        raise ValueError(f"expected (..., 2, 2) covariances, got shape {cov.shape}")
-    batch = cov.shape[:-2]
-    variances, angle, finite = kernels.principal_2x2(np.ascontiguousarray(cov).reshape(-1, 2, 2))
-    if not finite:
-        raise NumericalError("covariance contains non-finite values")
+    batch, (variances, angle) = _decomposed(cov, 2, kernels.principal_2x2)
     return PrincipalAxes(variances.reshape(batch + (2,)), angle.reshape(batch))
 
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from . import kernels
 from .chain import Chain
+from .covariance import REST_SPEED
 from .spatial_spec import BODY_COLUMNS
 from . import dynamics as dynamics_settings
 from .dynamics import DenseDynamics, ModalDynamics, mechanical_modes, with_road_modes
@@ -477,8 +478,6 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
     ModelSpecError
         If ``theta`` or ``speed`` is malformed.
     """
-    from .covariance import REST_SPEED
-
     speed = float(speed)
     if not np.isfinite(speed):
         raise ModelSpecError("speed", f"must be finite, got {speed}")

@@ -48,34 +48,68 @@ class _Step:
 
 
 class _ProductQueue:
-    """FIFO of transition matrices with the ordered product newest @ ... @ oldest."""
+    """FIFO of transition matrices with the ordered product newest @ ... @ oldest.
+
+    Steps are grouped into blocks of BLOCK: a two-stack queue over the blocks' products (amortised O(1)) and,
+    within the oldest block, its suffix products. A pop then costs at most BLOCK + len / BLOCK matrix products,
+    not len: reversing a whole stack of steps at once held a UR5e node's update up to 4 ms every few hundred
+    steps (the line's window holds L / (v dt) steps), which dropped the joint states that queued meanwhile.
+    """
+
+    BLOCK = 32
 
     def __init__(self, n: int) -> None:
         self._eye = np.eye(n)
-        self._front: list[tuple[_Step, np.ndarray]] = []  # top = oldest; agg of itself and newer in front
-        self._back: list[_Step] = []
+        self._open: list[_Step] = []  # the newest steps, not yet a block
+        self._open_agg = self._eye
+        self._back: list[tuple[list[_Step], np.ndarray]] = []  # closed blocks, newest last, with their products
         self._back_agg = self._eye
+        self._front: list[tuple[list[_Step], np.ndarray]] = []  # top = oldest; agg of itself and newer in front
+        self._head: list[_Step] = []  # the oldest block's remaining steps, newest first (popped from the end)
+        self._head_aggs: list[np.ndarray] = []  # product of each step and those newer in the head block
+        self._length = 0
 
     def __len__(self) -> int:
-        return len(self._front) + len(self._back)
+        return self._length
 
     def push(self, step: _Step) -> None:
-        self._back.append(step)
-        self._back_agg = step.Phi @ self._back_agg
+        self._open.append(step)
+        self._open_agg = step.Phi @ self._open_agg
+        self._length += 1
+        if len(self._open) == self.BLOCK:
+            self._back.append((self._open, self._open_agg))
+            self._back_agg = self._open_agg @ self._back_agg
+            self._open, self._open_agg = [], self._eye
 
     def pop(self) -> _Step:
-        if not self._front:
+        if not self._head:
+            self._next_head()
+        self._head_aggs.pop()
+        self._length -= 1
+        return self._head.pop()
+
+    def _next_head(self) -> None:
+        if not self._front and self._back:
             agg = self._eye
-            for step in reversed(self._back):  # newest first
-                agg = agg @ step.Phi
-                self._front.append((step, agg))
-            self._back.clear()
-            self._back_agg = self._eye
-        return self._front.pop()[0]
+            for block, block_agg in reversed(self._back):  # newest first
+                agg = agg @ block_agg
+                self._front.append((block, agg))
+            self._back, self._back_agg = [], self._eye
+        if self._front:
+            block = self._front.pop()[0]
+        else:  # only the open steps are left
+            block, self._open, self._open_agg = self._open, [], self._eye
+        self._head = block[::-1]
+        agg, self._head_aggs = self._eye, []
+        for step in block[::-1]:  # newest first: the suffix products
+            agg = agg @ step.Phi
+            self._head_aggs.append(agg)
 
     def product(self) -> np.ndarray:
-        front = self._front[-1][1] if self._front else self._eye
-        return self._back_agg @ front
+        out = self._open_agg @ self._back_agg
+        if self._front:
+            out = out @ self._front[-1][1]
+        return out @ self._head_aggs[-1] if self._head_aggs else out
 
 
 class DelayLine:

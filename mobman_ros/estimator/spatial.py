@@ -72,13 +72,6 @@ class SpatialEstimate:
         return self.nominal_tip[:3, 3] + self.mean[:3]
 
     @property
-    def tip_orientation(self) -> np.ndarray:
-        """(3, 3) the tip frame's rotation, the mean small rotation (a rotation vector) applied."""
-        from scipy.spatial.transform import Rotation
-
-        return Rotation.from_rotvec(self.mean[3:]).as_matrix() @ self.nominal_tip[:3, :3]
-
-    @property
     def principal_variances(self) -> np.ndarray:
         return self.principal.variances
 

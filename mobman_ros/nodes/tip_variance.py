@@ -15,6 +15,7 @@ in a plain environment, ``tip_variance --ros-args --params-file FILE``.
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -259,9 +260,13 @@ class TipVarianceNode(Node):
                 self._excitation = OnlineRoadExcitation(spec.road.variance, self._excitation_settings)
             else:  # the estimate is the road's own variance: its scale follows the new model file's
                 self._excitation.model_variance = spec.road.variance
+        ready = self.estimator.warm_up()
+        # what start-up built (modules, compiled kernels, the model) is never scanned by the collector again: a
+        # full collection over it held a UR5e node's update ~100 ms, a burst of lost joint states
+        gc.collect()
+        gc.freeze()
         self.get_logger().info(f"model {spec.name or spec.model} ({spec.n_links} joints: "
-                               f"{', '.join(spec.joint_names)}), numerical kernels ready in "
-                               f"{self.estimator.warm_up():.1f} s")
+                               f"{', '.join(spec.joint_names)}), numerical kernels ready in {ready:.1f} s")
 
     def _run_estimator(self, spec) -> None:
         """Estimate with ``spec`` from the next joint state on (the model file's, or a shaken base's with the

@@ -103,3 +103,22 @@ def test_an_undamped_mode_is_named():
     modes, _ = mechanical_modes(A)
     with pytest.raises(NoStationaryCovarianceError, match="undamped"):
         modes.check_stable("the test model")
+
+
+def test_modes_of_a_matrix_with_real_and_complex_eigenvalues_equal_numpys():
+    """LAPACK's real output made complex as numpy's eig does: the same eigenvalues in the same order, the pairs
+    conjugate, V diag(lam) W = A; a non-finite matrix is named, not solved."""
+    from mobman_ros.core.errors import NumericalError
+
+    rng = np.random.default_rng(7)
+    A = np.zeros((7, 7))
+    A[:4, :4] = damped_system(2, 3)  # two complex pairs
+    A[4:, 4:] = np.diag([-1.0, -2.5, -4.0]) + np.triu(rng.normal(size=(3, 3)), 1)  # three real modes
+    A[:4, 4:] = rng.normal(size=(4, 3))
+    modes, ok = mechanical_modes(A)
+    assert ok
+    np.testing.assert_allclose(modes.lam, np.linalg.eigvals(A), rtol=1e-12)
+    np.testing.assert_allclose(modes.V @ np.diag(modes.lam) @ modes.W, A, rtol=0, atol=1e-12)
+    assert np.sum(modes.lam.imag != 0.0) == 4 and np.allclose(modes.V[:, modes.lam.imag == 0.0].imag, 0.0)
+    with pytest.raises(NumericalError, match="non-finite"):
+        mechanical_modes(np.full((3, 3), np.nan))

@@ -129,3 +129,17 @@ def test_lyapunov_names_an_undamped_mode():
     A = np.array([[0.0, 1.0], [-4.0, 0.0]])  # an undamped oscillator: lambda_i + lambda_j = 0
     with pytest.raises(NoStationaryCovarianceError, match="undamped"):
         solve_lyapunov_batched(A, np.diag([0.0, 1.0]))
+
+
+def test_semidefinite_to_rounding():
+    """PSD with a margin of 1e-9 of the largest variance: rounding passes, a real negative direction fails."""
+    from mobman_ros.core.linalg import semidefinite
+
+    Q, _ = np.linalg.qr(RNG.standard_normal((6, 6)))
+    for smallest, want in ((0.0, True), (-1e-13, True), (-1e-7, False), (1e-3, True)):
+        cov = Q @ np.diag([4.0, 2.0, 1.0, 0.5, 0.1, smallest]) @ Q.T
+        assert semidefinite(0.5 * (cov + cov.T)) is want, smallest
+    assert semidefinite(np.zeros((6, 6)))
+    bad = np.eye(6)
+    bad[2, 3] = bad[3, 2] = np.nan
+    assert not semidefinite(bad)

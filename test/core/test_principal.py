@@ -43,3 +43,26 @@ def test_rejects_bad_shapes():
 
     with pytest.raises(NumericalError, match="non-finite"):
         principal_axes(np.full((2, 2), np.nan))
+
+
+def test_3d_against_eigh():
+    """Variances largest first, each axis an eigenvector of its variance, the frame right-handed."""
+    from mobman_ros.core.principal import principal_axes_3d
+
+    rng = np.random.default_rng(1)
+    X = rng.standard_normal((300, 3, 3))
+    cov = (X @ np.swapaxes(X, -1, -2)).reshape(30, 10, 3, 3)
+    pa = principal_axes_3d(cov)
+    assert pa.variances.shape == (30, 10, 3) and pa.axes.shape == (30, 10, 3, 3)
+    w = np.linalg.eigvalsh(cov)
+    np.testing.assert_allclose(pa.variances, w[..., ::-1], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(cov @ pa.axes, pa.axes * pa.variances[..., None, :], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(pa.axes), 1.0, rtol=1e-12)
+    rank_one = principal_axes_3d(np.outer([1.0, 2.0, 2.0], [1.0, 2.0, 2.0]))
+    assert rank_one.variances[0] == pytest.approx(9.0) and rank_one.variances[1:].min() >= 0.0  # never negative
+    with pytest.raises(ValueError):
+        principal_axes_3d(np.eye(2))
+    from mobman_ros.core.errors import NumericalError
+
+    with pytest.raises(NumericalError, match="non-finite"):
+        principal_axes_3d(np.full((3, 3), np.inf))

@@ -219,3 +219,25 @@ def test_accelerating_half_car_steps_as_finely_as_the_delay_turns(half_car):
     ref = drive(1e-4)
     d = np.sqrt(np.diag(ref))
     assert np.abs((drive(1 / 60) - ref) / np.outer(d, d)).max() < 1e-3
+
+
+def test_the_delay_lines_product_queue_against_the_plain_product():
+    """First in, first out, and its product newest @ ... @ oldest equal to multiplying the held steps out, through
+    pushes and pops in runs of every length across its blocks (a steady window, a shrinking, a growing one)."""
+    from mobman_ros.core.transient import _ProductQueue, _Step
+
+    rng = np.random.default_rng(4)
+    queue, held = _ProductQueue(3), []
+    runs = [(1, 1)] * 40 + [(3, 0), (0, 2)] * 30 + [(70, 0), (0, 65), (100, 100), (0, 35)] + [(2, 1)] * 50
+    for pushes, pops in runs:
+        for _ in range(pushes):
+            step = _Step(0.0, 0.0, None, 1.0, np.eye(3) + 0.3 * rng.normal(size=(3, 3)))
+            queue.push(step)
+            held.append(step)
+        for _ in range(pops):
+            assert queue.pop() is held.pop(0)
+        assert len(queue) == len(held)
+        want = np.eye(3)
+        for step in held:
+            want = step.Phi @ want
+        np.testing.assert_allclose(queue.product(), want, rtol=1e-12, atol=1e-12 * np.abs(want).max())

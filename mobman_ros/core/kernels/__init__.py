@@ -15,15 +15,15 @@ specs; the modules that call them own shapes, names and error messages.
 from .chain import chain_model, linearize, partition_free, spatial_chain, spatial_linearize
 from .expm import expm, expm_batched, van_loan
 from .lyapunov import lyapunov, project_covariance, project_state, stationary_solution
-from .modal import (delayed_intensity, fastest_felt_rate, inverse_modes, modal_discretize, modal_lyapunov, modal_noise,
-                    modal_through, modal_transition, road_modes, steady_road_state)
+from .modal import (delayed_intensity, fastest_felt_rate, modal_discretize, modal_lyapunov, modal_noise,
+                    modal_through, modal_transition, real_modes, road_modes, steady_road_state)
 from .moments import (TIP_MOMENTS_SIZE, principal_2x2, principal_3x3, propagate, semidefinite_to, step_moments,
                       tip_moments)
 from .statespace import noise_covariance, state_matrices
 
 __all__ = ["TIP_MOMENTS_SIZE", "chain_model", "delayed_intensity", "expm", "expm_batched", "fastest_felt_rate",
-           "inverse_modes", "linearize", "lyapunov", "modal_discretize", "modal_lyapunov", "modal_noise",
+           "linearize", "lyapunov", "modal_discretize", "modal_lyapunov", "modal_noise",
            "modal_through", "modal_transition", "noise_covariance", "partition_free", "principal_2x2", "principal_3x3",
-           "project_covariance", "project_state", "propagate", "road_modes", "semidefinite_to", "spatial_chain",
+           "project_covariance", "project_state", "propagate", "real_modes", "road_modes", "semidefinite_to", "spatial_chain",
            "spatial_linearize", "state_matrices", "stationary_solution", "steady_road_state", "step_moments",
            "tip_moments", "van_loan"]

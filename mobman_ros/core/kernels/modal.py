@@ -31,18 +31,41 @@ def _condition_ok(V, W, limit):
 
 
 @_jit
-def inverse_modes(V, limit):
-    """W = V^-1 for each pose and where the modal form is usable (1-norm condition below ``limit``).
+def real_modes(wr, wi, vr, converged, limit):
+    """Modes of real matrices from LAPACK dgeev's real output, for each pose: lam = wr + i wi, V the complex
+    eigenvectors (a pair wi_j > 0, wi_{j+1} < 0 keeps vr_j +- i vr_{j+1}, as numpy's eig), W = V^-1, and where
+    the modal form is usable (dgeev ``converged`` and the 1-norm condition of V below ``limit``).
 
-    Raises numpy's LinAlgError if some V is exactly singular (the caller then goes pose by pose).
+    wr, wi : (P, N); vr : (P, N, N) eigenvectors as columns. Raises numpy's LinAlgError if some V is exactly
+    singular (the caller then goes pose by pose).
     """
-    P = V.shape[0]
-    W = np.empty_like(V)
+    P, N = wr.shape
+    lam = np.empty((P, N), dtype=np.complex128)
+    V = np.empty((P, N, N), dtype=np.complex128)
+    W = np.empty((P, N, N), dtype=np.complex128)
     ok = np.empty(P, dtype=np.bool_)
     for p in range(P):
-        W[p] = np.linalg.inv(V[p])
-        ok[p] = _condition_ok(V[p], W[p], limit)
-    return W, ok
+        j = 0
+        while j < N:
+            if wi[p, j] != 0.0 and j + 1 < N:
+                for i in range(N):
+                    V[p, i, j] = vr[p, i, j] + 1j * vr[p, i, j + 1]
+                    V[p, i, j + 1] = vr[p, i, j] - 1j * vr[p, i, j + 1]
+                lam[p, j] = wr[p, j] + 1j * wi[p, j]
+                lam[p, j + 1] = wr[p, j + 1] + 1j * wi[p, j + 1]
+                j += 2
+            else:
+                for i in range(N):
+                    V[p, i, j] = vr[p, i, j]
+                lam[p, j] = wr[p, j]
+                j += 1
+        if converged[p]:
+            W[p] = np.linalg.inv(V[p])
+            ok[p] = _condition_ok(V[p], W[p], limit)
+        else:
+            W[p] = np.nan
+            ok[p] = False
+    return lam, V, W, ok
 
 
 @_jit
@@ -90,23 +113,6 @@ def road_modes(lam_m, V_m, W_m, A, decay, limit):
 
 
 @_jit
-def _response_into(lam, V, W, t, b, out):
-    """out = Re(V diag(e^{lam t}) W b) for one system and one real column b."""
-    n = lam.size
-    w = np.empty(n, dtype=np.complex128)
-    for i in range(n):
-        v = 0j
-        for k in range(n):
-            v += W[i, k] * b[k]
-        w[i] = v * np.exp(lam[i] * t)
-    for i in range(n):
-        v = 0j
-        for k in range(n):
-            v += V[i, k] * w[k]
-        out[i] = v.real
-
-
-@_jit
 def _delayed_intensity_into(B, q, side_by_side, rho, lead_k, lead_j, gains, Q):
     """One system's :func:`delayed_intensity` into Q."""
     N, c = B.shape
@@ -139,18 +145,31 @@ def delayed_intensity(B, q, side_by_side, rho, lead_k, lead_j, gains):
 
 
 @_jit
-def _lyapunov_into(lam, V, W, Q, out):
-    N = lam.size
-    S = W @ Q.astype(np.complex128) @ np.ascontiguousarray(np.conj(W).T)
-    for i in range(N):
-        for j in range(N):
-            S[i, j] = -S[i, j] / (lam[i] + np.conj(lam[j]))
+def _modal_intensity(W, Q):
+    """W Q W^H of a real (N, N) Q: the intensity in the modes' coordinates."""
+    return W @ Q.astype(np.complex128) @ np.ascontiguousarray(np.conj(W).T)
+
+
+@_jit
+def _real_back_into(V, S, out):
+    """out = Re(V S V^H) for a Hermitian S, exactly symmetric."""
     X = V @ S @ np.ascontiguousarray(np.conj(V).T)
+    N = V.shape[0]
     for i in range(N):
         for j in range(i, N):
             v = 0.5 * (X[i, j].real + X[j, i].real)
             out[i, j] = v
             out[j, i] = v
+
+
+@_jit
+def _lyapunov_into(lam, V, W, Q, out):
+    N = lam.size
+    S = _modal_intensity(W, Q)
+    for i in range(N):
+        for j in range(N):
+            S[i, j] = -S[i, j] / (lam[i] + np.conj(lam[j]))
+    _real_back_into(V, S, out)
 
 
 @_jit
@@ -177,6 +196,9 @@ def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, rho, lead_k
     V = np.empty((N, N), dtype=np.complex128)
     W = np.empty((N, N), dtype=np.complex128)
     gains = np.empty((E, N))
+    weights = np.empty(N, dtype=np.complex128)
+    column = np.empty((N, 1))
+    gain = np.empty((N, 1))
     Q = np.empty((N, N))
     for p in range(P):
         V[:, :] = 0.0
@@ -187,7 +209,11 @@ def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, rho, lead_k
             continue
         Bp = np.ascontiguousarray(B[p])
         for e in range(E):
-            _response_into(lam, V, W, lead_L[e] / speed, np.ascontiguousarray(Bp[:, lead_k[e]]), gains[e])
+            for i in range(N):
+                weights[i] = np.exp(lam[i] * (lead_L[e] / speed))
+                column[i, 0] = Bp[i, lead_k[e]]
+            _through_into(V, W, weights, column, gain)
+            gains[e] = gain[:, 0]
         _delayed_intensity_into(Bp, q, side_by_side, rho, lead_k, lead_j, gains, Q)
         _lyapunov_into(lam, V, W, Q, out[p])
     return out, ok
@@ -266,19 +292,13 @@ def modal_noise(lam, V, W, Q, t):
     out = np.empty((P, N, N))
     e = np.empty(N, dtype=np.complex128)
     for p in range(P):
-        Wp = W[p]
-        S = Wp @ np.ascontiguousarray(Q[p]).astype(np.complex128) @ np.ascontiguousarray(np.conj(Wp).T)
+        S = _modal_intensity(W[p], np.ascontiguousarray(Q[p]))
         for i in range(N):
             e[i] = np.exp(lam[p, i] * t)
         for i in range(N):
             for j in range(N):
                 S[i, j] *= _phi1(lam[p, i] + np.conj(lam[p, j]), t, e[i] * np.conj(e[j]))
-        X = V[p] @ S @ np.ascontiguousarray(np.conj(V[p]).T)
-        for i in range(N):
-            for j in range(i, N):
-                v = 0.5 * (X[i, j].real + X[j, i].real)
-                out[p, i, j] = v
-                out[p, j, i] = v
+        _real_back_into(V[p], S, out[p])
     return out
 
 
