@@ -22,8 +22,9 @@ and :func:`with_road_modes` say so (their second value False there);
 callers then use :class:`DenseDynamics` (Pade exponentials and
 Bartels-Stewart), which needs no eigenvectors.
 
-Measured on the bundled UR5e full car (22 states, benchmarks/bench_spatial.py, one BLAS thread): the stationary
-update 0.75 ms (dense) -> 0.4-0.5 ms, the transient step at one pose 1.5 ms -> 0.13-0.24 ms.
+The algebra after the eigendecomposition is compiled (:mod:`~mobman_ros.core.kernels.modal`). Measured on
+the bundled UR5e full car (22 states, benchmarks/bench_spatial.py, one BLAS thread): the stationary update
+0.75 ms dense -> 0.31 ms, the transient step at one pose 1.5 ms -> 0.15 ms.
 """
 
 from __future__ import annotations
