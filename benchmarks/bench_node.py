@@ -148,6 +148,7 @@ def node_work(args) -> None:
     """
     import rclpy
     from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
     rclpy.init(args=["--ros-args", "-p", f"model_file:={args.model}", "-p", f"mode:={args.mode}",
@@ -167,9 +168,10 @@ def node_work(args) -> None:
         js.header.stamp = odom.header.stamp
         js.name = args.joint_names
         js.position = [args.pose[0] + 1e-3 * rng.standard_normal()] + args.pose[1:]
+        odom_bytes, js_bytes = serialize_message(odom), serialize_message(js)  # as the node's subscriptions get them
         t0 = time.perf_counter()
-        node._on_odometry(odom)
-        node._on_joint_state(js)
+        node._on_odometry(odom_bytes)
+        node._on_joint_state(js_bytes)
         node._answer_joint_state()  # what the node's answer timer runs
         cost.append(time.perf_counter() - t0)
     node.destroy_node()

@@ -36,6 +36,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Bool, Float64, String
 from visualization_msgs.msg import MarkerArray
 
+from ..bag.cdr import CdrError, ScalarSample, decode_accel_x, decode_joint_state, decode_odometry_speed
 from ..core.decisions import MEASURES, SettledGate, speed_limit
 from ..core.errors import CoreError, ModelSpecError
 from ..core.spatial_spec import is_spatial, needs_robot_description, parse_spatial_model
@@ -133,6 +134,8 @@ DECISION_PARAMETERS = ("tolerance", "sigma_level", "measure", "max_speed", "sett
 SUPERSEDED = "superseded by a newer joint state (node behind)"
 #: rejection reason of an input that arrived before the chain model had its URDF
 WAITING_FOR_URDF = "waiting for robot_description"
+#: why an input whose bytes are not a CDR encoding of its type (truncated, big-endian, ...) was dropped
+UNDECODABLE = "not a decodable CDR message"
 
 
 class TipVarianceNode(Node):
@@ -212,11 +215,14 @@ class TipVarianceNode(Node):
             self.get_logger().warn(f"waiting for the robot's URDF on {p['robot_description_topic']}")
         if source.waiting:
             self.create_subscription(String, p["robot_description_topic"], self._on_robot_description, LATCHED)
-        self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, SENSOR_IN)
+        # the fast inputs arrive as CDR bytes and are read by the bag's decoders (the fields the estimator uses):
+        # rclpy's conversion to message objects took 124 us an Odometry and 33 us a JointState, these 3-4 us
+        self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, SENSOR_IN, raw=True)
         if wheeled:
-            self.create_subscription(Odometry, p["odom_topic"], self._on_odometry, SENSOR_IN)
+            self.create_subscription(Odometry, p["odom_topic"], self._on_odometry, SENSOR_IN, raw=True)
             if p["accel_topic"]:
-                self.create_subscription(AccelWithCovarianceStamped, p["accel_topic"], self._on_accel, SENSOR_IN)
+                self.create_subscription(AccelWithCovarianceStamped, p["accel_topic"], self._on_accel, SENSOR_IN,
+                                         raw=True)
         for name, qos in (("pose", RELIABLE), ("velocity", RELIABLE), ("principal", RELIABLE), ("markers", LATCHED)):
             self._output_publishers[self.stage.topic(name)] = self.create_publisher(
                 MESSAGE_CLASSES[TYPES[name]], self.stage.topic(name), qos)
@@ -355,17 +361,32 @@ class TipVarianceNode(Node):
         self._counters.rejected[(source, WAITING_FOR_URDF)] += 1
         return True
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _decoded(self, source: str, decode, data: bytes):
+        """The sample in a message's CDR bytes, or None after counting one that does not decode."""
+        try:
+            return decode(data)
+        except CdrError as err:
+            self.get_logger().debug(f"dropped {source}: {err}")
+            if self.estimator is None:
+                self._counters.received[source] += 1
+                self._counters.rejected[(source, UNDECODABLE)] += 1
+            else:
+                self.estimator.on_skipped(source, UNDECODABLE)
+            return None
+
+    def _on_joint_state(self, data: bytes) -> None:
         self._last_wall["joint_states"] = time.monotonic()
-        stamp = stamp_seconds(msg.header.stamp)
-        self.stage.note_input("joint_states", stamp)  # the input rate counts every arrival, answered or not
+        sample = self._decoded("joint_states", decode_joint_state, data)
+        if sample is None:
+            return
+        self.stage.note_input("joint_states", sample.stamp)  # the input rate counts every arrival, answered or not
         if self._dropped_before_model("joint_states"):
             return
         if self._waiting_joints is not None:
             self.estimator.on_skipped("joint_states", SUPERSEDED)
         else:
             self._answer_timer.reset()
-        self._waiting_joints, self._waiting_stamp = msg, stamp
+        self._waiting_joints, self._waiting_stamp = sample, sample.stamp
         self._held_before_joints = len(self._held)
 
     def _hold_or_use(self, use, msg) -> None:
@@ -383,7 +404,7 @@ class TipVarianceNode(Node):
             use(other)
         if msg is not None:
             with self._guarded("joint_states"):
-                result = self.estimator.on_joint_state(self._waiting_stamp, msg.name, msg.position)
+                result = self.estimator.on_joint_state(self._waiting_stamp, msg.names, msg.positions)
                 if isinstance(result, Rejection):
                     self.get_logger().debug(f"dropped joint state: {result.reason}")
                 else:
@@ -401,28 +422,29 @@ class TipVarianceNode(Node):
             self._send(self.stage.on_estimate(self._pending))
             self._pending = None
 
-    def _on_odometry(self, msg: Odometry) -> None:
+    def _on_odometry(self, data: bytes) -> None:
         self._last_wall["odometry"] = time.monotonic()
-        if not self._dropped_before_model("odometry"):
-            self._hold_or_use(self._use_odometry, msg)
+        sample = self._decoded("odometry", decode_odometry_speed, data)
+        if sample is not None and not self._dropped_before_model("odometry"):
+            self._hold_or_use(self._use_odometry, sample)
 
-    def _use_odometry(self, msg: Odometry) -> None:
+    def _use_odometry(self, sample: ScalarSample) -> None:
         with self._guarded("odometry"):
-            stamp = stamp_seconds(msg.header.stamp)
-            self.stage.note_input("odometry", stamp)
-            result = self.estimator.on_odometry(stamp, msg.twist.twist.linear.x)
+            self.stage.note_input("odometry", sample.stamp)
+            result = self.estimator.on_odometry(sample.stamp, sample.value)
             if isinstance(result, Rejection):
                 self.get_logger().debug(f"dropped odometry: {result.reason}")
             elif self._excitation is not None:
-                self._excitation.note_speed(msg.twist.twist.linear.x)
+                self._excitation.note_speed(sample.value)
 
-    def _on_accel(self, msg: AccelWithCovarianceStamped) -> None:
-        if not self._dropped_before_model("accel"):
-            self._hold_or_use(self._use_accel, msg)
+    def _on_accel(self, data: bytes) -> None:
+        sample = self._decoded("accel", decode_accel_x, data)
+        if sample is not None and not self._dropped_before_model("accel"):
+            self._hold_or_use(self._use_accel, sample)
 
-    def _use_accel(self, msg: AccelWithCovarianceStamped) -> None:
+    def _use_accel(self, sample: ScalarSample) -> None:
         with self._guarded("accel"):
-            self.estimator.on_accel(stamp_seconds(msg.header.stamp), msg.accel.accel.linear.x)
+            self.estimator.on_accel(sample.stamp, sample.value)
 
     @contextmanager
     def _guarded(self, source: str):

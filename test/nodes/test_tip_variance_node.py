@@ -106,6 +106,11 @@ def test_bad_messages_are_dropped_counted_and_survived(ros):
     for k, (names, pos) in enumerate(bad):
         send(peer, t + 0.01 * (k + 1), 2.0, names, pos)
     peer.send_joints(t - 5.0, NAMES, THETA)  # stamp going backwards
+    from rclpy.serialization import serialize_message
+
+    good = peer.JointState(name=NAMES, position=THETA)
+    peer.js.publish(serialize_message(good)[:20])  # bytes that are not a JointState: cut short
+    peer.odom.publish(b"\x00\x01\x00\x00" + b"\xff" * 7)  # nor an Odometry
     peer.spin(0.05)
     send(peer, t + 0.1, 2.0)  # still alive
     assert peer.wait_for(lambda: len(peer.poses) >= 2), f"got {len(peer.poses)} poses"
@@ -117,10 +122,12 @@ def test_bad_messages_are_dropped_counted_and_survived(ros):
         values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values}
         return sum(int(v) for k, v in values.items() if k.startswith("dropped_joint_states"))
 
-    assert peer.wait_for(lambda: dropped() == 5, 5), f"dropped {dropped()}"
+    assert peer.wait_for(lambda: dropped() == 6, 5), f"dropped {dropped()}"
     keys = {v.key for v in peer.diagnostics[-1].status[0].values}
     assert any("missing joint 'elbow'" in k for k in keys)
     assert any("stamp not after the previous one" in k for k in keys)
+    assert {"dropped_joint_states: not a decodable CDR message",
+            "dropped_odometry: not a decodable CDR message"} <= keys, sorted(keys)
 
 
 def test_silence_is_reported_stale(ros):
