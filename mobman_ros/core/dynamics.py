@@ -58,8 +58,6 @@ class ModalDynamics:
     def _square(self, X: np.ndarray) -> np.ndarray:
         """(P, N, N) of an (N, N) or batched X, as the kernels take it."""
         n = self.lam.shape[-1]
-        if X.ndim == 2 and self.lam.ndim == 1:
-            return np.ascontiguousarray(X)[None]
         shape = self.lam.shape[:-1] + (n, n)
         return np.ascontiguousarray(np.broadcast_to(X, shape) if X.shape != shape else X).reshape(-1, n, n)
 
@@ -148,19 +146,7 @@ def mechanical_modes(A: np.ndarray) -> tuple[ModalDynamics, np.ndarray]:
     for p in range(P):  # LAPACK's own eig, not numpy's wrapper: a UR5e full car's stationary update 340 -> 315 us
         wr[p], wi[p], _, vr[p], info = dgeev(flat[p], compute_vl=0)
         converged[p] = info == 0
-    try:
-        lam, V, W, ok = kernels.real_modes(wr, wi, vr, converged, COND_LIMIT)
-    except np.linalg.LinAlgError:  # exactly defective somewhere in the batch: one by one
-        lam, V = np.empty((P, n), dtype=complex), np.empty((P, n, n), dtype=complex)
-        W, ok = np.full_like(V, np.nan), np.zeros(P, dtype=bool)
-        for p in range(P):
-            one = slice(p, p + 1)
-            try:
-                lam[one], V[one], W[one], ok[one] = kernels.real_modes(wr[one], wi[one], vr[one], converged[one],
-                                                                       COND_LIMIT)
-            except np.linalg.LinAlgError:
-                lam[one], V[one], _, _ = kernels.real_modes(wr[one], wi[one], vr[one], np.zeros(1, dtype=bool),
-                                                            COND_LIMIT)
+    lam, V, W, ok = kernels.real_modes(wr, wi, vr, converged, COND_LIMIT)
     return (ModalDynamics(lam.reshape(batch + (n,)), V.reshape(batch + (n, n)), W.reshape(batch + (n, n))),
             ok.reshape(batch))
 

@@ -147,8 +147,6 @@ def check_hurwitz(A: np.ndarray, what: str = "the model") -> None:
 
 def check_eigenvalues(eig: np.ndarray, what: str = "the model") -> None:
     """Raise :class:`NoStationaryCovarianceError` unless every eigenvalue of the (..., n) batch decays."""
-    if eig.ndim == 1 and eig.real.max() < -1e-10 * np.abs(eig).max():  # one system, stable: the common case, fast
-        return
     scale = np.maximum(np.abs(eig).max(axis=-1, keepdims=True), 1e-300)
     worst = (eig.real / scale).max(axis=-1)
     if np.any(worst > -1e-10):

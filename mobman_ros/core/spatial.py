@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -294,6 +295,14 @@ def track_correlations(vehicle) -> np.ndarray:
     return road_geometry(vehicle).rho
 
 
+class LeadArrays(NamedTuple):
+    """A direction's leads, one entry each: corner ``leading`` is ``distance`` m ahead of corner ``trailing``."""
+
+    leading: np.ndarray  # (E,) int
+    trailing: np.ndarray  # (E,) int
+    distance: np.ndarray  # (E,) m
+
+
 @dataclass(frozen=True)
 class RoadGeometry:
     """Where a vehicle's corners stand on its tracks."""
@@ -302,8 +311,7 @@ class RoadGeometry:
     rho: np.ndarray  # (c, c) track correlations
     side_by_side: np.ndarray  # (c, c) 1/2 rho where x_i = x_j
     leads: dict  # direction (+1, -1) -> [(k, j, L)]: corner k a distance L ahead of corner j
-    lead_corners: dict  # direction -> (k, j) of those leads, int arrays, as the kernels take them
-    lead_distances: dict  # direction -> L of those leads, m
+    lead_arrays: dict  # direction -> the same leads as LeadArrays, as the kernels take them
 
 
 @lru_cache(maxsize=16)  # 20 us a call, one per part of a transient step of ~200 us (UR5e full car, measured)
@@ -315,10 +323,10 @@ def road_geometry(vehicle) -> RoadGeometry:
     for direction in (1.0, -1.0):
         lead = direction * (x[:, None] - x[None, :])  # lead[k, j] > 0: k ahead of j
         leads[direction] = [(int(k), int(j), float(lead[k, j])) for k, j in zip(*np.nonzero(lead > 0.0))]
-    lead_corners = {d: (np.array([k for k, _, _ in pairs], dtype=np.int64), np.array([j for _, j, _ in pairs], dtype=np.int64))
-                    for d, pairs in leads.items()}
-    lead_distances = {d: np.array([lead for _, _, lead in pairs], dtype=float) for d, pairs in leads.items()}
-    return RoadGeometry(x, rho, 0.5 * rho * (x[:, None] == x[None, :]), leads, lead_corners, lead_distances)
+    arrays = {d: LeadArrays(np.array([k for k, _, _ in pairs], dtype=np.int64),
+                            np.array([j for _, j, _ in pairs], dtype=np.int64),
+                            np.array([lead for _, _, lead in pairs], dtype=float)) for d, pairs in leads.items()}
+    return RoadGeometry(x, rho, 0.5 * rho * (x[:, None] == x[None, :]), leads, arrays)
 
 
 def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, gain) -> np.ndarray:
@@ -341,9 +349,10 @@ def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, gain) -> np.nda
     G = np.zeros(batch + (len(leads), N))
     for e, (k, _, lead) in enumerate(leads):
         G[..., e, :] = gains[(k, lead)]
-    k, j = geometry.lead_corners[1.0 if speed >= 0.0 else -1.0]
+    arrays = geometry.lead_arrays[1.0 if speed >= 0.0 else -1.0]
     B = np.ascontiguousarray(B).reshape(-1, N, c)
-    Q = kernels.delayed_intensity(B, q, geometry.side_by_side, geometry.rho, k, j, G.reshape(len(B), len(leads), N))
+    Q = kernels.delayed_intensity(B, q, geometry.side_by_side, geometry.rho, arrays.leading, arrays.trailing,
+                                  G.reshape(len(B), len(leads), N))
     return Q.reshape(batch + (N, N))
 
 
@@ -503,7 +512,11 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
 def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: ModalDynamics,
                        speed: float) -> tuple[np.ndarray, np.ndarray]:
     """The modal stationary state of a wheeled model in steady driving (kernels.steady_road_state) and where the
-    modal form was usable (elsewhere P is not computed)."""
+    modal form was usable (elsewhere P is not computed).
+
+    One kernel pass, not the road's modes, the intensity and the Lyapunov solution called apart
+    (:func:`state_modes`, :func:`stationary_state`): a UR5e full car's stationary update 534 -> 461 us.
+    """
     vehicle = model.spec.vehicle
     q = road_noise_intensity(vehicle.road, speed)
     batch, N = ss.A.shape[:-2], ss.A.shape[-1]
@@ -512,11 +525,11 @@ def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: M
     check_eigenvalues(mech.lam, f"model {model.spec.name or model.spec.model!r}")
     f2 = mech.lam.shape[-1]
     geometry = road_geometry(vehicle)
-    direction = 1.0 if speed >= 0.0 else -1.0
-    k, j = geometry.lead_corners[direction]
+    arrays = geometry.lead_arrays[1.0 if speed >= 0.0 else -1.0]
     P, ok = kernels.steady_road_state(*mech.flat(), ss.A.reshape(-1, N, N), ss.noise_inputs.reshape(-1, N, N - f2),
-                                      vehicle.road.alpha * abs(speed), q, geometry.side_by_side, geometry.rho, k, j,
-                                      geometry.lead_distances[direction], abs(speed), dynamics_settings.COND_LIMIT)
+                                      vehicle.road.alpha * abs(speed), q, geometry.side_by_side, geometry.rho,
+                                      arrays.leading, arrays.trailing, arrays.distance, abs(speed),
+                                      dynamics_settings.COND_LIMIT)
     return P.reshape(ss.A.shape), ok.reshape(batch)
 
 

@@ -122,3 +122,20 @@ def test_modes_of_a_matrix_with_real_and_complex_eigenvalues_equal_numpys():
     assert np.sum(modes.lam.imag != 0.0) == 4 and np.allclose(modes.V[:, modes.lam.imag == 0.0].imag, 0.0)
     with pytest.raises(NumericalError, match="non-finite"):
         mechanical_modes(np.full((3, 3), np.nan))
+
+
+def test_an_exactly_singular_eigenvector_matrix_is_refused_pose_by_pose():
+    """A batch where one pose's eigenvectors are exactly singular (a zero column: W NaN) and one's nearly (two
+    equal columns: refused by their condition): neither is usable, the others are, and their W inverts their V."""
+    from mobman_ros.core import kernels
+
+    rng = np.random.default_rng(8)
+    vr = rng.normal(size=(4, 4, 4))
+    vr[1, :, 3] = 0.0
+    vr[3, :, 3] = vr[3, :, 0]
+    wr, wi = -rng.uniform(1.0, 2.0, (4, 4)), np.zeros((4, 4))
+    lam, V, W, ok = kernels.real_modes(wr, wi, vr, np.ones(4, dtype=bool), 1e12)
+    assert ok.tolist() == [True, False, True, False]
+    assert np.isnan(W[1]).all()
+    for p in (0, 2):
+        np.testing.assert_allclose(W[p] @ V[p], np.eye(4), atol=1e-10)

@@ -36,8 +36,8 @@ def real_modes(wr, wi, vr, converged, limit):
     eigenvectors (a pair wi_j > 0, wi_{j+1} < 0 keeps vr_j +- i vr_{j+1}, as numpy's eig), W = V^-1, and where
     the modal form is usable (dgeev ``converged`` and the 1-norm condition of V below ``limit``).
 
-    wr, wi : (P, N); vr : (P, N, N) eigenvectors as columns. Raises numpy's LinAlgError if some V is exactly
-    singular (the caller then goes pose by pose).
+    wr, wi : (P, N); vr : (P, N, N) eigenvectors as columns. An exactly singular V (a defective matrix) is not
+    usable, its W NaN.
     """
     P, N = wr.shape
     lam = np.empty((P, N), dtype=np.complex128)
@@ -59,12 +59,16 @@ def real_modes(wr, wi, vr, converged, limit):
                     V[p, i, j] = vr[p, i, j]
                 lam[p, j] = wr[p, j]
                 j += 1
-        if converged[p]:
-            W[p] = np.linalg.inv(V[p])
+        ok[p] = converged[p]
+        if ok[p]:
+            try:
+                W[p] = np.linalg.inv(V[p])
+            except Exception:  # exactly singular (defective): no modal form here
+                ok[p] = False
+        if ok[p]:
             ok[p] = _condition_ok(V[p], W[p], limit)
         else:
             W[p] = np.nan
-            ok[p] = False
     return lam, V, W, ok
 
 
