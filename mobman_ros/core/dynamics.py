@@ -41,6 +41,11 @@ from .linalg import check_eigenvalues, check_hurwitz, discretize_input, expm, va
 #: largest 1-norm condition number of the eigenvectors accepted for the modal form (10 digits of 16 left)
 COND_LIMIT = 1e6
 
+#: refinement from a nearby matrix's modes: stop when what a step leaves is below this fraction of the largest
+#: mode (the exponentials then agree with dgeev's to ~1e-14 on the UR5e full car), after at most this many steps
+REFINE_TOLERANCE = 1e-11
+REFINE_STEPS = 4
+
 
 @dataclass(frozen=True, eq=False)
 class ModalDynamics:
@@ -134,21 +139,38 @@ class DenseDynamics:
         check_hurwitz(self.A, what)
 
 
-def mechanical_modes(A: np.ndarray) -> tuple[ModalDynamics, np.ndarray]:
-    """Modes of (..., N, N) A and (...,) where they are usable (False: use :class:`DenseDynamics` there)."""
+def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[ModalDynamics, np.ndarray]:
+    """Modes of (..., N, N) A and (...,) where they are usable (False: use :class:`DenseDynamics` there).
+
+    ``near``: the usable modes of a nearby matrix of the same batch shape (the arm's last pose), refined into
+    A's by :func:`~mobman_ros.core.kernels.modal.refined_modes` where that converges (a UR5e full car's
+    stationary update at the next pose of a panning arm 331 -> 277 us, a transient step 443 -> 399 us); elsewhere, and without
+    ``near``, LAPACK's dgeev.
+    """
     if not np.isfinite(A).all():
         raise NumericalError("state matrix: non-finite entries")
     batch, n = A.shape[:-2], A.shape[-1]
     flat = A.reshape(-1, n, n)
-    P = flat.shape[0]
+    if near is not None:
+        lam, V, W, ok = kernels.refined_modes(flat, *near.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
+        if not ok.all():
+            afresh = np.flatnonzero(~ok)
+            lam[afresh], V[afresh], W[afresh], ok[afresh] = _eigendecomposed(flat[afresh])
+    else:
+        lam, V, W, ok = _eigendecomposed(flat)
+    return (ModalDynamics(lam.reshape(batch + (n,)), V.reshape(batch + (n, n)), W.reshape(batch + (n, n))),
+            ok.reshape(batch))
+
+
+def _eigendecomposed(flat: np.ndarray) -> tuple[np.ndarray, ...]:
+    """lam, V, W, usable of (P, N, N) matrices by LAPACK's dgeev."""
+    P, n = flat.shape[:2]
     wr, wi, vr = np.empty((P, n)), np.empty((P, n)), np.empty((P, n, n))
     converged = np.empty(P, dtype=bool)
     for p in range(P):  # LAPACK's own eig, not numpy's wrapper: a UR5e full car's stationary update 340 -> 315 us
         wr[p], wi[p], _, vr[p], info = dgeev(flat[p], compute_vl=0)
         converged[p] = info == 0
-    lam, V, W, ok = kernels.real_modes(wr, wi, vr, converged, COND_LIMIT)
-    return (ModalDynamics(lam.reshape(batch + (n,)), V.reshape(batch + (n, n)), W.reshape(batch + (n, n))),
-            ok.reshape(batch))
+    return kernels.real_modes(wr, wi, vr, converged, COND_LIMIT)
 
 
 def with_road_modes(mech: ModalDynamics, A: np.ndarray, decay: float) -> tuple[ModalDynamics, np.ndarray]:

@@ -28,7 +28,7 @@ the frequency-domain integral (``test/core/test_spatial.py``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from typing import NamedTuple
 
@@ -181,6 +181,7 @@ class SpatialLinearModel:
     tip_jacobian_body : (6, f) the same with the body columns zeroed (the deflection relative to the body).
     tip_pose : (4, 4) nominal tip in the vehicle frame (origin at the CG) or the root frame.
     joint_positions : (n + 1, 3) joint origins and the tip, same frame.
+    modes_near : the modes of a nearby pose to refine into this pose's (see :func:`build_spatial_model`), or None.
     """
 
     spec: object
@@ -198,6 +199,7 @@ class SpatialLinearModel:
     tip_jacobian_body: np.ndarray
     tip_pose: np.ndarray
     joint_positions: np.ndarray
+    modes_near: ModalDynamics | None = field(default=None, repr=False)
 
     @property
     def n_free(self) -> int:
@@ -210,11 +212,20 @@ class SpatialLinearModel:
     @cached_property  # an eigendecomposition per pose, not per speed: a transient step 0.6 -> 0.2 ms (UR5e full car)
     def mechanical_modes(self) -> tuple[ModalDynamics, np.ndarray]:
         """Modes of the mechanical states [q, qd] (the pose's, at any speed) and where they are usable."""
-        return mechanical_modes(self.mechanical_matrix)
+        return mechanical_modes(self.mechanical_matrix, self.modes_near)
 
 
-def build_spatial_model(spec, theta) -> SpatialLinearModel:
+def _usable_modes(model: SpatialLinearModel | None) -> ModalDynamics | None:
+    """``model``'s modes if they were computed (not computed for this) and are usable at every pose."""
+    computed = None if model is None else vars(model).get("mechanical_modes")  # cached_property's slot
+    return computed[0] if computed is not None and computed[1].all() else None
+
+
+def build_spatial_model(spec, theta, near: SpatialLinearModel | None = None) -> SpatialLinearModel:
     """Linearise a spatial model at joint positions ``theta`` (URDF positions, rad, chain order; (n,) or (..., n)).
+
+    ``near``: the model at a nearby pose of the same batch shape (an arm's last), whose modes, if computed, this
+    model's are refined from (:func:`~mobman_ros.core.dynamics.mechanical_modes`).
 
     Raises
     ------
@@ -241,7 +252,8 @@ def build_spatial_model(spec, theta) -> SpatialLinearModel:
                               terms.stiffness, A.reshape(batch + (2 * f, 2 * f)), terms.road_stiffness_inputs, terms.road_damping_inputs,
                               fwd.reshape(batch + (f,)), base.reshape(batch + (f, 6)), J.reshape(batch + (6, f)),
                               J_body.reshape(batch + (6, f)), tip.reshape(batch + (4, 4)),
-                              points.reshape(batch + points.shape[1:]))
+                              points.reshape(batch + points.shape[1:]),
+                              _usable_modes(near) if near is not None and near.batch_shape == batch else None)
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,7 @@ class SpatialTransientPropagator:
         elif model is None:
             theta = tuple(float(t) for t in np.asarray(theta, dtype=float).ravel())
             if self.model is None or tuple(self.model.theta) != theta:
-                self.model = build_spatial_model(self.spec, theta)
+                self.model = build_spatial_model(self.spec, theta, near=self.model)
                 self._ss_key = None
         if self._ss_key != abs(speed):
             self._ss = spatial_state_space(self.model, speed)

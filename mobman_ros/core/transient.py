@@ -48,7 +48,7 @@ class _Step:
 
 
 class _ProductQueue:
-    """FIFO of transition matrices with the ordered product newest @ ... @ oldest.
+    """FIFO of transition matrices and the ordered product newest @ ... @ oldest applied to columns.
 
     Steps are grouped into blocks of BLOCK: a two-stack queue over the blocks' products (amortised O(1)) and,
     within the oldest block, its suffix products. A pop then costs at most BLOCK + len / BLOCK matrix products,
@@ -105,11 +105,16 @@ class _ProductQueue:
             agg = agg @ step.Phi
             self._head_aggs.append(agg)
 
-    def product(self) -> np.ndarray:
-        out = self._open_agg @ self._back_agg
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """(newest @ ... @ oldest) @ x, right to left: products with x's few columns, not of the matrices."""
+        if self._head_aggs:
+            x = self._head_aggs[-1] @ x
         if self._front:
-            out = out @ self._front[-1][1]
-        return out @ self._head_aggs[-1] if self._head_aggs else out
+            x = self._front[-1][1] @ x
+        for agg in (self._back_agg, self._open_agg):
+            if agg is not self._eye:
+                x = agg @ x
+        return x
 
 
 class DelayLine:
@@ -182,7 +187,7 @@ class DelayLine:
             self.target = self.queue.pop()
         t = self.target
         partial = (t.s1 - goal) / t.speed if t.speed > 0.0 else 0.0
-        self.X = self.queue.product() @ t.dynamics.response(partial, B_lead)
+        self.X = self.queue.apply(t.dynamics.response(partial, B_lead))
         return x_start, self.X
 
 

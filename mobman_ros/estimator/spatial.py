@@ -151,7 +151,7 @@ class SpatialCore:
         if pose is not None and not pose_moved(theta, pose.angles, self._tolerance):
             return pose
         arr = np.array(theta)
-        model = build_spatial_model(self.spec, arr)
+        model = build_spatial_model(self.spec, arr, near=None if pose is None else pose.model)
         tip = model.tip_pose.copy()
         tip[:3, 3] += self._origin
         pose = self._pose = _SpatialPose(theta, arr, model, tip, model.joint_positions + self._origin)

@@ -139,3 +139,63 @@ def test_an_exactly_singular_eigenvector_matrix_is_refused_pose_by_pose():
     assert np.isnan(W[1]).all()
     for p in (0, 2):
         np.testing.assert_allclose(W[p] @ V[p], np.eye(4), atol=1e-10)
+
+
+def mixed_system(seed: int) -> np.ndarray:
+    """Two complex pairs coupled to three real modes (7 states)."""
+    rng = np.random.default_rng(seed)
+    A = np.zeros((7, 7))
+    A[:4, :4] = damped_system(2, seed)
+    A[4:, 4:] = np.diag([-1.0, -2.5, -4.0]) + np.triu(rng.normal(size=(3, 3)), 1)
+    A[:4, 4:] = rng.normal(size=(4, 3))
+    return A
+
+
+@pytest.mark.parametrize("make", [lambda s: damped_system(9, s), mixed_system])
+def test_modes_refined_from_a_nearby_matrix_equal_a_fresh_decomposition(make):
+    """From the modes of A0, the refinement's of A1 = A0 + a relative change of 1e-5 to 1e-3 (a batch): it
+    converges (no fallback), and its eigenvalues equal numpy's and its exponential scipy's to the refinement's
+    tolerance (a backward error of REFINE_TOLERANCE of the largest mode), W V = I, the pairs conjugate."""
+    from mobman_ros.core import kernels
+    from mobman_ros.core.dynamics import COND_LIMIT, REFINE_STEPS, REFINE_TOLERANCE
+
+    A0 = make(3)
+    rng = np.random.default_rng(5)
+    A1 = np.stack([A0 + size * np.abs(A0).max() * rng.normal(size=A0.shape) * (A0 != 0.0)
+                   for size in (1e-5, 1e-4, 1e-3)])
+    seed, ok = mechanical_modes(np.broadcast_to(A0, A1.shape))
+    assert ok.all()
+    lam, V, W, refined = kernels.refined_modes(A1, *seed.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
+    assert refined.all()
+    modes, ok = mechanical_modes(A1, near=seed)
+    assert ok.all()
+    np.testing.assert_array_equal(modes.lam, lam)
+    for p, A in enumerate(A1):
+        want = np.linalg.eigvals(A)
+        nearest = np.abs(want[:, None] - modes.lam[p][None, :]).min(axis=0)
+        assert nearest.max() < REFINE_TOLERANCE * np.abs(want).max()
+        np.testing.assert_allclose(modes.W[p] @ modes.V[p], np.eye(len(A)), rtol=0, atol=1e-12)
+        want = scipy_expm(0.3 * A)
+        np.testing.assert_allclose(modes.transition(0.3)[p], want, rtol=0, atol=REFINE_TOLERANCE * np.abs(want).max())
+        pairs = np.flatnonzero(modes.lam[p].imag > 0.0)
+        np.testing.assert_array_equal(modes.V[p][:, pairs + 1], np.conj(modes.V[p][:, pairs]))
+        np.testing.assert_array_equal(modes.lam[p][pairs + 1], np.conj(modes.lam[p][pairs]))
+
+
+@pytest.mark.parametrize("seed_damping, damping", [(1.9, 2.1), (2.1, 1.9), (1.0, 1.0)])
+def test_the_refinement_refuses_where_modes_meet_or_the_matrix_is_far(seed_damping, damping):
+    """An oscillator whose pair turns real (or real modes that turn a pair) across critical damping, and a matrix
+    unrelated to the seed's: the refinement does not converge there, and mechanical_modes decomposes afresh."""
+    from mobman_ros.core import kernels
+    from mobman_ros.core.dynamics import COND_LIMIT, REFINE_STEPS, REFINE_TOLERANCE
+
+    if seed_damping == damping:  # far: another system altogether
+        A0, A1 = damped_system(4, 1), damped_system(4, 2)
+    else:
+        A0, A1 = (np.array([[0.0, 1.0], [-1.0, -c]]) for c in (seed_damping, damping))
+    seed, _ = mechanical_modes(A0[None])
+    *_, refined = kernels.refined_modes(A1[None], *seed.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
+    assert not refined[0]
+    modes, ok = mechanical_modes(A1[None], near=seed)
+    assert ok[0]
+    np.testing.assert_allclose(modes.lam[0], np.linalg.eigvals(A1), rtol=1e-12)

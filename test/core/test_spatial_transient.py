@@ -101,3 +101,27 @@ def test_bad_steps_are_refused(tmp_path, bad):
     prop.initialize(SPATIAL_THETA, 1.0)
     with pytest.raises(ModelSpecError):
         prop.step(bad, SPATIAL_THETA, 1.0)
+
+
+def test_modes_refined_along_a_moving_arm_give_the_covariances_of_fresh_ones(tmp_path):
+    """A full car accelerating while every joint moves at up to 1 rad/s, stepped at 500 Hz: the propagator that
+    refines each pose's modes from the last one's gives the covariance of one fed freshly decomposed models, and
+    so does the stationary solution at every pose."""
+    from mobman_ros.core.spatial import build_spatial_model
+
+    spec = full_car(tmp_path)
+    poses = np.asarray(SPATIAL_THETA) + 0.5 * np.sin(2.0 * 0.002 * np.arange(300)[:, None] + np.arange(4))
+    refined, fresh = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec)
+    for prop in (refined, fresh):
+        prop.initialize(poses[0], 1.3)
+    for k, theta in enumerate(poses[1:]):
+        v = 1.3 + 0.002 * k
+        refined.step(0.002, theta, v, 1.0)
+        assert refined.model.modes_near is not None  # refined from the last pose's modes, not decomposed afresh
+        model = build_spatial_model(spec, theta)
+        fresh.step(0.002, theta, v, 1.0, model=model)
+        if k % 50 == 0:
+            want = spatial_stationary_covariance(spec, theta, v, model=model).state_covariance
+            got = spatial_stationary_covariance(spec, theta, v, model=refined.model).state_covariance
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-11 * np.abs(want).max())  # reached: 6e-13
+    np.testing.assert_allclose(refined.P, fresh.P, rtol=0, atol=1e-12 * np.abs(fresh.P).max())  # reached: 2e-14

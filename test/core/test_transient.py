@@ -222,8 +222,9 @@ def test_accelerating_half_car_steps_as_finely_as_the_delay_turns(half_car):
 
 
 def test_the_delay_lines_product_queue_against_the_plain_product():
-    """First in, first out, and its product newest @ ... @ oldest equal to multiplying the held steps out, through
-    pushes and pops in runs of every length across its blocks (a steady window, a shrinking, a growing one)."""
+    """First in, first out, and its product newest @ ... @ oldest applied to columns equal to multiplying the held
+    steps out, through pushes and pops in runs of every length across its blocks (a steady window, a shrinking, a
+    growing one)."""
     from mobman_ros.core.transient import _ProductQueue, _Step
 
     rng = np.random.default_rng(4)
@@ -237,7 +238,8 @@ def test_the_delay_lines_product_queue_against_the_plain_product():
         for _ in range(pops):
             assert queue.pop() is held.pop(0)
         assert len(queue) == len(held)
-        want = np.eye(3)
+        x = rng.normal(size=(3, 2))
+        want = x
         for step in held:
             want = step.Phi @ want
-        np.testing.assert_allclose(queue.product(), want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+        np.testing.assert_allclose(queue.apply(x), want, rtol=1e-12, atol=1e-12 * np.abs(want).max())

@@ -330,3 +330,190 @@ def fastest_felt_rate(lam, V, W, B, J):
         share = amplitude[k] / top if top > 0.0 else 1.0
         rate = max(rate, abs(lam[k]) * np.sqrt(share))
     return rate
+
+
+@_jit
+def _block_modes(T, start, size, nb, mu, S, Sinv):
+    """The eigenvalues ``mu`` and eigenvector matrices ``S`` (``Sinv`` its inverse) of T's diagonal blocks, a
+    pair's eigenvalue with Im > 0 first; False if a pair's eigenvalues are real."""
+    for b in range(nb):
+        j = start[b]
+        if size[b] == 1:
+            mu[b, 0] = T[j, j]
+            S[b, 0, 0] = 1.0
+            Sinv[b, 0, 0] = 1.0
+            continue
+        a, bb, c, d = T[j, j], T[j, j + 1], T[j + 1, j], T[j + 1, j + 1]
+        disc = 0.25 * (a - d) ** 2 + bb * c
+        if disc >= 0.0:
+            return False
+        m = 0.5 * (a + d) + 1j * np.sqrt(-disc)
+        if abs(bb) >= abs(c):  # (D - m) s = 0, from the row that is not (nearly) zero
+            s0, s1 = bb + 0j, m - a
+        else:
+            s0, s1 = m - d, c + 0j
+        det = s0 * np.conj(s1) - np.conj(s0) * s1
+        S[b, 0, 0], S[b, 0, 1], S[b, 1, 0], S[b, 1, 1] = s0, np.conj(s0), s1, np.conj(s1)
+        Sinv[b, 0, 0], Sinv[b, 0, 1] = np.conj(s1) / det, -np.conj(s0) / det
+        Sinv[b, 1, 0], Sinv[b, 1, 1] = -s1 / det, s0 / det
+        mu[b, 0], mu[b, 1] = m, np.conj(m)
+    return True
+
+
+@_jit
+def _blocks_left(X, T, start, size, nb, out):
+    """out = X T for X block diagonal (X[b]: block b's 1 x 1 or 2 x 2)."""
+    N = T.shape[1]
+    for b in range(nb):
+        r = start[b]
+        if size[b] == 1:
+            for i in range(N):
+                out[r, i] = X[b, 0, 0] * T[r, i]
+        else:
+            for i in range(N):
+                t0, t1 = T[r, i], T[r + 1, i]
+                out[r, i] = X[b, 0, 0] * t0 + X[b, 0, 1] * t1
+                out[r + 1, i] = X[b, 1, 0] * t0 + X[b, 1, 1] * t1
+
+
+@_jit
+def _blocks_right(T, X, start, size, nb, out):
+    """out = T X for X block diagonal (as :func:`_blocks_left`)."""
+    N = T.shape[0]
+    for b in range(nb):
+        c = start[b]
+        if size[b] == 1:
+            for i in range(N):
+                out[i, c] = T[i, c] * X[b, 0, 0]
+        else:
+            for i in range(N):
+                t0, t1 = T[i, c], T[i, c + 1]
+                out[i, c] = t0 * X[b, 0, 0] + t1 * X[b, 1, 0]
+                out[i, c + 1] = t0 * X[b, 0, 1] + t1 * X[b, 1, 1]
+
+
+@_jit
+def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
+    """One system's :func:`refined_modes` into lam, V, W; whether it converged to usable modes."""
+    N = lam0.size
+    start = np.empty(N, dtype=np.int64)
+    size = np.empty(N, dtype=np.int64)
+    Vr = np.empty((N, N))
+    Wr = np.empty((N, N))
+    nb = 0
+    j = 0
+    while j < N:  # the real basis: a pair's (Re v, Im v), its rows of V^-1 from the complex ones
+        start[nb] = j
+        if lam0[j].imag > 0.0 and j + 1 < N:
+            size[nb] = 2
+            for i in range(N):
+                Vr[i, j] = V0[i, j].real
+                Vr[i, j + 1] = V0[i, j].imag
+                Wr[j, i] = (W0[j, i] + W0[j + 1, i]).real
+                Wr[j + 1, i] = (1j * (W0[j, i] - W0[j + 1, i])).real
+            j += 2
+        else:
+            size[nb] = 1
+            for i in range(N):
+                Vr[i, j] = V0[i, j].real
+                Wr[j, i] = W0[j, i].real
+            j += 1
+        nb += 1
+    E = np.zeros((N, N))
+    mu = np.zeros((nb, 2), dtype=np.complex128)
+    S = np.zeros((nb, 2, 2), dtype=np.complex128)
+    Sinv = np.zeros((nb, 2, 2), dtype=np.complex128)
+    R = np.empty((N, N), dtype=np.complex128)
+    Tt = np.empty((N, N), dtype=np.complex128)
+    converged = False
+    for _ in range(max_iter):
+        T = Wr @ (A @ Vr)
+        if not _block_modes(T, start, size, nb, mu, S, Sinv):  # a pair's eigenvalues turned real
+            return False
+        scale = 0.0
+        for b in range(nb):
+            scale = max(scale, abs(mu[b, 0]))
+        # the coupling in the blocks' eigenvectors, Tt = Sinv T S (S block diagonal), over the eigenvalues' gaps
+        _blocks_left(Sinv, T.astype(np.complex128), start, size, nb, R)
+        _blocks_right(R, S, start, size, nb, Tt)
+        coupling = 0.0
+        for I in range(nb):
+            r, p = start[I], size[I]
+            for J in range(nb):
+                c, q = start[J], size[J]
+                for a in range(p):
+                    for b in range(q):
+                        if I == J:
+                            Tt[r + a, c + b] = 0.0
+                            continue
+                        coupling = max(coupling, abs(T[r + a, c + b]))
+                        gap = mu[J, b] - mu[I, a]
+                        if not abs(Tt[r + a, c + b]) <= 0.25 * abs(gap):  # far from the seed's modes, or modes meet
+                            return False
+                        Tt[r + a, c + b] /= gap
+        # E = S Et Sinv solves T_II E_IJ - E_IJ T_JJ = -T_IJ for every pair of blocks (real)
+        _blocks_left(S, Tt, start, size, nb, R)
+        _blocks_right(R, Sinv, start, size, nb, Tt)
+        largest = 0.0
+        for i in range(N):
+            for k in range(N):
+                E[i, k] = Tt[i, k].real
+                largest = max(largest, abs(E[i, k]))
+        Vr = Vr + Vr @ E
+        try:
+            Wr = np.linalg.inv(Vr)
+        except Exception:
+            return False
+        if coupling * largest <= tol * scale:  # what the step leaves is second order in it
+            converged = True
+            break
+    if not converged:
+        return False
+    for b in range(nb):  # back to complex modes, each vector of unit length (as LAPACK's)
+        j, p = start[b], size[b]
+        for a in range(p):
+            lam[j + a] = mu[b, a]
+        norm = 0.0
+        for i in range(N):
+            v = 0j
+            for k in range(p):
+                v += Vr[i, j + k] * S[b, k, 0]
+            V[i, j] = v
+            norm += abs(v) ** 2
+        norm = np.sqrt(norm)
+        for i in range(N):
+            w = 0j
+            for k in range(p):
+                w += Sinv[b, 0, k] * Wr[j + k, i]
+            V[i, j] /= norm
+            W[j, i] = w * norm
+            if p == 2:
+                V[i, j + 1] = np.conj(V[i, j])
+                W[j + 1, i] = np.conj(W[j, i])
+    return _condition_ok(V, W, limit)
+
+
+@_jit
+def refined_modes(A, lam0, V0, W0, limit, tol, max_iter):
+    """Modes of real (P, N, N) A refined from the modes of a nearby matrix (lam0, V0, W0 as :func:`real_modes`
+    gives them: a pair's vectors side by side, the one with Im lam > 0 first), in real arithmetic.
+
+    Newton's iteration for the block diagonalisation: with T = V^-1 A V in the real basis of the seed's modes,
+    each step removes the first-order coupling of T's diagonal blocks (a 1 x 1 per real mode, 2 x 2 per pair: the
+    Sylvester equations T_II E_IJ - E_IJ T_JJ = -T_IJ, solved in the blocks' own eigenvectors) and re-inverts V,
+    so the coupling falls quadratically. It stops
+    when what is left after a step, the coupling times the step's largest correction, is below ``tol`` of the
+    blocks' largest entry (the backward error of LAPACK's dgeev is of that order for tol ~ 1e-15). Returns lam,
+    V, W as :func:`real_modes` does and, per system, whether it converged within ``max_iter`` steps to usable
+    modes (the condition of V below ``limit``): False where the matrix is too far from the seed's, where two
+    modes meet, or where a pair's eigenvalues turn real; there the caller decomposes afresh.
+    """
+    P, N = lam0.shape
+    lam = np.empty((P, N), dtype=np.complex128)
+    V = np.empty((P, N, N), dtype=np.complex128)
+    W = np.empty((P, N, N), dtype=np.complex128)
+    ok = np.empty(P, dtype=np.bool_)
+    for p in range(P):
+        ok[p] = _refine_into(np.ascontiguousarray(A[p]), lam0[p], V0[p], W0[p], limit, tol, max_iter, lam[p], V[p],
+                             W[p])
+    return lam, V, W, ok
