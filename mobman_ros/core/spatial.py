@@ -322,8 +322,7 @@ class RoadGeometry:
     x: np.ndarray  # (c,) corners' x from the CG, m
     rho: np.ndarray  # (c, c) track correlations
     side_by_side: np.ndarray  # (c, c) 1/2 rho where x_i = x_j
-    leads: dict  # direction (+1, -1) -> [(k, j, L)]: corner k a distance L ahead of corner j
-    lead_arrays: dict  # direction -> the same leads as LeadArrays, as the kernels take them
+    leads: dict  # direction of travel (+1, -1) -> its LeadArrays
 
 
 @lru_cache(maxsize=16)  # 20 us a call, one per part of a transient step of ~200 us (UR5e full car, measured)
@@ -334,11 +333,9 @@ def road_geometry(vehicle) -> RoadGeometry:
     leads = {}
     for direction in (1.0, -1.0):
         lead = direction * (x[:, None] - x[None, :])  # lead[k, j] > 0: k ahead of j
-        leads[direction] = [(int(k), int(j), float(lead[k, j])) for k, j in zip(*np.nonzero(lead > 0.0))]
-    arrays = {d: LeadArrays(np.array([k for k, _, _ in pairs], dtype=np.int64),
-                            np.array([j for _, j, _ in pairs], dtype=np.int64),
-                            np.array([lead for _, _, lead in pairs], dtype=float)) for d, pairs in leads.items()}
-    return RoadGeometry(x, rho, 0.5 * rho * (x[:, None] == x[None, :]), leads, arrays)
+        k, j = np.nonzero(lead > 0.0)
+        leads[direction] = LeadArrays(k.astype(np.int64), j.astype(np.int64), lead[k, j])
+    return RoadGeometry(x, rho, 0.5 * rho * (x[:, None] == x[None, :]), leads)
 
 
 def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, gain) -> np.ndarray:
@@ -354,17 +351,17 @@ def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, gain) -> np.nda
     geometry = road_geometry(vehicle)
     leads = geometry.leads[1.0 if speed >= 0.0 else -1.0]
     gains = {}
-    for k, _, lead in leads:  # a leading corner's response, shared by the corners behind it on both tracks
+    for k, lead in zip(leads.leading.tolist(), leads.distance.tolist()):  # shared by the corners behind k
         if (k, lead) not in gains:
             gains[(k, lead)] = gain(k, lead)
     batch, (N, c) = B.shape[:-2], B.shape[-2:]
-    G = np.zeros(batch + (len(leads), N))
-    for e, (k, _, lead) in enumerate(leads):
+    E = leads.leading.size
+    G = np.zeros(batch + (E, N))
+    for e, (k, lead) in enumerate(zip(leads.leading.tolist(), leads.distance.tolist())):
         G[..., e, :] = gains[(k, lead)]
-    arrays = geometry.lead_arrays[1.0 if speed >= 0.0 else -1.0]
     B = np.ascontiguousarray(B).reshape(-1, N, c)
-    Q = kernels.delayed_intensity(B, q, geometry.side_by_side, geometry.rho, arrays.leading, arrays.trailing,
-                                  G.reshape(len(B), len(leads), N))
+    Q = kernels.delayed_intensity(B, q, geometry.side_by_side, geometry.rho, leads.leading, leads.trailing,
+                                  G.reshape(len(B), E, N))
     return Q.reshape(batch + (N, N))
 
 
@@ -537,10 +534,10 @@ def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: M
     check_eigenvalues(mech.lam, f"model {model.spec.name or model.spec.model!r}")
     f2 = mech.lam.shape[-1]
     geometry = road_geometry(vehicle)
-    arrays = geometry.lead_arrays[1.0 if speed >= 0.0 else -1.0]
+    leads = geometry.leads[1.0 if speed >= 0.0 else -1.0]
     P, ok = kernels.steady_road_state(*mech.flat(), ss.A.reshape(-1, N, N), ss.noise_inputs.reshape(-1, N, N - f2),
                                       vehicle.road.alpha * abs(speed), q, geometry.side_by_side, geometry.rho,
-                                      arrays.leading, arrays.trailing, arrays.distance, abs(speed),
+                                      leads.leading, leads.trailing, leads.distance, abs(speed),
                                       dynamics_settings.COND_LIMIT)
     return P.reshape(ss.A.shape), ok.reshape(batch)
 

@@ -102,7 +102,8 @@ class SpatialTransientPropagator:
             # regression of the state on the corners' heights: d y / d r_k with the other heights held
             gain = np.linalg.lstsq(self.P[road, road], self.P[road, :], rcond=None)[0].T
         self._lines, self._leading = {}, {}
-        for k, _, lead in road_geometry(vehicle).leads[self._direction]:
+        leads = road_geometry(vehicle).leads[self._direction]
+        for k, lead in zip(leads.leading.tolist(), leads.distance.tolist()):
             if k not in self._leading.setdefault(lead, []):
                 self._leading[lead].append(k)
         for lead, corners in self._leading.items():  # one line for every corner that leads by this distance
