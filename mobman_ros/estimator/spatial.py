@@ -131,12 +131,14 @@ class SpatialCore:
 
     def warm_up(self) -> None:
         """Throwaway updates of each kind, on a core of their own (loads or compiles every kernel an update uses,
-        checks included: the first one loaded from numba's cache takes ~10 ms)."""
-        theta = [0.0] * self.spec.n_links
+        checks included: the first one loaded from numba's cache takes ~10 ms). The second at a moved pose, whose
+        modes are refined from the first's."""
+        n = self.spec.n_links
         for speed in (0.0, 1.0):
             core = SpatialCore(self.spec, stationary=self._stationary_mode)
             for stamp, gap in ((0.0, None), (0.01, 0.01)):
-                core.update(stamp, gap, theta, speed + stamp, 0.5, 0.01, "warm-up", time.perf_counter()).is_valid()
+                core.update(stamp, gap, [0.1 * stamp] * n, speed + stamp, 0.5, 0.01, "warm-up",
+                            time.perf_counter()).is_valid()
 
     def restart(self) -> None:
         """Forget the propagated state."""
