@@ -19,6 +19,7 @@ import gc
 import math
 import sys
 import time
+from collections import deque
 from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
@@ -29,7 +30,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import (AccelWithCovarianceStamped, PoseWithCovarianceStamped, TwistWithCovarianceStamped,
                                Vector3Stamped)
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
@@ -124,10 +126,13 @@ PARAMETERS = {
                                         "this fraction of it", (0.01, 10.0)),
     "imu_noise_density": (0.0, "(m/s^2)/sqrt(Hz), the accelerometer's white noise (one-sided), subtracted",
                           (0.0, 10.0)),
+    "joint_backlog": (4, "joint states answered one by one when the node falls behind by at most this many (a "
+                         "passing stall); beyond, the oldest waiting are skipped and the newest answered", (1, 1000)),
     "executor": ("events", "events: rclpy's events executor (dispatches from C++; the one that keeps up at 500 Hz); "
                            "single: the standard single-threaded executor", None),
 }
 EXECUTORS = ("events", "single")
+_TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string", list: "a list"}
 #: the parameters of the speed limit and the settled gate, changeable at run time
 DECISION_PARAMETERS = ("tolerance", "sigma_level", "measure", "max_speed", "settled_hysteresis", "settled_dwell")
 #: rejection reason of a joint state the node had no time for (a newer one had arrived)
@@ -145,9 +150,17 @@ class TipVarianceNode(Node):
         super().__init__("tip_variance")
         for name, (default, description, bounds) in PARAMETERS.items():
             descriptor = ParameterDescriptor(description=description)
-            if bounds is not None:
+            if bounds is not None and isinstance(default, int):
+                descriptor.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
+            elif bounds is not None:
                 descriptor.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1])]
-            self.declare_parameter(name, default, descriptor)
+            try:
+                self.declare_parameter(name, default, descriptor)
+            except InvalidParameterTypeException as err:
+                kind = _TYPE_NAMES[type(default)]
+                raise ParameterError(f"{name}: must be {kind}, as its default {default!r}") from err
+            except InvalidParameterValueException as err:
+                raise ParameterError(f"{name}: must be within [{bounds[0]}, {bounds[1]}]") from err
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
         if p["measure"] not in MEASURES:
             raise ParameterError(f"measure: must be one of {', '.join(MEASURES)}, got {p['measure']!r}")
@@ -188,14 +201,14 @@ class TipVarianceNode(Node):
         self._pending = None
         self._last_wall: dict[str, float] = {}  # input -> monotonic time of its last message
         # Joint states are answered from a zero-period timer armed by their arrival: its event queues behind
-        # every message already waiting, so when the node falls behind it answers the newest joint state
-        # (one exact step over the longer interval) instead of working through a queue of stale ones.
-        # Odometry and accelerations arriving meanwhile wait with it, so the estimator sees the inputs in
-        # arrival order.
-        self._waiting_joints: JointState | None = None
-        self._waiting_stamp = 0.0  # s, of the waiting joint state
-        self._held: list[tuple] = []  # (use, message) of the other inputs that arrived meanwhile, in order
-        self._held_before_joints = 0  # of those, how many arrived before the waiting joint state
+        # every message already waiting, so it answers every joint state that arrived meanwhile, in order, up to
+        # joint_backlog of them (a passing stall costs latency, not answers); a node further behind skips the
+        # oldest (the next answer is one exact step over the longer interval) rather than work through a queue
+        # of stale ones. Odometry and accelerations arriving meanwhile wait with them, so the estimator sees
+        # the inputs in arrival order.
+        self.joint_backlog = p["joint_backlog"]
+        self._waiting: deque[tuple] = deque()  # (use, sample) of the inputs arrived since the timer was armed
+        self._waiting_joints = 0  # of those, joint states
         self._answer_timer = self.create_timer(0.0, self._answer_joint_state)
         self._answer_timer.cancel()
         # the road's roughness from the body IMU: buffered here, estimated on a worker thread at its own rate
@@ -382,40 +395,41 @@ class TipVarianceNode(Node):
         self.stage.note_input("joint_states", sample.stamp)  # the input rate counts every arrival, answered or not
         if self._dropped_before_model("joint_states"):
             return
-        if self._waiting_joints is not None:
-            self.estimator.on_skipped("joint_states", SUPERSEDED)
-        else:
+        if not self._waiting_joints:
             self._answer_timer.reset()
-        self._waiting_joints, self._waiting_stamp = sample, sample.stamp
-        self._held_before_joints = len(self._held)
+        self._waiting.append((self._use_joint_state, sample))
+        self._waiting_joints += 1
+        if self._waiting_joints > self.joint_backlog:  # too far behind: the oldest waiting joint state goes
+            oldest = next(i for i, (use, _) in enumerate(self._waiting) if use == self._use_joint_state)
+            del self._waiting[oldest]
+            self._waiting_joints -= 1
+            self.estimator.on_skipped("joint_states", SUPERSEDED)
 
     def _hold_or_use(self, use, msg) -> None:
-        """Use a non-joint input now, or after the waiting joint state if it arrived after that one."""
-        if self._waiting_joints is not None:
-            self._held.append((use, msg))
+        """Use a non-joint input now, or after the waiting joint states that arrived before it."""
+        if self._waiting_joints:
+            self._waiting.append((use, msg))
         else:
             use(msg)
 
     def _answer_joint_state(self) -> None:
         self._answer_timer.cancel()
-        msg, self._waiting_joints = self._waiting_joints, None
-        held, self._held = self._held, []
-        for use, other in held[:self._held_before_joints]:
-            use(other)
-        if msg is not None:
-            with self._guarded("joint_states"):
-                result = self.estimator.on_joint_state(self._waiting_stamp, msg.names, msg.positions)
-                if isinstance(result, Rejection):
-                    self.get_logger().debug(f"dropped joint state: {result.reason}")
+        waiting, self._waiting, self._waiting_joints = self._waiting, deque(), 0
+        for use, sample in waiting:
+            use(sample)
+
+    def _use_joint_state(self, sample) -> None:
+        with self._guarded("joint_states"):
+            result = self.estimator.on_joint_state(sample.stamp, sample.names, sample.positions)
+            if isinstance(result, Rejection):
+                self.get_logger().debug(f"dropped joint state: {result.reason}")
+            else:
+                result = self._with_excitation(result)
+                self._update_gate(result)
+                if self.publish_rate > 0:
+                    self._pending = result  # the timer publishes the latest
                 else:
-                    result = self._with_excitation(result)
-                    self._update_gate(result)
-                    if self.publish_rate > 0:
-                        self._pending = result  # the timer publishes the latest
-                    else:
-                        self._send(self.stage.on_estimate(result))
-        for use, other in held[self._held_before_joints:]:
-            use(other)
+                    self._send(self.stage.on_estimate(result))
 
     def _publish_pending(self) -> None:
         if self._pending is not None:

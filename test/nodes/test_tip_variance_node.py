@@ -245,6 +245,9 @@ def test_a_chain_model_takes_its_urdf_from_robot_description(ros, tmp_path):
     ({"model_file": "nonexistent.yaml"}, "neither a file nor a bundled config"),
     ({"model_file": QC, "mode": "fast"}, "mode: must be"),
     ({"model_file": QC, "executor": "multi"}, "executor: must be one of events, single"),
+    ({"model_file": QC, "sigma_scale": -1.0}, "sigma_scale: must be within [0.1, 100.0]"),
+    ({"model_file": QC, "joint_backlog": 0}, "joint_backlog: must be within [1, 1000]"),
+    ({"model_file": QC, "joint_backlog": 2.5}, "joint_backlog: must be an integer, as its default 4"),
 ])
 def test_bad_parameters_refuse_to_start(tmp_path, params, message):
     code, err = run_to_exit(tmp_path, **params)
@@ -578,8 +581,41 @@ def test_a_flood_of_absurd_messages_is_survived(ros):
     assert not any("internal error" in v.key for v in peer.diagnostics[-1].status[0].values)
 
 
+def test_a_burst_within_the_backlog_is_answered_one_by_one(ros):
+    """A burst of joint states queued at the node at once, within joint_backlog (a stall it can catch up on):
+    every one that arrived is answered once, none superseded, and the last answer is the exact steps from one
+    stamp to the next."""
+    proc, peer = ros(model_file=QC, diagnostics_period=0.2, marker_rate=0.0, joint_backlog=1000)
+    peer.wait_for_node()
+    peer.send_odom(700.0, 2.0)
+    peer.spin(0.05)
+    n = 200
+    for k in range(n):  # no spinning: the burst queues at the node faster than it answers
+        peer.send_joints(700.0 + 1e-4 * k, NAMES, [0.3 + 1e-3 * (k % 7), 0.5])
+
+    def counts():
+        values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values} if peer.diagnostics else {}
+        return (int(values.get("received_joint_states", 0)), int(values.get("used_joint_states", 0)),
+                int(values.get("dropped_joint_states: superseded by a newer joint state (node behind)", 0)))
+
+    # best effort: not all of the burst need arrive; what arrives is answered
+    assert peer.wait_for(lambda: counts()[0] >= 50 and counts()[0] == counts()[1] == len(by_stamp(peer)), 10), (
+        counts(), len(by_stamp(peer)))
+    assert counts()[2] == 0
+    stamps = sorted(by_stamp(peer))
+    theta_of = {round(700.0 + 1e-4 * k, 6): [0.3 + 1e-3 * (k % 7), 0.5] for k in range(n)}
+    ref_prop = TransientPropagator(load_model(QC))
+    ref_prop.initialize(theta_of[stamps[0]], 2.0)
+    for prev, t in zip(stamps, stamps[1:]):
+        ref_prop.step(t - prev, theta_of[t], 2.0, 0.0)
+    np.testing.assert_allclose(planar(by_stamp(peer)[stamps[-1]].pose.covariance),
+                               ref_prop.result().tip_covariance_full[0], rtol=1e-6, atol=1e-14)
+    assert proc.poll() is None
+
+
 def test_joint_states_faster_than_the_node_are_coalesced(ros):
-    """A burst the node cannot answer one by one: the newest is answered, each skipped one is counted."""
+    """A burst the node cannot answer one by one (beyond joint_backlog, by default 4): the newest is answered, each
+    skipped one is counted."""
     proc, peer = ros(model_file=QC, diagnostics_period=0.2, marker_rate=0.0)
     peer.wait_for_node()
     peer.send_odom(700.0, 2.0)
