@@ -22,6 +22,11 @@ and :func:`with_road_modes` say so (their second value False there);
 callers then use :class:`DenseDynamics` (Pade exponentials and
 Bartels-Stewart), which needs no eigenvectors.
 
+At the next pose of a moving arm the mechanical modes are refined from the
+last pose's (Newton's iteration, a few real matrix products) instead of
+decomposed afresh; where that does not converge (a far pose, modes that
+meet), LAPACK decomposes afresh.
+
 The algebra after the eigendecomposition is compiled (:mod:`~mobman_ros.core.kernels.modal`). Measured on
 the bundled UR5e full car (22 states, benchmarks/bench_spatial.py, one BLAS thread): the stationary update
 0.75 ms dense -> 0.31 ms, the transient step at one pose 1.5 ms -> 0.15 ms.
@@ -144,8 +149,8 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
 
     ``near``: the usable modes of a nearby matrix of the same batch shape (the arm's last pose), refined into
     A's by :func:`~mobman_ros.core.kernels.modal.refined_modes` where that converges (a UR5e full car's
-    stationary update at the next pose of a panning arm 331 -> 277 us, a transient step 443 -> 399 us); elsewhere, and without
-    ``near``, LAPACK's dgeev.
+    stationary update at the next pose of a panning arm 331 -> 277 us, a transient step 443 -> 399 us);
+    elsewhere, and without ``near``, LAPACK's dgeev.
     """
     if not np.isfinite(A).all():
         raise NumericalError("state matrix: non-finite entries")

@@ -249,7 +249,8 @@ def build_spatial_model(spec, theta, near: SpatialLinearModel | None = None) -> 
     batch = theta.shape[:-1]
     f = terms.free.size
     return SpatialLinearModel(spec, theta, spec.coordinates, D.reshape(batch + (f, f)), terms.damping,
-                              terms.stiffness, A.reshape(batch + (2 * f, 2 * f)), terms.road_stiffness_inputs, terms.road_damping_inputs,
+                              terms.stiffness, A.reshape(batch + (2 * f, 2 * f)), terms.road_stiffness_inputs,
+                              terms.road_damping_inputs,
                               fwd.reshape(batch + (f,)), base.reshape(batch + (f, 6)), J.reshape(batch + (6, f)),
                               J_body.reshape(batch + (6, f)), tip.reshape(batch + (4, 4)),
                               points.reshape(batch + points.shape[1:]),
@@ -267,7 +268,8 @@ class SpatialStateSpace:
     def pose(self, p: int) -> "SpatialStateSpace":
         """Pose ``p`` of the batch, its leading axes flattened (C order)."""
         N = self.A.shape[-1]
-        return SpatialStateSpace(self.A.reshape(-1, N, N)[p], self.noise_inputs.reshape(-1, N, self.noise_inputs.shape[-1])[p],
+        w = self.noise_inputs.shape[-1]
+        return SpatialStateSpace(self.A.reshape(-1, N, N)[p], self.noise_inputs.reshape(-1, N, w)[p],
                                  self.accel_input.reshape(-1, N)[p])
 
 
@@ -283,7 +285,8 @@ def spatial_state_space(model: SpatialLinearModel, speed: float = 0.0) -> Spatia
                                          model.road_stiffness_inputs, model.road_damping_inputs, decay,
                                          base[:, :, :0] if wheeled else base, model.forward_accel_input.reshape(-1, f))
     N = A.shape[-1]
-    return SpatialStateSpace(A.reshape(batch + (N, N)), B.reshape(batch + (N, B.shape[-1])), accel.reshape(batch + (N,)))
+    return SpatialStateSpace(A.reshape(batch + (N, N)), B.reshape(batch + (N, B.shape[-1])),
+                             accel.reshape(batch + (N,)))
 
 
 def state_modes(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> tuple[ModalDynamics, np.ndarray]:

@@ -366,12 +366,20 @@ class TipVarianceNode(Node):
             self._output_publishers[topic].publish(fill_ros_message(msg, data))
 
     # -- callbacks -----------------------------------------------------------
+    def _skipped(self, source: str, reason: str) -> None:
+        """Count an input received and dropped for ``reason``: the estimator's counters, or before there is a
+        model the node's own."""
+        if self.estimator is None:
+            self._counters.received[source] += 1
+            self._counters.rejected[(source, reason)] += 1
+        else:
+            self.estimator.on_skipped(source, reason)
+
     def _dropped_before_model(self, source: str) -> bool:
         """Count an input that arrived before there is a model (no URDF yet): True if so."""
         if self.estimator is not None:
             return False
-        self._counters.received[source] += 1
-        self._counters.rejected[(source, WAITING_FOR_URDF)] += 1
+        self._skipped(source, WAITING_FOR_URDF)
         return True
 
     def _decoded(self, source: str, decode, data: bytes):
@@ -380,11 +388,7 @@ class TipVarianceNode(Node):
             return decode(data)
         except CdrError as err:
             self.get_logger().debug(f"dropped {source}: {err}")
-            if self.estimator is None:
-                self._counters.received[source] += 1
-                self._counters.rejected[(source, UNDECODABLE)] += 1
-            else:
-                self.estimator.on_skipped(source, UNDECODABLE)
+            self._skipped(source, UNDECODABLE)
             return None
 
     def _on_joint_state(self, data: bytes) -> None:

@@ -23,8 +23,8 @@ from .moments import (TIP_MOMENTS_SIZE, principal_2x2, principal_3x3, propagate,
 from .statespace import noise_covariance, state_matrices
 
 __all__ = ["TIP_MOMENTS_SIZE", "chain_model", "delayed_intensity", "expm", "expm_batched", "fastest_felt_rate",
-           "linearize", "lyapunov", "modal_discretize", "modal_lyapunov", "modal_noise",
-           "modal_through", "modal_transition", "noise_covariance", "partition_free", "principal_2x2", "principal_3x3",
-           "project_covariance", "project_state", "propagate", "real_modes", "refined_modes", "road_modes", "semidefinite_to", "spatial_chain",
-           "spatial_linearize", "state_matrices", "stationary_solution", "steady_road_state", "step_moments",
-           "tip_moments", "van_loan"]
+           "linearize", "lyapunov", "modal_discretize", "modal_lyapunov", "modal_noise", "modal_through",
+           "modal_transition", "noise_covariance", "partition_free", "principal_2x2", "principal_3x3",
+           "project_covariance", "project_state", "propagate", "real_modes", "refined_modes", "road_modes",
+           "semidefinite_to", "spatial_chain", "spatial_linearize", "state_matrices", "stationary_solution",
+           "steady_road_state", "step_moments", "tip_moments", "van_loan"]

@@ -1,8 +1,9 @@
 """A linear system's modal algebra, A = V diag(lam) W (W = V^-1), over a batch (see core.dynamics).
 
-The eigendecomposition itself is numpy's (LAPACK); these loops do the rest
-of a covariance update in a few calls, each over a (P, ...) batch, with
-complex lam (P, N), V and W (P, N, N).
+The eigendecomposition itself is LAPACK's (dgeev), or refined from the modes
+of a nearby matrix (:func:`refined_modes`: the arm's last pose); these loops
+do the rest of a covariance update in a few calls, each over a (P, ...)
+batch, with complex lam (P, N), V and W (P, N, N).
 """
 
 from __future__ import annotations
