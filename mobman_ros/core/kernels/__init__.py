@@ -17,7 +17,7 @@ from .expm import expm, expm_batched, van_loan
 from .lyapunov import lyapunov, project_covariance, project_state, stationary_solution
 from .modal import (delayed_intensity, fastest_felt_rate, modal_discretize, modal_lyapunov, modal_noise,
                     modal_through, modal_transition, real_modes, refined_modes, road_modes,
-                    steady_road_state)
+                    slowest_decay, steady_road_state)
 from .moments import (TIP_MOMENTS_SIZE, principal_2x2, principal_3x3, propagate, semidefinite_to, step_moments,
                       tip_moments)
 from .statespace import noise_covariance, state_matrices
@@ -26,5 +26,5 @@ __all__ = ["TIP_MOMENTS_SIZE", "chain_model", "delayed_intensity", "expm", "expm
            "linearize", "lyapunov", "modal_discretize", "modal_lyapunov", "modal_noise", "modal_through",
            "modal_transition", "noise_covariance", "partition_free", "principal_2x2", "principal_3x3",
            "project_covariance", "project_state", "propagate", "real_modes", "refined_modes", "road_modes",
-           "semidefinite_to", "spatial_chain", "spatial_linearize", "state_matrices", "stationary_solution",
-           "steady_road_state", "step_moments", "tip_moments", "van_loan"]
+           "semidefinite_to", "slowest_decay", "spatial_chain", "spatial_linearize", "state_matrices",
+           "stationary_solution", "steady_road_state", "step_moments", "tip_moments", "van_loan"]

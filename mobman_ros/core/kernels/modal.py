@@ -518,3 +518,19 @@ def refined_modes(A, lam0, V0, W0, limit, tol, max_iter):
         ok[p] = _refine_into(np.ascontiguousarray(A[p]), lam0[p], V0[p], W0[p], limit, tol, max_iter, lam[p], V[p],
                              W[p])
     return lam, V, W, ok
+
+
+@_jit
+def slowest_decay(lam):
+    """(P,) max_k Re lam_k / max_k |lam_k| over each system's eigenvalues (P, N): >= 0 where one does not decay."""
+    P, N = lam.shape
+    out = np.empty(P)
+    for p in range(P):
+        scale = 1e-300
+        for k in range(N):
+            scale = max(scale, abs(lam[p, k]))
+        worst = -np.inf
+        for k in range(N):
+            worst = max(worst, lam[p, k].real / scale)
+        out[p] = worst
+    return out
