@@ -6,9 +6,11 @@ JointState pairs at --rate Hz (paced by sleeping, so it does not take a core
 from the node), the node under test, and a receiver that only subscribes to
 /tip_variance/pose and notes when each arrives. Send and arrival times are
 both CLOCK_MONOTONIC (time.perf_counter), so they compare across processes.
-Reports median, p99 and max latency, and the updates that never came back
-(above the node's sustainable rate it answers the newest joint state and
-counts the ones it skipped: "not answered" is then that count),
+A warm-up at 50 Hz runs until an answer reaches the receiver, so the
+measured run starts with every endpoint matched. Reports median, p99 and max
+latency, and the updates that never came back (a node further behind than
+its joint_backlog skips the oldest waiting joint states and counts them:
+"not answered" is then that count),
 and the node's own work per update measured in-process (its callbacks
 called directly, real publishers), apart from what DDS and the machine add.
 
@@ -53,10 +55,14 @@ def receive(out: str, seconds: float) -> None:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("bench_receiver")
     arrivals: list[tuple[int, float]] = []
-    node.create_subscription(
-        PoseWithCovarianceStamped, "/tip_variance/pose",
-        lambda m: arrivals.append((stamp_key(m.header.stamp.sec, m.header.stamp.nanosec), time.perf_counter())),
-        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+
+    def arrived(m) -> None:
+        if not arrivals:
+            Path(out + ".ready").touch()  # the sender's warm-up has got through: the measured run may start
+        arrivals.append((stamp_key(m.header.stamp.sec, m.header.stamp.nanosec), time.perf_counter()))
+
+    node.create_subscription(PoseWithCovarianceStamped, "/tip_variance/pose", arrived,
+                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     end = time.monotonic() + seconds
     while time.monotonic() < end and not stop:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -89,12 +95,26 @@ def measure(command: list[str], env: dict, args, label: str) -> None:
             while time.monotonic() < end and not (sender.count_subscribers("/joint_states") > 0
                                                   and sender.count_subscribers("/tip_variance/pose") > 0):
                 time.sleep(0.05)
-            time.sleep(1.0)  # let the matching settle both ways
             period = 1.0 / args.rate
             rng = np.random.default_rng(0)
 
             def stamp(t: float) -> Time:
                 return Time(sec=int(t), nanosec=int(round((t % 1) * 1e9)) % 1_000_000_000)
+
+            # warm-up at 50 Hz until an answer reaches the receiver: every pair of endpoints has matched (the
+            # sender seeing the subscriptions says nothing of the node's publisher and the receiver), so the
+            # measured run's losses are the node's, not discovery's
+            for k in range(3000):
+                if os.path.exists(arrivals_file + ".ready"):
+                    break
+                odom, js = Odometry(), JointState()
+                odom.header.stamp = js.header.stamp = stamp(900.0 + 0.02 * k)
+                odom.twist.twist.linear.x = args.speed
+                js.name, js.position = args.joint_names, list(args.pose)
+                odom_pub.publish(odom)
+                js_pub.publish(js)
+                time.sleep(0.02)
+            time.sleep(0.5)
 
             odom = Odometry()
             odom.header.stamp = stamp(1000.0 - period)
