@@ -32,6 +32,13 @@ def _condition_ok(V, W, limit):
 
 
 @_jit
+def _empty_modes(P, N):
+    """Uninitialised lam (P, N), V and W (P, N, N), complex, and ok (P,) for the modes of P systems."""
+    return (np.empty((P, N), dtype=np.complex128), np.empty((P, N, N), dtype=np.complex128),
+            np.empty((P, N, N), dtype=np.complex128), np.empty(P, dtype=np.bool_))
+
+
+@_jit
 def real_modes(wr, wi, vr, converged, limit):
     """Modes of real matrices from LAPACK dgeev's real output, for each pose: lam = wr + i wi, V the complex
     eigenvectors (a pair wi_j > 0, wi_{j+1} < 0 keeps vr_j +- i vr_{j+1}, as numpy's eig), W = V^-1, and where
@@ -41,10 +48,7 @@ def real_modes(wr, wi, vr, converged, limit):
     usable, its W NaN.
     """
     P, N = wr.shape
-    lam = np.empty((P, N), dtype=np.complex128)
-    V = np.empty((P, N, N), dtype=np.complex128)
-    W = np.empty((P, N, N), dtype=np.complex128)
-    ok = np.empty(P, dtype=np.bool_)
+    lam, V, W, ok = _empty_modes(P, N)
     for p in range(P):
         j = 0
         while j < N:
@@ -363,7 +367,7 @@ def _block_modes(T, start, size, nb, mu, S, Sinv):
 
 @_jit
 def _blocks_left(X, T, start, size, nb, out):
-    """out = X T for X block diagonal (X[b]: block b's 1 x 1 or 2 x 2)."""
+    """out = X T for X block diagonal (X[b]: block b's 1 x 1 or 2 x 2); T X is its transpose's, with X[b]^T."""
     N = T.shape[1]
     for b in range(nb):
         r = start[b]
@@ -375,22 +379,6 @@ def _blocks_left(X, T, start, size, nb, out):
                 t0, t1 = T[r, i], T[r + 1, i]
                 out[r, i] = X[b, 0, 0] * t0 + X[b, 0, 1] * t1
                 out[r + 1, i] = X[b, 1, 0] * t0 + X[b, 1, 1] * t1
-
-
-@_jit
-def _blocks_right(T, X, start, size, nb, out):
-    """out = T X for X block diagonal (as :func:`_blocks_left`)."""
-    N = T.shape[0]
-    for b in range(nb):
-        c = start[b]
-        if size[b] == 1:
-            for i in range(N):
-                out[i, c] = T[i, c] * X[b, 0, 0]
-        else:
-            for i in range(N):
-                t0, t1 = T[i, c], T[i, c + 1]
-                out[i, c] = t0 * X[b, 0, 0] + t1 * X[b, 1, 0]
-                out[i, c + 1] = t0 * X[b, 0, 1] + t1 * X[b, 1, 1]
 
 
 @_jit
@@ -436,7 +424,7 @@ def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
             scale = max(scale, abs(mu[b, 0]))
         # the coupling in the blocks' eigenvectors, Tt = Sinv T S (S block diagonal), over the eigenvalues' gaps
         _blocks_left(Sinv, T.astype(np.complex128), start, size, nb, R)
-        _blocks_right(R, S, start, size, nb, Tt)
+        _blocks_left(S.transpose((0, 2, 1)), R.T, start, size, nb, Tt.T)
         coupling = 0.0
         for I in range(nb):
             r, p = start[I], size[I]
@@ -454,7 +442,7 @@ def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
                         Tt[r + a, c + b] /= gap
         # E = S Et Sinv solves T_II E_IJ - E_IJ T_JJ = -T_IJ for every pair of blocks (real)
         _blocks_left(S, Tt, start, size, nb, R)
-        _blocks_right(R, Sinv, start, size, nb, Tt)
+        _blocks_left(Sinv.transpose((0, 2, 1)), R.T, start, size, nb, Tt.T)
         largest = 0.0
         for i in range(N):
             for k in range(N):
@@ -462,7 +450,7 @@ def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
                 largest = max(largest, abs(E[i, k]))
         Vr = Vr + Vr @ E
         try:
-            Wr = np.linalg.inv(Vr)
+            Wr[:, :] = np.linalg.inv(Vr)  # kept C-ordered: one array layout for the products
         except Exception:
             return False
         if coupling * largest <= tol * scale:  # what the step leaves is second order in it
@@ -510,10 +498,7 @@ def refined_modes(A, lam0, V0, W0, limit, tol, max_iter):
     modes meet, or where a pair's eigenvalues turn real; there the caller decomposes afresh.
     """
     P, N = lam0.shape
-    lam = np.empty((P, N), dtype=np.complex128)
-    V = np.empty((P, N, N), dtype=np.complex128)
-    W = np.empty((P, N, N), dtype=np.complex128)
-    ok = np.empty(P, dtype=np.bool_)
+    lam, V, W, ok = _empty_modes(P, N)
     for p in range(P):
         ok[p] = _refine_into(np.ascontiguousarray(A[p]), lam0[p], V0[p], W0[p], limit, tol, max_iter, lam[p], V[p],
                              W[p])
