@@ -47,7 +47,8 @@ from .linalg import check_eigenvalues, check_hurwitz, discretize_input, expm, va
 COND_LIMIT = 1e6
 
 #: refinement from a nearby matrix's modes: stop when what a step leaves is below this fraction of the largest
-#: mode (the exponentials then agree with dgeev's to ~1e-14 on the UR5e full car), after at most this many steps
+#: mode (the exponentials then agree with dgeev's to ~2e-12 along a UR5e full car's panning), after at most this
+#: many steps
 REFINE_TOLERANCE = 1e-11
 REFINE_STEPS = 4
 
@@ -149,7 +150,8 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
 
     ``near``: the usable modes of a nearby matrix of the same batch shape (the arm's last pose), refined into
     A's by :func:`~mobman_ros.core.kernels.modal.refined_modes` where that converges (a UR5e full car's
-    stationary update at the next pose of a panning arm 331 -> 277 us, a transient step 443 -> 399 us);
+    stationary update at the next pose of a panning arm 331 -> 277 us; a transient step 443 -> 399 us, the delay
+    line's products applied to columns included);
     elsewhere, and without ``near``, LAPACK's dgeev.
     """
     if not np.isfinite(A).all():

@@ -216,7 +216,7 @@ class SpatialLinearModel:
 
 
 def _usable_modes(model: SpatialLinearModel | None) -> ModalDynamics | None:
-    """``model``'s modes if they were computed (not computed for this) and are usable at every pose."""
+    """``model``'s modes if they are already computed (this does not compute them) and usable at every pose."""
     computed = None if model is None else vars(model).get("mechanical_modes")  # cached_property's slot
     return computed[0] if computed is not None and computed[1].all() else None
 
