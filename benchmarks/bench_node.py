@@ -114,6 +114,9 @@ def measure(command: list[str], env: dict, args, label: str) -> None:
                 odom_pub.publish(odom)
                 js_pub.publish(js)
                 time.sleep(0.02)
+            else:
+                print("  warning: no answer reached the receiver in 60 s of warm-up; losses at the start may be "
+                      "discovery's")
             time.sleep(0.5)
 
             odom = Odometry()

@@ -159,6 +159,8 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
     batch, n = A.shape[:-2], A.shape[-1]
     flat = A.reshape(-1, n, n)
     if near is not None:
+        if near.lam.shape != A.shape[:-1]:
+            raise ValueError(f"near: modes of shape {near.lam.shape}, the matrices' are {A.shape[:-1]}")
         lam, V, W, ok = kernels.refined_modes(flat, *near.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
         if not ok.all():
             afresh = np.flatnonzero(~ok)

@@ -111,10 +111,7 @@ class _ProductQueue:
             x = self._head_aggs[-1] @ x
         if self._front:
             x = self._front[-1][1] @ x
-        for agg in (self._back_agg, self._open_agg):
-            if agg is not self._eye:
-                x = agg @ x
-        return x
+        return self._open_agg @ (self._back_agg @ x)
 
 
 class DelayLine:

@@ -199,3 +199,28 @@ def test_the_refinement_refuses_where_modes_meet_or_the_matrix_is_far(seed_dampi
     modes, ok = mechanical_modes(A1[None], near=seed)
     assert ok[0]
     np.testing.assert_allclose(modes.lam[0], np.linalg.eigvals(A1), rtol=1e-12)
+
+
+def test_equal_uncoupled_modes_are_refined_without_dividing_by_their_gap():
+    """Two identical oscillators apart (a pair of equal eigenvalues, uncoupled: their gap and coupling both
+    exactly 0), refined from their own modes and from a slightly changed copy: the modes of numpy and the
+    exponential of scipy, no division by zero."""
+    osc = np.array([[0.0, 1.0], [-4.0, -0.4]])
+    A = np.zeros((4, 4))
+    A[:2, :2] = A[2:, 2:] = osc
+    seed, _ = mechanical_modes(A[None])
+    changed = A.copy()
+    changed[3, 2] -= 1e-3
+    from mobman_ros.core import kernels
+    from mobman_ros.core.dynamics import COND_LIMIT, REFINE_STEPS, REFINE_TOLERANCE
+
+    for target in (A, changed):
+        *_, refined = kernels.refined_modes(target[None], *seed.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
+        assert refined[0]  # refined, not decomposed afresh
+        modes, ok = mechanical_modes(target[None], near=seed)
+        assert ok[0]
+        want = np.linalg.eigvals(target)
+        assert np.abs(want[:, None] - modes.lam[0][None, :]).min(axis=0).max() < 1e-12 * np.abs(want).max()
+        np.testing.assert_allclose(modes.transition(0.3)[0], scipy_expm(0.3 * target), rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="near"):
+        mechanical_modes(np.stack([A, A]), near=seed)

@@ -437,9 +437,11 @@ def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
                             continue
                         coupling = max(coupling, abs(T[r + a, c + b]))
                         gap = mu[J, b] - mu[I, a]
-                        if not abs(Tt[r + a, c + b]) <= 0.25 * abs(gap):  # far from the seed's modes, or modes meet
+                        t = Tt[r + a, c + b]
+                        if not abs(t) <= 0.25 * abs(gap):  # far from the seed's modes, or modes meet
                             return False
-                        Tt[r + a, c + b] /= gap
+                        # equal modes not coupled at all (identical joints apart): nothing to remove
+                        Tt[r + a, c + b] = t / gap if gap != 0.0 else 0.0
         # E = S Et Sinv solves T_II E_IJ - E_IJ T_JJ = -T_IJ for every pair of blocks (real)
         _blocks_left(S, Tt, start, size, nb, R)
         _blocks_left(Sinv.transpose((0, 2, 1)), R.T, start, size, nb, Tt.T)
@@ -490,9 +492,9 @@ def refined_modes(A, lam0, V0, W0, limit, tol, max_iter):
     Newton's iteration for the block diagonalisation: with T = V^-1 A V in the real basis of the seed's modes,
     each step removes the first-order coupling of T's diagonal blocks (a 1 x 1 per real mode, 2 x 2 per pair: the
     Sylvester equations T_II E_IJ - E_IJ T_JJ = -T_IJ, solved in the blocks' own eigenvectors) and re-inverts V,
-    so the coupling falls quadratically. It stops
-    when what is left after a step, the coupling times the step's largest correction, is below ``tol`` of the
-    blocks' largest entry (the backward error of LAPACK's dgeev is of that order for tol ~ 1e-15). Returns lam,
+    so the coupling falls quadratically. It stops when what is left after a step, estimated as the coupling times
+    the step's largest correction, is below ``tol`` of the largest |eigenvalue| (LAPACK's dgeev's backward error
+    is of the order of tol ~ 1e-15). Returns lam,
     V, W as :func:`real_modes` does and, per system, whether it converged within ``max_iter`` steps to usable
     modes (the condition of V below ``limit``): False where the matrix is too far from the seed's, where two
     modes meet, or where a pair's eigenvalues turn real; there the caller decomposes afresh.
