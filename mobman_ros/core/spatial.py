@@ -316,6 +316,15 @@ class LeadArrays(NamedTuple):
     leading: np.ndarray  # (E,) int
     trailing: np.ndarray  # (E,) int
     distance: np.ndarray  # (E,) m
+    column: np.ndarray  # (E,) int: the leading corner's column among its direction's DelayGroups' side by side
+
+
+class DelayGroup(NamedTuple):
+    """The corners that lead some corner by one distance (one delay line serves them: their columns share its
+    transitions)."""
+
+    distance: float  # m
+    corners: np.ndarray  # (m,) int
 
 
 @dataclass(frozen=True)
@@ -326,6 +335,7 @@ class RoadGeometry:
     rho: np.ndarray  # (c, c) track correlations
     side_by_side: np.ndarray  # (c, c) 1/2 rho where x_i = x_j
     leads: dict  # direction of travel (+1, -1) -> its LeadArrays
+    groups: dict  # direction of travel -> its DelayGroups, in the order of LeadArrays.column
 
 
 @lru_cache(maxsize=16)  # 20 us a call, one per part of a transient step of ~200 us (UR5e full car, measured)
@@ -333,46 +343,50 @@ def road_geometry(vehicle) -> RoadGeometry:
     x = np.array([corner.x for corner in vehicle.corners])
     track = np.array([corner.track for corner in vehicle.corners])
     rho = np.where(track[:, None] == track[None, :], 1.0, vehicle.track_correlation)
-    leads = {}
+    leads, groups = {}, {}
     for direction in (1.0, -1.0):
         lead = direction * (x[:, None] - x[None, :])  # lead[k, j] > 0: k ahead of j
         k, j = np.nonzero(lead > 0.0)
-        leads[direction] = LeadArrays(k.astype(np.int64), j.astype(np.int64), lead[k, j])
-    return RoadGeometry(x, rho, 0.5 * rho * (x[:, None] == x[None, :]), leads)
+        corners_at: dict[float, list[int]] = {}
+        for k_e, L in zip(k.tolist(), lead[k, j].tolist()):
+            if k_e not in corners_at.setdefault(L, []):
+                corners_at[L].append(k_e)
+        groups[direction] = tuple(DelayGroup(L, np.array(ks, dtype=np.int64)) for L, ks in corners_at.items())
+        offset = np.cumsum([0] + [len(ks) for ks in corners_at.values()])
+        column = [offset[list(corners_at).index(L)] + corners_at[L].index(k_e)
+                  for k_e, L in zip(k.tolist(), lead[k, j].tolist())]
+        leads[direction] = LeadArrays(k.astype(np.int64), j.astype(np.int64), lead[k, j],
+                                      np.array(column, dtype=np.int64))
+    return RoadGeometry(x, rho, 0.5 * rho * (x[:, None] == x[None, :]), leads, groups)
 
 
-def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, gain) -> np.ndarray:
+def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, responses: np.ndarray) -> np.ndarray:
     """(..., N, N) Q of the corners' road innovations, the delays between the corners included.
 
     Corner k meets a point of its track L = |x_k - x_j| (in the direction of travel) before corner j meets the
-    same point of its own, so E[y(t) nu_j(t)] = X_j = q (sum_k rho_kj gain(k, L) + 1/2 sum of the corners side
-    by side rho_kj B_k) and Q = sum_j X_j B_j^T + B_j X_j^T (MODEL.md section 8). ``gain(k, L)`` is the state's
-    response to corner k's innovation met L behind: expm(A L / |v|) B_k in steady driving, the delay line's
-    value while the speed changes.
+    same point of its own, so E[y(t) nu_j(t)] = X_j = q (sum_k rho_kj R(k, L) + 1/2 sum of the corners side
+    by side rho_kj B_k) and Q = sum_j X_j B_j^T + B_j X_j^T (MODEL.md section 8). ``responses`` (..., N, C):
+    R(k, L), the state's response to corner k's innovation met L behind, for the direction's
+    :class:`DelayGroup` s' corners side by side: expm(A L / |v|) B_k in steady driving, the delay line's value
+    while the speed changes.
     """
     q = road_noise_intensity(vehicle.road, speed)
     geometry = road_geometry(vehicle)
     leads = geometry.leads[1.0 if speed >= 0.0 else -1.0]
-    gains = {}
-    for k, lead in zip(leads.leading.tolist(), leads.distance.tolist()):  # shared by the corners behind k
-        if (k, lead) not in gains:
-            gains[(k, lead)] = gain(k, lead)
     batch, (N, c) = B.shape[:-2], B.shape[-2:]
-    E = leads.leading.size
-    G = np.zeros(batch + (E, N))
-    for e, (k, lead) in enumerate(zip(leads.leading.tolist(), leads.distance.tolist())):
-        G[..., e, :] = gains[(k, lead)]
     B = np.ascontiguousarray(B).reshape(-1, N, c)
+    R = np.ascontiguousarray(responses, dtype=float).reshape(B.shape[:2] + responses.shape[-1:])
     Q = kernels.delayed_intensity(B, q, geometry.side_by_side, geometry.rho, leads.leading, leads.trailing,
-                                  G.reshape(len(B), E, N))
+                                  leads.column, R)
     return Q.reshape(batch + (N, N))
 
 
 def road_noise_intensity_matrix(vehicle, ss: SpatialStateSpace, speed: float, dynamics) -> np.ndarray:
     """(..., N, N) Q of A P + P A^T + Q = 0 in steady driving at ``speed`` (see :func:`delayed_road_intensity`)."""
     B = ss.noise_inputs
-    return delayed_road_intensity(vehicle, B, speed,
-                                  lambda k, lead: dynamics.response(lead / abs(speed), B[..., :, k]))
+    groups = road_geometry(vehicle).groups[1.0 if speed >= 0.0 else -1.0]
+    R = [dynamics.response(group.distance / abs(speed), B[..., :, group.corners]) for group in groups]
+    return delayed_road_intensity(vehicle, B, speed, np.concatenate(R, axis=-1))
 
 
 @dataclass(frozen=True)

@@ -49,8 +49,8 @@ class SpatialTransientPropagator:
         self._ss_key: tuple | None = None
         self._ss = None
         self._dynamics = None
-        self._lines: dict[float, DelayLine] = {}  # by how far its corners lead
-        self._leading: dict[float, list[int]] = {}  # the corners that lead by each distance
+        self._lines: list[DelayLine] = []  # one per DelayGroup of the direction of travel, in their order
+        self._groups: tuple = ()  # the direction's DelayGroups (core.spatial.road_geometry)
         self._fastest: tuple = (None, 0.0)  # (model, its mechanical rate, 1/s)
         self._direction = 1.0
         if spec.wheeled:
@@ -60,8 +60,8 @@ class SpatialTransientPropagator:
         if model is not None and model is not self.model:
             self.model, self._ss_key = model, None
         elif model is None:
-            theta = tuple(float(t) for t in np.asarray(theta, dtype=float).ravel())
-            if self.model is None or tuple(self.model.theta) != theta:
+            theta = np.array(theta, dtype=float)  # our own: the model keeps it
+            if self.model is None or self.model.theta.tolist() != theta.ravel().tolist():
                 self.model = build_spatial_model(self.spec, theta, near=self.model)
                 self._ss_key = None
         if self._ss_key != abs(speed):
@@ -101,18 +101,15 @@ class SpatialTransientPropagator:
             road = slice(f2, f2 + self._n_corners)
             # regression of the state on the corners' heights: d y / d r_k with the other heights held
             gain = np.linalg.lstsq(self.P[road, road], self.P[road, :], rcond=None)[0].T
-        self._lines, self._leading = {}, {}
-        leads = road_geometry(vehicle).leads[self._direction]
-        for k, lead in zip(leads.leading.tolist(), leads.distance.tolist()):
-            if k not in self._leading.setdefault(lead, []):
-                self._leading[lead].append(k)
-        for lead, corners in self._leading.items():  # one line for every corner that leads by this distance
-            line = DelayLine(lead, vehicle.road.alpha, ss.A.shape[0])
+        self._groups = road_geometry(vehicle).groups[self._direction]
+        self._lines = []
+        for group in self._groups:  # one line for the corners that lead by each distance
+            line = DelayLine(group.distance, vehicle.road.alpha, ss.A.shape[0])
             if steady:
-                line.start_steady(self._dynamics, ss.noise_inputs[:, corners], abs(speed), self._direction)
+                line.start_steady(self._dynamics, ss.noise_inputs[:, group.corners], abs(speed), self._direction)
             else:
-                line.restart(gain[:, corners], self._direction)
-            self._lines[lead] = line
+                line.restart(gain[:, group.corners], self._direction)
+            self._lines.append(line)
 
     def step(self, dt: float, theta, speed: float = 0.0, forward_accel: float = 0.0, *,
              model: SpatialLinearModel | None = None) -> None:
@@ -136,10 +133,10 @@ class SpatialTransientPropagator:
             if abs(speed) > REST_SPEED and np.sign(speed) != self._direction:
                 self._direction = float(np.sign(speed))
                 self._restart_lines(ss, speed, steady=False)
-            rate = self._mechanical_rate(ss, speed) * max((line.turn_factor(abs(speed)) for line in self._lines.values()),
+            rate = self._mechanical_rate(ss, speed) * max((line.turn_factor(abs(speed)) for line in self._lines),
                                                                 default=0.0)
             pieces = []
-            cuts = split_step(dt, [line.crossing(abs(speed), dt) for line in self._lines.values()])
+            cuts = split_step(dt, [line.crossing(abs(speed), dt) for line in self._lines])
             discretized = {}  # the parts of a piece are of one length
             for h in delay_pieces(cuts, rate):
                 if h not in discretized:
@@ -163,15 +160,13 @@ class SpatialTransientPropagator:
         """Qd of one step: every pair's delayed term by the trapezoid rule (X varies within the step, smoothly:
         the step is cut where a line's X jumps, see :meth:`DelayLine.crossing`)."""
         B = ss.noise_inputs
-        averaged = {}
-        for lead, line in self._lines.items():
-            corners = self._leading[lead]
-            mid = 0.5 * sum(line.advance(dynamics, Phi, abs(speed), dt, B[:, corners]))
-            averaged.update({(k, lead): mid[:, i] for i, k in enumerate(corners)})
+        ends = [line.advance(dynamics, Phi, abs(speed), dt, B[:, group.corners])
+                for line, group in zip(self._lines, self._groups)]
         if abs(speed) <= REST_SPEED:
             return np.zeros_like(Phi)
-        Q = delayed_road_intensity(self.spec.vehicle, B, speed, lambda k, lead: averaged[(k, lead)])
-        return dynamics.noise(Q, dt)
+        mid = np.concatenate([x_start + x_end for x_start, x_end in ends] or [np.zeros((B.shape[0], 0))], axis=1)
+        mid *= 0.5
+        return dynamics.noise(delayed_road_intensity(self.spec.vehicle, B, speed, mid), dt)
 
     def result(self) -> SpatialCovariance:
         """Covariances now."""

@@ -112,10 +112,10 @@ def propagate_full_car(spec, theta, accel, record, dt=0.005, drop_start_up=None)
     prop.initialize(theta, 0.0)
     x = np.array([c.x for c in spec.vehicle.corners])
     track = np.array([c.track for c in spec.vehicle.corners])
-    for distance, line in prop._lines.items():  # one column of c0 per corner leading by this distance
+    for group, line in zip(prop._groups, prop._lines):  # one column of c0 per corner leading by this distance
         c0 = line.c0.copy()
-        for i, k in enumerate(prop._leading[distance]):
-            followers = [j for j in range(x.size) if abs(x[k] - x[j] - distance) < 1e-12]
+        for i, k in enumerate(group.corners.tolist()):
+            followers = [j for j in range(x.size) if abs(x[k] - x[j] - group.distance) < 1e-12]
             if drop_start_up == "all" or (drop_start_up == "cross" and all(track[j] != track[k] for j in followers)):
                 c0[:, i] = 0.0
         line.restart(c0, line.direction)

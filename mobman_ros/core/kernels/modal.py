@@ -22,9 +22,10 @@ def _condition_ok(V, W, limit):
     for j in range(n):
         sv = 0.0
         sw = 0.0
-        for i in range(n):
-            sv += abs(V[i, j])
-            sw += abs(W[i, j])
+        for i in range(n):  # |z| as sqrt(re^2 + im^2), not hypot: it overflows only far beyond limit
+            v, w = V[i, j], W[i, j]
+            sv += np.sqrt(v.real * v.real + v.imag * v.imag)
+            sw += np.sqrt(w.real * w.real + w.imag * w.imag)
         nv = max(nv, sv)
         nw = max(nw, sw)
     cond = nv * nw
@@ -122,14 +123,14 @@ def road_modes(lam_m, V_m, W_m, A, decay, limit):
 
 
 @_jit
-def _delayed_intensity_into(B, q, side_by_side, rho, lead_k, lead_j, gains, Q):
+def _delayed_intensity_into(B, q, side_by_side, rho, lead_k, lead_j, column, R, Q):
     """One system's :func:`delayed_intensity` into Q."""
     N, c = B.shape
     X = q * (B @ side_by_side)
     for e in range(lead_k.size):
-        k, j = lead_k[e], lead_j[e]
+        k, j, col = lead_k[e], lead_j[e], column[e]
         for a in range(N):
-            X[a, j] += q * rho[k, j] * gains[e, a]
+            X[a, j] += q * rho[k, j] * R[a, col]
     for a in range(N):
         for b in range(a, N):
             v = 0.0
@@ -140,16 +141,16 @@ def _delayed_intensity_into(B, q, side_by_side, rho, lead_k, lead_j, gains, Q):
 
 
 @_jit
-def delayed_intensity(B, q, side_by_side, rho, lead_k, lead_j, gains):
-    """Q = X B^T + B X^T, X_j = q (sum_k side_by_side_kj B_k + sum_e rho_{k_e j} gains_e) (core.spatial).
+def delayed_intensity(B, q, side_by_side, rho, lead_k, lead_j, column, R):
+    """Q = X B^T + B X^T, X_j = q (sum_k side_by_side_kj B_k + sum_e rho_{k_e j} R[:, column_e]) (core.spatial).
 
-    B : (P, N, c) the corners' innovation columns; gains : (P, E, N) the state's response to the leading
-    corner k_e of each lead e, met behind corner j_e.
+    B : (P, N, c) the corners' innovation columns; R : (P, N, C) the state's responses to the leading corners'
+    innovations, lead e's (corner k_e ahead of corner j_e) in column column_e.
     """
     P, N, c = B.shape
     Q = np.empty((P, N, N))
     for p in range(P):
-        _delayed_intensity_into(np.ascontiguousarray(B[p]), q, side_by_side, rho, lead_k, lead_j, gains[p], Q[p])
+        _delayed_intensity_into(np.ascontiguousarray(B[p]), q, side_by_side, rho, lead_k, lead_j, column, R[p], Q[p])
     return Q
 
 
@@ -204,7 +205,8 @@ def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, rho, lead_k
     lam = np.empty(N, dtype=np.complex128)
     V = np.empty((N, N), dtype=np.complex128)
     W = np.empty((N, N), dtype=np.complex128)
-    gains = np.empty((E, N))
+    gains = np.empty((N, E))  # lead e's in column e
+    each = np.arange(E)
     weights = np.empty(N, dtype=np.complex128)
     column = np.empty((N, 1))
     gain = np.empty((N, 1))
@@ -222,8 +224,8 @@ def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, rho, lead_k
                 weights[i] = np.exp(lam[i] * (lead_L[e] / speed))
                 column[i, 0] = Bp[i, lead_k[e]]
             _through_into(V, W, weights, column, gain)
-            gains[e] = gain[:, 0]
-        _delayed_intensity_into(Bp, q, side_by_side, rho, lead_k, lead_j, gains, Q)
+            gains[:, e] = gain[:, 0]
+        _delayed_intensity_into(Bp, q, side_by_side, rho, lead_k, lead_j, each, gains, Q)
         _lyapunov_into(lam, V, W, Q, out[p])
     return out, ok
 
@@ -233,9 +235,10 @@ def _phi1(z, t, growth):
     """(e^{z t} - 1) / z with its limit t at z = 0, ``growth`` = e^{z t}: below |z t| = 1e-4 by its series
     (error under 5e-14 of it), above by the difference (rounding under 1e-12)."""
     zt = z * t
-    if abs(zt) < 1e-4:
+    z2 = z.real * z.real + z.imag * z.imag  # squared moduli, no hypot, and no complex division: N^2 of these a step
+    if z2 * t * t < 1e-8:
         return t * (1.0 + zt * (0.5 + zt / 6.0))
-    return (growth - 1.0) / z
+    return (growth - 1.0) * np.conj(z) / z2
 
 
 @_jit
@@ -366,19 +369,45 @@ def _block_modes(T, start, size, nb, mu, S, Sinv):
 
 
 @_jit
-def _blocks_left(X, T, start, size, nb, out):
-    """out = X T for X block diagonal (X[b]: block b's 1 x 1 or 2 x 2); T X is its transpose's, with X[b]^T."""
-    N = T.shape[1]
-    for b in range(nb):
-        r = start[b]
-        if size[b] == 1:
-            for i in range(N):
-                out[r, i] = X[b, 0, 0] * T[r, i]
-        else:
-            for i in range(N):
-                t0, t1 = T[r, i], T[r + 1, i]
-                out[r, i] = X[b, 0, 0] * t0 + X[b, 0, 1] * t1
-                out[r + 1, i] = X[b, 1, 0] * t0 + X[b, 1, 1] * t1
+def _decoupled_block(T, r, p, c, q, I, J, S, Sinv, mu, E):
+    """E's block (I, J) (rows r:r+p, columns c:c+q) solving T_II E_IJ - E_IJ T_JJ = -T_IJ, in the blocks'
+    eigenvectors: E_IJ = S_I [(S_I^-1 T_IJ S_J)_ab / (mu_Jb - mu_Ia)] S_J^-1, real. A pair's second eigenvector
+    and row of S^-1 are the first's conjugates, so at most two entries of the coupling are independent: t0 (the
+    first modes of both blocks) and, between two pairs, t1 (I's first with J's second). False where one is over a
+    quarter of its gap (far from the seed's modes, or modes meeting)."""
+    t0 = 0j
+    t1 = 0j
+    for b in range(q):  # (w_I T_IJ)_b with w_I the first row of S_I^-1, then times s_J and conj(s_J)
+        u = T[r, c + b] * Sinv[I, 0, 0]
+        if p == 2:
+            u += T[r + 1, c + b] * Sinv[I, 0, 1]
+        t0 += u * S[J, b, 0]
+        t1 += u * np.conj(S[J, b, 0])
+    x0 = _over_gap(t0, mu[J, 0] - mu[I, 0])
+    x1 = _over_gap(t1, np.conj(mu[J, 0]) - mu[I, 0]) if p == 2 and q == 2 else 0j
+    if not (np.isfinite(x0.real) and np.isfinite(x1.real)):
+        return False
+    for a in range(p):
+        for b in range(q):
+            if p == 1 and q == 1:
+                E[r, c] = x0.real
+            elif p == 2 and q == 2:  # 2 Re(s_I (x0 w_J + x1 conj(w_J)))
+                E[r + a, c + b] = 2.0 * (S[I, a, 0] * (x0 * Sinv[J, 0, b] + x1 * np.conj(Sinv[J, 0, b]))).real
+            elif p == 2:
+                E[r + a, c] = 2.0 * (S[I, a, 0] * x0).real
+            else:
+                E[r, c + b] = 2.0 * (x0 * Sinv[J, 0, b]).real
+    return True
+
+
+@_jit
+def _over_gap(t, gap):
+    """t / gap, or NaN where |t| > |gap| / 4; 0 for t = gap = 0 (equal modes not coupled at all: identical joints
+    apart, nothing to remove). Squared moduli and t conj(gap) / |gap|^2: no square roots, no complex division."""
+    gap2 = gap.real * gap.real + gap.imag * gap.imag
+    if not t.real * t.real + t.imag * t.imag <= 0.0625 * gap2:
+        return complex(np.nan, 0.0)
+    return t * np.conj(gap) / gap2 if gap2 != 0.0 else 0j
 
 
 @_jit
@@ -412,8 +441,6 @@ def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
     mu = np.zeros((nb, 2), dtype=np.complex128)
     S = np.zeros((nb, 2, 2), dtype=np.complex128)
     Sinv = np.zeros((nb, 2, 2), dtype=np.complex128)
-    R = np.empty((N, N), dtype=np.complex128)
-    Tt = np.empty((N, N), dtype=np.complex128)
     converged = False
     for _ in range(max_iter):
         T = Wr @ (A @ Vr)
@@ -422,34 +449,25 @@ def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
         scale = 0.0
         for b in range(nb):
             scale = max(scale, abs(mu[b, 0]))
-        # the coupling in the blocks' eigenvectors, Tt = Sinv T S (S block diagonal), over the eigenvalues' gaps
-        _blocks_left(Sinv, T.astype(np.complex128), start, size, nb, R)
-        _blocks_left(S.transpose((0, 2, 1)), R.T, start, size, nb, Tt.T)
         coupling = 0.0
+        largest = 0.0
         for I in range(nb):
             r, p = start[I], size[I]
             for J in range(nb):
                 c, q = start[J], size[J]
+                if I == J:
+                    for a in range(p):
+                        for b in range(q):
+                            E[r + a, c + b] = 0.0
+                    continue
                 for a in range(p):
                     for b in range(q):
-                        if I == J:
-                            Tt[r + a, c + b] = 0.0
-                            continue
                         coupling = max(coupling, abs(T[r + a, c + b]))
-                        gap = mu[J, b] - mu[I, a]
-                        t = Tt[r + a, c + b]
-                        if not abs(t) <= 0.25 * abs(gap):  # far from the seed's modes, or modes meet
-                            return False
-                        # equal modes not coupled at all (identical joints apart): nothing to remove
-                        Tt[r + a, c + b] = t / gap if gap != 0.0 else 0.0
-        # E = S Et Sinv solves T_II E_IJ - E_IJ T_JJ = -T_IJ for every pair of blocks (real)
-        _blocks_left(S, Tt, start, size, nb, R)
-        _blocks_left(Sinv.transpose((0, 2, 1)), R.T, start, size, nb, Tt.T)
-        largest = 0.0
-        for i in range(N):
-            for k in range(N):
-                E[i, k] = Tt[i, k].real
-                largest = max(largest, abs(E[i, k]))
+                if not _decoupled_block(T, r, p, c, q, I, J, S, Sinv, mu, E):
+                    return False
+                for a in range(p):
+                    for b in range(q):
+                        largest = max(largest, abs(E[r + a, c + b]))
         Vr = Vr + Vr @ E
         try:
             Wr[:, :] = np.linalg.inv(Vr)  # kept C-ordered: one array layout for the products
@@ -470,7 +488,7 @@ def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
             for k in range(p):
                 v += Vr[i, j + k] * S[b, k, 0]
             V[i, j] = v
-            norm += abs(v) ** 2
+            norm += v.real * v.real + v.imag * v.imag
         norm = np.sqrt(norm)
         for i in range(N):
             w = 0j
