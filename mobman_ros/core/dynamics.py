@@ -83,12 +83,8 @@ class ModalDynamics:
 
     def response(self, t: float, b: np.ndarray) -> np.ndarray:
         """expm(A t) @ b for b (..., N) or (..., N, k), real."""
-        return self._through(np.exp(self.lam * t), b)
-
-    def _through(self, weights: np.ndarray, b: np.ndarray) -> np.ndarray:
         cols, shape, vector = self._columns(b)
-        _, V, W = self.flat()
-        out = kernels.modal_through(V, W, weights.reshape(-1, V.shape[-1]), cols).reshape(shape)
+        out = kernels.modal_response(*self.flat(), float(t), cols).reshape(shape)
         return out[..., 0] if vector else out
 
     def _columns(self, b: np.ndarray) -> tuple[np.ndarray, tuple[int, ...], bool]:

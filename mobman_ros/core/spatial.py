@@ -310,21 +310,23 @@ def track_correlations(vehicle) -> np.ndarray:
     return road_geometry(vehicle).rho
 
 
-class LeadArrays(NamedTuple):
-    """A direction's leads, one entry each: corner ``leading`` is ``distance`` m ahead of corner ``trailing``."""
-
-    leading: np.ndarray  # (E,) int
-    trailing: np.ndarray  # (E,) int
-    distance: np.ndarray  # (E,) m
-    column: np.ndarray  # (E,) int: the leading corner's column among its direction's DelayGroups' side by side
-
-
 class DelayGroup(NamedTuple):
-    """The corners that lead some corner by one distance (one delay line serves them: their columns share its
+    """The corners that lead some corner by one distance: one delay line serves them (their columns share its
     transitions)."""
 
     distance: float  # m
     corners: np.ndarray  # (m,) int
+
+
+class DelayColumns(NamedTuple):
+    """A direction of travel's delay terms, one column each: the state's response R[:, i] to corner ``corner[i]``'s
+    innovation met ``distance[i]`` behind enters the correlation X_j with corner j's innovation with weight
+    ``weights[i, j]`` (rho_kj where corner k leads corner j by that distance, else 0)."""
+
+    corner: np.ndarray  # (C,) int
+    distance: np.ndarray  # (C,) m
+    weights: np.ndarray  # (C, c)
+    groups: tuple  # the columns by distance, DelayGroups in column order (their corners side by side)
 
 
 @dataclass(frozen=True)
@@ -334,8 +336,7 @@ class RoadGeometry:
     x: np.ndarray  # (c,) corners' x from the CG, m
     rho: np.ndarray  # (c, c) track correlations
     side_by_side: np.ndarray  # (c, c) 1/2 rho where x_i = x_j
-    leads: dict  # direction of travel (+1, -1) -> its LeadArrays
-    groups: dict  # direction of travel -> its DelayGroups, in the order of LeadArrays.column
+    delays: dict  # direction of travel (+1, -1) -> its DelayColumns
 
 
 @lru_cache(maxsize=16)  # 20 us a call, one per part of a transient step of ~200 us (UR5e full car, measured)
@@ -343,21 +344,27 @@ def road_geometry(vehicle) -> RoadGeometry:
     x = np.array([corner.x for corner in vehicle.corners])
     track = np.array([corner.track for corner in vehicle.corners])
     rho = np.where(track[:, None] == track[None, :], 1.0, vehicle.track_correlation)
-    leads, groups = {}, {}
+    delays = {}
     for direction in (1.0, -1.0):
         lead = direction * (x[:, None] - x[None, :])  # lead[k, j] > 0: k ahead of j
-        k, j = np.nonzero(lead > 0.0)
-        corners_at: dict[float, list[int]] = {}
-        for k_e, L in zip(k.tolist(), lead[k, j].tolist()):
-            if k_e not in corners_at.setdefault(L, []):
-                corners_at[L].append(k_e)
-        groups[direction] = tuple(DelayGroup(L, np.array(ks, dtype=np.int64)) for L, ks in corners_at.items())
-        offset = np.cumsum([0] + [len(ks) for ks in corners_at.values()])
-        column = [offset[list(corners_at).index(L)] + corners_at[L].index(k_e)
-                  for k_e, L in zip(k.tolist(), lead[k, j].tolist())]
-        leads[direction] = LeadArrays(k.astype(np.int64), j.astype(np.int64), lead[k, j],
-                                      np.array(column, dtype=np.int64))
-    return RoadGeometry(x, rho, 0.5 * rho * (x[:, None] == x[None, :]), leads, groups)
+        leading_at: dict[float, list[int]] = {}  # distance -> the corners that lead some corner by it
+        for k, j in zip(*np.nonzero(lead > 0.0)):
+            if k not in leading_at.setdefault(float(lead[k, j]), []):
+                leading_at[float(lead[k, j])].append(int(k))
+        corner = [k for ks in leading_at.values() for k in ks]
+        distance = [L for L, ks in leading_at.items() for _ in ks]
+        weights = np.zeros((len(corner), x.size))
+        for i, (k, L) in enumerate(zip(corner, distance)):
+            behind = lead[k] == L
+            weights[i, behind] = rho[k, behind]
+        groups = tuple(DelayGroup(L, np.array(ks, dtype=np.int64)) for L, ks in leading_at.items())
+        delays[direction] = DelayColumns(np.array(corner, dtype=np.int64), np.array(distance), weights, groups)
+    return RoadGeometry(x, rho, 0.5 * rho * (x[:, None] == x[None, :]), delays)
+
+
+def delay_columns(vehicle, speed: float) -> DelayColumns:
+    """The delay terms in the direction of travel at ``speed`` (m/s; v >= 0 forward)."""
+    return road_geometry(vehicle).delays[1.0 if speed >= 0.0 else -1.0]
 
 
 def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, responses: np.ndarray) -> np.ndarray:
@@ -366,27 +373,37 @@ def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, responses: np.n
     Corner k meets a point of its track L = |x_k - x_j| (in the direction of travel) before corner j meets the
     same point of its own, so E[y(t) nu_j(t)] = X_j = q (sum_k rho_kj R(k, L) + 1/2 sum of the corners side
     by side rho_kj B_k) and Q = sum_j X_j B_j^T + B_j X_j^T (MODEL.md section 8). ``responses`` (..., N, C):
-    R(k, L), the state's response to corner k's innovation met L behind, for the direction's
-    :class:`DelayGroup` s' corners side by side: expm(A L / |v|) B_k in steady driving, the delay line's value
-    while the speed changes.
+    R(k, L), the state's response to corner k's innovation met L behind, one column per
+    :func:`delay_columns`: expm(A L / |v|) B_k in steady driving, the delay line's value while the speed
+    changes.
     """
-    q = road_noise_intensity(vehicle.road, speed)
     geometry = road_geometry(vehicle)
-    leads = geometry.leads[1.0 if speed >= 0.0 else -1.0]
     batch, (N, c) = B.shape[:-2], B.shape[-2:]
     B = np.ascontiguousarray(B).reshape(-1, N, c)
     R = np.ascontiguousarray(responses, dtype=float).reshape(B.shape[:2] + responses.shape[-1:])
-    Q = kernels.delayed_intensity(B, q, geometry.side_by_side, geometry.rho, leads.leading, leads.trailing,
-                                  leads.column, R)
+    Q = kernels.delayed_intensity(B, road_noise_intensity(vehicle.road, speed), geometry.side_by_side, R,
+                                  delay_columns(vehicle, speed).weights)
     return Q.reshape(batch + (N, N))
+
+
+def delayed_road_noise(dynamics, vehicle, B: np.ndarray, speed: float, responses: np.ndarray, t: float) -> np.ndarray:
+    """(N, N) Qd over ``t`` s of one pose's :func:`delayed_road_intensity` (``dynamics``: the state's, modal or
+    dense): from the modes in one compiled pass, without forming Q (a UR5e full car's transient step
+    330 -> 316 us)."""
+    if not isinstance(dynamics, ModalDynamics):
+        return dynamics.noise(delayed_road_intensity(vehicle, B, speed, responses), t)
+    return kernels.modal_road_noise(*dynamics.flat(), np.ascontiguousarray(B, dtype=float),
+                                    road_noise_intensity(vehicle.road, speed), road_geometry(vehicle).side_by_side,
+                                    np.ascontiguousarray(responses, dtype=float), delay_columns(vehicle, speed).weights,
+                                    float(t))
 
 
 def road_noise_intensity_matrix(vehicle, ss: SpatialStateSpace, speed: float, dynamics) -> np.ndarray:
     """(..., N, N) Q of A P + P A^T + Q = 0 in steady driving at ``speed`` (see :func:`delayed_road_intensity`)."""
     B = ss.noise_inputs
-    groups = road_geometry(vehicle).groups[1.0 if speed >= 0.0 else -1.0]
-    R = [dynamics.response(group.distance / abs(speed), B[..., :, group.corners]) for group in groups]
-    return delayed_road_intensity(vehicle, B, speed, np.concatenate(R, axis=-1))
+    R = [dynamics.response(group.distance / abs(speed), B[..., :, group.corners])
+         for group in delay_columns(vehicle, speed).groups]
+    return delayed_road_intensity(vehicle, B, speed, np.concatenate(R or [np.zeros(B.shape[:-1] + (0,))], axis=-1))
 
 
 @dataclass(frozen=True)
@@ -550,11 +567,10 @@ def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: M
         return np.zeros(ss.A.shape), np.ones(batch, dtype=bool)
     check_eigenvalues(mech.lam, f"model {model.spec.name or model.spec.model!r}")
     f2 = mech.lam.shape[-1]
-    geometry = road_geometry(vehicle)
-    leads = geometry.leads[1.0 if speed >= 0.0 else -1.0]
+    delays = delay_columns(vehicle, speed)
     P, ok = kernels.steady_road_state(*mech.flat(), ss.A.reshape(-1, N, N), ss.noise_inputs.reshape(-1, N, N - f2),
-                                      vehicle.road.alpha * abs(speed), q, geometry.side_by_side, geometry.rho,
-                                      leads.leading, leads.trailing, leads.distance, abs(speed),
+                                      vehicle.road.alpha * abs(speed), q, road_geometry(vehicle).side_by_side,
+                                      delays.corner, delays.distance, delays.weights, abs(speed),
                                       dynamics_settings.COND_LIMIT)
     return P.reshape(ss.A.shape), ok.reshape(batch)
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import kernels
 from .covariance import REST_SPEED
-from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, delayed_road_intensity, road_geometry,
+from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, delay_columns, delayed_road_noise,
                       rest_state_covariance, spatial_covariance_from_state, spatial_mean_deflection,
                       spatial_state_space, spatial_stationary_covariance, state_dynamics)
 from .transient import (DelayLine, checked_step, compose_steps, delay_pieces, mechanical_rate,
@@ -50,7 +50,7 @@ class SpatialTransientPropagator:
         self._ss = None
         self._dynamics = None
         self._lines: list[DelayLine] = []  # one per DelayGroup of the direction of travel, in their order
-        self._groups: tuple = ()  # the direction's DelayGroups (core.spatial.road_geometry)
+        self._groups: tuple = ()  # the direction's DelayGroups (core.spatial.delay_columns)
         self._fastest: tuple = (None, 0.0)  # (model, its mechanical rate, 1/s)
         self._direction = 1.0
         if spec.wheeled:
@@ -101,7 +101,7 @@ class SpatialTransientPropagator:
             road = slice(f2, f2 + self._n_corners)
             # regression of the state on the corners' heights: d y / d r_k with the other heights held
             gain = np.linalg.lstsq(self.P[road, road], self.P[road, :], rcond=None)[0].T
-        self._groups = road_geometry(vehicle).groups[self._direction]
+        self._groups = delay_columns(vehicle, self._direction).groups
         self._lines = []
         for group in self._groups:  # one line for the corners that lead by each distance
             line = DelayLine(group.distance, vehicle.road.alpha, ss.A.shape[0])
@@ -166,7 +166,7 @@ class SpatialTransientPropagator:
             return np.zeros_like(Phi)
         mid = np.concatenate([x_start + x_end for x_start, x_end in ends] or [np.zeros((B.shape[0], 0))], axis=1)
         mid *= 0.5
-        return dynamics.noise(delayed_road_intensity(self.spec.vehicle, B, speed, mid), dt)
+        return delayed_road_noise(dynamics, self.spec.vehicle, B, speed, mid, dt)
 
     def result(self) -> SpatialCovariance:
         """Covariances now."""

@@ -125,3 +125,45 @@ def test_modes_refined_along_a_moving_arm_give_the_covariances_of_fresh_ones(tmp
             got = spatial_stationary_covariance(spec, theta, v, model=refined.model).state_covariance
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-11 * np.abs(want).max())  # reached: 6e-13
     np.testing.assert_allclose(refined.P, fresh.P, rtol=0, atol=1e-12 * np.abs(fresh.P).max())  # reached: 2e-14
+
+
+@pytest.mark.parametrize("speed", [1.3, -0.8])
+def test_the_road_noise_from_the_modes_equals_van_loans_integral_of_the_written_out_intensity(tmp_path, speed):
+    """A step's Qd of the road with its delays, from the modes in one pass without forming Q, equals Van Loan's
+    integral (scipy's expm) of Q written out from MODEL.md section 8 for arbitrary delay responses R:
+    X_j = q (sum of rho_kj R(k, L) over the corners k ahead of j + 1/2 sum of rho_kj B_k over those beside it),
+    Q = sum_j X_j B_j^T + B_j X_j^T."""
+    from scipy.linalg import expm
+
+    from mobman_ros.core.dynamics import ModalDynamics
+    from mobman_ros.core.excitation import road_noise_intensity
+    from mobman_ros.core.spatial import (build_spatial_model, delay_columns, delayed_road_noise, spatial_state_space,
+                                         state_dynamics)
+
+    spec = full_car(tmp_path)
+    ss = spatial_state_space(build_spatial_model(spec, SPATIAL_THETA), speed)
+    dynamics = state_dynamics(build_spatial_model(spec, SPATIAL_THETA), ss, speed)
+    assert isinstance(dynamics, ModalDynamics)
+    delays = delay_columns(spec.vehicle, speed)
+    B, (N, c) = ss.noise_inputs, ss.noise_inputs.shape
+    R = np.random.default_rng(3).normal(size=(N, delays.corner.size)) * np.abs(B).max()
+    h = 0.004
+    got = delayed_road_noise(dynamics, spec.vehicle, B, speed, R, h)
+
+    x = np.array([corner.x for corner in spec.vehicle.corners])
+    track = np.array([corner.track for corner in spec.vehicle.corners])
+    q = road_noise_intensity(spec.vehicle.road, speed)
+    X = np.zeros((N, c))
+    for j in range(c):
+        for k in range(c):
+            rho = 1.0 if track[k] == track[j] else spec.vehicle.track_correlation
+            lead = np.sign(speed) * (x[k] - x[j])
+            if lead == 0.0:
+                X[:, j] += 0.5 * q * rho * B[:, k]
+            elif lead > 0.0:
+                column, = np.flatnonzero((delays.corner == k) & np.isclose(delays.distance, lead))
+                X[:, j] += q * rho * R[:, column]
+    Q = X @ B.T + B @ X.T
+    E = expm(np.block([[-ss.A, Q], [np.zeros((N, N)), ss.A.T]]) * h)
+    want = E[N:, N:].T @ E[:N, N:]
+    np.testing.assert_allclose(got, want, rtol=0, atol=5e-14 * np.abs(want).max())  # reached: 6e-15

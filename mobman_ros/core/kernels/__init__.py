@@ -16,14 +16,15 @@ from .chain import chain_model, linearize, partition_free, spatial_chain, spatia
 from .expm import expm, expm_batched, van_loan
 from .lyapunov import lyapunov, project_covariance, project_state, stationary_solution
 from .modal import (delayed_intensity, fastest_felt_rate, modal_discretize, modal_lyapunov, modal_noise,
-                    modal_through, modal_transition, real_modes, refined_modes, road_modes,
+                    modal_response, modal_road_noise, modal_transition, real_modes, refined_modes, road_modes,
                     slowest_decay, steady_road_state)
 from .moments import (TIP_MOMENTS_SIZE, principal_2x2, principal_3x3, propagate, semidefinite_to, step_moments,
                       tip_moments)
 from .statespace import noise_covariance, state_matrices
 
 __all__ = ["TIP_MOMENTS_SIZE", "chain_model", "delayed_intensity", "expm", "expm_batched", "fastest_felt_rate",
-           "linearize", "lyapunov", "modal_discretize", "modal_lyapunov", "modal_noise", "modal_through",
+           "linearize", "lyapunov", "modal_discretize", "modal_lyapunov", "modal_noise", "modal_road_noise",
+           "modal_response",
            "modal_transition", "noise_covariance", "partition_free", "principal_2x2", "principal_3x3",
            "project_covariance", "project_state", "propagate", "real_modes", "refined_modes", "road_modes",
            "semidefinite_to", "slowest_decay", "spatial_chain", "spatial_linearize", "state_matrices",

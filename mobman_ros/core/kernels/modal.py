@@ -123,14 +123,17 @@ def road_modes(lam_m, V_m, W_m, A, decay, limit):
 
 
 @_jit
-def _delayed_intensity_into(B, q, side_by_side, rho, lead_k, lead_j, column, R, Q):
+def _road_correlation(B, q, side_by_side, R, weights):
+    """(N, c) X_j = q (sum_k side_by_side_kj B_k + sum_i weights_ij R_i): the state's correlation with each corner's
+    road innovation (core.spatial.delayed_road_intensity)."""
+    return q * (B @ side_by_side + R @ weights)
+
+
+@_jit
+def _delayed_intensity_into(B, q, side_by_side, R, weights, Q):
     """One system's :func:`delayed_intensity` into Q."""
     N, c = B.shape
-    X = q * (B @ side_by_side)
-    for e in range(lead_k.size):
-        k, j, col = lead_k[e], lead_j[e], column[e]
-        for a in range(N):
-            X[a, j] += q * rho[k, j] * R[a, col]
+    X = _road_correlation(B, q, side_by_side, R, weights)
     for a in range(N):
         for b in range(a, N):
             v = 0.0
@@ -141,17 +144,34 @@ def _delayed_intensity_into(B, q, side_by_side, rho, lead_k, lead_j, column, R, 
 
 
 @_jit
-def delayed_intensity(B, q, side_by_side, rho, lead_k, lead_j, column, R):
-    """Q = X B^T + B X^T, X_j = q (sum_k side_by_side_kj B_k + sum_e rho_{k_e j} R[:, column_e]) (core.spatial).
+def delayed_intensity(B, q, side_by_side, R, weights):
+    """Q = X B^T + B X^T with X of :func:`_road_correlation` (core.spatial.delayed_road_intensity).
 
     B : (P, N, c) the corners' innovation columns; R : (P, N, C) the state's responses to the leading corners'
-    innovations, lead e's (corner k_e ahead of corner j_e) in column column_e.
+    innovations (core.spatial.DelayColumns), entering X with ``weights`` (C, c).
     """
     P, N, c = B.shape
     Q = np.empty((P, N, N))
     for p in range(P):
-        _delayed_intensity_into(np.ascontiguousarray(B[p]), q, side_by_side, rho, lead_k, lead_j, column, R[p], Q[p])
+        _delayed_intensity_into(np.ascontiguousarray(B[p]), q, side_by_side, np.ascontiguousarray(R[p]), weights,
+                                Q[p])
     return Q
+
+
+@_jit
+def modal_road_noise(lam, V, W, B, q, side_by_side, R, weights, t):
+    """(N, N) int_0^t expm(A s) Q expm(A s)^T ds of one system's :func:`delayed_intensity` Q = X B^T + B X^T, from
+    its modes (lam (1, N), V, W (1, N, N)): W Q W^H = (W X)(W B)^H + (W B)(W X)^H, products with the c columns
+    instead of two N x N ones."""
+    N = lam.shape[1]
+    X = _road_correlation(B, q, side_by_side, R, weights)
+    WX = W[0] @ X.astype(np.complex128)
+    WB = W[0] @ B.astype(np.complex128)
+    S = WX @ np.ascontiguousarray(np.conj(WB).T)
+    S += np.ascontiguousarray(np.conj(S).T)
+    out = np.empty((N, N))
+    _integrated_into(lam[0], V[0], S, t, out)
+    return out
 
 
 @_jit
@@ -193,21 +213,20 @@ def modal_lyapunov(lam, V, W, Q):
 
 
 @_jit
-def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, rho, lead_k, lead_j, lead_L, speed, limit):
+def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, corner, distance, weights, speed, limit):
     """Stationary state covariance in steady driving at ``speed`` (m/s, > 0) for each pose: the road's modes
     (:func:`road_modes`), the delays' gains expm(A L_e / v) B_k, :func:`delayed_intensity` and
     :func:`modal_lyapunov` in one pass. Returns P (P, N, N) and where the modal form was usable (elsewhere P is
     not computed)."""
     P, N, c = B.shape
-    E = lead_k.size
+    E = corner.size
     out = np.zeros((P, N, N))
     ok = np.empty(P, dtype=np.bool_)
     lam = np.empty(N, dtype=np.complex128)
     V = np.empty((N, N), dtype=np.complex128)
     W = np.empty((N, N), dtype=np.complex128)
-    gains = np.empty((N, E))  # lead e's in column e
-    each = np.arange(E)
-    weights = np.empty(N, dtype=np.complex128)
+    gains = np.empty((N, E))
+    growth = np.empty(N, dtype=np.complex128)
     column = np.empty((N, 1))
     gain = np.empty((N, 1))
     Q = np.empty((N, N))
@@ -221,11 +240,11 @@ def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, rho, lead_k
         Bp = np.ascontiguousarray(B[p])
         for e in range(E):
             for i in range(N):
-                weights[i] = np.exp(lam[i] * (lead_L[e] / speed))
-                column[i, 0] = Bp[i, lead_k[e]]
-            _through_into(V, W, weights, column, gain)
+                growth[i] = np.exp(lam[i] * (distance[e] / speed))
+                column[i, 0] = Bp[i, corner[e]]
+            _through_into(V, W, growth, column, gain)
             gains[:, e] = gain[:, 0]
-        _delayed_intensity_into(Bp, q, side_by_side, rho, lead_k, lead_j, each, gains, Q)
+        _delayed_intensity_into(Bp, q, side_by_side, gains, weights, Q)
         _lyapunov_into(lam, V, W, Q, out[p])
     return out, ok
 
@@ -272,12 +291,12 @@ def modal_transition(lam, V, W, t):
 
 
 @_jit
-def modal_through(V, W, weights, b):
-    """(P, N, k) Re(V diag(weights) W b) for real (P, N, k) b and complex (P, N) weights."""
+def modal_response(lam, V, W, t, b):
+    """(P, N, k) expm(A t) b = Re(V diag(e^{lam t}) W b) for real (P, N, k) b."""
     P, N, k = b.shape
     out = np.empty((P, N, k))
     for p in range(P):
-        _through_into(V[p], W[p], weights[p], np.ascontiguousarray(b[p]), out[p])
+        _through_into(V[p], W[p], np.exp(lam[p] * t), np.ascontiguousarray(b[p]), out[p])
     return out
 
 
@@ -302,16 +321,21 @@ def modal_noise(lam, V, W, Q, t):
     symmetric."""
     P, N = lam.shape
     out = np.empty((P, N, N))
-    e = np.empty(N, dtype=np.complex128)
     for p in range(P):
-        S = _modal_intensity(W[p], np.ascontiguousarray(Q[p]))
-        for i in range(N):
-            e[i] = np.exp(lam[p, i] * t)
-        for i in range(N):
-            for j in range(N):
-                S[i, j] *= _phi1(lam[p, i] + np.conj(lam[p, j]), t, e[i] * np.conj(e[j]))
-        _real_back_into(V[p], S, out[p])
+        _integrated_into(lam[p], V[p], _modal_intensity(W[p], np.ascontiguousarray(Q[p])), t, out[p])
     return out
+
+
+@_jit
+def _integrated_into(lam, V, S, t, out):
+    """out = V [S_ij phi1(lam_i + conj lam_j, t)] V^H, real symmetric, for the intensity S = W Q W^H in the modes'
+    coordinates (S is overwritten)."""
+    N = lam.size
+    e = np.exp(lam * t)
+    for i in range(N):
+        for j in range(N):
+            S[i, j] *= _phi1(lam[i] + np.conj(lam[j]), t, e[i] * np.conj(e[j]))
+    _real_back_into(V, S, out)
 
 
 @_jit
