@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .compiled import jit as _jit
-from .lyapunov import project_into
+from .lyapunov import matmul_into, project_into
 
 
 @_jit
@@ -46,10 +46,23 @@ def _propagate_into(P, mean, Phi, Qd, gamma, accel, P_out, mean_out):
     """Phi P Phi^T + Qd (exactly symmetric) into P_out, Phi mean + gamma accel into mean_out.
 
     P_out may be P itself (P is read only before P_out is written); mean_out must not be mean. The products by
-    BLAS: at 22 states (a UR5e full car) 9.9 -> 5.2 us against plain loops, 2.3 -> 2.5 us at 8.
+    BLAS above 12 states (a UR5e full car's 22: 9.9 -> 5.2 us), by plain loops below (8 states: 2.3 us against
+    BLAS's 2.5).
     """
     n = P.shape[0]
-    X = (Phi @ P) @ np.ascontiguousarray(Phi.T)
+    if n > 12:
+        X = (Phi @ P) @ np.ascontiguousarray(Phi.T)
+    else:
+        work = np.empty((n, n))
+        X = np.empty((n, n))
+        matmul_into(Phi, P, work)
+        for i in range(n):  # the upper triangle of work Phi^T: X is symmetric
+            for j in range(i, n):
+                v = 0.0
+                for k in range(n):
+                    v += work[i, k] * Phi[j, k]
+                X[i, j] = v
+                X[j, i] = v
     for i in range(n):
         for j in range(i, n):
             v = 0.5 * (X[i, j] + X[j, i] + Qd[i, j] + Qd[j, i])
