@@ -155,11 +155,9 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
     line's products applied to columns included);
     elsewhere, and without ``near``, LAPACK's dgeev.
     """
-    if not np.isfinite(A).all():
-        raise NumericalError("state matrix: non-finite entries")
     batch, n = A.shape[:-2], A.shape[-1]
     flat = A.reshape(-1, n, n)
-    if near is not None:
+    if near is not None:  # a non-finite matrix fails the refinement's comparisons, and dgeev's check names it
         if near.lam.shape != A.shape[:-1]:
             raise ValueError(f"near: modes of shape {near.lam.shape}, the matrices' are {A.shape[:-1]}")
         lam, V, W, ok = kernels.refined_modes(flat, *near.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
@@ -173,7 +171,15 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
 
 
 def _eigendecomposed(flat: np.ndarray) -> tuple[np.ndarray, ...]:
-    """lam, V, W, usable of (P, N, N) matrices by LAPACK's dgeev."""
+    """lam, V, W, usable of (P, N, N) matrices by LAPACK's dgeev.
+
+    Raises
+    ------
+    NumericalError
+        If a matrix has a non-finite entry.
+    """
+    if not np.isfinite(flat).all():
+        raise NumericalError("state matrix: non-finite entries")
     P, n = flat.shape[:2]
     wr, wi, vr = np.empty((P, n)), np.empty((P, n)), np.empty((P, n, n))
     converged = np.empty(P, dtype=bool)

@@ -122,6 +122,11 @@ def test_modes_of_a_matrix_with_real_and_complex_eigenvalues_equal_numpys():
     assert np.sum(modes.lam.imag != 0.0) == 4 and np.allclose(modes.V[:, modes.lam.imag == 0.0].imag, 0.0)
     with pytest.raises(NumericalError, match="non-finite"):
         mechanical_modes(np.full((3, 3), np.nan))
+    for bad in (np.nan, np.inf):  # refined from usable modes too: the refinement refuses it, dgeev names it
+        B = A.copy()
+        B[2, 5] = bad
+        with pytest.raises(NumericalError, match="non-finite"):
+            mechanical_modes(B, near=modes)
 
 
 def test_an_exactly_singular_eigenvector_matrix_is_refused_pose_by_pose():
