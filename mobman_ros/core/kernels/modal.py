@@ -215,7 +215,8 @@ def modal_lyapunov(lam, V, W, Q):
 @_jit
 def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, corner, distance, weights, speed, limit):
     """Stationary state covariance in steady driving at ``speed`` (m/s, > 0) for each pose: the road's modes
-    (:func:`road_modes`), the delays' gains expm(A L_e / v) B_k, :func:`delayed_intensity` and
+    (:func:`road_modes`), the delays' responses expm(A L_i / v) B_k (one per column of core.spatial.DelayColumns:
+    ``corner``, ``distance``, ``weights``), :func:`delayed_intensity` and
     :func:`modal_lyapunov` in one pass. Returns P (P, N, N) and where the modal form was usable (elsewhere P is
     not computed)."""
     P, N, c = B.shape
