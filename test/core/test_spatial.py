@@ -558,3 +558,26 @@ def test_a_spatial_model_file_places_its_imu(tmp_path):
     joints = {j: {"stiffness": 1e4, "damping": 5.0} for j in ("j1", "j2", "j3", "j4")}
     shaken = spatial_model_file(tmp_path, SPATIAL_ARM, joints, {"z": 1.0}, "base", "tool")
     assert parse_spatial_model({**shaken, "imu": {"rpy": [0.1, 0.0, 0.0]}}, tmp_path).imu.rpy == (0.1, 0.0, 0.0)
+
+
+def test_impossible_poses_are_refused_by_name(tmp_path):
+    """Joint positions of the wrong length or not finite (one pose, or one pose of a batch) name ``theta``; a joint
+    whose only mass lies on its axis moves no inertia, and its mass matrix is named singular, not inverted."""
+    from mobman_ros.core.errors import SingularMassMatrixError
+
+    spec = parse_spatial_model(spatial_model_file(tmp_path, SPATIAL_ARM, ARM_JOINTS, {"z": 1.0}, "base", "tool"),
+                               tmp_path)
+    with pytest.raises(ModelSpecError, match="theta.*expected 4 joint position"):
+        build_spatial_model(spec, SPATIAL_THETA[:3])
+    for bad in (np.nan, np.inf):
+        poses = np.array([SPATIAL_THETA] * 3)
+        poses[1, 2] = bad
+        for theta in (poses[1], poses):
+            with pytest.raises(ModelSpecError, match="theta.*must be finite"):
+                build_spatial_model(spec, theta)
+    xml = robot(link_xml("base", 2.0), link_xml("bob", 1.0, inertia=(0, 0, 0, 0, 0, 0)),
+                joint_xml("spin", "base", "bob", axis=(0, 0, 1)))
+    data = spatial_model_file(tmp_path, xml, {"spin": {"stiffness": 100.0, "damping": 1.0}}, {"x": 1.0}, "base",
+                              "bob", name="bob")
+    with pytest.raises(SingularMassMatrixError, match="singular"):
+        build_spatial_model(parse_spatial_model(data, tmp_path), [0.3])

@@ -12,7 +12,8 @@ The kernels take and return plain float64 arrays and know nothing of model
 specs; the modules that call them own shapes, names and error messages.
 """
 
-from .chain import chain_model, linearize, partition_free, spatial_chain, spatial_linearize
+from .chain import (LINEARIZE_NOT_FINITE, LINEARIZE_SINGULAR, chain_model, linearize, partition_free, spatial_chain,
+                    spatial_linearize)
 from .expm import expm, expm_batched, van_loan
 from .lyapunov import lyapunov, project_covariance, project_state, stationary_solution
 from .modal import (delayed_intensity, fastest_felt_rate, modal_discretize, modal_lyapunov, modal_noise,
@@ -22,7 +23,7 @@ from .moments import (TIP_MOMENTS_SIZE, principal_2x2, principal_3x3, propagate,
                       tip_moments)
 from .statespace import noise_covariance, state_matrices
 
-__all__ = ["TIP_MOMENTS_SIZE", "chain_model", "delayed_intensity", "expm", "expm_batched", "fastest_felt_rate",
+__all__ = ["LINEARIZE_NOT_FINITE", "LINEARIZE_SINGULAR", "TIP_MOMENTS_SIZE", "chain_model", "delayed_intensity", "expm", "expm_batched", "fastest_felt_rate",
            "linearize", "lyapunov", "modal_discretize", "modal_lyapunov", "modal_noise", "modal_road_noise",
            "modal_response",
            "modal_transition", "noise_covariance", "partition_free", "principal_2x2", "principal_3x3",

@@ -295,6 +295,12 @@ def spatial_chain(theta, origins, axes, tip_transform, carrier, transforms, mass
     return M, J, tips, points
 
 
+#: kernels.spatial_linearize's status: some pose's joint positions are not finite
+LINEARIZE_NOT_FINITE = 1
+#: ... else some pose's mass matrix of the free coordinates is not positive definite
+LINEARIZE_SINGULAR = 2
+
+
 @_jit
 def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map,
                       body_inertia, rotation, mount, free, n_body, K, C):
@@ -314,8 +320,15 @@ def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, 
     D : (P, f, f) mass (exactly symmetric); A : (P, 2f, 2f) the state matrix of [q, qd], [[0, I], -D^-1 [K, C]]
     (where D is positive definite); fwd : (P, f) -M_f,vx; base : (P, f, 6) -M_f,base;
     J, J_body : (P, 6, f) tip [displacement; rotation] per free coordinate (J_body without the body's columns);
-    tip : (P, 4, 4); points : (P, n + 1, 3) in the body (or root) frame; positive : (P,) D positive definite.
+    tip : (P, 4, 4); points : (P, n + 1, 3) in the body (or root) frame; status : 0, or LINEARIZE_NOT_FINITE
+    if a pose's theta is not finite, else LINEARIZE_SINGULAR if a pose's D is not positive definite (one number,
+    not a (P,) array to reduce: a numpy reduction costs more than these checks on a pose).
     """
+    status = 0
+    for p in range(theta.shape[0]):
+        for i in range(theta.shape[1]):
+            if not np.isfinite(theta[p, i]):
+                status = LINEARIZE_NOT_FINITE
     M, Jc, tips, pts = spatial_chain(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias)
     P = M.shape[0]
     f = free.size
@@ -326,7 +339,6 @@ def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, 
     J_body = np.empty((P, 6, f))
     tip = np.empty((P, 4, 4))
     points = np.empty(pts.shape)
-    positive = np.empty(P, dtype=np.bool_)
     A = np.zeros((P, 2 * f, 2 * f))
     KC = np.empty((f, 2 * f))
     KC[:, :f] = K
@@ -352,11 +364,14 @@ def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, 
                 base[p, a, b] = -Mv[free[a], b]
                 J[p, b, a] = Jv[b, free[a]]
                 J_body[p, b, a] = Jv[b, free[a]] if a >= n_body else 0.0
-        positive[p] = _is_positive_definite(D[p], 1e-12)
-        if positive[p]:
-            X = np.linalg.solve(D[p], KC)
-            for a in range(f):
-                A[p, a, f + a] = 1.0
-                for b in range(2 * f):
-                    A[p, f + a, b] = -X[a, b]
-    return D, A, fwd, base, J, J_body, tip, points, positive
+        if status == LINEARIZE_NOT_FINITE:
+            continue
+        if not _is_positive_definite(D[p], 1e-12):
+            status = LINEARIZE_SINGULAR
+            continue
+        X = np.linalg.solve(D[p], KC)
+        for a in range(f):
+            A[p, a, f + a] = 1.0
+            for b in range(2 * f):
+                A[p, f + a, b] = -X[a, b]
+    return D, A, fwd, base, J, J_body, tip, points, status
