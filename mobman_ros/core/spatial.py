@@ -250,14 +250,14 @@ def build_spatial_model(spec, theta, near: SpatialLinearModel | None = None) -> 
         raise SingularMassMatrixError("the mass matrix of the free coordinates is singular at this pose: a joint "
                                       "moves no mass (a massless link?)")
     batch = theta.shape[:-1]
-    pose = unflattened(batch)
+    pose = _unflattened(batch)
     return SpatialLinearModel(spec, theta, spec.coordinates, pose(D), terms.damping, terms.stiffness, pose(A),
                               terms.road_stiffness_inputs, terms.road_damping_inputs, pose(fwd), pose(base), pose(J),
                               pose(J_body), pose(tip), pose(points),
                               _usable_modes(near) if near is not None and near.batch_shape == batch else None)
 
 
-def unflattened(batch: tuple[int, ...]):
+def _unflattened(batch: tuple[int, ...]):
     """The function that gives a kernel's (P, ...) output the batch's leading axes (one pose: indexed, not
     reshaped)."""
     if batch == ():
