@@ -35,7 +35,6 @@ the bundled UR5e full car (22 states, benchmarks/bench_spatial.py, one BLAS thre
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 from scipy.linalg.lapack import dgeev
@@ -64,10 +63,6 @@ class ModalDynamics:
 
     def flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """lam, V, W with the batch's leading axes flattened into one, as the kernels take them."""
-        return self._flat
-
-    @cached_property  # a transient step takes them ~5 times (UR5e full car: see benchmarks/bench_spatial.py)
-    def _flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = self.lam.shape[-1]
         return self.lam.reshape(-1, n), self.V.reshape(-1, n, n), self.W.reshape(-1, n, n)
 
