@@ -121,7 +121,6 @@ class _PoseFreeTerms:
     body_inertia: np.ndarray  # (6, 6) the body's own, over the CG twist (a shaken base: 0)
     mount_rotation: np.ndarray  # (6, 6) the mount's rotation on [linear; angular] rows (a shaken base: I)
     mount: np.ndarray  # (4, 4) the chain root in the body frame (a shaken base: I)
-    linearize_inputs: tuple  # kernels.spatial_linearize's arguments after theta: the chain's, then these terms'
 
 
 @lru_cache(maxsize=16)  # a stationary update at a new pose 540 -> 430 us (UR5e full car, measured)
@@ -147,16 +146,12 @@ def _pose_free_terms(spec) -> _PoseFreeTerms:
         C += corner.damping * np.outer(e, e)
         f_d[i], f_v[i] = corner.stiffness * e, corner.damping * e
     T = np.eye(6 + n)
-    inertia, rotation, mount = np.zeros((6, 6)), np.eye(6), np.eye(4)
-    if vehicle is not None:
-        T[:6, :6] = _twist_map(vehicle.mount)
-        inertia = np.diag([vehicle.mass] * 3 + [vehicle.roll_inertia, vehicle.pitch_inertia, 0.0])
-        rotation = np.kron(np.eye(2), vehicle.mount[:3, :3])
-        mount = np.array(vehicle.mount, dtype=float)
-    chain, data = spec.chain, spec.chain.body_arrays
-    inputs = (chain.origins, chain.axes, chain.tip_transform, data.carrier, data.transforms, data.masses,
-              data.inertias, T, inertia, rotation, mount, free, nb, K, C)
-    return _PoseFreeTerms(free, nb, K, C, f_d, f_v, T, inertia, rotation, mount, inputs)
+    if vehicle is None:
+        return _PoseFreeTerms(free, nb, K, C, f_d, f_v, T, np.zeros((6, 6)), np.eye(6), np.eye(4))
+    T[:6, :6] = _twist_map(vehicle.mount)
+    inertia = np.diag([vehicle.mass] * 3 + [vehicle.roll_inertia, vehicle.pitch_inertia, 0.0])
+    return _PoseFreeTerms(free, nb, K, C, f_d, f_v, T, inertia, np.kron(np.eye(2), vehicle.mount[:3, :3]),
+                          np.array(vehicle.mount, dtype=float))
 
 
 @dataclass(frozen=True, eq=False)
@@ -241,32 +236,27 @@ def build_spatial_model(spec, theta, near: SpatialLinearModel | None = None) -> 
     """
     chain = spec.chain
     theta = _shaped_theta(chain, theta)
+    n = chain.n_joints
     terms = _pose_free_terms(spec)
+    data = chain.body_arrays
     D, A, fwd, base, J, J_body, tip, points, status = kernels.spatial_linearize(
-        np.ascontiguousarray(theta.reshape(-1, chain.n_joints)), *terms.linearize_inputs)
+        np.ascontiguousarray(theta.reshape(-1, n)), chain.origins, chain.axes, chain.tip_transform, data.carrier,
+        data.transforms, data.masses, data.inertias, terms.twist_map, terms.body_inertia, terms.mount_rotation,
+        terms.mount, terms.free, terms.n_body, terms.stiffness, terms.damping)
     if status == kernels.LINEARIZE_NOT_FINITE:
         raise ModelSpecError("theta", "joint positions must be finite")
     if status == kernels.LINEARIZE_SINGULAR:
         raise SingularMassMatrixError("the mass matrix of the free coordinates is singular at this pose: a joint "
                                       "moves no mass (a massless link?)")
     batch = theta.shape[:-1]
-    pose = _unflattened(batch)
-    return SpatialLinearModel(spec, theta, spec.coordinates, pose(D), terms.damping, terms.stiffness, pose(A),
-                              terms.road_stiffness_inputs, terms.road_damping_inputs, pose(fwd), pose(base), pose(J),
-                              pose(J_body), pose(tip), pose(points),
+    f = terms.free.size
+    return SpatialLinearModel(spec, theta, spec.coordinates, D.reshape(batch + (f, f)), terms.damping,
+                              terms.stiffness, A.reshape(batch + (2 * f, 2 * f)), terms.road_stiffness_inputs,
+                              terms.road_damping_inputs,
+                              fwd.reshape(batch + (f,)), base.reshape(batch + (f, 6)), J.reshape(batch + (6, f)),
+                              J_body.reshape(batch + (6, f)), tip.reshape(batch + (4, 4)),
+                              points.reshape(batch + points.shape[1:]),
                               _usable_modes(near) if near is not None and near.batch_shape == batch else None)
-
-
-def _unflattened(batch: tuple[int, ...]):
-    """The function that gives a kernel's (P, ...) output the batch's leading axes (one pose: indexed, not
-    reshaped)."""
-    if batch == ():
-        return _first
-    return lambda a: a.reshape(batch + a.shape[1:])
-
-
-def _first(a: np.ndarray) -> np.ndarray:
-    return a[0]
 
 
 @dataclass(frozen=True)

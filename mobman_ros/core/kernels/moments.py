@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .compiled import jit as _jit
-from .lyapunov import matmul_into, project_into
+from .lyapunov import project_into
 
 
 @_jit
@@ -46,23 +46,11 @@ def _propagate_into(P, mean, Phi, Qd, gamma, accel, P_out, mean_out):
     """Phi P Phi^T + Qd (exactly symmetric) into P_out, Phi mean + gamma accel into mean_out.
 
     P_out may be P itself (P is read only before P_out is written); mean_out must not be mean. The products by
-    BLAS above 12 states (a UR5e full car's 22: 9.9 -> 5.2 us), by plain loops below (8 states: 2.3 us against
-    BLAS's 2.5).
+    BLAS: 9.9 -> 5.6 us at a UR5e full car's 22 states against plain loops (2.2 -> 2.5 us at the planar 8, which
+    no planar figure of benchmarks/bench_core.py shows).
     """
     n = P.shape[0]
-    if n > 12:
-        X = (Phi @ P) @ np.ascontiguousarray(Phi.T)
-    else:
-        work = np.empty((n, n))
-        X = np.empty((n, n))
-        matmul_into(Phi, P, work)
-        for i in range(n):  # the upper triangle of work Phi^T: X is symmetric
-            for j in range(i, n):
-                v = 0.0
-                for k in range(n):
-                    v += work[i, k] * Phi[j, k]
-                X[i, j] = v
-                X[j, i] = v
+    X = (Phi @ P) @ np.ascontiguousarray(Phi.T)
     for i in range(n):
         for j in range(i, n):
             v = 0.5 * (X[i, j] + X[j, i] + Qd[i, j] + Qd[j, i])
