@@ -53,7 +53,7 @@ REFINE_TOLERANCE = 1e-11
 REFINE_STEPS = 4
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class ModalDynamics:
     """A = V diag(lam) W, batched over leading axes: lam (..., N), V and W (..., N, N), complex."""
 
@@ -156,7 +156,7 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
         if near.lam.shape != A.shape[:-1]:
             raise ValueError(f"near: modes of shape {near.lam.shape}, the matrices' are {A.shape[:-1]}")
         lam, V, W, ok = kernels.refined_modes(flat, *near.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
-        if not ok.all():
+        if np.count_nonzero(ok) < ok.size:  # not ok.all(): see core.spatial._usable_modes
             afresh = np.flatnonzero(~ok)
             lam[afresh], V[afresh], W[afresh], ok[afresh] = _eigendecomposed(flat[afresh])
     else:
@@ -195,3 +195,20 @@ def with_road_modes(mech: ModalDynamics, A: np.ndarray, decay: float) -> tuple[M
     lam, V, W, ok = kernels.road_modes(*mech.flat(), A.reshape(-1, N, N), float(decay), COND_LIMIT)
     return (ModalDynamics(lam.reshape(batch + (N,)), V.reshape(batch + (N, N)), W.reshape(batch + (N, N))),
             ok.reshape(batch))
+
+
+def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray) -> float:
+    """1/s, the rate that cuts transient steps with road delay terms: max_k |lambda_k| sqrt(s_k) over the modes of
+    the mechanical block of one state matrix ``A`` (the first 2f states, J (r, f) the tip position rows).
+
+    s_k is mode k's share of the tip's response to the inputs ``B`` (its tip displacement amplitude over the
+    largest mode's): the trapezoid's error in a mode grows as (lambda_k h)^2 and reaches the tip in proportion to
+    s_k, so a mode the tip hardly feels (the UR5e's 627 Hz wrist roll about the tool axis) does not cut the steps
+    that the modes it does feel need. Where the modes are at hand, :func:`~mobman_ros.core.kernels.modal.
+    fastest_felt_rate` gives the same from them (core.spatial.state_at_speed).
+    """
+    f = J.shape[1]
+    lam, V = np.linalg.eig(A[:2 * f, :2 * f])
+    lam, V = lam.astype(complex), V.astype(complex)
+    return float(kernels.fastest_felt_rate(lam, V, np.linalg.inv(V), np.ascontiguousarray(B[:2 * f]),
+                                           np.ascontiguousarray(J)))

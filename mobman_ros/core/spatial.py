@@ -39,7 +39,7 @@ from .chain import Chain
 from .covariance import REST_SPEED
 from .spatial_spec import BODY_COLUMNS
 from . import dynamics as dynamics_settings
-from .dynamics import DenseDynamics, ModalDynamics, mechanical_modes, with_road_modes
+from .dynamics import DenseDynamics, ModalDynamics, mechanical_modes, mechanical_rate
 from .errors import ModelSpecError, SingularMassMatrixError
 from .excitation import road_noise_intensity
 from .linalg import check_eigenvalues
@@ -154,7 +154,7 @@ def _pose_free_terms(spec) -> _PoseFreeTerms:
                           np.array(vehicle.mount, dtype=float))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class SpatialLinearModel:
     """Linearised equations of motion of a spatial model's free coordinates at one pose (or a batch of poses).
 
@@ -218,7 +218,9 @@ class SpatialLinearModel:
 def _usable_modes(model: SpatialLinearModel | None) -> ModalDynamics | None:
     """``model``'s modes if they are already computed (this does not compute them) and usable at every pose."""
     computed = None if model is None else vars(model).get("mechanical_modes")  # cached_property's slot
-    return computed[0] if computed is not None and computed[1].all() else None
+    # count_nonzero, not .all(): 0.4 against 1.3 us on one pose's 0-d flag (with the same in mechanical_modes, a
+    # UR5e full car's transient step 0.98x)
+    return computed[0] if computed is not None and np.count_nonzero(computed[1]) == computed[1].size else None
 
 
 def build_spatial_model(spec, theta, near: SpatialLinearModel | None = None) -> SpatialLinearModel:
@@ -236,18 +238,30 @@ def build_spatial_model(spec, theta, near: SpatialLinearModel | None = None) -> 
     """
     chain = spec.chain
     theta = _shaped_theta(chain, theta)
-    n = chain.n_joints
-    terms = _pose_free_terms(spec)
+    outputs = kernels.spatial_linearize(np.ascontiguousarray(theta.reshape(-1, chain.n_joints)),
+                                        *_linearize_arguments(spec))
+    batch = theta.shape[:-1]
+    return _linear_model(spec, theta, *outputs,
+                         _usable_modes(near) if near is not None and near.batch_shape == batch else None)
+
+
+def _linearize_arguments(spec) -> tuple:
+    """kernels.spatial_linearize's arguments after theta: the chain's and the pose-free terms' arrays."""
+    chain, terms = spec.chain, _pose_free_terms(spec)
     data = chain.body_arrays
-    D, A, fwd, base, J, J_body, tip, points, status = kernels.spatial_linearize(
-        np.ascontiguousarray(theta.reshape(-1, n)), chain.origins, chain.axes, chain.tip_transform, data.carrier,
-        data.transforms, data.masses, data.inertias, terms.twist_map, terms.body_inertia, terms.mount_rotation,
-        terms.mount, terms.free, terms.n_body, terms.stiffness, terms.damping)
+    return (chain.origins, chain.axes, chain.tip_transform, data.carrier, data.transforms, data.masses,
+            data.inertias, terms.twist_map, terms.body_inertia, terms.mount_rotation, terms.mount, terms.free,
+            terms.n_body, terms.stiffness, terms.damping)
+
+
+def _linear_model(spec, theta, D, A, fwd, base, J, J_body, tip, points, status, near_modes) -> SpatialLinearModel:
+    """The model from kernels.spatial_linearize's outputs (poses flattened), its status checked."""
     if status == kernels.LINEARIZE_NOT_FINITE:
         raise ModelSpecError("theta", "joint positions must be finite")
     if status == kernels.LINEARIZE_SINGULAR:
         raise SingularMassMatrixError("the mass matrix of the free coordinates is singular at this pose: a joint "
                                       "moves no mass (a massless link?)")
+    terms = _pose_free_terms(spec)
     batch = theta.shape[:-1]
     f = terms.free.size
     return SpatialLinearModel(spec, theta, spec.coordinates, D.reshape(batch + (f, f)), terms.damping,
@@ -255,11 +269,10 @@ def build_spatial_model(spec, theta, near: SpatialLinearModel | None = None) -> 
                               terms.road_damping_inputs,
                               fwd.reshape(batch + (f,)), base.reshape(batch + (f, 6)), J.reshape(batch + (6, f)),
                               J_body.reshape(batch + (6, f)), tip.reshape(batch + (4, 4)),
-                              points.reshape(batch + points.shape[1:]),
-                              _usable_modes(near) if near is not None and near.batch_shape == batch else None)
+                              points.reshape(batch + points.shape[1:]), near_modes)
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class SpatialStateSpace:
     """y' = A y + B nu + accel_input a_x, y = [q (f), qd (f), road heights (c)]; leading axes for a batch."""
 
@@ -291,20 +304,91 @@ def spatial_state_space(model: SpatialLinearModel, speed: float = 0.0) -> Spatia
                              accel.reshape(batch + (N,)))
 
 
-def state_modes(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> tuple[ModalDynamics, np.ndarray]:
-    """The state's modes at ``speed`` (any batch of poses; the road's appended for a wheeled model) and where they
-    are usable (see :mod:`~mobman_ros.core.dynamics`)."""
-    modes, ok = model.mechanical_modes
-    if model.spec.wheeled:
-        modes, road_ok = with_road_modes(modes, ss.A, model.spec.vehicle.road.alpha * abs(float(speed)))
-        ok = ok & road_ok
-    return modes, ok
+class StateAtSpeed(NamedTuple):
+    """One pose's state at one speed: what a transient step needs."""
+
+    state_space: SpatialStateSpace
+    dynamics: ModalDynamics | DenseDynamics  # modal, or dense where the eigenvectors are ill-conditioned
+    felt_rate: float  # 1/s, how fast the mechanical modes the tip feels turn (core.dynamics.mechanical_rate)
 
 
-def state_dynamics(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float):
-    """The state's dynamics at ``speed`` for one pose: modal, or dense where the eigenvectors are ill-conditioned."""
-    modes, ok = state_modes(model, ss, speed)
-    return modes if ok else DenseDynamics(ss.A)
+def state_at_speed(model: SpatialLinearModel, speed: float) -> StateAtSpeed:
+    """The state space at ``speed`` of a model at one pose, its dynamics (the road's modes appended for a wheeled
+    model, see :mod:`~mobman_ros.core.dynamics`) and the felt rate.
+
+    One compiled pass (:func:`~mobman_ros.core.kernels.modal.state_at_speed`) also refines the model's mechanical
+    modes from ``modes_near`` if they are not computed yet, and keeps them on the model; where that does not
+    converge, they are decomposed afresh. A UR5e full car's transient step at the next pose of a panning arm:
+    0.95x the time of the four calls apart (state space, modes, road modes, felt rate).
+
+    Raises
+    ------
+    ValueError
+        If ``model`` is a batch of poses.
+    """
+    if model.batch_shape:
+        raise ValueError(f"state_at_speed takes a model at one pose, not a batch of shape {model.batch_shape}")
+    refine = "mechanical_modes" not in vars(model) and model.modes_near is not None  # cached_property's slot
+    if refine:
+        seed = model.modes_near
+    else:
+        seed, usable = model.mechanical_modes
+        if not usable:
+            ss = spatial_state_space(model, speed)
+            rate = mechanical_rate(ss.A, ss.noise_inputs, model.tip_jacobian[:3])
+            return StateAtSpeed(ss, DenseDynamics(ss.A), rate)
+    wheeled = model.spec.wheeled
+    decay = model.spec.vehicle.road.alpha * abs(float(speed)) if wheeled else 0.0
+    base = model.base_accel_inputs[None]
+    A, B, accel, lam_m, V_m, W_m, converged, lam, V, W, usable, rate = kernels.state_at_speed(
+        model.mass[None], model.stiffness, model.damping, model.road_stiffness_inputs, model.road_damping_inputs,
+        decay, base[:, :, :0] if wheeled else base, model.forward_accel_input[None], model.mechanical_matrix[None],
+        *seed.flat(), refine, model.tip_jacobian[:3], dynamics_settings.COND_LIMIT, dynamics_settings.REFINE_TOLERANCE,
+        dynamics_settings.REFINE_STEPS)
+    if refine and not converged:  # far from the seed's modes: afresh
+        model.mechanical_modes = mechanical_modes(model.mechanical_matrix)
+        return state_at_speed(model, speed)
+    return _state(model, refine, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate)
+
+
+def _state(model, refined, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate) -> StateAtSpeed:
+    """kernels.state_at_speed's outputs as the state at a speed, the refined mechanical modes kept on the model."""
+    if refined:
+        model.mechanical_modes = (ModalDynamics(lam_m, V_m, W_m), np.True_)
+    return StateAtSpeed(SpatialStateSpace(A, B, accel), ModalDynamics(lam, V, W) if usable else DenseDynamics(A),
+                        rate)
+
+
+def state_at_pose(spec, theta, speed: float, near: SpatialLinearModel | None) -> tuple[SpatialLinearModel,
+                                                                                       StateAtSpeed]:
+    """:func:`build_spatial_model` at one pose ``theta`` and :func:`state_at_speed`, in one compiled pass where
+    ``near`` (the last pose's model) has usable modes to refine from (a UR5e full car's transient step at the next
+    pose of a panning arm: 0.97-0.98x the time of the two apart); else the two apart.
+
+    Raises
+    ------
+    ModelSpecError, SingularMassMatrixError
+        As :func:`build_spatial_model`.
+    """
+    seed = _usable_modes(near) if near is not None and near.batch_shape == () else None
+    if seed is None:
+        model = build_spatial_model(spec, theta, near)
+        return model, state_at_speed(model, speed)
+    theta = _shaped_theta(spec.chain, theta)
+    if theta.ndim != 1:
+        raise ModelSpecError("theta", f"expected one pose of {spec.chain.n_joints} joint positions, got shape "
+                                      f"{theta.shape}")
+    terms = _pose_free_terms(spec)
+    wheeled = spec.wheeled
+    (D, A_m, fwd, base, J, J_body, tip, points, status, A, B, accel, lam_m, V_m, W_m, converged, lam, V, W, usable,
+     rate) = kernels.pose_at_speed(
+        theta[None], *_linearize_arguments(spec), terms.road_stiffness_inputs, terms.road_damping_inputs,
+        spec.vehicle.road.alpha * abs(float(speed)) if wheeled else 0.0, wheeled, *seed.flat(),
+        dynamics_settings.COND_LIMIT, dynamics_settings.REFINE_TOLERANCE, dynamics_settings.REFINE_STEPS)
+    model = _linear_model(spec, theta, D, A_m, fwd, base, J, J_body, tip, points, status, seed)
+    if not converged:  # far from the seed's modes: afresh
+        return model, state_at_speed(model, speed)
+    return model, _state(model, True, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate)
 
 
 def track_correlations(vehicle) -> np.ndarray:
@@ -388,16 +472,20 @@ def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, responses: np.n
     return Q.reshape(batch + (N, N))
 
 
-def delayed_road_noise(dynamics, vehicle, B: np.ndarray, speed: float, responses: np.ndarray, t: float) -> np.ndarray:
-    """(N, N) Qd over ``t`` s of one pose's :func:`delayed_road_intensity` (``dynamics``: the state's, modal or
-    dense): from the modes in one compiled pass, without forming Q (a UR5e full car's transient step
-    330 -> 316 us)."""
+def delayed_road_step(dynamics, vehicle, B: np.ndarray, speed: float, responses: np.ndarray, t: float, P: np.ndarray,
+                      mean: np.ndarray, Phi: np.ndarray, gamma: np.ndarray,
+                      accel: float) -> tuple[np.ndarray, np.ndarray]:
+    """One step of ``t`` s of one pose's state covariance and mean: Phi P Phi^T + Qd and Phi mean + gamma accel
+    (``dynamics``: the state's, modal or dense; ``Phi``, ``gamma`` its step), Qd the integral of its
+    :func:`delayed_road_intensity`. From the modes in one compiled pass, without forming the intensity (a UR5e
+    full car's transient step 330 -> 316 us; with the covariance's step in the same pass 0.99x)."""
     if not isinstance(dynamics, ModalDynamics):
-        return dynamics.noise(delayed_road_intensity(vehicle, B, speed, responses), t)
-    return kernels.modal_road_noise(*dynamics.flat(), np.ascontiguousarray(B, dtype=float),
-                                    road_noise_intensity(vehicle.road, speed), road_geometry(vehicle).side_by_side,
-                                    np.ascontiguousarray(responses, dtype=float), delay_columns(vehicle, speed).weights,
-                                    float(t))
+        Qd = dynamics.noise(delayed_road_intensity(vehicle, B, speed, responses), t)
+        return kernels.propagate(P, mean, Phi, Qd, gamma, float(accel))
+    return kernels.modal_road_step(*dynamics.flat(), np.ascontiguousarray(B, dtype=float),
+                                   road_noise_intensity(vehicle.road, speed), road_geometry(vehicle).side_by_side,
+                                   np.ascontiguousarray(responses, dtype=float), delay_columns(vehicle, speed).weights,
+                                   float(t), P, mean, Phi, gamma, float(accel))
 
 
 def road_noise_intensity_matrix(vehicle, ss: SpatialStateSpace, speed: float, dynamics) -> np.ndarray:

@@ -27,6 +27,7 @@ wheels on their own road tracks.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -128,15 +129,16 @@ class SpatialModelSpec:
     def n_links(self) -> int:
         return self.chain.n_joints
 
-    @property
+    # derived once: a spatial update asks for the coordinates several times (a UR5e full car's transient step 0.98x)
+    @cached_property
     def flexible_joints(self) -> tuple[SpatialJointSpec, ...]:
         return tuple(j for j in self.joints if not j.rigid)
 
-    @property
+    @cached_property
     def flexible_indices(self) -> tuple[int, ...]:
         return tuple(i for i, j in enumerate(self.joints) if not j.rigid)
 
-    @property
+    @cached_property
     def flexible_names(self) -> tuple[str, ...]:
         return tuple(j.name for j in self.flexible_joints)
 
@@ -145,7 +147,7 @@ class SpatialModelSpec:
         """The free body coordinates (heave, roll, pitch; none for a shaken base)."""
         return BODY_COORDINATES.get(self.model, ())
 
-    @property
+    @cached_property
     def coordinates(self) -> tuple[str, ...]:
         return self.base_coordinates + self.flexible_names
 

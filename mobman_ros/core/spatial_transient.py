@@ -18,15 +18,16 @@ which enters through the state's regression on k's initial height
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import kernels
 from .covariance import REST_SPEED
-from .spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, delay_columns, delayed_road_noise,
-                      rest_state_covariance, spatial_covariance_from_state, spatial_mean_deflection,
-                      spatial_state_space, spatial_stationary_covariance, state_dynamics)
-from .transient import (DelayLine, checked_step, compose_steps, delay_pieces, mechanical_rate,
-                        split_step)
+from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay_columns,
+                      delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
+                      spatial_mean_deflection, spatial_stationary_covariance, state_at_pose, state_at_speed)
+from .transient import DelayLine, checked_step, delay_pieces, split_step
 
 
 class SpatialTransientPropagator:
@@ -46,29 +47,28 @@ class SpatialTransientPropagator:
         self.P: np.ndarray | None = None
         self.mean: np.ndarray | None = None
         self.model: SpatialLinearModel | None = None
-        self._ss_key: tuple | None = None
-        self._ss = None
-        self._dynamics = None
+        self._state_key: float | None = None  # |v| of _state
+        self._state: StateAtSpeed | None = None
         self._lines: list[DelayLine] = []  # one per DelayGroup of the direction of travel, in their order
         self._groups: tuple = ()  # the direction's DelayGroups (core.spatial.delay_columns)
-        self._fastest: tuple = (None, 0.0)  # (model, its mechanical rate, 1/s)
+        self._columns: list[slice] = []
+        self._n_columns = 0
         self._direction = 1.0
         if spec.wheeled:
             self._n_corners = len(spec.vehicle.corners)
 
-    def _prepare(self, theta, speed: float, model: SpatialLinearModel | None = None):
+    def _prepare(self, theta, speed: float, model: SpatialLinearModel | None = None) -> StateAtSpeed:
         if model is not None and model is not self.model:
-            self.model, self._ss_key = model, None
+            self.model, self._state_key = model, None
         elif model is None:
             theta = np.array(theta, dtype=float)  # our own: the model keeps it
             if self.model is None or self.model.theta.tolist() != theta.ravel().tolist():
-                self.model = build_spatial_model(self.spec, theta, near=self.model)
-                self._ss_key = None
-        if self._ss_key != abs(speed):
-            self._ss = spatial_state_space(self.model, speed)
-            self._dynamics = state_dynamics(self.model, self._ss, speed)
-            self._ss_key = abs(speed)
-        return self._ss
+                self.model, self._state = state_at_pose(self.spec, theta, speed, self.model)
+                self._state_key = abs(speed)
+        if self._state_key != abs(speed):
+            self._state = state_at_speed(self.model, speed)
+            self._state_key = abs(speed)
+        return self._state
 
     def initialize(self, theta, speed: float = 0.0, *, forward_accel: float = 0.0,
                    model: SpatialLinearModel | None = None) -> None:
@@ -78,22 +78,22 @@ class SpatialTransientPropagator:
         linear model at ``theta`` (saves a rebuild).
         """
         speed = float(speed)
-        ss = self._prepare(theta, speed, model)
+        state = self._prepare(theta, speed, model)
         self.time = 0.0
         if self.spec.wheeled and abs(speed) <= REST_SPEED:
             self.P = rest_state_covariance(self.model)
         else:
             self.P = spatial_stationary_covariance(self.spec, self.model.theta, speed,
                                                    model=self.model).state_covariance.copy()
-        self.mean = np.zeros(ss.A.shape[0])
+        self.mean = np.zeros(state.state_space.A.shape[0])
         f = self.model.n_free
         if forward_accel:
             self.mean[:f] = spatial_mean_deflection(self.model, forward_accel)
         if self.spec.wheeled:
             self._direction = 1.0 if speed >= 0.0 else -1.0
-            self._restart_lines(ss, speed, steady=abs(speed) > REST_SPEED)
+            self._restart_lines(state, speed, steady=abs(speed) > REST_SPEED)
 
-    def _restart_lines(self, ss, speed: float, steady: bool) -> None:
+    def _restart_lines(self, state: StateAtSpeed, speed: float, steady: bool) -> None:
         """One delay line per leading corner and distance, for the direction of travel."""
         vehicle = self.spec.vehicle
         f2 = 2 * self.model.n_free
@@ -102,11 +102,15 @@ class SpatialTransientPropagator:
             # regression of the state on the corners' heights: d y / d r_k with the other heights held
             gain = np.linalg.lstsq(self.P[road, road], self.P[road, :], rcond=None)[0].T
         self._groups = delay_columns(vehicle, self._direction).groups
+        ends = np.cumsum([0] + [group.corners.size for group in self._groups])
+        self._columns = [slice(a, b) for a, b in zip(ends[:-1], ends[1:])]  # each line's columns of the responses
+        self._n_columns = int(ends[-1])
         self._lines = []
         for group in self._groups:  # one line for the corners that lead by each distance
-            line = DelayLine(group.distance, vehicle.road.alpha, ss.A.shape[0])
+            line = DelayLine(group.distance, vehicle.road.alpha, self.P.shape[0])
             if steady:
-                line.start_steady(self._dynamics, ss.noise_inputs[:, group.corners], abs(speed), self._direction)
+                line.start_steady(state.dynamics, state.state_space.noise_inputs[:, group.corners], abs(speed),
+                                  self._direction)
             else:
                 line.restart(gain[:, group.corners], self._direction)
             self._lines.append(line)
@@ -123,50 +127,43 @@ class SpatialTransientPropagator:
             If called before :meth:`initialize`.
         """
         dt, speed, forward_accel = checked_step(self.P, dt, speed, forward_accel)
-        ss = self._prepare(theta, speed, model)
-        dynamics = self._dynamics
+        state = self._prepare(theta, speed, model)
+        ss, dynamics = state.state_space, state.dynamics
         if not self.spec.wheeled:
             B = ss.noise_inputs
             Phi, gamma = dynamics.discretize(dt, ss.accel_input)
             Qd = dynamics.noise((B * np.asarray(self.spec.intensities)) @ B.T, dt)
+            self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         else:
-            if abs(speed) > REST_SPEED and np.sign(speed) != self._direction:
-                self._direction = float(np.sign(speed))
-                self._restart_lines(ss, speed, steady=False)
-            rate = self._mechanical_rate(ss, speed) * max((line.turn_factor(abs(speed)) for line in self._lines),
-                                                                default=0.0)
-            pieces = []
+            if abs(speed) > REST_SPEED and math.copysign(1.0, speed) != self._direction:
+                self._direction = math.copysign(1.0, speed)
+                self._restart_lines(state, speed, steady=False)
+            # 1/s, how fast X turns: the felt modes' bound, and the road's decay (DelayLine.turn_factor)
+            rate = ((state.felt_rate + self.spec.vehicle.road.alpha * abs(speed))
+                    * max([line.turn_factor(abs(speed)) for line in self._lines], default=0.0))
+            noise_speed = speed if abs(speed) > REST_SPEED else 0.0  # at rest the road brings nothing new
             cuts = split_step(dt, [line.crossing(abs(speed), dt) for line in self._lines])
             discretized = {}  # the parts of a piece are of one length
             for h in delay_pieces(cuts, rate):
                 if h not in discretized:
                     discretized[h] = dynamics.discretize(h, ss.accel_input)
                 Phi_h, gamma_h = discretized[h]
-                pieces.append((Phi_h, self._road_noise(ss, dynamics, Phi_h, speed, h), gamma_h))
-            Phi, Qd, gamma = compose_steps(pieces)
-        self.P, self.mean = kernels.propagate(self.P, self.mean, np.ascontiguousarray(Phi), np.ascontiguousarray(Qd),
-                                              np.ascontiguousarray(gamma), forward_accel)
+                mid = self._advance_lines(ss, dynamics, Phi_h, speed, h)
+                self.P, self.mean = delayed_road_step(dynamics, self.spec.vehicle, ss.noise_inputs, noise_speed, mid,
+                                                      h, self.P, self.mean, Phi_h, gamma_h, forward_accel)
         self.time += dt
 
-    def _mechanical_rate(self, ss, speed: float) -> float:
-        """1/s, the modes' bound on how fast X turns (see :func:`~mobman_ros.core.transient.mechanical_rate`)."""
-        if self._fastest[0] is not self.model:
-            modes, usable = self.model.mechanical_modes
-            self._fastest = (self.model, mechanical_rate(ss.A, ss.noise_inputs, self.model.tip_jacobian[:3],
-                                                         modes if usable else None))
-        return self._fastest[1] + self.spec.vehicle.road.alpha * abs(speed)
-
-    def _road_noise(self, ss, dynamics, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
-        """Qd of one step: every pair's delayed term by the trapezoid rule (X varies within the step, smoothly:
-        the step is cut where a line's X jumps, see :meth:`DelayLine.crossing`)."""
+    def _advance_lines(self, ss, dynamics, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
+        """Every delay line over one piece of a step; X at its middle, the lines' columns side by side: the
+        delayed terms enter by the trapezoid rule (X varies within the piece, smoothly: a step is cut where a
+        line's X jumps, see :meth:`DelayLine.crossing`)."""
         B = ss.noise_inputs
-        ends = [line.advance(dynamics, Phi, abs(speed), dt, B[:, group.corners])
-                for line, group in zip(self._lines, self._groups)]
-        if abs(speed) <= REST_SPEED:
-            return np.zeros_like(Phi)
-        mid = np.concatenate([x_start + x_end for x_start, x_end in ends] or [np.zeros((B.shape[0], 0))], axis=1)
+        mid = np.empty((B.shape[0], self._n_columns))
+        for line, group, columns in zip(self._lines, self._groups, self._columns):
+            x_start, x_end = line.advance(dynamics, Phi, abs(speed), dt, B[:, group.corners])
+            np.add(x_start, x_end, out=mid[:, columns])
         mid *= 0.5
-        return delayed_road_noise(dynamics, self.spec.vehicle, B, speed, mid, dt)
+        return mid
 
     def result(self) -> SpatialCovariance:
         """Covariances now."""

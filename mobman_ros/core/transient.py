@@ -32,7 +32,7 @@ from .covariance import (REST_SPEED, CovarianceResult, TipMoments, rest_state_co
                          result_from_state_covariance, stationary_covariance, tip_moments)
 from .errors import ModelSpecError
 from .excitation import modulation_squared_terms
-from .dynamics import DenseDynamics
+from .dynamics import DenseDynamics, mechanical_rate
 from .linalg import discretize_input, van_loan, van_loan_with_input
 from .spec import ModelSpec
 from .statespace import StateSpace, build_state_space, leading_order, noise_intensity
@@ -45,6 +45,7 @@ class _Step:
     dynamics: object  # the step's state dynamics (core.dynamics: transition, response)
     speed: float  # |v|, m/s
     Phi: np.ndarray
+    B_lead: np.ndarray | None = None  # the leading corners' innovation inputs during the step (pose-dependent)
 
 
 class _ProductQueue:
@@ -160,16 +161,19 @@ class DelayLine:
         self.restart(np.zeros(self.n), direction)
         tau = self.L / speed
         Phi = dynamics.transition(tau)
-        self.target = _Step(0.0, self.L, dynamics, speed, Phi)
+        self.target = _Step(0.0, self.L, dynamics, speed, Phi, B_lead)
         self.s = self.L
         self.X = Phi @ B_lead
 
     def advance(self, dynamics, Phi: np.ndarray, speed: float, dt: float,
                 B_lead: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Push one step (``dynamics``: its state's, see :mod:`~mobman_ros.core.dynamics`; ``Phi`` its
-        transition); return X at its start and at its end."""
+        transition; ``B_lead`` the leading corners' inputs during it); return X at its start and at its end.
+
+        X = Phi(t, T) B_lead(T): the innovation met at T entered through the inputs of then (the arm's pose then).
+        """
         x_start = self.X
-        step = _Step(self.s, self.s + speed * dt, dynamics, speed, Phi)
+        step = _Step(self.s, self.s + speed * dt, dynamics, speed, Phi, B_lead)
         self.s = step.s1
         goal = self.s - self.L  # where the leading wheel was when it stood at today's trailing wheel
         if goal < 0.0:
@@ -184,13 +188,15 @@ class DelayLine:
             self.target = self.queue.pop()
         t = self.target
         partial = (t.s1 - goal) / t.speed if t.speed > 0.0 else 0.0
-        self.X = self.queue.apply(t.dynamics.response(partial, B_lead))
+        self.X = self.queue.apply(t.dynamics.response(partial, t.B_lead))
         return x_start, self.X
 
 
 def split_step(dt: float, cuts) -> list[float]:
     """Lengths of the pieces of a step of ``dt`` s cut at the times in ``cuts`` (None, or outside (0, dt): ignored)."""
     inside = sorted({c for c in cuts if c is not None and 1e-12 * dt < c < dt * (1.0 - 1e-12)})
+    if not inside:
+        return [dt]
     edges = [0.0] + inside + [dt]
     return [b - a for a, b in zip(edges[:-1], edges[1:])]
 
@@ -203,24 +209,6 @@ def split_step(dt: float, cuts) -> list[float]:
 #: (1.3 rad): 4.1 % of sqrt(var_i var_j) off the converged covariance in one step (a Monte Carlo of its own saw
 #: it, z = 4.8); at 0.08 0.59 %
 DELAY_RESOLUTION = 0.08
-
-
-def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray, modes=None) -> float:
-    """1/s, the rate that cuts steps with delay terms: max_k |lambda_k| sqrt(s_k) over the mechanical modes.
-
-    s_k is mode k's share of the tip's response to the road's innovations (its tip displacement amplitude over
-    the largest mode's, J the tip position rows; ``modes``: the block's, if at hand): the trapezoid's error in a mode grows as (lambda_k h)^2 and
-    reaches the tip in proportion to s_k, so a mode the tip hardly feels (the UR5e's 627 Hz wrist roll about
-    the tool axis) does not cut the steps that the modes it does feel need.
-    """
-    f = J.shape[1]
-    if modes is None:
-        lam, V = np.linalg.eig(A[:2 * f, :2 * f])
-        lam, V = lam.astype(complex), V.astype(complex)
-        W = np.linalg.inv(V)
-    else:  # the mechanical block's modes (core.dynamics.ModalDynamics), already at hand
-        lam, V, W = modes.lam, modes.V, modes.W
-    return float(kernels.fastest_felt_rate(lam, V, W, np.ascontiguousarray(B[:2 * f]), np.ascontiguousarray(J)))
 
 
 #: at most this many parts per piece: a node that falls behind steps over longer intervals, and a cost that grew

@@ -536,10 +536,9 @@ def test_ill_conditioned_modes_fall_back_to_the_dense_forms(monkeypatch):
 
 
 def spatial_state_space_dynamics(spec, theta, speed):
-    from mobman_ros.core.spatial import spatial_state_space, state_dynamics
+    from mobman_ros.core.spatial import state_at_speed
 
-    model = build_spatial_model(spec, theta)
-    return state_dynamics(model, spatial_state_space(model, speed), speed)
+    return state_at_speed(build_spatial_model(spec, theta), speed).dynamics
 
 
 def test_a_spatial_model_file_places_its_imu(tmp_path):

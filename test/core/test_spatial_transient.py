@@ -8,7 +8,8 @@ from mobman_ros.core.spatial import spatial_stationary_covariance
 from mobman_ros.core.spatial_transient import SpatialTransientPropagator
 from mobman_ros.core.transient import TransientPropagator
 
-from core.test_spatial import SPATIAL_THETA, full_car, planar_as_spatial, symmetric_full_car
+from core.test_spatial import (SPATIAL_ARM, SPATIAL_THETA, full_car, planar_as_spatial, spatial_model_file,
+                               symmetric_full_car)
 
 
 def test_steady_driving_keeps_the_stationary_covariance(tmp_path):
@@ -127,28 +128,93 @@ def test_modes_refined_along_a_moving_arm_give_the_covariances_of_fresh_ones(tmp
     np.testing.assert_allclose(refined.P, fresh.P, rtol=0, atol=1e-12 * np.abs(fresh.P).max())  # reached: 2e-14
 
 
+@pytest.mark.parametrize("kind", ["full car", "shaken base"])
+def test_the_state_at_a_speed_equals_its_parts(tmp_path, kind):
+    """One compiled pass (state_at_speed): the state space equals spatial_state_space's; the modes it refines from
+    the last pose's reconstruct the state matrix and have numpy's eigenvalues; the felt rate is the one from
+    numpy's modes (core.dynamics.mechanical_rate); where the refinement cannot converge (a seed from a pose far
+    away), the model's modes are LAPACK's afresh. The model built in the same pass (state_at_pose) is the same;
+    a batch and a pose that is not finite are refused."""
+    from mobman_ros.core.dynamics import ModalDynamics, mechanical_modes, mechanical_rate
+    from mobman_ros.core.errors import ModelSpecError
+    from mobman_ros.core.spatial import build_spatial_model, spatial_state_space, state_at_pose, state_at_speed
+    from mobman_ros.core.spatial_spec import parse_spatial_model
+
+    if kind == "full car":
+        spec, theta, speed = full_car(tmp_path), np.asarray(SPATIAL_THETA), 1.3
+    else:
+        joints = {"j1": {"stiffness": 4.0e4, "damping": 30.0}, "j2": {"stiffness": 2.5e4, "damping": 20.0},
+                  "j3": {"rigid": True}, "j4": {"stiffness": 3.0e3, "damping": 4.0}}
+        data = spatial_model_file(tmp_path, SPATIAL_ARM, joints, {"z": 1.0, "pitch": 0.03}, "base", "tool")
+        spec, theta, speed = parse_spatial_model(data, tmp_path), np.asarray(SPATIAL_THETA), 0.0
+    for seed_theta, refined in ((theta - 0.004, True), (theta + 2.5, False)):
+        last = build_spatial_model(spec, seed_theta)
+        assert last.mechanical_modes[1]
+        model = build_spatial_model(spec, theta, near=last)
+        ss, dynamics, felt = state_at_speed(model, speed)
+        want = spatial_state_space(model, speed)
+        for got, exact in zip((ss.A, ss.noise_inputs, ss.accel_input), (want.A, want.noise_inputs, want.accel_input)):
+            np.testing.assert_array_equal(got, exact)
+        assert isinstance(dynamics, ModalDynamics)
+        A = want.A
+        np.testing.assert_allclose((dynamics.V * dynamics.lam) @ dynamics.W, A, rtol=0,
+                                   atol=1e-14 * np.abs(A).max())  # reached: 1.3e-15
+        eig = np.linalg.eigvals(A)
+        assert np.abs(eig[:, None] - dynamics.lam[None, :]).min(axis=0).max() < 1e-14 * np.abs(eig).max()  # 4.5e-16
+        f = model.n_free
+        if spec.wheeled:
+            assert felt == pytest.approx(mechanical_rate(A, want.noise_inputs, model.tip_jacobian[:3]),
+                                         rel=1e-12)  # reached: 3e-14
+        afresh = mechanical_modes(model.mechanical_matrix)[0]
+        modes = model.mechanical_modes[0]
+        if refined:
+            nearest = afresh.lam[np.abs(afresh.lam[None, :] - modes.lam[:, None]).argmin(1)]
+            np.testing.assert_allclose(modes.lam, nearest, rtol=0, atol=1e-14 * np.abs(nearest).max())  # 4.5e-16
+        else:  # what dgeev gives, exactly
+            np.testing.assert_array_equal(modes.lam, afresh.lam)
+            np.testing.assert_array_equal(modes.V, afresh.V)
+        assert modes.lam.size == 2 * f
+        # the model and its state in one pass (state_at_pose): the same arrays as the two apart
+        fused, (fused_ss, fused_dynamics, fused_felt) = state_at_pose(spec, theta, speed, last)
+        for name in ("mass", "mechanical_matrix", "forward_accel_input", "tip_jacobian", "tip_pose"):
+            np.testing.assert_array_equal(getattr(fused, name), getattr(model, name))
+        np.testing.assert_array_equal(fused_ss.A, ss.A)
+        np.testing.assert_array_equal(fused.mechanical_modes[0].V, modes.V)
+        np.testing.assert_array_equal(fused_dynamics.W, dynamics.W)
+        assert fused_felt == felt
+    with pytest.raises(ValueError, match="one pose"):
+        state_at_speed(build_spatial_model(spec, np.stack([theta, theta])), speed)
+    with pytest.raises(ModelSpecError, match="finite"):
+        state_at_pose(spec, np.full(theta.shape, np.nan), speed, model)
+
+
 @pytest.mark.parametrize("speed", [1.3, -0.8])
 def test_the_road_noise_from_the_modes_equals_van_loans_integral_of_the_written_out_intensity(tmp_path, speed):
-    """A step's Qd of the road with its delays, from the modes in one pass without forming Q, equals Van Loan's
-    integral (scipy's expm) of Q written out from MODEL.md section 8 for arbitrary delay responses R:
+    """A step of the covariance, Phi P Phi^T + Qd (arbitrary P and Phi), whose Qd of the road with its delays comes
+    from the modes in one pass without forming Q: Qd equals Van Loan's integral (scipy's expm) of Q written out
+    from MODEL.md section 8 for arbitrary delay responses R:
     X_j = q (sum of rho_kj R(k, L) over the corners k ahead of j + 1/2 sum of rho_kj B_k over those beside it),
     Q = sum_j X_j B_j^T + B_j X_j^T."""
     from scipy.linalg import expm
 
     from mobman_ros.core.dynamics import ModalDynamics
     from mobman_ros.core.excitation import road_noise_intensity
-    from mobman_ros.core.spatial import (build_spatial_model, delay_columns, delayed_road_noise, spatial_state_space,
-                                         state_dynamics)
+    from mobman_ros.core.spatial import build_spatial_model, delay_columns, delayed_road_step, state_at_speed
 
     spec = full_car(tmp_path)
-    ss = spatial_state_space(build_spatial_model(spec, SPATIAL_THETA), speed)
-    dynamics = state_dynamics(build_spatial_model(spec, SPATIAL_THETA), ss, speed)
+    ss, dynamics, _ = state_at_speed(build_spatial_model(spec, SPATIAL_THETA), speed)
     assert isinstance(dynamics, ModalDynamics)
     delays = delay_columns(spec.vehicle, speed)
     B, (N, c) = ss.noise_inputs, ss.noise_inputs.shape
-    R = np.random.default_rng(3).normal(size=(N, delays.corner.size)) * np.abs(B).max()
+    rng = np.random.default_rng(3)
+    R = rng.normal(size=(N, delays.corner.size)) * np.abs(B).max()
     h = 0.004
-    got = delayed_road_noise(dynamics, spec.vehicle, B, speed, R, h)
+    P0 = rng.normal(size=(N, N))
+    P0 = P0 @ P0.T / N  # of the order of Qd
+    Phi = np.eye(N) + 0.1 * rng.normal(size=(N, N))
+    gamma, mean = rng.normal(size=N), rng.normal(size=N)
+    got, got_mean = delayed_road_step(dynamics, spec.vehicle, B, speed, R, h, P0, mean, Phi, gamma, 0.7)
+    np.testing.assert_allclose(got_mean, Phi @ mean + 0.7 * gamma, rtol=1e-14)
 
     x = np.array([corner.x for corner in spec.vehicle.corners])
     track = np.array([corner.track for corner in spec.vehicle.corners])
@@ -165,5 +231,5 @@ def test_the_road_noise_from_the_modes_equals_van_loans_integral_of_the_written_
                 X[:, j] += q * rho * R[:, column]
     Q = X @ B.T + B @ X.T
     E = expm(np.block([[-ss.A, Q], [np.zeros((N, N)), ss.A.T]]) * h)
-    want = E[N:, N:].T @ E[:N, N:]
-    np.testing.assert_allclose(got, want, rtol=0, atol=5e-14 * np.abs(want).max())  # reached: 6e-15
+    want = Phi @ P0 @ Phi.T + E[N:, N:].T @ E[:N, N:]
+    np.testing.assert_allclose(got, want, rtol=0, atol=5e-14 * np.abs(want).max())  # reached: 7e-15

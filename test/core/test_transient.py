@@ -243,3 +243,39 @@ def test_the_delay_lines_product_queue_against_the_plain_product():
         for step in held:
             want = step.Phi @ want
         np.testing.assert_allclose(queue.apply(x), want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+
+
+def test_a_delay_line_carries_the_inputs_of_when_the_leading_corner_met_the_road():
+    """Past the start-up, X(t) = Phi(t, T) B(T), T when the leading corner stood where the trailing one stands now:
+    against the steps' transitions multiplied out (scipy's expm) from the step that holds T, while the state
+    matrix, the leading inputs and the speed change every step (an arm moving, a base accelerating). The
+    innovation met at T entered through the inputs of then, not of now."""
+    from scipy.linalg import expm
+
+    from mobman_ros.core.dynamics import DenseDynamics
+    from mobman_ros.core.transient import DelayLine
+
+    rng = np.random.default_rng(7)
+    n, L, h = 4, 0.3, 0.01
+    line = DelayLine(L, 0.5, n)
+    line.restart(np.zeros((n, 2)), 1.0)
+    steps = []  # (s at its start, s at its end, speed, A, B)
+    checked = 0
+    for k in range(160):
+        A = -2.0 * np.eye(n) + 0.5 * rng.normal(size=(n, n))
+        B = rng.normal(size=(n, 2))
+        v = 1.0 + 0.4 * np.sin(k / 5.0)
+        s0 = steps[-1][1] if steps else 0.0
+        steps.append((s0, s0 + v * h, v, A, B))
+        line.advance(DenseDynamics(A), expm(A * h), v, h, B)
+        goal = steps[-1][1] - L
+        if goal < 0.0 or k % 10:
+            continue
+        i = next(i for i, step in enumerate(steps) if step[1] > goal)  # the step in which the leading corner was there
+        s1, v_T, A_T, B_T = steps[i][1:]
+        want = expm(A_T * (s1 - goal) / v_T) @ B_T
+        for _, _, _, A_j, _ in steps[i + 1:]:
+            want = expm(A_j * h) @ want
+        np.testing.assert_allclose(line.X, want, rtol=0, atol=1e-14 * np.abs(want).max())  # reached: 1.3e-15
+        checked += 1
+    assert checked == 13

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .chain import spatial_linearize
 from .compiled import jit as _jit
+from .moments import _propagate_into
+from .statespace import state_matrices
 
 
 @_jit
@@ -176,21 +179,72 @@ def modal_road_noise(lam, V, W, B, q, side_by_side, R, weights, t):
 
 
 @_jit
+def modal_road_step(lam, V, W, B, q, side_by_side, R, weights, t, P, mean, Phi, gamma, accel):
+    """One step of the state covariance and mean (:func:`~mobman_ros.core.kernels.moments.propagate`: Phi P Phi^T
+    + Qd, Phi mean + gamma accel) whose Qd is :func:`modal_road_noise`'s, as new arrays."""
+    Qd = modal_road_noise(lam, V, W, B, q, side_by_side, R, weights, t)
+    P_out = np.empty_like(P)
+    mean_out = np.empty_like(mean)
+    _propagate_into(P, mean, Phi, Qd, gamma, accel, P_out, mean_out)
+    return P_out, mean_out
+
+
+@_jit
 def _modal_intensity(W, Q):
     """W Q W^H of a real (N, N) Q: the intensity in the modes' coordinates."""
     return W @ Q.astype(np.complex128) @ np.ascontiguousarray(np.conj(W).T)
 
 
 @_jit
-def _real_back_into(V, S, out):
-    """out = Re(V S V^H) for a Hermitian S, exactly symmetric."""
-    X = V @ S @ np.ascontiguousarray(np.conj(V).T)
-    N = V.shape[0]
+def _real_basis(lam, V):
+    """The modes' real basis Vr, V = Vr T: a pair's vectors (the one with Im lam > 0 first, the next its conjugate)
+    as Re v, Im v, so T = [[1, 1], [i, -i]] on the pair; a real mode's as Re v (T = 1). The N^3 products that
+    follow are then real, a quarter of the arithmetic of complex ones (a UR5e full car's transient step 0.98x)."""
+    N = lam.size
+    Vr = np.empty((N, N))
+    j = 0
+    while j < N:
+        pair = lam[j].imag > 0.0 and j + 1 < N
+        for i in range(N):
+            Vr[i, j] = V[i, j].real
+            if pair:
+                Vr[i, j + 1] = V[i, j].imag
+        j += 2 if pair else 1
+    return Vr
+
+
+@_jit
+def _real_back_into(lam, V, S, out):
+    """out = Re(V S V^H) for a Hermitian S, exactly symmetric: Vr Re(T S T^H) Vr^T (:func:`_real_basis`)."""
+    N = lam.size
+    M = np.empty((N, N))
+    j = 0
+    while j < N:  # the rows of T S, then its columns times T^H; a pair's (a, b) -> (a + b, i (a - b))
+        if lam[j].imag > 0.0 and j + 1 < N:
+            for k in range(N):
+                a, b = S[j, k], S[j + 1, k]
+                S[j, k], S[j + 1, k] = a + b, 1j * (a - b)
+            j += 2
+        else:
+            j += 1
+    j = 0
+    while j < N:  # (x, y) -> (x + y, i (y - x)) on a pair of columns
+        if lam[j].imag > 0.0 and j + 1 < N:
+            for i in range(N):
+                x, y = S[i, j], S[i, j + 1]
+                M[i, j], M[i, j + 1] = (x + y).real, (1j * (y - x)).real
+            j += 2
+        else:
+            for i in range(N):
+                M[i, j] = S[i, j].real
+            j += 1
+    Vr = _real_basis(lam, V)
+    X = Vr @ M @ np.ascontiguousarray(Vr.T)
     for i in range(N):
-        for j in range(i, N):
-            v = 0.5 * (X[i, j].real + X[j, i].real)
-            out[i, j] = v
-            out[j, i] = v
+        for k in range(i, N):
+            v = 0.5 * (X[i, k] + X[k, i])
+            out[i, k] = v
+            out[k, i] = v
 
 
 @_jit
@@ -200,7 +254,7 @@ def _lyapunov_into(lam, V, W, Q, out):
     for i in range(N):
         for j in range(N):
             S[i, j] = -S[i, j] / (lam[i] + np.conj(lam[j]))
-    _real_back_into(V, S, out)
+    _real_back_into(lam, V, S, out)
 
 
 @_jit
@@ -264,13 +318,23 @@ def _phi1(z, t, growth):
 
 @_jit
 def _transition_into(lam, V, W, t, out):
+    """out = Re(V diag(e^{lam t}) W) = Vr Z (:func:`_real_basis`): Z = T diag(e^{lam t}) W, whose rows are
+    2 Re(e w), -2 Im(e w) for a pair's (w the row of W of its first mode), Re(e w) for a real mode's."""
     N = lam.size
-    VE = np.empty((N, N), dtype=np.complex128)
-    for j in range(N):
+    Z = np.empty((N, N))
+    j = 0
+    while j < N:
         e = np.exp(lam[j] * t)
+        pair = lam[j].imag > 0.0 and j + 1 < N
         for i in range(N):
-            VE[i, j] = V[i, j] * e
-    out[:, :] = (VE @ W).real
+            z = e * W[j, i]
+            if pair:
+                Z[j, i] = 2.0 * z.real
+                Z[j + 1, i] = -2.0 * z.imag
+            else:
+                Z[j, i] = z.real
+        j += 2 if pair else 1
+    out[:, :] = _real_basis(lam, V) @ Z
 
 
 @_jit
@@ -337,7 +401,7 @@ def _integrated_into(lam, V, S, t, out):
     for i in range(N):
         for j in range(N):
             S[i, j] *= _phi1(lam[i] + np.conj(lam[j]), t, e[i] * np.conj(e[j]))
-    _real_back_into(V, S, out)
+    _real_back_into(lam, V, S, out)
 
 
 @_jit
@@ -542,6 +606,57 @@ def refined_modes(A, lam0, V0, W0, limit, tol, max_iter):
         ok[p] = _refine_into(np.ascontiguousarray(A[p]), lam0[p], V0[p], W0[p], limit, tol, max_iter, lam[p], V[p],
                              W[p])
     return lam, V, W, ok
+
+
+@_jit
+def state_at_speed(D, K, C, road_k, road_c, decay, mech_inputs, fwd, A_m, lam0, V0, W0, refine, J, limit, tol,
+                   max_iter):
+    """One pose's state at a speed in one call: :func:`state_matrices` (``D`` ... ``fwd`` as there, P = 1), the
+    mechanical modes of ``A_m`` ((1, n, n), n = 2f) refined from lam0, V0, W0 by :func:`refined_modes` if
+    ``refine``, else lam0, V0, W0 themselves, the state's modes by :func:`road_modes`, and the mechanical modes'
+    :func:`fastest_felt_rate` over B's mechanical rows and ``J``'s (r, f) tip rows.
+
+    Returns A (N, N), B (N, s + w), accel (N,); the mechanical modes lam_m (n,), V_m, W_m (n, n) (the seed's when
+    not refined) and whether they converged (else the rest is not computed: lam_m ... in its place); lam (N,), V, W
+    (N, N) and whether usable; the felt rate, 1/s. Unbatched: the one pose's arrays themselves.
+    """
+    A, B, accel = state_matrices(D, K, C, road_k, road_c, decay, mech_inputs, fwd)
+    n = lam0.shape[1]
+    if refine:
+        lam_m, V_m, W_m, converged = refined_modes(A_m, lam0, V0, W0, limit, tol, max_iter)
+        if not converged[0]:
+            return A[0], B[0], accel[0], lam_m[0], V_m[0], W_m[0], False, lam_m[0], V_m[0], W_m[0], False, 0.0
+    else:
+        lam_m, V_m, W_m = lam0, V0, W0
+    lam, V, W, usable = road_modes(lam_m, V_m, W_m, A, decay, limit)
+    rate = fastest_felt_rate(lam_m[0], V_m[0], W_m[0], np.ascontiguousarray(B[0, :n]), J)
+    return A[0], B[0], accel[0], lam_m[0], V_m[0], W_m[0], True, lam[0], V[0], W[0], usable[0], rate
+
+
+@_jit
+def pose_at_speed(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map, body_inertia,
+                  rotation, mount, free, n_body, K, C, road_k, road_c, decay, wheeled, lam0, V0, W0, limit, tol,
+                  max_iter):
+    """One pose's :func:`~mobman_ros.core.kernels.chain.spatial_linearize` (theta (1, n), the arguments up to C as
+    there) and its :func:`state_at_speed` (``road_k`` ... ``decay`` as there; the mechanical modes refined from
+    lam0, V0, W0; a shaken base's base inputs unless ``wheeled``) in one call.
+
+    Returns the linearisation's outputs, then state_at_speed's (not computed where the status is not 0).
+    """
+    D, A_m, fwd, base, J, J_body, tip, points, status = spatial_linearize(
+        theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map, body_inertia, rotation,
+        mount, free, n_body, K, C)
+    if status != 0:
+        real2, complex2 = np.empty((0, 0)), np.empty((0, 0), dtype=np.complex128)
+        none = np.empty(0, dtype=np.complex128)
+        return (D, A_m, fwd, base, J, J_body, tip, points, status, real2, real2, np.empty(0), none, complex2,
+                complex2, False, none, complex2, complex2, False, 0.0)
+    mech = base[:, :, :0] if wheeled else base[:, :, :]
+    (A, B, accel, lam_m, V_m, W_m, converged, lam, V, W, usable, rate) = state_at_speed(
+        D, K, C, road_k, road_c, decay, mech, fwd, A_m, lam0, V0, W0, True, np.ascontiguousarray(J[0, :3]), limit,
+        tol, max_iter)
+    return (D, A_m, fwd, base, J, J_body, tip, points, status, A, B, accel, lam_m, V_m, W_m, converged, lam, V, W,
+            usable, rate)
 
 
 @_jit
