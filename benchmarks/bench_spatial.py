@@ -44,9 +44,10 @@ def main() -> None:
     poses = POSE + rng.uniform(-0.5, 0.5, (reps, 6))
     speeds = rng.uniform(0.2, 1.0, reps)
     print(f"{spec.name}: {len(spec.coordinates)} free coordinates, {2 * len(spec.coordinates) + 4} states")
-    scale = _machine_scale()
-    print(f"  this machine now: scipy's Lyapunov solve at 20 states takes {scale * 110:.0f} us, {scale:.1f}x the "
-          f"issue's 110 us (compare the aims at that scale)")
+    lyapunov, exponential = _machine_scales()
+    print(f"  this machine now: scipy's Lyapunov solve at 20 states takes {lyapunov * 110:.0f} us, {lyapunov:.2f}x "
+          f"the issue's 110 us, and its expm {exponential * 22:.0f} us, {exponential:.2f}x the issue's 22 us "
+          f"(compare the aims at those scales)")
     spatial_stationary_covariance(spec, POSE, 0.5)
     med, p99 = timeit(lambda i: spatial_stationary_covariance(spec, poses[i], speeds[i]).principal, reps)
     print(f"  stationary update, a pose far from the last (modes afresh): median {med:.0f} us, p99 {p99:.0f} us")
@@ -96,16 +97,17 @@ def main() -> None:
               f"(aim 10,000 on two cores)")
 
 
-def _machine_scale() -> float:
-    """This machine's speed now against the one the aims were set on, where scipy's solve_continuous_lyapunov
-    took ~110 us for 20 states (one BLAS thread): the ratio of the medians."""
-    from scipy.linalg import solve_continuous_lyapunov
+def _machine_scales() -> tuple[float, float]:
+    """This machine's speed now against the one the aims were set on, by the issue's two figures for 20 states
+    (one BLAS thread): scipy's solve_continuous_lyapunov ~110 us and its expm ~22 us. The ratios of the medians;
+    they disagree here by ~30 %, so the aims are compared at both."""
+    from scipy.linalg import expm, solve_continuous_lyapunov
 
     rng = np.random.default_rng(1)
     A = rng.standard_normal((20, 20)) - 8.0 * np.eye(20)
-    Q = np.eye(20)
-    med, _ = timeit(lambda i: solve_continuous_lyapunov(A, Q), 300)
-    return med / 110.0
+    lyapunov, _ = timeit(lambda i: solve_continuous_lyapunov(A, np.eye(20)), 300)
+    exponential, _ = timeit(lambda i: expm(A * 0.01), 300)  # a step's transition
+    return lyapunov / 110.0, exponential / 22.0
 
 
 if __name__ == "__main__":

@@ -8,8 +8,8 @@ heights under every corner].
 Road delays: corner j's innovation is the road that every corner k ahead
 of it on either track met before, at L = |x_k - x_j| behind it, with
 correlation rho_kj (1 on the same track). One delay line per leading
-corner and distance keeps X = Phi(t, T) B_k (T: when corner k stood where
-corner j stands now). In the start-up from rest, before corner k has been
+corner and distance keeps X = Phi(t, T) B_k(T) (T: when corner k stood where
+corner j stands now; B_k(T) its innovation's inputs at the pose of then). In the start-up from rest, before corner k has been
 there, the road corner j meets is correlated with the initial heights of
 every corner ahead of it: with corner k's at rho_kj q e^{-alpha (L - s)},
 which enters through the state's regression on k's initial height

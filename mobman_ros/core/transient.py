@@ -8,8 +8,9 @@ integral of a shifted A). The deterministic mean obeys
 D qdd + C qd + K q = f_ax a_x and is stepped with the same transition.
 
 Half car: the trailing wheel rolls over the road the leading wheel met
-earlier, which adds q [X B2^T + B2 X^T] to Q with X(t) = Phi(t, T) B1 (T the
-time the leading wheel stood where the trailing one stands now), or, during
+earlier, which adds q [X B2^T + B2 X^T] to Q with X(t) = Phi(t, T) B1(T) (T
+the time the leading wheel stood where the trailing one stands now, B1(T) its
+inputs at the pose of then), or, during
 start-up before the trailing wheel reaches the leading wheel's start point,
 X(t) = Phi(t, 0) c0 e^{-alpha (x0 - x_r(t))} (MODEL.md 5.3). Phi(t, T) is a
 product over a sliding window of past steps, kept by a two-stack queue
