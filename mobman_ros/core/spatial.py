@@ -345,10 +345,16 @@ def state_at_speed(model: SpatialLinearModel, speed: float) -> StateAtSpeed:
         decay, base[:, :, :0] if wheeled else base, model.forward_accel_input[None], model.mechanical_matrix[None],
         *seed.flat(), refine, model.tip_jacobian[:3], dynamics_settings.COND_LIMIT, dynamics_settings.REFINE_TOLERANCE,
         dynamics_settings.REFINE_STEPS)
-    if refine and not converged:  # far from the seed's modes: afresh
-        model.mechanical_modes = mechanical_modes(model.mechanical_matrix)
-        return state_at_speed(model, speed)
+    if refine and not converged:
+        return _state_afresh(model, speed)
     return _state(model, refine, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate)
+
+
+def _state_afresh(model, speed: float) -> StateAtSpeed:
+    """The state at a speed with the model's modes decomposed afresh: the refinement from the last pose's did not
+    converge (too far from them)."""
+    model.mechanical_modes = mechanical_modes(model.mechanical_matrix)
+    return state_at_speed(model, speed)
 
 
 def _state(model, refined, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate) -> StateAtSpeed:
@@ -386,8 +392,8 @@ def state_at_pose(spec, theta, speed: float, near: SpatialLinearModel | None) ->
         spec.vehicle.road.alpha * abs(float(speed)) if wheeled else 0.0, wheeled, *seed.flat(),
         dynamics_settings.COND_LIMIT, dynamics_settings.REFINE_TOLERANCE, dynamics_settings.REFINE_STEPS)
     model = _linear_model(spec, theta, D, A_m, fwd, base, J, J_body, tip, points, status, seed)
-    if not converged:  # far from the seed's modes: afresh
-        return model, state_at_speed(model, speed)
+    if not converged:
+        return model, _state_afresh(model, speed)
     return model, _state(model, True, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate)
 
 
