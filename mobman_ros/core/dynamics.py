@@ -13,12 +13,13 @@ A wheeled model's state matrix is block triangular, [[A_m, A_r], [0, -d I]]
 modes are the mechanical ones, which depend on the pose only, and c road
 modes at -d with vectors [-(A_m + d)^-1 A_r e_k; e_k] in closed form, so a
 new speed costs O(N^2 c), not an eigendecomposition
-(:func:`with_road_modes`).
+(:func:`~mobman_ros.core.kernels.modal.road_modes`, in the one pass of
+:func:`~mobman_ros.core.spatial.state_at_speed`).
 
 The modal form is only as good as its eigenvectors: a (nearly) defective
 matrix (a critically damped mode) or a road decay that meets a real
 mechanical eigenvalue makes V ill-conditioned, and :func:`mechanical_modes`
-and :func:`with_road_modes` say so (their second value False there);
+and the road's modes say so (their usable flag False there);
 callers then use :class:`DenseDynamics` (Pade exponentials and
 Bartels-Stewart), which needs no eigenvectors.
 
@@ -182,19 +183,6 @@ def _eigendecomposed(flat: np.ndarray) -> tuple[np.ndarray, ...]:
         wr[p], wi[p], _, vr[p], info = dgeev(flat[p], compute_vl=0)
         converged[p] = info == 0
     return kernels.real_modes(wr, wi, vr, converged, COND_LIMIT)
-
-
-def with_road_modes(mech: ModalDynamics, A: np.ndarray, decay: float) -> tuple[ModalDynamics, np.ndarray]:
-    """Modes of the block-triangular [[A_m, A_r], [0, -decay I]] from the modes of A_m (see the module text).
-
-    Returns the modal form and (...,) where it is usable: False where -decay (nearly) meets a mechanical
-    eigenvalue, so that the road vectors blow up.
-    """
-    batch, N = mech.lam.shape[:-1], A.shape[-1]
-    A = np.ascontiguousarray(np.broadcast_to(A, batch + (N, N)) if A.shape[:-2] != batch else A)
-    lam, V, W, ok = kernels.road_modes(*mech.flat(), A.reshape(-1, N, N), float(decay), COND_LIMIT)
-    return (ModalDynamics(lam.reshape(batch + (N,)), V.reshape(batch + (N, N)), W.reshape(batch + (N, N))),
-            ok.reshape(batch))
 
 
 def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray) -> float:

@@ -288,17 +288,28 @@ class SpatialStateSpace:
                                  self.accel_input.reshape(-1, N)[p])
 
 
+def _road_decay(spec, speed: float) -> float:
+    """1/s, alpha |v|: how fast the road heights under the corners decorrelate at ``speed`` (0 for a shaken base)."""
+    return spec.vehicle.road.alpha * abs(float(speed)) if spec.wheeled else 0.0
+
+
+def _mechanical_inputs(model: SpatialLinearModel) -> np.ndarray:
+    """(P, f, w) the noise inputs that act through the mass matrix, as kernels.state_matrices takes them: a shaken
+    base's six accelerations; none (w = 0) on wheels, whose noise is the road's."""
+    f = model.n_free
+    base = model.base_accel_inputs.reshape(-1, f, 6)
+    return base[:, :, :0] if model.spec.wheeled else base
+
+
 def spatial_state_space(model: SpatialLinearModel, speed: float = 0.0) -> SpatialStateSpace:
     """State space at forward speed ``speed`` (m/s): the road height under corner i obeys
     rd_i = -alpha |v| r_i + nu_i, and its damper sees that rate."""
     f = model.n_free
     batch = model.batch_shape
-    wheeled = model.spec.wheeled
-    decay = model.spec.vehicle.road.alpha * abs(float(speed)) if wheeled else 0.0
-    base = model.base_accel_inputs.reshape(-1, f, 6)
     A, B, accel = kernels.state_matrices(model.mass.reshape(-1, f, f), model.stiffness, model.damping,
-                                         model.road_stiffness_inputs, model.road_damping_inputs, decay,
-                                         base[:, :, :0] if wheeled else base, model.forward_accel_input.reshape(-1, f))
+                                         model.road_stiffness_inputs, model.road_damping_inputs,
+                                         _road_decay(model.spec, speed), _mechanical_inputs(model),
+                                         model.forward_accel_input.reshape(-1, f))
     N = A.shape[-1]
     return SpatialStateSpace(A.reshape(batch + (N, N)), B.reshape(batch + (N, B.shape[-1])),
                              accel.reshape(batch + (N,)))
@@ -337,12 +348,10 @@ def state_at_speed(model: SpatialLinearModel, speed: float) -> StateAtSpeed:
             ss = spatial_state_space(model, speed)
             rate = mechanical_rate(ss.A, ss.noise_inputs, model.tip_jacobian[:3])
             return StateAtSpeed(ss, DenseDynamics(ss.A), rate)
-    wheeled = model.spec.wheeled
-    decay = model.spec.vehicle.road.alpha * abs(float(speed)) if wheeled else 0.0
-    base = model.base_accel_inputs[None]
     A, B, accel, lam_m, V_m, W_m, converged, lam, V, W, usable, rate = kernels.state_at_speed(
         model.mass[None], model.stiffness, model.damping, model.road_stiffness_inputs, model.road_damping_inputs,
-        decay, base[:, :, :0] if wheeled else base, model.forward_accel_input[None], model.mechanical_matrix[None],
+        _road_decay(model.spec, speed), _mechanical_inputs(model), model.forward_accel_input[None],
+        model.mechanical_matrix[None],
         *seed.flat(), refine, model.tip_jacobian[:3], dynamics_settings.COND_LIMIT, dynamics_settings.REFINE_TOLERANCE,
         dynamics_settings.REFINE_STEPS)
     if refine and not converged:
@@ -385,11 +394,10 @@ def state_at_pose(spec, theta, speed: float, near: SpatialLinearModel | None) ->
         raise ModelSpecError("theta", f"expected one pose of {spec.chain.n_joints} joint positions, got shape "
                                       f"{theta.shape}")
     terms = _pose_free_terms(spec)
-    wheeled = spec.wheeled
     (D, A_m, fwd, base, J, J_body, tip, points, status, A, B, accel, lam_m, V_m, W_m, converged, lam, V, W, usable,
      rate) = kernels.pose_at_speed(
         theta[None], *_linearize_arguments(spec), terms.road_stiffness_inputs, terms.road_damping_inputs,
-        spec.vehicle.road.alpha * abs(float(speed)) if wheeled else 0.0, wheeled, *seed.flat(),
+        _road_decay(spec, speed), spec.wheeled, *seed.flat(),
         dynamics_settings.COND_LIMIT, dynamics_settings.REFINE_TOLERANCE, dynamics_settings.REFINE_STEPS)
     model = _linear_model(spec, theta, D, A_m, fwd, base, J, J_body, tip, points, status, seed)
     if not converged:
@@ -665,7 +673,7 @@ def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: M
     f2 = mech.lam.shape[-1]
     delays = delay_columns(vehicle, speed)
     P, ok = kernels.steady_road_state(*mech.flat(), ss.A.reshape(-1, N, N), ss.noise_inputs.reshape(-1, N, N - f2),
-                                      vehicle.road.alpha * abs(speed), q, road_geometry(vehicle).side_by_side,
+                                      _road_decay(model.spec, speed), q, road_geometry(vehicle).side_by_side,
                                       delays.corner, delays.distance, delays.weights, abs(speed),
                                       dynamics_settings.COND_LIMIT)
     return P.reshape(ss.A.shape), ok.reshape(batch)

@@ -51,8 +51,7 @@ class SpatialTransientPropagator:
         self._state: StateAtSpeed | None = None
         self._lines: list[DelayLine] = []  # one per DelayGroup of the direction of travel, in their order
         self._groups: tuple = ()  # the direction's DelayGroups (core.spatial.delay_columns)
-        self._columns: list[slice] = []
-        self._n_columns = 0
+        self._columns: list[slice] = []  # each line's columns of the delay responses, side by side
         self._direction = 1.0
         if spec.wheeled:
             self._n_corners = len(spec.vehicle.corners)
@@ -103,8 +102,7 @@ class SpatialTransientPropagator:
             gain = np.linalg.lstsq(self.P[road, road], self.P[road, :], rcond=None)[0].T
         self._groups = delay_columns(vehicle, self._direction).groups
         ends = np.cumsum([0] + [group.corners.size for group in self._groups])
-        self._columns = [slice(a, b) for a, b in zip(ends[:-1], ends[1:])]  # each line's columns of the responses
-        self._n_columns = int(ends[-1])
+        self._columns = [slice(a, b) for a, b in zip(ends[:-1], ends[1:])]
         self._lines = []
         for group in self._groups:  # one line for the corners that lead by each distance
             line = DelayLine(group.distance, vehicle.road.alpha, self.P.shape[0])
@@ -158,7 +156,7 @@ class SpatialTransientPropagator:
         delayed terms enter by the trapezoid rule (X varies within the piece, smoothly: a step is cut where a
         line's X jumps, see :meth:`DelayLine.crossing`)."""
         B = ss.noise_inputs
-        mid = np.empty((B.shape[0], self._n_columns))
+        mid = np.empty((B.shape[0], self._columns[-1].stop if self._columns else 0))
         for line, group, columns in zip(self._lines, self._groups, self._columns):
             x_start, x_end = line.advance(dynamics, Phi, abs(speed), dt, B[:, group.corners])
             np.add(x_start, x_end, out=mid[:, columns])

@@ -196,7 +196,7 @@ class DelayLine:
 def split_step(dt: float, cuts) -> list[float]:
     """Lengths of the pieces of a step of ``dt`` s cut at the times in ``cuts`` (None, or outside (0, dt): ignored)."""
     inside = sorted({c for c in cuts if c is not None and 1e-12 * dt < c < dt * (1.0 - 1e-12)})
-    if not inside:
+    if not inside:  # the step whole, as nearly every step is: a UR5e full car's transient step 0.987x
         return [dt]
     edges = [0.0] + inside + [dt]
     return [b - a for a, b in zip(edges[:-1], edges[1:])]

@@ -5,7 +5,8 @@ import pytest
 from scipy import integrate
 from scipy.linalg import expm as scipy_expm, solve_continuous_lyapunov
 
-from mobman_ros.core.dynamics import DenseDynamics, mechanical_modes, with_road_modes
+from mobman_ros.core import kernels
+from mobman_ros.core.dynamics import COND_LIMIT, DenseDynamics, ModalDynamics, mechanical_modes
 from mobman_ros.core.errors import NoStationaryCovarianceError
 
 
@@ -15,6 +16,13 @@ def damped_system(n: int, seed: int) -> np.ndarray:
     a, b = rng.normal(size=(n, n)), rng.normal(size=(n, n))
     K, C = a @ a.T + n * np.eye(n), 0.2 * (b @ b.T) + 0.1 * np.eye(n)
     return np.block([[np.zeros((n, n)), np.eye(n)], [-K, -C]])
+
+
+def with_road_modes(mech, A, decay):
+    """The modes of [[A_m, A_r], [0, -decay I]] appended to A_m's in closed form, as core.spatial.state_at_speed has
+    them computed (kernels.road_modes), and whether usable."""
+    lam, V, W, ok = kernels.road_modes(*mech.flat(), A[None], float(decay), COND_LIMIT)
+    return ModalDynamics(lam[0], V[0], W[0]), ok[0]
 
 
 def road_system(seed: int, decay: float) -> np.ndarray:

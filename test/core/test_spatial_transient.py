@@ -165,6 +165,11 @@ def test_the_state_at_a_speed_equals_its_parts(tmp_path, kind):
         if spec.wheeled:
             assert felt == pytest.approx(mechanical_rate(A, want.noise_inputs, model.tip_jacobian[:3]),
                                          rel=1e-12)  # reached: 3e-14
+            # written out with numpy's modes: max_k |lam_k| sqrt(s_k), s_k mode k's tip amplitude over the largest
+            lam_e, V_e = np.linalg.eig(A[:2 * f, :2 * f])
+            amplitude = (np.abs(np.linalg.inv(V_e) @ want.noise_inputs[:2 * f]).max(axis=1)
+                         * np.linalg.norm(model.tip_jacobian[:3] @ V_e[:f], axis=0))
+            assert felt == pytest.approx(np.max(np.abs(lam_e) * np.sqrt(amplitude / amplitude.max())), rel=1e-12)
         afresh = mechanical_modes(model.mechanical_matrix)[0]
         modes = model.mechanical_modes[0]
         if refined:

@@ -196,15 +196,38 @@ def _modal_intensity(W, Q):
 
 
 @_jit
+def _pair_at(lam, j):
+    """Whether modes j, j + 1 are a pair, as the kernels keep them: the one with Im lam > 0 first, the next its
+    conjugate."""
+    return lam[j].imag > 0.0 and j + 1 < lam.size
+
+
+@_jit
+def _mode_blocks(lam):
+    """The modes' blocks: start (nb,) and size (nb,), 2 for a pair (:func:`_pair_at`), 1 for a real mode; nb."""
+    N = lam.size
+    start = np.empty(N, dtype=np.int64)
+    size = np.empty(N, dtype=np.int64)
+    nb = 0
+    j = 0
+    while j < N:
+        start[nb] = j
+        size[nb] = 2 if _pair_at(lam, j) else 1
+        j += size[nb]
+        nb += 1
+    return start, size, nb
+
+
+@_jit
 def _real_basis(lam, V):
-    """The modes' real basis Vr, V = Vr T: a pair's vectors (the one with Im lam > 0 first, the next its conjugate)
-    as Re v, Im v, so T = [[1, 1], [i, -i]] on the pair; a real mode's as Re v (T = 1). The N^3 products that
-    follow are then real, a quarter of the arithmetic of complex ones (a UR5e full car's transient step 0.98x)."""
+    """The modes' real basis Vr, V = Vr T: a pair's vectors (:func:`_pair_at`) as Re v, Im v, so
+    T = [[1, 1], [i, -i]] on the pair; a real mode's as Re v (T = 1). The N^3 products that follow are then real,
+    a quarter of the arithmetic of complex ones (a UR5e full car's transient step 0.98x)."""
     N = lam.size
     Vr = np.empty((N, N))
     j = 0
     while j < N:
-        pair = lam[j].imag > 0.0 and j + 1 < N
+        pair = _pair_at(lam, j)
         for i in range(N):
             Vr[i, j] = V[i, j].real
             if pair:
@@ -214,22 +237,44 @@ def _real_basis(lam, V):
 
 
 @_jit
+def _real_rows(lam, W, t):
+    """The real rows Z = T diag(e^{lam t}) W (T of :func:`_real_basis`): a pair's 2 Re(e w), -2 Im(e w) (w the row
+    of its first mode, e its e^{lam t}), a real mode's Re(e w). At t = 0, Vr's inverse."""
+    N = lam.size
+    Z = np.empty((N, W.shape[1]))
+    j = 0
+    while j < N:
+        pair = _pair_at(lam, j)
+        e = np.exp(lam[j] * t)
+        for i in range(W.shape[1]):
+            z = e * W[j, i]
+            if pair:
+                Z[j, i] = 2.0 * z.real
+                Z[j + 1, i] = -2.0 * z.imag
+            else:
+                Z[j, i] = z.real
+        j += 2 if pair else 1
+    return Z
+
+
+@_jit
 def _real_back_into(lam, V, S, out):
-    """out = Re(V S V^H) for a Hermitian S, exactly symmetric: Vr Re(T S T^H) Vr^T (:func:`_real_basis`)."""
+    """out = Re(V S V^H) for a Hermitian S, exactly symmetric: Vr Re(T S T^H) Vr^T (:func:`_real_basis`). S is
+    overwritten."""
     N = lam.size
     M = np.empty((N, N))
     j = 0
-    while j < N:  # the rows of T S, then its columns times T^H; a pair's (a, b) -> (a + b, i (a - b))
-        if lam[j].imag > 0.0 and j + 1 < N:
+    while j < N:  # the rows of T S: a pair's (a, b) -> (a + b, i (a - b))
+        if _pair_at(lam, j):
             for k in range(N):
-                a, b = S[j, k], S[j + 1, k]
-                S[j, k], S[j + 1, k] = a + b, 1j * (a - b)
+                x, y = S[j, k], S[j + 1, k]
+                S[j, k], S[j + 1, k] = x + y, 1j * (x - y)
             j += 2
         else:
             j += 1
     j = 0
-    while j < N:  # (x, y) -> (x + y, i (y - x)) on a pair of columns
-        if lam[j].imag > 0.0 and j + 1 < N:
+    while j < N:  # then its columns times T^H: (x, y) -> (x + y, i (y - x))
+        if _pair_at(lam, j):
             for i in range(N):
                 x, y = S[i, j], S[i, j + 1]
                 M[i, j], M[i, j + 1] = (x + y).real, (1j * (y - x)).real
@@ -318,23 +363,9 @@ def _phi1(z, t, growth):
 
 @_jit
 def _transition_into(lam, V, W, t, out):
-    """out = Re(V diag(e^{lam t}) W) = Vr Z (:func:`_real_basis`): Z = T diag(e^{lam t}) W, whose rows are
-    2 Re(e w), -2 Im(e w) for a pair's (w the row of W of its first mode), Re(e w) for a real mode's."""
-    N = lam.size
-    Z = np.empty((N, N))
-    j = 0
-    while j < N:
-        e = np.exp(lam[j] * t)
-        pair = lam[j].imag > 0.0 and j + 1 < N
-        for i in range(N):
-            z = e * W[j, i]
-            if pair:
-                Z[j, i] = 2.0 * z.real
-                Z[j + 1, i] = -2.0 * z.imag
-            else:
-                Z[j, i] = z.real
-        j += 2 if pair else 1
-    out[:, :] = _real_basis(lam, V) @ Z
+    """out = Re(V diag(e^{lam t}) W) = Vr T diag(e^{lam t}) W, real products (:func:`_real_basis`,
+    :func:`_real_rows`)."""
+    out[:, :] = _real_basis(lam, V) @ _real_rows(lam, W, t)
 
 
 @_jit
@@ -406,7 +437,7 @@ def _integrated_into(lam, V, S, t, out):
 
 @_jit
 def fastest_felt_rate(lam, V, W, B, J):
-    """max_k |lam_k| sqrt(s_k) for one system's modes (core.transient.mechanical_rate): s_k is mode k's tip
+    """max_k |lam_k| sqrt(s_k) for one system's modes (core.dynamics.mechanical_rate): s_k is mode k's tip
     amplitude, max_w |(W B)_kw| ||J V_k||, over the largest mode's. B : (N, w) real inputs; J : (r, f) tip rows on
     the first f states."""
     N = lam.size
@@ -488,29 +519,9 @@ def _over_gap(t, gap):
 def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
     """One system's :func:`refined_modes` into lam, V, W; whether it converged to usable modes."""
     N = lam0.size
-    start = np.empty(N, dtype=np.int64)
-    size = np.empty(N, dtype=np.int64)
-    Vr = np.empty((N, N))
-    Wr = np.empty((N, N))
-    nb = 0
-    j = 0
-    while j < N:  # the real basis: a pair's (Re v, Im v), its rows of V^-1 from the complex ones
-        start[nb] = j
-        if lam0[j].imag > 0.0 and j + 1 < N:
-            size[nb] = 2
-            for i in range(N):
-                Vr[i, j] = V0[i, j].real
-                Vr[i, j + 1] = V0[i, j].imag
-                Wr[j, i] = (W0[j, i] + W0[j + 1, i]).real
-                Wr[j + 1, i] = (1j * (W0[j, i] - W0[j + 1, i])).real
-            j += 2
-        else:
-            size[nb] = 1
-            for i in range(N):
-                Vr[i, j] = V0[i, j].real
-                Wr[j, i] = W0[j, i].real
-            j += 1
-        nb += 1
+    start, size, nb = _mode_blocks(lam0)
+    Vr = _real_basis(lam0, V0)  # the seed's real basis, and its inverse from the complex rows
+    Wr = _real_rows(lam0, W0, 0.0)
     E = np.zeros((N, N))
     mu = np.zeros((nb, 2), dtype=np.complex128)
     S = np.zeros((nb, 2, 2), dtype=np.complex128)
