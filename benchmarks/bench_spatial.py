@@ -62,7 +62,7 @@ def main() -> None:
 
     med, p99 = timeit(stationary_panning, reps)
     print(f"  stationary update, the next pose of a moving arm: median {med:.0f} us, p99 {p99:.0f} us "
-          f"(aim < 150 us)")
+          f"(aim < 150 us; {_at_issue(med, lyapunov, exponential)})")
     med, p99 = timeit(lambda i: build_spatial_model(spec, poses[i]), reps)
     print(f"    of which the model at a new pose: median {med:.0f} us")
     prop = SpatialTransientPropagator(spec)
@@ -70,7 +70,8 @@ def main() -> None:
     med, p99 = timeit(lambda i: prop.step(0.002, poses[i], 0.5 + 0.001 * (i % 100), 0.5), reps)
     print(f"  transient step, a pose far from the last: median {med:.0f} us, p99 {p99:.0f} us")
     med, p99 = timeit(lambda i: prop.step(0.002, panning[i], 0.5 + 0.001 * (i % 100), 0.5), reps)
-    print(f"  transient step, the next pose of a moving arm: median {med:.0f} us, p99 {p99:.0f} us (aim < 150 us)")
+    print(f"  transient step, the next pose of a moving arm: median {med:.0f} us, p99 {p99:.0f} us "
+          f"(aim < 150 us; {_at_issue(med, lyapunov, exponential)})")
     model = build_spatial_model(spec, POSE)
     med, p99 = timeit(lambda i: prop.step(0.002, POSE, 0.5, 0.0, model=model), reps)
     print(f"  transient step, the same pose and speed: median {med:.0f} us, p99 {p99:.0f} us")
@@ -95,6 +96,11 @@ def main() -> None:
         sweep_poses(spec, grid, 0.8, workers=workers)
         print(f"  sweep, {workers} worker process(es): {n / (time.perf_counter() - t0):.0f} poses/s "
               f"(aim 10,000 on two cores)")
+
+
+def _at_issue(median: float, lyapunov: float, exponential: float) -> str:
+    """A median (us) at the issue's machine's speed, by each of its two yardsticks."""
+    return f"there ~{median / lyapunov:.0f} us by the Lyapunov yardstick, ~{median / exponential:.0f} us by expm's"
 
 
 def _machine_scales() -> tuple[float, float]:

@@ -64,6 +64,8 @@ class ModalDynamics:
 
     def flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """lam, V, W with the batch's leading axes flattened into one, as the kernels take them."""
+        if self.lam.ndim == 1:  # one system, by views (with _columns' the same: a transient step ~0.98x, py-spy)
+            return self.lam[None], self.V[None], self.W[None]
         n = self.lam.shape[-1]
         return self.lam.reshape(-1, n), self.V.reshape(-1, n, n), self.W.reshape(-1, n, n)
 
@@ -87,6 +89,9 @@ class ModalDynamics:
         """b (..., N) or (..., N, k) as the kernels' (P, N, k), the result's shape, and whether b was a vector."""
         n = self.lam.shape[-1]
         vector = b.ndim == self.lam.ndim
+        if self.lam.ndim == 1 and b.ndim <= 2:  # one system, by views (see flat)
+            cols = np.ascontiguousarray(b[None, :, None] if vector else b[None], dtype=float)
+            return cols, cols.shape[1:], vector
         cols = b[..., None] if vector else b
         shape = self.lam.shape[:-1] + (n, cols.shape[-1])
         cols = np.ascontiguousarray(np.broadcast_to(cols, shape) if cols.shape != shape else cols, dtype=float)

@@ -150,7 +150,9 @@ def check_eigenvalues(eig: np.ndarray, what: str = "the model") -> None:
     eig = np.asarray(eig)
     # compiled: numpy's six calls on 18 eigenvalues took 11 us, a stationary update's 4 % (UR5e full car)
     worst = kernels.slowest_decay(np.ascontiguousarray(eig.reshape(-1, eig.shape[-1]), dtype=complex))
-    if worst.max() > -1e-10:
+    # max of a list, not worst.max(), and count_nonzero for ok in spatial_stationary_covariance: numpy reductions on a
+    # pose's few values cost a UR5e full car's stationary update 3 %
+    if max(worst.tolist()) > -1e-10:
         idx = np.unravel_index(int(np.argmax(worst)), eig.shape[:-1])
         ev = eig[idx]
         bad = ev[np.argmax(ev.real)]

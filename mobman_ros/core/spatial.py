@@ -215,6 +215,12 @@ class SpatialLinearModel:
         return mechanical_modes(self.mechanical_matrix, self.modes_near)
 
 
+#: the usable flag of one pose's refined modes, 0-d as mechanical_modes' (one read-only array: a new one, by np.ones,
+#: cost 2 % of a UR5e full car's transient step)
+_USABLE = np.array(True)
+_USABLE.flags.writeable = False
+
+
 def _usable_modes(model: SpatialLinearModel | None) -> ModalDynamics | None:
     """``model``'s modes if they are already computed (this does not compute them) and usable at every pose."""
     computed = None if model is None else vars(model).get("mechanical_modes")  # cached_property's slot
@@ -264,6 +270,10 @@ def _linear_model(spec, theta, D, A, fwd, base, J, J_body, tip, points, status, 
     terms = _pose_free_terms(spec)
     batch = theta.shape[:-1]
     f = terms.free.size
+    if not batch:  # one pose: the arrays themselves, not reshapes (a UR5e full car's transient step ~0.985x, py-spy)
+        return SpatialLinearModel(spec, theta, spec.coordinates, D[0], terms.damping, terms.stiffness, A[0],
+                                  terms.road_stiffness_inputs, terms.road_damping_inputs, fwd[0], base[0], J[0],
+                                  J_body[0], tip[0], points[0], near_modes)
     return SpatialLinearModel(spec, theta, spec.coordinates, D.reshape(batch + (f, f)), terms.damping,
                               terms.stiffness, A.reshape(batch + (2 * f, 2 * f)), terms.road_stiffness_inputs,
                               terms.road_damping_inputs,
@@ -350,9 +360,8 @@ def state_at_speed(model: SpatialLinearModel, speed: float) -> StateAtSpeed:
             return StateAtSpeed(ss, DenseDynamics(ss.A), rate)
     A, B, accel, lam_m, V_m, W_m, converged, lam, V, W, usable, rate = kernels.state_at_speed(
         model.mass[None], model.stiffness, model.damping, model.road_stiffness_inputs, model.road_damping_inputs,
-        _road_decay(model.spec, speed), _mechanical_inputs(model), model.forward_accel_input[None],
-        model.mechanical_matrix[None],
-        *seed.flat(), refine, model.tip_jacobian[:3], dynamics_settings.COND_LIMIT, dynamics_settings.REFINE_TOLERANCE,
+        _road_decay(model.spec, speed), _mechanical_inputs(model), model.forward_accel_input[None], *seed.flat(),
+        refine, model.tip_jacobian[:3], dynamics_settings.COND_LIMIT, dynamics_settings.REFINE_TOLERANCE,
         dynamics_settings.REFINE_STEPS)
     if refine and not converged:
         return _state_afresh(model, speed)
@@ -369,7 +378,7 @@ def _state_afresh(model, speed: float) -> StateAtSpeed:
 def _state(model, refined, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate) -> StateAtSpeed:
     """kernels.state_at_speed's outputs as the state at a speed, the refined mechanical modes kept on the model."""
     if refined:
-        model.mechanical_modes = (ModalDynamics(lam_m, V_m, W_m), np.True_)
+        model.mechanical_modes = (ModalDynamics(lam_m, V_m, W_m), _USABLE)
     return StateAtSpeed(SpatialStateSpace(A, B, accel), ModalDynamics(lam, V, W) if usable else DenseDynamics(A),
                         rate)
 
@@ -648,7 +657,7 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
         ok = ok & road_ok
     else:
         P = stationary_state(spec, ss, speed, modes)
-    if not ok.all():  # ill-conditioned eigenvectors: Bartels-Stewart, pose by pose
+    if np.count_nonzero(ok) < ok.size:  # ill-conditioned eigenvectors: Bartels-Stewart, pose by pose
         P = P.reshape((-1,) + P.shape[-2:])
         for p in np.flatnonzero(~ok):
             one = ss.pose(p)

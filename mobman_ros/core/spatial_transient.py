@@ -51,7 +51,6 @@ class SpatialTransientPropagator:
         self._state: StateAtSpeed | None = None
         self._lines: list[DelayLine] = []  # one per DelayGroup of the direction of travel, in their order
         self._groups: tuple = ()  # the direction's DelayGroups (core.spatial.delay_columns)
-        self._columns: list[slice] = []  # each line's columns of the delay responses, side by side
         self._direction = 1.0
         if spec.wheeled:
             self._n_corners = len(spec.vehicle.corners)
@@ -101,8 +100,6 @@ class SpatialTransientPropagator:
             # regression of the state on the corners' heights: d y / d r_k with the other heights held
             gain = np.linalg.lstsq(self.P[road, road], self.P[road, :], rcond=None)[0].T
         self._groups = delay_columns(vehicle, self._direction).groups
-        ends = np.cumsum([0] + [group.corners.size for group in self._groups])
-        self._columns = [slice(a, b) for a, b in zip(ends[:-1], ends[1:])]
         self._lines = []
         for group in self._groups:  # one line for the corners that lead by each distance
             line = DelayLine(group.distance, vehicle.road.alpha, self.P.shape[0])
@@ -136,11 +133,15 @@ class SpatialTransientPropagator:
             if abs(speed) > REST_SPEED and math.copysign(1.0, speed) != self._direction:
                 self._direction = math.copysign(1.0, speed)
                 self._restart_lines(state, speed, steady=False)
+            v = abs(speed)
+            turn, crossings = 0.0, []
+            for line in self._lines:
+                turn = max(turn, line.turn_factor(v))
+                crossings.append(line.crossing(v, dt))
             # 1/s, how fast X turns: the felt modes' bound, and the road's decay (DelayLine.turn_factor)
-            rate = ((state.felt_rate + self.spec.vehicle.road.alpha * abs(speed))
-                    * max([line.turn_factor(abs(speed)) for line in self._lines], default=0.0))
-            noise_speed = speed if abs(speed) > REST_SPEED else 0.0  # at rest the road brings nothing new
-            cuts = split_step(dt, [line.crossing(abs(speed), dt) for line in self._lines])
+            rate = (state.felt_rate + self.spec.vehicle.road.alpha * v) * turn
+            noise_speed = speed if v > REST_SPEED else 0.0  # at rest the road brings nothing new
+            cuts = split_step(dt, crossings)
             discretized = {}  # the parts of a piece are of one length
             for h in delay_pieces(cuts, rate):
                 if h not in discretized:
@@ -152,16 +153,12 @@ class SpatialTransientPropagator:
         self.time += dt
 
     def _advance_lines(self, ss, dynamics, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
-        """Every delay line over one piece of a step; X at its middle, the lines' columns side by side: the
-        delayed terms enter by the trapezoid rule (X varies within the piece, smoothly: a step is cut where a
-        line's X jumps, see :meth:`DelayLine.crossing`)."""
+        """Every delay line over one piece of a step; X over it (:meth:`DelayLine.advance`), the lines' columns
+        side by side."""
         B = ss.noise_inputs
-        mid = np.empty((B.shape[0], self._columns[-1].stop if self._columns else 0))
-        for line, group, columns in zip(self._lines, self._groups, self._columns):
-            x_start, x_end = line.advance(dynamics, Phi, abs(speed), dt, B[:, group.corners])
-            np.add(x_start, x_end, out=mid[:, columns])
-        mid *= 0.5
-        return mid
+        mids = [line.advance(dynamics, Phi, abs(speed), dt, B.take(group.corners, axis=1))
+                for line, group in zip(self._lines, self._groups)]
+        return mids[0] if len(mids) == 1 else np.concatenate(mids or [np.empty((B.shape[0], 0))], axis=1)
 
     def result(self) -> SpatialCovariance:
         """Covariances now."""

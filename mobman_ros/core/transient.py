@@ -56,6 +56,9 @@ class _ProductQueue:
     within the oldest block, its suffix products. A pop then costs at most BLOCK + len / BLOCK matrix products,
     not len: reversing a whole stack of steps at once held a UR5e node's update up to 4 ms every few hundred
     steps (the line's window holds L / (v dt) steps), which dropped the joint states that queued meanwhile.
+
+    The products are compiled (kernels.product, kernels.chain_apply): numpy's matmul costs more per call at these
+    sizes (a UR5e full car's transient step 0.94x).
     """
 
     BLOCK = 32
@@ -76,11 +79,11 @@ class _ProductQueue:
 
     def push(self, step: _Step) -> None:
         self._open.append(step)
-        self._open_agg = step.Phi @ self._open_agg
+        self._open_agg = kernels.product(step.Phi, self._open_agg)
         self._length += 1
         if len(self._open) == self.BLOCK:
             self._back.append((self._open, self._open_agg))
-            self._back_agg = self._open_agg @ self._back_agg
+            self._back_agg = kernels.product(self._open_agg, self._back_agg)
             self._open, self._open_agg = [], self._eye
 
     def pop(self) -> _Step:
@@ -94,7 +97,7 @@ class _ProductQueue:
         if not self._front and self._back:
             agg = self._eye
             for block, block_agg in reversed(self._back):  # newest first
-                agg = agg @ block_agg
+                agg = kernels.product(agg, block_agg)
                 self._front.append((block, agg))
             self._back, self._back_agg = [], self._eye
         if self._front:
@@ -104,16 +107,14 @@ class _ProductQueue:
         self._head = block[::-1]
         agg, self._head_aggs = self._eye, []
         for step in block[::-1]:  # newest first: the suffix products
-            agg = agg @ step.Phi
+            agg = kernels.product(agg, step.Phi)
             self._head_aggs.append(agg)
 
     def apply(self, x: np.ndarray) -> np.ndarray:
         """(newest @ ... @ oldest) @ x, right to left: products with x's few columns, not of the matrices."""
-        if self._head_aggs:
-            x = self._head_aggs[-1] @ x
-        if self._front:
-            x = self._front[-1][1] @ x
-        return self._open_agg @ (self._back_agg @ x)
+        head = self._head_aggs[-1] if self._head_aggs else self._eye
+        front = self._front[-1][1] if self._front else self._eye
+        return kernels.chain_apply(self._open_agg, self._back_agg, front, head, x)
 
 
 class DelayLine:
@@ -166,10 +167,11 @@ class DelayLine:
         self.s = self.L
         self.X = Phi @ B_lead
 
-    def advance(self, dynamics, Phi: np.ndarray, speed: float, dt: float,
-                B_lead: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def advance(self, dynamics, Phi: np.ndarray, speed: float, dt: float, B_lead: np.ndarray) -> np.ndarray:
         """Push one step (``dynamics``: its state's, see :mod:`~mobman_ros.core.dynamics`; ``Phi`` its
-        transition; ``B_lead`` the leading corners' inputs during it); return X at its start and at its end.
+        transition; ``B_lead`` the leading corners' inputs during it); return X over it by the trapezoid rule, the
+        mean of X at its start and at its end (X varies within the step, smoothly: a step is cut where X jumps,
+        see :meth:`crossing`).
 
         X = Phi(t, T) B_lead(T): the innovation met at T entered through the inputs of then (the arm's pose then).
         """
@@ -177,20 +179,19 @@ class DelayLine:
         step = _Step(self.s, self.s + speed * dt, dynamics, speed, Phi, B_lead)
         self.s = step.s1
         goal = self.s - self.L  # where the leading wheel was when it stood at today's trailing wheel
-        if goal < 0.0:
-            self.queue.push(step)
-            self.phi_since_start = Phi @ self.phi_since_start
-            self.X = self.phi_since_start @ self.c0 * np.exp(self.alpha * goal)
-            return x_start, self.X
         self.queue.push(step)
-        if self.target is None:
-            self.target = self.queue.pop()
-        while goal >= self.target.s1 and len(self.queue):
-            self.target = self.queue.pop()
-        t = self.target
-        partial = (t.s1 - goal) / t.speed if t.speed > 0.0 else 0.0
-        self.X = self.queue.apply(t.dynamics.response(partial, t.B_lead))
-        return x_start, self.X
+        if goal < 0.0:
+            self.phi_since_start = kernels.product(Phi, self.phi_since_start)
+            self.X = self.phi_since_start @ self.c0 * np.exp(self.alpha * goal)
+        else:
+            if self.target is None:
+                self.target = self.queue.pop()
+            while goal >= self.target.s1 and len(self.queue):
+                self.target = self.queue.pop()
+            t = self.target
+            partial = (t.s1 - goal) / t.speed if t.speed > 0.0 else 0.0
+            self.X = self.queue.apply(t.dynamics.response(partial, t.B_lead))
+        return 0.5 * (x_start + self.X)
 
 
 def split_step(dt: float, cuts) -> list[float]:
@@ -448,10 +449,10 @@ class TransientPropagator:
         """Qd of one half-car step, the delayed cross term by the trapezoid rule."""
         delay = self._delay
         b_lead, _ = self._lead_inputs(ss, speed)
-        x_start, x_end = delay.advance(DenseDynamics(ss.A[0]), Phi, abs(speed), dt, b_lead)
+        x_mid = delay.advance(DenseDynamics(ss.A[0]), Phi, abs(speed), dt, b_lead)
         if abs(speed) <= REST_SPEED:
             return np.zeros_like(Phi)
-        Q = noise_intensity(self.model, ss, speed, 0.5 * (x_start + x_end)[None])[0]
+        Q = noise_intensity(self.model, ss, speed, x_mid[None])[0]
         return van_loan(ss.A[0], Q, dt)[1]
 
     def result(self) -> CovarianceResult:

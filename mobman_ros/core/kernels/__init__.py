@@ -19,14 +19,14 @@ from .lyapunov import lyapunov, project_covariance, project_state, stationary_so
 from .modal import (delayed_intensity, fastest_felt_rate, modal_discretize, modal_lyapunov, modal_noise,
                     modal_response, modal_road_noise, modal_road_step, modal_transition, pose_at_speed, real_modes,
                     refined_modes, road_modes, slowest_decay, state_at_speed, steady_road_state)
-from .moments import (TIP_MOMENTS_SIZE, principal_2x2, principal_3x3, propagate, semidefinite_to, step_moments,
-                      tip_moments)
+from .moments import (TIP_MOMENTS_SIZE, chain_apply, principal_2x2, principal_3x3, product, propagate,
+                      semidefinite_to, step_moments, tip_moments)
 from .statespace import noise_covariance, state_matrices
 
-__all__ = ["LINEARIZE_NOT_FINITE", "LINEARIZE_SINGULAR", "TIP_MOMENTS_SIZE", "chain_model", "delayed_intensity",
-           "expm", "expm_batched", "fastest_felt_rate", "linearize", "lyapunov", "modal_discretize", "modal_lyapunov",
-           "modal_noise", "modal_response", "modal_road_noise", "modal_road_step", "modal_transition",
-           "noise_covariance", "partition_free", "pose_at_speed", "principal_2x2", "principal_3x3",
-           "project_covariance", "project_state", "propagate", "real_modes", "refined_modes", "road_modes",
-           "semidefinite_to", "slowest_decay", "spatial_chain", "spatial_linearize", "state_at_speed",
-           "state_matrices", "stationary_solution", "steady_road_state", "step_moments", "tip_moments", "van_loan"]
+__all__ = ["LINEARIZE_NOT_FINITE", "LINEARIZE_SINGULAR", "TIP_MOMENTS_SIZE", "chain_apply", "chain_model",
+           "delayed_intensity", "expm", "expm_batched", "fastest_felt_rate", "linearize", "lyapunov",
+           "modal_discretize", "modal_lyapunov", "modal_noise", "modal_response", "modal_road_noise", "modal_road_step",
+           "modal_transition", "noise_covariance", "partition_free", "pose_at_speed", "principal_2x2", "principal_3x3",
+           "product", "project_covariance", "project_state", "propagate", "real_modes", "refined_modes", "road_modes",
+           "semidefinite_to", "slowest_decay", "spatial_chain", "spatial_linearize", "state_at_speed", "state_matrices",
+           "stationary_solution", "steady_road_state", "step_moments", "tip_moments", "van_loan"]

@@ -324,6 +324,30 @@ def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, 
     if a pose's theta is not finite, else LINEARIZE_SINGULAR if a pose's D is not positive definite (one number,
     not a (P,) array to reduce: a numpy reduction costs more than these checks on a pose).
     """
+    D, fwd, base, J, J_body, tip, points, status = spatial_blocks(
+        theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map, body_inertia, rotation,
+        mount, free, n_body)
+    P, f = D.shape[:2]
+    A = np.zeros((P, 2 * f, 2 * f))
+    if status != 0:
+        return D, A, fwd, base, J, J_body, tip, points, status
+    KC = np.empty((f, 2 * f))
+    KC[:, :f] = K
+    KC[:, f:] = C
+    for p in range(P):
+        X = np.linalg.solve(D[p], KC)
+        for a in range(f):
+            A[p, a, f + a] = 1.0
+            for b in range(2 * f):
+                A[p, f + a, b] = -X[a, b]
+    return D, A, fwd, base, J, J_body, tip, points, status
+
+
+@_jit
+def spatial_blocks(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map, body_inertia,
+                   rotation, mount, free, n_body):
+    """:func:`spatial_linearize` without the state matrix: D, fwd, base, J, J_body, tip, points, status as there
+    (D checked positive definite)."""
     status = 0
     for p in range(theta.shape[0]):
         for i in range(theta.shape[1]):
@@ -339,10 +363,6 @@ def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, 
     J_body = np.empty((P, 6, f))
     tip = np.empty((P, 4, 4))
     points = np.empty(pts.shape)
-    A = np.zeros((P, 2 * f, 2 * f))
-    KC = np.empty((f, 2 * f))
-    KC[:, :f] = K
-    KC[:, f:] = C
     T_t = np.ascontiguousarray(twist_map.T)
     R = np.ascontiguousarray(mount[:3, :3])
     for p in range(P):
@@ -368,10 +388,4 @@ def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, 
             continue
         if not _is_positive_definite(D[p], 1e-12):
             status = LINEARIZE_SINGULAR
-            continue
-        X = np.linalg.solve(D[p], KC)
-        for a in range(f):
-            A[p, a, f + a] = 1.0
-            for b in range(2 * f):
-                A[p, f + a, b] = -X[a, b]
-    return D, A, fwd, base, J, J_body, tip, points, status
+    return D, fwd, base, J, J_body, tip, points, status

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .chain import spatial_linearize
+from .chain import spatial_blocks
 from .compiled import jit as _jit
 from .moments import _propagate_into
 from .statespace import state_matrices
@@ -163,18 +163,24 @@ def delayed_intensity(B, q, side_by_side, R, weights):
 
 
 @_jit
-def modal_road_noise(lam, V, W, B, q, side_by_side, R, weights, t):
-    """(N, N) int_0^t expm(A s) Q expm(A s)^T ds of one system's :func:`delayed_intensity` Q = X B^T + B X^T, from
-    its modes (lam (1, N), V, W (1, N, N)): W Q W^H = (W X)(W B)^H + (W B)(W X)^H, products with the c columns
-    instead of two N x N ones."""
-    N = lam.shape[1]
+def _modal_road_intensity(W, B, q, side_by_side, R, weights):
+    """W Q W^H of one system's :func:`delayed_intensity` Q = X B^T + B X^T (W (N, N)): (W X)(W B)^H + (W B)(W X)^H,
+    products with the c columns instead of two N x N ones."""
     X = _road_correlation(B, q, side_by_side, R, weights)
-    WX = W[0] @ X.astype(np.complex128)
-    WB = W[0] @ B.astype(np.complex128)
+    WX = W @ X.astype(np.complex128)
+    WB = W @ B.astype(np.complex128)
     S = WX @ np.ascontiguousarray(np.conj(WB).T)
     S += np.ascontiguousarray(np.conj(S).T)
+    return S
+
+
+@_jit
+def modal_road_noise(lam, V, W, B, q, side_by_side, R, weights, t):
+    """(N, N) int_0^t expm(A s) Q expm(A s)^T ds of one system's :func:`delayed_intensity` Q = X B^T + B X^T, from
+    its modes (lam (1, N), V, W (1, N, N)), without forming Q (:func:`_modal_road_intensity`)."""
+    N = lam.shape[1]
     out = np.empty((N, N))
-    _integrated_into(lam[0], V[0], S, t, out)
+    _integrated_into(lam[0], V[0], _modal_road_intensity(W[0], B, q, side_by_side, R, weights), t, out)
     return out
 
 
@@ -294,11 +300,19 @@ def _real_back_into(lam, V, S, out):
 
 @_jit
 def _lyapunov_into(lam, V, W, Q, out):
+    _lyapunov_of_into(lam, V, _modal_intensity(W, Q), out)
+
+
+@_jit
+def _lyapunov_of_into(lam, V, S, out):
+    """out = P of A P + P A^T + Q = 0 from Q's intensity in the modes' coordinates S = W Q W^H (overwritten)."""
     N = lam.size
-    S = _modal_intensity(W, Q)
-    for i in range(N):
-        for j in range(N):
-            S[i, j] = -S[i, j] / (lam[i] + np.conj(lam[j]))
+    for i in range(N):  # the divisors are Hermitian, exactly: each pair of entries from one sum
+        S[i, i] = -S[i, i] / (lam[i] + np.conj(lam[i]))
+        for j in range(i + 1, N):
+            z = lam[i] + np.conj(lam[j])
+            S[i, j] = -S[i, j] / z
+            S[j, i] = -S[j, i] / np.conj(z)
     _real_back_into(lam, V, S, out)
 
 
@@ -316,9 +330,9 @@ def modal_lyapunov(lam, V, W, Q):
 def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, corner, distance, weights, speed, limit):
     """Stationary state covariance in steady driving at ``speed`` (m/s, > 0) for each pose: the road's modes
     (:func:`road_modes`), the delays' responses expm(A L_i / v) B_k (one per column of core.spatial.DelayColumns:
-    ``corner``, ``distance``, ``weights``), :func:`delayed_intensity` and
-    :func:`modal_lyapunov` in one pass. Returns P (P, N, N) and where the modal form was usable (elsewhere P is
-    not computed)."""
+    ``corner``, ``distance``, ``weights``), :func:`delayed_intensity` in the modes' coordinates without forming it
+    (:func:`_modal_road_intensity`) and :func:`modal_lyapunov` in one pass. Returns P (P, N, N) and where the modal
+    form was usable (elsewhere P is not computed)."""
     P, N, c = B.shape
     E = corner.size
     out = np.zeros((P, N, N))
@@ -330,7 +344,6 @@ def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, corner, dis
     growth = np.empty(N, dtype=np.complex128)
     column = np.empty((N, 1))
     gain = np.empty((N, 1))
-    Q = np.empty((N, N))
     for p in range(P):
         V[:, :] = 0.0
         W[:, :] = 0.0
@@ -345,8 +358,7 @@ def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, corner, dis
                 column[i, 0] = Bp[i, corner[e]]
             _through_into(V, W, growth, column, gain)
             gains[:, e] = gain[:, 0]
-        _delayed_intensity_into(Bp, q, side_by_side, gains, weights, Q)
-        _lyapunov_into(lam, V, W, Q, out[p])
+        _lyapunov_of_into(lam, V, _modal_road_intensity(W, Bp, q, side_by_side, gains, weights), out[p])
     return out, ok
 
 
@@ -429,9 +441,12 @@ def _integrated_into(lam, V, S, t, out):
     coordinates (S is overwritten)."""
     N = lam.size
     e = np.exp(lam * t)
-    for i in range(N):
-        for j in range(N):
-            S[i, j] *= _phi1(lam[i] + np.conj(lam[j]), t, e[i] * np.conj(e[j]))
+    for i in range(N):  # the weights are Hermitian, exactly: each pair of entries from one evaluation
+        S[i, i] *= _phi1(lam[i] + np.conj(lam[i]), t, e[i] * np.conj(e[i]))
+        for j in range(i + 1, N):
+            w = _phi1(lam[i] + np.conj(lam[j]), t, e[i] * np.conj(e[j]))
+            S[i, j] *= w
+            S[j, i] *= np.conj(w)
     _real_back_into(lam, V, S, out)
 
 
@@ -620,10 +635,10 @@ def refined_modes(A, lam0, V0, W0, limit, tol, max_iter):
 
 
 @_jit
-def state_at_speed(D, K, C, road_k, road_c, decay, mech_inputs, fwd, A_m, lam0, V0, W0, refine, J, limit, tol,
-                   max_iter):
+def state_at_speed(D, K, C, road_k, road_c, decay, mech_inputs, fwd, lam0, V0, W0, refine, J, limit, tol, max_iter):
     """One pose's state at a speed in one call: :func:`state_matrices` (``D`` ... ``fwd`` as there, P = 1), the
-    mechanical modes of ``A_m`` ((1, n, n), n = 2f) refined from lam0, V0, W0 by :func:`refined_modes` if
+    modes of its mechanical block A_m (n = 2f states: the state matrix of
+    :func:`~mobman_ros.core.kernels.chain.spatial_linearize`) refined from lam0, V0, W0 by :func:`refined_modes` if
     ``refine``, else lam0, V0, W0 themselves, the state's modes by :func:`road_modes`, and the mechanical modes'
     :func:`fastest_felt_rate` over B's mechanical rows and ``J``'s (r, f) tip rows.
 
@@ -634,7 +649,8 @@ def state_at_speed(D, K, C, road_k, road_c, decay, mech_inputs, fwd, A_m, lam0, 
     A, B, accel = state_matrices(D, K, C, road_k, road_c, decay, mech_inputs, fwd)
     n = lam0.shape[1]
     if refine:
-        lam_m, V_m, W_m, converged = refined_modes(A_m, lam0, V0, W0, limit, tol, max_iter)
+        lam_m, V_m, W_m, converged = refined_modes(np.ascontiguousarray(A[:, :n, :n]), lam0, V0, W0, limit, tol,
+                                                   max_iter)
         if not converged[0]:
             return A[0], B[0], accel[0], lam_m[0], V_m[0], W_m[0], False, lam_m[0], V_m[0], W_m[0], False, 0.0
     else:
@@ -652,22 +668,24 @@ def pose_at_speed(theta, origins, axes, tip_transform, carrier, transforms, mass
     there) and its :func:`state_at_speed` (``road_k`` ... ``decay`` as there; the mechanical modes refined from
     lam0, V0, W0; a shaken base's base inputs unless ``wheeled``) in one call.
 
-    Returns the linearisation's outputs, then state_at_speed's (not computed where the status is not 0).
+    Returns the linearisation's outputs (its A_m the state matrix's mechanical block: one solve with D for both),
+    then state_at_speed's (not computed where the status is not 0).
     """
-    D, A_m, fwd, base, J, J_body, tip, points, status = spatial_linearize(
+    D, fwd, base, J, J_body, tip, points, status = spatial_blocks(
         theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map, body_inertia, rotation,
-        mount, free, n_body, K, C)
+        mount, free, n_body)
     if status != 0:
         real2, complex2 = np.empty((0, 0)), np.empty((0, 0), dtype=np.complex128)
         none = np.empty(0, dtype=np.complex128)
-        return (D, A_m, fwd, base, J, J_body, tip, points, status, real2, real2, np.empty(0), none, complex2,
-                complex2, False, none, complex2, complex2, False, 0.0)
+        return (D, np.empty((1, 0, 0)), fwd, base, J, J_body, tip, points, status, real2, real2, np.empty(0), none,
+                complex2, complex2, False, none, complex2, complex2, False, 0.0)
     mech = base[:, :, :0] if wheeled else base[:, :, :]
     (A, B, accel, lam_m, V_m, W_m, converged, lam, V, W, usable, rate) = state_at_speed(
-        D, K, C, road_k, road_c, decay, mech, fwd, A_m, lam0, V0, W0, True, np.ascontiguousarray(J[0, :3]), limit,
-        tol, max_iter)
-    return (D, A_m, fwd, base, J, J_body, tip, points, status, A, B, accel, lam_m, V_m, W_m, converged, lam, V, W,
-            usable, rate)
+        D, K, C, road_k, road_c, decay, mech, fwd, lam0, V0, W0, True, np.ascontiguousarray(J[0, :3]), limit, tol,
+        max_iter)
+    n = lam0.shape[1]
+    return (D, np.ascontiguousarray(A[None, :n, :n]), fwd, base, J, J_body, tip, points, status, A, B, accel, lam_m,
+            V_m, W_m, converged, lam, V, W, usable, rate)
 
 
 @_jit

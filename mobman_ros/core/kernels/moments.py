@@ -42,6 +42,18 @@ def principal_2x2(cov):
 
 
 @_jit
+def product(A, B):
+    """A @ B, compiled (see core.transient._ProductQueue)."""
+    return A @ B
+
+
+@_jit
+def chain_apply(A, B, C, D, x):
+    """A @ (B @ (C @ (D @ x))): square matrices applied to x's few columns, right to left, in one call."""
+    return A @ (B @ (C @ (D @ x)))
+
+
+@_jit
 def _propagate_into(P, mean, Phi, Qd, gamma, accel, P_out, mean_out):
     """Phi P Phi^T + Qd (exactly symmetric) into P_out, Phi mean + gamma accel into mean_out.
 
