@@ -128,6 +128,39 @@ def test_modes_refined_along_a_moving_arm_give_the_covariances_of_fresh_ones(tmp
     np.testing.assert_allclose(refined.P, fresh.P, rtol=0, atol=1e-12 * np.abs(fresh.P).max())  # reached: 2e-14
 
 
+
+@pytest.mark.parametrize("mechanical_usable", [True, False])
+def test_modes_too_ill_conditioned_for_the_state_step_densely(tmp_path, monkeypatch, mechanical_usable):
+    """With the condition limit between the mechanical modes' and the state's (cond(V) >= cond(V_m): the road's
+    columns are added to V_m's), a step at the next pose of a moving arm keeps the refined mechanical modes, usable,
+    and steps densely; with the limit below both, the mechanical modes are not usable either (nothing is refined
+    from them). Either way the covariance equals that of a propagator fed freshly decomposed models."""
+    from mobman_ros.core import dynamics
+    from mobman_ros.core.spatial import build_spatial_model, state_at_speed
+
+    spec = full_car(tmp_path)
+    poses = np.asarray(SPATIAL_THETA) + 0.5 * np.sin(2.0 * 0.002 * np.arange(40)[:, None] + np.arange(4))
+    model = build_spatial_model(spec, poses[0])
+
+    def condition(modes):  # the kernels' 1-norm condition number of the eigenvectors
+        return np.abs(modes.V).sum(axis=0).max() * np.abs(modes.W).sum(axis=0).max()
+
+    mechanical, state = condition(model.mechanical_modes[0]), condition(state_at_speed(model, 1.3).dynamics)
+    limit = np.sqrt(mechanical * state) if mechanical_usable else 0.5 * mechanical
+    assert mechanical < state and (limit > mechanical) == mechanical_usable and limit < state
+    monkeypatch.setattr(dynamics, "COND_LIMIT", limit)
+    refined, fresh = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec)
+    for prop in (refined, fresh):
+        prop.initialize(poses[0], 1.3)
+    for k, theta in enumerate(poses[1:]):
+        v = 1.3 + 0.002 * k
+        refined.step(0.002, theta, v, 1.0)
+        usable = refined.model.mechanical_modes[1]  # refined from the last pose's where they are usable
+        assert bool(usable) == mechanical_usable and (refined.model.modes_near is not None) == mechanical_usable
+        assert isinstance(state_at_speed(refined.model, v).dynamics, dynamics.DenseDynamics)
+        fresh.step(0.002, theta, v, 1.0, model=build_spatial_model(spec, theta))
+    np.testing.assert_array_equal(refined.P, fresh.P)  # the same state matrices stepped densely: the same bits
+
 @pytest.mark.parametrize("kind", ["full car", "shaken base"])
 def test_the_state_at_a_speed_equals_its_parts(tmp_path, kind):
     """One compiled pass (state_at_speed): the state space equals spatial_state_space's; the modes it refines from
