@@ -104,23 +104,41 @@ def test_bad_steps_are_refused(tmp_path, bad):
         prop.step(bad, SPATIAL_THETA, 1.0)
 
 
+def panning(n):
+    """(n, 4) poses of the test arm, every joint moving at up to 1 rad/s, 2 ms apart."""
+    return np.asarray(SPATIAL_THETA) + 0.5 * np.sin(2.0 * 0.002 * np.arange(n)[:, None] + np.arange(4))
+
+
+def refined_and_fresh(spec, theta):
+    """Two propagators started at ``theta`` at 1.3 m/s: one to build its own models (refining each pose's modes from
+    the last one's), one to be fed models built afresh (:func:`step_both`)."""
+    props = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec)
+    for prop in props:
+        prop.initialize(theta, 1.3)
+    return props
+
+
+def step_both(spec, refined, fresh, k, theta):
+    """The k-th 2 ms step of both at ``theta``, accelerating at 1 m/s^2; returns the speed and the fresh model."""
+    from mobman_ros.core.spatial import build_spatial_model
+
+    v = 1.3 + 0.002 * k
+    refined.step(0.002, theta, v, 1.0)
+    model = build_spatial_model(spec, theta)
+    fresh.step(0.002, theta, v, 1.0, model=model)
+    return v, model
+
+
 def test_modes_refined_along_a_moving_arm_give_the_covariances_of_fresh_ones(tmp_path):
     """A full car accelerating while every joint moves at up to 1 rad/s, stepped at 500 Hz: the propagator that
     refines each pose's modes from the last one's gives the covariance of one fed freshly decomposed models, and
     so does the stationary solution at every pose."""
-    from mobman_ros.core.spatial import build_spatial_model
-
     spec = full_car(tmp_path)
-    poses = np.asarray(SPATIAL_THETA) + 0.5 * np.sin(2.0 * 0.002 * np.arange(300)[:, None] + np.arange(4))
-    refined, fresh = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec)
-    for prop in (refined, fresh):
-        prop.initialize(poses[0], 1.3)
+    poses = panning(300)
+    refined, fresh = refined_and_fresh(spec, poses[0])
     for k, theta in enumerate(poses[1:]):
-        v = 1.3 + 0.002 * k
-        refined.step(0.002, theta, v, 1.0)
+        v, model = step_both(spec, refined, fresh, k, theta)
         assert refined.model.modes_near is not None  # refined from the last pose's modes, not decomposed afresh
-        model = build_spatial_model(spec, theta)
-        fresh.step(0.002, theta, v, 1.0, model=model)
         if k % 50 == 0:
             want = spatial_stationary_covariance(spec, theta, v, model=model).state_covariance
             got = spatial_stationary_covariance(spec, theta, v, model=refined.model).state_covariance
@@ -139,7 +157,7 @@ def test_modes_too_ill_conditioned_for_the_state_step_densely(tmp_path, monkeypa
     from mobman_ros.core.spatial import build_spatial_model, state_at_speed
 
     spec = full_car(tmp_path)
-    poses = np.asarray(SPATIAL_THETA) + 0.5 * np.sin(2.0 * 0.002 * np.arange(40)[:, None] + np.arange(4))
+    poses = panning(40)
     model = build_spatial_model(spec, poses[0])
 
     def condition(modes):  # the kernels' 1-norm condition number of the eigenvectors
@@ -149,16 +167,12 @@ def test_modes_too_ill_conditioned_for_the_state_step_densely(tmp_path, monkeypa
     limit = np.sqrt(mechanical * state) if mechanical_usable else 0.5 * mechanical
     assert mechanical < state and (limit > mechanical) == mechanical_usable and limit < state
     monkeypatch.setattr(dynamics, "COND_LIMIT", limit)
-    refined, fresh = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec)
-    for prop in (refined, fresh):
-        prop.initialize(poses[0], 1.3)
+    refined, fresh = refined_and_fresh(spec, poses[0])
     for k, theta in enumerate(poses[1:]):
-        v = 1.3 + 0.002 * k
-        refined.step(0.002, theta, v, 1.0)
+        v, _ = step_both(spec, refined, fresh, k, theta)
         usable = refined.model.mechanical_modes[1]  # refined from the last pose's where they are usable
         assert bool(usable) == mechanical_usable and (refined.model.modes_near is not None) == mechanical_usable
         assert isinstance(state_at_speed(refined.model, v).dynamics, dynamics.DenseDynamics)
-        fresh.step(0.002, theta, v, 1.0, model=build_spatial_model(spec, theta))
     np.testing.assert_array_equal(refined.P, fresh.P)  # the same state matrices stepped densely: the same bits
 
 @pytest.mark.parametrize("kind", ["full car", "shaken base"])
