@@ -64,7 +64,7 @@ class ModalDynamics:
 
     def flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """lam, V, W with the batch's leading axes flattened into one, as the kernels take them."""
-        if self.lam.ndim == 1:  # one system, by views (with _columns' the same: a transient step ~0.98x, py-spy)
+        if self.lam.ndim == 1:  # one system, by views (see core.spatial._linear_model for the gain)
             return self.lam[None], self.V[None], self.W[None]
         n = self.lam.shape[-1]
         return self.lam.reshape(-1, n), self.V.reshape(-1, n, n), self.W.reshape(-1, n, n)

@@ -270,7 +270,9 @@ def _linear_model(spec, theta, D, A, fwd, base, J, J_body, tip, points, status, 
     terms = _pose_free_terms(spec)
     batch = theta.shape[:-1]
     f = terms.free.size
-    if not batch:  # one pose: the arrays themselves, not reshapes (a UR5e full car's transient step ~0.985x, py-spy)
+    # one pose: the arrays themselves, not reshapes; with ModalDynamics' views for one system, a UR5e full car's
+    # transient step 0.97x (separate processes interleaved, the quiet rounds of fourteen)
+    if not batch:
         return SpatialLinearModel(spec, theta, spec.coordinates, D[0], terms.damping, terms.stiffness, A[0],
                                   terms.road_stiffness_inputs, terms.road_damping_inputs, fwd[0], base[0], J[0],
                                   J_body[0], tip[0], points[0], near_modes)

@@ -318,7 +318,7 @@ def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, 
     Returns
     -------
     D : (P, f, f) mass (exactly symmetric); A : (P, 2f, 2f) the state matrix of [q, qd], [[0, I], -D^-1 [K, C]]
-    (where D is positive definite); fwd : (P, f) -M_f,vx; base : (P, f, 6) -M_f,base;
+    (zeros unless the status is 0); fwd : (P, f) -M_f,vx; base : (P, f, 6) -M_f,base;
     J, J_body : (P, 6, f) tip [displacement; rotation] per free coordinate (J_body without the body's columns);
     tip : (P, 4, 4); points : (P, n + 1, 3) in the body (or root) frame; status : 0, or LINEARIZE_NOT_FINITE
     if a pose's theta is not finite, else LINEARIZE_SINGULAR if a pose's D is not positive definite (one number,
