@@ -25,7 +25,10 @@ COMMANDS = {
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(exclude=["test", "test.*", "benchmarks"]),
+    # config/ and bags/ ship inside the Python package too (mobman_ros.config, mobman_ros.bags), so every
+    # command finds a bundled model or bag by name from any directory, in a wheel as in a source tree
+    packages=find_packages(exclude=["test", "test.*", "benchmarks"]) + ["mobman_ros.config", "mobman_ros.bags"],
+    package_dir={"mobman_ros.config": "config", "mobman_ros.bags": "bags"},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
@@ -34,17 +37,17 @@ setup(
         ("share/" + PACKAGE + "/launch", glob("launch/*.launch.py")),
         ("share/" + PACKAGE + "/bags", glob("bags/*.mcap")),
     ],
-    # config/ and bags/ also ship inside the Python package, so tools find
-    # them without AMENT_PREFIX_PATH (see mobman_ros/resources.py)
-    package_data={"mobman_ros.bag": ["share/*/msg/*.msg"]},
+    package_data={"mobman_ros.bag": ["share/*/msg/*.msg"], "mobman_ros.config": ["*.yaml", "ur5e/*.urdf"],
+                  "mobman_ros.bags": ["*.mcap"]},
     python_requires=">=3.10",
     install_requires=["numpy>=1.24", "scipy>=1.11", "numba>=0.59", "pyyaml>=6", "matplotlib>=3.6", "setuptools",
                       "urdfdom-py>=1.2", "xacro>=1.13", "threadpoolctl>=3",
-                      "rosbags>=0.10"],
+                      "rosbags>=0.10", "mcap>=1.1", "mcap-ros2-support>=0.5",
+                      "lz4", "zstandard"],  # the bag reader decompresses chunks itself
     extras_require={
         "ros": [
             "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp",
-            "ros-jazzy-std-srvs", "mcap>=1.1", "mcap-ros2-support>=0.5",
+            "ros-jazzy-std-srvs",
         ],
         # a fleet's bags on Ray, its report as Parquet (mobman-fleet); nothing else imports them
         "fleet": ["ray>=2.9", "pyarrow>=14"],

@@ -1,7 +1,8 @@
 """Find the bundled config/ and bags/ without AMENT_PREFIX_PATH.
 
-Looked up in order: the source tree (an editable or in-place install), this
-Python's prefix (``share/mobman_ros``, where pip puts data files), the
+Looked up in order: the package itself (a wheel carries ``config/`` and
+``bags/`` as ``mobman_ros/config`` and ``mobman_ros/bags``), the source tree
+(an editable or in-place install), this Python's prefix (``share/mobman_ros``, where pip puts data files), the
 install prefix the package itself sits in (colcon's ``install/mobman_ros``),
 then any ament prefix that happens to be set.
 """
@@ -18,7 +19,7 @@ PACKAGE = "mobman_ros"
 def share_dirs() -> list[Path]:
     """Candidate roots holding ``config/`` and ``bags/``, most specific first."""
     here = Path(__file__).resolve()
-    roots = [here.parent.parent, Path(sys.prefix) / "share" / PACKAGE]
+    roots = [here.parent, here.parent.parent, Path(sys.prefix) / "share" / PACKAGE]
     # an installed package: <prefix>/lib/pythonX.Y/site-packages/mobman_ros/resources.py
     if len(here.parents) > 4:
         roots.append(here.parents[4] / "share" / PACKAGE)
@@ -43,3 +44,20 @@ def resource(kind: str, name: str) -> Path:
             return path
         tried.append(str(path))
     raise FileNotFoundError(f"bundled {kind}/{name} not found; searched: {', '.join(tried)}")
+
+
+def model_file(value: str | os.PathLike) -> Path:
+    """A model file given as a path, or as the name of a bundled config (``ur5e_husky.yaml`` or ``ur5e_husky``).
+
+    A path that exists wins; anything else is looked up among the bundled configs. Where neither exists, the
+    path is returned as given, so the reader's own error names it.
+    """
+    path = Path(value)
+    if path.is_file() or path.parent != Path("."):
+        return path
+    for name in (path.name, path.name + ".yaml"):
+        try:
+            return resource("config", name)
+        except FileNotFoundError:
+            continue
+    return path

@@ -15,6 +15,17 @@ from mobman_ros.core.spec import load_model, parse_model  # noqa: E402
 
 CONFIG = ROOT / "config"
 
+try:
+    from hypothesis import settings
+
+    # CI replays the same examples every run (a failure is reproducible, a pass is not luck); a developer's run
+    # explores (HYPOTHESIS_PROFILE=explore)
+    settings.register_profile("ci", derandomize=True, print_blob=True)
+    settings.register_profile("explore", derandomize=False)
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+except ImportError:  # hypothesis is in the test extra; without it those tests fail at import, by name
+    pass
+
 
 def pytest_sessionstart(session):
     """Compile (first run on a machine) or load the numerical kernels once, before any test.

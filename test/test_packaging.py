@@ -86,3 +86,80 @@ def test_colcon_build_and_run(tmp_path):
                            capture_output=True, text=True, timeout=60)
     assert probe.returncode == 0, probe.stderr
     assert str(install) in probe.stdout
+
+
+def test_package_data_carries_the_bundled_models_and_bags(tmp_path):
+    """A wheel (what `pip install .` builds) carries config/ and bags/ inside the package, so a bundled model or
+    bag is found by name with no source tree and no ament prefix."""
+    build = subprocess.run([sys.executable, "setup.py", "-q", "build_py", "--build-lib", str(tmp_path / "lib")],
+                           cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert build.returncode == 0, build.stderr
+    shutil.rmtree(ROOT / "build", ignore_errors=True)
+    package = tmp_path / "lib" / "mobman_ros"
+    for name in ("ur5e_husky.yaml", "quarter_car_two_link.yaml", "ur5e/ur5e.urdf", "tip_variance.params.yaml"):
+        assert (package / "config" / name).is_file(), name
+    for name in ("quarter_car_drive.mcap", "thesis_campaign.mcap"):
+        assert (package / "bags" / name).is_file(), name
+    probe = subprocess.run([sys.executable, "-c", "from mobman_ros.resources import model_file, resource; "
+                            "print(model_file('ur5e_husky')); print(resource('bags', 'ship_deck.mcap'))"],
+                           env={k: v for k, v in os.environ.items() if k != "AMENT_PREFIX_PATH"} | {
+                               "PYTHONPATH": str(tmp_path / "lib")}, cwd=tmp_path, capture_output=True, text=True,
+                           timeout=60)
+    assert probe.returncode == 0, probe.stderr
+    assert probe.stdout.split() == [str(package / "config" / "ur5e_husky.yaml"), str(package / "bags" / "ship_deck.mcap")]
+
+
+def test_offline_tools_need_only_the_base_requirements():
+    """`pip install .` without extras (ROS 2 from the system, or none): the bag and model commands import without
+    rclpy, and every third-party module their code imports is a base requirement."""
+    tree = ast.parse((ROOT / "setup.py").read_text())
+    call = next(n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "setup")
+    requires = ast.literal_eval(next(k.value for k in call.keywords if k.arg == "install_requires"))
+    names = {r.split(">")[0].split("=")[0].strip().lower().replace("_", "-") for r in requires}
+    assert {"mcap", "mcap-ros2-support", "rosbags"} <= names
+    commands = ["covariance", "sweep", "simulate", "process", "identify", "speed_limit", "excitation"]
+    code = ("import sys; sys.modules['rclpy'] = None\n"  # import rclpy raises ImportError
+            + "".join(f"import mobman_ros.cli.{c}\n" for c in commands)
+            + "import mobman_ros.bag\n"
+            + "print([m.__file__ for n, m in sys.modules.items() if n.startswith('mobman_ros') and m is not None "
+              "and getattr(m, '__file__', None)])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    imported = set()
+    for path in ast.literal_eval(out.stdout.strip().splitlines()[-1]):
+        for node in ast.walk(ast.parse(open(path, encoding="utf-8").read())):
+            if isinstance(node, ast.Import):
+                imported |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                imported.add(node.module.split(".")[0])
+    from importlib.metadata import packages_distributions
+
+    providers = packages_distributions()
+    third_party = {m for m in imported if m not in sys.stdlib_module_names and m != "mobman_ros"}
+    # imports guarded for the node's optional parts (rclpy, ray, pyarrow) are the extras'; the rest is required
+    optional = {"rclpy", "ray", "pyarrow", "rosidl_runtime_py", "std_msgs", "builtin_interfaces"}
+    dists = {d.lower().replace("_", "-") for m in third_party - optional for d in providers.get(m, [m])}
+    missing = dists - names
+    assert not missing, f"imported by the offline tools' code but not a base requirement: {sorted(missing)}"
+
+
+def test_every_command_takes_a_bundled_model_by_name(tmp_path):
+    """From a directory with no config/ in it, a bundled model's name works as a path does."""
+    scripts = os.path.dirname(sys.executable)
+    out = subprocess.run([os.path.join(scripts, "mobman-covariance"), "ur5e_husky.yaml", "--theta",
+                          "0,-1.2,1.6,-1.9,-1.57,0", "--speed", "0.5", "--json"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    out = subprocess.run([os.path.join(scripts, "mobman-speed-limit"), "quarter_car_two_link", "--theta", "0,0",
+                          "--tolerance", "0.01", "--json"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    from mobman_ros.resources import resource
+
+    bag = resource("bags", "quarter_car_drive.mcap")
+    out = subprocess.run([os.path.join(scripts, "mobman-process"), str(bag), "--model", "quarter_car_two_link.yaml",
+                          "-o", str(tmp_path / "out.mcap"), "--jobs", "1"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    out = subprocess.run([os.path.join(scripts, "mobman-covariance"), "no_such_robot", "--theta", "0"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 3 and "no_such_robot" in out.stderr, out.stderr

@@ -159,7 +159,8 @@ def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None 
 
 def add_model_argument(parser: argparse.ArgumentParser) -> None:
     """The positional model-file argument."""
-    parser.add_argument("model", help="model file (YAML, SI units; see config/)")
+    parser.add_argument("model", help="model file (YAML, SI units), or the name of a bundled one "
+                                       "(ur5e_husky, quarter_car_two_link, ...)")
 
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):

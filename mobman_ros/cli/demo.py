@@ -23,7 +23,7 @@ import numpy as np
 from ..bag.reader import BagReader, decode_messages
 from ..core.spec import load_model
 from ..messages import planar_covariance, stamp_seconds
-from ..resources import resource
+from ..resources import model_file, resource
 from ..sim.recording import EPOCH_NS, JOINT_STATES, ODOM, TRUTH_COV, TRUTH_METADATA
 from .common import CliError, run
 
@@ -121,7 +121,7 @@ def _main(argv: Sequence[str] | None) -> int:
     model_arg = args.model or BUNDLED_MODELS.get(bag.name)
     if model_arg is None:
         raise CliError("--model is needed for a bag that is not bundled")
-    model_path = Path(model_arg) if Path(model_arg).exists() else resource("config", model_arg)
+    model_path = model_file(model_arg)
     spec = load_model(model_path)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

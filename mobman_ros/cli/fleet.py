@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "pyarrow).")
     parser.add_argument("bags", nargs="+", help="bag files, directories (a rosbag2 directory is one bag) or globs")
     model = parser.add_mutually_exclusive_group(required=True)
-    model.add_argument("--model", help="one model file for every bag")
+    model.add_argument("--model", help="one model file (or bundled model name) for every bag")
     model.add_argument("--models", help="YAML map from a glob (matched against the bag's path or name) or a robot's "
                                         "name (a folder on the bag's path, or its file name's first part before an "
                                         "underscore) to a model file; the first match wins")
@@ -51,7 +51,8 @@ def _models(args):
     if not isinstance(data, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
         raise CliError("--models: expected a map from a glob or robot name to a model file")
     base = Path(args.models).resolve().parent
-    return ModelChoice(None, tuple((k, str(base / v)) for k, v in data.items()))
+    # a path relative to the map's file, else as given (a bundled model's name)
+    return ModelChoice(None, tuple((k, str(base / v) if (base / v).is_file() else v) for k, v in data.items()))
 
 
 def _main(argv: Sequence[str] | None) -> int:

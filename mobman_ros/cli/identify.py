@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "acceleration and the tip motion, and fit the deviations of the dynamic parameters from their "
                     "nominal values. Writes the corrected model (only when the fit converged) and a report.")
     parser.add_argument("campaign", nargs="?", help="campaign bag (.mcap or rosbag2 directory); not needed with --plan")
-    parser.add_argument("--model", required=True, help="nominal model file (non-wheeled)")
+    parser.add_argument("--model", required=True, help="nominal model file (non-wheeled), or a bundled one's name")
     parser.add_argument("-o", "--output", help="corrected model file to write (YAML, same schema)")
     parser.add_argument("--params", default=None,
                         help="comma-separated parameters to fit, <link>.<kind> with kind in "

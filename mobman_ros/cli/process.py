@@ -26,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "deterministically and faster than real time, and write the node's output topics to a "
                     "new MCAP. Prints how every input message was used.")
     parser.add_argument("input", help="input bag: a .mcap file or a rosbag2 directory with metadata.yaml")
-    parser.add_argument("--model", required=True, help="model file (YAML)")
+    parser.add_argument("--model", required=True, help="model file (YAML), or the name of a bundled one")
     parser.add_argument("-o", "--output", required=True, help="output .mcap")
     parser.add_argument("--mode", choices=("transient", "stationary"), default="transient",
                         help="transient (default): propagate the covariance; stationary: steady state per pose")

@@ -319,8 +319,12 @@ def _parse_corners(data: Any, kind: str) -> tuple[CornerSpec, ...]:
 
 
 def load_any_model(path: str | Path) -> ModelSpec | SpatialModelSpec:
-    """A planar or a spatial (URDF chain) model from its YAML file; URDF paths are relative to the file."""
+    """A planar or a spatial (URDF chain) model from its YAML file (a path, or the name of a bundled config); URDF
+    paths are relative to the file."""
+    from ..resources import model_file
+
+    path = model_file(path)
     data = read_model_file(path)
     if is_spatial(data):
-        return parse_spatial_model(data, Path(path).resolve().parent)
+        return parse_spatial_model(data, path.resolve().parent)
     return parse_model(data)

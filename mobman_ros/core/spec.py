@@ -522,10 +522,12 @@ def _yaml_loader():
 
 
 def read_model_file(path: str | Path) -> Any:
-    """The decoded YAML of a model file (no validation)."""
+    """The decoded YAML of a model file (no validation): a path, or the name of a bundled config."""
     import yaml
 
-    path = Path(path)
+    from ..resources import model_file
+
+    path = model_file(path)
     try:
         data = yaml.load(path.read_text(encoding="utf-8"), Loader=_yaml_loader())
     except OSError as err:

@@ -49,7 +49,7 @@ from ..estimator.online import (Counters, EstimatorConfig, EstimatorError, Rejec
                                 pose_moved)
 from ..messages import TYPES, fill_ros_message, imu_readings, stamp_parts, stamp_seconds
 from ..outputs import OutputConfig, OutputStage, default_frame
-from ..resources import resource
+from ..resources import model_file
 from . import ParameterError, run_node
 
 MESSAGE_CLASSES = {
@@ -669,12 +669,9 @@ class ModelSource(NamedTuple):
 def _load_model_parameter(value: str) -> ModelSource:
     if not value:
         raise ParameterError("model_file: required (a model YAML path or a bundled config name)")
-    path = Path(value)
+    path = model_file(value)
     if not path.is_file():
-        try:
-            path = resource("config", value)
-        except FileNotFoundError as err:
-            raise ParameterError(f"model_file: {value!r} is neither a file nor a bundled config") from err
+        raise ParameterError(f"model_file: {value!r} is neither a file nor a bundled config")
     try:
         data = read_model_file(path)
         base = path.resolve().parent
