@@ -112,18 +112,22 @@ def _main(argv: Sequence[str] | None) -> int:
 
     for target in filter(None, (args.output, args.plot)):
         Path(target).parent.mkdir(parents=True, exist_ok=True)
-    # spatial models: three principal variances, their axes instead of an angle, the 3 x 3 tip covariance
-    d = 3 if spec.spatial else 2
-    directions = ({"principal_axes": result.major_axis_angle.reshape(shape + (3, 3))} if d == 3
-                  else {"major_axis_angle": result.major_axis_angle.reshape(shape)})
+    # one schema for every model (mobman-covariance's names); a planar chain's in-plane major axis beside it
+    plane = {}
+    if spec.plane:
+        from ..core.principal import principal_axes
+
+        plane["plane_major_axis_angle"] = principal_axes(
+            result.tip_covariance[:, ::2, ::2]).major_axis_angle.reshape(shape)
     np.savez_compressed(
         args.output, axis_names=np.array(list(axes)), theta=result.theta.reshape(shape + (spec.n_links,)),
         coordinates=np.array(result.coordinates), speed=args.speed,
-        principal_variances=result.principal_variances.reshape(shape + (d,)),
+        principal_variances=result.principal_variances.reshape(shape + (3,)),
+        principal_axes=result.principal_axes.reshape(shape + (3, 3)),
         joint_variances=result.joint_variances.reshape(shape + (len(result.coordinates),)),
-        tip_covariance=result.tip_covariance.reshape(shape + (d, d)),
-        principal_variances_body=result.principal_variances_body.reshape(shape + (d,)),
-        **directions, **grid_arrays, **({} if limits is None else {"speed_limit": limits.reshape(shape)}))
+        tip_covariance=result.tip_covariance.reshape(shape + (3, 3)),
+        principal_variances_body=result.principal_variances_body.reshape(shape + (3,)),
+        **plane, **grid_arrays, **({} if limits is None else {"speed_limit": limits.reshape(shape)}))
     best = int(np.argmin(result.principal_variances[:, 0]))
     worst = int(np.argmax(result.principal_variances[:, 0]))
     print(f"{theta.shape[0]} poses in {elapsed:.2f} s ({theta.shape[0] / max(elapsed, 1e-9):.0f} poses/s)")

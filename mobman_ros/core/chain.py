@@ -242,3 +242,25 @@ def chain_from_urdf(xml: str, root: str, tip: str, where: str = "urdf") -> Chain
             bodies.append(Body(link, frame, T @ local, mass, tensor))
     return Chain(root, tip, tuple(names), np.array(origins).reshape(-1, 4, 4), np.array(axes).reshape(-1, 3),
                  frame_of[tip][1], tuple(bodies), stack_bodies(bodies, len(names)))
+
+
+def chain_from_links(links) -> Chain:
+    """The chain of a planar model file's ``links`` (MODEL.md section 2): each link a rod along its joint's x axis in
+    the x-z plane, every joint a rotation about -y, so that positive angles lift a forward-pointing link.
+
+    The root frame is the first joint's; joint i + 1 sits ``links[i].length`` along link i, the tip at the last
+    link's end. A link's ``sign`` (+-1) turns its axis and its ``offset`` (rad) its joint's zero, so the chain's
+    positions are the JointState's, as a URDF's are. Each centroidal inertia is the planar one about y (and z: a
+    rod's moments; the one about its own axis is 0), which a motion in the plane is all that sees.
+    """
+    names, origins, axes, bodies = [], [], [], []
+    along = 0.0
+    for i, link in enumerate(links):
+        names.append(link.name)
+        origins.append(transform((along, 0.0, 0.0), (0.0, -link.offset, 0.0)))  # pitch is about +y
+        axes.append((0.0, -link.sign, 0.0))
+        bodies.append(Body(link.name, i, transform((link.com, 0.0, 0.0)), link.mass,
+                           np.diag([0.0, link.inertia, link.inertia])))
+        along = link.length
+    return Chain("arm_mount", "tip", tuple(names), np.array(origins).reshape(-1, 4, 4), np.array(axes, dtype=float),
+                 transform((along, 0.0, 0.0)), tuple(bodies), stack_bodies(bodies, len(names)))

@@ -116,6 +116,10 @@ class ModalDynamics:
         """Raise :class:`NoStationaryCovarianceError` unless every mode decays."""
         check_eigenvalues(self.lam, what)
 
+    def shifted(self, s: float) -> "ModalDynamics":
+        """The dynamics of A + s I: the same modes, each eigenvalue moved by s."""
+        return ModalDynamics(self.lam + s, self.V, self.W)
+
 
 @dataclass(frozen=True, eq=False)
 class DenseDynamics:
@@ -145,6 +149,10 @@ class DenseDynamics:
 
     def check_stable(self, what: str) -> None:
         check_hurwitz(self.A, what)
+
+    def shifted(self, s: float) -> "DenseDynamics":
+        """The dynamics of A + s I."""
+        return DenseDynamics(self.A + s * np.eye(self.A.shape[0]))
 
 
 def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[ModalDynamics, np.ndarray]:

@@ -162,7 +162,9 @@ def check_eigenvalues(eig: np.ndarray, what: str = "the model") -> None:
             "add damping or use the transient propagator")
 
 
-def semidefinite(cov: np.ndarray, rel_margin: float = 1e-9) -> bool:
+def semidefinite(cov: np.ndarray, rel_margin: float = 1e-9, scale: float = 0.0) -> bool:
     """Whether a symmetric (n, n) covariance is finite and positive semi-definite to rounding: its smallest
-    eigenvalue at least -rel_margin times its largest variance."""
-    return bool(kernels.semidefinite_to(np.asarray(cov, dtype=float), float(rel_margin)))
+    eigenvalue at least -rel_margin times its largest variance, or ``scale`` where that is larger (a projection of
+    a larger covariance rounds at that one's scale: a block that is zero up to rounding is "indefinite" on its own
+    tiny scale)."""
+    return bool(kernels.semidefinite_to(np.asarray(cov, dtype=float), float(rel_margin), float(scale)))

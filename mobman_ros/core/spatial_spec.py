@@ -33,10 +33,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .chain import Chain, chain_from_urdf, load_urdf_text, transform
+from .chain import Chain, chain_from_links, chain_from_urdf, load_urdf_text, transform
 from .errors import ModelSpecError
-from .spec import (ImuMount, LimitsSpec, ModelSpec, RoadSpec, _check_keys, _mapping, _number,
-                   _parse_road, parse_imu_mount, parse_limits, parse_model, read_model_file, vector3)
+from .spec import (ImuMount, LimitsSpec, ModelSpec, ModulationSpec, RoadSpec, _check_keys, _mapping, _number,
+                   _parse_road, parse_imu_mount, parse_limits, parse_model, parse_modulation, read_model_file,
+                   vector3)
 
 #: the base's six acceleration axes, in the order of the mass matrix's base columns
 BASE_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -109,6 +110,8 @@ class SpatialModelSpec:
     vehicle: VehicleSpec | None = None
     limits: LimitsSpec = LimitsSpec()
     imu: ImuMount = ImuMount()
+    modulation: ModulationSpec | None = None  # a shaken base's envelope of its white noise (None: stationary)
+    plane: bool = False  # a planar model file's chain: in the x-z plane, every joint about -y
 
     spatial = True
 
@@ -210,8 +213,9 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".", urdf_text: str | 
         for key in _WHEELED_KEYS:
             if key in data:
                 raise ModelSpecError(key, "not used by a nonwheeled model (its base accelerations are given)")
-        return SpatialModelSpec(kind, chain, joints, _parse_intensities(data.get("base_excitation")), name, path,
-                                imu=parse_imu_mount(data.get("imu")))
+        intensities, modulation = _parse_base_excitation(data.get("base_excitation"))
+        return SpatialModelSpec(kind, chain, joints, intensities, name, path, imu=parse_imu_mount(data.get("imu")),
+                                modulation=modulation)
     if "base_excitation" in data:
         raise ModelSpecError("base_excitation", f"not used by a {kind} model (the road excites it)")
     return SpatialModelSpec(kind, chain, joints, (0.0,) * len(BASE_AXES), name, path,
@@ -247,13 +251,13 @@ def _parse_joints(data: Any, chain: Chain) -> tuple[SpatialJointSpec, ...]:
     return tuple(joints)
 
 
-def _parse_intensities(data: Any) -> tuple[float, ...]:
+def _parse_base_excitation(data: Any) -> tuple[tuple[float, ...], ModulationSpec | None]:
     exc = _mapping(data, "base_excitation")
-    _check_keys(exc, {"intensity"}, "base_excitation")
+    _check_keys(exc, {"intensity", "modulation"}, "base_excitation")
     intensity = _mapping(exc.get("intensity"), "base_excitation.intensity")
     _check_keys(intensity, set(BASE_AXES), "base_excitation.intensity")
-    return tuple(_number(intensity, axis, "base_excitation.intensity", required=False, nonnegative=True)
-                 for axis in BASE_AXES)
+    return (tuple(_number(intensity, axis, "base_excitation.intensity", required=False, nonnegative=True)
+                  for axis in BASE_AXES), parse_modulation(exc.get("modulation"), "base_excitation.modulation"))
 
 
 def _parse_vehicle(data: Mapping[str, Any], kind: str) -> VehicleSpec:
@@ -318,13 +322,48 @@ def _parse_corners(data: Any, kind: str) -> tuple[CornerSpec, ...]:
     return tuple(corners)
 
 
-def load_any_model(path: str | Path) -> ModelSpec | SpatialModelSpec:
-    """A planar or a spatial (URDF chain) model from its YAML file (a path, or the name of a bundled config); URDF
-    paths are relative to the file."""
+def planar_as_chain(planar: ModelSpec) -> SpatialModelSpec:
+    """A planar model as the chain model every algorithm takes (MODEL.md sections 2 and 8): its links a chain in the
+    x-z plane (:func:`~mobman_ros.core.chain.chain_from_links`), its body, suspensions and road a vehicle whose
+    corners stand on the centre line, its base accelerations (x, z, pitch) three of the six axes.
+
+    Raises
+    ------
+    ModelSpecError
+        If a link's ``sign`` is not +-1 (a chain's joint turns by its position, not a multiple of it).
+    """
+    for i, link in enumerate(planar.links):
+        if abs(link.sign) != 1.0:
+            raise ModelSpecError(f"links[{i}].sign", f"must be 1 or -1 (theta = sign * position + offset), got "
+                                                     f"{link.sign:g}")
+    chain = chain_from_links(planar.links)
+    joints = tuple(SpatialJointSpec(link.name, link.stiffness, link.damping) for link in planar.links)
+    if not planar.wheeled:
+        be = planar.base_excitation
+        # the planar pitch (about -y) is the spatial pitch's negative: an intensity is the same for both
+        intensities = (be.intensity_x, 0.0, be.intensity_z, 0.0, be.intensity_pitch, 0.0)
+        return SpatialModelSpec("nonwheeled", chain, joints, intensities, planar.name, imu=planar.imu,
+                                modulation=be.modulation, plane=True)
+    body = planar.body
+    corners = tuple(CornerSpec(s.x, 0.0, s.stiffness, s.damping) for s in planar.suspensions)
+    vehicle = VehicleSpec(body.mass, 0.0, body.pitch_inertia, transform((body.mount[0], 0.0, body.mount[1])),
+                          corners, planar.road)
+    return SpatialModelSpec(planar.model, chain, joints, (0.0,) * len(BASE_AXES), planar.name, vehicle=vehicle,
+                            limits=planar.limits, imu=planar.imu, plane=True)
+
+
+def parse_any_model(data: Any, base_dir: str | Path = ".", urdf_text: str | None = None) -> SpatialModelSpec:
+    """The chain model of a decoded model file: a URDF chain's (:func:`parse_spatial_model`) or a planar ``links``
+    file's (:func:`planar_as_chain`)."""
+    if is_spatial(data):
+        return parse_spatial_model(data, base_dir, urdf_text)
+    return planar_as_chain(parse_model(data))
+
+
+def load_any_model(path: str | Path) -> SpatialModelSpec:
+    """The chain model of a YAML model file (a path, or the name of a bundled config), planar or URDF; URDF paths are
+    relative to the file."""
     from ..resources import model_file
 
     path = model_file(path)
-    data = read_model_file(path)
-    if is_spatial(data):
-        return parse_spatial_model(data, path.resolve().parent)
-    return parse_model(data)
+    return parse_any_model(read_model_file(path), path.resolve().parent)

@@ -24,6 +24,7 @@ import numpy as np
 
 from . import kernels
 from .covariance import REST_SPEED
+from .excitation import modulation_squared_terms
 from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay_columns,
                       delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
                       spatial_mean_deflection, spatial_stationary_covariance, state_at_pose, state_at_speed)
@@ -80,6 +81,9 @@ class SpatialTransientPropagator:
         self.time = 0.0
         if self.spec.wheeled and abs(speed) <= REST_SPEED:
             self.P = rest_state_covariance(self.model)
+        elif self.spec.modulation is not None:  # a modulated shaking starts from rest, its envelope at 0
+            N = state.state_space.A.shape[0]
+            self.P = np.zeros((N, N))
         else:
             self.P = spatial_stationary_covariance(self.spec, self.model.theta, speed,
                                                    model=self.model).state_covariance.copy()
@@ -127,7 +131,13 @@ class SpatialTransientPropagator:
         if not self.spec.wheeled:
             B = ss.noise_inputs
             Phi, gamma = dynamics.discretize(dt, ss.accel_input)
-            Qd = dynamics.noise((B * np.asarray(self.spec.intensities)) @ B.T, dt)
+            Q = (B * np.asarray(self.spec.intensities)) @ B.T
+            if self.spec.modulation is None:
+                Qd = dynamics.noise(Q, dt)
+            else:
+                # Omega(t)^2 = sum w e^{-r t}: each term is the noise integral of A + r/2 I, weighted at the step's end
+                Qd = sum(weight * math.exp(-rate * (self.time + dt)) * dynamics.shifted(0.5 * rate).noise(Q, dt)
+                         for weight, rate in modulation_squared_terms(self.spec.modulation))
             self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         else:
             if abs(speed) > REST_SPEED and math.copysign(1.0, speed) != self._direction:

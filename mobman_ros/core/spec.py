@@ -358,18 +358,21 @@ def _parse_base_excitation(data: Any, path: str) -> BaseExcitationSpec:
     qx = _number(intensity, "x", ipath, required=False, nonnegative=True)
     qz = _number(intensity, "z", ipath, required=False, nonnegative=True)
     qp = _number(intensity, "pitch", ipath, required=False, nonnegative=True)
-    modulation = None
-    if data.get("modulation") is not None:
-        mpath = f"{path}.modulation"
-        mod = _mapping(data["modulation"], mpath)
-        _check_keys(mod, {"W", "a1", "a2"}, mpath)
-        w = _number(mod, "W", mpath, positive=True)
-        a1 = _number(mod, "a1", mpath, positive=True)
-        a2 = _number(mod, "a2", mpath, positive=True)
-        if not a1 < a2:
-            raise ModelSpecError(f"{mpath}.a2", f"must exceed a1 ({a1}), got {a2}")
-        modulation = ModulationSpec(w, a1, a2)
-    return BaseExcitationSpec(qx, qz, qp, modulation)
+    return BaseExcitationSpec(qx, qz, qp, parse_modulation(data.get("modulation"), f"{path}.modulation"))
+
+
+def parse_modulation(data: Any, path: str) -> ModulationSpec | None:
+    """The optional envelope ``{W, a1, a2}`` of a shaken base's white noise (None: stationary)."""
+    if data is None:
+        return None
+    mod = _mapping(data, path)
+    _check_keys(mod, {"W", "a1", "a2"}, path)
+    w = _number(mod, "W", path, positive=True)
+    a1 = _number(mod, "a1", path, positive=True)
+    a2 = _number(mod, "a2", path, positive=True)
+    if not a1 < a2:
+        raise ModelSpecError(f"{path}.a2", f"must exceed a1 ({a1}), got {a2}")
+    return ModulationSpec(w, a1, a2)
 
 
 _TOP_KEYS = {"model", "name", "description", "links", "body", "suspensions", "road", "base_excitation", "limits",

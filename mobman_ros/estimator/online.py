@@ -536,7 +536,7 @@ class TipVarianceEstimator:
 
     def _regime(self, speed: float, accel: float, stamp: float) -> str:
         if not self._wheeled:
-            modulated = not self._spatial and self.spec.base_excitation.modulation is not None
+            modulated = (self.spec.modulation if self._spatial else self.spec.base_excitation.modulation) is not None
             return "modulated" if modulated else "stationary"
         if abs(accel) > self.config.accel_threshold:
             return "accelerating"

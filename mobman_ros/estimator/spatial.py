@@ -103,7 +103,10 @@ class SpatialEstimate:
 
     def is_valid(self) -> bool:
         """Finite, every covariance positive semi-definite to rounding (a margin of 1e-9 of its largest variance)."""
-        return (semidefinite(self.pose_covariance) and semidefinite(self.twist_covariance)
+        # both are projections of one state covariance and round at its scale: the larger of their variances
+        scale = max(float(np.abs(np.diagonal(self.pose_covariance)).max()),
+                    float(np.abs(np.diagonal(self.twist_covariance)).max()))
+        return (semidefinite(self.pose_covariance, scale=scale) and semidefinite(self.twist_covariance, scale=scale)
                 and bool(np.isfinite(self.mean).all()))
 
 

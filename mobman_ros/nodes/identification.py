@@ -29,6 +29,8 @@ from ..core.spec import write_model_file
 from ..identification import report
 from ..identification import run as run_campaign
 from . import ParameterError, run_node
+from ..core.spatial_spec import is_spatial
+from ..core.spec import parse_model
 from .tip_variance import _load_model_parameter
 
 PARAMETERS = {
@@ -49,9 +51,9 @@ class IdentificationNode(Node):
         for name, (default, description) in PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         source = _load_model_parameter(self.get_parameter("model_file").value)
-        if source.waiting or source.spec.spatial:
+        if is_spatial(source.data):
             raise ParameterError("model_file: identification takes planar models so far (links:), not a URDF chain")
-        self.spec = source.spec
+        self.spec = parse_model(source.data)
         if self.spec.wheeled:
             raise ParameterError("model_file: identification takes a non-wheeled model (a shaken base)")
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)

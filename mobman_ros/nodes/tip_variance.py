@@ -41,8 +41,8 @@ from visualization_msgs.msg import MarkerArray
 from ..bag.cdr import CdrError, ScalarSample, decode_accel_x, decode_joint_state, decode_odometry_speed
 from ..core.decisions import MEASURES, SettledGate, speed_limit
 from ..core.errors import CoreError, ModelSpecError
-from ..core.spatial_spec import is_spatial, needs_robot_description, parse_spatial_model
-from ..core.spec import parse_model, read_model_file
+from ..core.spatial_spec import needs_robot_description, parse_any_model, parse_spatial_model
+from ..core.spec import read_model_file
 from ..core.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import (Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator,
@@ -677,7 +677,7 @@ def _load_model_parameter(value: str) -> ModelSource:
         base = path.resolve().parent
         if needs_robot_description(data):
             return ModelSource(data, base, None)
-        return ModelSource(data, base, parse_spatial_model(data, base) if is_spatial(data) else parse_model(data))
+        return ModelSource(data, base, parse_any_model(data, base))
     except ModelSpecError as err:
         raise ParameterError(f"model_file: invalid model {path}: {err}") from err
 

@@ -31,7 +31,7 @@ def test_covariance_json_single_link_closed_form(tmp_path):
                      " stiffness: 900.0, damping: 3.0}\nbase_excitation: {intensity: {z: 0.5}}\n")
     out = json.loads(run("mobman_ros.cli.covariance", str(model), "--theta", "20", "--degrees", "--json").stdout)
     for key in ("model", "coordinates", "theta", "speed", "joint_covariance", "joint_velocity_covariance",
-                "tip_covariance", "tip_velocity_covariance", "principal"):
+                "tip_covariance", "tip_velocity_covariance", "tip_pose_covariance", "principal", "plane"):
         assert key in out
     a1 = 0.1 + 2.0 * 0.25
     wn, xi = np.sqrt(900.0 / a1), 3.0 / (2 * np.sqrt(900.0 * a1))
@@ -39,8 +39,14 @@ def test_covariance_json_single_link_closed_form(tmp_path):
     var_q = 0.5 * b ** 2 / (4 * xi * wn ** 3)
     assert out["joint_covariance"][0][0] == pytest.approx(var_q, rel=1e-10)
     assert out["principal"]["variances"][0] == pytest.approx(var_q, rel=1e-9)  # l = 1: |J| = 1
+    # the chain lies in the x-z plane: nothing along y
+    assert out["principal"]["variances"][2] < 1e-14 * var_q and out["principal"]["axes"][1][0] == 0.0
+    assert not np.any(np.array(out["tip_pose_covariance"])[[1, 3, 5]])
     # major axis perpendicular to the link
-    assert np.degrees(out["principal"]["major_axis_angle"]) == pytest.approx(110.0 - 180.0, abs=1e-6)
+    assert np.degrees(out["plane"]["major_axis_angle"]) == pytest.approx(110.0 - 180.0, abs=1e-6)
+    np.testing.assert_allclose(out["plane"]["variances"], out["principal"]["variances"][:2], rtol=1e-12,
+                               atol=1e-14 * var_q)
+    assert out["plane"]["rotation_variance"] == pytest.approx(var_q, rel=1e-10)  # the tip turns with the joint
 
 
 def test_covariance_table_and_speed_zero():
@@ -78,7 +84,8 @@ def test_sweep_writes_npz_and_plot(tmp_path):
     run("mobman_ros.cli.sweep", str(CONFIG / "nonwheeled_two_link.yaml"), "--grid",
         "elbow=-180:180:37,shoulder=0:90:3", "--degrees", "-o", str(out), "--plot", str(png), "--quiet")
     data = np.load(out)
-    assert data["principal_variances"].shape == (37, 3, 2)
+    assert data["principal_variances"].shape == (37, 3, 3) and data["principal_axes"].shape == (37, 3, 3, 3)
+    assert data["tip_covariance"].shape == (37, 3, 3, 3) and data["plane_major_axis_angle"].shape == (37, 3)
     assert png.stat().st_size > 10000
     # the thesis: at shoulder 90 deg, elbow 0, the arm moves as a rigid body: no vibration
     i = int(np.argmin(np.abs(data["axis_elbow"])))
@@ -120,7 +127,8 @@ def test_negative_angle_lists_are_values_not_options(tmp_path):
 
 
 def test_covariance_of_a_urdf_chain_model(tmp_path):
-    """mobman-covariance on a URDF chain: 3-D keys; the planar arm as a URDF gives the planar command's numbers."""
+    """mobman-covariance on a URDF chain: the keys of a planar model file (one schema), and, the planar arm as a
+    URDF, its numbers."""
     from core.test_spatial import planar_arm_urdf, spatial_model_file
     from mobman_ros.core.spec import load_model
 
@@ -131,16 +139,23 @@ def test_covariance_of_a_urdf_chain_model(tmp_path):
                          "--json").stdout)
     ref = json.loads(run("mobman_ros.cli.covariance", str(CONFIG / "nonwheeled_two_link.yaml"), "--theta",
                          "-0.3,0.5", "--json").stdout)
-    assert got["spatial"] and got["joints"] == ["shoulder", "elbow"]
+    assert got["joints"] == ["shoulder", "elbow"] and got["urdf"] and not ref["urdf"]
+    assert set(ref) - set(got) == {"plane"} and set(got) <= set(ref)  # one schema, the planar view beside it
     for key, shape in (("tip_covariance", (3, 3)), ("tip_orientation_covariance", (3, 3)),
-                       ("tip_covariance_body", (3, 3)), ("tip_velocity_covariance", (3, 3)),
-                       ("tip_pose_covariance", (6, 6))):
-        assert np.shape(got[key]) == shape, key
+                       ("tip_velocity_covariance", (3, 3)), ("tip_pose_covariance", (6, 6))):
+        assert np.shape(got[key]) == shape == np.shape(ref[key]), key
     assert np.shape(got["principal"]["variances"]) == (3,) and np.shape(got["principal"]["axes"]) == (3, 3)
-    tip = np.array(got["tip_covariance"])
-    np.testing.assert_allclose(tip[np.ix_([0, 2], [0, 2])], ref["tip_covariance"], rtol=1e-9)
-    np.testing.assert_allclose(got["principal"]["variances"][:2], ref["principal"]["variances"], rtol=1e-9)
-    np.testing.assert_allclose(got["joint_covariance"], ref["joint_covariance"], rtol=1e-9)
+    for key in ("tip_pose_covariance", "joint_covariance", "joint_velocity_covariance"):
+        np.testing.assert_allclose(got[key], ref[key], rtol=1e-9, atol=1e-15, err_msg=key)
+    np.testing.assert_allclose(got["principal"]["variances"], ref["principal"]["variances"], rtol=1e-9, atol=1e-15)
+    # the planar view against the planar builder (an independent formulation of the same arm)
+    from mobman_ros.core.builder import build_linear_model
+    from mobman_ros.core.covariance import stationary_covariance
+
+    planar_cov = stationary_covariance(build_linear_model(planar, [-0.3, 0.5]))
+    np.testing.assert_allclose(ref["plane"]["tip_covariance"], planar_cov.tip_covariance[0], rtol=1e-9)
+    assert ref["plane"]["major_axis_angle"] == pytest.approx(float(planar_cov.principal.major_axis_angle[0]),
+                                                             abs=1e-9)
     assert "principal std major" in run("mobman_ros.cli.covariance", str(tmp_path / "arm.yaml"),
                                         "--theta", "0,0").stdout
     proc = run("mobman_ros.cli.covariance", str(tmp_path / "arm.yaml"), "--theta", "0,0", "--speed", "1",

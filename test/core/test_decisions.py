@@ -81,10 +81,12 @@ def test_acceleration_limit_equals_an_ode_solution():
     """The step response of the mean deflection by scipy's ODE solver from the second-order equations."""
     from mobman_ros.core.builder import build_linear_model
 
+    from mobman_ros.core.spec import load_model
+
     spec = load_any_model(CONFIG / "quarter_car_two_link.yaml")
     theta = [0.0, 0.6]
     got = acceleration_limit(spec, theta, 5e-3)
-    model = build_linear_model(spec, theta)
+    model = build_linear_model(load_model(CONFIG / "quarter_car_two_link.yaml"), theta)  # the planar builder's
     D, C, K, f = model.mass[0], model.damping, model.stiffness, model.forward_accel_input[0]
     J = model.tip_jacobian_body[0][:2]
     n = D.shape[0]

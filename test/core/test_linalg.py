@@ -143,3 +143,16 @@ def test_semidefinite_to_rounding():
     bad = np.eye(6)
     bad[2, 3] = bad[3, 2] = np.nan
     assert not semidefinite(bad)
+
+
+def test_semidefinite_at_the_scale_of_the_covariance_projected():
+    """A block that is zero up to the rounding of the larger covariance it was projected from (a vehicle at rest:
+    its velocities) passes at that scale, and fails on its own; a real negative direction fails at either."""
+    from mobman_ros.core.linalg import semidefinite
+
+    state_scale = 1e-4  # the road heights' variance of the state the block came from
+    rounding = np.array([[1e-33, -2e-20], [-2e-20, 0.0]])  # eigenvalue -2e-20: rounding of 1e-4 products
+    assert not semidefinite(rounding)
+    assert semidefinite(rounding, scale=state_scale)
+    real = np.array([[1e-6, 2e-6], [2e-6, 1e-6]])  # eigenvalue -1e-6
+    assert not semidefinite(real, scale=state_scale)

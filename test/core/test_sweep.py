@@ -33,12 +33,16 @@ def per_pose_major_variance(spec, theta, speed):
 
 
 def test_sweep_equals_per_pose(nonwheeled, quarter_car, half_car):
+    """The sweep (the chain model, batched, on worker processes) against the planar builder and scipy pose by pose."""
+    from mobman_ros.core.spatial_spec import planar_as_chain
+
     rng = np.random.default_rng(2)
     for spec, speed in ((nonwheeled, 0.0), (quarter_car, 4.0), (half_car, 4.0)):
         theta = rng.uniform(-np.pi, np.pi, (40, 2))
-        res = sweep_poses(spec, theta, speed, chunk=16)  # several chunks
+        res = sweep_poses(planar_as_chain(spec), theta, speed, chunk=16)  # several chunks
         np.testing.assert_allclose(res.principal_variances[:, 0], per_pose_major_variance(spec, theta, speed),
                                    rtol=1e-9)
+        assert np.abs(res.principal_variances[:, 2]).max() < 1e-12 * res.principal_variances[:, 0].max()
 
 
 def test_pose_grid_order(quarter_car):

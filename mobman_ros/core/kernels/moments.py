@@ -173,12 +173,12 @@ def principal_3x3(cov):
 
 
 @_jit
-def semidefinite_to(C, rel_margin):
-    """Whether symmetric C is finite with its smallest eigenvalue >= -rel_margin * max |diag C| (positive
-    semi-definite to rounding)."""
+def semidefinite_to(C, rel_margin, scale_floor):
+    """Whether symmetric C is finite with its smallest eigenvalue >= -rel_margin * max(|diag C|, scale_floor)
+    (positive semi-definite to rounding)."""
     if not np.isfinite(C).all():
         return False
-    scale = 0.0
+    scale = scale_floor
     for i in range(C.shape[0]):
         scale = max(scale, abs(C[i, i]))
     return np.linalg.eigvalsh(np.ascontiguousarray(C))[0] >= -rel_margin * scale
