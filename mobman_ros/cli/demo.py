@@ -127,7 +127,7 @@ def _main(argv: Sequence[str] | None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     recorded = out / "demo_outputs.mcap"
     recorded.unlink(missing_ok=True)
-    domain = args.domain if args.domain is not None else random.randint(100, 200)
+    domain = args.domain if args.domain is not None else random.randint(1, 101)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                RCUTILS_LOGGING_BUFFERED_STREAM="0")  # the ready line reaches node.log at once
     print(f"demo: {bag} through tip_variance ({model_path.name}), ROS_DOMAIN_ID={domain}, discovery on loopback")

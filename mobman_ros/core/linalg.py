@@ -162,9 +162,12 @@ def check_eigenvalues(eig: np.ndarray, what: str = "the model") -> None:
             "add damping or use the transient propagator")
 
 
-def semidefinite(cov: np.ndarray, rel_margin: float = 1e-9, scale: float = 0.0) -> bool:
-    """Whether a symmetric (n, n) covariance is finite and positive semi-definite to rounding: its smallest
-    eigenvalue at least -rel_margin times its largest variance, or ``scale`` where that is larger (a projection of
-    a larger covariance rounds at that one's scale: a block that is zero up to rounding is "indefinite" on its own
-    tiny scale)."""
-    return bool(kernels.semidefinite_to(np.asarray(cov, dtype=float), float(rel_margin), float(scale)))
+def semidefinite(*covariances: np.ndarray, rel_margin: float = 1e-9) -> bool:
+    """Whether symmetric (n, n) covariances are finite and positive semi-definite to rounding: each one's smallest
+    eigenvalue at least -rel_margin times the largest variance among them all. Give together the projections of
+    one larger covariance (a tip's pose and velocity blocks of one state covariance): they round at its scale,
+    and a block that is zero up to rounding (a vehicle at rest's velocities) is "indefinite" on its own tiny one."""
+    stack = np.array(covariances, dtype=float)
+    if stack.ndim != 3 or stack.shape[1] != stack.shape[2]:
+        raise ValueError(f"expected square covariances of one size, got shape {stack.shape[1:]}")
+    return bool(kernels.semidefinite_to(stack, float(rel_margin)))

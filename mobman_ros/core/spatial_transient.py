@@ -26,7 +26,7 @@ from . import kernels
 from .covariance import REST_SPEED
 from .excitation import modulation_squared_terms
 from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay_columns,
-                      delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
+                      delayed_road_intensity, delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
                       spatial_mean_deflection, spatial_stationary_covariance, state_at_pose, state_at_speed)
 from .transient import DelayLine, checked_step, delay_pieces, split_step
 
@@ -53,6 +53,7 @@ class SpatialTransientPropagator:
         self._lines: list[DelayLine] = []  # one per DelayGroup of the direction of travel, in their order
         self._groups: tuple = ()  # the direction's DelayGroups (core.spatial.delay_columns)
         self._direction = 1.0
+        self._constant: tuple | None = None  # (state, dt in us, (Phi, Qd, gamma)) of the last constant step
         if spec.wheeled:
             self._n_corners = len(spec.vehicle.corners)
 
@@ -128,16 +129,16 @@ class SpatialTransientPropagator:
         dt, speed, forward_accel = checked_step(self.P, dt, speed, forward_accel)
         state = self._prepare(theta, speed, model)
         ss, dynamics = state.state_space, state.dynamics
-        if not self.spec.wheeled:
+        if self.spec.modulation is not None:
             B = ss.noise_inputs
             Phi, gamma = dynamics.discretize(dt, ss.accel_input)
             Q = (B * np.asarray(self.spec.intensities)) @ B.T
-            if self.spec.modulation is None:
-                Qd = dynamics.noise(Q, dt)
-            else:
-                # Omega(t)^2 = sum w e^{-r t}: each term is the noise integral of A + r/2 I, weighted at the step's end
-                Qd = sum(weight * math.exp(-rate * (self.time + dt)) * dynamics.shifted(0.5 * rate).noise(Q, dt)
-                         for weight, rate in modulation_squared_terms(self.spec.modulation))
+            # Omega(t)^2 = sum w e^{-r t}: each term is the noise integral of A + r/2 I, weighted at the step's end
+            Qd = sum(weight * math.exp(-rate * (self.time + dt)) * dynamics.shifted(0.5 * rate).noise(Q, dt)
+                     for weight, rate in modulation_squared_terms(self.spec.modulation))
+            self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
+        elif not self._lines:  # a constant intensity over the step: a shaken base, or no corner behind another
+            Phi, Qd, gamma = self._constant_step(state, speed, dt)
             self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         else:
             if abs(speed) > REST_SPEED and math.copysign(1.0, speed) != self._direction:
@@ -161,6 +162,26 @@ class SpatialTransientPropagator:
                 self.P, self.mean = delayed_road_step(dynamics, self.spec.vehicle, ss.noise_inputs, noise_speed, mid,
                                                       h, self.P, self.mean, Phi_h, gamma_h, forward_accel)
         self.time += dt
+
+    def _constant_step(self, state: StateAtSpeed, speed: float, dt: float) -> tuple:
+        """(Phi, Qd, gamma) of a step of ``dt`` s whose noise intensity is constant, kept while the state (pose and
+        speed) and the step's length repeat, as they do for an arm held at a steady speed (a planar quarter car's
+        estimator update 53 -> 21 us). dt is keyed to 1 us: epoch stamps in float seconds carry 0.24 us of
+        rounding, so equal steps differ there."""
+        key = round(dt * 1e6)
+        if self._constant is not None and self._constant[0] is state and self._constant[1] == key:
+            return self._constant[2]
+        ss, dynamics = state.state_space, state.dynamics
+        B = ss.noise_inputs
+        Phi, gamma = dynamics.discretize(dt, ss.accel_input)
+        if not self.spec.wheeled:
+            Q = (B * np.asarray(self.spec.intensities)) @ B.T
+        else:  # at rest the road brings nothing new
+            v = speed if abs(speed) > REST_SPEED else 0.0
+            Q = delayed_road_intensity(self.spec.vehicle, B, v, np.zeros(B.shape[:-1] + (0,)))
+        step = (Phi, dynamics.noise(Q, dt), gamma)
+        self._constant = (state, key, step)
+        return step
 
     def _advance_lines(self, ss, dynamics, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
         """Every delay line over one piece of a step; X over it (:meth:`DelayLine.advance`), the lines' columns

@@ -103,11 +103,8 @@ class SpatialEstimate:
 
     def is_valid(self) -> bool:
         """Finite, every covariance positive semi-definite to rounding (a margin of 1e-9 of its largest variance)."""
-        # both are projections of one state covariance and round at its scale: the larger of their variances
-        scale = max(float(np.abs(np.diagonal(self.pose_covariance)).max()),
-                    float(np.abs(np.diagonal(self.twist_covariance)).max()))
-        return (semidefinite(self.pose_covariance, scale=scale) and semidefinite(self.twist_covariance, scale=scale)
-                and bool(np.isfinite(self.mean).all()))
+        # (together: both are projections of one state covariance and round at its scale)
+        return semidefinite(self.pose_covariance, self.twist_covariance) and bool(np.isfinite(self.mean).all())
 
 
 @dataclass(frozen=True)
@@ -170,10 +167,13 @@ class SpatialCore:
         if self._stationary_mode:
             last = self._stationary
             if last is None or last.model is not model or last.speed != speed:
-                last = self._stationary = _Stationary(model, speed, spatial_stationary_covariance(
-                    self.spec, pose.array, speed, model=model))
-            cov: SpatialCovariance = last.covariance
-            mean_q = spatial_mean_deflection(model, accel) if self.spec.wheeled else np.zeros(model.n_free)
+                last = self._stationary = _stationary(self.spec, model, speed)
+            self._last_speed = speed
+            cov = last.covariance
+            return SpatialEstimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, last.unit_mean * accel,
+                                   cov.tip_pose_covariance, cov.tip_twist_covariance, cov.tip_pose_covariance_body,
+                                   last.unit_body_mean * accel, last.principal, pose.joint_positions,
+                                   time.perf_counter() - t0)
         else:
             if self._prop is None or gap is None:
                 self._prop = SpatialTransientPropagator(self.spec)
@@ -194,8 +194,19 @@ class SpatialCore:
 
 
 class _Stationary(NamedTuple):
-    """The last stationary solution: an arm at rest at a steady speed asks for it again and again."""
+    """The last stationary solution and what follows from it alone: an arm at rest at a steady speed asks for it
+    again and again (a planar quarter car's stationary update 45 -> 22 us)."""
 
     model: SpatialLinearModel
     speed: float
     covariance: SpatialCovariance
+    principal: SpatialPrincipalAxes
+    unit_mean: np.ndarray  # (6,) the mean tip deflection per m/s^2 of forward acceleration (linear in it)
+    unit_body_mean: np.ndarray  # (3,) the same relative to the body
+
+
+def _stationary(spec, model: SpatialLinearModel, speed: float) -> _Stationary:
+    cov = spatial_stationary_covariance(spec, model.theta, speed, model=model)
+    unit = spatial_mean_deflection(model, 1.0) if spec.wheeled else np.zeros(model.n_free)
+    return _Stationary(model, speed, cov, principal_axes_3d(cov.tip_pose_covariance[:3, :3]), model.tip_jacobian @ unit,
+                       model.tip_jacobian_body[:3] @ unit)

@@ -148,11 +148,15 @@ def test_semidefinite_to_rounding():
 def test_semidefinite_at_the_scale_of_the_covariance_projected():
     """A block that is zero up to the rounding of the larger covariance it was projected from (a vehicle at rest:
     its velocities) passes at that scale, and fails on its own; a real negative direction fails at either."""
+    import pytest
+
     from mobman_ros.core.linalg import semidefinite
 
-    state_scale = 1e-4  # the road heights' variance of the state the block came from
-    rounding = np.array([[1e-33, -2e-20], [-2e-20, 0.0]])  # eigenvalue -2e-20: rounding of 1e-4 products
+    position = np.diag([1e-4, 2e-5])  # the tip's pose block, at the scale of the state it came from
+    rounding = np.array([[1e-33, -2e-20], [-2e-20, 0.0]])  # its velocities: eigenvalue -2e-20, rounding
     assert not semidefinite(rounding)
-    assert semidefinite(rounding, scale=state_scale)
+    assert semidefinite(position, rounding) and semidefinite(rounding, position)
     real = np.array([[1e-6, 2e-6], [2e-6, 1e-6]])  # eigenvalue -1e-6
-    assert not semidefinite(real, scale=state_scale)
+    assert not semidefinite(position, real)
+    with pytest.raises(ValueError, match="square"):
+        semidefinite(np.zeros((2, 3)))

@@ -10,7 +10,20 @@ import time
 
 import yaml
 
-DOMAINS = itertools.count(int(os.environ.get("MOBMAN_TEST_DOMAIN_BASE", "120")))
+
+def _domains():
+    """ROS domain IDs for the tests, within 1-101 (the range the ROS 2 guidance keeps clear of Linux's ephemeral
+    ports): each pytest-xdist worker its own share, reused in turn once every one has served (its processes are
+    gone by then); MOBMAN_TEST_DOMAIN_BASE moves the range's start."""
+    base = int(os.environ.get("MOBMAN_TEST_DOMAIN_BASE", "1"))
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    workers = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    share = (102 - base) // workers
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    return itertools.cycle(range(base + index * share, base + (index + 1) * share))
+
+
+DOMAINS = _domains()
 
 
 class Peer:

@@ -173,12 +173,16 @@ def principal_3x3(cov):
 
 
 @_jit
-def semidefinite_to(C, rel_margin, scale_floor):
-    """Whether symmetric C is finite with its smallest eigenvalue >= -rel_margin * max(|diag C|, scale_floor)
-    (positive semi-definite to rounding)."""
+def semidefinite_to(C, rel_margin):
+    """Whether each symmetric C[k] of a stack is finite with its smallest eigenvalue >= -rel_margin times the
+    largest |diagonal entry| of the whole stack (positive semi-definite to rounding)."""
     if not np.isfinite(C).all():
         return False
-    scale = scale_floor
-    for i in range(C.shape[0]):
-        scale = max(scale, abs(C[i, i]))
-    return np.linalg.eigvalsh(np.ascontiguousarray(C))[0] >= -rel_margin * scale
+    scale = 0.0
+    for k in range(C.shape[0]):
+        for i in range(C.shape[1]):
+            scale = max(scale, abs(C[k, i, i]))
+    for k in range(C.shape[0]):
+        if np.linalg.eigvalsh(np.ascontiguousarray(C[k]))[0] < -rel_margin * scale:
+            return False
+    return True
