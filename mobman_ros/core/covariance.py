@@ -17,13 +17,11 @@ from . import kernels
 from .kernels.moments import ANGLE, COVARIANCE, FINITE, MAJOR, MEAN, MINOR, VELOCITY_COVARIANCE
 from .builder import LinearModel
 from .errors import ModelSpecError, NoStationaryCovarianceError, NumericalError
+from .excitation import REST_SPEED
 from .linalg import SINGULAR_LYAPUNOV, check_hurwitz, solve_lyapunov_batched
 from .principal import PrincipalAxes, principal_axes
 from .statespace import (build_state_space, noise_intensity, noise_weights, rest_state_map, road_height_covariance,
                          state_space_inputs, steady_delayed_gain)
-
-#: Below this speed (m/s) the vehicle is treated as at rest.
-REST_SPEED = 1e-9
 
 
 @dataclass(frozen=True)

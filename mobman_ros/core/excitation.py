@@ -16,6 +16,9 @@ from .spec import ModulationSpec, RoadSpec
 #: m/s^2, standard gravity (what an IMU at rest reads along +z)
 GRAVITY = 9.80665
 
+#: m/s: below this speed the vehicle is at rest (the road brings nothing new)
+REST_SPEED = 1e-9
+
 
 def road_noise_intensity(road: RoadSpec, speed: float) -> float:
     """Intensity 2 alpha sigma2 |v| of the road-height innovation, m^2/s."""

@@ -36,12 +36,11 @@ import numpy as np
 
 from . import kernels
 from .chain import Chain
-from .covariance import REST_SPEED
 from .spatial_spec import BODY_COLUMNS
 from . import dynamics as dynamics_settings
 from .dynamics import DenseDynamics, ModalDynamics, mechanical_modes, mechanical_rate
 from .errors import ModelSpecError, SingularMassMatrixError
-from .excitation import road_noise_intensity
+from .excitation import REST_SPEED, road_noise_intensity
 from .linalg import check_eigenvalues
 from .principal import SpatialPrincipalAxes, principal_axes_3d
 

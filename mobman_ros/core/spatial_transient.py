@@ -23,12 +23,11 @@ import math
 import numpy as np
 
 from . import kernels
-from .covariance import REST_SPEED
-from .excitation import modulation_squared_terms
+from .excitation import REST_SPEED, modulation_squared_terms
 from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay_columns,
                       delayed_road_intensity, delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
                       spatial_mean_deflection, spatial_stationary_covariance, state_at_pose, state_at_speed)
-from .transient import DelayLine, checked_step, delay_pieces, split_step
+from .delay import DelayLine, checked_step, delay_pieces, split_step
 
 
 class SpatialTransientPropagator:

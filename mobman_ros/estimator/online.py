@@ -27,7 +27,8 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.builder import LinearModel, build_linear_model
-from ..core.covariance import REST_SPEED, TipMoments, stationary_covariance, static_mean_deflection
+from ..core.excitation import REST_SPEED
+from ..core.covariance import TipMoments, stationary_covariance, static_mean_deflection
 from ..core.errors import CoreError
 from ..core.kernels.moments import COVARIANCE, MAJOR, MINOR, VELOCITY_COVARIANCE
 from ..core.principal import principal_axes

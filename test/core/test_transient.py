@@ -225,7 +225,7 @@ def test_the_delay_lines_product_queue_against_the_plain_product():
     """First in, first out, and its product newest @ ... @ oldest applied to columns equal to multiplying the held
     steps out, through pushes and pops in runs of every length across its blocks (a steady window, a shrinking, a
     growing one)."""
-    from mobman_ros.core.transient import _ProductQueue, _Step
+    from mobman_ros.core.delay import _ProductQueue, _Step
 
     rng = np.random.default_rng(4)
     queue, held = _ProductQueue(3), []
@@ -253,7 +253,7 @@ def test_a_delay_line_carries_the_inputs_of_when_the_leading_corner_met_the_road
     from scipy.linalg import expm
 
     from mobman_ros.core.dynamics import DenseDynamics
-    from mobman_ros.core.transient import DelayLine
+    from mobman_ros.core.delay import DelayLine
 
     rng = np.random.default_rng(7)
     n, L, h = 4, 0.3, 0.01
