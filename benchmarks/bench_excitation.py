@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from mobman_ros.blas import one_blas_thread
-from mobman_ros.core.decisions import linear_model
-from mobman_ros.core.excitation_estimate import EstimateSettings, Stretch, estimate_road
-from mobman_ros.core.spatial_spec import load_any_model
+from mobman_ros.core.analysis.decisions import linear_model
+from mobman_ros.core.analysis.excitation_estimate import EstimateSettings, Stretch, estimate_road
+from mobman_ros.core.model.robot import load_any_model
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 

@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from mobman_ros.core.spec import load_model
+from mobman_ros.core.model.spec import load_model
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
 

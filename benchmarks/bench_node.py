@@ -232,7 +232,7 @@ def main() -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain))
     rates = [float(r) for r in str(args.rate).split(",")]
     args.rate = rates[0]
-    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.core.model.robot import load_any_model
 
     spec = load_any_model(args.model)
     args.joint_names = list(spec.joint_names)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mobman_ros.core.spec import load_model
+from mobman_ros.core.model.spec import load_model
 from mobman_ros.messages import ESTIMATE_ROW
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag

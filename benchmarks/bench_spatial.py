@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from mobman_ros.blas import one_blas_thread
-from mobman_ros.core.spatial import build_spatial_model, spatial_stationary_covariance
-from mobman_ros.core.spatial_spec import load_any_model
-from mobman_ros.core.spatial_transient import SpatialTransientPropagator
-from mobman_ros.core.sweep import sweep_poses
+from mobman_ros.core.dynamics.spatial import build_spatial_model, spatial_stationary_covariance
+from mobman_ros.core.model.robot import load_any_model
+from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagator
+from mobman_ros.core.analysis.sweep import sweep_poses
 from mobman_ros.estimator import EstimatorConfig, TipVarianceEstimator
 
 from bench_core import timeit  # (the scripts' folder is on the path)

@@ -5,7 +5,7 @@ test), ``/base_imu`` (sensor_msgs/Imu, base frame, gravity included) and
 ``/tip_pose`` (geometry_msgs/PoseStamped, base frame). Topic names are
 configurable. Each still segment becomes a candidate test; a candidate is
 accepted or rejected with the reason, and accepted ones feed
-:func:`mobman_ros.core.identify.identify`.
+:func:`mobman_ros.core.identification.identify.identify`.
 """
 
 from __future__ import annotations
@@ -18,10 +18,10 @@ import numpy as np
 
 from .bag.errors import BagError
 from .bag.reader import BagReader, Decoder
-from .core.builder import build_linear_model, modal_frequencies
-from .core.harmonic import estimate_frequency, excitation_runs, sine_fit, still_segments, transient_bias
-from .core.identify import HarmonicTest, IdentificationResult, identify
-from .core.spec import ModelSpec
+from .core.planar.builder import build_linear_model, modal_frequencies
+from .core.identification.harmonic import estimate_frequency, excitation_runs, sine_fit, still_segments, transient_bias
+from .core.identification.identify import HarmonicTest, IdentificationResult, identify
+from .core.model.spec import ModelSpec
 from .messages import stamp_seconds
 
 
@@ -211,7 +211,7 @@ def harmonic_tests(records: list[TestRecord]) -> list[HarmonicTest]:
 def default_parameters(spec: ModelSpec, tests: list[HarmonicTest], names: list[str],
                        max_relative_error: float = 0.3) -> tuple[list[str], list[str]]:
     """Drop damping parameters the tests cannot see (far from resonance); return (kept, notes)."""
-    from .core.identify import predicted_relative_errors
+    from .core.identification.identify import predicted_relative_errors
 
     if not tests:
         return names, []
@@ -296,7 +296,7 @@ def run(bag_path: str | Path, spec: ModelSpec, *, params: list[str] | None = Non
         On a malformed ``known``.
     """
     from .core.errors import CoreError
-    from .core.identify import parameter_names, with_parameters
+    from .core.identification.identify import parameter_names, with_parameters
 
     known_names, known_values = parse_known(known)
     if known_values:

@@ -2,7 +2,7 @@
 
 Wheeled models: the IMU's vertical acceleration, cut into stretches of a
 steady speed (odometry interpolated at the IMU's stamps;
-:func:`~mobman_ros.core.excitation_estimate.steady_stretches`), each against
+:func:`~mobman_ros.core.analysis.excitation_estimate.steady_stretches`), each against
 the model's response at its speed, at the arm's median pose; the stretches
 at rest are counted and left out. Non-wheeled: the base IMU's accelerations and rates. An estimate over
 the whole bag, and one per window of ``window`` seconds (or the reason a
@@ -19,7 +19,7 @@ import numpy as np
 
 from .bag import BagError, BagReader
 from .bag.reader import Decoder
-from .core.excitation_estimate import (BaseEstimate, EstimateSettings, ExcitationError, RoadEstimate, base_intensities,
+from .core.analysis.excitation_estimate import (BaseEstimate, EstimateSettings, ExcitationError, RoadEstimate, base_intensities,
                                        estimate_base, estimate_road, steady_stretches)
 from .messages import imu_readings, stamp_seconds
 
@@ -121,7 +121,7 @@ def estimate_bag(path: str | Path, spec, *, topics: BagTopics = BagTopics(),
     if not (fs > 0 and math.isfinite(fs)):
         raise ExcitationError("the IMU stamps do not give a sample rate")
     if spec.wheeled:
-        from .core.decisions import linear_model
+        from .core.analysis.decisions import linear_model
 
         model = linear_model(spec, theta)
         speed = np.interp(t, t_odom, v_odom)

@@ -39,8 +39,8 @@ import numpy as np
 
 from .bag.cdr import stamped_doubles_batch
 from .bag.encode import serialize, typestore
-from .core.principal import PrincipalAxes, ellipse_points
-from .core.covariance import TipMoments
+from .core.dynamics.principal import PrincipalAxes, ellipse_points
+from .core.planar.covariance import TipMoments
 from .core.kernels import TIP_MOMENTS_SIZE
 from .core.kernels import moments as M
 from .estimator.online import Counters, Estimate

@@ -11,7 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from mobman_ros.core.spec import load_model, parse_model  # noqa: E402
+from mobman_ros.core.model.spec import load_model, parse_model  # noqa: E402
 
 CONFIG = ROOT / "config"
 
@@ -35,8 +35,8 @@ def pytest_sessionstart(session):
     """
     from mobman_ros.estimator import TipVarianceEstimator
 
-    from mobman_ros.core.spatial_spec import is_spatial
-    from mobman_ros.core.spec import read_model_file
+    from mobman_ros.core.model.robot import is_spatial
+    from mobman_ros.core.model.spec import read_model_file
 
     for model in sorted(CONFIG.glob("*.yaml")):
         if not model.name.endswith(".params.yaml") and not is_spatial(read_model_file(model)):

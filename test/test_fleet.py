@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG, read_with_rosbags
-from mobman_ros.core.spec import load_model
+from mobman_ros.core.model.spec import load_model
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
 

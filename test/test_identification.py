@@ -10,9 +10,9 @@ import pytest
 import yaml
 
 from conftest import CONFIG, mcap_check
-from mobman_ros.core.builder import build_linear_model, modal_frequencies
-from mobman_ros.core.identify import HarmonicTest, identify, tip_amplitudes, with_parameters
-from mobman_ros.core.spec import load_model
+from mobman_ros.core.planar.builder import build_linear_model, modal_frequencies
+from mobman_ros.core.identification.identify import HarmonicTest, identify, tip_amplitudes, with_parameters
+from mobman_ros.core.model.spec import load_model
 from mobman_ros.sim.campaign import CampaignTest, simulate_campaign, write_campaign_bag
 
 NOMINAL = CONFIG / "thesis_arm_nominal.yaml"

@@ -146,7 +146,7 @@ def test_spatial_pose_and_ellipsoid_orientations():
     from rclpy.serialization import deserialize_message
     from visualization_msgs.msg import MarkerArray
 
-    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.core.model.robot import load_any_model
     from mobman_ros.estimator import TipVarianceEstimator
     from mobman_ros.messages import spatial_estimate_payloads, spatial_markers_payload
 

@@ -8,7 +8,7 @@ import pytest
 
 from conftest import CONFIG, mcap_check, read_with_rosbags
 from mobman_ros.bag import BagError, BagWriter
-from mobman_ros.core.spec import load_model
+from mobman_ros.core.model.spec import load_model
 from mobman_ros.estimator import TipVarianceEstimator
 from mobman_ros.messages import header, ros_covariance
 from mobman_ros.offline import process_bag
@@ -429,7 +429,7 @@ def test_a_urdf_chain_model_through_a_bag(tmp_path):
     """The UR5e full car panning and speeding up: mobman-process writes, for every joint state, the estimator's own
     6 x 6 covariance (the estimator fed directly, a separate run), read back by rosbags; one and two processes
     write the same messages (the diagnostics' update cost aside)."""
-    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.core.model.robot import load_any_model
     from mobman_ros.sim.recording import write_input_bag
 
     spec = load_any_model(CONFIG / "ur5e_husky.yaml")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG, ROOT, mcap_check, read_with_rosbags
-from mobman_ros.core.spec import load_model
+from mobman_ros.core.model.spec import load_model
 from mobman_ros.messages import ROS_COVARIANCE_INDEX
 from mobman_ros.offline import process_bag
 

@@ -9,7 +9,7 @@ import sys
 from typing import Callable, Sequence
 
 from ..core.errors import CoreError, ModelSpecError
-from ..core.spec import ModelSpec, load_model
+from ..core.model.spec import ModelSpec, load_model
 from ..blas import one_blas_thread
 
 EXIT_USAGE = 2
@@ -114,7 +114,7 @@ def parse_pose(spec, text: str, degrees: bool) -> list[float]:
 
 def load_model_or_exit(path: str, spatial: bool = False) -> ModelSpec:
     """Load a model file (``spatial``: a URDF chain model too); a bad file is a :class:`CliError` naming key and reason."""
-    from ..core.spatial_spec import load_any_model
+    from ..core.model.robot import load_any_model
 
     try:
         return load_any_model(path) if spatial else load_model(path)

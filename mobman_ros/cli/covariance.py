@@ -10,8 +10,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ..core.principal import principal_axes
-from ..core.spatial import spatial_stationary_covariance
+from ..core.dynamics.principal import principal_axes
+from ..core.dynamics.spatial import spatial_stationary_covariance
 from .common import CliError, add_model_argument, load_model_or_exit, parse_pose, run
 
 

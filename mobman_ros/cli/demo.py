@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 
 from ..bag.reader import BagReader, decode_messages
-from ..core.spec import load_model
+from ..core.model.spec import load_model
 from ..messages import planar_covariance, stamp_seconds
 from ..resources import model_file, resource
 from ..sim.recording import EPOCH_NS, JOINT_STATES, ODOM, TRUTH_COV, TRUTH_METADATA
@@ -163,8 +163,8 @@ def _write_pan_bag(path: Path, spec) -> None:
 
 def _pan_demo(out: Path, env: dict, rate: float) -> int:
     """The UR5e panning while its base drives: live node, recorded, its ellipsoid against the core."""
-    from ..core.spatial import spatial_stationary_covariance
-    from ..core.spatial_spec import load_any_model
+    from ..core.dynamics.spatial import spatial_stationary_covariance
+    from ..core.model.robot import load_any_model
     from ..report.pan_plot import PanSeries, plot_pan
 
     model_path = resource("config", PAN_MODEL)
@@ -187,7 +187,7 @@ def _pan_demo(out: Path, env: dict, rate: float) -> int:
     poses.sort(key=lambda item: item[0])
     start = EPOCH_NS * 1e-9
     pan = np.array([-math.pi / 2 + math.pi * (t - start) / PAN_SECONDS for t, _, _ in poses])
-    from ..core.spatial import build_spatial_model
+    from ..core.dynamics.spatial import build_spatial_model
 
     reference, joints = [], []
     for angle in pan:
@@ -249,7 +249,7 @@ def _report(spec, bag: Path, recorded: Path, out: Path) -> int:
     order = np.argsort(est_t)
     est_t = np.array(est_t)[order]
     est_cov = np.array(est_cov)[order]
-    from ..core.principal import principal_axes
+    from ..core.dynamics.principal import principal_axes
 
     est_std = np.sqrt(principal_axes(est_cov).variances[:, 0])
     order_r = np.argsort(regime_t)

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ..bag import BagError
-from ..core.excitation_estimate import EstimateSettings, ExcitationError, RoadEstimate
+from ..core.analysis.excitation_estimate import EstimateSettings, ExcitationError, RoadEstimate
 from ..imu_excitation import BagTopics, bag_json, estimate_bag
 from .common import CliError, DefaultsHelpFormatter, load_model_or_exit, run
 

@@ -11,8 +11,8 @@ from typing import Sequence
 import numpy as np
 
 from ..bag.errors import BagError
-from ..core.identify import KINDS, parameter_names, plan_on_grid
-from ..core.spec import write_model_file
+from ..core.identification.identify import KINDS, parameter_names, plan_on_grid
+from ..core.model.spec import write_model_file
 from ..identification import DEFAULT_KINDS, CampaignConfig, parse_known, report
 from ..identification import run as run_campaign
 from .common import CliError, DefaultsHelpFormatter, load_model_or_exit, run
@@ -98,7 +98,7 @@ def _main(argv: Sequence[str] | None) -> int:
         if args.plan < 1:
             raise CliError("--plan needs a positive number of tests")
         if known_values:
-            from ..core.identify import with_parameters
+            from ..core.identification.identify import with_parameters
 
             spec = with_parameters(spec, list(known_values), list(known_values.values()))
         return _plan(spec, names, args.plan)
@@ -149,7 +149,7 @@ def _main(argv: Sequence[str] | None) -> int:
         print("not identifiable with these tests (kept at nominal): "
               + ", ".join(n for i, n in enumerate(result.names) if not result.identified[i]))
     if args.truth:
-        from ..core.identify import parameter_values, relative_error
+        from ..core.identification.identify import parameter_values, relative_error
 
         actual = parameter_values(load_model_or_exit(args.truth), list(result.names))
         picked = np.array(result.identified)

@@ -9,7 +9,7 @@ import time
 from typing import Sequence
 
 from ..bag.errors import BagError
-from ..core.excitation_estimate import EstimateSettings
+from ..core.analysis.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings
 from ..estimator.online import EstimatorConfig, EstimatorError
 from ..offline import InputTopics, process_bag

@@ -8,7 +8,7 @@ import math
 import sys
 from typing import Sequence
 
-from ..core.decisions import MEASURES, acceleration_limit, speed_limit
+from ..core.analysis.decisions import MEASURES, acceleration_limit, speed_limit
 from .common import CliError, DefaultsHelpFormatter, add_model_argument, load_model_or_exit, parse_pose, run
 
 

@@ -10,8 +10,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ..core.decisions import MEASURES
-from ..core.sweep import pose_grid, sweep_poses
+from ..core.analysis.decisions import MEASURES
+from ..core.analysis.sweep import pose_grid, sweep_poses
 from .common import CliError, Progress, add_model_argument, load_model_or_exit, parse_pose, run
 
 
@@ -91,7 +91,7 @@ def _main(argv: Sequence[str] | None) -> int:
     progress.close()
     limits = None
     if args.speed_limit is not None:
-        from ..core.decisions import speed_limit
+        from ..core.analysis.decisions import speed_limit
 
         if not (math.isfinite(args.speed_limit) and args.speed_limit > 0):
             raise CliError(f"--speed-limit: must be a positive tolerance in m, got {args.speed_limit:g}")
@@ -115,7 +115,7 @@ def _main(argv: Sequence[str] | None) -> int:
     # one schema for every model (mobman-covariance's names); a planar chain's in-plane major axis beside it
     plane = {}
     if spec.plane:
-        from ..core.principal import principal_axes
+        from ..core.dynamics.principal import principal_axes
 
         plane["plane_major_axis_angle"] = principal_axes(
             result.tip_covariance[:, ::2, ::2]).major_axis_angle.reshape(shape)

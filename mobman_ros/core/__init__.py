@@ -1,29 +1,30 @@
-"""Pure numerical core: models, excitations, covariance, simulation. No ROS.
+"""Pure numerical core: one chain model of the robot, the algorithms over it. No ROS.
 
 Typical use::
 
-    from mobman_ros.core import load_model, build_linear_model, stationary_covariance
-    spec = load_model("config/quarter_car.yaml")
-    model = build_linear_model(spec, [0.3, 0.5])
-    cov = stationary_covariance(model, speed=5.0)
-    cov.principal.variances  # (1, 2) [major, minor], m^2
+    from mobman_ros.core import load_any_model, spatial_stationary_covariance, SpatialTransientPropagator
+    spec = load_any_model("ur5e_husky")                  # a path, or a bundled model's name; planar or URDF
+    cov = spatial_stationary_covariance(spec, [0, -1.2, 1.6, -1.9, -1.57, 0], speed=0.8)
+    cov.principal.variances                              # (3,) major, middle, minor, m^2
+    cov.tip_pose_covariance                              # (6, 6) x y z rot x rot y rot z
+
+Subpackages: ``model`` (model files into the chain model), ``dynamics`` (linearisation, state space, stationary
+and transient covariance), ``analysis`` (sweeps, decisions, excitation estimates), ``identification``,
+``planar`` (the planar stack the simulator and identification still take), ``kernels`` (compiled loops).
 """
 
-from .builder import LinearModel, build_linear_model, full_mass_matrix, modal_frequencies, normalize_theta
-from .covariance import (CovarianceResult, mean_tip_deflection, static_mean_deflection,
-                         stationary_covariance)
+from .dynamics.principal import PrincipalAxes, SpatialPrincipalAxes, principal_axes, principal_axes_3d
+from .dynamics.spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, chain_kinematics,
+                               spatial_mean_deflection, spatial_stationary_covariance)
+from .dynamics.spatial_transient import SpatialTransientPropagator
 from .errors import (CoreError, ModelSpecError, NoStationaryCovarianceError, SingularMassMatrixError,
                      UnphysicalModelError)
-from .principal import PrincipalAxes, ellipse_points, principal_axes
-from .spec import ModelSpec, load_model, model_to_dict, parse_model
-from .statespace import StateSpace, build_state_space
-from .transient import TransientPropagator
+from .model.robot import SpatialModelSpec, load_any_model, parse_any_model, planar_as_chain
 
 __all__ = [
-    "LinearModel", "build_linear_model", "full_mass_matrix", "modal_frequencies", "normalize_theta",
-    "CovarianceResult", "stationary_covariance", "static_mean_deflection", "mean_tip_deflection",
-    "CoreError", "ModelSpecError", "NoStationaryCovarianceError", "SingularMassMatrixError",
-    "UnphysicalModelError", "PrincipalAxes", "principal_axes", "ellipse_points",
-    "ModelSpec", "load_model", "model_to_dict", "parse_model", "StateSpace", "build_state_space",
-    "TransientPropagator",
+    "PrincipalAxes", "SpatialPrincipalAxes", "principal_axes", "principal_axes_3d",
+    "SpatialCovariance", "SpatialLinearModel", "build_spatial_model", "chain_kinematics", "spatial_mean_deflection",
+    "spatial_stationary_covariance", "SpatialTransientPropagator",
+    "CoreError", "ModelSpecError", "NoStationaryCovarianceError", "SingularMassMatrixError", "UnphysicalModelError",
+    "SpatialModelSpec", "load_any_model", "parse_any_model", "planar_as_chain",
 ]

@@ -5,7 +5,7 @@ A wheeled model's road roughness (:class:`OnlineRoadExcitation`), or a shaken ba
 
 The node buffers the IMU's vertical samples (each with the speed driven),
 asks :meth:`OnlineRoadExcitation.snapshot` for a copy at its own low rate,
-runs :func:`~mobman_ros.core.excitation_estimate.estimate_road` on it off
+runs :func:`~mobman_ros.core.analysis.excitation_estimate.estimate_road` on it off
 the update path, and hands the answer back (:meth:`accept`). Every
 covariance is linear in the road variance (MODEL.md section 4: the road's
 innovation intensity is 2 alpha sigma2 v), so the estimate is applied by
@@ -25,8 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.excitation import GRAVITY
-from ..core.excitation_estimate import (BASE_AXES, BaseEstimate, EstimateSettings, RoadEstimate, Stretch,
+from ..core.dynamics.excitation import GRAVITY
+from ..core.analysis.excitation_estimate import (BASE_AXES, BaseEstimate, EstimateSettings, RoadEstimate, Stretch,
                                         base_intensities, estimate_base, estimate_road, steady_stretches,
                                         with_base_intensities)
 
@@ -187,7 +187,7 @@ class OnlineRoadExcitation(_OnlineExcitation):
         return estimate_road(model, stretches, fs, self.settings.estimate)
 
     def estimate_snapshot(self, snapshot, spec, theta) -> RoadEstimate:
-        from ..core.decisions import linear_model
+        from ..core.analysis.decisions import linear_model
 
         stretches, fs = snapshot
         return self.estimate(linear_model(spec, theta), stretches, fs)
@@ -243,7 +243,7 @@ class OnlineBaseExcitation(_OnlineExcitation):
     """Buffer, snapshot, accept and apply a shaken base's acceleration intensities (one non-wheeled model).
 
     Each axis is linear in its own intensity, not the covariance as a whole in one number: an estimate in use
-    replaces the model's intensities (:func:`~mobman_ros.core.excitation_estimate.with_base_intensities`), and its
+    replaces the model's intensities (:func:`~mobman_ros.core.analysis.excitation_estimate.with_base_intensities`), and its
     band is the tip's major variance at the intervals' lows and highs. Without rates (the message's
     angular_velocity_covariance[0] = -1, REP-145) the angular intensities stay the model file's.
     """
@@ -277,7 +277,7 @@ class OnlineBaseExcitation(_OnlineExcitation):
     def estimate(self, snapshot, theta) -> BaseExcitationInUse:
         """The intensities of a snapshot and the tip variance they make at ``theta`` (pure: for a worker
         thread). Raises ExcitationError when there is none."""
-        from ..core.decisions import major_sigma
+        from ..core.analysis.decisions import major_sigma
 
         accel, gyro, fs = snapshot
         est = estimate_base(accel, gyro, fs, self.settings.estimate, mount=self.model_spec.imu,

@@ -26,14 +26,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.builder import LinearModel, build_linear_model
-from ..core.excitation import REST_SPEED
-from ..core.covariance import TipMoments, stationary_covariance, static_mean_deflection
+from ..core.planar.builder import LinearModel, build_linear_model
+from ..core.dynamics.excitation import REST_SPEED
+from ..core.planar.covariance import TipMoments, stationary_covariance, static_mean_deflection
 from ..core.errors import CoreError
 from ..core.kernels.moments import COVARIANCE, MAJOR, MINOR, VELOCITY_COVARIANCE
-from ..core.principal import principal_axes
-from ..core.spec import ModelSpec
-from ..core.transient import TransientPropagator
+from ..core.dynamics.principal import principal_axes
+from ..core.model.spec import ModelSpec
+from ..core.planar.transient import TransientPropagator
 
 #: m/s and m/s^2: the input limits when neither the model file nor the settings give them
 DEFAULT_MAX_SPEED = 30.0
@@ -190,7 +190,7 @@ class Estimate:
                        body_covariance=None if self.body_covariance is None else self.body_covariance * ratio)
 
     def deflection(self, measure: str) -> tuple[float, float]:
-        """(sigma_major, |mean|) of the tip's (x, z) motion in ``measure`` (core.decisions.MEASURES): m, or
+        """(sigma_major, |mean|) of the tip's (x, z) motion in ``measure`` (core.analysis.decisions.MEASURES): m, or
         m/s and 0 for the velocity (whose mean is 0 in the quasi-static deflection)."""
         if measure == "level":
             return major_and_mean(self.moments.covariance[:2, :2], self.moments.mean[:2])

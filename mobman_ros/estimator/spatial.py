@@ -17,11 +17,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.linalg import semidefinite
-from ..core.principal import SpatialPrincipalAxes, principal_axes_3d
-from ..core.spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, spatial_mean_deflection,
+from ..core.dynamics.linalg import semidefinite
+from ..core.dynamics.principal import SpatialPrincipalAxes, principal_axes_3d
+from ..core.dynamics.spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, spatial_mean_deflection,
                             spatial_stationary_covariance)
-from ..core.spatial_transient import SpatialTransientPropagator
+from ..core.dynamics.spatial_transient import SpatialTransientPropagator
 from .online import major_and_mean, pose_moved
 
 
@@ -93,7 +93,7 @@ class SpatialEstimate:
                        principal=SpatialPrincipalAxes(self.principal.variances * ratio, self.principal.axes))
 
     def deflection(self, measure: str) -> tuple[float, float]:
-        """(sigma_major, |mean|) of the tip position in ``measure`` (core.decisions.MEASURES): m, or m/s and 0
+        """(sigma_major, |mean|) of the tip position in ``measure`` (core.analysis.decisions.MEASURES): m, or m/s and 0
         for the velocity."""
         if measure == "level":
             return math.sqrt(float(self.principal.variances[0])), float(np.linalg.norm(self.mean[:3]))

@@ -74,7 +74,7 @@ def process_one(bag: str, model_path: str, outputs: str | None, tolerance: float
     """One bag: {"rows": [...], "sigmas": [...]} (never raises: a failure is an error row)."""
     from ..bag import BagError
     from ..core.errors import CoreError
-    from ..core.spatial_spec import load_any_model
+    from ..core.model.robot import load_any_model
     from ..estimator.online import EstimatorConfig
     from ..offline import process_bag
 

@@ -25,12 +25,12 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ..bag.errors import BagError
-from ..core.spec import write_model_file
+from ..core.model.spec import write_model_file
 from ..identification import report
 from ..identification import run as run_campaign
 from . import ParameterError, run_node
-from ..core.spatial_spec import is_spatial
-from ..core.spec import parse_model
+from ..core.model.robot import is_spatial
+from ..core.model.spec import parse_model
 from .tip_variance import _load_model_parameter
 
 PARAMETERS = {

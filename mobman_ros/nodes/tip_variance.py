@@ -39,11 +39,11 @@ from std_msgs.msg import Bool, Float64, String
 from visualization_msgs.msg import MarkerArray
 
 from ..bag.cdr import CdrError, ScalarSample, decode_accel_x, decode_joint_state, decode_odometry_speed
-from ..core.decisions import MEASURES, SettledGate, speed_limit
+from ..core.analysis.decisions import MEASURES, SettledGate, speed_limit
 from ..core.errors import CoreError, ModelSpecError
-from ..core.spatial_spec import needs_robot_description, parse_any_model, parse_spatial_model
-from ..core.spec import read_model_file
-from ..core.excitation_estimate import EstimateSettings
+from ..core.model.robot import needs_robot_description, parse_any_model, parse_spatial_model
+from ..core.model.spec import read_model_file
+from ..core.analysis.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import (Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator,
                                 pose_moved)

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
-from ..core.spec import ModelSpec
+from ..core.model.spec import ModelSpec
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
 from ..messages import TYPES, stamp_parts, tf_static_message, vector3_payload

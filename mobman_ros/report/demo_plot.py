@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.builder import build_linear_model
-from ..core.principal import PrincipalAxes, ellipse_points, principal_axes
-from ..core.spec import ModelSpec
+from ..core.planar.builder import build_linear_model
+from ..core.dynamics.principal import PrincipalAxes, ellipse_points, principal_axes
+from ..core.model.spec import ModelSpec
 
 
 @dataclass(frozen=True)

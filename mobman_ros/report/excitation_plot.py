@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.excitation_estimate import RoadEstimate
+from ..core.analysis.excitation_estimate import RoadEstimate
 
 
 def plot_excitation(path: str, result, spec) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.principal import ellipse_points, principal_axes, principal_axes_3d
+from ..core.dynamics.principal import ellipse_points, principal_axes, principal_axes_3d
 
 
 @dataclass(frozen=True)

@@ -18,11 +18,11 @@ import numpy as np
 import scipy.linalg
 
 from ..bag.writer import BagWriter
-from ..core.builder import build_linear_model
+from ..core.planar.builder import build_linear_model
 from ..core.errors import ModelSpecError
-from ..core.excitation import GRAVITY
-from ..core.spec import ModelSpec
-from ..core.statespace import build_state_space
+from ..core.dynamics.excitation import GRAVITY
+from ..core.model.spec import ModelSpec
+from ..core.planar.statespace import build_state_space
 from ..messages import header
 
 AXES = {"x": 0, "z": 1, "pitch": 2}

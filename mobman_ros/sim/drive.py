@@ -15,12 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.builder import build_linear_model, normalize_theta
+from ..core.planar.builder import build_linear_model, normalize_theta
 from ..core.errors import ModelSpecError
-from ..core.linalg import discretize_input
-from ..core.simulate import DriveSchedule, simulate_road_drive, simulate_white_base
-from ..core.spec import ModelSpec
-from ..core.statespace import build_state_space
+from ..core.dynamics.linalg import discretize_input
+from ..core.planar.simulate import DriveSchedule, simulate_road_drive, simulate_white_base
+from ..core.model.spec import ModelSpec
+from ..core.planar.statespace import build_state_space
 
 
 @dataclass(frozen=True)
@@ -160,7 +160,7 @@ def imu_samples(model, times: np.ndarray, states: np.ndarray, forward_accel: np.
     """
     from scipy.spatial.transform import Rotation
 
-    from ..core.excitation import GRAVITY
+    from ..core.dynamics.excitation import GRAVITY
 
     mount = model.spec.imu
     R_imu = mount.rotation

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bag.writer import BagWriter
-from ..core.spec import ModelSpec
+from ..core.model.spec import ModelSpec
 from ..messages import header_ns, ros_covariance
 from ..outputs import default_frame
 from .drive import Drive

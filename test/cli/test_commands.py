@@ -130,7 +130,7 @@ def test_covariance_of_a_urdf_chain_model(tmp_path):
     """mobman-covariance on a URDF chain: the keys of a planar model file (one schema), and, the planar arm as a
     URDF, its numbers."""
     from core.test_spatial import planar_arm_urdf, spatial_model_file
-    from mobman_ros.core.spec import load_model
+    from mobman_ros.core.model.spec import load_model
 
     planar = load_model(CONFIG / "nonwheeled_two_link.yaml")
     joints = {l.name: {"stiffness": l.stiffness, "damping": l.damping} for l in planar.links}
@@ -149,8 +149,8 @@ def test_covariance_of_a_urdf_chain_model(tmp_path):
         np.testing.assert_allclose(got[key], ref[key], rtol=1e-9, atol=1e-15, err_msg=key)
     np.testing.assert_allclose(got["principal"]["variances"], ref["principal"]["variances"], rtol=1e-9, atol=1e-15)
     # the planar view against the planar builder (an independent formulation of the same arm)
-    from mobman_ros.core.builder import build_linear_model
-    from mobman_ros.core.covariance import stationary_covariance
+    from mobman_ros.core.planar.builder import build_linear_model
+    from mobman_ros.core.planar.covariance import stationary_covariance
 
     planar_cov = stationary_covariance(build_linear_model(planar, [-0.3, 0.5]))
     np.testing.assert_allclose(ref["plane"]["tip_covariance"], planar_cov.tip_covariance[0], rtol=1e-9)
@@ -169,8 +169,8 @@ def test_covariance_of_a_urdf_chain_model(tmp_path):
 
 def test_sweep_of_a_urdf_chain_model(tmp_path):
     """mobman-sweep on the bundled UR5e full car: three principal variances, their axes, the core's numbers."""
-    from mobman_ros.core.spatial import spatial_stationary_covariance
-    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.core.dynamics.spatial import spatial_stationary_covariance
+    from mobman_ros.core.model.robot import load_any_model
 
     out = tmp_path / "s.npz"
     run("mobman_ros.cli.sweep", str(CONFIG / "ur5e_husky.yaml"), "--grid",
@@ -189,8 +189,8 @@ def test_sweep_of_a_urdf_chain_model(tmp_path):
 def test_covariance_of_the_bundled_ur5e_on_a_full_car():
     """The bundled UR5e on a four-wheeled base: the vehicle-frame keys, both measures, the command's numbers
     those of the core."""
-    from mobman_ros.core.spatial import spatial_stationary_covariance
-    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.core.dynamics.spatial import spatial_stationary_covariance
+    from mobman_ros.core.model.robot import load_any_model
 
     theta = "0,-1.2,1.6,-1.9,-1.57,0"
     got = json.loads(run("mobman_ros.cli.covariance", str(CONFIG / "ur5e_husky.yaml"), "--theta", theta,
@@ -206,8 +206,8 @@ def test_covariance_of_the_bundled_ur5e_on_a_full_car():
 
 def test_speed_limit_command():
     """mobman-speed-limit: the core's numbers, the issue's JSON keys, a bad tolerance refused naming the flag."""
-    from mobman_ros.core.decisions import acceleration_limit, speed_limit
-    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.core.analysis.decisions import acceleration_limit, speed_limit
+    from mobman_ros.core.model.robot import load_any_model
 
     got = json.loads(run("mobman_ros.cli.speed_limit", str(CONFIG / "half_car_two_link.yaml"), "--theta",
                          "1.2,-0.5", "--tolerance", "0.0154", "--json").stdout)
@@ -228,8 +228,8 @@ def test_speed_limit_command():
 
 def test_sweep_with_the_speed_limit(tmp_path):
     """mobman-sweep --speed-limit: the limit at every pose is the core's, saved and plotted."""
-    from mobman_ros.core.decisions import speed_limit
-    from mobman_ros.core.spec import load_model
+    from mobman_ros.core.analysis.decisions import speed_limit
+    from mobman_ros.core.model.spec import load_model
 
     out = tmp_path / "s.npz"
     run("mobman_ros.cli.sweep", str(CONFIG / "half_car_two_link.yaml"), "--grid", "shoulder=-3:3:4,elbow=-2:2:2",

@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from conftest import CONFIG, mcap_check, read_with_rosbags
-from mobman_ros.core.spec import load_model
+from mobman_ros.core.model.spec import load_model
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
 
@@ -72,8 +72,8 @@ def test_mobman_process_estimates_the_road_as_the_node_does(imu_bag, tmp_path):
     a 40 s estimate's spread is ~4 %, the intervals' coverage is the core tests')."""
     import numpy as np
 
-    from mobman_ros.core.builder import build_linear_model
-    from mobman_ros.core.covariance import stationary_covariance
+    from mobman_ros.core.planar.builder import build_linear_model
+    from mobman_ros.core.planar.covariance import stationary_covariance
     from mobman_ros.messages import planar_covariance
 
     spec, drive, path = imu_bag
@@ -108,7 +108,7 @@ def shaken_bag(tmp_path_factory):
     import numpy as np
 
     from mobman_ros.bag import BagWriter
-    from mobman_ros.core.excitation import GRAVITY
+    from mobman_ros.core.dynamics.excitation import GRAVITY
     from mobman_ros.messages import header_ns
 
     rng = np.random.default_rng(8)
@@ -151,8 +151,8 @@ def test_mobman_process_runs_a_shaken_base_with_the_intensities_of_its_imu(shake
     band, and the band holds 4 (jobs 1 and 2 alike)."""
     import numpy as np
 
-    from mobman_ros.core.builder import build_linear_model
-    from mobman_ros.core.covariance import stationary_covariance
+    from mobman_ros.core.planar.builder import build_linear_model
+    from mobman_ros.core.planar.covariance import stationary_covariance
     from mobman_ros.messages import planar_covariance
 
     nw = CONFIG / "nonwheeled_two_link.yaml"

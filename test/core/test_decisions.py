@@ -5,9 +5,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from conftest import CONFIG
-from mobman_ros.core.decisions import acceleration_limit, major_sigma, speed_limit
+from mobman_ros.core.analysis.decisions import acceleration_limit, major_sigma, speed_limit
 from mobman_ros.core.errors import ModelSpecError
-from mobman_ros.core.spatial_spec import load_any_model
+from mobman_ros.core.model.robot import load_any_model
 
 
 def brute_force_limit(spec, theta, tolerance, sigma_level, top, measure, n=1500):
@@ -79,9 +79,9 @@ def test_bad_requests_name_the_key(kwargs, key):
 
 def test_acceleration_limit_equals_an_ode_solution():
     """The step response of the mean deflection by scipy's ODE solver from the second-order equations."""
-    from mobman_ros.core.builder import build_linear_model
+    from mobman_ros.core.planar.builder import build_linear_model
 
-    from mobman_ros.core.spec import load_model
+    from mobman_ros.core.model.spec import load_model
 
     spec = load_any_model(CONFIG / "quarter_car_two_link.yaml")
     theta = [0.0, 0.6]
@@ -103,7 +103,7 @@ def test_acceleration_limit_equals_an_ode_solution():
 
 
 def test_the_settled_gate_waits_for_the_dwell_and_holds_through_the_hysteresis_band():
-    from mobman_ros.core.decisions import SettledGate
+    from mobman_ros.core.analysis.decisions import SettledGate
 
     gate = SettledGate(tolerance=0.01, sigma_level=2.0, hysteresis=0.2, dwell=0.5)
     assert gate.update(0.0, 0.006, 0.0) is False  # 2 sigma = 12 mm > 10 mm
@@ -125,7 +125,7 @@ def test_the_settled_gate_waits_for_the_dwell_and_holds_through_the_hysteresis_b
                                         ("settled_hysteresis", {"tolerance": 0.01, "hysteresis": 1.0}),
                                         ("settled_dwell", {"tolerance": 0.01, "dwell": -0.1})])
 def test_a_bad_settled_gate_is_refused_by_name(key, kwargs):
-    from mobman_ros.core.decisions import SettledGate
+    from mobman_ros.core.analysis.decisions import SettledGate
 
     with pytest.raises(ModelSpecError, match=key):
         SettledGate(**kwargs)

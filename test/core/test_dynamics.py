@@ -6,7 +6,7 @@ from scipy import integrate
 from scipy.linalg import expm as scipy_expm, solve_continuous_lyapunov
 
 from mobman_ros.core import kernels
-from mobman_ros.core.dynamics import COND_LIMIT, DenseDynamics, ModalDynamics, mechanical_modes
+from mobman_ros.core.dynamics.modes import COND_LIMIT, DenseDynamics, ModalDynamics, mechanical_modes
 from mobman_ros.core.errors import NoStationaryCovarianceError
 
 
@@ -19,7 +19,7 @@ def damped_system(n: int, seed: int) -> np.ndarray:
 
 
 def with_road_modes(mech, A, decay):
-    """The modes of [[A_m, A_r], [0, -decay I]] appended to A_m's in closed form, as core.spatial.state_at_speed has
+    """The modes of [[A_m, A_r], [0, -decay I]] appended to A_m's in closed form, as core.dynamics.spatial.state_at_speed has
     them computed (kernels.road_modes), and whether usable."""
     lam, V, W, ok = kernels.road_modes(*mech.flat(), A[None], float(decay), COND_LIMIT)
     return ModalDynamics(lam[0], V[0], W[0]), ok[0]
@@ -170,7 +170,7 @@ def test_modes_refined_from_a_nearby_matrix_equal_a_fresh_decomposition(make):
     converges (no fallback), and its eigenvalues equal numpy's and its exponential scipy's to the refinement's
     tolerance (a backward error of REFINE_TOLERANCE of the largest mode), W V = I, the pairs conjugate."""
     from mobman_ros.core import kernels
-    from mobman_ros.core.dynamics import COND_LIMIT, REFINE_STEPS, REFINE_TOLERANCE
+    from mobman_ros.core.dynamics.modes import COND_LIMIT, REFINE_STEPS, REFINE_TOLERANCE
 
     A0 = make(3)
     rng = np.random.default_rng(5)
@@ -200,7 +200,7 @@ def test_the_refinement_refuses_where_modes_meet_or_the_matrix_is_far(seed_dampi
     """An oscillator whose pair turns real (or real modes that turn a pair) across critical damping, and a matrix
     unrelated to the seed's: the refinement does not converge there, and mechanical_modes decomposes afresh."""
     from mobman_ros.core import kernels
-    from mobman_ros.core.dynamics import COND_LIMIT, REFINE_STEPS, REFINE_TOLERANCE
+    from mobman_ros.core.dynamics.modes import COND_LIMIT, REFINE_STEPS, REFINE_TOLERANCE
 
     if seed_damping == damping:  # far: another system altogether
         A0, A1 = damped_system(4, 1), damped_system(4, 2)
@@ -225,7 +225,7 @@ def test_equal_uncoupled_modes_are_refined_without_dividing_by_their_gap():
     changed = A.copy()
     changed[3, 2] -= 1e-3
     from mobman_ros.core import kernels
-    from mobman_ros.core.dynamics import COND_LIMIT, REFINE_STEPS, REFINE_TOLERANCE
+    from mobman_ros.core.dynamics.modes import COND_LIMIT, REFINE_STEPS, REFINE_TOLERANCE
 
     for target in (A, changed):
         *_, refined = kernels.refined_modes(target[None], *seed.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)

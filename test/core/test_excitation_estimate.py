@@ -9,15 +9,15 @@ import pytest
 from scipy import integrate
 
 from conftest import CONFIG
-from mobman_ros.core.builder import build_linear_model
-from mobman_ros.core.covariance import stationary_covariance
-from mobman_ros.core.excitation_estimate import (EstimateSettings, ExcitationError, Stretch, estimate_base,
+from mobman_ros.core.planar.builder import build_linear_model
+from mobman_ros.core.planar.covariance import stationary_covariance
+from mobman_ros.core.analysis.excitation_estimate import (EstimateSettings, ExcitationError, Stretch, estimate_base,
                                                  estimate_road, imu_velocity_spectrum, iso8608_class,
                                                  road_response)
-from mobman_ros.core.linalg import van_loan
-from mobman_ros.core.simulate import DriveSchedule, simulate_road_drive
-from mobman_ros.core.spec import ImuMount, load_model
-from mobman_ros.core.statespace import build_state_space, noise_intensity
+from mobman_ros.core.dynamics.linalg import van_loan
+from mobman_ros.core.planar.simulate import DriveSchedule, simulate_road_drive
+from mobman_ros.core.model.spec import ImuMount, load_model
+from mobman_ros.core.planar.statespace import build_state_space, noise_intensity
 from mobman_ros.sim.drive import imu_samples
 
 THETA = [0.3, 0.5]
@@ -46,7 +46,7 @@ def test_the_imu_velocity_spectrum_integrates_to_the_lyapunov_variance(name):
 def test_the_full_car_spectrum_integrates_to_the_lyapunov_variance(tmp_path):
     """Four corners on two tracks, their delays and the cross-track correlation (reached 4.3e-8)."""
     from core.test_spatial import SPATIAL_THETA, full_car
-    from mobman_ros.core.spatial import build_spatial_model, spatial_stationary_covariance
+    from mobman_ros.core.dynamics.spatial import build_spatial_model, spatial_stationary_covariance
 
     spec = full_car(tmp_path, rho=0.55)
     model = build_spatial_model(spec, SPATIAL_THETA)
@@ -151,8 +151,8 @@ def test_the_full_car_road_is_recovered_through_a_placed_imu(tmp_path):
     it and the variance (reached: 8 of 8 each; means 0.580, -1.0 standard errors, and 1.000)."""
     from core.test_spatial import ARM_JOINTS, CORNERS, FULL_BODY, SPATIAL_ARM, SPATIAL_THETA, wheeled_model_file
     from core.test_spatial_montecarlo import simulate_full_car
-    from mobman_ros.core.spatial import build_spatial_model
-    from mobman_ros.core.spatial_spec import parse_spatial_model
+    from mobman_ros.core.dynamics.spatial import build_spatial_model
+    from mobman_ros.core.model.robot import parse_spatial_model
 
     road = {"type": "exponential", "variance": 4e-5, "alpha": 2.0, "track_correlation": 0.6}
     spec = parse_spatial_model(wheeled_model_file(tmp_path, SPATIAL_ARM, dict(ARM_JOINTS, j4={"rigid": True}),
@@ -207,7 +207,7 @@ def test_base_intensities_are_recovered_within_their_stated_confidence(mount):
     the angular ones seen through the mean rates; 12 records of 300 s, each interval holding the truth in at
     least 10 of 12 per axis. Placed off the root and turned, it reads the turned acceleration of its point
     (a + alpha x p, the rates turned likewise), from which the root's six are recovered as well."""
-    from mobman_ros.core.chain import rotation_rpy
+    from mobman_ros.core.model.chain import rotation_rpy
 
     fs, sub, seconds = 100.0, 20, 300.0
     q = {"x": 0.2, "y": 0.1, "z": 1.0, "roll": 0.01, "pitch": 0.03, "yaw": 0.005}

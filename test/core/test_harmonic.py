@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mobman_ros.core.harmonic import estimate_frequency, sine_fit, still_segments
+from mobman_ros.core.identification.harmonic import estimate_frequency, sine_fit, still_segments
 
 
 def test_exact_on_noise_free_signals():
@@ -51,10 +51,10 @@ def test_the_transient_bias_bound_holds_and_is_not_vacuous():
     import math
 
     from conftest import CONFIG
-    from mobman_ros.core.builder import build_linear_model
-    from mobman_ros.core.harmonic import sine_fit, transient_bias
-    from mobman_ros.core.spec import load_model
-    from mobman_ros.core.statespace import build_state_space
+    from mobman_ros.core.planar.builder import build_linear_model
+    from mobman_ros.core.identification.harmonic import sine_fit, transient_bias
+    from mobman_ros.core.model.spec import load_model
+    from mobman_ros.core.planar.statespace import build_state_space
     from mobman_ros.sim.campaign import CampaignTest, SensorNoise, simulate_campaign
 
     spec = load_model(CONFIG / "thesis_arm_nominal.yaml")

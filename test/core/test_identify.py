@@ -14,10 +14,10 @@ the scale.
 import numpy as np
 import pytest
 
-from mobman_ros.core.identify import (HarmonicTest, IdentificationError, identifiability, identifiability_index,
+from mobman_ros.core.identification.identify import (HarmonicTest, IdentificationError, identifiability, identifiability_index,
                                       identify, parameter_names, parameter_values, plan_experiment,
                                       propagation_matrix, tip_amplitudes, with_parameters)
-from mobman_ros.core.spec import parse_model
+from mobman_ros.core.model.spec import parse_model
 
 
 def arm(k1, k2, m1, m2, I1, I2, c1, c2, damping=0.0):
@@ -126,7 +126,7 @@ def test_plan_beats_random_plans():
 
 def lumped_error(result, spec):
     """Thesis (9.43) over the identifiable combinations (k2, a1, a2, a4, a5; k1 is known)."""
-    from mobman_ros.core.identify import relative_error
+    from mobman_ros.core.identification.identify import relative_error
 
     return relative_error(lumped(result.corrected(spec))[1:], lumped(ACTUAL)[1:])
 

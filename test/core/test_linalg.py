@@ -6,7 +6,7 @@ import numpy as np
 import scipy.linalg
 from scipy import integrate
 
-from mobman_ros.core.linalg import (discretize_input, solve_lyapunov_batched, van_loan, van_loan_cross,
+from mobman_ros.core.dynamics.linalg import (discretize_input, solve_lyapunov_batched, van_loan, van_loan_cross,
                                     van_loan_with_input)
 from reference import lyapunov_loop
 
@@ -68,8 +68,8 @@ def test_a_long_step_of_a_fast_decaying_system_stays_exact(tmp_path, monkeypatch
     """The full car of the spatial tests over 0.3 s: inside Van Loan's block expm(-A dt) is huge; the step is made
     of halves. Against Qd = X - Phi X Phi^T, A X + X A^T + Q = 0 (exact for constant Q and a Hurwitz A)."""
     from core.test_spatial import SPATIAL_THETA, full_car
-    from mobman_ros.core import linalg
-    from mobman_ros.core.spatial import build_spatial_model, spatial_state_space
+    from mobman_ros.core.dynamics.modes import linalg as linalg
+    from mobman_ros.core.dynamics.spatial import build_spatial_model, spatial_state_space
 
     ss = spatial_state_space(build_spatial_model(full_car(tmp_path), SPATIAL_THETA), 1.3)
     A, B = ss.A, ss.noise_inputs
@@ -92,7 +92,7 @@ def test_a_long_step_of_a_fast_decaying_system_stays_exact(tmp_path, monkeypatch
 def test_expm_equals_scipy_over_norms():
     # the compiled Pade 13 against scipy's (Al-Mohy & Higham 2009) over the
     # degree switch points and into scaling and squaring, real and batched
-    from mobman_ros.core.linalg import expm
+    from mobman_ros.core.dynamics.linalg import expm
 
     for norm in (0.0, 1e-3, 0.01, 0.2, 0.9, 2.0, 5.0, 40.0, 900.0):
         for n in (1, 3, 8, 16):
@@ -133,7 +133,7 @@ def test_lyapunov_names_an_undamped_mode():
 
 def test_semidefinite_to_rounding():
     """PSD with a margin of 1e-9 of the largest variance: rounding passes, a real negative direction fails."""
-    from mobman_ros.core.linalg import semidefinite
+    from mobman_ros.core.dynamics.linalg import semidefinite
 
     Q, _ = np.linalg.qr(RNG.standard_normal((6, 6)))
     for smallest, want in ((0.0, True), (-1e-13, True), (-1e-7, False), (1e-3, True)):
@@ -150,7 +150,7 @@ def test_semidefinite_at_the_scale_of_the_covariance_projected():
     its velocities) passes at that scale, and fails on its own; a real negative direction fails at either."""
     import pytest
 
-    from mobman_ros.core.linalg import semidefinite
+    from mobman_ros.core.dynamics.linalg import semidefinite
 
     position = np.diag([1e-4, 2e-5])  # the tip's pose block, at the scale of the state it came from
     rounding = np.array([[1e-33, -2e-20], [-2e-20, 0.0]])  # its velocities: eigenvalue -2e-20, rounding

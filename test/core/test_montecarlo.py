@@ -9,11 +9,11 @@ covariance: Var(S_ij) = (R_ii R_jj + R_ij^2) / n.
 import numpy as np
 import pytest
 
-from mobman_ros.core.builder import build_linear_model
-from mobman_ros.core.covariance import stationary_covariance
-from mobman_ros.core.simulate import (cell_schedule_constant_accel, cell_schedule_constant_speed,
+from mobman_ros.core.planar.builder import build_linear_model
+from mobman_ros.core.planar.covariance import stationary_covariance
+from mobman_ros.core.planar.simulate import (cell_schedule_constant_accel, cell_schedule_constant_speed,
                                       simulate_road_drive, simulate_white_base)
-from mobman_ros.core.transient import TransientPropagator
+from mobman_ros.core.planar.transient import TransientPropagator
 
 Z_MAX = 4.5  # many elements are compared: keep false alarms negligible
 
@@ -98,7 +98,7 @@ def test_half_car_start_up_cross_term(half_car, monkeypatch):
     worst_right = max(assert_sample_covariance(states[k], analytic[k], f"t = {times[k]:.3f}")
                       for k in range(1, len(times)))
     # the thesis's (7.22): zero correlation of the initial state with the road between the wheels
-    from mobman_ros.core import transient
+    from mobman_ros.core.planar import transient as transient
     monkeypatch.setattr(transient.TransientPropagator, "_restart_gain",
                         lambda self, speed: np.zeros(self.P.shape[0]))
     wrong = propagate_schedule(half_car, theta, schedule, 2)

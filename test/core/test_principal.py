@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mobman_ros.core.principal import ellipse_points, principal_axes
+from mobman_ros.core.dynamics.principal import ellipse_points, principal_axes
 
 
 def test_against_eigh():
@@ -47,7 +47,7 @@ def test_rejects_bad_shapes():
 
 def test_3d_against_eigh():
     """Variances largest first, each axis an eigenvector of its variance, the frame right-handed."""
-    from mobman_ros.core.principal import principal_axes_3d
+    from mobman_ros.core.dynamics.principal import principal_axes_3d
 
     rng = np.random.default_rng(1)
     X = rng.standard_normal((300, 3, 3))

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import yaml
 
-from mobman_ros.core.builder import build_linear_model
-from mobman_ros.core.chain import chain_from_urdf
-from mobman_ros.core.covariance import stationary_covariance
+from mobman_ros.core.planar.builder import build_linear_model
+from mobman_ros.core.model.chain import chain_from_urdf
+from mobman_ros.core.planar.covariance import stationary_covariance
 from mobman_ros.core.errors import ModelSpecError
-from mobman_ros.core.spatial import (build_spatial_model, chain_kinematics, spatial_mean_deflection,
+from mobman_ros.core.dynamics.spatial import (build_spatial_model, chain_kinematics, spatial_mean_deflection,
                                      spatial_stationary_covariance)
-from mobman_ros.core.spatial_spec import parse_spatial_model
+from mobman_ros.core.model.robot import parse_spatial_model
 
 
 def link_xml(name, mass=None, xyz=(0, 0, 0), rpy=(0, 0, 0), inertia=(0.1, 0.1, 0.1, 0, 0, 0)):
@@ -131,7 +131,7 @@ def spatial_model_file(tmp_path, xml, joints, intensity, root, tip, name="arm"):
 @pytest.mark.parametrize("theta", [[0.0, 0.0], [0.3, 0.5], [-1.2, 2.3]])
 def test_a_planar_chain_equals_the_planar_builder(tmp_path, nonwheeled, theta):
     """The thesis two-link arm as a URDF: the same joint and tip covariances as the planar model (x, z, pitch)."""
-    from mobman_ros.core.spec import model_to_dict, parse_model
+    from mobman_ros.core.model.spec import model_to_dict, parse_model
 
     data = model_to_dict(nonwheeled)
     data["base_excitation"]["intensity"] = {"x": 0.4, "z": 1.0, "pitch": 0.2}
@@ -283,7 +283,7 @@ def test_a_planar_chain_on_a_wheeled_body_equals_the_planar_builder(tmp_path, qu
         np.testing.assert_allclose(cov[np.ix_(PLANE_ROWS, PLANE_ROWS)], planar_cov[0] * np.outer(PLANE_SIGN, PLANE_SIGN),
                                    rtol=0, atol=1e-10 * np.abs(planar_cov[0]).max())
     # and the mean deflection under a forward acceleration
-    from mobman_ros.core.covariance import static_mean_deflection
+    from mobman_ros.core.planar.covariance import static_mean_deflection
 
     mean = spatial_mean_deflection(got.model, 1.3)
     np.testing.assert_allclose(mean, static_mean_deflection(ref_model, 1.3)[0] * flip, rtol=1e-10, atol=1e-16)
@@ -483,9 +483,9 @@ def test_a_batch_of_poses_equals_pose_by_pose_and_solves_the_lyapunov_equation(s
     The equation is ill-conditioned here (lightly damped modes 3 decades apart): the two solutions differ by up
     to 2e-7 of the largest entry though each leaves a residual of 1e-10 of Q (the modal one 0.9e-10 at most,
     Bartels-Stewart's 3.8e-10)."""
-    from mobman_ros.core.dynamics import DenseDynamics
-    from mobman_ros.core.spatial import road_noise_intensity_matrix, stationary_state, spatial_state_space
-    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.core.dynamics.modes import DenseDynamics
+    from mobman_ros.core.dynamics.spatial import road_noise_intensity_matrix, stationary_state, spatial_state_space
+    from mobman_ros.core.model.robot import load_any_model
 
     spec = load_any_model(Path(__file__).resolve().parents[2] / "config" / "ur5e_husky.yaml")
     poses = np.array([0.0, -1.2, 1.6, -1.9, -1.57, 0.0]) + np.random.default_rng(3).uniform(-1.0, 1.0, (5, 6))
@@ -512,9 +512,9 @@ def test_ill_conditioned_modes_fall_back_to_the_dense_forms(monkeypatch):
     """Where the eigenvectors are too ill-conditioned to trust (here: all of them, COND_LIMIT = 1), the
     stationary solution (a batch, pose by pose) and the transient steps use Pade and Bartels-Stewart, and agree
     with the modal forms to the Lyapunov equation's own conditioning (see above)."""
-    from mobman_ros.core import dynamics
-    from mobman_ros.core.spatial_spec import load_any_model
-    from mobman_ros.core.spatial_transient import SpatialTransientPropagator
+    from mobman_ros.core.dynamics.modes import modes as dynamics
+    from mobman_ros.core.model.robot import load_any_model
+    from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagator
 
     spec = load_any_model(Path(__file__).resolve().parents[2] / "config" / "ur5e_husky.yaml")
     poses = np.array([0.0, -1.2, 1.6, -1.9, -1.57, 0.0]) + np.random.default_rng(3).uniform(-1.0, 1.0, (3, 6))
@@ -536,14 +536,14 @@ def test_ill_conditioned_modes_fall_back_to_the_dense_forms(monkeypatch):
 
 
 def spatial_state_space_dynamics(spec, theta, speed):
-    from mobman_ros.core.spatial import state_at_speed
+    from mobman_ros.core.dynamics.spatial import state_at_speed
 
     return state_at_speed(build_spatial_model(spec, theta), speed).dynamics
 
 
 def test_a_spatial_model_file_places_its_imu(tmp_path):
     from conftest import CONFIG
-    from mobman_ros.core.spec import ImuMount, read_model_file
+    from mobman_ros.core.model.spec import ImuMount, read_model_file
 
     data = dict(read_model_file(CONFIG / "ur5e_husky.yaml"))
     data["imu"] = {"xyz": [0.1, -0.2, 0.35], "rpy": [0.0, 0.0, 1.5707963267948966]}

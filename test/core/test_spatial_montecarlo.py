@@ -12,8 +12,8 @@ import numpy as np
 
 from core.test_montecarlo import Z_MAX
 from core.test_spatial import ARM_JOINTS, FULL_BODY, SPATIAL_ARM, SPATIAL_THETA, full_car, link_xml, pinocchio_terms
-from mobman_ros.core.spatial import build_spatial_model, spatial_stationary_covariance
-from mobman_ros.core.spatial_transient import SpatialTransientPropagator
+from mobman_ros.core.dynamics.spatial import build_spatial_model, spatial_stationary_covariance
+from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagator
 
 
 def test_the_whole_vehicle_equals_pinocchio(tmp_path):
@@ -167,7 +167,7 @@ def test_a_full_car_at_steady_speed_equals_monte_carlo(tmp_path):
     """Driven long enough at 1.5 m/s that the start is forgotten (a short road correlation, 0.5 m, over 6 m):
     the sample covariance is the stationary solution, the delays between the four corners included."""
     from core.test_spatial import CORNERS, wheeled_model_file
-    from mobman_ros.core.spatial_spec import parse_spatial_model
+    from mobman_ros.core.model.robot import parse_spatial_model
 
     road = {"type": "exponential", "variance": 4e-5, "alpha": 2.0, "track_correlation": 0.6}
     spec = parse_spatial_model(wheeled_model_file(tmp_path, SPATIAL_ARM, dict(ARM_JOINTS, j4={"rigid": True}), "base",

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from mobman_ros.core.builder import build_linear_model
-from mobman_ros.core.spatial import spatial_stationary_covariance
-from mobman_ros.core.spatial_transient import SpatialTransientPropagator
-from mobman_ros.core.transient import TransientPropagator
+from mobman_ros.core.planar.builder import build_linear_model
+from mobman_ros.core.dynamics.spatial import spatial_stationary_covariance
+from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagator
+from mobman_ros.core.planar.transient import TransientPropagator
 
 from core.test_spatial import (SPATIAL_ARM, SPATIAL_THETA, full_car, planar_as_spatial, spatial_model_file,
                                symmetric_full_car)
@@ -120,7 +120,7 @@ def refined_and_fresh(spec, theta):
 
 def step_both(spec, refined, fresh, k, theta):
     """The k-th 2 ms step of both at ``theta``, accelerating at 1 m/s^2; returns the speed and the fresh model."""
-    from mobman_ros.core.spatial import build_spatial_model
+    from mobman_ros.core.dynamics.spatial import build_spatial_model
 
     v = 1.3 + 0.002 * k
     refined.step(0.002, theta, v, 1.0)
@@ -153,8 +153,8 @@ def test_modes_too_ill_conditioned_for_the_state_step_densely(tmp_path, monkeypa
     columns are added to V_m's), a step at the next pose of a moving arm keeps the refined mechanical modes, usable,
     and steps densely; with the limit below both, the mechanical modes are not usable either (nothing is refined
     from them). Either way the covariance equals that of a propagator fed freshly decomposed models."""
-    from mobman_ros.core import dynamics
-    from mobman_ros.core.spatial import build_spatial_model, state_at_speed
+    from mobman_ros.core.dynamics.modes import modes as dynamics
+    from mobman_ros.core.dynamics.spatial import build_spatial_model, state_at_speed
 
     spec = full_car(tmp_path)
     poses = panning(40)
@@ -179,13 +179,13 @@ def test_modes_too_ill_conditioned_for_the_state_step_densely(tmp_path, monkeypa
 def test_the_state_at_a_speed_equals_its_parts(tmp_path, kind):
     """One compiled pass (state_at_speed): the state space equals spatial_state_space's; the modes it refines from
     the last pose's reconstruct the state matrix and have numpy's eigenvalues; the felt rate is the one from
-    numpy's modes (core.dynamics.mechanical_rate); where the refinement cannot converge (a seed from a pose far
+    numpy's modes (core.dynamics.modes.mechanical_rate); where the refinement cannot converge (a seed from a pose far
     away), the model's modes are LAPACK's afresh. The model built in the same pass (state_at_pose) is the same;
     a batch and a pose that is not finite are refused."""
-    from mobman_ros.core.dynamics import ModalDynamics, mechanical_modes, mechanical_rate
+    from mobman_ros.core.dynamics.modes import ModalDynamics, mechanical_modes, mechanical_rate
     from mobman_ros.core.errors import ModelSpecError
-    from mobman_ros.core.spatial import build_spatial_model, spatial_state_space, state_at_pose, state_at_speed
-    from mobman_ros.core.spatial_spec import parse_spatial_model
+    from mobman_ros.core.dynamics.spatial import build_spatial_model, spatial_state_space, state_at_pose, state_at_speed
+    from mobman_ros.core.model.robot import parse_spatial_model
 
     if kind == "full car":
         spec, theta, speed = full_car(tmp_path), np.asarray(SPATIAL_THETA), 1.3
@@ -249,9 +249,9 @@ def test_the_road_noise_from_the_modes_equals_van_loans_integral_of_the_written_
     Q = sum_j X_j B_j^T + B_j X_j^T."""
     from scipy.linalg import expm
 
-    from mobman_ros.core.dynamics import ModalDynamics
-    from mobman_ros.core.excitation import road_noise_intensity
-    from mobman_ros.core.spatial import build_spatial_model, delay_columns, delayed_road_step, state_at_speed
+    from mobman_ros.core.dynamics.modes import ModalDynamics
+    from mobman_ros.core.dynamics.excitation import road_noise_intensity
+    from mobman_ros.core.dynamics.spatial import build_spatial_model, delay_columns, delayed_road_step, state_at_speed
 
     spec = full_car(tmp_path)
     ss, dynamics, _ = state_at_speed(build_spatial_model(spec, SPATIAL_THETA), speed)

@@ -8,7 +8,7 @@ import yaml
 
 from conftest import CONFIG, rod
 from mobman_ros.core.errors import ModelSpecError
-from mobman_ros.core.spec import ImuMount, iso8608_to_exponential, load_model, model_to_dict, parse_model
+from mobman_ros.core.model.spec import ImuMount, iso8608_to_exponential, load_model, model_to_dict, parse_model
 
 QUARTER = yaml.safe_load((CONFIG / "quarter_car_two_link.yaml").read_text())
 HALF = yaml.safe_load((CONFIG / "half_car_two_link.yaml").read_text())
@@ -127,8 +127,8 @@ def test_road_psd_helpers_against_iso_form_and_variance():
     import numpy as np
     from scipy import integrate
 
-    from mobman_ros.core.excitation import road_height_psd, road_spatial_psd_hz
-    from mobman_ros.core.spec import RoadSpec
+    from mobman_ros.core.dynamics.excitation import road_height_psd, road_spatial_psd_hz
+    from mobman_ros.core.model.spec import RoadSpec
 
     variance, alpha = iso8608_to_exponential("D", 50.0)
     road = RoadSpec("iso8608", variance, alpha, "D", 50.0)

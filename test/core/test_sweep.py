@@ -3,9 +3,9 @@
 import numpy as np
 import scipy.linalg
 
-from mobman_ros.core.builder import build_linear_model
-from mobman_ros.core.statespace import build_state_space
-from mobman_ros.core.sweep import pose_grid, sweep_poses
+from mobman_ros.core.planar.builder import build_linear_model
+from mobman_ros.core.planar.statespace import build_state_space
+from mobman_ros.core.analysis.sweep import pose_grid, sweep_poses
 
 
 def per_pose_major_variance(spec, theta, speed):
@@ -34,7 +34,7 @@ def per_pose_major_variance(spec, theta, speed):
 
 def test_sweep_equals_per_pose(nonwheeled, quarter_car, half_car):
     """The sweep (the chain model, batched, on worker processes) against the planar builder and scipy pose by pose."""
-    from mobman_ros.core.spatial_spec import planar_as_chain
+    from mobman_ros.core.model.robot import planar_as_chain
 
     rng = np.random.default_rng(2)
     for spec, speed in ((nonwheeled, 0.0), (quarter_car, 4.0), (half_car, 4.0)):

@@ -5,11 +5,11 @@ import pytest
 from scipy import integrate
 
 from conftest import single_link
-from mobman_ros.core.builder import build_linear_model
-from mobman_ros.core.covariance import stationary_covariance
+from mobman_ros.core.planar.builder import build_linear_model
+from mobman_ros.core.planar.covariance import stationary_covariance
 from mobman_ros.core.errors import ModelSpecError
-from mobman_ros.core.spec import ModulationSpec
-from mobman_ros.core.transient import TransientPropagator
+from mobman_ros.core.model.spec import ModulationSpec
+from mobman_ros.core.planar.transient import TransientPropagator
 from dataclasses import replace
 
 
@@ -110,7 +110,7 @@ def scipy_step(spec, P, mean, dt, theta, speed, accel):
     """One exact step of (P, mean) built here from scipy's expm of the Van Loan block (no propagator code)."""
     import scipy.linalg
 
-    from mobman_ros.core.statespace import build_state_space, noise_intensity
+    from mobman_ros.core.planar.statespace import build_state_space, noise_intensity
 
     model = build_linear_model(spec, theta)
     ss = build_state_space(model, speed)
@@ -225,7 +225,7 @@ def test_the_delay_lines_product_queue_against_the_plain_product():
     """First in, first out, and its product newest @ ... @ oldest applied to columns equal to multiplying the held
     steps out, through pushes and pops in runs of every length across its blocks (a steady window, a shrinking, a
     growing one)."""
-    from mobman_ros.core.delay import _ProductQueue, _Step
+    from mobman_ros.core.dynamics.delay import _ProductQueue, _Step
 
     rng = np.random.default_rng(4)
     queue, held = _ProductQueue(3), []
@@ -252,8 +252,8 @@ def test_a_delay_line_carries_the_inputs_of_when_the_leading_corner_met_the_road
     innovation met at T entered through the inputs of then, not of now."""
     from scipy.linalg import expm
 
-    from mobman_ros.core.dynamics import DenseDynamics
-    from mobman_ros.core.delay import DelayLine
+    from mobman_ros.core.dynamics.modes import DenseDynamics
+    from mobman_ros.core.dynamics.delay import DelayLine
 
     rng = np.random.default_rng(7)
     n, L, h = 4, 0.3, 0.01

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from mobman_ros.core.excitation_estimate import Interval, RoadEstimate
+from mobman_ros.core.analysis.excitation_estimate import Interval, RoadEstimate
 from mobman_ros.estimator.excitation import ExcitationSettings, OnlineRoadExcitation
 
 
@@ -79,8 +79,8 @@ def test_a_shaken_base_is_run_with_the_intensities_of_its_imu():
     use is the model with those intensities (x and y from the IMU, pitch kept: no rates), its tip band holds
     4x the file's major variance, and it ages out back to the file's after max_age."""
     from conftest import CONFIG
-    from mobman_ros.core.decisions import major_sigma
-    from mobman_ros.core.spec import load_model
+    from mobman_ros.core.analysis.decisions import major_sigma
+    from mobman_ros.core.model.spec import load_model
     from mobman_ros.estimator.excitation import OnlineBaseExcitation
 
     spec = load_model(CONFIG / "nonwheeled_two_link.yaml")
@@ -112,9 +112,9 @@ def test_a_shaken_base_is_run_with_the_intensities_of_its_imu():
 def test_base_intensities_replace_a_models_own():
     from conftest import CONFIG
     from core.test_spatial import SPATIAL_ARM, spatial_model_file
-    from mobman_ros.core.excitation_estimate import with_base_intensities
-    from mobman_ros.core.spatial_spec import parse_spatial_model
-    from mobman_ros.core.spec import load_model
+    from mobman_ros.core.analysis.excitation_estimate import with_base_intensities
+    from mobman_ros.core.model.robot import parse_spatial_model
+    from mobman_ros.core.model.spec import load_model
 
     planar = load_model(CONFIG / "nonwheeled_two_link.yaml")
     got = with_base_intensities(planar, {"x": 0.5, "z": -1.0, "roll": 3.0})
@@ -133,8 +133,8 @@ def test_a_model_file_that_shakes_nothing_gives_an_infinite_ratio_not_an_error()
     """A shaken base whose model file says no shaking at all: the estimate from its IMU is used and banded, its
     ratio to the file's infinite (a division by zero would drop every joint state as an internal error)."""
     from conftest import CONFIG
-    from mobman_ros.core.excitation_estimate import with_base_intensities
-    from mobman_ros.core.spec import load_model
+    from mobman_ros.core.analysis.excitation_estimate import with_base_intensities
+    from mobman_ros.core.model.spec import load_model
     from mobman_ros.estimator.excitation import OnlineBaseExcitation
 
     still = with_base_intensities(load_model(CONFIG / "nonwheeled_two_link.yaml"), {"z": 0.0})
@@ -154,9 +154,9 @@ def test_a_model_file_that_shakes_nothing_gives_an_infinite_ratio_not_an_error()
 
 def test_a_roadless_signal_is_refused_by_the_track_correlation_fit():
     from core.test_spatial import ARM_JOINTS, CORNERS, FULL_BODY, SPATIAL_ARM, SPATIAL_THETA, wheeled_model_file
-    from mobman_ros.core.excitation_estimate import EstimateSettings, ExcitationError, Stretch, estimate_road
-    from mobman_ros.core.spatial import build_spatial_model
-    from mobman_ros.core.spatial_spec import parse_spatial_model
+    from mobman_ros.core.analysis.excitation_estimate import EstimateSettings, ExcitationError, Stretch, estimate_road
+    from mobman_ros.core.dynamics.spatial import build_spatial_model
+    from mobman_ros.core.model.robot import parse_spatial_model
     import tempfile
     from pathlib import Path
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from mobman_ros.core.builder import build_linear_model
-from mobman_ros.core.covariance import stationary_covariance
+from mobman_ros.core.planar.builder import build_linear_model
+from mobman_ros.core.planar.covariance import stationary_covariance
 from mobman_ros.estimator import EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.messages import ros_covariance
@@ -139,8 +139,8 @@ def test_stationary_mean_deflection_under_acceleration(quarter_car):
 
 def test_moments_from_parts_match_the_kernel(quarter_car):
     # a stationary estimate's moments (from parts) and a transient one's (the kernel) share one layout
-    from mobman_ros.core.covariance import TipMoments
-    from mobman_ros.core.principal import principal_axes
+    from mobman_ros.core.planar.covariance import TipMoments
+    from mobman_ros.core.dynamics.principal import principal_axes
 
     est = TipVarianceEstimator(quarter_car)
     est.on_odometry(0.0, 2.0)
@@ -191,8 +191,8 @@ def test_the_deflection_of_each_measure_at_a_steady_speed_is_the_stationary_one(
     the stationary solution (the transient estimate starts from it and stays at a steady speed)."""
     from pathlib import Path
 
-    from mobman_ros.core.decisions import major_sigma
-    from mobman_ros.core.spatial_spec import load_any_model
+    from mobman_ros.core.analysis.decisions import major_sigma
+    from mobman_ros.core.model.robot import load_any_model
 
     spec = load_any_model(Path(__file__).resolve().parents[2] / "config" / model)
     theta = [0.3, 0.5] if spec.n_links == 2 else [0.0, -1.2, 1.6, -1.9, -1.57, 0.0]

@@ -75,7 +75,7 @@ def feed(est, seq):
 def spatial_full_car(tmp_path_factory, half_car):
     """The planar two-link arm as a URDF chain on a four-wheeled body (joints shoulder, elbow)."""
     from core.test_spatial import planar_arm_urdf, wheeled_model_file
-    from mobman_ros.core.spatial_spec import parse_spatial_model
+    from mobman_ros.core.model.robot import parse_spatial_model
 
     path = tmp_path_factory.mktemp("spatial")
     corners = [{"x": x, "y": y, "stiffness": 4000.0, "damping": 150.0} for x in (0.6, -0.7) for y in (0.4, -0.4)]
@@ -118,7 +118,7 @@ def test_speed_out_of_range_is_rejected(quarter_car, speed, reason):
 
 
 def test_limits_come_from_the_settings_the_model_or_the_default(quarter_car):
-    from mobman_ros.core.spec import model_to_dict, parse_model
+    from mobman_ros.core.model.spec import model_to_dict, parse_model
 
     data = model_to_dict(quarter_car)
     data["limits"] = {"max_speed": 5.0, "max_accel": 2.0}
@@ -168,7 +168,7 @@ def test_a_stray_stamp_far_ahead_does_not_lock_the_inputs_out(quarter_car):
 
 def test_an_impossible_model_is_a_counted_rejection(nonwheeled):
     """An undamped arm has no stationary covariance: each joint state is refused with the reason, none raises."""
-    from mobman_ros.core.spec import model_to_dict, parse_model
+    from mobman_ros.core.model.spec import model_to_dict, parse_model
 
     data = model_to_dict(nonwheeled)
     for link in data["links"]:

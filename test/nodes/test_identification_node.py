@@ -24,7 +24,7 @@ def test_trigger_report_and_hand_over(tmp_path):
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
-    from mobman_ros.core.spec import load_model
+    from mobman_ros.core.model.spec import load_model
 
     domain = next(DOMAINS)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")

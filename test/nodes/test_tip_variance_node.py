@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG
-from mobman_ros.core.builder import build_linear_model
-from mobman_ros.core.covariance import stationary_covariance
-from mobman_ros.core.spec import load_model
-from mobman_ros.core.transient import TransientPropagator
+from mobman_ros.core.planar.builder import build_linear_model
+from mobman_ros.core.planar.covariance import stationary_covariance
+from mobman_ros.core.model.spec import load_model
+from mobman_ros.core.planar.transient import TransientPropagator
 from mobman_ros.messages import ROS_COVARIANCE_INDEX, ROS_COVARIANCE_SIGN
 
 NAMES = ["shoulder", "elbow"]
@@ -175,9 +175,9 @@ def test_a_chain_model_takes_its_urdf_from_robot_description(ros, tmp_path):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
 
-    from mobman_ros.core.spatial import spatial_stationary_covariance
-    from mobman_ros.core.spatial_spec import load_any_model, parse_spatial_model
-    from mobman_ros.core.spec import read_model_file
+    from mobman_ros.core.dynamics.spatial import spatial_stationary_covariance
+    from mobman_ros.core.model.robot import load_any_model, parse_spatial_model
+    from mobman_ros.core.model.spec import read_model_file
 
     data = read_model_file(CONFIG / "ur5e_husky.yaml")
     del data["urdf"]
@@ -297,7 +297,7 @@ def test_the_speed_limit_follows_the_pose_and_the_tolerance(ros):
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from std_msgs.msg import Float64
 
-    from mobman_ros.core.decisions import speed_limit
+    from mobman_ros.core.analysis.decisions import speed_limit
 
     proc, peer = ros(model_file=QC, mode="stationary", tolerance=0.02, speed_limit_period=0.2)
     limits = []
@@ -405,7 +405,7 @@ def test_the_road_estimated_from_the_imu_scales_what_is_published(ros):
     frame, is a counted rejection."""
     from dataclasses import replace
 
-    from mobman_ros.core.excitation import GRAVITY
+    from mobman_ros.core.dynamics.excitation import GRAVITY
     from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 
     spec = load_model(QC)
@@ -466,7 +466,7 @@ def test_a_shaken_base_runs_with_the_intensities_its_imu_says(ros):
     rates: the pitch intensity stays the file's), it publishes the stationary covariance of the estimated
     intensities, whose ratio to the file's sits inside its 95 % band, and that band holds 4; /diagnostics names
     the intensities in use."""
-    from mobman_ros.core.excitation import GRAVITY
+    from mobman_ros.core.dynamics.excitation import GRAVITY
 
     nw = str(CONFIG / "nonwheeled_two_link.yaml")
     proc, peer = ros(model_file=nw, mode="stationary", estimate_excitation=True, excitation_window=20.0,

@@ -195,7 +195,7 @@ def _compose(A, B, out):
 
 @_jit
 def spatial_chain(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias):
-    """Rigid-body terms of a spatial chain over the base twist and the joints (see core.spatial.chain_kinematics).
+    """Rigid-body terms of a spatial chain over the base twist and the joints (see core.dynamics.spatial.chain_kinematics).
 
     Parameters
     ----------
@@ -304,7 +304,7 @@ LINEARIZE_SINGULAR = 2
 @_jit
 def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map,
                       body_inertia, rotation, mount, free, n_body, K, C):
-    """:func:`spatial_chain`, moved to the body, and the free coordinates' blocks (see core.spatial).
+    """:func:`spatial_chain`, moved to the body, and the free coordinates' blocks (see core.dynamics.spatial).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""A linear system's modal algebra, A = V diag(lam) W (W = V^-1), over a batch (see core.dynamics).
+"""A linear system's modal algebra, A = V diag(lam) W (W = V^-1), over a batch (see core.dynamics.modes).
 
 The eigendecomposition itself is LAPACK's (dgeev), or refined from the modes
 of a nearby matrix (:func:`refined_modes`: the arm's last pose); these loops
@@ -129,7 +129,7 @@ def road_modes(lam_m, V_m, W_m, A, decay, limit):
 @_jit
 def _road_correlation(B, q, side_by_side, R, weights):
     """(N, c) X_j = q (sum_k side_by_side_kj B_k + sum_i weights_ij R_i): the state's correlation with each corner's
-    road innovation (core.spatial.delayed_road_intensity)."""
+    road innovation (core.dynamics.spatial.delayed_road_intensity)."""
     return q * (B @ side_by_side + R @ weights)
 
 
@@ -149,10 +149,10 @@ def _delayed_intensity_into(B, q, side_by_side, R, weights, Q):
 
 @_jit
 def delayed_intensity(B, q, side_by_side, R, weights):
-    """Q = X B^T + B X^T with X of :func:`_road_correlation` (core.spatial.delayed_road_intensity).
+    """Q = X B^T + B X^T with X of :func:`_road_correlation` (core.dynamics.spatial.delayed_road_intensity).
 
     B : (P, N, c) the corners' innovation columns; R : (P, N, C) the state's responses to the leading corners'
-    innovations (core.spatial.DelayColumns), entering X with ``weights`` (C, c).
+    innovations (core.dynamics.spatial.DelayColumns), entering X with ``weights`` (C, c).
     """
     P, N, c = B.shape
     Q = np.empty((P, N, N))
@@ -329,7 +329,7 @@ def modal_lyapunov(lam, V, W, Q):
 @_jit
 def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, corner, distance, weights, speed, limit):
     """Stationary state covariance in steady driving at ``speed`` (m/s, > 0) for each pose: the road's modes
-    (:func:`road_modes`), the delays' responses expm(A L_i / v) B_k (one per column of core.spatial.DelayColumns:
+    (:func:`road_modes`), the delays' responses expm(A L_i / v) B_k (one per column of core.dynamics.spatial.DelayColumns:
     ``corner``, ``distance``, ``weights``), :func:`delayed_intensity` in the modes' coordinates without forming it
     (:func:`_modal_road_intensity`) and :func:`modal_lyapunov` in one pass. Returns P (P, N, N) and where the modal
     form was usable (elsewhere P is not computed)."""
@@ -452,7 +452,7 @@ def _integrated_into(lam, V, S, t, out):
 
 @_jit
 def fastest_felt_rate(lam, V, W, B, J):
-    """max_k |lam_k| sqrt(s_k) for one system's modes (core.dynamics.mechanical_rate): s_k is mode k's tip
+    """max_k |lam_k| sqrt(s_k) for one system's modes (core.dynamics.modes.mechanical_rate): s_k is mode k's tip
     amplitude, max_w |(W B)_kw| ||J V_k||, over the largest mode's. B : (N, w) real inputs; J : (r, f) tip rows on
     the first f states."""
     N = lam.size

@@ -43,7 +43,7 @@ def principal_2x2(cov):
 
 @_jit
 def product(A, B):
-    """A @ B, compiled (see core.transient._ProductQueue)."""
+    """A @ B, compiled (see core.dynamics.delay._ProductQueue)."""
     return A @ B
 
 

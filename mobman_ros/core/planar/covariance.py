@@ -13,13 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
-from .kernels.moments import ANGLE, COVARIANCE, FINITE, MAJOR, MEAN, MINOR, VELOCITY_COVARIANCE
+from .. import kernels
+from ..kernels.moments import ANGLE, COVARIANCE, FINITE, MAJOR, MEAN, MINOR, VELOCITY_COVARIANCE
 from .builder import LinearModel
-from .errors import ModelSpecError, NoStationaryCovarianceError, NumericalError
-from .excitation import REST_SPEED
-from .linalg import SINGULAR_LYAPUNOV, check_hurwitz, solve_lyapunov_batched
-from .principal import PrincipalAxes, principal_axes
+from ..errors import ModelSpecError, NoStationaryCovarianceError, NumericalError
+from ..dynamics.excitation import REST_SPEED
+from ..dynamics.linalg import SINGULAR_LYAPUNOV, check_hurwitz, solve_lyapunov_batched
+from ..dynamics.principal import PrincipalAxes, principal_axes
 from .statespace import (build_state_space, noise_intensity, noise_weights, rest_state_map, road_height_covariance,
                          state_space_inputs, steady_delayed_gain)
 

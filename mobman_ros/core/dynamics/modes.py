@@ -14,7 +14,7 @@ modes are the mechanical ones, which depend on the pose only, and c road
 modes at -d with vectors [-(A_m + d)^-1 A_r e_k; e_k] in closed form, so a
 new speed costs O(N^2 c), not an eigendecomposition
 (:func:`~mobman_ros.core.kernels.modal.road_modes`, in the one pass of
-:func:`~mobman_ros.core.spatial.state_at_speed`).
+:func:`~mobman_ros.core.dynamics.spatial.state_at_speed`).
 
 The modal form is only as good as its eigenvectors: a (nearly) defective
 matrix (a critically damped mode) or a road decay that meets a real
@@ -40,8 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dgeev
 
-from . import kernels
-from .errors import NoStationaryCovarianceError, NumericalError
+from .. import kernels
+from ..errors import NoStationaryCovarianceError, NumericalError
 from .linalg import check_eigenvalues, check_hurwitz, discretize_input, expm, van_loan
 
 #: largest 1-norm condition number of the eigenvectors accepted for the modal form (10 digits of 16 left)
@@ -64,7 +64,7 @@ class ModalDynamics:
 
     def flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """lam, V, W with the batch's leading axes flattened into one, as the kernels take them."""
-        if self.lam.ndim == 1:  # one system, by views (see core.spatial._linear_model for the gain)
+        if self.lam.ndim == 1:  # one system, by views (see core.dynamics.spatial._linear_model for the gain)
             return self.lam[None], self.V[None], self.W[None]
         n = self.lam.shape[-1]
         return self.lam.reshape(-1, n), self.V.reshape(-1, n, n), self.W.reshape(-1, n, n)
@@ -170,7 +170,7 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
         if near.lam.shape != A.shape[:-1]:
             raise ValueError(f"near: modes of shape {near.lam.shape}, the matrices' are {A.shape[:-1]}")
         lam, V, W, ok = kernels.refined_modes(flat, *near.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
-        if np.count_nonzero(ok) < ok.size:  # not ok.all(): see core.spatial._usable_modes
+        if np.count_nonzero(ok) < ok.size:  # not ok.all(): see core.dynamics.spatial._usable_modes
             afresh = np.flatnonzero(~ok)
             lam[afresh], V[afresh], W[afresh], ok[afresh] = _eigendecomposed(flat[afresh])
     else:
@@ -206,7 +206,7 @@ def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray) -> float:
     largest mode's): the trapezoid's error in a mode grows as (lambda_k h)^2 and reaches the tip in proportion to
     s_k, so a mode the tip hardly feels (the UR5e's 627 Hz wrist roll about the tool axis) does not cut the steps
     that the modes it does feel need. Where the modes are at hand, :func:`~mobman_ros.core.kernels.modal.
-    fastest_felt_rate` gives the same from them (core.spatial.state_at_speed).
+    fastest_felt_rate` gives the same from them (core.dynamics.spatial.state_at_speed).
     """
     f = J.shape[1]
     lam, V = np.linalg.eig(A[:2 * f, :2 * f])

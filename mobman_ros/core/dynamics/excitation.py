@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .spec import ModulationSpec, RoadSpec
+from ..model.spec import ModulationSpec, RoadSpec
 
 #: m/s^2, standard gravity (what an IMU at rest reads along +z)
 GRAVITY = 9.80665

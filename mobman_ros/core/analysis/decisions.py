@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ModelSpecError
+from ..errors import ModelSpecError
 
 MEASURES = ("body", "level", "velocity")
 #: m/s: the highest speed considered when neither the caller nor the model file says
@@ -40,10 +40,10 @@ def _checked(spec, tolerance: float, sigma_level: float, measure: str) -> None:
 def linear_model(spec, theta):
     """The model linearised at ``theta``, planar or spatial: built once for the many speeds of a scan."""
     if spec.spatial:
-        from .spatial import build_spatial_model
+        from ..dynamics.spatial import build_spatial_model
 
         return build_spatial_model(spec, theta)
-    from .builder import build_linear_model
+    from ..planar.builder import build_linear_model
 
     return build_linear_model(spec, theta)
 
@@ -55,13 +55,13 @@ def major_sigma(spec, theta, speed: float, measure: str = "body", *, model=None)
     """
     model = linear_model(spec, theta) if model is None else model
     if spec.spatial:
-        from .spatial import spatial_stationary_covariance
+        from ..dynamics.spatial import spatial_stationary_covariance
 
         cov = spatial_stationary_covariance(spec, theta, speed, model=model)
         block = {"body": cov.tip_covariance_body, "level": cov.tip_covariance,
                  "velocity": cov.tip_velocity_covariance}[measure]
     else:
-        from .covariance import stationary_covariance
+        from ..planar.covariance import stationary_covariance
 
         cov = stationary_covariance(model, speed)
         block = {"body": cov.tip_covariance_body, "level": cov.tip_covariance,
@@ -158,15 +158,15 @@ def acceleration_limit(spec, theta, tolerance: float, *, measure: str = "body") 
     from scipy.linalg import expm
 
     if spec.spatial:
-        from .spatial import build_spatial_model, spatial_state_space
+        from ..dynamics.spatial import build_spatial_model, spatial_state_space
 
         model = build_spatial_model(spec, theta)
         ss = spatial_state_space(model, 0.0)
         A, b, K, f_ax = ss.A, ss.accel_input, model.stiffness, model.forward_accel_input
         J = (model.tip_jacobian if measure == "level" else model.tip_jacobian_body)[:3]
     else:
-        from .builder import build_linear_model
-        from .statespace import build_state_space
+        from ..planar.builder import build_linear_model
+        from ..planar.statespace import build_state_space
 
         model = build_linear_model(spec, theta)
         ss = build_state_space(model, 0.0)

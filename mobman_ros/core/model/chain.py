@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ModelSpecError
+from ..errors import ModelSpecError
 
 
 @dataclass(frozen=True)

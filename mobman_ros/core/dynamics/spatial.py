@@ -1,6 +1,6 @@
 """Spatial chains on any base (MODEL.md section 8): mass matrix, tip Jacobian, covariance.
 
-One model (:class:`~mobman_ros.core.spatial_spec.SpatialModelSpec`: a URDF
+One model (:class:`~mobman_ros.core.model.robot.SpatialModelSpec`: a URDF
 chain with flexible joints on a shaken base or a wheeled body), algorithms
 over it:
 
@@ -13,7 +13,7 @@ over it:
   the chain's terms moved to the body's CG and axes, the body's own
   inertia, the corners' springs and dampers (heave, roll, pitch);
 * :func:`spatial_stationary_covariance`: the Lyapunov solution, O(N^3),
-  from the modes (:mod:`~mobman_ros.core.dynamics`; Bartels-Stewart where
+  from the modes (:mod:`~mobman_ros.core.dynamics.modes`; Bartels-Stewart where
   the eigenvectors are ill-conditioned): white base accelerations, or two
   road tracks with the delay between the corners on each and the
   correlation across them; the vehicle at rest on a random road at v = 0.
@@ -34,12 +34,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import kernels
-from .chain import Chain
-from .spatial_spec import BODY_COLUMNS
-from . import dynamics as dynamics_settings
-from .dynamics import DenseDynamics, ModalDynamics, mechanical_modes, mechanical_rate
-from .errors import ModelSpecError, SingularMassMatrixError
+from .. import kernels
+from ..model.chain import Chain
+from ..model.robot import BODY_COLUMNS
+from . import modes as dynamics_settings
+from .modes import DenseDynamics, ModalDynamics, mechanical_modes, mechanical_rate
+from ..errors import ModelSpecError, SingularMassMatrixError
 from .excitation import REST_SPEED, road_noise_intensity
 from .linalg import check_eigenvalues
 from .principal import SpatialPrincipalAxes, principal_axes_3d
@@ -232,7 +232,7 @@ def build_spatial_model(spec, theta, near: SpatialLinearModel | None = None) -> 
     """Linearise a spatial model at joint positions ``theta`` (URDF positions, rad, chain order; (n,) or (..., n)).
 
     ``near``: the model at a nearby pose of the same batch shape (an arm's last), whose modes, if computed, this
-    model's are refined from (:func:`~mobman_ros.core.dynamics.mechanical_modes`).
+    model's are refined from (:func:`~mobman_ros.core.dynamics.modes.mechanical_modes`).
 
     Raises
     ------
@@ -331,12 +331,12 @@ class StateAtSpeed(NamedTuple):
 
     state_space: SpatialStateSpace
     dynamics: ModalDynamics | DenseDynamics  # modal, or dense where the eigenvectors are ill-conditioned
-    felt_rate: float  # 1/s, how fast the mechanical modes the tip feels turn (core.dynamics.mechanical_rate)
+    felt_rate: float  # 1/s, how fast the mechanical modes the tip feels turn (core.dynamics.modes.mechanical_rate)
 
 
 def state_at_speed(model: SpatialLinearModel, speed: float) -> StateAtSpeed:
     """The state space at ``speed`` of a model at one pose, its dynamics (the road's modes appended for a wheeled
-    model, see :mod:`~mobman_ros.core.dynamics`) and the felt rate.
+    model, see :mod:`~mobman_ros.core.dynamics.modes`) and the felt rate.
 
     One compiled pass (:func:`~mobman_ros.core.kernels.modal.state_at_speed`) also refines the model's mechanical
     modes from ``modes_near`` if they are not computed yet, and keeps them on the model; where that does not

@@ -17,15 +17,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
-from .errors import ModelSpecError
+from .. import kernels
+from ..errors import ModelSpecError
 
 
 @dataclass
 class _Step:
     s0: float  # m travelled at the step start (since the last restart)
     s1: float  # m at the step end
-    dynamics: object  # the step's state dynamics (core.dynamics: transition, response)
+    dynamics: object  # the step's state dynamics (core.dynamics.modes: transition, response)
     speed: float  # |v|, m/s
     Phi: np.ndarray
     B_lead: np.ndarray | None = None  # the leading corners' innovation inputs during the step (pose-dependent)
@@ -150,7 +150,7 @@ class DelayLine:
         self.X = Phi @ B_lead
 
     def advance(self, dynamics, Phi: np.ndarray, speed: float, dt: float, B_lead: np.ndarray) -> np.ndarray:
-        """Push one step (``dynamics``: its state's, see :mod:`~mobman_ros.core.dynamics`; ``Phi`` its
+        """Push one step (``dynamics``: its state's, see :mod:`~mobman_ros.core.dynamics.modes`; ``Phi`` its
         transition; ``B_lead`` the leading corners' inputs during it); return X over it by the trapezoid rule, the
         mean of X at its start and at its end (X varies within the step, smoothly: a step is cut where X jumps,
         see :meth:`crossing`).

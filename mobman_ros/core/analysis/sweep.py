@@ -8,8 +8,8 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import ModelSpecError
-from .spatial import spatial_stationary_covariance
+from ..errors import ModelSpecError
+from ..dynamics.spatial import spatial_stationary_covariance
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ def sweep_poses(spec, theta: np.ndarray, speed: float = 0.0, *, chunk: int = 256
     """
     from concurrent.futures import ProcessPoolExecutor
 
-    from ..blas import one_blas_thread
+    from ...blas import one_blas_thread
 
     theta = np.asarray(theta, dtype=float)
     if theta.ndim != 2 or theta.shape[1] != spec.n_links:

@@ -1,6 +1,6 @@
 """Nonstationary covariance of spatial models: the exact step propagator on any base (MODEL.md 5.2, 5.3, 8).
 
-The same scheme as :mod:`~mobman_ros.core.transient` (Van Loan steps with
+The same scheme as :mod:`~mobman_ros.core.planar.transient` (Van Loan steps with
 pose, speed and acceleration held over each step; the mean stepped with
 the same transition), over the spatial builder's state [q, qd, road
 heights under every corner].
@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from . import kernels
+from .. import kernels
 from .excitation import REST_SPEED, modulation_squared_terms
 from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay_columns,
                       delayed_road_intensity, delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
@@ -50,7 +50,7 @@ class SpatialTransientPropagator:
         self._state_key: float | None = None  # |v| of _state
         self._state: StateAtSpeed | None = None
         self._lines: list[DelayLine] = []  # one per DelayGroup of the direction of travel, in their order
-        self._groups: tuple = ()  # the direction's DelayGroups (core.spatial.delay_columns)
+        self._groups: tuple = ()  # the direction's DelayGroups (core.dynamics.spatial.delay_columns)
         self._direction = 1.0
         self._constant: tuple | None = None  # (state, dt in us, (Phi, Qd, gamma)) of the last constant step
         if spec.wheeled:

@@ -18,9 +18,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import kernels
-from .errors import ModelSpecError, SingularMassMatrixError
-from .spec import ModelSpec
+from .. import kernels
+from ..errors import ModelSpecError, SingularMassMatrixError
+from ..model.spec import ModelSpec
 
 # Indices of the prescribed/base coordinates in the full coordinate vector.
 BX, BZ, BTH = 0, 1, 2

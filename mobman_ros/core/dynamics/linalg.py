@@ -9,8 +9,8 @@ import math
 
 import numpy as np
 
-from . import kernels
-from .errors import NoStationaryCovarianceError, NumericalError
+from .. import kernels
+from ..errors import NoStationaryCovarianceError, NumericalError
 
 SINGULAR_LYAPUNOV = "the Lyapunov operator is singular: a mode is undamped, so no stationary covariance exists"
 

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
-from .errors import NumericalError
+from .. import kernels
+from ..errors import NumericalError
 
 
 class _PrincipalVariances:

@@ -34,7 +34,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .chain import Chain, chain_from_links, chain_from_urdf, load_urdf_text, transform
-from .errors import ModelSpecError
+from ..errors import ModelSpecError
 from .spec import (ImuMount, LimitsSpec, ModelSpec, ModulationSpec, RoadSpec, _check_keys, _mapping, _number,
                    _parse_road, parse_imu_mount, parse_limits, parse_model, parse_modulation, read_model_file,
                    vector3)
@@ -324,7 +324,7 @@ def _parse_corners(data: Any, kind: str) -> tuple[CornerSpec, ...]:
 
 def planar_as_chain(planar: ModelSpec) -> SpatialModelSpec:
     """A planar model as the chain model every algorithm takes (MODEL.md sections 2 and 8): its links a chain in the
-    x-z plane (:func:`~mobman_ros.core.chain.chain_from_links`), its body, suspensions and road a vehicle whose
+    x-z plane (:func:`~mobman_ros.core.model.chain.chain_from_links`), its body, suspensions and road a vehicle whose
     corners stand on the centre line, its base accelerations (x, z, pitch) three of the six axes.
 
     Raises
@@ -363,7 +363,7 @@ def parse_any_model(data: Any, base_dir: str | Path = ".", urdf_text: str | None
 def load_any_model(path: str | Path) -> SpatialModelSpec:
     """The chain model of a YAML model file (a path, or the name of a bundled config), planar or URDF; URDF paths are
     relative to the file."""
-    from ..resources import model_file
+    from ...resources import model_file
 
     path = model_file(path)
     return parse_any_model(read_model_file(path), path.resolve().parent)

@@ -39,8 +39,8 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from .errors import CoreError
-from .excitation import GRAVITY
+from ..errors import CoreError
+from ..dynamics.excitation import GRAVITY
 
 #: ISO 8608 classes by the geometric mean of Gd(n0), m^3 (MODEL.md section 4)
 ISO8608 = {"A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6, "E": 4096e-6, "F": 16384e-6, "G": 65536e-6,
@@ -177,7 +177,7 @@ def _corner_geometry(spec, tracks: str | None = None) -> tuple[np.ndarray, np.nd
     the track correlations rho_ij, or with ``tracks`` "same" the same-track pairs' (1, else 0), "cross" the
     cross-track pairs' per unit correlation (1, else 0)."""
     if spec.spatial:
-        from .spatial import road_geometry
+        from ..dynamics.spatial import road_geometry
 
         geometry = road_geometry(spec.vehicle)
         x, rho = geometry.x, geometry.rho
@@ -476,7 +476,7 @@ def estimate_base(accel: np.ndarray, gyro: np.ndarray | None, fs: float,
     """White base acceleration intensities from a base IMU: ``accel`` (n, 3) sample-mean accelerations (m/s^2,
     gravity included: it is a constant), ``gyro`` (n, 3) sample-mean rates (rad/s) or None (linear axes only).
 
-    ``mount`` (:class:`~mobman_ros.core.spec.ImuMount`, default at the root with its axes): where the IMU sits on
+    ``mount`` (:class:`~mobman_ros.core.model.spec.ImuMount`, default at the root with its axes): where the IMU sits on
     the base. Its accelerometer reads G (a + alpha x p) and its gyro G omega (G its axes' rotation from the root's,
     p its position): with independent white axes each reading's level is sum_j G_ij^2 q_j (+ (G [p]x)_ik^2 q_alpha_k
     for the accelerometer), solved per segment for the root's six intensities. Without rates, the angular
@@ -487,7 +487,7 @@ def estimate_base(accel: np.ndarray, gyro: np.ndarray | None, fs: float,
     ExcitationError
         On a signal too short or not finite, or IMU axes that mix the base's so that they cannot be told apart.
     """
-    from .chain import rotation_rpy
+    from ..model.chain import rotation_rpy
 
     accel = np.asarray(accel, dtype=float).reshape(-1, 3)
     low, high = settings.checked_band(fs)

@@ -29,9 +29,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.linalg
 
-from .builder import build_linear_model, modal_frequencies
-from .errors import CoreError
-from .spec import ModelSpec
+from ..planar.builder import build_linear_model, modal_frequencies
+from ..errors import CoreError
+from ..model.spec import ModelSpec
 
 KINDS = ("stiffness", "damping", "mass", "first_moment", "joint_inertia")
 AXES = {"x": 0, "z": 1, "pitch": 2}

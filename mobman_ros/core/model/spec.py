@@ -17,7 +17,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import ModelSpecError
+from ..errors import ModelSpecError
 
 MODEL_KINDS = ("nonwheeled", "quarter_car", "half_car")
 
@@ -528,7 +528,7 @@ def read_model_file(path: str | Path) -> Any:
     """The decoded YAML of a model file (no validation): a path, or the name of a bundled config."""
     import yaml
 
-    from ..resources import model_file
+    from ...resources import model_file
 
     path = model_file(path)
     try:

@@ -29,9 +29,9 @@ import numpy as np
 import scipy.linalg
 
 from .builder import build_linear_model
-from .errors import ModelSpecError
-from .excitation import modulation_envelope
-from .spec import ModelSpec
+from ..errors import ModelSpecError
+from ..dynamics.excitation import modulation_envelope
+from ..model.spec import ModelSpec
 
 #: m, the grid of the road the wheels stand on at the start
 ROAD_GRID = 1e-3

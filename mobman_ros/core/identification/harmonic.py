@@ -192,8 +192,8 @@ def transient_bias(spec, theta, omega: float, axis: str, settle: float, window: 
     axis : "x", "z" or "pitch", the excited base axis.
     settle, window : s, from the shaker's start to the fit window, and the window's length.
     """
-    from .builder import build_linear_model
-    from .statespace import build_state_space
+    from ..planar.builder import build_linear_model
+    from ..planar.statespace import build_state_space
 
     model = build_linear_model(spec, np.asarray(theta, dtype=float))
     ss = build_state_space(model)

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
+from .. import kernels
 from .builder import LinearModel
-from .linalg import expm
-from .excitation import road_noise_intensity
+from ..dynamics.linalg import expm
+from ..dynamics.excitation import road_noise_intensity
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""Identification of dynamic parameter deviations from harmonic tip amplitudes (identify, harmonic)."""
