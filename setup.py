@@ -53,7 +53,7 @@ setup(
         "fleet": ["ray>=2.9", "pyarrow>=14"],
         # pin: pinocchio, the independent reference of the spatial rigid-body terms (tests only)
         "test": ["pytest>=7", "rosbags>=0.10", "colcon-common-extensions", "ros-jazzy-ament-package",
-                 "hypothesis>=6", "pin>=3"],
+                 "hypothesis>=6", "pin>=3", "pytest-xdist>=3"],
     },
     zip_safe=True,
     maintainer="mobman_ros maintainers",

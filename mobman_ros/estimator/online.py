@@ -34,6 +34,8 @@ from ..core.kernels.moments import COVARIANCE, MAJOR, MINOR, VELOCITY_COVARIANCE
 from ..core.dynamics.principal import principal_axes
 from ..core.model.spec import ModelSpec
 from ..core.planar.transient import TransientPropagator
+from .pose import major_and_mean, pose_moved
+from .spatial import SpatialCore
 
 #: m/s and m/s^2: the input limits when neither the model file nor the settings give them
 DEFAULT_MAX_SPEED = 30.0
@@ -286,8 +288,6 @@ class TipVarianceEstimator:
         self._offsets = [float(l.offset) for l in links] or [0.0] * spec.n_links
         self._core = None
         if self._spatial:
-            from .spatial import SpatialCore
-
             ox, oz = self.config.origin
             self._core = SpatialCore(spec, (ox, 0.0, oz), self.config.pose_tolerance, self.config.mode == "stationary")
         self.last_estimate: Estimate | None = None
@@ -568,20 +568,6 @@ def _stationary_memo(spec, model, speed: float) -> _StationaryMemo:
     unit = static_mean_deflection(model, 1.0)[0]
     return _StationaryMemo(model, speed, flat, model.tip_jacobian[0] @ unit, cov.tip_covariance_body_full[0][:2, :2],
                            model.tip_jacobian_body[0][:2] @ unit)
-
-
-def major_and_mean(cov: np.ndarray, mean: np.ndarray | None) -> tuple[float, float]:
-    """sqrt of the largest eigenvalue of ``cov`` and |mean| (0 for None)."""
-    major = float(np.linalg.eigvalsh(cov)[-1])
-    return math.sqrt(max(major, 0.0)), (float(np.linalg.norm(mean)) if mean is not None else 0.0)
-
-
-def pose_moved(theta, angles, tolerance: float) -> bool:
-    """True when a joint of ``theta`` is more than ``tolerance`` (rad) from ``angles`` (the pose in use)."""
-    for a, b in zip(theta, angles):
-        if abs(a - b) > tolerance:
-            return True
-    return False
 
 
 def _first_set(*values):

@@ -22,7 +22,7 @@ from ..core.dynamics.principal import SpatialPrincipalAxes, principal_axes_3d
 from ..core.dynamics.spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, spatial_mean_deflection,
                             spatial_stationary_covariance)
 from ..core.dynamics.spatial_transient import SpatialTransientPropagator
-from .online import major_and_mean, pose_moved
+from .pose import major_and_mean, pose_moved
 
 
 @dataclass(slots=True)
@@ -195,7 +195,7 @@ class SpatialCore:
 
 class _Stationary(NamedTuple):
     """The last stationary solution and what follows from it alone: an arm at rest at a steady speed asks for it
-    again and again (a planar quarter car's stationary update 45 -> 22 us)."""
+    again and again (its gain on the held arm's update: docs/performance.md)."""
 
     model: SpatialLinearModel
     speed: float

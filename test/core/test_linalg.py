@@ -68,7 +68,7 @@ def test_a_long_step_of_a_fast_decaying_system_stays_exact(tmp_path, monkeypatch
     """The full car of the spatial tests over 0.3 s: inside Van Loan's block expm(-A dt) is huge; the step is made
     of halves. Against Qd = X - Phi X Phi^T, A X + X A^T + Q = 0 (exact for constant Q and a Hurwitz A)."""
     from core.test_spatial import SPATIAL_THETA, full_car
-    from mobman_ros.core.dynamics.modes import linalg as linalg
+    from mobman_ros.core.dynamics import linalg
     from mobman_ros.core.dynamics.spatial import build_spatial_model, spatial_state_space
 
     ss = spatial_state_space(build_spatial_model(full_car(tmp_path), SPATIAL_THETA), 1.3)

@@ -512,7 +512,7 @@ def test_ill_conditioned_modes_fall_back_to_the_dense_forms(monkeypatch):
     """Where the eigenvectors are too ill-conditioned to trust (here: all of them, COND_LIMIT = 1), the
     stationary solution (a batch, pose by pose) and the transient steps use Pade and Bartels-Stewart, and agree
     with the modal forms to the Lyapunov equation's own conditioning (see above)."""
-    from mobman_ros.core.dynamics.modes import modes as dynamics
+    from mobman_ros.core.dynamics import modes as dynamics
     from mobman_ros.core.model.robot import load_any_model
     from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagator
 

@@ -153,7 +153,7 @@ def test_modes_too_ill_conditioned_for_the_state_step_densely(tmp_path, monkeypa
     columns are added to V_m's), a step at the next pose of a moving arm keeps the refined mechanical modes, usable,
     and steps densely; with the limit below both, the mechanical modes are not usable either (nothing is refined
     from them). Either way the covariance equals that of a propagator fed freshly decomposed models."""
-    from mobman_ros.core.dynamics.modes import modes as dynamics
+    from mobman_ros.core.dynamics import modes as dynamics
     from mobman_ros.core.dynamics.spatial import build_spatial_model, state_at_speed
 
     spec = full_car(tmp_path)

@@ -164,8 +164,8 @@ class SpatialTransientPropagator:
 
     def _constant_step(self, state: StateAtSpeed, speed: float, dt: float) -> tuple:
         """(Phi, Qd, gamma) of a step of ``dt`` s whose noise intensity is constant, kept while the state (pose and
-        speed) and the step's length repeat, as they do for an arm held at a steady speed (a planar quarter car's
-        estimator update 53 -> 21 us). dt is keyed to 1 us: epoch stamps in float seconds carry 0.24 us of
+        speed) and the step's length repeat, as they do for an arm held at a steady speed (its gain on the held
+        arm's update: docs/performance.md). dt is keyed to 1 us: epoch stamps in float seconds carry 0.24 us of
         rounding, so equal steps differ there."""
         key = round(dt * 1e6)
         if self._constant is not None and self._constant[0] is state and self._constant[1] == key:
