@@ -38,7 +38,7 @@ class SweepResult:
     principal_variances_body: np.ndarray
 
 
-def sweep_poses(spec, theta: np.ndarray, speed: float = 0.0, *, chunk: int = 256,
+def sweep_poses(spec, theta: np.ndarray, speed: float = 0.0, *, chunk: int = 2048,
                 progress: Callable[[int, int], None] | None = None, workers: int | None = None) -> SweepResult:
     """Stationary covariance at every pose: batches of ``chunk`` poses on worker processes (numpy's small batched
     operations hold the GIL).

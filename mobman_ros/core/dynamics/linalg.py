@@ -15,6 +15,21 @@ from ..errors import NoStationaryCovarianceError, NumericalError
 SINGULAR_LYAPUNOV = "the Lyapunov operator is singular: a mode is undamped, so no stationary covariance exists"
 
 
+def damping_is_definite(C: np.ndarray) -> bool:
+    """True when C is positive definite: with D and K positive definite every mode is then damped.
+
+    (The energy strictly decreases for any motion, so the mechanical system is
+    asymptotically stable; the road states are decoupled and decay at
+    alpha |v|.) Saves the batched eigenvalue check in sweeps.
+    """
+    C = np.asarray(C, dtype=float)
+    try:
+        np.linalg.cholesky(C)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
 def solve_lyapunov_batched(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """Solve A P + P A^T + Q = 0 for symmetric P, batched over leading axes.
 

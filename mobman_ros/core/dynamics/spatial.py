@@ -41,7 +41,7 @@ from . import modes as dynamics_settings
 from .modes import DenseDynamics, ModalDynamics, mechanical_modes, mechanical_rate
 from ..errors import ModelSpecError, SingularMassMatrixError
 from .excitation import REST_SPEED, road_noise_intensity
-from .linalg import check_eigenvalues
+from .linalg import check_eigenvalues, damping_is_definite, solve_lyapunov_batched
 from .principal import SpatialPrincipalAxes, principal_axes_3d
 
 
@@ -652,6 +652,8 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
     if spec.wheeled and abs(speed) <= REST_SPEED:
         return spatial_covariance_from_state(model, rest_state_covariance(model))
     ss = spatial_state_space(model, speed)
+    if _small_and_damped(model, ss, speed):
+        return spatial_covariance_from_state(model, _direct_stationary_state(model, ss, speed))
     modes, ok = model.mechanical_modes
     if spec.wheeled:
         P, road_ok = _steady_road_state(model, ss, modes, speed)
@@ -664,6 +666,32 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
             one = ss.pose(p)
             P[p] = stationary_state(spec, one, speed, DenseDynamics(one.A))
     return spatial_covariance_from_state(model, P.reshape(ss.A.shape))
+
+
+#: states up to which the stationary state is solved directly over its symmetric unknowns (no modes): the
+#: planar chains' 4 to 8 states and a quarter-car arm of three joints (the gain: docs/performance.md)
+DIRECT_STATES = 10
+
+
+def _small_and_damped(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> bool:
+    """Whether the direct solve serves: a small state, every mode damped (the damping matrix definite, with the
+    mass and stiffness matrices), and a noise intensity without delays (a shaken base, or no corner behind
+    another)."""
+    spec = model.spec
+    return (ss.A.shape[-1] <= DIRECT_STATES and damping_is_definite(model.damping)
+            and (not spec.wheeled or not delay_columns(spec.vehicle, speed).corner.size))
+
+
+def _direct_stationary_state(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> np.ndarray:
+    """P of A P + P A^T + Q = 0 by the direct solve (:func:`~mobman_ros.core.dynamics.linalg.solve_lyapunov_batched`)
+    where :func:`_small_and_damped` holds."""
+    spec = model.spec
+    B = ss.noise_inputs
+    if spec.wheeled:
+        Q = delayed_road_intensity(spec.vehicle, B, speed, np.zeros(B.shape[:-1] + (0,)))
+    else:
+        Q = (B * np.asarray(spec.intensities)) @ np.swapaxes(B, -1, -2)
+    return solve_lyapunov_batched(ss.A, Q)
 
 
 def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: ModalDynamics,

@@ -18,7 +18,7 @@ from ..kernels.moments import ANGLE, COVARIANCE, FINITE, MAJOR, MEAN, MINOR, VEL
 from .builder import LinearModel
 from ..errors import ModelSpecError, NoStationaryCovarianceError, NumericalError
 from ..dynamics.excitation import REST_SPEED
-from ..dynamics.linalg import SINGULAR_LYAPUNOV, check_hurwitz, solve_lyapunov_batched
+from ..dynamics.linalg import SINGULAR_LYAPUNOV, check_hurwitz, damping_is_definite, solve_lyapunov_batched
 from ..dynamics.principal import PrincipalAxes, principal_axes
 from .statespace import (build_state_space, noise_intensity, noise_weights, rest_state_map, road_height_covariance,
                          state_space_inputs, steady_delayed_gain)
@@ -216,21 +216,6 @@ def stationary_covariance(model: LinearModel, speed: float = 0.0) -> CovarianceR
         # some coordinate is undamped: only the eigenvalues can tell whether coupling damps every mode
         check_hurwitz(ss.A, f"model {spec.name or spec.model!r}")
     return result_from_state_covariance(model, solve_lyapunov_batched(ss.A, Q))  # exactly symmetric
-
-
-def damping_is_definite(C: np.ndarray) -> bool:
-    """True when C is positive definite: with D and K positive definite every mode is then damped.
-
-    (The energy strictly decreases for any motion, so the mechanical system is
-    asymptotically stable; the road states are decoupled and decay at
-    alpha |v|.) Saves the batched eigenvalue check in sweeps.
-    """
-    C = np.asarray(C, dtype=float)
-    try:
-        np.linalg.cholesky(C)
-    except np.linalg.LinAlgError:
-        return False
-    return True
 
 
 def static_mean_deflection(model: LinearModel, forward_accel: float) -> np.ndarray:
