@@ -86,8 +86,24 @@ def spatial_full_car(tmp_path_factory, half_car):
                                                   body, corners, road), path)
 
 
+@pytest.fixture(scope="module")
+def quarter_car_chain(quarter_car):
+    """The planar quarter car as the chain model the node loads it into (a kept constant step, a direct solve)."""
+    from mobman_ros.core.model.robot import planar_as_chain
+
+    return planar_as_chain(quarter_car)
+
+
+@pytest.fixture(scope="module")
+def nonwheeled_chain(nonwheeled):
+    from mobman_ros.core.model.robot import planar_as_chain
+
+    return planar_as_chain(nonwheeled)
+
+
 @pytest.mark.parametrize("mode", ["transient", "stationary"])
-@pytest.mark.parametrize("model", ["quarter_car", "half_car", "nonwheeled", "spatial_full_car"])
+@pytest.mark.parametrize("model", ["quarter_car", "half_car", "nonwheeled", "spatial_full_car", "quarter_car_chain",
+                                   "nonwheeled_chain"])
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seq=events())
 def test_any_input_sequence_is_survived(request, model, mode, seq):
