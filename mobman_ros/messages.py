@@ -315,8 +315,8 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
     ])
 
 
-# The quaternions are written out here, not taken from scipy's Rotation: a spatial estimate's three payloads
-# 100 -> 35 us, ~8 % of a UR5e node's update (checked against scipy in test_messages)
+# The quaternions are written out here, not taken from scipy's Rotation, whose per-call cost is a sizeable part of a
+# node's update (the gain: docs/performance.md; checked against scipy in test_messages)
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     """(x, y, z, w), w >= 0, of a rotation matrix orthonormal to rounding (the chain's, eigh's axes): Shepperd's
     method, from the largest of the four squared components."""

@@ -66,8 +66,7 @@ def stamped_doubles_batch(sec: np.ndarray, nanosec: np.ndarray, frame_id: str, v
     covariance), TwistWithCovarianceStamped 42, Vector3Stamped 3: ``values``
     is (n, that many). One header is laid out for the batch and copied into
     every row; the stamps and the values are written over it as arrays.
-    (mobman-process 1.67x faster with --jobs 2, 1.45x with --jobs 1, than
-    building and serialising rosbags messages: measured, the README's table.)
+    (Faster than building and serialising rosbags messages; the gain: docs/performance.md.)
 
     Raises
     ------

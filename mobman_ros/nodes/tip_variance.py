@@ -229,7 +229,7 @@ class TipVarianceNode(Node):
         if source.waiting:
             self.create_subscription(String, p["robot_description_topic"], self._on_robot_description, LATCHED)
         # the fast inputs arrive as CDR bytes and are read by the bag's decoders (the fields the estimator uses):
-        # rclpy's conversion to message objects took 124 us an Odometry and 33 us a JointState, these 3-4 us
+        # rclpy's conversion to message objects costs far more (docs/performance.md)
         self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, SENSOR_IN, raw=True)
         if wheeled:
             self.create_subscription(Odometry, p["odom_topic"], self._on_odometry, SENSOR_IN, raw=True)

@@ -40,7 +40,7 @@ class _ProductQueue:
     steps (the line's window holds L / (v dt) steps), which dropped the joint states that queued meanwhile.
 
     The products are compiled (kernels.product, kernels.chain_apply): numpy's matmul costs more per call at these
-    sizes (a UR5e full car's transient step 0.94x).
+    sizes (the gain: docs/performance.md).
     """
 
     BLOCK = 32
@@ -179,7 +179,7 @@ class DelayLine:
 def split_step(dt: float, cuts) -> list[float]:
     """Lengths of the pieces of a step of ``dt`` s cut at the times in ``cuts`` (None, or outside (0, dt): ignored)."""
     inside = sorted({c for c in cuts if c is not None and 1e-12 * dt < c < dt * (1.0 - 1e-12)})
-    if not inside:  # the step whole, as nearly every step is: a UR5e full car's transient step 0.987x
+    if not inside:  # the step whole, as nearly every step is
         return [dt]
     edges = [0.0] + inside + [dt]
     return [b - a for a, b in zip(edges[:-1], edges[1:])]

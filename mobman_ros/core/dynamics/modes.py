@@ -159,9 +159,8 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
     """Modes of (..., N, N) A and (...,) where they are usable (False: use :class:`DenseDynamics` there).
 
     ``near``: the usable modes of a nearby matrix of the same batch shape (the arm's last pose), refined into
-    A's by :func:`~mobman_ros.core.kernels.modal.refined_modes` where that converges (a UR5e full car's
-    stationary update at the next pose of a panning arm 331 -> 277 us; a transient step 443 -> 399 us, the delay
-    line's products applied to columns included);
+    A's by :func:`~mobman_ros.core.kernels.modal.refined_modes` where that converges (the gain:
+    docs/performance.md);
     elsewhere, and without ``near``, LAPACK's dgeev.
     """
     batch, n = A.shape[:-2], A.shape[-1]
@@ -192,7 +191,7 @@ def _eigendecomposed(flat: np.ndarray) -> tuple[np.ndarray, ...]:
     P, n = flat.shape[:2]
     wr, wi, vr = np.empty((P, n)), np.empty((P, n)), np.empty((P, n, n))
     converged = np.empty(P, dtype=bool)
-    for p in range(P):  # LAPACK's own eig, not numpy's wrapper: a UR5e full car's stationary update 340 -> 315 us
+    for p in range(P):  # LAPACK's own eig, not numpy's wrapper, whose per-call checks cost more (docs/performance.md)
         wr[p], wi[p], _, vr[p], info = dgeev(flat[p], compute_vl=0)
         converged[p] = info == 0
     return kernels.real_modes(wr, wi, vr, converged, COND_LIMIT)

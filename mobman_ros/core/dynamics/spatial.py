@@ -122,7 +122,7 @@ class _PoseFreeTerms:
     mount: np.ndarray  # (4, 4) the chain root in the body frame (a shaken base: I)
 
 
-@lru_cache(maxsize=16)  # a stationary update at a new pose 540 -> 430 us (UR5e full car, measured)
+@lru_cache(maxsize=16)  # pose-free, asked at every new pose (the gain: docs/performance.md)
 def _pose_free_terms(spec) -> _PoseFreeTerms:
     n = spec.n_links
     body = [BODY_COLUMNS[c] for c in spec.base_coordinates]
@@ -208,7 +208,7 @@ class SpatialLinearModel:
     def batch_shape(self) -> tuple[int, ...]:
         return self.theta.shape[:-1]
 
-    @cached_property  # an eigendecomposition per pose, not per speed: a transient step 0.6 -> 0.2 ms (UR5e full car)
+    @cached_property  # an eigendecomposition per pose, not per speed (docs/performance.md)
     def mechanical_modes(self) -> tuple[ModalDynamics, np.ndarray]:
         """Modes of the mechanical states [q, qd] (the pose's, at any speed) and where they are usable."""
         return mechanical_modes(self.mechanical_matrix, self.modes_near)
@@ -340,8 +340,8 @@ def state_at_speed(model: SpatialLinearModel, speed: float) -> StateAtSpeed:
 
     One compiled pass (:func:`~mobman_ros.core.kernels.modal.state_at_speed`) also refines the model's mechanical
     modes from ``modes_near`` if they are not computed yet, and keeps them on the model; where that does not
-    converge, they are decomposed afresh. A UR5e full car's transient step at the next pose of a panning arm:
-    0.95x the time of the four calls apart (state space, modes, road modes, felt rate).
+    converge, they are decomposed afresh. One pass costs less than the four calls
+    apart (state space, modes, road modes, felt rate; docs/performance.md).
 
     Raises
     ------
@@ -387,8 +387,8 @@ def _state(model, refined, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate
 def state_at_pose(spec, theta, speed: float, near: SpatialLinearModel | None) -> tuple[SpatialLinearModel,
                                                                                        StateAtSpeed]:
     """:func:`build_spatial_model` at one pose ``theta`` and :func:`state_at_speed`, in one compiled pass where
-    ``near`` (the last pose's model) has usable modes to refine from (a UR5e full car's transient step at the next
-    pose of a panning arm: 0.97-0.98x the time of the two apart); else the two apart.
+    ``near`` (the last pose's model) has usable modes to refine from (the gain: docs/performance.md); else the two
+    apart.
 
     Raises
     ------
@@ -449,7 +449,7 @@ class RoadGeometry:
     delays: dict  # direction of travel (+1, -1) -> its DelayColumns
 
 
-@lru_cache(maxsize=16)  # 20 us a call, one per part of a transient step of ~200 us (UR5e full car, measured)
+@lru_cache(maxsize=16)  # pose-free, asked by every part of a transient step (docs/performance.md)
 def road_geometry(vehicle) -> RoadGeometry:
     x = np.array([corner.x for corner in vehicle.corners])
     track = np.array([corner.track for corner in vehicle.corners])
@@ -501,8 +501,8 @@ def delayed_road_step(dynamics, vehicle, B: np.ndarray, speed: float, responses:
                       accel: float) -> tuple[np.ndarray, np.ndarray]:
     """One step of ``t`` s of one pose's state covariance and mean: Phi P Phi^T + Qd and Phi mean + gamma accel
     (``dynamics``: the state's, modal or dense; ``Phi``, ``gamma`` its step), Qd the integral of its
-    :func:`delayed_road_intensity`. From the modes in one compiled pass, without forming the intensity (a UR5e
-    full car's transient step 330 -> 316 us; with the covariance's step in the same pass 0.99x)."""
+    :func:`delayed_road_intensity`. From the modes in one compiled pass, without forming the intensity (the gain:
+    docs/performance.md)."""
     if not isinstance(dynamics, ModalDynamics):
         Qd = dynamics.noise(delayed_road_intensity(vehicle, B, speed, responses), t)
         return kernels.propagate(P, mean, Phi, Qd, gamma, float(accel))
@@ -700,7 +700,7 @@ def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: M
     modal form was usable (elsewhere P is not computed).
 
     One kernel pass, not the road's modes, the intensity and the Lyapunov solution called apart
-    (:func:`state_modes`, :func:`stationary_state`): a UR5e full car's stationary update 534 -> 461 us.
+    (the gain: docs/performance.md).
     """
     vehicle = model.spec.vehicle
     q = road_noise_intensity(vehicle.road, speed)

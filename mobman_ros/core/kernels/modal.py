@@ -25,7 +25,7 @@ def _condition_ok(V, W, limit):
     for j in range(n):
         sv = 0.0
         sw = 0.0
-        # |z| as sqrt(re^2 + im^2), not hypot (it overflows only far beyond limit): the refinement 58 -> 52 us
+        # |z| as sqrt(re^2 + im^2), not hypot (it overflows only far beyond limit; the gain: docs/performance.md)
         for i in range(n):
             v, w = V[i, j], W[i, j]
             sv += np.sqrt(v.real * v.real + v.imag * v.imag)
@@ -228,7 +228,7 @@ def _mode_blocks(lam):
 def _real_basis(lam, V):
     """The modes' real basis Vr, V = Vr T: a pair's vectors (:func:`_pair_at`) as Re v, Im v, so
     T = [[1, 1], [i, -i]] on the pair; a real mode's as Re v (T = 1). The N^3 products that follow are then real,
-    a quarter of the arithmetic of complex ones (a UR5e full car's transient step 0.98x)."""
+    a quarter of the arithmetic of complex ones."""
     N = lam.size
     Vr = np.empty((N, N))
     j = 0

@@ -132,7 +132,7 @@ class SpatialModelSpec:
     def n_links(self) -> int:
         return self.chain.n_joints
 
-    # derived once: a spatial update asks for the coordinates several times (a UR5e full car's transient step 0.98x)
+    # derived once: a spatial update asks for the coordinates several times (docs/performance.md)
     @cached_property
     def flexible_joints(self) -> tuple[SpatialJointSpec, ...]:
         return tuple(j for j in self.joints if not j.rigid)
