@@ -223,8 +223,7 @@ _USABLE.flags.writeable = False
 def _usable_modes(model: SpatialLinearModel | None) -> ModalDynamics | None:
     """``model``'s modes if they are already computed (this does not compute them) and usable at every pose."""
     computed = None if model is None else vars(model).get("mechanical_modes")  # cached_property's slot
-    # count_nonzero, not .all(): 0.4 against 1.3 us on one pose's 0-d flag (with the same in mechanical_modes, a
-    # UR5e full car's transient step 0.98x)
+    # count_nonzero, not .all(): the cheaper call on one pose's 0-d flag (docs/performance.md)
     return computed[0] if computed is not None and np.count_nonzero(computed[1]) == computed[1].size else None
 
 
@@ -269,8 +268,7 @@ def _linear_model(spec, theta, D, A, fwd, base, J, J_body, tip, points, status, 
     terms = _pose_free_terms(spec)
     batch = theta.shape[:-1]
     f = terms.free.size
-    # one pose: the arrays themselves, not reshapes; with ModalDynamics' views for one system, a UR5e full car's
-    # transient step 0.97x (separate processes interleaved, the quiet rounds of fourteen)
+    # one pose: the arrays themselves, not reshapes (with ModalDynamics' views for one system; docs/performance.md)
     if not batch:
         return SpatialLinearModel(spec, theta, spec.coordinates, D[0], terms.damping, terms.stiffness, A[0],
                                   terms.road_stiffness_inputs, terms.road_damping_inputs, fwd[0], base[0], J[0],

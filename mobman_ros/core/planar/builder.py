@@ -138,7 +138,7 @@ class _ChainData:
     coordinates: tuple[str, ...]
 
 
-@lru_cache(maxsize=64)  # an update at a new pose 81 -> 69 us (quarter car, stationary, measured)
+@lru_cache(maxsize=64)  # pose-free, asked at every new pose (docs/performance.md)
 def _chain_data(spec: ModelSpec) -> _ChainData:
     def arr(attr: str) -> np.ndarray:
         return np.array([getattr(link, attr) for link in spec.links], dtype=float)
@@ -212,7 +212,7 @@ def build_linear_model(spec: ModelSpec, theta: np.ndarray | list | tuple, *,
         tip_position=joint_pos[:, -1, :], joint_positions=joint_pos)
 
 
-@lru_cache(maxsize=64)  # an update at a new pose 84 -> 69 us (quarter car, stationary, measured)
+@lru_cache(maxsize=64)  # pose-free, asked at every new pose (docs/performance.md)
 def _pose_independent(spec: ModelSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """K, C and the road input vectors f_d, f_v: they do not depend on the pose.
 

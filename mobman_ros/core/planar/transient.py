@@ -219,7 +219,7 @@ class TransientPropagator:
         rounding, so equal steps differ there.
         """
         key = (self._cache_key, round(dt * 1e6))
-        if key != self._step_key:  # kept: an arm at rest at a steady speed, an update 31 -> 9 us (quarter car)
+        if key != self._step_key:  # kept: an arm at rest at a steady speed (docs/performance.md)
             self._step = van_loan_with_input(ss.A[0], noise_intensity(self.model, ss, speed)[0], ss.accel_input[0], dt)
             self._step_key = key
         return self._step
