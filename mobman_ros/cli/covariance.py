@@ -10,7 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..core.dynamics.principal import principal_axes
+from ..core.dynamics.principal import plane_principal_axes
 from ..core.dynamics.spatial import spatial_stationary_covariance
 from .common import CliError, add_model_argument, load_model_or_exit, parse_pose, run
 
@@ -88,15 +88,11 @@ def covariance_report(spec, theta: list[float], speed: float, sigma: float) -> d
     return report
 
 
-#: a planar chain's in-plane rows of a 6x6 pose covariance: x, z and rot y (rot y = -(planar angle))
-PLANE_ROWS = [0, 2, 4]
-
-
 def plane_view(pose_covariance: np.ndarray, sigma: float) -> dict:
-    """The in-plane figures of a planar chain's (6, 6) tip pose covariance."""
-    block = pose_covariance[np.ix_(PLANE_ROWS[:2], PLANE_ROWS[:2])]
-    axes = principal_axes(block)
-    return {"tip_covariance": block.tolist(), "rotation_variance": float(pose_covariance[4, 4]),
+    """The in-plane figures of a planar chain's (6, 6) tip pose covariance (x, z at 0 and 2, the rotation about -y
+    at rot y, 4)."""
+    axes = plane_principal_axes(pose_covariance[:3, :3])
+    return {"tip_covariance": pose_covariance[:3:2, :3:2].tolist(), "rotation_variance": float(pose_covariance[4, 4]),
             "variances": axes.variances.tolist(), "major_axis_angle": float(axes.major_axis_angle),
             "ellipse_semi_axes": axes.ellipse_semi_axes(sigma).tolist()}
 

@@ -115,10 +115,9 @@ def _main(argv: Sequence[str] | None) -> int:
     # one schema for every model (mobman-covariance's names); a planar chain's in-plane major axis beside it
     plane = {}
     if spec.plane:
-        from ..core.dynamics.principal import principal_axes
+        from ..core.dynamics.principal import plane_principal_axes
 
-        plane["plane_major_axis_angle"] = principal_axes(
-            result.tip_covariance[:, ::2, ::2]).major_axis_angle.reshape(shape)
+        plane["plane_major_axis_angle"] = plane_principal_axes(result.tip_covariance).major_axis_angle.reshape(shape)
     np.savez_compressed(
         args.output, axis_names=np.array(list(axes)), theta=result.theta.reshape(shape + (spec.n_links,)),
         coordinates=np.array(result.coordinates), speed=args.speed,

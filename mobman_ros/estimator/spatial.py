@@ -168,12 +168,8 @@ class SpatialCore:
             last = self._stationary
             if last is None or last.model is not model or last.speed != speed:
                 last = self._stationary = _stationary(self.spec, model, speed)
-            self._last_speed = speed
-            cov = last.covariance
-            return SpatialEstimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, last.unit_mean * accel,
-                                   cov.tip_pose_covariance, cov.tip_twist_covariance, cov.tip_pose_covariance_body,
-                                   last.unit_body_mean * accel, last.principal, pose.joint_positions,
-                                   time.perf_counter() - t0)
+            cov, principal = last.covariance, last.principal
+            mean, body_mean = last.unit_mean * accel, last.unit_body_mean * accel
         else:
             if self._prop is None or gap is None:
                 self._prop = SpatialTransientPropagator(self.spec)
@@ -184,12 +180,12 @@ class SpatialCore:
                 for _ in range(n_sub):
                     self._prop.step(gap / n_sub, pose.array, step_speed, accel, model=model)
             cov = self._prop.result()
+            principal = principal_axes_3d(cov.tip_pose_covariance[:3, :3])
             mean_q = self._prop.mean[:model.n_free]
+            mean, body_mean = model.tip_jacobian @ mean_q, model.tip_jacobian_body[:3] @ mean_q
         self._last_speed = speed
-        position = cov.tip_pose_covariance[:3, :3]
-        return SpatialEstimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, model.tip_jacobian @ mean_q,
-                               cov.tip_pose_covariance, cov.tip_twist_covariance, cov.tip_pose_covariance_body,
-                               model.tip_jacobian_body[:3] @ mean_q, principal_axes_3d(position),
+        return SpatialEstimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, mean, cov.tip_pose_covariance,
+                               cov.tip_twist_covariance, cov.tip_pose_covariance_body, body_mean, principal,
                                pose.joint_positions, time.perf_counter() - t0)
 
 

@@ -87,6 +87,15 @@ def test_sweep_writes_npz_and_plot(tmp_path):
     assert data["principal_variances"].shape == (37, 3, 3) and data["principal_axes"].shape == (37, 3, 3, 3)
     assert data["tip_covariance"].shape == (37, 3, 3, 3) and data["plane_major_axis_angle"].shape == (37, 3)
     assert png.stat().st_size > 10000
+    # the in-plane major axis against the planar builder's (an independent formulation of the same arm)
+    from mobman_ros.core.model.spec import load_model
+    from mobman_ros.core.planar.builder import build_linear_model
+    from mobman_ros.core.planar.covariance import stationary_covariance
+
+    planar = load_model(CONFIG / "nonwheeled_two_link.yaml")
+    for i, j in ((5, 0), (20, 1), (30, 2)):
+        ref = stationary_covariance(build_linear_model(planar, data["theta"][i, j])).principal
+        assert data["plane_major_axis_angle"][i, j] == pytest.approx(float(ref.major_axis_angle[0]), abs=1e-9)
     # the thesis: at shoulder 90 deg, elbow 0, the arm moves as a rigid body: no vibration
     i = int(np.argmin(np.abs(data["axis_elbow"])))
     assert data["principal_variances"][i, 2, 0] < 1e-6 * data["principal_variances"][:, 0, 0].max()

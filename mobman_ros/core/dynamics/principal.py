@@ -100,6 +100,12 @@ def principal_axes(cov: np.ndarray) -> PrincipalAxes:
     return PrincipalAxes(variances.reshape(batch + (2,)), angle.reshape(batch))
 
 
+def plane_principal_axes(position_covariance: np.ndarray) -> PrincipalAxes:
+    """Principal axes in the x-z plane of a planar chain's (..., 3, 3) tip position covariances (x, y, z; the chain
+    lies in the plane, so its y row and column are zero): the (x, z) block's, its major axis from +x toward +z."""
+    return principal_axes(np.asarray(position_covariance)[..., ::2, ::2])
+
+
 def _unit_circle(n: int) -> np.ndarray:
     t = np.linspace(0.0, 2.0 * np.pi, n)
     return np.stack([np.cos(t), np.sin(t)], axis=-1)

@@ -611,13 +611,23 @@ def rest_state_covariance(model: SpatialLinearModel) -> np.ndarray:
     return np.broadcast_to(C0 @ heights @ C0.T, model.batch_shape + (2 * f + c,) * 2).copy()
 
 
+def undelayed_intensity(spec, ss: SpatialStateSpace, speed: float) -> np.ndarray:
+    """(..., N, N) Q of a noise whose intensity needs no delay terms: a shaken base's six accelerations, B W B^T,
+    or the road under corners none of which trails another (:func:`delayed_road_intensity` with no delay column;
+    zero at rest, where the road brings nothing new)."""
+    B = ss.noise_inputs
+    if not spec.wheeled:
+        return (B * np.asarray(spec.intensities)) @ np.swapaxes(B, -1, -2)
+    v = speed if abs(speed) > REST_SPEED else 0.0
+    return delayed_road_intensity(spec.vehicle, B, v, np.zeros(B.shape[:-1] + (0,)))
+
+
 def stationary_state(spec, ss: SpatialStateSpace, speed: float, dynamics) -> np.ndarray:
     """P of A P + P A^T + Q = 0 over ``dynamics`` (modal, batched or not, or dense)."""
     if spec.wheeled:
         Q = road_noise_intensity_matrix(spec.vehicle, ss, speed, dynamics)
     else:
-        B = ss.noise_inputs
-        Q = (B * np.asarray(spec.intensities)) @ np.swapaxes(B, -1, -2)
+        Q = undelayed_intensity(spec, ss, speed)
     if not Q.any():
         return np.zeros_like(ss.A)
     dynamics.check_stable(f"model {spec.name or spec.model!r}")
@@ -683,13 +693,7 @@ def _small_and_damped(model: SpatialLinearModel, ss: SpatialStateSpace, speed: f
 def _direct_stationary_state(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> np.ndarray:
     """P of A P + P A^T + Q = 0 by the direct solve (:func:`~mobman_ros.core.dynamics.linalg.solve_lyapunov_batched`)
     where :func:`_small_and_damped` holds."""
-    spec = model.spec
-    B = ss.noise_inputs
-    if spec.wheeled:
-        Q = delayed_road_intensity(spec.vehicle, B, speed, np.zeros(B.shape[:-1] + (0,)))
-    else:
-        Q = (B * np.asarray(spec.intensities)) @ np.swapaxes(B, -1, -2)
-    return solve_lyapunov_batched(ss.A, Q)
+    return solve_lyapunov_batched(ss.A, undelayed_intensity(model.spec, ss, speed))
 
 
 def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: ModalDynamics,

@@ -25,8 +25,9 @@ import numpy as np
 from .. import kernels
 from .excitation import REST_SPEED, modulation_squared_terms
 from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay_columns,
-                      delayed_road_intensity, delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
-                      spatial_mean_deflection, spatial_stationary_covariance, state_at_pose, state_at_speed)
+                      delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
+                      spatial_mean_deflection, spatial_stationary_covariance, state_at_pose, state_at_speed,
+                      undelayed_intensity)
 from .delay import DelayLine, checked_step, delay_pieces, split_step
 
 
@@ -52,7 +53,7 @@ class SpatialTransientPropagator:
         self._lines: list[DelayLine] = []  # one per DelayGroup of the direction of travel, in their order
         self._groups: tuple = ()  # the direction's DelayGroups (core.dynamics.spatial.delay_columns)
         self._direction = 1.0
-        self._constant: tuple | None = None  # (state, dt in us, (Phi, Qd, gamma)) of the last constant step
+        self._constant: tuple | None = None  # (state, dt to 1 us, (Phi, Qd, gamma)) of the last constant step
         if spec.wheeled:
             self._n_corners = len(spec.vehicle.corners)
 
@@ -129,9 +130,8 @@ class SpatialTransientPropagator:
         state = self._prepare(theta, speed, model)
         ss, dynamics = state.state_space, state.dynamics
         if self.spec.modulation is not None:
-            B = ss.noise_inputs
             Phi, gamma = dynamics.discretize(dt, ss.accel_input)
-            Q = (B * np.asarray(self.spec.intensities)) @ B.T
+            Q = undelayed_intensity(self.spec, ss, speed)
             # Omega(t)^2 = sum w e^{-r t}: each term is the noise integral of A + r/2 I, weighted at the step's end
             Qd = sum(weight * math.exp(-rate * (self.time + dt)) * dynamics.shifted(0.5 * rate).noise(Q, dt)
                      for weight, rate in modulation_squared_terms(self.spec.modulation))
@@ -166,19 +166,13 @@ class SpatialTransientPropagator:
         """(Phi, Qd, gamma) of a step of ``dt`` s whose noise intensity is constant, kept while the state (pose and
         speed) and the step's length repeat, as they do for an arm held at a steady speed (its gain on the held
         arm's update: docs/performance.md). dt is keyed to 1 us: epoch stamps in float seconds carry 0.24 us of
-        rounding, so equal steps differ there."""
-        key = round(dt * 1e6)
+        rounding, so equal steps differ there (a step shorter than that keys itself)."""
+        key = round(dt, 6) or dt
         if self._constant is not None and self._constant[0] is state and self._constant[1] == key:
             return self._constant[2]
         ss, dynamics = state.state_space, state.dynamics
-        B = ss.noise_inputs
         Phi, gamma = dynamics.discretize(dt, ss.accel_input)
-        if not self.spec.wheeled:
-            Q = (B * np.asarray(self.spec.intensities)) @ B.T
-        else:  # at rest the road brings nothing new
-            v = speed if abs(speed) > REST_SPEED else 0.0
-            Q = delayed_road_intensity(self.spec.vehicle, B, v, np.zeros(B.shape[:-1] + (0,)))
-        step = (Phi, dynamics.noise(Q, dt), gamma)
+        step = (Phi, dynamics.noise(undelayed_intensity(self.spec, ss, speed), dt), gamma)
         self._constant = (state, key, step)
         return step
 
