@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -89,8 +89,10 @@ def sweep_poses(spec, theta: np.ndarray, speed: float = 0.0, *, chunk: int = 204
     finally:
         if pool is not None:
             pool.shutdown()
-    var, axes, jc, tc, vb = (np.concatenate(p, axis=0) for p in zip(*parts))
-    return SweepResult(theta, spec.coordinates, var, axes, np.diagonal(jc, axis1=1, axis2=2).copy(), jc, tc, vb)
+    whole = _Part(*(np.concatenate(arrays, axis=0) for arrays in zip(*parts)))
+    return SweepResult(theta, spec.coordinates, whole.principal_variances, whole.principal_axes,
+                       np.diagonal(whole.joint_covariance, axis1=1, axis2=2).copy(), whole.joint_covariance,
+                       whole.tip_covariance, whole.principal_variances_body)
 
 
 def pose_grid(spec, axes: dict[str, np.ndarray], hold: np.ndarray) -> np.ndarray:
@@ -108,8 +110,18 @@ def pose_grid(spec, axes: dict[str, np.ndarray], hold: np.ndarray) -> np.ndarray
     return theta
 
 
-def _chunk(spec, theta: np.ndarray, speed: float) -> tuple:
+class _Part(NamedTuple):
+    """One batch's share of a :class:`SweepResult` (what a worker process sends back)."""
+
+    principal_variances: np.ndarray
+    principal_axes: np.ndarray
+    joint_covariance: np.ndarray
+    tip_covariance: np.ndarray
+    principal_variances_body: np.ndarray
+
+
+def _chunk(spec, theta: np.ndarray, speed: float) -> _Part:
     """The stationary solution of a batch of poses."""
     cov = spatial_stationary_covariance(spec, theta, speed)
-    p, pb = cov.principal, cov.principal_body
-    return p.variances, p.axes, cov.joint_covariance, cov.tip_covariance, pb.variances
+    return _Part(cov.principal.variances, cov.principal.axes, cov.joint_covariance, cov.tip_covariance,
+                 cov.principal_body.variances)
