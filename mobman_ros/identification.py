@@ -1,11 +1,14 @@
-"""Identification from a campaign bag: find the tests, extract amplitudes, fit.
+"""Identification from a campaign bag: find the tests, extract amplitudes, fit; any chain model of a shaken base.
 
 The campaign bag holds ``/joint_states`` (the arm still in one pose per
-test), ``/base_imu`` (sensor_msgs/Imu, base frame, gravity included) and
-``/tip_pose`` (geometry_msgs/PoseStamped, base frame). Topic names are
-configurable. Each still segment becomes a candidate test; a candidate is
-accepted or rejected with the reason, and accepted ones feed
-:func:`mobman_ros.core.identification.identify.identify`.
+test), ``/base_imu`` (sensor_msgs/Imu of the base: accelerations with
+gravity, and angular rates) and ``/tip_pose`` (geometry_msgs/PoseStamped, in
+the IMU's frame, the chain root's: position and orientation, from motion
+capture). Topic names are configurable. Each still segment becomes a
+candidate test; a candidate is accepted or rejected with the reason, and
+accepted ones feed :func:`mobman_ros.core.identification.identify.identify`.
+The shaken axis of a test is found from the IMU: a rotation when an angular
+rate carries a steady sine, else the accelerometer axis that moves most.
 """
 
 from __future__ import annotations
@@ -13,16 +16,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .bag.errors import BagError
 from .bag.reader import BagReader, Decoder
-from .core.planar.builder import build_linear_model, modal_frequencies
-from .core.identification.harmonic import estimate_frequency, excitation_runs, sine_fit, still_segments, transient_bias
-from .core.identification.identify import HarmonicTest, IdentificationResult, identify
-from .core.model.spec import ModelSpec
-from .messages import stamp_seconds
+from .core.dynamics.modes import natural_frequencies
+from .core.dynamics.spatial import build_spatial_model
+from .core.identification.harmonic import (estimate_frequency, excitation_runs, free_modes, required_dwell,
+                                           sine_fit, still_segments, transient_bias)
+from .core.identification.identify import (PLANE_COMPONENTS, TIP_COMPONENTS, HarmonicTest, IdentificationResult,
+                                           identify)
+from .core.model.robot import BASE_AXES, SpatialModelSpec
+from .messages import imu_readings, stamp_seconds
 
 
 @dataclass(frozen=True)
@@ -32,14 +40,19 @@ class CampaignConfig:
     joint_states_topic: str = "/joint_states"
     imu_topic: str = "/base_imu"
     tip_topic: str = "/tip_pose"
-    tip_frame: str = "base_link"
+    tip_frame: str = ""  # frame the tip poses must be in; "": the IMU's
     settle: float = 2.0  # s skipped at the start of each test
     min_duration: float | None = None  # s of a test after settling; None: min_cycles of its frequency
     min_cycles: float = 3.0  # cycles of the excitation a test needs after settling (when min_duration is None)
     max_joint_speed: float = 1e-3  # rad/s
     min_accel: float = 0.05  # m/s^2 amplitude of the excitation
+    min_rate: float = 0.01  # rad/s amplitude of the base's angular rate above which a test is a rotation
     min_r2: float = 0.9  # fraction of the base acceleration a sine must explain
     resonance_margin: float = 0.03  # relative distance to a nominal natural frequency
+    #: a parameter the tests would determine worse than this (relative standard error) is kept at nominal
+    max_relative_error: float = 0.3
+    #: fits of the amplitudes beside the free response of the last identified model's modes, at most (0: none)
+    free_response_passes: int = 3
 
 
 @dataclass
@@ -55,13 +68,18 @@ class TestRecord:
     omega: float = math.nan
     axis: str = ""
     base_amplitude: complex = 0j
-    tip_amplitude: list[complex] = field(default_factory=list)
+    tip_amplitude: list[complex] = field(default_factory=list)  # TIP_COMPONENTS; NaN where not measured
     noise: list[float] = field(default_factory=list)
     r2: dict[str, float] = field(default_factory=dict)
     transient_bias: float = math.nan  # bound on the amplitudes' bias by the free response (nominal model)
+    required_dwell: float = math.nan  # s of shaking the nominal model needs for a bias bound of 1 % (default settle)
+    free_response_fitted: bool = False  # the amplitudes fitted beside the free response of the corrected model's modes
+    window: "_TipWindow | None" = field(default=None, repr=False)  # the tip samples the amplitudes come from
 
     def to_json(self) -> dict:
-        def c(z: complex) -> dict:
+        def c(z: complex) -> dict | None:
+            if not np.isfinite(z):
+                return None
             return {"re": z.real, "im": z.imag, "abs": abs(z), "phase_rad": math.atan2(z.imag, z.real)}
 
         out = {"index": self.index, "t_start": self.t_start, "t_end": self.t_end, "theta": self.theta,
@@ -69,9 +87,18 @@ class TestRecord:
         if self.accepted or not math.isnan(self.omega):
             out.update({"omega": self.omega, "frequency_hz": self.omega / (2 * math.pi), "axis": self.axis,
                         "base_amplitude": c(self.base_amplitude),
-                        "tip_amplitude": [c(z) for z in self.tip_amplitude], "noise": self.noise, "r2": self.r2,
-                        "transient_bias": self.transient_bias})
+                        "tip_amplitude": dict(zip(TIP_COMPONENTS, (c(z) for z in self.tip_amplitude))),
+                        "noise": dict(zip(TIP_COMPONENTS, (v if math.isfinite(v) else None for v in self.noise))),
+                        "r2": self.r2, "transient_bias": self.transient_bias, "required_dwell": self.required_dwell,
+                        "free_response_fitted": self.free_response_fitted})
         return out
+
+
+class _TipWindow(NamedTuple):
+    """A test's tip samples: times from the fit window's start (s) and position (3) and small rotation (3)."""
+
+    t: np.ndarray
+    signals: np.ndarray
 
 
 @dataclass
@@ -81,9 +108,18 @@ class _Series:
     frames: set = field(default_factory=set)
 
 
-def _read(bag_path: str | Path, spec: ModelSpec, cfg: CampaignConfig):
+class _Recording:
+    """The three series of a campaign bag, as arrays."""
+
+    def __init__(self, joints: _Series, imu: _Series, tip: _Series) -> None:
+        self.joint_t, self.joints = np.array(joints.t), np.array(joints.values)
+        self.imu_t, self.imu = np.array(imu.t), np.array(imu.values).reshape(-1, 6)  # accel (3), rate (3)
+        self.tip_t, self.tip = np.array(tip.t), np.array(tip.values).reshape(-1, 7)  # position (3), quaternion (4)
+        self.imu_frames, self.tip_frames = imu.frames, tip.frames
+
+
+def _read(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignConfig) -> tuple[_Recording, list[str]]:
     joints, imu, tip = _Series(), _Series(), _Series()
-    index = None
     decode = Decoder()
     with BagReader(bag_path) as reader:
         for raw in reader:
@@ -91,42 +127,72 @@ def _read(bag_path: str | Path, spec: ModelSpec, cfg: CampaignConfig):
                 msg = decode(raw)
                 names = list(msg.name)
                 try:
-                    index = [names.index(link.name) for link in spec.links]
+                    index = [names.index(name) for name in spec.joint_names]
                 except ValueError as err:
                     raise BagError(f"{cfg.joint_states_topic}: joint names {names} lack a model joint "
                                    f"({', '.join(spec.joint_names)})") from err
-                pos = np.array(msg.position)[index]
                 joints.t.append(stamp_seconds(msg.header.stamp))
-                joints.values.append(spec.model_angles(pos))
+                joints.values.append(np.array(msg.position)[index])
             elif raw.topic == cfg.imu_topic:
                 msg = decode(raw)
+                accel, rates = imu_readings(msg)
                 imu.t.append(stamp_seconds(msg.header.stamp))
-                a = msg.linear_acceleration
-                imu.values.append([a.x, a.z])
+                imu.values.append([*accel, *(rates or (0.0, 0.0, 0.0))])
                 imu.frames.add(msg.header.frame_id)
             elif raw.topic == cfg.tip_topic:
                 msg = decode(raw)
-                tip.t.append(stamp_seconds(msg.header.stamp))
                 p, q = msg.pose.position, msg.pose.orientation
-                pitch = 2.0 * math.atan2(q.y, q.w)  # a rotation about y (the planar model)
-                tip.values.append([p.x, p.z, -pitch])
+                tip.t.append(stamp_seconds(msg.header.stamp))
+                tip.values.append([p.x, p.y, p.z, q.x, q.y, q.z, q.w])
                 tip.frames.add(msg.header.frame_id)
         errors = list(reader.errors)
     for topic, series in ((cfg.joint_states_topic, joints), (cfg.imu_topic, imu), (cfg.tip_topic, tip)):
         if not series.t:
             raise BagError(f"{bag_path}: no messages on {topic}")
-    return ((np.array(joints.t), np.array(joints.values)), (np.array(imu.t), np.array(imu.values), imu.frames),
-            (np.array(tip.t), np.array(tip.values), tip.frames), errors)
+    return _Recording(joints, imu, tip), errors
 
 
-def extract_tests(bag_path: str | Path, spec: ModelSpec, cfg: CampaignConfig | None = None
+#: s, the windows in which the shaken axis is told
+AXIS_WINDOW = 1.0
+
+
+def _axis_stretches(t: np.ndarray, imu: np.ndarray, cfg: CampaignConfig) -> list[tuple[int, int, int]]:
+    """[(start, stop, axis)]: sample ranges of one shaken axis (index into BASE_AXES) in a still segment.
+
+    In each window of ``AXIS_WINDOW`` s the axis is a rotation when an angular rate's amplitude exceeds ``min_rate``
+    (a translation barely turns the base), else the accelerometer axis that moves most if it exceeds ``min_accel``;
+    consecutive windows of one axis form a stretch."""
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    n = max(int(round(AXIS_WINDOW / dt)), 8)
+    labels = []
+    for start in range(0, t.size, n):
+        window = imu[start:start + n]
+        amplitude = np.sqrt(2.0) * window.std(axis=0)
+        if amplitude[3:].max() > cfg.min_rate:
+            labels.append(3 + int(np.argmax(amplitude[3:])))
+        elif amplitude[:3].max() > cfg.min_accel:
+            labels.append(int(np.argmax(amplitude[:3])))
+        else:
+            labels.append(-1)
+    stretches = []
+    for k, label in enumerate(labels):
+        if label < 0:
+            continue
+        if stretches and stretches[-1][2] == label and stretches[-1][1] == k * n:
+            stretches[-1][1] = min((k + 1) * n, t.size)
+        else:
+            stretches.append([k * n, min((k + 1) * n, t.size), label])
+    return [tuple(x) for x in stretches]
+
+
+def extract_tests(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignConfig | None = None
                   ) -> tuple[list[TestRecord], list[str]]:
     """Candidate tests of a campaign bag, each accepted or rejected with the reason; plus notes."""
     cfg = cfg or CampaignConfig()
-    (jt, jv), (it, iv, iframes), (tt, tv, tframes), errors = _read(bag_path, spec, cfg)
+    rec, errors = _read(bag_path, spec, cfg)
+    jt, it = rec.joint_t, rec.imu_t
     shortest = cfg.settle + (cfg.min_duration if cfg.min_duration is not None else 0.5)
-    segments, notes = still_segments(jt, jv, max_speed=cfg.max_joint_speed, min_duration=shortest)
-    del iframes  # the IMU frame is the base frame by contract; only the tip frame is checked
+    segments, notes = still_segments(jt, rec.joints, max_speed=cfg.max_joint_speed, min_duration=shortest)
     notes = errors + notes
     if not segments:
         notes.append("no still segments: the joints never stayed still long enough "
@@ -137,69 +203,101 @@ def extract_tests(bag_path: str | Path, spec: ModelSpec, cfg: CampaignConfig | N
     for seg in segments:
         s0, s1 = jt[seg.start], jt[seg.stop - 1]
         in_seg = (it >= s0) & (it <= s1)
-        ti_seg, acc_seg = it[in_seg], iv[in_seg]
-        if ti_seg.size < 20:
-            rec = TestRecord(len(records), float(s0 - origin), float(s1 - origin), seg.positions.tolist())
-            rec.reason = "too few IMU samples in the still segment (dropped samples?)"
-            records.append(rec)
+        if in_seg.sum() < 20:
+            record = TestRecord(len(records), float(s0 - origin), float(s1 - origin), seg.positions.tolist())
+            record.reason = "too few IMU samples in the still segment (dropped samples?)"
+            records.append(record)
             continue
-        centred = acc_seg - acc_seg.mean(axis=0)
-        axis_index = int(np.argmax(centred.std(axis=0)))
-        runs = excitation_runs(ti_seg, acc_seg[:, axis_index], min_amplitude=cfg.min_accel)
-        if not runs:
-            rec = TestRecord(len(records), float(s0 - origin), float(s1 - origin), seg.positions.tolist())
-            rec.reason = f"no excitation (no steady base acceleration above {cfg.min_accel:g} m/s^2)"
-            records.append(rec)
+        ti_seg, imu_seg = it[in_seg], rec.imu[in_seg]
+        stretches = _axis_stretches(ti_seg, imu_seg, cfg)
+        found = []
+        for a0, a1, axis in stretches:
+            threshold = cfg.min_rate if axis >= 3 else cfg.min_accel
+            found += [(a0 + r0, a0 + r1, omega, axis)
+                      for r0, r1, omega in excitation_runs(ti_seg[a0:a1], imu_seg[a0:a1, axis], min_amplitude=threshold)]
+        if not found:
+            record = TestRecord(len(records), float(s0 - origin), float(s1 - origin), seg.positions.tolist())
+            record.reason = (f"no excitation (no steady base acceleration above {cfg.min_accel:g} m/s^2, nor rate above "
+                             f"{cfg.min_rate:g} rad/s)")
+            records.append(record)
             continue
-        for r0, r1, omega in runs:
+        for r0, r1, omega, axis in found:
             t0, t1 = ti_seg[r0] + cfg.settle, ti_seg[r1 - 1]
             shown = t0 if t1 >= t0 else ti_seg[r0]  # a run shorter than the settling time: where it starts
-            rec = TestRecord(len(records), float(shown - origin), float(t1 - origin), seg.positions.tolist())
-            records.append(rec)
+            record = TestRecord(len(records), float(shown - origin), float(t1 - origin), seg.positions.tolist())
+            records.append(record)
             if cfg.min_duration is not None:
                 needed, why = cfg.min_duration, "--min-duration"
             else:
                 needed = cfg.min_cycles * 2.0 * math.pi / omega
                 why = f"--min-cycles {cfg.min_cycles:g} at {omega / (2 * math.pi):.2f} Hz; or --min-duration"
             if t1 - t0 < needed:
-                rec.reason = (f"steady excitation lasts {t1 - t0 + cfg.settle:.1f} s; needs {cfg.settle + needed:.1f} "
-                              f"s: --settle {cfg.settle:g} s + {needed:.1f} s ({why})")
+                record.reason = (f"steady excitation lasts {t1 - t0 + cfg.settle:.1f} s; needs "
+                                 f"{cfg.settle + needed:.1f} s: --settle {cfg.settle:g} s + {needed:.1f} s ({why})")
                 continue
-            _evaluate(rec, spec, cfg, seg.positions, t0, t1, it, iv[:, axis_index], ("x", "z")[axis_index],
-                      tt, tv, tframes)
+            _evaluate(record, spec, cfg, seg.positions, t0, t1, rec, rec.imu[:, axis], axis)
     return records, notes
 
 
-def _evaluate(rec, spec, cfg, theta, t0, t1, it, acc, axis, tt, tv, tframes) -> None:
+def _evaluate(record: TestRecord, spec: SpatialModelSpec, cfg: CampaignConfig, theta: np.ndarray, t0: float,
+              t1: float, rec: _Recording, signal: np.ndarray, axis: int) -> None:
     """Fill one candidate from the window [t0, t1]; accept it or say why not."""
-    in_imu = (it >= t0) & (it <= t1)
-    in_tip = (tt >= t0) & (tt <= t1)
+    in_imu = (rec.imu_t >= t0) & (rec.imu_t <= t1)
+    in_tip = (rec.tip_t >= t0) & (rec.tip_t <= t1)
     if in_imu.sum() < 20 or in_tip.sum() < 20:
-        rec.reason = "too few IMU or tip samples in the test (dropped samples?)"
+        record.reason = "too few IMU or tip samples in the test (dropped samples?)"
         return
-    if tframes and tframes != {cfg.tip_frame}:
-        rec.reason = f"tip data in frame {sorted(tframes)}, expected {cfg.tip_frame!r}"
+    expected = {cfg.tip_frame} if cfg.tip_frame else rec.imu_frames
+    if rec.tip_frames and rec.tip_frames != expected:
+        record.reason = (f"tip data in frame {sorted(rec.tip_frames)}, expected {sorted(expected)} "
+                         f"({'--tip-frame' if cfg.tip_frame else 'the IMU frame; --tip-frame'})")
         return
-    ti = it[in_imu]
-    omega = estimate_frequency(ti, acc[in_imu])
-    base = sine_fit(ti - t0, acc[in_imu], omega)
-    rec.omega, rec.axis, rec.base_amplitude = omega, axis, base.amplitude
-    rec.r2["base"] = base.r2
+    ti = rec.imu_t[in_imu]
+    omega = estimate_frequency(ti, signal[in_imu])
+    base = sine_fit(ti - t0, signal[in_imu], omega)
+    amplitude = base.amplitude * (1j * omega if axis >= 3 else 1.0)  # an angular rate's derivative
+    record.omega, record.axis, record.base_amplitude = omega, BASE_AXES[axis], amplitude
+    record.r2["base"] = base.r2
     if base.r2 < cfg.min_r2:
-        rec.reason = f"excitation not a steady sinusoid (a sine explains {100 * base.r2:.1f} % of it)"
+        record.reason = f"excitation not a steady sinusoid (a sine explains {100 * base.r2:.1f} % of it)"
         return
-    wn = modal_frequencies(build_linear_model(spec, theta))[0]
+    model = build_spatial_model(spec, theta)
+    wn = natural_frequencies(model.mass, model.stiffness)
     closest = float(wn[np.argmin(np.abs(omega / wn - 1.0))])
     if abs(omega / closest - 1.0) < cfg.resonance_margin:
-        rec.reason = (f"ill-conditioned: {omega / (2 * math.pi):.3f} Hz is within "
-                      f"{100 * cfg.resonance_margin:g} % of a nominal resonance ({closest / (2 * math.pi):.3f} Hz)")
+        record.reason = (f"ill-conditioned: {omega / (2 * math.pi):.3f} Hz is within "
+                         f"{100 * cfg.resonance_margin:g} % of a nominal resonance ({closest / (2 * math.pi):.3f} Hz)")
         return
-    fits = [sine_fit(tt[in_tip] - t0, tv[in_tip, c], omega) for c in range(3)]
-    rec.tip_amplitude = [f.amplitude for f in fits]
-    rec.noise = [max(f.amplitude_std, 1e-15) for f in fits]
-    rec.r2.update({name: f.r2 for name, f in zip(("tip_x", "tip_z", "tip_rot"), fits)})
-    rec.transient_bias = transient_bias(spec, theta, omega, axis, cfg.settle, t1 - t0)
-    rec.accepted = True
+    tt, tip = rec.tip_t[in_tip] - t0, rec.tip[in_tip]
+    rotations = Rotation.from_quat(tip[:, 3:])
+    # small rotations about the test's mean orientation, in the root frame (as the model's Jacobian gives them)
+    turned = (rotations * rotations.mean().inv()).as_rotvec()
+    record.window = _TipWindow(tt, np.concatenate([tip[:, :3], turned], axis=1))
+    _fit_tip(record, spec)
+    record.transient_bias = transient_bias(spec, theta, omega, BASE_AXES[axis], cfg.settle, t1 - t0)
+    record.required_dwell = required_dwell(spec, theta, omega, BASE_AXES[axis], CampaignConfig.settle,
+                                           min_cycles=CampaignConfig.min_cycles)
+    record.accepted = True
+
+
+def _fit_tip(record: TestRecord, spec: SpatialModelSpec, modes: np.ndarray | None = None) -> None:
+    """The record's tip amplitudes and their noise from its window; ``modes``: free-response eigenvalues fitted beside
+    (:func:`~mobman_ros.core.identification.harmonic.sine_fit`)."""
+    window = record.window
+    measured = PLANE_COMPONENTS if spec.plane else range(6)
+    fits = {c: sine_fit(window.t, window.signals[:, c], record.omega, modes) for c in measured}
+    record.tip_amplitude = [fits[c].amplitude if c in fits else complex(math.nan, math.nan) for c in range(6)]
+    record.noise = [max(fits[c].amplitude_std, 1e-15) if c in fits else math.nan for c in range(6)]
+    record.r2.update({f"tip_{TIP_COMPONENTS[c]}": fit.r2 for c, fit in fits.items()})
+    record.free_response_fitted = modes is not None
+
+
+def refit_free_response(records: list[TestRecord], spec: SpatialModelSpec, settle: float) -> None:
+    """Fit every accepted record's tip amplitudes again beside the free response of ``spec``'s modes at its pose (an
+    identified model's: its modes are the robot's, so the free response a shaker's abrupt start leaves is data)."""
+    for record in records:
+        if record.accepted:
+            _fit_tip(record, spec, free_modes(spec, record.theta, settle))
 
 
 def harmonic_tests(records: list[TestRecord]) -> list[HarmonicTest]:
@@ -208,24 +306,7 @@ def harmonic_tests(records: list[TestRecord]) -> list[HarmonicTest]:
                          np.array(r.noise)) for r in records if r.accepted]
 
 
-def default_parameters(spec: ModelSpec, tests: list[HarmonicTest], names: list[str],
-                       max_relative_error: float = 0.3) -> tuple[list[str], list[str]]:
-    """Drop damping parameters the tests cannot see (far from resonance); return (kept, notes)."""
-    from .core.identification.identify import predicted_relative_errors
-
-    if not tests:
-        return names, []
-    damping = [n for n in names if n.endswith(".damping")]
-    if not damping:
-        return names, []
-    errors = dict(zip(names, predicted_relative_errors(spec, tests, names)))
-    dropped = [n for n in damping if not errors[n] <= max_relative_error]
-    notes = [f"{n} not fitted: not excited enough to see it (predicted relative error "
-             f"{100 * errors[n]:.0f} %; test closer to a resonance to identify it)" for n in dropped]
-    return [n for n in names if n not in dropped], notes
-
-
-def report(spec: ModelSpec, result: IdentificationResult | None, records: list[TestRecord],
+def report(spec: SpatialModelSpec, result: IdentificationResult | None, records: list[TestRecord],
            notes: list[str]) -> dict:
     """The JSON report (keys as the README documents)."""
     out: dict = {"model": spec.name or spec.model, "tests": [r.to_json() for r in records], "notes": notes}
@@ -242,8 +323,7 @@ def report(spec: ModelSpec, result: IdentificationResult | None, records: list[T
         "rank": ident.rank, "Id": ident.Id,
         "residual_rms_before": result.residual_rms_before, "residual_rms_after": result.residual_rms_after,
         "iterations": result.iterations, "converged": result.converged,
-        "not_identified": {name: "not separable from the identified parameters with these tests "
-                                 "(kept at its nominal value)"
+        "not_identified": {name: f"{result.reasons.get(name, 'not determined')} (kept at its nominal value)"
                            for i, name in enumerate(result.names) if not result.identified[i]},
     })
     return out
@@ -269,6 +349,7 @@ def parse_known(text: str) -> tuple[list[str], dict[str, float]]:
     return names, values
 
 
+#: the kinds fitted by default (a planar model's link masses are left out: base excitation fixes only ratios)
 DEFAULT_KINDS = ("stiffness", "damping", "first_moment", "joint_inertia")
 
 
@@ -276,7 +357,7 @@ DEFAULT_KINDS = ("stiffness", "damping", "first_moment", "joint_inertia")
 class CampaignRun:
     """Everything one identification run produced."""
 
-    spec: ModelSpec  # the nominal model with the known values applied
+    spec: SpatialModelSpec  # the nominal model with the known values applied
     records: list[TestRecord]
     notes: list[str]
     names: list[str]
@@ -284,7 +365,7 @@ class CampaignRun:
     error: str = ""
 
 
-def run(bag_path: str | Path, spec: ModelSpec, *, params: list[str] | None = None, known: str = "",
+def run(bag_path: str | Path, spec: SpatialModelSpec, *, params: list[str] | None = None, known: str = "",
         cfg: CampaignConfig | None = None, max_iterations: int = 30) -> CampaignRun:
     """Extract the tests and identify; never raises on bad data (``error`` says what went wrong).
 
@@ -304,12 +385,22 @@ def run(bag_path: str | Path, spec: ModelSpec, *, params: list[str] | None = Non
     records, notes = extract_tests(bag_path, spec, cfg)
     tests = harmonic_tests(records)
     names = [n for n in (params or parameter_names(spec, DEFAULT_KINDS)) if n not in known_names]
-    if not params:
-        names, dropped = default_parameters(spec, tests, names)
-        notes = notes + dropped
     out = CampaignRun(spec, records, notes, names)
+    cfg = cfg or CampaignConfig()
     try:
-        out.result = identify(spec, tests, names, max_iterations=max_iterations)
+        out.result = identify(spec, tests, names, max_iterations=max_iterations,
+                              max_relative_error=cfg.max_relative_error)
+        for _ in range(cfg.free_response_passes if tests else 0):
+            if not out.result.converged:
+                break
+            refit_free_response(records, out.result.corrected(spec), cfg.settle)
+            previous = out.result
+            out.result = identify(spec, harmonic_tests(records), names, max_iterations=max_iterations,
+                                  max_relative_error=cfg.max_relative_error)
+            moved = np.abs(out.result.estimate - previous.estimate) / np.where(out.result.identified,
+                                                                             out.result.std_error, np.inf)
+            if np.nanmax(moved, initial=0.0) < 0.05:  # the modes no longer change what the fit says
+                break
     except CoreError as err:
         out.error = str(err)
     return out

@@ -10,26 +10,28 @@ import pytest
 import yaml
 
 from conftest import CONFIG, mcap_check
-from mobman_ros.core.planar.builder import build_linear_model, modal_frequencies
-from mobman_ros.core.identification.identify import HarmonicTest, identify, tip_amplitudes, with_parameters
-from mobman_ros.core.model.spec import load_model
+from mobman_ros.core.dynamics.modes import natural_frequencies
+from mobman_ros.core.dynamics.spatial import build_spatial_model
+from mobman_ros.core.identification.identify import (PLANE_COMPONENTS, HarmonicTest, identify, parameter_values,
+                                                     tip_amplitudes, with_parameters)
+from mobman_ros.core.model.robot import load_any_model
 from mobman_ros.sim.campaign import CampaignTest, simulate_campaign, write_campaign_bag
 
 NOMINAL = CONFIG / "thesis_arm_nominal.yaml"
-ACTUAL = load_model(CONFIG / "thesis_arm_actual.yaml")
-K1 = ACTUAL.links[0].stiffness
+ACTUAL = load_any_model(CONFIG / "thesis_arm_actual.yaml")
+K1 = float(parameter_values(ACTUAL, ["j1.stiffness"])[0])
 POSES = np.radians([[0, 0], [10, 45.5], [45, 135], [115, 180]])
 FREQS_HZ = (1.6, 5.5, 12.7)
 
 
-def campaign(path, poses=POSES, freqs=FREQS_HZ, amplitude=1.0, frame="base_link", drop=None, dwell=6.0):
+def campaign(path, poses=POSES, freqs=FREQS_HZ, amplitude=1.0, tip_frame=None, drop=None, dwell=6.0):
     tests = [CampaignTest(tuple(p), 2 * math.pi * f, "z", amplitude) for p in poses for f in freqs]
     c = simulate_campaign(ACTUAL, tests, dwell=dwell, seed=7)
     if drop is not None:
         keep = np.ones(c.times.size, bool)
         keep[drop] = False
-        c = type(c)(c.times[keep], c.theta[keep], c.imu[keep], c.tip[keep])
-    write_campaign_bag(path, ACTUAL, c, frame_id=frame)
+        c = c.select(keep)
+    write_campaign_bag(path, ACTUAL, c, frame_id="base_link", tip_frame_id=tip_frame)
     return path
 
 
@@ -54,21 +56,21 @@ def test_end_to_end(campaign_bag, tmp_path):
                 "residual_rms_after"):
         assert key in report
     assert len(report["tests"]) == len(POSES) * len(FREQS_HZ) and all(t["accepted"] for t in report["tests"])
-    corrected = load_model(out)  # loadable by every other tool
+    corrected = load_any_model(out)  # loadable by every other tool
     assert yaml.safe_load(out.read_text())["model"] == "nonwheeled"
     # the truth of the fitted parameters: what a fit of exact model amplitudes gives (masses stay nominal)
     params = report["parameters"]
     names = list(params)
-    spec = with_parameters(load_model(NOMINAL), ["j1.stiffness"], [K1])
-    exact = [HarmonicTest(np.array(t["theta"]), t["omega"], "z", 1.0, np.zeros(3, complex), np.full(3, 1e-9))
+    spec = with_parameters(load_any_model(NOMINAL), ["j1.stiffness"], [K1])
+    exact = [HarmonicTest(np.array(t["theta"]), t["omega"], "z", 1.0, np.zeros(6, complex), np.full(6, 1e-9))
              for t in report["tests"]]
-    x = tip_amplitudes(ACTUAL, exact)
+    x = np.where(np.isin(np.arange(6), PLANE_COMPONENTS), tip_amplitudes(ACTUAL, exact), np.nan)
     exact = [HarmonicTest(e.theta, e.omega, e.axis, e.base_amplitude, x[i], e.noise) for i, e in enumerate(exact)]
     truth = identify(spec, exact, names).estimate
     z = [(params[n]["estimate"] - truth[i]) / params[n]["std_error"] for i, n in enumerate(names)]
     assert max(abs(v) for v in z) < 4.0, z
     assert report["residual_rms_after"] < report["residual_rms_before"]
-    np.testing.assert_allclose([l.stiffness for l in corrected.links][0], K1)
+    np.testing.assert_allclose(corrected.joints[0].stiffness, K1)
 
 
 def test_plan(tmp_path):
@@ -87,13 +89,17 @@ def test_no_excitation_names_how_many_more(tmp_path):
 
 
 def test_wrong_tip_frame_is_rejected(tmp_path):
-    bag = campaign(tmp_path / "frame.mcap", poses=POSES[:1], freqs=(5.5,), frame="world")
+    bag = campaign(tmp_path / "frame.mcap", poses=POSES[:1], freqs=(5.5,), tip_frame="world")
     proc = identify_cli(bag, "--model", NOMINAL, "--known", "j1.stiffness")
-    assert "tip data in frame ['world'], expected 'base_link'" in proc.stdout and proc.returncode != 0
+    assert "tip data in frame ['world'], expected ['base_link'] (the IMU frame; --tip-frame)" in proc.stdout
+    assert proc.returncode != 0
+    proc = identify_cli(bag, "--model", NOMINAL, "--known", "j1.stiffness", "--tip-frame", "world")
+    assert "expected" not in proc.stdout
 
 
 def test_near_resonance_is_rejected(tmp_path):
-    wn = modal_frequencies(build_linear_model(load_model(NOMINAL), POSES[0]))[0]
+    model = build_spatial_model(load_any_model(NOMINAL), POSES[0])
+    wn = natural_frequencies(model.mass, model.stiffness)
     bag = campaign(tmp_path / "res.mcap", poses=POSES[:1], freqs=(wn[0] / (2 * math.pi), 5.5))
     proc = identify_cli(bag, "--model", NOMINAL, "--known", "j1.stiffness")
     assert "ill-conditioned" in proc.stdout and "nominal resonance" in proc.stdout
@@ -146,3 +152,23 @@ def test_short_tests_are_refused_with_what_they_need(tmp_path):
     tests = json.loads(rep.read_text())["tests"]
     assert len(tests) == 4 and all(t["accepted"] for t in tests)
     assert all(t["transient_bias"] > 0.01 for t in tests) and "may still bias its amplitudes" in proc.stdout
+
+
+def test_planar_stepped_sine_with_the_defaults(tmp_path):
+    """A planar stepped-sine campaign on the thesis arm with abrupt starts and 24-s dwells, identified with the
+    defaults (j1's stiffness known): j2's stiffness within 1 % of the actual arm, and the corrected model predicts
+    held-out tests (other poses and frequencies) within 0.5 % RMS."""
+    from mobman_ros.identification import run
+
+    bag = campaign(tmp_path / "stepped.mcap", dwell=24.0)
+    outcome = run(bag, load_any_model(NOMINAL), known=f"j1.stiffness={K1}")
+    result = outcome.result
+    assert result.converged and all(r.accepted for r in outcome.records)
+    k2 = result.estimate[result.names.index("j2.stiffness")]
+    assert abs(k2 / parameter_values(ACTUAL, ["j2.stiffness"])[0] - 1.0) < 0.01
+    corrected = result.corrected(outcome.spec)
+    held = [HarmonicTest(np.array(theta), 2 * math.pi * hz, "z", 1.0, np.zeros(6, complex), np.ones(6))
+            for theta in np.radians([[30, 60], [80, -40], [150, 100]]) for hz in (1.0, 4.0, 9.0)]
+    truth, predicted = tip_amplitudes(ACTUAL, held), tip_amplitudes(corrected, held)
+    rms = np.sqrt(np.mean(np.abs(predicted - truth) ** 2) / np.mean(np.abs(truth) ** 2))
+    assert rms < 0.005, rms

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import Sequence
 
 from ..sim.drive import SpeedProfile, simulate_drive
 from ..sim.recording import write_drive_bag
-from .common import CliError, add_model_argument, load_model_or_exit, parse_angles, parse_pose, run
+from ..sim.campaign import SensorNoise
+from .common import (CliError, DefaultsHelpFormatter, add_model_argument, load_model_or_exit, parse_angles,
+                     parse_pose, run)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,42 +37,66 @@ def build_parser() -> argparse.ArgumentParser:
     drive.add_argument("--realisations", type=int, default=400,
                        help="Monte Carlo realisations for the truth covariance (default 400)")
     drive.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    camp = sub.add_parser("campaign", help="a shaker campaign for identification: /joint_states, /base_imu, "
-                                           "/tip_pose (non-wheeled model = the actual robot)")
+    camp = sub.add_parser("campaign", formatter_class=DefaultsHelpFormatter,
+                          help="a shaker campaign for identification: /joint_states, /base_imu, /tip_pose (the model "
+                               "of a shaken base, planar or URDF, as the actual robot)")
     add_model_argument(camp)
     camp.add_argument("-o", "--output", required=True, help="output .mcap")
     camp.add_argument("--poses", required=True,
-                      help='poses, model angles, ";"-separated, each comma-separated, e.g. "0,0;10,45.5"')
+                      help='joint positions of each pose, ";"-separated, each comma-separated, e.g. "0,0;10,45.5"')
     camp.add_argument("--frequencies", required=True,
                       help="excitation frequencies in Hz, comma-separated; each pose is tested at each")
     camp.add_argument("--degrees", action="store_true", help="--poses in degrees")
-    camp.add_argument("--amplitude", type=float, default=1.0, help="base acceleration amplitude, m/s^2")
-    camp.add_argument("--axis", choices=("x", "z"), default="z", help="shaker axis (default z)")
-    camp.add_argument("--dwell", type=float, default=8.0, help="s per test")
-    camp.add_argument("--rate", type=float, default=200.0, help="sample rate, Hz")
-    camp.add_argument("--imu-noise", type=float, default=0.01, help="m/s^2")
-    camp.add_argument("--tip-noise", type=float, default=2e-5, help="m (and rad for the angle)")
-    camp.add_argument("--seed", type=int, default=0)
+    camp.add_argument("--amplitude", type=float, default=1.0,
+                      help="base acceleration amplitude, m/s^2 (rad/s^2 about an axis)")
+    camp.add_argument("--axes", default="z",
+                      help="shaker axes, comma-separated, of x, y, z, roll, pitch, yaw (chain root); each pose and "
+                           "frequency is tested along each")
+    camp.add_argument("--dwell", type=float, default=8.0, help="s of shaking per test (the shaker starts abruptly)")
+    camp.add_argument("--move-time", type=float, default=2.0, help="s the arm takes from one pose to the next")
+    camp.add_argument("--rate", type=float, default=200.0, help="sample rate of every sensor, Hz")
+    noise = SensorNoise()
+    camp.add_argument("--imu-noise", type=float, default=noise.imu, help="accelerometer noise, m/s^2")
+    camp.add_argument("--gyro-noise", type=float, default=noise.gyro, help="gyro noise, rad/s")
+    camp.add_argument("--tip-noise", type=float, default=noise.tip_position, help="motion capture position noise, m")
+    camp.add_argument("--tip-angle-noise", type=float, default=noise.tip_angle,
+                      help="motion capture orientation noise, rad per axis")
+    camp.add_argument("--seed", type=int, default=0, help="random seed")
     return parser
 
 
 def _campaign(args) -> int:
-    from ..sim.campaign import CampaignTest, SensorNoise, simulate_campaign, write_campaign_bag
+    from ..core.model.robot import BASE_AXES
+    from ..sim.campaign import CampaignTest, simulate_campaign, write_campaign_bag
 
-    spec = load_model_or_exit(args.model)
+    spec = load_model_or_exit(args.model, spatial=True)
+    if spec.wheeled:
+        raise CliError("a shaker campaign needs the model of a shaken base (model: nonwheeled)")
     poses = [parse_angles(p, args.degrees, "--poses") for p in args.poses.split(";") if p.strip()]
     for pose in poses:
         if len(pose) != spec.n_links:
-            raise CliError(f"--poses: the model has {spec.n_links} joints, got {pose}")
+            raise CliError(f"--poses: the model has {spec.n_links} joints ({', '.join(spec.joint_names)}), got {pose}")
     try:
         freqs = [float(f) for f in args.frequencies.split(",") if f.strip()]
     except ValueError as err:
         raise CliError("--frequencies: comma-separated numbers (Hz)") from err
     if not freqs or min(freqs) <= 0:
         raise CliError("--frequencies must be positive")
-    tests = [CampaignTest(tuple(p), 2 * 3.141592653589793 * f, args.axis, args.amplitude) for p in poses for f in freqs]
-    campaign = simulate_campaign(spec, tests, rate=args.rate, dwell=args.dwell,
-                                 noise=SensorNoise(args.imu_noise, args.tip_noise, args.tip_noise), seed=args.seed)
+    axes = [a.strip() for a in args.axes.split(",") if a.strip()]
+    if not axes or any(a not in BASE_AXES for a in axes):
+        raise CliError(f"--axes: comma-separated of {', '.join(BASE_AXES)}, got {args.axes!r}")
+    for name in ("dwell", "rate"):
+        if not getattr(args, name) > 0:
+            raise CliError(f"--{name} must be positive")
+    for name in ("move_time", "imu_noise", "gyro_noise", "tip_noise", "tip_angle_noise"):
+        if not getattr(args, name) >= 0:
+            raise CliError(f"--{name.replace('_', '-')} must be >= 0")
+    tests = [CampaignTest(tuple(p), 2 * math.pi * f, axis, args.amplitude) for p in poses for f in freqs
+             for axis in axes]
+    print(f"simulating {len(tests)} tests ...", file=sys.stderr)
+    campaign = simulate_campaign(spec, tests, rate=args.rate, dwell=args.dwell, move_time=args.move_time,
+                                 noise=SensorNoise(args.imu_noise, args.gyro_noise, args.tip_noise,
+                                                   args.tip_angle_noise), seed=args.seed)
     counts = write_campaign_bag(args.output, spec, campaign)
     for topic, count in sorted(counts.items()):
         print(f"  {topic:<34} {count:6d} messages")

@@ -25,20 +25,20 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ..bag.errors import BagError
-from ..core.model.spec import write_model_file
+from ..core.errors import CoreError
+from ..core.model.robot import corrected_model_data, write_model_data
 from ..identification import report
 from ..identification import run as run_campaign
 from . import ParameterError, run_node
-from ..core.model.robot import is_spatial
-from ..core.model.spec import parse_model
 from .tip_variance import _load_model_parameter
 
 PARAMETERS = {
-    "model_file": ("", "nominal model (non-wheeled): a path or a bundled config name"),
+    "model_file": ("", "nominal model of a shaken base (non-wheeled; planar links or a URDF chain): a path or a "
+                       "bundled config name"),
     "bag_path": ("", "campaign bag to identify from (.mcap or rosbag2 directory)"),
     "known": ("", "parameters known absolutely, name or name=value, comma-separated (e.g. j1.stiffness=4656)"),
-    "params": ("", "parameters to fit, comma-separated; empty: stiffness, damping (if excited), first moment, "
-                   "joint inertia of every link"),
+    "params": ("", "parameters to fit, comma-separated; empty: every flexible joint's stiffness and damping (if "
+                   "excited), and a planar model's link first moments and joint inertias"),
     "output_file": ("", "where to write the corrected model (YAML); empty: next to the bag"),
     "tip_variance_node": ("", "a running tip_variance node to hand the corrected model to (e.g. /tip_variance)"),
     "run_on_start": (False, "identify once at start-up"),
@@ -51,11 +51,14 @@ class IdentificationNode(Node):
         for name, (default, description) in PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=description))
         source = _load_model_parameter(self.get_parameter("model_file").value)
-        if is_spatial(source.data):
-            raise ParameterError("model_file: identification takes planar models so far (links:), not a URDF chain")
-        self.spec = parse_model(source.data)
-        if self.spec.wheeled:
-            raise ParameterError("model_file: identification takes a non-wheeled model (a shaken base)")
+        if source.waiting:
+            raise ParameterError("model_file: identification needs a model file that names its URDF (urdf:), not one "
+                                 "that waits for robot_description")
+        if source.spec.wheeled:
+            raise ParameterError("model_file: identification takes the model of a non-wheeled, shaken base (model: "
+                                 f"nonwheeled), got a {source.spec.model}")
+        self.source = source
+        self.spec = source.spec
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.report_pub = self.create_publisher(String, "~/report", latched)
         self._group = ReentrantCallbackGroup()  # the service waits while the client's answer arrives
@@ -82,7 +85,7 @@ class IdentificationNode(Node):
         params = [p for p in self.get_parameter("params").value.split(",") if p] or None
         try:
             outcome = run_campaign(bag, self.spec, params=params, known=self.get_parameter("known").value)
-        except (BagError, ValueError, OSError) as err:
+        except (BagError, CoreError, ValueError, OSError) as err:
             self._publish({"success": False, "error": str(err)})
             return False, f"identification failed: {err}"
         spec, records, notes, result = outcome.spec, outcome.records, outcome.notes, outcome.result
@@ -95,7 +98,8 @@ class IdentificationNode(Node):
             self._publish(rep)
             return False, "the fit did not converge; no corrected model written"
         out = Path(self.get_parameter("output_file").value or Path(bag).with_suffix(".corrected.yaml"))
-        write_model_file(out, result.corrected(spec), f"corrected by the identification node from {bag}")
+        write_model_data(out, corrected_model_data(self.source.data, result.corrected(spec), self.source.base_dir,
+                                                   out.parent), f"corrected by the identification node from {bag}")
         rep["corrected_model"] = str(out)
         message = f"rank {result.identifiability.rank}, {sum(r.accepted for r in records)} tests; wrote {out}"
         target = self.get_parameter("tip_variance_node").value

@@ -170,10 +170,10 @@ def test_covariance_of_a_urdf_chain_model(tmp_path):
     proc = run("mobman_ros.cli.covariance", str(tmp_path / "arm.yaml"), "--theta", "0,0", "--speed", "1",
                check=False)
     assert proc.returncode == 2 and "--speed: a nonwheeled model has a shaken base" in proc.stderr
-    # the commands that take planar models only say so, exit 3
+    # identification takes the chain model: the model is accepted, the missing bag is what it says
     proc = run("mobman_ros.cli.identify", str(tmp_path / "x.mcap"), "--model", str(tmp_path / "arm.yaml"),
                check=False)
-    assert proc.returncode == 3 and "URDF chain model" in proc.stderr
+    assert proc.returncode == 4 and "no such bag" in proc.stderr
 
 
 def test_sweep_of_a_urdf_chain_model(tmp_path):

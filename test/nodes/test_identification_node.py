@@ -11,12 +11,17 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ros_peer import DOMAINS  # noqa: E402
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
-BAG = ROOT / "bags" / "thesis_campaign.mcap"
-NOMINAL = ROOT / "config" / "thesis_arm_nominal.yaml"
+CASES = {  # bundled campaign, nominal model, the actual robot it was simulated on
+    "planar": ("thesis_campaign.mcap", "thesis_arm_nominal", "thesis_arm_actual"),
+    "urdf": ("ur5e_campaign.mcap", "ur5e_shaker_nominal", "ur5e_shaker_actual"),
+}
 
 
-def test_trigger_report_and_hand_over(tmp_path):
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_trigger_report_and_hand_over(case, tmp_path):
     import rclpy
     from rclpy.context import Context
     from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -24,17 +29,23 @@ def test_trigger_report_and_hand_over(tmp_path):
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
-    from mobman_ros.core.model.spec import load_model
+    from mobman_ros.core.identification.parameters import parameter_values
+    from mobman_ros.core.model.robot import load_any_model
 
+    bag, nominal, truth = CASES[case]
+    BAG, NOMINAL = ROOT / "bags" / bag, nominal
+    actual = load_any_model(truth)
     domain = next(DOMAINS)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     out = tmp_path / "corrected.yaml"
-    k1 = load_model(ROOT / "config" / "thesis_arm_actual.yaml").links[0].stiffness
+    # a planar arm's link inertias are unknown: one stiffness from a static test fixes the scale
+    known = f"j1.stiffness={parameter_values(actual, ['j1.stiffness'])[0]}" if case == "planar" else ""
     procs = [
         subprocess.Popen([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args", "-p",
                           f"model_file:={NOMINAL}"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
         subprocess.Popen([sys.executable, "-m", "mobman_ros.nodes.identification", "--ros-args",
-                          "-p", f"model_file:={NOMINAL}", "-p", f"bag_path:={BAG}", "-p", f"known:=j1.stiffness={k1}",
+                          "-p", f"model_file:={NOMINAL}", "-p", f"bag_path:={BAG}",
+                          *(["-p", f"known:={known}"] if known else []),
                           "-p", f"output_file:={out}", "-p", "tip_variance_node:=/tip_variance"], env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)]
     ctx = Context()
@@ -66,7 +77,15 @@ def test_trigger_report_and_hand_over(tmp_path):
             executor.spin_once(timeout_sec=0.1)
         report = json.loads(reports[-1])
         assert report["success"] and report["rank"] >= 5 and report["handed_to"]["accepted"]
-        load_model(out)
+        corrected = load_any_model(out)
+        # the outcome: every identified joint stiffness and damping within 3.5 of its standard errors of the actual
+        # robot (a planar link's inertial terms absorb its unknown mass: not the actual's), and the corrected file
+        # carries every estimate
+        for name, p in report["parameters"].items():
+            if p["identified"] and name.endswith(("stiffness", "damping")):
+                assert abs(p["estimate"] - parameter_values(actual, [name])[0]) < 3.5 * p["std_error"], (name, p)
+            if p["identified"]:
+                assert parameter_values(corrected, [name])[0] == pytest.approx(p["estimate"], rel=1e-12)
         request = GetParameters.Request(names=["model_file"])
         got = getter.call_async(request)
         executor.spin_until_future_complete(got, timeout_sec=10)

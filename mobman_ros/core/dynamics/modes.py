@@ -212,3 +212,10 @@ def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray) -> float:
     lam, V = lam.astype(complex), V.astype(complex)
     return float(kernels.fastest_felt_rate(lam, V, np.linalg.inv(V), np.ascontiguousarray(B[:2 * f]),
                                            np.ascontiguousarray(J)))
+
+
+def natural_frequencies(mass: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
+    """Undamped natural frequencies (rad/s, ascending, (..., f)) of K u = w^2 D u, batched over leading axes."""
+    L_inv = np.linalg.inv(np.linalg.cholesky(mass))
+    w2 = np.linalg.eigvalsh(L_inv @ stiffness @ np.swapaxes(L_inv, -1, -2))
+    return np.sqrt(np.clip(w2, 0.0, None))

@@ -14,6 +14,7 @@ Pure signal processing on sampled arrays (no bag I/O):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import math
 
@@ -41,22 +42,43 @@ class SineFit:
     r2: float
 
 
-def sine_fit(t: np.ndarray, s: np.ndarray, omega: float) -> SineFit:
-    """Fit one signal at a known frequency (t in s, omega in rad/s)."""
+def sine_fit(t: np.ndarray, s: np.ndarray, omega: float, free_modes: np.ndarray | None = None) -> SineFit:
+    """Fit one signal at a known frequency (t in s, omega in rad/s).
+
+    ``free_modes``: complex eigenvalues lambda_k (1/s) of a free response fitted beside the sine, each as
+    e^{Re(lambda) t} (cos, sin)(Im(lambda) t) with coefficients of its own (t from the window's start): a test
+    that starts abruptly carries its system's free response, which then biases the amplitude no more.
+    """
     t = np.asarray(t, dtype=float)
     s = np.asarray(s, dtype=float)
-    X = np.stack([np.cos(omega * t), np.sin(omega * t), np.ones_like(t)], axis=1)
+    columns = [np.cos(omega * t), np.sin(omega * t), np.ones_like(t)]
+    for lam in np.asarray(free_modes if free_modes is not None else [], dtype=complex):
+        envelope = np.exp(lam.real * (t - t[0]))
+        columns.append(envelope * np.cos(lam.imag * (t - t[0])))
+        if lam.imag != 0.0:
+            columns.append(envelope * np.sin(lam.imag * (t - t[0])))
+    X = np.stack(columns, axis=1)
     coef, *_ = np.linalg.lstsq(X, s, rcond=None)
     resid = s - X @ coef
-    dof = max(t.size - 3, 1)
+    dof = max(t.size - X.shape[1], 1)
     res_std = float(np.sqrt(np.sum(resid ** 2) / dof))
     # cov(coef) = sigma^2 (X^T X)^-1; the cos and sin coefficients have ~2 sigma^2 / N
-    cov = res_std ** 2 * np.linalg.inv(X.T @ X)
+    cov = res_std ** 2 * np.linalg.pinv(X.T @ X)
     amp_std = float(np.sqrt(0.5 * (cov[0, 0] + cov[1, 1])))
     total = float(np.sum((s - s.mean()) ** 2))
     r2 = 1.0 - float(np.sum(resid ** 2)) / total if total > 0 else 0.0
     # a cos + b sin = Re((a - i b) e^{i w t})
     return SineFit(complex(coef[0], -coef[1]), float(coef[2]), res_std, amp_std, r2)
+
+
+def free_modes(spec, theta, settle: float, floor: float = 1e-4) -> np.ndarray:
+    """The eigenvalues (one of each conjugate pair) of a shaken chain's mechanical modes at ``theta`` whose free
+    response is still above ``floor`` of its start ``settle`` s after it (the columns :func:`sine_fit` needs)."""
+    from ..dynamics.spatial import build_spatial_model
+
+    lam = np.linalg.eigvals(build_spatial_model(spec, np.asarray(theta, dtype=float)).mechanical_matrix)
+    lam = lam[(lam.imag >= 0.0) & (np.exp(lam.real * settle) > floor)]
+    return lam[np.argsort(lam.imag)]
 
 
 def estimate_frequency(t: np.ndarray, s: np.ndarray) -> float:
@@ -174,41 +196,71 @@ def excitation_runs(t: np.ndarray, a: np.ndarray, *, window: float = 1.0, min_am
     return out
 
 
+class _FreeResponse(NamedTuple):
+    """The free response of a shaker test started from rest, mode by mode (nominal model)."""
+
+    amplitude: np.ndarray  # (k,) each mode's tip amplitude over the forced one (position and rotation: the larger)
+    decay: np.ndarray  # (k,) 1/s, -Re(lambda_k)
+    detuning: np.ndarray  # (k,) rad/s, |Im(lambda_k) - omega|
+
+
+def _free_response(spec, theta, omega: float, axis: str) -> _FreeResponse:
+    """The response to a base acceleration cos(omega t) from rest is the forced response plus a free one that starts
+    at minus the forced state; each mode's share of it, relative to the forced tip motion (position and rotation
+    separately, the larger)."""
+    from ..dynamics.spatial import build_spatial_model, spatial_state_space
+    from ..model.robot import BASE_AXES
+
+    model = build_spatial_model(spec, np.asarray(theta, dtype=float))
+    ss = spatial_state_space(model)
+    A, b = ss.A, ss.noise_inputs[:, BASE_AXES.index(axis)]
+    f = model.n_free
+    forced = np.linalg.solve(1j * omega * np.eye(A.shape[0]) - A, b)
+    lam, U = np.linalg.eig(A)
+    c = np.linalg.solve(U, -forced.real)
+    upper = lam.imag >= 0.0  # a conjugate pair is counted once, with twice the amplitude
+    lam, U, c = lam[upper], U[:, upper], c[upper]
+    twice = np.where(lam.imag > 0.0, 2.0, 1.0)
+    share = np.zeros(lam.size)
+    for rows in (slice(0, 3), slice(3, 6)):
+        J = model.tip_jacobian[rows]
+        scale = float(np.linalg.norm(J @ forced[:f]))
+        if scale > 1e-12 * float(np.abs(J).max(initial=0.0)) and scale > 0.0:
+            share = np.maximum(share, twice * np.linalg.norm(J @ U[:f] * c, axis=0) / scale)
+    return _FreeResponse(share, -lam.real, np.abs(lam.imag - omega))
+
+
 def transient_bias(spec, theta, omega: float, axis: str, settle: float, window: float) -> float:
     """Bound on the relative bias of a tip amplitude fitted ``settle`` s after a shaker started from rest.
 
-    The nominal model's response to a base acceleration cos(omega t) from rest is the forced response plus
-    a free one that starts at minus the forced state and decays mode by mode. Fitted with a sine at omega
-    over ``window`` s, mode k's free response leaks into the amplitude by at most
-    a_k e^{-sigma_k settle} min(1, 3 / (|omega_k - omega| window)) (a_k its tip amplitude, sigma_k its decay
-    rate); the bound is the largest of these over the forced tip amplitude (x and z). A lightly damped arm
-    needs long tests: the thesis arm's 2.8 Hz mode (damping 0.4 %) leaves several per cent after 10 s.
+    Fitted with a sine at omega over ``window`` s, mode k's free response leaks into the amplitude by at most
+    a_k e^{-sigma_k settle} min(1, 3 / (|omega_k - omega| window)) (a_k its tip amplitude over the forced one, sigma_k
+    its decay rate); the bound is the largest of these. A lightly damped arm needs long tests: the thesis arm's
+    2.8 Hz mode (damping 0.4 %) leaves several per cent after 10 s.
 
     Parameters
     ----------
-    spec : the planar, non-wheeled model.
-    theta : (n,) model joint angles, rad.
+    spec : the model of a shaken base (a chain model).
+    theta : (n,) joint positions, rad.
     omega : rad/s, the excitation.
-    axis : "x", "z" or "pitch", the excited base axis.
+    axis : the excited base axis (``BASE_AXES``).
     settle, window : s, from the shaker's start to the fit window, and the window's length.
     """
-    from ..planar.builder import build_linear_model
-    from ..planar.statespace import build_state_space
+    free = _free_response(spec, theta, omega, axis)
+    leakage = np.minimum(1.0, 3.0 / np.maximum(free.detuning * window, 1e-300))
+    return float(np.max(free.amplitude * leakage * np.exp(-free.decay * settle), initial=0.0))
 
-    model = build_linear_model(spec, np.asarray(theta, dtype=float))
-    ss = build_state_space(model)
-    A = ss.A[0]
-    b = ss.noise_inputs[0][:, ("x", "z", "pitch").index(axis)]
-    f = model.n_free
-    J = model.tip_jacobian[0][:2]  # the tip's x and z
-    forced = np.linalg.solve(1j * omega * np.eye(A.shape[0]) - A, b)
-    lam, U = np.linalg.eig(A)
-    c = np.linalg.solve(U, -forced.real)  # the free response starts at minus the forced state at t = 0
-    worst = 0.0
-    for k in range(lam.size):
-        if lam[k].imag < 0.0:
-            continue  # a conjugate pair is counted once, with twice the amplitude
-        amplitude = (2.0 if lam[k].imag > 0.0 else 1.0) * np.linalg.norm(J @ U[:f, k] * c[k])
-        leakage = min(1.0, 3.0 / max(abs(lam[k].imag - omega) * window, 1e-300))
-        worst = max(worst, amplitude * leakage * math.exp(lam[k].real * settle))
-    return worst / float(np.linalg.norm(J @ forced[:f]))
+
+def required_dwell(spec, theta, omega: float, axis: str, settle: float, bias: float = 0.01,
+                   min_cycles: float = 3.0) -> float:
+    """The shortest test, s from the shaker's start, whose fit after ``settle`` s keeps the transient bias bound
+    (:func:`transient_bias`) at or below ``bias``, and lasts ``min_cycles`` cycles of the excitation after settling.
+    inf when the free response left after ``settle`` is larger than ``bias`` even at zero detuning."""
+    free = _free_response(spec, theta, omega, axis)
+    left = free.amplitude * np.exp(-free.decay * settle)
+    window = min_cycles * 2.0 * math.pi / omega
+    over = left > bias
+    if np.any(over):
+        with np.errstate(divide="ignore"):
+            window = max(window, float(np.max(3.0 * left[over] / (bias * free.detuning[over]))))
+    return settle + window

@@ -367,3 +367,48 @@ def load_any_model(path: str | Path) -> SpatialModelSpec:
 
     path = model_file(path)
     return parse_any_model(read_model_file(path), path.resolve().parent)
+
+
+def corrected_model_data(data: Mapping[str, Any], spec: SpatialModelSpec, base_dir: str | Path,
+                         out_dir: str | Path) -> dict[str, Any]:
+    """A decoded model file (read from ``base_dir``) with ``spec``'s joint stiffness and damping (and a planar model's
+    link masses, centroids and inertias) in place of its own: the same schema, so every tool loads it. A relative
+    ``urdf`` is rewritten relative to ``out_dir``, where the new file goes (absolute when that climbs more than one
+    directory: a file written far from its URDF).
+    """
+    import copy
+    import os
+
+    out = copy.deepcopy(dict(data))
+    joints = {j.name: j for j in spec.joints}
+    if not is_spatial(data):
+        bodies = {b.link: b for b in spec.chain.bodies}
+        for link in out["links"]:
+            joint, body = joints[link["name"]], bodies[link["name"]]
+            link.update(stiffness=joint.stiffness, damping=joint.damping, mass=float(body.mass),
+                        com=float(body.transform[0, 3]), inertia=float(body.inertia[1, 1]))
+        return out
+    entries = out.setdefault("joints", {})
+    for joint in spec.flexible_joints:
+        entry = dict(entries.get(joint.name) or {})
+        entry.update(stiffness=joint.stiffness, damping=joint.damping)
+        entries[joint.name] = entry
+    urdf = out.get("urdf")
+    if isinstance(urdf, str) and not Path(urdf).is_absolute():
+        target = (Path(base_dir) / urdf).resolve()
+        try:
+            relative = os.path.relpath(target, Path(out_dir).resolve())
+        except ValueError:  # another drive (Windows): no relative path
+            relative = ""
+        out["urdf"] = relative if relative and not relative.startswith(os.path.join("..", "..")) else str(target)
+    return out
+
+
+def write_model_data(path: str | Path, data: Mapping[str, Any], comment: str = "") -> None:
+    """Write a decoded model file as YAML, ``comment`` as its first line."""
+    import yaml
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text((f"# {comment}\n" if comment else "") + yaml.safe_dump(dict(data), sort_keys=False),
+                    encoding="utf-8")

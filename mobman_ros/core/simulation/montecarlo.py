@@ -1,0 +1,279 @@
+"""Monte Carlo sample paths of the linearised chain model, with a discretisation of their own.
+
+Used to check the analytic covariances independently (sample paths, not
+moment equations) and to make recordings with ground-truth tip motion. For
+any chain model: planar or URDF, on a shaken base or on one to four wheels.
+Nothing here shares code with the propagator but the linearisation's
+matrices (D, C, K and the input vectors, checked against pinocchio): the
+state matrices are assembled from the second-order equations here, and the
+exponentials are scipy's.
+
+* White base excitation: x_{k+1} = Phi x_k + g_k, g_k ~ N(0, Qd), Phi and
+  Qd from scipy.linalg.expm of Van Loan's block (optionally scaled by a
+  modulation envelope at the step midpoint, an approximation of the
+  envelope only).
+* Road excitation: each track's profile is drawn in space (the exponential
+  model's exact AR(1) from point to point): the stretch the wheels stand on
+  at the start on a 1 mm grid, then at every position the front wheels
+  reach; the rear wheels drive over the same road (MODEL.md 5.3),
+  interpolated between the drawn points. Two tracks (a full car) are two
+  independent profiles mixed as left = w1, right = rho w1 + sqrt(1 - rho^2)
+  w2, which is MODEL.md section 8's separable correlation
+  R_LR(dx) = rho R(dx). The equations of motion are integrated by RK4 in
+  the momentum form p = D qd - F_v^T r (F_v the dampers' input vectors),
+  which needs the road heights only, never their rough derivative.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from ..dynamics.excitation import modulation_envelope
+from ..dynamics.spatial import build_spatial_model
+from ..errors import ModelSpecError
+
+#: m, the grid of the road the wheels stand on at the start
+ROAD_GRID = 1e-3
+#: the RK4 step times the fastest rate of the model (its highest natural frequency, or damping over mass):
+#: RK4's error per step is then ~1e-5 of the state
+RK4_RESOLUTION = 0.2
+#: realisations integrated at a time (bounds the memory of the road window)
+BATCH = 5000
+
+
+@dataclass(frozen=True)
+class DriveSchedule:
+    """Piecewise-constant forward motion: step k lasts ``dt[k]`` s at ``speed[k]`` m/s."""
+
+    dt: np.ndarray
+    speed: np.ndarray
+
+    @property
+    def time(self) -> np.ndarray:
+        """(K + 1,) times of the step boundaries, s."""
+        return np.concatenate([[0.0], np.cumsum(self.dt)])
+
+
+def cell_schedule_constant_accel(accel: float, dx: float, n_cells: int) -> DriveSchedule:
+    """Start from rest at constant acceleration; step k crosses road cell k.
+
+    The speed of a step is its mean speed dx / dt_k, so every step covers exactly one cell.
+    """
+    s = dx * np.arange(n_cells + 1)
+    t = np.sqrt(2.0 * s / accel)
+    dt = np.diff(t)
+    return DriveSchedule(dt, dx / dt)
+
+
+def cell_schedule_constant_speed(speed: float, dx: float, n_cells: int) -> DriveSchedule:
+    """Constant speed; step k crosses road cell k."""
+    return DriveSchedule(np.full(n_cells, dx / speed), np.full(n_cells, float(speed)))
+
+
+def _psd_factor(S: np.ndarray) -> np.ndarray:
+    """F with F F^T = S for a symmetric PSD S (eigen route: S may be singular)."""
+    S = 0.5 * (S + S.T)
+    w, V = np.linalg.eigh(S)
+    return V * np.sqrt(np.clip(w, 0.0, None))
+
+
+def simulate_white_base(spec, theta, dt: float, n_steps: int, n_samples: int, rng: np.random.Generator, *,
+                        steady_start: np.ndarray | None = None) -> np.ndarray:
+    """Sample paths of a shaken base's model under white base acceleration (its six intensities).
+
+    Returns
+    -------
+    states : (n_steps + 1, n_samples, 2f) sampled [q, qd] at t = k dt.
+    """
+    if spec.wheeled:
+        raise ModelSpecError("model", "simulate_white_base needs the model of a shaken base (nonwheeled)")
+    model = build_spatial_model(spec, theta)
+    D, C, K = model.mass, model.damping, model.stiffness
+    f = D.shape[0]
+    Dinv = np.linalg.inv(D)
+    A = np.block([[np.zeros((f, f)), np.eye(f)], [-Dinv @ K, -Dinv @ C]])
+    B = np.vstack([np.zeros((f, 6)), Dinv @ model.base_accel_inputs])
+    Q = B @ np.diag(spec.intensities) @ B.T
+    N = 2 * f
+    E = scipy.linalg.expm(np.block([[-A, Q], [np.zeros((N, N)), A.T]]) * dt)  # Van Loan
+    Phi = E[N:, N:].T
+    chol = _psd_factor(Phi @ E[:N, N:])
+    out = np.empty((n_steps + 1, n_samples, N))
+    x = (np.zeros((n_samples, N)) if steady_start is None
+         else rng.standard_normal((n_samples, N)) @ _psd_factor(steady_start).T)
+    out[0] = x
+    mod = spec.modulation
+    for k in range(n_steps):
+        noise = rng.standard_normal((n_samples, N)) @ chol.T
+        if mod is not None:  # envelope at the step midpoint (approximation)
+            noise *= float(modulation_envelope(mod, (k + 0.5) * dt))
+        x = x @ Phi.T + noise
+        out[k + 1] = x
+    return out
+
+
+class _RoadWindow:
+    """One track's profile, drawn exactly where the wheels go, ahead of the front one; dropped behind the rear.
+
+    The exponential road is an Ornstein-Uhlenbeck process in space: from one point to the next, dx ahead,
+    h' = e^{-alpha dx} h + sqrt(variance (1 - e^{-2 alpha dx})) xi, exact for any dx. The stretch the wheels
+    stand on at the start is drawn on a grid of ROAD_GRID; beyond it a point is drawn at every new position a
+    wheel reaches; positions between drawn points are interpolated.
+    """
+
+    def __init__(self, variance: float, alpha: float, start: float, stop: float, n: int,
+                 rng: np.random.Generator) -> None:
+        self.variance, self.alpha, self.rng = variance, alpha, rng
+        grid = np.linspace(start, stop, max(2, int(math.ceil((stop - start) / ROAD_GRID)) + 1))
+        self.pos = np.empty(max(4096, 2 * grid.size))
+        self.rows = np.empty((self.pos.size, n))
+        self.count = 0
+        self._append(grid[:1], rng.standard_normal((1, n)) * math.sqrt(variance))
+        self._extend(grid[1:])
+
+    def _append(self, pos: np.ndarray, rows: np.ndarray) -> None:
+        end = self.count + pos.size
+        if end > self.pos.size:  # grow by doubling: appending one point a step must not copy the window each time
+            size = max(2 * self.pos.size, end)
+            self.pos = np.concatenate([self.pos[:self.count], np.empty(size - self.count)])
+            self.rows = np.concatenate([self.rows[:self.count], np.empty((size - self.count, self.rows.shape[1]))])
+        self.pos[self.count:end] = pos
+        self.rows[self.count:end] = rows
+        self.count = end
+
+    def _extend(self, ahead: np.ndarray) -> None:
+        """Draw the profile at increasing positions beyond the last one drawn."""
+        h, last = self.rows[self.count - 1], self.pos[self.count - 1]
+        new = np.empty((ahead.size, self.rows.shape[1]))
+        for k, p in enumerate(ahead.tolist()):
+            decay = math.exp(-self.alpha * (p - last))
+            h = decay * h + math.sqrt(self.variance * (1.0 - decay * decay)) * self.rng.standard_normal(h.size)
+            new[k], last = h, p
+        self._append(ahead, new)
+
+    def heights(self, positions: np.ndarray) -> np.ndarray:
+        """(len(positions), n) heights under the given positions."""
+        beyond = np.unique(positions[positions > self.pos[self.count - 1]])
+        if beyond.size:
+            self._extend(beyond)
+        pos = self.pos[:self.count]
+        j = np.clip(np.searchsorted(pos, positions, side="right") - 1, 0, self.count - 2)
+        w = ((positions - pos[j]) / (pos[j + 1] - pos[j]))[:, None]
+        return (1.0 - w) * self.rows[j] + w * self.rows[j + 1]
+
+    def drop_before(self, position: float) -> None:
+        """Forget the road behind ``position`` (no wheel comes back there)."""
+        keep = int(np.searchsorted(self.pos[:self.count], position)) - 2
+        if keep > 2048:  # in blocks: moving the window on every step would cost more than the rest
+            self.pos[:self.count - keep] = self.pos[keep:self.count]
+            self.rows[:self.count - keep] = self.rows[keep:self.count]
+            self.count -= keep
+
+
+class _Road:
+    """The road under every corner: one track, or two correlated ones (left = w1, right = rho w1 + s w2)."""
+
+    def __init__(self, vehicle, start: float, stop: float, n: int, rng: np.random.Generator) -> None:
+        road = vehicle.road
+        self.x = np.array([c.x for c in vehicle.corners])
+        self.track = np.array([c.track for c in vehicle.corners])
+        self.rho = vehicle.track_correlation
+        two = bool(self.track.any())
+        self.windows = [_RoadWindow(road.variance, road.alpha, start, stop, n, rng)]
+        if two and self.rho < 1.0:
+            self.windows.append(_RoadWindow(road.variance, road.alpha, start, stop, n, rng))
+
+    def heights(self, distance: float) -> np.ndarray:
+        """(corners, n) heights under the corners when the CG has travelled ``distance``."""
+        first = self.windows[0].heights(distance + self.x)
+        if len(self.windows) == 1:
+            return first
+        second = self.windows[1].heights(distance + self.x)
+        right = self.rho * first + math.sqrt(1.0 - self.rho ** 2) * second
+        return np.where((self.track == 1)[:, None], right, first)
+
+    def drop_before(self, distance: float) -> None:
+        for window in self.windows:
+            window.drop_before(distance + self.x.min())
+
+
+def simulate_road_drive(spec, theta, schedule: DriveSchedule, n_samples: int, rng: np.random.Generator, *,
+                        record_every: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Sample paths of a wheeled chain model driving from rest over a simulated road.
+
+    Parameters
+    ----------
+    spec
+        Quarter, half or full car (any chain model with a vehicle).
+    theta
+        Joint positions, rad (held fixed).
+    schedule
+        Piecewise-constant forward motion (standstill and reversing included).
+    n_samples
+        Number of independent realisations.
+    record_every
+        Keep every k-th step boundary.
+
+    Returns
+    -------
+    times : (R,) s
+    states : (R, n_samples, N) sampled [q, qd, road heights under the corners]; the deterministic mean of the
+        forward acceleration is not included.
+    """
+    if not spec.wheeled:
+        raise ModelSpecError("model", "simulate_road_drive needs a wheeled model")
+    model = build_spatial_model(spec, theta)
+    dts = np.asarray(schedule.dt, dtype=float)
+    speeds = np.asarray(schedule.speed, dtype=float)
+    record = [k for k in range(dts.size) if (k + 1) % record_every == 0]
+    times = np.concatenate([[0.0], schedule.time[1:][record]])
+    parts = []
+    for start in range(0, n_samples, BATCH):
+        parts.append(_road_batch(spec, model, dts, speeds, min(BATCH, n_samples - start), rng, set(record)))
+    return times, np.concatenate(parts, axis=1)
+
+
+def _road_batch(spec, model, dts: np.ndarray, speeds: np.ndarray, n: int, rng: np.random.Generator,
+                record: set[int]) -> np.ndarray:
+    """(R, n, N) recorded states of n realisations (see :func:`simulate_road_drive`)."""
+    D, C, K = model.mass, model.damping, model.stiffness
+    Dinv = np.linalg.inv(D)
+    Fd, Fv = model.road_stiffness_inputs.T, model.road_damping_inputs.T  # (f, corners)
+    x = np.array([c.x for c in spec.vehicle.corners])
+    travelled = np.concatenate([[0.0], np.cumsum(speeds * dts)])
+    forward_only = bool((speeds >= 0.0).all())  # else the road behind is kept: the wheels come back over it
+    road = _Road(spec.vehicle, float(x.min() + travelled.min() - 2 * ROAD_GRID), float(x.max()), n, rng)
+    distance = 0.0
+
+    def rate(q: np.ndarray, p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        qd = Dinv @ (p + Fv @ r)
+        return qd, -C @ qd - K @ q + Fd @ r
+
+    r = road.heights(0.0)
+    q = np.linalg.solve(K, Fd @ r)  # resting on the springs, nothing moving
+    p = -Fv @ r
+    out = [np.vstack([q, Dinv @ (p + Fv @ r), r]).T.copy()]
+    fastest = max(math.sqrt(max(np.linalg.eigvals(Dinv @ K).real.max(), 0.0)), np.linalg.eigvals(Dinv @ C).real.max())
+    longest = RK4_RESOLUTION / fastest
+    for k, (dt, v) in enumerate(zip(dts.tolist(), speeds.tolist())):
+        n_sub = max(1, math.ceil(dt / longest - 1e-9))
+        h = dt / n_sub
+        for _ in range(n_sub):
+            r0, r_half, r1 = road.heights(distance), road.heights(distance + 0.5 * v * h), road.heights(distance + v * h)
+            k1 = rate(q, p, r0)
+            k2 = rate(q + 0.5 * h * k1[0], p + 0.5 * h * k1[1], r_half)
+            k3 = rate(q + 0.5 * h * k2[0], p + 0.5 * h * k2[1], r_half)
+            k4 = rate(q + h * k3[0], p + h * k3[1], r1)
+            q = q + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+            p = p + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+            distance += v * h
+        if k in record:
+            r = road.heights(distance)
+            out.append(np.vstack([q, Dinv @ (p + Fv @ r), r]).T.copy())
+        if forward_only:
+            road.drop_before(distance)
+    return np.stack(out)

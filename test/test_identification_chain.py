@@ -1,0 +1,165 @@
+"""Identification of URDF arms from shaker campaigns, end to end through real bags.
+
+* A 7-joint arm (config/arm7_shaker.yaml) on a three-axis shaker: 8 poses x 2 frequencies x 3 axes, 8-s tests at
+  200 Hz switched on abruptly, motion capture 30 um and 50 urad. The actual robot differs from the nominal by a
+  few per cent in every joint's stiffness and damping.
+* The bundled UR5e campaign (bags/ur5e_campaign.mcap, simulated on config/ur5e_shaker_actual.yaml).
+
+The truth is the simulated robot's; held-out predictions are exact frequency responses of the actual robot at
+poses, frequencies and axes no test used.
+"""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import CONFIG, ROOT, mcap_check, read_with_rosbags
+from mobman_ros.core.dynamics.modes import natural_frequencies
+from mobman_ros.core.dynamics.spatial import build_spatial_model
+from mobman_ros.core.identification.identify import HarmonicTest, parameter_names, parameter_values, tip_amplitudes
+from mobman_ros.core.identification.parameters import with_parameters
+from mobman_ros.core.model.robot import load_any_model
+from mobman_ros.identification import run
+from mobman_ros.sim.campaign import CampaignTest, SensorNoise, simulate_campaign, write_campaign_bag
+
+#: stiffness and damping deviations of the actual 7-joint arm from its nominal model
+STIFFNESS_CHANGE = np.array([0.06, -0.04, 0.08, -0.05, 0.03, -0.07, 0.05])
+DAMPING_CHANGE = np.array([0.1, -0.1, 0.05, 0.0, -0.05, 0.1, -0.1])
+#: joint ranges the poses are drawn in (rad)
+LOW = np.array([-2.8, -1.7, -2.8, -3.0, -2.8, 0.0, -2.8])
+HIGH = np.array([2.8, 1.7, 2.8, -0.1, 2.8, 3.7, 2.8])
+
+
+def arm7_actual(nominal):
+    names = parameter_names(nominal)
+    stiffness = [n for n in names if n.endswith(".stiffness")]
+    damping = [n for n in names if n.endswith(".damping")]
+    return with_parameters(nominal, stiffness + damping,
+                           [*parameter_values(nominal, stiffness) * (1 + STIFFNESS_CHANGE),
+                            *parameter_values(nominal, damping) * (1 + DAMPING_CHANGE)])
+
+
+def planned(nominal, poses, axes="xyz"):
+    """Two frequencies a pose: below its first nominal mode, and between its third and fourth (away from the
+    closely spaced first modes, whose damping would otherwise dominate what the corrected model is unsure of)."""
+    out = []
+    for theta in poses:
+        model = build_spatial_model(nominal, theta)
+        wn = natural_frequencies(model.mass, model.stiffness)
+        for omega in (0.6 * wn[0], math.sqrt(wn[2] * wn[3])):
+            out += [CampaignTest(tuple(theta), float(omega), axis, 1.0) for axis in axes]
+    return out
+
+
+def held_out_error(corrected, actual, poses, frequencies_of):
+    """RMS over held-out tests of |x_corrected - x_actual| / RMS |x_actual|: positions and rotations separately."""
+    tests = [HarmonicTest(theta, w, axis, 1.0, np.zeros(6, complex), np.ones(6))
+             for theta in poses for w in frequencies_of(theta) for axis in "xyz"]
+    truth, predicted = tip_amplitudes(actual, tests), tip_amplitudes(corrected, tests)
+    return [float(np.sqrt(np.mean(np.abs(predicted[:, rows] - truth[:, rows]) ** 2) /
+                          np.mean(np.abs(truth[:, rows]) ** 2))) for rows in (slice(0, 3), slice(3, 6))]
+
+
+@pytest.fixture(scope="module")
+def arm7(tmp_path_factory):
+    nominal = load_any_model(CONFIG / "arm7_shaker.yaml")
+    actual = arm7_actual(nominal)
+    poses = np.random.default_rng(1).uniform(LOW, HIGH, (8, 7))
+    campaign = simulate_campaign(actual, planned(nominal, poses), rate=200.0, dwell=8.0,
+                                 noise=SensorNoise(0.01, 1e-3, 30e-6, 50e-6), seed=3)
+    bag = tmp_path_factory.mktemp("arm7") / "campaign.mcap"
+    write_campaign_bag(bag, actual, campaign)
+    return nominal, actual, run(bag, nominal)
+
+
+def test_seven_joint_arm_stiffness_from_a_three_axis_shaker(arm7):
+    nominal, actual, outcome = arm7
+    result = outcome.result
+    assert result is not None and result.converged, outcome.error
+    assert len(outcome.records) == 48 and all(r.accepted and r.free_response_fitted for r in outcome.records)
+    truth = parameter_values(actual, result.names)
+    relative_se = result.std_error / result.estimate
+    determined = result.identified & (relative_se < 0.004)
+    stiffness = np.array([n.endswith(".stiffness") for n in result.names])
+    # the campaign determines the stiffness of six joints to better than 0.4 % (reached: 0.04-0.11 %; the flange's,
+    # turning a hand's small inertia about its own axis, to 1.9 %): each within 1 % of the actual robot
+    assert determined[stiffness].sum() >= 6
+    error = np.abs(result.estimate / truth - 1.0)
+    assert np.all(error[determined & stiffness] < 0.01), dict(zip(result.names, error))
+    # the rest: kept at nominal (reported not identified) or within their standard errors: 3.5 of them, which
+    # all of eight honest errors meet with probability 0.996 (3 of them: 0.98)
+    z = np.abs(result.estimate - truth) / result.std_error
+    others = result.identified & ~determined
+    assert np.all(z[others] < 3.5), dict(zip(np.array(result.names)[others], z[others]))
+    assert not result.identified.all()  # the last joint's damping is out of reach of these tests
+    # z of the identified: honest standard errors (the calibration over many campaigns is in test/core)
+    assert np.mean(z[result.identified] ** 2) < 2.5
+
+
+def test_seven_joint_corrected_model_predicts_held_out_tests(arm7):
+    nominal, actual, outcome = arm7
+    corrected = outcome.result.corrected(outcome.spec)
+    poses = np.random.default_rng(2).uniform(LOW, HIGH, (12, 7))
+
+    def frequencies(theta):  # other frequencies than the campaign's: 0.4 and 0.8 of the first mode, and above
+        model = build_spatial_model(nominal, theta)
+        wn = natural_frequencies(model.mass, model.stiffness)
+        return (0.4 * wn[0], 0.8 * wn[0], math.sqrt(wn[2] * wn[3]))
+
+    position, rotation = held_out_error(corrected, actual, poses, frequencies)
+    assert position < 0.005 and rotation < 0.005, (position, rotation)
+    # the nominal model was far off: the campaign is what made the prediction good
+    assert min(held_out_error(nominal, actual, poses, frequencies)) > 0.02
+
+
+@pytest.fixture(scope="module")
+def ur5e_identified(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ur5e")
+    proc = subprocess.run([sys.executable, "-m", "mobman_ros.cli.identify", str(ROOT / "bags" / "ur5e_campaign.mcap"),
+                           "--model", "ur5e_shaker_nominal", "-o", str(out / "c.yaml"), "--json", str(out / "r.json"),
+                           "--truth", "ur5e_shaker_actual"], capture_output=True, text=True, timeout=600, cwd=out)
+    return proc, out
+
+
+def test_bundled_ur5e_campaign(ur5e_identified):
+    path = ROOT / "bags" / "ur5e_campaign.mcap"
+    assert path.stat().st_size < 10_000_000
+    mcap_check(path)
+    recorded = read_with_rosbags(path)
+    assert {len(recorded[t]) for t in ("/joint_states", "/base_imu", "/tip_pose")} == {36_000}
+    proc, out = ur5e_identified
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "36 candidate test(s), 36 accepted" in proc.stdout
+    report = json.loads((out / "r.json").read_text())
+    actual = load_any_model("ur5e_shaker_actual")
+    for name, p in report["parameters"].items():
+        if p["identified"]:
+            truth = float(parameter_values(actual, [name])[0])
+            assert abs(p["estimate"] - truth) < 3.5 * p["std_error"], (name, p, truth)
+        else:
+            assert p["estimate"] == p["nominal"] and name in report["not_identified"]
+    identified = [n for n, p in report["parameters"].items() if p["identified"]]
+    assert {f"{j}.stiffness" for j in ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",
+                                       "wrist_1_joint")} <= set(identified)
+    # the corrected file: the same schema, its URDF found from where it was written, loadable by every tool
+    corrected = yaml.safe_load((out / "c.yaml").read_text())
+    assert set(corrected) == set(yaml.safe_load((CONFIG / "ur5e_shaker_nominal.yaml").read_text()))
+    spec = load_any_model(out / "c.yaml")
+    assert spec.joints[0].stiffness == pytest.approx(report["parameters"]["shoulder_pan_joint.stiffness"]["estimate"])
+    assert all(t["required_dwell"] > 2.0 for t in report["tests"])
+
+
+def test_the_plan_of_a_urdf_arm_names_its_dwell():
+    proc = subprocess.run([sys.executable, "-m", "mobman_ros.cli.identify", "--model", "ur5e_shaker_nominal",
+                           "--plan", "8", "--plan-max-frequency", "30"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    rows = [line.split() for line in proc.stdout.splitlines() if line.startswith("  ") and "," in line]
+    assert len(rows) == 8
+    assert all(float(r[1]) <= 30.0 and r[2] in ("x", "y", "z") and float(r[3]) >= 2.0 for r in rows)
+    line = [l for l in proc.stdout.splitlines() if l.startswith("Id of the plan")][0]
+    assert float(line.split()[4].rstrip(";")) > float(line.split()[-3])
