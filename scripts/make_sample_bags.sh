@@ -4,7 +4,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 sim=${MOBMAN_SIMULATE:-mobman-simulate}
 $sim drive config/quarter_car_two_link.yaml -o bags/quarter_car_drive.mcap --theta 0,0.6 --seed 1 --realisations 1000
-$sim drive config/half_car_two_link.yaml -o bags/half_car_drive.mcap --theta 0,0.6 --speed 2.5 --seed 2 --realisations 1000
+$sim drive config/half_car_two_link.yaml -o bags/half_car_drive.mcap --theta 0,0.6 --moving-speed 2.5 --seed 2 --realisations 1000
 $sim drive config/nonwheeled_two_link.yaml -o bags/ship_deck.mcap --theta 0.3,0.9 --duration 10 --seed 3 --realisations 1000
 # identification campaign on the thesis arm ("actual" values of table 10.1), poses of table 10.2 case 1
 $sim campaign config/thesis_arm_actual.yaml -o bags/thesis_campaign.mcap --degrees \

@@ -163,3 +163,31 @@ def test_the_plan_of_a_urdf_arm_names_its_dwell():
     assert all(float(r[1]) <= 30.0 and r[2] in ("x", "y", "z") and float(r[3]) >= 2.0 for r in rows)
     line = [l for l in proc.stdout.splitlines() if l.startswith("Id of the plan")][0]
     assert float(line.split()[4].rstrip(";")) > float(line.split()[-3])
+
+
+def test_a_rotating_shaker_is_read_from_the_gyro(tmp_path):
+    """A table that rocks about roll, pitch and yaw: each test's axis and angular acceleration come from the IMU's
+    rates (the tilt's gravity on the accelerometer does not mislead it), and the stiffness it determines lies
+    within its standard errors of the actual robot."""
+    nominal = load_any_model(CONFIG / "arm7_shaker.yaml")
+    actual = arm7_actual(nominal)
+    poses = np.random.default_rng(5).uniform(LOW, HIGH, (3, 7))
+    tests = [CampaignTest(t.theta, t.omega, axis, 2.0) for t in planned(nominal, poses, axes="x")
+             for axis in ("roll", "pitch", "yaw")]
+    campaign = simulate_campaign(actual, tests, rate=200.0, dwell=8.0, noise=SensorNoise(0.01, 1e-3, 30e-6, 50e-6),
+                                 seed=9)
+    bag = tmp_path / "rocking.mcap"
+    write_campaign_bag(bag, actual, campaign)
+    outcome = run(bag, nominal)
+    assert [r.axis for r in outcome.records] == [t.axis for t in tests]
+    assert all(r.accepted for r in outcome.records)
+    for r, t in zip(outcome.records, tests):
+        assert abs(r.omega / t.omega - 1.0) < 1e-4
+        assert abs(abs(r.base_amplitude) / t.amplitude - 1.0) < 0.01  # the rate's derivative: the acceleration
+    result = outcome.result
+    assert result.converged
+    truth = parameter_values(actual, result.names)
+    z = np.abs(result.estimate - truth) / result.std_error
+    assert np.all(z[result.identified] < 3.5), dict(zip(result.names, z))
+    stiffness = [i for i, n in enumerate(result.names) if n.endswith(".stiffness") and result.identified[i]]
+    assert len(stiffness) >= 5

@@ -19,24 +19,29 @@ def build_parser() -> argparse.ArgumentParser:
                                      description="Simulate recordings from a model (Monte Carlo, exact "
                                                  "discretisation) and write them as ROS 2 MCAP bags.")
     sub = parser.add_subparsers(dest="what", required=True)
-    drive = sub.add_parser("drive", help="the arm held still while the base moves: /joint_states, /odom "
-                                         "(wheeled) and ground-truth tip topics")
+    drive = sub.add_parser("drive", formatter_class=DefaultsHelpFormatter,
+                           help="the arm held still while the base moves: /joint_states, /odom (wheeled), and the "
+                                "ground-truth tip deflection and covariance; any model, planar or URDF")
     add_model_argument(drive)
     drive.add_argument("-o", "--output", required=True, help="output .mcap")
-    drive.add_argument("--theta", required=True, help="arm pose, model angles, comma-separated (rad)")
+    drive.add_argument("--theta", required=True, help="arm pose, the joints' positions, comma-separated (rad)")
     drive.add_argument("--degrees", action="store_true", help="--theta in degrees")
-    drive.add_argument("--rate", type=float, default=100.0, help="sample rate, Hz (default 100)")
+    drive.add_argument("--rate", type=float, default=100.0, help="sample rate, Hz")
     drive.add_argument("--duration", type=float, default=None,
-                       help="s (default: the speed profile; half car 8 s; non-wheeled 10 s)")
-    drive.add_argument("--accel", type=float, default=1.0, help="quarter car: m/s^2 (default 1)")
-    drive.add_argument("--cruise-speed", type=float, default=4.0, help="quarter car: m/s (default 4)")
-    drive.add_argument("--cruise-time", type=float, default=6.0, help="quarter car: s (default 6)")
-    drive.add_argument("--speed", type=float, default=2.5,
-                       help="half car: constant speed from a standing start, m/s (default 2.5, adjusted so the "
-                            "wheelbase is a whole number of road cells per sample)")
+                       help="s (default: the quarter car's speed profile; 10 s at --speed or shaken; 8 s already "
+                            "driving)")
+    drive.add_argument("--speed", type=float, default=None,
+                       help="any wheeled base: this constant speed from a standing start (the vehicle at rest on the "
+                            "road at t = 0), m/s")
+    drive.add_argument("--accel", type=float, default=1.0, help="quarter car without --speed: m/s^2")
+    drive.add_argument("--cruise-speed", type=float, default=4.0, help="quarter car without --speed: m/s")
+    drive.add_argument("--cruise-time", type=float, default=6.0, help="quarter car without --speed: s")
+    drive.add_argument("--moving-speed", type=float, default=2.5,
+                       help="half and full car without --speed: already driving at this speed (the recording starts "
+                            "stationary), m/s, adjusted so the wheelbase is a whole number of samples of road")
     drive.add_argument("--realisations", type=int, default=400,
-                       help="Monte Carlo realisations for the truth covariance (default 400)")
-    drive.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+                       help="Monte Carlo realisations for the truth covariance")
+    drive.add_argument("--seed", type=int, default=0, help="random seed")
     camp = sub.add_parser("campaign", formatter_class=DefaultsHelpFormatter,
                           help="a shaker campaign for identification: /joint_states, /base_imu, /tip_pose (the model "
                                "of a shaken base, planar or URDF, as the actual robot)")
@@ -108,17 +113,22 @@ def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if args.what == "campaign":
         return _campaign(args)
-    spec = load_model_or_exit(args.model)
+    spec = load_model_or_exit(args.model, spatial=True)
     theta = parse_pose(spec, args.theta, args.degrees)
     if args.realisations < 2:
         raise CliError("--realisations must be at least 2")
-    for name in ("accel", "cruise_speed", "speed", "rate"):
+    for name in ("accel", "cruise_speed", "moving_speed", "rate"):
         if not getattr(args, name) > 0:
             raise CliError(f"--{name.replace('_', '-')} must be positive")
+    if args.speed is not None and not (args.speed > 0 and spec.wheeled):
+        raise CliError("--speed: a positive speed, for a wheeled model" if spec.wheeled else
+                       "--speed: a nonwheeled model has a shaken base, no forward speed")
+    if args.duration is not None and not args.duration > 0:
+        raise CliError("--duration must be positive")
     print(f"simulating {args.realisations} realisations ...", file=sys.stderr)
     profile = SpeedProfile(accel=args.accel, cruise_speed=args.cruise_speed, cruise_time=args.cruise_time)
-    drive = simulate_drive(spec, theta, rate=args.rate, duration=args.duration, profile=profile,
-                           half_car_speed=args.speed, n_realisations=args.realisations, seed=args.seed)
+    drive = simulate_drive(spec, theta, rate=args.rate, duration=args.duration, profile=profile, speed=args.speed,
+                           cruise_speed=args.moving_speed, n_realisations=args.realisations, seed=args.seed)
     counts = write_drive_bag(args.output, spec, drive)
     for topic, count in sorted(counts.items()):
         print(f"  {topic:<34} {count:6d} messages")

@@ -1,11 +1,12 @@
-"""Simulated drives: inputs a robot stack would publish, and the true tip motion.
+"""Simulated drives: inputs a robot stack would publish, and the true tip motion, for any chain model.
 
 A drive holds the arm still in one pose while the base moves (wheeled: a
-speed profile over a simulated road; non-wheeled: white base acceleration).
-The tip motion comes from Monte Carlo sample paths of the linear model
-(exact discretisation) plus the deterministic mean caused by the forward
-acceleration. One realisation is the recorded "truth"; many give the
-sample covariance of the truth envelope.
+speed profile over a simulated road, one or two tracks; non-wheeled: white
+base acceleration). The tip motion comes from Monte Carlo sample paths of
+the linear model (:mod:`mobman_ros.core.simulation`, its own discretisation)
+plus the deterministic mean caused by the forward acceleration. One
+realisation is the recorded "truth"; many give the sample covariance of the
+truth envelope.
 """
 
 from __future__ import annotations
@@ -15,12 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.planar.builder import build_linear_model, normalize_theta
-from ..core.errors import ModelSpecError
 from ..core.dynamics.linalg import discretize_input
-from ..core.planar.simulate import DriveSchedule, simulate_road_drive, simulate_white_base
-from ..core.model.spec import ModelSpec
-from ..core.planar.statespace import build_state_space
+from ..core.dynamics.spatial import build_spatial_model, spatial_state_space
+from ..core.errors import ModelSpecError
+from ..core.model.robot import SpatialModelSpec, as_chain
+from ..core.simulation import DriveSchedule, simulate_road_drive, simulate_white_base
 
 
 @dataclass(frozen=True)
@@ -64,11 +64,14 @@ class Drive:
 
     Attributes
     ----------
+    spec : the chain model simulated.
     times : (K + 1,) s from the start.
-    theta : (n,) model joint angles, rad.
+    theta : (n,) joint positions (the chain's, in its order), rad.
     speed, accel : (K + 1,) forward speed m/s and acceleration m/s^2 at ``times``.
-    truth_tip : (K + 1, 3) one realisation's tip deflection (x, z, angle), mean included.
-    truth_covariance : (K + 1, 3, 3) sample covariance of the tip deflection over the realisations.
+    truth_tip : (K + 1, 6) one realisation's tip deflection (x, y, z m; small rotation rx, ry, rz rad; the vehicle
+        frame, or the chain root's for a shaken base), mean included.
+    truth_covariance : (K + 1, 6, 6) sample covariance of the tip deflection over the realisations (the same order:
+        the ROS pose covariance's).
     n_realisations : how many realisations the covariance uses.
     imu_accel : (K + 1, 3) what the base IMU (where the model file's ``imu`` puts it) reads on the recorded
         realisation, in its own axes: the specific force, gravity included, m/s^2, each sample the mean over the
@@ -77,6 +80,7 @@ class Drive:
     imu_gyro : (K + 1, 3) its mean angular rate over each period, rad/s, in its axes.
     """
 
+    spec: SpatialModelSpec
     times: np.ndarray
     theta: np.ndarray
     speed: np.ndarray
@@ -88,64 +92,82 @@ class Drive:
     imu_gyro: np.ndarray
 
 
-def _tip(model, states: np.ndarray) -> np.ndarray:
-    f = model.n_free
-    return states[..., :f] @ model.tip_jacobian[0].T
+#: s simulated and dropped before a recording that starts in the stationary state (a base already moving)
+STATIONARY_BURN_IN = {"nonwheeled": 10.0, "half_car": 5.0, "full_car": 5.0}
 
 
-def simulate_drive(spec: ModelSpec, theta, *, rate: float = 100.0, duration: float | None = None,
-                   profile: SpeedProfile | None = None, half_car_speed: float = 2.5,
+def _cruise_speed(spec: SpatialModelSpec, speed: float, dt: float) -> float:
+    """The speed nearest ``speed`` at which a front wheel's road reaches its rear wheel in a whole number of samples
+    (the samples then meet the same road points)."""
+    x = [c.x for c in spec.vehicle.corners]
+    wheelbase = max(x) - min(x)
+    if wheelbase <= 0.0:
+        return speed
+    cells = max(1, int(round(wheelbase / (speed * dt))))
+    return wheelbase / (cells * dt)
+
+
+def simulate_drive(spec, theta, *, rate: float = 100.0, duration: float | None = None,
+                   profile: SpeedProfile | None = None, speed: float | None = None, cruise_speed: float = 2.5,
                    n_realisations: int = 400, seed: int = 0, burn_in: float | None = None) -> Drive:
-    """Simulate a drive of ``spec`` with the arm held at ``theta``.
+    """Simulate a drive of ``spec`` (any chain model, or a planar model) with the arm held at ``theta``.
 
-    Quarter car: ``profile`` (default :class:`SpeedProfile`), from rest.
-    Half car: a constant speed near ``half_car_speed`` (adjusted so the
-    wheelbase is a whole number of road cells per sample), already driving.
-    Non-wheeled: ``duration`` seconds of base excitation, already shaking.
-    "Already" means ``burn_in`` seconds (default 5 s half car, 10 s
-    non-wheeled, 0 quarter car) are simulated first and dropped, so the
-    recording starts in the stationary state a node assumes for a base that
-    is moving when it starts.
+    * ``speed`` given (wheeled): that constant speed from a standing start (the vehicle at rest on the road at
+      t = 0), ``duration`` s (default 10);
+    * else a quarter car: ``profile`` (default :class:`SpeedProfile`: rest, accelerate, cruise, brake), from rest;
+    * else a half or full car: already driving at a constant speed near ``cruise_speed``, ``duration`` s
+      (default 8);
+    * non-wheeled: ``duration`` s (default 10) of base excitation, already shaking.
+
+    "Already" means ``burn_in`` seconds (default ``STATIONARY_BURN_IN``) are simulated first and dropped, so the
+    recording starts in the stationary state a node assumes for a base that is moving when it starts. A half or
+    full car's constant speed is adjusted so that a front wheel's road reaches its rear wheel in a whole number of
+    samples.
     """
-    if burn_in is None:
-        burn_in = {"quarter_car": 0.0, "half_car": 5.0, "nonwheeled": 10.0}[spec.model]
-    burn = int(round(burn_in * rate))
+    spec = as_chain(spec)
     if not (math.isfinite(rate) and rate > 0):
         raise ModelSpecError("rate", f"must be positive, got {rate}")
-    theta = normalize_theta(spec, theta)[0]
+    if speed is not None and not spec.wheeled:
+        raise ModelSpecError("speed", "a shaken base (nonwheeled) has no forward speed")
+    if speed is not None and not (math.isfinite(speed) and speed > 0):
+        raise ModelSpecError("speed", f"must be positive, got {speed}")
+    standing = spec.model == "quarter_car" or speed is not None
+    if burn_in is None:
+        burn_in = 0.0 if standing else STATIONARY_BURN_IN[spec.model]
+    elif burn_in and standing:
+        raise ModelSpecError("burn_in", "a drive from a standing start takes no burn-in")
+    burn = int(round(burn_in * rate))
+    theta = np.asarray(theta, dtype=float)
     rng = np.random.default_rng(seed)
     dt = 1.0 / rate
-    model = build_linear_model(spec, theta)
-    if spec.model == "nonwheeled":
+    if not spec.wheeled:
         steps = int(round((duration or 10.0) * rate))
         states = simulate_white_base(spec, theta, dt, steps + burn, n_realisations, rng)[burn:]
         times = np.arange(steps + 1) * dt
-        speed = accel = np.zeros(steps + 1)
-    elif spec.model == "quarter_car":
+        speeds = accel = np.zeros(steps + 1)
+    elif spec.model == "quarter_car" and speed is None:
         profile = profile or SpeedProfile()
-        if burn:
-            raise ModelSpecError("burn_in", "the quarter-car drive starts from rest; it takes no burn-in")
         steps = int(round((duration or profile.duration) * rate))
         times = np.arange(steps + 1) * dt
-        speed, accel = profile.speed(times), profile.acceleration(times)
+        speeds, accel = profile.speed(times), profile.acceleration(times)
         mid = profile.speed(times[:-1] + dt / 2)
         _, states = simulate_road_drive(spec, theta, DriveSchedule(np.full(steps, dt), mid), n_realisations, rng)
     else:
-        cells = max(1, int(round(spec.wheelbase / (half_car_speed * dt))))
-        v = spec.wheelbase / (cells * dt)
-        steps = int(round((duration or 8.0) * rate))
+        v = speed if spec.model == "quarter_car" else _cruise_speed(spec, speed or cruise_speed, dt)
+        steps = int(round((duration or (10.0 if speed is not None else 8.0)) * rate))
         times = np.arange(steps + 1) * dt
-        speed, accel = np.full(steps + 1, v), np.zeros(steps + 1)
+        speeds, accel = np.full(steps + 1, v), np.zeros(steps + 1)
         total = steps + burn
         _, states = simulate_road_drive(spec, theta, DriveSchedule(np.full(total, dt), np.full(total, v)),
                                         n_realisations, rng)
         states = states[burn:]
-    tips = _tip(model, states)  # (K + 1, S, 3)
-    mean = _mean_tip(model, times, speed, accel)
+    model = build_spatial_model(spec, theta)
+    tips = states[..., :model.n_free] @ model.tip_jacobian.T  # (K + 1, S, 6)
+    mean = _mean_tip(model, times, speeds, accel)
     centred = tips - tips.mean(axis=1, keepdims=True)
     cov = np.einsum("ksi,ksj->kij", centred, centred) / (tips.shape[1] - 1)
     imu_accel, imu_gyro = imu_samples(model, times, states[:, 0, :], accel)
-    return Drive(times, theta, speed, accel, tips[:, 0, :] + mean, cov, tips.shape[1], imu_accel, imu_gyro)
+    return Drive(spec, times, theta, speeds, accel, tips[:, 0, :] + mean, cov, tips.shape[1], imu_accel, imu_gyro)
 
 
 def imu_samples(model, times: np.ndarray, states: np.ndarray, forward_accel: np.ndarray | None = None
@@ -170,14 +192,13 @@ def imu_samples(model, times: np.ndarray, states: np.ndarray, forward_accel: np.
     coordinates = list(model.coordinates)
     f = model.n_free
 
-    def series(name: str, rate: bool, sign: float = 1.0) -> np.ndarray:
+    def series(name: str, rate: bool) -> np.ndarray:
         if name not in coordinates:
             return np.zeros(K1)
-        return sign * states[:, coordinates.index(name) + (f if rate else 0)]
+        return states[:, coordinates.index(name) + (f if rate else 0)]
 
-    pitch_sign = 1.0 if model.spec.spatial else -1.0  # REP-103 pitch is about +y; the planar pitch is nose up
-    rotvec = np.stack([series("roll", False), series("pitch", False, pitch_sign), np.zeros(K1)], axis=1)
-    rates = np.stack([series("roll", True), series("pitch", True, pitch_sign), np.zeros(K1)], axis=1)
+    rotvec = np.stack([series("roll", False), series("pitch", False), np.zeros(K1)], axis=1)
+    rates = np.stack([series("roll", True), series("pitch", True), np.zeros(K1)], axis=1)
 
     def attitude(rv: np.ndarray) -> np.ndarray:
         return Rotation.from_rotvec(rv).as_matrix()
@@ -204,14 +225,14 @@ def imu_samples(model, times: np.ndarray, states: np.ndarray, forward_accel: np.
 
 def _mean_tip(model, times: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> np.ndarray:
     """Deterministic tip deflection from the forward acceleration (ZOH of a at the step start)."""
-    out = np.zeros((times.size, 3))
-    if not model.spec.wheeled:
+    out = np.zeros((times.size, 6))
+    if not model.spec.wheeled or not np.any(accel):
         return out
     m = None
     for k in range(times.size - 1):
-        ss = build_state_space(model, speed[k])
-        Phi, gamma = discretize_input(ss.A[0], ss.accel_input[0], times[k + 1] - times[k])
-        m = np.zeros(ss.n_state) if m is None else m
+        ss = spatial_state_space(model, speed[k])
+        Phi, gamma = discretize_input(ss.A, ss.accel_input, times[k + 1] - times[k])
+        m = np.zeros(ss.A.shape[0]) if m is None else m
         m = Phi @ m + gamma * accel[k]
-        out[k + 1] = model.tip_jacobian[0] @ m[:model.n_free]
+        out[k + 1] = model.tip_jacobian @ m[:model.n_free]
     return out

@@ -7,8 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bag.writer import BagWriter
-from ..core.model.spec import ModelSpec
-from ..messages import header_ns, ros_covariance
+from ..messages import header_ns
 from ..outputs import default_frame
 from .drive import Drive
 
@@ -25,18 +24,24 @@ TRUTH_METADATA = "mobman_ground_truth"
 EPOCH_NS = 1_767_225_600_000_000_000
 
 
-def write_drive_bag(path: str | Path, spec: ModelSpec, drive: Drive, *, frame_id: str | None = None,
+def write_drive_bag(path: str | Path, spec, drive: Drive, *, frame_id: str | None = None,
                     start_ns: int = EPOCH_NS, imu_topic: str = "", imu_noise: float = 0.0,
                     seed: int = 0) -> dict[str, int]:
     """Write /joint_states, /odom (wheeled) and the ground-truth topics; return counts per topic.
 
-    ``imu_topic``: also the base IMU there (sensor_msgs/msg/Imu, frame ``base_link``, placed as the model file's
-    ``imu`` says): the drive's sample-mean specific force (gravity included) with white noise of ``imu_noise``
-    m/s^2 per sample and axis, and its mean angular rate (:func:`~mobman_ros.sim.drive.imu_samples`).
+    /joint_states names the chain's joints and, as a robot's driver does, the URDF's other movable joints (at
+    position 0, where the model holds them). /ground_truth/tip_deflection (geometry_msgs/PointStamped) is the
+    recorded realisation's tip deflection, /ground_truth/tip_covariance (PoseWithCovarianceStamped) the Monte
+    Carlo sample covariance, 6x6 x y z rx ry rz, in the frame the node publishes in. ``spec`` names the drive's
+    model (kept for the callers; the drive carries its chain model). ``imu_topic``: also the base IMU there
+    (sensor_msgs/msg/Imu, frame ``base_link``, placed as the model file's ``imu`` says): the drive's sample-mean
+    specific force (gravity included) with white noise of ``imu_noise`` m/s^2 per sample and axis, and its mean
+    angular rate (:func:`~mobman_ros.sim.drive.imu_samples`).
     """
+    spec = drive.spec
     frame = frame_id or default_frame(spec.wheeled)
-    names = list(spec.joint_names)
-    positions = spec.joint_positions(drive.theta).tolist()
+    names = list(spec.joint_names) + list(spec.chain.other_joints)
+    positions = drive.theta.tolist() + [0.0] * len(spec.chain.other_joints)
     distance = _distance(drive.times, drive.speed)
     accel = drive.imu_accel + imu_noise * np.random.default_rng(seed).standard_normal(drive.imu_accel.shape)
     with BagWriter(path) as bag:
@@ -57,11 +62,10 @@ def write_drive_bag(path: str | Path, spec: ModelSpec, drive: Drive, *, frame_id
                     "linear_acceleration": dict(zip("xyz", accel[k].tolist())),
                     "linear_acceleration_covariance": [imu_noise ** 2, 0.0, 0.0, 0.0, imu_noise ** 2, 0.0,
                                                        0.0, 0.0, imu_noise ** 2]}, stamp_ns)
-            tip = drive.truth_tip[k]
+            x, y, z = drive.truth_tip[k, :3].tolist()
             bag.write(TRUTH_TIP, "geometry_msgs/msg/PointStamped", {
-                "header": header_ns(stamp_ns, frame), "point": {"x": float(tip[0]), "y": 0.0, "z": float(tip[1])}},
-                stamp_ns)
-            cov = ros_covariance(drive.truth_covariance[k])
+                "header": header_ns(stamp_ns, frame), "point": {"x": x, "y": y, "z": z}}, stamp_ns)
+            cov = drive.truth_covariance[k].ravel().tolist()
             bag.write(TRUTH_COV, "geometry_msgs/msg/PoseWithCovarianceStamped", {
                 "header": header_ns(stamp_ns, frame),
                 "pose": {"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},

@@ -15,7 +15,7 @@ from mobman_ros.core.analysis.excitation_estimate import (EstimateSettings, Exci
                                                  estimate_road, imu_velocity_spectrum, iso8608_class,
                                                  road_response)
 from mobman_ros.core.dynamics.linalg import van_loan
-from mobman_ros.core.planar.simulate import DriveSchedule, simulate_road_drive
+from mobman_ros.core.simulation import DriveSchedule, simulate_road_drive
 from mobman_ros.core.model.spec import ImuMount, load_model
 from mobman_ros.core.planar.statespace import build_state_space, noise_intensity
 from mobman_ros.sim.drive import imu_samples

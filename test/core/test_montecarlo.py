@@ -1,19 +1,19 @@
-"""Analytic covariances against Monte Carlo sample covariances.
+"""Analytic covariances of the planar models, as the chain models every tool takes, against Monte Carlo.
 
 The simulator draws sample paths (exact discretisation; the road simulated
-in space, cell by cell, both wheels of the half car sharing each cell's
-innovation). Tolerances come from the sampling error of a Gaussian sample
-covariance: Var(S_ij) = (R_ii R_jj + R_ij^2) / n.
+in space, both wheels of the half car on the same drawn road). Tolerances
+come from the sampling error of a Gaussian sample covariance:
+Var(S_ij) = (R_ii R_jj + R_ij^2) / n.
 """
 
 import numpy as np
 import pytest
 
-from mobman_ros.core.planar.builder import build_linear_model
-from mobman_ros.core.planar.covariance import stationary_covariance
-from mobman_ros.core.planar.simulate import (cell_schedule_constant_accel, cell_schedule_constant_speed,
-                                      simulate_road_drive, simulate_white_base)
-from mobman_ros.core.planar.transient import TransientPropagator
+from mobman_ros.core.dynamics.spatial import build_spatial_model, spatial_stationary_covariance
+from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagator
+from mobman_ros.core.model.robot import as_chain
+from mobman_ros.core.simulation import (cell_schedule_constant_accel, cell_schedule_constant_speed,
+                                       simulate_road_drive, simulate_white_base)
 
 Z_MAX = 4.5  # many elements are compared: keep false alarms negligible
 
@@ -30,17 +30,18 @@ def assert_sample_covariance(samples, R, what):
 
 
 def tip_samples(model, states):
+    """The tip's pose deflection (6) and velocity (3) of each sample."""
     f = model.n_free
-    J = model.tip_jacobian[0]
-    return np.concatenate([states[:, :f] @ J.T, states[:, f:2 * f] @ J[:2].T], axis=1)
+    J = model.tip_jacobian
+    return np.concatenate([states[:, :f] @ J.T, states[:, f:2 * f] @ J[:3].T], axis=1)
 
 
 def tip_cov(model, P):
     f = model.n_free
-    J = model.tip_jacobian[0]
-    T = np.zeros((5, P.shape[0]))
-    T[:3, :f] = J
-    T[3:, f:2 * f] = J[:2]
+    J = model.tip_jacobian
+    T = np.zeros((9, P.shape[0]))
+    T[:6, :f] = J
+    T[6:, f:2 * f] = J[:3]
     return T @ P @ T.T
 
 
@@ -48,21 +49,28 @@ def test_nonwheeled_white_base(nonwheeled):
     theta = [0.2, 0.9]
     rng = np.random.default_rng(11)
     states = simulate_white_base(nonwheeled, theta, 0.01, 800, 12000, rng)
-    model = build_linear_model(nonwheeled, theta)
-    prop = TransientPropagator(nonwheeled)
-    prop.initialize(theta, steady=False)
+    spec = as_chain(nonwheeled)
+    model = build_spatial_model(spec, theta)
+    prop = SpatialTransientPropagator(spec)
+    prop.initialize(theta)
+    prop.P = np.zeros_like(prop.P)  # from rest, as the samples start
     for k in range(800):
         prop.step(0.01, theta)
         if (k + 1) in (50, 800):
             assert_sample_covariance(states[k + 1], prop.P, f"joint state at step {k + 1}")
             assert_sample_covariance(tip_samples(model, states[k + 1]), tip_cov(model, prop.P), "tip")
-    stat = stationary_covariance(model).state_covariance[0]
+    stat = spatial_stationary_covariance(spec, theta).state_covariance
     assert_sample_covariance(states[-1], stat, "stationary")
 
 
-def propagate_schedule(spec, theta, schedule, record_every):
-    prop = TransientPropagator(spec)
+def propagate_schedule(spec, theta, schedule, record_every, start_up=True):
+    """The propagator's state covariance from rest along ``schedule``; ``start_up`` False zeroes the start-up term
+    (the thesis's (7.22): no correlation of the initial state with the road between the wheels)."""
+    prop = SpatialTransientPropagator(as_chain(spec))
     prop.initialize(theta, speed=0.0)
+    if not start_up:
+        for line in prop._lines:
+            line.restart(np.zeros_like(line.c0), line.direction)
     out = [prop.P.copy()]
     for k, (dt, v) in enumerate(zip(schedule.dt, schedule.speed)):
         prop.step(dt, theta, speed=v)
@@ -80,13 +88,13 @@ def test_accelerating_start_from_rest(which, request):
     rng = np.random.default_rng(5)
     times, states = simulate_road_drive(spec, theta, schedule, 10000, rng, record_every=20)
     analytic = propagate_schedule(spec, theta, schedule, 20)
-    model = build_linear_model(spec, theta)
+    model = build_spatial_model(as_chain(spec), theta)
     for k in range(0, len(times), 4):
         assert_sample_covariance(states[k], analytic[k], f"state at t = {times[k]:.2f} s")
         assert_sample_covariance(tip_samples(model, states[k]), tip_cov(model, analytic[k]), "tip")
 
 
-def test_half_car_start_up_cross_term(half_car, monkeypatch):
+def test_half_car_start_up_cross_term(half_car):
     """MODEL.md 5.3: with the start-up term the variance agrees; with the thesis's zero it does not."""
     theta = [0.0, 0.6]
     dx = half_car.wheelbase / 26
@@ -97,11 +105,7 @@ def test_half_car_start_up_cross_term(half_car, monkeypatch):
     analytic = propagate_schedule(half_car, theta, schedule, 2)
     worst_right = max(assert_sample_covariance(states[k], analytic[k], f"t = {times[k]:.3f}")
                       for k in range(1, len(times)))
-    # the thesis's (7.22): zero correlation of the initial state with the road between the wheels
-    from mobman_ros.core.planar import transient as transient
-    monkeypatch.setattr(transient.TransientPropagator, "_restart_gain",
-                        lambda self, speed: np.zeros(self.P.shape[0]))
-    wrong = propagate_schedule(half_car, theta, schedule, 2)
+    wrong = propagate_schedule(half_car, theta, schedule, 2, start_up=False)
     pitch = 1
     rel = max(abs(wrong[k][pitch, pitch] / analytic[k][pitch, pitch] - 1) for k in range(1, len(times)))
     assert rel > 0.1, f"the start-up term should matter: {rel:.3f}"

@@ -179,7 +179,8 @@ def test_drive_against_monte_carlo(quarter_car):
         for i in (0, 1):
             var = out.tip_covariance[i, i]
             if var > 1e-12:
-                z = abs(drive.truth_covariance[k, i, i] - var) / (var * math.sqrt(2.0 / (drive.n_realisations - 1)))
+                j = (0, 2)[i]  # the planar estimate's (x, z) are the drive's x and z
+                z = abs(drive.truth_covariance[k, j, j] - var) / (var * math.sqrt(2.0 / (drive.n_realisations - 1)))
                 worst = max(worst, z)
     assert worst < 4.5
 

@@ -29,4 +29,4 @@ def test_bag_records_the_drive(tmp_path):
     assert len(js) == drive.times.size
     np.testing.assert_allclose(js[0][1].position, [0.1, 0.2])  # sign 1, offset 0
     np.testing.assert_allclose([m.twist.twist.linear.x for _, m in topics["/odom"]], drive.speed)
-    np.testing.assert_allclose([m.point.z for _, m in topics["/ground_truth/tip_deflection"]], drive.truth_tip[:, 1])
+    np.testing.assert_allclose([m.point.z for _, m in topics["/ground_truth/tip_deflection"]], drive.truth_tip[:, 2])

@@ -58,6 +58,8 @@ class Chain:
     tip_transform : (4, 4) the tip link's frame in the last joint's frame (the root's without joints).
     bodies : every rigid body that moves with the chain.
     body_arrays : the same, stacked (:func:`stack_bodies`).
+    other_joints : the URDF's movable joints off the chain, which the model holds at position 0 (a robot's driver
+        publishes them beside the chain's).
     """
 
     root: str
@@ -68,6 +70,7 @@ class Chain:
     tip_transform: np.ndarray
     bodies: tuple[Body, ...]
     body_arrays: "BodyArrays"  # the bodies stacked, for the compiled kinematics
+    other_joints: tuple[str, ...] = ()
 
     @property
     def n_joints(self) -> int:
@@ -240,8 +243,9 @@ def chain_from_urdf(xml: str, root: str, tip: str, where: str = "urdf") -> Chain
         if inertia is not None:
             mass, local, tensor = inertia
             bodies.append(Body(link, frame, T @ local, mass, tensor))
+    others = tuple(j.name for j in robot.joints if j.type not in ("fixed", "floating") and j.name not in names)
     return Chain(root, tip, tuple(names), np.array(origins).reshape(-1, 4, 4), np.array(axes).reshape(-1, 3),
-                 frame_of[tip][1], tuple(bodies), stack_bodies(bodies, len(names)))
+                 frame_of[tip][1], tuple(bodies), stack_bodies(bodies, len(names)), others)
 
 
 def chain_from_links(links) -> Chain:

@@ -352,6 +352,11 @@ def planar_as_chain(planar: ModelSpec) -> SpatialModelSpec:
                             limits=planar.limits, imu=planar.imu, plane=True)
 
 
+def as_chain(spec: ModelSpec | SpatialModelSpec) -> SpatialModelSpec:
+    """The chain model of a model: itself, or a planar :class:`ModelSpec`'s (:func:`planar_as_chain`)."""
+    return spec if isinstance(spec, SpatialModelSpec) else planar_as_chain(spec)
+
+
 def parse_any_model(data: Any, base_dir: str | Path = ".", urdf_text: str | None = None) -> SpatialModelSpec:
     """The chain model of a decoded model file: a URDF chain's (:func:`parse_spatial_model`) or a planar ``links``
     file's (:func:`planar_as_chain`)."""

@@ -35,6 +35,7 @@ import scipy.linalg
 from ..dynamics.excitation import modulation_envelope
 from ..dynamics.spatial import build_spatial_model
 from ..errors import ModelSpecError
+from ..model.robot import as_chain
 
 #: m, the grid of the road the wheels stand on at the start
 ROAD_GRID = 1e-3
@@ -89,6 +90,7 @@ def simulate_white_base(spec, theta, dt: float, n_steps: int, n_samples: int, rn
     -------
     states : (n_steps + 1, n_samples, 2f) sampled [q, qd] at t = k dt.
     """
+    spec = as_chain(spec)
     if spec.wheeled:
         raise ModelSpecError("model", "simulate_white_base needs the model of a shaken base (nonwheeled)")
     model = build_spatial_model(spec, theta)
@@ -224,6 +226,7 @@ def simulate_road_drive(spec, theta, schedule: DriveSchedule, n_samples: int, rn
     states : (R, n_samples, N) sampled [q, qd, road heights under the corners]; the deterministic mean of the
         forward acceleration is not included.
     """
+    spec = as_chain(spec)
     if not spec.wheeled:
         raise ModelSpecError("model", "simulate_road_drive needs a wheeled model")
     model = build_spatial_model(spec, theta)
