@@ -46,7 +46,7 @@ class CampaignConfig:
     min_cycles: float = 3.0  # cycles of the excitation a test needs after settling (when min_duration is None)
     max_joint_speed: float = 1e-3  # rad/s
     min_accel: float = 0.05  # m/s^2 amplitude of the excitation
-    min_rate: float = 0.01  # rad/s amplitude of the base's angular rate above which a test is a rotation
+    min_rate: float = 0.002  # rad/s amplitude of the base's angular rate above which a test is a rotation
     min_r2: float = 0.9  # fraction of the base acceleration a sine must explain
     resonance_margin: float = 0.03  # relative distance to a nominal natural frequency
     #: a parameter the tests would determine worse than this (relative standard error) is kept at nominal
@@ -154,24 +154,45 @@ def _read(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignConfig) -> 
 
 #: s, the windows in which the shaken axis is told
 AXIS_WINDOW = 1.0
+#: the share of a window's variance a sine must hold (within two FFT bins of its peak) to count as excitation
+MIN_CONCENTRATION = 0.5
+
+
+def _concentration(window: np.ndarray) -> np.ndarray:
+    """(channels,) the share of each column's variance within two bins of its spectral peak (Hann window): near 1 for
+    a steady sine, a few per cent for noise."""
+    x = (window - window.mean(axis=0)) * np.hanning(window.shape[0])[:, None]
+    power = np.abs(np.fft.rfft(x, axis=0)) ** 2
+    power[0] = 0.0
+    peak = np.argmax(power, axis=0)
+    near = np.abs(np.arange(power.shape[0])[:, None] - peak[None, :]) <= 2
+    total = power.sum(axis=0)
+    return np.where(total > 0.0, (power * near).sum(axis=0) / np.where(total > 0.0, total, 1.0), 0.0)
 
 
 def _axis_stretches(t: np.ndarray, imu: np.ndarray, cfg: CampaignConfig) -> list[tuple[int, int, int]]:
     """[(start, stop, axis)]: sample ranges of one shaken axis (index into BASE_AXES) in a still segment.
 
-    In each window of ``AXIS_WINDOW`` s the axis is a rotation when an angular rate's amplitude exceeds ``min_rate``
-    (a translation barely turns the base), else the accelerometer axis that moves most if it exceeds ``min_accel``;
-    consecutive windows of one axis form a stretch."""
+    In each window of ``AXIS_WINDOW`` s a channel is excited when a sine holds most of its variance
+    (``MIN_CONCENTRATION``) at an amplitude above ``min_rate`` (rates) or ``min_accel`` (accelerations). The axis is a
+    rotation when a rate is excited (a translation does not turn the base; a rotation does tilt gravity onto the
+    accelerometer), else the excited accelerometer axis that moves most; consecutive windows of one axis form a
+    stretch."""
     dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     n = max(int(round(AXIS_WINDOW / dt)), 8)
+    floor = np.array([cfg.min_accel] * 3 + [cfg.min_rate] * 3)
     labels = []
     for start in range(0, t.size, n):
         window = imu[start:start + n]
+        if window.shape[0] < 8:
+            labels.append(-1)
+            continue
         amplitude = np.sqrt(2.0) * window.std(axis=0)
-        if amplitude[3:].max() > cfg.min_rate:
-            labels.append(3 + int(np.argmax(amplitude[3:])))
-        elif amplitude[:3].max() > cfg.min_accel:
-            labels.append(int(np.argmax(amplitude[:3])))
+        excited = (amplitude > floor) & (_concentration(window) > MIN_CONCENTRATION)
+        if excited[3:].any():
+            labels.append(3 + int(np.argmax(np.where(excited[3:], amplitude[3:], -1.0))))
+        elif excited[:3].any():
+            labels.append(int(np.argmax(np.where(excited[:3], amplitude[:3], -1.0))))
         else:
             labels.append(-1)
     stretches = []

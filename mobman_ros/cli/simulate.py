@@ -39,6 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     drive.add_argument("--moving-speed", type=float, default=2.5,
                        help="half and full car without --speed: already driving at this speed (the recording starts "
                             "stationary), m/s, adjusted so the wheelbase is a whole number of samples of road")
+    drive.add_argument("--imu-topic", default="/base_imu",
+                       help="where the base IMU's readings go when the model file places one (imu:)")
+    drive.add_argument("--imu-noise", type=float, default=0.01, help="the IMU's accelerometer noise, m/s^2")
     drive.add_argument("--realisations", type=int, default=400,
                        help="Monte Carlo realisations for the truth covariance")
     drive.add_argument("--seed", type=int, default=0, help="random seed")
@@ -125,11 +128,14 @@ def _main(argv: Sequence[str] | None) -> int:
                        "--speed: a nonwheeled model has a shaken base, no forward speed")
     if args.duration is not None and not args.duration > 0:
         raise CliError("--duration must be positive")
+    if not args.imu_noise >= 0:
+        raise CliError("--imu-noise must be >= 0")
     print(f"simulating {args.realisations} realisations ...", file=sys.stderr)
     profile = SpeedProfile(accel=args.accel, cruise_speed=args.cruise_speed, cruise_time=args.cruise_time)
     drive = simulate_drive(spec, theta, rate=args.rate, duration=args.duration, profile=profile, speed=args.speed,
                            cruise_speed=args.moving_speed, n_realisations=args.realisations, seed=args.seed)
-    counts = write_drive_bag(args.output, spec, drive)
+    counts = write_drive_bag(args.output, spec, drive, imu_topic=args.imu_topic if spec.imu.placed else "",
+                             imu_noise=args.imu_noise, seed=args.seed)
     for topic, count in sorted(counts.items()):
         print(f"  {topic:<34} {count:6d} messages")
     print(f"wrote {args.output} ({drive.times[-1]:.2f} s)")

@@ -153,7 +153,7 @@ def simulate_drive(spec, theta, *, rate: float = 100.0, duration: float | None =
         mid = profile.speed(times[:-1] + dt / 2)
         _, states = simulate_road_drive(spec, theta, DriveSchedule(np.full(steps, dt), mid), n_realisations, rng)
     else:
-        v = speed if spec.model == "quarter_car" else _cruise_speed(spec, speed or cruise_speed, dt)
+        v = speed if speed is not None else _cruise_speed(spec, cruise_speed, dt)
         steps = int(round((duration or (10.0 if speed is not None else 8.0)) * rate))
         times = np.arange(steps + 1) * dt
         speeds, accel = np.full(steps + 1, v), np.zeros(steps + 1)

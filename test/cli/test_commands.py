@@ -176,6 +176,34 @@ def test_covariance_of_a_urdf_chain_model(tmp_path):
     assert proc.returncode == 4 and "no such bag" in proc.stderr
 
 
+def test_simulated_drive_of_a_urdf_full_car(tmp_path):
+    """mobman-simulate drive on the UR5e full car (wrists rigid, for speed) with an IMU placed: a constant speed from
+    a standing start, the six joints, the IMU, the 6x6 truth."""
+    import yaml
+
+    from conftest import read_with_rosbags
+
+    data = yaml.safe_load((CONFIG / "ur5e_husky.yaml").read_text())
+    data["urdf"] = str(CONFIG / "ur5e" / "ur5e.urdf")
+    data["joints"].update({j: {"rigid": True} for j in ("wrist_1_joint", "wrist_2_joint", "wrist_3_joint")})
+    data["imu"] = {"xyz": [0.1, 0.0, 0.05], "rpy": [0.0, 0.0, 0.0]}
+    (tmp_path / "car.yaml").write_text(yaml.safe_dump(data))
+    out = tmp_path / "d.mcap"
+    run("mobman_ros.cli.simulate", "drive", str(tmp_path / "car.yaml"), "-o", str(out), "--theta",
+        "0,-1.2,1.6,-1.9,-1.57,0", "--speed", "0.6", "--duration", "1", "--rate", "50", "--realisations", "20")
+    topics = read_with_rosbags(out)
+    assert {len(topics[t]) for t in ("/joint_states", "/odom", "/base_imu", "/ground_truth/tip_covariance")} == {51}
+    assert len(topics["/joint_states"][0][1].name) == 6
+    assert {m.twist.twist.linear.x for _, m in topics["/odom"]} == {0.6}
+    imu = topics["/base_imu"][10][1].linear_acceleration
+    assert abs(imu.z - 9.80665) < 1.0  # gravity, with the body's motion and the noise on it
+    cov = np.array(topics["/ground_truth/tip_covariance"][-1][1].pose.covariance).reshape(6, 6)
+    assert np.all(np.diag(cov) > 0) and np.allclose(cov, cov.T)
+    proc = run("mobman_ros.cli.simulate", "drive", str(tmp_path / "car.yaml"), "-o", str(out), "--theta",
+               "0,-1.2,1.6,-1.9,-1.57,0", "--speed", "-1", check=False)
+    assert proc.returncode == 2 and "--speed" in proc.stderr
+
+
 def test_sweep_of_a_urdf_chain_model(tmp_path):
     """mobman-sweep on the bundled UR5e full car: three principal variances, their axes, the core's numbers."""
     from mobman_ros.core.dynamics.spatial import spatial_stationary_covariance

@@ -11,7 +11,7 @@ a tool loads in every other tool.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -157,6 +157,7 @@ class ImuMount:
 
     xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    placed: bool = field(default=False, compare=False)  # the model file places one (an ``imu`` key)
 
     @property
     def rotation(self) -> np.ndarray:
@@ -394,7 +395,7 @@ def parse_imu_mount(data: Any) -> ImuMount:
         return ImuMount()
     data = _mapping(data, "imu")
     _check_keys(data, {"xyz", "rpy"}, "imu")
-    return ImuMount(vector3(data, "xyz", "imu"), vector3(data, "rpy", "imu"))
+    return ImuMount(vector3(data, "xyz", "imu"), vector3(data, "rpy", "imu"), placed=True)
 
 
 def parse_limits(data: Any) -> LimitsSpec:
@@ -586,7 +587,7 @@ def model_to_dict(spec: ModelSpec) -> dict[str, Any]:
         if be.modulation is not None:
             exc["modulation"] = {"W": be.modulation.W, "a1": be.modulation.a1, "a2": be.modulation.a2}
         out["base_excitation"] = exc
-    if spec.imu != ImuMount():
+    if spec.imu.placed or spec.imu != ImuMount():
         out["imu"] = {"xyz": list(spec.imu.xyz), "rpy": list(spec.imu.rpy)}
     return out
 
