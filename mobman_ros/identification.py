@@ -387,8 +387,11 @@ class CampaignRun:
 
 
 def run(bag_path: str | Path, spec: SpatialModelSpec, *, params: list[str] | None = None, known: str = "",
-        cfg: CampaignConfig | None = None, max_iterations: int = 30) -> CampaignRun:
+        cfg: CampaignConfig | None = None, max_iterations: int = 30, payload: bool = False) -> CampaignRun:
     """Extract the tests and identify; never raises on bad data (``error`` says what went wrong).
+
+    ``params``: the parameters to fit (default: ``DEFAULT_KINDS`` of every joint); ``payload``: also the payload's
+    mass and centroid.
 
     Raises
     ------
@@ -398,14 +401,18 @@ def run(bag_path: str | Path, spec: SpatialModelSpec, *, params: list[str] | Non
         On a malformed ``known``.
     """
     from .core.errors import CoreError
-    from .core.identification.identify import parameter_names, with_parameters
+    from .core.identification.parameters import PAYLOAD, expand_names, parameter_names, with_parameters
 
     known_names, known_values = parse_known(known)
+    if "payload.com" in known_values:
+        raise ValueError("known: payload.com takes no value; give payload.com_x, _y, _z")
     if known_values:
         spec = with_parameters(spec, list(known_values), list(known_values.values()))
     records, notes = extract_tests(bag_path, spec, cfg)
     tests = harmonic_tests(records)
-    names = [n for n in (params or parameter_names(spec, DEFAULT_KINDS)) if n not in known_names]
+    names = expand_names(list(params or parameter_names(spec, DEFAULT_KINDS)) + (list(PAYLOAD) if payload else []))
+    known_names = expand_names(known_names)
+    names = [n for n in dict.fromkeys(names) if n not in known_names]
     out = CampaignRun(spec, records, notes, names)
     cfg = cfg or CampaignConfig()
     try:

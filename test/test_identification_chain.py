@@ -191,3 +191,38 @@ def test_a_rotating_shaker_is_read_from_the_gyro(tmp_path):
     assert np.all(z[result.identified] < 3.5), dict(zip(result.names, z))
     stiffness = [i for i, n in enumerate(result.names) if n.endswith(".stiffness") and result.identified[i]]
     assert len(stiffness) >= 5
+
+
+def test_a_payload_the_urdf_lacks_is_identified(tmp_path):
+    """The 7-joint arm carries a 0.8 kg tool at (0.01, 0, 0.06) m in the tip frame; the nominal model guesses
+    0.5 kg at (0, 0, 0.05). With --payload the campaign fits the tool's mass and centroid beside the joints: every
+    identified parameter within its standard errors of the actual robot, the mass within 2 %; the corrected file
+    carries the payload and loads as the actual robot does."""
+    data = yaml.safe_load((CONFIG / "arm7_shaker.yaml").read_text())
+    data["urdf"] = str(CONFIG / "arm7" / "arm7.urdf")
+    data["payload"] = {"mass": 0.5, "com": [0.0, 0.0, 0.05]}
+    (tmp_path / "nominal.yaml").write_text(yaml.safe_dump(data))
+    nominal = load_any_model(tmp_path / "nominal.yaml")
+    actual = with_parameters(arm7_actual(nominal), ["payload.mass", "payload.com_x", "payload.com_z"],
+                             [0.8, 0.01, 0.06])
+    poses = np.random.default_rng(1).uniform(LOW, HIGH, (8, 7))
+    campaign = simulate_campaign(actual, planned(nominal, poses), rate=200.0, dwell=8.0,
+                                 noise=SensorNoise(0.01, 1e-3, 30e-6, 50e-6), seed=4)
+    bag = tmp_path / "tool.mcap"
+    write_campaign_bag(bag, actual, campaign)
+    out = tmp_path / "corrected.yaml"
+    proc = subprocess.run([sys.executable, "-m", "mobman_ros.cli.identify", str(bag), "--model",
+                           str(tmp_path / "nominal.yaml"), "--payload", "-o", str(out), "--json",
+                           str(tmp_path / "r.json")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    params = report["parameters"]
+    assert {"payload.mass", "payload.com_x", "payload.com_y", "payload.com_z"} <= set(params)
+    for name, p in params.items():
+        if p["identified"]:
+            truth = float(parameter_values(actual, [name])[0])
+            assert abs(p["estimate"] - truth) < 3.5 * p["std_error"], (name, p, truth)
+    assert params["payload.mass"]["identified"] and abs(params["payload.mass"]["estimate"] / 0.8 - 1) < 0.02
+    corrected = yaml.safe_load(out.read_text())
+    assert corrected["payload"]["mass"] == pytest.approx(params["payload.mass"]["estimate"])
+    assert load_any_model(out).payload.mass == pytest.approx(params["payload.mass"]["estimate"])

@@ -15,7 +15,8 @@ from ..bag.errors import BagError
 from ..core.errors import ModelSpecError
 from ..core.identification.harmonic import required_dwell
 from ..core.identification.identify import plan_on_grid
-from ..core.identification.parameters import IdentificationError, parameter_names, split_name, with_parameters
+from ..core.identification.parameters import (PAYLOAD, IdentificationError, expand_names, parameter_names, split_name,
+                                              with_parameters)
 from ..core.model.robot import BASE_AXES, corrected_model_data, parse_any_model, write_model_data
 from ..core.model.spec import read_model_file
 from ..identification import DEFAULT_KINDS, CampaignConfig, parse_known, report
@@ -44,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "flexible joint, and for a planar model also mass, first_moment and joint_inertia of "
                              "its links (default: every joint's stiffness and damping, and a planar model's "
                              "first_moment and joint_inertia)")
+    parser.add_argument("--payload", action="store_true",
+                        help="also fit the payload (a point mass at the tip the URDF lacks): payload.mass and "
+                             "payload.com (x, y, z in the tip frame), from the model file's payload: or from 0")
     parser.add_argument("--known", default="",
                         help="parameters known absolutely, left out of the fit, as name or name=value (SI); a planar "
                              "model's link inertias are unknown too, and base-excited amplitudes fix only ratios of "
@@ -130,8 +134,9 @@ def _main(argv: Sequence[str] | None) -> int:
     except ValueError as err:
         raise CliError(str(err)) from err
     params = [p for p in args.params.split(",") if p] if args.params else None
-    names = params or parameter_names(spec, DEFAULT_KINDS)
-    names = [n for n in names if n not in known]
+    names = expand_names(list(params or parameter_names(spec, DEFAULT_KINDS)) + (list(PAYLOAD) if args.payload else []))
+    known = expand_names(known)
+    names = [n for n in dict.fromkeys(names) if n not in known]
     try:
         for name in names + known:
             split_name(spec, name)
@@ -162,9 +167,11 @@ def _main(argv: Sequence[str] | None) -> int:
                          max_relative_error=args.max_relative_error)
     try:
         outcome = run_campaign(args.campaign, spec, params=params, known=args.known, cfg=cfg,
-                               max_iterations=args.max_iterations)
+                               max_iterations=args.max_iterations, payload=args.payload)
     except BagError as err:
         raise CliError(str(err), 4) from err
+    except ValueError as err:
+        raise CliError(str(err)) from err
     spec, records, notes, result = outcome.spec, outcome.records, outcome.notes, outcome.result
     accepted = sum(r.accepted for r in records)
     print(f"{len(records)} candidate test(s), {accepted} accepted")

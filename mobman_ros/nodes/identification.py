@@ -39,6 +39,7 @@ PARAMETERS = {
     "known": ("", "parameters known absolutely, name or name=value, comma-separated (e.g. j1.stiffness=4656)"),
     "params": ("", "parameters to fit, comma-separated; empty: every flexible joint's stiffness and damping (if "
                    "excited), and a planar model's link first moments and joint inertias"),
+    "fit_payload": (False, "also fit the payload (a point mass at the tip): payload.mass and payload.com"),
     "output_file": ("", "where to write the corrected model (YAML); empty: next to the bag"),
     "tip_variance_node": ("", "a running tip_variance node to hand the corrected model to (e.g. /tip_variance)"),
     "run_on_start": (False, "identify once at start-up"),
@@ -84,7 +85,8 @@ class IdentificationNode(Node):
             return False, "bag_path is empty"
         params = [p for p in self.get_parameter("params").value.split(",") if p] or None
         try:
-            outcome = run_campaign(bag, self.spec, params=params, known=self.get_parameter("known").value)
+            outcome = run_campaign(bag, self.spec, params=params, known=self.get_parameter("known").value,
+                                   payload=self.get_parameter("fit_payload").value)
         except (BagError, CoreError, ValueError, OSError) as err:
             self._publish({"success": False, "error": str(err)})
             return False, f"identification failed: {err}"

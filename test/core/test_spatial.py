@@ -226,6 +226,9 @@ def test_impossible_urdfs_are_refused_by_element(tmp_path, change, key, message)
     (lambda d: d.update(model="tricycle"), "model", "unknown model 'tricycle'"),
     (lambda d: d.update(road={"type": "exponential", "variance": 1e-4, "alpha": 0.4}), "road",
      "not used by a nonwheeled model"),
+    (lambda d: d.update(payload={"mass": -0.5}), "payload.mass", "must be >= 0 kg"),
+    (lambda d: d.update(payload={"mass": 0.5, "com": [0.0, 0.1]}), "payload.com", "must be [x, y, z]"),
+    (lambda d: d.update(payload={"mass": 0.5, "inertia": 0.1}), "payload.inertia", "unknown"),
 ])
 def test_bad_spatial_model_files_name_the_key(tmp_path, edit, key, message):
     joints = {j: {"stiffness": 1e4, "damping": 5.0} for j in ("j1", "j2", "j3", "j4")}
@@ -580,3 +583,18 @@ def test_impossible_poses_are_refused_by_name(tmp_path):
                               "bob", name="bob")
     with pytest.raises(SingularMassMatrixError, match="singular"):
         build_spatial_model(parse_spatial_model(data, tmp_path), [0.3])
+
+
+def test_a_payload_is_a_point_mass_at_the_tip(tmp_path):
+    """payload: {mass, com} adds the point mass to the chain where pinocchio sees a link of that mass at that point."""
+    joints = {j: {"stiffness": 1e4, "damping": 5.0} for j in ("j1", "j2", "j3", "j4")}
+    data = spatial_model_file(tmp_path, SPATIAL_ARM, joints, {"z": 1.0}, "base", "tool")
+    data["payload"] = {"mass": 0.7, "com": [0.02, -0.01, 0.05]}
+    spec = parse_spatial_model(data, tmp_path)
+    tool = link_xml("tool_mass", 0.7, inertia=(0.0, 0.0, 0.0, 0, 0, 0))
+    fixed = ('<joint name="tool_mount" type="fixed"><parent link="tool"/><child link="tool_mass"/>'
+             '<origin xyz="0.02 -0.01 0.05" rpy="0 0 0"/></joint>')
+    xml = SPATIAL_ARM.replace("</robot>", tool + fixed + "</robot>")
+    kin = chain_kinematics(spec.chain, SPATIAL_THETA)
+    M, _, _ = pinocchio_terms(xml, SPATIAL_THETA, "tool", skip=("camera_tilt",))
+    np.testing.assert_allclose(kin.mass_matrix, M, rtol=0, atol=1e-12 * np.abs(M).max())

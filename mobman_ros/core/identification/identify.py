@@ -31,8 +31,8 @@ import scipy.linalg
 from ..dynamics.modes import natural_frequencies
 from ..dynamics.spatial import build_spatial_model
 from ..model.robot import BASE_AXES, SpatialModelSpec
-from .parameters import (JOINT_KINDS, IdentificationError, parameter_names, parameter_values, split_name,
-                         unphysical, with_parameters)
+from .parameters import (JOINT_KINDS, IdentificationError, parameter_names, parameter_scales, parameter_values,
+                         split_name, unphysical, with_parameters)
 
 __all__ = ["TIP_COMPONENTS", "HarmonicTest", "IdentificationError", "Identifiability", "IdentificationResult",
            "tip_amplitudes", "propagation_matrix", "identifiability", "identify", "plan_experiment", "plan_on_grid",
@@ -96,7 +96,7 @@ def propagation_matrix(spec: SpatialModelSpec, tests: list[HarmonicTest], names:
     """(m, 6, p) complex d(tip amplitude)/d(parameter), SI units (thesis 9.11)."""
     _checked(spec)
     Z, F0, J = _system(spec, tests)
-    values = parameter_values(spec, names)
+    values, scales = parameter_values(spec, names), parameter_scales(spec, names)
     Q = np.linalg.solve(Z, F0[..., None])[..., 0]
     omega = np.array([t.omega for t in tests])
     column = {name: len(spec.base_coordinates) + k for k, name in enumerate(spec.flexible_names)}
@@ -107,8 +107,8 @@ def propagation_matrix(spec: SpatialModelSpec, tests: list[HarmonicTest], names:
             c = column[spec.joint_names[index]]
             rhs = np.zeros_like(Q)
             rhs[:, c] = -(1.0 if kind == "stiffness" else 1j * omega) * Q[:, c]
-        else:  # linear in the parameter: a central difference is exact (up to rounding)
-            h = 1e-3 * max(abs(values[j]), 1e-9)
+        else:  # a central difference: exact (up to rounding) where the parameter enters linearly
+            h = 1e-3 * scales[j]
             Zu, Fu, _ = _system(with_parameters(spec, [name], [values[j] + h]), tests)
             Zd, Fd, _ = _system(with_parameters(spec, [name], [values[j] - h]), tests)
             rhs = (Fu - Fd) / (2 * h) - np.einsum("mij,mj->mi", (Zu - Zd) / (2 * h), Q)
@@ -149,7 +149,7 @@ class Identifiability:
 def identifiability(spec: SpatialModelSpec, tests: list[HarmonicTest], names: list[str], *,
                     kappa_threshold: float = 100.0, rank: int | None = None) -> Identifiability:
     """Singular values, kappa, rank and Id of a test set, scaled as MODEL.md 6 says."""
-    P = _stack(tests, propagation_matrix(spec, tests, names)) * parameter_values(spec, names)[None, :]
+    P = _stack(tests, propagation_matrix(spec, tests, names)) * parameter_scales(spec, names)[None, :]
     s = np.linalg.svd(P, compute_uv=False)
     n = len(names)
     with np.errstate(divide="ignore", invalid="ignore"):  # an exactly zero s_i+1: kappa = inf
@@ -225,7 +225,7 @@ def identify(spec: SpatialModelSpec, tests: list[HarmonicTest], names: list[str]
         raise IdentificationError("no parameter is determined by these tests: " + "; ".join(
             f"{name}: {why}" for name, why in reasons.items()))
     nominal = parameter_values(spec, names)
-    scale = parameter_values(spec, free)
+    scale = parameter_scales(spec, free)
     measured = np.array([t.tip_amplitude for t in tests])
 
     def residual(model_spec: SpatialModelSpec) -> np.ndarray:
@@ -297,7 +297,7 @@ def plan_experiment(spec: SpatialModelSpec, candidates: list[HarmonicTest], n: i
     """
     if n > len(candidates):
         raise IdentificationError(f"asked for {n} tests from {len(candidates)} candidates")
-    scale = parameter_values(spec, names)
+    scale = parameter_scales(spec, names)
     noise = np.array([t.noise for t in candidates])
     rows = propagation_matrix(spec, candidates, names) / noise[..., None] * scale
     rows = np.concatenate([rows.real, rows.imag], axis=1)
@@ -334,7 +334,7 @@ def plan_experiment(spec: SpatialModelSpec, candidates: list[HarmonicTest], n: i
 
 def predicted_relative_errors(spec: SpatialModelSpec, tests: list[HarmonicTest], names: list[str]) -> np.ndarray:
     """Relative standard errors the tests would give each parameter at the nominal model (Fisher information)."""
-    P = _stack(tests, propagation_matrix(spec, tests, names)) * parameter_values(spec, names)[None, :]
+    P = _stack(tests, propagation_matrix(spec, tests, names)) * parameter_scales(spec, names)[None, :]
     info = P.T @ P
     with np.errstate(invalid="ignore"):
         return np.sqrt(np.clip(np.diag(np.linalg.pinv(info, rcond=1e-12)), 0.0, None))

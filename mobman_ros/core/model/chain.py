@@ -268,3 +268,19 @@ def chain_from_links(links) -> Chain:
         along = link.length
     return Chain("arm_mount", "tip", tuple(names), np.array(origins).reshape(-1, 4, 4), np.array(axes, dtype=float),
                  transform((along, 0.0, 0.0)), tuple(bodies), stack_bodies(bodies, len(names)))
+
+
+#: the link name of a model file's payload among a chain's bodies
+PAYLOAD_LINK = "mobman_payload"
+
+
+def with_payload(chain: Chain, mass: float, com) -> Chain:
+    """The chain with a point mass ``mass`` (kg) at ``com`` (m, in the tip link's frame) in place of any payload it
+    carries: a tool the URDF lacks."""
+    from dataclasses import replace
+
+    bodies = [b for b in chain.bodies if b.link != PAYLOAD_LINK]
+    if mass > 0.0:
+        bodies.append(Body(PAYLOAD_LINK, chain.n_joints - 1, chain.tip_transform @ transform(tuple(com)), float(mass),
+                           np.zeros((3, 3))))
+    return replace(chain, bodies=tuple(bodies), body_arrays=stack_bodies(bodies, chain.n_joints))

@@ -26,6 +26,7 @@ wheels on their own road tracks.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -33,7 +34,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .chain import Chain, chain_from_links, chain_from_urdf, load_urdf_text, transform
+from .chain import Chain, chain_from_links, chain_from_urdf, load_urdf_text, transform, with_payload
 from ..errors import ModelSpecError
 from .spec import (ImuMount, LimitsSpec, ModelSpec, ModulationSpec, RoadSpec, _check_keys, _mapping, _number,
                    _parse_road, parse_imu_mount, parse_limits, parse_model, parse_modulation, read_model_file,
@@ -97,6 +98,14 @@ class VehicleSpec:
     track_correlation: float = 1.0
 
 
+@dataclass(frozen=True)
+class PayloadSpec:
+    """A point mass at the tip (a tool the URDF lacks): ``mass`` kg at ``com`` m in the tip link's frame."""
+
+    mass: float = 0.0
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
 @dataclass(frozen=True, eq=False)
 class SpatialModelSpec:
     """A spatial chain model: the URDF chain, its joints' flexibility, the base and its excitation."""
@@ -112,6 +121,7 @@ class SpatialModelSpec:
     imu: ImuMount = ImuMount()
     modulation: ModulationSpec | None = None  # a shaken base's envelope of its white noise (None: stationary)
     plane: bool = False  # a planar model file's chain: in the x-z plane, every joint about -y
+    payload: PayloadSpec = PayloadSpec()  # already among the chain's bodies
 
     spatial = True
 
@@ -156,7 +166,7 @@ class SpatialModelSpec:
 
 
 _TOP_KEYS = {"model", "name", "description", "urdf", "chain", "joints", "base_excitation", "body", "suspensions",
-             "road", "limits", "imu"}
+             "road", "limits", "imu", "payload"}
 _WHEELED_KEYS = ("body", "suspensions", "road", "limits")
 
 
@@ -209,18 +219,36 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".", urdf_text: str | 
     if not chain.n_joints:
         raise ModelSpecError("chain", f"no revolute or continuous joint between {chain.root!r} and {chain.tip!r}")
     joints = _parse_joints(data.get("joints"), chain)
+    payload = _parse_payload(data.get("payload"))
+    chain = with_payload(chain, payload.mass, payload.com)
     if kind == "nonwheeled":
         for key in _WHEELED_KEYS:
             if key in data:
                 raise ModelSpecError(key, "not used by a nonwheeled model (its base accelerations are given)")
         intensities, modulation = _parse_base_excitation(data.get("base_excitation"))
         return SpatialModelSpec(kind, chain, joints, intensities, name, path, imu=parse_imu_mount(data.get("imu")),
-                                modulation=modulation)
+                                modulation=modulation, payload=payload)
     if "base_excitation" in data:
         raise ModelSpecError("base_excitation", f"not used by a {kind} model (the road excites it)")
     return SpatialModelSpec(kind, chain, joints, (0.0,) * len(BASE_AXES), name, path,
                             _parse_vehicle(data, kind), parse_limits(data.get("limits")),
-                            parse_imu_mount(data.get("imu")))
+                            parse_imu_mount(data.get("imu")), payload=payload)
+
+
+def _parse_payload(data: Any) -> PayloadSpec:
+    """The optional ``payload: {mass, com}`` (kg; m in the tip link's frame)."""
+    if data is None:
+        return PayloadSpec()
+    data = _mapping(data, "payload")
+    _check_keys(data, {"mass", "com"}, "payload")
+    mass = _number(data, "mass", "payload")
+    if not mass >= 0.0:
+        raise ModelSpecError("payload.mass", f"must be >= 0 kg, got {mass}")
+    com = data.get("com", [0.0, 0.0, 0.0])
+    if (not isinstance(com, (list, tuple)) or len(com) != 3
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in com)):
+        raise ModelSpecError("payload.com", f"must be [x, y, z] in m (the tip link's frame), got {com!r}")
+    return PayloadSpec(float(mass), tuple(float(v) for v in com))
 
 
 def _parse_joints(data: Any, chain: Chain) -> tuple[SpatialJointSpec, ...]:
@@ -393,6 +421,8 @@ def corrected_model_data(data: Mapping[str, Any], spec: SpatialModelSpec, base_d
             link.update(stiffness=joint.stiffness, damping=joint.damping, mass=float(body.mass),
                         com=float(body.transform[0, 3]), inertia=float(body.inertia[1, 1]))
         return out
+    if spec.payload.mass > 0.0 or "payload" in out:
+        out["payload"] = {"mass": spec.payload.mass, "com": list(spec.payload.com)}
     entries = out.setdefault("joints", {})
     for joint in spec.flexible_joints:
         entry = dict(entries.get(joint.name) or {})
