@@ -22,6 +22,9 @@ COMMANDS = {
     "identification": "mobman_ros.nodes.identification:main",
 }
 
+#: the bundled robots' URDFs, one folder each under config/
+URDF_FOLDERS = sorted(folder.rstrip("/") for folder in glob("config/*/"))
+
 setup(
     name=PACKAGE,
     version="0.1.0",
@@ -32,12 +35,12 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
-        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
-        ("share/" + PACKAGE + "/config/ur5e", glob("config/ur5e/*.urdf")),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml") + glob("config/*.rviz")),
+        *[("share/" + PACKAGE + "/" + folder, glob(folder + "/*.urdf")) for folder in URDF_FOLDERS],
         ("share/" + PACKAGE + "/launch", glob("launch/*.launch.py")),
         ("share/" + PACKAGE + "/bags", glob("bags/*.mcap")),
     ],
-    package_data={"mobman_ros.bag": ["share/*/msg/*.msg"], "mobman_ros.config": ["*.yaml", "ur5e/*.urdf"],
+    package_data={"mobman_ros.bag": ["share/*/msg/*.msg"], "mobman_ros.config": ["*.yaml", "*.rviz", "*/*.urdf"],
                   "mobman_ros.bags": ["*.mcap"]},
     python_requires=">=3.10",
     install_requires=["numpy>=1.24", "scipy>=1.11", "numba>=0.59", "pyyaml>=6", "matplotlib>=3.6", "setuptools",

@@ -1,23 +1,33 @@
-"""Start the tip_variance node with a model and a params file.
+"""Start the tip_variance node with a model and a params file, and RViz with the node's view if asked.
 
 ros2 launch mobman_ros tip_variance.launch.py model_file:=/path/to/robot.yaml \
-    params_file:=/path/to/tip_variance.params.yaml
+    params_file:=/path/to/tip_variance.params.yaml rviz:=true
 """
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
 
 def generate_launch_description():
-    default_params = PathJoinSubstitution([FindPackageShare("mobman_ros"), "config", "tip_variance.params.yaml"])
+    share = FindPackageShare("mobman_ros")
+    default_params = PathJoinSubstitution([share, "config", "tip_variance.params.yaml"])
     return LaunchDescription([
         DeclareLaunchArgument("params_file", default_value=default_params,
                               description="parameters of the tip_variance node (YAML)"),
         DeclareLaunchArgument("model_file", default_value="quarter_car_two_link.yaml",
                               description="model file: a path, or the name of a bundled config"),
+        DeclareLaunchArgument("rviz", default_value="false",
+                              description="also start RViz (rviz2, where installed) with config/tip_variance.rviz"),
+        DeclareLaunchArgument("rviz_fixed_frame", default_value="base_footprint",
+                              description="RViz's fixed frame: the node's frame_id (base_link for a shaken base)"),
         Node(package="mobman_ros", executable="tip_variance", name="tip_variance", output="screen",
              parameters=[LaunchConfiguration("params_file"), {"model_file": LaunchConfiguration("model_file")}]),
+        Node(package="rviz2", executable="rviz2", name="rviz2", output="screen",
+             arguments=["-d", PathJoinSubstitution([share, "config", "tip_variance.rviz"]),
+                        "-f", LaunchConfiguration("rviz_fixed_frame")],
+             condition=IfCondition(LaunchConfiguration("rviz"))),
     ])

@@ -23,14 +23,29 @@ def console_scripts():
     raise AssertionError("setup.py has no COMMANDS")
 
 
+def _calls(tree, name):
+    return [c for c in ast.walk(tree) if isinstance(c, ast.Call) and
+            (c.func.id if isinstance(c.func, ast.Name) else getattr(c.func, "attr", "")) == name]
+
+
 def test_launch_file_names_what_exists():
     tree = ast.parse(LAUNCH.read_text())  # it parses
-    calls = {c.func.id if isinstance(c.func, ast.Name) else c.func.attr: c for c in ast.walk(tree)
-             if isinstance(c, ast.Call) and isinstance(c.func, (ast.Name, ast.Attribute))}
-    node = calls["Node"]
-    kwargs = {k.arg: k.value for k in node.keywords}
-    assert ast.literal_eval(kwargs["package"]) == "mobman_ros"
+    nodes = {ast.literal_eval({k.arg: k.value for k in c.keywords}["package"]): {k.arg: k.value for k in c.keywords}
+             for c in _calls(tree, "Node")}
+    kwargs = nodes["mobman_ros"]
     assert ast.literal_eval(kwargs["executable"]) in console_scripts()
+    # RViz only when asked (rviz:=true), with the shipped view and the fixed frame the argument gives
+    rviz = nodes["rviz2"]
+    condition = ast.unparse(rviz["condition"])
+    assert condition == "IfCondition(LaunchConfiguration('rviz'))", condition
+    arguments = ast.unparse(rviz["arguments"])
+    assert "'tip_variance.rviz'" in arguments and "'-f', LaunchConfiguration('rviz_fixed_frame')" in arguments
+    declared = {ast.literal_eval(c.args[0]): {k.arg: k.value for k in c.keywords}
+                for c in _calls(tree, "DeclareLaunchArgument")}
+    assert ast.literal_eval(declared["rviz"]["default_value"]) == "false"
+    from mobman_ros.outputs import default_frame
+
+    assert ast.literal_eval(declared["rviz_fixed_frame"]["default_value"]) == default_frame(True)
     strings = [c.value for c in ast.walk(tree) if isinstance(c, ast.Constant) and isinstance(c.value, str)]
     assert "tip_variance.params.yaml" in strings and (ROOT / "config" / "tip_variance.params.yaml").is_file()
     default_model = next(s for s in strings if s.endswith(".yaml") and s != "tip_variance.params.yaml")
@@ -96,9 +111,14 @@ def test_package_data_carries_the_bundled_models_and_bags(tmp_path):
     assert build.returncode == 0, build.stderr
     shutil.rmtree(ROOT / "build", ignore_errors=True)
     package = tmp_path / "lib" / "mobman_ros"
-    for name in ("ur5e_husky.yaml", "quarter_car_two_link.yaml", "ur5e/ur5e.urdf", "tip_variance.params.yaml"):
+    for name in ("ur5e_husky.yaml", "quarter_car_two_link.yaml", "ur5e/ur5e.urdf", "tip_variance.params.yaml",
+                 "arm7/arm7.urdf", "arm7_shaker.yaml", "ur5e_shaker_nominal.yaml", "tip_variance.rviz"):
         assert (package / "config" / name).is_file(), name
-    for name in ("quarter_car_drive.mcap", "thesis_campaign.mcap"):
+    # every bundled file: what the source tree has, the package has
+    for source in (ROOT / "config").rglob("*"):
+        if source.is_file():
+            assert (package / "config" / source.relative_to(ROOT / "config")).is_file(), source
+    for name in ("quarter_car_drive.mcap", "thesis_campaign.mcap", "ur5e_campaign.mcap"):
         assert (package / "bags" / name).is_file(), name
     probe = subprocess.run([sys.executable, "-c", "from mobman_ros.resources import model_file, resource; "
                             "print(model_file('ur5e_husky')); print(resource('bags', 'ship_deck.mcap'))"],
@@ -163,3 +183,29 @@ def test_every_command_takes_a_bundled_model_by_name(tmp_path):
     out = subprocess.run([os.path.join(scripts, "mobman-covariance"), "no_such_robot", "--theta", "0"],
                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert out.returncode == 3 and "no_such_robot" in out.stderr, out.stderr
+
+
+def test_the_rviz_view_shows_what_the_node_publishes():
+    """config/tip_variance.rviz parses (YAML, as rviz2 writes it) and names the node's topics with QoS a subscriber
+    gets them with, the robot description, and the frame the node publishes in."""
+    from mobman_ros.outputs import OutputConfig, OutputStage, default_frame
+
+    view = yaml.safe_load((ROOT / "config" / "tip_variance.rviz").read_text())
+    manager = view["Visualization Manager"]
+    assert manager["Global Options"]["Fixed Frame"] == default_frame(True)
+    displays = {d["Class"]: d for d in manager["Displays"]}
+    stage = OutputStage(OutputConfig(frame_id=default_frame(True), prefix="~", name="/tip_variance"))
+
+    def resolved(topic):  # the node's private topics under its name (tip_variance, as the launch file names it)
+        return topic.replace("~", "/tip_variance", 1)
+
+    robot = displays["rviz_default_plugins/RobotModel"]
+    assert robot["Description Source"] == "Topic" and robot["Description Topic"]["Value"] == "/robot_description"
+    assert robot["Description Topic"]["Durability Policy"] == "Transient Local"
+    markers = displays["rviz_default_plugins/MarkerArray"]["Topic"]
+    assert markers["Value"] == resolved(stage.topic("markers")) == "/tip_variance/markers"
+    assert markers["Durability Policy"] == "Transient Local" and markers["Reliability Policy"] == "Reliable"
+    pose = displays["rviz_default_plugins/PoseWithCovariance"]["Topic"]
+    assert pose["Value"] == resolved(stage.topic("pose")) == "/tip_variance/pose"
+    assert pose["Reliability Policy"] == "Reliable" and pose["Durability Policy"] == "Volatile"
+    assert displays["rviz_default_plugins/PoseWithCovariance"]["Covariance"]["Value"] is True
