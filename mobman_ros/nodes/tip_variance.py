@@ -61,7 +61,7 @@ MESSAGE_CLASSES = {
 }
 
 # sensor-data QoS (best effort, volatile) with room for bursts: a burst must not drop inputs
-SENSOR_IN = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,
+SENSOR_IN = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,
                        history=HistoryPolicy.KEEP_LAST)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
@@ -126,6 +126,8 @@ PARAMETERS = {
                                         "this fraction of it", (0.01, 10.0)),
     "imu_noise_density": (0.0, "(m/s^2)/sqrt(Hz), the accelerometer's white noise (one-sided), subtracted",
                           (0.0, 10.0)),
+    "input_depth": (5, "messages of each input the subscription keeps (best effort, keep last): a node that falls "
+                       "behind answers from the newest, not through a queue of stale ones", (1, 1000)),
     "joint_backlog": (4, "joint states answered one by one when the node falls behind by at most this many (a "
                          "passing stall); beyond, the oldest waiting are skipped and the newest answered", (1, 1000)),
     "executor": ("events", "events: rclpy's events executor (dispatches from C++; the one that keeps up at 500 Hz); "
@@ -135,6 +137,27 @@ EXECUTORS = ("events", "single")
 _TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string", list: "a list"}
 #: the parameters of the speed limit and the settled gate, changeable at run time
 DECISION_PARAMETERS = ("tolerance", "sigma_level", "measure", "max_speed", "settled_hysteresis", "settled_dwell")
+#: s without an answer while joint states arrive before the node warns why; and between two such warnings
+SILENCE = 1.0
+SILENCE_WARN_PERIOD = 10.0
+#: what changes each rejection: (words in its reason, the parameter or model key to look at)
+REMEDIES = (
+    ("max_speed", "the max_speed parameter, or the model file's limits.max_speed"),
+    ("max_accel", "the max_accel parameter, or the model file's limits.max_accel"),
+    ("missing joint", "joint_states_topic, or the model's joint names (its URDF chain, or links[].name)"),
+    ("no odometry yet", "odom_topic: is the odometry published there?"),
+    ("odometry stale", "odom_timeout, or the odometry's clock against the joint states'"),
+    ("stamp not after", "the publisher's clock (use_sim_time when a bag is replayed with --clock)"),
+    ("frame", "imu_frame_id"),
+    ("non-finite", "the publisher: it sends NaN or inf"),
+)
+
+
+def remedy(reason: str) -> str:
+    """The parameter or model key that changes a rejection's ``reason`` ("" when none does)."""
+    return next((what for words, what in REMEDIES if words in reason), "")
+
+
 #: rejection reason of a joint state the node had no time for (a newer one had arrived)
 SUPERSEDED = "superseded by a newer joint state (node behind)"
 #: rejection reason of an input that arrived before the chain model had its URDF
@@ -200,6 +223,9 @@ class TipVarianceNode(Node):
         self._messages: dict[str, object] = {}
         self._pending = None
         self._last_wall: dict[str, float] = {}  # input -> monotonic time of its last message
+        self._last_answer = time.monotonic()  # of the last estimate (or the start)
+        self._last_silence_warning = -math.inf
+        self._last_rejections: dict[str, str] = {}  # input -> the reason its last message was dropped
         # Joint states are answered from a zero-period timer armed by their arrival: its event queues behind
         # every message already waiting, so it answers every joint state that arrived meanwhile, in order, up to
         # joint_backlog of them (a passing stall costs latency, not answers); a node further behind skips the
@@ -230,11 +256,13 @@ class TipVarianceNode(Node):
             self.create_subscription(String, p["robot_description_topic"], self._on_robot_description, LATCHED)
         # the fast inputs arrive as CDR bytes and are read by the bag's decoders (the fields the estimator uses):
         # rclpy's conversion to message objects costs far more (docs/performance.md)
-        self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, SENSOR_IN, raw=True)
+        sensor_in = QoSProfile(depth=p["input_depth"], reliability=SENSOR_IN.reliability,
+                               durability=SENSOR_IN.durability, history=SENSOR_IN.history)
+        self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, sensor_in, raw=True)
         if wheeled:
-            self.create_subscription(Odometry, p["odom_topic"], self._on_odometry, SENSOR_IN, raw=True)
+            self.create_subscription(Odometry, p["odom_topic"], self._on_odometry, sensor_in, raw=True)
             if p["accel_topic"]:
-                self.create_subscription(AccelWithCovarianceStamped, p["accel_topic"], self._on_accel, SENSOR_IN,
+                self.create_subscription(AccelWithCovarianceStamped, p["accel_topic"], self._on_accel, sensor_in,
                                          raw=True)
         for name, qos in (("pose", RELIABLE), ("velocity", RELIABLE), ("principal", RELIABLE), ("markers", LATCHED)):
             self._output_publishers[self.stage.topic(name)] = self.create_publisher(
@@ -243,6 +271,7 @@ class TipVarianceNode(Node):
         if p["publish_rate"] > 0:
             self.create_timer(1.0 / p["publish_rate"], self._publish_pending)
         self.create_timer(p["diagnostics_period"], self._on_timer)
+        self.create_timer(SILENCE / 2, self._check_silence)
         self._wheeled = wheeled
         # the speed limit: computed off the update path (a worker thread), at most every speed_limit_period
         self._limit = {name: p[name] for name in DECISION_PARAMETERS}
@@ -369,6 +398,7 @@ class TipVarianceNode(Node):
     def _skipped(self, source: str, reason: str) -> None:
         """Count an input received and dropped for ``reason``: the estimator's counters, or before there is a
         model the node's own."""
+        self._last_rejections[source] = reason
         if self.estimator is None:
             self._counters.received[source] += 1
             self._counters.rejected[(source, reason)] += 1
@@ -427,7 +457,9 @@ class TipVarianceNode(Node):
             result = self.estimator.on_joint_state(sample.stamp, sample.names, sample.positions)
             if isinstance(result, Rejection):
                 self.get_logger().debug(f"dropped joint state: {result.reason}")
+                self._last_rejections["joint_states"] = result.reason
             else:
+                self._last_answer = time.monotonic()
                 result = self._with_excitation(result)
                 self._update_gate(result)
                 if self.publish_rate > 0:
@@ -452,6 +484,7 @@ class TipVarianceNode(Node):
             result = self.estimator.on_odometry(sample.stamp, sample.value)
             if isinstance(result, Rejection):
                 self.get_logger().debug(f"dropped odometry: {result.reason}")
+                self._last_rejections["odometry"] = result.reason
             elif self._excitation is not None:
                 self._excitation.note_speed(sample.value)
 
@@ -590,6 +623,25 @@ class TipVarianceNode(Node):
         unit = "mm/s" if measure == "velocity" else "mm"
         return (f"{'yes' if gate.settled else 'no'} ({gate.sigma_level:g} sigma {gate.sigma_level * sigma * 1e3:.2f} "
                 f"{unit}, mean {mean * 1e3:.2f} {unit}, tolerance {gate.tolerance * 1e3:.2f} {unit}, {measure})")
+
+    def _check_silence(self) -> None:
+        """A throttled WARN when joint states arrive but nothing was answered for ``SILENCE`` s: which inputs are
+        dropped, why, and what changes it (/diagnostics counts every drop; the log should say it too)."""
+        now = time.monotonic()
+        arriving = now - self._last_wall.get("joint_states", -math.inf) < SILENCE
+        if not arriving or now - self._last_answer < SILENCE or now - self._last_silence_warning < SILENCE_WARN_PERIOD:
+            return
+        self._last_silence_warning = now
+        reasons = dict(self._last_rejections)
+        if self.estimator is None:
+            reasons.setdefault("joint_states", WAITING_FOR_URDF)
+        parts = []
+        for source, reason in reasons.items():
+            hint = remedy(reason)
+            parts.append(f"{source} dropped: {reason}" + (f" (see {hint})" if hint else ""))
+        self.get_logger().warn(f"no estimate for {now - self._last_answer:.1f} s while joint states arrive; "
+                               + ("; ".join(parts) or "no input was rejected: is the node keeping up?")
+                               + "; /diagnostics counts every drop")
 
     def _on_timer(self) -> None:
         extra = {"settled": self._gate_text()}

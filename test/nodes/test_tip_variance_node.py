@@ -143,6 +143,26 @@ def test_silence_is_reported_stale(ros):
     assert peer.markers, "the latched markers reach a late subscriber"
 
 
+def test_silent_drops_are_said_in_the_log(ros):
+    """Odometry above max_speed drops every input: after a second without an answer the node logs a WARN that
+    names the dropped input, why, and the parameter or model key that changes it."""
+    proc, peer = ros(model_file=QC, max_speed=1.0)
+    peer.wait_for_node()
+    for k in range(60):
+        t = 800.0 + 0.05 * k
+        peer.send_odom(t, 2.0)
+        peer.send_joints(t, NAMES, [0.3, 0.5])
+        peer.spin(0.05)
+    assert not peer.poses
+    proc.terminate()
+    _, err = proc.communicate(timeout=20)
+    warning = next((line for line in err.splitlines() if "no estimate for" in line), "")
+    assert "WARN" in warning, err[-2000:]
+    assert "odometry dropped: speed beyond max_speed (1 m/s)" in warning
+    assert "the max_speed parameter, or the model file's limits.max_speed" in warning
+    assert "joint_states dropped: odometry stale" in warning or "joint_states dropped: no odometry yet" in warning
+
+
 def run_to_exit(tmp_path, **params):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from ros_peer import DOMAINS, start_node
@@ -585,7 +605,7 @@ def test_a_burst_within_the_backlog_is_answered_one_by_one(ros):
     """A burst of joint states queued at the node at once, within joint_backlog (a stall it can catch up on):
     every one that arrived is answered once, none superseded, and the last answer is the exact steps from one
     stamp to the next."""
-    proc, peer = ros(model_file=QC, diagnostics_period=0.2, marker_rate=0.0, joint_backlog=1000)
+    proc, peer = ros(model_file=QC, diagnostics_period=0.2, marker_rate=0.0, joint_backlog=1000, input_depth=1000)
     peer.wait_for_node()
     peer.send_odom(700.0, 2.0)
     peer.spin(0.05)
@@ -615,8 +635,8 @@ def test_a_burst_within_the_backlog_is_answered_one_by_one(ros):
 
 def test_joint_states_faster_than_the_node_are_coalesced(ros):
     """A burst the node cannot answer one by one (beyond joint_backlog, by default 4): the newest is answered, each
-    skipped one is counted."""
-    proc, peer = ros(model_file=QC, diagnostics_period=0.2, marker_rate=0.0)
+    skipped one is counted (the subscription keeps 100 of the burst here: input_depth's default keeps 5)."""
+    proc, peer = ros(model_file=QC, diagnostics_period=0.2, marker_rate=0.0, input_depth=100)
     peer.wait_for_node()
     peer.send_odom(700.0, 2.0)
     peer.spin(0.05)
