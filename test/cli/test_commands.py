@@ -79,6 +79,36 @@ def test_undamped_model_is_a_clear_error(tmp_path):
     assert proc.returncode == 3 and "undamped" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_the_sweep_plot_of_a_seven_joint_arm_reads(tmp_path):
+    """Eight maps (the tip's major sigma and seven joints): the tip's first and full width, the joints three to a
+    row, the figure a screen's height (not one panel under another), colour bars in plain units."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.image
+
+    png = tmp_path / "s.png"
+    run("mobman_ros.cli.sweep", "arm7_shaker", "--grid", "arm7_joint2=-90:90:25,arm7_joint4=-170:-10:25",
+        "--degrees", "-o", str(tmp_path / "s.npz"), "--plot", str(png), "--quiet")
+    height, width = matplotlib.image.imread(png).shape[:2]
+    assert height < 2000 and width > height / 2, (height, width)
+    # a nearly constant map (a joint that barely moves over the grid) keeps its ticks in plain units
+    from matplotlib.figure import Figure
+
+    from mobman_ros.report.sweep_plot import plain_formatter
+
+    fig = Figure()
+    ax = fig.add_subplot()
+    mesh = ax.pcolormesh(np.arange(4), np.arange(3), 11.17 + 1e-5 * np.random.default_rng(0).random((3, 4)))
+    bar = fig.colorbar(mesh, ax=ax, format=plain_formatter())
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    assert bar.ax.yaxis.get_major_formatter().get_offset() == ""
+    labels = [t.get_text() for t in bar.ax.get_yticklabels() if t.get_text()]
+    assert labels and all(label.startswith("11.17") for label in labels), labels
+
+
 def test_sweep_writes_npz_and_plot(tmp_path):
     out, png = tmp_path / "s.npz", tmp_path / "s.png"
     run("mobman_ros.cli.sweep", str(CONFIG / "nonwheeled_two_link.yaml"), "--grid",
