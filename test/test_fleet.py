@@ -90,9 +90,18 @@ def test_a_killed_run_resumes_without_computing_twice(fleet, tmp_path):
     first.wait()
     done = len(list((report / "bags").glob("*.json")))
     assert 2 <= done < 6 and not (report / "fleet.parquet").exists()
+    import hashlib
+
+    def digests():  # each done bag's output (its row file, written whole once the bag is done), by content
+        return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in (report / "bags").glob("*.json")}
+
+    before = digests()
     proc = fleet_cli(fleet, "--model", QC, "-o", report, "--jobs", "2", "--quiet")
     assert proc.returncode == 0, proc.stderr
     assert f"computed {6 - done} bag(s), {done} already done" in proc.stdout
+    # the outcome: the done bags' outputs untouched (not recomputed, not rewritten), the others added
+    after = digests()
+    assert {k: after.get(k) for k in before} == before and len(after) > len(before)
     proc = fleet_cli(fleet, "--model", QC, "-o", tmp_path / "fresh", "--sequential", "--quiet")
     same_rows(read_table(report / "fleet.parquet"), read_table(tmp_path / "fresh" / "fleet.parquet"))
 
