@@ -128,3 +128,13 @@ def ros(tmp_path):
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
+
+
+#: the ratio of 99.9 % to 95 % normal quantiles: one 95 % interval, widened by it, misses an honest truth once in
+#: a thousand seeds, not once in twenty (a check of one interval must hold for any seed, not only its own)
+WIDEN_TO_999 = 3.2905 / 1.95996
+
+
+def holds(low: float, value: float, high: float, truth: float, widen: float = WIDEN_TO_999) -> bool:
+    """Whether the interval [low, high] about ``value``, widened about it by ``widen``, holds ``truth``."""
+    return value - widen * (value - low) <= truth <= value + widen * (high - value)

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from conftest import CONFIG, mcap_check, read_with_rosbags
+from conftest import CONFIG, holds, mcap_check, read_with_rosbags
 from mobman_ros.core.model.spec import load_model
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
@@ -43,7 +43,7 @@ def test_the_road_variance_of_a_drive_and_its_windows(imu_bag, tmp_path):
     got = json.loads(out.read_text())
     road = got["road"]
     low, high = road["variance_ci95"]
-    assert low <= spec.road.variance <= high and low < road["variance"] < high
+    assert holds(low, road["variance"], high, spec.road.variance) and low < road["variance"] < high
     assert road["iso8608_class"] == "C" and road["alpha"] == spec.road.alpha and road["alpha_ci95"] is None
     assert road["track_correlation"] == 1.0 and road["track_correlation_ci95"] is None  # (one track)
     assert road["speed"] == pytest.approx(2.0, abs=1e-3) and road["segments"] >= 20
@@ -141,7 +141,7 @@ def test_the_intensities_of_a_shaken_base_without_rates(shaken_bag, tmp_path):
     base = got["base_excitation"]
     assert set(base["intensity"]) == {"x", "y", "z"}
     low, high = base["intensity_ci95"]["z"]
-    assert low <= 4.0 <= high and base["intensity"]["x"] == 0.0
+    assert holds(low, base["intensity"]["z"], high, 4.0) and base["intensity"]["x"] == 0.0
     assert any("angular rates are missing" in note for note in got["notes"]), got["notes"]
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from conftest import CONFIG
+from conftest import CONFIG, holds
 from mobman_ros.core.planar.builder import build_linear_model
 from mobman_ros.core.planar.covariance import stationary_covariance
 from mobman_ros.core.analysis.excitation_estimate import (EstimateSettings, ExcitationError, Stretch, estimate_base,
@@ -191,7 +191,7 @@ def test_stretches_at_other_speeds_pool_and_rest_is_refused():
     _, _, fast = _drive_imu(spec, 3.0, 100.0, 1, 4)
     pooled = estimate_road(model, [Stretch(slow[:, 0], 1.0), Stretch(fast[:, 0], 3.0),
                                    Stretch(np.full(2000, 9.81), 0.0)], 100.0)
-    assert pooled.variance.low <= spec.road.variance <= pooled.variance.high
+    assert holds(pooled.variance.low, pooled.variance.value, pooled.variance.high, spec.road.variance)
     assert pooled.segments == 2 * 19 and pooled.speed == pytest.approx(2.0)
     with pytest.raises(ExcitationError, match="1 stretch\\(es\\) at rest, where the road does not move the vehicle"):
         estimate_road(model, Stretch(np.full(5000, 9.81), 0.0), 100.0)
@@ -235,7 +235,8 @@ def test_imu_axes_that_cannot_be_told_apart_are_refused():
 
 def test_a_step_in_the_road_class_is_tracked_within_a_window():
     """100 s on a class-C road, then 100 s on one 16 times as rough (class E): each 40 s window wholly on one
-    road holds that road's variance in its interval, so the estimate follows the change within one window."""
+    road holds that road's variance in its interval (widened to 99.9 %: six windows that must all hold), so the
+    estimate follows the change within one window."""
     from dataclasses import replace
 
     spec = load_model(CONFIG / "quarter_car_two_link.yaml")
@@ -251,5 +252,5 @@ def test_a_step_in_the_road_class_is_tracked_within_a_window():
             continue  # a window across the step: a mix of the two
         truth = spec.road.variance if end <= 10000 else rough.road.variance
         est = estimate_road(model, Stretch(imu[start:end], speed), fs, EstimateSettings(window=5.0))
-        assert est.variance.low <= truth <= est.variance.high, (start / fs, est.variance, truth)
+        assert holds(est.variance.low, est.variance.value, est.variance.high, truth), (start / fs, est.variance, truth)
         assert est.iso8608_class == ("C" if end <= 10000 else "E")

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import holds
 from mobman_ros.core.analysis.excitation_estimate import Interval, RoadEstimate
 from mobman_ros.estimator.excitation import ExcitationSettings, OnlineRoadExcitation
 
@@ -98,12 +99,12 @@ def test_a_shaken_base_is_run_with_the_intensities_of_its_imu():
     theta = [0.3, 0.5]
     result = online.estimate((accel, gyro, rate), theta)
     z = result.estimate.intensity["z"]
-    assert z.low <= 4.0 <= z.high and "pitch" not in result.estimate.intensity
+    assert holds(z.low, z.value, z.high, 4.0) and "pitch" not in result.estimate.intensity
     assert result.spec.base_excitation.intensities == (0.0, pytest.approx(z.value), 0.0)
     file_major = major_sigma(spec, theta, 0.0, "level") ** 2
     assert result.major_model_file == pytest.approx(file_major, rel=1e-12)
     low, value, high = result.major
-    assert low <= 4.0 * file_major <= high and value == pytest.approx(z.value * file_major, rel=1e-9)
+    assert holds(low, value, high, 4.0 * file_major) and value == pytest.approx(z.value * file_major, rel=1e-9)
     assert online.accept(result, 31.0) and online.spec_in_use(35.0) is result.spec
     assert online.status(35.0).startswith("estimated: base intensities x 0 (95 % 0 to 0), y 0")
     assert online.spec_in_use(42.0) is spec  # 11 s old

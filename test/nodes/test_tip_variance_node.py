@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import CONFIG
+from conftest import CONFIG, holds
 from mobman_ros.core.planar.builder import build_linear_model
 from mobman_ros.core.planar.covariance import stationary_covariance
 from mobman_ros.core.model.spec import load_model
@@ -473,7 +473,7 @@ def test_the_road_estimated_from_the_imu_scales_what_is_published(ros):
                                rtol=1e-9, atol=1e-18)
     major = float(model.principal.variances[0, 0])
     low, high = band.vector.x / major, band.vector.y / major
-    assert low <= 4.0 <= high and 2.0 < ratio < 8.0, (low, ratio, high)
+    assert holds(low, ratio, high, 4.0) and 2.0 < ratio < 8.0, (low, ratio, high)
     # the IMU's silence is said, and its last estimate kept (until excitation_max_age)
     assert peer.wait_for(lambda: "the IMU silent for 2.5 s" in status().get("excitation", ""), 5), status()
     assert status()["excitation"].startswith("estimated")
