@@ -218,7 +218,7 @@ def main() -> None:
     parser.add_argument("--speed", type=float, default=2.0, help="mean forward speed, m/s (default 2)")
     parser.add_argument("--model", default=str(HERE.parent / "config" / "quarter_car_two_link.yaml"),
                         help="model file (default: the bundled quarter car; config/ur5e_husky.yaml for the UR5e)")
-    parser.add_argument("--domain", type=int, default=211)
+    parser.add_argument("--domain", type=int, default=97, help="ROS domain (0-101, the Linux guidance)")
     parser.add_argument("--no-baseline", action="store_true", help="skip the echo-node baseline")
     parser.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                         help="an extra tip_variance parameter (repeatable), e.g. -p marker_rate:=2.0")
