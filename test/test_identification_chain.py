@@ -154,15 +154,37 @@ def test_bundled_ur5e_campaign(ur5e_identified):
     assert all(t["required_dwell"] > 2.0 for t in report["tests"])
 
 
-def test_the_plan_of_a_urdf_arm_names_its_dwell():
+def test_plan_record_identify(tmp_path):
+    """The workflow: plan a UR5e campaign (each test's dwell printed and written), simulate the plan as the
+    recording, identify from it: every planned test found and accepted, the shoulder and elbow stiffness within
+    their standard errors of the actual robot."""
+    plan = tmp_path / "plan.yaml"
     proc = subprocess.run([sys.executable, "-m", "mobman_ros.cli.identify", "--model", "ur5e_shaker_nominal",
-                           "--plan", "8", "--plan-max-frequency", "30"], capture_output=True, text=True, timeout=600)
+                           "--plan", "8", "--plan-max-frequency", "30", "--plan-output", str(plan)],
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     rows = [line.split() for line in proc.stdout.splitlines() if line.startswith("  ") and "," in line]
     assert len(rows) == 8
     assert all(float(r[1]) <= 30.0 and r[2] in ("x", "y", "z") and float(r[3]) >= 2.0 for r in rows)
     line = [l for l in proc.stdout.splitlines() if l.startswith("Id of the plan")][0]
     assert float(line.split()[4].rstrip(";")) > float(line.split()[-3])
+    planned = yaml.safe_load(plan.read_text())["tests"]
+    assert [round(t["frequency_hz"], 3) for t in planned] == [float(r[1]) for r in rows]
+    bag = tmp_path / "planned.mcap"
+    proc = subprocess.run([sys.executable, "-m", "mobman_ros.cli.simulate", "campaign", "ur5e_shaker_actual", "-o",
+                           str(bag), "--tests", str(plan), "--rate", "100", "--tip-noise", "3e-5",
+                           "--tip-angle-noise", "5e-5"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    outcome = run(bag, load_any_model("ur5e_shaker_nominal"))
+    assert len(outcome.records) == 8 and all(r.accepted for r in outcome.records), [r.reason for r in outcome.records]
+    assert [r.axis for r in outcome.records] == [t["axis"] for t in planned]
+    result = outcome.result
+    actual = load_any_model("ur5e_shaker_actual")
+    for joint in ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint"):
+        i = result.names.index(f"{joint}.stiffness")
+        assert result.identified[i]
+        truth = parameter_values(actual, [result.names[i]])[0]
+        assert abs(result.estimate[i] - truth) < 3.5 * result.std_error[i], (joint, result.estimate[i], truth)
 
 
 def test_a_rotating_shaker_is_read_from_the_gyro(tmp_path):

@@ -61,6 +61,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--plan-axes", default=None,
                         help="base axes the planned tests may shake, comma-separated, of x, y, z, roll, pitch, yaw "
                              "(default: z for a planar model, x,y,z for a URDF chain)")
+    parser.add_argument("--plan-output", default=None,
+                        help="write the plan as YAML (tests: theta rad, frequency_hz, axis, dwell s), which "
+                             "mobman-simulate campaign --tests takes")
+    parser.add_argument("--plan-resonance-margin", type=float, default=0.1,
+                        help="relative distance from every nominal natural frequency the planned tests keep: the "
+                             "actual robot's modes differ from the nominal ones, and a test at a resonance is "
+                             "ill-conditioned")
     parser.add_argument("--plan-max-frequency", type=float, default=40.0,
                         help="Hz, the highest test frequency planned (what the shaker and the tip's tracking reach)")
     parser.add_argument("--truth", default=None,
@@ -93,9 +100,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _plan(spec, names, n: int, axes: tuple[str, ...], settle: float, max_hz: float) -> int:
+def _plan(spec, names, n: int, axes: tuple[str, ...], settle: float, max_hz: float, output: str | None,
+          margin: float) -> int:
     try:
-        plan = plan_on_grid(spec, names, n, axes=axes, max_frequency=2 * math.pi * max_hz)
+        plan = plan_on_grid(spec, names, n, axes=axes, max_frequency=2 * math.pi * max_hz, resonance_margin=margin)
     except IdentificationError as err:
         raise CliError(str(err)) from err
     where = (f"joint grid {plan.grid_step_deg:g} deg" if math.isfinite(plan.grid_step_deg)
@@ -105,10 +113,19 @@ def _plan(spec, names, n: int, axes: tuple[str, ...], settle: float, max_hz: flo
           f"{', '.join(axes)}), Id over {len(names)} parameters; dwell: the shortest test whose amplitudes the "
           f"free response biases by at most 1 % after --settle {settle:g} s (nominal model)")
     print(f"  {'pose (deg)':<{8 * spec.n_links}} {'Hz':>8} {'axis':>5} {'dwell s':>8}")
+    rows = []
     for test in plan.chosen:
         pose = ",".join(f"{math.degrees(a):.0f}" for a in test.theta)
         dwell = required_dwell(spec, test.theta, test.omega, test.axis, settle)
         print(f"  {pose:<{8 * spec.n_links}} {test.omega / (2 * math.pi):8.3f} {test.axis:>5} {dwell:8.1f}")
+        rows.append({"theta": [float(a) for a in test.theta], "frequency_hz": float(test.omega / (2 * math.pi)),
+                     "axis": test.axis, "dwell": float(dwell)})
+    if output:
+        import yaml
+
+        Path(output).write_text(yaml.safe_dump({"model": spec.name or spec.model, "settle": settle, "tests": rows},
+                                               sort_keys=False), encoding="utf-8")
+        print(f"wrote {output} (mobman-simulate campaign --tests takes it)")
     print(f"Id of the plan {plan.index:.4g}; random plans of the same size: median {np.median(plan.random_indices):.4g}, "
           f"best {max(plan.random_indices):.4g} ({len(plan.random_indices)} draws)")
     return 0
@@ -152,7 +169,10 @@ def _main(argv: Sequence[str] | None) -> int:
             spec = with_parameters(spec, list(known_values), list(known_values.values()))
         if not args.plan_max_frequency > 0:
             raise CliError("--plan-max-frequency must be positive")
-        return _plan(spec, names, args.plan, axes, args.settle, args.plan_max_frequency)
+        if not 0.0 <= args.plan_resonance_margin < 1.0:
+            raise CliError("--plan-resonance-margin must be in [0, 1)")
+        return _plan(spec, names, args.plan, axes, args.settle, args.plan_max_frequency, args.plan_output,
+                     max(args.plan_resonance_margin, args.resonance_margin))
     if not args.campaign:
         raise CliError("a campaign bag is needed (or --plan N)")
     if args.settle < 0 or (args.min_duration is not None and args.min_duration <= 0) or args.min_cycles <= 0:

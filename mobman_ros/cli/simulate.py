@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 from typing import Sequence
 
 from ..sim.drive import SpeedProfile, simulate_drive
@@ -50,10 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
                                "of a shaken base, planar or URDF, as the actual robot)")
     add_model_argument(camp)
     camp.add_argument("-o", "--output", required=True, help="output .mcap")
-    camp.add_argument("--poses", required=True,
+    camp.add_argument("--poses",
                       help='joint positions of each pose, ";"-separated, each comma-separated, e.g. "0,0;10,45.5"')
-    camp.add_argument("--frequencies", required=True,
+    camp.add_argument("--frequencies",
                       help="excitation frequencies in Hz, comma-separated; each pose is tested at each")
+    camp.add_argument("--tests", default=None,
+                      help="a planned campaign instead of --poses and --frequencies: the YAML mobman-identify "
+                           "--plan-output writes (each test's pose in rad, frequency, axis, and dwell: at least --dwell)")
     camp.add_argument("--degrees", action="store_true", help="--poses in degrees")
     camp.add_argument("--amplitude", type=float, default=1.0,
                       help="base acceleration amplitude, m/s^2 (rad/s^2 about an axis)")
@@ -73,13 +77,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _campaign(args) -> int:
+def _crossed_tests(args, spec) -> list:
+    """Every pose of --poses at every frequency of --frequencies along every axis of --axes."""
     from ..core.model.robot import BASE_AXES
-    from ..sim.campaign import CampaignTest, simulate_campaign, write_campaign_bag
+    from ..sim.campaign import CampaignTest
 
-    spec = load_model_or_exit(args.model, spatial=True)
-    if spec.wheeled:
-        raise CliError("a shaker campaign needs the model of a shaken base (model: nonwheeled)")
+    if not args.poses or not args.frequencies:
+        raise CliError("--poses and --frequencies are needed (or --tests, a planned campaign)")
     poses = [parse_angles(p, args.degrees, "--poses") for p in args.poses.split(";") if p.strip()]
     for pose in poses:
         if len(pose) != spec.n_links:
@@ -93,14 +97,50 @@ def _campaign(args) -> int:
     axes = [a.strip() for a in args.axes.split(",") if a.strip()]
     if not axes or any(a not in BASE_AXES for a in axes):
         raise CliError(f"--axes: comma-separated of {', '.join(BASE_AXES)}, got {args.axes!r}")
+    return [CampaignTest(tuple(p), 2 * math.pi * f, axis, args.amplitude) for p in poses for f in freqs
+            for axis in axes]
+
+
+def _planned_tests(args, spec) -> list:
+    """The tests of a plan file (mobman-identify --plan-output), each with its own dwell (at least --dwell)."""
+    import yaml
+
+    from ..core.model.robot import BASE_AXES
+    from ..sim.campaign import CampaignTest
+
+    if args.poses or args.frequencies:
+        raise CliError("--tests replaces --poses and --frequencies: give one or the other")
+    try:
+        rows = yaml.safe_load(Path(args.tests).read_text(encoding="utf-8"))["tests"]
+        tests = []
+        for i, row in enumerate(rows):
+            theta = [float(v) for v in row["theta"]]
+            if len(theta) != spec.n_links or row["axis"] not in BASE_AXES or not float(row["frequency_hz"]) > 0:
+                raise ValueError(f"tests[{i}]: {spec.n_links} joint positions, an axis of {', '.join(BASE_AXES)} "
+                                 "and a positive frequency_hz")
+            dwell = max(float(row.get("dwell", args.dwell)), args.dwell)
+            tests.append(CampaignTest(tuple(theta), 2 * math.pi * float(row["frequency_hz"]), row["axis"],
+                                      args.amplitude, dwell))
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as err:
+        raise CliError(f"--tests {args.tests}: {err}") from err
+    if not tests:
+        raise CliError(f"--tests {args.tests}: no tests")
+    return tests
+
+
+def _campaign(args) -> int:
+    from ..sim.campaign import simulate_campaign, write_campaign_bag
+
+    spec = load_model_or_exit(args.model, spatial=True)
+    if spec.wheeled:
+        raise CliError("a shaker campaign needs the model of a shaken base (model: nonwheeled)")
     for name in ("dwell", "rate"):
         if not getattr(args, name) > 0:
             raise CliError(f"--{name} must be positive")
     for name in ("move_time", "imu_noise", "gyro_noise", "tip_noise", "tip_angle_noise"):
         if not getattr(args, name) >= 0:
             raise CliError(f"--{name.replace('_', '-')} must be >= 0")
-    tests = [CampaignTest(tuple(p), 2 * math.pi * f, axis, args.amplitude) for p in poses for f in freqs
-             for axis in axes]
+    tests = _planned_tests(args, spec) if args.tests else _crossed_tests(args, spec)
     print(f"simulating {len(tests)} tests ...", file=sys.stderr)
     campaign = simulate_campaign(spec, tests, rate=args.rate, dwell=args.dwell, move_time=args.move_time,
                                  noise=SensorNoise(args.imu_noise, args.gyro_noise, args.tip_noise,

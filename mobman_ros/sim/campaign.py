@@ -34,12 +34,13 @@ CAMPAIGN_TOPICS = {"joint_states": "/joint_states", "imu": "/base_imu", "tip": "
 @dataclass(frozen=True)
 class CampaignTest:
     """One planned shaker test: joint positions (rad), frequency (rad/s), base axis (``BASE_AXES``), amplitude of the
-    base acceleration (m/s^2, rad/s^2 about an axis)."""
+    base acceleration (m/s^2, rad/s^2 about an axis), and its own dwell (s; None: the campaign's)."""
 
     theta: tuple[float, ...]
     omega: float
     axis: str = "z"
     amplitude: float = 1.0
+    dwell: float | None = None
 
 
 @dataclass(frozen=True)
@@ -124,7 +125,7 @@ def simulate_campaign(spec: SpatialModelSpec, tests: list[CampaignTest], *, rate
     noise = noise or SensorNoise()
     rng = np.random.default_rng(seed)
     dt = 1.0 / rate
-    n_move, n_dwell = int(round(move_time * rate)), int(round(dwell * rate))
+    n_move = int(round(move_time * rate))
     parts: list[dict[str, np.ndarray]] = []
     previous = np.asarray(tests[0].theta, dtype=float)
     vibration = None  # the mechanical state the last test left, while the arm stays at its pose
@@ -151,6 +152,7 @@ def simulate_campaign(spec: SpatialModelSpec, tests: list[CampaignTest], *, rate
                           else np.zeros((0, 3))})
             vibration = np.zeros(n)
         axis = BASE_AXES.index(test.axis)
+        n_dwell = int(round((test.dwell if test.dwell is not None else dwell) * rate))
         # augmented state [q, qd, c, s]: c' = -w s, s' = w c; the base acceleration is amplitude * c
         A = np.zeros((n + 2, n + 2))
         A[:n, :n] = ss.A

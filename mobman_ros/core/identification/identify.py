@@ -381,16 +381,19 @@ def candidate_poses(spec: SpatialModelSpec, step_deg: float, rng: np.random.Gene
     return rng.uniform(-math.pi, math.pi, (MAX_CANDIDATE_POSES, n)), math.nan
 
 
-def candidate_frequencies(wn: np.ndarray, max_frequency: float = math.inf) -> list[float]:
+def candidate_frequencies(wn: np.ndarray, max_frequency: float = math.inf,
+                          resonance_margin: float = 0.03) -> list[float]:
     """Test frequencies (rad/s) at a pose of natural frequencies ``wn`` (ascending): below the first mode, between
-    each two consecutive modes (their geometric mean), above the last; those up to ``max_frequency`` (rad/s)."""
+    each two consecutive modes (their geometric mean), above the last; those up to ``max_frequency`` (rad/s) and
+    farther than ``resonance_margin`` (relative) from every mode (a test there is refused: ill-conditioned)."""
     picks = [0.6 * wn[0], *np.sqrt(wn[:-1] * wn[1:]), 1.4 * wn[-1]]
-    return [float(w) for w in picks if w <= max_frequency]
+    return [float(w) for w in picks
+            if w <= max_frequency and np.min(np.abs(w / np.maximum(wn, 1e-300) - 1.0)) >= resonance_margin]
 
 
 def plan_on_grid(spec: SpatialModelSpec, names: list[str], n: int, *, step_deg: float = 30.0, draws: int = 20,
                  seed: int = 0, axes: tuple[str, ...] = ("z",), noise: float = 1e-5,
-                 max_frequency: float = math.inf) -> GridPlan:
+                 max_frequency: float = math.inf, resonance_margin: float = 0.03) -> GridPlan:
     """Plan ``n`` tests for ``names`` over candidate poses (:func:`candidate_poses`) at the frequencies
     :func:`candidate_frequencies` gives (up to ``max_frequency``, rad/s: what the shaker and the tip's tracking
     reach) shaken along ``axes``, and compare with ``draws`` random plans. ``noise``: the amplitude noise of every
@@ -402,7 +405,7 @@ def plan_on_grid(spec: SpatialModelSpec, names: list[str], n: int, *, step_deg: 
     wn = natural_frequencies(model.mass, np.broadcast_to(model.stiffness, model.mass.shape))
     candidates = []
     for th, w in zip(poses, wn):
-        for omega in candidate_frequencies(w, max_frequency):
+        for omega in candidate_frequencies(w, max_frequency, resonance_margin):
             for axis in axes:
                 candidates.append(HarmonicTest(th, float(omega), axis, 1.0, np.zeros(6, complex), np.full(6, noise)))
     if n > len(candidates):
