@@ -536,11 +536,13 @@ def test_a_flood_of_absurd_messages_is_survived(ros):
     """Thousands of random, huge, tiny, NaN and infinite values, names, lengths and stamps, as fast as they go.
 
     The node stays up, every pose it publishes has a finite, positive semi-definite 6x6 covariance, every
-    input it received is accounted for as used or dropped, and good input afterwards is answered again.
+    input it received is accounted for as used or dropped, and good input afterwards is answered again. (The
+    subscriptions keep 1000 messages here, so that most of the flood reaches the node's accounting; by default,
+    input_depth 5, an overloaded node sheds what it cannot answer before it arrives.)
     """
     from builtin_interfaces.msg import Time
 
-    proc, peer = ros(model_file=HC, diagnostics_period=0.2)
+    proc, peer = ros(model_file=HC, diagnostics_period=0.2, input_depth=1000)
     peer.wait_for_node()
     rng = np.random.default_rng(11)
     names_pool = NAMES + ["gripper", "", "shoulder ", "é"]
