@@ -256,13 +256,24 @@ def extract_tests(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignCon
                 record.reason = (f"steady excitation lasts {t1 - t0 + cfg.settle:.1f} s; needs "
                                  f"{cfg.settle + needed:.1f} s: --settle {cfg.settle:g} s + {needed:.1f} s ({why})")
                 continue
-            _evaluate(record, spec, cfg, seg.positions, t0, t1, rec, rec.imu[:, axis], axis)
+            _evaluate(record, spec, cfg, rec, _Candidate(seg.positions, t0, t1, axis))
     return records, notes
 
 
-def _evaluate(record: TestRecord, spec: SpatialModelSpec, cfg: CampaignConfig, theta: np.ndarray, t0: float,
-              t1: float, rec: _Recording, signal: np.ndarray, axis: int) -> None:
-    """Fill one candidate from the window [t0, t1]; accept it or say why not."""
+class _Candidate(NamedTuple):
+    """A candidate test: the pose (rad), the fit window [t0, t1] (s), the shaken axis (index into BASE_AXES)."""
+
+    theta: np.ndarray
+    t0: float
+    t1: float
+    axis: int
+
+
+def _evaluate(record: TestRecord, spec: SpatialModelSpec, cfg: CampaignConfig, rec: _Recording,
+              candidate: _Candidate) -> None:
+    """Fill one candidate from its window; accept it or say why not."""
+    theta, t0, t1, axis = candidate
+    signal = rec.imu[:, axis]
     in_imu = (rec.imu_t >= t0) & (rec.imu_t <= t1)
     in_tip = (rec.tip_t >= t0) & (rec.tip_t <= t1)
     if in_imu.sum() < 20 or in_tip.sum() < 20:
