@@ -223,7 +223,7 @@ class TipVarianceNode(Node):
         self._messages: dict[str, object] = {}
         self._pending = None
         self._last_wall: dict[str, float] = {}  # input -> monotonic time of its last message
-        self._last_answer = time.monotonic()  # of the last estimate (or the start)
+        self._unanswered_since: float | None = None  # the first joint state's arrival since the last estimate
         self._last_silence_warning = -math.inf
         self._last_rejections: dict[str, str] = {}  # input -> the reason its last message was dropped
         # Joint states are answered from a zero-period timer armed by their arrival: its event queues behind
@@ -423,6 +423,8 @@ class TipVarianceNode(Node):
 
     def _on_joint_state(self, data: bytes) -> None:
         self._last_wall["joint_states"] = time.monotonic()
+        if self._unanswered_since is None:
+            self._unanswered_since = self._last_wall["joint_states"]
         sample = self._decoded("joint_states", decode_joint_state, data)
         if sample is None:
             return
@@ -459,7 +461,7 @@ class TipVarianceNode(Node):
                 self.get_logger().debug(f"dropped joint state: {result.reason}")
                 self._last_rejections["joint_states"] = result.reason
             else:
-                self._last_answer = time.monotonic()
+                self._unanswered_since = None
                 result = self._with_excitation(result)
                 self._update_gate(result)
                 if self.publish_rate > 0:
@@ -629,7 +631,9 @@ class TipVarianceNode(Node):
         dropped, why, and what changes it (/diagnostics counts every drop; the log should say it too)."""
         now = time.monotonic()
         arriving = now - self._last_wall.get("joint_states", -math.inf) < SILENCE
-        if not arriving or now - self._last_answer < SILENCE or now - self._last_silence_warning < SILENCE_WARN_PERIOD:
+        since = self._unanswered_since
+        if (not arriving or since is None or now - since < SILENCE
+                or now - self._last_silence_warning < SILENCE_WARN_PERIOD):
             return
         self._last_silence_warning = now
         reasons = dict(self._last_rejections)
@@ -639,7 +643,7 @@ class TipVarianceNode(Node):
         for source, reason in reasons.items():
             hint = remedy(reason)
             parts.append(f"{source} dropped: {reason}" + (f" (see {hint})" if hint else ""))
-        self.get_logger().warn(f"no estimate for {now - self._last_answer:.1f} s while joint states arrive; "
+        self.get_logger().warn(f"no estimate for {now - since:.1f} s while joint states arrive; "
                                + ("; ".join(parts) or "no input was rejected: is the node keeping up?")
                                + "; /diagnostics counts every drop")
 
