@@ -131,10 +131,10 @@ def test_bundled_ur5e_campaign(ur5e_identified):
     assert path.stat().st_size < 10_000_000
     mcap_check(path)
     recorded = read_with_rosbags(path)
-    assert {len(recorded[t]) for t in ("/joint_states", "/base_imu", "/tip_pose")} == {36_000}
+    assert {len(recorded[t]) for t in ("/joint_states", "/base_imu", "/tip_pose")} == {24_000}
     proc, out = ur5e_identified
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "36 candidate test(s), 36 accepted" in proc.stdout
+    assert "24 candidate test(s), 24 accepted" in proc.stdout
     report = json.loads((out / "r.json").read_text())
     actual = load_any_model("ur5e_shaker_actual")
     for name, p in report["parameters"].items():
