@@ -20,12 +20,12 @@ import numpy as np
 import scipy.linalg
 
 from mobman_ros.core.model.spec import load_model, parse_model
-from mobman_ros.core.planar.builder import build_linear_model
-from mobman_ros.core.planar.covariance import stationary_covariance
-from mobman_ros.core.planar.statespace import build_state_space
+from planar_reference.builder import build_linear_model
+from planar_reference.covariance import stationary_covariance
+from planar_reference.statespace import build_state_space
 from mobman_ros.core.dynamics.principal import principal_axes
 from mobman_ros.core.analysis.sweep import sweep_poses
-from mobman_ros.core.planar.transient import TransientPropagator
+from planar_reference.transient import TransientPropagator
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from .bag import BagError, BagReader
 from .bag.reader import Decoder
+from .core.model.robot import as_chain
 from .core.analysis.excitation_estimate import (BaseEstimate, EstimateSettings, ExcitationError, RoadEstimate, base_intensities,
                                        estimate_base, estimate_road, steady_stretches)
 from .messages import imu_readings, stamp_seconds
@@ -97,8 +98,7 @@ def _read(path: str | Path, spec, topics: BagTopics):
     if np.isnan(np.array(imu.values)[:, 3:]).any():
         notes.append("the IMU's angular rates are missing (REP-145) or not finite in some messages: the estimate "
                      "goes without them")
-    positions = np.median(np.array(joints.values), axis=0)
-    theta = positions if spec.spatial else spec.model_angles(positions)
+    theta = np.median(np.array(joints.values), axis=0)
     return (np.array(imu.t), np.array(imu.values)), (np.array(odom.t), np.array(odom.values)), theta, notes
 
 
@@ -114,6 +114,7 @@ def estimate_bag(path: str | Path, spec, *, topics: BagTopics = BagTopics(),
     ExcitationError
         If the whole bag gives no estimate (too short, or never driven at a steady speed).
     """
+    spec = as_chain(spec)
     (t, imu), (t_odom, v_odom), theta, notes = _read(path, spec, topics)
     order = np.argsort(t, kind="stable")
     t, imu = t[order], imu[order]

@@ -4,29 +4,24 @@ One place decides what every output message says, for the node and
 ``mobman-process`` alike, so live and offline outputs are the same bytes.
 The messages of every estimate (pose, velocity, principal, markers) are
 built here as CDR payloads from the estimate's values: the node publishes
-them and ``mobman-process`` writes them. A planar model's pose, velocity
-and principal go a batch of estimates at a time through
-:func:`mobman_ros.bag.cdr.stamped_doubles_batch` (one estimate is a batch
-of one); the rest are rosbags message objects serialised by rosbags
-(:func:`mobman_ros.bag.encode.serialize`). The
-occasional ones (diagnostics, /tf_static) are plain mappings, which the bag
+them and ``mobman-process`` writes them (rosbags message objects serialised
+by :func:`mobman_ros.bag.encode.serialize`). The occasional ones (diagnostics, /tf_static) are plain mappings, which the bag
 writer encodes and the node fills into rclpy messages
 (:func:`fill_ros_message`).
 
 Topics (relative names; the node publishes them under its own namespace
 ``tip_variance/``):
 
-* ``pose``: geometry_msgs/msg/PoseWithCovarianceStamped, tip position
-  (nominal + mean deflection), covariance per MODEL.md section 2 (the full
-  6 x 6 for a spatial model);
-* ``velocity``: geometry_msgs/msg/TwistWithCovarianceStamped, tip velocity
-  covariance (the mean twist is zero);
-* ``principal``: geometry_msgs/msg/Vector3Stamped with x = major variance
-  (m^2), y = minor variance (m^2), z = major-axis angle (rad, from +x toward
-  +z in the arm's plane); for a spatial (URDF) model x, y, z = major, middle
-  and minor variances (m^2);
-* ``markers``: visualization_msgs/msg/MarkerArray (ellipse, major axis,
-  links, label; for a spatial model the k-sigma ellipsoid, links, label);
+* ``pose``: geometry_msgs/msg/PoseWithCovarianceStamped, the tip frame
+  (nominal + mean deflection) and the 6 x 6 covariance of (x, y, z, rot x,
+  rot y, rot z), MODEL.md sections 2 and 8 (a planar model's chain lies in
+  the x-z plane: its entries sit at x, z and rot y, the rest 0);
+* ``velocity``: geometry_msgs/msg/TwistWithCovarianceStamped, the tip
+  twist's 6 x 6 covariance (the mean twist is zero);
+* ``principal``: geometry_msgs/msg/Vector3Stamped with x, y, z = the tip
+  position's major, middle and minor variances (m^2);
+* ``markers``: visualization_msgs/msg/MarkerArray (the k-sigma ellipsoid,
+  the links, a label);
 * ``/diagnostics``: diagnostic_msgs/msg/DiagnosticArray.
 """
 
@@ -37,14 +32,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .bag.cdr import stamped_doubles_batch
 from .bag.encode import serialize, typestore
-from .core.dynamics.principal import PrincipalAxes, ellipse_points
-from .core.planar.covariance import TipMoments
-from .core.kernels import TIP_MOMENTS_SIZE
-from .core.kernels import moments as M
-from .estimator.online import Counters, Estimate
-from .estimator.spatial import SpatialEstimate
+from .estimator.core import Estimate
+from .estimator.online import Counters
 
 TYPES = {
     "pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
@@ -56,7 +46,7 @@ TYPES = {
 }
 
 
-#: Where the planar (x, z, angle) entries go in a row-major ROS 6x6 covariance
+#: Where a planar chain's (x, z, angle) entries sit in a row-major ROS 6x6 covariance
 #: (x, y, z, rot x, rot y, rot z); rot y = -planar angle (MODEL.md section 2).
 ROS_COVARIANCE_INDEX = (0, 2, 4)
 ROS_COVARIANCE_SIGN = np.array([1.0, 1.0, -1.0])
@@ -65,29 +55,8 @@ _ROS_FLAT = [6 * r + c for r in ROS_COVARIANCE_INDEX for c in ROS_COVARIANCE_IND
 _ROS_SIGNS = np.outer(ROS_COVARIANCE_SIGN, ROS_COVARIANCE_SIGN).ravel()
 
 
-def ros_covariance_batch(planar: np.ndarray) -> np.ndarray:
-    """(n, 36) row-major ROS 6x6 covariances (x y z rx ry rz) from (n, 3, 3) or (n, 9) covariances of (x, z, angle).
-
-    The planar block goes to x, z and rot-y; the planar angle is about -y,
-    so its cross terms change sign (MODEL.md section 2). The rest is 0.
-    """
-    planar = np.asarray(planar, dtype=float)
-    planar = planar.reshape(len(planar), 9)
-    out = np.zeros((len(planar), 36))
-    out[:, _ROS_FLAT] = _ROS_SIGNS * planar
-    return out
-
-
-def ros_covariance(planar: np.ndarray) -> list[float]:
-    """Row-major ROS 6x6 covariance from one (3, 3) covariance of (x, z, planar angle).
-
-    See :func:`ros_covariance_batch`.
-    """
-    return ros_covariance_batch(np.asarray(planar, dtype=float).reshape(1, 9))[0].tolist()
-
-
 def planar_covariance(cov6) -> np.ndarray:
-    """The (3, 3) covariance of (x, z, planar angle) in a ROS 6x6 covariance (inverse of :func:`ros_covariance`)."""
+    """The (3, 3) covariance of (x, z, planar angle) in a ROS 6x6 covariance (a planar chain's in-plane block)."""
     flat = np.asarray(cov6, dtype=float).ravel()
     return (flat[_ROS_FLAT] * _ROS_SIGNS).reshape(3, 3)
 
@@ -132,12 +101,6 @@ def header_ns(stamp_ns: int, frame_id: str) -> dict[str, Any]:
     return {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": frame_id}
 
 
-def _pitch_quaternion(planar_angle: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of the tip's orientation: the planar angle is about -y, ROS pitch about +y is its negative."""
-    pitch = -planar_angle
-    return 0.0, math.sin(pitch / 2.0), 0.0, math.cos(pitch / 2.0)
-
-
 def _header(stamp: tuple[int, int], frame_id: str) -> Any:
     T = typestore().types
     return T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](*stamp), frame_id)
@@ -175,73 +138,8 @@ def _doubles(values) -> np.ndarray:
     return np.ascontiguousarray(values, dtype=np.float64)
 
 
-# An estimate as a float row, the one layout (by these names): stamp s, speed m/s, accel m/s^2, update s,
-#: then the nominal tip (x, z, planar angle), then its moments' flat vector (core.kernels.moments' layout)
-ROW_STAMP, ROW_SPEED, ROW_ACCEL, ROW_COST = 0, 1, 2, 3
-ROW_NOMINAL = 4
-ROW_MOMENTS = 7
-ESTIMATE_ROW = ROW_MOMENTS + TIP_MOMENTS_SIZE
-
-
-def pack_estimate(row: np.ndarray, est: Estimate) -> None:
-    """Write ``est`` into a float row of :data:`ESTIMATE_ROW` values."""
-    row[ROW_STAMP], row[ROW_SPEED], row[ROW_ACCEL], row[ROW_COST] = est.stamp, est.speed, est.accel, est.update_seconds
-    row[ROW_NOMINAL:ROW_NOMINAL + 3] = est.nominal_tip
-    row[ROW_MOMENTS:] = est.moments.flat
-
-
-def unpack_estimate(row: np.ndarray, regime: str, theta: np.ndarray, joint_positions: np.ndarray) -> Estimate:
-    """The estimate of a row (views into it), with the regime and pose arrays that do not travel in rows."""
-    stamp, speed, accel, cost = (float(row[i]) for i in (ROW_STAMP, ROW_SPEED, ROW_ACCEL, ROW_COST))
-    return Estimate(stamp, theta, speed, accel, regime, row[ROW_NOMINAL:ROW_NOMINAL + 3],
-                    TipMoments(row[ROW_MOMENTS:]), joint_positions, cost)
-
-
-def estimate_rows(estimates: list[Estimate]) -> np.ndarray:
-    """(n, ESTIMATE_ROW) rows of the estimates."""
-    rows = np.empty((len(estimates), ESTIMATE_ROW))
-    for row, est in zip(rows, estimates):
-        pack_estimate(row, est)
-    return rows
-
-
-def estimate_payloads(rows: np.ndarray, frame_id: str) -> tuple[list[bytes], list[bytes], list[bytes]]:
-    """Pose, velocity and principal payloads (CDR) of the estimates in ``rows`` (n, ESTIMATE_ROW).
-
-    * pose: PoseWithCovarianceStamped of the tip, nominal plus mean deflection, covariance per MODEL.md section 2;
-    * velocity: TwistWithCovarianceStamped, the mean twist zero, the covariance the tip velocity covariance;
-    * principal: Vector3Stamped, x major variance m^2, y minor variance m^2, z major-axis angle rad.
-    """
-    rows = np.atleast_2d(np.asarray(rows, dtype=float))
-    n = len(rows)
-    if n == 0:
-        return [], [], []
-    stamps = np.array([stamp_parts(t) for t in rows[:, ROW_STAMP].tolist()], dtype=np.int64).reshape(n, 2)
-    sec, nanosec = stamps[:, 0], stamps[:, 1]
-    moments = rows[:, ROW_MOMENTS:]
-    tip = rows[:, ROW_NOMINAL:ROW_NOMINAL + 3] + moments[:, M.MEAN:M.MEAN + 3]  # x, z, angle
-    pose = np.zeros((n, 43))
-    pose[:, 0], pose[:, 2] = tip[:, 0], tip[:, 1]  # (y = 0)
-    pose[:, 3:7] = [_pitch_quaternion(angle) for angle in tip[:, 2].tolist()]
-    pose[:, 7:] = ros_covariance_batch(moments[:, M.COVARIANCE:M.COVARIANCE + 9])
-    twist = np.zeros((n, 42))
-    twist[:, 6:] = ros_covariance_batch(moments[:, M.VELOCITY_COVARIANCE:M.VELOCITY_COVARIANCE + 9])
-    return (stamped_doubles_batch(sec, nanosec, frame_id, pose),
-            stamped_doubles_batch(sec, nanosec, frame_id, twist),
-            stamped_doubles_batch(sec, nanosec, frame_id, moments[:, M.MAJOR:M.ANGLE + 1]))
-
-
-def _points(xz: np.ndarray) -> np.ndarray:
-    """(n, 3) geometry_msgs/Point array (x, 0, z) from (n, 2) points in the arm's plane."""
-    xz = np.asarray(xz, dtype=float)
-    out = np.zeros((len(xz), 3))
-    out[:, 0], out[:, 2] = xz[:, 0], xz[:, 1]
-    return out
-
-
 # visualization_msgs/Marker type constants
-ARROW, LINE_STRIP, SPHERE_LIST, TEXT_VIEW_FACING = 0, 4, 7, 9
-ELLIPSE_POINTS = 72
+ARROW, SPHERE, LINE_STRIP, SPHERE_LIST, TEXT_VIEW_FACING = 0, 2, 4, 7, 9
 MARKER_NS = "tip_variance"
 
 
@@ -285,36 +183,6 @@ def _label(major_sigma: float, regime: str, note: str) -> str:
     return f"{text}\n{note}" if note else text
 
 
-def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exaggeration: float = 1.0,
-                    note: str = "") -> bytes:
-    """MarkerArray (CDR): k-sigma ellipse at the tip, arrow on the major axis, the links, a label (``note``: a
-    second line, e.g. the speed limit).
-
-    ``exaggeration`` scales the ellipse and arrow only (tip vibration is mm,
-    the arm is m); the label gives the true values.
-    """
-    flat = est.moments.flat.tolist()
-    nx, nz, _ = est.nominal_tip.tolist()
-    cx, cz = nx + flat[M.MEAN], nz + flat[M.MEAN + 1]  # = est.tip_position[:2]
-    major, minor, angle = flat[M.MAJOR], flat[M.MINOR], flat[M.ANGLE]
-    axes = PrincipalAxes(np.array([major, minor]) * exaggeration ** 2, np.array(angle))
-    ring = ellipse_points(np.array([cx, cz]), axes, k=sigma_scale, n=ELLIPSE_POINTS)
-    major = max(major, 0.0)
-    half = sigma_scale * exaggeration * math.sqrt(major)  # the arrow spans the major axis of the ellipse
-    dx, dz = half * math.cos(angle), half * math.sin(angle)
-    stamp = stamp_parts(est.stamp)
-    return _marker_array([
-        _marker(stamp, frame_id, 0, LINE_STRIP, points=_points(ring), scale=(0.004, 0.0, 0.0),
-                color=(1.0, 0.3, 0.1, 1.0)),
-        _marker(stamp, frame_id, 1, ARROW, points=((cx - dx, 0.0, cz - dz), (cx + dx, 0.0, cz + dz)),
-                scale=(0.006, 0.012, 0.02), color=(1.0, 0.8, 0.1, 1.0)),
-        _marker(stamp, frame_id, 2, LINE_STRIP, points=_points(est.joint_positions),
-                scale=(0.02, 0.0, 0.0), color=(0.3, 0.6, 1.0, 1.0)),
-        _marker(stamp, frame_id, 3, TEXT_VIEW_FACING, position=(cx, 0.0, cz + 0.15),
-                scale=(0.0, 0.0, 0.06), text=_label(math.sqrt(major), est.regime, note)),
-    ])
-
-
 # The quaternions are written out here, not taken from scipy's Rotation, whose per-call cost is a sizeable part of a
 # node's update (the gain: docs/performance.md; checked against scipy in test_messages)
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
@@ -349,8 +217,8 @@ def _turned(rotation_vector, q: tuple[float, float, float, float]) -> tuple[floa
     return out if out[3] >= 0.0 else tuple(-v for v in out)
 
 
-def spatial_estimate_payloads(est: SpatialEstimate, frame_id: str) -> tuple[bytes, bytes, bytes]:
-    """Pose, velocity and principal payloads (CDR) of a spatial model's estimate.
+def estimate_payloads(est: Estimate, frame_id: str) -> tuple[bytes, bytes, bytes]:
+    """Pose, velocity and principal payloads (CDR) of an estimate.
 
     * pose: the tip frame (nominal plus mean deflection) and the full 6 x 6 covariance (x y z rot x rot y rot z);
     * velocity: the mean twist zero, the 6 x 6 velocity covariance;
@@ -363,13 +231,10 @@ def spatial_estimate_payloads(est: SpatialEstimate, frame_id: str) -> tuple[byte
             vector3_payload(stamp, frame_id, est.principal.variances))
 
 
-SPHERE = 2
-
-
-def spatial_markers_payload(est: SpatialEstimate, frame_id: str, sigma_scale: float = 3.0,
-                            exaggeration: float = 1.0, note: str = "") -> bytes:
-    """MarkerArray (CDR) of a spatial estimate: the k-sigma ellipsoid at the tip, the links, a label (``note``:
-    as :func:`markers_payload`).
+def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exaggeration: float = 1.0,
+                    note: str = "") -> bytes:
+    """MarkerArray (CDR) of an estimate: the k-sigma ellipsoid at the tip, the links, a label (``note``: a second
+    line, e.g. the speed limit).
 
     The ellipsoid is a SPHERE marker whose orientation is the principal axes' frame (right-handed) and whose
     scale is 2 k sqrt(variance) per axis, times ``exaggeration`` (MODEL.md section 8); Foxglove's own

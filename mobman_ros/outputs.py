@@ -11,13 +11,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
-
-import numpy as np
 
 from . import messages
-from .estimator.online import Counters, Estimate
-from .estimator.spatial import SpatialEstimate
+from .estimator.core import Estimate
+from .estimator.online import Counters
 
 #: (topic, message type, CDR payload or mapping of the message)
 Output = tuple[str, str, "bytes | dict"]
@@ -97,17 +94,15 @@ class OutputStage:
         self.last_regime = est.regime
         self.last_cost = est.update_seconds
 
-    def on_estimate(self, est: Estimate | SpatialEstimate) -> list[Output]:
-        """Outputs for one estimate (a planar one as a batch of one: see :meth:`on_estimates`)."""
+    def on_estimate(self, est: Estimate) -> list[Output]:
+        """Outputs for one estimate: pose, velocity, principal, and the markers when due."""
         self.note_estimate(est)
-        if not est.spatial:
-            return self.on_estimates(messages.estimate_rows([est]), lambda i: est)[0]
         c, topics, types = self.config, self._topics, messages.TYPES
-        pose, velocity, principal = messages.spatial_estimate_payloads(est, c.frame_id)
+        pose, velocity, principal = messages.estimate_payloads(est, c.frame_id)
         items: list[Output] = [(topics["pose"], types["pose"], pose), (topics["velocity"], types["velocity"], velocity),
                                (topics["principal"], types["principal"], principal)]
         if self._marker_due(est.stamp):
-            items.append((topics["markers"], types["markers"], messages.spatial_markers_payload(
+            items.append((topics["markers"], types["markers"], messages.markers_payload(
                 est, c.frame_id, c.sigma_scale, c.marker_exaggeration, self.marker_note)))
         return items
 
@@ -119,30 +114,6 @@ class OutputStage:
             self._last_marker = stamp
             return True
         return False
-
-    def on_estimates(self, rows: np.ndarray, estimate_at: Callable[[int], Estimate]) -> list[list[Output]]:
-        """Outputs for each of a batch of estimates, as rows (``messages.ESTIMATE_ROW``), in order.
-
-        The pose, velocity and principal messages are built for the whole
-        batch at once; ``estimate_at(i)`` gives row i's :class:`Estimate`, asked
-        only for the markers (at most ``marker_rate`` a second). The
-        diagnostics' regime and cost are not noted here (:meth:`note_estimate`).
-        """
-        c = self.config
-        poses, velocities, principals = messages.estimate_payloads(rows, c.frame_id)
-        topics = self._topics
-        pose_topic, velocity_topic, principal_topic = topics["pose"], topics["velocity"], topics["principal"]
-        types = messages.TYPES
-        out: list[list[Output]] = []
-        for i, stamp in enumerate(rows[:, messages.ROW_STAMP].tolist()):
-            items: list[Output] = [(pose_topic, types["pose"], poses[i]),
-                                   (velocity_topic, types["velocity"], velocities[i]),
-                                   (principal_topic, types["principal"], principals[i])]
-            if self._marker_due(stamp):
-                items.append((topics["markers"], types["markers"], messages.markers_payload(
-                    estimate_at(i), c.frame_id, c.sigma_scale, c.marker_exaggeration, self.marker_note)))
-            out.append(items)
-        return out
 
     def on_time(self, now: float, counters: Counters, stale: str = "",
                 extra: dict[str, str] | None = None) -> list[Output]:

@@ -10,7 +10,7 @@ from conftest import CONFIG, mcap_check, read_with_rosbags
 from mobman_ros.bag import BagError, BagWriter
 from mobman_ros.core.model.spec import load_model
 from mobman_ros.estimator import TipVarianceEstimator
-from mobman_ros.messages import header, ros_covariance
+from mobman_ros.messages import header
 from mobman_ros.offline import process_bag
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import EPOCH_NS, write_drive_bag
@@ -53,7 +53,7 @@ def test_accounting_and_outputs(drive_bag, tmp_path):
         est.on_odometry(stamp, drive.speed[k])
         direct.append(est.on_joint_state(stamp, list(spec.joint_names), list(drive.theta)))
     for (t, msg), e in zip(ours["/tip_variance/pose"], direct):
-        np.testing.assert_allclose(np.array(msg.pose.covariance), ros_covariance(e.tip_covariance), rtol=1e-12, atol=0)
+        np.testing.assert_allclose(np.array(msg.pose.covariance), e.pose_covariance.ravel(), rtol=1e-12, atol=0)
         assert msg.header.frame_id == "base_footprint"
     diag = ours["/diagnostics"][-1][1].status[0]
     keys = {v.key: v.value for v in diag.values}
@@ -235,30 +235,8 @@ def test_second_process_names_an_unwritable_output(tmp_path, drive_bag):
         process_bag(path, spec, tmp_path / "o.mcap", jobs=0)
 
 
-def test_estimate_rows_round_trip(quarter_car):
-    # the hand-over format of the second process: every field back as it was (the pose arrays cross apart)
-    from dataclasses import fields
-
-    from mobman_ros.messages import ESTIMATE_ROW, pack_estimate, unpack_estimate
-
-    est = TipVarianceEstimator(quarter_car)
-    for k in range(3):
-        est.on_odometry(1.0 + 0.01 * k, 1.5 * k)
-        e = est.on_joint_state(1.0 + 0.01 * k, ["shoulder", "elbow"], [0.3 * k, -0.2])
-        row = np.empty(ESTIMATE_ROW)
-        pack_estimate(row, e)
-        back = unpack_estimate(row, e.regime, e.theta.copy(), e.joint_positions.copy())
-        names = [f.name for f in fields(e) if f.name != "moments"] + [
-            "tip_position", "tip_covariance", "tip_velocity_covariance", "principal_variances", "major_axis_angle",
-            "mean_deflection"]
-        for name in names:
-            a, b = getattr(e, name), getattr(back, name)
-            assert np.array_equal(a, b) and np.shape(a) == np.shape(b), name
-        assert np.array_equal(e.moments.flat, back.moments.flat)
-
-
 def test_second_process_follows_a_moving_arm(tmp_path):
-    # the pose arrays cross only when the pose changes: a moving arm's outputs still match one process
+    # a moving arm's outputs from the second process match one process's
     spec = load_model(QC)
     path = tmp_path / "in.mcap"
     with BagWriter(path) as bag:
@@ -271,7 +249,7 @@ def test_second_process_follows_a_moving_arm(tmp_path):
     one, two = bag_messages(tmp_path / "out1.mcap"), bag_messages(tmp_path / "out2.mcap")
     assert [m for m in one if m[0] != "/diagnostics"] == [m for m in two if m[0] != "/diagnostics"]
     links = [m for m in read_with_rosbags(tmp_path / "out2.mcap")["/tip_variance/markers"]]
-    assert len({round(msg.markers[2].points[-1].x, 9) for _, msg in links}) > 3  # the links marker moved
+    assert len({round(msg.markers[1].points[-1].x, 9) for _, msg in links}) > 3  # the links marker moved
 
 
 def test_reading_process_gives_the_same_items(tmp_path, drive_bag):

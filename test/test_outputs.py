@@ -36,19 +36,16 @@ def test_rates_survive_bad_stamps_and_stay_bounded():
 
 @pytest.mark.parametrize("rate,expected", [(10.0, 10), (0.0, 100), (2.0, 2)])
 def test_markers_at_most_at_their_rate(quarter_car, rate, expected):
-    # one second of estimates at 100 Hz in batches of 7 and singly: markers with the first estimate, then at the rate
+    # one second of estimates at 100 Hz: markers with the first estimate, then at the rate
     est = TipVarianceEstimator(quarter_car)
     estimates = []
     for k in range(100):
         est.on_odometry(5.0 + 0.01 * k, 1.0)
         estimates.append(est.on_joint_state(5.0 + 0.01 * k, ["shoulder", "elbow"], [0.2, 0.4]))
-    batched, single = OutputStage(OutputConfig(marker_rate=rate)), OutputStage(OutputConfig(marker_rate=rate))
-    out_batched = []
-    for start in range(0, 100, 7):
-        part = estimates[start:start + 7]
-        out_batched += batched.on_estimates(messages.estimate_rows(part), lambda i, part=part: part[i])
+    single = OutputStage(OutputConfig(marker_rate=rate))
     out_single = [single.on_estimate(e) for e in estimates]
-    assert out_batched == out_single
+    assert [items[0][2] for items in out_single] == [messages.estimate_payloads(e, "base_footprint")[0]
+                                                     for e in estimates]
     marker_stamps = [e.stamp for e, items in zip(estimates, out_single) if len(items) == 4]
     assert len(marker_stamps) == expected and marker_stamps[0] == estimates[0].stamp
     assert all(len(items) in (3, 4) for items in out_single)

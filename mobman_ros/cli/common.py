@@ -9,7 +9,7 @@ import sys
 from typing import Callable, Sequence
 
 from ..core.errors import CoreError, ModelSpecError
-from ..core.model.spec import ModelSpec, load_model
+from ..core.model.robot import SpatialModelSpec, load_any_model
 from ..blas import one_blas_thread
 
 EXIT_USAGE = 2
@@ -112,12 +112,11 @@ def parse_pose(spec, text: str, degrees: bool) -> list[float]:
     return theta
 
 
-def load_model_or_exit(path: str, spatial: bool = False) -> ModelSpec:
-    """Load a model file (``spatial``: a URDF chain model too); a bad file is a :class:`CliError` naming key and reason."""
-    from ..core.model.robot import load_any_model
-
+def load_model_or_exit(path: str) -> SpatialModelSpec:
+    """The chain model of a model file (planar or URDF; a path or a bundled config's name); a bad file is a
+    :class:`CliError` naming key and reason."""
     try:
-        return load_any_model(path) if spatial else load_model(path)
+        return load_any_model(path)
     except ModelSpecError as err:
         raise CliError(f"invalid model {path}: {err}", EXIT_MODEL) from err
 

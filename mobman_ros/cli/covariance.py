@@ -135,7 +135,7 @@ def format_table(report: dict) -> str:
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    spec = load_model_or_exit(args.model, spatial=True)
+    spec = load_model_or_exit(args.model)
     theta = parse_pose(spec, args.theta, args.degrees)
     if not math.isfinite(args.speed):
         raise CliError("--speed must be finite")

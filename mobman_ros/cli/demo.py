@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 
 from ..bag.reader import BagReader, decode_messages
-from ..core.model.spec import load_model
+from ..core.model.robot import load_any_model
 from ..messages import planar_covariance, stamp_seconds
 from ..resources import model_file, resource
 from ..sim.recording import EPOCH_NS, JOINT_STATES, ODOM, TRUTH_COV, TRUTH_METADATA
@@ -122,7 +122,7 @@ def _main(argv: Sequence[str] | None) -> int:
     if model_arg is None:
         raise CliError("--model is needed for a bag that is not bundled")
     model_path = model_file(model_arg)
-    spec = load_model(model_path)
+    spec = load_any_model(model_path)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     recorded = out / "demo_outputs.mcap"
@@ -164,7 +164,6 @@ def _write_pan_bag(path: Path, spec) -> None:
 def _pan_demo(out: Path, env: dict, rate: float) -> int:
     """The UR5e panning while its base drives: live node, recorded, its ellipsoid against the core."""
     from ..core.dynamics.spatial import spatial_stationary_covariance
-    from ..core.model.robot import load_any_model
     from ..report.pan_plot import PanSeries, plot_pan
 
     model_path = resource("config", PAN_MODEL)
@@ -225,7 +224,7 @@ def _report(spec, bag: Path, recorded: Path, out: Path) -> int:
                 speed.append(msg.twist.twist.linear.x)
             elif raw.topic == JOINT_STATES and theta is None:
                 index = {n: i for i, n in enumerate(msg.name)}
-                theta = spec.model_angles([msg.position[index[name]] for name in spec.joint_names])
+                theta = np.array([msg.position[index[name]] for name in spec.joint_names])
     est_t, est_cov, regime_t, regime = [], [], [], []
     last_diag = None
     with BagReader(recorded) as reader:

@@ -70,7 +70,7 @@ def _settings(args) -> EstimateSettings:
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    spec = load_model_or_exit(args.model, spatial=True)
+    spec = load_model_or_exit(args.model)
     settings = _settings(args)
     topics = BagTopics(imu=args.imu_topic, odometry=args.odom_topic, joint_states=args.joint_states_topic)
     try:

@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    spec = load_model_or_exit(args.model, spatial=True)
+    spec = load_model_or_exit(args.model)
     frame = args.frame_id or default_frame(spec.wheeled)
     outputs = OutputConfig(frame_id=frame, sigma_scale=args.sigma_scale, marker_rate=args.marker_rate,
                            hardware_id=spec.name or spec.model)

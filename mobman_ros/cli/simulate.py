@@ -131,7 +131,7 @@ def _planned_tests(args, spec) -> list:
 def _campaign(args) -> int:
     from ..sim.campaign import simulate_campaign, write_campaign_bag
 
-    spec = load_model_or_exit(args.model, spatial=True)
+    spec = load_model_or_exit(args.model)
     if spec.wheeled:
         raise CliError("a shaker campaign needs the model of a shaken base (model: nonwheeled)")
     for name in ("dwell", "rate"):
@@ -156,7 +156,7 @@ def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if args.what == "campaign":
         return _campaign(args)
-    spec = load_model_or_exit(args.model, spatial=True)
+    spec = load_model_or_exit(args.model)
     theta = parse_pose(spec, args.theta, args.degrees)
     if args.realisations < 2:
         raise CliError("--realisations must be at least 2")

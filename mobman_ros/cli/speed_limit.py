@@ -36,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    spec = load_model_or_exit(args.model, spatial=True)
+    spec = load_model_or_exit(args.model)
     theta = parse_pose(spec, args.theta, args.degrees)
     for flag, value in (("--tolerance", args.tolerance), ("--sigma-level", args.sigma_level),
                         ("--max-speed", 1.0 if args.max_speed is None else args.max_speed)):

@@ -73,7 +73,7 @@ def parse_grid(text: str, joint_names: Sequence[str], degrees: bool) -> dict[str
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    spec = load_model_or_exit(args.model, spatial=True)
+    spec = load_model_or_exit(args.model)
     axes = parse_grid(args.grid, spec.joint_names, args.degrees)
     hold = np.zeros(spec.n_links)
     if args.theta:

@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.dynamics.excitation import GRAVITY
+from ..core.model.robot import as_chain
 from ..core.analysis.excitation_estimate import (BASE_AXES, BaseEstimate, EstimateSettings, RoadEstimate, Stretch,
                                         base_intensities, estimate_base, estimate_road, steady_stretches,
                                         with_base_intensities)
@@ -250,7 +251,7 @@ class OnlineBaseExcitation(_OnlineExcitation):
 
     def __init__(self, spec, settings: ExcitationSettings = ExcitationSettings()) -> None:
         super().__init__(settings)
-        self.model_spec = spec
+        self.model_spec = as_chain(spec)
 
     def on_imu_message(self, stamp: float, accel, rates) -> str:
         return self.on_imu(stamp, accel, rates)

@@ -2,9 +2,10 @@
 
 Inputs are plain values: a joint-state sample (stamp, names, positions), a
 forward speed sample from odometry, optionally a forward acceleration
-sample. Each accepted joint state yields one :class:`Estimate`: the tip's
-nominal position plus mean deflection, the covariance of the tip
-displacement and velocity, and the principal variances and direction.
+sample. Each accepted joint state yields one :class:`~.core.Estimate`: the
+tip's nominal pose plus mean deflection, the covariances of its pose and
+twist, and the principal variances and axes. Every model is a chain
+(a planar model file's too: :func:`~mobman_ros.core.model.robot.as_chain`).
 
 Modes
 -----
@@ -21,21 +22,13 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from dataclasses import dataclass, field
 
-import numpy as np
-
-from ..core.planar.builder import LinearModel, build_linear_model
 from ..core.dynamics.excitation import REST_SPEED
-from ..core.planar.covariance import TipMoments, stationary_covariance, static_mean_deflection
 from ..core.errors import CoreError
-from ..core.kernels.moments import COVARIANCE, MAJOR, MINOR, VELOCITY_COVARIANCE
-from ..core.dynamics.principal import principal_axes
+from ..core.model.robot import SpatialModelSpec, as_chain
 from ..core.model.spec import ModelSpec
-from ..core.planar.transient import TransientPropagator
-from .pose import major_and_mean, pose_moved
-from .spatial import SpatialCore
+from .core import Estimate, EstimateCore
 
 #: m/s and m/s^2: the input limits when neither the model file nor the settings give them
 DEFAULT_MAX_SPEED = 30.0
@@ -97,8 +90,6 @@ class EstimatorConfig:
         None: the model file's ``limits.max_speed``, else ``DEFAULT_MAX_SPEED``.
     max_accel : m/s^2; an acceleration sample, or a speed change implying one,
         beyond +-this is rejected. None: ``limits.max_accel``, else ``DEFAULT_MAX_ACCEL``.
-    body_moments : planar models: also project each estimate on the body measure (what
-        :meth:`Estimate.deflection` needs for ``measure="body"``); spatial estimates always carry it.
     """
 
     mode: str = "transient"
@@ -112,7 +103,6 @@ class EstimatorConfig:
     pose_tolerance: float = 1e-4
     max_speed: float | None = None
     max_accel: float | None = None
-    body_moments: bool = False
 
     def validate(self) -> None:
         """Raise :class:`EstimatorError` naming the first invalid setting."""
@@ -140,111 +130,12 @@ class Rejection:
     reason: str
 
 
-@dataclass(slots=True)
-class Estimate:
-    """One output of the estimator, for the joint state stamped ``stamp``; read-only by convention.
-
-    (Not a frozen dataclass: one is built per joint state, and a frozen
-    one's constructor costs several times more. The tip's moments stay in
-    the one flat vector the compiled step writes; the fields below read it.)
-
-    Attributes
-    ----------
-    stamp : s, the input stamp it answers.
-    theta : (n,) model joint angles, rad.
-    speed, accel : forward speed m/s and acceleration m/s^2 used.
-    regime : "at rest", "stationary" or "accelerating" (non-wheeled: "stationary" / "modulated").
-    nominal_tip : (3,) x, z, planar angle of the undeflected tip in the output frame.
-    moments : the tip's mean deflection, covariances and principal axes (:class:`TipMoments`).
-    joint_positions : (n + 1, 2) nominal joint and tip positions in the output frame.
-    update_seconds : wall time of the update.
-    body_covariance, body_mean : (2, 2) and (2,) of the tip's (x, z) relative to the vehicle body (with
-        ``EstimatorConfig.body_moments``; else None).
-    tip_position : (3,) x, z, planar angle: nominal plus mean deflection, in the output frame.
-    tip_covariance : (3, 3) covariance of (x, z, angle), m^2 / m rad / rad^2.
-    tip_velocity_covariance : (3, 3).
-    principal_variances : (2,) [major, minor] m^2.
-    major_axis_angle : rad from +x toward +z.
-    mean_deflection : (3,) mean tip deflection (x, z, angle).
-    """
-
-    stamp: float
-    theta: np.ndarray
-    speed: float
-    accel: float
-    regime: str
-    nominal_tip: np.ndarray
-    moments: TipMoments
-    joint_positions: np.ndarray
-    update_seconds: float
-    body_covariance: np.ndarray | None = None
-    body_mean: np.ndarray | None = None
-
-    spatial = False
-
-    def scaled(self, ratio: float) -> "Estimate":
-        """This estimate for an excitation ``ratio`` times the model's: every covariance scales with it (they are
-        linear in the excitation's intensity), the mean deflection does not."""
-        flat = self.moments.flat.copy()
-        for start, size in ((COVARIANCE, 9), (VELOCITY_COVARIANCE, 9), (MAJOR, 1), (MINOR, 1)):
-            flat[start:start + size] *= ratio
-        return replace(self, moments=TipMoments(flat),
-                       body_covariance=None if self.body_covariance is None else self.body_covariance * ratio)
-
-    def deflection(self, measure: str) -> tuple[float, float]:
-        """(sigma_major, |mean|) of the tip's (x, z) motion in ``measure`` (core.analysis.decisions.MEASURES): m, or
-        m/s and 0 for the velocity (whose mean is 0 in the quasi-static deflection)."""
-        if measure == "level":
-            return major_and_mean(self.moments.covariance[:2, :2], self.moments.mean[:2])
-        if measure == "velocity":
-            return major_and_mean(self.moments.velocity_covariance[:2, :2], None)
-        if self.body_covariance is None:
-            raise EstimatorError("measure body: the estimator was not asked for body moments (body_moments)")
-        return major_and_mean(self.body_covariance, self.body_mean)
-
-    @property
-    def tip_position(self) -> np.ndarray:
-        return self.nominal_tip + self.moments.mean
-
-    @property
-    def tip_covariance(self) -> np.ndarray:
-        return self.moments.covariance
-
-    @property
-    def tip_velocity_covariance(self) -> np.ndarray:
-        return self.moments.velocity_covariance
-
-    @property
-    def principal_variances(self) -> np.ndarray:
-        return self.moments.principal_variances
-
-    @property
-    def major_axis_angle(self) -> float:
-        return self.moments.major_axis_angle
-
-    @property
-    def mean_deflection(self) -> np.ndarray:
-        return self.moments.mean
-
-
-
 @dataclass
 class _Speed:
     stamp: float = math.nan
     speed: float = 0.0
     accel: float = 0.0
     accel_stamp: float = math.nan  # of an explicit acceleration sample
-
-
-@dataclass(frozen=True)
-class _Pose:
-    """The pose in use and what depends only on it."""
-
-    angles: list[float]  # rad
-    array: np.ndarray  # the same, (n,)
-    model: LinearModel
-    nominal_tip: np.ndarray  # (3,) x, z (output frame) and planar angle of the undeflected tip
-    joint_positions: np.ndarray  # (n + 1, 2) in the output frame
 
 
 @dataclass
@@ -274,34 +165,22 @@ class TipVarianceEstimator:
         On an invalid setting.
     """
 
-    def __init__(self, spec: ModelSpec, config: EstimatorConfig | None = None) -> None:
-        self.spec = spec
+    def __init__(self, spec: SpatialModelSpec | ModelSpec, config: EstimatorConfig | None = None) -> None:
+        self.spec = spec = as_chain(spec)
         self.config = config or EstimatorConfig()
         self.config.validate()
         self.counters = Counters()
         self._speed = _Speed()
-        self._prop: TransientPropagator | None = None
-        # a spatial (URDF) model takes the URDF positions as they are; its computation is SpatialCore's
-        self._spatial = spec.spatial
-        links = () if self._spatial else spec.links
-        self._signs = [float(l.sign) for l in links] or [1.0] * spec.n_links
-        self._offsets = [float(l.offset) for l in links] or [0.0] * spec.n_links
-        self._core = None
-        if self._spatial:
-            ox, oz = self.config.origin
-            self._core = SpatialCore(spec, (ox, 0.0, oz), self.config.pose_tolerance, self.config.mode == "stationary")
+        ox, oz = self.config.origin
+        self._core = EstimateCore(spec, (ox, 0.0, oz), self.config.pose_tolerance, self.config.mode == "stationary")
         self.last_estimate: Estimate | None = None
-        self._pose: _Pose | None = None
-        self._speed_at_last_estimate: float | None = None
-        # (model, speed, moments' flat vector with a zero mean, mean per m/s^2) of the last stationary solve
-        self._stationary: _StationaryMemo | None = None
         self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
         self._slots: list[int] = []
         self._names_tuple: tuple[str, ...] | None = None
         self._joint_names = spec.joint_names
         # read on every update: kept as plain attributes (spec.wheeled is a property)
         self._wheeled = spec.wheeled
-        self._stationary_mode = self.config.mode == "stationary"
+        self._modulated = spec.modulation is not None
         self._rest_speed = max(self.config.rest_speed, REST_SPEED)
         self._max_speed = _first_set(self.config.max_speed, spec.limits.max_speed, DEFAULT_MAX_SPEED)
         self._max_accel = _first_set(self.config.max_accel, spec.limits.max_accel, DEFAULT_MAX_ACCEL)
@@ -318,18 +197,7 @@ class TipVarianceEstimator:
         The estimator's state is not touched.
         """
         t0 = time.perf_counter()
-        if self._core is not None:
-            self._core.warm_up()
-            return time.perf_counter() - t0
-        theta = np.zeros(self.spec.n_links)
-        model = build_linear_model(self.spec, theta)
-        for speed in (0.0, 1.0):
-            stationary_covariance(model, speed).principal
-            prop = TransientPropagator(self.spec)
-            prop.initialize(theta, speed, forward_accel=0.5, model=model)
-            prop.step(0.01, theta, speed + 0.01, 0.5, model=model)
-            prop.step_moments(0.01, theta, speed + 0.01, 0.5, model=model)
-            prop.tip_moments()
+        self._core.warm_up()
         return time.perf_counter() - t0
 
     # -- inputs ------------------------------------------------------------
@@ -391,7 +259,8 @@ class TipVarianceEstimator:
         return None
 
     def joint_angles(self, names, positions) -> list[float] | str:
-        """Model angles (rad) from a JointState's names and positions, or the reason they are unusable."""
+        """The model joints' positions (rad) from a JointState's names and positions, or the reason they are
+        unusable."""
         if len(names) != len(positions):
             return f"{len(names)} names but {len(positions)} positions"
         given = names
@@ -411,13 +280,13 @@ class TipVarianceEstimator:
             self._slots = [index[joint] for joint in self._joint_names]
         self._names_tuple = given if type(given) is tuple else None
         theta = []
-        for joint, slot, sign, offset in zip(self._joint_names, self._slots, self._signs, self._offsets):
+        for joint, slot in zip(self._joint_names, self._slots):
             value = float(positions[slot])
             if not math.isfinite(value):
                 return f"non-finite position of {joint!r}"
             if abs(value) > MAX_JOINT_POSITION:
                 return f"position of {joint!r} beyond +-{MAX_JOINT_POSITION:g} rad"
-            theta.append(sign * value + offset)
+            theta.append(value)
         return theta
 
     def on_joint_state(self, stamp: float, names, positions) -> Estimate | Rejection:
@@ -451,7 +320,7 @@ class TipVarianceEstimator:
         except CoreError as err:
             self._restart()  # the propagator may be part-way through a step: start afresh at the next input
             return self._reject("joint_states", f"model: {err}")
-        if not (estimate.is_valid() if self._spatial else _moments_are_valid(estimate.moments)):
+        if not estimate.is_valid():
             self._restart()
             return self._reject("joint_states", "model: non-finite or indefinite covariance")
         self._joint_order.last = stamp
@@ -462,83 +331,23 @@ class TipVarianceEstimator:
 
     def _restart(self) -> None:
         """Forget the propagated state: the next joint state initialises afresh."""
-        if self._prop is not None or (self._core is not None and self._core.propagating):
+        if self._core.propagating:
             self.counters.reinitialisations += 1
-        self._prop = None
-        if self._core is not None:
-            self._core.restart()
+        self._core.restart()
         self._joint_order.last = None
 
     # -- core ------------------------------------------------------------------
-    def _pose_in_use(self, theta: list[float]) -> _Pose:
-        """The pose and model to compute with: rebuilt only when the arm really moved."""
-        pose = self._pose
-        if pose is not None and not pose_moved(theta, pose.angles, self.config.pose_tolerance):
-            return pose
-        arr = np.array(theta)
-        model = build_linear_model(self.spec, arr)
-        ox, oz = self.config.origin
-        tip = model.tip_position[0]
-        pose = self._pose = _Pose(theta, arr, model, np.array([tip[0] + ox, tip[1] + oz, sum(theta)]),
-                                  model.joint_positions[0] + np.array([ox, oz]))
-        return pose
-
     def _update(self, stamp: float, theta: list[float], speed: float, accel: float, t0: float) -> Estimate:
-        spec = self.spec
-        if self._core is not None:
-            last = self._joint_order.last
-            gap = None if last is None or stamp - last > self.config.joint_timeout else stamp - last
-            if gap is None and self._core.propagating:
-                self.counters.reinitialisations += 1
-            return self._core.update(stamp, gap, theta, speed, accel, self.config.max_step,
-                                     self._regime(speed, accel, stamp), t0)
-        pose = self._pose_in_use(theta)
-        model = pose.model
-        body_cov = body_mean = None
-        if self._stationary_mode:
-            # the same pose and speed as last time (an arm at rest, cruise control) give the same answer
-            memo = self._stationary
-            if memo is None or memo.model is not model or memo.speed != speed:
-                memo = self._stationary = _stationary_memo(spec, model, speed)
-            moments = TipMoments(memo.flat.copy())
-            if memo.unit_mean is not None:
-                moments.mean[:] = accel * memo.unit_mean  # (a view into the moments' vector)
-            if self.config.body_moments:
-                body_cov = memo.body_covariance
-                body_mean = accel * memo.unit_body_mean if memo.unit_body_mean is not None else np.zeros(2)
-        else:
-            last = self._joint_order.last  # the stamp of the last joint state answered
-            gap = None if last is None else stamp - last
-            moments = None
-            if self._prop is None or gap > self.config.joint_timeout:
-                if self._prop is not None:
-                    self.counters.reinitialisations += 1
-                self._prop = TransientPropagator(spec)
-                self._prop.initialize(pose.array, speed, forward_accel=accel, model=model)
-            else:
-                # the step from the last joint state to this one runs at the mean of the speeds at its
-                # ends (trapezoid): holding the newest speed would overstate the road input on a ramp
-                step_speed = 0.5 * (speed + self._speed_at_last_estimate)
-                max_step = self.config.max_step
-                n_sub = 1 if gap <= max_step else math.ceil(gap / max_step - 1e-9)
-                for _ in range(n_sub - 1):
-                    self._prop.step(gap / n_sub, pose.array, step_speed, accel, model=model)
-                moments = self._prop.step_moments(gap / n_sub, pose.array, step_speed, accel, model=model)
-            if moments is None:
-                moments = self._prop.tip_moments()
-            if self.config.body_moments:
-                Jb = model.tip_jacobian_body[0][:2]
-                f = Jb.shape[1]
-                body_cov = Jb @ self._prop.P[:f, :f] @ Jb.T
-                body_mean = Jb @ self._prop.mean[:f]
-        self._speed_at_last_estimate = speed
-        return Estimate(stamp, pose.array, speed, accel, self._regime(speed, accel, stamp), pose.nominal_tip, moments,
-                        pose.joint_positions, time.perf_counter() - t0, body_cov, body_mean)
+        last = self._joint_order.last
+        gap = None if last is None or stamp - last > self.config.joint_timeout else stamp - last
+        if gap is None and self._core.propagating:
+            self.counters.reinitialisations += 1
+        return self._core.update(stamp, gap, theta, speed, accel, self.config.max_step,
+                                 self._regime(speed, accel, stamp), t0)
 
     def _regime(self, speed: float, accel: float, stamp: float) -> str:
         if not self._wheeled:
-            modulated = (self.spec.modulation if self._spatial else self.spec.base_excitation.modulation) is not None
-            return "modulated" if modulated else "stationary"
+            return "modulated" if self._modulated else "stationary"
         if abs(accel) > self.config.accel_threshold:
             return "accelerating"
         if abs(speed) <= self._rest_speed:
@@ -546,59 +355,5 @@ class TipVarianceEstimator:
         return "stationary"
 
 
-class _StationaryMemo(NamedTuple):
-    """The stationary answer at one pose and speed (an arm at rest at a steady speed asks it again and again)."""
-
-    model: object
-    speed: float
-    flat: np.ndarray  # TipMoments' vector at zero acceleration
-    unit_mean: np.ndarray | None  # (3,) mean tip deflection per m/s^2 (wheeled)
-    body_covariance: np.ndarray  # (2, 2) of the tip's (x, z), body measure
-    unit_body_mean: np.ndarray | None  # (2,) its mean per m/s^2 (wheeled)
-
-
-def _stationary_memo(spec, model, speed: float) -> _StationaryMemo:
-    cov = stationary_covariance(model, speed)
-    tip_cov = cov.tip_covariance_full[0]
-    flat = TipMoments.from_parts(np.zeros(3), tip_cov, cov.tip_velocity_covariance_full[0],
-                                 principal_axes(tip_cov[:2, :2])).flat
-    if not spec.wheeled:
-        return _StationaryMemo(model, speed, flat, None, cov.tip_covariance_body_full[0][:2, :2], None)
-    # the mean deflection is linear in the acceleration: its value per m/s^2 is kept
-    unit = static_mean_deflection(model, 1.0)[0]
-    return _StationaryMemo(model, speed, flat, model.tip_jacobian[0] @ unit, cov.tip_covariance_body_full[0][:2, :2],
-                           model.tip_jacobian_body[0][:2] @ unit)
-
-
 def _first_set(*values):
     return next(value for value in values if value is not None)
-
-
-def _moments_are_valid(moments: TipMoments) -> bool:
-    """Finite, with positive semi-definite displacement and velocity covariances (to rounding).
-
-    The rounding margin is relative to the largest variance of either: the
-    projections round at the state covariance's scale, so a velocity block
-    that is zero up to rounding may be "indefinite" on its own tiny scale.
-    """
-    cov = moments.covariance.ravel().tolist()
-    vel = moments.velocity_covariance.ravel().tolist()
-    if not math.isfinite(sum(cov) + sum(vel) + sum(moments.mean.tolist())):  # (a sum with a NaN or inf is not)
-        return False
-    scale = max(cov[0], cov[4], cov[8], vel[0], vel[4], vel[8])
-    return _is_psd3(cov, scale) and _is_psd3(vel, scale)
-
-
-def _is_psd3(c: list[float], scale: float, eps: float = 1e-9) -> bool:
-    """Every principal minor of a symmetric 3x3 (row-major) >= 0, to a margin of ``eps * scale`` per variance."""
-    a, b, d, e, f, i = c[0], c[1], c[2], c[4], c[5], c[8]
-    if scale <= 0.0:
-        return scale == 0.0 and not any(c)
-    tol = eps * scale
-    if min(a, e, i) < -tol:
-        return False
-    tol2 = tol * scale
-    if a * e - b * b < -tol2 or a * i - d * d < -tol2 or e * i - f * f < -tol2:
-        return False
-    det = a * (e * i - f * f) - b * (b * i - f * d) + d * (b * f - e * d)
-    return det >= -tol2 * scale

@@ -87,7 +87,7 @@ def process_one(bag: str, model_path: str, outputs: str | None, tolerance: float
     try:
         with tempfile.TemporaryDirectory() as tmp:
             target = Path(outputs) / f"{Path(bag).stem}_tip_variance.mcap" if outputs else Path(tmp) / "out.mcap"
-            report = process_bag(bag, spec, target, estimator=EstimatorConfig(body_moments=True), jobs=1,
+            report = process_bag(bag, spec, target, estimator=EstimatorConfig(), jobs=1,
                                  observer=samples.add)
     except (BagError, CoreError, OSError) as err:
         return {"rows": [error_row(name, str(model_path), str(err))], "sigmas": []}

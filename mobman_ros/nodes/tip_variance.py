@@ -45,8 +45,8 @@ from ..core.model.robot import needs_robot_description, parse_any_model, parse_s
 from ..core.model.spec import read_model_file
 from ..core.analysis.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
-from ..estimator.online import (Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator,
-                                pose_moved)
+from ..estimator.online import Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
+from ..estimator.pose import pose_moved
 from ..messages import TYPES, fill_ros_message, imu_readings, stamp_parts, stamp_seconds
 from ..outputs import OutputConfig, OutputStage, default_frame
 from ..resources import model_file
@@ -196,8 +196,7 @@ class TipVarianceNode(Node):
         config = EstimatorConfig(mode=p["mode"], joint_timeout=p["joint_timeout"], odom_timeout=p["odom_timeout"],
                                  accel_time_constant=p["accel_time_constant"], pose_tolerance=p["pose_tolerance"],
                                  origin=(float(origin[0]), float(origin[1])),
-                                 max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None,
-                                 body_moments=True)
+                                 max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None)
         try:
             config.validate()
         except EstimatorError as err:

@@ -9,7 +9,6 @@ from __future__ import annotations
 from collections import Counter
 from typing import NamedTuple
 
-import numpy as np
 
 
 # -- input items, in log-time order, from the reader to the estimator's loop -----------------------------------
@@ -80,23 +79,11 @@ class HelperError(NamedTuple):
 
 
 # -- output ops, in output order, from the estimator's loop to the writer --------------------------------------
-class PoseOp(NamedTuple):
-    """The pose of the planar estimates that follow (noted once per pose, not with every row)."""
-
-    theta: np.ndarray
-    joint_positions: np.ndarray
-
-
 class EstimateOp(NamedTuple):
-    """The next row of the batch: a planar estimate (its numbers are in the row)."""
+    """An estimate: its pose, velocity, principal and (when due) markers messages."""
 
     log_ns: int
-    regime: str
-
-
-class SpatialEstimateOp(NamedTuple):
-    log_ns: int
-    estimate: object  # a SpatialEstimate: its messages are built one at a time
+    estimate: object  # an Estimate
 
 
 class MessagesOp(NamedTuple):
@@ -124,9 +111,8 @@ class RawOp(NamedTuple):
 
 
 class OutputBatch(NamedTuple):
-    """A full batch to the writing process: the planar estimates' rows and the ops in order."""
+    """A full batch to the writing process: the ops in order."""
 
-    rows: np.ndarray
     ops: list
 
 

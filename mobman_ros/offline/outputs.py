@@ -5,19 +5,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from ..bag.errors import BagError
 from ..bag.writer import BagWriter
-from ..estimator.online import Estimate
-from ..estimator.spatial import SpatialEstimate
-from ..messages import ESTIMATE_ROW, pack_estimate, unpack_estimate
+from ..estimator.core import Estimate
 from ..outputs import OutputConfig, OutputStage
 from .fork import FORK, ignore_interrupts
-from .items import (EstimateOp, MessagesOp, OtherMessage, OutputBatch, PoseOp, RawOp, SpatialEstimateOp, TopicOp,
-                    WriterAnswer)
+from .items import EstimateOp, MessagesOp, OtherMessage, OutputBatch, RawOp, TopicOp, WriterAnswer
 
-_BATCH = 256  # joint states per batch of outputs (and per hand-over to the writing process)
+_BATCH = 1024  # output ops per hand-over to the writing process
 
 
 def _qos(topic: str) -> str:
@@ -28,88 +23,56 @@ def _qos(topic: str) -> str:
 class Outputs:
     """The outputs, built and written in this process.
 
-    Estimates wait in a batch as rows (``messages.ESTIMATE_ROW``), the other
-    outputs as ops (:mod:`.items`) in between; a full batch is built and
-    written in one go (:meth:`write_batch`: the pose, velocity and principal
-    messages of 256 estimates cost a fraction of 256 one at a time).
-    ``n_links`` sizes the pose arrays of the markers until the first estimate
-    brings its own.
+    The outputs wait as ops (:mod:`.items`), in order, and are built and
+    written a batch at a time (:meth:`write_batch`).
     """
 
-    def __init__(self, path: str | Path, config: OutputConfig, n_links: int) -> None:
-        self._open(path, config, n_links)
+    def __init__(self, path: str | Path, config: OutputConfig) -> None:
+        self._open(path, config)
         self._init_batches()
 
-    def _open(self, path: str | Path, config: OutputConfig, n_links: int) -> None:
+    def _open(self, path: str | Path, config: OutputConfig) -> None:
         self._writer = BagWriter(path)
         self._stage = OutputStage(config)
-        self._pose = PoseOp(np.zeros(n_links), np.zeros((n_links + 1, 2)))  # the pose of the batch's rows
 
     def _init_batches(self) -> None:
-        self._theta: np.ndarray | None = None  # the theta array of the pose last batched
         self._registered: set[str] = set()
         self._new_batch()
 
     def _new_batch(self) -> None:
-        self._rows = np.empty((_BATCH, ESTIMATE_ROW))
         self._ops: list[tuple] = []
-        self._count = 0
 
-    def estimate(self, est: Estimate | SpatialEstimate, log_ns: int) -> None:
-        if est.spatial:  # a spatial model's estimate: its messages are built one at a time, in order
-            self._ops.append(SpatialEstimateOp(log_ns, est))
-            if len(self._ops) >= 4 * _BATCH:
-                self._flush()
-            return
-        if est.theta is not self._theta:  # a new pose: its arrays are noted once, not with every row
-            self._theta = est.theta
-            self._ops.append(PoseOp(est.theta, est.joint_positions))
-        pack_estimate(self._rows[self._count], est)
-        self._ops.append(EstimateOp(log_ns, est.regime))
-        self._count += 1
-        if self._count == _BATCH:
+    def _add(self, op) -> None:
+        self._ops.append(op)
+        if len(self._ops) >= _BATCH:
             self._flush()
 
+    def estimate(self, est: Estimate, log_ns: int) -> None:
+        self._add(EstimateOp(log_ns, est))
+
     def messages(self, items, log_ns: int) -> None:
-        self._ops.append(MessagesOp(log_ns, list(items)))
+        self._add(MessagesOp(log_ns, list(items)))
 
     def passthrough(self, message: OtherMessage) -> None:
         """Copy a message unchanged (same schema, same CDR bytes)."""
         if message.topic not in self._registered:  # its schema is noted once per topic
             self._registered.add(message.topic)
             self._ops.append(TopicOp(message.topic, message.msgtype, message.qos, message.schema))
-        self._ops.append(RawOp(message.topic, message.data, message.log_ns))
+        self._add(RawOp(message.topic, message.data, message.log_ns))
 
     def _flush(self) -> None:
-        self.write_batch(OutputBatch(self._rows[:self._count], self._ops))
+        self.write_batch(OutputBatch(self._ops))
         self._new_batch()
 
     def write_batch(self, batch: OutputBatch) -> None:
-        """Build the batch's messages and write them, in the order of its ops (the k-th EstimateOp is row k)."""
-        rows, ops = batch
-        row_ops = []  # per row: (its EstimateOp, the pose it was made at)
-        pose = self._pose
-        for op in ops:
-            if type(op) is PoseOp:
-                pose = op
-            elif type(op) is EstimateOp:
-                row_ops.append((op, pose))
-        self._pose = pose
-
-        def estimate_at(i: int) -> Estimate:
-            op, at = row_ops[i]
-            return unpack_estimate(rows[i], op.regime, at.theta, at.joint_positions)
-
-        outputs = iter(self._stage.on_estimates(rows, estimate_at))
+        """Build the batch's messages and write them, in the order of its ops."""
         writer = self._writer
-        for op in ops:
+        for op in batch.ops:
             kind = type(op)
             if kind is EstimateOp:
-                self._write(next(outputs), op.log_ns)
+                self._write(self._stage.on_estimate(op.estimate), op.log_ns)
             elif kind is MessagesOp:
                 self._write(op.items, op.log_ns)
-            elif kind is SpatialEstimateOp:
-                self._write(self._stage.on_estimate(op.estimate), op.log_ns)
             elif kind is TopicOp:
                 writer.add_topic(op.topic, op.msgtype, op.qos, schema=op.schema)
             elif kind is RawOp:
@@ -140,9 +103,9 @@ class ForkedOutputs(Outputs):
     inputs in the same order, so the bag holds the same bytes as with one process.
     """
 
-    def __init__(self, path: str | Path, config: OutputConfig, n_links: int) -> None:
+    def __init__(self, path: str | Path, config: OutputConfig) -> None:
         self._conn, child_end = FORK.Pipe()
-        self._child = FORK.Process(target=_write_outputs, args=(child_end, path, config, n_links), daemon=True)
+        self._child = FORK.Process(target=_write_outputs, args=(child_end, path, config), daemon=True)
         self._child.start()
         child_end.close()
         try:
@@ -163,7 +126,7 @@ class ForkedOutputs(Outputs):
 
     def _flush(self) -> None:
         try:
-            self._conn.send(OutputBatch(self._rows[:self._count], self._ops))
+            self._conn.send(OutputBatch(self._ops))
         except (BrokenPipeError, EOFError):
             self._answer()  # raises with the child's reason
             raise BagError("the writing process ended early") from None
@@ -189,11 +152,11 @@ class ForkedOutputs(Outputs):
         self._conn.close()
 
 
-def _write_outputs(conn, path: str | Path, config: OutputConfig, n_links: int) -> None:
+def _write_outputs(conn, path: str | Path, config: OutputConfig) -> None:
     """The writing process: batches in (None: the end), the output bag out; answers each with a WriterAnswer."""
     ignore_interrupts()
     try:
-        sink = Outputs(path, config, n_links)
+        sink = Outputs(path, config)
     except BagError as err:
         conn.send(WriterAnswer(False, str(err)))
         return

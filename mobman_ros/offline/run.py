@@ -12,6 +12,7 @@ import numpy as np
 
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
+from ..core.model.robot import SpatialModelSpec, as_chain
 from ..core.model.spec import ModelSpec
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
@@ -40,7 +41,7 @@ def default_jobs() -> int:
     return 2 if FORK is not None and (os.cpu_count() or 1) >= 2 else 1
 
 
-def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path, *,
+def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, output_path: str | Path, *,
                 estimator: EstimatorConfig | None = None, outputs: OutputConfig | None = None,
                 topics: InputTopics | None = None, progress: Callable[[int], None] | None = None,
                 jobs: int | None = None, observer: Callable[[object], None] | None = None,
@@ -74,6 +75,7 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
         If the bag cannot be opened, is empty, or lacks the needed topics,
         or the output cannot be written.
     """
+    spec = as_chain(spec)
     topics = topics or InputTopics()
     jobs = default_jobs() if jobs is None else int(jobs)
     if jobs < 1:
@@ -98,7 +100,7 @@ def process_bag(input_path: str | Path, spec: ModelSpec, output_path: str | Path
         if available and spec.wheeled and topics.odometry not in available:
             raise BagError(f"{input_path}: a {spec.model} needs {topics.odometry} (topics: "
                            f"{', '.join(sorted(available))})")
-        sink = (ForkedOutputs if forked else Outputs)(output_path, out_cfg, spec.n_links)
+        sink = (ForkedOutputs if forked else Outputs)(output_path, out_cfg)
         try:
             inputs = (ForkedInputs(input_path, kinds, topics.passthrough) if forked
                       else Inputs(reader, kinds, topics.passthrough))

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.planar.builder import build_linear_model
 from ..core.dynamics.principal import PrincipalAxes, ellipse_points, principal_axes
-from ..core.model.spec import ModelSpec
+from ..core.dynamics.spatial import build_spatial_model
+from ..core.model.robot import SpatialModelSpec
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,7 @@ class DemoSeries:
 REGIME_COLOURS = {"at rest": "#dddddd", "accelerating": "#ffd9b3", "stationary": "#d6ecff", "modulated": "#e8d9ff"}
 
 
-def plot_demo(path: str | Path, spec: ModelSpec, theta: np.ndarray, series: DemoSeries,
+def plot_demo(path: str | Path, spec: SpatialModelSpec, theta: np.ndarray, series: DemoSeries,
               moments: list[float], exaggeration: float = 20.0, sigma: float = 3.0) -> None:
     """Two panels: major std over time (estimate vs truth, regime shading, speed), and ellipses on the arm."""
     import matplotlib
@@ -80,8 +80,7 @@ def plot_demo(path: str | Path, spec: ModelSpec, theta: np.ndarray, series: Demo
     ax.grid(True, alpha=0.3)
 
     # the arm at several moments with its k-sigma ellipse (exaggerated), as thesis figures 4.11 / 6.9
-    model = build_linear_model(spec, theta)
-    joints = model.joint_positions[0]
+    joints = build_spatial_model(spec, theta).joint_positions[:, [0, 2]]  # a planar chain's (x, z)
     reach = float(np.max(np.linalg.norm(joints - joints[0], axis=1))) + 0.3
     top = float(joints[:, 1].max()) + 0.6
     for j, t in enumerate(moments):

@@ -119,8 +119,8 @@ def test_sweep_writes_npz_and_plot(tmp_path):
     assert png.stat().st_size > 10000
     # the in-plane major axis against the planar builder's (an independent formulation of the same arm)
     from mobman_ros.core.model.spec import load_model
-    from mobman_ros.core.planar.builder import build_linear_model
-    from mobman_ros.core.planar.covariance import stationary_covariance
+    from planar_reference.builder import build_linear_model
+    from planar_reference.covariance import stationary_covariance
 
     planar = load_model(CONFIG / "nonwheeled_two_link.yaml")
     for i, j in ((5, 0), (20, 1), (30, 2)):
@@ -188,8 +188,8 @@ def test_covariance_of_a_urdf_chain_model(tmp_path):
         np.testing.assert_allclose(got[key], ref[key], rtol=1e-9, atol=1e-15, err_msg=key)
     np.testing.assert_allclose(got["principal"]["variances"], ref["principal"]["variances"], rtol=1e-9, atol=1e-15)
     # the planar view against the planar builder (an independent formulation of the same arm)
-    from mobman_ros.core.planar.builder import build_linear_model
-    from mobman_ros.core.planar.covariance import stationary_covariance
+    from planar_reference.builder import build_linear_model
+    from planar_reference.covariance import stationary_covariance
 
     planar_cov = stationary_covariance(build_linear_model(planar, [-0.3, 0.5]))
     np.testing.assert_allclose(ref["plane"]["tip_covariance"], planar_cov.tip_covariance[0], rtol=1e-9)

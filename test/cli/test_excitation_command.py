@@ -72,8 +72,8 @@ def test_mobman_process_estimates_the_road_as_the_node_does(imu_bag, tmp_path):
     a 40 s estimate's spread is ~4 %, the intervals' coverage is the core tests')."""
     import numpy as np
 
-    from mobman_ros.core.planar.builder import build_linear_model
-    from mobman_ros.core.planar.covariance import stationary_covariance
+    from planar_reference.builder import build_linear_model
+    from planar_reference.covariance import stationary_covariance
     from mobman_ros.messages import planar_covariance
 
     spec, drive, path = imu_bag
@@ -151,8 +151,8 @@ def test_mobman_process_runs_a_shaken_base_with_the_intensities_of_its_imu(shake
     band, and the band holds 4 (jobs 1 and 2 alike)."""
     import numpy as np
 
-    from mobman_ros.core.planar.builder import build_linear_model
-    from mobman_ros.core.planar.covariance import stationary_covariance
+    from planar_reference.builder import build_linear_model
+    from planar_reference.covariance import stationary_covariance
     from mobman_ros.messages import planar_covariance
 
     nw = CONFIG / "nonwheeled_two_link.yaml"

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import rod
-from mobman_ros.core.planar.builder import build_linear_model, full_mass_matrix, modal_frequencies
+from planar_reference.builder import build_linear_model, full_mass_matrix, modal_frequencies
 from mobman_ros.core.errors import SingularMassMatrixError
 from mobman_ros.core.model.spec import parse_model
 from reference import numeric_mass_matrix

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from conftest import rod, single_link
-from mobman_ros.core.planar.builder import build_linear_model
-from mobman_ros.core.planar.covariance import stationary_covariance
+from planar_reference.builder import build_linear_model
+from planar_reference.covariance import stationary_covariance
 from mobman_ros.core.errors import NoStationaryCovarianceError
 from mobman_ros.core.model.spec import parse_model
 from reference import frequency_domain_covariance
@@ -149,7 +149,7 @@ def test_mode_damped_only_through_coupling_takes_the_eigenvalue_path():
     # semi-definite, so the compiled fast path is not taken; the general path must agree with scipy
     import scipy.linalg
 
-    from mobman_ros.core.planar.statespace import build_state_space, noise_intensity
+    from planar_reference.statespace import build_state_space, noise_intensity
 
     spec = parse_model(dict(model="nonwheeled", links=[rod("j1"), rod("j2", damping=0.0)],
                             base_excitation=dict(intensity=dict(z=1.0, x=0.3))))

@@ -79,7 +79,7 @@ def test_bad_requests_name_the_key(kwargs, key):
 
 def test_acceleration_limit_equals_an_ode_solution():
     """The step response of the mean deflection by scipy's ODE solver from the second-order equations."""
-    from mobman_ros.core.planar.builder import build_linear_model
+    from planar_reference.builder import build_linear_model
 
     from mobman_ros.core.model.spec import load_model
 

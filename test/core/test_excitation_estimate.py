@@ -9,15 +9,15 @@ import pytest
 from scipy import integrate
 
 from conftest import CONFIG, holds
-from mobman_ros.core.planar.builder import build_linear_model
-from mobman_ros.core.planar.covariance import stationary_covariance
 from mobman_ros.core.analysis.excitation_estimate import (EstimateSettings, ExcitationError, Stretch, estimate_base,
                                                  estimate_road, imu_velocity_spectrum, iso8608_class,
                                                  road_response)
 from mobman_ros.core.dynamics.linalg import van_loan
 from mobman_ros.core.simulation import DriveSchedule, simulate_road_drive
-from mobman_ros.core.model.spec import ImuMount, load_model
-from mobman_ros.core.planar.statespace import build_state_space, noise_intensity
+from mobman_ros.core.dynamics.spatial import (build_spatial_model, spatial_state_space, spatial_stationary_covariance,
+                                              undelayed_intensity)
+from mobman_ros.core.model.robot import load_any_model as load_model
+from mobman_ros.core.model.spec import ImuMount
 from mobman_ros.sim.drive import imu_samples
 
 THETA = [0.3, 0.5]
@@ -36,8 +36,8 @@ def imu_velocity_variance(model, speed: float) -> float:
 @pytest.mark.parametrize("name", ["quarter_car_two_link.yaml", "half_car_two_link.yaml"])
 def test_the_imu_velocity_spectrum_integrates_to_the_lyapunov_variance(name):
     spec = load_model(CONFIG / name)
-    model = build_linear_model(spec, THETA)
-    P = stationary_covariance(model, 2.0).state_covariance[0]
+    model = build_spatial_model(spec, THETA)
+    P = spatial_stationary_covariance(spec, THETA, 2.0).state_covariance
     f, h = model.n_free, list(model.coordinates).index("heave")
     total = imu_velocity_variance(model, 2.0) * spec.road.variance
     assert total == pytest.approx(P[f + h, f + h], rel=1e-8)  # (reached 1.3e-12 and 1.3e-9)
@@ -60,12 +60,12 @@ def test_the_sampled_imu_spectrum_integrates_to_the_exact_discrete_variance():
     """The IMU's samples (v(t + T) - v(t)) / T of the quarter car, its aliases folded: the variance of the exact
     discretisation, C [(Phi - I) P (Phi - I)^T + Qd] C^T / T^2 (reached 3.5e-7)."""
     spec = load_model(CONFIG / "quarter_car_two_link.yaml")
-    model = build_linear_model(spec, THETA)
+    model = build_spatial_model(spec, THETA)
     fs, v = 100.0, 2.0
-    ss = build_state_space(model, v)
-    A = ss.A[0]
-    Phi, Qd = van_loan(A, noise_intensity(model, ss, v)[0], 1.0 / fs)
-    P = stationary_covariance(model, v).state_covariance[0]
+    ss = spatial_state_space(model, v)
+    A = ss.A
+    Phi, Qd = van_loan(A, undelayed_intensity(spec, ss, v), 1.0 / fs)  # (one corner: no delay)
+    P = spatial_stationary_covariance(spec, THETA, v).state_covariance
     c = np.zeros(A.shape[0])
     c[model.n_free + list(model.coordinates).index("heave")] = 1.0
     D = Phi - np.eye(A.shape[0])
@@ -80,11 +80,12 @@ def _drive_imu(spec, speed, seconds, n, seed, fs=100.0):
     model puts it (the simulator's rigid-body IMU: the mean specific force over each sample), gravity included."""
     dt = 1.0 / fs
     if spec.model == "half_car":  # a whole number of road cells between the axles
-        speed = spec.wheelbase / (max(1, round(spec.wheelbase / (speed * dt))) * dt)
+        wheelbase = spec.vehicle.corners[0].x - spec.vehicle.corners[1].x
+        speed = wheelbase / (max(1, round(wheelbase / (speed * dt))) * dt)
     burn, steps = int(20 * fs), int(seconds * fs)
     _, states = simulate_road_drive(spec, THETA, DriveSchedule(np.full(burn + steps, dt), np.full(burn + steps, speed)),
                                     n, np.random.default_rng(seed))
-    model = build_linear_model(spec, THETA)
+    model = build_spatial_model(spec, THETA)
     times = dt * np.arange(steps + 1)
     imu = np.stack([imu_samples(model, times, states[burn:, s, :])[0][1:, 2] for s in range(n)], axis=1)
     return model, speed, imu
@@ -115,11 +116,11 @@ def test_an_imu_off_the_cg_sees_the_lyapunov_variance_of_its_point():
     """Placed off the CG and not tilted, the IMU's "velocity" is its point's vertical velocity: the spectrum
     integrates to the Lyapunov variance of that (reached 1.0e-9)."""
     spec = replace(load_model(CONFIG / "half_car_two_link.yaml"), imu=ImuMount(xyz=(0.6, 0.0, 0.3)))
-    model = build_linear_model(spec, THETA)
-    P = stationary_covariance(model, 2.0).state_covariance[0]
+    model = build_spatial_model(spec, THETA)
+    P = spatial_stationary_covariance(spec, THETA, 2.0).state_covariance
     f, coordinates = model.n_free, list(model.coordinates)
     d = np.zeros(f)
-    d[coordinates.index("heave")], d[coordinates.index("pitch")] = 1.0, 0.6  # z + x pitch (planar: nose up)
+    d[coordinates.index("heave")], d[coordinates.index("pitch")] = 1.0, -0.6  # z - x pitch (pitch about +y)
     truth = d @ P[f:2 * f, f:2 * f] @ d
     assert imu_velocity_variance(model, 2.0) * spec.road.variance == pytest.approx(truth, rel=3e-9)
 
@@ -136,7 +137,7 @@ def test_a_placed_and_tilted_imu_recovers_the_road_and_the_cg_assumption_does_no
     values = np.array([e.variance.value for e in estimates])
     assert sum(e.variance.low <= truth <= e.variance.high for e in estimates) >= 13
     assert abs(values.mean() - truth) < 3 * values.std(ddof=1) / math.sqrt(values.size)
-    at_cg = build_linear_model(replace(spec, imu=ImuMount()), THETA)
+    at_cg = build_spatial_model(replace(spec, imu=ImuMount()), THETA)
     naive = np.mean([estimate_road(at_cg, Stretch(imu[:, s], speed), 100.0).variance.value for s in range(16)])
     assert naive / truth > 2.0
 
@@ -180,7 +181,7 @@ def test_the_full_car_road_is_recovered_through_a_placed_imu(tmp_path):
     assert abs(rho.mean() - 0.6) < 3 * rho.std(ddof=1) / math.sqrt(n)
     with pytest.raises(ExcitationError, match="needs the IMU's roll rate"):
         estimate_road(believed, Stretch(imu[0][0][1:, 2], 1.5), fs, EstimateSettings(fit_track_correlation=True))
-    half = build_linear_model(load_model(CONFIG / "half_car_two_link.yaml"), THETA)
+    half = build_spatial_model(load_model(CONFIG / "half_car_two_link.yaml"), THETA)
     with pytest.raises(ExcitationError, match="a half_car runs on one track"):
         estimate_road(half, Stretch(imu[0][0][1:, 2], 1.5), fs, EstimateSettings(fit_track_correlation=True))
 
@@ -240,7 +241,7 @@ def test_a_step_in_the_road_class_is_tracked_within_a_window():
     from dataclasses import replace
 
     spec = load_model(CONFIG / "quarter_car_two_link.yaml")
-    rough = replace(spec, road=replace(spec.road, variance=16.0 * spec.road.variance))
+    rough = replace(spec, vehicle=replace(spec.vehicle, road=replace(spec.road, variance=16.0 * spec.road.variance)))
     model, speed, smooth_imu = _drive_imu(spec, 2.0, 100.0, 1, 21)
     _, _, rough_imu = _drive_imu(rough, 2.0, 100.0, 1, 22)
     imu = np.concatenate([smooth_imu[:, 0], rough_imu[:, 0]])

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import yaml
 
-from mobman_ros.core.planar.builder import build_linear_model
+from planar_reference.builder import build_linear_model
 from mobman_ros.core.model.chain import chain_from_urdf
-from mobman_ros.core.planar.covariance import stationary_covariance
+from planar_reference.covariance import stationary_covariance
 from mobman_ros.core.errors import ModelSpecError
 from mobman_ros.core.dynamics.spatial import (build_spatial_model, chain_kinematics, spatial_mean_deflection,
                                      spatial_stationary_covariance)
@@ -286,7 +286,7 @@ def test_a_planar_chain_on_a_wheeled_body_equals_the_planar_builder(tmp_path, qu
         np.testing.assert_allclose(cov[np.ix_(PLANE_ROWS, PLANE_ROWS)], planar_cov[0] * np.outer(PLANE_SIGN, PLANE_SIGN),
                                    rtol=0, atol=1e-10 * np.abs(planar_cov[0]).max())
     # and the mean deflection under a forward acceleration
-    from mobman_ros.core.planar.covariance import static_mean_deflection
+    from planar_reference.covariance import static_mean_deflection
 
     mean = spatial_mean_deflection(got.model, 1.3)
     np.testing.assert_allclose(mean, static_mean_deflection(ref_model, 1.3)[0] * flip, rtol=1e-10, atol=1e-16)

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from mobman_ros.core.planar.builder import build_linear_model
+from planar_reference.builder import build_linear_model
 from mobman_ros.core.dynamics.spatial import spatial_stationary_covariance
 from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagator
-from mobman_ros.core.planar.transient import TransientPropagator
+from planar_reference.transient import TransientPropagator
 
 from core.test_spatial import (SPATIAL_ARM, SPATIAL_THETA, full_car, planar_as_spatial, spatial_model_file,
                                symmetric_full_car)

@@ -3,8 +3,8 @@
 import numpy as np
 import scipy.linalg
 
-from mobman_ros.core.planar.builder import build_linear_model
-from mobman_ros.core.planar.statespace import build_state_space
+from planar_reference.builder import build_linear_model
+from planar_reference.statespace import build_state_space
 from mobman_ros.core.analysis.sweep import pose_grid, sweep_poses
 
 

@@ -5,11 +5,11 @@ import pytest
 from scipy import integrate
 
 from conftest import single_link
-from mobman_ros.core.planar.builder import build_linear_model
-from mobman_ros.core.planar.covariance import stationary_covariance
+from planar_reference.builder import build_linear_model
+from planar_reference.covariance import stationary_covariance
 from mobman_ros.core.errors import ModelSpecError
 from mobman_ros.core.model.spec import ModulationSpec
-from mobman_ros.core.planar.transient import TransientPropagator
+from planar_reference.transient import TransientPropagator
 from dataclasses import replace
 
 
@@ -110,7 +110,7 @@ def scipy_step(spec, P, mean, dt, theta, speed, accel):
     """One exact step of (P, mean) built here from scipy's expm of the Van Loan block (no propagator code)."""
     import scipy.linalg
 
-    from mobman_ros.core.planar.statespace import build_state_space, noise_intensity
+    from planar_reference.statespace import build_state_space, noise_intensity
 
     model = build_linear_model(spec, theta)
     ss = build_state_space(model, speed)

@@ -81,15 +81,15 @@ def test_a_shaken_base_is_run_with_the_intensities_of_its_imu():
     4x the file's major variance, and it ages out back to the file's after max_age."""
     from conftest import CONFIG
     from mobman_ros.core.analysis.decisions import major_sigma
-    from mobman_ros.core.model.spec import load_model
+    from mobman_ros.core.model.robot import load_any_model
     from mobman_ros.estimator.excitation import OnlineBaseExcitation
 
-    spec = load_model(CONFIG / "nonwheeled_two_link.yaml")
+    spec = load_any_model(CONFIG / "nonwheeled_two_link.yaml")
     online = OnlineBaseExcitation(spec, ExcitationSettings(window=30.0, max_age=10.0))
     assert online.on_imu(0.0, (0.0, math.nan, 9.8)) == "non-finite IMU sample"
     assert online.on_imu(0.0, (0.0, 0.0, 9.8), (0.0, math.inf, 0.0)) == "non-finite IMU sample"
     assert online.on_imu(0.0, (200.0, 0.0, 9.8)).startswith("IMU beyond")
-    assert online.status(0.0).startswith("model file: base intensities x 0, z 1, pitch 0")
+    assert online.status(0.0).startswith("model file: base intensities x 0, y 0, z 1, roll 0, pitch 0, yaw 0")
     rng = np.random.default_rng(4)
     fs = 100.0
     for k in range(int(31 * fs)):
@@ -100,14 +100,14 @@ def test_a_shaken_base_is_run_with_the_intensities_of_its_imu():
     result = online.estimate((accel, gyro, rate), theta)
     z = result.estimate.intensity["z"]
     assert holds(z.low, z.value, z.high, 4.0) and "pitch" not in result.estimate.intensity
-    assert result.spec.base_excitation.intensities == (0.0, pytest.approx(z.value), 0.0)
+    assert result.spec.intensities == (0.0, 0.0, pytest.approx(z.value), 0.0, 0.0, 0.0)
     file_major = major_sigma(spec, theta, 0.0, "level") ** 2
     assert result.major_model_file == pytest.approx(file_major, rel=1e-12)
     low, value, high = result.major
     assert holds(low, value, high, 4.0 * file_major) and value == pytest.approx(z.value * file_major, rel=1e-9)
     assert online.accept(result, 31.0) and online.spec_in_use(35.0) is result.spec
     assert online.status(35.0).startswith("estimated: base intensities x 0 (95 % 0 to 0), y 0")
-    assert online.spec_in_use(42.0) is spec  # 11 s old
+    assert online.spec_in_use(42.0) == spec  # 11 s old
 
 
 def test_base_intensities_replace_a_models_own():
@@ -117,9 +117,9 @@ def test_base_intensities_replace_a_models_own():
     from mobman_ros.core.model.robot import parse_spatial_model
     from mobman_ros.core.model.spec import load_model
 
-    planar = load_model(CONFIG / "nonwheeled_two_link.yaml")
+    planar = load_model(CONFIG / "nonwheeled_two_link.yaml")  # read into its chain, x-z plane
     got = with_base_intensities(planar, {"x": 0.5, "z": -1.0, "roll": 3.0})
-    assert got.base_excitation.intensities == (0.5, 0.0, 0.0) and planar.base_excitation.intensities == (0.0, 1.0, 0.0)
+    assert got.intensities == (0.5, 0.0, 0.0, 3.0, 0.0, 0.0) and planar.base_excitation.intensities == (0.0, 1.0, 0.0)
     import tempfile
     from pathlib import Path
 

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from mobman_ros.core.planar.builder import build_linear_model
-from mobman_ros.core.planar.covariance import stationary_covariance
+from planar_reference.builder import build_linear_model
+from planar_reference.covariance import stationary_covariance
 from mobman_ros.estimator import EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
-from mobman_ros.messages import ros_covariance
+from planar_reference import in_ros_order
 
 NAMES = ["shoulder", "elbow"]
 
@@ -82,7 +82,8 @@ def test_no_odometry_yet_and_time_jump(quarter_car):
     out = est.on_joint_state(10.0, NAMES, [0.1, 0.2])  # a 10 s jump: re-initialised, steady at 3 m/s
     assert est.counters.reinitialisations == 1
     ref = stationary_covariance(build_linear_model(quarter_car, [0.1, 0.2]), 3.0)
-    np.testing.assert_allclose(out.tip_covariance, ref.tip_covariance_full[0], rtol=1e-9)
+    np.testing.assert_allclose(out.pose_covariance, in_ros_order(ref.tip_covariance_full[0]), rtol=1e-9,
+                               atol=1e-9 * ref.tip_covariance_full[0].max())
 
 
 def test_invalid_config_names_the_setting(quarter_car):
@@ -92,34 +93,16 @@ def test_invalid_config_names_the_setting(quarter_car):
         TipVarianceEstimator(quarter_car, EstimatorConfig(odom_timeout=-1.0))
 
 
-def test_ros_covariance_placement(half_car):
+def test_a_planar_model_sits_at_x_z_and_rot_y(half_car):
+    # the planar chain's pose covariance against the planar formulation's (x, z, angle), placed in the ROS order
     est = TipVarianceEstimator(half_car, EstimatorConfig(mode="stationary"))
     est.on_odometry(0.0, 3.0)
     out = est.on_joint_state(0.0, NAMES, [0.4, 0.3])
-    C = np.array(ros_covariance(out.tip_covariance)).reshape(6, 6)
-    R = out.tip_covariance  # (x, z, planar angle)
-    assert C[0, 0] == R[0, 0] and C[2, 2] == R[1, 1] and C[4, 4] == R[2, 2]
-    assert C[0, 2] == R[0, 1]
-    assert C[0, 4] == -R[0, 2] and C[2, 4] == -R[1, 2]  # rot y = -planar angle
-    assert np.all(C[[1, 3, 5], :] == 0) and np.all(C[:, [1, 3, 5]] == 0)
+    R = stationary_covariance(build_linear_model(half_car, [0.4, 0.3]), 3.0).tip_covariance_full[0]
+    C = out.pose_covariance
+    np.testing.assert_allclose(C, in_ros_order(R), rtol=1e-9, atol=1e-10 * R.max())
+    assert np.abs(C[[1, 3, 5], :]).max() < 1e-12 * R.max() and np.abs(C[:, [1, 3, 5]]).max() < 1e-12 * R.max()
     assert np.all(np.linalg.eigvalsh(C) > -1e-15)
-
-
-def test_ros_covariance_batch_places_each_entry():
-    # every row against the placement written out entry by entry (MODEL.md section 2: x, z, rot y = -angle),
-    # bit for bit, signed zeros included
-    from mobman_ros.messages import ros_covariance_batch
-
-    rng = np.random.default_rng(3)
-    planar = np.concatenate([rng.normal(size=(4, 3, 3)), np.zeros((1, 3, 3)), -np.zeros((1, 3, 3))])
-    batch = ros_covariance_batch(planar)
-    assert batch.shape == (6, 36)
-    for row, R in zip(batch, planar):
-        expected = np.zeros((6, 6))
-        for i, a in enumerate((0, 2, 4)):  # x, z, rot y
-            for j, b in enumerate((0, 2, 4)):
-                expected[a, b] = -R[i, j] if (i == 2) != (j == 2) else R[i, j]
-        assert row.tobytes() == expected.ravel().tobytes()
 
 
 def test_stationary_mean_deflection_under_acceleration(quarter_car):
@@ -132,26 +115,10 @@ def test_stationary_mean_deflection_under_acceleration(quarter_car):
         est.on_accel(t, accel)
         e = est.on_joint_state(t, NAMES, [0.4, 0.3])
         q = np.linalg.solve(model.stiffness, model.forward_accel_input[0] * accel)  # (one pose: K is (f, f))
-        np.testing.assert_allclose(e.mean_deflection, model.tip_jacobian[0] @ q, rtol=1e-12, atol=1e-18)
-        np.testing.assert_allclose(e.tip_position, e.nominal_tip + model.tip_jacobian[0] @ q, rtol=1e-12)
+        mean = in_ros_order(model.tip_jacobian[0] @ q)
+        np.testing.assert_allclose(e.mean, mean, rtol=1e-9, atol=1e-12 * np.abs(mean).max())
+        np.testing.assert_allclose(e.tip_position, e.nominal_tip[:3, 3] + mean[:3], rtol=1e-12)
         assert e.accel == accel
-
-
-def test_moments_from_parts_match_the_kernel(quarter_car):
-    # a stationary estimate's moments (from parts) and a transient one's (the kernel) share one layout
-    from mobman_ros.core.planar.covariance import TipMoments
-    from mobman_ros.core.dynamics.principal import principal_axes
-
-    est = TipVarianceEstimator(quarter_car)
-    est.on_odometry(0.0, 2.0)
-    est.on_joint_state(0.0, NAMES, [0.4, 0.3])
-    est.on_odometry(0.01, 2.0)
-    e = est.on_joint_state(0.01, NAMES, [0.4, 0.3])
-    again = TipMoments.from_parts(e.mean_deflection, e.tip_covariance, e.tip_velocity_covariance,
-                                  principal_axes(e.tip_covariance[:2, :2]))
-    np.testing.assert_allclose(again.flat, e.moments.flat, rtol=1e-9, atol=1e-24)
-    assert again.flat[24] == 1.0 and e.moments.flat[24] == 1.0
-    assert np.array_equal(e.tip_position, e.nominal_tip + e.mean_deflection)
 
 
 def test_sign_and_offset_map_joint_positions(quarter_car):
@@ -159,10 +126,14 @@ def test_sign_and_offset_map_joint_positions(quarter_car):
 
     links = (replace(quarter_car.links[0], sign=-1.0, offset=0.5), quarter_car.links[1])
     spec = replace(quarter_car, links=links)
-    est = TipVarianceEstimator(spec)
+    est = TipVarianceEstimator(spec, EstimatorConfig(mode="stationary"))
     est.on_odometry(0.0, 1.0)
     out = est.on_joint_state(0.0, NAMES, [0.2, 0.3])
-    np.testing.assert_allclose(out.theta, [-0.2 + 0.5, 0.3])
+    np.testing.assert_allclose(out.theta, [0.2, 0.3])  # the JointState's positions; the chain turns them
+    model = build_linear_model(spec, [-0.2 + 0.5, 0.3])  # the planar formulation at the model angles
+    np.testing.assert_allclose(out.nominal_tip[[0, 2], 3], model.tip_position[0], rtol=1e-12)
+    R = stationary_covariance(model, 1.0).tip_covariance_full[0]
+    np.testing.assert_allclose(out.pose_covariance, in_ros_order(R), rtol=1e-9, atol=1e-10 * R.max())
 
 
 def test_drive_against_monte_carlo(quarter_car):
@@ -176,11 +147,10 @@ def test_drive_against_monte_carlo(quarter_car):
         est.on_odometry(t, drive.speed[k])  # the estimator steps at the mean of consecutive speeds
         out = est.on_joint_state(t, NAMES, [0.0, 0.6])
         assert not isinstance(out, Rejection)
-        for i in (0, 1):
+        for i in (0, 2):  # x, z
             var = out.tip_covariance[i, i]
             if var > 1e-12:
-                j = (0, 2)[i]  # the planar estimate's (x, z) are the drive's x and z
-                z = abs(drive.truth_covariance[k, j, j] - var) / (var * math.sqrt(2.0 / (drive.n_realisations - 1)))
+                z = abs(drive.truth_covariance[k, i, i] - var) / (var * math.sqrt(2.0 / (drive.n_realisations - 1)))
                 worst = max(worst, z)
     assert worst < 4.5
 
@@ -197,7 +167,7 @@ def test_the_deflection_of_each_measure_at_a_steady_speed_is_the_stationary_one(
 
     spec = load_any_model(Path(__file__).resolve().parents[2] / "config" / model)
     theta = [0.3, 0.5] if spec.n_links == 2 else [0.0, -1.2, 1.6, -1.9, -1.57, 0.0]
-    est = TipVarianceEstimator(spec, EstimatorConfig(mode=mode, body_moments=True))
+    est = TipVarianceEstimator(spec, EstimatorConfig(mode=mode))
     out = None
     for k in range(5):
         est.on_odometry(10.0 + 0.01 * k, 0.8)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG, holds
-from mobman_ros.core.planar.builder import build_linear_model
-from mobman_ros.core.planar.covariance import stationary_covariance
+from planar_reference.builder import build_linear_model
+from planar_reference.covariance import stationary_covariance
 from mobman_ros.core.model.spec import load_model
-from mobman_ros.core.planar.transient import TransientPropagator
+from planar_reference.transient import TransientPropagator
 from mobman_ros.messages import ROS_COVARIANCE_INDEX, ROS_COVARIANCE_SIGN
 
 NAMES = ["shoulder", "elbow"]

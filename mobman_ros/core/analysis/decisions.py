@@ -9,7 +9,7 @@
 * :func:`acceleration_limit`: the largest |a_x| whose mean tip deflection stays within the tolerance,
   quasi-statically and with the overshoot of a step in acceleration.
 
-Planar and spatial (URDF chain) models alike.
+Every model is a chain (a planar model file's too: :func:`~mobman_ros.core.model.robot.as_chain`).
 """
 
 from __future__ import annotations
@@ -19,7 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..dynamics.linalg import expm
+from ..dynamics.spatial import build_spatial_model, spatial_state_space, spatial_stationary_covariance
 from ..errors import ModelSpecError
+from ..model.robot import as_chain
 
 MEASURES = ("body", "level", "velocity")
 #: m/s: the highest speed considered when neither the caller nor the model file says
@@ -38,14 +41,8 @@ def _checked(spec, tolerance: float, sigma_level: float, measure: str) -> None:
 
 
 def linear_model(spec, theta):
-    """The model linearised at ``theta``, planar or spatial: built once for the many speeds of a scan."""
-    if spec.spatial:
-        from ..dynamics.spatial import build_spatial_model
-
-        return build_spatial_model(spec, theta)
-    from ..planar.builder import build_linear_model
-
-    return build_linear_model(spec, theta)
+    """The model linearised at ``theta``: built once for the many speeds of a scan."""
+    return build_spatial_model(as_chain(spec), theta)
 
 
 def major_sigma(spec, theta, speed: float, measure: str = "body", *, model=None) -> float:
@@ -53,19 +50,11 @@ def major_sigma(spec, theta, speed: float, measure: str = "body", *, model=None)
 
     ``model``: :func:`linear_model` at ``theta``, if the caller has it.
     """
+    spec = as_chain(spec)
     model = linear_model(spec, theta) if model is None else model
-    if spec.spatial:
-        from ..dynamics.spatial import spatial_stationary_covariance
-
-        cov = spatial_stationary_covariance(spec, theta, speed, model=model)
-        block = {"body": cov.tip_covariance_body, "level": cov.tip_covariance,
-                 "velocity": cov.tip_velocity_covariance}[measure]
-    else:
-        from ..planar.covariance import stationary_covariance
-
-        cov = stationary_covariance(model, speed)
-        block = {"body": cov.tip_covariance_body, "level": cov.tip_covariance,
-                 "velocity": cov.tip_velocity_covariance}[measure][0]
+    cov = spatial_stationary_covariance(spec, theta, speed, model=model)
+    block = {"body": cov.tip_covariance_body, "level": cov.tip_covariance,
+             "velocity": cov.tip_velocity_covariance}[measure]
     return math.sqrt(max(float(np.linalg.eigvalsh(block)[-1]), 0.0))
 
 
@@ -98,7 +87,7 @@ def speed_limit(spec, theta, tolerance: float, *, sigma_level: float = 2.0, max_
 
     Parameters
     ----------
-    spec, theta : the model and the pose (model angles; URDF positions for a chain model).
+    spec, theta : the model and the pose (joint positions, rad).
     tolerance : m (m/s for the velocity measure).
     sigma_level : k.
     max_speed : m/s, the highest speed considered (default: the model's ``limits.max_speed``, else 30).
@@ -110,6 +99,7 @@ def speed_limit(spec, theta, tolerance: float, *, sigma_level: float = 2.0, max_
     ModelSpecError
         On a non-wheeled model, a non-positive tolerance or sigma level, an unknown measure.
     """
+    spec = as_chain(spec)
     _checked(spec, tolerance, sigma_level, measure)
     top = float(max_speed or spec.limits.max_speed or DEFAULT_MAX_SPEED)
     if not (math.isfinite(top) and top > 0):
@@ -154,24 +144,12 @@ def acceleration_limit(spec, theta, tolerance: float, *, measure: str = "body") 
     (up to twice for an undamped mode): the step response is followed, exactly (matrix exponential), until
     it has settled. The velocity measure takes the body measure's deflection.
     """
+    spec = as_chain(spec)
     _checked(spec, tolerance, 1.0, measure)
-    from scipy.linalg import expm
-
-    if spec.spatial:
-        from ..dynamics.spatial import build_spatial_model, spatial_state_space
-
-        model = build_spatial_model(spec, theta)
-        ss = spatial_state_space(model, 0.0)
-        A, b, K, f_ax = ss.A, ss.accel_input, model.stiffness, model.forward_accel_input
-        J = (model.tip_jacobian if measure == "level" else model.tip_jacobian_body)[:3]
-    else:
-        from ..planar.builder import build_linear_model
-        from ..planar.statespace import build_state_space
-
-        model = build_linear_model(spec, theta)
-        ss = build_state_space(model, 0.0)
-        A, b, K, f_ax = ss.A[0], ss.accel_input[0], model.stiffness, model.forward_accel_input[0]
-        J = (model.tip_jacobian if measure == "level" else model.tip_jacobian_body)[0][:2]
+    model = build_spatial_model(spec, theta)
+    ss = spatial_state_space(model, 0.0)
+    A, b, K, f_ax = ss.A, ss.accel_input, model.stiffness, model.forward_accel_input
+    J = (model.tip_jacobian if measure == "level" else model.tip_jacobian_body)[:3]
     f = K.shape[0]
     static = float(np.linalg.norm(J @ np.linalg.solve(K, f_ax)))
     if static == 0.0:

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..errors import CoreError
 from ..dynamics.excitation import GRAVITY
+from ..model.robot import as_chain
 
 #: ISO 8608 classes by the geometric mean of Gd(n0), m^3 (MODEL.md section 4)
 ISO8608 = {"A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6, "E": 4096e-6, "F": 16384e-6, "G": 65536e-6,
@@ -173,20 +174,15 @@ def _interval(per_segment: np.ndarray, overlap: float) -> Interval:
 
 
 def _corner_geometry(spec, tracks: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(x of each corner from the CG, m; (c, c) weights of the corner pairs) of a planar or spatial wheeled model:
-    the track correlations rho_ij, or with ``tracks`` "same" the same-track pairs' (1, else 0), "cross" the
-    cross-track pairs' per unit correlation (1, else 0)."""
-    if spec.spatial:
-        from ..dynamics.spatial import road_geometry
+    """(x of each corner from the CG, m; (c, c) weights of the corner pairs) of a wheeled model: the track
+    correlations rho_ij, or with ``tracks`` "same" the same-track pairs' (1, else 0), "cross" the cross-track
+    pairs' per unit correlation (1, else 0)."""
+    from ..dynamics.spatial import road_geometry
 
-        geometry = road_geometry(spec.vehicle)
-        x, rho = geometry.x, geometry.rho
-        side = np.array([corner.track for corner in spec.vehicle.corners])
-        same = side[:, None] == side[None, :]
-    else:
-        x = np.array([s.x for s in spec.suspensions], dtype=float)
-        rho = np.ones((x.size, x.size))
-        same = rho > 0
+    geometry = road_geometry(spec.vehicle)
+    x, rho = geometry.x, geometry.rho
+    side = np.array([corner.track for corner in spec.vehicle.corners])
+    same = side[:, None] == side[None, :]
     weights = {None: rho, "same": same.astype(float), "cross": (~same).astype(float)}
     return x, weights[tracks]
 
@@ -196,7 +192,7 @@ def imu_rows(model) -> tuple[np.ndarray, np.ndarray]:
 
     The IMU's point p (``spec.imu.xyz``) moves by [theta p_z, -phi p_z, z + phi p_y - theta p_x] (small roll phi
     about +x, pitch theta about +y, heave z); its z axis u (``spec.imu.rpy``) reads the acceleration along u, and
-    gravity tilted by the body: g (u_y phi - u_x theta). A planar model's pitch is nose up, about -y.
+    gravity tilted by the body: g (u_y phi - u_x theta).
     """
     spec = model.spec
     coordinates = list(model.coordinates)
@@ -208,7 +204,7 @@ def imu_rows(model) -> tuple[np.ndarray, np.ndarray]:
         return e
 
     heave, roll = row("heave"), row("roll")
-    pitch = row("pitch") * (1.0 if spec.spatial else -1.0)
+    pitch = row("pitch")
     px, py, pz = spec.imu.xyz
     u = spec.imu.rotation[:, 2]
     displacement = u[0] * pz * pitch - u[1] * pz * roll + u[2] * (heave + py * roll - px * pitch)
@@ -222,7 +218,7 @@ def roll_rows(model) -> np.ndarray:
     rotation = np.zeros((3, len(coordinates)))  # the body's small rotation vector per coordinate
     for axis, name in ((0, "roll"), (1, "pitch")):
         if name in coordinates:
-            rotation[axis, coordinates.index(name)] = 1.0 if (model.spec.spatial or name == "roll") else -1.0
+            rotation[axis, coordinates.index(name)] = 1.0
     return model.spec.imu.rotation[:, 0] @ rotation
 
 
@@ -402,7 +398,7 @@ def estimate_road(model, stretches, fs: float, settings: EstimateSettings = Esti
             loo = np.array(estimates)
             spread = math.sqrt((k - 1) / k * ((loo - loo.mean()) ** 2).sum())
             alpha_ci = (max(alpha - 1.96 * spread, 0.0), alpha + 1.96 * spread)
-    rho, rho_ci = (spec.vehicle.track_correlation if spec.spatial else 1.0), None
+    rho, rho_ci = spec.vehicle.track_correlation, None
     if settings.fit_track_correlation:
         variance, rho, rho_ci = _fit_track_correlation(model, parts, fs, alpha, settings.overlap)
     else:
@@ -444,24 +440,18 @@ def _fit_track_correlation(model, parts, fs: float, alpha: float, overlap: float
 
 
 def base_intensities(spec) -> dict[str, float]:
-    """A non-wheeled model's base acceleration intensities by axis (BASE_AXES; a planar model's x, z, pitch)."""
-    if spec.spatial:
-        return dict(zip(BASE_AXES, spec.intensities))
-    return dict(zip(("x", "z", "pitch"), spec.base_excitation.intensities))
+    """A non-wheeled model's base acceleration intensities by axis (BASE_AXES)."""
+    return dict(zip(BASE_AXES, as_chain(spec).intensities))
 
 
 def with_base_intensities(spec, intensity) -> object:
     """A non-wheeled ``spec`` with the base acceleration intensities of ``intensity`` (BASE_AXES keys; an axis not
-    given keeps the spec's, a negative one is 0). A planar model has x, z and pitch only."""
+    given keeps the spec's, a negative one is 0)."""
     def value(axis: str, own: float) -> float:
         return max(float(intensity.get(axis, own)), 0.0)
 
-    if spec.spatial:
-        return replace(spec, intensities=tuple(value(axis, q) for axis, q in zip(BASE_AXES, spec.intensities)))
-    be = spec.base_excitation
-    return replace(spec, base_excitation=replace(be, intensity_x=value("x", be.intensity_x),
-                                                 intensity_z=value("z", be.intensity_z),
-                                                 intensity_pitch=value("pitch", be.intensity_pitch)))
+    spec = as_chain(spec)
+    return replace(spec, intensities=tuple(value(axis, q) for axis, q in zip(BASE_AXES, spec.intensities)))
 
 
 def _differenced_rate_response(freqs: np.ndarray, fs: float, aliases: int = 4) -> np.ndarray:

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import kernels
+from mobman_ros.core import kernels
 from .builder import LinearModel
-from ..dynamics.linalg import expm
-from ..dynamics.excitation import road_noise_intensity
+from mobman_ros.core.dynamics.linalg import expm
+from mobman_ros.core.dynamics.excitation import road_noise_intensity
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,10 @@
-"""The estimator's computation for spatial (URDF chain) models: poses, covariances, one estimate per joint state.
+"""The estimator's computation: poses, covariances, one estimate per joint state.
 
 :class:`~mobman_ros.estimator.online.TipVarianceEstimator` handles the
-inputs (ranges, stamps, odometry, accounting) for every model; for a
-spatial model it hands the pose, speed and acceleration of each accepted
-joint state to :class:`SpatialCore`, which answers with a
-:class:`SpatialEstimate`: the stationary solution at the pose and speed, or
-the transient propagator stepped from the last joint state.
+inputs (ranges, stamps, odometry, accounting); it hands the pose, speed and
+acceleration of each accepted joint state to :class:`EstimateCore`, which
+answers with an :class:`Estimate`: the stationary solution at the pose and
+speed, or the transient propagator stepped from the last joint state.
 """
 
 from __future__ import annotations
@@ -26,16 +25,17 @@ from .pose import major_and_mean, pose_moved
 
 
 @dataclass(slots=True)
-class SpatialEstimate:
-    """One output for a spatial model, for the joint state stamped ``stamp``; read-only by convention.
+class Estimate:
+    """One output of the estimator, for the joint state stamped ``stamp``; read-only by convention.
 
     Frames: the vehicle frame (x forward, y left, z up, origin at the body's CG) of a wheeled model, the
-    chain root's of a shaken base, shifted by the estimator's ``origin``.
+    chain root's of a shaken base, shifted by the estimator's ``origin``. A planar model's chain lies in the x-z
+    plane: its y, rot x and rot z rows and columns are zero (MODEL.md section 2).
 
     Attributes
     ----------
     stamp : s.
-    theta : (n,) URDF joint positions, rad.
+    theta : (n,) joint positions, rad (the JointState's).
     speed, accel : m/s and m/s^2 used.
     regime : "at rest", "stationary", "accelerating".
     nominal_tip : (4, 4) the undeflected tip frame.
@@ -64,8 +64,6 @@ class SpatialEstimate:
     joint_positions: np.ndarray
     update_seconds: float
 
-    spatial = True
-
     @property
     def tip_position(self) -> np.ndarray:
         """(3,) nominal tip plus mean deflection, m."""
@@ -85,8 +83,9 @@ class SpatialEstimate:
         """(3, 3) of the tip's linear velocity, m^2/s^2."""
         return self.twist_covariance[:3, :3]
 
-    def scaled(self, ratio: float) -> "SpatialEstimate":
-        """This estimate for an excitation ``ratio`` times the model's (see :meth:`Estimate.scaled`)."""
+    def scaled(self, ratio: float) -> "Estimate":
+        """This estimate for an excitation ``ratio`` times the model's: every covariance scales with it (they are
+        linear in the excitation's intensity), the mean deflection does not."""
         return replace(self, pose_covariance=self.pose_covariance * ratio,
                        twist_covariance=self.twist_covariance * ratio,
                        pose_covariance_body=self.pose_covariance_body * ratio,
@@ -108,7 +107,7 @@ class SpatialEstimate:
 
 
 @dataclass(frozen=True)
-class _SpatialPose:
+class _Pose:
     angles: list[float]
     array: np.ndarray
     model: SpatialLinearModel
@@ -116,15 +115,15 @@ class _SpatialPose:
     joint_positions: np.ndarray
 
 
-class SpatialCore:
-    """Pose, stationary solution and transient propagation of one spatial model (no input handling)."""
+class EstimateCore:
+    """Pose, stationary solution and transient propagation of one chain model (no input handling)."""
 
     def __init__(self, spec, origin=(0.0, 0.0, 0.0), pose_tolerance: float = 1e-4, stationary: bool = False) -> None:
         self.spec = spec
         self._origin = np.asarray(origin, dtype=float)
         self._tolerance = pose_tolerance
         self._stationary_mode = stationary
-        self._pose: _SpatialPose | None = None
+        self._pose: _Pose | None = None
         self._prop: SpatialTransientPropagator | None = None
         self._last_speed = 0.0
         self._stationary: _Stationary | None = None
@@ -135,7 +134,7 @@ class SpatialCore:
         modes are refined from the first's."""
         n = self.spec.n_links
         for speed in (0.0, 1.0):
-            core = SpatialCore(self.spec, stationary=self._stationary_mode)
+            core = EstimateCore(self.spec, stationary=self._stationary_mode)
             for stamp, gap in ((0.0, None), (0.01, 0.01)):
                 core.update(stamp, gap, [0.1 * stamp] * n, speed + stamp, 0.5, 0.01, "warm-up",
                             time.perf_counter()).is_valid()
@@ -148,7 +147,7 @@ class SpatialCore:
     def propagating(self) -> bool:
         return self._prop is not None
 
-    def _pose_in_use(self, theta: list[float]) -> _SpatialPose:
+    def _pose_in_use(self, theta: list[float]) -> _Pose:
         pose = self._pose
         if pose is not None and not pose_moved(theta, pose.angles, self._tolerance):
             return pose
@@ -156,11 +155,11 @@ class SpatialCore:
         model = build_spatial_model(self.spec, arr, near=None if pose is None else pose.model)
         tip = model.tip_pose.copy()
         tip[:3, 3] += self._origin
-        pose = self._pose = _SpatialPose(theta, arr, model, tip, model.joint_positions + self._origin)
+        pose = self._pose = _Pose(theta, arr, model, tip, model.joint_positions + self._origin)
         return pose
 
     def update(self, stamp: float, gap: float | None, theta: list[float], speed: float, accel: float,
-               max_step: float, regime: str, t0: float) -> SpatialEstimate:
+               max_step: float, regime: str, t0: float) -> Estimate:
         """The estimate at ``stamp``; ``gap`` s since the last one answered (None: initialise)."""
         pose = self._pose_in_use(theta)
         model = pose.model
@@ -184,7 +183,7 @@ class SpatialCore:
             mean_q = self._prop.mean[:model.n_free]
             mean, body_mean = model.tip_jacobian @ mean_q, model.tip_jacobian_body[:3] @ mean_q
         self._last_speed = speed
-        return SpatialEstimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, mean, cov.tip_pose_covariance,
+        return Estimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, mean, cov.tip_pose_covariance,
                                cov.tip_twist_covariance, cov.tip_pose_covariance_body, body_mean, principal,
                                pose.joint_positions, time.perf_counter() - t0)
 

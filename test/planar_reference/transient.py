@@ -25,15 +25,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import kernels
+from mobman_ros.core import kernels
 from .builder import LinearModel, build_linear_model, normalize_theta
 from .covariance import (CovarianceResult, TipMoments, rest_state_covariance,
                          result_from_state_covariance, stationary_covariance, tip_moments)
-from ..dynamics.delay import DelayLine, checked_step, compose_steps, delay_pieces, split_step
-from ..dynamics.excitation import REST_SPEED, modulation_squared_terms
-from ..dynamics.modes import DenseDynamics, mechanical_rate
-from ..dynamics.linalg import discretize_input, van_loan, van_loan_with_input
-from ..model.spec import ModelSpec
+from mobman_ros.core.dynamics.delay import DelayLine, checked_step, compose_steps, delay_pieces, split_step
+from mobman_ros.core.dynamics.excitation import REST_SPEED, modulation_squared_terms
+from mobman_ros.core.dynamics.modes import DenseDynamics, mechanical_rate
+from mobman_ros.core.dynamics.linalg import discretize_input, van_loan, van_loan_with_input
+from mobman_ros.core.model.spec import ModelSpec
 from .statespace import StateSpace, build_state_space, leading_order, noise_intensity
 
 

@@ -18,9 +18,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from .. import kernels
-from ..errors import ModelSpecError, SingularMassMatrixError
-from ..model.spec import ModelSpec
+from mobman_ros.core import kernels
+from mobman_ros.core.errors import ModelSpecError, SingularMassMatrixError
+from mobman_ros.core.model.spec import ModelSpec
 
 # Indices of the prescribed/base coordinates in the full coordinate vector.
 BX, BZ, BTH = 0, 1, 2
