@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""Benchmark of the numerical core; prints numbers, asserts nothing.
+"""Benchmark of the numerical core on a planar model (its chain model); prints numbers, asserts nothing.
 
-* one full update (new pose and speed -> tip principal variance), quarter
+* one full update (new pose and speed -> tip principal variances), quarter
   car two-link, median and p99 over repeated calls, stationary and transient;
 * a 361 x 361 pose sweep, vectorised, next to a straightforward per-pose
   scipy loop measured in the same run (on a subset, extrapolated);
@@ -19,13 +19,14 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg
 
-from mobman_ros.core.model.spec import load_model, parse_model
-from planar_reference.builder import build_linear_model
-from planar_reference.covariance import stationary_covariance
-from planar_reference.statespace import build_state_space
-from mobman_ros.core.dynamics.principal import principal_axes
+from mobman_ros.blas import one_blas_thread
 from mobman_ros.core.analysis.sweep import sweep_poses
-from planar_reference.transient import TransientPropagator
+from mobman_ros.core.dynamics.principal import principal_axes_3d
+from mobman_ros.core.dynamics.spatial import (build_spatial_model, spatial_state_space, spatial_stationary_covariance,
+                                              undelayed_intensity)
+from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagator
+from mobman_ros.core.model.robot import as_chain, load_any_model
+from mobman_ros.core.model.spec import parse_model
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -41,44 +42,43 @@ def timeit(fn, n):
 
 def scipy_loop_update(spec, theta, speed):
     """The straightforward way: build, scipy Lyapunov, project, numpy eigh."""
-    m = build_linear_model(spec, theta)
-    ss = build_state_space(m, speed)
-    B = ss.noise_inputs[0]
-    q = 2 * spec.road.alpha * spec.road.variance * abs(speed)
-    P = scipy.linalg.solve_continuous_lyapunov(ss.A[0], -q * B @ B.T)
+    m = build_spatial_model(spec, theta)
+    ss = spatial_state_space(m, speed)
+    P = scipy.linalg.solve_continuous_lyapunov(ss.A, -undelayed_intensity(spec, ss, speed))  # (one corner)
     f = m.n_free
-    J = m.tip_jacobian[0, :2]
+    J = m.tip_jacobian[:3]
     return np.linalg.eigvalsh(J @ P[:f, :f] @ J.T)[-1]
 
 
 def chain(n):
     links = [dict(name=f"j{i}", length=0.5, mass=3.0, com=0.25, inertia=0.06, stiffness=3000.0, damping=6.0)
              for i in range(n)]
-    return parse_model(dict(model="quarter_car", links=links, body={"mass": 40.0},
-                            suspensions=[{"stiffness": 8000.0, "damping": 300.0}],
-                            road={"type": "exponential", "variance": 1e-4, "alpha": 0.45}))
+    return as_chain(parse_model(dict(model="quarter_car", links=links, body={"mass": 40.0},
+                                     suspensions=[{"stiffness": 8000.0, "damping": 300.0}],
+                                     road={"type": "exponential", "variance": 1e-4, "alpha": 0.45})))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and a smaller sweep")
     args = parser.parse_args()
+    one_blas_thread()  # as the commands and nodes run (mobman_ros.blas)
     reps = 300 if args.quick else 3000
-    spec = load_model(CONFIG / "quarter_car_two_link.yaml")
+    spec = load_any_model(CONFIG / "quarter_car_two_link.yaml")
     rng = np.random.default_rng(0)
     poses = rng.uniform(-np.pi, np.pi, (reps, 2))
     speeds = rng.uniform(1.0, 8.0, reps)
 
     def update(i):
-        cov = stationary_covariance(build_linear_model(spec, poses[i]), speeds[i])
-        return principal_axes(cov.tip_covariance).variances
+        cov = spatial_stationary_covariance(spec, poses[i], speeds[i])
+        return principal_axes_3d(cov.tip_covariance).variances
 
-    prop = TransientPropagator(spec)
+    prop = SpatialTransientPropagator(spec)
     prop.initialize(poses[0], 2.0)
 
     def transient_update(i):
         prop.step(0.002, poses[i], speeds[i], 0.5)
-        return prop.result().principal.variances
+        return principal_axes_3d(prop.result().tip_covariance).variances
 
     print("quarter car, two links: one update (new pose and speed -> tip principal variance)")
     for label, fn in (("stationary (this package)", update), ("stationary, per-pose scipy loop",
@@ -107,10 +107,12 @@ def main() -> None:
     for n in range(1, 8):
         s = chain(n)
         th = rng.uniform(-1, 1, (reps, n))
-        med, _ = timeit(lambda i: stationary_covariance(build_linear_model(s, th[i]), 3.0).principal, reps // 3)
-        p = TransientPropagator(s)
+        med, _ = timeit(lambda i: principal_axes_3d(spatial_stationary_covariance(s, th[i], 3.0).tip_covariance),
+                        reps // 3)
+        p = SpatialTransientPropagator(s)
         p.initialize(th[0], 3.0)
-        med_t, _ = timeit(lambda i: (p.step(0.002, th[i], 3.0), p.result().principal), reps // 3)
+        med_t, _ = timeit(lambda i: (p.step(0.002, th[i], 3.0), principal_axes_3d(p.result().tip_covariance)),
+                          reps // 3)
         print(f"  {n} link(s): state size {2 * (n + 1) + 1:2d}   stationary {med:8.1f} us   transient {med_t:8.1f} us")
 
 

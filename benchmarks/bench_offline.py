@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 
 from mobman_ros.core.model.spec import load_model
-from mobman_ros.messages import ESTIMATE_ROW
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
 
@@ -76,7 +75,7 @@ def main() -> None:
 
 
 def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, seconds: float) -> None:
-    """The hand-written bag I/O (bag/reader.py's chunk reader, bag/cdr.py's codecs) against
+    """The hand-written bag I/O (bag/reader.py's chunk reader, bag/cdr.py's decoders) against
     the libraries doing the same work on the same files, and what each would make of the whole command
     (jobs 1, transient: its time less the hand-written part's, plus the library's)."""
     from mcap.reader import make_reader
@@ -110,34 +109,8 @@ def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, 
             for schema, _, message in make_reader(f).iter_messages(topics=inputs):
                 store.deserialize_cdr(message.data, schema.name)
 
-    with BagReader(outputs) as reader:
-        written = [(raw.topic, raw.msgtype, raw.log_time_ns, raw.data, raw.schema) for raw in reader.messages()]
-    per_estimate = [m for m in written if m[0] in ("/tip_variance/pose", "/tip_variance/velocity",
-                                                   "/tip_variance/principal")]
-
-    from mobman_ros.messages import pose_payload, twist_payload, vector3_payload
-
-    decoded = [store.deserialize_cdr(m[3], m[1]) for m in per_estimate]
-
-    def encode_rosbags():  # the same messages built as rosbags objects and serialised by rosbags
-        for pose, twist, principal in zip(decoded[0::3], decoded[1::3], decoded[2::3]):
-            stamp = (pose.header.stamp.sec, pose.header.stamp.nanosec)
-            p, q = pose.pose.pose.position, pose.pose.pose.orientation
-            pose_payload(stamp, "base_footprint", (p.x, p.y, p.z), (q.x, q.y, q.z, q.w), pose.pose.covariance)
-            twist_payload(stamp, "base_footprint", twist.twist.covariance)
-            v = principal.vector
-            vector3_payload(stamp, "base_footprint", (v.x, v.y, v.z))
-
-    def encode_ours():  # the same number of messages, a batch of 256 estimates at a time as mobman-process does
-        from mobman_ros.messages import estimate_payloads
-
-        rows = np.zeros((256, ESTIMATE_ROW))
-        for _ in range(0, len(per_estimate) // 3, 256):
-            estimate_payloads(rows, "base_footprint")
-
     parts = [("read and decode the inputs", read_ours, [("mcap + mcap-ros2", read_mcap_ros2),
-                                                        ("mcap + rosbags", read_mcap_rosbags)]),
-             ("encode the planar per-estimate messages (CDR)", encode_ours, [("rosbags", encode_rosbags)])]
+                                                        ("mcap + rosbags", read_mcap_rosbags)])]
     print(f"hand-written bag I/O against the libraries, the same files (whole command, jobs 1, transient: "
           f"{command_seconds:.2f} s = {seconds / command_seconds:.0f}x real time):")
     for what, ours, libraries in parts:

@@ -1,14 +1,10 @@
-"""Hand-written CDR for the hot path of a bag: decoders of the inputs, a batch encoder of the outputs.
+"""Hand-written CDR decoders for the hot path of a bag: what is read per joint state.
 
-* The decoders of what is read per joint state (JointState, the odometry's
-  speed, an acceleration) read only the fields the estimator uses, where a
-  generic decoder builds the whole message.
-* :func:`stamped_doubles_batch` writes a batch of messages that are a header
-  and float64 fields (the planar pose, velocity and principal) as arrays.
-
-Everything else goes through rosbags (:mod:`.encode`). Each part stays for
-its measured gain of the whole ``mobman-process`` (the README's table,
-``benchmarks/bench_offline.py``); tests check them against rclpy's
+The decoders of the JointState, the odometry's speed and an acceleration
+read only the fields the estimator uses, where a generic decoder builds the
+whole message. Everything else goes through rosbags (:mod:`.encode`). They
+stay for their measured gain of the whole ``mobman-process``
+(``benchmarks/bench_offline.py``); tests check them against rclpy's
 serialiser and rosbags.
 
 CDR as ROS 2 uses it: a 4-byte encapsulation header (``00 01 00 00`` for
@@ -22,7 +18,6 @@ from __future__ import annotations
 import struct
 from typing import Any, Callable, NamedTuple
 
-import numpy as np
 
 from .errors import BagError
 
@@ -57,39 +52,6 @@ class ScalarSample(NamedTuple):
 
     stamp: float  # s
     value: float
-
-
-def stamped_doubles_batch(sec: np.ndarray, nanosec: np.ndarray, frame_id: str, values: np.ndarray) -> list[bytes]:
-    """Messages made of a std_msgs/Header and then float64 fields, one per row of ``values``.
-
-    PoseWithCovarianceStamped is 43 doubles (position, orientation,
-    covariance), TwistWithCovarianceStamped 42, Vector3Stamped 3: ``values``
-    is (n, that many). One header is laid out for the batch and copied into
-    every row; the stamps and the values are written over it as arrays.
-    (Faster than building and serialising rosbags messages; the gain: docs/performance.md.)
-
-    Raises
-    ------
-    CdrError
-        If a stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec).
-    """
-    values = np.ascontiguousarray(values, dtype="<f8")
-    n, k = values.shape
-    sec, nanosec = np.asarray(sec), np.asarray(nanosec)
-    if n and (sec.min() < -2 ** 31 or sec.max() >= 2 ** 31 or nanosec.min() < 0 or nanosec.max() >= 2 ** 32):
-        raise CdrError("a stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec)")
-    frame = frame_id.encode()
-    # encapsulation, stamp (bytes 4-12), the frame_id string, zeros to the 8-byte alignment of the doubles
-    head = CDR_LE + bytes(8) + _U32.pack(len(frame) + 1) + frame + b"\0"
-    head += bytes(-(len(head) - 4) % 8)
-    size = len(head) + 8 * k
-    buf = np.empty((n, size), dtype=np.uint8)
-    buf[:, :len(head)] = np.frombuffer(head, dtype=np.uint8)
-    buf[:, 4:8] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
-    buf[:, 8:12] = nanosec.astype("<u4").view(np.uint8).reshape(n, 4)
-    buf[:, len(head):] = values.view(np.uint8).reshape(n, 8 * k)
-    data = buf.tobytes()
-    return [data[i:i + size] for i in range(0, n * size, size)]
 
 
 def _check_encapsulation(data: bytes) -> None:

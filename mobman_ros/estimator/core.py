@@ -16,10 +16,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.dynamics.linalg import semidefinite
-from ..core.dynamics.principal import SpatialPrincipalAxes, principal_axes_3d
-from ..core.dynamics.spatial import (SpatialCovariance, SpatialLinearModel, build_spatial_model, spatial_mean_deflection,
-                            spatial_stationary_covariance)
+from ..core import kernels
+from ..core.dynamics.principal import SpatialPrincipalAxes
+from ..core.dynamics.spatial import (SpatialLinearModel, build_spatial_model, spatial_mean_deflection,
+                                     stationary_state_covariance)
+from ..core.kernels import moments as M
 from ..core.dynamics.spatial_transient import SpatialTransientPropagator
 from .pose import major_and_mean, pose_moved
 
@@ -32,6 +33,9 @@ class Estimate:
     chain root's of a shaken base, shifted by the estimator's ``origin``. A planar model's chain lies in the x-z
     plane: its y, rot x and rot z rows and columns are zero (MODEL.md section 2).
 
+    The tip's moments stay in the one flat vector the compiled projection writes (``moments``, the layout of
+    :mod:`mobman_ros.core.kernels.moments`); the properties read it.
+
     Attributes
     ----------
     stamp : s.
@@ -39,14 +43,15 @@ class Estimate:
     speed, accel : m/s and m/s^2 used.
     regime : "at rest", "stationary", "accelerating".
     nominal_tip : (4, 4) the undeflected tip frame.
+    moments : (TIP_MOMENTS_SIZE,) the tip's covariances, mean deflection and principal axes.
+    joint_positions : (n + 1, 3) joint origins and the tip.
+    update_seconds : wall time of the update.
     mean : (6,) mean tip [displacement m; rotation rad] deflection.
     pose_covariance : (6, 6) of [x, y, z, rot x, rot y, rot z] (ROS order), level measure.
     twist_covariance : (6, 6) of the tip's [linear; angular] velocity.
     pose_covariance_body : (6, 6) relative to the vehicle body.
     body_mean : (3,) mean tip displacement relative to the vehicle body, m.
     principal : principal variances (major, middle, minor) and axes of the position block.
-    joint_positions : (n + 1, 3) joint origins and the tip.
-    update_seconds : wall time of the update.
     """
 
     stamp: float
@@ -55,23 +60,42 @@ class Estimate:
     accel: float
     regime: str
     nominal_tip: np.ndarray
-    mean: np.ndarray
-    pose_covariance: np.ndarray
-    twist_covariance: np.ndarray
-    pose_covariance_body: np.ndarray
-    body_mean: np.ndarray
-    principal: SpatialPrincipalAxes
+    moments: np.ndarray
     joint_positions: np.ndarray
     update_seconds: float
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.moments[M.MEAN:M.MEAN + 6]
+
+    @property
+    def body_mean(self) -> np.ndarray:
+        return self.moments[M.BODY_MEAN:M.BODY_MEAN + 3]
+
+    @property
+    def pose_covariance(self) -> np.ndarray:
+        return self.moments[M.POSE:M.POSE + 36].reshape(6, 6)
+
+    @property
+    def twist_covariance(self) -> np.ndarray:
+        return self.moments[M.TWIST:M.TWIST + 36].reshape(6, 6)
+
+    @property
+    def pose_covariance_body(self) -> np.ndarray:
+        return self.moments[M.POSE_BODY:M.POSE_BODY + 36].reshape(6, 6)
+
+    @property
+    def principal(self) -> SpatialPrincipalAxes:
+        return SpatialPrincipalAxes(self.principal_variances, self.moments[M.AXES:M.AXES + 9].reshape(3, 3))
+
+    @property
+    def principal_variances(self) -> np.ndarray:
+        return self.moments[M.VARIANCES:M.VARIANCES + 3]
 
     @property
     def tip_position(self) -> np.ndarray:
         """(3,) nominal tip plus mean deflection, m."""
         return self.nominal_tip[:3, 3] + self.mean[:3]
-
-    @property
-    def principal_variances(self) -> np.ndarray:
-        return self.principal.variances
 
     @property
     def tip_covariance(self) -> np.ndarray:
@@ -86,24 +110,24 @@ class Estimate:
     def scaled(self, ratio: float) -> "Estimate":
         """This estimate for an excitation ``ratio`` times the model's: every covariance scales with it (they are
         linear in the excitation's intensity), the mean deflection does not."""
-        return replace(self, pose_covariance=self.pose_covariance * ratio,
-                       twist_covariance=self.twist_covariance * ratio,
-                       pose_covariance_body=self.pose_covariance_body * ratio,
-                       principal=SpatialPrincipalAxes(self.principal.variances * ratio, self.principal.axes))
+        moments = self.moments.copy()
+        for start, size in ((M.POSE, 36), (M.TWIST, 36), (M.POSE_BODY, 36), (M.VARIANCES, 3)):
+            moments[start:start + size] *= ratio
+        return replace(self, moments=moments)
 
     def deflection(self, measure: str) -> tuple[float, float]:
         """(sigma_major, |mean|) of the tip position in ``measure`` (core.analysis.decisions.MEASURES): m, or m/s and 0
         for the velocity."""
         if measure == "level":
-            return math.sqrt(float(self.principal.variances[0])), float(np.linalg.norm(self.mean[:3]))
+            return math.sqrt(float(self.moments[M.VARIANCES])), float(np.linalg.norm(self.mean[:3]))
         if measure == "velocity":
             return major_and_mean(self.twist_covariance[:3, :3], None)
         return major_and_mean(self.pose_covariance_body[:3, :3], self.body_mean)
 
     def is_valid(self) -> bool:
-        """Finite, every covariance positive semi-definite to rounding (a margin of 1e-9 of its largest variance)."""
-        # (together: both are projections of one state covariance and round at its scale)
-        return semidefinite(self.pose_covariance, self.twist_covariance) and bool(np.isfinite(self.mean).all())
+        """Finite, the pose and twist covariances positive semi-definite to rounding (a margin of
+        ``SEMIDEFINITE_MARGIN`` of their largest variance)."""
+        return self.moments[M.VALID] == 1.0
 
 
 @dataclass(frozen=True)
@@ -167,8 +191,9 @@ class EstimateCore:
             last = self._stationary
             if last is None or last.model is not model or last.speed != speed:
                 last = self._stationary = _stationary(self.spec, model, speed)
-            cov, principal = last.covariance, last.principal
-            mean, body_mean = last.unit_mean * accel, last.unit_body_mean * accel
+            moments = last.moments.copy()
+            moments[M.MEAN:M.MEAN + 6] = last.unit_mean * accel
+            moments[M.BODY_MEAN:M.BODY_MEAN + 3] = last.unit_body_mean * accel
         else:
             if self._prop is None or gap is None:
                 self._prop = SpatialTransientPropagator(self.spec)
@@ -178,30 +203,27 @@ class EstimateCore:
                 n_sub = 1 if gap <= max_step else math.ceil(gap / max_step - 1e-9)
                 for _ in range(n_sub):
                     self._prop.step(gap / n_sub, pose.array, step_speed, accel, model=model)
-            cov = self._prop.result()
-            principal = principal_axes_3d(cov.tip_pose_covariance[:3, :3])
-            mean_q = self._prop.mean[:model.n_free]
-            mean, body_mean = model.tip_jacobian @ mean_q, model.tip_jacobian_body[:3] @ mean_q
+            moments = np.empty(M.TIP_MOMENTS_SIZE)
+            kernels.tip_moments(self._prop.P, self._prop.mean, model.tip_jacobian, model.tip_jacobian_body, moments)
         self._last_speed = speed
-        return Estimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, mean, cov.tip_pose_covariance,
-                               cov.tip_twist_covariance, cov.tip_pose_covariance_body, body_mean, principal,
-                               pose.joint_positions, time.perf_counter() - t0)
+        return Estimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, moments, pose.joint_positions,
+                        time.perf_counter() - t0)
 
 
 class _Stationary(NamedTuple):
     """The last stationary solution and what follows from it alone: an arm at rest at a steady speed asks for it
-    again and again (its gain on the held arm's update: docs/performance.md)."""
+    again and again."""
 
     model: SpatialLinearModel
     speed: float
-    covariance: SpatialCovariance
-    principal: SpatialPrincipalAxes
+    moments: np.ndarray  # the tip's moments at zero acceleration
     unit_mean: np.ndarray  # (6,) the mean tip deflection per m/s^2 of forward acceleration (linear in it)
     unit_body_mean: np.ndarray  # (3,) the same relative to the body
 
 
 def _stationary(spec, model: SpatialLinearModel, speed: float) -> _Stationary:
-    cov = spatial_stationary_covariance(spec, model.theta, speed, model=model)
+    P = stationary_state_covariance(model, speed)
+    moments = np.empty(M.TIP_MOMENTS_SIZE)
+    kernels.tip_moments(P, np.zeros(P.shape[0]), model.tip_jacobian, model.tip_jacobian_body, moments)
     unit = spatial_mean_deflection(model, 1.0) if spec.wheeled else np.zeros(model.n_free)
-    return _Stationary(model, speed, cov, principal_axes_3d(cov.tip_pose_covariance[:3, :3]), model.tip_jacobian @ unit,
-                       model.tip_jacobian_body[:3] @ unit)
+    return _Stationary(model, speed, moments, model.tip_jacobian @ unit, model.tip_jacobian_body[:3] @ unit)

@@ -1,4 +1,4 @@
-"""Hand-written CDR (the input decoders, the batch encoder): against rclpy's serialiser and rosbags."""
+"""Hand-written CDR (the input decoders): against rclpy's serialiser and rosbags."""
 
 import math
 import struct
@@ -9,46 +9,6 @@ import pytest
 from mobman_ros.bag.cdr import CdrError, decode_accel_x, decode_joint_state, decode_odometry_speed
 
 RNG = np.random.default_rng(11)
-
-
-@pytest.mark.parametrize("frame", ["", "a", "ab", "odom", "base_footprint", "tip_frame_7", "1234567"])
-def test_batch_encoder_matches_rosbags_and_rclpy(frame):
-    # rows of header + doubles, for every alignment pad of the frame id: the bytes rosbags serialises for the
-    # same messages, and what rclpy's deserialiser reads back
-    from geometry_msgs.msg import PoseWithCovarianceStamped
-    from rclpy.serialization import deserialize_message
-
-    from mobman_ros.bag.cdr import stamped_doubles_batch
-    from mobman_ros.bag.encode import serialize, typestore
-
-    T = typestore().types
-    n = 5
-    sec = RNG.integers(-2 ** 31, 2 ** 31, n)
-    nanosec = RNG.integers(0, 10 ** 9, n)
-    values = RNG.standard_normal((n, 43))
-    values[0, :] = -0.0
-    poses = stamped_doubles_batch(sec, nanosec, frame, values)
-    twists = stamped_doubles_batch(sec, nanosec, frame, values[:, :42])
-    vectors = stamped_doubles_batch(sec, nanosec, frame, values[:, :3])
-    for i in range(n):
-        header = T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](int(sec[i]), int(nanosec[i])), frame)
-        v = values[i]
-        point, vector = T["geometry_msgs/msg/Point"](*v[:3]), T["geometry_msgs/msg/Vector3"]
-        pose = T["geometry_msgs/msg/Pose"](point, T["geometry_msgs/msg/Quaternion"](*v[3:7]))
-        assert poses[i] == serialize(T["geometry_msgs/msg/PoseWithCovarianceStamped"](
-            header, T["geometry_msgs/msg/PoseWithCovariance"](pose, v[7:43].copy())))
-        twist = T["geometry_msgs/msg/Twist"](vector(*v[:3]), vector(*v[3:6]))
-        assert twists[i] == serialize(T["geometry_msgs/msg/TwistWithCovarianceStamped"](
-            header, T["geometry_msgs/msg/TwistWithCovariance"](twist, v[6:42].copy())))
-        assert vectors[i] == serialize(T["geometry_msgs/msg/Vector3Stamped"](header, vector(*v[:3])))
-        ros = deserialize_message(poses[i], PoseWithCovarianceStamped)
-        assert (ros.header.stamp.sec, ros.header.stamp.nanosec, ros.header.frame_id) == (sec[i], nanosec[i], frame)
-        assert list(ros.pose.covariance) == v[7:43].tolist()
-    assert stamped_doubles_batch(sec[:0], nanosec[:0], frame, values[:0]) == []
-    with pytest.raises(CdrError, match="stamp"):
-        stamped_doubles_batch(np.array([2 ** 31]), np.array([0]), frame, values[:1])
-    with pytest.raises(CdrError, match="stamp"):
-        stamped_doubles_batch(np.array([0]), np.array([-1]), frame, values[:1])
 
 
 def test_joint_state_names_follow_every_change():

@@ -6,8 +6,9 @@ import numpy as np
 import scipy.linalg
 from scipy import integrate
 
-from mobman_ros.core.dynamics.linalg import (discretize_input, solve_lyapunov_batched, van_loan, van_loan_cross,
+from mobman_ros.core.dynamics.linalg import (discretize_input, van_loan, van_loan_cross,
                                     van_loan_with_input)
+from planar_reference.kernels import solve_lyapunov_batched  # the direct solve (kernels.lyapunov) as a batch
 from reference import lyapunov_loop
 
 RNG = np.random.default_rng(3)

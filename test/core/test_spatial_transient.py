@@ -176,16 +176,20 @@ def test_modes_too_ill_conditioned_for_the_state_step_densely(tmp_path, monkeypa
     np.testing.assert_array_equal(refined.P, fresh.P)  # the same state matrices stepped densely: the same bits
 
 @pytest.mark.parametrize("kind", ["full car", "shaken base"])
-def test_the_state_at_a_speed_equals_its_parts(tmp_path, kind):
+def test_the_state_at_a_speed_equals_its_parts(tmp_path, kind, monkeypatch):
     """One compiled pass (state_at_speed): the state space equals spatial_state_space's; the modes it refines from
     the last pose's reconstruct the state matrix and have numpy's eigenvalues; the felt rate is the one from
     numpy's modes (core.dynamics.modes.mechanical_rate); where the refinement cannot converge (a seed from a pose far
     away), the model's modes are LAPACK's afresh. The model built in the same pass (state_at_pose) is the same;
-    a batch and a pose that is not finite are refused."""
+    a batch and a pose that is not finite are refused. (The shaken base's six states would be stepped by one
+    exponential, test_small_states: here its modes are asked for.)"""
+    from mobman_ros.core.dynamics import spatial as spatial_module
     from mobman_ros.core.dynamics.modes import ModalDynamics, mechanical_modes, mechanical_rate
     from mobman_ros.core.errors import ModelSpecError
     from mobman_ros.core.dynamics.spatial import build_spatial_model, spatial_state_space, state_at_pose, state_at_speed
     from mobman_ros.core.model.robot import parse_spatial_model
+
+    monkeypatch.setattr(spatial_module, "DIRECT_STATES", 0)
 
     if kind == "full car":
         spec, theta, speed = full_car(tmp_path), np.asarray(SPATIAL_THETA), 1.3

@@ -18,7 +18,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from mobman_ros.core import kernels
+from . import kernels
 from mobman_ros.core.errors import ModelSpecError, SingularMassMatrixError
 from mobman_ros.core.model.spec import ModelSpec
 

@@ -13,12 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mobman_ros.core import kernels
-from mobman_ros.core.kernels.moments import ANGLE, COVARIANCE, FINITE, MAJOR, MEAN, MINOR, VELOCITY_COVARIANCE
+from . import kernels
+from .kernels import ANGLE, COVARIANCE, FINITE, MAJOR, MEAN, MINOR, VELOCITY_COVARIANCE
 from .builder import LinearModel
 from mobman_ros.core.errors import ModelSpecError, NoStationaryCovarianceError, NumericalError
 from mobman_ros.core.dynamics.excitation import REST_SPEED
-from mobman_ros.core.dynamics.linalg import SINGULAR_LYAPUNOV, check_hurwitz, damping_is_definite, solve_lyapunov_batched
+from mobman_ros.core.dynamics.linalg import SINGULAR_LYAPUNOV, check_hurwitz, damping_is_definite
+from .kernels import solve_lyapunov_batched
 from mobman_ros.core.dynamics.principal import PrincipalAxes, principal_axes
 from .statespace import (build_state_space, noise_intensity, noise_weights, rest_state_map, road_height_covariance,
                          state_space_inputs, steady_delayed_gain)

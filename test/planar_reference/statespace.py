@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mobman_ros.core import kernels
+from . import kernels
 from .builder import LinearModel
 from mobman_ros.core.dynamics.linalg import expm
 from mobman_ros.core.dynamics.excitation import road_noise_intensity

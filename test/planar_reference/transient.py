@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mobman_ros.core import kernels
+from . import kernels
 from .builder import LinearModel, build_linear_model, normalize_theta
 from .covariance import (CovarianceResult, TipMoments, rest_state_covariance,
                          result_from_state_covariance, stationary_covariance, tip_moments)

@@ -1,4 +1,4 @@
-"""Small dense primitives: batched Lyapunov solve and Van Loan integrals.
+"""Small dense primitives: matrix exponentials, Van Loan integrals, stability and definiteness checks.
 
 Kept free of model knowledge so each is tested alone.
 """
@@ -28,46 +28,6 @@ def damping_is_definite(C: np.ndarray) -> bool:
     except np.linalg.LinAlgError:
         return False
     return True
-
-
-def solve_lyapunov_batched(A: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """Solve A P + P A^T + Q = 0 for symmetric P, batched over leading axes.
-
-    Works on the n(n+1)/2 unknowns of the symmetric solution: the operator
-    restricted to symmetric matrices is assembled and LU-solved per matrix in
-    a compiled loop, as fast for one pose as for thousands (a Python loop over
-    ``scipy.linalg.solve_continuous_lyapunov`` is not).
-
-    Parameters
-    ----------
-    A : (..., n, n) state matrices, all Hurwitz (check with :func:`check_hurwitz`).
-    Q : (..., n, n) symmetric intensities.
-
-    Returns
-    -------
-    P : (..., n, n) symmetric solution.
-
-    Raises
-    ------
-    NoStationaryCovarianceError
-        If the operator is singular (an undamped mode).
-    """
-    A = np.asarray(A, dtype=float)
-    Q = np.asarray(Q, dtype=float)
-    n = A.shape[-1]
-    if A.ndim == 3 and A.shape == Q.shape:  # the usual case: no broadcasting to pay for
-        batch = A.shape[:1]
-    else:
-        batch = np.broadcast_shapes(A.shape[:-2], Q.shape[:-2])
-        A = np.broadcast_to(A, batch + (n, n)).reshape(-1, n, n)
-        Q = np.broadcast_to(Q, batch + (n, n)).reshape(-1, n, n)
-    A = np.ascontiguousarray(A)
-    Q = np.ascontiguousarray(Q)
-    try:
-        P = kernels.lyapunov(A, Q)
-    except np.linalg.LinAlgError as err:
-        raise NoStationaryCovarianceError(SINGULAR_LYAPUNOV) from err
-    return P.reshape(batch + (n, n))
 
 
 def expm(A: np.ndarray) -> np.ndarray:

@@ -42,7 +42,7 @@ from scipy.linalg.lapack import dgeev
 
 from .. import kernels
 from ..errors import NoStationaryCovarianceError, NumericalError
-from .linalg import check_eigenvalues, check_hurwitz, discretize_input, expm, van_loan
+from .linalg import check_eigenvalues, check_hurwitz, discretize_input, expm, van_loan, van_loan_with_input
 
 #: largest 1-norm condition number of the eigenvectors accepted for the modal form (10 digits of 16 left)
 COND_LIMIT = 1e6
@@ -108,6 +108,11 @@ class ModalDynamics:
         """int_0^t expm(A s) Q expm(A s)^T ds, symmetric."""
         return kernels.modal_noise(*self.flat(), self._square(Q), float(t)).reshape(self.V.shape)
 
+    def step(self, t: float, Q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Phi, Qd, gamma) of a step of ``t`` s: :meth:`discretize` and :meth:`noise` together."""
+        Phi, gamma = self.discretize(t, b)
+        return Phi, self.noise(Q, t), gamma
+
     def lyapunov(self, Q: np.ndarray) -> np.ndarray:
         """P of A P + P A^T + Q = 0 (A Hurwitz: see :meth:`check_stable`)."""
         return kernels.modal_lyapunov(*self.flat(), self._square(Q)).reshape(self.V.shape)
@@ -138,6 +143,9 @@ class DenseDynamics:
 
     def noise(self, Q: np.ndarray, t: float) -> np.ndarray:
         return van_loan(self.A, Q, t)[1]
+
+    def step(self, t: float, Q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return van_loan_with_input(self.A, Q, b, t)  # one exponential for the three
 
     def lyapunov(self, Q: np.ndarray) -> np.ndarray:
         from scipy.linalg import solve_continuous_lyapunov

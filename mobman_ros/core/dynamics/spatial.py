@@ -28,6 +28,7 @@ the frequency-domain integral (``test/core/test_spatial.py``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from typing import NamedTuple
@@ -39,9 +40,9 @@ from ..model.chain import Chain
 from ..model.robot import BODY_COLUMNS
 from . import modes as dynamics_settings
 from .modes import DenseDynamics, ModalDynamics, mechanical_modes, mechanical_rate
-from ..errors import ModelSpecError, SingularMassMatrixError
+from ..errors import ModelSpecError, NoStationaryCovarianceError, SingularMassMatrixError
 from .excitation import REST_SPEED, road_noise_intensity
-from .linalg import check_eigenvalues, damping_is_definite, solve_lyapunov_batched
+from .linalg import SINGULAR_LYAPUNOV, check_eigenvalues, damping_is_definite
 from .principal import SpatialPrincipalAxes, principal_axes_3d
 
 
@@ -120,6 +121,7 @@ class _PoseFreeTerms:
     body_inertia: np.ndarray  # (6, 6) the body's own, over the CG twist (a shaken base: 0)
     mount_rotation: np.ndarray  # (6, 6) the mount's rotation on [linear; angular] rows (a shaken base: I)
     mount: np.ndarray  # (4, 4) the chain root in the body frame (a shaken base: I)
+    damped: bool  # the damping matrix definite: with the mass and stiffness matrices, every mode damped
 
 
 @lru_cache(maxsize=16)  # pose-free, asked at every new pose (the gain: docs/performance.md)
@@ -145,12 +147,13 @@ def _pose_free_terms(spec) -> _PoseFreeTerms:
         C += corner.damping * np.outer(e, e)
         f_d[i], f_v[i] = corner.stiffness * e, corner.damping * e
     T = np.eye(6 + n)
+    damped = damping_is_definite(C)
     if vehicle is None:
-        return _PoseFreeTerms(free, nb, K, C, f_d, f_v, T, np.zeros((6, 6)), np.eye(6), np.eye(4))
+        return _PoseFreeTerms(free, nb, K, C, f_d, f_v, T, np.zeros((6, 6)), np.eye(6), np.eye(4), damped)
     T[:6, :6] = _twist_map(vehicle.mount)
     inertia = np.diag([vehicle.mass] * 3 + [vehicle.roll_inertia, vehicle.pitch_inertia, 0.0])
     return _PoseFreeTerms(free, nb, K, C, f_d, f_v, T, inertia, np.kron(np.eye(2), vehicle.mount[:3, :3]),
-                          np.array(vehicle.mount, dtype=float))
+                          np.array(vehicle.mount, dtype=float), damped)
 
 
 @dataclass(eq=False)
@@ -328,8 +331,18 @@ class StateAtSpeed(NamedTuple):
     """One pose's state at one speed: what a transient step needs."""
 
     state_space: SpatialStateSpace
-    dynamics: ModalDynamics | DenseDynamics  # modal, or dense where the eigenvectors are ill-conditioned
-    felt_rate: float  # 1/s, how fast the mechanical modes the tip feels turn (core.dynamics.modes.mechanical_rate)
+    dynamics: ModalDynamics | DenseDynamics  # modal; dense for a small state, or where the eigenvectors are
+    # ill-conditioned
+    felt_rate: float  # 1/s, how fast the mechanical modes the tip feels turn (core.dynamics.modes.mechanical_rate;
+    # NaN where no delay line asks for it)
+
+
+def _dense_suffices(spec, speed: float) -> bool:
+    """A state of at most DIRECT_STATES whose noise needs no delay terms: one exponential a step costs less than
+    its modes (the gain: docs/performance.md)."""
+    corners = spec.vehicle.corners if spec.wheeled else ()
+    return (2 * len(spec.coordinates) + len(corners) <= DIRECT_STATES
+            and not (corners and delay_columns(spec.vehicle, speed).corner.size))
 
 
 def state_at_speed(model: SpatialLinearModel, speed: float) -> StateAtSpeed:
@@ -348,6 +361,9 @@ def state_at_speed(model: SpatialLinearModel, speed: float) -> StateAtSpeed:
     """
     if model.batch_shape:
         raise ValueError(f"state_at_speed takes a model at one pose, not a batch of shape {model.batch_shape}")
+    if _dense_suffices(model.spec, speed):
+        ss = spatial_state_space(model, speed)
+        return StateAtSpeed(ss, DenseDynamics(ss.A), math.nan)
     refine = "mechanical_modes" not in vars(model) and model.modes_near is not None  # cached_property's slot
     if refine:
         seed = model.modes_near
@@ -394,7 +410,7 @@ def state_at_pose(spec, theta, speed: float, near: SpatialLinearModel | None) ->
         As :func:`build_spatial_model`.
     """
     seed = _usable_modes(near) if near is not None and near.batch_shape == () else None
-    if seed is None:
+    if seed is None or _dense_suffices(spec, speed):
         model = build_spatial_model(spec, theta, near)
         return model, state_at_speed(model, speed)
     theta = _shaped_theta(spec.chain, theta)
@@ -518,7 +534,7 @@ def road_noise_intensity_matrix(vehicle, ss: SpatialStateSpace, speed: float, dy
     return delayed_road_intensity(vehicle, B, speed, np.concatenate(R or [np.zeros(B.shape[:-1] + (0,))], axis=-1))
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)  # (read-only by convention: one is built per transient result, and a frozen one costs more)
 class SpatialCovariance:
     """Covariances of a spatial model's free coordinates and tip at one pose (or a batch: leading axes).
 
@@ -586,6 +602,10 @@ def spatial_covariance_from_state(model: SpatialLinearModel, P: np.ndarray) -> S
     """Project a state covariance onto the tip (J P J^T, exactly symmetric, as a covariance message must be), both
     measures."""
     f, N = model.n_free, P.shape[-1]
+    if P.ndim == 2:  # one pose: a batch of one without the reshapes
+        _, _, pose, twist, pose_body, twist_body = kernels.project_state(
+            np.ascontiguousarray(P)[None], f, model.tip_jacobian[None], model.tip_jacobian_body[None])
+        return SpatialCovariance(model, P, pose[0], pose_body[0], twist[0], twist_body[0])
     batch = P.shape[:-2]
     _, _, pose, twist, pose_body, twist_body = kernels.project_state(
         np.ascontiguousarray(P).reshape(-1, N, N), f, model.tip_jacobian.reshape(-1, 6, f),
@@ -652,16 +672,23 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
     ModelSpecError
         If ``theta`` or ``speed`` is malformed.
     """
+    if model is None:
+        model = build_spatial_model(spec, theta)
+    return spatial_covariance_from_state(model, stationary_state_covariance(model, speed))
+
+
+def stationary_state_covariance(model: SpatialLinearModel, speed: float = 0.0) -> np.ndarray:
+    """(..., N, N) stationary covariance of the state [q, qd, road heights] of ``model`` at ``speed`` (m/s); raises as
+    :func:`spatial_stationary_covariance`."""
+    spec = model.spec
     speed = float(speed)
     if not np.isfinite(speed):
         raise ModelSpecError("speed", f"must be finite, got {speed}")
-    if model is None:
-        model = build_spatial_model(spec, theta)
     if spec.wheeled and abs(speed) <= REST_SPEED:
-        return spatial_covariance_from_state(model, rest_state_covariance(model))
+        return rest_state_covariance(model)
+    if _dense_suffices(spec, speed) and _pose_free_terms(spec).damped:
+        return _direct_stationary_state(model, speed)
     ss = spatial_state_space(model, speed)
-    if _small_and_damped(model, ss, speed):
-        return spatial_covariance_from_state(model, _direct_stationary_state(model, ss, speed))
     modes, ok = model.mechanical_modes
     if spec.wheeled:
         P, road_ok = _steady_road_state(model, ss, modes, speed)
@@ -673,27 +700,33 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
         for p in np.flatnonzero(~ok):
             one = ss.pose(p)
             P[p] = stationary_state(spec, one, speed, DenseDynamics(one.A))
-    return spatial_covariance_from_state(model, P.reshape(ss.A.shape))
+    return P.reshape(ss.A.shape)
 
 
-#: states up to which the stationary state is solved directly over its symmetric unknowns (no modes): the
-#: planar chains' 4 to 8 states and a quarter-car arm of three joints (the gain: docs/performance.md)
+#: states up to which the stationary state is solved directly over its symmetric unknowns and a step by one
+#: exponential (no modes): the planar chains' 4 to 8 states and a quarter-car arm of three joints (the gain:
+#: docs/performance.md)
 DIRECT_STATES = 10
 
 
-def _small_and_damped(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> bool:
-    """Whether the direct solve serves: a small state, every mode damped (the damping matrix definite, with the
-    mass and stiffness matrices), and a noise intensity without delays (a shaken base, or no corner behind
-    another)."""
+def _direct_stationary_state(model: SpatialLinearModel, speed: float) -> np.ndarray:
+    """P of A P + P A^T + Q = 0 solved directly over its symmetric unknowns, in one compiled call, for a small state
+    with every mode damped (the damping matrix definite, with the mass and stiffness matrices) and a noise
+    intensity without delays (:func:`_dense_suffices`)."""
     spec = model.spec
-    return (ss.A.shape[-1] <= DIRECT_STATES and damping_is_definite(model.damping)
-            and (not spec.wheeled or not delay_columns(spec.vehicle, speed).corner.size))
-
-
-def _direct_stationary_state(model: SpatialLinearModel, ss: SpatialStateSpace, speed: float) -> np.ndarray:
-    """P of A P + P A^T + Q = 0 by the direct solve (:func:`~mobman_ros.core.dynamics.linalg.solve_lyapunov_batched`)
-    where :func:`_small_and_damped` holds."""
-    return solve_lyapunov_batched(ss.A, undelayed_intensity(model.spec, ss, speed))
+    f = model.n_free
+    if spec.wheeled:
+        geometry = road_geometry(spec.vehicle)
+        W = 2.0 * road_noise_intensity(spec.vehicle.road, speed) * geometry.side_by_side  # the corners side by side
+    else:
+        W = np.diag(np.asarray(spec.intensities, dtype=float))
+    try:
+        P = kernels.direct_stationary(model.mass.reshape(-1, f, f), model.stiffness, model.damping,
+                                      model.road_stiffness_inputs, model.road_damping_inputs, _road_decay(spec, speed),
+                                      _mechanical_inputs(model), model.forward_accel_input.reshape(-1, f), W)
+    except np.linalg.LinAlgError as err:
+        raise NoStationaryCovarianceError(SINGULAR_LYAPUNOV) from err
+    return P.reshape(model.batch_shape + P.shape[-2:])
 
 
 def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: ModalDynamics,

@@ -26,7 +26,7 @@ from .. import kernels
 from .excitation import REST_SPEED, modulation_squared_terms
 from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay_columns,
                       delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
-                      spatial_mean_deflection, spatial_stationary_covariance, state_at_pose, state_at_speed,
+                      spatial_mean_deflection, state_at_pose, state_at_speed, stationary_state_covariance,
                       undelayed_intensity)
 from .delay import DelayLine, checked_step, delay_pieces, split_step
 
@@ -86,8 +86,7 @@ class SpatialTransientPropagator:
             N = state.state_space.A.shape[0]
             self.P = np.zeros((N, N))
         else:
-            self.P = spatial_stationary_covariance(self.spec, self.model.theta, speed,
-                                                   model=self.model).state_covariance.copy()
+            self.P = stationary_state_covariance(self.model, speed).copy()
         self.mean = np.zeros(state.state_space.A.shape[0])
         f = self.model.n_free
         if forward_accel:
@@ -170,9 +169,8 @@ class SpatialTransientPropagator:
         key = round(dt, 6) or dt
         if self._constant is not None and self._constant[0] is state and self._constant[1] == key:
             return self._constant[2]
-        ss, dynamics = state.state_space, state.dynamics
-        Phi, gamma = dynamics.discretize(dt, ss.accel_input)
-        step = (Phi, dynamics.noise(undelayed_intensity(self.spec, ss, speed), dt), gamma)
+        ss = state.state_space
+        step = state.dynamics.step(dt, undelayed_intensity(self.spec, ss, speed), ss.accel_input)
         self._constant = (state, key, step)
         return step
 

@@ -12,21 +12,20 @@ The kernels take and return plain float64 arrays and know nothing of model
 specs; the modules that call them own shapes, names and error messages.
 """
 
-from .chain import (LINEARIZE_NOT_FINITE, LINEARIZE_SINGULAR, chain_model, linearize, partition_free, spatial_chain,
-                    spatial_linearize)
+from .chain import LINEARIZE_NOT_FINITE, LINEARIZE_SINGULAR, spatial_chain, spatial_linearize
 from .expm import expm, expm_batched, van_loan
-from .lyapunov import lyapunov, project_covariance, project_state, stationary_solution
+from .lyapunov import direct_stationary, lyapunov, project_covariance, project_state
 from .modal import (delayed_intensity, fastest_felt_rate, modal_discretize, modal_lyapunov, modal_noise,
                     modal_response, modal_road_noise, modal_road_step, modal_transition, pose_at_speed, real_modes,
                     refined_modes, road_modes, slowest_decay, state_at_speed, steady_road_state)
-from .moments import (TIP_MOMENTS_SIZE, chain_apply, principal_2x2, principal_3x3, product, propagate,
-                      semidefinite_to, step_moments, tip_moments)
-from .statespace import noise_covariance, state_matrices
+from .moments import (TIP_MOMENTS_SIZE, chain_apply, principal_2x2, principal_3x3, product, propagate, semidefinite_to,
+                      tip_moments)
+from .statespace import state_matrices
 
-__all__ = ["LINEARIZE_NOT_FINITE", "LINEARIZE_SINGULAR", "TIP_MOMENTS_SIZE", "chain_apply", "chain_model",
-           "delayed_intensity", "expm", "expm_batched", "fastest_felt_rate", "linearize", "lyapunov",
+__all__ = ["LINEARIZE_NOT_FINITE", "LINEARIZE_SINGULAR", "TIP_MOMENTS_SIZE", "chain_apply", "direct_stationary",
+           "delayed_intensity", "expm", "expm_batched", "fastest_felt_rate", "lyapunov",
            "modal_discretize", "modal_lyapunov", "modal_noise", "modal_response", "modal_road_noise", "modal_road_step",
-           "modal_transition", "noise_covariance", "partition_free", "pose_at_speed", "principal_2x2", "principal_3x3",
+           "modal_transition", "pose_at_speed", "principal_2x2", "principal_3x3",
            "product", "project_covariance", "project_state", "propagate", "real_modes", "refined_modes", "road_modes",
            "semidefinite_to", "slowest_decay", "spatial_chain", "spatial_linearize", "state_at_speed", "state_matrices",
-           "stationary_solution", "steady_road_state", "step_moments", "tip_moments", "van_loan"]
+           "steady_road_state", "tip_moments", "van_loan"]

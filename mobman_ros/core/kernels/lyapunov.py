@@ -1,11 +1,12 @@
-"""The Lyapunov solve over the symmetric unknowns, and projections of state covariances onto the tip."""
+"""The direct Lyapunov solve over the symmetric unknowns (small systems), and projections of state covariances onto
+the tip."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from .compiled import jit as _jit
-from .statespace import noise_covariance, state_matrices
+from .statespace import state_matrices
 
 
 @_jit
@@ -107,14 +108,14 @@ def project_state(P, f, J, Jb):
             project_covariance(Jb, Rvv))
 
 
-@_jit
-def stationary_solution(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input, weights, J, Jb):
-    """:func:`state_matrices`, Q = B diag(weights) B^T, :func:`lyapunov` and :func:`project_state` in one call.
 
-    For noise of that form (non-wheeled, quarter car). Returns the state
-    covariance and the six blocks of :func:`project_state`.
-    """
+@_jit
+def direct_stationary(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input, W):
+    """The stationary state covariance of :func:`~.statespace.state_matrices`' systems under white noise of
+    intensity Q = B W B^T ((w, w) ``W`` over the noise inputs), by :func:`lyapunov`: one call for a small state."""
     A, B, _ = state_matrices(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input)
-    P = lyapunov(A, noise_covariance(B, weights))
-    Rqq, Rvv, tip, tip_v, tip_b, tip_vb = project_state(P, D.shape[1], J, Jb)
-    return P, Rqq, Rvv, tip, tip_v, tip_b, tip_vb
+    P, N, _ = B.shape
+    Q = np.empty((P, N, N))
+    for p in range(P):
+        Q[p] = (B[p] @ W) @ np.ascontiguousarray(B[p].T)
+    return lyapunov(A, Q)

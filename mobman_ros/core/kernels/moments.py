@@ -1,4 +1,4 @@
-"""The covariance step and the tip moments in one flat vector (its layout defined here, once)."""
+"""The covariance step, principal axes and the tip moments in one flat vector (its layout defined here, once)."""
 
 from __future__ import annotations
 
@@ -84,64 +84,6 @@ def propagate(P, mean, Phi, Qd, gamma, accel):
     return out, new_mean
 
 
-# The flat tip-moments vector, the one layout the compiled step writes and every reader reads (by these names):
-#: (3,) mean tip deflection (x, z, planar angle), m / rad
-MEAN = 0
-#: (3, 3) row-major covariance of the tip displacement (x, z, angle)
-COVARIANCE = 3
-#: (3, 3) row-major covariance of the tip rates
-VELOCITY_COVARIANCE = 12
-#: the (x, z) block's major and minor variance, m^2, and its major-axis angle, rad from +x toward +z
-MAJOR, MINOR, ANGLE = 21, 22, 23
-#: 1.0 when every value before it is finite, else 0.0
-FINITE = 24
-TIP_MOMENTS_SIZE = 25
-
-
-@_jit
-def _tip_moments_into(P, mean, J, out):
-    f = J.shape[1]
-    for a in range(3):
-        v = 0.0
-        for c in range(f):
-            v += J[a, c] * mean[c]
-        out[MEAN + a] = v
-    JR = np.empty((3, f))
-    project_into(J, P[:f, :f], out[COVARIANCE:COVARIANCE + 9].reshape(3, 3), JR)
-    project_into(J, P[f:2 * f, f:2 * f], out[VELOCITY_COVARIANCE:VELOCITY_COVARIANCE + 9].reshape(3, 3), JR)
-    major, minor, ang, finite = principal_one(out[COVARIANCE], out[COVARIANCE + 1], out[COVARIANCE + 4])
-    out[MAJOR] = major
-    out[MINOR] = minor
-    out[ANGLE] = ang
-    out[FINITE] = 1.0 if finite else 0.0
-
-
-@_jit
-def tip_moments(P, mean, J):
-    """Tip mean and covariances of one state covariance, with the principal axes, in one flat array.
-
-    J is the (3, f) tip Jacobian. Returns [J mean (3), J Rqq J^T (9),
-    J Rvv J^T (9), major, minor variance of the (x, z) block, major-axis
-    angle, finite (1 or 0)]: one call per update instead of four.
-    """
-    out = np.empty(TIP_MOMENTS_SIZE)
-    _tip_moments_into(P, mean, J, out)
-    return out
-
-
-@_jit
-def step_moments(P, mean, Phi, Qd, gamma, accel, J, out):
-    """:func:`propagate` in place (P and mean updated), then :func:`tip_moments` of the new state into ``out``.
-
-    One call per estimator update, returning nothing: boxing returned arrays
-    cost more than the arithmetic (~1 us each).
-    """
-    new_mean = np.empty(mean.shape[0])
-    _propagate_into(P, mean, Phi, Qd, gamma, accel, P, new_mean)
-    mean[:] = new_mean
-    _tip_moments_into(P, mean, J, out)
-
-
 @_jit
 def principal_3x3(cov):
     """Eigen-decomposition of (P, 3, 3) symmetric matrices: (P, 3) variances, largest first, clipped at 0, and
@@ -185,3 +127,98 @@ def semidefinite_to(C, rel_margin):
         if np.linalg.eigvalsh(np.ascontiguousarray(C[k]))[0] < -rel_margin * scale:
             return False
     return True
+
+
+# The flat tip-moments vector of one pose's state, the one layout the compiled projection writes and every reader
+# reads (by these names): (6, 6) row-major blocks in the ROS order (x, y, z, rot x, rot y, rot z)
+#: the tip pose's covariance, level measure (vehicle frame; a shaken base's root frame)
+POSE = 0
+#: the tip twist's covariance ([linear; angular] velocity)
+TWIST = 36
+#: the tip pose's covariance relative to the vehicle body
+POSE_BODY = 72
+#: (6,) the mean tip [displacement; rotation] deflection, level measure
+MEAN = 108
+#: (3,) the mean tip displacement relative to the body
+BODY_MEAN = 114
+#: (3,) the tip position's principal variances, major first, m^2, and (3, 3) row-major their right-handed axes
+VARIANCES = 117
+AXES = 120
+#: 1.0 when every value is finite and the pose and twist covariances positive semi-definite to rounding
+VALID = 129
+TIP_MOMENTS_SIZE = 130
+#: the rounding margin of that check, relative to the largest variance of the two
+SEMIDEFINITE_MARGIN = 1e-9
+
+
+@_jit
+def _definite_when_shifted(C, shift):
+    """Whether symmetric C + shift I is positive definite (its smallest eigenvalue above -shift), by Cholesky's
+    pivots; shift 0 accepts only C = 0."""
+    n = C.shape[0]
+    if shift == 0.0:
+        for i in range(n):
+            for j in range(n):
+                if C[i, j] != 0.0:
+                    return False
+        return True
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = C[j, j] + shift
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return False
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            v = C[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    return True
+
+
+@_jit
+def tip_moments(P, mean, J, Jb, out):
+    """The tip's moments of one (N, N) state covariance ``P`` and (N,) mean into ``out`` (TIP_MOMENTS_SIZE,).
+
+    J and Jb are the (6, f) tip Jacobians (level and body measure) over the free coordinates, the first f
+    states; the velocities are the next f. One call per estimate instead of the projections, the principal
+    axes and the check apart.
+    """
+    f = J.shape[1]
+    JR = np.empty((6, f))
+    project_into(J, P[:f, :f], out[POSE:POSE + 36].reshape(6, 6), JR)
+    project_into(J, P[f:2 * f, f:2 * f], out[TWIST:TWIST + 36].reshape(6, 6), JR)
+    project_into(Jb, P[:f, :f], out[POSE_BODY:POSE_BODY + 36].reshape(6, 6), JR)
+    for a in range(6):
+        v = 0.0
+        for c in range(f):
+            v += J[a, c] * mean[c]
+        out[MEAN + a] = v
+    for a in range(3):
+        v = 0.0
+        for c in range(f):
+            v += Jb[a, c] * mean[c]
+        out[BODY_MEAN + a] = v
+    finite = np.isfinite(out[:VARIANCES]).all()
+    valid = finite
+    if finite:
+        pose = out[POSE:POSE + 36].reshape(6, 6)
+        twist = out[TWIST:TWIST + 36].reshape(6, 6)
+        scale = 0.0
+        for i in range(6):
+            scale = max(scale, abs(pose[i, i]), abs(twist[i, i]))
+        # (together: both are projections of one state covariance and round at its scale)
+        shift = SEMIDEFINITE_MARGIN * scale
+        valid = _definite_when_shifted(pose, shift) and _definite_when_shifted(twist, shift)
+        cov = np.empty((1, 3, 3))
+        for i in range(3):
+            for j in range(3):
+                cov[0, i, j] = pose[i, j]
+        variances, axes, _ = principal_3x3(cov)
+        out[VARIANCES:VARIANCES + 3] = variances[0]
+        out[AXES:AXES + 9] = axes[0].ravel()
+    else:
+        out[VARIANCES:VALID] = np.nan
+    out[VALID] = 1.0 if valid else 0.0

@@ -1,29 +1,10 @@
-"""State matrices of the planar models and the white-noise intensity B diag(w) B^T."""
+"""State matrices of a chain model's free coordinates and road heights."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from .compiled import jit as _jit
-
-
-@_jit
-def noise_covariance(B, weights):
-    """Q = B diag(weights) B^T for each (N, w) input matrix of a (P, N, w) batch."""
-    P, N, w = B.shape
-    Q = np.zeros((P, N, N))
-    for p in range(P):
-        for k in range(w):
-            wk = weights[k]
-            if wk == 0.0:
-                continue
-            for a in range(N):
-                v = wk * B[p, a, k]
-                if v == 0.0:
-                    continue
-                for b in range(N):
-                    Q[p, a, b] += v * B[p, b, k]
-    return Q
 
 
 @_jit
