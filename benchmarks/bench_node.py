@@ -138,7 +138,7 @@ def measure(command: list[str], env: dict, args, label: str) -> None:
                 js = JointState()
                 js.header.stamp = stamp(t)
                 js.name = args.joint_names
-                js.position = [args.pose[0] + 1e-3 * rng.standard_normal()] + args.pose[1:]  # a moving arm
+                js.position = moved_pose(args, rng)  # a moving arm
                 sent[stamp_key(js.header.stamp.sec, js.header.stamp.nanosec)] = time.perf_counter()
                 js_pub.publish(js)
             time.sleep(2.0)
@@ -161,6 +161,14 @@ def measure(command: list[str], env: dict, args, label: str) -> None:
     if lat.size:
         print(f"  latency publish -> pose: median {np.median(lat):.3f} ms, p99 {np.percentile(lat, 99):.3f} ms, "
               f"max {lat.max():.3f} ms")
+
+
+def moved_pose(args, rng) -> list[float]:
+    """The pose of the next joint state: the held one with the first joint (``--move first``) or every joint
+    (``--move all``) jittered by 1e-3 rad, a new pose every time (the node runs at pose_tolerance 0)."""
+    if args.move == "all":
+        return [p + 1e-3 * rng.standard_normal() for p in args.pose]
+    return [args.pose[0] + 1e-3 * rng.standard_normal()] + args.pose[1:]
 
 
 def node_work(args) -> None:
@@ -190,7 +198,7 @@ def node_work(args) -> None:
         js = JointState()
         js.header.stamp = odom.header.stamp
         js.name = args.joint_names
-        js.position = [args.pose[0] + 1e-3 * rng.standard_normal()] + args.pose[1:]
+        js.position = moved_pose(args, rng)
         odom_bytes, js_bytes = serialize_message(odom), serialize_message(js)  # as the node's subscriptions get them
         t0 = time.perf_counter()
         node._on_odometry(odom_bytes)
@@ -215,7 +223,11 @@ def main() -> None:
                         help="JointState rate(s), Hz, comma-separated (default: %(default)s)")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--mode", default="transient")
-    parser.add_argument("--speed", type=float, default=2.0, help="mean forward speed, m/s (default 2)")
+    parser.add_argument("--speed", type=float, default=2.0,
+                        help="mean forward speed, m/s (default 2; it varies by +-25 %%: keep it under the model's "
+                             "limits.max_speed / 1.25, or the node drops the odometry)")
+    parser.add_argument("--move", choices=("first", "all"), default="first",
+                        help="which joints move (jitter) from one joint state to the next (default first)")
     parser.add_argument("--model", default=str(HERE.parent / "config" / "quarter_car_two_link.yaml"),
                         help="model file (default: the bundled quarter car; config/ur5e_husky.yaml for the UR5e)")
     parser.add_argument("--domain", type=int, default=97, help="ROS domain (0-101, the Linux guidance)")

@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """Offline processing speed of mobman-process; prints numbers, asserts nothing.
 
-Simulates a --minutes long quarter-car drive at --rate Hz (accelerate, cruise,
-brake, repeated; arm held still), writes it as a bag, then runs the real
-``mobman-process`` command on it in a fresh process per run, in transient and
-stationary mode, with the outputs written by a second process (jobs 2, the
-default on two cores) and in one process (jobs 1). Two figures per run, as a
+Simulates a --minutes long drive at --rate Hz of --model (the quarter car by
+default: accelerate, cruise, brake; a half or full car at a steady speed; the
+arm held still), writes it as a bag, then runs the real ``mobman-process``
+command on it in a fresh process per run, in transient and stationary mode,
+with the outputs written by a second process (jobs 2, the default on two
+cores) and in one process (jobs 1). First the floor: rosbags alone reading
+and deserialising the same input messages. Two figures per run, as a
 multiple of real time:
 
 * the command's own (what it prints): from opening the bag to the last output
@@ -13,7 +15,7 @@ multiple of real time:
   numba's set-up and the imports it triggers);
 * the whole command: Python's start and the imports too.
 
-Run: python benchmarks/bench_offline.py [--minutes 10] [--rate 100] [--repeat 1]
+Run: python benchmarks/bench_offline.py [--minutes 10] [--rate 100] [--repeat 1] [--model config/arm7_full_car.yaml]
 """
 
 from __future__ import annotations
@@ -28,16 +30,18 @@ from pathlib import Path
 
 import numpy as np
 
-from mobman_ros.core.model.spec import load_model
+from mobman_ros.core.model.robot import load_any_model
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 MODEL = CONFIG / "quarter_car_two_link.yaml"
+MODEL_IN_USE = MODEL  # the --model of this run
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", default=str(MODEL), help="model file (default the planar quarter car)")
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--rate", type=float, default=100.0)
     parser.add_argument("--jobs", type=int, nargs="+", default=[2, 1],
@@ -46,19 +50,32 @@ def main() -> None:
     parser.add_argument("--no-io", dest="io", action="store_false",
                         help="skip the comparison of the hand-written bag I/O with the libraries")
     args = parser.parse_args()
+    global MODEL_IN_USE
+    MODEL_IN_USE = args.model
     reference = None
     print(f"machine speed: a 10^7-step Python loop takes {_python_loop_seconds():.2f} s (compare runs by it)")
-    spec = load_model(MODEL)
+    spec = load_any_model(args.model)
     seconds = args.minutes * 60.0
-    profile = SpeedProfile(accel=1.0, cruise_speed=4.0, cruise_time=seconds - 10.0, rest_before=1.0, rest_after=1.0)
+    theta = POSES.get(spec.n_links, [0.3] * spec.n_links)
     t0 = time.perf_counter()
-    drive = simulate_drive(spec, [0.0, 0.6], rate=args.rate, profile=profile, n_realisations=2, seed=0)
+    if spec.model == "quarter_car":
+        profile = SpeedProfile(accel=1.0, cruise_speed=4.0, cruise_time=seconds - 10.0, rest_before=1.0,
+                               rest_after=1.0)
+        drive = simulate_drive(spec, theta, rate=args.rate, profile=profile, n_realisations=2, seed=0)
+    else:  # held pose, steady speed: 80 % of the model's limit, at most 2.5 m/s
+        cruise = min(2.5, 0.8 * (spec.limits.max_speed or 2.5))
+        drive = simulate_drive(spec, theta, rate=args.rate, duration=seconds, cruise_speed=cruise, n_realisations=2,
+                               seed=0)
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "drive.mcap"
         counts = write_drive_bag(bag, spec, drive)
         n_joint_states = counts["/joint_states"]
-        print(f"simulated and wrote {seconds:.0f} s at {args.rate:g} Hz ({sum(counts.values())} messages, "
+        print(f"{spec.name or spec.model} ({spec.n_links} joints, {len(spec.coordinates)} free coordinates): simulated "
+              f"and wrote {seconds:.0f} s at {args.rate:g} Hz ({sum(counts.values())} messages, "
               f"{bag.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+        floor = _rosbags_seconds(bag)
+        print(f"  floor: rosbags alone reads and deserialises the inputs in {floor:.2f} s = {seconds / floor:6.1f}x "
+              f"real time (half of it: {seconds / floor / 2:.0f}x)")
         for jobs in args.jobs:
             for mode in ("transient", "stationary"):
                 for _ in range(args.repeat):
@@ -124,9 +141,26 @@ def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, 
                   f"faster)")
 
 
+#: the pose held per number of joints: the planar two-link's, the UR5e's
+POSES = {2: [0.0, 0.6], 6: [0.0, -1.2, 1.6, -1.9, -1.57, 0.0]}
+
+
+def _rosbags_seconds(bag: Path) -> float:
+    """Seconds for rosbags alone to read and deserialise the bag's joint states and odometry (in this process)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    start = time.perf_counter()
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        wanted = [c for c in reader.connections if c.topic in ("/joint_states", "/odom")]
+        for connection, _, data in reader.messages(connections=wanted):
+            reader.deserialize(data, connection.msgtype)
+    return time.perf_counter() - start
+
+
 def _run_command(bag: Path, out: Path, mode: str, jobs: int) -> tuple[float, float]:
     """(the command's own seconds, as it prints them; the wall seconds of the whole command)."""
-    command = [sys.executable, "-m", "mobman_ros.cli.process", str(bag), "--model", str(MODEL), "-o", str(out),
+    command = [sys.executable, "-m", "mobman_ros.cli.process", str(bag), "--model", str(MODEL_IN_USE), "-o", str(out),
                "--mode", mode, "--jobs", str(jobs)]
     start = time.perf_counter()
     done = subprocess.run(command, capture_output=True, text=True, check=False)

@@ -1,9 +1,8 @@
 """One BLAS thread per process, for commands, nodes and sweep workers.
 
 The updates work on 20 x 20 matrices, where OpenBLAS's threads cost more
-than they give: the UR5e full car's transient update takes 1.8 ms with its
-default two threads here and 1.0 ms with one (benchmarks/bench_spatial.py),
-and a sweep runs one worker per core anyway.
+than they give (docs/fast-paths.md), and a sweep runs one worker per core
+anyway.
 """
 
 from __future__ import annotations

@@ -184,7 +184,7 @@ def _label(major_sigma: float, regime: str, note: str) -> str:
 
 
 # The quaternions are written out here, not taken from scipy's Rotation, whose per-call cost is a sizeable part of a
-# node's update (the gain: docs/performance.md; checked against scipy in test_messages)
+# node's update (the gain: docs/fast-paths.md; checked against scipy in test_messages)
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     """(x, y, z, w), w >= 0, of a rotation matrix orthonormal to rounding (the chain's, eigh's axes): Shepperd's
     method, from the largest of the four squared components."""

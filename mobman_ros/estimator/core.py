@@ -154,7 +154,7 @@ class EstimateCore:
 
     def warm_up(self) -> None:
         """Throwaway updates of each kind, on a core of their own (loads or compiles every kernel an update uses,
-        checks included: the first one loaded from numba's cache takes ~10 ms). The second at a moved pose, whose
+        checks included: the first call of each loads it from numba's cache). The second at a moved pose, whose
         modes are refined from the first's."""
         n = self.spec.n_links
         for speed in (0.0, 1.0):

@@ -254,7 +254,7 @@ class TipVarianceNode(Node):
         if source.waiting:
             self.create_subscription(String, p["robot_description_topic"], self._on_robot_description, LATCHED)
         # the fast inputs arrive as CDR bytes and are read by the bag's decoders (the fields the estimator uses):
-        # rclpy's conversion to message objects costs far more (docs/performance.md)
+        # rclpy's conversion to message objects costs far more (docs/fast-paths.md)
         sensor_in = QoSProfile(depth=p["input_depth"], reliability=SENSOR_IN.reliability,
                                durability=SENSOR_IN.durability, history=SENSOR_IN.history)
         self.create_subscription(JointState, p["joint_states_topic"], self._on_joint_state, sensor_in, raw=True)
@@ -309,7 +309,7 @@ class TipVarianceNode(Node):
                 self._excitation.model_variance = spec.road.variance
         ready = self.estimator.warm_up()
         # what start-up built (modules, compiled kernels, the model) is never scanned by the collector again: a
-        # full collection over it held a UR5e node's update ~100 ms, a burst of lost joint states
+        # full collection over it stalls an update long enough to lose a burst of joint states
         gc.collect()
         gc.freeze()
         self.get_logger().info(f"model {spec.name or spec.model} ({spec.n_links} joints: "

@@ -36,11 +36,11 @@ class _ProductQueue:
 
     Steps are grouped into blocks of BLOCK: a two-stack queue over the blocks' products (amortised O(1)) and,
     within the oldest block, its suffix products. A pop then costs at most BLOCK + len / BLOCK matrix products,
-    not len: reversing a whole stack of steps at once held a UR5e node's update up to 4 ms every few hundred
-    steps (the line's window holds L / (v dt) steps), which dropped the joint states that queued meanwhile.
+    not len: reversing a whole stack of steps at once (the line's window holds L / (v dt) steps) stalled a
+    node's update every few hundred steps, which dropped the joint states that queued meanwhile.
 
     The products are compiled (kernels.product, kernels.chain_apply): numpy's matmul costs more per call at these
-    sizes (the gain: docs/performance.md).
+    sizes (the gain: docs/fast-paths.md).
     """
 
     BLOCK = 32
@@ -196,9 +196,8 @@ DELAY_RESOLUTION = 0.08
 
 
 #: at most this many parts per piece: a node that falls behind steps over longer intervals, and a cost that grew
-#: with the interval put it further behind (the UR5e fed at 500 Hz answered 3 % of the joint states, latency
-#: median 44 ms; capped, 49 %, 5.5 ms); beyond it the trapezoid carries X through longer parts, accuracy traded
-#: for staying current
+#: with the interval put it further behind (docs/fast-paths.md); beyond it the trapezoid carries X through longer
+#: parts, accuracy traded for staying current
 MAX_DELAY_PARTS = 4
 
 

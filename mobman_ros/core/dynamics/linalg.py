@@ -123,7 +123,7 @@ def check_hurwitz(A: np.ndarray, what: str = "the model") -> None:
 def check_eigenvalues(eig: np.ndarray, what: str = "the model") -> None:
     """Raise :class:`NoStationaryCovarianceError` unless every eigenvalue of the (..., n) batch decays."""
     eig = np.asarray(eig)
-    # compiled: numpy's six calls on a few eigenvalues cost more than the arithmetic (docs/performance.md)
+    # compiled: numpy's six calls on a few eigenvalues cost more than the arithmetic (docs/fast-paths.md)
     worst = kernels.slowest_decay(np.ascontiguousarray(eig.reshape(-1, eig.shape[-1]), dtype=complex))
     # max of a list, not worst.max(), and count_nonzero for ok in spatial_stationary_covariance: numpy reductions on a
     # pose's few values cost a UR5e full car's stationary update 3 %

@@ -28,9 +28,8 @@ last pose's (Newton's iteration, a few real matrix products) instead of
 decomposed afresh; where that does not converge (a far pose, modes that
 meet), LAPACK decomposes afresh.
 
-The algebra after the eigendecomposition is compiled (:mod:`~mobman_ros.core.kernels.modal`). Measured on
-the bundled UR5e full car (22 states, benchmarks/bench_spatial.py, one BLAS thread): the stationary update
-0.75 ms dense -> 0.31 ms, the transient step at one pose 1.5 ms -> 0.15 ms.
+The algebra after the eigendecomposition is compiled (:mod:`~mobman_ros.core.kernels.modal`); its gain over
+the dense operations: docs/fast-paths.md.
 """
 
 from __future__ import annotations
@@ -168,7 +167,7 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
 
     ``near``: the usable modes of a nearby matrix of the same batch shape (the arm's last pose), refined into
     A's by :func:`~mobman_ros.core.kernels.modal.refined_modes` where that converges (the gain:
-    docs/performance.md);
+    docs/fast-paths.md);
     elsewhere, and without ``near``, LAPACK's dgeev.
     """
     batch, n = A.shape[:-2], A.shape[-1]
@@ -199,7 +198,7 @@ def _eigendecomposed(flat: np.ndarray) -> tuple[np.ndarray, ...]:
     P, n = flat.shape[:2]
     wr, wi, vr = np.empty((P, n)), np.empty((P, n)), np.empty((P, n, n))
     converged = np.empty(P, dtype=bool)
-    for p in range(P):  # LAPACK's own eig, not numpy's wrapper, whose per-call checks cost more (docs/performance.md)
+    for p in range(P):  # LAPACK's own eig, not numpy's wrapper, whose per-call checks cost more (docs/fast-paths.md)
         wr[p], wi[p], _, vr[p], info = dgeev(flat[p], compute_vl=0)
         converged[p] = info == 0
     return kernels.real_modes(wr, wi, vr, converged, COND_LIMIT)

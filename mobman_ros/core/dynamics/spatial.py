@@ -124,7 +124,7 @@ class _PoseFreeTerms:
     damped: bool  # the damping matrix definite: with the mass and stiffness matrices, every mode damped
 
 
-@lru_cache(maxsize=16)  # pose-free, asked at every new pose (the gain: docs/performance.md)
+@lru_cache(maxsize=16)  # pose-free, asked at every new pose (the gain: docs/fast-paths.md)
 def _pose_free_terms(spec) -> _PoseFreeTerms:
     n = spec.n_links
     body = [BODY_COLUMNS[c] for c in spec.base_coordinates]
@@ -211,7 +211,7 @@ class SpatialLinearModel:
     def batch_shape(self) -> tuple[int, ...]:
         return self.theta.shape[:-1]
 
-    @cached_property  # an eigendecomposition per pose, not per speed (docs/performance.md)
+    @cached_property  # an eigendecomposition per pose, not per speed (docs/fast-paths.md)
     def mechanical_modes(self) -> tuple[ModalDynamics, np.ndarray]:
         """Modes of the mechanical states [q, qd] (the pose's, at any speed) and where they are usable."""
         return mechanical_modes(self.mechanical_matrix, self.modes_near)
@@ -226,7 +226,7 @@ _USABLE.flags.writeable = False
 def _usable_modes(model: SpatialLinearModel | None) -> ModalDynamics | None:
     """``model``'s modes if they are already computed (this does not compute them) and usable at every pose."""
     computed = None if model is None else vars(model).get("mechanical_modes")  # cached_property's slot
-    # count_nonzero, not .all(): the cheaper call on one pose's 0-d flag (docs/performance.md)
+    # count_nonzero, not .all(): the cheaper call on one pose's 0-d flag (docs/fast-paths.md)
     return computed[0] if computed is not None and np.count_nonzero(computed[1]) == computed[1].size else None
 
 
@@ -271,7 +271,7 @@ def _linear_model(spec, theta, D, A, fwd, base, J, J_body, tip, points, status, 
     terms = _pose_free_terms(spec)
     batch = theta.shape[:-1]
     f = terms.free.size
-    # one pose: the arrays themselves, not reshapes (with ModalDynamics' views for one system; docs/performance.md)
+    # one pose: the arrays themselves, not reshapes (with ModalDynamics' views for one system; docs/fast-paths.md)
     if not batch:
         return SpatialLinearModel(spec, theta, spec.coordinates, D[0], terms.damping, terms.stiffness, A[0],
                                   terms.road_stiffness_inputs, terms.road_damping_inputs, fwd[0], base[0], J[0],
@@ -339,7 +339,7 @@ class StateAtSpeed(NamedTuple):
 
 def _dense_suffices(spec, speed: float) -> bool:
     """A state of at most DIRECT_STATES whose noise needs no delay terms: one exponential a step costs less than
-    its modes (the gain: docs/performance.md)."""
+    its modes (the gain: docs/fast-paths.md)."""
     corners = spec.vehicle.corners if spec.wheeled else ()
     return (2 * len(spec.coordinates) + len(corners) <= DIRECT_STATES
             and not (corners and delay_columns(spec.vehicle, speed).corner.size))
@@ -352,7 +352,7 @@ def state_at_speed(model: SpatialLinearModel, speed: float) -> StateAtSpeed:
     One compiled pass (:func:`~mobman_ros.core.kernels.modal.state_at_speed`) also refines the model's mechanical
     modes from ``modes_near`` if they are not computed yet, and keeps them on the model; where that does not
     converge, they are decomposed afresh. One pass costs less than the four calls
-    apart (state space, modes, road modes, felt rate; docs/performance.md).
+    apart (state space, modes, road modes, felt rate; docs/fast-paths.md).
 
     Raises
     ------
@@ -401,7 +401,7 @@ def _state(model, refined, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate
 def state_at_pose(spec, theta, speed: float, near: SpatialLinearModel | None) -> tuple[SpatialLinearModel,
                                                                                        StateAtSpeed]:
     """:func:`build_spatial_model` at one pose ``theta`` and :func:`state_at_speed`, in one compiled pass where
-    ``near`` (the last pose's model) has usable modes to refine from (the gain: docs/performance.md); else the two
+    ``near`` (the last pose's model) has usable modes to refine from (the gain: docs/fast-paths.md); else the two
     apart.
 
     Raises
@@ -463,7 +463,7 @@ class RoadGeometry:
     delays: dict  # direction of travel (+1, -1) -> its DelayColumns
 
 
-@lru_cache(maxsize=16)  # pose-free, asked by every part of a transient step (docs/performance.md)
+@lru_cache(maxsize=16)  # pose-free, asked by every part of a transient step (docs/fast-paths.md)
 def road_geometry(vehicle) -> RoadGeometry:
     x = np.array([corner.x for corner in vehicle.corners])
     track = np.array([corner.track for corner in vehicle.corners])
@@ -516,7 +516,7 @@ def delayed_road_step(dynamics, vehicle, B: np.ndarray, speed: float, responses:
     """One step of ``t`` s of one pose's state covariance and mean: Phi P Phi^T + Qd and Phi mean + gamma accel
     (``dynamics``: the state's, modal or dense; ``Phi``, ``gamma`` its step), Qd the integral of its
     :func:`delayed_road_intensity`. From the modes in one compiled pass, without forming the intensity (the gain:
-    docs/performance.md)."""
+    docs/fast-paths.md)."""
     if not isinstance(dynamics, ModalDynamics):
         Qd = dynamics.noise(delayed_road_intensity(vehicle, B, speed, responses), t)
         return kernels.propagate(P, mean, Phi, Qd, gamma, float(accel))
@@ -705,7 +705,7 @@ def stationary_state_covariance(model: SpatialLinearModel, speed: float = 0.0) -
 
 #: states up to which the stationary state is solved directly over its symmetric unknowns and a step by one
 #: exponential (no modes): the planar chains' 4 to 8 states and a quarter-car arm of three joints (the gain:
-#: docs/performance.md)
+#: docs/fast-paths.md)
 DIRECT_STATES = 10
 
 
@@ -735,7 +735,7 @@ def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: M
     modal form was usable (elsewhere P is not computed).
 
     One kernel pass, not the road's modes, the intensity and the Lyapunov solution called apart
-    (the gain: docs/performance.md).
+    (the gain: docs/fast-paths.md).
     """
     vehicle = model.spec.vehicle
     q = road_noise_intensity(vehicle.road, speed)

@@ -164,7 +164,7 @@ class SpatialTransientPropagator:
     def _constant_step(self, state: StateAtSpeed, speed: float, dt: float) -> tuple:
         """(Phi, Qd, gamma) of a step of ``dt`` s whose noise intensity is constant, kept while the state (pose and
         speed) and the step's length repeat, as they do for an arm held at a steady speed (its gain on the held
-        arm's update: docs/performance.md). dt is keyed to 1 us: epoch stamps in float seconds carry 0.24 us of
+        arm's update: docs/fast-paths.md). dt is keyed to 1 us: epoch stamps in float seconds carry 0.24 us of
         rounding, so equal steps differ there (a step shorter than that keys itself)."""
         key = round(dt, 6) or dt
         if self._constant is not None and self._constant[0] is state and self._constant[1] == key:

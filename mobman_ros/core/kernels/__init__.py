@@ -2,8 +2,8 @@
 
 Each kernel loops over a leading batch axis, so the single-pose update of a
 node and a sweep over 100,000 poses run the same code. With many small
-matrices (7 x 7 here) numpy spends its time in per-call overhead (5-10 us a
-call on a small VM); compiled loops do not. Kernels release the GIL, so sweep
+matrices (7 x 7 here) numpy spends its time in per-call overhead; compiled
+loops do not. Kernels release the GIL, so sweep
 threads run on all cores. ``cache=True`` keeps the compiled code next to the
 source (or in numba's user cache when that is read-only), so only the first
 run on a machine pays the compile time.

@@ -25,7 +25,7 @@ def _condition_ok(V, W, limit):
     for j in range(n):
         sv = 0.0
         sw = 0.0
-        # |z| as sqrt(re^2 + im^2), not hypot (it overflows only far beyond limit; the gain: docs/performance.md)
+        # |z| as sqrt(re^2 + im^2), not hypot (it overflows only far beyond limit; the gain: docs/fast-paths.md)
         for i in range(n):
             v, w = V[i, j], W[i, j]
             sv += np.sqrt(v.real * v.real + v.imag * v.imag)

@@ -58,7 +58,7 @@ def _propagate_into(P, mean, Phi, Qd, gamma, accel, P_out, mean_out):
     """Phi P Phi^T + Qd (exactly symmetric) into P_out, Phi mean + gamma accel into mean_out.
 
     P_out may be P itself (P is read only before P_out is written); mean_out must not be mean. The products by
-    BLAS, faster than plain loops at a UR5e full car's 22 states (docs/performance.md).
+    BLAS, faster than plain loops at a UR5e full car's 22 states (docs/fast-paths.md).
     """
     n = P.shape[0]
     X = (Phi @ P) @ np.ascontiguousarray(Phi.T)

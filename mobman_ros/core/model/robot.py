@@ -142,7 +142,7 @@ class SpatialModelSpec:
     def n_links(self) -> int:
         return self.chain.n_joints
 
-    # derived once: a spatial update asks for the coordinates several times (docs/performance.md)
+    # derived once: a spatial update asks for the coordinates several times (docs/fast-paths.md)
     @cached_property
     def flexible_joints(self) -> tuple[SpatialJointSpec, ...]:
         return tuple(j for j in self.joints if not j.rigid)
