@@ -109,7 +109,7 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
                 if excitation is not None:
                     online = (OnlineRoadExcitation(spec.road.variance, excitation) if spec.wheeled
                               else OnlineBaseExcitation(spec, excitation))
-                _run(inputs, est, stage, sink, topics, report, progress, observer, online)
+                _run(inputs, est, stage, sink, topics, report, progress=progress, observer=observer, online=online)
                 report.written.update(sink.close())
             finally:
                 inputs.close()
@@ -129,7 +129,7 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
 
 
 def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, sink: Outputs,
-         topics: InputTopics, report: ProcessReport, progress: Callable[[int], None] | None,
+         topics: InputTopics, report: ProcessReport, *, progress: Callable[[int], None] | None,
          observer: Callable[[object], None] | None = None,
          online: OnlineRoadExcitation | OnlineBaseExcitation | None = None) -> None:
     """Feed the input items (:mod:`.items`) to the estimator in order; hand what comes out to ``sink``."""

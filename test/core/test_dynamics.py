@@ -8,6 +8,7 @@ from scipy.linalg import expm as scipy_expm, solve_continuous_lyapunov
 from mobman_ros.core import kernels
 from mobman_ros.core.dynamics.modes import COND_LIMIT, DenseDynamics, ModalDynamics, mechanical_modes
 from mobman_ros.core.errors import NoStationaryCovarianceError
+from mobman_ros.core.kernels.records import RefineSettings
 
 
 def damped_system(n: int, seed: int) -> np.ndarray:
@@ -21,7 +22,7 @@ def damped_system(n: int, seed: int) -> np.ndarray:
 def with_road_modes(mech, A, decay):
     """The modes of [[A_m, A_r], [0, -decay I]] appended to A_m's in closed form, as core.dynamics.spatial.state_at_speed has
     them computed (kernels.road_modes), and whether usable."""
-    lam, V, W, ok = kernels.road_modes(*mech.flat(), A[None], float(decay), COND_LIMIT)
+    lam, V, W, ok = kernels.road_modes(mech.flat(), A[None], float(decay), COND_LIMIT)
     return ModalDynamics(lam[0], V[0], W[0]), ok[0]
 
 
@@ -178,7 +179,8 @@ def test_modes_refined_from_a_nearby_matrix_equal_a_fresh_decomposition(make):
                    for size in (1e-5, 1e-4, 1e-3)])
     seed, ok = mechanical_modes(np.broadcast_to(A0, A1.shape))
     assert ok.all()
-    lam, V, W, refined = kernels.refined_modes(A1, *seed.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
+    lam, V, W, refined = kernels.refined_modes(A1, seed.flat(),
+                                               RefineSettings(COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS))
     assert refined.all()
     modes, ok = mechanical_modes(A1, near=seed)
     assert ok.all()
@@ -207,7 +209,8 @@ def test_the_refinement_refuses_where_modes_meet_or_the_matrix_is_far(seed_dampi
     else:
         A0, A1 = (np.array([[0.0, 1.0], [-1.0, -c]]) for c in (seed_damping, damping))
     seed, _ = mechanical_modes(A0[None])
-    *_, refined = kernels.refined_modes(A1[None], *seed.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
+    *_, refined = kernels.refined_modes(A1[None], seed.flat(), RefineSettings(COND_LIMIT, REFINE_TOLERANCE,
+                                                                              REFINE_STEPS))
     assert not refined[0]
     modes, ok = mechanical_modes(A1[None], near=seed)
     assert ok[0]
@@ -228,7 +231,8 @@ def test_equal_uncoupled_modes_are_refined_without_dividing_by_their_gap():
     from mobman_ros.core.dynamics.modes import COND_LIMIT, REFINE_STEPS, REFINE_TOLERANCE
 
     for target in (A, changed):
-        *_, refined = kernels.refined_modes(target[None], *seed.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
+        *_, refined = kernels.refined_modes(target[None], seed.flat(),
+                                            RefineSettings(COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS))
         assert refined[0]  # refined, not decomposed afresh
         modes, ok = mechanical_modes(target[None], near=seed)
         assert ok[0]

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 import scipy.linalg
 from scipy import integrate
 
@@ -161,3 +162,37 @@ def test_semidefinite_at_the_scale_of_the_covariance_projected():
     assert not semidefinite(position, real)
     with pytest.raises(ValueError, match="square"):
         semidefinite(np.zeros((2, 3)))
+
+
+def test_tip_moments_equal_numpys():
+    """The fused tip projection (kernels.tip_moments) against numpy written out: J P J^T of the positions and the
+    rates in both measures, the means, eigh's principal variances and axes (right-handed), and its check: the one
+    semidefinite() makes (a covariance with a real negative direction is flagged)."""
+    from mobman_ros.core import kernels
+    from mobman_ros.core.dynamics.linalg import semidefinite
+    from mobman_ros.core.kernels import moments as M
+
+    f, N = 5, 13
+    X = RNG.standard_normal((N, N))
+    P = X @ X.T * 1e-6
+    mean = RNG.standard_normal(N) * 1e-3
+    J, Jb = RNG.standard_normal((6, f)), RNG.standard_normal((6, f))
+    Jb[:, :2] = 0.0
+    out = np.empty(M.TIP_MOMENTS_SIZE)
+    kernels.tip_moments(P, mean, J, Jb, out)
+    pose, twist = J @ P[:f, :f] @ J.T, J @ P[f:2 * f, f:2 * f] @ J.T
+    for start, want in ((M.POSE, pose), (M.TWIST, twist), (M.POSE_BODY, Jb @ P[:f, :f] @ Jb.T)):
+        np.testing.assert_allclose(out[start:start + 36].reshape(6, 6), want, rtol=1e-12, atol=1e-15 * abs(want).max())
+    np.testing.assert_allclose(out[M.MEAN:M.MEAN + 6], J @ mean[:f], rtol=1e-12)
+    np.testing.assert_allclose(out[M.BODY_MEAN:M.BODY_MEAN + 3], Jb[:3] @ mean[:f], rtol=1e-12)
+    values, vectors = np.linalg.eigh(pose[:3, :3])
+    np.testing.assert_allclose(out[M.VARIANCES:M.VARIANCES + 3], values[::-1], rtol=1e-12)
+    axes = out[M.AXES:M.AXES + 9].reshape(3, 3)
+    np.testing.assert_allclose(np.abs(axes.T @ vectors[:, ::-1]), np.eye(3), atol=1e-9)
+    assert np.linalg.det(axes) == pytest.approx(1.0, abs=1e-12)
+    assert out[M.VALID] == 1.0 and semidefinite(pose, twist)
+    bad = P.copy()
+    bad[:f, :f] -= 1e-3 * np.outer(J[0], J[0])  # pushes the pose covariance's x variance negative
+    kernels.tip_moments(bad, mean, J, Jb, out)
+    assert out[M.VALID] == 0.0
+    assert not semidefinite(out[M.POSE:M.POSE + 36].reshape(6, 6), out[M.TWIST:M.TWIST + 36].reshape(6, 6))

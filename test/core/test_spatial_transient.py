@@ -269,7 +269,8 @@ def test_the_road_noise_from_the_modes_equals_van_loans_integral_of_the_written_
     P0 = P0 @ P0.T / N  # of the order of Qd
     Phi = np.eye(N) + 0.1 * rng.normal(size=(N, N))
     gamma, mean = rng.normal(size=N), rng.normal(size=N)
-    got, got_mean = delayed_road_step(dynamics, spec.vehicle, B, speed, R, h, P0, mean, Phi, gamma, 0.7)
+    got, got_mean = delayed_road_step(dynamics, spec.vehicle, B, speed, R, h, P=P0, mean=mean, Phi=Phi, gamma=gamma,
+                                      accel=0.7)
     np.testing.assert_allclose(got_mean, Phi @ mean + 0.7 * gamma, rtol=1e-14)
 
     x = np.array([corner.x for corner in spec.vehicle.corners])

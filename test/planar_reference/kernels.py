@@ -12,6 +12,7 @@ from mobman_ros.core.kernels.compiled import jit as _jit
 from mobman_ros.core.kernels.lyapunov import lyapunov, project_into, project_state
 from mobman_ros.core.kernels.moments import _propagate_into, principal_one
 from mobman_ros.core.kernels.moments import propagate  # noqa: F401 - the planar modules' kernels.propagate
+from mobman_ros.core.kernels.records import StateInputs
 from mobman_ros.core.kernels.statespace import state_matrices
 
 # full coordinate layout [bx, bz, b_th, q_1..q_n] (see builder)
@@ -181,7 +182,7 @@ def stationary_solution(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input, 
     For noise of that form (non-wheeled, quarter car). Returns the state
     covariance and the six blocks of :func:`project_state`.
     """
-    A, B, _ = state_matrices(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input)
+    A, B, _ = state_matrices(StateInputs(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input))
     P = lyapunov(A, noise_covariance(B, weights))
     Rqq, Rvv, tip, tip_v, tip_b, tip_vb = project_state(P, D.shape[1], J, Jb)
     return P, Rqq, Rvv, tip, tip_v, tip_b, tip_vb

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mobman_ros.core.kernels.records import StateInputs
+
 from . import kernels
 from .builder import LinearModel
 from mobman_ros.core.dynamics.linalg import expm
@@ -59,7 +61,7 @@ def state_space_inputs(model: LinearModel, speed: float) -> tuple:
 def build_state_space(model: LinearModel, speed: float = 0.0) -> StateSpace:
     """Assemble A and the input columns at forward speed ``speed`` (m/s, signed)."""
     inputs = state_space_inputs(model, speed)
-    A, B, accel = kernels.state_matrices(model.mass, model.stiffness, model.damping, *inputs)
+    A, B, accel = kernels.state_matrices(StateInputs(model.mass, model.stiffness, model.damping, *inputs))
     return StateSpace(A, B, accel, model.n_free, inputs[0].shape[0])
 
 

@@ -40,6 +40,7 @@ import numpy as np
 from scipy.linalg.lapack import dgeev
 
 from .. import kernels
+from ..kernels.records import Modes, RefineSettings
 from ..errors import NoStationaryCovarianceError, NumericalError
 from .linalg import check_eigenvalues, check_hurwitz, discretize_input, expm, van_loan, van_loan_with_input
 
@@ -53,6 +54,11 @@ REFINE_TOLERANCE = 1e-11
 REFINE_STEPS = 4
 
 
+def refine_settings() -> RefineSettings:
+    """The refinement's settings as the kernels take them (read at each call: the tests change them)."""
+    return RefineSettings(COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
+
+
 @dataclass(eq=False)
 class ModalDynamics:
     """A = V diag(lam) W, batched over leading axes: lam (..., N), V and W (..., N, N), complex."""
@@ -61,12 +67,12 @@ class ModalDynamics:
     V: np.ndarray
     W: np.ndarray
 
-    def flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def flat(self) -> Modes:
         """lam, V, W with the batch's leading axes flattened into one, as the kernels take them."""
         if self.lam.ndim == 1:  # one system, by views (see core.dynamics.spatial._linear_model for the gain)
-            return self.lam[None], self.V[None], self.W[None]
+            return Modes(self.lam[None], self.V[None], self.W[None])
         n = self.lam.shape[-1]
-        return self.lam.reshape(-1, n), self.V.reshape(-1, n, n), self.W.reshape(-1, n, n)
+        return Modes(self.lam.reshape(-1, n), self.V.reshape(-1, n, n), self.W.reshape(-1, n, n))
 
     def _square(self, X: np.ndarray) -> np.ndarray:
         """(P, N, N) of an (N, N) or batched X, as the kernels take it."""
@@ -175,7 +181,7 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
     if near is not None:  # a non-finite matrix fails the refinement's comparisons, and dgeev's check names it
         if near.lam.shape != A.shape[:-1]:
             raise ValueError(f"near: modes of shape {near.lam.shape}, the matrices' are {A.shape[:-1]}")
-        lam, V, W, ok = kernels.refined_modes(flat, *near.flat(), COND_LIMIT, REFINE_TOLERANCE, REFINE_STEPS)
+        lam, V, W, ok = kernels.refined_modes(flat, near.flat(), refine_settings())
         if np.count_nonzero(ok) < ok.size:  # not ok.all(): see core.dynamics.spatial._usable_modes
             afresh = np.flatnonzero(~ok)
             lam[afresh], V[afresh], W[afresh], ok[afresh] = _eigendecomposed(flat[afresh])

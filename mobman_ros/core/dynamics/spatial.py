@@ -36,6 +36,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import kernels
+from ..kernels.records import ChainTerms, DelayTerms, Linearized, RoadNoise, SpeedState, StateInputs
 from ..model.chain import Chain
 from ..model.robot import BODY_COLUMNS
 from . import modes as dynamics_settings
@@ -245,24 +246,25 @@ def build_spatial_model(spec, theta, near: SpatialLinearModel | None = None) -> 
     """
     chain = spec.chain
     theta = _shaped_theta(chain, theta)
-    outputs = kernels.spatial_linearize(np.ascontiguousarray(theta.reshape(-1, chain.n_joints)),
-                                        *_linearize_arguments(spec))
+    linearized = kernels.spatial_linearize(np.ascontiguousarray(theta.reshape(-1, chain.n_joints)), _chain_terms(spec))
     batch = theta.shape[:-1]
-    return _linear_model(spec, theta, *outputs,
+    return _linear_model(spec, theta, linearized,
                          _usable_modes(near) if near is not None and near.batch_shape == batch else None)
 
 
-def _linearize_arguments(spec) -> tuple:
-    """kernels.spatial_linearize's arguments after theta: the chain's and the pose-free terms' arrays."""
+@lru_cache(maxsize=16)  # pose-free, asked at every new pose
+def _chain_terms(spec) -> ChainTerms:
+    """kernels.spatial_linearize's pose-free record: the chain's and the pose-free terms' arrays."""
     chain, terms = spec.chain, _pose_free_terms(spec)
     data = chain.body_arrays
-    return (chain.origins, chain.axes, chain.tip_transform, data.carrier, data.transforms, data.masses,
-            data.inertias, terms.twist_map, terms.body_inertia, terms.mount_rotation, terms.mount, terms.free,
-            terms.n_body, terms.stiffness, terms.damping)
+    return ChainTerms(chain.origins, chain.axes, chain.tip_transform, data.carrier, data.transforms, data.masses,
+                      data.inertias, terms.twist_map, terms.body_inertia, terms.mount_rotation, terms.mount, terms.free,
+                      terms.n_body, terms.stiffness, terms.damping)
 
 
-def _linear_model(spec, theta, D, A, fwd, base, J, J_body, tip, points, status, near_modes) -> SpatialLinearModel:
-    """The model from kernels.spatial_linearize's outputs (poses flattened), its status checked."""
+def _linear_model(spec, theta, linearized: Linearized, near_modes) -> SpatialLinearModel:
+    """The model from kernels.spatial_linearize's record (poses flattened), its status checked."""
+    D, A, fwd, base, J, J_body, tip, points, status = linearized
     if status == kernels.LINEARIZE_NOT_FINITE:
         raise ModelSpecError("theta", "joint positions must be finite")
     if status == kernels.LINEARIZE_SINGULAR:
@@ -305,6 +307,14 @@ def _road_decay(spec, speed: float) -> float:
     return spec.vehicle.road.alpha * abs(float(speed)) if spec.wheeled else 0.0
 
 
+def _state_inputs(model: SpatialLinearModel, speed: float) -> StateInputs:
+    """What kernels.state_matrices builds the state at ``speed`` from, poses flattened."""
+    f = model.n_free
+    return StateInputs(model.mass.reshape(-1, f, f), model.stiffness, model.damping, model.road_stiffness_inputs,
+                       model.road_damping_inputs, _road_decay(model.spec, speed), _mechanical_inputs(model),
+                       model.forward_accel_input.reshape(-1, f))
+
+
 def _mechanical_inputs(model: SpatialLinearModel) -> np.ndarray:
     """(P, f, w) the noise inputs that act through the mass matrix, as kernels.state_matrices takes them: a shaken
     base's six accelerations; none (w = 0) on wheels, whose noise is the road's."""
@@ -316,12 +326,8 @@ def _mechanical_inputs(model: SpatialLinearModel) -> np.ndarray:
 def spatial_state_space(model: SpatialLinearModel, speed: float = 0.0) -> SpatialStateSpace:
     """State space at forward speed ``speed`` (m/s): the road height under corner i obeys
     rd_i = -alpha |v| r_i + nu_i, and its damper sees that rate."""
-    f = model.n_free
     batch = model.batch_shape
-    A, B, accel = kernels.state_matrices(model.mass.reshape(-1, f, f), model.stiffness, model.damping,
-                                         model.road_stiffness_inputs, model.road_damping_inputs,
-                                         _road_decay(model.spec, speed), _mechanical_inputs(model),
-                                         model.forward_accel_input.reshape(-1, f))
+    A, B, accel = kernels.state_matrices(_state_inputs(model, speed))
     N = A.shape[-1]
     return SpatialStateSpace(A.reshape(batch + (N, N)), B.reshape(batch + (N, B.shape[-1])),
                              accel.reshape(batch + (N,)))
@@ -373,14 +379,11 @@ def state_at_speed(model: SpatialLinearModel, speed: float) -> StateAtSpeed:
             ss = spatial_state_space(model, speed)
             rate = mechanical_rate(ss.A, ss.noise_inputs, model.tip_jacobian[:3])
             return StateAtSpeed(ss, DenseDynamics(ss.A), rate)
-    A, B, accel, lam_m, V_m, W_m, converged, lam, V, W, usable, rate = kernels.state_at_speed(
-        model.mass[None], model.stiffness, model.damping, model.road_stiffness_inputs, model.road_damping_inputs,
-        _road_decay(model.spec, speed), _mechanical_inputs(model), model.forward_accel_input[None], *seed.flat(),
-        refine, model.tip_jacobian[:3], dynamics_settings.COND_LIMIT, dynamics_settings.REFINE_TOLERANCE,
-        dynamics_settings.REFINE_STEPS)
-    if refine and not converged:
+    state = kernels.state_at_speed(_state_inputs(model, speed), seed.flat(), refine, model.tip_jacobian[:3],
+                                   dynamics_settings.refine_settings())
+    if refine and not state.converged:
         return _state_afresh(model, speed)
-    return _state(model, refine, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate)
+    return _state(model, refine, state)
 
 
 def _state_afresh(model, speed: float) -> StateAtSpeed:
@@ -390,12 +393,13 @@ def _state_afresh(model, speed: float) -> StateAtSpeed:
     return state_at_speed(model, speed)
 
 
-def _state(model, refined, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate) -> StateAtSpeed:
-    """kernels.state_at_speed's outputs as the state at a speed, the refined mechanical modes kept on the model."""
+def _state(model, refined: bool, state: SpeedState) -> StateAtSpeed:
+    """kernels.state_at_speed's record as the state at a speed, the refined mechanical modes kept on the model."""
     if refined:
-        model.mechanical_modes = (ModalDynamics(lam_m, V_m, W_m), _USABLE)
-    return StateAtSpeed(SpatialStateSpace(A, B, accel), ModalDynamics(lam, V, W) if usable else DenseDynamics(A),
-                        rate)
+        model.mechanical_modes = (ModalDynamics(*state.mechanical), _USABLE)
+    A = state.A
+    return StateAtSpeed(SpatialStateSpace(A, state.B, state.accel),
+                        ModalDynamics(*state.modes) if state.usable else DenseDynamics(A), state.felt_rate)
 
 
 def state_at_pose(spec, theta, speed: float, near: SpatialLinearModel | None) -> tuple[SpatialLinearModel,
@@ -418,15 +422,13 @@ def state_at_pose(spec, theta, speed: float, near: SpatialLinearModel | None) ->
         raise ModelSpecError("theta", f"expected one pose of {spec.chain.n_joints} joint positions, got shape "
                                       f"{theta.shape}")
     terms = _pose_free_terms(spec)
-    (D, A_m, fwd, base, J, J_body, tip, points, status, A, B, accel, lam_m, V_m, W_m, converged, lam, V, W, usable,
-     rate) = kernels.pose_at_speed(
-        theta[None], *_linearize_arguments(spec), terms.road_stiffness_inputs, terms.road_damping_inputs,
-        _road_decay(spec, speed), spec.wheeled, *seed.flat(),
-        dynamics_settings.COND_LIMIT, dynamics_settings.REFINE_TOLERANCE, dynamics_settings.REFINE_STEPS)
-    model = _linear_model(spec, theta, D, A_m, fwd, base, J, J_body, tip, points, status, seed)
-    if not converged:
+    both = kernels.pose_at_speed(theta[None], _chain_terms(spec), terms.road_stiffness_inputs,
+                                 terms.road_damping_inputs, _road_decay(spec, speed), spec.wheeled, seed.flat(),
+                                 dynamics_settings.refine_settings())
+    model = _linear_model(spec, theta, both.linearized, seed)
+    if not both.state.converged:
         return model, _state_afresh(model, speed)
-    return model, _state(model, True, A, B, accel, lam_m, V_m, W_m, lam, V, W, usable, rate)
+    return model, _state(model, True, both.state)
 
 
 def track_correlations(vehicle) -> np.ndarray:
@@ -510,8 +512,8 @@ def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, responses: np.n
     return Q.reshape(batch + (N, N))
 
 
-def delayed_road_step(dynamics, vehicle, B: np.ndarray, speed: float, responses: np.ndarray, t: float, P: np.ndarray,
-                      mean: np.ndarray, Phi: np.ndarray, gamma: np.ndarray,
+def delayed_road_step(dynamics, vehicle, B: np.ndarray, speed: float, responses: np.ndarray, t: float, *,
+                      P: np.ndarray, mean: np.ndarray, Phi: np.ndarray, gamma: np.ndarray,
                       accel: float) -> tuple[np.ndarray, np.ndarray]:
     """One step of ``t`` s of one pose's state covariance and mean: Phi P Phi^T + Qd and Phi mean + gamma accel
     (``dynamics``: the state's, modal or dense; ``Phi``, ``gamma`` its step), Qd the integral of its
@@ -520,10 +522,10 @@ def delayed_road_step(dynamics, vehicle, B: np.ndarray, speed: float, responses:
     if not isinstance(dynamics, ModalDynamics):
         Qd = dynamics.noise(delayed_road_intensity(vehicle, B, speed, responses), t)
         return kernels.propagate(P, mean, Phi, Qd, gamma, float(accel))
-    return kernels.modal_road_step(*dynamics.flat(), np.ascontiguousarray(B, dtype=float),
-                                   road_noise_intensity(vehicle.road, speed), road_geometry(vehicle).side_by_side,
-                                   np.ascontiguousarray(responses, dtype=float), delay_columns(vehicle, speed).weights,
-                                   float(t), P, mean, Phi, gamma, float(accel))
+    road = RoadNoise(np.ascontiguousarray(B, dtype=float), road_noise_intensity(vehicle.road, speed),
+                     road_geometry(vehicle).side_by_side, np.ascontiguousarray(responses, dtype=float),
+                     delay_columns(vehicle, speed).weights)
+    return kernels.modal_road_step(dynamics.flat(), road, float(t), P, mean, Phi, gamma, float(accel))
 
 
 def road_noise_intensity_matrix(vehicle, ss: SpatialStateSpace, speed: float, dynamics) -> np.ndarray:
@@ -603,14 +605,15 @@ def spatial_covariance_from_state(model: SpatialLinearModel, P: np.ndarray) -> S
     measures."""
     f, N = model.n_free, P.shape[-1]
     if P.ndim == 2:  # one pose: a batch of one without the reshapes
-        _, _, pose, twist, pose_body, twist_body = kernels.project_state(
-            np.ascontiguousarray(P)[None], f, model.tip_jacobian[None], model.tip_jacobian_body[None])
-        return SpatialCovariance(model, P, pose[0], pose_body[0], twist[0], twist_body[0])
+        tip = kernels.project_state(np.ascontiguousarray(P)[None], f, model.tip_jacobian[None],
+                                    model.tip_jacobian_body[None])
+        return SpatialCovariance(model, P, tip.pose[0], tip.pose_body[0], tip.twist[0], tip.twist_body[0])
     batch = P.shape[:-2]
-    _, _, pose, twist, pose_body, twist_body = kernels.project_state(
+    tip = kernels.project_state(
         np.ascontiguousarray(P).reshape(-1, N, N), f, model.tip_jacobian.reshape(-1, 6, f),
         model.tip_jacobian_body.reshape(-1, 6, f))
-    return SpatialCovariance(model, P, *(X.reshape(batch + (6, 6)) for X in (pose, pose_body, twist, twist_body)))
+    return SpatialCovariance(model, P, *(X.reshape(batch + (6, 6)) for X in (tip.pose, tip.pose_body, tip.twist,
+                                                                               tip.twist_body)))
 
 
 def rest_state_covariance(model: SpatialLinearModel) -> np.ndarray:
@@ -721,9 +724,7 @@ def _direct_stationary_state(model: SpatialLinearModel, speed: float) -> np.ndar
     else:
         W = np.diag(np.asarray(spec.intensities, dtype=float))
     try:
-        P = kernels.direct_stationary(model.mass.reshape(-1, f, f), model.stiffness, model.damping,
-                                      model.road_stiffness_inputs, model.road_damping_inputs, _road_decay(spec, speed),
-                                      _mechanical_inputs(model), model.forward_accel_input.reshape(-1, f), W)
+        P = kernels.direct_stationary(_state_inputs(model, speed), W)
     except np.linalg.LinAlgError as err:
         raise NoStationaryCovarianceError(SINGULAR_LYAPUNOV) from err
     return P.reshape(model.batch_shape + P.shape[-2:])
@@ -745,9 +746,9 @@ def _steady_road_state(model: SpatialLinearModel, ss: SpatialStateSpace, mech: M
     check_eigenvalues(mech.lam, f"model {model.spec.name or model.spec.model!r}")
     f2 = mech.lam.shape[-1]
     delays = delay_columns(vehicle, speed)
-    P, ok = kernels.steady_road_state(*mech.flat(), ss.A.reshape(-1, N, N), ss.noise_inputs.reshape(-1, N, N - f2),
+    P, ok = kernels.steady_road_state(mech.flat(), ss.A.reshape(-1, N, N), ss.noise_inputs.reshape(-1, N, N - f2),
                                       _road_decay(model.spec, speed), q, road_geometry(vehicle).side_by_side,
-                                      delays.corner, delays.distance, delays.weights, abs(speed),
+                                      DelayTerms(delays.corner, delays.distance, delays.weights), abs(speed),
                                       dynamics_settings.COND_LIMIT)
     return P.reshape(ss.A.shape), ok.reshape(batch)
 

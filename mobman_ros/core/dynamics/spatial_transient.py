@@ -158,7 +158,8 @@ class SpatialTransientPropagator:
                 Phi_h, gamma_h = discretized[h]
                 mid = self._advance_lines(ss, dynamics, Phi_h, speed, h)
                 self.P, self.mean = delayed_road_step(dynamics, self.spec.vehicle, ss.noise_inputs, noise_speed, mid,
-                                                      h, self.P, self.mean, Phi_h, gamma_h, forward_accel)
+                                                      h, P=self.P, mean=self.mean, Phi=Phi_h, gamma=gamma_h,
+                                                      accel=forward_accel)
         self.time += dt
 
     def _constant_step(self, state: StateAtSpeed, speed: float, dt: float) -> tuple:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .compiled import jit as _jit
+from .records import Linearized
 
 
 @_jit
@@ -155,58 +156,53 @@ LINEARIZE_SINGULAR = 2
 
 
 @_jit
-def spatial_linearize(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map,
-                      body_inertia, rotation, mount, free, n_body, K, C):
+def spatial_linearize(theta, terms):
     """:func:`spatial_chain`, moved to the body, and the free coordinates' blocks (see core.dynamics.spatial).
 
     Parameters
     ----------
-    theta ... inertias : as :func:`spatial_chain`.
-    twist_map : (6 + n, 6 + n) body CG twist and joints -> root twist and joints (identity: a shaken base).
-    body_inertia : (6, 6) the body's own over its CG twist (zeros: a shaken base).
-    rotation : (6, 6) the mount's rotation on [linear; angular] rows; mount : (4, 4) root in the body frame.
-    free : (f,) columns of the free coordinates among [base twist (6), joints (n)]; n_body : how many are the body's.
-    K, C : (f, f) stiffness and damping.
+    theta : (P, n) joint positions.
+    terms : the chain's and the model's pose-free arrays (:class:`~.records.ChainTerms`).
 
     Returns
     -------
-    D : (P, f, f) mass (exactly symmetric); A : (P, 2f, 2f) the state matrix of [q, qd], [[0, I], -D^-1 [K, C]]
-    (zeros unless the status is 0); fwd : (P, f) -M_f,vx; base : (P, f, 6) -M_f,base;
-    J, J_body : (P, 6, f) tip [displacement; rotation] per free coordinate (J_body without the body's columns);
-    tip : (P, 4, 4); points : (P, n + 1, 3) in the body (or root) frame; status : 0, or LINEARIZE_NOT_FINITE
-    if a pose's theta is not finite, else LINEARIZE_SINGULAR if a pose's D is not positive definite (one number,
-    not a (P,) array to reduce: a numpy reduction costs more than these checks on a pose).
+    :class:`~.records.Linearized`: D (P, f, f) exactly symmetric; the state matrix of [q, qd],
+    [[0, I], -D^-1 [K, C]] (zeros unless the status is 0); fwd (P, f) -M_f,vx; base (P, f, 6) -M_f,base;
+    J, J_body (P, 6, f) tip [displacement; rotation] per free coordinate (J_body without the body's columns);
+    tip (P, 4, 4); points (P, n + 1, 3) in the body (or root) frame; status 0, or LINEARIZE_NOT_FINITE if a
+    pose's theta is not finite, else LINEARIZE_SINGULAR if a pose's D is not positive definite (one number, not
+    a (P,) array to reduce: a numpy reduction costs more than these checks on a pose).
     """
-    D, fwd, base, J, J_body, tip, points, status = spatial_blocks(
-        theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map, body_inertia, rotation,
-        mount, free, n_body)
+    lin = spatial_blocks(theta, terms)
+    D = lin.mass
     P, f = D.shape[:2]
     A = np.zeros((P, 2 * f, 2 * f))
-    if status != 0:
-        return D, A, fwd, base, J, J_body, tip, points, status
-    KC = np.empty((f, 2 * f))
-    KC[:, :f] = K
-    KC[:, f:] = C
-    for p in range(P):
-        X = np.linalg.solve(D[p], KC)
-        for a in range(f):
-            A[p, a, f + a] = 1.0
-            for b in range(2 * f):
-                A[p, f + a, b] = -X[a, b]
-    return D, A, fwd, base, J, J_body, tip, points, status
+    if lin.status == 0:
+        KC = np.empty((f, 2 * f))
+        KC[:, :f] = terms.stiffness
+        KC[:, f:] = terms.damping
+        for p in range(P):
+            X = np.linalg.solve(D[p], KC)
+            for a in range(f):
+                A[p, a, f + a] = 1.0
+                for b in range(2 * f):
+                    A[p, f + a, b] = -X[a, b]
+    return Linearized(D, A, lin.forward_accel_input, lin.base_accel_inputs, lin.tip_jacobian, lin.tip_jacobian_body,
+                      lin.tip_pose, lin.points, lin.status)
 
 
 @_jit
-def spatial_blocks(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map, body_inertia,
-                   rotation, mount, free, n_body):
-    """:func:`spatial_linearize` without the state matrix: D, fwd, base, J, J_body, tip, points, status as there
-    (D checked positive definite)."""
+def spatial_blocks(theta, terms):
+    """:func:`spatial_linearize` without the state matrix (an empty (P, 0, 0) in its place), D checked positive
+    definite."""
+    free, n_body, twist_map, mount = terms.free, terms.n_body, terms.twist_map, terms.mount
     status = 0
     for p in range(theta.shape[0]):
         for i in range(theta.shape[1]):
             if not np.isfinite(theta[p, i]):
                 status = LINEARIZE_NOT_FINITE
-    M, Jc, tips, pts = spatial_chain(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias)
+    M, Jc, tips, pts = spatial_chain(theta, terms.origins, terms.axes, terms.tip_transform, terms.carrier,
+                                     terms.transforms, terms.masses, terms.inertias)
     P = M.shape[0]
     f = free.size
     D = np.empty((P, f, f))
@@ -220,8 +216,8 @@ def spatial_blocks(theta, origins, axes, tip_transform, carrier, transforms, mas
     R = np.ascontiguousarray(mount[:3, :3])
     for p in range(P):
         Mv = T_t @ M[p] @ twist_map
-        Mv[:6, :6] += body_inertia
-        Jv = rotation @ Jc[p] @ twist_map
+        Mv[:6, :6] += terms.body_inertia
+        Jv = terms.mount_rotation @ Jc[p] @ twist_map
         tip[p] = mount @ tips[p]
         for i in range(pts.shape[1]):
             for r in range(3):
@@ -241,4 +237,4 @@ def spatial_blocks(theta, origins, axes, tip_transform, carrier, transforms, mas
             continue
         if not _is_positive_definite(D[p], 1e-12):
             status = LINEARIZE_SINGULAR
-    return D, fwd, base, J, J_body, tip, points, status
+    return Linearized(D, np.zeros((P, 0, 0)), fwd, base, J, J_body, tip, points, status)

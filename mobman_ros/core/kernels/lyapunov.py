@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .compiled import jit as _jit
+from .records import Projections
 from .statespace import state_matrices
 
 
@@ -98,22 +99,18 @@ def project_covariance(J, R):
 
 @_jit
 def project_state(P, f, J, Jb):
-    """Joint blocks of a (P, N, N) state covariance and their tip projections.
-
-    Returns Rqq, Rvv (P, f, f), then J Rqq J^T, J Rvv J^T, Jb Rqq Jb^T, Jb Rvv Jb^T.
-    """
+    """Joint blocks of a (P, N, N) state covariance and their tip projections (:class:`~.records.Projections`)."""
     Rqq = np.ascontiguousarray(P[:, :f, :f])
     Rvv = np.ascontiguousarray(P[:, f:2 * f, f:2 * f])
-    return (Rqq, Rvv, project_covariance(J, Rqq), project_covariance(J, Rvv), project_covariance(Jb, Rqq),
-            project_covariance(Jb, Rvv))
-
+    return Projections(Rqq, Rvv, project_covariance(J, Rqq), project_covariance(J, Rvv), project_covariance(Jb, Rqq),
+                       project_covariance(Jb, Rvv))
 
 
 @_jit
-def direct_stationary(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input, W):
-    """The stationary state covariance of :func:`~.statespace.state_matrices`' systems under white noise of
+def direct_stationary(inputs, W):
+    """The stationary state covariance of the systems of :class:`~.records.StateInputs` under white noise of
     intensity Q = B W B^T ((w, w) ``W`` over the noise inputs), by :func:`lyapunov`: one call for a small state."""
-    A, B, _ = state_matrices(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input)
+    A, B, _ = state_matrices(inputs)
     P, N, _ = B.shape
     Q = np.empty((P, N, N))
     for p in range(P):

@@ -13,6 +13,7 @@ import numpy as np
 from .chain import spatial_blocks
 from .compiled import jit as _jit
 from .moments import _propagate_into
+from .records import Linearized, Modes, PoseAtSpeed, SpeedState, StateInputs
 from .statespace import state_matrices
 
 
@@ -83,8 +84,11 @@ def real_modes(wr, wi, vr, converged, limit):
 
 
 @_jit
-def _road_modes_into(lam_m, V_m, W_m, A_r, decay, limit, lam, V, W):
-    """One system's modes with its road's (see :func:`road_modes`) into lam, V, W (zeroed); whether usable."""
+def _road_modes_into(mech, A_r, decay, limit, out):
+    """One system's modes with its road's (see :func:`road_modes`; ``mech`` its mechanical :class:`Modes`) into
+    ``out``'s (zeroed); whether usable."""
+    lam_m, V_m, W_m = mech
+    lam, V, W = out
     n = lam_m.size
     c = A_r.shape[1]
     G = W_m @ np.ascontiguousarray(A_r).astype(np.complex128)
@@ -109,12 +113,13 @@ def _road_modes_into(lam_m, V_m, W_m, A_r, decay, limit, lam, V, W):
 
 
 @_jit
-def road_modes(lam_m, V_m, W_m, A, decay, limit):
-    """Modes of (P, N, N) A = [[A_m, A_r], [0, -decay I]] from A_m's (n of them).
+def road_modes(mech, A, decay, limit):
+    """Modes of (P, N, N) A = [[A_m, A_r], [0, -decay I]] from A_m's (``mech``: n of them).
 
     The road modes are at -decay with vectors [-(A_m + decay)^-1 A_r e_k; e_k]: W = [[W_m, G], [0, I]],
     V = [[V_m, -V_m G], [0, I]], G = W_m A_r / (lam_m + decay). Returns lam, V, W and where usable.
     """
+    lam_m, V_m, W_m = mech
     P, n = lam_m.shape
     N = A.shape[2]
     lam = np.empty((P, N), dtype=np.complex128)
@@ -122,7 +127,8 @@ def road_modes(lam_m, V_m, W_m, A, decay, limit):
     W = np.zeros((P, N, N), dtype=np.complex128)
     ok = np.empty(P, dtype=np.bool_)
     for p in range(P):
-        ok[p] = _road_modes_into(lam_m[p], V_m[p], W_m[p], A[p, :n, n:], decay, limit, lam[p], V[p], W[p])
+        ok[p] = _road_modes_into(Modes(lam_m[p], V_m[p], W_m[p]), A[p, :n, n:], decay, limit,
+                                 Modes(lam[p], V[p], W[p]))
     return lam, V, W, ok
 
 
@@ -175,20 +181,23 @@ def _modal_road_intensity(W, B, q, side_by_side, R, weights):
 
 
 @_jit
-def modal_road_noise(lam, V, W, B, q, side_by_side, R, weights, t):
-    """(N, N) int_0^t expm(A s) Q expm(A s)^T ds of one system's :func:`delayed_intensity` Q = X B^T + B X^T, from
-    its modes (lam (1, N), V, W (1, N, N)), without forming Q (:func:`_modal_road_intensity`)."""
+def modal_road_noise(modes, road, t):
+    """(N, N) int_0^t expm(A s) Q expm(A s)^T ds of one system's :func:`delayed_intensity` Q = X B^T + B X^T
+    (``road``: :class:`~.records.RoadNoise`), from its :class:`Modes` (lam (1, N), V, W (1, N, N)), without
+    forming Q (:func:`_modal_road_intensity`)."""
+    lam, V, W = modes
     N = lam.shape[1]
     out = np.empty((N, N))
-    _integrated_into(lam[0], V[0], _modal_road_intensity(W[0], B, q, side_by_side, R, weights), t, out)
+    _integrated_into(lam[0], V[0], _modal_road_intensity(W[0], road.B, road.intensity, road.side_by_side,
+                                                         road.responses, road.weights), t, out)
     return out
 
 
 @_jit
-def modal_road_step(lam, V, W, B, q, side_by_side, R, weights, t, P, mean, Phi, gamma, accel):
+def modal_road_step(modes, road, t, P, mean, Phi, gamma, accel):
     """One step of the state covariance and mean (:func:`~mobman_ros.core.kernels.moments.propagate`: Phi P Phi^T
     + Qd, Phi mean + gamma accel) whose Qd is :func:`modal_road_noise`'s, as new arrays."""
-    Qd = modal_road_noise(lam, V, W, B, q, side_by_side, R, weights, t)
+    Qd = modal_road_noise(modes, road, t)
     P_out = np.empty_like(P)
     mean_out = np.empty_like(mean)
     _propagate_into(P, mean, Phi, Qd, gamma, accel, P_out, mean_out)
@@ -327,12 +336,14 @@ def modal_lyapunov(lam, V, W, Q):
 
 
 @_jit
-def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, corner, distance, weights, speed, limit):
+def steady_road_state(mech, A, B, decay, q, side_by_side, delays, speed, limit):
     """Stationary state covariance in steady driving at ``speed`` (m/s, > 0) for each pose: the road's modes
-    (:func:`road_modes`), the delays' responses expm(A L_i / v) B_k (one per column of core.dynamics.spatial.DelayColumns:
-    ``corner``, ``distance``, ``weights``), :func:`delayed_intensity` in the modes' coordinates without forming it
+    (:func:`road_modes` from ``mech``), the delays' responses expm(A L_i / v) B_k (one per column of ``delays``, a
+    :class:`~.records.DelayTerms`), :func:`delayed_intensity` in the modes' coordinates without forming it
     (:func:`_modal_road_intensity`) and :func:`modal_lyapunov` in one pass. Returns P (P, N, N) and where the modal
     form was usable (elsewhere P is not computed)."""
+    lam_m, V_m, W_m = mech
+    corner, distance, weights = delays
     P, N, c = B.shape
     E = corner.size
     out = np.zeros((P, N, N))
@@ -347,8 +358,8 @@ def steady_road_state(lam_m, V_m, W_m, A, B, decay, q, side_by_side, corner, dis
     for p in range(P):
         V[:, :] = 0.0
         W[:, :] = 0.0
-        ok[p] = _road_modes_into(lam_m[p], V_m[p], W_m[p], A[p, :lam_m.shape[1], lam_m.shape[1]:], decay, limit, lam,
-                                 V, W)
+        ok[p] = _road_modes_into(Modes(lam_m[p], V_m[p], W_m[p]), A[p, :lam_m.shape[1], lam_m.shape[1]:], decay,
+                                 limit, Modes(lam, V, W))
         if not ok[p]:
             continue
         Bp = np.ascontiguousarray(B[p])
@@ -531,8 +542,12 @@ def _over_gap(t, gap):
 
 
 @_jit
-def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
-    """One system's :func:`refined_modes` into lam, V, W; whether it converged to usable modes."""
+def _refine_into(A, seed, settings, out):
+    """One system's :func:`refined_modes` from its ``seed`` :class:`Modes` into ``out``'s; whether it converged to
+    usable modes."""
+    lam0, V0, W0 = seed
+    lam, V, W = out
+    limit, tol, max_iter = settings
     N = lam0.size
     start, size, nb = _mode_blocks(lam0)
     Vr = _real_basis(lam0, V0)  # the seed's real basis, and its inverse from the complex rows
@@ -612,9 +627,10 @@ def _refine_into(A, lam0, V0, W0, limit, tol, max_iter, lam, V, W):
 
 
 @_jit
-def refined_modes(A, lam0, V0, W0, limit, tol, max_iter):
-    """Modes of real (P, N, N) A refined from the modes of a nearby matrix (lam0, V0, W0 as :func:`real_modes`
-    gives them: a pair's vectors side by side, the one with Im lam > 0 first), in real arithmetic.
+def refined_modes(A, seed, settings):
+    """Modes of real (P, N, N) A refined from the modes of a nearby matrix (``seed``, lam0, V0, W0 as
+    :func:`real_modes` gives them: a pair's vectors side by side, the one with Im lam > 0 first), in real
+    arithmetic; ``settings`` a :class:`~.records.RefineSettings`.
 
     Newton's iteration for the block diagonalisation: with T = V^-1 A V in the real basis of the seed's modes,
     each step removes the first-order coupling of T's diagonal blocks (a 1 x 1 per real mode, 2 x 2 per pair: the
@@ -626,66 +642,63 @@ def refined_modes(A, lam0, V0, W0, limit, tol, max_iter):
     modes (the condition of V below ``limit``): False where the matrix is too far from the seed's, where two
     modes meet, or where a pair's eigenvalues turn real; there the caller decomposes afresh.
     """
+    lam0, V0, W0 = seed
     P, N = lam0.shape
     lam, V, W, ok = _empty_modes(P, N)
     for p in range(P):
-        ok[p] = _refine_into(np.ascontiguousarray(A[p]), lam0[p], V0[p], W0[p], limit, tol, max_iter, lam[p], V[p],
-                             W[p])
+        ok[p] = _refine_into(np.ascontiguousarray(A[p]), Modes(lam0[p], V0[p], W0[p]), settings,
+                             Modes(lam[p], V[p], W[p]))
     return lam, V, W, ok
 
 
 @_jit
-def state_at_speed(D, K, C, road_k, road_c, decay, mech_inputs, fwd, lam0, V0, W0, refine, J, limit, tol, max_iter):
-    """One pose's state at a speed in one call: :func:`state_matrices` (``D`` ... ``fwd`` as there, P = 1), the
-    modes of its mechanical block A_m (n = 2f states: the state matrix of
-    :func:`~mobman_ros.core.kernels.chain.spatial_linearize`) refined from lam0, V0, W0 by :func:`refined_modes` if
-    ``refine``, else lam0, V0, W0 themselves, the state's modes by :func:`road_modes`, and the mechanical modes'
+def state_at_speed(inputs, seed, refine, J, settings):
+    """One pose's state at a speed in one call: :func:`state_matrices` of ``inputs`` (P = 1), the modes of its
+    mechanical block A_m (n = 2f states: the state matrix of
+    :func:`~mobman_ros.core.kernels.chain.spatial_linearize`) refined from ``seed`` by :func:`refined_modes` if
+    ``refine``, else the seed's, the state's modes by :func:`road_modes`, and the mechanical modes'
     :func:`fastest_felt_rate` over B's mechanical rows and ``J``'s (r, f) tip rows.
 
-    Returns A (N, N), B (N, s + w), accel (N,); the mechanical modes lam_m (n,), V_m, W_m (n, n) (the seed's when
-    not refined) and whether they converged (else the rest is not computed: lam_m ... in its place); lam (N,), V, W
-    (N, N) and whether usable; the felt rate, 1/s. Unbatched: the one pose's arrays themselves.
+    Returns a :class:`~.records.SpeedState` of the one pose's arrays themselves (unbatched); where the
+    refinement does not converge, the rest is not computed (the mechanical modes in its place).
     """
-    A, B, accel = state_matrices(D, K, C, road_k, road_c, decay, mech_inputs, fwd)
-    n = lam0.shape[1]
+    A, B, accel = state_matrices(inputs)
+    n = seed.lam.shape[1]
     if refine:
-        lam_m, V_m, W_m, converged = refined_modes(np.ascontiguousarray(A[:, :n, :n]), lam0, V0, W0, limit, tol,
-                                                   max_iter)
+        lam_m, V_m, W_m, converged = refined_modes(np.ascontiguousarray(A[:, :n, :n]), seed, settings)
+        mech = Modes(lam_m[0], V_m[0], W_m[0])
         if not converged[0]:
-            return A[0], B[0], accel[0], lam_m[0], V_m[0], W_m[0], False, lam_m[0], V_m[0], W_m[0], False, 0.0
+            return SpeedState(A[0], B[0], accel[0], mech, False, mech, False, 0.0)
+        lam, V, W, usable = road_modes(Modes(lam_m, V_m, W_m), A, inputs.decay, settings.cond_limit)
     else:
-        lam_m, V_m, W_m = lam0, V0, W0
-    lam, V, W, usable = road_modes(lam_m, V_m, W_m, A, decay, limit)
-    rate = fastest_felt_rate(lam_m[0], V_m[0], W_m[0], np.ascontiguousarray(B[0, :n]), J)
-    return A[0], B[0], accel[0], lam_m[0], V_m[0], W_m[0], True, lam[0], V[0], W[0], usable[0], rate
+        mech = Modes(seed.lam[0], seed.V[0], seed.W[0])
+        lam, V, W, usable = road_modes(seed, A, inputs.decay, settings.cond_limit)
+    rate = fastest_felt_rate(mech.lam, mech.V, mech.W, np.ascontiguousarray(B[0, :n]), J)
+    return SpeedState(A[0], B[0], accel[0], mech, True, Modes(lam[0], V[0], W[0]), usable[0], rate)
 
 
 @_jit
-def pose_at_speed(theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map, body_inertia,
-                  rotation, mount, free, n_body, K, C, road_k, road_c, decay, wheeled, lam0, V0, W0, limit, tol,
-                  max_iter):
-    """One pose's :func:`~mobman_ros.core.kernels.chain.spatial_linearize` (theta (1, n), the arguments up to C as
-    there) and its :func:`state_at_speed` (``road_k`` ... ``decay`` as there; the mechanical modes refined from
-    lam0, V0, W0; a shaken base's base inputs unless ``wheeled``) in one call.
-
-    Returns the linearisation's outputs (its A_m the state matrix's mechanical block: one solve with D for both),
-    then state_at_speed's (not computed where the status is not 0).
-    """
-    D, fwd, base, J, J_body, tip, points, status = spatial_blocks(
-        theta, origins, axes, tip_transform, carrier, transforms, masses, inertias, twist_map, body_inertia, rotation,
-        mount, free, n_body)
-    if status != 0:
-        real2, complex2 = np.empty((0, 0)), np.empty((0, 0), dtype=np.complex128)
+def pose_at_speed(theta, terms, road_k, road_c, decay, wheeled, seed, settings):
+    """One pose's :func:`~mobman_ros.core.kernels.chain.spatial_linearize` (theta (1, n), ``terms`` as there) and
+    its :func:`state_at_speed` (the road's inputs and decay; the mechanical modes refined from ``seed``; a shaken
+    base's base inputs unless ``wheeled``) in one call: a :class:`~.records.PoseAtSpeed` (its linearisation's
+    mechanical matrix the state matrix's block, one solve with D for both; the state not computed where the
+    status is not 0)."""
+    blocks = spatial_blocks(theta, terms)
+    D, fwd, base = blocks.mass, blocks.forward_accel_input, blocks.base_accel_inputs
+    if blocks.status != 0:
         none = np.empty(0, dtype=np.complex128)
-        return (D, np.empty((1, 0, 0)), fwd, base, J, J_body, tip, points, status, real2, real2, np.empty(0), none,
-                complex2, complex2, False, none, complex2, complex2, False, 0.0)
+        complex2 = np.empty((0, 0), dtype=np.complex128)
+        empty = Modes(none, complex2, complex2)
+        return PoseAtSpeed(blocks, SpeedState(np.empty((0, 0)), np.empty((0, 0)), np.empty(0), empty, False, empty,
+                                              False, 0.0))
     mech = base[:, :, :0] if wheeled else base[:, :, :]
-    (A, B, accel, lam_m, V_m, W_m, converged, lam, V, W, usable, rate) = state_at_speed(
-        D, K, C, road_k, road_c, decay, mech, fwd, lam0, V0, W0, True, np.ascontiguousarray(J[0, :3]), limit, tol,
-        max_iter)
-    n = lam0.shape[1]
-    return (D, np.ascontiguousarray(A[None, :n, :n]), fwd, base, J, J_body, tip, points, status, A, B, accel, lam_m,
-            V_m, W_m, converged, lam, V, W, usable, rate)
+    state = state_at_speed(StateInputs(D, terms.stiffness, terms.damping, road_k, road_c, decay, mech, fwd), seed,
+                           True, np.ascontiguousarray(blocks.tip_jacobian[0, :3]), settings)
+    n = seed.lam.shape[1]
+    linearized = Linearized(D, np.ascontiguousarray(state.A[None, :n, :n]), fwd, base, blocks.tip_jacobian,
+                            blocks.tip_jacobian_body, blocks.tip_pose, blocks.points, blocks.status)
+    return PoseAtSpeed(linearized, state)
 
 
 @_jit

@@ -113,22 +113,6 @@ def principal_3x3(cov):
     return variances, axes, finite
 
 
-@_jit
-def semidefinite_to(C, rel_margin):
-    """Whether each symmetric C[k] of a stack is finite with its smallest eigenvalue >= -rel_margin times the
-    largest |diagonal entry| of the whole stack (positive semi-definite to rounding)."""
-    if not np.isfinite(C).all():
-        return False
-    scale = 0.0
-    for k in range(C.shape[0]):
-        for i in range(C.shape[1]):
-            scale = max(scale, abs(C[k, i, i]))
-    for k in range(C.shape[0]):
-        if np.linalg.eigvalsh(np.ascontiguousarray(C[k]))[0] < -rel_margin * scale:
-            return False
-    return True
-
-
 # The flat tip-moments vector of one pose's state, the one layout the compiled projection writes and every reader
 # reads (by these names): (6, 6) row-major blocks in the ROS order (x, y, z, rot x, rot y, rot z)
 #: the tip pose's covariance, level measure (vehicle frame; a shaken base's root frame)
@@ -179,6 +163,23 @@ def _definite_when_shifted(C, shift):
 
 
 @_jit
+def semidefinite_to(C, rel_margin):
+    """Whether each symmetric C[k] of a stack is finite with its smallest eigenvalue >= -rel_margin times the
+    largest |diagonal entry| of the whole stack (positive semi-definite to rounding): the one check, by
+    :func:`_definite_when_shifted`, that :func:`tip_moments` makes too."""
+    if not np.isfinite(C).all():
+        return False
+    scale = 0.0
+    for k in range(C.shape[0]):
+        for i in range(C.shape[1]):
+            scale = max(scale, abs(C[k, i, i]))
+    for k in range(C.shape[0]):
+        if not _definite_when_shifted(C[k], rel_margin * scale):
+            return False
+    return True
+
+
+@_jit
 def tip_moments(P, mean, J, Jb, out):
     """The tip's moments of one (N, N) state covariance ``P`` and (N,) mean into ``out`` (TIP_MOMENTS_SIZE,).
 
@@ -211,7 +212,7 @@ def tip_moments(P, mean, J, Jb, out):
             scale = max(scale, abs(pose[i, i]), abs(twist[i, i]))
         # (together: both are projections of one state covariance and round at its scale)
         shift = SEMIDEFINITE_MARGIN * scale
-        valid = _definite_when_shifted(pose, shift) and _definite_when_shifted(twist, shift)
+        valid = _definite_when_shifted(pose, shift) and _definite_when_shifted(twist, shift)  # (semidefinite_to's)
         cov = np.empty((1, 3, 3))
         for i in range(3):
             for j in range(3):

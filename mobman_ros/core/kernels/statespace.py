@@ -8,23 +8,17 @@ from .compiled import jit as _jit
 
 
 @_jit
-def state_matrices(D, K, C, road_k, road_c, decay, mech_inputs, fwd_input):
-    """State matrix and input columns of y = [q, qd, road] (see statespace).
-
-    Parameters
-    ----------
-    D : (P, f, f) mass; K, C : (f, f).
-    road_k, road_c : (s, f) road input vectors f_d, f_v (s = 0 without road).
-    decay : alpha |v|, 1/s, the road states' decay rate.
-    mech_inputs : (P, f, w) input columns acting through D^-1 (base
-        accelerations); w = 0 for wheeled models, whose noise inputs are the
-        road innovations.
-    fwd_input : (P, f) forward-acceleration input.
+def state_matrices(inputs):
+    """State matrix and input columns of y = [q, qd, road] from :class:`~.records.StateInputs` (P systems, s road
+    corners, w inputs through the mass matrix).
 
     Returns
     -------
     A : (P, N, N); B : (P, N, s + w); accel : (P, N).
     """
+    D, K, C = inputs.mass, inputs.stiffness, inputs.damping
+    road_k, road_c, decay = inputs.road_stiffness, inputs.road_damping, inputs.decay
+    mech_inputs, fwd_input = inputs.mechanical_inputs, inputs.forward_accel_input
     P, f, _ = D.shape
     s = road_k.shape[0]
     w = mech_inputs.shape[2]
