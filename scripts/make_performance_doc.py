@@ -29,16 +29,19 @@ BENCHMARKS = {
              [], ["--quick"]),
     "spatial": ("the bundled UR5e on a full car: stationary update, transient step, the estimator's update, sweep",
                 [], ["--quick"]),
-    "node": ("the tip_variance node over DDS: latency and answers against an echo node's floor (quarter car, "
-             "then a 7-joint arm on a full car at 1 kHz)",
+    "node": ("the tip_variance node over DDS on the planar quarter car: latency and answers against an echo "
+             "node's floor",
              ["--rate", "500,1000,2000", "--seconds", "8"], ["--rate", "500,2000", "--seconds", "4"]),
-    "node_arm7": ("the node with a moving 7-joint arm on a full car (config/arm7_full_car.yaml) at 1 kHz",
-                  ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--rate", "1000", "--seconds", "8",
-                   "--speed", "1.0"],
+    "node_arm7": ("the node with a 7-joint arm on a full car (config/arm7_full_car.yaml), every joint moving, at "
+                  "1 kHz", ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--rate", "1000", "--seconds",
+                            "8", "--speed", "0.6", "--move", "all"],
                   ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--rate", "1000", "--seconds", "4",
-                   "--speed", "1.0"]),
+                   "--speed", "0.6", "--move", "all"]),
     "offline": ("mobman-process as a whole command, a multiple of real time, and the hand-written bag I/O against "
                 "the libraries", ["--minutes", "10"], ["--minutes", "2"]),
+    "offline_arm7": ("mobman-process on a 7-joint arm on a full car (held pose, steady speed) against the rosbags "
+                     "floor", ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--minutes", "2", "--no-io"],
+                     ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--minutes", "1", "--no-io"]),
     "excitation": ("one excitation estimate from a base IMU", [], []),
     "fleet": ("mobman-fleet's bags per minute, sequentially and on a local Ray", ["--bags", "16", "--seconds", "120"],
               ["--bags", "4", "--seconds", "30"]),
@@ -67,9 +70,21 @@ def _run(name: str, args: list[str]) -> tuple[str, float]:
     return text, seconds
 
 
+def _sections(path: Path) -> dict[str, str]:
+    """The benchmark sections of an existing document, by benchmark name."""
+    if not path.exists():
+        return {}
+    out = {}
+    for chunk in path.read_text(encoding="utf-8").split("\n## ")[1:]:
+        heading = chunk.split(":", 1)[0]
+        out[heading.replace(" ", "_")] = "## " + chunk.rstrip("\n") + "\n"
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--only", default="", help="comma-separated benchmarks to run (default: all): "
+    parser.add_argument("--only", default="", help="comma-separated benchmarks to run, their sections replaced in "
+                                                   "the document as it is (default: all, a new document): "
                                                    + ", ".join(BENCHMARKS))
     parser.add_argument("--quick", action="store_true", help="the benchmarks' shorter runs")
     parser.add_argument("-o", "--output", default=str(ROOT / "docs" / "performance.md"),
@@ -87,15 +102,17 @@ def main(argv=None) -> int:
              f"{platform.python_implementation()} {platform.python_version()}, a 10^7-step Python loop "
              f"{loop:.2f} s (compare runs by it: this VM's speed varies by up to 30 % from hour to hour). Why each "
              "fast path and cache is there, and the gain that keeps it: [fast-paths.md](fast-paths.md).", ""]
+    sections = _sections(Path(args.output)) if args.only else {}
     for name in names:
         what, full, quick = BENCHMARKS[name]
         bench_args = quick if args.quick else full
         print(f"running bench_{name.split('_')[0]}.py {' '.join(bench_args)} ...", flush=True)
         text, seconds = _run(name, bench_args)
         command = " ".join([f"python benchmarks/bench_{name.split('_')[0]}.py", *bench_args]).replace(str(ROOT) + "/", "")
-        lines += [f"## {name.replace('_', ' ')}: {what}", "", f"`{command}` ({seconds:.0f} s):", "", "```", text,
-                  "```", ""]
-    Path(args.output).write_text("\n".join(lines), encoding="utf-8")
+        sections[name] = "\n".join([f"## {name.replace('_', ' ')}: {what}", "", f"`{command}` ({seconds:.0f} s):", "",
+                                    "```", text, "```", ""])
+    body = [sections[name] for name in BENCHMARKS if name in sections]
+    Path(args.output).write_text("\n".join(lines + body), encoding="utf-8")
     print(f"wrote {args.output}")
     return 0
 
