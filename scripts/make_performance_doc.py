@@ -32,6 +32,9 @@ BENCHMARKS = {
     "node": ("the tip_variance node over DDS on the planar quarter car: latency and answers against an echo "
              "node's floor",
              ["--rate", "500,1000,2000", "--seconds", "8"], ["--rate", "500,2000", "--seconds", "4"]),
+    "node_overload": ("the node above its rate (planar quarter car): the newest joint state answered, against the "
+                      "echo node's floor", ["--rate", "4000,8000", "--seconds", "5"],
+                      ["--rate", "4000,8000", "--seconds", "3"]),
     "node_arm7": ("the node with a 7-joint arm on a full car (config/arm7_full_car.yaml), every joint moving, at "
                   "1 kHz", ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--rate", "1000", "--seconds",
                             "8", "--speed", "0.6", "--move", "all"],

@@ -209,3 +209,14 @@ def test_the_rviz_view_shows_what_the_node_publishes():
     assert pose["Value"] == resolved(stage.topic("pose")) == "/tip_variance/pose"
     assert pose["Reliability Policy"] == "Reliable" and pose["Durability Policy"] == "Volatile"
     assert displays["rviz_default_plugins/PoseWithCovariance"]["Covariance"]["Value"] is True
+
+
+def test_the_performance_document_script_names_a_wrong_benchmark():
+    """scripts/make_performance_doc.py (what writes docs/performance.md) refuses an unknown benchmark by name,
+    before running anything, and lists the ones it knows."""
+    script = ROOT / "scripts" / "make_performance_doc.py"
+    done = subprocess.run([sys.executable, str(script), "--only", "core,warp"], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2 and "unknown benchmark(s) warp" in done.stderr and "node_arm7" in done.stderr
+    assert "--only" in subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True,
+                                      timeout=60, check=True).stdout
