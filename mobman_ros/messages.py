@@ -4,8 +4,10 @@ One place decides what every output message says, for the node and
 ``mobman-process`` alike, so live and offline outputs are the same bytes.
 The messages of every estimate (pose, velocity, principal, markers) are
 built here as CDR payloads from the estimate's values: the node publishes
-them and ``mobman-process`` writes them (rosbags message objects serialised
-by :func:`mobman_ros.bag.encode.serialize`). The occasional ones (diagnostics, /tf_static) are plain mappings, which the bag
+them and ``mobman-process`` writes them. The pose, velocity and principal are
+written by :func:`mobman_ros.bag.cdr.stamped_doubles`; the markers are
+rosbags message objects serialised by rosbags
+(:func:`mobman_ros.bag.encode.serialize`). The occasional ones (diagnostics, /tf_static) are plain mappings, which the bag
 writer encodes and the node fills into rclpy messages
 (:func:`fill_ros_message`).
 
@@ -32,7 +34,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .bag.cdr import stamped_doubles
 from .bag.encode import serialize, typestore
+from .core.kernels import moments as M
 from .estimator.core import Estimate
 from .estimator.online import Counters
 
@@ -218,17 +222,22 @@ def _turned(rotation_vector, q: tuple[float, float, float, float]) -> tuple[floa
 
 
 def estimate_payloads(est: Estimate, frame_id: str) -> tuple[bytes, bytes, bytes]:
-    """Pose, velocity and principal payloads (CDR) of an estimate.
+    """Pose, velocity and principal payloads (CDR) of an estimate (:func:`~mobman_ros.bag.cdr.stamped_doubles`).
 
     * pose: the tip frame (nominal plus mean deflection) and the full 6 x 6 covariance (x y z rot x rot y rot z);
     * velocity: the mean twist zero, the 6 x 6 velocity covariance;
     * principal: Vector3Stamped of the major, middle and minor variances, m^2 (the axes: the ellipsoid marker).
     """
-    stamp = stamp_parts(est.stamp)
-    orientation = _turned(est.mean[3:], _quaternion(est.nominal_tip[:3, :3]))
-    return (pose_payload(stamp, frame_id, est.tip_position, orientation, est.pose_covariance.ravel()),
-            twist_payload(stamp, frame_id, est.twist_covariance.ravel()),
-            vector3_payload(stamp, frame_id, est.principal.variances))
+    sec, nanosec = stamp_parts(est.stamp)
+    moments = est.moments
+    pose = np.empty(43)
+    pose[:3] = est.nominal_tip[:3, 3] + moments[M.MEAN:M.MEAN + 3]
+    pose[3:7] = _turned(moments[M.MEAN + 3:M.MEAN + 6], _quaternion(est.nominal_tip[:3, :3]))
+    pose[7:] = moments[M.POSE:M.POSE + 36]
+    twist = np.zeros(42)
+    twist[6:] = moments[M.TWIST:M.TWIST + 36]
+    return (stamped_doubles(sec, nanosec, frame_id, pose), stamped_doubles(sec, nanosec, frame_id, twist),
+            stamped_doubles(sec, nanosec, frame_id, moments[M.VARIANCES:M.VARIANCES + 3]))
 
 
 def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exaggeration: float = 1.0,

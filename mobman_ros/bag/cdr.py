@@ -1,10 +1,14 @@
-"""Hand-written CDR decoders for the hot path of a bag: what is read per joint state.
+"""Hand-written CDR for the hot path: decoders of the inputs, an encoder of the per-estimate outputs.
 
-The decoders of the JointState, the odometry's speed and an acceleration
-read only the fields the estimator uses, where a generic decoder builds the
-whole message. Everything else goes through rosbags (:mod:`.encode`). They
-stay for their measured gain of the whole ``mobman-process``
-(``benchmarks/bench_offline.py``); tests check them against rclpy's
+* The decoders of what is read per joint state (JointState, the odometry's
+  speed, an acceleration) read only the fields the estimator uses, where a
+  generic decoder builds the whole message.
+* :func:`stamped_doubles` writes a message that is a header and float64
+  fields (every estimate's pose, velocity and principal).
+
+Everything else goes through rosbags (:mod:`.encode`). Each part stays for
+its measured gain of the whole ``mobman-process`` (docs/fast-paths.md,
+``benchmarks/bench_offline.py``); tests check them against rclpy's
 serialiser and rosbags.
 
 CDR as ROS 2 uses it: a 4-byte encapsulation header (``00 01 00 00`` for
@@ -16,7 +20,10 @@ terminating NUL, then the bytes and the NUL.
 from __future__ import annotations
 
 import struct
+from functools import lru_cache
 from typing import Any, Callable, NamedTuple
+
+import numpy as np
 
 
 from .errors import BagError
@@ -25,6 +32,7 @@ CDR_LE = b"\x00\x01\x00\x00"
 _HEADER = struct.Struct("<iII")  # stamp (sec, nanosec), then the frame_id's length
 _U32 = struct.Struct("<I")
 _F64 = struct.Struct("<d")
+_STAMP = struct.Struct("<iI")
 
 
 class CdrError(BagError):
@@ -52,6 +60,31 @@ class ScalarSample(NamedTuple):
 
     stamp: float  # s
     value: float
+
+
+@lru_cache(maxsize=64)  # one per output frame: built once, not per message
+def _stamped_head(frame_id: str) -> bytes:
+    """A std_msgs/Header's CDR with a zero stamp (bytes 4-12), then zeros to the 8-byte alignment of the doubles."""
+    frame = frame_id.encode()
+    head = CDR_LE + bytes(8) + _U32.pack(len(frame) + 1) + frame + b"\0"
+    return head + bytes(-(len(head) - 4) % 8)
+
+
+def stamped_doubles(sec: int, nanosec: int, frame_id: str, values: np.ndarray) -> bytes:
+    """A message made of a std_msgs/Header and then float64 fields: PoseWithCovarianceStamped is 43 doubles
+    (position, orientation, covariance), TwistWithCovarianceStamped 42, Vector3Stamped 3. The header is laid out
+    once per frame; the stamp and the values are written after it (a third of the time rosbags takes to build
+    and serialise the message: docs/fast-paths.md).
+
+    Raises
+    ------
+    CdrError
+        If the stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec).
+    """
+    if not (-2 ** 31 <= sec < 2 ** 31 and 0 <= nanosec < 2 ** 32):
+        raise CdrError("a stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec)")
+    head = _stamped_head(frame_id)
+    return head[:4] + _STAMP.pack(sec, nanosec) + head[12:] + np.ascontiguousarray(values, dtype="<f8").tobytes()
 
 
 def _check_encapsulation(data: bytes) -> None:

@@ -1,4 +1,4 @@
-"""Hand-written CDR (the input decoders): against rclpy's serialiser and rosbags."""
+"""Hand-written CDR (the input decoders, the per-estimate encoder): against rclpy's serialiser and rosbags."""
 
 import math
 import struct
@@ -9,6 +9,41 @@ import pytest
 from mobman_ros.bag.cdr import CdrError, decode_accel_x, decode_joint_state, decode_odometry_speed
 
 RNG = np.random.default_rng(11)
+
+
+@pytest.mark.parametrize("frame", ["", "a", "ab", "odom", "base_footprint", "tip_frame_7", "1234567"])
+def test_the_stamped_doubles_encoder_matches_rosbags_and_rclpy(frame):
+    # a header + doubles, for every alignment pad of the frame id: the bytes rosbags serialises for the same
+    # messages, and what rclpy's deserialiser reads back
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.serialization import deserialize_message
+
+    from mobman_ros.bag.cdr import stamped_doubles
+    from mobman_ros.bag.encode import serialize, typestore
+
+    T = typestore().types
+    for i in range(5):
+        sec, nanosec = int(RNG.integers(-2 ** 31, 2 ** 31)), int(RNG.integers(0, 10 ** 9))
+        v = RNG.standard_normal(43) if i else np.full(43, -0.0)
+        header = T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](sec, nanosec), frame)
+        point, vector = T["geometry_msgs/msg/Point"](*v[:3]), T["geometry_msgs/msg/Vector3"]
+        pose = T["geometry_msgs/msg/Pose"](point, T["geometry_msgs/msg/Quaternion"](*v[3:7]))
+        ours = stamped_doubles(sec, nanosec, frame, v)
+        assert ours == serialize(T["geometry_msgs/msg/PoseWithCovarianceStamped"](
+            header, T["geometry_msgs/msg/PoseWithCovariance"](pose, v[7:43].copy())))
+        twist = T["geometry_msgs/msg/Twist"](vector(*v[:3]), vector(*v[3:6]))
+        assert stamped_doubles(sec, nanosec, frame, v[:42]) == serialize(
+            T["geometry_msgs/msg/TwistWithCovarianceStamped"](
+                header, T["geometry_msgs/msg/TwistWithCovariance"](twist, v[6:42].copy())))
+        assert stamped_doubles(sec, nanosec, frame, v[:3]) == serialize(
+            T["geometry_msgs/msg/Vector3Stamped"](header, vector(*v[:3])))
+        ros = deserialize_message(ours, PoseWithCovarianceStamped)
+        assert (ros.header.stamp.sec, ros.header.stamp.nanosec, ros.header.frame_id) == (sec, nanosec, frame)
+        assert list(ros.pose.covariance) == v[7:43].tolist()
+    with pytest.raises(CdrError, match="stamp"):
+        stamped_doubles(2 ** 31, 0, frame, np.zeros(3))
+    with pytest.raises(CdrError, match="stamp"):
+        stamped_doubles(0, -1, frame, np.zeros(3))
 
 
 def test_joint_state_names_follow_every_change():
