@@ -73,8 +73,8 @@ def _stamped_head(frame_id: str) -> bytes:
 def stamped_doubles(sec: int, nanosec: int, frame_id: str, values: np.ndarray) -> bytes:
     """A message made of a std_msgs/Header and then float64 fields: PoseWithCovarianceStamped is 43 doubles
     (position, orientation, covariance), TwistWithCovarianceStamped 42, Vector3Stamped 3. The header is laid out
-    once per frame; the stamp and the values are written after it (a third of the time rosbags takes to build
-    and serialise the message: docs/fast-paths.md).
+    once per frame; the stamp and the values are written after it (cheaper than building and serialising the
+    rosbags message: docs/fast-paths.md).
 
     Raises
     ------
