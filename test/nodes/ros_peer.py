@@ -61,9 +61,10 @@ class Peer:
                                       QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
     def spin(self, seconds: float) -> None:
+        """Handle callbacks for ``seconds`` (each wait no longer than what is left: a short spin paces a stream)."""
         end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
+        while (left := end - time.monotonic()) > 0.0:
+            self.executor.spin_once(timeout_sec=min(0.01, left))
 
     def wait_for(self, predicate, timeout: float = 10.0) -> bool:
         end = time.monotonic() + timeout
