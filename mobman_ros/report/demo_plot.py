@@ -50,7 +50,9 @@ def plot_demo(path: str | Path, spec: SpatialModelSpec, theta: np.ndarray, serie
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, arm) = plt.subplots(2, 1, figsize=(11, 9), gridspec_kw={"height_ratios": [1.1, 1.0]})
+    # the arm's panel is drawn to scale (aspect equal) and wide: a short one, so no blank band is left under it
+    fig, (ax, arm) = plt.subplots(2, 1, figsize=(11, 6.6), gridspec_kw={"height_ratios": [2.8, 1.0]},
+                                  layout="constrained")
     # regime shading
     for k, name in enumerate(series.regime):
         t0 = series.regime_t[k]
@@ -107,6 +109,5 @@ def plot_demo(path: str | Path, spec: SpatialModelSpec, theta: np.ndarray, serie
     arm.set_xlabel("x (m)")
     arm.set_ylabel("z (m)")
     arm.grid(True, alpha=0.3)
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
