@@ -7,8 +7,7 @@ import pytest
 import scipy.linalg
 from scipy import integrate
 
-from mobman_ros.core.dynamics.linalg import (discretize_input, van_loan, van_loan_cross,
-                                    van_loan_with_input)
+from mobman_ros.core.dynamics.linalg import discretize_input, van_loan, van_loan_with_input
 from planar_reference.kernels import solve_lyapunov_batched  # the direct solve (kernels.lyapunov) as a batch
 from reference import lyapunov_loop
 
@@ -36,14 +35,6 @@ def test_van_loan_against_quadrature():
                                 epsrel=1e-12)
     np.testing.assert_allclose(Phi, scipy.linalg.expm(A * 0.3), rtol=1e-12)
     np.testing.assert_allclose(Qd, ref, rtol=1e-9, atol=1e-13)
-
-
-def test_van_loan_cross_against_quadrature():
-    A1, A2 = stable(3), stable(4)
-    G = RNG.standard_normal((3, 4))
-    ref, _ = integrate.quad_vec(lambda u: scipy.linalg.expm(A1 * u) @ G @ scipy.linalg.expm(A2 * u).T, 0, 0.7,
-                                epsrel=1e-12)
-    np.testing.assert_allclose(van_loan_cross(A1, A2, G, 0.7), ref, rtol=1e-9, atol=1e-13)
 
 
 def test_zero_order_hold_with_singular_matrix():

@@ -29,7 +29,7 @@ from . import kernels
 from .builder import LinearModel, build_linear_model, normalize_theta
 from .covariance import (CovarianceResult, TipMoments, rest_state_covariance,
                          result_from_state_covariance, stationary_covariance, tip_moments)
-from mobman_ros.core.dynamics.delay import DelayLine, checked_step, compose_steps, delay_pieces, split_step
+from mobman_ros.core.dynamics.delay import DelayLine, checked_step, delay_pieces, split_step
 from mobman_ros.core.dynamics.excitation import REST_SPEED, modulation_squared_terms
 from mobman_ros.core.dynamics.modes import DenseDynamics, mechanical_rate
 from mobman_ros.core.dynamics.linalg import discretize_input, van_loan, van_loan_with_input
@@ -254,3 +254,11 @@ class TransientPropagator:
         """(3,) mean tip (x, z, angle) deflection, level measure."""
         f = self.model.n_free
         return self.model.tip_jacobian[0] @ self.mean[:f]
+
+
+def compose_steps(pieces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Phi, Qd, Gamma) of consecutive pieces (each its own (Phi, Qd, Gamma)) as one step, exactly."""
+    Phi, Qd, gamma = pieces[0]
+    for Phi_h, Qd_h, gamma_h in pieces[1:]:
+        Phi, Qd, gamma = Phi_h @ Phi, Phi_h @ Qd @ Phi_h.T + Qd_h, Phi_h @ gamma + gamma_h
+    return Phi, Qd, gamma

@@ -211,14 +211,6 @@ def delay_pieces(lengths: list[float], rate: float) -> list[float]:
     return out
 
 
-def compose_steps(pieces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(Phi, Qd, Gamma) of consecutive pieces (each its own (Phi, Qd, Gamma)) as one step, exactly."""
-    Phi, Qd, gamma = pieces[0]
-    for Phi_h, Qd_h, gamma_h in pieces[1:]:
-        Phi, Qd, gamma = Phi_h @ Phi, Phi_h @ Qd @ Phi_h.T + Qd_h, Phi_h @ gamma + gamma_h
-    return Phi, Qd, gamma
-
-
 def checked_step(P, dt, speed, forward_accel) -> tuple[float, float, float]:
     """A step's dt, speed and acceleration as floats, checked; ``P`` the propagator's state (None: not started).
 

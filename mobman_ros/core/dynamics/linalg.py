@@ -54,21 +54,6 @@ def van_loan(A: np.ndarray, Q: np.ndarray, dt: float) -> tuple[np.ndarray, np.nd
     return Phi, Qd
 
 
-def van_loan_cross(A1: np.ndarray, A2: np.ndarray, G: np.ndarray, h: float) -> np.ndarray:
-    """int_0^h expm(A1 u) G expm(A2 u)^T du, for two different matrices.
-
-    Needed where one white-noise segment drives two different kernels (the
-    two wheels of a half car crossing the same stretch of road).
-    """
-    n1, n2 = A1.shape[0], A2.shape[0]
-    F = np.zeros((n1 + n2, n1 + n2))
-    F[:n1, :n1] = -A1
-    F[:n1, n1:] = G
-    F[n1:, n1:] = A2.T
-    E = expm(F * h)
-    return expm(A1 * h) @ E[:n1, n1:]
-
-
 def van_loan_with_input(A: np.ndarray, Q: np.ndarray, b: np.ndarray,
                         dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Phi, Qd of :func:`van_loan` and the zero-order-hold input column Gamma, from one expm.

@@ -206,13 +206,8 @@ def tip_moments(P, mean, J, Jb, out):
     valid = finite
     if finite:
         pose = out[POSE:POSE + 36].reshape(6, 6)
-        twist = out[TWIST:TWIST + 36].reshape(6, 6)
-        scale = 0.0
-        for i in range(6):
-            scale = max(scale, abs(pose[i, i]), abs(twist[i, i]))
-        # (together: both are projections of one state covariance and round at its scale)
-        shift = SEMIDEFINITE_MARGIN * scale
-        valid = _definite_when_shifted(pose, shift) and _definite_when_shifted(twist, shift)  # (semidefinite_to's)
+        # together: both are projections of one state covariance and round at its scale
+        valid = semidefinite_to(out[POSE:POSE + 72].reshape(2, 6, 6), SEMIDEFINITE_MARGIN)
         cov = np.empty((1, 3, 3))
         for i in range(3):
             for j in range(3):

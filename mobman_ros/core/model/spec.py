@@ -543,16 +543,6 @@ def read_model_file(path: str | Path) -> Any:
     return data
 
 
-def write_model_file(path: str | Path, spec: ModelSpec, comment: str = "") -> None:
-    """Write ``spec`` as a model file (the same schema, loadable by every tool), ``comment`` as its first line."""
-    import yaml
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text((f"# {comment}\n" if comment else "") + yaml.safe_dump(model_to_dict(spec), sort_keys=False),
-                    encoding="utf-8")
-
-
 def model_to_dict(spec: ModelSpec) -> dict[str, Any]:
     """Inverse of :func:`parse_model`: a mapping that parses back to ``spec``."""
     out: dict[str, Any] = {"model": spec.model}
