@@ -67,6 +67,11 @@ class ModalDynamics:
     V: np.ndarray
     W: np.ndarray
 
+    @classmethod
+    def of(cls, modes: Modes) -> "ModalDynamics":
+        """The dynamics of a kernel's :class:`~mobman_ros.core.kernels.records.Modes`."""
+        return cls(modes.lam, modes.V, modes.W)
+
     def flat(self) -> Modes:
         """lam, V, W with the batch's leading axes flattened into one, as the kernels take them."""
         if self.lam.ndim == 1:  # one system, by views (see core.dynamics.spatial._linear_model for the gain)

@@ -262,12 +262,11 @@ def _chain_terms(spec) -> ChainTerms:
                       terms.n_body, terms.stiffness, terms.damping)
 
 
-def _linear_model(spec, theta, linearized: Linearized, near_modes) -> SpatialLinearModel:
+def _linear_model(spec, theta, lin: Linearized, near_modes) -> SpatialLinearModel:
     """The model from kernels.spatial_linearize's record (poses flattened), its status checked."""
-    D, A, fwd, base, J, J_body, tip, points, status = linearized
-    if status == kernels.LINEARIZE_NOT_FINITE:
+    if lin.status == kernels.LINEARIZE_NOT_FINITE:
         raise ModelSpecError("theta", "joint positions must be finite")
-    if status == kernels.LINEARIZE_SINGULAR:
+    if lin.status == kernels.LINEARIZE_SINGULAR:
         raise SingularMassMatrixError("the mass matrix of the free coordinates is singular at this pose: a joint "
                                       "moves no mass (a massless link?)")
     terms = _pose_free_terms(spec)
@@ -275,15 +274,17 @@ def _linear_model(spec, theta, linearized: Linearized, near_modes) -> SpatialLin
     f = terms.free.size
     # one pose: the arrays themselves, not reshapes (with ModalDynamics' views for one system; docs/fast-paths.md)
     if not batch:
-        return SpatialLinearModel(spec, theta, spec.coordinates, D[0], terms.damping, terms.stiffness, A[0],
-                                  terms.road_stiffness_inputs, terms.road_damping_inputs, fwd[0], base[0], J[0],
-                                  J_body[0], tip[0], points[0], near_modes)
-    return SpatialLinearModel(spec, theta, spec.coordinates, D.reshape(batch + (f, f)), terms.damping,
-                              terms.stiffness, A.reshape(batch + (2 * f, 2 * f)), terms.road_stiffness_inputs,
-                              terms.road_damping_inputs,
-                              fwd.reshape(batch + (f,)), base.reshape(batch + (f, 6)), J.reshape(batch + (6, f)),
-                              J_body.reshape(batch + (6, f)), tip.reshape(batch + (4, 4)),
-                              points.reshape(batch + points.shape[1:]), near_modes)
+        return SpatialLinearModel(spec, theta, spec.coordinates, lin.mass[0], terms.damping, terms.stiffness,
+                                  lin.mechanical_matrix[0], terms.road_stiffness_inputs, terms.road_damping_inputs,
+                                  lin.forward_accel_input[0], lin.base_accel_inputs[0], lin.tip_jacobian[0],
+                                  lin.tip_jacobian_body[0], lin.tip_pose[0], lin.points[0], near_modes)
+    return SpatialLinearModel(spec, theta, spec.coordinates, lin.mass.reshape(batch + (f, f)), terms.damping,
+                              terms.stiffness, lin.mechanical_matrix.reshape(batch + (2 * f, 2 * f)),
+                              terms.road_stiffness_inputs, terms.road_damping_inputs,
+                              lin.forward_accel_input.reshape(batch + (f,)),
+                              lin.base_accel_inputs.reshape(batch + (f, 6)), lin.tip_jacobian.reshape(batch + (6, f)),
+                              lin.tip_jacobian_body.reshape(batch + (6, f)), lin.tip_pose.reshape(batch + (4, 4)),
+                              lin.points.reshape(batch + lin.points.shape[1:]), near_modes)
 
 
 @dataclass(eq=False)
@@ -396,10 +397,10 @@ def _state_afresh(model, speed: float) -> StateAtSpeed:
 def _state(model, refined: bool, state: SpeedState) -> StateAtSpeed:
     """kernels.state_at_speed's record as the state at a speed, the refined mechanical modes kept on the model."""
     if refined:
-        model.mechanical_modes = (ModalDynamics(*state.mechanical), _USABLE)
+        model.mechanical_modes = (ModalDynamics.of(state.mechanical), _USABLE)
     A = state.A
     return StateAtSpeed(SpatialStateSpace(A, state.B, state.accel),
-                        ModalDynamics(*state.modes) if state.usable else DenseDynamics(A), state.felt_rate)
+                        ModalDynamics.of(state.modes) if state.usable else DenseDynamics(A), state.felt_rate)
 
 
 def state_at_pose(spec, theta, speed: float, near: SpatialLinearModel | None) -> tuple[SpatialLinearModel,

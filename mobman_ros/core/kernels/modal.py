@@ -87,8 +87,8 @@ def real_modes(wr, wi, vr, converged, limit):
 def _road_modes_into(mech, A_r, decay, limit, out):
     """One system's modes with its road's (see :func:`road_modes`; ``mech`` its mechanical :class:`Modes`) into
     ``out``'s (zeroed); whether usable."""
-    lam_m, V_m, W_m = mech
-    lam, V, W = out
+    lam_m, V_m, W_m = mech.lam, mech.V, mech.W
+    lam, V, W = out.lam, out.V, out.W
     n = lam_m.size
     c = A_r.shape[1]
     G = W_m @ np.ascontiguousarray(A_r).astype(np.complex128)
@@ -119,7 +119,7 @@ def road_modes(mech, A, decay, limit):
     The road modes are at -decay with vectors [-(A_m + decay)^-1 A_r e_k; e_k]: W = [[W_m, G], [0, I]],
     V = [[V_m, -V_m G], [0, I]], G = W_m A_r / (lam_m + decay). Returns lam, V, W and where usable.
     """
-    lam_m, V_m, W_m = mech
+    lam_m, V_m, W_m = mech.lam, mech.V, mech.W
     P, n = lam_m.shape
     N = A.shape[2]
     lam = np.empty((P, N), dtype=np.complex128)
@@ -185,7 +185,7 @@ def modal_road_noise(modes, road, t):
     """(N, N) int_0^t expm(A s) Q expm(A s)^T ds of one system's :func:`delayed_intensity` Q = X B^T + B X^T
     (``road``: :class:`~.records.RoadNoise`), from its :class:`Modes` (lam (1, N), V, W (1, N, N)), without
     forming Q (:func:`_modal_road_intensity`)."""
-    lam, V, W = modes
+    lam, V, W = modes.lam, modes.V, modes.W
     N = lam.shape[1]
     out = np.empty((N, N))
     _integrated_into(lam[0], V[0], _modal_road_intensity(W[0], road.B, road.intensity, road.side_by_side,
@@ -342,8 +342,8 @@ def steady_road_state(mech, A, B, decay, q, side_by_side, delays, speed, limit):
     :class:`~.records.DelayTerms`), :func:`delayed_intensity` in the modes' coordinates without forming it
     (:func:`_modal_road_intensity`) and :func:`modal_lyapunov` in one pass. Returns P (P, N, N) and where the modal
     form was usable (elsewhere P is not computed)."""
-    lam_m, V_m, W_m = mech
-    corner, distance, weights = delays
+    lam_m, V_m, W_m = mech.lam, mech.V, mech.W
+    corner, distance, weights = delays.corner, delays.distance, delays.weights
     P, N, c = B.shape
     E = corner.size
     out = np.zeros((P, N, N))
@@ -545,9 +545,9 @@ def _over_gap(t, gap):
 def _refine_into(A, seed, settings, out):
     """One system's :func:`refined_modes` from its ``seed`` :class:`Modes` into ``out``'s; whether it converged to
     usable modes."""
-    lam0, V0, W0 = seed
-    lam, V, W = out
-    limit, tol, max_iter = settings
+    lam0, V0, W0 = seed.lam, seed.V, seed.W
+    lam, V, W = out.lam, out.V, out.W
+    limit, tol, max_iter = settings.cond_limit, settings.tolerance, settings.max_steps
     N = lam0.size
     start, size, nb = _mode_blocks(lam0)
     Vr = _real_basis(lam0, V0)  # the seed's real basis, and its inverse from the complex rows
@@ -642,7 +642,7 @@ def refined_modes(A, seed, settings):
     modes (the condition of V below ``limit``): False where the matrix is too far from the seed's, where two
     modes meet, or where a pair's eigenvalues turn real; there the caller decomposes afresh.
     """
-    lam0, V0, W0 = seed
+    lam0, V0, W0 = seed.lam, seed.V, seed.W
     P, N = lam0.shape
     lam, V, W, ok = _empty_modes(P, N)
     for p in range(P):
