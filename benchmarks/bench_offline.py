@@ -34,6 +34,8 @@ from mobman_ros.core.model.robot import load_any_model
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
 
+from machine import python_loop_seconds  # (the scripts' folder is on the path)
+
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 MODEL = CONFIG / "quarter_car_two_link.yaml"
 MODEL_IN_USE = MODEL  # the --model of this run
@@ -53,7 +55,7 @@ def main() -> None:
     global MODEL_IN_USE
     MODEL_IN_USE = args.model
     reference = None
-    print(f"machine speed: a 10^7-step Python loop takes {_python_loop_seconds():.2f} s (compare runs by it)")
+    print(f"machine speed: a 10^7-step Python loop takes {python_loop_seconds():.2f} s (compare runs by it)")
     spec = load_any_model(args.model)
     seconds = args.minutes * 60.0
     theta = POSES.get(spec.n_links, [0.3] * spec.n_links)
@@ -169,15 +171,6 @@ def _run_command(bag: Path, out: Path, mode: str, jobs: int) -> tuple[float, flo
     if done.returncode != 0 or found is None:
         sys.exit(f"mobman-process failed ({done.returncode}):\n{done.stdout}\n{done.stderr}")
     return float(found.group(1)), wall
-
-
-def _python_loop_seconds() -> float:
-    """Wall time of a plain 10^7-step Python loop: this VM's speed varies by +-30 % from hour to hour."""
-    start = time.perf_counter()
-    total = 0
-    for i in range(10_000_000):
-        total += i
-    return time.perf_counter() - start
 
 
 if __name__ == "__main__":
