@@ -35,6 +35,9 @@ DEFAULT_MAX_SPEED = 30.0
 DEFAULT_MAX_ACCEL = 20.0
 #: rad: a joint position beyond this is no pose (an unset or corrupted value)
 MAX_JOINT_POSITION = 1.0e4
+#: s: an estimate's stamp (its joint state's, as float seconds) must convert back to builtin_interfaces/Time (int32
+#: sec): at the top of the range float rounding lifts sec to 2^31, which no output message can carry
+MAX_STAMP = 2.0 ** 31 - 1.0
 #: consecutive stamps, each after the one before, that confirm an input's clock jumped back (simulated
 #: time restarted, a bag looped): one stray stamp far ahead must not lock the input out for good
 CLOCK_JUMP_CONFIRM = 5
@@ -299,6 +302,8 @@ class TipVarianceEstimator:
         self.counters.received["joint_states"] += 1
         if not math.isfinite(stamp):
             return self._reject("joint_states", "non-finite stamp")
+        if not -MAX_STAMP <= stamp < MAX_STAMP:
+            return self._reject("joint_states", "stamp beyond builtin_interfaces/Time")
         theta = self.joint_angles(names, positions)
         if isinstance(theta, str):
             return self._reject("joint_states", theta)

@@ -470,8 +470,12 @@ class TipVarianceNode(Node):
 
     def _publish_pending(self) -> None:
         if self._pending is not None:
-            self._send(self.stage.on_estimate(self._pending))
-            self._pending = None
+            pending, self._pending = self._pending, None
+            try:
+                self._send(self.stage.on_estimate(pending))
+            except Exception as err:  # noqa: BLE001 - a timer callback's exception would stop the node
+                self.get_logger().error(f"estimate at {pending.stamp:.9f} s not published: {err!r}",
+                                        throttle_duration_sec=10.0)
 
     def _on_odometry(self, data: bytes) -> None:
         self._last_wall["odometry"] = time.monotonic()

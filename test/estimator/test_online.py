@@ -177,3 +177,26 @@ def test_the_deflection_of_each_measure_at_a_steady_speed_is_the_stationary_one(
         sigma, mean = out.deflection(measure)
         assert sigma == pytest.approx(major_sigma(spec, theta, 0.8, measure), rel=1e-9), measure
         assert mean == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_stamp_no_output_message_can_carry_is_dropped(quarter_car):
+    """A joint state stamped at builtin_interfaces/Time's top (sec 2^31 - 1, nanosec 999999999: float seconds round
+    it to 2^31) is a counted rejection, not an estimate whose messages cannot be written; the last stamp below it
+    still gives messages that decode to it."""
+    from rclpy.serialization import deserialize_message
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    from mobman_ros import messages
+
+    est = TipVarianceEstimator(quarter_car)
+    below = 2 ** 31 - 2.5
+    est.on_odometry(below, 2.0)
+    ok = est.on_joint_state(below, NAMES, [0.1, 0.2])
+    assert not isinstance(ok, Rejection)
+    pose = deserialize_message(messages.estimate_payloads(ok, "base_footprint")[0], PoseWithCovarianceStamped)
+    assert (pose.header.stamp.sec, pose.header.stamp.nanosec) == (2 ** 31 - 3, 500_000_000)
+    top = 2 ** 31 - 1 + 999_999_999e-9
+    est.on_odometry(top - 0.01, 2.0)
+    out = est.on_joint_state(top, NAMES, [0.1, 0.2])
+    assert isinstance(out, Rejection) and out.reason == "stamp beyond builtin_interfaces/Time"
+    assert est.counters.rejected[("joint_states", "stamp beyond builtin_interfaces/Time")] == 1
