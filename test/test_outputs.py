@@ -44,8 +44,15 @@ def test_markers_at_most_at_their_rate(quarter_car, rate, expected):
         estimates.append(est.on_joint_state(5.0 + 0.01 * k, ["shoulder", "elbow"], [0.2, 0.4]))
     single = OutputStage(OutputConfig(marker_rate=rate))
     out_single = [single.on_estimate(e) for e in estimates]
-    assert [items[0][2] for items in out_single] == [messages.estimate_payloads(e, "base_footprint")[0]
-                                                     for e in estimates]
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)  # each estimate's pose, read by a decoder of another library
+    for e, items in zip(estimates, out_single):
+        topic, msgtype, data = items[0]
+        pose = store.deserialize_cdr(data, msgtype)
+        assert topic == "/tip_variance/pose" and pose.header.frame_id == "base_footprint"
+        assert (pose.header.stamp.sec, pose.header.stamp.nanosec) == messages.stamp_parts(e.stamp)
+        assert pose.pose.covariance.tobytes() == e.pose_covariance.ravel().tobytes()
     marker_stamps = [e.stamp for e, items in zip(estimates, out_single) if len(items) == 4]
     assert len(marker_stamps) == expected and marker_stamps[0] == estimates[0].stamp
     assert all(len(items) in (3, 4) for items in out_single)
