@@ -53,7 +53,8 @@ class Peer:
         self.JointState, self.Odometry, self.Imu = JointState, Odometry, Imu
         self.poses, self.diagnostics, self.principal, self.markers, self.bands = [], [], [], [], []
         self.node.create_subscription(Vector3Stamped, "/tip_variance/principal_ci95", self.bands.append, 100)
-        self.node.create_subscription(PoseWithCovarianceStamped, "/tip_variance/pose", self.poses.append, 100)
+        # deep enough for every answer to a burst of joint states sent without spinning (the burst tests send 200)
+        self.node.create_subscription(PoseWithCovarianceStamped, "/tip_variance/pose", self.poses.append, 1000)
         self.node.create_subscription(Vector3Stamped, "/tip_variance/principal", self.principal.append, 100)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 100)
         from rclpy.qos import DurabilityPolicy, QoSProfile
