@@ -40,9 +40,17 @@ def send(peer, t, speed, names=NAMES, positions=THETA):
     peer.spin(0.005)
 
 
+def answered(peer, t, speed, names=NAMES, positions=THETA):
+    """Lockstep: send one step and await its pose (input_depth keeps only the newest few joint states, so a
+    burst sent faster than a just-started node answers would lose some by design)."""
+    before = len(peer.poses)
+    send(peer, t, speed, names, positions)
+    assert peer.wait_for(lambda: len(peer.poses) > before, 5), f"no pose for the step at {t} s"
+
+
 def drive(peer, times, speeds):
     for t, v in zip(times, speeds):
-        send(peer, t, v)
+        answered(peer, t, v)
 
 
 @pytest.mark.parametrize("model,speed,executor", [(QC, 4.0, "events"), (HC, 3.0, "events"), (QC, 0.0, "events"),
@@ -228,13 +236,13 @@ def test_a_chain_model_takes_its_urdf_from_robot_description(ros, tmp_path):
     description.publish(String(data=(CONFIG / "ur5e" / "ur5e.urdf").read_text()))
     times = 51.0 + 0.01 * np.arange(1, 11)
 
-    def answered():
+    def first_answer():
         send(peer, float(times[0]), 0.6, names, positions)
         return len(peer.poses) > 0
-    assert peer.wait_for(answered, 30), "no pose after the URDF arrived"
+    assert peer.wait_for(first_answer, 30), "no pose after the URDF arrived"
     peer.poses.clear()
     for t in times[1:]:
-        send(peer, float(t), 0.6, names, positions)
+        answered(peer, float(t), 0.6, names, positions)
     send(peer, 52.0, 0.6, names[2:], positions[2:])  # the shoulder pan joint is missing
     assert peer.wait_for(lambda: len(peer.poses) >= 9)
     ref = spatial_stationary_covariance(ref_spec, UR5E_THETA, 0.6)
