@@ -76,8 +76,10 @@ def main() -> None:
               f"and wrote {seconds:.0f} s at {args.rate:g} Hz ({sum(counts.values())} messages, "
               f"{bag.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
         floor = _rosbags_seconds(bag)
+        floor_whole = _rosbags_command_seconds(bag)
         print(f"  floor: rosbags alone reads and deserialises the inputs in {floor:.2f} s = {seconds / floor:6.1f}x "
-              f"real time (half of it: {seconds / floor / 2:.0f}x)")
+              f"real time (half of it: {seconds / floor / 2:.0f}x); as a whole command (Python's start and the "
+              f"imports too) {floor_whole:.2f} s = {seconds / floor_whole:.1f}x (half: {seconds / floor_whole / 2:.0f}x)")
         for jobs in args.jobs:
             for mode in ("transient", "stationary"):
                 for _ in range(args.repeat):
@@ -87,6 +89,11 @@ def main() -> None:
                           f"= {seconds / wall:6.1f}x")
                     if jobs == 1 and mode == "transient":
                         reference = own
+        for jobs in args.jobs:  # a fleet worker's next bag: the kernels loaded by the one before
+            for mode in ("transient", "stationary"):
+                warm = _warm_process_seconds(bag, Path(tmp) / f"warm_{mode}.mcap", mode, jobs)
+                print(f"  jobs {jobs}, {mode:<10} in a process that ran one bag before: {warm:5.2f} s = "
+                      f"{seconds / warm:6.1f}x real time ({warm / n_joint_states * 1e6:5.1f} us per joint state)")
         if args.io:
             if reference is None:
                 reference, _ = _run_command(bag, Path(tmp) / "out_transient.mcap", "transient", 1)
@@ -157,6 +164,32 @@ def _rosbags_seconds(bag: Path) -> float:
         wanted = [c for c in reader.connections if c.topic in ("/joint_states", "/odom")]
         for connection, _, data in reader.messages(connections=wanted):
             reader.deserialize(data, connection.msgtype)
+    return time.perf_counter() - start
+
+
+def _rosbags_command_seconds(bag: Path) -> float:
+    """Wall seconds of a fresh Python process that imports rosbags and does what :func:`_rosbags_seconds` does."""
+    script = ("import sys; from pathlib import Path; from rosbags.highlevel import AnyReader; "
+              "from rosbags.typesys import Stores, get_typestore\n"
+              "with AnyReader([Path(sys.argv[1])], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:\n"
+              "    for c, _, d in r.messages(connections=[c for c in r.connections if c.topic in "
+              "('/joint_states', '/odom')]):\n"
+              "        r.deserialize(d, c.msgtype)\n")
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", script, str(bag)], check=True)
+    return time.perf_counter() - start
+
+
+def _warm_process_seconds(bag: Path, out: Path, mode: str, jobs: int) -> float:
+    """Seconds of process_bag on the bag in this process, after a first run that loaded everything it uses."""
+    from mobman_ros.estimator.online import EstimatorConfig
+    from mobman_ros.offline import process_bag
+
+    spec = load_any_model(MODEL_IN_USE)
+    config = EstimatorConfig(mode=mode)
+    process_bag(bag, spec, out, estimator=config, jobs=jobs)
+    start = time.perf_counter()
+    process_bag(bag, spec, out, estimator=config, jobs=jobs)
     return time.perf_counter() - start
 
 

@@ -50,9 +50,14 @@ class OutputConfig:
 
 
 class OutputStage:
-    """Decides which output messages an estimate, or a tick of time, produces."""
+    """Decides which output messages an estimate, or a tick of time, produces.
 
-    def __init__(self, config: OutputConfig) -> None:
+    ``warm_up``: build the message serialisers now, as a node wants (not on its first estimate, which would keep it
+    from the inputs that queue meanwhile); mobman-process's stages build them on first use, its writing process
+    meanwhile the estimator loads its kernels.
+    """
+
+    def __init__(self, config: OutputConfig, *, warm_up: bool = True) -> None:
         self.config = config
         self._last_marker: float | None = None
         self._last_diag: float | None = None
@@ -61,7 +66,8 @@ class OutputStage:
         self.last_cost = 0.0
         self._topics = {name: self.topic(name) for name in ("pose", "velocity", "principal", "markers")}
         self.marker_note = ""  # a second line of the marker label (the node's speed limit and settled gate)
-        messages.warm_up()
+        if warm_up:
+            messages.warm_up()
 
     def topic(self, name: str) -> str:
         """Full topic of output ``name`` (pose, velocity, principal, markers)."""
@@ -97,16 +103,25 @@ class OutputStage:
     def on_estimate(self, est: Estimate) -> list[Output]:
         """Outputs for one estimate: pose, velocity, principal, and the markers when due."""
         self.note_estimate(est)
-        c, topics, types = self.config, self._topics, messages.TYPES
-        pose, velocity, principal = messages.estimate_payloads(est, c.frame_id)
-        items: list[Output] = [(topics["pose"], types["pose"], pose), (topics["velocity"], types["velocity"], velocity),
-                               (topics["principal"], types["principal"], principal)]
-        if self._marker_due(est.stamp):
-            items.append((topics["markers"], types["markers"], messages.markers_payload(
-                est, c.frame_id, c.sigma_scale, c.marker_exaggeration, self.marker_note)))
+        items = self.estimate_messages(est)
+        if self.marker_due(est.stamp):
+            items.append(self.markers_message(est))
         return items
 
-    def _marker_due(self, stamp: float) -> bool:
+    def estimate_messages(self, est: Estimate) -> list[Output]:
+        """The pose, velocity and principal messages of an estimate."""
+        topics, types = self._topics, messages.TYPES
+        pose, velocity, principal = messages.estimate_payloads(est, self.config.frame_id)
+        return [(topics["pose"], types["pose"], pose), (topics["velocity"], types["velocity"], velocity),
+                (topics["principal"], types["principal"], principal)]
+
+    def markers_message(self, est: Estimate) -> Output:
+        """The marker array of an estimate (whether it is due: :meth:`marker_due`)."""
+        c = self.config
+        return (self._topics["markers"], messages.TYPES["markers"],
+                messages.markers_payload(est, c.frame_id, c.sigma_scale, c.marker_exaggeration, self.marker_note))
+
+    def marker_due(self, stamp: float) -> bool:
         """Markers at most ``marker_rate`` a second (0: with every estimate); notes the one sent."""
         rate = self.config.marker_rate
         period = 1.0 / rate - 1e-9 if rate > 0 else -math.inf

@@ -79,8 +79,8 @@ class HelperError(NamedTuple):
 
 
 # -- output ops, in output order, from the estimator's loop to the writer --------------------------------------
-class EstimateOp(NamedTuple):
-    """An estimate: its pose, velocity, principal and (when due) markers messages."""
+class MarkersOp(NamedTuple):
+    """An estimate whose markers are due: built by the writer (they cost several times the other messages)."""
 
     log_ns: int
     estimate: object  # an Estimate

@@ -10,7 +10,7 @@ from ..bag.writer import BagWriter
 from ..estimator.core import Estimate
 from ..outputs import OutputConfig, OutputStage
 from .fork import FORK, ignore_interrupts
-from .items import EstimateOp, MessagesOp, OtherMessage, OutputBatch, RawOp, TopicOp, WriterAnswer
+from .items import MarkersOp, MessagesOp, OtherMessage, OutputBatch, RawOp, TopicOp, WriterAnswer
 
 _BATCH = 1024  # output ops per hand-over to the writing process
 
@@ -28,12 +28,9 @@ class Outputs:
     """
 
     def __init__(self, path: str | Path, config: OutputConfig) -> None:
-        self._open(path, config)
-        self._init_batches()
-
-    def _open(self, path: str | Path, config: OutputConfig) -> None:
+        self._stage = OutputStage(config, warm_up=False)
         self._writer = BagWriter(path)
-        self._stage = OutputStage(config)
+        self._init_batches()
 
     def _init_batches(self) -> None:
         self._registered: set[str] = set()
@@ -48,7 +45,12 @@ class Outputs:
             self._flush()
 
     def estimate(self, est: Estimate, log_ns: int) -> None:
-        self._add(EstimateOp(log_ns, est))
+        """An estimate's messages: the pose, velocity and principal built here (where the estimator runs), the
+        markers when due by the writer (the split that keeps two processes about equally busy)."""
+        stage = self._stage
+        self._add(MessagesOp(log_ns, stage.estimate_messages(est)))
+        if stage.marker_due(est.stamp):
+            self._add(MarkersOp(log_ns, est))
 
     def messages(self, items, log_ns: int) -> None:
         self._add(MessagesOp(log_ns, list(items)))
@@ -69,10 +71,10 @@ class Outputs:
         writer = self._writer
         for op in batch.ops:
             kind = type(op)
-            if kind is EstimateOp:
-                self._write(self._stage.on_estimate(op.estimate), op.log_ns)
-            elif kind is MessagesOp:
+            if kind is MessagesOp:
                 self._write(op.items, op.log_ns)
+            elif kind is MarkersOp:
+                self._write([self._stage.markers_message(op.estimate)], op.log_ns)
             elif kind is TopicOp:
                 writer.add_topic(op.topic, op.msgtype, op.qos, schema=op.schema)
             elif kind is RawOp:
@@ -97,13 +99,14 @@ class Outputs:
 
 
 class ForkedOutputs(Outputs):
-    """The same outputs, built and written by a forked process: the estimator goes on meanwhile.
+    """The same outputs, written (and the markers built) by a forked process: the estimator goes on meanwhile.
 
     Each full batch crosses to the child, which runs :meth:`Outputs.write_batch` on it: the same code on the same
-    inputs in the same order, so the bag holds the same bytes as with one process.
+    ops in the same order, so the bag holds the same bytes as with one process.
     """
 
     def __init__(self, path: str | Path, config: OutputConfig) -> None:
+        self._stage = OutputStage(config, warm_up=False)
         self._conn, child_end = FORK.Pipe()
         self._child = FORK.Process(target=_write_outputs, args=(child_end, path, config), daemon=True)
         self._child.start()

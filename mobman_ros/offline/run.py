@@ -83,7 +83,7 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
     est = TipVarianceEstimator(spec, estimator)
     out_cfg = outputs or OutputConfig(frame_id=default_frame(spec.wheeled),
                                       hardware_id=spec.name or spec.model)
-    stage = OutputStage(out_cfg)
+    stage = OutputStage(out_cfg, warm_up=False)
     report = ProcessReport()
     kinds = {topics.joint_states: "joint_states"}
     if spec.wheeled:

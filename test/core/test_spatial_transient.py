@@ -24,6 +24,41 @@ def test_steady_driving_keeps_the_stationary_covariance(tmp_path):
         np.testing.assert_allclose(prop.P, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
 
 
+def test_held_delay_lines_give_the_covariance_of_lines_advanced_every_step(tmp_path):
+    """A full car (five delay lines) driving off, holding its speed with the arm still (the lines are held once
+    their windows hold only that: the step of each length kept), the arm moving at that speed, a new speed, a
+    reversal at the same |v|, and stepped by steps of another length while held: the covariance and mean of lines
+    advanced through every step, to rounding. The held stretch ends at the stationary solution (an independent
+    Lyapunov solve). (No delay L / v is a whole number of steps: where the window's end falls on a step's end, as
+    the pose's change passes, rounding decides on which side of X's jump a step takes, in either way of
+    stepping.)"""
+    spec = full_car(tmp_path)
+    other = [a + 0.2 for a in SPATIAL_THETA]
+    schedule = ([(SPATIAL_THETA, 0.01, 0.01 * k + 0.005, 1.0) for k in range(140)]  # to 1.4 m/s
+                + [(SPATIAL_THETA, 0.01, 1.4, 0.0)] * 610 + [(SPATIAL_THETA, 0.02, 1.4, 0.0)] * 50
+                + [(other, 0.01, 1.4, 0.0)] * 400 + [(other, 0.01, 1.2, 0.0)] * 400 + [(other, 0.01, -1.2, 0.0)] * 300)
+    held, advanced = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec, hold_lines=False)
+    for prop in (held, advanced):
+        prop.initialize(SPATIAL_THETA, 0.0)
+    was_held = []
+    for k, (theta, dt, v, a) in enumerate(schedule):
+        for prop in (held, advanced):
+            prop.step(dt, theta, v, a)
+        was_held.append(held._steady is not None)
+        if k == 799:  # the end of the held stretch
+            ref = spatial_stationary_covariance(spec, SPATIAL_THETA, 1.4).state_covariance
+            np.testing.assert_allclose(held.P, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+        np.testing.assert_allclose(held.P, advanced.P, rtol=0, atol=1e-13 * np.abs(advanced.P).max(),
+                                   err_msg=f"step {k}")
+        np.testing.assert_allclose(held.mean, advanced.mean, rtol=0,
+                                   atol=1e-13 * max(np.abs(advanced.mean).max(), 1e-300))
+    # held in each steady stretch (after its window), released at each change
+    stretches = [(140, 800), (800, 1200), (1200, 1600), (1600, 1900)]
+    assert all(any(was_held[a:b]) and not was_held[a] for a, b in stretches), [
+        (a, b, sum(was_held[a:b])) for a, b in stretches]
+    assert not any(was_held[:140])
+
+
 def test_driving_off_from_rest_tends_to_the_stationary_covariance(tmp_path):
     spec = full_car(tmp_path)
     prop = SpatialTransientPropagator(spec)

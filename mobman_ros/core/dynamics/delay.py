@@ -140,6 +140,13 @@ class DelayLine:
             return 1.0
         return abs(1.0 - speed / self.target.speed)
 
+    def holds_only(self, dynamics, speed: float) -> bool:
+        """Whether X is its steady value expm(A L / v) B_lead for ``dynamics`` at ``speed`` (|v|): past the start-up,
+        with the window's oldest step driven so (the steps after it are then too, as a state's steps follow one
+        another: a new pose or speed is a new state)."""
+        t = self.target
+        return self.s >= self.L and t is not None and t.dynamics is dynamics and t.speed == speed
+
     def start_steady(self, dynamics, B_lead: np.ndarray, speed: float, direction: float) -> None:
         """History of steady driving at ``speed``: X = expm(A tau) B1 as in the stationary Q."""
         self.restart(np.zeros(self.n), direction)

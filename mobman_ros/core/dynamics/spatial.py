@@ -513,20 +513,32 @@ def delayed_road_intensity(vehicle, B: np.ndarray, speed: float, responses: np.n
     return Q.reshape(batch + (N, N))
 
 
+def _road_noise(vehicle, B: np.ndarray, speed: float, responses: np.ndarray) -> RoadNoise:
+    return RoadNoise(np.ascontiguousarray(B, dtype=float), road_noise_intensity(vehicle.road, speed),
+                     road_geometry(vehicle).side_by_side, np.ascontiguousarray(responses, dtype=float),
+                     delay_columns(vehicle, speed).weights)
+
+
+def delayed_road_noise(dynamics, vehicle, B: np.ndarray, speed: float, responses: np.ndarray,
+                       t: float) -> np.ndarray:
+    """(N, N) Qd of a step of ``t`` s: the integral of :func:`delayed_road_intensity` through ``dynamics`` (modal
+    or dense)."""
+    if not isinstance(dynamics, ModalDynamics):
+        return dynamics.noise(delayed_road_intensity(vehicle, B, speed, responses), t)
+    return kernels.modal_road_noise(dynamics.flat(), _road_noise(vehicle, B, speed, responses), float(t))
+
+
 def delayed_road_step(dynamics, vehicle, B: np.ndarray, speed: float, responses: np.ndarray, t: float, *,
                       P: np.ndarray, mean: np.ndarray, Phi: np.ndarray, gamma: np.ndarray,
                       accel: float) -> tuple[np.ndarray, np.ndarray]:
     """One step of ``t`` s of one pose's state covariance and mean: Phi P Phi^T + Qd and Phi mean + gamma accel
-    (``dynamics``: the state's, modal or dense; ``Phi``, ``gamma`` its step), Qd the integral of its
-    :func:`delayed_road_intensity`. From the modes in one compiled pass, without forming the intensity (the gain:
-    docs/fast-paths.md)."""
+    (``dynamics``: the state's, modal or dense; ``Phi``, ``gamma`` its step), Qd :func:`delayed_road_noise`'s.
+    From the modes in one compiled pass (the gain: docs/fast-paths.md)."""
     if not isinstance(dynamics, ModalDynamics):
-        Qd = dynamics.noise(delayed_road_intensity(vehicle, B, speed, responses), t)
+        Qd = delayed_road_noise(dynamics, vehicle, B, speed, responses, t)
         return kernels.propagate(P, mean, Phi, Qd, gamma, float(accel))
-    road = RoadNoise(np.ascontiguousarray(B, dtype=float), road_noise_intensity(vehicle.road, speed),
-                     road_geometry(vehicle).side_by_side, np.ascontiguousarray(responses, dtype=float),
-                     delay_columns(vehicle, speed).weights)
-    return kernels.modal_road_step(dynamics.flat(), road, float(t), P, mean, Phi, gamma, float(accel))
+    return kernels.modal_road_step(dynamics.flat(), _road_noise(vehicle, B, speed, responses), float(t), P, mean,
+                                   Phi, gamma, float(accel))
 
 
 def road_noise_intensity_matrix(vehicle, ss: SpatialStateSpace, speed: float, dynamics) -> np.ndarray:

@@ -19,16 +19,39 @@ which enters through the state's regression on k's initial height
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from .. import kernels
 from .excitation import REST_SPEED, modulation_squared_terms
-from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay_columns,
+from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay_columns, delayed_road_noise,
                       delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
                       spatial_mean_deflection, state_at_pose, state_at_speed, stationary_state_covariance,
                       undelayed_intensity)
 from .delay import DelayLine, checked_step, delay_pieces, split_step
+
+
+class _KeptStep(NamedTuple):
+    """(Phi, Qd, gamma) of a step whose noise intensity stays constant, kept while its state and length repeat."""
+
+    state: StateAtSpeed
+    key: float  # the step's length to 1 us
+    Phi: np.ndarray
+    Qd: np.ndarray
+    gamma: np.ndarray
+
+
+class _SteadyLines(NamedTuple):
+    """Delay lines whose windows hold only driving at one held pose and steady speed: X is then constant
+    (expm(A L / v) B_lead for each), and so is the noise of every step of one length. While the state stays, the
+    lines are not advanced; when it changes they restart from this steady history (:meth:`DelayLine.start_steady`),
+    which is what their windows held."""
+
+    state: StateAtSpeed
+    speed: float  # |v|, m/s
+    direction: float
+    responses: np.ndarray  # (N, C) the lines' X side by side
 
 
 class SpatialTransientPropagator:
@@ -42,8 +65,11 @@ class SpatialTransientPropagator:
     >>> prop.result().principal.variances                       # doctest: +SKIP
     """
 
-    def __init__(self, spec) -> None:
+    def __init__(self, spec, *, hold_lines: bool = True) -> None:
+        """``hold_lines`` False: advance the delay lines through every step, never holding them steady
+        (:class:`_SteadyLines`; the same covariance to rounding, as the tests check)."""
         self.spec = spec
+        self._hold = hold_lines
         self.time = 0.0
         self.P: np.ndarray | None = None
         self.mean: np.ndarray | None = None
@@ -53,7 +79,8 @@ class SpatialTransientPropagator:
         self._lines: list[DelayLine] = []  # one per DelayGroup of the direction of travel, in their order
         self._groups: tuple = ()  # the direction's DelayGroups (core.dynamics.spatial.delay_columns)
         self._direction = 1.0
-        self._constant: tuple | None = None  # (state, dt to 1 us, (Phi, Qd, gamma)) of the last constant step
+        self._kept: _KeptStep | None = None  # the last step of a constant intensity
+        self._steady: _SteadyLines | None = None  # the lines while they hold only steady driving
         if spec.wheeled:
             self._n_corners = len(spec.vehicle.corners)
 
@@ -98,6 +125,7 @@ class SpatialTransientPropagator:
     def _restart_lines(self, state: StateAtSpeed, speed: float, steady: bool) -> None:
         """One delay line per leading corner and distance, for the direction of travel."""
         vehicle = self.spec.vehicle
+        self._steady, self._kept = None, None
         f2 = 2 * self.model.n_free
         if not steady:
             road = slice(f2, f2 + self._n_corners)
@@ -113,6 +141,8 @@ class SpatialTransientPropagator:
             else:
                 line.restart(gain[:, group.corners], self._direction)
             self._lines.append(line)
+        if steady and self._lines and self._hold:
+            self._hold_lines(state, abs(speed))
 
     def step(self, dt: float, theta, speed: float = 0.0, forward_accel: float = 0.0, *,
              model: SpatialLinearModel | None = None) -> None:
@@ -136,44 +166,78 @@ class SpatialTransientPropagator:
                      for weight, rate in modulation_squared_terms(self.spec.modulation))
             self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         elif not self._lines:  # a constant intensity over the step: a shaken base, or no corner behind another
-            Phi, Qd, gamma = self._constant_step(state, speed, dt)
+            Phi, Qd, gamma = self._kept_step(state, dt, lambda: undelayed_intensity(self.spec, ss, speed))
             self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         else:
-            if abs(speed) > REST_SPEED and math.copysign(1.0, speed) != self._direction:
-                self._direction = math.copysign(1.0, speed)
-                self._restart_lines(state, speed, steady=False)
-            v = abs(speed)
-            turn, crossings = 0.0, []
-            for line in self._lines:
-                turn = max(turn, line.turn_factor(v))
-                crossings.append(line.crossing(v, dt))
-            # 1/s, how fast X turns: the felt modes' bound, and the road's decay (DelayLine.turn_factor)
-            rate = (state.felt_rate + self.spec.vehicle.road.alpha * v) * turn
-            noise_speed = speed if v > REST_SPEED else 0.0  # at rest the road brings nothing new
-            cuts = split_step(dt, crossings)
-            discretized = {}  # the parts of a piece are of one length
-            for h in delay_pieces(cuts, rate):
-                if h not in discretized:
-                    discretized[h] = dynamics.discretize(h, ss.accel_input)
-                Phi_h, gamma_h = discretized[h]
-                mid = self._advance_lines(ss, dynamics, Phi_h, speed, h)
-                self.P, self.mean = delayed_road_step(dynamics, self.spec.vehicle, ss.noise_inputs, noise_speed, mid,
-                                                      h, P=self.P, mean=self.mean, Phi=Phi_h, gamma=gamma_h,
-                                                      accel=forward_accel)
+            steady = self._steady
+            if steady is not None and (state is not steady.state or math.copysign(1.0, speed) != steady.direction):
+                self._release_lines()
+            if self._steady is not None:
+                Phi, Qd, gamma = self._kept_step(state, dt, None)
+                self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
+            else:
+                self._line_step(state, dt, speed, forward_accel)
         self.time += dt
 
-    def _constant_step(self, state: StateAtSpeed, speed: float, dt: float) -> tuple:
-        """(Phi, Qd, gamma) of a step of ``dt`` s whose noise intensity is constant, kept while the state (pose and
-        speed) and the step's length repeat, as they do for an arm held at a steady speed (its gain on the held
-        arm's update: docs/fast-paths.md). dt is keyed to 1 us: epoch stamps in float seconds carry 0.24 us of
-        rounding, so equal steps differ there (a step shorter than that keys itself)."""
+    def _line_step(self, state: StateAtSpeed, dt: float, speed: float, forward_accel: float) -> None:
+        """A step with the delay lines advanced through it; then, if their windows hold only this state's driving,
+        hold them (:class:`_SteadyLines`)."""
+        ss, dynamics = state.state_space, state.dynamics
+        if abs(speed) > REST_SPEED and math.copysign(1.0, speed) != self._direction:
+            self._direction = math.copysign(1.0, speed)
+            self._restart_lines(state, speed, steady=False)
+        v = abs(speed)
+        turn, crossings = 0.0, []
+        for line in self._lines:
+            turn = max(turn, line.turn_factor(v))
+            crossings.append(line.crossing(v, dt))
+        # 1/s, how fast X turns: the felt modes' bound, and the road's decay (DelayLine.turn_factor)
+        rate = (state.felt_rate + self.spec.vehicle.road.alpha * v) * turn
+        noise_speed = speed if v > REST_SPEED else 0.0  # at rest the road brings nothing new
+        cuts = split_step(dt, crossings)
+        discretized = {}  # the parts of a piece are of one length
+        for h in delay_pieces(cuts, rate):
+            if h not in discretized:
+                discretized[h] = dynamics.discretize(h, ss.accel_input)
+            Phi_h, gamma_h = discretized[h]
+            mid = self._advance_lines(ss, dynamics, Phi_h, speed, h)
+            self.P, self.mean = delayed_road_step(dynamics, self.spec.vehicle, ss.noise_inputs, noise_speed, mid,
+                                                  h, P=self.P, mean=self.mean, Phi=Phi_h, gamma=gamma_h,
+                                                  accel=forward_accel)
+        if self._hold and v > REST_SPEED and all(line.holds_only(dynamics, v) for line in self._lines):
+            self._hold_lines(state, v)
+
+    def _hold_lines(self, state: StateAtSpeed, v: float) -> None:
+        X = np.concatenate([np.reshape(line.X, (line.n, -1)) for line in self._lines], axis=1)
+        self._steady = _SteadyLines(state, v, self._direction, X)
+
+    def _release_lines(self) -> None:
+        """The held lines restarted from their steady history, to be advanced again."""
+        steady, B = self._steady, self._steady.state.state_space.noise_inputs
+        for line, group in zip(self._lines, self._groups):
+            line.start_steady(steady.state.dynamics, B[:, group.corners], steady.speed, steady.direction)
+        self._steady, self._kept = None, None
+
+    def _kept_step(self, state: StateAtSpeed, dt: float, intensity) -> tuple:
+        """(Phi, Qd, gamma) of a step of ``dt`` s whose noise intensity is constant (``intensity()`` its Q; None:
+        the held lines' delayed road noise), kept while the state (pose and speed) and the step's length repeat, as
+        they do for an arm held at a steady speed (its gain on the held arm's update: docs/fast-paths.md). dt is
+        keyed to 1 us: epoch stamps in float seconds carry 0.24 us of rounding, so equal steps differ there (a
+        step shorter than that keys itself)."""
         key = round(dt, 6) or dt
-        if self._constant is not None and self._constant[0] is state and self._constant[1] == key:
-            return self._constant[2]
-        ss = state.state_space
-        step = state.dynamics.step(dt, undelayed_intensity(self.spec, ss, speed), ss.accel_input)
-        self._constant = (state, key, step)
-        return step
+        kept = self._kept
+        if kept is not None and kept.state is state and kept.key == key:
+            return kept.Phi, kept.Qd, kept.gamma
+        ss, dynamics = state.state_space, state.dynamics
+        if intensity is not None:
+            Phi, Qd, gamma = dynamics.step(dt, intensity(), ss.accel_input)
+        else:
+            steady = self._steady
+            Phi, gamma = dynamics.discretize(dt, ss.accel_input)
+            Qd = delayed_road_noise(dynamics, self.spec.vehicle, ss.noise_inputs, steady.direction * steady.speed,
+                                    steady.responses, dt)
+        self._kept = _KeptStep(state, key, Phi, Qd, gamma)
+        return Phi, Qd, gamma
 
     def _advance_lines(self, ss, dynamics, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
         """Every delay line over one piece of a step; X over it (:meth:`DelayLine.advance`), the lines' columns
