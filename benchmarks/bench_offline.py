@@ -7,20 +7,26 @@ arm held still), writes it as a bag, then runs the real ``mobman-process``
 command on it in a fresh process per run, in transient and stationary mode,
 with the outputs written by a second process (jobs 2, the default on two
 cores) and in one process (jobs 1). First the floor: rosbags alone reading
-and deserialising the same input messages. Two figures per run, as a
-multiple of real time:
+and deserialising the same input messages, in this process and as a whole
+command. Two figures per run, as a multiple of real time:
 
 * the command's own (what it prints): from opening the bag to the last output
-  written, the numerical kernels' first load in the process included (~0.5 s:
-  numba's set-up and the imports it triggers);
+  written, the numerical kernels' first load in the process included (~0.3 s:
+  numba's set-up and the kernels' load from its cache);
 * the whole command: Python's start and the imports too.
 
+Then the same in a process that ran the bag once before (a fleet worker's next
+bag: the kernels loaded). ``--speed-noise`` puts a wheel odometry's noise on
+the recorded speed (``--speed-tolerance`` is then the command's).
+
 Run: python benchmarks/bench_offline.py [--minutes 10] [--rate 100] [--repeat 1] [--model config/arm7_full_car.yaml]
+     [--speed-noise 0.003 --speed-tolerance 0.01]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import re
 import subprocess
 import sys
@@ -39,6 +45,7 @@ from machine import python_loop_seconds  # (the scripts' folder is on the path)
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 MODEL = CONFIG / "quarter_car_two_link.yaml"
 MODEL_IN_USE = MODEL  # the --model of this run
+SPEED_TOLERANCE = 0.0  # the --speed-tolerance of this run
 
 
 def main() -> None:
@@ -49,6 +56,10 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, nargs="+", default=[2, 1],
                         help="mobman-process --jobs to time (2: outputs in a second process; 1: one process)")
     parser.add_argument("--repeat", type=int, default=1, help="runs of each configuration")
+    parser.add_argument("--speed-noise", type=float, default=0.0,
+                        help="m/s: white noise on the recorded odometry's speed (a wheel odometry's; default 0)")
+    parser.add_argument("--speed-tolerance", type=float, default=0.0,
+                        help="mobman-process --speed-tolerance, m/s (default 0)")
     parser.add_argument("--no-io", dest="io", action="store_false",
                         help="skip the comparison of the hand-written bag I/O with the libraries")
     args = parser.parse_args()
@@ -68,6 +79,13 @@ def main() -> None:
         cruise = min(2.5, 0.8 * (spec.limits.max_speed or 2.5))
         drive = simulate_drive(spec, theta, rate=args.rate, duration=seconds, cruise_speed=cruise, n_realisations=2,
                                seed=0)
+    if args.speed_noise:
+        noise = args.speed_noise * np.random.default_rng(1).standard_normal(drive.speed.shape)
+        drive = dataclasses.replace(drive, speed=drive.speed + noise)
+        print(f"odometry speed with white noise of {args.speed_noise:g} m/s; mobman-process --speed-tolerance "
+              f"{args.speed_tolerance:g}")
+    global SPEED_TOLERANCE
+    SPEED_TOLERANCE = args.speed_tolerance
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "drive.mcap"
         counts = write_drive_bag(bag, spec, drive)
@@ -186,7 +204,7 @@ def _warm_process_seconds(bag: Path, out: Path, mode: str, jobs: int) -> float:
     from mobman_ros.offline import process_bag
 
     spec = load_any_model(MODEL_IN_USE)
-    config = EstimatorConfig(mode=mode)
+    config = EstimatorConfig(mode=mode, speed_tolerance=SPEED_TOLERANCE)
     process_bag(bag, spec, out, estimator=config, jobs=jobs)
     start = time.perf_counter()
     process_bag(bag, spec, out, estimator=config, jobs=jobs)
@@ -196,7 +214,7 @@ def _warm_process_seconds(bag: Path, out: Path, mode: str, jobs: int) -> float:
 def _run_command(bag: Path, out: Path, mode: str, jobs: int) -> tuple[float, float]:
     """(the command's own seconds, as it prints them; the wall seconds of the whole command)."""
     command = [sys.executable, "-m", "mobman_ros.cli.process", str(bag), "--model", str(MODEL_IN_USE), "-o", str(out),
-               "--mode", mode, "--jobs", str(jobs)]
+               "--mode", mode, "--jobs", str(jobs), "--speed-tolerance", str(SPEED_TOLERANCE)]
     start = time.perf_counter()
     done = subprocess.run(command, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - start

@@ -17,6 +17,7 @@ tip_variance:
     accel_time_constant: 0.1
     origin: [0.0, 0.0]
     pose_tolerance: 1.0e-4        # rad
+    speed_tolerance: 0.0           # m/s; 0: every odometry speed as it is
     max_speed: 0.0                 # m/s; 0: the model's limits.max_speed, else 30
     max_accel: 0.0                 # m/s^2; 0: the model's limits.max_accel, else 20
     diagnostics_period: 1.0

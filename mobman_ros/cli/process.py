@@ -30,6 +30,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-o", "--output", required=True, help="output .mcap")
     parser.add_argument("--mode", choices=("transient", "stationary"), default="transient",
                         help="transient (default): propagate the covariance; stationary: steady state per pose")
+    parser.add_argument("--speed-tolerance", type=float, default=0.0,
+                        help="m/s: the speed in use changes only when the odometry's moved more than this from it "
+                             "(default 0: every speed as it is; noisy wheel odometry at a steady speed otherwise "
+                             "makes a new state, about four times the work, every message)")
     parser.add_argument("--joint-states-topic", default="/joint_states")
     parser.add_argument("--odom-topic", default="/odom")
     parser.add_argument("--accel-topic", default="",
@@ -79,7 +83,7 @@ def _main(argv: Sequence[str] | None) -> int:
                 interrupt.check()
                 progress(done)
 
-            report = process_bag(args.input, spec, args.output, estimator=EstimatorConfig(mode=args.mode),
+            report = process_bag(args.input, spec, args.output, estimator=EstimatorConfig(mode=args.mode, speed_tolerance=args.speed_tolerance),
                                  outputs=outputs, topics=topics, progress=on_progress, jobs=args.jobs,
                                  excitation=excitation)
     except EstimatorError as err:

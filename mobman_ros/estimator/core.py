@@ -142,10 +142,13 @@ class _Pose:
 class EstimateCore:
     """Pose, stationary solution and transient propagation of one chain model (no input handling)."""
 
-    def __init__(self, spec, origin=(0.0, 0.0, 0.0), pose_tolerance: float = 1e-4, stationary: bool = False) -> None:
+    def __init__(self, spec, origin=(0.0, 0.0, 0.0), pose_tolerance: float = 1e-4, stationary: bool = False, *,
+                 speed_tolerance: float = 0.0) -> None:
         self.spec = spec
         self._origin = np.asarray(origin, dtype=float)
         self._tolerance = pose_tolerance
+        self._speed_tolerance = speed_tolerance
+        self._speed_in_use = math.nan
         self._stationary_mode = stationary
         self._pose: _Pose | None = None
         self._prop: SpatialTransientPropagator | None = None
@@ -166,6 +169,7 @@ class EstimateCore:
     def restart(self) -> None:
         """Forget the propagated state."""
         self._prop = None
+        self._speed_in_use = math.nan
 
     @property
     def propagating(self) -> bool:
@@ -185,6 +189,9 @@ class EstimateCore:
     def update(self, stamp: float, gap: float | None, theta: list[float], speed: float, accel: float,
                max_step: float, regime: str, t0: float) -> Estimate:
         """The estimate at ``stamp``; ``gap`` s since the last one answered (None: initialise)."""
+        if not abs(speed - self._speed_in_use) <= self._speed_tolerance:  # (NaN: none in use yet)
+            self._speed_in_use = speed
+        speed = self._speed_in_use
         pose = self._pose_in_use(theta)
         model = pose.model
         if self._stationary_mode:

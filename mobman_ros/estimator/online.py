@@ -88,6 +88,9 @@ class EstimatorConfig:
     pose_tolerance : rad; the model is rebuilt only when a joint moved more than
         this since the pose in use (encoder jitter would otherwise rebuild it on
         every message); 0 rebuilds on any change.
+    speed_tolerance : m/s; the speed in use changes only when the odometry's differs from it by more than this
+        (the noise of a wheel odometry at a steady speed would otherwise make a new state every message, about
+        four times the cost of a held one: docs/fast-paths.md); 0, the default, takes every speed as it is.
     max_speed : m/s; odometry beyond +-this is rejected (a driver's unit bug,
         a glitch), as the model's linearisation and road model mean nothing there.
         None: the model file's ``limits.max_speed``, else ``DEFAULT_MAX_SPEED``.
@@ -104,6 +107,7 @@ class EstimatorConfig:
     origin: tuple[float, float] = (0.0, 0.0)
     max_step: float = 0.05
     pose_tolerance: float = 1e-4
+    speed_tolerance: float = 0.0
     max_speed: float | None = None
     max_accel: float | None = None
 
@@ -117,7 +121,7 @@ class EstimatorConfig:
                 continue
             if not (math.isfinite(value) and value > 0):
                 raise EstimatorError(f"{name}: must be a positive finite number, got {value}")
-        for name in ("accel_time_constant", "rest_speed", "accel_threshold", "pose_tolerance"):
+        for name in ("accel_time_constant", "rest_speed", "accel_threshold", "pose_tolerance", "speed_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise EstimatorError(f"{name}: must be >= 0, got {value}")
@@ -175,7 +179,8 @@ class TipVarianceEstimator:
         self.counters = Counters()
         self._speed = _Speed()
         ox, oz = self.config.origin
-        self._core = EstimateCore(spec, (ox, 0.0, oz), self.config.pose_tolerance, self.config.mode == "stationary")
+        self._core = EstimateCore(spec, (ox, 0.0, oz), self.config.pose_tolerance, self.config.mode == "stationary",
+                                  speed_tolerance=self.config.speed_tolerance)
         self.last_estimate: Estimate | None = None
         self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
         self._slots: list[int] = []

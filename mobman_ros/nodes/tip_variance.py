@@ -92,6 +92,9 @@ PARAMETERS = {
     "accel_time_constant": (0.1, "s; low-pass time constant of the speed differentiation", (0.0, 100.0)),
     "origin": ([0.0, 0.0], "[x, z] m of the model origin (vehicle CG or arm mount) in frame_id", None),
     "pose_tolerance": (1e-4, "rad; the model is rebuilt only when a joint moved more than this", (0.0, 1.0)),
+    "speed_tolerance": (0.0, "m/s; the speed in use changes only when the odometry's moved more than this from it "
+                             "(0: every speed as it is; a wheel odometry's noise at a steady speed makes a new "
+                             "state every message)", (0.0, 10.0)),
     "max_speed": (0.0, "m/s; odometry faster than this is rejected as a fault; 0: the model file's "
                        "limits.max_speed, else 30", (0.0, 1000.0)),
     "max_accel": (0.0, "m/s^2; accelerations (given, or implied by the odometry) beyond this are rejected; "
@@ -195,7 +198,7 @@ class TipVarianceNode(Node):
             raise ParameterError(f"origin: must be [x, z], got {list(origin)}")
         config = EstimatorConfig(mode=p["mode"], joint_timeout=p["joint_timeout"], odom_timeout=p["odom_timeout"],
                                  accel_time_constant=p["accel_time_constant"], pose_tolerance=p["pose_tolerance"],
-                                 origin=(float(origin[0]), float(origin[1])),
+                                 speed_tolerance=p["speed_tolerance"], origin=(float(origin[0]), float(origin[1])),
                                  max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None)
         try:
             config.validate()

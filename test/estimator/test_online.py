@@ -91,6 +91,40 @@ def test_invalid_config_names_the_setting(quarter_car):
         TipVarianceEstimator(quarter_car, EstimatorConfig(mode="fast"))
     with pytest.raises(EstimatorError, match="odom_timeout"):
         TipVarianceEstimator(quarter_car, EstimatorConfig(odom_timeout=-1.0))
+    with pytest.raises(EstimatorError, match="speed_tolerance"):
+        TipVarianceEstimator(quarter_car, EstimatorConfig(speed_tolerance=float("nan")))
+
+
+@pytest.mark.parametrize("mode", ["transient", "stationary"])
+def test_a_speed_within_the_tolerance_keeps_the_speed_in_use(half_car, mode):
+    """Noisy odometry about 2 m/s, speeding up at 0.5 m/s^2 to 2.25 and on at that: with speed_tolerance the
+    covariances are those of an estimator (no tolerance) fed the speeds in use the rule gives, written out here;
+    without it they differ."""
+    tol, rng = 0.01, np.random.default_rng(4)
+    odometry = np.concatenate([np.full(40, 2.0), np.linspace(2.0, 2.25, 50), np.full(30, 2.25)])
+    odometry += 0.004 * rng.standard_normal(odometry.size)
+    in_use, expected = math.nan, []
+    for v in odometry:
+        if not abs(v - in_use) <= tol:
+            in_use = v
+        expected.append(in_use)
+    assert 10 < len(set(expected)) < 60  # the noise now and then crosses it, the speeding up steadily
+    tolerant = TipVarianceEstimator(half_car, EstimatorConfig(mode=mode, speed_tolerance=tol))
+    reference = TipVarianceEstimator(half_car, EstimatorConfig(mode=mode))
+    exact = TipVarianceEstimator(half_car, EstimatorConfig(mode=mode))
+    differs = 0
+    for k, (v, used) in enumerate(zip(odometry, expected)):
+        t = 0.01 * k
+        outs = []
+        for est, speed in ((tolerant, v), (reference, used), (exact, v)):
+            est.on_odometry(t, float(speed))
+            outs.append(est.on_joint_state(t, NAMES, [0.4, 0.3]))
+        got, ref, raw = outs
+        assert got.speed == used
+        np.testing.assert_array_equal(got.pose_covariance, ref.pose_covariance, err_msg=f"step {k}")
+        np.testing.assert_array_equal(got.twist_covariance, ref.twist_covariance)
+        differs += not np.array_equal(raw.pose_covariance, got.pose_covariance)
+    assert differs > 60
 
 
 def test_a_planar_model_sits_at_x_z_and_rot_y(half_car):
