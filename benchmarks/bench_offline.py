@@ -97,7 +97,8 @@ def main() -> None:
         floor_whole = _rosbags_command_seconds(bag)
         print(f"  floor: rosbags alone reads and deserialises the inputs in {floor:.2f} s = {seconds / floor:6.1f}x "
               f"real time (half of it: {seconds / floor / 2:.0f}x); as a whole command (Python's start and the "
-              f"imports too) {floor_whole:.2f} s = {seconds / floor_whole:.1f}x (half: {seconds / floor_whole / 2:.0f}x)")
+              f"imports too) {floor_whole:.2f} s = {seconds / floor_whole:.1f}x "
+              f"(half: {seconds / floor_whole / 2:.0f}x)")
         for jobs in args.jobs:
             for mode in ("transient", "stationary"):
                 for _ in range(args.repeat):

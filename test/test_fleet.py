@@ -76,6 +76,31 @@ def test_ray_and_sequential_give_mobman_process_rows(fleet, tmp_path):
     assert first[0]["distance"] == pytest.approx(13.5, rel=0.01)
 
 
+def test_the_speed_tolerance_reaches_each_bags_estimator(fleet, tmp_path):
+    """--speed-tolerance gives each bag mobman-process's outputs with the same setting (not those without it);
+    a negative one is refused before any bag is read."""
+    from mobman_ros.fleet.run import process_one
+
+    bag = fleet / "robot2.mcap"
+    majors = {}
+    for tol in (0.0, 0.5):
+        out = tmp_path / f"fleet_{tol}"
+        out.mkdir()
+        assert not process_one(str(bag), str(QC), str(out), 0.005, speed_tolerance=tol)["rows"][0]["error"]
+        fleet_major = [m.vector.x for _, m in read_with_rosbags(out / "robot2_tip_variance.mcap")[
+            "/tip_variance/principal"]]
+        done = subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", str(bag), "--model", str(QC), "-o",
+                               str(tmp_path / f"process_{tol}.mcap"), "--speed-tolerance", str(tol), "--jobs", "1"],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        assert fleet_major == [m.vector.x for _, m in read_with_rosbags(tmp_path / f"process_{tol}.mcap")[
+            "/tip_variance/principal"]]
+        majors[tol] = fleet_major
+    assert majors[0.0] != majors[0.5]
+    proc = fleet_cli(fleet, "--model", QC, "-o", tmp_path / "bad", "--speed-tolerance", "-1", "--quiet")
+    assert proc.returncode != 0 and "--speed-tolerance" in proc.stderr and "Traceback" not in proc.stderr
+
+
 def test_a_killed_run_resumes_without_computing_twice(fleet, tmp_path):
     from mobman_ros.fleet.report import read_table
 

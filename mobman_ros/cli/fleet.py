@@ -30,6 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="fleet.parquet, summary.txt and summary.png go here, with what each bag left")
     parser.add_argument("--outputs", default=None, metavar="DIR", help="also keep each bag's output bag here")
     parser.add_argument("--tolerance", type=float, default=0.005, help="m, the major tip sigma (level) counted above")
+    parser.add_argument("--speed-tolerance", type=float, default=0.0,
+                        help="m/s, the estimator's (mobman-process --speed-tolerance; default 0)")
     parser.add_argument("--jobs", type=int, default=None, help="CPUs of the local Ray (default: all)")
     parser.add_argument("--address", default=None, help="a Ray cluster's address (ray://HOST:10001), else local")
     parser.add_argument("--sequential", action="store_true", help="no Ray: one bag after another, in this process")
@@ -62,6 +64,8 @@ def _main(argv: Sequence[str] | None) -> int:
 
     if not (math.isfinite(args.tolerance) and args.tolerance > 0):
         raise CliError(f"--tolerance: must be a positive number of metres, got {args.tolerance:g}")
+    if not (math.isfinite(args.speed_tolerance) and args.speed_tolerance >= 0):
+        raise CliError(f"--speed-tolerance: must be >= 0 m/s, got {args.speed_tolerance:g}")
     if args.jobs is not None and args.jobs < 1:
         raise CliError(f"--jobs: must be 1 or more, got {args.jobs}")
     bags = expand_bags(args.bags)
@@ -73,7 +77,8 @@ def _main(argv: Sequence[str] | None) -> int:
     models = _models(args)
     report = Path(args.report)
     progress = Progress("bags", quiet=args.quiet)
-    result = run_fleet(bags, models, report, tolerance=args.tolerance, outputs=args.outputs, jobs=args.jobs,
+    result = run_fleet(bags, models, report, tolerance=args.tolerance, speed_tolerance=args.speed_tolerance,
+                       outputs=args.outputs, jobs=args.jobs,
                        address=args.address, progress=lambda bag, done, total: progress(done, total),
                        use_ray=not args.sequential)
     progress.close()

@@ -83,7 +83,8 @@ def _main(argv: Sequence[str] | None) -> int:
                 interrupt.check()
                 progress(done)
 
-            report = process_bag(args.input, spec, args.output, estimator=EstimatorConfig(mode=args.mode, speed_tolerance=args.speed_tolerance),
+            config = EstimatorConfig(mode=args.mode, speed_tolerance=args.speed_tolerance)
+            report = process_bag(args.input, spec, args.output, estimator=config,
                                  outputs=outputs, topics=topics, progress=on_progress, jobs=args.jobs,
                                  excitation=excitation)
     except EstimatorError as err:

@@ -70,8 +70,9 @@ class ModelChoice:
         return self.default
 
 
-def process_one(bag: str, model_path: str, outputs: str | None, tolerance: float) -> dict:
-    """One bag: {"rows": [...], "sigmas": [...]} (never raises: a failure is an error row)."""
+def process_one(bag: str, model_path: str, outputs: str | None, tolerance: float, speed_tolerance: float = 0.0) -> dict:
+    """One bag: {"rows": [...], "sigmas": [...]} (never raises: a failure is an error row); ``speed_tolerance``: the
+    estimator's (m/s)."""
     from ..bag import BagError
     from ..core.errors import CoreError
     from ..core.model.robot import load_any_model
@@ -87,7 +88,7 @@ def process_one(bag: str, model_path: str, outputs: str | None, tolerance: float
     try:
         with tempfile.TemporaryDirectory() as tmp:
             target = Path(outputs) / f"{Path(bag).stem}_tip_variance.mcap" if outputs else Path(tmp) / "out.mcap"
-            report = process_bag(bag, spec, target, estimator=EstimatorConfig(), jobs=1,
+            report = process_bag(bag, spec, target, estimator=EstimatorConfig(speed_tolerance=speed_tolerance), jobs=1,
                                  observer=samples.add)
     except (BagError, CoreError, OSError) as err:
         return {"rows": [error_row(name, str(model_path), str(err))], "sigmas": []}
@@ -116,8 +117,9 @@ def _done_path(report_dir: Path, bag: Path) -> Path:
 
 
 def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, tolerance: float = 0.005,
-              outputs: str | None = None, jobs: int | None = None, address: str | None = None,
-              progress: Callable[[str, int, int], None] | None = None, use_ray: bool = True) -> FleetRun:
+              speed_tolerance: float = 0.0, outputs: str | None = None, jobs: int | None = None,
+              address: str | None = None, progress: Callable[[str, int, int], None] | None = None,
+              use_ray: bool = True) -> FleetRun:
     """Every bag once (the saved ones skipped), on Ray (local with ``jobs`` CPUs, or the cluster at
     ``address``), or one after another with ``use_ray=False``; ``progress(bag, done, total)`` as each finishes."""
     (report_dir / "bags").mkdir(parents=True, exist_ok=True)
@@ -148,7 +150,7 @@ def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, tolera
     jobs_for = [(bag, model) for bag, model in jobs_for if model is not None]
     if not use_ray:
         for bag, model in jobs_for:
-            finish(bag, process_one(str(bag), model, outputs, tolerance))
+            finish(bag, process_one(str(bag), model, outputs, tolerance, speed_tolerance))
         return FleetRun(results, len(todo), skipped)
     if jobs_for:
         import ray
@@ -162,7 +164,8 @@ def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, tolera
                          _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False)
         try:
             task = ray.remote(num_cpus=1, max_retries=0)(process_one)
-            pending = {task.remote(str(bag), model, outputs, tolerance): bag for bag, model in jobs_for}
+            pending = {task.remote(str(bag), model, outputs, tolerance, speed_tolerance): bag
+                       for bag, model in jobs_for}
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 for ref in ready:
