@@ -27,6 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--topics", nargs="*", default=None, help="only these topics (default all)")
     parser.add_argument("--delay", type=float, default=1.0,
                         help="seconds to wait after creating the publishers, for discovery (default 1)")
+    parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
+                        help="before --delay, wait up to this long until every played topic has a subscriber "
+                             "(default 0: do not wait)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
 
@@ -73,6 +76,7 @@ def _main(argv: Sequence[str] | None) -> int:
                 publishers[raw.topic] = node.create_publisher(cls, raw.topic, qos)
                 if len(publishers) == len(topics):
                     break
+        _wait_for_subscribers([pub for pub in publishers.values() if pub is not None], args.wait_for_subscribers)
         time.sleep(max(args.delay, 0.0))
         while not stop["flag"]:
             with BagReader(args.input) as bag:
@@ -112,6 +116,18 @@ def _main(argv: Sequence[str] | None) -> int:
     if not args.quiet:
         print(f"published {published} messages", file=sys.stderr)
     return 0
+
+
+def _wait_for_subscribers(publishers: list, seconds: float) -> None:
+    """Until every publisher has a matched subscription, or ``seconds`` pass (said on stderr)."""
+    end = time.monotonic() + seconds
+    while (waiting := [pub.topic_name for pub in publishers if pub.get_subscription_count() == 0]):
+        if time.monotonic() >= end:
+            if seconds > 0:
+                print(f"warning: no subscriber after {seconds:g} s on {', '.join(waiting)}; playing anyway",
+                      file=sys.stderr)
+            return
+        time.sleep(0.05)
 
 
 def _publish_clock(pub, ns: int) -> None:

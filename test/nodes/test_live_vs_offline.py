@@ -3,14 +3,13 @@
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ros_peer import DOMAINS  # noqa: E402
+from ros_peer import DOMAINS, Peer  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 BAG = ROOT / "bags" / "half_car_drive.mcap"
@@ -29,7 +28,9 @@ def poses(path):
     return out
 
 
-def live(tmp_path, mode):
+def live(tmp_path, mode, expected):
+    """The node's poses of the bag replayed in real time, as the recorder wrote them; ``expected``: how many the
+    offline run wrote (awaited on the test's own subscription, then a little more for the recorder)."""
     domain = next(DOMAINS)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     rec = tmp_path / f"live_{mode}.mcap"
@@ -38,12 +39,17 @@ def live(tmp_path, mode):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     recorder = subprocess.Popen([sys.executable, "-m", "mobman_ros.cli.record", str(rec), "/tip_variance/pose"],
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    peer = Peer(domain)
     try:
-        time.sleep(3.0)
+        peer.wait_for_node(timeout=60.0)  # (the node subscribes once its kernels are loaded)
+        assert peer.wait_for(lambda: peer.node.count_subscribers("/tip_variance/pose") >= 2, 30.0), \
+            "the recorder did not appear on DDS"  # (the test's own subscription is the other)
         subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(BAG), "--rate", "1", "--quiet",
-                        "--delay", "2", "--topics", "/joint_states", "/odom"], env=env, check=True, timeout=120)
-        time.sleep(1.5)
+                        "--wait-for-subscribers", "30", "--delay", "0.5", "--topics", "/joint_states", "/odom"], env=env, check=True, timeout=120)
+        peer.wait_for(lambda: len(peer.poses) >= expected, 10.0)
+        peer.spin(1.0)
     finally:
+        peer.close()
         for proc in (recorder, node):
             proc.send_signal(2)
             try:
@@ -59,7 +65,7 @@ def test_live_node_equals_mobman_process(tmp_path, mode, rtol):
     subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", str(BAG), "--model", str(MODEL), "-o",
                     str(offline_path), "--mode", mode], check=True, capture_output=True, timeout=300)
     offline = poses(offline_path)
-    online = live(tmp_path, mode)
+    online = live(tmp_path, mode, len(offline))
     common = set(offline) & set(online)
     assert len(common) >= 0.98 * len(offline), f"live node answered {len(common)} of {len(offline)} stamps"
     worst = max(np.max(np.abs(online[t] - offline[t])) / np.max(np.abs(offline[t])) for t in common)
