@@ -325,15 +325,17 @@ def test_cli_interrupted_closes_the_output(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "mobman_ros.cli.process", str(path), "--model", str(QC),
                              "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
-    while not out.exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(1.5)  # past the start-up, into the bag
+    # into the bag: the output's first chunk (1 MB of messages, about a thousand estimates) is written
+    while not (out.exists() and out.stat().st_size > 4096) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the command ended before it was interrupted"
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stdout + stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     mcap_check(out)
-    assert len(read_with_rosbags(out)["/tip_variance/pose"]) > 0
+    joint_states = 60 * sum(topic == "/joint_states" for topic, *_ in messages)
+    assert 0 < len(read_with_rosbags(out)["/tip_variance/pose"]) < joint_states  # stopped part-way
 
 
 def _restamped(joint_state_or_odometry_cdr, shift_ns):
