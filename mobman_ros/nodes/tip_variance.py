@@ -279,7 +279,7 @@ class TipVarianceNode(Node):
         self._limit = {name: p[name] for name in DECISION_PARAMETERS}
         self._limit_theta = None  # the pose of the limit published (or being computed)
         self._limit_job = None
-        self._limit_text = "off (tolerance 0)"
+        self._limit_text = TOLERANCE_OFF if self._limit["tolerance"] <= 0.0 else LIMIT_PENDING
         self._limit_pool = None
         if wheeled:
             self._speed_limit_pub = self.create_publisher(Float64, "~/speed_limit", LATCHED)
@@ -624,7 +624,7 @@ class TipVarianceNode(Node):
         """The settled gate's last reading, for /diagnostics."""
         gate = self._gate
         if gate is None:
-            return "off (tolerance 0)"
+            return TOLERANCE_OFF
         if self._gate_reading is None:
             return "no (no estimate yet)"
         sigma, mean, measure = self._gate_reading
@@ -683,10 +683,14 @@ class TipVarianceNode(Node):
                                     else f"not limited up to {result.max_speed:g} m/s")
                 self._refresh_note()
         limit = self._limit
+        if limit["tolerance"] <= 0.0:
+            self._limit_text = TOLERANCE_OFF
+            return
+        if self._limit_text == TOLERANCE_OFF:  # turned on: none computed yet
+            self._limit_text = LIMIT_PENDING
+            self._refresh_note()
         estimate = self.estimator.last_estimate if self.estimator is not None else None
-        if limit["tolerance"] <= 0.0 or estimate is None:
-            if limit["tolerance"] <= 0.0:
-                self._limit_text = "off (tolerance 0)"
+        if estimate is None:
             return
         theta = np.array(estimate.theta, dtype=float)
         if self._limit_theta is None or pose_moved(theta, self._limit_theta, self._estimator_config.pose_tolerance):
@@ -714,6 +718,10 @@ class TipVarianceNode(Node):
             if now - last > timeout:
                 return f"{source} stale (none for {now - last:.1f} s)"
         return ""
+
+
+#: what the speed limit and the settled gate say with tolerance 0; the speed limit's before the first is computed
+TOLERANCE_OFF, LIMIT_PENDING = "off (tolerance 0)", "not computed yet"
 
 
 class ModelSource(NamedTuple):

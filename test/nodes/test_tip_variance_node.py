@@ -375,7 +375,7 @@ def test_settled_flips_as_the_vibration_decays_after_stopping(ros):
     deflection and the mean have stayed below 90 % of the tolerance for the dwell time after the stop; when that
     happens is worked out here from the core propagator, stepped as the estimator steps it."""
     from rclpy.qos import DurabilityPolicy, QoSProfile
-    from std_msgs.msg import Bool
+    from std_msgs.msg import Bool, Float64
 
     spec = load_model(QC)
     dt, k_sigma, dwell, band = 0.02, 2.0, 0.2, 0.9
@@ -421,7 +421,21 @@ def test_settled_flips_as_the_vibration_decays_after_stopping(ros):
     assert peer.wait_for(lambda: reported().startswith("yes"), 5), reported()
     labels = [m.text for arr in peer.markers for m in arr.markers if m.text]
     assert any(text.endswith(", not settled") for text in labels), labels[:3]
-    assert labels[-1].endswith(" m/s, settled") and "\nspeed limit " in labels[-1], labels[-1]
+    # the label's second line names the speed limit once one is computed (on the node's worker, every
+    # speed_limit_period), "not computed yet" before: a fresh marker after the first limit names it
+    limits = []
+    peer.node.create_subscription(Float64, "/tip_variance/speed_limit", lambda m: limits.append(m.data),
+                                  QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    assert peer.wait_for(lambda: limits, 10), "no speed limit published"
+    assert all("\nspeed limit " in text for text in labels) and all(
+        text.split("\nspeed limit ")[1].startswith(("not computed yet", "not limited", *"0123456789"))
+        for text in labels), labels
+    count = len(peer.markers)
+    for k in range(1, 8):  # at rest, still settled: the markers' rate lets one through within these
+        answered(peer, times[-1] + dt * k, 0.0)
+    assert peer.wait_for(lambda: len(peer.markers) > count, 5)
+    label = [m.text for m in peer.markers[-1].markers if m.text][-1]
+    assert label.endswith(" m/s, settled") and "\nspeed limit " in label, label
     assert proc.poll() is None
 
 
