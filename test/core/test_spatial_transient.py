@@ -26,34 +26,37 @@ def test_steady_driving_keeps_the_stationary_covariance(tmp_path):
 
 def test_held_delay_lines_give_the_covariance_of_lines_advanced_every_step(tmp_path):
     """A full car (five delay lines) driving off, holding its speed with the arm still (the lines are held once
-    their windows hold only that: the step of each length kept), the arm moving at that speed, a new speed, a
+    their windows hold only that: the step of each length kept, with the jitter of a driver's stamps too), the arm
+    moving at that speed, a new speed, a
     reversal at the same |v|, and stepped by steps of another length while held: the covariance and mean of lines
-    advanced through every step, to rounding. The held stretch ends at the stationary solution (an independent
-    Lyapunov solve). (No delay L / v is a whole number of steps: where the window's end falls on a step's end, as
+    advanced through every step, to rounding (a kept step stands for lengths within 1 us of its own: the mean's
+    decayed tail differs there, 1e-4 of itself, 1e-27 of the deflection it decays from). The held stretch ends at
+    the stationary solution (an independent Lyapunov solve). (No delay L / v is a whole number of steps: where the window's end falls on a step's end, as
     the pose's change passes, rounding decides on which side of X's jump a step takes, in either way of
     stepping.)"""
     spec = full_car(tmp_path)
     other = [a + 0.2 for a in SPATIAL_THETA]
+    jittered = 0.01 + 1e-4 * np.random.default_rng(3).uniform(-1.0, 1.0, 100)  # a driver's stamps
     schedule = ([(SPATIAL_THETA, 0.01, 0.01 * k + 0.005, 1.0) for k in range(140)]  # to 1.4 m/s
-                + [(SPATIAL_THETA, 0.01, 1.4, 0.0)] * 610 + [(SPATIAL_THETA, 0.02, 1.4, 0.0)] * 50
-                + [(other, 0.01, 1.4, 0.0)] * 400 + [(other, 0.01, 1.2, 0.0)] * 400 + [(other, 0.01, -1.2, 0.0)] * 300)
+                + [(SPATIAL_THETA, 0.01, 1.4, 0.0)] * 560 + [(SPATIAL_THETA, 0.02, 1.4, 0.0)] * 50
+                + [(SPATIAL_THETA, dt, 1.4, 0.0) for dt in jittered] + [(other, 0.01, 1.4, 0.0)] * 400 + [(other, 0.01, 1.2, 0.0)] * 400 + [(other, 0.01, -1.2, 0.0)] * 300)
     held, advanced = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec, hold_lines=False)
     for prop in (held, advanced):
         prop.initialize(SPATIAL_THETA, 0.0)
-    was_held = []
+    was_held, mean_scale = [], 0.0
     for k, (theta, dt, v, a) in enumerate(schedule):
         for prop in (held, advanced):
             prop.step(dt, theta, v, a)
         was_held.append(held._steady is not None)
-        if k == 799:  # the end of the held stretch
+        if k == 849:  # the end of the held stretch
             ref = spatial_stationary_covariance(spec, SPATIAL_THETA, 1.4).state_covariance
             np.testing.assert_allclose(held.P, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
         np.testing.assert_allclose(held.P, advanced.P, rtol=0, atol=1e-13 * np.abs(advanced.P).max(),
                                    err_msg=f"step {k}")
-        np.testing.assert_allclose(held.mean, advanced.mean, rtol=0,
-                                   atol=1e-13 * max(np.abs(advanced.mean).max(), 1e-300))
+        mean_scale = max(mean_scale, np.abs(advanced.mean).max())  # the deflection the acceleration made
+        np.testing.assert_allclose(held.mean, advanced.mean, rtol=0, atol=1e-13 * mean_scale)
     # held in each steady stretch (after its window), released at each change
-    stretches = [(140, 800), (800, 1200), (1200, 1600), (1600, 1900)]
+    stretches = [(140, 850), (850, 1250), (1250, 1650), (1650, 1950)]
     assert all(any(was_held[a:b]) and not was_held[a] for a, b in stretches), [
         (a, b, sum(was_held[a:b])) for a, b in stretches]
     assert not any(was_held[:140])

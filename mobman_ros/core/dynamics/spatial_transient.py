@@ -32,14 +32,16 @@ from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay
 from .delay import DelayLine, checked_step, delay_pieces, split_step
 
 
-class _KeptStep(NamedTuple):
-    """(Phi, Qd, gamma) of a step whose noise intensity stays constant, kept while its state and length repeat."""
+class _KeptSteps(NamedTuple):
+    """The steps (Phi, Qd, gamma) of a state whose noise intensity stays constant, by their length to 1 us: a
+    driver's stamps jitter, so the steps of a held arm come in a few lengths (at most KEPT_STEPS of them)."""
 
     state: StateAtSpeed
-    key: float  # the step's length to 1 us
-    Phi: np.ndarray
-    Qd: np.ndarray
-    gamma: np.ndarray
+    steps: dict
+
+
+#: step lengths kept per state: a jitter of up to +-128 us in the stamps, at most ~3 MB at the bundled full cars' sizes
+KEPT_STEPS = 256
 
 
 class _SteadyLines(NamedTuple):
@@ -79,7 +81,7 @@ class SpatialTransientPropagator:
         self._lines: list[DelayLine] = []  # one per DelayGroup of the direction of travel, in their order
         self._groups: tuple = ()  # the direction's DelayGroups (core.dynamics.spatial.delay_columns)
         self._direction = 1.0
-        self._kept: _KeptStep | None = None  # the last step of a constant intensity
+        self._kept: _KeptSteps | None = None  # the steps of the last state of a constant intensity
         self._steady: _SteadyLines | None = None  # the lines while they hold only steady driving
         if spec.wheeled:
             self._n_corners = len(spec.vehicle.corners)
@@ -220,24 +222,27 @@ class SpatialTransientPropagator:
 
     def _kept_step(self, state: StateAtSpeed, dt: float, intensity) -> tuple:
         """(Phi, Qd, gamma) of a step of ``dt`` s whose noise intensity is constant (``intensity()`` its Q; None:
-        the held lines' delayed road noise), kept while the state (pose and speed) and the step's length repeat, as
-        they do for an arm held at a steady speed (its gain on the held arm's update: docs/fast-paths.md). dt is
-        keyed to 1 us: epoch stamps in float seconds carry 0.24 us of rounding, so equal steps differ there (a
+        the held lines' delayed road noise), kept while the state (pose and speed) stays, for each step length, as
+        they repeat for an arm held at a steady speed (its gain on the held arm's update: docs/fast-paths.md). dt
+        is keyed to 1 us: epoch stamps in float seconds carry 0.24 us of rounding, so equal steps differ there (a
         step shorter than that keys itself)."""
         key = round(dt, 6) or dt
         kept = self._kept
-        if kept is not None and kept.state is state and kept.key == key:
-            return kept.Phi, kept.Qd, kept.gamma
+        if kept is None or kept.state is not state or len(kept.steps) >= KEPT_STEPS:
+            kept = self._kept = _KeptSteps(state, {})
+        step = kept.steps.get(key)
+        if step is not None:
+            return step
         ss, dynamics = state.state_space, state.dynamics
         if intensity is not None:
-            Phi, Qd, gamma = dynamics.step(dt, intensity(), ss.accel_input)
+            step = dynamics.step(dt, intensity(), ss.accel_input)
         else:
             steady = self._steady
             Phi, gamma = dynamics.discretize(dt, ss.accel_input)
-            Qd = delayed_road_noise(dynamics, self.spec.vehicle, ss.noise_inputs, steady.direction * steady.speed,
-                                    steady.responses, dt)
-        self._kept = _KeptStep(state, key, Phi, Qd, gamma)
-        return Phi, Qd, gamma
+            step = Phi, delayed_road_noise(dynamics, self.spec.vehicle, ss.noise_inputs,
+                                           steady.direction * steady.speed, steady.responses, dt), gamma
+        kept.steps[key] = step
+        return step
 
     def _advance_lines(self, ss, dynamics, Phi: np.ndarray, speed: float, dt: float) -> np.ndarray:
         """Every delay line over one piece of a step; X over it (:meth:`DelayLine.advance`), the lines' columns
