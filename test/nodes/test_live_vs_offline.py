@@ -6,7 +6,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ros_peer import DOMAINS, Peer  # noqa: E402
@@ -16,59 +15,81 @@ BAG = ROOT / "bags" / "half_car_drive.mcap"
 MODEL = ROOT / "config" / "half_car_two_link.yaml"
 
 
-def poses(path):
+def poses(path, topic="/tip_variance/pose"):
     from mobman_ros.bag import BagReader, decode_messages
     from mobman_ros.messages import stamp_seconds
 
     out = {}
     with BagReader(path) as reader:
         for raw, msg in decode_messages(reader):
-            if raw.topic == "/tip_variance/pose":
+            if raw.topic == topic:
                 out[round(stamp_seconds(msg.header.stamp), 6)] = np.array(msg.pose.covariance)
     return out
 
 
-def live(tmp_path, mode, expected):
-    """The node's poses of the bag replayed in real time, as the recorder wrote them; ``expected``: how many the
-    offline run wrote (awaited on the test's own subscription, then a little more for the recorder)."""
+#: mode -> (the node's name, so its topics are /NAME/pose; the relative difference allowed)
+MODES = {"stationary": ("tip_variance_stationary", 1e-12), "transient": ("tip_variance_transient", 1e-3)}
+
+
+def live(tmp_path, expected):
+    """The poses of a node per mode (both fed by one real-time replay of the bag), as the recorder wrote them;
+    ``expected``: how many each offline run wrote (awaited on the test's own subscriptions, then a little more
+    for the recorder)."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
     domain = next(DOMAINS)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    rec = tmp_path / f"live_{mode}.mcap"
-    node = subprocess.Popen([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args", "-p",
-                             f"model_file:={MODEL}", "-p", f"mode:={mode}"], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    recorder = subprocess.Popen([sys.executable, "-m", "mobman_ros.cli.record", str(rec), "/tip_variance/pose"],
+    rec = tmp_path / "live.mcap"
+    topics = [f"/{name}/pose" for name, _ in MODES.values()]
+    # input_depth: every joint state kept through a stall of the loaded machine (the default 5 sheds the oldest
+    # under overload, by design: this test compares numbers, not overload)
+    nodes = [subprocess.Popen([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args", "-r",
+                               f"__node:={name}", "-p", f"model_file:={MODEL}", "-p", f"mode:={mode}", "-p",
+                               "input_depth:=1000"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for mode, (name, _) in MODES.items()]
+    recorder = subprocess.Popen([sys.executable, "-m", "mobman_ros.cli.record", str(rec), *topics],
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     peer = Peer(domain)
+    seen = {topic: [] for topic in topics}
+    for topic in topics:
+        peer.node.create_subscription(PoseWithCovarianceStamped, topic, seen[topic].append, 1000)
     try:
-        peer.wait_for_node(timeout=60.0)  # (the node subscribes once its kernels are loaded)
-        assert peer.wait_for(lambda: peer.node.count_subscribers("/tip_variance/pose") >= 2, 30.0), \
-            "the recorder did not appear on DDS"  # (the test's own subscription is the other)
+        # each node subscribes once its kernels are loaded; the recorder's subscriptions beside the test's own
+        assert peer.wait_for(lambda: peer.node.count_subscribers("/joint_states") >= 2
+                             and all(peer.node.count_subscribers(t) >= 2 for t in topics), 60.0), \
+            "the nodes or the recorder did not appear on DDS"
         subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(BAG), "--rate", "1", "--quiet",
-                        "--wait-for-subscribers", "30", "--delay", "0.5", "--topics", "/joint_states", "/odom"], env=env, check=True, timeout=120)
-        peer.wait_for(lambda: len(peer.poses) >= expected, 10.0)
+                        "--wait-for-subscribers", "30", "--delay", "0.5", "--topics", "/joint_states", "/odom"],
+                       env=env, check=True, timeout=120)
+        peer.wait_for(lambda: all(len(seen[t]) >= expected for t in topics), 10.0)
         peer.spin(1.0)
     finally:
         peer.close()
-        for proc in (recorder, node):
+        for proc in (recorder, *nodes):
             proc.send_signal(2)
             try:
                 proc.wait(timeout=15)
             except subprocess.TimeoutExpired:
                 proc.kill()
-    return poses(rec)
+    return {mode: poses(rec, f"/{name}/pose") for mode, (name, _) in MODES.items()}
 
 
-@pytest.mark.parametrize("mode,rtol", [("stationary", 1e-12), ("transient", 1e-3)])
-def test_live_node_equals_mobman_process(tmp_path, mode, rtol):
-    offline_path = tmp_path / f"offline_{mode}.mcap"
-    subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", str(BAG), "--model", str(MODEL), "-o",
-                    str(offline_path), "--mode", mode], check=True, capture_output=True, timeout=300)
-    offline = poses(offline_path)
-    online = live(tmp_path, mode, len(offline))
-    common = set(offline) & set(online)
-    assert len(common) >= 0.98 * len(offline), f"live node answered {len(common)} of {len(offline)} stamps"
-    worst = max(np.max(np.abs(online[t] - offline[t])) / np.max(np.abs(offline[t])) for t in common)
-    # stationary: stateless, so identical; transient: a live run may take a cross-topic pair out of order,
-    # which shifts later states a little
-    assert worst <= rtol, f"max relative difference {worst:.2e}"
+def test_live_nodes_equal_mobman_process(tmp_path):
+    """A stationary and a transient node fed the bag in real time give mobman-process's poses on the same bag."""
+    offline = {}
+    for mode in MODES:
+        path = tmp_path / f"offline_{mode}.mcap"
+        subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", str(BAG), "--model", str(MODEL), "-o",
+                        str(path), "--mode", mode], check=True, capture_output=True, timeout=300)
+        offline[mode] = poses(path)
+    assert len(offline["stationary"]) == len(offline["transient"])
+    online = live(tmp_path, len(offline["stationary"]))
+    for mode, (_, rtol) in MODES.items():
+        common = set(offline[mode]) & set(online[mode])
+        assert len(common) >= 0.98 * len(offline[mode]), \
+            f"{mode}: the live node answered {len(common)} of {len(offline[mode])} stamps"
+        worst = max(np.max(np.abs(online[mode][t] - offline[mode][t])) / np.max(np.abs(offline[mode][t]))
+                    for t in common)
+        # stationary: stateless, so identical; transient: a live run may take a cross-topic pair out of order,
+        # which shifts later states a little
+        assert worst <= rtol, f"{mode}: max relative difference {worst:.2e}"
