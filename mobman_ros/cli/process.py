@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--speed-tolerance", type=float, default=0.0,
                         help="m/s: the speed in use changes only when the odometry's moved more than this from it "
                              "(default 0: every speed as it is; noisy wheel odometry at a steady speed otherwise "
-                             "makes a new state, about four times the work, every message)")
+                             "makes a new state, far costlier than a held one, every message)")
     parser.add_argument("--joint-states-topic", default="/joint_states")
     parser.add_argument("--odom-topic", default="/odom")
     parser.add_argument("--accel-topic", default="",

@@ -89,8 +89,8 @@ class EstimatorConfig:
         this since the pose in use (encoder jitter would otherwise rebuild it on
         every message); 0 rebuilds on any change.
     speed_tolerance : m/s; the speed in use changes only when the odometry's differs from it by more than this
-        (the noise of a wheel odometry at a steady speed would otherwise make a new state every message, about
-        four times the cost of a held one: docs/fast-paths.md); 0, the default, takes every speed as it is.
+        (the noise of a wheel odometry at a steady speed would otherwise make a new state, far costlier than a held
+        one, every message: docs/fast-paths.md); 0, the default, takes every speed as it is.
     max_speed : m/s; odometry beyond +-this is rejected (a driver's unit bug,
         a glitch), as the model's linearisation and road model mean nothing there.
         None: the model file's ``limits.max_speed``, else ``DEFAULT_MAX_SPEED``.
