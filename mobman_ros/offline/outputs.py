@@ -23,8 +23,9 @@ def _qos(topic: str) -> str:
 class Outputs:
     """The outputs, built and written in this process.
 
-    The outputs wait as ops (:mod:`.items`), in order, and are built and
-    written a batch at a time (:meth:`write_batch`).
+    An estimate's pose, velocity and principal are built as it comes, its
+    markers where they are written; the outputs wait as ops (:mod:`.items`),
+    in order, and are written a batch at a time (:meth:`write_batch`).
     """
 
     def __init__(self, path: str | Path, config: OutputConfig) -> None:
