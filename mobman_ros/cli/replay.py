@@ -28,8 +28,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--delay", type=float, default=1.0,
                         help="seconds to wait after creating the publishers, for discovery (default 1)")
     parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
-                        help="before --delay, wait up to this long until every played topic has a subscriber "
-                             "(default 0: do not wait)")
+                        help="before --delay, wait up to this long until every played topic has --subscribers "
+                             "subscribers (default 0: do not wait)")
+    parser.add_argument("--subscribers", type=int, default=1, metavar="N",
+                        help="how many subscribers --wait-for-subscribers waits for on each topic (default 1)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     return parser
 
@@ -76,7 +78,8 @@ def _main(argv: Sequence[str] | None) -> int:
                 publishers[raw.topic] = node.create_publisher(cls, raw.topic, qos)
                 if len(publishers) == len(topics):
                     break
-        _wait_for_subscribers([pub for pub in publishers.values() if pub is not None], args.wait_for_subscribers)
+        _wait_for_subscribers([pub for pub in publishers.values() if pub is not None], args.wait_for_subscribers,
+                              args.subscribers)
         time.sleep(max(args.delay, 0.0))
         while not stop["flag"]:
             with BagReader(args.input) as bag:
@@ -118,14 +121,14 @@ def _main(argv: Sequence[str] | None) -> int:
     return 0
 
 
-def _wait_for_subscribers(publishers: list, seconds: float) -> None:
-    """Until every publisher has a matched subscription, or ``seconds`` pass (said on stderr)."""
+def _wait_for_subscribers(publishers: list, seconds: float, count: int) -> None:
+    """Until every publisher has ``count`` matched subscriptions, or ``seconds`` pass (said on stderr)."""
     end = time.monotonic() + seconds
-    while (waiting := [pub.topic_name for pub in publishers if pub.get_subscription_count() == 0]):
+    while (waiting := [pub.topic_name for pub in publishers if pub.get_subscription_count() < count]):
         if time.monotonic() >= end:
             if seconds > 0:
-                print(f"warning: no subscriber after {seconds:g} s on {', '.join(waiting)}; playing anyway",
-                      file=sys.stderr)
+                print(f"warning: fewer than {count} subscriber(s) after {seconds:g} s on {', '.join(waiting)}; "
+                      "playing anyway", file=sys.stderr)
             return
         time.sleep(0.05)
 

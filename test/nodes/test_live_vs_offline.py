@@ -59,7 +59,7 @@ def live(tmp_path, expected):
                              and all(peer.node.count_subscribers(t) >= 2 for t in topics), 60.0), \
             "the nodes or the recorder did not appear on DDS"
         subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(BAG), "--rate", "1", "--quiet",
-                        "--wait-for-subscribers", "30", "--delay", "0.5", "--topics", "/joint_states", "/odom"],
+                        "--wait-for-subscribers", "30", "--subscribers", str(len(MODES)), "--delay", "0.5", "--topics", "/joint_states", "/odom"],
                        env=env, check=True, timeout=120)
         peer.wait_for(lambda: all(len(seen[t]) >= expected for t in topics), 10.0)
         peer.spin(1.0)
