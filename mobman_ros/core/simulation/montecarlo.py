@@ -159,11 +159,11 @@ class _RoadWindow:
 
     def heights(self, positions: np.ndarray) -> np.ndarray:
         """(len(positions), n) heights under the given positions."""
-        beyond = np.unique(positions[positions > self.pos[self.count - 1]])
-        if beyond.size:
-            self._extend(beyond)
+        beyond = positions[positions > self.pos[self.count - 1]]
+        if beyond.size:  # (one point, as a step's front wheel usually brings, is unique already)
+            self._extend(beyond if beyond.size == 1 else np.unique(beyond))
         pos = self.pos[:self.count]
-        j = np.clip(np.searchsorted(pos, positions, side="right") - 1, 0, self.count - 2)
+        j = np.minimum(np.maximum(np.searchsorted(pos, positions, side="right") - 1, 0), self.count - 2)
         w = ((positions - pos[j]) / (pos[j + 1] - pos[j]))[:, None]
         return (1.0 - w) * self.rows[j] + w * self.rows[j + 1]
 
@@ -256,7 +256,7 @@ def _road_batch(spec, model, dts: np.ndarray, speeds: np.ndarray, n: int, rng: n
         qd = Dinv @ (p + Fv @ r)
         return qd, -C @ qd - K @ q + Fd @ r
 
-    r = road.heights(0.0)
+    r = road.heights(0.0)  # under the corners where the step starts (the last one's end)
     q = np.linalg.solve(K, Fd @ r)  # resting on the springs, nothing moving
     p = -Fv @ r
     out = [np.vstack([q, Dinv @ (p + Fv @ r), r]).T.copy()]
@@ -266,16 +266,16 @@ def _road_batch(spec, model, dts: np.ndarray, speeds: np.ndarray, n: int, rng: n
         n_sub = max(1, math.ceil(dt / longest - 1e-9))
         h = dt / n_sub
         for _ in range(n_sub):
-            r0, r_half, r1 = road.heights(distance), road.heights(distance + 0.5 * v * h), road.heights(distance + v * h)
-            k1 = rate(q, p, r0)
+            r_half, r1 = road.heights(distance + 0.5 * v * h), road.heights(distance + v * h)
+            k1 = rate(q, p, r)
             k2 = rate(q + 0.5 * h * k1[0], p + 0.5 * h * k1[1], r_half)
             k3 = rate(q + 0.5 * h * k2[0], p + 0.5 * h * k2[1], r_half)
             k4 = rate(q + h * k3[0], p + h * k3[1], r1)
             q = q + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
             p = p + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
             distance += v * h
+            r = r1
         if k in record:
-            r = road.heights(distance)
             out.append(np.vstack([q, Dinv @ (p + Fv @ r), r]).T.copy())
         if forward_only:
             road.drop_before(distance)
