@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import yaml
@@ -88,12 +89,15 @@ def test_colcon_build_and_run(tmp_path):
                           "--theta", "0,0", "--speed", "3", "--json"], env=run_env, cwd=tmp_path,
                          capture_output=True, text=True, timeout=300)  # compiles the kernels at the new location
     assert out.returncode == 0, out.stderr
-    # the bundled URDF chain model finds its URDF where it is installed
-    out = subprocess.run([sys.executable, str(install / "lib" / "mobman_ros" / "mobman-covariance"),
-                          str(install / "share" / "mobman_ros" / "config" / "ur5e_husky.yaml"),
-                          "--theta", "0,-1.2,1.6,-1.9,-1.57,0", "--speed", "0.5", "--json"], env=run_env, cwd=tmp_path,
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0 and str(install / "share") in json.loads(out.stdout)["urdf"], out.stderr
+    # the bundled URDF chain model finds its URDF where it is installed (read, not computed: the computation above
+    # proved the installed kernels, and compiling the URDF chain's too at the new location doubles the test)
+    out = subprocess.run([sys.executable, "-c", "import sys; from mobman_ros.core.model.robot import load_any_model; "
+                          "spec = load_any_model(sys.argv[1]); print(spec.urdf, spec.n_links)",
+                          str(install / "share" / "mobman_ros" / "config" / "ur5e_husky.yaml")], env=run_env,
+                         cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    urdf, n_links = out.stdout.split()
+    assert urdf.startswith(str(install / "share")) and Path(urdf).is_file() and n_links == "6", out.stdout
     # the installed package finds its bundled files without AMENT_PREFIX_PATH and outside the source tree
     probe = subprocess.run([sys.executable, "-c", "from mobman_ros.resources import resource; "
                             "print(resource('bags', 'quarter_car_drive.mcap'))"],
