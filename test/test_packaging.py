@@ -1,7 +1,6 @@
 """Packaging: the launch file (checked without `launch`), and a colcon build that runs."""
 
 import ast
-import json
 import os
 import shutil
 import subprocess
