@@ -29,7 +29,7 @@ class Outputs:
     """
 
     def __init__(self, path: str | Path, config: OutputConfig) -> None:
-        self._stage = OutputStage(config, warm_up=False)
+        self.stage = OutputStage(config, warm_up=False)  # (the run's bookkeeping too: rates, regime, diagnostics)
         self._writer = BagWriter(path)
         self._init_batches()
 
@@ -48,7 +48,7 @@ class Outputs:
     def estimate(self, est: Estimate, log_ns: int) -> None:
         """An estimate's messages: the pose, velocity and principal built here (where the estimator runs), the
         markers when due by the writer (the split that keeps two processes about equally busy)."""
-        stage = self._stage
+        stage = self.stage
         self._add(MessagesOp(log_ns, stage.estimate_messages(est)))
         if stage.marker_due(est.stamp):
             self._add(MarkersOp(log_ns, est))
@@ -75,7 +75,7 @@ class Outputs:
             if kind is MessagesOp:
                 self._write(op.items, op.log_ns)
             elif kind is MarkersOp:
-                self._write([self._stage.markers_message(op.estimate)], op.log_ns)
+                self._write([self.stage.markers_message(op.estimate)], op.log_ns)
             elif kind is TopicOp:
                 writer.add_topic(op.topic, op.msgtype, op.qos, schema=op.schema)
             elif kind is RawOp:
@@ -107,7 +107,7 @@ class ForkedOutputs(Outputs):
     """
 
     def __init__(self, path: str | Path, config: OutputConfig) -> None:
-        self._stage = OutputStage(config, warm_up=False)
+        self.stage = OutputStage(config, warm_up=False)
         self._conn, child_end = FORK.Pipe()
         self._child = FORK.Process(target=_write_outputs, args=(child_end, path, config), daemon=True)
         self._child.start()

@@ -17,7 +17,7 @@ from ..core.model.spec import ModelSpec
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
 from ..messages import TYPES, stamp_parts, tf_static_message, vector3_payload
-from ..outputs import OutputConfig, OutputStage, default_frame
+from ..outputs import OutputConfig, default_frame
 from .fork import FORK
 from .inputs import INPUT_TYPES, ForkedInputs, Inputs
 from .items import ImuInput, JointStateInput, OtherMessage, ScalarInput
@@ -83,7 +83,6 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
     est = TipVarianceEstimator(spec, estimator)
     out_cfg = outputs or OutputConfig(frame_id=default_frame(spec.wheeled),
                                       hardware_id=spec.name or spec.model)
-    stage = OutputStage(out_cfg, warm_up=False)
     report = ProcessReport()
     kinds = {topics.joint_states: "joint_states"}
     if spec.wheeled:
@@ -109,7 +108,7 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
                 if excitation is not None:
                     online = (OnlineRoadExcitation(spec.road.variance, excitation) if spec.wheeled
                               else OnlineBaseExcitation(spec, excitation))
-                _run(inputs, est, stage, sink, topics, report, progress=progress, observer=observer, online=online)
+                _run(inputs, est, sink, topics, report, progress=progress, observer=observer, online=online)
                 report.written.update(sink.close())
             finally:
                 inputs.close()
@@ -128,7 +127,7 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
     return report
 
 
-def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, sink: Outputs,
+def _run(items: Iterable[tuple], est: TipVarianceEstimator, sink: Outputs,
          topics: InputTopics, report: ProcessReport, *, progress: Callable[[int], None] | None,
          observer: Callable[[object], None] | None = None,
          online: OnlineRoadExcitation | OnlineBaseExcitation | None = None) -> None:
@@ -137,6 +136,7 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, stage: OutputStage, 
     estimated_at = -math.inf  # IMU time of the last excitation estimate
     extra = None
     read, used = report.read, report.used
+    stage = sink.stage  # what the outputs say and when: the sink's, which builds the estimates' messages
     note_input, on_joint_state, on_odometry = stage.note_input, est.on_joint_state, est.on_odometry
     for n, item in enumerate(items):
         if progress is not None and n % 1000 == 0:
