@@ -120,7 +120,7 @@ def main() -> None:
 
 
 def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, seconds: float) -> None:
-    """The hand-written bag I/O (bag/reader.py's chunk reader, bag/cdr.py's decoders) against
+    """The hand-written bag I/O (bag/reader.py's chunk reader, bag/cdr.py's decoders, bag/mcap_writer.py) against
     the libraries doing the same work on the same files, and what each would make of the whole command
     (jobs 1, transient: its time less the hand-written part's, plus the library's)."""
     from mcap.reader import make_reader
@@ -154,8 +154,32 @@ def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, 
             for schema, _, message in make_reader(f).iter_messages(topics=inputs):
                 store.deserialize_cdr(message.data, schema.name)
 
+    import io
+
+    from mcap.writer import Writer
+
+    from mobman_ros.bag.mcap_writer import McapWriter
+
+    with open(outputs, "rb") as f:  # the command's output bag: its schemas, channels and messages, in file order
+        summary = make_reader(f).get_summary()
+        f.seek(0)
+        written = [(m.channel_id, m.log_time, m.data, m.publish_time, m.sequence)
+                   for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
+
+    def write(writer) -> None:
+        writer.start(profile="ros2", library="mobman_ros")
+        for schema in summary.schemas.values():
+            writer.register_schema(schema.name, schema.encoding, schema.data)
+        for channel in summary.channels.values():
+            writer.register_channel(channel.topic, channel.message_encoding, channel.schema_id, channel.metadata)
+        for message in written:
+            writer.add_message(*message)
+        writer.finish()
+
     parts = [("read and decode the inputs", read_ours, [("mcap + mcap-ros2", read_mcap_ros2),
-                                                        ("mcap + rosbags", read_mcap_rosbags)])]
+                                                        ("mcap + rosbags", read_mcap_rosbags)]),
+             (f"write the outputs ({len(written)} messages)", lambda: write(McapWriter(io.BytesIO())),
+              [("mcap's writer", lambda: write(Writer(io.BytesIO())))])]
     print(f"hand-written bag I/O against the libraries, the same files (whole command, jobs 1, transient: "
           f"{command_seconds:.2f} s = {seconds / command_seconds:.0f}x real time):")
     for what, ours, libraries in parts:

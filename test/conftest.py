@@ -15,6 +15,17 @@ from mobman_ros.core.model.spec import load_model, parse_model  # noqa: E402
 
 CONFIG = ROOT / "config"
 
+
+def console_scripts() -> dict[str, str]:
+    """setup.py's commands: name -> "module:function"."""
+    import ast
+
+    for node in ast.walk(ast.parse((ROOT / "setup.py").read_text())):
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "COMMANDS":
+            return ast.literal_eval(node.value)
+    raise AssertionError("setup.py has no COMMANDS")
+
+
 try:
     from hypothesis import settings
 

@@ -105,8 +105,9 @@ def test_a_killed_run_resumes_without_computing_twice(fleet, tmp_path):
     from mobman_ros.fleet.report import read_table
 
     report = tmp_path / "r"
+    # killed in its sequential loop (a Ray driver killed leaves Ray's own processes to wind down); resumed on Ray
     cmd = [sys.executable, "-m", "mobman_ros.cli.fleet", str(fleet), "--model", str(QC), "-o", str(report),
-           "--jobs", "1", "--quiet"]
+           "--sequential", "--quiet"]
     first = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and len(list((report / "bags").glob("*.json"))) < 2:

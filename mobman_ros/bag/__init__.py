@@ -3,7 +3,8 @@
 rosbag2_py is not always available, so the project reads and writes bags
 itself: ``cdr`` messages, ``ros2msg`` schemas with their dependencies in the
 standard concatenated form, ``offered_qos_profiles`` channel metadata,
-chunk and message indexes and statistics (by the ``mcap`` writer).
+chunk and message indexes and statistics (:mod:`.mcap_writer`, the bytes of
+the ``mcap`` library's writer).
 """
 
 from .errors import BagError

@@ -5,15 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
-from mcap.well_known import SchemaEncoding, MessageEncoding
-from mcap.writer import CompressionType, Writer
+from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from .encode import encoder_for
 from .errors import BagError
+from .mcap_writer import McapWriter
 from .msgdefs import schema_text
-
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 from .qos import PROFILES
+
+_COMPRESSION = {"zstd": "zstd", "lz4": "lz4", "none": ""}  # the option's names -> the chunks'
 
 
 class _Channel:
@@ -47,7 +47,7 @@ class BagWriter:
         if compression not in _COMPRESSION:
             self._file.close()
             raise BagError(f"compression: must be one of {', '.join(_COMPRESSION)}, got {compression!r}")
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self._writer = McapWriter(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self._writer.start(profile="ros2", library="mobman_ros")
         self._schemas: dict[str, tuple[int, Any]] = {}
         self._channels: dict[str, _Channel] = {}

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import atexit
+import gc
 import math
 import re
 import sys
@@ -143,6 +145,11 @@ def attach_negative_lists(argv: Sequence[str]) -> list[str]:
 def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None) -> int:
     """Run a command body, turning expected errors into a message and an exit code."""
     one_blas_thread()
+    if argv is None:  # the process is this command's (a test's calls pass their arguments)
+        # what the imports made (numba's objects above all) lives to the exit: frozen, the collections during the
+        # run and the interpreter's last ones at exit do not walk it (docs/fast-paths.md)
+        gc.freeze()
+        atexit.register(gc.freeze)
     try:
         return main(attach_negative_lists(sys.argv[1:] if argv is None else argv))
     except CliError as err:
@@ -166,6 +173,6 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """--help with every default that means something shown (not None, empty or a plain flag's False)."""
 
     def _get_help_string(self, action):
-        if action.default in (None, "", False, argparse.SUPPRESS) or "%(default)" in (action.help or ""):
+        if action.default in (None, "", False, argparse.SUPPRESS) or "(default" in (action.help or ""):
             return action.help
         return super()._get_help_string(action)

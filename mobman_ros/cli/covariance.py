@@ -12,12 +12,12 @@ import numpy as np
 
 from ..core.dynamics.principal import plane_principal_axes
 from ..core.dynamics.spatial import spatial_stationary_covariance
-from .common import CliError, add_model_argument, load_model_or_exit, parse_pose, run
+from .common import CliError, DefaultsHelpFormatter, add_model_argument, load_model_or_exit, parse_pose, run
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="mobman-covariance",
+        prog="mobman-covariance", formatter_class=DefaultsHelpFormatter,
         description="Stationary covariance of the joint deflections and of the arm tip's vibration "
                     "for one pose (and forward speed), with its principal variances and direction.")
     add_model_argument(parser)

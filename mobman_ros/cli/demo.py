@@ -25,14 +25,14 @@ from ..core.model.robot import load_any_model
 from ..messages import planar_covariance, stamp_seconds
 from ..resources import model_file, resource
 from ..sim.recording import EPOCH_NS, JOINT_STATES, ODOM, TRUTH_COV, TRUTH_METADATA
-from .common import CliError, run
+from .common import CliError, DefaultsHelpFormatter, run
 
 OUTPUT_TOPICS = ["/tip_variance/pose", "/tip_variance/principal", "/tip_variance/markers", "/diagnostics"]
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="mobman-demo",
+        prog="mobman-demo", formatter_class=DefaultsHelpFormatter,
         description="Replay a bundled drive through a live tip_variance node over DDS, record its outputs and "
                     "write a report (PNG) of the tip variance against the Monte Carlo truth; then the bundled UR5e "
                     "on a four-wheeled base panning while it drives, its tip ellipsoid against the core (PNG).")

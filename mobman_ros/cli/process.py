@@ -14,14 +14,14 @@ from ..estimator.excitation import ExcitationSettings
 from ..estimator.online import EstimatorConfig, EstimatorError
 from ..offline import InputTopics, process_bag
 from ..outputs import OutputConfig, default_frame
-from .common import CliError, Progress, SafeInterrupt, load_model_or_exit, run
+from .common import CliError, DefaultsHelpFormatter, Progress, SafeInterrupt, load_model_or_exit, run
 
 EXIT_BAG = 4
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="mobman-process",
+        prog="mobman-process", formatter_class=DefaultsHelpFormatter,
         description="Run the tip-variance estimator over a recorded bag (MCAP file or rosbag2 directory), "
                     "deterministically and faster than real time, and write the node's output topics to a "
                     "new MCAP. Prints how every input message was used.")
@@ -34,8 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="m/s: the speed in use changes only when the odometry's moved more than this from it "
                              "(default 0: every speed as it is; noisy wheel odometry at a steady speed otherwise "
                              "makes a new state, far costlier than a held one, every message)")
-    parser.add_argument("--joint-states-topic", default="/joint_states")
-    parser.add_argument("--odom-topic", default="/odom")
+    parser.add_argument("--joint-states-topic", default="/joint_states", help="sensor_msgs/msg/JointState input")
+    parser.add_argument("--odom-topic", default="/odom", help="nav_msgs/msg/Odometry input (wheeled models)")
     parser.add_argument("--accel-topic", default="",
                         help="optional geometry_msgs/msg/AccelWithCovarianceStamped (e.g. /accel/filtered)")
     parser.add_argument("--frame-id", default=None,

@@ -10,12 +10,12 @@ from typing import Sequence
 
 from ..bag.errors import BagError
 from ..bag.writer import BagWriter
-from .common import run
+from .common import DefaultsHelpFormatter, run
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="mobman-record",
+        prog="mobman-record", formatter_class=DefaultsHelpFormatter,
         description="Record live ROS 2 topics to an MCAP bag in the ROS 2 profile (as `ros2 bag record`). "
                     "Stops on Ctrl-C, SIGTERM or after --duration.")
     parser.add_argument("output", help="output .mcap")

@@ -10,12 +10,12 @@ from typing import Sequence
 
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
-from .common import CliError, Progress, run
+from .common import CliError, DefaultsHelpFormatter, Progress, run
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="mobman-replay",
+        prog="mobman-replay", formatter_class=DefaultsHelpFormatter,
         description="Publish a bag's messages (MCAP file or rosbag2 directory) onto live ROS 2 topics with their "
                     "recorded timing, as `ros2 bag play` would. Messages are published as recorded (CDR bytes), "
                     "with the QoS recorded in the bag.")

@@ -12,12 +12,12 @@ import numpy as np
 
 from ..core.analysis.decisions import MEASURES
 from ..core.analysis.sweep import pose_grid, sweep_poses
-from .common import CliError, Progress, add_model_argument, load_model_or_exit, parse_pose, run
+from .common import CliError, DefaultsHelpFormatter, Progress, add_model_argument, load_model_or_exit, parse_pose, run
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="mobman-sweep",
+        prog="mobman-sweep", formatter_class=DefaultsHelpFormatter,
         description="Stationary major principal tip variance (and joint variances) over a grid of "
                     "poses: which poses shake least? Vectorised over the grid.")
     add_model_argument(parser)

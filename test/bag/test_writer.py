@@ -1,7 +1,10 @@
-"""BagWriter (mcap's Writer in the ROS 2 profile), read back by mcap (with CRC checks), rosbags and the shared checker."""
+"""BagWriter (MCAP in the ROS 2 profile), read back by mcap (with CRC checks), rosbags and the shared checker; its
+MCAP writer against the mcap library's, byte for byte."""
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conftest import mcap_check, read_with_rosbags
 from mobman_ros.bag import BagError, BagReader, BagWriter
@@ -87,3 +90,47 @@ def test_empty_file_is_valid(tmp_path):
 def test_a_bad_compression_is_named(tmp_path):
     with pytest.raises(BagError, match="compression"):
         BagWriter(tmp_path / "x.mcap", compression="brotli")
+
+
+_TOPIC_OR_NAME = st.text(alphabet="abc/_xé", max_size=8)
+_CALLS = st.lists(st.one_of(
+    st.tuples(st.just("schema"), _TOPIC_OR_NAME, st.sampled_from(["ros2msg", ""]), st.binary(max_size=40)),
+    st.tuples(st.just("channel"), _TOPIC_OR_NAME, st.sampled_from(["cdr", "json"]),
+              st.dictionaries(_TOPIC_OR_NAME, _TOPIC_OR_NAME, max_size=2)),
+    st.tuples(st.just("metadata"), _TOPIC_OR_NAME, st.dictionaries(_TOPIC_OR_NAME, _TOPIC_OR_NAME, max_size=2)),
+    st.tuples(st.just("message"), st.integers(0, 2**64 - 1), st.binary(max_size=300), st.integers(0, 2**64 - 1),
+              st.integers(0, 2**32 - 1), st.integers(0, 10))), max_size=60)
+
+
+@settings(max_examples=300, deadline=None)
+@given(calls=_CALLS, chunk_size=st.sampled_from([0, 64, 700, 1 << 20]), compression=st.sampled_from(["zstd", "lz4", ""]))
+def test_the_mcap_writer_writes_the_bytes_of_mcaps_writer(calls, chunk_size, compression):
+    """The same calls (schemas, channels and metadata between messages, log times in any order, chunks closed by
+    size) give the same file, byte for byte, as the mcap library's writer."""
+    import io
+
+    from mcap.writer import CompressionType, Writer
+
+    from mobman_ros.bag.mcap_writer import McapWriter
+
+    kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "": CompressionType.NONE}
+    files = []
+    for writer in (Writer, McapWriter):
+        stream = io.BytesIO()
+        out = (Writer(stream, chunk_size=chunk_size, compression=kinds[compression]) if writer is Writer
+               else McapWriter(stream, chunk_size=chunk_size, compression=compression))
+        out.start(profile="ros2", library="test")
+        schemas = channels = 0
+        for kind, *args in calls:
+            if kind == "schema":
+                schemas = out.register_schema(*args)
+            elif kind == "channel":
+                channels = out.register_channel(args[0], args[1], schemas, args[2])
+            elif kind == "metadata":
+                out.add_metadata(*args)
+            elif channels:  # a message on one of the channels so far
+                log_time, data, publish_time, sequence, which = args
+                out.add_message(1 + which % channels, log_time, data, publish_time, sequence)
+        out.finish()
+        files.append(stream.getvalue())
+    assert files[0] == files[1]

@@ -1,5 +1,7 @@
 """The commands as a user runs them: real processes, files, exit codes."""
 
+import argparse
+import importlib
 import json
 import subprocess
 import sys
@@ -7,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import CONFIG
+from conftest import CONFIG, console_scripts
 
 PY = sys.executable
 
@@ -23,6 +25,30 @@ def run(*args, check=True):
                                     "mobman_ros.cli.excitation"])
 def test_help(module):
     assert "usage" in run(module, "--help").stdout
+
+
+def _parsers(parser):
+    """The parser and its subcommands' parsers."""
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield from _parsers(sub)
+
+
+@pytest.mark.parametrize("module", sorted({target.split(":")[0] for target in console_scripts().values()
+                                           if ".cli." in target}))
+def test_every_option_with_a_default_says_it_in_its_help(module):
+    parser = importlib.import_module(module).build_parser()
+    for each in _parsers(parser):
+        text = each.format_help()
+        for action in each._actions:
+            if not action.option_strings or action.default in (None, "", False, argparse.SUPPRESS):
+                continue
+            shown = each._get_formatter()._expand_help(action) if action.help else ""
+            assert "default" in shown, f"{each.prog} {action.option_strings[0]}: no default in its help"
+            assert shown.count("(default") == 1, f"{each.prog} {action.option_strings[0]}: {shown!r}"
+        assert "usage" in text
 
 
 def test_covariance_json_single_link_closed_form(tmp_path):
