@@ -16,7 +16,8 @@ command. Two figures per run, as a multiple of real time:
 * the whole command: Python's start and the imports too.
 
 Then the same in a process that ran the bag once before (a fleet worker's next
-bag: the kernels loaded). ``--speed-noise`` puts a wheel odometry's noise on
+bag: the kernels loaded). With --repeat N the configurations run in turns, N
+times, and the figures are medians. ``--speed-noise`` puts a wheel odometry's noise on
 the recorded speed (``--speed-tolerance`` is then the command's).
 
 Run: python benchmarks/bench_offline.py [--minutes 10] [--rate 100] [--repeat 1] [--model config/arm7_full_car.yaml]
@@ -93,30 +94,42 @@ def main() -> None:
         print(f"{spec.name or spec.model} ({spec.n_links} joints, {len(spec.coordinates)} free coordinates): simulated "
               f"and wrote {seconds:.0f} s at {args.rate:g} Hz ({sum(counts.values())} messages, "
               f"{bag.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
-        floor = _rosbags_seconds(bag)
-        floor_whole = _rosbags_command_seconds(bag)
+        # the configurations in turns (the machine's speed drifts from minute to minute): medians over --repeat
+        configs = [(jobs, mode) for jobs in args.jobs for mode in ("transient", "stationary")]
+        floors, floors_whole, runs, warm = [], [], {c: [] for c in configs}, {c: [] for c in configs}
+        for _ in range(args.repeat):
+            floors.append(_rosbags_seconds(bag))
+            floors_whole.append(_rosbags_command_seconds(bag))
+            for jobs, mode in configs:
+                runs[jobs, mode].append(_run_command(bag, Path(tmp) / f"out_{mode}.mcap", mode, jobs))
+            for jobs, mode in configs:  # a fleet worker's next bag: the kernels loaded by the one before
+                warm[jobs, mode].append(_warm_process_seconds(bag, Path(tmp) / f"warm_{mode}.mcap", mode, jobs))
+        floor, floor_whole = float(np.median(floors)), float(np.median(floors_whole))
         print(f"  floor: rosbags alone reads and deserialises the inputs in {floor:.2f} s = {seconds / floor:6.1f}x "
               f"real time (half of it: {seconds / floor / 2:.0f}x); as a whole command (Python's start and the "
               f"imports too) {floor_whole:.2f} s = {seconds / floor_whole:.1f}x "
               f"(half: {seconds / floor_whole / 2:.0f}x)")
-        for jobs in args.jobs:
-            for mode in ("transient", "stationary"):
-                for _ in range(args.repeat):
-                    own, wall = _run_command(bag, Path(tmp) / f"out_{mode}.mcap", mode, jobs)
-                    print(f"  jobs {jobs}, {mode:<10} command {own:5.2f} s = {seconds / own:6.1f}x real time "
-                          f"({own / n_joint_states * 1e6:5.1f} us per joint state); whole command {wall:5.2f} s "
-                          f"= {seconds / wall:6.1f}x")
-                    if jobs == 1 and mode == "transient":
-                        reference = own
-        for jobs in args.jobs:  # a fleet worker's next bag: the kernels loaded by the one before
-            for mode in ("transient", "stationary"):
-                warm = _warm_process_seconds(bag, Path(tmp) / f"warm_{mode}.mcap", mode, jobs)
-                print(f"  jobs {jobs}, {mode:<10} in a process that ran one bag before: {warm:5.2f} s = "
-                      f"{seconds / warm:6.1f}x real time ({warm / n_joint_states * 1e6:5.1f} us per joint state)")
+        spread = f" (medians of {args.repeat}; range of the whole command's)" if args.repeat > 1 else ""
+        print(f"  mobman-process{spread}:")
+        for jobs, mode in configs:
+            own, wall = (float(np.median(x)) for x in zip(*runs[jobs, mode]))
+            walls = [w for _, w in runs[jobs, mode]]
+            rng = f" ({seconds / max(walls):.0f}-{seconds / min(walls):.0f}x)" if args.repeat > 1 else ""
+            print(f"  jobs {jobs}, {mode:<10} command {own:5.2f} s = {seconds / own:6.1f}x real time "
+                  f"({own / n_joint_states * 1e6:5.1f} us per joint state); whole command {wall:5.2f} s "
+                  f"= {seconds / wall:6.1f}x{rng}")
+            if jobs == 1 and mode == "transient":
+                reference = own
+        for jobs, mode in configs:
+            seconds_warm = float(np.median(warm[jobs, mode]))
+            print(f"  jobs {jobs}, {mode:<10} in a process that ran one bag before: {seconds_warm:5.2f} s = "
+                  f"{seconds / seconds_warm:6.1f}x real time ({seconds_warm / n_joint_states * 1e6:5.1f} us per "
+                  f"joint state)")
         if args.io:
             if reference is None:
                 reference, _ = _run_command(bag, Path(tmp) / "out_transient.mcap", "transient", 1)
             _io_comparison(bag, Path(tmp) / "out_transient.mcap", Path(tmp), reference, seconds)
+    print(f"machine speed at the end: {python_loop_seconds():.2f} s (it drifts; the figures of one run compare)")
 
 
 def _io_comparison(bag: Path, outputs: Path, tmp: Path, command_seconds: float, seconds: float) -> None:

@@ -43,9 +43,10 @@ BENCHMARKS = {
                   ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--rate", "1000", "--seconds", "4",
                    "--speed", "0.6", "--move", "all"]),
     "offline": ("mobman-process as a whole command, a multiple of real time, and the hand-written bag I/O against "
-                "the libraries", ["--minutes", "10"], ["--minutes", "2"]),
+                "the libraries", ["--minutes", "10", "--repeat", "3"], ["--minutes", "2"]),
     "offline_arm7": ("mobman-process on a 7-joint arm on a full car (held pose, steady speed) against the rosbags "
-                     "floor", ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--minutes", "2", "--no-io"],
+                     "floor", ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--minutes", "2", "--no-io",
+                               "--repeat", "5"],
                      ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--minutes", "1", "--no-io"]),
     "excitation": ("one excitation estimate from a base IMU", [], []),
     "fleet": ("mobman-fleet's bags per minute, sequentially and on a local Ray", ["--bags", "16", "--seconds", "120"],
