@@ -143,3 +143,17 @@ def test_models_are_chosen_by_glob_or_robot_name(tmp_path):
     assert choice.for_bag(Path("/data/husky_2026-12-01.mcap")) == "h.yaml"
     assert choice.for_bag(Path("/data/huskyx.mcap")) == "default.yaml"
     assert ModelChoice(None, (("r7", "r7.yaml"),)).for_bag(Path("/data/r8/a.mcap")) is None
+
+
+def test_bags_are_found_as_files_rosbag2_directories_and_globs(tmp_path):
+    """A folder is searched for .mcap and .db3 files and rosbag2 directories (each one bag, its files not
+    counted again); globs and repeats give each bag once."""
+    from mobman_ros.fleet.run import expand_bags
+
+    (tmp_path / "robots" / "r7" / "run1").mkdir(parents=True)
+    for name in ("robots/a.mcap", "robots/b.db3", "robots/notes.txt", "robots/r7/c.mcap", "robots/r7/run1/run1_0.db3",
+                 "robots/r7/run1/metadata.yaml"):
+        (tmp_path / name).write_text("")
+    found = expand_bags([str(tmp_path / "robots"), str(tmp_path / "robots" / "*.mcap")])
+    assert found == sorted((tmp_path / name).resolve() for name in ("robots/a.mcap", "robots/b.db3",
+                                                                     "robots/r7/c.mcap", "robots/r7/run1"))

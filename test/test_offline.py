@@ -446,3 +446,35 @@ def test_a_urdf_chain_model_through_a_bag(tmp_path):
         np.testing.assert_allclose([msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z],
                                    r.tip_position, rtol=0, atol=1e-12)
     assert any(m.type == 2 for _, msg in read_with_rosbags(outs[0])["/tip_variance/markers"] for m in msg.markers)
+
+
+def test_a_humble_era_sqlite3_bag_gives_the_outputs_of_its_mcap(tmp_path):
+    """The bundled quarter-car drive stored as rosbag2 sqlite3 (rosbags' writer, /tf added to pass through): the
+    command's outputs are the MCAP's, message for message and byte for byte, with /tf copied under its schema."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    mcap_in = tmp_path / "in.mcap"
+    with BagWriter(mcap_in) as bag_out:
+        for topic, t, msgtype, data in bag_messages(CONFIG.parent / "bags" / "quarter_car_drive.mcap"):
+            bag_out.add_topic(topic, msgtype)
+            bag_out.write_raw(topic, data, t)
+            if topic == "/odom" and t % 5 == 0:
+                bag_out.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": []}, t)
+    store, connections = get_typestore(Stores.ROS2_JAZZY), {}
+    with Writer(tmp_path / "db3", version=9, storage_plugin=StoragePlugin.SQLITE3) as bag_out:
+        for topic, t, msgtype, data in bag_messages(mcap_in):
+            if topic not in connections:
+                connections[topic] = bag_out.add_connection(topic, msgtype, typestore=store)
+            bag_out.write(connections[topic], t, data)
+    done = [subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", str(path), "--model", str(QC), "-o",
+                            str(tmp_path / f"{name}.mcap")], capture_output=True, text=True, timeout=300)
+            for name, path in (("from_mcap", mcap_in), ("from_db3", tmp_path / "db3"))]
+    assert all(d.returncode == 0 for d in done), [d.stderr for d in done]
+    accounts = [[line for line in d.stdout.splitlines() if "s of bag in" not in line] for d in done]
+    assert accounts[0] == accounts[1] and any("/tf" in line for line in accounts[1])  # every message's use
+    one, two = bag_messages(tmp_path / "from_mcap.mcap"), bag_messages(tmp_path / "from_db3.mcap")
+    assert [m[:3] for m in one] == [m[:3] for m in two] and sum(m[0] == "/tf" for m in two) > 10
+    for a, b in zip(one, two):
+        assert a[3] == b[3] if a[0] != "/diagnostics" else without_cost(a[3]) == without_cost(b[3])
+    assert len(read_with_rosbags(tmp_path / "from_db3.mcap")["/tf"]) == sum(m[0] == "/tf" for m in two)

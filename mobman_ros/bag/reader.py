@@ -1,4 +1,4 @@
-"""BagReader: MCAP files or rosbag2 directories, read in log-time order."""
+"""BagReader: MCAP files, rosbag2 directories (MCAP or sqlite3 storage) and .db3 files, read in log-time order."""
 
 from __future__ import annotations
 
@@ -31,7 +31,12 @@ class RawMessage(NamedTuple):
     channel: Channel
 
 
-def _mcap_files(path: Path) -> list[Path]:
+#: rosbag2 storages read: MCAP, and sqlite3 (.db3, the default of Humble and older: :mod:`.sqlite`)
+_STORAGES = {"mcap": ".mcap", "sqlite3": ".db3"}
+
+
+def _bag_files(path: Path) -> list[Path]:
+    """The files of a bag: an MCAP or ``.db3`` file, or a rosbag2 directory's (its metadata.yaml's order)."""
     if path.is_dir():
         meta = path / "metadata.yaml"
         if not meta.is_file():
@@ -40,15 +45,24 @@ def _mcap_files(path: Path) -> list[Path]:
             info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
         except (yaml.YAMLError, KeyError, TypeError) as err:
             raise BagError(f"{meta} is not a rosbag2 metadata file") from err
-        if info.get("storage_identifier", "mcap") != "mcap":
-            raise BagError(f"{path} uses storage {info.get('storage_identifier')!r}; only mcap is supported")
+        storage = info.get("storage_identifier", "mcap")
+        if storage not in _STORAGES:
+            raise BagError(f"{path} uses storage {storage!r}; {' and '.join(_STORAGES)} are supported")
+        if info.get("compression_format") or info.get("compression_mode"):
+            raise BagError(f"{path} is compressed by rosbag2 ({info.get('compression_mode')} "
+                           f"{info.get('compression_format')}); `ros2 bag decompress` it first (MCAP's own chunk "
+                           f"compression needs nothing)")
         files = [path / rel for rel in info.get("relative_file_paths", [])]
         if not files:
-            files = sorted(path.glob("*.mcap"))
+            files = sorted(path.glob(f"*{_STORAGES[storage]}"))
         return files
     if not path.is_file():
         raise BagError(f"no such bag: {path}")
     return [path]
+
+
+def _is_sqlite(file: Path) -> bool:
+    return file.suffix == ".db3"
 
 
 class BagReader:
@@ -69,7 +83,7 @@ class BagReader:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self.files = _mcap_files(self.path)
+        self.files = _bag_files(self.path)
         self.errors: list[str] = []
         self.skipped: Counter = Counter()
         self.time_range: tuple[int, int] | None = None
@@ -87,6 +101,11 @@ class BagReader:
         """topic -> message type, from the summaries (or a full pass if there is none)."""
         out: dict[str, str] = {}
         for file in self.files:
+            if _is_sqlite(file):
+                from .sqlite import sqlite_topics
+
+                out.update(sqlite_topics(file))
+                continue
             with open(file, "rb") as handle:
                 try:
                     summary = make_reader(handle).get_summary()
@@ -101,6 +120,8 @@ class BagReader:
     def metadata(self, name: str) -> dict[str, str]:
         """The named MCAP metadata record of the first file that has it, or {}."""
         for file in self.files:
+            if _is_sqlite(file):
+                continue
             with open(file, "rb") as handle:
                 try:
                     for record in make_reader(handle).iter_metadata():
@@ -124,6 +145,11 @@ class BagReader:
             yield from self._read_file(file, wanted)
 
     def _read_file(self, file: Path, wanted: frozenset[str] | None) -> Iterator[RawMessage]:
+        if _is_sqlite(file):
+            from .sqlite import sqlite_messages
+
+            yield from self._accounted(file, sqlite_messages(file, wanted, self.skipped, self._span))
+            return
         handle = open(file, "rb")
         self._handles.append(handle)
         summary = None
@@ -132,7 +158,6 @@ class BagReader:
         except Exception:  # noqa: BLE001
             summary = None
         handle.seek(0)
-        count = 0
         damaged: list[str] = []
         if summary is not None and summary.chunk_indexes:
             source: Iterable = _log_time_ordered(handle, summary, wanted, self.skipped, self._span, damaged)
@@ -140,15 +165,20 @@ class BagReader:
             if summary is None:  # a file cut short: stream its records until they stop
                 self.errors.append(f"{file.name}: no summary section (truncated or not closed); read sequentially")
             source = self._stream(handle, wanted, self.skipped, self._span)  # (or a file without chunks)
+        yield from self._accounted(file, source)
+        if damaged:
+            self.errors.append(f"{file.name}: {len(damaged)} of {len(summary.chunk_indexes)} chunks damaged, "
+                               f"their messages lost (first: {damaged[0]})")
+
+    def _accounted(self, file: Path, source: Iterable[RawMessage]) -> Iterator[RawMessage]:
+        """``source``'s messages until it fails; the failure in :attr:`errors`."""
+        count = 0
         try:
             for raw in source:
                 count += 1
                 yield raw
         except Exception as err:  # noqa: BLE001 - report and stop at the damage
             self.errors.append(f"{file.name}: unreadable after {count} messages: {type(err).__name__}: {err}")
-        if damaged:
-            self.errors.append(f"{file.name}: {len(damaged)} of {len(summary.chunk_indexes)} chunks damaged, "
-                               f"their messages lost (first: {damaged[0]})")
 
     def _span(self, first: int, last: int) -> None:
         """Widen :attr:`time_range` to [first, last]."""

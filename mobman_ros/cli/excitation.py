@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "base acceleration intensities. Each with its 95 %% confidence interval, over the whole bag "
                     "and per window. The IMU is where the model file's imu puts it (default: the body's CG, "
                     "wheeled, or the chain root, non-wheeled, with their axes), gravity included.")
-    parser.add_argument("bag", help="MCAP file or rosbag2 directory")
+    parser.add_argument("bag", help="MCAP file, .db3 file or rosbag2 directory (MCAP or sqlite3)")
     parser.add_argument("--model", required=True, help="model file (YAML) or a bundled one's name: the model whose excitation is estimated")
     parser.add_argument("--imu-topic", default="/base_imu", help="sensor_msgs/msg/Imu topic")
     parser.add_argument("--odom-topic", default="/odom", help="nav_msgs/msg/Odometry topic (wheeled models)")

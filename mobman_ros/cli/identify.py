@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Find the shaker tests in a campaign bag, extract the complex amplitudes of the base "
                     "acceleration and the tip motion, and fit the deviations of the dynamic parameters from their "
                     "nominal values. Writes the corrected model (only when the fit converged) and a report.")
-    parser.add_argument("campaign", nargs="?", help="campaign bag (.mcap or rosbag2 directory); not needed with --plan")
+    parser.add_argument("campaign", nargs="?", help="campaign bag (.mcap, .db3 or rosbag2 directory); not needed with --plan")
     parser.add_argument("--model", required=True,
                         help="nominal model file of a shaken base (non-wheeled; planar links or a URDF chain), or a "
                              "bundled one's name")

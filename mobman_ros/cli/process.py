@@ -22,10 +22,10 @@ EXIT_BAG = 4
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mobman-process", formatter_class=DefaultsHelpFormatter,
-        description="Run the tip-variance estimator over a recorded bag (MCAP file or rosbag2 directory), "
+        description="Run the tip-variance estimator over a recorded bag (MCAP, or rosbag2 in MCAP or sqlite3 storage), "
                     "deterministically and faster than real time, and write the node's output topics to a "
                     "new MCAP. Prints how every input message was used.")
-    parser.add_argument("input", help="input bag: a .mcap file or a rosbag2 directory with metadata.yaml")
+    parser.add_argument("input", help="input bag: a .mcap or .db3 file, or a rosbag2 directory with metadata.yaml")
     parser.add_argument("--model", required=True, help="model file (YAML), or the name of a bundled one")
     parser.add_argument("-o", "--output", required=True, help="output .mcap")
     parser.add_argument("--mode", choices=("transient", "stationary"), default="transient",

@@ -16,7 +16,7 @@ from .common import CliError, DefaultsHelpFormatter, Progress, run
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mobman-replay", formatter_class=DefaultsHelpFormatter,
-        description="Publish a bag's messages (MCAP file or rosbag2 directory) onto live ROS 2 topics with their "
+        description="Publish a bag's messages (MCAP file, .db3 file or rosbag2 directory, MCAP or sqlite3) onto live ROS 2 topics with their "
                     "recorded timing, as `ros2 bag play` would. Messages are published as recorded (CDR bytes), "
                     "with the QoS recorded in the bag.")
     parser.add_argument("input", help="bag to play")

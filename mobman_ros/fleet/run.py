@@ -28,7 +28,7 @@ HISTOGRAM_SAMPLES = 2000
 
 def expand_bags(items: list[str]) -> list[Path]:
     """Files, directories (a rosbag2 directory, with metadata.yaml, is one bag; any other is searched for .mcap
-    files and rosbag2 directories) and globs, as a sorted list without repeats."""
+    and .db3 files and rosbag2 directories) and globs, as a sorted list without repeats."""
     out: set[Path] = set()
 
     def add_dir(d: Path) -> None:
@@ -38,7 +38,7 @@ def expand_bags(items: list[str]) -> list[Path]:
         for p in sorted(d.iterdir()):
             if p.is_dir():
                 add_dir(p)
-            elif p.suffix == ".mcap":
+            elif p.suffix in (".mcap", ".db3"):
                 out.add(p.resolve())
 
     for item in items:

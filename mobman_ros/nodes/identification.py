@@ -35,7 +35,7 @@ from .tip_variance import _load_model_parameter
 PARAMETERS = {
     "model_file": ("", "nominal model of a shaken base (non-wheeled; planar links or a URDF chain): a path or a "
                        "bundled config name"),
-    "bag_path": ("", "campaign bag to identify from (.mcap or rosbag2 directory)"),
+    "bag_path": ("", "campaign bag to identify from (.mcap, .db3 or rosbag2 directory)"),
     "known": ("", "parameters known absolutely, name or name=value, comma-separated (e.g. j1.stiffness=4656)"),
     "params": ("", "parameters to fit, comma-separated; empty: every flexible joint's stiffness and damping (if "
                    "excited), and a planar model's link first moments and joint inertias"),

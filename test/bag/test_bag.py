@@ -219,3 +219,83 @@ def test_each_chunk_is_read_once(tmp_path, monkeypatch):
         times = [m.log_time_ns for m in reader]
     assert times == sorted(times) and len(times) == 90
     assert len(reads) == chunks
+
+
+def _sqlite_bag(path, messages, *, version=9):
+    """A rosbag2 directory in sqlite3 storage written by rosbags (another implementation): ``messages`` are
+    (topic, type, log time ns, CDR bytes)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store, connections = get_typestore(Stores.ROS2_JAZZY), {}
+    with Writer(path, version=version, storage_plugin=StoragePlugin.SQLITE3) as bag:
+        for topic, msgtype, t, data in messages:
+            if topic not in connections:
+                known = {"typestore": store} if msgtype in store.fielddefs else {"msgdef": "", "rihs01": "RIHS01_" + "0" * 64}
+                connections[topic] = bag.add_connection(topic, msgtype, **known)
+            bag.write(connections[topic], t, data)
+    return path
+
+
+def _messages_of(path, topics=None):
+    with BagReader(path) as reader:
+        out = [(raw.topic, raw.msgtype, raw.log_time_ns, raw.data) for raw in reader.messages(topics)]
+        return out, reader
+
+
+def test_a_sqlite3_rosbag2_reads_as_its_mcap(tmp_path):
+    """The same messages from a .db3 bag (rosbags' writer) as from the MCAP they came from: topics, types, times,
+    bytes and order; decodable by their schemas; the directory, its .db3 alone, and a topic selection."""
+    source = write_sample(tmp_path / "a.mcap")
+    expected, _ = _messages_of(source)
+    bag = _sqlite_bag(tmp_path / "db3", list(reversed(expected)))  # (stored out of order: read in time order)
+    got, reader = _messages_of(bag)
+    assert got == expected and reader.errors == [] and reader.time_range == (expected[0][2], expected[-1][2])
+    assert reader.topics() == {"/joint_states": "sensor_msgs/msg/JointState", "/odom": "nav_msgs/msg/Odometry"}
+    with BagReader(bag) as again:
+        decoded = [msg for _, msg in decode_messages(again)]
+    np.testing.assert_allclose(decoded[14].position, [0.7, -0.2])
+    assert _messages_of(next(bag.glob("*.db3")))[0] == expected
+    odom, reader = _messages_of(bag, ["/odom"])
+    assert odom == [m for m in expected if m[0] == "/odom"] and reader.skipped == {"/joint_states": 20}
+
+
+def test_a_humble_sqlite3_bag_takes_the_packages_definitions(tmp_path):
+    """Humble's .db3 has no message_definitions table and writes its QoS as integers: the schema is the one
+    this package finds for the type, the QoS reads as offered; a type without a definition is delivered raw."""
+    import sqlite3
+
+    from mobman_ros.bag.qos import parse_offered_qos
+
+    bag = _sqlite_bag(tmp_path / "humble", [("/odom", "nav_msgs/msg/Odometry", 5, b"\x00\x01\x00\x00" + bytes(8)),
+                                            ("/x", "my_pkg/msg/Unknown", 6, b"\x00\x01\x00\x00")])
+    db = next(bag.glob("*.db3"))
+    with sqlite3.connect(db) as connection:
+        connection.execute("DROP TABLE message_definitions")
+        connection.execute("UPDATE topics SET offered_qos_profiles = ? WHERE name = '/odom'",
+                           ("- history: 3\n  depth: 0\n  reliability: 2\n  durability: 1\n",))
+    with BagReader(bag) as reader:
+        raws = list(reader.messages())
+    assert [(r.topic, r.log_time_ns) for r in raws] == [("/odom", 5), ("/x", 6)]
+    assert raws[0].schema.encoding == "ros2msg" and raws[0].schema.data.decode() == schema_text("nav_msgs/msg/Odometry")
+    assert parse_offered_qos(raws[0].channel.metadata["offered_qos_profiles"])["reliability"] == "best_effort"
+    assert raws[1].schema.encoding == "" and raws[1].data == b"\x00\x01\x00\x00"
+
+
+def test_what_a_sqlite3_bag_cannot_be_read_as_is_named(tmp_path):
+    bag = _sqlite_bag(tmp_path / "zipped", [("/odom", "nav_msgs/msg/Odometry", 5, b"\x00\x01\x00\x00")])
+    meta = bag / "metadata.yaml"
+    info = yaml.safe_load(meta.read_text())
+    info["rosbag2_bagfile_information"].update(compression_format="zstd", compression_mode="file")
+    meta.write_text(yaml.safe_dump(info))
+    with pytest.raises(BagError, match="ros2 bag decompress"):
+        BagReader(bag)
+    info["rosbag2_bagfile_information"].update(compression_format="", compression_mode="",
+                                               storage_identifier="rosbag_v2")
+    meta.write_text(yaml.safe_dump(info))
+    with pytest.raises(BagError, match="mcap and sqlite3 are supported"):
+        BagReader(bag)
+    junk = tmp_path / "junk.db3"
+    junk.write_bytes(b"not a database" * 100)
+    with pytest.raises(BagError, match="not a rosbag2 sqlite3 file"):
+        BagReader(junk).topics()
