@@ -78,7 +78,7 @@ def test_colcon_build_and_run(tmp_path):
         assert (install / "lib" / "mobman_ros" / script).is_file(), script
     # the kernels compiled in the source tree serve the installed copy, as a user's second run finds them (numba
     # keys its cache by the source file's stamp, which copy2 and the install keep; where a stamp differs it
-    # compiles): the test runs the installed package, not numba's compiler again (21 s of the test's 26)
+    # compiles): the test runs the installed package, not numba's compiler a second time
     for cached in (ROOT / "mobman_ros").rglob("__pycache__/*.nb[ic]"):
         target = site / "mobman_ros" / cached.relative_to(ROOT / "mobman_ros")
         target.parent.mkdir(parents=True, exist_ok=True)

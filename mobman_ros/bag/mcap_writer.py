@@ -1,14 +1,13 @@
 """McapWriter: chunked, indexed MCAP, the bytes mcap's ``Writer`` writes for the same calls.
 
-Each message costs one struct pack and two appends to the open chunk
-(mcap's writer builds a record object and a stream write per field: about
-4 us a message, a fifth of ``mobman-process`` on one core; docs/fast-paths.md).
-What the file holds and where is mcap's default writer's: schemas and
-channels in the chunk open when they are registered, a message index per
-channel after each chunk, metadata records between chunks, and the summary
-(schemas, channels, statistics, chunk, attachment and metadata indexes, their
-offsets) with the footer's CRC. The tests compare the two writers' files
-byte for byte.
+Each message costs one struct pack and two appends to the open chunk, where
+mcap's writer builds a record object and makes a stream write per field (the
+gain for ``mobman-process`` and the fleet: docs/fast-paths.md). What the file
+holds and where is mcap's default writer's: schemas and channels in the chunk
+open when they are registered, a message index per channel after each chunk,
+metadata records between chunks, and the summary (schemas, channels,
+statistics, chunk, attachment and metadata indexes, their offsets) with the
+footer's CRC. The tests compare the two writers' files byte for byte.
 """
 
 from __future__ import annotations
