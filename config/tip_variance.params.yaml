@@ -22,6 +22,7 @@ tip_variance:
     max_accel: 0.0                 # m/s^2; 0: the model's limits.max_accel, else 20
     diagnostics_period: 1.0
     executor: events               # or single (the standard single-threaded executor)
+    stamp_source: header           # or receive: inputs timed on arrival (drivers that leave stamps zero)
     input_depth: 5                 # messages of each input kept: behind, the node answers from the newest
     joint_backlog: 4               # answered one by one when at most this many wait; beyond, the oldest skipped
     tolerance: 0.0                 # m: the k-sigma vibration ~/speed_limit keeps and ~/settled waits for; 0: off

@@ -80,6 +80,13 @@ def stamp_msg(seconds: float) -> dict[str, int]:
     return {"sec": sec, "nanosec": nanosec}
 
 
+def ns_seconds(ns: int) -> float:
+    """Seconds of a time in ns as its header stamp reads them (sec + nanosec * 1e-9, as the decoders do): the
+    same float, not one a rounding away."""
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return sec + nanosec * 1e-9
+
+
 def stamp_seconds(stamp: Any) -> float:
     """Seconds from a builtin_interfaces/Time (object or mapping)."""
     sec = stamp["sec"] if isinstance(stamp, Mapping) else stamp.sec

@@ -98,6 +98,23 @@ def mcap_check(path):
     return proc.stdout
 
 
+def unstamped_copy(source, target, topics=("/joint_states", "/odom")):
+    """A copy of a bag with the header stamps of ``topics`` zero (as a driver that does not stamp sends them); the
+    log times kept."""
+    import struct
+
+    from mobman_ros.bag import BagReader, BagWriter
+
+    with BagReader(source) as reader, BagWriter(target) as out:
+        for raw in reader.messages():
+            data = raw.data
+            if raw.topic in topics:  # the stamp follows the 4-byte CDR encapsulation header
+                data = data[:4] + struct.pack("<iI", 0, 0) + data[12:]
+            out.add_topic(raw.topic, raw.msgtype)
+            out.write_raw(raw.topic, data, raw.log_time_ns)
+    return target
+
+
 def read_with_rosbags(path):
     """topic -> list of (log time ns, message) decoded by rosbags, an independent implementation."""
     from pathlib import Path as _P

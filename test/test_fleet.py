@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import CONFIG, read_with_rosbags
+from conftest import CONFIG, read_with_rosbags, unstamped_copy
 from mobman_ros.core.model.spec import load_model
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
@@ -79,14 +79,14 @@ def test_ray_and_sequential_give_mobman_process_rows(fleet, tmp_path):
 def test_the_speed_tolerance_reaches_each_bags_estimator(fleet, tmp_path):
     """--speed-tolerance gives each bag mobman-process's outputs with the same setting (not those without it);
     a negative one is refused before any bag is read."""
-    from mobman_ros.fleet.run import process_one
+    from mobman_ros.fleet.run import BagSettings, process_one
 
     bag = fleet / "robot2.mcap"
     majors = {}
     for tol in (0.0, 0.5):
         out = tmp_path / f"fleet_{tol}"
         out.mkdir()
-        assert not process_one(str(bag), str(QC), str(out), 0.005, speed_tolerance=tol)["rows"][0]["error"]
+        assert not process_one(str(bag), str(QC), str(out), BagSettings(speed_tolerance=tol))["rows"][0]["error"]
         fleet_major = [m.vector.x for _, m in read_with_rosbags(out / "robot2_tip_variance.mcap")[
             "/tip_variance/principal"]]
         done = subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", str(bag), "--model", str(QC), "-o",
@@ -99,6 +99,20 @@ def test_the_speed_tolerance_reaches_each_bags_estimator(fleet, tmp_path):
     assert majors[0.0] != majors[0.5]
     proc = fleet_cli(fleet, "--model", QC, "-o", tmp_path / "bad", "--speed-tolerance", "-1", "--quiet")
     assert proc.returncode != 0 and "--speed-tolerance" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_the_stamp_source_reaches_each_bags_run(fleet, tmp_path):
+    """A robot whose drivers leave their stamps zero: with the header stamps its joint states are rejected as out
+    of order, with BagSettings(stamp_source="receive") (mobman-fleet --stamps receive) every one is estimated."""
+    from mobman_ros.fleet.run import BagSettings, process_one
+
+    bag = unstamped_copy(fleet / "robot2.mcap", tmp_path / "unstamped.mcap")
+    header, receive = (process_one(str(bag), str(QC), None, BagSettings(stamp_source=s))["rows"][0]
+                       for s in ("header", "receive"))
+    assert header["estimates"] == 1 and header["messages_rejected"] > 100 and not header["error"]
+    stamped = process_one(str(fleet / "robot2.mcap"), str(QC), None)["rows"][0]  # (its log times are its stamps)
+    assert receive["messages_rejected"] == 0 and receive["estimates"] == stamped["estimates"] > 100
+    assert receive["sigma_major_p95"] == stamped["sigma_major_p95"]
 
 
 def test_a_killed_run_resumes_without_computing_twice(fleet, tmp_path):

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import CONFIG, mcap_check, read_with_rosbags
+from conftest import CONFIG, mcap_check, read_with_rosbags, unstamped_copy
 from mobman_ros.bag import BagError, BagWriter
 from mobman_ros.core.model.spec import load_model
 from mobman_ros.estimator import TipVarianceEstimator
@@ -478,3 +478,26 @@ def test_a_humble_era_sqlite3_bag_gives_the_outputs_of_its_mcap(tmp_path):
     for a, b in zip(one, two):
         assert a[3] == b[3] if a[0] != "/diagnostics" else without_cost(a[3]) == without_cost(b[3])
     assert len(read_with_rosbags(tmp_path / "from_db3.mcap")["/tf"]) == sum(m[0] == "/tf" for m in two)
+
+
+def test_unstamped_inputs_are_timed_by_their_receive_time_with_stamps_receive(tmp_path):
+    """A driver that leaves its stamps zero: with the header stamps every joint state but the first is out of
+    order (and counted so); with --stamps receive the log times stand in, and the outputs are those of the bag as
+    it was stamped (its log times are its stamps), byte for byte."""
+    source = CONFIG.parent / "bags" / "quarter_car_drive.mcap"
+    unstamped = unstamped_copy(source, tmp_path / "unstamped.mcap")
+    spec = load_model(QC)
+    header = process_bag(unstamped, spec, tmp_path / "header.mcap", jobs=1)
+    assert header.balanced() and header.used["/joint_states"] == 1
+    assert header.rejected["/joint_states"] == {"stamp not after the previous one": header.read["/joint_states"] - 1}
+    received = process_bag(unstamped, spec, tmp_path / "receive.mcap", jobs=2, stamp_source="receive")
+    process_bag(source, spec, tmp_path / "stamped.mcap", jobs=2)
+    one, two = bag_messages(tmp_path / "stamped.mcap"), bag_messages(tmp_path / "receive.mcap")
+    assert received.used["/joint_states"] == received.read["/joint_states"] and len(two) > 1000
+    assert [m[:3] for m in one] == [m[:3] for m in two]
+    for a, b in zip(one, two):
+        assert a[3] == b[3] if a[0] != "/diagnostics" else without_cost(a[3]) == without_cost(b[3])
+    done = run_process(str(unstamped), "--model", str(QC), "-o", str(tmp_path / "cli.mcap"), "--stamps", "receive")
+    assert done.returncode == 0 and "rejected" not in done.stdout.split("written:")[0].split("/joint_states")[1]
+    with pytest.raises(ValueError, match="stamp_source"):
+        process_bag(source, spec, tmp_path / "x.mcap", stamp_source="arrival")

@@ -32,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tolerance", type=float, default=0.005, help="m, the major tip sigma (level) counted above")
     parser.add_argument("--speed-tolerance", type=float, default=0.0,
                         help="m/s, the estimator's (mobman-process --speed-tolerance; default 0)")
+    parser.add_argument("--stamps", choices=("header", "receive"), default="header",
+                        help="inputs timed by their header stamps or their log (receive) times (mobman-process "
+                             "--stamps)")
     parser.add_argument("--jobs", type=int, default=None, help="CPUs of the local Ray (default: all)")
     parser.add_argument("--address", default=None, help="a Ray cluster's address (ray://HOST:10001), else local")
     parser.add_argument("--sequential", action="store_true", help="no Ray: one bag after another, in this process")
@@ -60,7 +63,7 @@ def _models(args):
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     from ..fleet.report import plot_summary, summary_lines, table_rows, write_table
-    from ..fleet.run import expand_bags, run_fleet
+    from ..fleet.run import BagSettings, expand_bags, run_fleet
 
     if not (math.isfinite(args.tolerance) and args.tolerance > 0):
         raise CliError(f"--tolerance: must be a positive number of metres, got {args.tolerance:g}")
@@ -77,8 +80,8 @@ def _main(argv: Sequence[str] | None) -> int:
     models = _models(args)
     report = Path(args.report)
     progress = Progress("bags", quiet=args.quiet)
-    result = run_fleet(bags, models, report, tolerance=args.tolerance, speed_tolerance=args.speed_tolerance,
-                       outputs=args.outputs, jobs=args.jobs,
+    settings = BagSettings(args.tolerance, args.speed_tolerance, args.stamps)
+    result = run_fleet(bags, models, report, settings=settings, outputs=args.outputs, jobs=args.jobs,
                        address=args.address, progress=lambda bag, done, total: progress(done, total),
                        use_ray=not args.sequential)
     progress.close()

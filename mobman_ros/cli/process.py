@@ -12,7 +12,7 @@ from ..bag.errors import BagError
 from ..core.analysis.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings
 from ..estimator.online import EstimatorConfig, EstimatorError
-from ..offline import InputTopics, process_bag
+from ..offline import STAMP_SOURCES, InputTopics, process_bag
 from ..outputs import OutputConfig, default_frame
 from .common import CliError, DefaultsHelpFormatter, Progress, SafeInterrupt, load_model_or_exit, run
 
@@ -34,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="m/s: the speed in use changes only when the odometry's moved more than this from it "
                              "(default 0: every speed as it is; noisy wheel odometry at a steady speed otherwise "
                              "makes a new state, far costlier than a held one, every message)")
+    parser.add_argument("--stamps", choices=STAMP_SOURCES, default="header",
+                        help="header: the inputs' header stamps; receive: each message's log (receive) time, for "
+                             "drivers that leave their stamps zero (the node's stamp_source)")
     parser.add_argument("--joint-states-topic", default="/joint_states", help="sensor_msgs/msg/JointState input")
     parser.add_argument("--odom-topic", default="/odom", help="nav_msgs/msg/Odometry input (wheeled models)")
     parser.add_argument("--accel-topic", default="",
@@ -86,7 +89,7 @@ def _main(argv: Sequence[str] | None) -> int:
             config = EstimatorConfig(mode=args.mode, speed_tolerance=args.speed_tolerance)
             report = process_bag(args.input, spec, args.output, estimator=config,
                                  outputs=outputs, topics=topics, progress=on_progress, jobs=args.jobs,
-                                 excitation=excitation)
+                                 excitation=excitation, stamp_source=args.stamps)
     except EstimatorError as err:
         raise CliError(str(err)) from err
     except BagError as err:

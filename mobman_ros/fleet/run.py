@@ -70,9 +70,17 @@ class ModelChoice:
         return self.default
 
 
-def process_one(bag: str, model_path: str, outputs: str | None, tolerance: float, speed_tolerance: float = 0.0) -> dict:
-    """One bag: {"rows": [...], "sigmas": [...]} (never raises: a failure is an error row); ``speed_tolerance``: the
-    estimator's (m/s)."""
+@dataclass(frozen=True)
+class BagSettings:
+    """How every bag of a run is processed and counted."""
+
+    tolerance: float = 0.005  # m: the major tip sigma (level) counted above
+    speed_tolerance: float = 0.0  # m/s: the estimator's (mobman-process --speed-tolerance)
+    stamp_source: str = "header"  # or "receive" (mobman-process --stamps)
+
+
+def process_one(bag: str, model_path: str, outputs: str | None, settings: BagSettings = BagSettings()) -> dict:
+    """One bag: {"rows": [...], "sigmas": [...]} (never raises: a failure is an error row)."""
     from ..bag import BagError
     from ..core.errors import CoreError
     from ..core.model.robot import load_any_model
@@ -88,15 +96,15 @@ def process_one(bag: str, model_path: str, outputs: str | None, tolerance: float
     try:
         with tempfile.TemporaryDirectory() as tmp:
             target = Path(outputs) / f"{Path(bag).stem}_tip_variance.mcap" if outputs else Path(tmp) / "out.mcap"
-            report = process_bag(bag, spec, target, estimator=EstimatorConfig(speed_tolerance=speed_tolerance), jobs=1,
-                                 observer=samples.add)
+            report = process_bag(bag, spec, target, estimator=EstimatorConfig(speed_tolerance=settings.speed_tolerance),
+                                 jobs=1, observer=samples.add, stamp_source=settings.stamp_source)
     except (BagError, CoreError, OSError) as err:
         return {"rows": [error_row(name, str(model_path), str(err))], "sigmas": []}
     except Exception as err:  # noqa: BLE001 - one bag's failure of any kind is its row, never the run's end
         return {"rows": [error_row(name, str(model_path), f"{type(err).__name__}: {err}")], "sigmas": []}
     read = sum(report.read.values())
     rejected = sum(sum(c.values()) for c in report.rejected.values())
-    rows = bag_rows(name, str(model_path), samples, tolerance, read, rejected)
+    rows = bag_rows(name, str(model_path), samples, settings.tolerance, read, rejected)
     if report.errors:
         rows[0]["error"] = "; ".join(report.errors)  # read in part: the rows say what was readable
     step = max(1, len(samples.sigma) // HISTOGRAM_SAMPLES)
@@ -116,8 +124,8 @@ def _done_path(report_dir: Path, bag: Path) -> Path:
     return report_dir / "bags" / f"{bag_key(bag)}.json"
 
 
-def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, tolerance: float = 0.005,
-              speed_tolerance: float = 0.0, outputs: str | None = None, jobs: int | None = None,
+def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, settings: BagSettings = BagSettings(),
+              outputs: str | None = None, jobs: int | None = None,
               address: str | None = None, progress: Callable[[str, int, int], None] | None = None,
               use_ray: bool = True) -> FleetRun:
     """Every bag once (the saved ones skipped), on Ray (local with ``jobs`` CPUs, or the cluster at
@@ -150,7 +158,7 @@ def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, tolera
     jobs_for = [(bag, model) for bag, model in jobs_for if model is not None]
     if not use_ray:
         for bag, model in jobs_for:
-            finish(bag, process_one(str(bag), model, outputs, tolerance, speed_tolerance))
+            finish(bag, process_one(str(bag), model, outputs, settings))
         return FleetRun(results, len(todo), skipped)
     if jobs_for:
         import ray
@@ -164,7 +172,7 @@ def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, tolera
                          _node_ip_address="127.0.0.1", log_to_driver=False, configure_logging=False)
         try:
             task = ray.remote(num_cpus=1, max_retries=0)(process_one)
-            pending = {task.remote(str(bag), model, outputs, tolerance, speed_tolerance): bag
+            pending = {task.remote(str(bag), model, outputs, settings): bag
                        for bag, model in jobs_for}
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)

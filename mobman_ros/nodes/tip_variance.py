@@ -47,7 +47,7 @@ from ..core.analysis.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
 from ..estimator.pose import pose_moved
-from ..messages import TYPES, fill_ros_message, imu_readings, stamp_parts, stamp_seconds
+from ..messages import TYPES, fill_ros_message, imu_readings, ns_seconds, stamp_parts, stamp_seconds
 from ..outputs import OutputConfig, OutputStage, default_frame
 from ..resources import model_file
 from . import ParameterError, run_node
@@ -133,10 +133,13 @@ PARAMETERS = {
                        "behind answers from the newest, not through a queue of stale ones", (1, 1000)),
     "joint_backlog": (4, "joint states answered one by one when the node falls behind by at most this many (a "
                          "passing stall); beyond, the oldest waiting are skipped and the newest answered", (1, 1000)),
+    "stamp_source": ("header", "header: the inputs' header stamps; receive: their arrival time on the node's clock "
+                               "(for drivers that leave the stamp zero; the sim clock with use_sim_time)", None),
     "executor": ("events", "events: rclpy's events executor (dispatches from C++; the one that keeps up at 500 Hz); "
                            "single: the standard single-threaded executor", None),
 }
 EXECUTORS = ("events", "single")
+STAMP_SOURCES = ("header", "receive")
 _TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string", list: "a list"}
 #: the parameters of the speed limit and the settled gate, changeable at run time
 DECISION_PARAMETERS = ("tolerance", "sigma_level", "measure", "max_speed", "settled_hysteresis", "settled_dwell")
@@ -149,8 +152,10 @@ REMEDIES = (
     ("max_accel", "the max_accel parameter, or the model file's limits.max_accel"),
     ("missing joint", "joint_states_topic, or the model's joint names (its URDF chain, or links[].name)"),
     ("no odometry yet", "odom_topic: is the odometry published there?"),
-    ("odometry stale", "odom_timeout, or the odometry's clock against the joint states'"),
-    ("stamp not after", "the publisher's clock (use_sim_time when a bag is replayed with --clock)"),
+    ("odometry stale", "odom_timeout, or the odometry's clock against the joint states' (stamp_source receive "
+                       "where a driver leaves its stamps zero)"),
+    ("stamp not after", "the publisher's clock (use_sim_time when a bag is replayed with --clock; stamp_source "
+                        "receive where a driver leaves its stamps zero)"),
     ("frame", "imu_frame_id"),
     ("non-finite", "the publisher: it sends NaN or inf"),
 )
@@ -192,6 +197,10 @@ class TipVarianceNode(Node):
             raise ParameterError(f"measure: must be one of {', '.join(MEASURES)}, got {p['measure']!r}")
         if p["executor"] not in EXECUTORS:
             raise ParameterError(f"executor: must be one of {', '.join(EXECUTORS)}, got {p['executor']!r}")
+        if p["stamp_source"] not in STAMP_SOURCES:
+            raise ParameterError(f"stamp_source: must be one of {', '.join(STAMP_SOURCES)}, "
+                                 f"got {p['stamp_source']!r}")
+        self._receive_stamps = p["stamp_source"] == "receive"
         source = _load_model_parameter(p["model_file"])
         origin = p["origin"]
         if len(origin) != 2:
@@ -415,13 +424,19 @@ class TipVarianceNode(Node):
         return True
 
     def _decoded(self, source: str, decode, data: bytes):
-        """The sample in a message's CDR bytes, or None after counting one that does not decode."""
+        """The sample in a message's CDR bytes (stamped on arrival with ``stamp_source`` receive), or None after
+        counting one that does not decode."""
         try:
-            return decode(data)
+            sample = decode(data)
         except CdrError as err:
             self.get_logger().debug(f"dropped {source}: {err}")
             self._skipped(source, UNDECODABLE)
             return None
+        return sample._replace(stamp=self._arrival()) if self._receive_stamps else sample
+
+    def _arrival(self) -> float:
+        """Now on the node's clock (the simulated one with use_sim_time), s."""
+        return ns_seconds(self.get_clock().now().nanoseconds)
 
     def _on_joint_state(self, data: bytes) -> None:
         self._last_wall["joint_states"] = time.monotonic()
@@ -526,7 +541,8 @@ class TipVarianceNode(Node):
             if frame and msg.header.frame_id != frame:
                 reason = f"IMU in frame {msg.header.frame_id!r}, not {frame!r}"
             else:
-                reason = self._excitation.on_imu_message(stamp_seconds(msg.header.stamp), *imu_readings(msg))
+                stamp = self._arrival() if self._receive_stamps else stamp_seconds(msg.header.stamp)
+                reason = self._excitation.on_imu_message(stamp, *imu_readings(msg))
             if reason:
                 self.estimator.on_skipped("imu", reason, counted=True)
             else:

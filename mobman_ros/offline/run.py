@@ -6,7 +6,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -16,13 +16,17 @@ from ..core.model.robot import SpatialModelSpec, as_chain
 from ..core.model.spec import ModelSpec
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
-from ..messages import TYPES, stamp_parts, tf_static_message, vector3_payload
+from ..messages import TYPES, ns_seconds, stamp_parts, tf_static_message, vector3_payload
 from ..outputs import OutputConfig, default_frame
 from .fork import FORK
 from .inputs import INPUT_TYPES, ForkedInputs, Inputs
 from .items import ImuInput, JointStateInput, OtherMessage, ScalarInput
 from .outputs import ForkedOutputs, Outputs
 from .report import ProcessReport
+
+#: where an input's time comes from: its header stamp, or its log (receive) time
+STAMP_SOURCES = ("header", "receive")
+_STAMPED = (JointStateInput, ScalarInput, ImuInput)
 
 
 @dataclass(frozen=True)
@@ -45,7 +49,7 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
                 estimator: EstimatorConfig | None = None, outputs: OutputConfig | None = None,
                 topics: InputTopics | None = None, progress: Callable[[int], None] | None = None,
                 jobs: int | None = None, observer: Callable[[object], None] | None = None,
-                excitation: ExcitationSettings | None = None) -> ProcessReport:
+                excitation: ExcitationSettings | None = None, stamp_source: str = "header") -> ProcessReport:
     """Run the estimator over a bag and write its outputs.
 
     Parameters
@@ -63,6 +67,9 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
         messages. Default :func:`default_jobs`.
     observer
         Called with every estimate, in order (what a fleet report summarises).
+    stamp_source
+        "header": the inputs' header stamps; "receive": each message's log (receive) time, as the node's
+        ``stamp_source`` receive takes its arrival time (drivers that leave their stamps zero).
     excitation
         Estimate the excitation from ``topics.imu`` as the node does with ``estimate_excitation`` (every
         ``period`` s of the bag, inline): a wheeled model's road variance, the covariances scaled by it while it
@@ -80,6 +87,8 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
     jobs = default_jobs() if jobs is None else int(jobs)
     if jobs < 1:
         raise ValueError(f"jobs: must be 1 or more, got {jobs}")
+    if stamp_source not in STAMP_SOURCES:
+        raise ValueError(f"stamp_source: one of {', '.join(STAMP_SOURCES)}, got {stamp_source!r}")
     est = TipVarianceEstimator(spec, estimator)
     out_cfg = outputs or OutputConfig(frame_id=default_frame(spec.wheeled),
                                       hardware_id=spec.name or spec.model)
@@ -108,7 +117,8 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
                 if excitation is not None:
                     online = (OnlineRoadExcitation(spec.road.variance, excitation) if spec.wheeled
                               else OnlineBaseExcitation(spec, excitation))
-                _run(inputs, est, sink, topics, report, progress=progress, observer=observer, online=online)
+                items = _receive_stamped(inputs) if stamp_source == "receive" else inputs
+                _run(items, est, sink, topics, report, progress=progress, observer=observer, online=online)
                 report.written.update(sink.close())
             finally:
                 inputs.close()
@@ -206,6 +216,14 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, sink: Outputs,
             report.reject(topic, result.reason)
         else:
             used[topic] += 1
+
+
+def _receive_stamped(items: Iterable[tuple]) -> Iterator[tuple]:
+    """The input items with their log (receive) time as their stamp (in seconds as a header stamp reads)."""
+    for item in items:
+        if type(item) in _STAMPED:
+            item = item._replace(stamp=ns_seconds(item.log_ns))
+        yield item
 
 
 def _restarted(est: TipVarianceEstimator, spec) -> TipVarianceEstimator:

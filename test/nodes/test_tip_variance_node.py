@@ -3,6 +3,7 @@
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -171,6 +172,23 @@ def test_silent_drops_are_said_in_the_log(ros):
     assert "joint_states dropped: odometry stale" in warning or "joint_states dropped: no odometry yet" in warning
 
 
+def test_a_driver_that_leaves_its_stamps_zero_is_timed_on_arrival(ros):
+    """stamp_source receive: joint states and odometry stamped zero are answered, each estimate stamped with its
+    joint state's arrival on the node's clock (after the send, before the answer came back)."""
+    proc, peer = ros(model_file=QC, stamp_source="receive")
+    peer.wait_for_node()
+    sent, back = [], []
+    for _ in range(15):
+        sent.append(time.time())
+        answered(peer, 0.0, 2.0)
+        back.append(time.time())
+        peer.spin(0.02)
+    stamps = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in peer.poses]
+    assert len(stamps) == 15 and all(a < b for a, b in zip(stamps, stamps[1:]))
+    assert all(s - 0.05 <= t <= b + 0.05 for s, t, b in zip(sent, stamps, back)), (sent, stamps, back)
+    assert proc.poll() is None
+
+
 def run_to_exit(tmp_path, **params):
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from ros_peer import DOMAINS, start_node
@@ -273,6 +291,7 @@ def test_a_chain_model_takes_its_urdf_from_robot_description(ros, tmp_path):
     ({"model_file": "nonexistent.yaml"}, "neither a file nor a bundled config"),
     ({"model_file": QC, "mode": "fast"}, "mode: must be"),
     ({"model_file": QC, "executor": "multi"}, "executor: must be one of events, single"),
+    ({"model_file": QC, "stamp_source": "arrival"}, "stamp_source: must be one of header, receive"),
     ({"model_file": QC, "sigma_scale": -1.0}, "sigma_scale: must be within [0.1, 100.0]"),
     ({"model_file": QC, "joint_backlog": 0}, "joint_backlog: must be within [1, 1000]"),
     ({"model_file": QC, "joint_backlog": 2.5}, "joint_backlog: must be an integer, as its default 4"),
