@@ -299,3 +299,16 @@ def test_what_a_sqlite3_bag_cannot_be_read_as_is_named(tmp_path):
     junk.write_bytes(b"not a database" * 100)
     with pytest.raises(BagError, match="not a rosbag2 sqlite3 file"):
         BagReader(junk).topics()
+
+
+def test_a_foxy_sqlite3_bag_without_qos_reads_with_the_default_qos(tmp_path):
+    """Foxy's topics table has no offered_qos_profiles column: the messages read, with an empty QoS string (the
+    readers' defaults)."""
+    import sqlite3
+
+    bag = _sqlite_bag(tmp_path / "foxy", [("/odom", "nav_msgs/msg/Odometry", 5, b"\x00\x01\x00\x00" + bytes(8))])
+    with sqlite3.connect(next(bag.glob("*.db3"))) as connection:
+        connection.execute("ALTER TABLE topics DROP COLUMN offered_qos_profiles")
+    with BagReader(bag) as reader:
+        (raw,) = list(reader.messages())
+    assert (raw.topic, raw.log_time_ns, raw.channel.metadata["offered_qos_profiles"]) == ("/odom", 5, "")
