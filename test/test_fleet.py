@@ -171,3 +171,24 @@ def test_bags_are_found_as_files_rosbag2_directories_and_globs(tmp_path):
     found = expand_bags([str(tmp_path / "robots"), str(tmp_path / "robots" / "*.mcap")])
     assert found == sorted((tmp_path / name).resolve() for name in ("robots/a.mcap", "robots/b.db3",
                                                                      "robots/r7/c.mcap", "robots/r7/run1"))
+
+
+def test_the_bags_sigmas_are_each_estimates_deflection(tmp_path):
+    """Samples keeps what an estimate's major sigmas need and takes them for the whole bag at once: the same
+    numbers, bit for bit, as each estimate's own deflection("level") and deflection("body")."""
+    from mobman_ros.core.model.robot import load_any_model
+    from mobman_ros.fleet.rows import Samples
+    from mobman_ros.offline import process_bag
+
+    samples, level, body = Samples.empty(), [], []
+
+    def observe(estimate):
+        samples.add(estimate)
+        level.append(estimate.deflection("level")[0])
+        body.append(estimate.deflection("body")[0])
+
+    process_bag(CONFIG.parent / "bags" / "half_car_drive.mcap", load_any_model(CONFIG / "half_car_two_link.yaml"),
+                tmp_path / "out.mcap", jobs=1, observer=observe)
+    got_level, got_body = samples.sigmas()
+    assert len(level) > 100 and got_level.tolist() == level and got_body.tolist() == body
+    assert Samples.empty().sigmas()[1].size == 0

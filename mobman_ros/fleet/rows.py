@@ -24,13 +24,14 @@ COLUMNS = ("bag", "model", "regime", "duration", "distance", "estimates", "time_
 
 @dataclass
 class Samples:
-    """What the fleet keeps of each estimate of a bag (appended in order)."""
+    """What the fleet keeps of each estimate of a bag (appended in order): the level measure's major variance and
+    the body measure's position covariance, whose major sigmas :meth:`sigmas` takes for the whole bag at once."""
 
     stamp: list
     regime: list
     speed: list
-    sigma: list  # m, major, level measure
-    body_sigma: list  # m, major, body measure
+    level_variance: list  # m^2, major, level measure (the estimate's principal)
+    body_covariance: list  # (3, 3) m^2, the tip position relative to the vehicle
     theta: list
 
     @classmethod
@@ -41,9 +42,17 @@ class Samples:
         self.stamp.append(estimate.stamp)
         self.regime.append(estimate.regime)
         self.speed.append(estimate.speed)
-        self.sigma.append(estimate.deflection("level")[0])
-        self.body_sigma.append(estimate.deflection("body")[0])
+        self.level_variance.append(float(estimate.principal_variances[0]))
+        self.body_covariance.append(estimate.pose_covariance_body[:3, :3].copy())
         self.theta.append([float(v) for v in estimate.theta])
+
+    def sigmas(self) -> tuple[np.ndarray, np.ndarray]:
+        """m: the major sigma of every estimate, level and body measure (:meth:`Estimate.deflection`'s)."""
+        level = np.sqrt(np.asarray(self.level_variance, dtype=float))
+        if not self.body_covariance:
+            return level, np.zeros(0)
+        body = np.linalg.eigvalsh(np.asarray(self.body_covariance))[:, -1]
+        return level, np.sqrt(np.maximum(body, 0.0))
 
 
 def bag_key(path: str | Path) -> str:
@@ -77,8 +86,7 @@ def bag_rows(bag: str, model: str, samples: Samples, tolerance: float, read: int
     t = np.asarray(samples.stamp, dtype=float)
     dt = np.r_[0.0, np.diff(t)] if t.size else t
     speed = np.asarray(samples.speed, dtype=float)
-    sigma = np.asarray(samples.sigma, dtype=float)
-    body = np.asarray(samples.body_sigma, dtype=float)
+    sigma, body = samples.sigmas()
     regimes = np.asarray(samples.regime, dtype=object)
     rows = []
     for regime in ["all"] + list(dict.fromkeys(samples.regime)):
