@@ -80,6 +80,10 @@ def stamp_msg(seconds: float) -> dict[str, int]:
     return {"sec": sec, "nanosec": nanosec}
 
 
+#: where an input's time comes from: its header stamp, or its arrival (a node's clock; a bag's log time)
+STAMP_SOURCES = ("header", "receive")
+
+
 def ns_seconds(ns: int) -> float:
     """Seconds of a time in ns as its header stamp reads them (sec + nanosec * 1e-9, as the decoders do): the
     same float, not one a rounding away."""

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from ..messages import STAMP_SOURCES
 from .common import CliError, DefaultsHelpFormatter, Progress, run
 
 
@@ -32,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tolerance", type=float, default=0.005, help="m, the major tip sigma (level) counted above")
     parser.add_argument("--speed-tolerance", type=float, default=0.0,
                         help="m/s, the estimator's (mobman-process --speed-tolerance; default 0)")
-    parser.add_argument("--stamps", choices=("header", "receive"), default="header",
+    parser.add_argument("--stamps", choices=STAMP_SOURCES, default="header",
                         help="inputs timed by their header stamps or their log (receive) times (mobman-process "
                              "--stamps)")
     parser.add_argument("--jobs", type=int, default=None, help="CPUs of the local Ray (default: all)")

@@ -12,7 +12,8 @@ from ..bag.errors import BagError
 from ..core.analysis.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings
 from ..estimator.online import EstimatorConfig, EstimatorError
-from ..offline import STAMP_SOURCES, InputTopics, process_bag
+from ..messages import STAMP_SOURCES
+from ..offline import InputTopics, process_bag
 from ..outputs import OutputConfig, default_frame
 from .common import CliError, DefaultsHelpFormatter, Progress, SafeInterrupt, load_model_or_exit, run
 

@@ -47,7 +47,7 @@ from ..core.analysis.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
 from ..estimator.pose import pose_moved
-from ..messages import TYPES, fill_ros_message, imu_readings, ns_seconds, stamp_parts, stamp_seconds
+from ..messages import STAMP_SOURCES, TYPES, fill_ros_message, imu_readings, ns_seconds, stamp_parts, stamp_seconds
 from ..outputs import OutputConfig, OutputStage, default_frame
 from ..resources import model_file
 from . import ParameterError, run_node
@@ -139,7 +139,6 @@ PARAMETERS = {
                            "single: the standard single-threaded executor", None),
 }
 EXECUTORS = ("events", "single")
-STAMP_SOURCES = ("header", "receive")
 _TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string", list: "a list"}
 #: the parameters of the speed limit and the settled gate, changeable at run time
 DECISION_PARAMETERS = ("tolerance", "sigma_level", "measure", "max_speed", "settled_hysteresis", "settled_dwell")

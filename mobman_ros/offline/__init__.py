@@ -13,6 +13,6 @@ written to a new MCAP. Every input message is accounted for: used, rejected
 """
 
 from .report import ProcessReport
-from .run import STAMP_SOURCES, InputTopics, default_jobs, process_bag
+from .run import InputTopics, default_jobs, process_bag
 
-__all__ = ["InputTopics", "ProcessReport", "STAMP_SOURCES", "default_jobs", "process_bag"]
+__all__ = ["InputTopics", "ProcessReport", "default_jobs", "process_bag"]

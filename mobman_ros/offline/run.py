@@ -16,7 +16,7 @@ from ..core.model.robot import SpatialModelSpec, as_chain
 from ..core.model.spec import ModelSpec
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import EstimatorConfig, Rejection, TipVarianceEstimator
-from ..messages import TYPES, ns_seconds, stamp_parts, tf_static_message, vector3_payload
+from ..messages import STAMP_SOURCES, TYPES, ns_seconds, stamp_parts, tf_static_message, vector3_payload
 from ..outputs import OutputConfig, default_frame
 from .fork import FORK
 from .inputs import INPUT_TYPES, ForkedInputs, Inputs
@@ -24,8 +24,6 @@ from .items import ImuInput, JointStateInput, OtherMessage, ScalarInput
 from .outputs import ForkedOutputs, Outputs
 from .report import ProcessReport
 
-#: where an input's time comes from: its header stamp, or its log (receive) time
-STAMP_SOURCES = ("header", "receive")
 _STAMPED = (JointStateInput, ScalarInput, ImuInput)
 
 
