@@ -189,6 +189,5 @@ def test_the_bags_sigmas_are_each_estimates_deflection(tmp_path):
 
     process_bag(CONFIG.parent / "bags" / "half_car_drive.mcap", load_any_model(CONFIG / "half_car_two_link.yaml"),
                 tmp_path / "out.mcap", jobs=1, observer=observe)
-    got_level, got_body = samples.sigmas()
-    assert len(level) > 100 and got_level.tolist() == level and got_body.tolist() == body
-    assert Samples.empty().sigmas()[1].size == 0
+    assert len(level) > 100 and samples.level_sigmas().tolist() == level and samples.body_sigmas().tolist() == body
+    assert Samples.empty().body_sigmas().size == 0

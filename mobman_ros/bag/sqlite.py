@@ -16,7 +16,7 @@ import sqlite3
 from collections import Counter
 from contextlib import closing
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterator, NamedTuple
 
 from mcap.records import Channel, Schema
 
@@ -56,8 +56,15 @@ def _schema(topic_id: int, msgtype: str, given: dict[str, tuple[str, bytes]]) ->
     return Schema(id=topic_id, name=msgtype, encoding=encoding, data=data)
 
 
-def _channels(connection: sqlite3.Connection) -> dict[int, tuple[str, Schema, Channel]]:
-    """topic id -> (type, schema, channel)."""
+class _Topic(NamedTuple):
+    """A topic of the file as the MCAP reader's records give it (its type is the schema's name)."""
+
+    schema: Schema
+    channel: Channel
+
+
+def _topics(connection: sqlite3.Connection) -> dict[int, _Topic]:
+    """topic id -> its schema and channel."""
     try:
         rows = connection.execute(
             "SELECT id, name, type, serialization_format, offered_qos_profiles FROM topics").fetchall()
@@ -65,19 +72,16 @@ def _channels(connection: sqlite3.Connection) -> dict[int, tuple[str, Schema, Ch
         rows = [(*row, "") for row in connection.execute(
             "SELECT id, name, type, serialization_format FROM topics").fetchall()]
     given = _definitions(connection)
-    out = {}
-    for topic_id, name, msgtype, encoding, qos in rows:
-        schema = _schema(topic_id, msgtype, given)
-        out[topic_id] = (msgtype, schema, Channel(id=topic_id, topic=name, message_encoding=encoding,
-                                                  metadata={"offered_qos_profiles": qos or ""},
-                                                  schema_id=topic_id))
-    return out
+    return {topic_id: _Topic(_schema(topic_id, msgtype, given),
+                             Channel(id=topic_id, topic=name, message_encoding=encoding,
+                                     metadata={"offered_qos_profiles": qos or ""}, schema_id=topic_id))
+            for topic_id, name, msgtype, encoding, qos in rows}
 
 
 def sqlite_topics(file: Path) -> dict[str, str]:
     """topic -> message type of a ``.db3`` file."""
     with closing(_connect(file)) as connection:
-        return {channel.topic: msgtype for msgtype, _, channel in _channels(connection).values()}
+        return {t.channel.topic: t.schema.name for t in _topics(connection).values()}
 
 
 def sqlite_messages(file: Path, wanted: frozenset[str] | None, skipped: Counter,
@@ -85,17 +89,17 @@ def sqlite_messages(file: Path, wanted: frozenset[str] | None, skipped: Counter,
     """A ``.db3`` file's messages in time order (ties: insertion order); those on other topics than ``wanted``
     counted in ``skipped``, never read."""
     with closing(_connect(file)) as connection:
-        channels = _channels(connection)
+        topics = _topics(connection)
         first, last = connection.execute("SELECT MIN(timestamp), MAX(timestamp) FROM messages").fetchone()
         if first is not None:
             span(first, last)
-        taken = [tid for tid, (_, _, channel) in channels.items() if wanted is None or channel.topic in wanted]
+        taken = [tid for tid, t in topics.items() if wanted is None or t.channel.topic in wanted]
         marks = ",".join("?" * len(taken))
         for topic_id, count in connection.execute(
                 f"SELECT topic_id, COUNT(*) FROM messages WHERE topic_id NOT IN ({marks}) GROUP BY topic_id", taken):
-            skipped[channels[topic_id][2].topic if topic_id in channels else f"(unknown topic {topic_id})"] += count
+            skipped[topics[topic_id].channel.topic if topic_id in topics else f"(unknown topic {topic_id})"] += count
         rows = connection.execute(f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({marks}) "
                                   "ORDER BY timestamp, id", taken)
         for topic_id, timestamp, data in rows:
-            msgtype, schema, channel = channels[topic_id]
-            yield RawMessage(channel.topic, msgtype, timestamp, bytes(data), schema, channel)
+            schema, channel = topics[topic_id]
+            yield RawMessage(channel.topic, schema.name, timestamp, bytes(data), schema, channel)

@@ -81,7 +81,7 @@ def _main(argv: Sequence[str] | None) -> int:
     models = _models(args)
     report = Path(args.report)
     progress = Progress("bags", quiet=args.quiet)
-    settings = BagSettings(args.tolerance, args.speed_tolerance, args.stamps)
+    settings = BagSettings(tolerance=args.tolerance, speed_tolerance=args.speed_tolerance, stamp_source=args.stamps)
     result = run_fleet(bags, models, report, settings=settings, outputs=args.outputs, jobs=args.jobs,
                        address=args.address, progress=lambda bag, done, total: progress(done, total),
                        use_ray=not args.sequential)

@@ -25,7 +25,7 @@ COLUMNS = ("bag", "model", "regime", "duration", "distance", "estimates", "time_
 @dataclass
 class Samples:
     """What the fleet keeps of each estimate of a bag (appended in order): the level measure's major variance and
-    the body measure's position covariance, whose major sigmas :meth:`sigmas` takes for the whole bag at once."""
+    the body measure's position covariance, whose major sigmas are taken for the whole bag at once."""
 
     stamp: list
     regime: list
@@ -46,13 +46,15 @@ class Samples:
         self.body_covariance.append(estimate.pose_covariance_body[:3, :3].copy())
         self.theta.append([float(v) for v in estimate.theta])
 
-    def sigmas(self) -> tuple[np.ndarray, np.ndarray]:
-        """m: the major sigma of every estimate, level and body measure (:meth:`Estimate.deflection`'s)."""
-        level = np.sqrt(np.asarray(self.level_variance, dtype=float))
+    def level_sigmas(self) -> np.ndarray:
+        """m: every estimate's major sigma, level measure (:meth:`Estimate.deflection`'s)."""
+        return np.sqrt(np.asarray(self.level_variance, dtype=float))
+
+    def body_sigmas(self) -> np.ndarray:
+        """m: every estimate's major sigma, body measure (:meth:`Estimate.deflection`'s), in one batched call."""
         if not self.body_covariance:
-            return level, np.zeros(0)
-        body = np.linalg.eigvalsh(np.asarray(self.body_covariance))[:, -1]
-        return level, np.sqrt(np.maximum(body, 0.0))
+            return np.zeros(0)
+        return np.sqrt(np.maximum(np.linalg.eigvalsh(np.asarray(self.body_covariance))[:, -1], 0.0))
 
 
 def bag_key(path: str | Path) -> str:
@@ -86,7 +88,7 @@ def bag_rows(bag: str, model: str, samples: Samples, tolerance: float, read: int
     t = np.asarray(samples.stamp, dtype=float)
     dt = np.r_[0.0, np.diff(t)] if t.size else t
     speed = np.asarray(samples.speed, dtype=float)
-    sigma, body = samples.sigmas()
+    sigma, body = samples.level_sigmas(), samples.body_sigmas()
     regimes = np.asarray(samples.regime, dtype=object)
     rows = []
     for regime in ["all"] + list(dict.fromkeys(samples.regime)):

@@ -107,7 +107,7 @@ def process_one(bag: str, model_path: str, outputs: str | None, settings: BagSet
     rows = bag_rows(name, str(model_path), samples, settings.tolerance, read, rejected)
     if report.errors:
         rows[0]["error"] = "; ".join(report.errors)  # read in part: the rows say what was readable
-    sigma = samples.sigmas()[0].tolist()
+    sigma = samples.level_sigmas().tolist()
     step = max(1, len(sigma) // HISTOGRAM_SAMPLES)
     return {"rows": rows, "sigmas": sigma[::step]}
 
