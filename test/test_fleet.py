@@ -191,3 +191,32 @@ def test_the_bags_sigmas_are_each_estimates_deflection(tmp_path):
                 tmp_path / "out.mcap", jobs=1, observer=observe)
     assert len(level) > 100 and samples.level_sigmas().tolist() == level and samples.body_sigmas().tolist() == body
     assert Samples.empty().body_sigmas().size == 0
+
+
+def test_a_second_run_recomputes_what_other_settings_or_an_edited_model_would_change(fleet, tmp_path):
+    """The saved results are keyed by bag, model and settings: the same run skips every bag; another tolerance,
+    or the model file edited, computes every bag again (and the tolerance shows in the rows)."""
+    import shutil
+
+    from mobman_ros.fleet.run import BagSettings, ModelChoice, run_fleet
+
+    bags = [fleet / "robot1.mcap", fleet / "robot2.mcap"]
+    model = tmp_path / "qc.yaml"
+    shutil.copy(QC, model)
+    report = tmp_path / "report"
+
+    def run(tolerance):
+        return run_fleet(bags, ModelChoice(str(model)), report, settings=BagSettings(tolerance=tolerance),
+                         use_ray=False)
+
+    first = run(0.005)
+    assert (first.computed, first.skipped) == (2, 0)
+    again = run(0.005)
+    assert (again.computed, again.skipped) == (0, 2) and again.results == first.results
+    looser = run(0.1)  # (the tips shake by 10-20 mm: above 5 mm all the time, never above 100 mm)
+    assert (looser.computed, looser.skipped) == (2, 0)
+    for bag in bags:
+        rows = first.results[str(bag)]["rows"][0], looser.results[str(bag)]["rows"][0]
+        assert rows[0]["time_above_tolerance"] == rows[0]["duration"] > 0 and rows[1]["time_above_tolerance"] == 0
+    model.write_text(model.read_text() + "\n# edited\n")
+    assert run(0.005).computed == 2

@@ -4,15 +4,16 @@
 on one bag (its output bag kept with ``outputs``, else written to a
 temporary file and dropped), its estimates summarised by
 :mod:`.rows`. A bag that fails is a row with its error. Each finished bag's
-rows are saved under ``REPORT_DIR/bags/<key>.json`` (key: path, size and
-modification time), so a second run over the same ``REPORT_DIR`` skips what
-is done. Ray is imported here only (the extra ``[fleet]``).
+rows are saved under ``REPORT_DIR/bags/<key>.json`` (key: the bag's path,
+size and modification time, its model's, and the settings), so a second run
+over the same ``REPORT_DIR`` skips what is done, and only that. Ray is imported here only (the extra ``[fleet]``).
 """
 
 from __future__ import annotations
 
 import fnmatch
 import glob
+import hashlib
 import json
 import os
 import tempfile
@@ -121,8 +122,14 @@ class FleetRun:
     skipped: int
 
 
-def _done_path(report_dir: Path, bag: Path) -> Path:
-    return report_dir / "bags" / f"{bag_key(bag)}.json"
+def _done_path(report_dir: Path, bag: Path, model: str | None, settings: BagSettings) -> Path:
+    """Where a bag's result is saved: keyed by the bag, its model (a file's size and time too) and the settings,
+    so that a run with another model file or other settings computes the bag again."""
+    model_file = Path(model) if model else None
+    stat = model_file.stat() if model_file is not None and model_file.is_file() else None
+    model_key = f"{model}|{stat.st_size}|{stat.st_mtime_ns}" if stat else str(model)
+    key = hashlib.sha1(f"{bag_key(bag)}|{model_key}|{settings!r}".encode()).hexdigest()[:16]
+    return report_dir / "bags" / f"{key}.json"
 
 
 def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, settings: BagSettings = BagSettings(),
@@ -135,8 +142,9 @@ def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, settin
     if outputs:
         Path(outputs).mkdir(parents=True, exist_ok=True)
     results, todo = {}, []
+    model_of = {bag: models.for_bag(bag) for bag in bags}
     for bag in bags:
-        done = _done_path(report_dir, bag)
+        done = _done_path(report_dir, bag, model_of[bag], settings)
         if done.is_file():
             results[str(bag)] = json.loads(done.read_text())
         else:
@@ -144,7 +152,7 @@ def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, settin
     skipped = len(results)
 
     def finish(bag: Path, result: dict) -> None:
-        done = _done_path(report_dir, bag)
+        done = _done_path(report_dir, bag, model_of[bag], settings)
         partial = done.with_suffix(".tmp")
         partial.write_text(json.dumps(result))
         os.replace(partial, done)  # a run killed now leaves nothing half-written
@@ -152,7 +160,7 @@ def run_fleet(bags: list[Path], models: ModelChoice, report_dir: Path, *, settin
         if progress is not None:
             progress(str(bag), len(results), len(bags))
 
-    jobs_for = [(bag, models.for_bag(bag)) for bag in todo]
+    jobs_for = [(bag, model_of[bag]) for bag in todo]
     for bag, model in jobs_for:
         if model is None:
             finish(bag, {"rows": [error_row(str(bag), "", "no model matches this bag")], "sigmas": []})
