@@ -30,7 +30,7 @@ Topics (relative names; the node publishes them under its own namespace
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
@@ -38,7 +38,7 @@ from .bag.cdr import stamped_doubles
 from .bag.encode import serialize, typestore
 from .core.kernels import moments as M
 from .estimator.core import Estimate
-from .estimator.online import Counters
+from .estimator.online import OTHER_JOINTS, Counters
 
 TYPES = {
     "pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
@@ -275,16 +275,46 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
     ])
 
 
+class ReportWindow(NamedTuple):
+    """The inputs since the last diagnostics: the level says how things stand now, the values count the whole run
+    (a drop at start-up, before the odometry came, is no WARN for ever)."""
+
+    dropped: int  # inputs dropped
+    ignored: int  # joint states ignored (:data:`~mobman_ros.estimator.online.OTHER_JOINTS`)
+    answered: int  # joint states answered
+
+    @classmethod
+    def totals(cls, counters: Counters) -> "ReportWindow":
+        """The whole run's counts (the window of a first report)."""
+        return cls(sum(counters.rejected.values()), counters.ignored[("joint_states", OTHER_JOINTS)],
+                   counters.used["joint_states"])
+
+    def since(self, before: "ReportWindow") -> "ReportWindow":
+        """The counts after ``before`` (two totals' difference)."""
+        return ReportWindow(*(now - then for now, then in zip(self, before)))
+
+
 def diagnostics_message(seconds: float, counters: Counters, *, name: str, hardware_id: str,
                         regime: str, rates: Mapping[str, float], update_seconds: float,
-                        stale: str = "", extra: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """DiagnosticArray with one status: regime, rates, accounting, update cost."""
+                        stale: str = "", extra: Mapping[str, str] | None = None,
+                        window: ReportWindow | None = None) -> dict[str, Any]:
+    """DiagnosticArray with one status: regime, rates, accounting, update cost.
+
+    WARN when an input is stale, or in ``window`` (default: the whole run) an input was dropped, or every joint
+    state was another publisher's; the values count every input of the run by what became of it.
+    """
     rejected = sum(counters.rejected.values())
+    window = ReportWindow.totals(counters) if window is None else window
     level, message = 0, f"publishing, regime {regime}"
     if stale:
         level, message = 1, stale
+    elif window.dropped:
+        level = 1
+        message = f"{window.dropped} input(s) dropped since the last report ({rejected} in all); regime {regime}"
+    elif window.ignored and not window.answered:
+        level, message = 1, f"no estimate: the joint states carry {OTHER_JOINTS}"
     elif rejected:
-        level, message = 1, f"{rejected} input(s) dropped; regime {regime}"
+        message = f"publishing, regime {regime} ({rejected} input(s) dropped before)"
     values = [{"key": "regime", "value": regime},
               {"key": "published", "value": str(counters.published)},
               {"key": "reinitialisations", "value": str(counters.reinitialisations)},
@@ -296,6 +326,8 @@ def diagnostics_message(seconds: float, counters: Counters, *, name: str, hardwa
         values.append({"key": f"used_{source}", "value": str(counters.used[source])})
     for (source, reason), count in sorted(counters.rejected.items()):
         values.append({"key": f"dropped_{source}: {reason}", "value": str(count)})
+    for (source, reason), count in sorted(counters.ignored.items()):
+        values.append({"key": f"ignored_{source}: {reason}", "value": str(count)})
     values.extend({"key": key, "value": value} for key, value in (extra or {}).items())
     status = {"level": level, "name": name, "message": message, "hardware_id": hardware_id,
               "values": values}

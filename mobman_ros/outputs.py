@@ -61,6 +61,7 @@ class OutputStage:
         self.config = config
         self._last_marker: float | None = None
         self._last_diag: float | None = None
+        self._last_totals: messages.ReportWindow | None = None  # the counts at the last diagnostics
         self._stamps: dict[str, list[float]] = {}  # source -> stamps of about the last second, oldest first
         self.last_regime = "waiting for input"
         self.last_cost = 0.0
@@ -137,9 +138,12 @@ class OutputStage:
         if self._last_diag is not None and now - self._last_diag < c.diagnostics_period - 1e-9:
             return []
         self._last_diag = now
+        totals = messages.ReportWindow.totals(counters)
+        window = totals if self._last_totals is None else totals.since(self._last_totals)
+        self._last_totals = totals
         msg = messages.diagnostics_message(now, counters, name=c.name, hardware_id=c.hardware_id,
                                            regime=self.last_regime, rates=self.rates(),
-                                           update_seconds=self.last_cost, stale=stale, extra=extra)
+                                           update_seconds=self.last_cost, stale=stale, extra=extra, window=window)
         return [("/diagnostics", messages.TYPES["diagnostics"], msg)]
 
 

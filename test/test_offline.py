@@ -212,8 +212,9 @@ def test_second_process_writes_the_same_bag(tmp_path, model, mode):
                 bag_out.write_raw(raw[0], raw[3], raw[1])
                 if raw[0] == "/odom" and raw[1] % 7 == 0:
                     bag_out.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": []}, raw[1])
-            bag_out.write("/joint_states", "sensor_msgs/msg/JointState",
-                          {"header": header(1.0, ""), "name": ["x"], "position": [0.0]}, raw[1] + 1)
+            for k, names in enumerate((["shoulder"], ["x"])):  # a bad joint state, and another publisher's
+                bag_out.write("/joint_states", "sensor_msgs/msg/JointState",
+                              {"header": header(1.0, ""), "name": names, "position": [0.0]}, raw[1] + 1 + k)
     reports = [process_bag(path, spec, tmp_path / f"out{jobs}.mcap", estimator=EstimatorConfig(mode=mode), jobs=jobs)
                for jobs in (1, 2)]
     assert reports[0].lines() == reports[1].lines() and reports[1].balanced()
@@ -222,7 +223,8 @@ def test_second_process_writes_the_same_bag(tmp_path, model, mode):
     for a, b in zip(one, two):
         assert a[3] == b[3] if a[0] != "/diagnostics" else without_cost(a[3]) == without_cost(b[3])
     if model == "quarter_car_two_link":
-        assert reports[1].passed["/tf"] > 0 and reports[1].rejected["/joint_states"]
+        assert reports[1].passed["/tf"] > 0 and reports[1].rejected["/joint_states"] == {"missing joint 'elbow'": 1}
+        assert reports[1].ignored["/joint_states"] == {"none of the model's joints": 1}
     mcap_check(tmp_path / "out2.mcap")
 
 

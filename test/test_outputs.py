@@ -57,3 +57,35 @@ def test_markers_at_most_at_their_rate(quarter_car, rate, expected):
     assert len(marker_stamps) == expected and marker_stamps[0] == estimates[0].stamp
     assert all(len(items) in (3, 4) for items in out_single)
     assert np.all(np.diff(marker_stamps) >= 1.0 / max(rate, 100.0) - 1e-9)
+
+
+def test_diagnostics_say_how_things_stand_now_and_count_the_whole_run(quarter_car):
+    """The level follows the inputs since the last report (a drop before the odometry came is no WARN for ever);
+    the values count every input of the run: received = used + dropped + ignored."""
+    est = TipVarianceEstimator(quarter_car)
+    stage = OutputStage(OutputConfig(diagnostics_period=1.0))
+
+    def report(now):
+        (topic, msgtype, msg), = stage.on_time(now, est.counters)
+        status = msg["status"][0]
+        return status["level"], status["message"], {v["key"]: v["value"] for v in status["values"]}
+
+    est.on_joint_state(0.0, ["shoulder", "elbow"], [0.2, 0.4])  # no odometry yet: dropped
+    level, message, values = report(0.0)
+    assert (level, message) == (1, "1 input(s) dropped since the last report (1 in all); regime waiting for input")
+    for k in range(1, 100):
+        est.on_odometry(0.01 * k, 1.0)
+        est.on_joint_state(0.01 * k, ["shoulder", "elbow"], [0.2, 0.4])
+        est.on_joint_state(0.01 * k + 0.005, ["left_wheel", "right_wheel"], [1.0, 2.0])  # another publisher's
+    stage.note_estimate(est.last_estimate)
+    level, message, values = report(1.0)
+    assert (level, message) == (0, "publishing, regime stationary (1 input(s) dropped before)")
+    assert values["received_joint_states"] == "199" and values["used_joint_states"] == "99"
+    assert values["dropped_joint_states: no odometry yet"] == "1"
+    assert values["ignored_joint_states: none of the model's joints"] == "99"
+    for k in range(100, 150):  # only the other publisher's: nothing this model can answer
+        est.on_joint_state(0.01 * k, ["left_wheel", "right_wheel"], [1.0, 2.0])
+    level, message, values = report(2.0)
+    assert (level, message) == (1, "no estimate: the joint states carry none of the model's joints")
+    assert values["ignored_joint_states: none of the model's joints"] == "149"
+    assert stage.on_time(2.5, est.counters) == []  # not due yet

@@ -8,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 import yaml
 
 from conftest import ROOT, console_scripts
@@ -47,7 +46,6 @@ def test_launch_file_names_what_exists():
 
 
 def test_params_file_matches_the_declared_parameters():
-    pytest.importorskip("rclpy")
     from mobman_ros.nodes.tip_variance import PARAMETERS
 
     params = yaml.safe_load((ROOT / "config" / "tip_variance.params.yaml").read_text())["tip_variance"]["ros__parameters"]
@@ -57,9 +55,10 @@ def test_params_file_matches_the_declared_parameters():
         assert type(value) is type(default) or (isinstance(default, float) and isinstance(value, float)), name
 
 
-@pytest.mark.skipif(shutil.which("colcon", path=os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", ""))
-                    is None, reason="colcon not installed")
 def test_colcon_build_and_run(tmp_path):
+    # colcon comes with the test extras: without it the set-up is broken, which is a failure here, not a skip
+    assert shutil.which("colcon", path=os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", "")), \
+        "colcon not found: install the test extras (pip install -e '.[ros,test,fleet]')"
     src = tmp_path / "ws" / "src" / "mobman_ros"
     files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout.split(b"\0")
     for rel in filter(None, files):

@@ -38,6 +38,9 @@ MAX_JOINT_POSITION = 1.0e4
 #: s: an estimate's stamp (its joint state's, as float seconds) must convert back to builtin_interfaces/Time (int32
 #: sec): at the top of the range float rounding lifts sec to 2^31, which no output message can carry
 MAX_STAMP = 2.0 ** 31 - 1.0
+#: why a joint state is ignored, not dropped: it carries none of the model's joints (another publisher's on a shared
+#: /joint_states: the base's wheels, a gripper), so it is no fault of the input this model reads
+OTHER_JOINTS = "none of the model's joints"
 #: consecutive stamps, each after the one before, that confirm an input's clock jumped back (simulated
 #: time restarted, a bag looped): one stray stamp far ahead must not lock the input out for good
 CLOCK_JUMP_CONFIRM = 5
@@ -131,10 +134,11 @@ class EstimatorConfig:
 
 @dataclass(frozen=True)
 class Rejection:
-    """A dropped input and why."""
+    """An input not used and why: dropped (a fault), or ``ignored`` (not meant for this model: :data:`OTHER_JOINTS`)."""
 
     source: str  # "joint_states", "odometry", "accel"
     reason: str
+    ignored: bool = False
 
 
 @dataclass
@@ -147,11 +151,12 @@ class _Speed:
 
 @dataclass
 class Counters:
-    """Accounting of every input: received, used, and rejected by reason."""
+    """Accounting of every input: received = used + rejected + ignored, the last two by reason."""
 
     received: Counter = field(default_factory=Counter)
     used: Counter = field(default_factory=Counter)
     rejected: Counter = field(default_factory=Counter)  # (source, reason) -> count
+    ignored: Counter = field(default_factory=Counter)  # (source, reason) -> count: inputs for no part of the model
     published: int = 0
     reinitialisations: int = 0
 
@@ -271,6 +276,8 @@ class TipVarianceEstimator:
         unusable."""
         if len(names) != len(positions):
             return f"{len(names)} names but {len(positions)} positions"
+        if not names:
+            return "no joint names"
         given = names
         if given is self._names_tuple:
             pass  # the very tuple mapped last time (a decoder hands the same one on): nothing can have changed
@@ -281,9 +288,11 @@ class TipVarianceEstimator:
                 if name in index:
                     return f"duplicated joint name {name!r}"
                 index[name] = i
-            missing = next((joint for joint in self._joint_names if joint not in index), None)
-            if missing is not None:
-                return f"missing joint {missing!r}"
+            missing = [joint for joint in self._joint_names if joint not in index]
+            if len(missing) == len(self._joint_names):
+                return OTHER_JOINTS
+            if missing:
+                return f"missing joint {missing[0]!r}"
             self._names = names
             self._slots = [index[joint] for joint in self._joint_names]
         self._names_tuple = given if type(given) is tuple else None
@@ -305,13 +314,16 @@ class TipVarianceEstimator:
         """
         t0 = time.perf_counter()
         self.counters.received["joint_states"] += 1
+        theta = self.joint_angles(names, positions)  # first: another publisher's joint states are no fault of ours
+        if isinstance(theta, str):
+            if theta == OTHER_JOINTS:
+                self.counters.ignored[("joint_states", theta)] += 1
+                return Rejection("joint_states", theta, ignored=True)
+            return self._reject("joint_states", theta)
         if not math.isfinite(stamp):
             return self._reject("joint_states", "non-finite stamp")
         if not -MAX_STAMP <= stamp < MAX_STAMP:
             return self._reject("joint_states", "stamp beyond builtin_interfaces/Time")
-        theta = self.joint_angles(names, positions)
-        if isinstance(theta, str):
-            return self._reject("joint_states", theta)
         order = self._joint_order.check(stamp)
         if order == "behind":
             return self._reject("joint_states", "stamp not after the previous one")

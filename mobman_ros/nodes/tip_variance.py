@@ -45,7 +45,7 @@ from ..core.model.robot import needs_robot_description, parse_any_model, parse_s
 from ..core.model.spec import read_model_file
 from ..core.analysis.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
-from ..estimator.online import Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
+from ..estimator.online import OTHER_JOINTS, Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
 from ..estimator.pose import pose_moved
 from ..messages import STAMP_SOURCES, TYPES, fill_ros_message, imu_readings, ns_seconds, stamp_parts, stamp_seconds
 from ..outputs import OutputConfig, OutputStage, default_frame
@@ -145,11 +145,13 @@ DECISION_PARAMETERS = ("tolerance", "sigma_level", "measure", "max_speed", "sett
 #: s without an answer while joint states arrive before the node warns why; and between two such warnings
 SILENCE = 1.0
 SILENCE_WARN_PERIOD = 10.0
+_JOINT_NAMES = "joint_states_topic, or the model's joint names (its URDF chain, or links[].name)"
 #: what changes each rejection: (words in its reason, the parameter or model key to look at)
 REMEDIES = (
     ("max_speed", "the max_speed parameter, or the model file's limits.max_speed"),
     ("max_accel", "the max_accel parameter, or the model file's limits.max_accel"),
-    ("missing joint", "joint_states_topic, or the model's joint names (its URDF chain, or links[].name)"),
+    ("missing joint", _JOINT_NAMES),
+    (OTHER_JOINTS, _JOINT_NAMES),
     ("no odometry yet", "odom_topic: is the odometry published there?"),
     ("odometry stale", "odom_timeout, or the odometry's clock against the joint states' (stamp_source receive "
                        "where a driver leaves its stamps zero)"),
@@ -236,6 +238,7 @@ class TipVarianceNode(Node):
         self._unanswered_since: float | None = None  # the first joint state's arrival since the last estimate
         self._last_silence_warning = -math.inf
         self._last_rejections: dict[str, str] = {}  # input -> the reason its last message was dropped
+        self._last_ignored = ""  # why the last ignored joint state was (OTHER_JOINTS), and its joints
         # Joint states are answered from a zero-period timer armed by their arrival: its event queues behind
         # every message already waiting, so it answers every joint state that arrived meanwhile, in order, up to
         # joint_backlog of them (a passing stall costs latency, not answers); a node further behind skips the
@@ -474,8 +477,11 @@ class TipVarianceNode(Node):
         with self._guarded("joint_states"):
             result = self.estimator.on_joint_state(sample.stamp, sample.names, sample.positions)
             if isinstance(result, Rejection):
-                self.get_logger().debug(f"dropped joint state: {result.reason}")
-                self._last_rejections["joint_states"] = result.reason
+                if result.ignored:  # (another publisher's on a shared topic: the log names them when nothing answers)
+                    self._last_ignored = f"{result.reason} (its joints: {', '.join(map(str, sample.names[:6]))})"
+                else:
+                    self.get_logger().debug(f"dropped joint state: {result.reason}")
+                    self._last_rejections["joint_states"] = result.reason
             else:
                 self._unanswered_since = None
                 result = self._with_excitation(result)
@@ -664,6 +670,8 @@ class TipVarianceNode(Node):
         for source, reason in reasons.items():
             hint = remedy(reason)
             parts.append(f"{source} dropped: {reason}" + (f" (see {hint})" if hint else ""))
+        if self._last_ignored and not parts:
+            parts.append(f"joint_states ignored: {self._last_ignored} (see {remedy(OTHER_JOINTS)})")
         self.get_logger().warn(f"no estimate for {now - since:.1f} s while joint states arrive; "
                                + ("; ".join(parts) or "no input was rejected: is the node keeping up?")
                                + "; /diagnostics counts every drop")

@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 class ProcessReport:
     """Accounting of a processed bag.
 
-    ``read[topic]`` = ``used + sum(rejected) + passed + not_consumed`` for every topic.
+    ``read[topic]`` = ``used + sum(rejected) + passed + not_consumed`` for every topic; ``ignored`` says why some of
+    the not consumed input messages were (joint states of no model joint).
     """
 
     read: Counter = field(default_factory=Counter)
@@ -18,12 +19,18 @@ class ProcessReport:
     rejected: dict[str, Counter] = field(default_factory=dict)
     passed: Counter = field(default_factory=Counter)
     not_consumed: Counter = field(default_factory=Counter)
+    ignored: dict[str, Counter] = field(default_factory=dict)
     written: Counter = field(default_factory=Counter)
     errors: list[str] = field(default_factory=list)
     bag_seconds: float = 0.0
 
     def reject(self, topic: str, reason: str) -> None:
         self.rejected.setdefault(topic, Counter())[reason] += 1
+
+    def ignore(self, topic: str, reason: str) -> None:
+        """An input message that was for no part of the model: not consumed, and why."""
+        self.not_consumed[topic] += 1
+        self.ignored.setdefault(topic, Counter())[reason] += 1
 
     def balanced(self) -> bool:
         """True when every read message is accounted for."""
@@ -39,6 +46,8 @@ class ProcessReport:
                        f"{self.passed[topic]:7d} {self.not_consumed[topic]:8d}")
             for reason, count in sorted(self.rejected.get(topic, Counter()).items()):
                 out.append(f"    rejected {count}: {reason}")
+            for reason, count in sorted(self.ignored.get(topic, Counter()).items()):
+                out.append(f"    ignored {count}: {reason}")
         out.append("written:")
         for topic in sorted(self.written):
             out.append(f"  {topic:<32} {self.written[topic]:7d}")

@@ -211,7 +211,7 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, sink: Outputs,
             report.reject(topic, f"undecodable as {INPUT_TYPES[item.kind]}: {item.reason}")
             continue
         if type(result) is Rejection:
-            report.reject(topic, result.reason)
+            (report.ignore if result.ignored else report.reject)(topic, result.reason)
         else:
             used[topic] += 1
 

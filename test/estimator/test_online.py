@@ -45,6 +45,25 @@ def test_extra_joints_are_ignored(quarter_car):
     np.testing.assert_allclose(out.theta, [0.1, 0.2])
 
 
+def test_another_publishers_joint_states_are_ignored_not_dropped(quarter_car):
+    """A shared /joint_states (the base's wheels, a gripper): a message with none of the model's joints is
+    ignored and counted so, whatever its stamp; the arm's, between them, are answered as if alone."""
+    est = fed(quarter_car)
+    for k in range(1, 6):
+        t = 0.01 * k
+        est.on_odometry(t, 2.0)
+        other = est.on_joint_state(t + 0.5, ["left_wheel", "right_wheel"], [float("nan"), 1e9])  # ahead, absurd
+        assert isinstance(other, Rejection) and other.ignored and other.reason == "none of the model's joints"
+        assert not isinstance(est.on_joint_state(t, NAMES, [0.1, 0.2]), Rejection)
+    assert est.counters.ignored == {("joint_states", "none of the model's joints"): 5}
+    assert not est.counters.rejected and est.counters.used["joint_states"] == 6
+    # a message of some model joints but not all, or of no names, is a fault
+    for names, positions, reason in ((["shoulder", "left_wheel"], [0.1, 0.2], "missing joint 'elbow'"),
+                                     ([], [], "no joint names")):
+        out = est.on_joint_state(1.0, names, positions)
+        assert not out.ignored and out.reason == reason
+
+
 def test_name_lists_remapped_when_they_change(quarter_car):
     # the same tuple object skips the mapping; a new order, a list, or a bad tuple after a good one is mapped afresh
     est = fed(quarter_car)

@@ -66,9 +66,10 @@ def feed(est, seq):
             if not isinstance(out, Rejection):
                 assert_valid(out)
     c = est.counters
-    for source in ("odometry", "accel", "joint_states"):  # every input is either used or rejected, once
+    for source in ("odometry", "accel", "joint_states"):  # every input is used, rejected or ignored, once
         rejected = sum(n for (s, _), n in c.rejected.items() if s == source)
-        assert c.received[source] == c.used[source] + rejected
+        ignored = sum(n for (s, _), n in c.ignored.items() if s == source)
+        assert c.received[source] == c.used[source] + rejected + ignored
 
 
 @pytest.fixture(scope="module")

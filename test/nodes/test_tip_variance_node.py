@@ -172,6 +172,45 @@ def test_silent_drops_are_said_in_the_log(ros):
     assert "joint_states dropped: odometry stale" in warning or "joint_states dropped: no odometry yet" in warning
 
 
+def test_a_shared_joint_states_topic_is_no_fault(ros):
+    """Two publishers on /joint_states (the arm's driver and the base's wheels, as on many robots): the arm's
+    are all answered, the wheels' ignored and counted so, and the diagnostics say OK. When only the wheels'
+    come, the diagnostics WARN and the log names their joints and the parameter to look at."""
+    proc, peer = ros(model_file=QC, diagnostics_period=0.2)
+    peer.wait_for_node()
+    wheels = ["front_left_wheel", "front_right_wheel"]
+    for k in range(20):
+        t = 900.0 + 0.02 * k
+        answered(peer, t, 2.0)
+        peer.send_joints(t + 0.01, wheels, [0.1 * k, 0.2 * k])
+        peer.spin(0.01)
+    assert len(peer.poses) == 20
+
+    def status():
+        last = peer.diagnostics[-1].status[0] if peer.diagnostics else None
+        return last, ({v.key: v.value for v in last.values} if last is not None else {})
+
+    def settled(level, count):
+        last, values = status()
+        return (last is not None and last.level == level
+                and values.get("ignored_joint_states: none of the model's joints") == count)
+
+    assert peer.wait_for(lambda: settled(b"\x00", "20"), 5), status()
+    last, values = status()
+    assert last.message.startswith("publishing") and not any(k.startswith("dropped_") for k in values), values
+    for k in range(30):  # the arm's driver stops; the wheels' and the odometry go on
+        peer.send_odom(901.0 + 0.05 * k, 2.0)
+        peer.send_joints(901.0 + 0.05 * k, wheels, [0.0, 0.0])
+        peer.spin(0.05)
+    assert peer.wait_for(lambda: settled(b"\x01", "50"), 5), status()
+    assert status()[0].message == "no estimate: the joint states carry none of the model's joints"
+    proc.terminate()
+    _, err = proc.communicate(timeout=20)
+    warning = next((line for line in err.splitlines() if "no estimate for" in line), "")
+    assert ("joint_states ignored: none of the model's joints (its joints: front_left_wheel, front_right_wheel) "
+            "(see joint_states_topic") in warning, err[-2000:]
+
+
 def test_a_driver_that_leaves_its_stamps_zero_is_timed_on_arrival(ros):
     """stamp_source receive: joint states and odometry stamped zero are answered, each estimate stamped with its
     joint state's arrival on the node's clock (after the send, before the answer came back)."""
@@ -577,7 +616,7 @@ def test_a_flood_of_absurd_messages_is_survived(ros):
     """Thousands of random, huge, tiny, NaN and infinite values, names, lengths and stamps, as fast as they go.
 
     The node stays up, every pose it publishes has a finite, positive semi-definite 6x6 covariance, every
-    input it received is accounted for as used or dropped, and good input afterwards is answered again. (The
+    input it received is accounted for as used, dropped or ignored, and good input afterwards is answered again. (The
     subscriptions keep 1000 messages here, so that most of the flood reaches the node's accounting; by default,
     input_depth 5, an overloaded node sheds what it cannot answer before it arrives.)
     """
@@ -631,7 +670,8 @@ def test_a_flood_of_absurd_messages_is_survived(ros):
         values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values}
         out = {}
         for source in ("joint_states", "odometry"):
-            dropped = sum(int(v) for key, v in values.items() if key.startswith(f"dropped_{source}: "))
+            dropped = sum(int(v) for key, v in values.items()
+                          if key.startswith((f"dropped_{source}: ", f"ignored_{source}: ")))
             out[source] = (int(values.get(f"received_{source}", 0)), int(values.get(f"used_{source}", 0)), dropped)
         return out
 
