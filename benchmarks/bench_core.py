@@ -28,6 +28,8 @@ from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagato
 from mobman_ros.core.model.robot import as_chain, load_any_model
 from mobman_ros.core.model.spec import parse_model
 
+from machine import HelpFormatter  # (the scripts' folder is on the path)
+
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
@@ -59,7 +61,7 @@ def chain(n):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and a smaller sweep")
     args = parser.parse_args()
     one_blas_thread()  # as the commands and nodes run (mobman_ros.blas)

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from machine import HelpFormatter  # (the scripts' folder is on the path)
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -218,11 +220,12 @@ POSES = {2: [0.3, 0.5], 6: [0.0, -1.2, 1.6, -1.9, -1.57, 0.0]}
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--rate", default="500,1000,2000,4000",
                         help="JointState rate(s), Hz, comma-separated (default: %(default)s)")
-    parser.add_argument("--seconds", type=float, default=10.0)
-    parser.add_argument("--mode", default="transient")
+    parser.add_argument("--seconds", type=float, default=10.0, help="s of joint states at each rate")
+    parser.add_argument("--mode", default="transient", choices=("transient", "stationary"),
+                        help="the node's mode")
     parser.add_argument("--speed", type=float, default=2.0,
                         help="mean forward speed, m/s (default 2; it varies by +-25 %%: keep it under the model's "
                              "limits.max_speed / 1.25, or the node drops the odometry)")

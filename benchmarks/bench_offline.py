@@ -41,7 +41,7 @@ from mobman_ros.core.model.robot import load_any_model
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
 
-from machine import python_loop_seconds  # (the scripts' folder is on the path)
+from machine import HelpFormatter, python_loop_seconds  # (the scripts' folder is on the path)
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 MODEL = CONFIG / "quarter_car_two_link.yaml"
@@ -50,10 +50,10 @@ SPEED_TOLERANCE = 0.0  # the --speed-tolerance of this run
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--model", default=str(MODEL), help="model file (default the planar quarter car)")
-    parser.add_argument("--minutes", type=float, default=10.0)
-    parser.add_argument("--rate", type=float, default=100.0)
+    parser.add_argument("--minutes", type=float, default=10.0, help="length of the simulated drive, min")
+    parser.add_argument("--rate", type=float, default=100.0, help="joint-state (and odometry) rate, Hz")
     parser.add_argument("--jobs", type=int, nargs="+", default=[2, 1],
                         help="mobman-process --jobs to time (2: outputs in a second process; 1: one process)")
     parser.add_argument("--repeat", type=int, default=1, help="runs of each configuration")

@@ -48,6 +48,11 @@ BENCHMARKS = {
                      "floor", ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--minutes", "2", "--no-io",
                                "--repeat", "5"],
                      ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--minutes", "1", "--no-io"]),
+    "offline_arm7_500hz": ("the same at 500 Hz, a torque-controlled arm's rate (the per-message cost, not the "
+                           "start-up, decides)", ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--minutes",
+                                                  "2", "--rate", "500", "--no-io", "--jobs", "2", "--repeat", "3"],
+                           ["--model", str(ROOT / "config" / "arm7_full_car.yaml"), "--minutes", "1", "--rate", "500",
+                            "--no-io", "--jobs", "2"]),
     "excitation": ("one excitation estimate from a base IMU", [], []),
     "fleet": ("mobman-fleet's bags per minute, sequentially and on a local Ray", ["--bags", "16", "--seconds", "120"],
               ["--bags", "4", "--seconds", "30"]),
