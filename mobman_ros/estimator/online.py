@@ -273,11 +273,8 @@ class TipVarianceEstimator:
 
     def joint_angles(self, names, positions) -> list[float] | str:
         """The model joints' positions (rad) from a JointState's names and positions, or the reason they are
-        unusable."""
-        if len(names) != len(positions):
-            return f"{len(names)} names but {len(positions)} positions"
-        if not names:
-            return "no joint names"
+        unusable (:data:`OTHER_JOINTS`: none of the model's joints is named, whatever the arrays hold; a wheel
+        driver's may carry velocities only)."""
         given = names
         if given is self._names_tuple:
             pass  # the very tuple mapped last time (a decoder hands the same one on): nothing can have changed
@@ -296,6 +293,8 @@ class TipVarianceEstimator:
             self._names = names
             self._slots = [index[joint] for joint in self._joint_names]
         self._names_tuple = given if type(given) is tuple else None
+        if len(positions) != len(self._names):
+            return f"{len(self._names)} names but {len(positions)} positions"
         theta = []
         for joint, slot in zip(self._joint_names, self._slots):
             value = float(positions[slot])

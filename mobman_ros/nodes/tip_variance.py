@@ -478,7 +478,8 @@ class TipVarianceNode(Node):
             result = self.estimator.on_joint_state(sample.stamp, sample.names, sample.positions)
             if isinstance(result, Rejection):
                 if result.ignored:  # (another publisher's on a shared topic: the log names them when nothing answers)
-                    self._last_ignored = f"{result.reason} (its joints: {', '.join(map(str, sample.names[:6]))})"
+                    joints = ", ".join(map(str, sample.names[:6])) or "none"
+                    self._last_ignored = f"{result.reason} (its joints: {joints})"
                 else:
                     self.get_logger().debug(f"dropped joint state: {result.reason}")
                     self._last_rejections["joint_states"] = result.reason

@@ -57,9 +57,12 @@ def test_another_publishers_joint_states_are_ignored_not_dropped(quarter_car):
         assert not isinstance(est.on_joint_state(t, NAMES, [0.1, 0.2]), Rejection)
     assert est.counters.ignored == {("joint_states", "none of the model's joints"): 5}
     assert not est.counters.rejected and est.counters.used["joint_states"] == 6
-    # a message of some model joints but not all, or of no names, is a fault
+    # a wheel driver's of velocities only, or one of no names, is ignored too
+    for names in (["left_wheel", "right_wheel"], []):
+        assert est.on_joint_state(0.06, names, []).ignored
+    # a message of some model joints but not all, or of the model's without positions, is a fault
     for names, positions, reason in ((["shoulder", "left_wheel"], [0.1, 0.2], "missing joint 'elbow'"),
-                                     ([], [], "no joint names")):
+                                     (NAMES, [], "2 names but 0 positions")):
         out = est.on_joint_state(1.0, names, positions)
         assert not out.ignored and out.reason == reason
 
