@@ -218,6 +218,15 @@ class TipVarianceEstimator:
         self.counters.rejected[(source, reason)] += 1
         return Rejection(source, reason)
 
+    def on_ignored(self, source: str, reason: str) -> Rejection:
+        """Count an input of ``source`` that was never given to the estimator and is for no part of the model."""
+        self.counters.received[source] += 1
+        return self._ignore(source, reason)
+
+    def _ignore(self, source: str, reason: str) -> Rejection:
+        self.counters.ignored[(source, reason)] += 1
+        return Rejection(source, reason, ignored=True)
+
     def on_skipped(self, source: str, reason: str, *, counted: bool = False) -> Rejection:
         """Count an input of ``source`` that was not used, and why: one never given to the estimator, or
         (``counted``) one it had already counted as received when something failed."""
@@ -315,10 +324,7 @@ class TipVarianceEstimator:
         self.counters.received["joint_states"] += 1
         theta = self.joint_angles(names, positions)  # first: another publisher's joint states are no fault of ours
         if isinstance(theta, str):
-            if theta == OTHER_JOINTS:
-                self.counters.ignored[("joint_states", theta)] += 1
-                return Rejection("joint_states", theta, ignored=True)
-            return self._reject("joint_states", theta)
+            return (self._ignore if theta == OTHER_JOINTS else self._reject)("joint_states", theta)
         if not math.isfinite(stamp):
             return self._reject("joint_states", "non-finite stamp")
         if not -MAX_STAMP <= stamp < MAX_STAMP:

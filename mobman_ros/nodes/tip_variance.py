@@ -456,9 +456,13 @@ class TipVarianceNode(Node):
         self._waiting_joints += 1
         if self._waiting_joints > self.joint_backlog:  # too far behind: the oldest waiting joint state goes
             oldest = next(i for i, (use, _) in enumerate(self._waiting) if use == self._use_joint_state)
+            skipped = self._waiting[oldest][1]
             del self._waiting[oldest]
             self._waiting_joints -= 1
-            self.estimator.on_skipped("joint_states", SUPERSEDED)
+            if self.estimator.joint_angles(skipped.names, skipped.positions) == OTHER_JOINTS:
+                self.estimator.on_ignored("joint_states", OTHER_JOINTS)  # another publisher's: never ours to answer
+            else:
+                self.estimator.on_skipped("joint_states", SUPERSEDED)
 
     def _hold_or_use(self, use, msg) -> None:
         """Use a non-joint input now, or after the waiting joint states that arrived before it."""
