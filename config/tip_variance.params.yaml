@@ -1,11 +1,12 @@
 # Parameters of the tip_variance node (ros2 run mobman_ros tip_variance --ros-args --params-file THIS).
-tip_variance:
+/**/tip_variance:  # the node in any namespace (launch namespace:=robot1, or -r __ns:=/robot1)
   ros__parameters:
     model_file: quarter_car_two_link.yaml   # a path, or the name of a bundled config
-    robot_description_topic: /robot_description   # the URDF, for a chain model without urdf:
-    joint_states_topic: /joint_states
-    odom_topic: /odom
-    accel_topic: ""                # e.g. /accel/filtered; empty: differentiate the odometry speed
+    # the inputs' names are relative: in a namespace (__ns:=/robot1) they are /robot1/joint_states and so on
+    robot_description_topic: robot_description   # the URDF, for a chain model without urdf
+    joint_states_topic: joint_states
+    odom_topic: odom
+    accel_topic: ""                # e.g. accel/filtered; empty: differentiate the odometry speed
     frame_id: ""                   # empty: base_footprint (wheeled) / base_link (non-wheeled)
     mode: transient                # or stationary
     publish_rate: 0.0              # 0: one output per JointState
@@ -32,7 +33,7 @@ tip_variance:
     settled_hysteresis: 0.1        # ~/settled turns true below (1 - this) x tolerance, false above it
     settled_dwell: 0.5             # s below that before ~/settled turns true
     estimate_excitation: false     # estimate the road variance (wheeled) or the base's intensities from imu_topic
-    imu_topic: /base_imu           # sensor_msgs/msg/Imu where the model file's imu puts it, gravity included
+    imu_topic: base_imu            # sensor_msgs/msg/Imu where the model file's imu puts it, gravity included
     imu_frame_id: ""               # a message in another frame is rejected; empty: any
     excitation_window: 60.0        # s of IMU an estimate uses
     excitation_segment: 10.0       # s, its Welch segment

@@ -1,7 +1,7 @@
 """Start the tip_variance node with a model and a params file, and RViz with the node's view if asked.
 
 ros2 launch mobman_ros tip_variance.launch.py model_file:=/path/to/robot.yaml \
-    params_file:=/path/to/tip_variance.params.yaml rviz:=true
+    params_file:=/path/to/tip_variance.params.yaml rviz:=true namespace:=robot1
 """
 
 from launch import LaunchDescription
@@ -20,12 +20,15 @@ def generate_launch_description():
                               description="parameters of the tip_variance node (YAML)"),
         DeclareLaunchArgument("model_file", default_value="quarter_car_two_link.yaml",
                               description="model file: a path, or the name of a bundled config"),
+        DeclareLaunchArgument("namespace", default_value="",
+                              description="the node's namespace (a robot's among several): its inputs are read and "
+                                          "its outputs published under it"),
         DeclareLaunchArgument("rviz", default_value="false",
                               description="also start RViz (rviz2, where installed) with config/tip_variance.rviz"),
         DeclareLaunchArgument("rviz_fixed_frame", default_value="base_footprint",
                               description="RViz's fixed frame: the node's frame_id (base_link for a shaken base)"),
         Node(package="mobman_ros", executable="tip_variance", name="tip_variance", output="screen",
-             parameters=[LaunchConfiguration("params_file"), {"model_file": LaunchConfiguration("model_file")}]),
+             namespace=LaunchConfiguration("namespace"), parameters=[LaunchConfiguration("params_file"), {"model_file": LaunchConfiguration("model_file")}]),
         Node(package="rviz2", executable="rviz2", name="rviz2", output="screen",
              arguments=["-d", PathJoinSubstitution([share, "config", "tip_variance.rviz"]),
                         "-f", LaunchConfiguration("rviz_fixed_frame")],

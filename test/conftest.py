@@ -140,10 +140,11 @@ def ros(tmp_path):
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     started = []
 
-    def launch(**params):
+    def launch(namespace: str = "", params_file=None, **params):
         domain = next(DOMAINS)
-        proc = start_node(tmp_path, domain, **params)
-        peer = Peer(domain)
+        proc = start_node(tmp_path, domain, ("-r", f"__ns:={namespace}") if namespace else (), params_file,
+                          **params)
+        peer = Peer(domain, namespace)
         started.append((proc, peer))
         return proc, peer
 

@@ -35,6 +35,9 @@ def test_launch_file_names_what_exists():
     declared = {ast.literal_eval(c.args[0]): {k.arg: k.value for k in c.keywords}
                 for c in _calls(tree, "DeclareLaunchArgument")}
     assert ast.literal_eval(declared["rviz"]["default_value"]) == "false"
+    # namespace:=robot1 puts the node (its relative inputs and private outputs) under /robot1; default the root
+    assert ast.literal_eval(declared["namespace"]["default_value"]) == ""
+    assert ast.unparse(kwargs["namespace"]) == "LaunchConfiguration('namespace')"
     from mobman_ros.outputs import default_frame
 
     assert ast.literal_eval(declared["rviz_fixed_frame"]["default_value"]) == default_frame(True)
@@ -48,7 +51,8 @@ def test_launch_file_names_what_exists():
 def test_params_file_matches_the_declared_parameters():
     from mobman_ros.nodes.tip_variance import PARAMETERS
 
-    params = yaml.safe_load((ROOT / "config" / "tip_variance.params.yaml").read_text())["tip_variance"]["ros__parameters"]
+    shipped = yaml.safe_load((ROOT / "config" / "tip_variance.params.yaml").read_text())
+    params = shipped["/**/tip_variance"]["ros__parameters"]  # (the node in any namespace)
     assert set(params) == set(PARAMETERS)
     for name, value in params.items():
         default = PARAMETERS[name][0]

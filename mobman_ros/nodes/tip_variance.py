@@ -72,11 +72,11 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
 PARAMETERS = {
     "model_file": ("", "model file (YAML, SI units): a path, or the name of a bundled config; a URDF chain model "
                        "without urdf takes the robot's URDF from robot_description_topic", None),
-    "robot_description_topic": ("/robot_description", "std_msgs/msg/String URDF (transient local, as "
+    "robot_description_topic": ("robot_description", "std_msgs/msg/String URDF (transient local, as "
                                                       "robot_state_publisher publishes it), for a chain model "
                                                       "without urdf", None),
-    "joint_states_topic": ("/joint_states", "sensor_msgs/msg/JointState input", None),
-    "odom_topic": ("/odom", "nav_msgs/msg/Odometry input (wheeled models); speed = twist.twist.linear.x", None),
+    "joint_states_topic": ("joint_states", "sensor_msgs/msg/JointState input", None),
+    "odom_topic": ("odom", "nav_msgs/msg/Odometry input (wheeled models); speed = twist.twist.linear.x", None),
     "accel_topic": ("", "optional geometry_msgs/msg/AccelWithCovarianceStamped input (e.g. /accel/filtered); "
                         "empty: acceleration by filtered differentiation of the odometry speed", None),
     "frame_id": ("", "output frame; empty: base_footprint (wheeled) or base_link (non-wheeled)", None),
@@ -114,7 +114,7 @@ PARAMETERS = {
     "estimate_excitation": (False, "estimate the excitation online from imu_topic: a wheeled model's road variance "
                                    "(the published covariances scaled by it: they are linear in it), a shaken "
                                    "base's acceleration intensities (the model run with them)", None),
-    "imu_topic": ("/base_imu", "sensor_msgs/msg/Imu on the vehicle body or the base, where the model file's imu puts "
+    "imu_topic": ("base_imu", "sensor_msgs/msg/Imu on the vehicle body or the base, where the model file's imu puts "
                                "it (default: the CG or the chain root, their axes), gravity included (with "
                                "estimate_excitation)", None),
     "imu_frame_id": ("", "the IMU's frame: a message in another is rejected; empty: any", None),

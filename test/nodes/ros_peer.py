@@ -27,9 +27,10 @@ DOMAINS = _domains()
 
 
 class Peer:
-    """The test's side: publishers of the inputs, subscribers of the outputs."""
+    """The test's side: publishers of the inputs, subscribers of the outputs (under ``namespace``, as the node's;
+    /diagnostics is global)."""
 
-    def __init__(self, domain: int) -> None:
+    def __init__(self, domain: int, namespace: str = "") -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.qos import qos_profile_sensor_data
@@ -41,24 +42,25 @@ class Peer:
         from visualization_msgs.msg import MarkerArray
 
         self.rclpy = rclpy
+        self.namespace = namespace
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node("test_peer", context=self.context)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.js = self.node.create_publisher(JointState, "/joint_states", qos_profile_sensor_data)
-        self.odom = self.node.create_publisher(Odometry, "/odom", qos_profile_sensor_data)
-        self.imu = self.node.create_publisher(Imu, "/base_imu", qos_profile_sensor_data)
+        self.js = self.node.create_publisher(JointState, f"{namespace}/joint_states", qos_profile_sensor_data)
+        self.odom = self.node.create_publisher(Odometry, f"{namespace}/odom", qos_profile_sensor_data)
+        self.imu = self.node.create_publisher(Imu, f"{namespace}/base_imu", qos_profile_sensor_data)
         self.imu_frame = "base_link"
         self.JointState, self.Odometry, self.Imu = JointState, Odometry, Imu
         self.poses, self.diagnostics, self.principal, self.markers, self.bands = [], [], [], [], []
-        self.node.create_subscription(Vector3Stamped, "/tip_variance/principal_ci95", self.bands.append, 100)
+        self.node.create_subscription(Vector3Stamped, f"{namespace}/tip_variance/principal_ci95", self.bands.append, 100)
         # deep enough for every answer to a burst of joint states sent without spinning (the burst tests send 200)
-        self.node.create_subscription(PoseWithCovarianceStamped, "/tip_variance/pose", self.poses.append, 1000)
-        self.node.create_subscription(Vector3Stamped, "/tip_variance/principal", self.principal.append, 100)
+        self.node.create_subscription(PoseWithCovarianceStamped, f"{namespace}/tip_variance/pose", self.poses.append, 1000)
+        self.node.create_subscription(Vector3Stamped, f"{namespace}/tip_variance/principal", self.principal.append, 100)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 100)
         from rclpy.qos import DurabilityPolicy, QoSProfile
-        self.node.create_subscription(MarkerArray, "/tip_variance/markers", self.markers.append,
+        self.node.create_subscription(MarkerArray, f"{namespace}/tip_variance/markers", self.markers.append,
                                       QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
     def spin(self, seconds: float) -> None:
@@ -76,8 +78,9 @@ class Peer:
         return predicate()
 
     def wait_for_node(self, timeout: float = 15.0) -> None:
-        assert self.wait_for(lambda: self.node.count_subscribers("/joint_states") > 0
-                             and self.node.count_publishers("/tip_variance/pose") > 0, timeout), \
+        ns = self.namespace
+        assert self.wait_for(lambda: self.node.count_subscribers(f"{ns}/joint_states") > 0
+                             and self.node.count_publishers(f"{ns}/tip_variance/pose") > 0, timeout), \
             "the tip_variance node did not appear on DDS"
         self.spin(0.5)  # let the matching settle both ways
 
@@ -119,13 +122,17 @@ class Peer:
         self.rclpy.shutdown(context=self.context)
 
 
-def start_node(tmp_path, domain: int, **params):
-    config = {"tip_variance": {"ros__parameters": params}}
-    path = tmp_path / f"params_{domain}.yaml"
-    path.write_text(yaml.safe_dump(config))
+def start_node(tmp_path, domain: int, ros_args: tuple[str, ...] = (), params_file=None, **params):
+    """The node in a process of its own, with ``params`` (or a ``params_file``) and more ``ros_args`` (a
+    remapping, say)."""
+    path = params_file
+    if path is None:
+        config = {"/**": {"ros__parameters": params}}  # (any name and namespace: a remapping may move the node)
+        path = tmp_path / f"params_{domain}.yaml"
+        path.write_text(yaml.safe_dump(config))
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     return subprocess.Popen([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args",
-                             "--params-file", str(path)], env=env, stdout=subprocess.PIPE,
+                             "--params-file", str(path), *ros_args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
 

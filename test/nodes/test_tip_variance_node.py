@@ -175,40 +175,75 @@ def test_silent_drops_are_said_in_the_log(ros):
 def test_a_shared_joint_states_topic_is_no_fault(ros):
     """Two publishers on /joint_states (the arm's driver and the base's wheels, as on many robots): the arm's
     are all answered, the wheels' ignored and counted so, and the diagnostics say OK. When only the wheels'
-    come, the diagnostics WARN and the log names their joints and the parameter to look at."""
+    come, the diagnostics WARN and the log names their joints and the parameter to look at. (The inputs keep
+    coming until the diagnostics tell: a pause longer than joint_timeout would be reported stale instead.)"""
     proc, peer = ros(model_file=QC, diagnostics_period=0.2)
     peer.wait_for_node()
     wheels = ["front_left_wheel", "front_right_wheel"]
-    for k in range(20):
-        t = 900.0 + 0.02 * k
-        answered(peer, t, 2.0)
-        peer.send_joints(t + 0.01, wheels, [0.1 * k, 0.2 * k])
-        peer.spin(0.01)
-    assert len(peer.poses) == 20
+    sent = {"arm": 0, "wheels": 0}
 
     def status():
         last = peer.diagnostics[-1].status[0] if peer.diagnostics else None
         return last, ({v.key: v.value for v in last.values} if last is not None else {})
 
-    def settled(level, count):
-        last, values = status()
-        return (last is not None and last.level == level
-                and values.get("ignored_joint_states: none of the model's joints") == count)
+    def until(level, arm, timeout=10.0):
+        """Steps of both publishers (or of the wheels alone) until a report at ``level`` counts them all."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            t = 900.0 + 0.02 * (sent["arm"] + sent["wheels"])
+            if arm:
+                answered(peer, t, 2.0)
+                sent["arm"] += 1
+            else:
+                peer.send_odom(t, 2.0)
+            peer.send_joints(t + 0.01, wheels, [0.0, 0.0])
+            sent["wheels"] += 1
+            peer.spin(0.02)
+            last, values = status()
+            if (sent["wheels"] >= 20 and last is not None and last.level == level
+                    and int(values.get("ignored_joint_states: none of the model's joints", 0)) >= 20):
+                return True
+        return False
 
-    assert peer.wait_for(lambda: settled(b"\x00", "20"), 5), status()
+    assert until(b"\x00", arm=True), status()
     last, values = status()
     assert last.message.startswith("publishing") and not any(k.startswith("dropped_") for k in values), values
-    for k in range(30):  # the arm's driver stops; the wheels' and the odometry go on
-        peer.send_odom(901.0 + 0.05 * k, 2.0)
-        peer.send_joints(901.0 + 0.05 * k, wheels, [0.0, 0.0])
-        peer.spin(0.05)
-    assert peer.wait_for(lambda: settled(b"\x01", "50"), 5), status()
+    assert len(peer.poses) == sent["arm"], "every arm's joint state answered"
+    assert until(b"\x01", arm=False), status()  # the arm's driver stops; the wheels' and the odometry go on
     assert status()[0].message == "no estimate: the joint states carry none of the model's joints"
+    for k in range(30):  # past the second without an answer that the log's WARN waits for
+        t = 950.0 + 0.05 * k
+        peer.send_odom(t, 2.0)
+        peer.send_joints(t, wheels, [0.0, 0.0])
+        peer.spin(0.05)
     proc.terminate()
     _, err = proc.communicate(timeout=20)
     warning = next((line for line in err.splitlines() if "no estimate for" in line), "")
     assert ("joint_states ignored: none of the model's joints (its joints: front_left_wheel, front_right_wheel) "
             "(see joint_states_topic") in warning, err[-2000:]
+
+
+def test_a_namespaced_node_reads_and_publishes_under_its_namespace(ros):
+    """One robot among several (__ns:=/robot1): the default inputs are relative names, so the node reads
+    /robot1/joint_states and /robot1/odom and publishes /robot1/tip_variance/...; /diagnostics stays global."""
+    proc, peer = ros(namespace="/robot1", model_file=QC, diagnostics_period=0.2)
+    peer.wait_for_node()
+    for k in range(5):
+        answered(peer, 950.0 + 0.02 * k, 2.0)
+    assert len(peer.poses) == 5
+    assert peer.wait_for(lambda: peer.diagnostics and {v.key: v.value for v in peer.diagnostics[-1].status[0].values}
+                         .get("used_joint_states") == "5", 5)
+    topics = dict(peer.node.get_topic_names_and_types())
+    assert "/joint_states" not in topics and "/tip_variance/pose" not in topics, sorted(topics)
+
+
+def test_the_shipped_params_file_serves_a_namespaced_node(ros):
+    """config/tip_variance.params.yaml applies to the node in any namespace (its key is /**/tip_variance; a plain
+    tip_variance key would leave a namespaced node without its model_file): started with it alone, it answers."""
+    proc, peer = ros(namespace="/robot1", params_file=CONFIG / "tip_variance.params.yaml")
+    peer.wait_for_node()
+    answered(peer, 960.0, 2.0)
+    assert len(peer.poses) == 1 and proc.poll() is None
 
 
 def test_a_driver_that_leaves_its_stamps_zero_is_timed_on_arrival(ros):
