@@ -25,6 +25,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--clock", action="store_true",
                         help="also publish /clock (rosgraph_msgs/msg/Clock) with the bag time, at 100 Hz")
     parser.add_argument("--topics", nargs="*", default=None, help="only these topics (default all)")
+    parser.add_argument("-m", "--remap", nargs="+", action="extend", default=[], metavar="OLD:=NEW",
+                        help="publish topic OLD of the bag on NEW, as ros2 bag play --remap (e.g. "
+                             "/joint_states:=/robot1/joint_states, for a node in a namespace)")
     parser.add_argument("--delay", type=float, default=1.0,
                         help="seconds to wait after creating the publishers, for discovery (default 1)")
     parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SECONDS",
@@ -40,6 +43,7 @@ def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if not args.rate > 0:
         raise CliError("--rate must be positive")
+    remap = remappings(args.remap)
     import rclpy
 
     from .rosio import message_class, qos_from_offered
@@ -75,7 +79,7 @@ def _main(argv: Sequence[str] | None) -> int:
                     publishers[raw.topic] = None
                     continue
                 qos = qos_from_offered(raw.channel.metadata.get("offered_qos_profiles", ""))
-                publishers[raw.topic] = node.create_publisher(cls, raw.topic, qos)
+                publishers[raw.topic] = node.create_publisher(cls, remap.get(raw.topic, raw.topic), qos)
                 if len(publishers) == len(topics):
                     break
         _wait_for_subscribers([pub for pub in publishers.values() if pub is not None], args.wait_for_subscribers,
@@ -119,6 +123,17 @@ def _main(argv: Sequence[str] | None) -> int:
     if not args.quiet:
         print(f"published {published} messages", file=sys.stderr)
     return 0
+
+
+def remappings(items: Sequence[str]) -> dict[str, str]:
+    """``OLD:=NEW`` items as {OLD: NEW}; raises CliError naming ``--remap`` and the item that is not one."""
+    out = {}
+    for item in items:
+        old, sep, new = item.partition(":=")
+        if not (sep and old.strip() and new.strip()):
+            raise CliError(f"--remap: {item!r} is not OLD:=NEW (e.g. /joint_states:=/robot1/joint_states)")
+        out[old.strip()] = new.strip()
+    return out
 
 
 def _wait_for_subscribers(publishers: list, seconds: float, count: int) -> None:

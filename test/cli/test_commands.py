@@ -343,3 +343,10 @@ def test_sweep_with_the_speed_limit(tmp_path):
     proc = run("mobman_ros.cli.sweep", str(CONFIG / "half_car_two_link.yaml"), "--grid", "shoulder=0:1:2",
                "--speed-limit", "0.01", "--sigma-level", "0", "-o", str(out), check=False)
     assert proc.returncode == 2 and "--sigma-level: must be positive" in proc.stderr
+
+
+@pytest.mark.parametrize("item", ["/joint_states", "/joint_states:=", ":=/robot1/joint_states"])
+def test_replay_refuses_a_remap_that_is_not_old_to_new(item):
+    proc = run("mobman_ros.cli.replay", str(CONFIG.parent / "bags" / "quarter_car_drive.mcap"), "--remap", item,
+               check=False)
+    assert proc.returncode == 2 and f"--remap: {item!r} is not OLD:=NEW" in proc.stderr, proc.stderr

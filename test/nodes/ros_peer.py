@@ -42,7 +42,7 @@ class Peer:
         from visualization_msgs.msg import MarkerArray
 
         self.rclpy = rclpy
-        self.namespace = namespace
+        self.domain, self.namespace = domain, namespace
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node("test_peer", context=self.context)

@@ -237,6 +237,23 @@ def test_a_namespaced_node_reads_and_publishes_under_its_namespace(ros):
     assert "/joint_states" not in topics and "/tip_variance/pose" not in topics, sorted(topics)
 
 
+def test_a_bag_replayed_into_a_namespace_reaches_the_namespaced_node(ros):
+    """mobman-replay --remap (as ros2 bag play's) puts a bag's /joint_states and /odom under /robot1, where a
+    namespaced node reads them."""
+    import os
+
+    proc, peer = ros(namespace="/robot1", model_file=QC, input_depth=1000)
+    peer.wait_for_node()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(peer.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    done = subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(CONFIG.parent / "bags" /
+                                                                              "quarter_car_drive.mcap"),
+                           "--rate", "8", "--quiet", "--delay", "0.5", "--topics", "/joint_states", "/odom",
+                           "--remap", "/joint_states:=/robot1/joint_states", "/odom:=/robot1/odom"],
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert peer.wait_for(lambda: len(peer.poses) >= 100, 10), len(peer.poses)  # (it reads /robot1/... only)
+
+
 def test_the_shipped_params_file_serves_a_namespaced_node(ros):
     """config/tip_variance.params.yaml applies to the node in any namespace (its key is /**/tip_variance; a plain
     tip_variance key would leave a namespaced node without its model_file): started with it alone, it answers."""
