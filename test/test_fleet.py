@@ -115,6 +115,32 @@ def test_the_stamp_source_reaches_each_bags_run(fleet, tmp_path):
     assert receive["sigma_major_p95"] == stamped["sigma_major_p95"]
 
 
+def test_a_namespaced_robots_topics_reach_each_bags_run(fleet, tmp_path):
+    """A robot recorded in a namespace (/robot1/joint_states, /robot1/odom): with the default topics its bag has
+    no inputs (an error row that says so); with mobman-fleet --joint-states-topic and --odom-topic its rows are
+    the root-namespace bag's."""
+    from mobman_ros.bag import BagReader, BagWriter
+    from mobman_ros.fleet.run import BagSettings, process_one
+    from mobman_ros.offline import InputTopics
+
+    bag = tmp_path / "namespaced.mcap"
+    with BagReader(fleet / "robot2.mcap") as reader, BagWriter(bag) as out:
+        for raw in reader.messages():
+            out.add_topic("/robot1" + raw.topic, raw.msgtype)
+            out.write_raw("/robot1" + raw.topic, raw.data, raw.log_time_ns)
+    default = process_one(str(bag), str(QC), None)["rows"][0]
+    assert "no /joint_states topic" in default["error"]
+    settings = BagSettings(topics=InputTopics("/robot1/joint_states", "/robot1/odom"))
+    got = process_one(str(bag), str(QC), None, settings)["rows"]
+    want = process_one(str(fleet / "robot2.mcap"), str(QC), None)["rows"]
+    assert [{k: v for k, v in row.items() if k != "bag"} for row in got] == \
+           [{k: v for k, v in row.items() if k != "bag"} for row in want] and want[0]["estimates"] > 100
+    proc = fleet_cli(bag, "--model", QC, "-o", tmp_path / "report", "--sequential", "--quiet",
+                     "--joint-states-topic", "/robot1/joint_states", "--odom-topic", "/robot1/odom")
+    assert proc.returncode == 0, proc.stderr
+    assert "1 bag(s): 1 processed, 0 failed" in proc.stdout, proc.stdout
+
+
 def test_a_killed_run_resumes_without_computing_twice(fleet, tmp_path):
     from mobman_ros.fleet.report import read_table
 

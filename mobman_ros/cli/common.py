@@ -169,6 +169,27 @@ def add_model_argument(parser: argparse.ArgumentParser) -> None:
                                        "(ur5e_husky, quarter_car_two_link, ...)")
 
 
+def add_bag_input_arguments(parser: argparse.ArgumentParser) -> None:
+    """How a bag's inputs are read, the same for mobman-process and mobman-fleet: their topics and their times."""
+    from ..messages import STAMP_SOURCES
+
+    parser.add_argument("--stamps", choices=STAMP_SOURCES, default="header",
+                        help="header: the inputs' header stamps; receive: each message's log (receive) time, for "
+                             "drivers that leave their stamps zero (the node's stamp_source)")
+    parser.add_argument("--joint-states-topic", default="/joint_states",
+                        help="sensor_msgs/msg/JointState input (a namespaced robot's: /robot1/joint_states)")
+    parser.add_argument("--odom-topic", default="/odom", help="nav_msgs/msg/Odometry input (wheeled models)")
+    parser.add_argument("--accel-topic", default="",
+                        help="optional geometry_msgs/msg/AccelWithCovarianceStamped (e.g. /accel/filtered)")
+
+
+def bag_input_topics(args: argparse.Namespace, **more):
+    """The :class:`~mobman_ros.offline.InputTopics` of :func:`add_bag_input_arguments`'s options (and ``more``)."""
+    from ..offline import InputTopics
+
+    return InputTopics(args.joint_states_topic, args.odom_topic, args.accel_topic, **more)
+
+
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """--help with every default that means something shown (not None, empty or a plain flag's False)."""
 

@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ..messages import STAMP_SOURCES
-from .common import CliError, DefaultsHelpFormatter, Progress, run
+from .common import CliError, DefaultsHelpFormatter, Progress, add_bag_input_arguments, bag_input_topics, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,9 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tolerance", type=float, default=0.005, help="m, the major tip sigma (level) counted above")
     parser.add_argument("--speed-tolerance", type=float, default=0.0,
                         help="m/s, the estimator's (mobman-process --speed-tolerance; default 0)")
-    parser.add_argument("--stamps", choices=STAMP_SOURCES, default="header",
-                        help="inputs timed by their header stamps or their log (receive) times (mobman-process "
-                             "--stamps)")
+    add_bag_input_arguments(parser)
     parser.add_argument("--jobs", type=int, default=None, help="CPUs of the local Ray (default: all)")
     parser.add_argument("--address", default=None, help="a Ray cluster's address (ray://HOST:10001), else local")
     parser.add_argument("--sequential", action="store_true", help="no Ray: one bag after another, in this process")
@@ -81,7 +78,8 @@ def _main(argv: Sequence[str] | None) -> int:
     models = _models(args)
     report = Path(args.report)
     progress = Progress("bags", quiet=args.quiet)
-    settings = BagSettings(tolerance=args.tolerance, speed_tolerance=args.speed_tolerance, stamp_source=args.stamps)
+    settings = BagSettings(tolerance=args.tolerance, speed_tolerance=args.speed_tolerance, stamp_source=args.stamps,
+                           topics=bag_input_topics(args))
     result = run_fleet(bags, models, report, settings=settings, outputs=args.outputs, jobs=args.jobs,
                        address=args.address, progress=lambda bag, done, total: progress(done, total),
                        use_ray=not args.sequential)

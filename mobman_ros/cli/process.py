@@ -12,10 +12,10 @@ from ..bag.errors import BagError
 from ..core.analysis.excitation_estimate import EstimateSettings
 from ..estimator.excitation import ExcitationSettings
 from ..estimator.online import EstimatorConfig, EstimatorError
-from ..messages import STAMP_SOURCES
-from ..offline import InputTopics, process_bag
+from ..offline import process_bag
 from ..outputs import OutputConfig, default_frame
-from .common import CliError, DefaultsHelpFormatter, Progress, SafeInterrupt, load_model_or_exit, run
+from .common import (CliError, DefaultsHelpFormatter, Progress, SafeInterrupt, add_bag_input_arguments,
+                     bag_input_topics, load_model_or_exit, run)
 
 EXIT_BAG = 4
 
@@ -35,13 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="m/s: the speed in use changes only when the odometry's moved more than this from it "
                              "(default 0: every speed as it is; noisy wheel odometry at a steady speed otherwise "
                              "makes a new state, far costlier than a held one, every message)")
-    parser.add_argument("--stamps", choices=STAMP_SOURCES, default="header",
-                        help="header: the inputs' header stamps; receive: each message's log (receive) time, for "
-                             "drivers that leave their stamps zero (the node's stamp_source)")
-    parser.add_argument("--joint-states-topic", default="/joint_states", help="sensor_msgs/msg/JointState input")
-    parser.add_argument("--odom-topic", default="/odom", help="nav_msgs/msg/Odometry input (wheeled models)")
-    parser.add_argument("--accel-topic", default="",
-                        help="optional geometry_msgs/msg/AccelWithCovarianceStamped (e.g. /accel/filtered)")
+    add_bag_input_arguments(parser)
     parser.add_argument("--frame-id", default=None,
                         help="output frame (default base_footprint for wheeled models, base_link otherwise)")
     parser.add_argument("--sigma-scale", type=float, default=3.0, help="k of the k-sigma ellipse marker")
@@ -69,7 +63,7 @@ def _main(argv: Sequence[str] | None) -> int:
     frame = args.frame_id or default_frame(spec.wheeled)
     outputs = OutputConfig(frame_id=frame, sigma_scale=args.sigma_scale, marker_rate=args.marker_rate,
                            hardware_id=spec.name or spec.model)
-    topics = InputTopics(args.joint_states_topic, args.odom_topic, args.accel_topic, imu=args.imu_topic)
+    topics = bag_input_topics(args, imu=args.imu_topic)
     excitation = None
     if args.estimate_excitation:
         for flag, value in (("--excitation-window", args.excitation_window),

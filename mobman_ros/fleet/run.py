@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from ..offline import InputTopics
 from .rows import Samples, bag_key, bag_rows, error_row
 
 #: levels of the tip's sigma kept per bag for the fleet's histogram
@@ -78,6 +79,7 @@ class BagSettings:
     tolerance: float = 0.005  # m: the major tip sigma (level) counted above
     speed_tolerance: float = 0.0  # m/s: the estimator's (mobman-process --speed-tolerance)
     stamp_source: str = "header"  # or "receive" (mobman-process --stamps)
+    topics: InputTopics = InputTopics()  # where a bag's inputs are (mobman-process --joint-states-topic, ...)
 
 
 def process_one(bag: str, model_path: str, outputs: str | None, settings: BagSettings = BagSettings()) -> dict:
@@ -98,7 +100,8 @@ def process_one(bag: str, model_path: str, outputs: str | None, settings: BagSet
         with tempfile.TemporaryDirectory() as tmp:
             target = Path(outputs) / f"{Path(bag).stem}_tip_variance.mcap" if outputs else Path(tmp) / "out.mcap"
             report = process_bag(bag, spec, target, estimator=EstimatorConfig(speed_tolerance=settings.speed_tolerance),
-                                 jobs=1, observer=samples.add, stamp_source=settings.stamp_source)
+                                 topics=settings.topics, jobs=1, observer=samples.add,
+                                 stamp_source=settings.stamp_source)
     except (BagError, CoreError, OSError) as err:
         return {"rows": [error_row(name, str(model_path), str(err))], "sigmas": []}
     except Exception as err:  # noqa: BLE001 - one bag's failure of any kind is its row, never the run's end
