@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import sys
-from typing import Callable
+import textwrap
+from typing import Callable, Mapping, Sequence
 
 from ..blas import one_blas_thread
 
@@ -12,8 +13,29 @@ class ParameterError(ValueError):
     """A parameter is invalid: names it and says why."""
 
 
-def run_node(factory: Callable[[], object], name: str, args: list[str] | None = None, *, threads: int = 1) -> int:
-    """Start a node; a bad configuration is one line on stderr and exit code 2, never a traceback."""
+def asks_for_help(argv: Sequence[str]) -> bool:
+    """Whether ``-h`` or ``--help`` comes before any ``--ros-args`` (after it, the arguments are ROS's)."""
+    head = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    return "-h" in head or "--help" in head
+
+
+def node_help(name: str, summary: str, parameters: Mapping[str, tuple]) -> str:
+    """A node executable's --help: how to run it and every parameter with its default and meaning."""
+    lines = [f"usage: {name} [-h] [--ros-args [-p NAME:=VALUE] [--params-file FILE] [-r __ns:=/NAMESPACE] ...]", "",
+             *textwrap.wrap(summary, 100), "", "parameters (default: meaning):"]
+    for key, (default, description, *_) in parameters.items():
+        lines.extend(textwrap.wrap(f"{key} ({default!r}): {description}", 100, initial_indent="  ",
+                                   subsequent_indent="      ", break_on_hyphens=False))
+    return "\n".join(lines)
+
+
+def run_node(factory: Callable[[], object], name: str, args: list[str] | None = None, *, threads: int = 1,
+             summary: str = "", parameters: Mapping[str, tuple] | None = None) -> int:
+    """Start a node; a bad configuration is one line on stderr and exit code 2, never a traceback. ``-h`` or
+    ``--help`` (before ``--ros-args``) prints :func:`node_help` instead."""
+    if asks_for_help(sys.argv if args is None else args):
+        print(node_help(name, summary, parameters or {}))
+        return 0
     import rclpy
 
     one_blas_thread()

@@ -136,7 +136,10 @@ class IdentificationNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``identification`` executable."""
-    return run_node(IdentificationNode, "identification", args, threads=2)
+    return run_node(IdentificationNode, "identification", args, threads=2, parameters=PARAMETERS,
+                    summary="Fits joint stiffness and damping from a shaker campaign bag (the ~/run service, or "
+                            "run_on_start), publishes the report on ~/report and can hand the corrected model to "
+                            "a running tip_variance node; docs/identification.md has the rest.")
 
 
 if __name__ == "__main__":

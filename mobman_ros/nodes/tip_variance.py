@@ -791,7 +791,10 @@ def _band(low: float, high: float, segment: float) -> tuple[float, float] | None
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``tip_variance`` executable."""
-    return run_node(TipVarianceNode, "tip_variance", args)
+    return run_node(TipVarianceNode, "tip_variance", args, parameters=PARAMETERS,
+                    summary="The arm tip's vibration covariance, live: reads joint_states (and odom for a wheeled "
+                            "model), publishes ~/pose, ~/velocity, ~/principal, ~/markers and /diagnostics. "
+                            "model_file is required; docs/node.md has the rest.")
 
 
 if __name__ == "__main__":

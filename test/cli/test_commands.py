@@ -350,3 +350,19 @@ def test_replay_refuses_a_remap_that_is_not_old_to_new(item):
     proc = run("mobman_ros.cli.replay", str(CONFIG.parent / "bags" / "quarter_car_drive.mcap"), "--remap", item,
                check=False)
     assert proc.returncode == 2 and f"--remap: {item!r} is not OLD:=NEW" in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("module", sorted({target.split(":")[0] for target in console_scripts().values()
+                                           if ".nodes." in target}))
+def test_every_node_executable_has_a_help_with_every_parameter_and_its_default(module):
+    """tip_variance --help (and identification's) prints the parameters with their defaults and starts nothing;
+    after --ros-args, -h is ROS's, not ours."""
+    from mobman_ros.nodes import asks_for_help
+
+    node = importlib.import_module(module)
+    proc = run(module, "--help")
+    assert proc.stdout.startswith("usage: ") and "--ros-args" in proc.stdout
+    text = " ".join(proc.stdout.split())  # (wrapped lines joined)
+    for name, (default, *_) in node.PARAMETERS.items():
+        assert f"{name} ({default!r}): " in text, name
+    assert asks_for_help([module, "-h"]) and not asks_for_help([module, "--ros-args", "-h"])
