@@ -247,7 +247,8 @@ def test_a_bag_replayed_into_a_namespace_reaches_the_namespaced_node(ros):
     env = dict(os.environ, ROS_DOMAIN_ID=str(peer.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     done = subprocess.run([sys.executable, "-m", "mobman_ros.cli.replay", str(CONFIG.parent / "bags" /
                                                                               "quarter_car_drive.mcap"),
-                           "--rate", "8", "--quiet", "--delay", "0.5", "--topics", "/joint_states", "/odom",
+                           "--rate", "8", "--quiet", "--wait-for-subscribers", "30", "--delay", "0.5",
+                           "--topics", "/joint_states", "/odom",
                            "--remap", "/joint_states:=/robot1/joint_states", "/odom:=/robot1/odom"],
                           env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
