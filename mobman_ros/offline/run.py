@@ -102,10 +102,11 @@ def process_bag(input_path: str | Path, spec: SpatialModelSpec | ModelSpec, outp
     with BagReader(input_path) as reader:
         available = reader.topics()
         if available and topics.joint_states not in available:
-            raise BagError(f"{input_path}: no {topics.joint_states} topic (topics: {', '.join(sorted(available))})")
+            raise BagError(f"{input_path}: no {topics.joint_states} topic{_namespaced(topics.joint_states, available)}"
+                           f" (topics: {', '.join(sorted(available))})")
         if available and spec.wheeled and topics.odometry not in available:
-            raise BagError(f"{input_path}: a {spec.model} needs {topics.odometry} (topics: "
-                           f"{', '.join(sorted(available))})")
+            raise BagError(f"{input_path}: a {spec.model} needs {topics.odometry}"
+                           f"{_namespaced(topics.odometry, available)} (topics: {', '.join(sorted(available))})")
         sink = (ForkedOutputs if forked else Outputs)(output_path, out_cfg)
         try:
             inputs = (ForkedInputs(input_path, kinds, topics.passthrough) if forked
@@ -214,6 +215,12 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, sink: Outputs,
             (report.ignore if result.ignored else report.reject)(topic, result.reason)
         else:
             used[topic] += 1
+
+
+def _namespaced(topic: str, available) -> str:
+    """A hint at the same topic under a namespace (a robot recorded in one), or ""."""
+    near = sorted(name for name in available if name.endswith(topic) and name != topic)
+    return f"; is it {near[0]} (a robot's namespace)?" if near else ""
 
 
 def _receive_stamped(items: Iterable[tuple]) -> Iterator[tuple]:
