@@ -191,6 +191,7 @@ class TipVarianceEstimator:
         self._slots: list[int] = []
         self._names_tuple: tuple[str, ...] | None = None
         self._joint_names = spec.joint_names
+        self._joint_set = frozenset(spec.joint_names)
         # read on every update: kept as plain attributes (spec.wheeled is a property)
         self._wheeled = spec.wheeled
         self._modulated = spec.modulation is not None
@@ -218,10 +219,17 @@ class TipVarianceEstimator:
         self.counters.rejected[(source, reason)] += 1
         return Rejection(source, reason)
 
-    def on_ignored(self, source: str, reason: str) -> Rejection:
-        """Count an input of ``source`` that was never given to the estimator and is for no part of the model."""
-        self.counters.received[source] += 1
-        return self._ignore(source, reason)
+    def on_skipped_joint_state(self, names, reason: str) -> Rejection:
+        """Count a joint state never given to the estimator (the node was behind): ignored when it names none of
+        the model's joints (:meth:`joint_angles` would say so too), else dropped for ``reason``."""
+        self.counters.received["joint_states"] += 1
+        if self._other_joints(names):
+            return self._ignore("joint_states", OTHER_JOINTS)
+        return self._reject("joint_states", reason)
+
+    def _other_joints(self, names) -> bool:
+        """Whether a JointState's names hold none of the model's joints (another publisher's)."""
+        return self._joint_set.isdisjoint(names)
 
     def _ignore(self, source: str, reason: str) -> Rejection:
         self.counters.ignored[(source, reason)] += 1
@@ -289,16 +297,16 @@ class TipVarianceEstimator:
             pass  # the very tuple mapped last time (a decoder hands the same one on): nothing can have changed
         elif (names := list(given)) != self._names:
             # a new name list (the first, or the publisher changed it): map it to the model's joints once
+            if self._other_joints(names):
+                return OTHER_JOINTS
             index: dict[str, int] = {}
             for i, name in enumerate(names):
                 if name in index:
                     return f"duplicated joint name {name!r}"
                 index[name] = i
-            missing = [joint for joint in self._joint_names if joint not in index]
-            if len(missing) == len(self._joint_names):
-                return OTHER_JOINTS
-            if missing:
-                return f"missing joint {missing[0]!r}"
+            missing = next((joint for joint in self._joint_names if joint not in index), None)
+            if missing is not None:
+                return f"missing joint {missing!r}"
             self._names = names
             self._slots = [index[joint] for joint in self._joint_names]
         self._names_tuple = given if type(given) is tuple else None

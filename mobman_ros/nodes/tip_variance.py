@@ -73,8 +73,8 @@ PARAMETERS = {
     "model_file": ("", "model file (YAML, SI units): a path, or the name of a bundled config; a URDF chain model "
                        "without urdf takes the robot's URDF from robot_description_topic", None),
     "robot_description_topic": ("robot_description", "std_msgs/msg/String URDF (transient local, as "
-                                                      "robot_state_publisher publishes it), for a chain model "
-                                                      "without urdf", None),
+                                                     "robot_state_publisher publishes it), for a chain model "
+                                                     "without urdf", None),
     "joint_states_topic": ("joint_states", "sensor_msgs/msg/JointState input", None),
     "odom_topic": ("odom", "nav_msgs/msg/Odometry input (wheeled models); speed = twist.twist.linear.x", None),
     "accel_topic": ("", "optional geometry_msgs/msg/AccelWithCovarianceStamped input (e.g. /accel/filtered); "
@@ -115,8 +115,8 @@ PARAMETERS = {
                                    "(the published covariances scaled by it: they are linear in it), a shaken "
                                    "base's acceleration intensities (the model run with them)", None),
     "imu_topic": ("base_imu", "sensor_msgs/msg/Imu on the vehicle body or the base, where the model file's imu puts "
-                               "it (default: the CG or the chain root, their axes), gravity included (with "
-                               "estimate_excitation)", None),
+                              "it (default: the CG or the chain root, their axes), gravity included (with "
+                              "estimate_excitation)", None),
     "imu_frame_id": ("", "the IMU's frame: a message in another is rejected; empty: any", None),
     "excitation_window": (60.0, "s of IMU samples an estimate uses", (5.0, 3600.0)),
     "excitation_segment": (10.0, "s, the Welch segment of the estimate", (0.5, 600.0)),
@@ -238,7 +238,7 @@ class TipVarianceNode(Node):
         self._unanswered_since: float | None = None  # the first joint state's arrival since the last estimate
         self._last_silence_warning = -math.inf
         self._last_rejections: dict[str, str] = {}  # input -> the reason its last message was dropped
-        self._last_ignored = ""  # why the last ignored joint state was (OTHER_JOINTS), and its joints
+        self._last_ignored_names: tuple | None = None  # the joints of the last joint state ignored (OTHER_JOINTS)
         # Joint states are answered from a zero-period timer armed by their arrival: its event queues behind
         # every message already waiting, so it answers every joint state that arrived meanwhile, in order, up to
         # joint_backlog of them (a passing stall costs latency, not answers); a node further behind skips the
@@ -459,10 +459,7 @@ class TipVarianceNode(Node):
             skipped = self._waiting[oldest][1]
             del self._waiting[oldest]
             self._waiting_joints -= 1
-            if self.estimator.joint_angles(skipped.names, skipped.positions) == OTHER_JOINTS:
-                self.estimator.on_ignored("joint_states", OTHER_JOINTS)  # another publisher's: never ours to answer
-            else:
-                self.estimator.on_skipped("joint_states", SUPERSEDED)
+            self.estimator.on_skipped_joint_state(skipped.names, SUPERSEDED)
 
     def _hold_or_use(self, use, msg) -> None:
         """Use a non-joint input now, or after the waiting joint states that arrived before it."""
@@ -481,9 +478,8 @@ class TipVarianceNode(Node):
         with self._guarded("joint_states"):
             result = self.estimator.on_joint_state(sample.stamp, sample.names, sample.positions)
             if isinstance(result, Rejection):
-                if result.ignored:  # (another publisher's on a shared topic: the log names them when nothing answers)
-                    joints = ", ".join(map(str, sample.names[:6])) or "none"
-                    self._last_ignored = f"{result.reason} (its joints: {joints})"
+                if result.ignored:  # another publisher's on a shared topic: the log names its joints if nothing answers
+                    self._last_ignored_names = sample.names
                 else:
                     self.get_logger().debug(f"dropped joint state: {result.reason}")
                     self._last_rejections["joint_states"] = result.reason
@@ -675,8 +671,9 @@ class TipVarianceNode(Node):
         for source, reason in reasons.items():
             hint = remedy(reason)
             parts.append(f"{source} dropped: {reason}" + (f" (see {hint})" if hint else ""))
-        if self._last_ignored and not parts:
-            parts.append(f"joint_states ignored: {self._last_ignored} (see {remedy(OTHER_JOINTS)})")
+        if self._last_ignored_names is not None and not parts:
+            joints = ", ".join(map(str, self._last_ignored_names[:6])) or "none"
+            parts.append(f"joint_states ignored: {OTHER_JOINTS} (its joints: {joints}) (see {remedy(OTHER_JOINTS)})")
         self.get_logger().warn(f"no estimate for {now - since:.1f} s while joint states arrive; "
                                + ("; ".join(parts) or "no input was rejected: is the node keeping up?")
                                + "; /diagnostics counts every drop")
