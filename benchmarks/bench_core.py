@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg
 
+from mobman_ros.cli.common import ScriptHelpFormatter
 from mobman_ros.blas import one_blas_thread
 from mobman_ros.core.analysis.sweep import sweep_poses
 from mobman_ros.core.dynamics.principal import principal_axes_3d
@@ -27,8 +28,6 @@ from mobman_ros.core.dynamics.spatial import (build_spatial_model, spatial_state
 from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagator
 from mobman_ros.core.model.robot import as_chain, load_any_model
 from mobman_ros.core.model.spec import parse_model
-
-from machine import HelpFormatter  # (the scripts' folder is on the path)
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -61,7 +60,7 @@ def chain(n):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=ScriptHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and a smaller sweep")
     args = parser.parse_args()
     one_blas_thread()  # as the commands and nodes run (mobman_ros.blas)

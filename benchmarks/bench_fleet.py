@@ -19,16 +19,15 @@ import time
 from pathlib import Path
 
 from mobman_ros.core.model.spec import load_model
+from mobman_ros.cli.common import ScriptHelpFormatter
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
-
-from machine import HelpFormatter  # (the scripts' folder is on the path)
 
 MODEL = Path(__file__).resolve().parents[1] / "config" / "quarter_car_two_link.yaml"
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=ScriptHelpFormatter)
     parser.add_argument("--bags", type=int, default=8, help="simulated bags in the fleet")
     parser.add_argument("--seconds", type=float, default=60.0, help="s of drive per bag")
     args = parser.parse_args()

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import HelpFormatter  # (the scripts' folder is on the path)
+from mobman_ros.cli.common import ScriptHelpFormatter
 
 HERE = Path(__file__).resolve().parent
 
@@ -220,7 +220,7 @@ POSES = {2: [0.3, 0.5], 6: [0.0, -1.2, 1.6, -1.9, -1.57, 0.0]}
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=ScriptHelpFormatter)
     parser.add_argument("--rate", default="500,1000,2000,4000",
                         help="JointState rate(s), Hz, comma-separated (default: %(default)s)")
     parser.add_argument("--seconds", type=float, default=10.0, help="s of joint states at each rate")

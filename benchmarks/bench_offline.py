@@ -38,10 +38,11 @@ from pathlib import Path
 import numpy as np
 
 from mobman_ros.core.model.robot import load_any_model
+from mobman_ros.cli.common import ScriptHelpFormatter
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from mobman_ros.sim.recording import write_drive_bag
 
-from machine import HelpFormatter, python_loop_seconds  # (the scripts' folder is on the path)
+from machine import python_loop_seconds  # (the scripts' folder is on the path)
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 MODEL = CONFIG / "quarter_car_two_link.yaml"
@@ -50,7 +51,7 @@ SPEED_TOLERANCE = 0.0  # the --speed-tolerance of this run
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=ScriptHelpFormatter)
     parser.add_argument("--model", default=str(MODEL), help="model file (default the planar quarter car)")
     parser.add_argument("--minutes", type=float, default=10.0, help="length of the simulated drive, min")
     parser.add_argument("--rate", type=float, default=100.0, help="joint-state (and odometry) rate, Hz")

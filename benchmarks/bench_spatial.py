@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mobman_ros.cli.common import ScriptHelpFormatter
 from mobman_ros.blas import one_blas_thread
 from mobman_ros.core.dynamics.spatial import build_spatial_model, spatial_stationary_covariance
 from mobman_ros.core.model.robot import load_any_model
@@ -28,14 +29,13 @@ from mobman_ros.core.analysis.sweep import sweep_poses
 from mobman_ros.estimator import EstimatorConfig, TipVarianceEstimator
 
 from bench_core import timeit  # (the scripts' folder is on the path)
-from machine import HelpFormatter
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 POSE = np.array([0.0, -1.2, 1.6, -1.9, -1.57, 0.0])
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=ScriptHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and a smaller sweep")
     args = parser.parse_args()
     one_blas_thread()  # as the commands and nodes run (mobman_ros.blas)

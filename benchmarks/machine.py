@@ -3,14 +3,7 @@ hour, so runs compare by it."""
 
 from __future__ import annotations
 
-import argparse
 import time
-
-from mobman_ros.cli.common import DefaultsHelpFormatter
-
-
-class HelpFormatter(argparse.RawDescriptionHelpFormatter, DefaultsHelpFormatter):
-    """A benchmark's --help: its docstring as written, and every option's default."""
 
 
 def python_loop_seconds() -> float:

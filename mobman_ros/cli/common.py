@@ -197,3 +197,7 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         if action.default in (None, "", False, argparse.SUPPRESS) or "(default" in (action.help or ""):
             return action.help
         return super()._get_help_string(action)
+
+
+class ScriptHelpFormatter(argparse.RawDescriptionHelpFormatter, DefaultsHelpFormatter):
+    """A script's --help (the benchmarks'): its module docstring as written, and every option's default."""
