@@ -280,14 +280,14 @@ class ReportWindow(NamedTuple):
     (a drop at start-up, before the odometry came, is no WARN for ever)."""
 
     dropped: int  # inputs dropped
-    ignored: int  # joint states ignored (:data:`~mobman_ros.estimator.online.OTHER_JOINTS`)
+    ignored: int  # joint states ignored (another publisher's: :data:`~mobman_ros.estimator.online.OTHER_JOINTS`)
     answered: int  # joint states answered
 
     @classmethod
     def totals(cls, counters: Counters) -> "ReportWindow":
         """The whole run's counts (the window of a first report)."""
-        return cls(sum(counters.rejected.values()), counters.ignored[("joint_states", OTHER_JOINTS)],
-                   counters.used["joint_states"])
+        ignored = sum(n for (source, _), n in counters.ignored.items() if source == "joint_states")
+        return cls(sum(counters.rejected.values()), ignored, counters.used["joint_states"])
 
     def since(self, before: "ReportWindow") -> "ReportWindow":
         """The counts after ``before`` (two totals' difference)."""
@@ -303,8 +303,9 @@ def diagnostics_message(seconds: float, counters: Counters, *, name: str, hardwa
     WARN when an input is stale, or in ``window`` (default: the whole run) an input was dropped, or every joint
     state was another publisher's; the values count every input of the run by what became of it.
     """
-    rejected = sum(counters.rejected.values())
-    window = ReportWindow.totals(counters) if window is None else window
+    totals = ReportWindow.totals(counters)
+    rejected = totals.dropped
+    window = totals if window is None else window
     level, message = 0, f"publishing, regime {regime}"
     if stale:
         level, message = 1, stale
