@@ -126,12 +126,20 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def remappings(items: Sequence[str]) -> dict[str, str]:
-    """``OLD:=NEW`` items as {OLD: NEW}; raises CliError naming ``--remap`` and the item that is not one."""
+    """``OLD:=NEW`` items as {OLD: NEW}; raises CliError naming ``--remap`` and the item that is not one, or whose
+    NEW is no ROS topic name (rclpy's own check)."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.validate_topic_name import validate_topic_name
+
     out = {}
     for item in items:
         old, sep, new = item.partition(":=")
         if not (sep and old.strip() and new.strip()):
             raise CliError(f"--remap: {item!r} is not OLD:=NEW (e.g. /joint_states:=/robot1/joint_states)")
+        try:
+            validate_topic_name(new.strip())
+        except InvalidTopicNameException as err:
+            raise CliError(f"--remap: {new.strip()!r} is no topic name ({str(err).splitlines()[0]})") from None
         out[old.strip()] = new.strip()
     return out
 

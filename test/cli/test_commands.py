@@ -366,3 +366,9 @@ def test_every_node_executable_has_a_help_with_every_parameter_and_its_default(m
     for name, (default, *_) in node.PARAMETERS.items():
         assert f"{name} ({default!r}): " in text, name
     assert asks_for_help([module, "-h"]) and not asks_for_help([module, "--ros-args", "-h"])
+
+
+def test_replay_refuses_a_remap_to_what_is_no_topic_name():
+    proc = run("mobman_ros.cli.replay", str(CONFIG.parent / "bags" / "quarter_car_drive.mcap"), "--remap",
+               "/joint_states:=bad name!", check=False)
+    assert proc.returncode == 2 and "--remap: 'bad name!' is no topic name" in proc.stderr, proc.stderr
