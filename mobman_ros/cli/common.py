@@ -171,7 +171,7 @@ def add_model_argument(parser: argparse.ArgumentParser) -> None:
 
 def add_bag_input_arguments(parser: argparse.ArgumentParser) -> None:
     """How a bag's inputs are read, the same for mobman-process and mobman-fleet: their topics and their times."""
-    from ..messages import STAMP_SOURCES
+    from ..messages import STAMP_SOURCES  # (here: the commands without a bag need none of the bag modules)
 
     parser.add_argument("--stamps", choices=STAMP_SOURCES, default="header",
                         help="header: the inputs' header stamps; receive: each message's log (receive) time, for "
@@ -185,7 +185,7 @@ def add_bag_input_arguments(parser: argparse.ArgumentParser) -> None:
 
 def bag_input_topics(args: argparse.Namespace, **more):
     """The :class:`~mobman_ros.offline.InputTopics` of :func:`add_bag_input_arguments`'s options (and ``more``)."""
-    from ..offline import InputTopics
+    from ..offline import InputTopics  # (as above)
 
     return InputTopics(args.joint_states_topic, args.odom_topic, args.accel_topic, **more)
 
