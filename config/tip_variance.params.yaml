@@ -16,7 +16,7 @@
     joint_timeout: 0.5
     odom_timeout: 0.5
     accel_time_constant: 0.1
-    origin: [0.0, 0.0]
+    origin: [0.0, 0.0, 0.0]        # m, [x, y, z] of the model origin in frame_id
     pose_tolerance: 1.0e-4        # rad
     speed_tolerance: 0.0           # m/s; 0: every odometry speed as it is
     max_speed: 0.0                 # m/s; 0: the model's limits.max_speed, else 30

@@ -335,10 +335,11 @@ def diagnostics_message(seconds: float, counters: Counters, *, name: str, hardwa
     return {"header": header(seconds, ""), "status": [status]}
 
 
-def tf_static_message(seconds: float, frame_id: str, child: str, origin: tuple[float, float]) -> dict[str, Any]:
+def tf_static_message(seconds: float, frame_id: str, child: str, origin: tuple[float, float, float]) -> dict[str, Any]:
     """TFMessage placing the model origin (vehicle CG or mount point) in ``frame_id``."""
+    x, y, z = (float(v) for v in origin)
     return {"transforms": [{"header": header(seconds, frame_id), "child_frame_id": child,
-                            "transform": {"translation": {"x": float(origin[0]), "y": 0.0, "z": float(origin[1])},
+                            "transform": {"translation": {"x": x, "y": y, "z": z},
                                           "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}]}
 
 

@@ -129,7 +129,7 @@ def test_a_namespaced_robots_topics_reach_each_bags_run(fleet, tmp_path):
             out.add_topic("/robot1" + raw.topic, raw.msgtype)
             out.write_raw("/robot1" + raw.topic, raw.data, raw.log_time_ns)
     default = process_one(str(bag), str(QC), None)["rows"][0]
-    assert "no /joint_states topic; is it /robot1/joint_states (a robot's namespace)?" in default["error"]
+    assert "no /joint_states topic; is it /robot1/joint_states (another namespace)?" in default["error"]
     settings = BagSettings(topics=InputTopics("/robot1/joint_states", "/robot1/odom"))
     got = process_one(str(bag), str(QC), None, settings)["rows"]
     want = process_one(str(fleet / "robot2.mcap"), str(QC), None)["rows"]

@@ -173,7 +173,7 @@ def test_cli_ok_and_missing_bag(drive_bag, tmp_path):
     proc = run_process(tmp_path / "nope.mcap", "--model", QC, "-o", tmp_path / "o.mcap")
     assert proc.returncode == 4 and "no such bag" in proc.stderr
     proc = run_process(path, "--model", QC, "-o", tmp_path / "o.mcap", "--speed-tolerance", "-0.1")
-    assert proc.returncode not in (0, 4) and "speed_tolerance" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 and "--speed-tolerance: must be within [0.0, 10.0], got -0.1" in proc.stderr
 
 
 def bag_messages(path):

@@ -85,7 +85,7 @@ class EstimatorConfig:
     accel_time_constant : s; low-pass time constant of the speed differentiation.
     rest_speed : m/s; below it (and with |a| below ``accel_threshold``) the base is at rest.
     accel_threshold : m/s^2; above it the regime is "accelerating".
-    origin : (x, z) m of the model origin (vehicle CG, or mount point for the
+    origin : (x, y, z) m of the model origin (vehicle CG, or mount point for the
         non-wheeled model) in the output frame.
     max_step : s; longer joint-state intervals are split into steps of at most this.
     pose_tolerance : rad; the model is rebuilt only when a joint moved more than
@@ -107,7 +107,7 @@ class EstimatorConfig:
     accel_time_constant: float = 0.1
     rest_speed: float = 0.01
     accel_threshold: float = 0.05
-    origin: tuple[float, float] = (0.0, 0.0)
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     max_step: float = 0.05
     pose_tolerance: float = 1e-4
     speed_tolerance: float = 0.0
@@ -128,8 +128,8 @@ class EstimatorConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise EstimatorError(f"{name}: must be >= 0, got {value}")
-        if len(self.origin) != 2 or not all(math.isfinite(v) for v in self.origin):
-            raise EstimatorError(f"origin: must be two finite numbers [x, z], got {self.origin}")
+        if len(self.origin) != 3 or not all(math.isfinite(v) for v in self.origin):
+            raise EstimatorError(f"origin: must be three finite numbers [x, y, z], got {self.origin}")
 
 
 @dataclass(frozen=True)
@@ -183,8 +183,7 @@ class TipVarianceEstimator:
         self.config.validate()
         self.counters = Counters()
         self._speed = _Speed()
-        ox, oz = self.config.origin
-        self._core = EstimateCore(spec, (ox, 0.0, oz), self.config.pose_tolerance, self.config.mode == "stationary",
+        self._core = EstimateCore(spec, self.config.origin, self.config.pose_tolerance, self.config.mode == "stationary",
                                   speed_tolerance=self.config.speed_tolerance)
         self.last_estimate: Estimate | None = None
         self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it

@@ -7,10 +7,7 @@ import textwrap
 from typing import Callable, Mapping, Sequence
 
 from ..blas import one_blas_thread
-
-
-class ParameterError(ValueError):
-    """A parameter is invalid: names it and says why."""
+from ..parameters import ParameterError  # noqa: F401 - the nodes' (raised by their start-up)
 
 
 def asks_for_help(argv: Sequence[str]) -> bool:

@@ -43,14 +43,15 @@ from ..core.analysis.decisions import MEASURES, SettledGate, speed_limit
 from ..core.errors import CoreError, ModelSpecError
 from ..core.model.robot import needs_robot_description, parse_any_model, parse_spatial_model
 from ..core.model.spec import read_model_file
-from ..core.analysis.excitation_estimate import EstimateSettings
-from ..estimator.excitation import ExcitationSettings, OnlineBaseExcitation, OnlineRoadExcitation
-from ..estimator.online import OTHER_JOINTS, Counters, EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
+from ..estimator.excitation import OnlineBaseExcitation, OnlineRoadExcitation
+from ..estimator.online import OTHER_JOINTS, Counters, Rejection, TipVarianceEstimator
 from ..estimator.pose import pose_moved
-from ..messages import STAMP_SOURCES, TYPES, fill_ros_message, imu_readings, ns_seconds, stamp_parts, stamp_seconds
-from ..outputs import OutputConfig, OutputStage, default_frame
+from ..messages import TYPES, fill_ros_message, imu_readings, ns_seconds, stamp_parts, stamp_seconds
+from ..outputs import OutputStage
 from ..resources import model_file
-from . import ParameterError, run_node
+from ..parameters import (PARAMETERS, TYPE_NAMES, ParameterError, check_choices, estimator_config,
+                          excitation_settings, output_config)
+from . import run_node
 
 MESSAGE_CLASSES = {
     "geometry_msgs/msg/PoseWithCovarianceStamped": PoseWithCovarianceStamped,
@@ -68,78 +69,6 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
                      history=HistoryPolicy.KEEP_LAST)
 
 
-# name: (default, description, (min, max) or None)
-PARAMETERS = {
-    "model_file": ("", "model file (YAML, SI units): a path, or the name of a bundled config; a URDF chain model "
-                       "without urdf takes the robot's URDF from robot_description_topic", None),
-    "robot_description_topic": ("robot_description", "std_msgs/msg/String URDF (transient local, as "
-                                                     "robot_state_publisher publishes it), for a chain model "
-                                                     "without urdf", None),
-    "joint_states_topic": ("joint_states", "sensor_msgs/msg/JointState input", None),
-    "odom_topic": ("odom", "nav_msgs/msg/Odometry input (wheeled models); speed = twist.twist.linear.x", None),
-    "accel_topic": ("", "optional geometry_msgs/msg/AccelWithCovarianceStamped input (e.g. /accel/filtered); "
-                        "empty: acceleration by filtered differentiation of the odometry speed", None),
-    "frame_id": ("", "output frame; empty: base_footprint (wheeled) or base_link (non-wheeled)", None),
-    "mode": ("transient", "transient: propagate the covariance ODE; stationary: steady state per pose and speed", None),
-    "publish_rate": (0.0, "Hz; 0: one output per JointState message, > 0: the latest estimate at this rate",
-                     (0.0, 10000.0)),
-    "sigma_scale": (3.0, "k of the k-sigma ellipse marker", (0.1, 100.0)),
-    "marker_rate": (10.0, "markers per second at most; 0: with every estimate", (0.0, 1000.0)),
-    "marker_exaggeration": (10.0, "scale of the ellipse and arrow markers (mm vibration on an arm of m)",
-                            (0.001, 100000.0)),
-    "joint_timeout": (0.5, "s; joint states older than this are stale; a longer gap re-initialises", (1e-3, 3600.0)),
-    "odom_timeout": (0.5, "s; odometry older than this (relative to a joint state) is stale", (1e-3, 3600.0)),
-    "accel_time_constant": (0.1, "s; low-pass time constant of the speed differentiation", (0.0, 100.0)),
-    "origin": ([0.0, 0.0], "[x, z] m of the model origin (vehicle CG or arm mount) in frame_id", None),
-    "pose_tolerance": (1e-4, "rad; the model is rebuilt only when a joint moved more than this", (0.0, 1.0)),
-    "speed_tolerance": (0.0, "m/s; the speed in use changes only when the odometry's moved more than this from it "
-                             "(0: every speed as it is; a wheel odometry's noise at a steady speed makes a new "
-                             "state every message)", (0.0, 10.0)),
-    "max_speed": (0.0, "m/s; odometry faster than this is rejected as a fault; 0: the model file's "
-                       "limits.max_speed, else 30", (0.0, 1000.0)),
-    "max_accel": (0.0, "m/s^2; accelerations (given, or implied by the odometry) beyond this are rejected; "
-                       "0: the model file's limits.max_accel, else 20", (0.0, 1000.0)),
-    "diagnostics_period": (1.0, "s between /diagnostics messages", (0.01, 3600.0)),
-    "tolerance": (0.0, "m (m/s for measure velocity): the k-sigma major vibration (and mean deflection) that "
-                       "~/speed_limit keeps and ~/settled waits for; 0: neither is published", (0.0, 100.0)),
-    "sigma_level": (2.0, "k of the k-sigma held against the tolerance", (0.01, 100.0)),
-    "measure": ("body", "the vibration held against the tolerance: body (relative to the vehicle), level or velocity",
-                None),
-    "settled_hysteresis": (0.1, "fraction of the tolerance: ~/settled turns true below (1 - this) x tolerance and "
-                                "false above the tolerance", (0.0, 0.99)),
-    "settled_dwell": (0.5, "s: ~/settled turns true only after this long below (1 - settled_hysteresis) x tolerance",
-                      (0.0, 3600.0)),
-    "speed_limit_period": (1.0, "s: the speed limit is recomputed at most this often, when the pose moved",
-                           (0.01, 3600.0)),
-    "estimate_excitation": (False, "estimate the excitation online from imu_topic: a wheeled model's road variance "
-                                   "(the published covariances scaled by it: they are linear in it), a shaken "
-                                   "base's acceleration intensities (the model run with them)", None),
-    "imu_topic": ("base_imu", "sensor_msgs/msg/Imu on the vehicle body or the base, where the model file's imu puts "
-                              "it (default: the CG or the chain root, their axes), gravity included (with "
-                              "estimate_excitation)", None),
-    "imu_frame_id": ("", "the IMU's frame: a message in another is rejected; empty: any", None),
-    "excitation_window": (60.0, "s of IMU samples an estimate uses", (5.0, 3600.0)),
-    "excitation_segment": (10.0, "s, the Welch segment of the estimate", (0.5, 600.0)),
-    "excitation_overlap": (0.5, "fraction of a Welch segment shared with the next", (0.0, 0.9)),
-    "excitation_band_low": (0.0, "Hz, the fit's band from; 0: from 2 / excitation_segment", (0.0, 1.0e4)),
-    "excitation_band_high": (0.0, "Hz, the fit's band to; 0: to 0.4 x the IMU's rate", (0.0, 1.0e4)),
-    "excitation_period": (5.0, "s between estimates (off the update path)", (0.05, 3600.0)),
-    "excitation_max_age": (120.0, "s (IMU time): an older estimate falls back to the model file's", (1.0, 1.0e6)),
-    "excitation_max_relative_ci": (0.5, "an estimate is used only if the half-width of its 95 % interval is within "
-                                        "this fraction of it", (0.01, 10.0)),
-    "imu_noise_density": (0.0, "(m/s^2)/sqrt(Hz), the accelerometer's white noise (one-sided), subtracted",
-                          (0.0, 10.0)),
-    "input_depth": (5, "messages of each input the subscription keeps (best effort, keep last): a node that falls "
-                       "behind answers from the newest, not through a queue of stale ones", (1, 1000)),
-    "joint_backlog": (4, "joint states answered one by one when the node falls behind by at most this many (a "
-                         "passing stall); beyond, the oldest waiting are skipped and the newest answered", (1, 1000)),
-    "stamp_source": ("header", "header: the inputs' header stamps; receive: their arrival time on the node's clock "
-                               "(for drivers that leave the stamp zero; the sim clock with use_sim_time)", None),
-    "executor": ("events", "events: rclpy's events executor (dispatches from C++; the one that keeps up at 500 Hz); "
-                           "single: the standard single-threaded executor", None),
-}
-EXECUTORS = ("events", "single")
-_TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string", list: "a list"}
 #: the parameters of the speed limit and the settled gate, changeable at run time
 DECISION_PARAMETERS = ("tolerance", "sigma_level", "measure", "max_speed", "settled_hysteresis", "settled_dwell")
 #: s without an answer while joint states arrive before the node warns why; and between two such warnings
@@ -189,31 +118,15 @@ class TipVarianceNode(Node):
             try:
                 self.declare_parameter(name, default, descriptor)
             except InvalidParameterTypeException as err:
-                kind = _TYPE_NAMES[type(default)]
+                kind = TYPE_NAMES[type(default)]
                 raise ParameterError(f"{name}: must be {kind}, as its default {default!r}") from err
             except InvalidParameterValueException as err:
                 raise ParameterError(f"{name}: must be within [{bounds[0]}, {bounds[1]}]") from err
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
-        if p["measure"] not in MEASURES:
-            raise ParameterError(f"measure: must be one of {', '.join(MEASURES)}, got {p['measure']!r}")
-        if p["executor"] not in EXECUTORS:
-            raise ParameterError(f"executor: must be one of {', '.join(EXECUTORS)}, got {p['executor']!r}")
-        if p["stamp_source"] not in STAMP_SOURCES:
-            raise ParameterError(f"stamp_source: must be one of {', '.join(STAMP_SOURCES)}, "
-                                 f"got {p['stamp_source']!r}")
+        check_choices(p)
         self._receive_stamps = p["stamp_source"] == "receive"
         source = _load_model_parameter(p["model_file"])
-        origin = p["origin"]
-        if len(origin) != 2:
-            raise ParameterError(f"origin: must be [x, z], got {list(origin)}")
-        config = EstimatorConfig(mode=p["mode"], joint_timeout=p["joint_timeout"], odom_timeout=p["odom_timeout"],
-                                 accel_time_constant=p["accel_time_constant"], pose_tolerance=p["pose_tolerance"],
-                                 speed_tolerance=p["speed_tolerance"], origin=(float(origin[0]), float(origin[1])),
-                                 max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None)
-        try:
-            config.validate()
-        except EstimatorError as err:
-            raise ParameterError(str(err)) from err
+        config = estimator_config(p)
         self._estimator_config = config
         self._counters = Counters()  # the accounting goes on across model swaps and robot descriptions
         self._model_source = source
@@ -221,13 +134,9 @@ class TipVarianceNode(Node):
         self.spec = None if source.waiting else source.spec
         self.estimator: TipVarianceEstimator | None = None
         wheeled = source.data.get("model", "nonwheeled") != "nonwheeled"
-        frame = p["frame_id"] or default_frame(wheeled)
-        self.stage = OutputStage(OutputConfig(frame_id=frame, sigma_scale=p["sigma_scale"],
-                                              marker_rate=p["marker_rate"],
-                                              marker_exaggeration=p["marker_exaggeration"],
-                                              diagnostics_period=p["diagnostics_period"], prefix="~",
-                                              name=self.get_fully_qualified_name(),
-                                              hardware_id=source.data.get("name") or str(source.data.get("model"))))
+        self.stage = OutputStage(output_config(p, wheeled, prefix="~", name=self.get_fully_qualified_name(),
+                                               hardware_id=source.data.get("name") or str(source.data.get("model"))))
+        frame = self.stage.config.frame_id
         self.joint_timeout = p["joint_timeout"]
         self.odom_timeout = p["odom_timeout"]
         self.publish_rate = p["publish_rate"]
@@ -252,15 +161,7 @@ class TipVarianceNode(Node):
         self._answer_timer.cancel()
         # the road's roughness from the body IMU: buffered here, estimated on a worker thread at its own rate
         self._excitation: OnlineRoadExcitation | OnlineBaseExcitation | None = None
-        self._excitation_settings = None
-        if p["estimate_excitation"]:
-            self._excitation_settings = ExcitationSettings(
-                window=p["excitation_window"], period=p["excitation_period"], max_age=p["excitation_max_age"],
-                max_relative_ci=p["excitation_max_relative_ci"],
-                estimate=EstimateSettings(window=p["excitation_segment"], overlap=p["excitation_overlap"],
-                                          band=_band(p["excitation_band_low"], p["excitation_band_high"],
-                                                     p["excitation_segment"]),
-                                          accel_noise_density=p["imu_noise_density"]))
+        self._excitation_settings = excitation_settings(p)
         if self.spec is not None:
             self._start_estimator(self.spec)
         else:
@@ -776,15 +677,6 @@ def _load_model_parameter(value: str) -> ModelSource:
     except ModelSpecError as err:
         raise ParameterError(f"model_file: invalid model {path}: {err}") from err
 
-
-def _band(low: float, high: float, segment: float) -> tuple[float, float] | None:
-    """The excitation fit's band from its parameters (0: the default end; both 0: None, the default band)."""
-    if low == 0.0 and high == 0.0:
-        return None
-    low = low or 2.0 / segment
-    if high and not high > low:
-        raise ParameterError(f"excitation_band_high: must be above the band's low end {low:g} Hz, got {high:g}")
-    return low, high or math.inf
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``tip_variance`` executable."""

@@ -218,9 +218,11 @@ def _run(items: Iterable[tuple], est: TipVarianceEstimator, sink: Outputs,
 
 
 def _namespaced(topic: str, available) -> str:
-    """A hint at the same topic under a namespace (a robot recorded in one), or ""."""
-    near = sorted(name for name in available if name.endswith(topic) and name != topic)
-    return f"; is it {near[0]} (a robot's namespace)?" if near else ""
+    """A hint at the same topic in another namespace (a robot recorded in one, or the node's namespace not the
+    bag's), or ""."""
+    base = topic.rsplit("/", 1)[-1]
+    near = sorted(name for name in available if name.rsplit("/", 1)[-1] == base and name != topic)
+    return f"; is it {near[0]} (another namespace)?" if near else ""
 
 
 def _receive_stamped(items: Iterable[tuple]) -> Iterator[tuple]:

@@ -264,6 +264,64 @@ def test_the_shipped_params_file_serves_a_namespaced_node(ros):
     assert len(peer.poses) == 1 and proc.poll() is None
 
 
+#: a params file that takes rcl's rules to read: wildcards, nesting, a key given twice, the file's order
+TRICKY_PARAMS = """
+/**:
+  ros__parameters: {{model_file: {model}, sigma_scale: 4.0, marker_rate: 5.0}}
+/**/tip_variance:
+  ros__parameters: {{sigma_scale: 5.0, origin: [0.1, -0.2, 0.3]}}
+robot1:
+  tip_variance:
+    ros__parameters: {{marker_exaggeration: 20.0, input_depth: 7}}
+/*/tip_variance:
+  ros__parameters: {{joint_timeout: 0.7}}
+tip_variance:
+  ros__parameters: {{odom_timeout: 0.9, frame_id: odom_test}}
+/**/other_node:
+  ros__parameters: {{accel_time_constant: 0.3}}
+/robot1/*:
+  ros__parameters: {{pose_tolerance: 2.0e-4, diagnostics_period: 1e-1, mode: stationary}}
+/**:
+  ros__parameters: {{marker_rate: 6.0, estimate_excitation: false}}
+"""
+
+
+def node_parameters(peer, node: str) -> dict:
+    """Every parameter of a running node, from its get_parameters service, as Python values."""
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import GetParameters
+    from mobman_ros.parameters import PARAMETERS
+
+    client = peer.node.create_client(GetParameters, f"{node}/get_parameters")
+    assert peer.wait_for(client.service_is_ready, 15.0), f"no {node}/get_parameters"
+    names = list(PARAMETERS)
+    future = client.call_async(GetParameters.Request(names=names))
+    assert peer.wait_for(future.done, 15.0)
+    fields = {ParameterType.PARAMETER_BOOL: "bool_value", ParameterType.PARAMETER_INTEGER: "integer_value",
+              ParameterType.PARAMETER_DOUBLE: "double_value", ParameterType.PARAMETER_STRING: "string_value",
+              ParameterType.PARAMETER_DOUBLE_ARRAY: "double_array_value"}
+    values = {}
+    for name, value in zip(names, future.result().values):
+        got = getattr(value, fields[value.type])
+        values[name] = [float(v) for v in got] if value.type == ParameterType.PARAMETER_DOUBLE_ARRAY else got
+    return values
+
+
+def test_a_params_file_is_read_as_the_node_reads_it(ros, tmp_path):
+    """mobman-process --params-file reads a params file as rcl does: the parameters of real nodes started with it,
+    at the root and in a namespace, are read_params_file's."""
+    from mobman_ros.parameters import defaults, read_params_file
+
+    path = tmp_path / "tricky.yaml"
+    path.write_text(TRICKY_PARAMS.format(model=QC))
+    started = [(namespace, *ros(namespace=namespace, params_file=path)) for namespace in ("", "/robot1")]
+    for namespace, proc, peer in started:
+        peer.wait_for_node()
+        expected = {**defaults(), **read_params_file(path, namespace=namespace or "/")}
+        assert node_parameters(peer, f"{namespace}/tip_variance") == expected, namespace
+    assert expected["mode"] == "stationary" and expected["joint_timeout"] == 0.7  # (the namespaced node's)
+
+
 def test_a_driver_that_leaves_its_stamps_zero_is_timed_on_arrival(ros):
     """stamp_source receive: joint states and odometry stamped zero are answered, each estimate stamped with its
     joint state's arrival on the node's clock (after the send, before the answer came back)."""
