@@ -119,6 +119,13 @@ def defaults() -> dict[str, Any]:
             for name, (default, _, _) in PARAMETERS.items()}
 
 
+def live_only_changes(p: Mapping[str, Any]) -> list[str]:
+    """The parameters of :data:`LIVE_ONLY` that ``p`` sets away from their defaults (what an offline run says it
+    does not do)."""
+    base = defaults()
+    return [name for name in LIVE_ONLY if p[name] != base[name]]
+
+
 def check_choices(p: Mapping[str, Any]) -> None:
     """Raise :class:`ParameterError` naming a string parameter set to none of its choices."""
     for name, choices in CHOICES.items():
@@ -199,6 +206,16 @@ def resolve_topic(name: str, namespace: str) -> str:
     if name.startswith("/"):
         return name
     return f"{namespace.rstrip('/')}/{name}"
+
+
+def input_topics(p: Mapping[str, Any], namespace: str):
+    """The :class:`~mobman_ros.offline.InputTopics` of the parameters ``p``, resolved as a node in ``namespace``
+    resolves them."""
+    from .offline import InputTopics  # (offline imports the estimator, which the node's parameters need not)
+
+    accel = p["accel_topic"]
+    return InputTopics(resolve_topic(p["joint_states_topic"], namespace), resolve_topic(p["odom_topic"], namespace),
+                       resolve_topic(accel, namespace) if accel else "", imu=resolve_topic(p["imu_topic"], namespace))
 
 
 # -- a params file, read as the node reads it ---------------------------------------------------------------------

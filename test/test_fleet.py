@@ -86,7 +86,8 @@ def test_the_speed_tolerance_reaches_each_bags_estimator(fleet, tmp_path):
     for tol in (0.0, 0.5):
         out = tmp_path / f"fleet_{tol}"
         out.mkdir()
-        assert not process_one(str(bag), str(QC), str(out), BagSettings(speed_tolerance=tol))["rows"][0]["error"]
+        settings = BagSettings.of({"speed_tolerance": tol})
+        assert not process_one(str(bag), str(QC), str(out), settings)["rows"][0]["error"]
         fleet_major = [m.vector.x for _, m in read_with_rosbags(out / "robot2_tip_variance.mcap")[
             "/tip_variance/principal"]]
         done = subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", str(bag), "--model", str(QC), "-o",
@@ -103,11 +104,11 @@ def test_the_speed_tolerance_reaches_each_bags_estimator(fleet, tmp_path):
 
 def test_the_stamp_source_reaches_each_bags_run(fleet, tmp_path):
     """A robot whose drivers leave their stamps zero: with the header stamps its joint states are rejected as out
-    of order, with BagSettings(stamp_source="receive") (mobman-fleet --stamps receive) every one is estimated."""
+    of order, with stamp_source receive (mobman-fleet --stamps receive) every one is estimated."""
     from mobman_ros.fleet.run import BagSettings, process_one
 
     bag = unstamped_copy(fleet / "robot2.mcap", tmp_path / "unstamped.mcap")
-    header, receive = (process_one(str(bag), str(QC), None, BagSettings(stamp_source=s))["rows"][0]
+    header, receive = (process_one(str(bag), str(QC), None, BagSettings.of({"stamp_source": s}))["rows"][0]
                        for s in ("header", "receive"))
     assert header["estimates"] == 1 and header["messages_rejected"] > 100 and not header["error"]
     stamped = process_one(str(fleet / "robot2.mcap"), str(QC), None)["rows"][0]  # (its log times are its stamps)
@@ -117,11 +118,11 @@ def test_the_stamp_source_reaches_each_bags_run(fleet, tmp_path):
 
 def test_a_namespaced_robots_topics_reach_each_bags_run(fleet, tmp_path):
     """A robot recorded in a namespace (/robot1/joint_states, /robot1/odom): with the default topics its bag has
-    no inputs (an error row that says so); with mobman-fleet --joint-states-topic and --odom-topic its rows are
-    the root-namespace bag's."""
+    no inputs (an error row that says so); with mobman-fleet --joint-states-topic and --odom-topic, or
+    --namespace, its rows are the root-namespace bag's; with the robot's params file, those of its settings."""
     from mobman_ros.bag import BagReader, BagWriter
+    from mobman_ros.fleet.report import read_table
     from mobman_ros.fleet.run import BagSettings, process_one
-    from mobman_ros.offline import InputTopics
 
     bag = tmp_path / "namespaced.mcap"
     with BagReader(fleet / "robot2.mcap") as reader, BagWriter(bag) as out:
@@ -130,15 +131,30 @@ def test_a_namespaced_robots_topics_reach_each_bags_run(fleet, tmp_path):
             out.write_raw("/robot1" + raw.topic, raw.data, raw.log_time_ns)
     default = process_one(str(bag), str(QC), None)["rows"][0]
     assert "no /joint_states topic; is it /robot1/joint_states (another namespace)?" in default["error"]
-    settings = BagSettings(topics=InputTopics("/robot1/joint_states", "/robot1/odom"))
-    got = process_one(str(bag), str(QC), None, settings)["rows"]
     want = process_one(str(fleet / "robot2.mcap"), str(QC), None)["rows"]
-    assert [{k: v for k, v in row.items() if k != "bag"} for row in got] == \
-           [{k: v for k, v in row.items() if k != "bag"} for row in want] and want[0]["estimates"] > 100
+    topics = {"joint_states_topic": "/robot1/joint_states", "odom_topic": "/robot1/odom"}
+    for settings in (BagSettings.of(topics), BagSettings.of({}, namespace="/robot1")):  # (relative topics resolve)
+        got = process_one(str(bag), str(QC), None, settings)["rows"]
+        assert [{k: v for k, v in row.items() if k != "bag"} for row in got] == \
+               [{k: v for k, v in row.items() if k != "bag"} for row in want] and want[0]["estimates"] > 100
     proc = fleet_cli(bag, "--model", QC, "-o", tmp_path / "report", "--sequential", "--quiet",
                      "--joint-states-topic", "/robot1/joint_states", "--odom-topic", "/robot1/odom")
     assert proc.returncode == 0, proc.stderr
     assert "1 bag(s): 1 processed, 0 failed" in proc.stdout, proc.stdout
+    # the robot's node params file (its model and a pose tolerance) and namespace: the rows of the same settings
+    params = tmp_path / "params.yaml"
+    params.write_text(f"/**/tip_variance:\n  ros__parameters:\n    model_file: {QC}\n    speed_tolerance: 0.5\n"
+                      "    tolerance: 0.01\n")
+    proc = fleet_cli(bag, "--params-file", params, "--namespace", "/robot1", "-o", tmp_path / "by_file",
+                     "--sequential", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert "not used offline (what the live node alone does): tolerance" in proc.stderr
+    by_file = read_table(tmp_path / "by_file" / "fleet.parquet")
+    same = process_one(str(bag), str(QC), None,
+                       BagSettings.of({"speed_tolerance": 0.5}, namespace="/robot1"))["rows"]
+    figures = ("estimates", "sigma_major_p50", "sigma_major_p95")
+    assert [[row[k] for k in figures] for row in by_file] == [[row[k] for k in figures] for row in same]
+    assert [row["sigma_major_p95"] for row in same] != [row["sigma_major_p95"] for row in want]
 
 
 def test_a_killed_run_resumes_without_computing_twice(fleet, tmp_path):

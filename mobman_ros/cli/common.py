@@ -183,11 +183,67 @@ def add_bag_input_arguments(parser: argparse.ArgumentParser) -> None:
                         help="optional geometry_msgs/msg/AccelWithCovarianceStamped (e.g. /accel/filtered)")
 
 
-def bag_input_topics(args: argparse.Namespace, **more):
-    """The :class:`~mobman_ros.offline.InputTopics` of :func:`add_bag_input_arguments`'s options (and ``more``)."""
-    from ..offline import InputTopics  # (as above)
+def add_node_parameter_arguments(parser: argparse.ArgumentParser) -> None:
+    """--params-file, --node-name and --namespace: a bag run with the tip_variance node's own settings (see
+    :func:`node_parameters`)."""
+    parser.add_argument("--params-file", metavar="FILE",
+                        help="the tip_variance node's ROS 2 params file: the run takes every setting it gives the "
+                             "node (read as rcl reads it); an option given here wins")
+    parser.add_argument("--node-name", default="tip_variance",
+                        help="the node's name (-r __node:=): which blocks of --params-file apply, and the output "
+                             "topics' prefix")
+    parser.add_argument("--namespace", default="/",
+                        help="the node's namespace (-r __ns:=): which blocks of --params-file apply, where the node's "
+                             "relative input topics (joint_states, odom, base_imu) resolve, and the output topics' "
+                             "prefix (/NAMESPACE/NODE/pose)")
 
-    return InputTopics(args.joint_states_topic, args.odom_topic, args.accel_topic, **more)
+
+#: the node's name and namespace, as ParameterError names them -> the option that gives them
+_NODE_OPTIONS = {"node name": "--node-name", "namespace": "--namespace"}
+
+
+def node_parameters(build_parser: Callable[[], argparse.ArgumentParser], argv: Sequence[str] | None,
+                    args: argparse.Namespace, options: dict[str, str]) -> tuple[dict, str]:
+    """(the node's parameters for this run, the node's fully qualified name): the defaults, over them what
+    --params-file gives the node, over those the ``options`` (argparse name -> parameter) the command line gave.
+
+    An option's value is checked as the node checks the parameter; a CliError names the option or the file.
+    """
+    from ..parameters import ParameterError, checked_value, defaults, node_fqn, read_params_file
+
+    def reason(err: ParameterError) -> str:
+        return str(err).removeprefix(f"{err.name}: ")
+
+    try:
+        node = node_fqn(args.node_name, args.namespace)
+    except ParameterError as err:
+        raise CliError(f"{_NODE_OPTIONS[err.name]}: {reason(err)}") from err
+    p = defaults()
+    if args.params_file:
+        try:
+            p.update(read_params_file(args.params_file, args.node_name, args.namespace))
+        except ParameterError as err:
+            raise CliError(f"--params-file {args.params_file}: {err}") from err
+    probe = build_parser()  # the same options, every default suppressed: what it parses is what argv gave
+    for action in probe._actions:  # (argparse's own list; set_defaults would convert SUPPRESS with each type)
+        action.default = argparse.SUPPRESS
+    given = set(vars(probe.parse_args(argv)))
+    for option, name in options.items():
+        if option in given and getattr(args, option) is not None:
+            try:
+                p[name] = checked_value(name, getattr(args, option))
+            except ParameterError as err:
+                raise CliError(f"--{option.replace('_', '-')}: {reason(err)}") from err
+    return p, node
+
+
+def say_live_only(p: dict) -> None:
+    """Say on stderr what the parameters ``p`` set that only the live node does (a bag run has no use for it)."""
+    from ..parameters import live_only_changes
+
+    changed = live_only_changes(p)
+    if changed:
+        print(f"not used offline (what the live node alone does): {', '.join(changed)}", file=sys.stderr)
 
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):

@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from .common import CliError, DefaultsHelpFormatter, Progress, add_bag_input_arguments, bag_input_topics, run
+from .common import (CliError, DefaultsHelpFormatter, Progress, add_bag_input_arguments, add_node_parameter_arguments,
+                     node_parameters, run, say_live_only)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,8 +22,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "bags already done (by path, size and modification time). Needs the extra [fleet] (ray, "
                     "pyarrow).")
     parser.add_argument("bags", nargs="+", help="bag files, directories (a rosbag2 directory is one bag) or globs")
-    model = parser.add_mutually_exclusive_group(required=True)
-    model.add_argument("--model", help="one model file (or bundled model name) for every bag")
+    model = parser.add_mutually_exclusive_group()
+    model.add_argument("--model", help="one model file (or bundled model name) for every bag (one of --model, "
+                                       "--models, or model_file in --params-file)")
     model.add_argument("--models", help="YAML map from a glob (matched against the bag's path or name) or a robot's "
                                         "name (a folder on the bag's path, or its file name's first part before an "
                                         "underscore) to a model file; the first match wins")
@@ -33,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--speed-tolerance", type=float, default=0.0,
                         help="m/s, the estimator's (mobman-process --speed-tolerance; default 0)")
     add_bag_input_arguments(parser)
+    add_node_parameter_arguments(parser)
     parser.add_argument("--jobs", type=int, default=None, help="CPUs of the local Ray (default: all)")
     parser.add_argument("--address", default=None, help="a Ray cluster's address (ray://HOST:10001), else local")
     parser.add_argument("--sequential", action="store_true", help="no Ray: one bag after another, in this process")
@@ -40,11 +43,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _models(args):
+#: option (its argparse name) -> the node's parameter it sets
+_PARAMETER_OPTIONS = {"stamps": "stamp_source", **{name: name for name in (
+    "speed_tolerance", "joint_states_topic", "odom_topic", "accel_topic")}}
+
+
+def _models(args, model_file: str):
     from ..fleet.run import ModelChoice
 
-    if args.model:
-        return ModelChoice(args.model)
+    if args.model or (not args.models and model_file):
+        return ModelChoice(args.model or model_file)
+    if not args.models:
+        raise CliError("--model or --models: required (or model_file in --params-file)")
     import yaml
 
     try:
@@ -65,8 +75,8 @@ def _main(argv: Sequence[str] | None) -> int:
 
     if not (math.isfinite(args.tolerance) and args.tolerance > 0):
         raise CliError(f"--tolerance: must be a positive number of metres, got {args.tolerance:g}")
-    if not (math.isfinite(args.speed_tolerance) and args.speed_tolerance >= 0):
-        raise CliError(f"--speed-tolerance: must be >= 0 m/s, got {args.speed_tolerance:g}")
+    p, _ = node_parameters(build_parser, argv, args, _PARAMETER_OPTIONS)
+    say_live_only(p)
     if args.jobs is not None and args.jobs < 1:
         raise CliError(f"--jobs: must be 1 or more, got {args.jobs}")
     bags = expand_bags(args.bags)
@@ -75,11 +85,10 @@ def _main(argv: Sequence[str] | None) -> int:
         raise CliError(f"no such bag: {missing[0]}")
     if not bags:
         raise CliError("no bags found")
-    models = _models(args)
+    models = _models(args, p["model_file"])
     report = Path(args.report)
     progress = Progress("bags", quiet=args.quiet)
-    settings = BagSettings(tolerance=args.tolerance, speed_tolerance=args.speed_tolerance, stamp_source=args.stamps,
-                           topics=bag_input_topics(args))
+    settings = BagSettings.of(p, tolerance=args.tolerance, namespace=args.namespace, node=args.node_name)
     result = run_fleet(bags, models, report, settings=settings, outputs=args.outputs, jobs=args.jobs,
                        address=args.address, progress=lambda bag, done, total: progress(done, total),
                        use_ray=not args.sequential)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import functools
 import math
 import sys
 import time
@@ -11,11 +10,11 @@ from typing import Sequence
 
 from ..bag.errors import BagError
 from ..estimator.online import EstimatorError
-from ..offline import InputTopics, process_bag
-from ..parameters import (LIVE_ONLY, ParameterError, checked_value, defaults, estimator_config, excitation_settings,
-                          node_fqn, output_config, read_params_file, resolve_topic)
+from ..offline import process_bag
+from ..parameters import (ParameterError, estimator_config, excitation_settings, input_topics,
+                          output_config)
 from .common import (CliError, DefaultsHelpFormatter, Progress, SafeInterrupt, add_bag_input_arguments,
-                     load_model_or_exit, run)
+                     add_node_parameter_arguments, load_model_or_exit, node_parameters, run, say_live_only)
 
 EXIT_BAG = 4
 
@@ -51,17 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--excitation-window", type=float, default=60.0, help="s of IMU an estimate uses")
     parser.add_argument("--excitation-segment", type=float, default=10.0, help="s, the Welch segment")
     parser.add_argument("--excitation-period", type=float, default=5.0, help="s of bag between estimates")
-    parser.add_argument("--params-file", metavar="FILE",
-                        help="the tip_variance node's ROS 2 params file: the run takes every setting it gives the "
-                             "node (topics, mode, timeouts, limits, origin, frame, markers, excitation); an option "
-                             "given here wins")
-    parser.add_argument("--node-name", default="tip_variance",
-                        help="the node's name (-r __node:=): which blocks of --params-file apply, and the output "
-                             "topics' prefix")
-    parser.add_argument("--namespace", default="/",
-                        help="the node's namespace (-r __ns:=): which blocks of --params-file apply, where the node's "
-                             "relative input topics (joint_states, odom, base_imu) resolve, and the output topics' "
-                             "prefix (/NAMESPACE/NODE/pose)")
+    add_node_parameter_arguments(parser)
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=None,
                         help="1: one process; 2: the estimator in this process, the bag read by a second and "
                              "the outputs built and written by a third (about twice as fast on two cores; the "
@@ -74,50 +63,12 @@ _PARAMETER_OPTIONS = {"model": "model_file", "stamps": "stamp_source", **{name: 
     "mode", "speed_tolerance", "joint_states_topic", "odom_topic", "accel_topic", "imu_topic", "frame_id",
     "sigma_scale", "marker_rate", "estimate_excitation", "excitation_window", "excitation_segment",
     "excitation_period")}}
-#: the node's name and namespace, as ParameterError names them -> the option that gives them
-_OPTION_OF = {"node name": "--node-name", "namespace": "--namespace"}
-
-
-def _reason(err: ParameterError) -> str:
-    """What a ParameterError says of its value, without the name it starts with."""
-    return str(err).removeprefix(f"{err.name}: ")
-
-
-def _given(argv: Sequence[str] | None, args: argparse.Namespace) -> set[str]:
-    """The options the command line gave (not defaulted): the same parser with every default suppressed."""
-    probe = build_parser()
-    for action in probe._actions:  # (argparse's own list; set_defaults would convert SUPPRESS with each type)
-        action.default = argparse.SUPPRESS
-    return set(vars(probe.parse_args(argv))) & set(vars(args))
-
-
-def _parameters(argv: Sequence[str] | None, args: argparse.Namespace) -> dict:
-    """The node's parameters for this run: the defaults, what --params-file gives the node, the options given."""
-    p = defaults()
-    if args.params_file:
-        try:
-            p.update(read_params_file(args.params_file, args.node_name, args.namespace))
-        except ParameterError as err:
-            raise CliError(f"--params-file {args.params_file}: {err}") from err
-    given = _given(argv, args)
-    for option, name in _PARAMETER_OPTIONS.items():
-        if option in given:
-            try:
-                p[name] = checked_value(name, getattr(args, option))
-            except ParameterError as err:
-                raise CliError(f"--{option.replace('_', '-')}: {_reason(err)}") from err
-    if not p["model_file"]:
-        raise CliError("--model: required (or model_file in --params-file)")
-    return p
-
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        node = node_fqn(args.node_name, args.namespace)
-    except ParameterError as err:
-        raise CliError(f"{_OPTION_OF[err.name]}: {_reason(err)}") from err
-    p = _parameters(argv, args)
+    p, node = node_parameters(build_parser, argv, args, _PARAMETER_OPTIONS)
+    if not p["model_file"]:
+        raise CliError("--model: required (or model_file in --params-file)")
     spec = load_model_or_exit(p["model_file"])
     try:
         config = estimator_config(p)
@@ -125,12 +76,8 @@ def _main(argv: Sequence[str] | None) -> int:
         excitation = excitation_settings(p)
     except ParameterError as err:
         raise CliError(str(err)) from err
-    resolve = functools.partial(resolve_topic, namespace=args.namespace)
-    topics = InputTopics(resolve(p["joint_states_topic"]), resolve(p["odom_topic"]),
-                         resolve(p["accel_topic"]) if p["accel_topic"] else "", imu=resolve(p["imu_topic"]))
-    unused = [name for name in LIVE_ONLY if p[name] != defaults()[name]]
-    if unused:
-        print(f"not used offline (what the live node alone does): {', '.join(unused)}", file=sys.stderr)
+    topics = input_topics(p, args.namespace)
+    say_live_only(p)
     t0 = time.perf_counter()
     progress = Progress("messages")
     try:

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from ..offline import InputTopics
 from .rows import Samples, bag_key, bag_rows, error_row
 
 #: levels of the tip's sigma kept per bag for the fleet's histogram
@@ -74,12 +73,33 @@ class ModelChoice:
 
 @dataclass(frozen=True)
 class BagSettings:
-    """How every bag of a run is processed and counted."""
+    """How every bag of a run is processed and counted: the tip_variance node's parameters
+    (:mod:`mobman_ros.parameters`; those that differ from their defaults), read as by the node ``node`` in
+    ``namespace`` (mobman-process --params-file, --node-name, --namespace), and the tolerance counted above."""
 
     tolerance: float = 0.005  # m: the major tip sigma (level) counted above
-    speed_tolerance: float = 0.0  # m/s: the estimator's (mobman-process --speed-tolerance)
-    stamp_source: str = "header"  # or "receive" (mobman-process --stamps)
-    topics: InputTopics = InputTopics()  # where a bag's inputs are (mobman-process --joint-states-topic, ...)
+    parameters: tuple[tuple[str, object], ...] = ()  # (name, value), sorted; a list value as a tuple
+    namespace: str = "/"
+    node: str = "tip_variance"
+
+    @classmethod
+    def of(cls, parameters: dict, *, tolerance: float = 0.005, namespace: str = "/",
+           node: str = "tip_variance") -> "BagSettings":
+        """Settings with these parameters (any of :data:`~mobman_ros.parameters.PARAMETERS`; the model file aside,
+        which is each bag's)."""
+        from ..parameters import defaults
+
+        base = defaults()
+        changed = sorted((name, tuple(value) if isinstance(value, list) else value)
+                         for name, value in parameters.items() if name != "model_file" and value != base[name])
+        return cls(tolerance, tuple(changed), namespace, node)
+
+    def values(self) -> dict:
+        """Every parameter: the defaults and these."""
+        from ..parameters import defaults
+
+        return {**defaults(), **{name: list(value) if isinstance(value, tuple) else value
+                                 for name, value in self.parameters}}
 
 
 def process_one(bag: str, model_path: str, outputs: str | None, settings: BagSettings = BagSettings()) -> dict:
@@ -87,8 +107,9 @@ def process_one(bag: str, model_path: str, outputs: str | None, settings: BagSet
     from ..bag import BagError
     from ..core.errors import CoreError
     from ..core.model.robot import load_any_model
-    from ..estimator.online import EstimatorConfig
     from ..offline import process_bag
+    from ..parameters import (ParameterError, estimator_config, excitation_settings, input_topics, node_fqn,
+                              output_config)
 
     name = str(bag)
     try:
@@ -96,13 +117,16 @@ def process_one(bag: str, model_path: str, outputs: str | None, settings: BagSet
     except (CoreError, OSError) as err:
         return {"rows": [error_row(name, str(model_path), f"model {model_path}: {err}")], "sigmas": []}
     samples = Samples.empty()
+    p, node = settings.values(), node_fqn(settings.node, settings.namespace)
     try:
         with tempfile.TemporaryDirectory() as tmp:
             target = Path(outputs) / f"{Path(bag).stem}_tip_variance.mcap" if outputs else Path(tmp) / "out.mcap"
-            report = process_bag(bag, spec, target, estimator=EstimatorConfig(speed_tolerance=settings.speed_tolerance),
-                                 topics=settings.topics, jobs=1, observer=samples.add,
-                                 stamp_source=settings.stamp_source)
-    except (BagError, CoreError, OSError) as err:
+            report = process_bag(bag, spec, target, estimator=estimator_config(p),
+                                 outputs=output_config(p, spec.wheeled, prefix=node, name=node,
+                                                       hardware_id=spec.name or spec.model),
+                                 topics=input_topics(p, settings.namespace), jobs=1, observer=samples.add,
+                                 excitation=excitation_settings(p), stamp_source=p["stamp_source"])
+    except (BagError, CoreError, OSError, ParameterError) as err:
         return {"rows": [error_row(name, str(model_path), str(err))], "sigmas": []}
     except Exception as err:  # noqa: BLE001 - one bag's failure of any kind is its row, never the run's end
         return {"rows": [error_row(name, str(model_path), f"{type(err).__name__}: {err}")], "sigmas": []}
