@@ -108,8 +108,10 @@ CHOICES = {"mode": ("transient", "stationary"), "measure": MEASURES, "executor":
 #: the settled gate are published live only)
 LIVE_ONLY = ("robot_description_topic", "publish_rate", "tolerance", "sigma_level", "measure", "settled_hysteresis",
              "settled_dwell", "speed_limit_period", "imu_frame_id", "input_depth", "joint_backlog", "executor")
-#: parameters every ROS 2 node has (a params file may set them for all nodes); no setting of this node's
+#: parameters every ROS 2 node has (a params file may set them for all nodes, ``ros2 param dump`` writes them); no
+#: setting of this node's: their names, and the prefix of rclpy's QoS overrides
 STANDARD = ("use_sim_time", "start_type_description_service")
+STANDARD_PREFIX = "qos_overrides."
 TYPE_NAMES = {bool: "true or false", int: "an integer", float: "a number", str: "a string", list: "a list"}
 
 
@@ -225,7 +227,8 @@ def read_params_file(path: str | Path, node: str = "tip_variance", namespace: st
     Every block whose key matches the node's fully qualified name applies, in the file's order, a later one
     over an earlier (as rcl applies them, a key given twice too): ``/**`` any number of names, ``/*`` one,
     keys nested by namespace, a key without a leading slash from the root. Nested parameter groups join
-    with ``.``.
+    with ``.``. A block of any node's (``/**``, ``/robot1/*``) may hold other nodes' parameters, which are
+    left out, as the node leaves them; a block of the node's own name may not.
 
     Returns
     -------
@@ -257,12 +260,17 @@ def read_params_file(path: str | Path, node: str = "tip_variance", namespace: st
     fqn = node_fqn(node, namespace)
     found: dict[str, Any] = {}
     for key, values in _node_blocks(data, path):
-        if _matches(key, fqn):
-            found.update(values)
+        if not _matches(key, fqn):
+            continue
+        for name, value in values:
+            # a block for every node (/**) may set what other nodes have: ignored, as the node ignores it; in a
+            # block of the node's own name, a name it lacks is a mistake (a typo the node would ignore too)
+            if name not in PARAMETERS and (name in STANDARD or name.startswith(STANDARD_PREFIX)
+                                           or key.rsplit("/", 1)[-1] != node):
+                continue
+            found[name] = value
     checked = {}
     for name, value in found.items():
-        if name in STANDARD:
-            continue
         if name not in PARAMETERS:
             raise ParameterError(f"{name} (in {path}): the node has no such parameter")
         checked[name] = checked_value(name, value)

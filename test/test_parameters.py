@@ -62,8 +62,27 @@ tip_variance:
                                                                        "accel_time_constant": 0.3}
 
 
+def test_other_nodes_parameters_are_left_out_but_a_typo_in_the_nodes_own_block_is_not(tmp_path):
+    """A block for every node may set what other nodes have (the node ignores it too); rclcpp's QoS overrides and
+    the parameters every node has are no setting of this node's; a name the node lacks in its own block is refused."""
+    path = write(tmp_path, """
+/**:
+  ros__parameters:
+    use_sim_time: true
+    lidar_range: 30.0
+    qos_overrides:
+      /tf: {subscription: {depth: 100}}
+/**/tip_variance:
+  ros__parameters: {sigma_scale: 2.0, qos_overrides: {/tf: {subscription: {depth: 10}}}}
+""")
+    assert read_params_file(path) == {"sigma_scale": 2.0}
+    typo = write(tmp_path, "/**/tip_variance:\n  ros__parameters: {sigma_scales: 2.0}\n", "typo.yaml")
+    with pytest.raises(ParameterError, match="sigma_scales .*: the node has no such parameter"):
+        read_params_file(typo)
+
+
 @pytest.mark.parametrize("text, message", [
-    ("/**:\n  ros__parameters: {joint_timout: 0.7}\n", "joint_timout (in "),
+    ("tip_variance:\n  ros__parameters: {joint_timout: 0.7}\n", "joint_timout (in "),
     ("/**:\n  ros__parameters: {joint_timeout: 1}\n", "joint_timeout: must be a number, as its default 0.5 (got 1)"),
     ("/**:\n  ros__parameters: {origin: [0, 0, 1]}\n", "origin: must be a list of numbers with a decimal point"),
     ("/**:\n  ros__parameters: {input_depth: 0}\n", "input_depth: must be within [1, 1000], got 0"),

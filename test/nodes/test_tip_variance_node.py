@@ -286,24 +286,33 @@ tip_variance:
 """
 
 
-def node_parameters(peer, node: str) -> dict:
-    """Every parameter of a running node, from its get_parameters service, as Python values."""
+def node_parameters(peer, node: str, names=None) -> dict:
+    """Parameters of a running node (``names``; None: every one it has, from its list_parameters service), from its
+    get_parameters service, as Python values."""
     from rcl_interfaces.msg import ParameterType
-    from rcl_interfaces.srv import GetParameters
+    from rcl_interfaces.srv import GetParameters, ListParameters
     from mobman_ros.parameters import PARAMETERS
 
-    client = peer.node.create_client(GetParameters, f"{node}/get_parameters")
-    assert peer.wait_for(client.service_is_ready, 15.0), f"no {node}/get_parameters"
-    names = list(PARAMETERS)
-    future = client.call_async(GetParameters.Request(names=names))
-    assert peer.wait_for(future.done, 15.0)
+    def call(service, kind, request):
+        client = peer.node.create_client(kind, f"{node}/{service}")
+        assert peer.wait_for(client.service_is_ready, 15.0), f"no {node}/{service}"
+        future = client.call_async(request)
+        assert peer.wait_for(future.done, 15.0)
+        return future.result()
+
+    if names is None:
+        names = list(call("list_parameters", ListParameters, ListParameters.Request()).result.names)
+    names = list(PARAMETERS) if names == "ours" else names
     fields = {ParameterType.PARAMETER_BOOL: "bool_value", ParameterType.PARAMETER_INTEGER: "integer_value",
               ParameterType.PARAMETER_DOUBLE: "double_value", ParameterType.PARAMETER_STRING: "string_value",
-              ParameterType.PARAMETER_DOUBLE_ARRAY: "double_array_value"}
+              ParameterType.PARAMETER_BOOL_ARRAY: "bool_array_value",
+              ParameterType.PARAMETER_INTEGER_ARRAY: "integer_array_value",
+              ParameterType.PARAMETER_DOUBLE_ARRAY: "double_array_value",
+              ParameterType.PARAMETER_STRING_ARRAY: "string_array_value"}
     values = {}
-    for name, value in zip(names, future.result().values):
+    for name, value in zip(names, call("get_parameters", GetParameters, GetParameters.Request(names=names)).values):
         got = getattr(value, fields[value.type])
-        values[name] = [float(v) for v in got] if value.type == ParameterType.PARAMETER_DOUBLE_ARRAY else got
+        values[name] = got if isinstance(got, (bool, int, float, str)) else list(got)
     return values
 
 
@@ -318,8 +327,33 @@ def test_a_params_file_is_read_as_the_node_reads_it(ros, tmp_path):
     for namespace, proc, peer in started:
         peer.wait_for_node()
         expected = {**defaults(), **read_params_file(path, namespace=namespace or "/")}
-        assert node_parameters(peer, f"{namespace}/tip_variance") == expected, namespace
+        assert node_parameters(peer, f"{namespace}/tip_variance", "ours") == expected, namespace
     assert expected["mode"] == "stationary" and expected["joint_timeout"] == 0.7  # (the namespaced node's)
+
+
+def test_a_dump_of_a_running_node_reads_back_as_its_settings(ros, tmp_path):
+    """What ros2 param dump writes of a running node (every parameter it has, rclpy's own among them, nested at
+    each '.', keys sorted, as ros2param writes it) gives mobman-process --params-file the node's own
+    settings."""
+    import yaml
+    from mobman_ros.parameters import PARAMETERS, defaults, read_params_file
+
+    proc, peer = ros(model_file=QC, origin=[0.1, 0.2, 0.3], joint_timeout=0.7, mode="stationary", input_depth=9)
+    peer.wait_for_node()
+    every = node_parameters(peer, "/tip_variance")
+    assert set(every) > set(PARAMETERS) and "use_sim_time" in every  # (rclpy's own too)
+    nested: dict = {}
+    for name, value in every.items():
+        *groups, leaf = name.split(".")
+        place = nested
+        for group in groups:
+            place = place.setdefault(group, {})
+        place[leaf] = value
+    dump = tmp_path / "dump.yaml"
+    dump.write_text(yaml.dump({"/tip_variance": {"ros__parameters": nested}}, default_flow_style=False))
+    read = {**defaults(), **read_params_file(dump)}
+    assert read == {name: every[name] for name in PARAMETERS}
+    assert read["origin"] == [0.1, 0.2, 0.3] and read["input_depth"] == 9 and read["mode"] == "stationary"
 
 
 def test_a_driver_that_leaves_its_stamps_zero_is_timed_on_arrival(ros):
