@@ -5,6 +5,7 @@
     # the inputs' names are relative: in a namespace (__ns:=/robot1) they are /robot1/joint_states and so on
     robot_description_topic: robot_description   # the URDF, for a chain model without urdf
     joint_states_topic: joint_states
+    joint_prefix: ""               # before the model's joint names in the joint states (a driver's tf_prefix: left_)
     odom_topic: odom
     accel_topic: ""                # e.g. accel/filtered; empty: differentiate the odometry speed
     frame_id: ""                   # empty: base_footprint (wheeled) / base_link (non-wheeled)

@@ -37,6 +37,8 @@ PARAMETERS: dict[str, tuple[Any, str, tuple | None]] = {
                                                      "robot_state_publisher publishes it), for a chain model "
                                                      "without urdf", None),
     "joint_states_topic": ("joint_states", "sensor_msgs/msg/JointState input", None),
+    "joint_prefix": ("", "prefix of the model's joint names in the joint states (a driver's tf_prefix: with left_, "
+                         "the model's shoulder_pan_joint is left_shoulder_pan_joint)", None),
     "odom_topic": ("odom", "nav_msgs/msg/Odometry input (wheeled models); speed = twist.twist.linear.x", None),
     "accel_topic": ("", "optional geometry_msgs/msg/AccelWithCovarianceStamped input (e.g. /accel/filtered); "
                         "empty: acceleration by filtered differentiation of the odometry speed", None),
@@ -150,7 +152,8 @@ def estimator_config(p: Mapping[str, Any]) -> EstimatorConfig:
     config = EstimatorConfig(mode=p["mode"], joint_timeout=p["joint_timeout"], odom_timeout=p["odom_timeout"],
                              accel_time_constant=p["accel_time_constant"], pose_tolerance=p["pose_tolerance"],
                              speed_tolerance=p["speed_tolerance"], origin=origin(p["origin"]),
-                             max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None)
+                             max_speed=p["max_speed"] or None, max_accel=p["max_accel"] or None,
+                             joint_prefix=p["joint_prefix"])
     try:
         config.validate()
     except EstimatorError as err:

@@ -175,3 +175,29 @@ def test_mobman_process_in_the_nodes_namespace(tmp_path):
                                    ("--node-name", "arm-tip", "--node-name: 'arm-tip' is no ROS 2 node name")):
         refused = run_process(BAG, "--model", "half_car_two_link", option, value, "-o", tmp_path / "x.mcap")
         assert refused.returncode == 2 and message in refused.stderr
+
+
+def test_mobman_process_takes_a_drivers_joint_prefix(tmp_path):
+    """--joint-prefix (the node's joint_prefix): a bag whose driver prefixes the joint names gives the plain bag's
+    estimates; without it, its joint states are another publisher's and nothing is estimated."""
+    prefixed = tmp_path / "left.mcap"
+    with BagReader(BAG) as reader, BagWriter(prefixed) as out:
+        for raw, msg in decode_messages(reader):
+            if raw.topic != "/joint_states":
+                out.add_topic(raw.topic, raw.msgtype)
+                out.write_raw(raw.topic, bytes(raw.data), raw.log_time_ns)
+                continue
+            stamp = {"sec": msg.header.stamp.sec, "nanosec": msg.header.stamp.nanosec}
+            out.write(raw.topic, raw.msgtype, {
+                "header": {"stamp": stamp, "frame_id": msg.header.frame_id},
+                "name": [f"left_{name}" for name in msg.name], "position": list(msg.position),
+                "velocity": list(msg.velocity), "effort": list(msg.effort)}, raw.log_time_ns)
+    plain = run_process(BAG, "--model", "half_car_two_link", "-o", tmp_path / "plain.mcap")
+    taken = run_process(prefixed, "--model", "half_car_two_link", "--joint-prefix", "left_", "-o",
+                        tmp_path / "taken.mcap")
+    assert plain.returncode == 0 and taken.returncode == 0, taken.stderr
+    assert messages(tmp_path / "taken.mcap")["/tip_variance/pose"] == messages(tmp_path / "plain.mcap")[
+        "/tip_variance/pose"]
+    ignored = run_process(prefixed, "--model", "half_car_two_link", "-o", tmp_path / "ignored.mcap")
+    assert "/tip_variance/pose" not in messages(tmp_path / "ignored.mcap")
+    assert "none of the model's joints" in ignored.stdout

@@ -178,6 +178,9 @@ def add_bag_input_arguments(parser: argparse.ArgumentParser) -> None:
                              "drivers that leave their stamps zero (the node's stamp_source)")
     parser.add_argument("--joint-states-topic", default="/joint_states",
                         help="sensor_msgs/msg/JointState input (a namespaced robot's: /robot1/joint_states)")
+    parser.add_argument("--joint-prefix", default="",
+                        help="before the model's joint names in the joint states (a driver's tf_prefix: left_; the "
+                             "node's joint_prefix)")
     parser.add_argument("--odom-topic", default="/odom", help="nav_msgs/msg/Odometry input (wheeled models)")
     parser.add_argument("--accel-topic", default="",
                         help="optional geometry_msgs/msg/AccelWithCovarianceStamped (e.g. /accel/filtered)")

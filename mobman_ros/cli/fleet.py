@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: option (its argparse name) -> the node's parameter it sets
 _PARAMETER_OPTIONS = {"stamps": "stamp_source", **{name: name for name in (
-    "speed_tolerance", "joint_states_topic", "odom_topic", "accel_topic")}}
+    "speed_tolerance", "joint_states_topic", "joint_prefix", "odom_topic", "accel_topic")}}
 
 
 def _models(args, model_file: str):

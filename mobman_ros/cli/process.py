@@ -60,8 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: option (its argparse name) -> the node's parameter it sets
 _PARAMETER_OPTIONS = {"model": "model_file", "stamps": "stamp_source", **{name: name for name in (
-    "mode", "speed_tolerance", "joint_states_topic", "odom_topic", "accel_topic", "imu_topic", "frame_id",
-    "sigma_scale", "marker_rate", "estimate_excitation", "excitation_window", "excitation_segment",
+    "mode", "speed_tolerance", "joint_states_topic", "joint_prefix", "odom_topic", "accel_topic", "imu_topic",
+    "frame_id", "sigma_scale", "marker_rate", "estimate_excitation", "excitation_window", "excitation_segment",
     "excitation_period")}}
 
 def _main(argv: Sequence[str] | None) -> int:

@@ -99,6 +99,8 @@ class EstimatorConfig:
         None: the model file's ``limits.max_speed``, else ``DEFAULT_MAX_SPEED``.
     max_accel : m/s^2; an acceleration sample, or a speed change implying one,
         beyond +-this is rejected. None: ``limits.max_accel``, else ``DEFAULT_MAX_ACCEL``.
+    joint_prefix : what the joint states put before the model's joint names (a driver's ``tf_prefix``, one arm
+        of several: ``left_shoulder_pan_joint``); "" by default.
     """
 
     mode: str = "transient"
@@ -113,6 +115,7 @@ class EstimatorConfig:
     speed_tolerance: float = 0.0
     max_speed: float | None = None
     max_accel: float | None = None
+    joint_prefix: str = ""
 
     def validate(self) -> None:
         """Raise :class:`EstimatorError` naming the first invalid setting."""
@@ -189,8 +192,9 @@ class TipVarianceEstimator:
         self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
         self._slots: list[int] = []
         self._names_tuple: tuple[str, ...] | None = None
-        self._joint_names = spec.joint_names
-        self._joint_set = frozenset(spec.joint_names)
+        # the model's joints as the joint states name them
+        self._joint_names = [self.config.joint_prefix + name for name in spec.joint_names]
+        self._joint_set = frozenset(self._joint_names)
         # read on every update: kept as plain attributes (spec.wheeled is a property)
         self._wheeled = spec.wheeled
         self._modulated = spec.modulation is not None
@@ -225,6 +229,20 @@ class TipVarianceEstimator:
         if self._other_joints(names):
             return self._ignore("joint_states", OTHER_JOINTS)
         return self._reject("joint_states", reason)
+
+    def prefix_in(self, names) -> str | None:
+        """The prefix that makes the joint-state ``names`` hold every model joint (a driver's tf_prefix the
+        configuration lacks), or None: what the node's WARN suggests for ``joint_prefix``."""
+        model = self.spec.joint_names
+        if not model:
+            return None
+        names = [str(name) for name in names]
+        for name in names:
+            if name.endswith(model[0]) and name != self.config.joint_prefix + model[0]:
+                prefix = name[:len(name) - len(model[0])]
+                if all(prefix + joint in names for joint in model):
+                    return prefix
+        return None
 
     def _other_joints(self, names) -> bool:
         """Whether a JointState's names hold none of the model's joints (another publisher's)."""

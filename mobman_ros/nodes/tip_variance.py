@@ -74,7 +74,8 @@ DECISION_PARAMETERS = ("tolerance", "sigma_level", "measure", "max_speed", "sett
 #: s without an answer while joint states arrive before the node warns why; and between two such warnings
 SILENCE = 1.0
 SILENCE_WARN_PERIOD = 10.0
-_JOINT_NAMES = "joint_states_topic, or the model's joint names (its URDF chain, or links[].name)"
+_JOINT_NAMES = ("joint_states_topic, joint_prefix (a driver's tf_prefix), or the model's joint names (its URDF "
+                "chain, or links[].name)")
 #: what changes each rejection: (words in its reason, the parameter or model key to look at)
 REMEDIES = (
     ("max_speed", "the max_speed parameter, or the model file's limits.max_speed"),
@@ -573,8 +574,14 @@ class TipVarianceNode(Node):
             hint = remedy(reason)
             parts.append(f"{source} dropped: {reason}" + (f" (see {hint})" if hint else ""))
         if self._last_ignored_names is not None and not parts:
-            joints = ", ".join(map(str, self._last_ignored_names[:6])) or "none"
-            parts.append(f"joint_states ignored: {OTHER_JOINTS} (its joints: {joints}) (see {remedy(OTHER_JOINTS)})")
+            names = self._last_ignored_names
+            joints = ", ".join(map(str, names[:6])) or "none"
+            prefix = self.estimator.prefix_in(names) if self.estimator is not None else None
+            setting = prefix or '""'  # (none: the model's names as they are)
+            found = (f"; they are the model's joints with the prefix {prefix!r}: joint_prefix:={setting}"
+                     if prefix is not None else "")
+            parts.append(f"joint_states ignored: {OTHER_JOINTS} (its joints: {joints}){found} "
+                         f"(see {remedy(OTHER_JOINTS)})")
         self.get_logger().warn(f"no estimate for {now - since:.1f} s while joint states arrive; "
                                + ("; ".join(parts) or "no input was rejected: is the node keeping up?")
                                + "; /diagnostics counts every drop")

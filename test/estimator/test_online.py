@@ -67,6 +67,25 @@ def test_another_publishers_joint_states_are_ignored_not_dropped(quarter_car):
         assert not out.ignored and out.reason == reason
 
 
+def test_a_drivers_joint_prefix(quarter_car):
+    """joint_prefix: a driver's tf_prefix before the model's joint names (one arm of several). Its joint states
+    give the unprefixed run's estimates; without the setting they are another publisher's, and the prefix that
+    would make them the model's is found for the node's WARN."""
+    left = [f"left_{name}" for name in NAMES]
+    plain, prefixed = fed(quarter_car), TipVarianceEstimator(quarter_car, EstimatorConfig(joint_prefix="left_"))
+    prefixed.on_odometry(0.0, 2.0)
+    assert not isinstance(prefixed.on_joint_state(0.0, ["gripper", *left], [9.0, 0.1, 0.2]), Rejection)
+    for t in (0.01, 0.02):
+        for est in (plain, prefixed):
+            est.on_odometry(t, 2.0)
+        a, b = plain.on_joint_state(t, NAMES, [0.1, 0.3]), prefixed.on_joint_state(t, left[::-1], [0.3, 0.1])
+        np.testing.assert_array_equal(a.moments, b.moments)
+    assert prefixed.on_joint_state(0.03, NAMES, [0.1, 0.3]).ignored  # the unprefixed names are no longer its
+    assert plain.on_joint_state(0.03, left, [0.1, 0.3]).ignored
+    assert plain.prefix_in(["left_wheel", *left]) == "left_" and prefixed.prefix_in(["x", *NAMES]) == ""
+    assert plain.prefix_in(["left_shoulder", "right_elbow"]) is None and plain.prefix_in(NAMES) is None
+
+
 def test_name_lists_remapped_when_they_change(quarter_car):
     # the same tuple object skips the mapping; a new order, a list, or a bad tuple after a good one is mapped afresh
     est = fed(quarter_car)

@@ -172,6 +172,25 @@ def test_silent_drops_are_said_in_the_log(ros):
     assert "joint_states dropped: odometry stale" in warning or "joint_states dropped: no odometry yet" in warning
 
 
+def test_a_drivers_joint_prefix_is_found_and_taken(ros):
+    """A driver with a tf_prefix (left_shoulder, left_elbow: one arm of two): a node without joint_prefix answers
+    nothing and its WARN names the prefix that fits; a node with joint_prefix left_ answers every one."""
+    left = [f"left_{name}" for name in NAMES]
+    (proc, peer), (prefixed_proc, prefixed) = ros(model_file=QC), ros(model_file=QC, joint_prefix="left_")
+    for node in (peer, prefixed):
+        node.wait_for_node()
+    for k in range(5):
+        answered(prefixed, 700.0 + 0.02 * k, 2.0, names=left)
+    for k in range(60):
+        send(peer, 700.0 + 0.05 * k, 2.0, left, THETA)
+        peer.spin(0.045)
+    assert not peer.poses and len(prefixed.poses) == 5
+    proc.terminate()
+    _, err = proc.communicate(timeout=20)
+    warning = next((line for line in err.splitlines() if "no estimate for" in line), "")
+    assert "they are the model's joints with the prefix 'left_': joint_prefix:=left_" in warning, err[-2000:]
+
+
 def test_a_shared_joint_states_topic_is_no_fault(ros):
     """Two publishers on /joint_states (the arm's driver and the base's wheels, as on many robots): the arm's
     are all answered, the wheels' ignored and counted so, and the diagnostics say OK. When only the wheels'
