@@ -239,6 +239,39 @@ def test_bad_spatial_model_files_name_the_key(tmp_path, edit, key, message):
     assert err.value.key == key and message in str(err.value)
 
 
+def test_a_xacro_urdf_with_its_arguments(tmp_path):
+    """A .xacro urdf is expanded with the model file's xacro_args (a driver's tf_prefix, a required argument): the
+    chain of the expanded file is the plain URDF's with the prefixed names; an argument missing, or xacro_args on
+    a plain URDF, names the key."""
+    xml = SPATIAL_ARM.replace('<robot name="test">', '<robot name="test" xmlns:xacro="http://www.ros.org/wiki/xacro">'
+                              '<xacro:arg name="tf_prefix" default=""/>')  # (mass_scale: no default, needed)
+    for element in ('link name="', 'joint name="', 'parent link="', 'child link="'):
+        xml = xml.replace(element, element + "$(arg tf_prefix)")
+    xml = xml.replace('<mass value="8.0"/>', '<mass value="${8.0 * $(arg mass_scale)}"/>')
+    (tmp_path / "arm.urdf.xacro").write_text(xml)
+    joints = {j: {"stiffness": 1e4, "damping": 5.0} for j in ("j1", "j2", "j3", "j4")}
+    plain = spatial_model_file(tmp_path, SPATIAL_ARM, joints, {"z": 1.0}, "base", "tool")
+    data = dict(plain, urdf="arm.urdf.xacro", chain={"root": "left_base", "tip": "left_tool"},
+                joints={f"left_{j}": v for j, v in joints.items()}, xacro_args={"tf_prefix": "left_", "mass_scale": 1})
+    spec, reference = parse_spatial_model(data, tmp_path), parse_spatial_model(plain, tmp_path)
+    assert spec.joint_names == tuple(f"left_{j}" for j in reference.joint_names)
+    np.testing.assert_array_equal(spec.chain.origins, reference.chain.origins)
+    np.testing.assert_array_equal(spec.chain.axes, reference.chain.axes)
+    np.testing.assert_allclose(spatial_stationary_covariance(spec, SPATIAL_THETA).tip_pose_covariance,
+                               spatial_stationary_covariance(reference, SPATIAL_THETA).tip_pose_covariance, rtol=1e-12)
+    for edit, key, message in ((lambda d: d.update(xacro_args={"tf_prefix": "left_"}), "urdf", "xacro failed"),
+                               (lambda d: d.update(xacro_args=["tf_prefix"]), "xacro_args", "must map"),
+                               (lambda d: d.update(xacro_args={"tf_prefix": None}), "xacro_args.tf_prefix",
+                                "must be a string")):
+        bad = dict(data)
+        edit(bad)
+        with pytest.raises(ModelSpecError) as err:
+            parse_spatial_model(bad, tmp_path)
+        assert err.value.key == key and message in str(err.value), str(err.value)
+    with pytest.raises(ModelSpecError, match="only for a .xacro urdf"):
+        parse_spatial_model(dict(plain, xacro_args={"tf_prefix": "left_"}), tmp_path)
+
+
 # --- wheeled bases ---------------------------------------------------------------------------------------------
 
 def wheeled_model_file(tmp_path, xml, joints, root, tip, kind, body, corners, road, name="car"):

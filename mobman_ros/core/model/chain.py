@@ -120,14 +120,15 @@ def _pose(origin) -> np.ndarray:
                      origin.rpy if origin.rpy is not None else (0, 0, 0))
 
 
-def load_urdf_text(path: str | Path) -> str:
-    """The URDF XML of a ``.urdf`` file, or of a ``.xacro`` file expanded by xacro."""
+def load_urdf_text(path: str | Path, xacro_args: dict[str, str] | None = None) -> str:
+    """The URDF XML of a ``.urdf`` file, or of a ``.xacro`` file expanded by xacro with ``xacro_args`` (its
+    ``xacro:arg`` values, as ``xacro FILE name:=value`` takes them)."""
     path = Path(path)
     if path.suffix == ".xacro":
         import xacro
 
         try:
-            return xacro.process_file(str(path)).toxml()
+            return xacro.process_file(str(path), mappings=dict(xacro_args or {})).toxml()
         except Exception as err:  # noqa: BLE001 - xacro raises its own and XML errors
             raise ModelSpecError("urdf", f"{path}: xacro failed: {err}") from err
     try:

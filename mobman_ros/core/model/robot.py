@@ -2,7 +2,7 @@
 
 ```yaml
 model: full_car                      # nonwheeled | quarter_car | half_car | full_car
-urdf: arm.urdf                       # relative to this file; .xacro expanded
+urdf: arm.urdf                       # relative to this file; .xacro expanded (with xacro_args: {name: value})
 chain: {root: base_link, tip: tool0}
 joints:                              # every chain joint
   shoulder_pan_joint: {stiffness: 4.0e4, damping: 25.0}
@@ -165,7 +165,7 @@ class SpatialModelSpec:
         return self.base_coordinates + self.flexible_names
 
 
-_TOP_KEYS = {"model", "name", "description", "urdf", "chain", "joints", "base_excitation", "body", "suspensions",
+_TOP_KEYS = {"model", "name", "description", "urdf", "xacro_args", "chain", "joints", "base_excitation", "body", "suspensions",
              "road", "limits", "imu", "payload"}
 _WHEELED_KEYS = ("body", "suspensions", "road", "limits")
 
@@ -204,7 +204,7 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".", urdf_text: str | 
         if not isinstance(urdf, str) or not urdf:
             raise ModelSpecError("urdf", f"must be a path to a .urdf or .xacro file, got {urdf!r}")
         path = str(Path(urdf) if Path(urdf).is_absolute() else Path(base_dir) / urdf)
-        xml = load_urdf_text(path)
+        xml = load_urdf_text(path, _xacro_args(data.get("xacro_args"), path))
     elif urdf_text is None:
         raise ModelSpecError("urdf", "missing: a path to the robot's URDF (or run the node, which takes the URDF "
                                      "from robot_description)")
@@ -233,6 +233,23 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".", urdf_text: str | 
     return SpatialModelSpec(kind, chain, joints, (0.0,) * len(BASE_AXES), name, path,
                             _parse_vehicle(data, kind), parse_limits(data.get("limits")),
                             parse_imu_mount(data.get("imu")), payload=payload)
+
+
+def _xacro_args(data: Any, path: str) -> dict[str, str]:
+    """The optional ``xacro_args: {name: value}`` of a ``.xacro`` urdf (its ``xacro:arg`` values; a bool as xacro
+    reads it, true or false)."""
+    if data is None:
+        return {}
+    if not path.endswith(".xacro"):
+        raise ModelSpecError("xacro_args", f"only for a .xacro urdf, not {path}")
+    if not isinstance(data, dict):
+        raise ModelSpecError("xacro_args", "must map xacro argument names to values")
+    args = {}
+    for name, value in data.items():
+        if not isinstance(value, (str, int, float, bool)):
+            raise ModelSpecError(f"xacro_args.{name}", f"must be a string, number or bool, got {value!r}")
+        args[str(name)] = str(value).lower() if isinstance(value, bool) else str(value)
+    return args
 
 
 def _parse_payload(data: Any) -> PayloadSpec:
