@@ -1,7 +1,6 @@
 """The node's parameters without ROS: a params file read as the node reads it, and mobman-process run with it."""
 
-import subprocess
-import sys
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -116,9 +115,24 @@ def test_the_origin_is_three_dimensional():
     np.testing.assert_array_equal(moved.moments, plain.moments)
 
 
-def run_process(*args):
-    return subprocess.run([sys.executable, "-m", "mobman_ros.cli.process", *map(str, args)],
-                          capture_output=True, text=True, timeout=300)
+class Run(NamedTuple):
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def run_process(capsys):
+    """mobman-process in this process (its command-line entry, one process: --jobs 1), with what it printed."""
+    from mobman_ros.cli.process import main
+
+    def run(*args) -> Run:
+        capsys.readouterr()
+        code = main([*map(str, args), "--jobs", "1"])
+        out, err = capsys.readouterr()
+        return Run(code, out, err)
+
+    return run
 
 
 def messages(path):
@@ -131,7 +145,7 @@ def messages(path):
     return out
 
 
-def test_mobman_process_takes_the_nodes_params_file(tmp_path):
+def test_mobman_process_takes_the_nodes_params_file(tmp_path, run_process):
     """The file's settings are the options' (the same bytes); an option given wins over the file; what the live
     node alone does is said; the file's values are checked."""
     path = write(tmp_path, yaml.safe_dump({"/**/tip_variance": {"ros__parameters": {
@@ -154,7 +168,7 @@ def test_mobman_process_takes_the_nodes_params_file(tmp_path):
     assert none.returncode == 2 and "--model: required (or model_file in --params-file)" in none.stderr
 
 
-def test_mobman_process_in_the_nodes_namespace(tmp_path):
+def test_mobman_process_in_the_nodes_namespace(tmp_path, run_process):
     """--namespace and --node-name: the relative input topics resolve there and the outputs are the node's
     (/robot1/arm_tip/...); the estimates are the root run's."""
     moved = tmp_path / "robot1.mcap"
@@ -177,7 +191,7 @@ def test_mobman_process_in_the_nodes_namespace(tmp_path):
         assert refused.returncode == 2 and message in refused.stderr
 
 
-def test_mobman_process_takes_a_drivers_joint_prefix(tmp_path):
+def test_mobman_process_takes_a_drivers_joint_prefix(tmp_path, run_process):
     """--joint-prefix (the node's joint_prefix): a bag whose driver prefixes the joint names gives the plain bag's
     estimates; without it, its joint states are another publisher's and nothing is estimated."""
     prefixed = tmp_path / "left.mcap"

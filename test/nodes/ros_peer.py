@@ -26,6 +26,11 @@ def _domains():
 DOMAINS = _domains()
 
 
+#: the planar two-link arms' joints, and a pose of them
+NAMES = ["shoulder", "elbow"]
+THETA = [0.3, 0.5]
+
+
 class Peer:
     """The test's side: publishers of the inputs, subscribers of the outputs (under ``namespace``, as the node's;
     /diagnostics is global)."""
@@ -136,3 +141,17 @@ def start_node(tmp_path, domain: int, ros_args: tuple[str, ...] = (), params_fil
                             stderr=subprocess.PIPE, text=True)
 
 
+def send(peer, t, speed, names=NAMES, positions=THETA):
+    """Odometry, then the joint state of the same stamp: two topics share no order, so let the first land."""
+    peer.send_odom(t, speed)
+    peer.spin(0.01)
+    peer.send_joints(t, names, positions)
+    peer.spin(0.005)
+
+
+def answered(peer, t, speed, names=NAMES, positions=THETA):
+    """Lockstep: send one step and await its pose (input_depth keeps only the newest few joint states, so a
+    burst sent faster than a just-started node answers would lose some by design)."""
+    before = len(peer.poses)
+    send(peer, t, speed, names, positions)
+    assert peer.wait_for(lambda: len(peer.poses) > before, 5), f"no pose for the step at {t} s"

@@ -60,10 +60,12 @@ def live(tmp_path, params, expected):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     rec = tmp_path / "live.mcap"
     topics = [f"/{name}/pose" for name, _ in MODES.values()]
-    # input_depth: every joint state kept through a stall of the loaded machine (the default 5 sheds the oldest
-    # under overload, by design: this test compares numbers, not overload)
+    # input_depth and joint_backlog: every joint state kept, and answered in order, through a stall of the loaded
+    # machine (the defaults shed and skip the oldest under overload, by design: this test compares numbers, not
+    # overload)
     nodes = [subprocess.Popen([sys.executable, "-m", "mobman_ros.nodes.tip_variance", "--ros-args", "-r",
-                               f"__node:={name}", "--params-file", str(params), "-p", "input_depth:=1000"],
+                               f"__node:={name}", "--params-file", str(params), "-p", "input_depth:=1000", "-p",
+                               "joint_backlog:=1000"],
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for name, _ in MODES.values()]
     recorder = subprocess.Popen([sys.executable, "-m", "mobman_ros.cli.record", str(rec), *topics],
