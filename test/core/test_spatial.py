@@ -272,6 +272,26 @@ def test_a_xacro_urdf_with_its_arguments(tmp_path):
         parse_spatial_model(dict(plain, xacro_args={"tf_prefix": "left_"}), tmp_path)
 
 
+def test_a_urdf_named_by_its_description_package(tmp_path, monkeypatch):
+    """urdf: package://PACKAGE/... (how a robot's description package names it) is found by ament's index in
+    AMENT_PREFIX_PATH, file:// is a path; a package not installed names the key and the fix."""
+    prefix = tmp_path / "install"
+    (prefix / "share" / "ament_index" / "resource_index" / "packages").mkdir(parents=True)
+    (prefix / "share" / "ament_index" / "resource_index" / "packages" / "my_description").write_text("")
+    (prefix / "share" / "my_description" / "urdf").mkdir(parents=True)
+    (prefix / "share" / "my_description" / "urdf" / "arm.urdf").write_text(SPATIAL_ARM)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
+    joints = {j: {"stiffness": 1e4, "damping": 5.0} for j in ("j1", "j2", "j3", "j4")}
+    plain = spatial_model_file(tmp_path, SPATIAL_ARM, joints, {"z": 1.0}, "base", "tool")
+    reference = parse_spatial_model(plain, tmp_path)
+    for urdf in ("package://my_description/urdf/arm.urdf", f"file://{tmp_path / 'arm.urdf'}"):
+        spec = parse_spatial_model(dict(plain, urdf=urdf), tmp_path / "elsewhere")
+        np.testing.assert_array_equal(spec.chain.origins, reference.chain.origins)
+    with pytest.raises(ModelSpecError) as err:
+        parse_spatial_model(dict(plain, urdf="package://other_description/urdf/arm.urdf"), tmp_path)
+    assert err.value.key == "urdf" and "package 'other_description' not found in AMENT_PREFIX_PATH" in str(err.value)
+
+
 # --- wheeled bases ---------------------------------------------------------------------------------------------
 
 def wheeled_model_file(tmp_path, xml, joints, root, tip, kind, body, corners, road, name="car"):

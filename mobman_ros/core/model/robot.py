@@ -27,6 +27,7 @@ wheels on their own road tracks.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -203,7 +204,7 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".", urdf_text: str | 
         urdf = data["urdf"]
         if not isinstance(urdf, str) or not urdf:
             raise ModelSpecError("urdf", f"must be a path to a .urdf or .xacro file, got {urdf!r}")
-        path = str(Path(urdf) if Path(urdf).is_absolute() else Path(base_dir) / urdf)
+        path = _urdf_path(urdf, base_dir)
         xml = load_urdf_text(path, _xacro_args(data.get("xacro_args"), path))
     elif urdf_text is None:
         raise ModelSpecError("urdf", "missing: a path to the robot's URDF (or run the node, which takes the URDF "
@@ -233,6 +234,26 @@ def parse_spatial_model(data: Any, base_dir: str | Path = ".", urdf_text: str | 
     return SpatialModelSpec(kind, chain, joints, (0.0,) * len(BASE_AXES), name, path,
                             _parse_vehicle(data, kind), parse_limits(data.get("limits")),
                             parse_imu_mount(data.get("imu")), payload=payload)
+
+
+def _urdf_path(urdf: str, base_dir) -> str:
+    """The file of the model file's ``urdf``: relative to the model file, absolute, ``file://`` or, as a robot's
+    description package names it, ``package://PACKAGE/path`` (found by ament's index, AMENT_PREFIX_PATH)."""
+    if urdf.startswith("file://"):
+        return urdf[len("file://"):]
+    if urdf.startswith("package://"):
+        package, _, rest = urdf[len("package://"):].partition("/")
+        try:
+            from ament_index_python.packages import get_package_share_directory
+        except ImportError as err:
+            raise ModelSpecError("urdf", f"{urdf}: package:// needs ament_index_python (ROS 2's)") from err
+        try:
+            return str(Path(get_package_share_directory(package)) / rest)
+        except (KeyError, OSError) as err:  # PackageNotFoundError is a KeyError; no AMENT_PREFIX_PATH an OSError
+            raise ModelSpecError("urdf", f"{urdf}: package {package!r} not found in AMENT_PREFIX_PATH "
+                                         f"({os.environ.get('AMENT_PREFIX_PATH') or 'not set'}): source the "
+                                         f"workspace that installs it") from err
+    return str(Path(urdf) if Path(urdf).is_absolute() else Path(base_dir) / urdf)
 
 
 def _xacro_args(data: Any, path: str) -> dict[str, str]:
