@@ -108,7 +108,7 @@ CHOICES = {"mode": ("transient", "stationary"), "measure": MEASURES, "executor":
            "stamp_source": STAMP_SOURCES}
 #: what a bag processed offline has no use for: the live node's plumbing, and what it decides (the speed limit and
 #: the settled gate are published live only)
-LIVE_ONLY = ("robot_description_topic", "publish_rate", "tolerance", "sigma_level", "measure", "settled_hysteresis",
+LIVE_ONLY = ("publish_rate", "tolerance", "sigma_level", "measure", "settled_hysteresis",
              "settled_dwell", "speed_limit_period", "imu_frame_id", "input_depth", "joint_backlog", "executor")
 #: parameters every ROS 2 node has (a params file may set them for all nodes, ``ros2 param dump`` writes them); no
 #: setting of this node's: their names, and the prefix of rclpy's QoS overrides

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG, mcap_check, read_with_rosbags, unstamped_copy
-from mobman_ros.bag import BagError, BagWriter
+from mobman_ros.bag import BagError, BagReader, BagWriter
 from mobman_ros.core.model.spec import load_model
 from mobman_ros.estimator import TipVarianceEstimator
 from mobman_ros.messages import header
 from mobman_ros.offline import process_bag
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
-from mobman_ros.sim.recording import EPOCH_NS, write_drive_bag
+from mobman_ros.sim.recording import EPOCH_NS, write_drive_bag, write_input_bag
 
 QC = CONFIG / "quarter_car_two_link.yaml"
 
@@ -503,3 +503,44 @@ def test_unstamped_inputs_are_timed_by_their_receive_time_with_stamps_receive(tm
     assert done.returncode == 0 and "rejected" not in done.stdout.split("written:")[0].split("/joint_states")[1]
     with pytest.raises(ValueError, match="stamp_source"):
         process_bag(source, spec, tmp_path / "x.mcap", stamp_source="arrival")
+
+
+def test_a_model_that_takes_the_robots_urdf_takes_it_from_the_bag(tmp_path, capsys):
+    """A model file without urdf (the node takes the robot's from robot_description): mobman-process takes it from
+    the bag's /robot_description, as the node takes it live, and gives the poses of the same model with its urdf;
+    a bag without it is refused, saying what to record."""
+    import yaml
+
+    from mobman_ros.cli.process import main
+    from mobman_ros.core.model.robot import load_any_model
+
+    spec = load_any_model(CONFIG / "ur5e_husky.yaml")
+    data = yaml.safe_load((CONFIG / "ur5e_husky.yaml").read_text())
+    urdf = (CONFIG / data.pop("urdf")).read_text()
+    (tmp_path / "no_urdf.yaml").write_text(yaml.safe_dump(data))
+    times = np.arange(51) / 100.0
+    positions = np.tile([0.0, -1.2, 1.6, -1.9, -1.57, 0.0], (times.size, 1))
+    plain, described = tmp_path / "plain.mcap", tmp_path / "described.mcap"
+    write_input_bag(plain, spec.joint_names, times, positions, np.full(times.size, 0.8))
+    with BagReader(plain) as reader, BagWriter(described) as out:
+        out.write("/robot_description", "std_msgs/msg/String", {"data": urdf}, EPOCH_NS - 1, qos="latched")
+        for raw in reader.messages():
+            out.add_topic(raw.topic, raw.msgtype)
+            out.write_raw(raw.topic, raw.data, raw.log_time_ns)
+
+    def poses(*args):
+        """(exit code, stderr, the output's poses) of mobman-process ARGS (the output last)."""
+        capsys.readouterr()
+        code = main([*map(str, args), "--jobs", "1"])
+        err = capsys.readouterr().err
+        if code != 0:
+            return code, err, []
+        with BagReader(args[-1]) as reader:
+            return code, err, [(raw.log_time_ns, bytes(raw.data)) for raw in reader.messages(["/tip_variance/pose"])]
+
+    code, _, taken = poses(described, "--model", tmp_path / "no_urdf.yaml", "-o", tmp_path / "a.mcap")
+    assert code == 0 and len(taken) == times.size
+    assert taken == poses(plain, "--model", CONFIG / "ur5e_husky.yaml", "-o", tmp_path / "b.mcap")[2]
+    code, err, _ = poses(plain, "--model", tmp_path / "no_urdf.yaml", "-o", tmp_path / "c.mcap")
+    assert code == 4 and "has no urdf (it takes the robot's, robot_description) and the bag no /robot_description" \
+        in err

@@ -9,11 +9,13 @@ from typing import Sequence
 
 from ..bag.errors import BagError
 from ..estimator.online import EstimatorError
+from ..core.errors import ModelSpecError
 from ..offline import process_bag
-from ..parameters import (ParameterError, estimator_config, excitation_settings, input_topics,
-                          output_config)
-from .common import (CliError, DefaultsHelpFormatter, Progress, SafeInterrupt, add_bag_input_arguments,
-                     add_node_parameter_arguments, load_model_or_exit, node_parameters, run, say_live_only)
+from ..offline.model import model_for_bag
+from ..parameters import (ParameterError, estimator_config, excitation_settings, input_topics, output_config,
+                          resolve_topic)
+from .common import (EXIT_MODEL, CliError, DefaultsHelpFormatter, Progress, SafeInterrupt, add_bag_input_arguments,
+                     add_node_parameter_arguments, node_parameters, run, say_live_only)
 
 EXIT_BAG = 4
 
@@ -68,7 +70,13 @@ def _main(argv: Sequence[str] | None) -> int:
     p, node = node_parameters(build_parser, argv, args, _PARAMETER_OPTIONS)
     if not p["model_file"]:
         raise CliError("--model: required (or model_file in --params-file)")
-    spec = load_model_or_exit(p["model_file"])
+    try:
+        spec = model_for_bag(p["model_file"], args.input,
+                             resolve_topic(p["robot_description_topic"], args.namespace))
+    except ModelSpecError as err:
+        raise CliError(f"invalid model {p['model_file']}: {err}", EXIT_MODEL) from err
+    except BagError as err:
+        raise CliError(str(err), EXIT_BAG) from err
     try:
         config = estimator_config(p)
         outputs = output_config(p, spec.wheeled, prefix=node, name=node, hardware_id=spec.name or spec.model)

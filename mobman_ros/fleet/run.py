@@ -106,18 +106,20 @@ def process_one(bag: str, model_path: str, outputs: str | None, settings: BagSet
     """One bag: {"rows": [...], "sigmas": [...]} (never raises: a failure is an error row)."""
     from ..bag import BagError
     from ..core.errors import CoreError
-    from ..core.model.robot import load_any_model
     from ..offline import process_bag
+    from ..offline.model import model_for_bag
     from ..parameters import (ParameterError, estimator_config, excitation_settings, input_topics, node_fqn,
-                              output_config)
+                              output_config, resolve_topic)
 
     name = str(bag)
+    p, node = settings.values(), node_fqn(settings.node, settings.namespace)
     try:
-        spec = load_any_model(model_path)
+        spec = model_for_bag(model_path, bag, resolve_topic(p["robot_description_topic"], settings.namespace))
     except (CoreError, OSError) as err:
         return {"rows": [error_row(name, str(model_path), f"model {model_path}: {err}")], "sigmas": []}
+    except BagError as err:
+        return {"rows": [error_row(name, str(model_path), str(err))], "sigmas": []}
     samples = Samples.empty()
-    p, node = settings.values(), node_fqn(settings.node, settings.namespace)
     try:
         with tempfile.TemporaryDirectory() as tmp:
             target = Path(outputs) / f"{Path(bag).stem}_tip_variance.mcap" if outputs else Path(tmp) / "out.mcap"
