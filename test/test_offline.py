@@ -508,7 +508,7 @@ def test_unstamped_inputs_are_timed_by_their_receive_time_with_stamps_receive(tm
 def test_a_model_that_takes_the_robots_urdf_takes_it_from_the_bag(tmp_path, capsys):
     """A model file without urdf (the node takes the robot's from robot_description): mobman-process takes it from
     the bag's /robot_description, as the node takes it live, and gives the poses of the same model with its urdf;
-    a bag without it is refused, saying what to record."""
+    a bag without it is refused, saying what to record. The fleet's per-bag run does the same."""
     import yaml
 
     from mobman_ros.cli.process import main
@@ -544,3 +544,9 @@ def test_a_model_that_takes_the_robots_urdf_takes_it_from_the_bag(tmp_path, caps
     code, err, _ = poses(plain, "--model", tmp_path / "no_urdf.yaml", "-o", tmp_path / "c.mcap")
     assert code == 4 and "has no urdf (it takes the robot's, robot_description) and the bag no /robot_description" \
         in err
+    from mobman_ros.fleet.run import process_one  # (the fleet's per-bag run takes it the same way)
+
+    row = process_one(str(described), str(tmp_path / "no_urdf.yaml"), None)["rows"][0]
+    assert not row["error"] and row["estimates"] == times.size
+    assert "the bag no /robot_description" in process_one(str(plain), str(tmp_path / "no_urdf.yaml"), None)[
+        "rows"][0]["error"]
