@@ -162,8 +162,9 @@ def test_offline_tools_need_only_the_base_requirements():
 
     providers = packages_distributions()
     third_party = {m for m in imported if m not in sys.stdlib_module_names and m != "mobman_ros"}
-    # imports guarded for the node's optional parts (rclpy, ray, pyarrow) are the extras'; the rest is required
-    optional = {"rclpy", "ray", "pyarrow", "rosidl_runtime_py", "std_msgs", "builtin_interfaces"}
+    # imports guarded for the node's optional parts (rclpy, ray, pyarrow) are the extras', and ament's index (a
+    # package:// URDF: the system's ROS 2, or the [ros] extra) is ROS's own; the rest is required
+    optional = {"rclpy", "ray", "pyarrow", "rosidl_runtime_py", "std_msgs", "builtin_interfaces", "ament_index_python"}
     dists = {d.lower().replace("_", "-") for m in third_party - optional for d in providers.get(m, [m])}
     missing = dists - names
     assert not missing, f"imported by the offline tools' code but not a base requirement: {sorted(missing)}"

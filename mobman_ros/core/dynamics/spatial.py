@@ -730,7 +730,6 @@ def _direct_stationary_state(model: SpatialLinearModel, speed: float) -> np.ndar
     with every mode damped (the damping matrix definite, with the mass and stiffness matrices) and a noise
     intensity without delays (:func:`_dense_suffices`)."""
     spec = model.spec
-    f = model.n_free
     if spec.wheeled:
         geometry = road_geometry(spec.vehicle)
         W = 2.0 * road_noise_intensity(spec.vehicle.road, speed) * geometry.side_by_side  # the corners side by side
