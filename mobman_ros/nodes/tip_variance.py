@@ -21,8 +21,6 @@ import sys
 import time
 from collections import deque
 from contextlib import contextmanager
-from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
@@ -41,8 +39,7 @@ from visualization_msgs.msg import MarkerArray
 from ..bag.cdr import CdrError, ScalarSample, decode_accel_x, decode_joint_state, decode_odometry_speed
 from ..core.analysis.decisions import MEASURES, SettledGate, speed_limit
 from ..core.errors import CoreError, ModelSpecError
-from ..core.model.robot import needs_robot_description, parse_any_model, parse_spatial_model
-from ..core.model.spec import read_model_file
+from ..core.model.robot import ModelSource, read_model_source
 from ..estimator.excitation import OnlineBaseExcitation, OnlineRoadExcitation
 from ..estimator.online import OTHER_JOINTS, Counters, Rejection, TipVarianceEstimator
 from ..estimator.pose import pose_moved
@@ -243,7 +240,7 @@ class TipVarianceNode(Node):
         """A URDF for the chain model (robot_state_publisher's): build the model, or say why not and wait."""
         source = self._model_source
         try:
-            spec = parse_spatial_model(source.data, source.base_dir, urdf_text=msg.data)
+            spec = source.with_urdf(msg.data)
         except ModelSpecError as err:
             self._description_error = f"robot_description rejected: {err}"
             self.get_logger().error(self._description_error)
@@ -657,18 +654,6 @@ class TipVarianceNode(Node):
 TOLERANCE_OFF, LIMIT_PENDING = "off (tolerance 0)", "not computed yet"
 
 
-class ModelSource(NamedTuple):
-    """The decoded model file; ``spec`` its model, or None while it waits for the robot's URDF."""
-
-    data: dict
-    base_dir: Path
-    spec: object | None
-
-    @property
-    def waiting(self) -> bool:
-        return self.spec is None
-
-
 def _load_model_parameter(value: str) -> ModelSource:
     if not value:
         raise ParameterError("model_file: required (a model YAML path or a bundled config name)")
@@ -676,11 +661,7 @@ def _load_model_parameter(value: str) -> ModelSource:
     if not path.is_file():
         raise ParameterError(f"model_file: {value!r} is neither a file nor a bundled config")
     try:
-        data = read_model_file(path)
-        base = path.resolve().parent
-        if needs_robot_description(data):
-            return ModelSource(data, base, None)
-        return ModelSource(data, base, parse_any_model(data, base))
+        return read_model_source(path)
     except ModelSpecError as err:
         raise ParameterError(f"model_file: invalid model {path}: {err}") from err
 

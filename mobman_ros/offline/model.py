@@ -7,8 +7,7 @@ from pathlib import Path
 
 from ..bag.errors import BagError
 from ..bag.reader import BagReader, decode_messages
-from ..core.model.robot import SpatialModelSpec, needs_robot_description, parse_any_model
-from ..core.model.spec import read_model_file
+from ..core.model.robot import SpatialModelSpec, read_model_source
 from ..resources import model_file
 
 
@@ -27,10 +26,9 @@ def model_for_bag(path: str | Path, bag: str | Path, description_topic: str = "/
         If the model needs the robot's URDF and the bag has none on ``description_topic``.
     """
     path = model_file(path)
-    data = read_model_file(path)
-    base = path.resolve().parent
-    if not needs_robot_description(data):
-        return parse_any_model(data, base)
+    source = read_model_source(path)
+    if not source.waiting:
+        return source.spec
     with BagReader(bag) as reader:
         topics = reader.topics()
         if description_topic not in topics:
@@ -38,5 +36,5 @@ def model_for_bag(path: str | Path, bag: str | Path, description_topic: str = "/
                            f"and the bag no {description_topic} (topics: {', '.join(sorted(topics))}); record it, "
                            f"or give the model file a urdf")
         for _, msg in decode_messages(reader.messages([description_topic])):
-            return parse_any_model(data, base, urdf_text=msg.data)
+            return source.with_urdf(msg.data)
     raise BagError(f"{bag}: {description_topic} holds no message")

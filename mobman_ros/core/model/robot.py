@@ -31,7 +31,7 @@ import os
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
@@ -166,8 +166,8 @@ class SpatialModelSpec:
         return self.base_coordinates + self.flexible_names
 
 
-_TOP_KEYS = {"model", "name", "description", "urdf", "xacro_args", "chain", "joints", "base_excitation", "body", "suspensions",
-             "road", "limits", "imu", "payload"}
+_TOP_KEYS = {"model", "name", "description", "urdf", "xacro_args", "chain", "joints", "base_excitation", "body",
+             "suspensions", "road", "limits", "imu", "payload"}
 _WHEELED_KEYS = ("body", "suspensions", "road", "limits")
 
 
@@ -179,6 +179,36 @@ def is_spatial(data: Any) -> bool:
 def needs_robot_description(data: Any) -> bool:
     """True for a spatial model file without ``urdf``: the URDF comes from the robot (``robot_description``)."""
     return is_spatial(data) and "urdf" not in data
+
+
+class ModelSource(NamedTuple):
+    """A decoded model file; ``spec`` its model, or None while it waits for the robot's URDF (:meth:`with_urdf`)."""
+
+    data: dict
+    base_dir: Path
+    spec: SpatialModelSpec | None
+
+    @property
+    def waiting(self) -> bool:
+        return self.spec is None
+
+    def with_urdf(self, urdf_text: str) -> SpatialModelSpec:
+        """The model with the robot's URDF (a ``robot_description``)."""
+        return parse_spatial_model(self.data, self.base_dir, urdf_text=urdf_text)
+
+
+def read_model_source(path: str | Path) -> ModelSource:
+    """A model file (a path), parsed unless it takes its URDF from the robot (:func:`needs_robot_description`).
+
+    Raises
+    ------
+    ModelSpecError
+        For a file that cannot be read, or a bad model, naming the key.
+    """
+    path = Path(path)
+    data = read_model_file(path)
+    base = path.resolve().parent
+    return ModelSource(data, base, None if needs_robot_description(data) else parse_any_model(data, base))
 
 
 def parse_spatial_model(data: Any, base_dir: str | Path = ".", urdf_text: str | None = None) -> SpatialModelSpec:
