@@ -316,15 +316,16 @@ def _matches(pattern: str, fqn: str) -> bool:
     return re.fullmatch(regex, fqn) is not None
 
 
-_FLOAT_TEXT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+#: a number with an exponent that YAML 1.1 (PyYAML) reads as a string, rcl as a double: 1e-4, 1.0e5
+_EXPONENT_NUMBER = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
 
 
 def checked_value(name: str, value: Any) -> Any:
     """A parameter's value if it is of its default's type and within its range, else a ParameterError."""
     default, _, bounds = PARAMETERS[name]
     kind = type(default)
-    if kind is float and isinstance(value, str) and _FLOAT_TEXT.match(value) and ("e" in value.lower()):
-        value = float(value)  # 1e-4: YAML 1.1 (PyYAML) reads a string, rcl a double
+    if kind is float and isinstance(value, str) and _EXPONENT_NUMBER.match(value):
+        value = float(value)
     if kind is list:
         ok = isinstance(value, list) and all(type(v) is float for v in value)
     else:

@@ -49,12 +49,13 @@ _PARAMETER_OPTIONS = {"stamps": "stamp_source", **{name: name for name in (
 
 
 def _models(args, model_file: str):
+    """The model of each bag: --models' map, else --model, else the params file's model_file."""
     from ..fleet.run import ModelChoice
 
-    if args.model or (not args.models and model_file):
-        return ModelChoice(args.model or model_file)
     if not args.models:
-        raise CliError("--model or --models: required (or model_file in --params-file)")
+        if not (args.model or model_file):
+            raise CliError("--model or --models: required (or model_file in --params-file)")
+        return ModelChoice(args.model or model_file)
     import yaml
 
     try:

@@ -8,7 +8,6 @@ import time
 from typing import Sequence
 
 from ..bag.errors import BagError
-from ..estimator.online import EstimatorError
 from ..core.errors import ModelSpecError
 from ..offline import process_bag
 from ..offline.model import model_for_bag
@@ -65,6 +64,7 @@ _PARAMETER_OPTIONS = {"model": "model_file", "stamps": "stamp_source", **{name: 
     "frame_id", "sigma_scale", "marker_rate", "estimate_excitation", "excitation_window", "excitation_segment",
     "excitation_period")}}
 
+
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     p, node = node_parameters(build_parser, argv, args, _PARAMETER_OPTIONS)
@@ -96,8 +96,6 @@ def _main(argv: Sequence[str] | None) -> int:
             report = process_bag(args.input, spec, args.output, estimator=config,
                                  outputs=outputs, topics=topics, progress=on_progress, jobs=args.jobs,
                                  excitation=excitation, stamp_source=p["stamp_source"])
-    except EstimatorError as err:
-        raise CliError(str(err)) from err
     except BagError as err:
         raise CliError(str(err), EXIT_BAG) from err
     finally:

@@ -186,8 +186,8 @@ class TipVarianceEstimator:
         self.config.validate()
         self.counters = Counters()
         self._speed = _Speed()
-        self._core = EstimateCore(spec, self.config.origin, self.config.pose_tolerance, self.config.mode == "stationary",
-                                  speed_tolerance=self.config.speed_tolerance)
+        self._core = EstimateCore(spec, self.config.origin, self.config.pose_tolerance,
+                                  self.config.mode == "stationary", speed_tolerance=self.config.speed_tolerance)
         self.last_estimate: Estimate | None = None
         self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
         self._slots: list[int] = []
@@ -236,11 +236,11 @@ class TipVarianceEstimator:
         model = self.spec.joint_names
         if not model:
             return None
-        names = [str(name) for name in names]
-        for name in names:
+        present = {str(name) for name in names}  # (a set: a message of any number of names is one pass)
+        for name in present:
             if name.endswith(model[0]) and name != self.config.joint_prefix + model[0]:
                 prefix = name[:len(name) - len(model[0])]
-                if all(prefix + joint in names for joint in model):
+                if all(prefix + joint in present for joint in model):
                     return prefix
         return None
 
