@@ -199,7 +199,7 @@ def node_fqn(node: str, namespace: str) -> str:
     """The fully qualified name of a node ``node`` in ``namespace`` (/robot1/tip_variance), or a ParameterError
     saying what is wrong with either (ROS 2 names: letters, digits and underscores, not starting with a digit)."""
     if not _NAME.match(node):
-        raise ParameterError(f"node name: {node!r} is no ROS 2 node name (letters, digits, underscores)")
+        raise ParameterError(f"node_name: {node!r} is no ROS 2 node name (letters, digits, underscores)")
     parts = namespace.strip("/").split("/") if namespace.strip("/") else []
     if not namespace.startswith("/") or not all(_NAME.match(part) for part in parts):
         raise ParameterError(f"namespace: {namespace!r} is no ROS 2 namespace (/ or /name/...)")

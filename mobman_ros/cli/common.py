@@ -201,10 +201,6 @@ def add_node_parameter_arguments(parser: argparse.ArgumentParser) -> None:
                              "prefix (/NAMESPACE/NODE/pose)")
 
 
-#: the node's name and namespace, as ParameterError names them -> the option that gives them
-_NODE_OPTIONS = {"node name": "--node-name", "namespace": "--namespace"}
-
-
 def node_parameters(build_parser: Callable[[], argparse.ArgumentParser], argv: Sequence[str] | None,
                     args: argparse.Namespace, options: dict[str, str]) -> tuple[dict, str]:
     """(the node's parameters for this run, the node's fully qualified name): the defaults, over them what
@@ -220,7 +216,7 @@ def node_parameters(build_parser: Callable[[], argparse.ArgumentParser], argv: S
     try:
         node = node_fqn(args.node_name, args.namespace)
     except ParameterError as err:
-        raise CliError(f"{_NODE_OPTIONS[err.name]}: {reason(err)}") from err
+        raise CliError(f"--{err.name.replace('_', '-')}: {reason(err)}") from err  # (--node-name, --namespace)
     p = defaults()
     if args.params_file:
         try:
