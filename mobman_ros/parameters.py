@@ -286,19 +286,39 @@ class _Pairs(list):
 
 
 def _node_blocks(pairs: _Pairs, path: Path, prefix: str = ""):
-    """(node key, [(parameter, value), ...]) of every ros__parameters block, in the file's order."""
+    """(node key, [(parameter, value), ...]) of every ros__parameters block, in the file's order; the key is the
+    nested keys joined as rcl joins them (a ``/`` between two, unless the first ends with one), made absolute."""
     for key, value in pairs:
-        name = f"{prefix}/{str(key).strip('/')}"
+        name = str(key) if not prefix else prefix + str(key) if prefix.endswith("/") else f"{prefix}/{key}"
         if not isinstance(value, _Pairs):
             raise ParameterError(f"{name} (in {path}): a node name or namespace maps to its block")
         for inner, params in value:
             if inner == "ros__parameters":
                 if not isinstance(params, _Pairs):
                     raise ParameterError(f"{name}: ros__parameters (in {path}): must map names to values")
-                yield name, list(_flattened(params))
+                yield _node_key(name, path), list(_flattened(params))
         rest = _Pairs((k, v) for k, v in value if k != "ros__parameters")
         if rest:
             yield from _node_blocks(rest, path, name)
+
+
+def _node_key(name: str, path: Path) -> str:
+    """A node key checked as rcl checks it, made absolute: each name between slashes a ROS name or a whole-name
+    wildcard (``*``, ``**``); rcl refuses the file otherwise (``/robot*/x``, ``//x``, ``x/``)."""
+    absolute = name if name.startswith("/") else f"/{name}"
+    if absolute in ("/*", "/**"):
+        return absolute
+    *namespace, node = absolute[1:].split("/")
+    for token in namespace:
+        if not token:
+            raise ParameterError(f"{name} (in {path}): a repeated '/'; rcl refuses the file")
+    for token in (*namespace, node):
+        if token not in ("*", "**") and not _NAME.match(token):
+            what = "no node name after the last '/'" if not token else (
+                f"'{token}' is neither a ROS name (letters, digits and '_', not starting with a digit) nor a whole "
+                "wildcard (* or **)")
+            raise ParameterError(f"{name} (in {path}): {what}; rcl refuses the file")
+    return absolute
 
 
 def _flattened(pairs: _Pairs, prefix: str = ""):
@@ -310,10 +330,9 @@ def _flattened(pairs: _Pairs, prefix: str = ""):
 
 
 def _matches(pattern: str, fqn: str) -> bool:
-    """Whether a params file's node key matches a fully qualified node name (rclcpp's wildcards: ``/**`` any
-    number of names, ``/*`` one)."""
-    regex = re.escape(pattern).replace(r"/\*\*", r"(/\w+)*").replace(r"/\*", r"(/\w+)")
-    return re.fullmatch(regex, fqn) is not None
+    r"""Whether a node key (checked by :func:`_node_key`) matches a fully qualified node name, as rclpy decides
+    it: each ``/*`` becomes ``(/\w+)`` (so ``/**`` is any number of names), matching the whole name."""
+    return re.fullmatch(pattern.replace("/*", r"(/\w+)"), fqn) is not None
 
 
 #: a number with an exponent that YAML 1.1 (PyYAML) reads as a string, rcl as a double: 1e-4, 1.0e5

@@ -4,6 +4,8 @@
 import subprocess
 import sys
 import time
+
+import pytest
 from pathlib import Path
 
 from conftest import CONFIG
@@ -164,7 +166,24 @@ tip_variance:
   ros__parameters: {{pose_tolerance: 2.0e-4, diagnostics_period: 1e-1, mode: stationary}}
 /**:
   ros__parameters: {{marker_rate: 6.0, estimate_excitation: false}}
+"**":
+  ros__parameters: {{settled_dwell: 0.4}}
+"*":
+  ros__parameters: {{settled_dwell: 0.6}}
+/robot1/**:
+  ros__parameters: {{accel_time_constant: 0.3}}
+/*/*:
+  ros__parameters: {{sigma_scale: 6.0}}
+/robot1/:
+  tip_variance:
+    ros__parameters: {{diagnostics_period: 0.2}}
 """
+
+#: node keys (as written, as joined) rcl's parser refuses (checked against it below), as read_params_file must
+RCL_REFUSED_KEYS = [("/robot*/tip_variance", "/robot*/tip_variance"), ("/robot1/tip_var*", "/robot1/tip_var*"),
+                    ("//robot1/tip_variance", "//robot1"), ("/robot1/tip_variance/", "/robot1/tip_variance/"),
+                    ("/1robot/tip_variance", "/1robot"), ("/robot-1/tip_variance", "/robot-1"),
+                    ("robot1:\n  /tip_variance", "robot1//tip_variance")]
 
 
 def node_parameters(peer, node: str, names=None) -> dict:
@@ -209,7 +228,28 @@ def test_a_params_file_is_read_as_the_node_reads_it(ros, tmp_path):
         peer.wait_for_node()
         expected = {**defaults(), **read_params_file(path, namespace=namespace or "/")}
         assert node_parameters(peer, f"{namespace}/tip_variance", "ours") == expected, namespace
-    assert expected["mode"] == "stationary" and expected["joint_timeout"] == 0.7  # (the namespaced node's)
+    # (the namespaced node's: "*" is one name, "**" any; a namespace key's trailing slash joins without another)
+    assert expected["mode"] == "stationary" and expected["joint_timeout"] == 0.7 and expected["sigma_scale"] == 6.0
+    assert expected["settled_dwell"] == 0.4 and expected["accel_time_constant"] == 0.3
+    assert expected["diagnostics_period"] == 0.2
+
+
+@pytest.mark.parametrize("key, joined", RCL_REFUSED_KEYS)
+def test_a_node_key_rcl_refuses_is_refused_naming_it(tmp_path, key, joined):
+    """rcl's own parser (an rclpy context parses --params-file before any node exists) and read_params_file refuse
+    the same keys: a wildcard is a whole name between slashes, and no name is empty."""
+    from rclpy.context import Context
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+    from ros_peer import DOMAINS
+    from mobman_ros.parameters import ParameterError, read_params_file
+
+    path = tmp_path / "bad.yaml"
+    path.write_text(f"{key}:\n" + ("  " if "\n" in key else "") + "  ros__parameters: {sigma_scale: 4.0}\n")
+    with pytest.raises(rclpy_implementation.RCLError, match="Couldn't parse params file"):
+        Context().init(["--ros-args", "--params-file", str(path)], domain_id=next(DOMAINS))
+    with pytest.raises(ParameterError, match="rcl refuses the file") as err:
+        read_params_file(path, namespace="/robot1")
+    assert str(err.value).startswith(joined)
 
 
 def test_a_dump_of_a_running_node_reads_back_as_its_settings(ros, tmp_path):
