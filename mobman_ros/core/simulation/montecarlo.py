@@ -35,6 +35,7 @@ import scipy.linalg
 from ..dynamics.excitation import modulation_envelope
 from ..dynamics.spatial import build_spatial_model
 from ..errors import ModelSpecError
+from ..kernels.compiled import jit
 from ..model.robot import as_chain
 
 #: m, the grid of the road the wheels stand on at the start
@@ -44,6 +45,8 @@ ROAD_GRID = 1e-3
 RK4_RESOLUTION = 0.2
 #: realisations integrated at a time (bounds the memory of the road window)
 BATCH = 5000
+#: road heights computed at once, for the sub-steps integrated in one compiled call (about 16 MB)
+CHUNK_VALUES = 1 << 21
 
 
 @dataclass(frozen=True)
@@ -129,17 +132,17 @@ class _RoadWindow:
 
     def __init__(self, variance: float, alpha: float, start: float, stop: float, n: int,
                  rng: np.random.Generator) -> None:
-        self.variance, self.alpha, self.rng = variance, alpha, rng
+        self.variance, self.alpha = variance, alpha
         grid = np.linspace(start, stop, max(2, int(math.ceil((stop - start) / ROAD_GRID)) + 1))
         self.pos = np.empty(max(4096, 2 * grid.size))
         self.rows = np.empty((self.pos.size, n))
         self.count = 0
         self._append(grid[:1], rng.standard_normal((1, n)) * math.sqrt(variance))
-        self._extend(grid[1:])
+        self.extend(grid[1:], rng.standard_normal((grid.size - 1, n)))
 
     def _append(self, pos: np.ndarray, rows: np.ndarray) -> None:
         end = self.count + pos.size
-        if end > self.pos.size:  # grow by doubling: appending one point a step must not copy the window each time
+        if end > self.pos.size:  # grow by doubling: appending points a step must not copy the window each time
             size = max(2 * self.pos.size, end)
             self.pos = np.concatenate([self.pos[:self.count], np.empty(size - self.count)])
             self.rows = np.concatenate([self.rows[:self.count], np.empty((size - self.count, self.rows.shape[1]))])
@@ -147,25 +150,29 @@ class _RoadWindow:
         self.rows[self.count:end] = rows
         self.count = end
 
-    def _extend(self, ahead: np.ndarray) -> None:
-        """Draw the profile at increasing positions beyond the last one drawn."""
-        h, last = self.rows[self.count - 1], self.pos[self.count - 1]
+    def extend(self, ahead: np.ndarray, xi: np.ndarray) -> None:
+        """Draw the profile at increasing positions beyond the last one drawn, from their standard normals xi."""
         new = np.empty((ahead.size, self.rows.shape[1]))
-        for k, p in enumerate(ahead.tolist()):
-            decay = math.exp(-self.alpha * (p - last))
-            h = decay * h + math.sqrt(self.variance * (1.0 - decay * decay)) * self.rng.standard_normal(h.size)
-            new[k], last = h, p
+        _ou_points(self.rows[self.count - 1], self.pos[self.count - 1], ahead, xi, self.alpha, self.variance, new)
         self._append(ahead, new)
 
-    def heights(self, positions: np.ndarray) -> np.ndarray:
-        """(len(positions), n) heights under the given positions."""
-        beyond = positions[positions > self.pos[self.count - 1]]
-        if beyond.size:  # (one point, as a step's front wheel usually brings, is unique already)
-            self._extend(beyond if beyond.size == 1 else np.unique(beyond))
+    def reached(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The points that (calls, k) ``queries``, made call by call, reach beyond the profile drawn: each call's
+        beyond the farthest of the calls before it, sorted, without repeats (two wheels side by side); and how
+        many each call brings."""
+        before = np.maximum.accumulate(np.concatenate([[self.pos[self.count - 1]], queries.max(axis=1)[:-1]]))
+        ahead = np.sort(np.where(queries > before[:, None], queries, np.inf), axis=1)
+        new = np.isfinite(ahead)
+        new[:, 1:] &= ahead[:, 1:] != ahead[:, :-1]
+        return ahead[new], new.sum(axis=1)
+
+    def heights(self, queries: np.ndarray) -> np.ndarray:
+        """(*queries.shape, n) heights under positions the profile already covers."""
+        flat = queries.ravel()
         pos = self.pos[:self.count]
-        j = np.minimum(np.maximum(np.searchsorted(pos, positions, side="right") - 1, 0), self.count - 2)
-        w = ((positions - pos[j]) / (pos[j + 1] - pos[j]))[:, None]
-        return (1.0 - w) * self.rows[j] + w * self.rows[j + 1]
+        j = np.minimum(np.maximum(np.searchsorted(pos, flat, side="right") - 1, 0), self.count - 2)
+        w = ((flat - pos[j]) / (pos[j + 1] - pos[j]))[:, None]
+        return ((1.0 - w) * self.rows[j] + w * self.rows[j + 1]).reshape(*queries.shape, -1)
 
     def drop_before(self, position: float) -> None:
         """Forget the road behind ``position`` (no wheel comes back there)."""
@@ -181,6 +188,7 @@ class _Road:
 
     def __init__(self, vehicle, start: float, stop: float, n: int, rng: np.random.Generator) -> None:
         road = vehicle.road
+        self.rng = rng
         self.x = np.array([c.x for c in vehicle.corners])
         self.track = np.array([c.track for c in vehicle.corners])
         self.rho = vehicle.track_correlation
@@ -189,18 +197,72 @@ class _Road:
         if two and self.rho < 1.0:
             self.windows.append(_RoadWindow(road.variance, road.alpha, start, stop, n, rng))
 
-    def heights(self, distance: float) -> np.ndarray:
-        """(corners, n) heights under the corners when the CG has travelled ``distance``."""
-        first = self.windows[0].heights(distance + self.x)
+    def heights(self, distances: np.ndarray) -> np.ndarray:
+        """(m, corners, n) heights under the corners when the CG has travelled each of ``distances`` (m,), the road
+        ahead drawn as if each distance were reached in turn (the tracks' points alternating call by call)."""
+        queries = distances[:, None] + self.x
+        points, counts = self.windows[0].reached(queries)  # (both tracks have reached the same points)
+        if points.size:
+            n = self.windows[0].rows.shape[1]
+            xi = self.rng.standard_normal((len(self.windows) * points.size, n))
+            if len(self.windows) == 1:
+                self.windows[0].extend(points, xi)
+            else:
+                call = np.repeat(np.arange(counts.size), counts)
+                first = np.arange(points.size) + (np.cumsum(counts) - counts)[call]
+                self.windows[0].extend(points, xi[first])
+                self.windows[1].extend(points, xi[first + counts[call]])
+        first = self.windows[0].heights(queries)
         if len(self.windows) == 1:
             return first
-        second = self.windows[1].heights(distance + self.x)
+        second = self.windows[1].heights(queries)
         right = self.rho * first + math.sqrt(1.0 - self.rho ** 2) * second
         return np.where((self.track == 1)[:, None], right, first)
 
     def drop_before(self, distance: float) -> None:
         for window in self.windows:
             window.drop_before(distance + self.x.min())
+
+
+@jit
+def _ou_points(h, last, ahead, xi, alpha, variance, out):
+    """The exponential road's exact AR(1) from (last, h) through the positions ahead, into out."""
+    for k in range(ahead.size):
+        decay = math.exp(-alpha * (ahead[k] - last))
+        h = decay * h + math.sqrt(variance * (1.0 - decay * decay)) * xi[k]
+        out[k] = h
+        last = ahead[k]
+
+
+@jit
+def _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv):
+    """(dq/dt, dp/dt) of the momentum form, p = D qd - F_v^T r, over road heights r."""
+    qd = Dinv @ (p + Fv @ r)
+    return qd, -C @ qd - K @ q + Fd @ r
+
+
+@jit
+def _rk4_road(q, p, r, R, h, Dinv, C, K, Fd, Fv, record_row, out):
+    """RK4 through the sub-steps h from (q, p) over road r; R[2i], R[2i + 1] the road under the corners at
+    sub-step i's middle and end. The state [q, qd, r] after sub-step i into out[record_row[i]] where that is
+    >= 0. Returns the last (q, p, r)."""
+    f = q.shape[0]
+    for i in range(h.size):
+        hi = h[i]
+        r_half, r1 = R[2 * i], R[2 * i + 1]
+        k1q, k1p = _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv)
+        k2q, k2p = _momentum_rate(q + 0.5 * hi * k1q, p + 0.5 * hi * k1p, r_half, Dinv, C, K, Fd, Fv)
+        k3q, k3p = _momentum_rate(q + 0.5 * hi * k2q, p + 0.5 * hi * k2p, r_half, Dinv, C, K, Fd, Fv)
+        k4q, k4p = _momentum_rate(q + hi * k3q, p + hi * k3p, r1, Dinv, C, K, Fd, Fv)
+        q = q + hi / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
+        p = p + hi / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
+        r = r1
+        if record_row[i] >= 0:
+            row = out[record_row[i]]
+            row[:, :f] = q.T
+            row[:, f:2 * f] = (Dinv @ (p + Fv @ r)).T
+            row[:, 2 * f:] = r.T
+    return q, p, r
 
 
 def simulate_road_drive(spec, theta, schedule: DriveSchedule, n_samples: int, rng: np.random.Generator, *,
@@ -236,47 +298,39 @@ def simulate_road_drive(spec, theta, schedule: DriveSchedule, n_samples: int, rn
     times = np.concatenate([[0.0], schedule.time[1:][record]])
     parts = []
     for start in range(0, n_samples, BATCH):
-        parts.append(_road_batch(spec, model, dts, speeds, min(BATCH, n_samples - start), rng, set(record)))
+        parts.append(_road_batch(spec, model, dts, speeds, min(BATCH, n_samples - start), rng, record))
     return times, np.concatenate(parts, axis=1)
 
 
 def _road_batch(spec, model, dts: np.ndarray, speeds: np.ndarray, n: int, rng: np.random.Generator,
-                record: set[int]) -> np.ndarray:
+                record: list[int]) -> np.ndarray:
     """(R, n, N) recorded states of n realisations (see :func:`simulate_road_drive`)."""
-    D, C, K = model.mass, model.damping, model.stiffness
+    D, C, K = (np.ascontiguousarray(m) for m in (model.mass, model.damping, model.stiffness))
     Dinv = np.linalg.inv(D)
-    Fd, Fv = model.road_stiffness_inputs.T, model.road_damping_inputs.T  # (f, corners)
+    Fd, Fv = (np.ascontiguousarray(m.T) for m in (model.road_stiffness_inputs, model.road_damping_inputs))
     x = np.array([c.x for c in spec.vehicle.corners])
     travelled = np.concatenate([[0.0], np.cumsum(speeds * dts)])
     forward_only = bool((speeds >= 0.0).all())  # else the road behind is kept: the wheels come back over it
     road = _Road(spec.vehicle, float(x.min() + travelled.min() - 2 * ROAD_GRID), float(x.max()), n, rng)
-    distance = 0.0
-
-    def rate(q: np.ndarray, p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        qd = Dinv @ (p + Fv @ r)
-        return qd, -C @ qd - K @ q + Fd @ r
-
-    r = road.heights(0.0)  # under the corners where the step starts (the last one's end)
-    q = np.linalg.solve(K, Fd @ r)  # resting on the springs, nothing moving
-    p = -Fv @ r
-    out = [np.vstack([q, Dinv @ (p + Fv @ r), r]).T.copy()]
     fastest = max(math.sqrt(max(np.linalg.eigvals(Dinv @ K).real.max(), 0.0)), np.linalg.eigvals(Dinv @ C).real.max())
-    longest = RK4_RESOLUTION / fastest
-    for k, (dt, v) in enumerate(zip(dts.tolist(), speeds.tolist())):
-        n_sub = max(1, math.ceil(dt / longest - 1e-9))
-        h = dt / n_sub
-        for _ in range(n_sub):
-            r_half, r1 = road.heights(distance + 0.5 * v * h), road.heights(distance + v * h)
-            k1 = rate(q, p, r)
-            k2 = rate(q + 0.5 * h * k1[0], p + 0.5 * h * k1[1], r_half)
-            k3 = rate(q + 0.5 * h * k2[0], p + 0.5 * h * k2[1], r_half)
-            k4 = rate(q + h * k3[0], p + h * k3[1], r1)
-            q = q + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-            p = p + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-            distance += v * h
-            r = r1
-        if k in record:
-            out.append(np.vstack([q, Dinv @ (p + Fv @ r), r]).T.copy())
+    n_sub = np.maximum(1, np.ceil(dts / (RK4_RESOLUTION / fastest) - 1e-9)).astype(np.int64)
+    h, v = np.repeat(dts / n_sub, n_sub), np.repeat(speeds, n_sub)  # the sub-steps
+    start = np.concatenate([[0.0], np.cumsum(v * h)])  # the distance travelled when each begins
+    record_row = np.full(h.size, -1, dtype=np.int64)
+    record_row[(np.cumsum(n_sub) - 1)[np.asarray(record, dtype=np.int64)]] = np.arange(1, len(record) + 1)
+
+    r = road.heights(np.zeros(1))[0]  # (corners, n) under the corners at the start
+    q = np.ascontiguousarray(np.linalg.solve(K, Fd @ r))  # resting on the springs, nothing moving
+    p = -Fv @ r
+    out = np.empty((len(record) + 1, n, D.shape[0] * 2 + r.shape[0]))
+    out[0] = np.vstack([q, Dinv @ (p + Fv @ r), r]).T
+    chunk = max(1, CHUNK_VALUES // (2 * r.size))
+    for a in range(0, h.size, chunk):
+        b = min(h.size, a + chunk)
+        distances = np.empty(2 * (b - a))  # each sub-step's middle and end, in turn
+        distances[0::2] = start[a:b] + 0.5 * v[a:b] * h[a:b]
+        distances[1::2] = start[a:b] + v[a:b] * h[a:b]
+        q, p, r = _rk4_road(q, p, r, road.heights(distances), h[a:b], Dinv, C, K, Fd, Fv, record_row[a:b], out)
         if forward_only:
-            road.drop_before(distance)
-    return np.stack(out)
+            road.drop_before(start[b])
+    return out
