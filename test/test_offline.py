@@ -1,5 +1,6 @@
 """mobman-process: accounting, outputs, bad bags."""
 
+import math
 import subprocess
 import sys
 
@@ -78,16 +79,49 @@ def test_passthrough_and_rejections(tmp_path):
     path = tmp_path / "in.mcap"
     with BagWriter(path) as bag:
         for k, t, ns in odometry_ticks(bag, 5):
-            names = ["shoulder", "elbow"] if k != 2 else ["shoulder", "wrist"]
+            names = ["shoulder", "elbow"] if k != 2 else ["shoulder", "shoulder"]
             bag.write("/joint_states", "sensor_msgs/msg/JointState",
                       {"header": header(t, ""), "name": names, "position": [0.1, 0.2]}, ns + 1)
             bag.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": []}, ns + 2)
     out = tmp_path / "out.mcap"
     report = process_bag(path, spec, out)
     assert report.balanced()
-    assert report.rejected["/joint_states"] == {"missing joint 'elbow'": 1}
+    assert report.rejected["/joint_states"] == {"duplicated joint name 'shoulder'": 1}
     assert report.passed["/tf"] == 5 and report.used["/joint_states"] == 4
     assert len(read_with_rosbags(out)["/tf"]) == 5
+
+
+def test_a_chain_split_across_drivers_gives_the_merged_poses(tmp_path):
+    """Two drivers on /joint_states, one joint each, 4 ms apart: each joint state is answered with its joint and
+    the other's last position, the poses of a bag of those merged joint states (read back with rosbags); the
+    first, before the elbow is named, is dropped as missing it."""
+    spec = load_model(QC)
+    split, merged = tmp_path / "split.mcap", tmp_path / "merged.mcap"
+    pose = {"shoulder": 0.1, "elbow": 0.2}
+    with BagWriter(split) as a, BagWriter(merged) as b:
+        for k in range(30):
+            for joint, t in (("shoulder", 1.0 + 0.01 * k), ("elbow", 1.004 + 0.01 * k)):
+                ns = int(round(t * 1e9))
+                pose[joint] = 0.1 * math.sin(3.0 * t) + (0.2 if joint == "elbow" else 0.1)
+                for bag in (a, b):
+                    bag.write("/odom", "nav_msgs/msg/Odometry", {"header": header(t, "odom"),
+                                                                 "twist": {"twist": {"linear": {"x": 1.5}}}}, ns)
+                a.write("/joint_states", "sensor_msgs/msg/JointState",
+                        {"header": header(t, ""), "name": [joint], "position": [pose[joint]]}, ns + 1)
+                if k or joint == "elbow":
+                    b.write("/joint_states", "sensor_msgs/msg/JointState",
+                            {"header": header(t, ""), "name": ["shoulder", "elbow"],
+                             "position": [pose["shoulder"], pose["elbow"]]}, ns + 1)
+    reports = [process_bag(path, spec, tmp_path / f"out_{path.stem}.mcap") for path in (split, merged)]
+    assert reports[0].balanced() and reports[0].rejected["/joint_states"] == {"missing joint 'elbow'": 1}
+    assert reports[0].used["/joint_states"] == reports[1].used["/joint_states"] == 59
+    poses = [read_with_rosbags(tmp_path / f"out_{path.stem}.mcap")["/tip_variance/pose"] for path in (split, merged)]
+    assert len(poses[0]) == len(poses[1]) == 59
+    for (_, ours), (_, theirs) in zip(*poses):
+        assert ours.header.stamp == theirs.header.stamp
+        assert list(ours.pose.covariance) == list(theirs.pose.covariance)
+        assert [getattr(ours.pose.pose.position, a) for a in "xyz"] == [
+            getattr(theirs.pose.pose.position, a) for a in "xyz"]
 
 
 def test_undecodable_and_big_endian_messages(tmp_path):

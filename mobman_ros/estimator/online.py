@@ -23,6 +23,7 @@ import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from ..core.dynamics.excitation import REST_SPEED
 from ..core.errors import CoreError
@@ -41,9 +42,22 @@ MAX_STAMP = 2.0 ** 31 - 1.0
 #: why a joint state is ignored, not dropped: it carries none of the model's joints (another publisher's on a shared
 #: /joint_states: the base's wheels, a gripper), so it is no fault of the input this model reads
 OTHER_JOINTS = "none of the model's joints"
+#: why a joint state that names only some of the model's joints, stamped before the last estimate, gives none: its
+#: positions are merged into the next (two drivers' stamps interleave), so it is no fault either
+MERGED_BEHIND = "part of the chain, behind the last estimate: merged into the next"
+#: distinct JointState name lists whose mapping to the model's joints is kept (one per publisher)
+NAME_LISTS = 16
 #: consecutive stamps, each after the one before, that confirm an input's clock jumped back (simulated
 #: time restarted, a bag looped): one stray stamp far ahead must not lock the input out for good
 CLOCK_JUMP_CONFIRM = 5
+
+
+class _NameMap(NamedTuple):
+    """Where a JointState name list holds the model's joints."""
+
+    size: int  # the names' count, which the positions must match
+    slots: tuple[int, ...]  # per model joint, its index among the names; -1 where it is not named
+    complete: bool  # every model joint named
 
 
 class _StampOrder:
@@ -189,12 +203,17 @@ class TipVarianceEstimator:
         self._core = EstimateCore(spec, self.config.origin, self.config.pose_tolerance,
                                   self.config.mode == "stationary", speed_tolerance=self.config.speed_tolerance)
         self.last_estimate: Estimate | None = None
-        self._names: list[str] | None = None  # the last good JointState name list and the model joints' slots in it
-        self._slots: list[int] = []
-        self._names_tuple: tuple[str, ...] | None = None
         # the model's joints as the joint states name them
         self._joint_names = [self.config.joint_prefix + name for name in spec.joint_names]
         self._joint_set = frozenset(self._joint_names)
+        # per name list (a publisher's), where it holds the model's joints; the last one's tuple, for a decoder
+        # that hands the same one on
+        self._name_maps: dict[tuple, _NameMap | str] = {}
+        self._last_names: tuple | None = None
+        self._last_map: _NameMap | str | None = None
+        # every model joint's last position and its stamp (a chain split across drivers is merged from them)
+        self._held: list[float] = [math.nan] * len(self._joint_names)
+        self._held_at: list[float] = [-math.inf] * len(self._joint_names)
         # read on every update: kept as plain attributes (spec.wheeled is a property)
         self._wheeled = spec.wheeled
         self._modulated = spec.modulation is not None
@@ -222,12 +241,15 @@ class TipVarianceEstimator:
         self.counters.rejected[(source, reason)] += 1
         return Rejection(source, reason)
 
-    def on_skipped_joint_state(self, names, reason: str) -> Rejection:
+    def on_skipped_joint_state(self, names, reason: str, stamp: float = math.nan, positions=()) -> Rejection:
         """Count a joint state never given to the estimator (the node was behind): ignored when it names none of
-        the model's joints (:meth:`joint_angles` would say so too), else dropped for ``reason``."""
+        the model's joints, else dropped for ``reason``. Its positions (given its ``stamp``) still count for the
+        joints it names, so that a chain split across drivers keeps the skipped driver's latest."""
         self.counters.received["joint_states"] += 1
         if self._other_joints(names):
             return self._ignore("joint_states", OTHER_JOINTS)
+        if positions:
+            self._joint_angles(names, positions, stamp)
         return self._reject("joint_states", reason)
 
     def prefix_in(self, names) -> str | None:
@@ -305,39 +327,66 @@ class TipVarianceEstimator:
         self.counters.used["accel"] += 1
         return None
 
-    def joint_angles(self, names, positions) -> list[float] | str:
-        """The model joints' positions (rad) from a JointState's names and positions, or the reason they are
-        unusable (:data:`OTHER_JOINTS`: none of the model's joints is named, whatever the arrays hold; a wheel
-        driver's may carry velocities only)."""
-        given = names
-        if given is self._names_tuple:
-            pass  # the very tuple mapped last time (a decoder hands the same one on): nothing can have changed
-        elif (names := list(given)) != self._names:
-            # a new name list (the first, or the publisher changed it): map it to the model's joints once
-            if self._other_joints(names):
-                return OTHER_JOINTS
-            index: dict[str, int] = {}
-            for i, name in enumerate(names):
-                if name in index:
-                    return f"duplicated joint name {name!r}"
-                index[name] = i
-            missing = next((joint for joint in self._joint_names if joint not in index), None)
-            if missing is not None:
-                return f"missing joint {missing!r}"
-            self._names = names
-            self._slots = [index[joint] for joint in self._joint_names]
-        self._names_tuple = given if type(given) is tuple else None
-        if len(positions) != len(self._names):
-            return f"{len(self._names)} names but {len(positions)} positions"
+    def _name_map(self, names: tuple) -> _NameMap | str:
+        """Where a name list holds the model's joints, or why it cannot be used."""
+        if self._other_joints(names):
+            return OTHER_JOINTS
+        index: dict[str, int] = {}
+        for i, name in enumerate(names):
+            if name in index:
+                return f"duplicated joint name {name!r}"
+            index[name] = i
+        slots = tuple(index.get(joint, -1) for joint in self._joint_names)
+        return _NameMap(len(names), slots, -1 not in slots)
+
+    def _joint_angles(self, names, positions, stamp: float) -> tuple[list[float] | str, bool]:
+        """The model joints' positions (rad) from a JointState, or the reason they are unusable
+        (:data:`OTHER_JOINTS`: none of the model's joints is named, whatever the arrays hold; a wheel driver's may
+        carry velocities only); and whether the joint state named only some of them.
+
+        A chain split across drivers: the joints a joint state does not name take their last positions, each
+        named within ``joint_timeout`` of ``stamp`` (else the joint is missing), as robot_state_publisher merges
+        them.
+        """
+        if names is self._last_names:
+            name_map = self._last_map  # the very tuple mapped last time: nothing can have changed
+        else:
+            key = names if type(names) is tuple else tuple(names)
+            name_map = self._name_maps.get(key)
+            if name_map is None:
+                if len(self._name_maps) >= NAME_LISTS:  # a publisher that changes its names every time
+                    self._name_maps.clear()
+                name_map = self._name_maps[key] = self._name_map(key)
+            self._last_names, self._last_map = (names, name_map) if type(names) is tuple else (None, None)
+        if type(name_map) is str:
+            return name_map, False
+        if len(positions) != name_map.size:
+            return f"{name_map.size} names but {len(positions)} positions", False
         theta = []
-        for joint, slot in zip(self._joint_names, self._slots):
+        for joint, slot in zip(self._joint_names, name_map.slots):
+            if slot < 0:
+                theta.append(math.nan)
+                continue
             value = float(positions[slot])
             if not math.isfinite(value):
-                return f"non-finite position of {joint!r}"
+                return f"non-finite position of {joint!r}", False
             if abs(value) > MAX_JOINT_POSITION:
-                return f"position of {joint!r} beyond +-{MAX_JOINT_POSITION:g} rad"
+                return f"position of {joint!r} beyond +-{MAX_JOINT_POSITION:g} rad", False
             theta.append(value)
-        return theta
+        if name_map.complete:
+            self._held, self._held_at = theta, [stamp] * len(theta)
+            return theta, False
+        if not math.isfinite(stamp):
+            return "non-finite stamp", True
+        held, held_at = list(self._held), list(self._held_at)  # (new lists: the core may keep the last pose)
+        for j, slot in enumerate(name_map.slots):
+            if slot >= 0:
+                held[j], held_at[j] = theta[j], stamp
+        self._held, self._held_at = held, held_at
+        for joint, at in zip(self._joint_names, held_at):
+            if not abs(stamp - at) <= self.config.joint_timeout:
+                return f"missing joint {joint!r}", True
+        return held, True
 
     def on_joint_state(self, stamp: float, names, positions) -> Estimate | Rejection:
         """Advance to ``stamp`` with the pose of this joint state; return the estimate.
@@ -347,7 +396,8 @@ class TipVarianceEstimator:
         """
         t0 = time.perf_counter()
         self.counters.received["joint_states"] += 1
-        theta = self.joint_angles(names, positions)  # first: another publisher's joint states are no fault of ours
+        # first: another publisher's joint states are no fault of ours
+        theta, partial = self._joint_angles(names, positions, stamp)
         if isinstance(theta, str):
             return (self._ignore if theta == OTHER_JOINTS else self._reject)("joint_states", theta)
         if not math.isfinite(stamp):
@@ -356,6 +406,8 @@ class TipVarianceEstimator:
             return self._reject("joint_states", "stamp beyond builtin_interfaces/Time")
         order = self._joint_order.check(stamp)
         if order == "behind":
+            if partial:
+                return self._ignore("joint_states", MERGED_BEHIND)
             return self._reject("joint_states", "stamp not after the previous one")
         if order == "restart":
             self._restart()

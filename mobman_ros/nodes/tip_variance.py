@@ -77,7 +77,8 @@ _JOINT_NAMES = ("joint_states_topic, joint_prefix (a driver's tf_prefix), or the
 REMEDIES = (
     ("max_speed", "the max_speed parameter, or the model file's limits.max_speed"),
     ("max_accel", "the max_accel parameter, or the model file's limits.max_accel"),
-    ("missing joint", _JOINT_NAMES),
+    ("missing joint", f"{_JOINT_NAMES}; for a chain split across drivers, joint_timeout (each joint's last position "
+                      "counts that long)"),
     (OTHER_JOINTS, _JOINT_NAMES),
     ("no odometry yet", "odom_topic: is the odometry published there?"),
     ("odometry stale", "odom_timeout, or the odometry's clock against the joint states' (stamp_source receive "
@@ -358,7 +359,7 @@ class TipVarianceNode(Node):
             skipped = self._waiting[oldest][1]
             del self._waiting[oldest]
             self._waiting_joints -= 1
-            self.estimator.on_skipped_joint_state(skipped.names, SUPERSEDED)
+            self.estimator.on_skipped_joint_state(skipped.names, SUPERSEDED, skipped.stamp, skipped.positions)
 
     def _hold_or_use(self, use, msg) -> None:
         """Use a non-joint input now, or after the waiting joint states that arrived before it."""

@@ -8,6 +8,7 @@ import pytest
 from planar_reference.builder import build_linear_model
 from planar_reference.covariance import stationary_covariance
 from mobman_ros.estimator import EstimatorConfig, EstimatorError, Rejection, TipVarianceEstimator
+from mobman_ros.estimator.online import MERGED_BEHIND
 from mobman_ros.sim.drive import SpeedProfile, simulate_drive
 from planar_reference import in_ros_order
 
@@ -22,7 +23,6 @@ def fed(spec, **cfg):
 
 
 @pytest.mark.parametrize("names,positions,reason", [
-    (["shoulder", "wrist"], [0.1, 0.2], "missing joint 'elbow'"),
     (["shoulder", "elbow", "shoulder"], [0.1, 0.2, 0.3], "duplicated joint name"),
     (["shoulder", "elbow"], [0.1, float("nan")], "non-finite position"),
     (["shoulder", "elbow"], [0.1], "2 names but 1 positions"),
@@ -35,6 +35,47 @@ def test_bad_joint_states_are_dropped_and_counted(quarter_car, names, positions,
     assert sum(est.counters.rejected.values()) == 1
     # and it keeps going
     assert not isinstance(est.on_joint_state(0.01, NAMES, [0.1, 0.2]), Rejection)
+
+
+def test_a_chain_split_across_drivers_is_merged(quarter_car):
+    """Two drivers, one joint each, their stamps interleaved: each joint state is answered with the pose of its
+    own joint and the other's last position, as complete joint states of that pose are; one stamped before the
+    last estimate gives none, is ignored (no fault), and its position counts in the next."""
+    merged, whole = TipVarianceEstimator(quarter_car), TipVarianceEstimator(quarter_car)
+    pose = {"shoulder": 0.1, "elbow": 0.2}
+    sends = [(0.000, "shoulder", 0.10), (0.001, "elbow", 0.20), (0.010, "shoulder", 0.11), (0.012, "elbow", 0.21),
+             (0.020, "shoulder", 0.12), (0.019, "elbow", 0.22), (0.030, "shoulder", 0.13)]
+    answers = 0
+    for stamp, joint, value in sends:
+        for est in (merged, whole):
+            est.on_odometry(stamp, 2.0)
+        out = merged.on_joint_state(stamp, [joint], [value])
+        pose[joint] = value
+        if stamp == 0.000:  # the elbow not named yet
+            assert isinstance(out, Rejection) and out.reason == "missing joint 'elbow'" and not out.ignored
+        elif stamp == 0.019:  # behind the shoulder's at 0.020
+            assert isinstance(out, Rejection) and out.ignored and out.reason == MERGED_BEHIND
+        else:
+            expected = whole.on_joint_state(stamp, NAMES, [pose["shoulder"], pose["elbow"]])
+            np.testing.assert_array_equal(out.theta, expected.theta)
+            np.testing.assert_array_equal(out.moments, expected.moments)
+            answers += 1
+    assert answers == 5 and out.theta.tolist() == [0.13, 0.22]  # (the elbow's from the one behind)
+    assert merged.counters.used["joint_states"] == 5
+    assert merged.counters.ignored == {("joint_states", MERGED_BEHIND): 1}
+
+
+def test_a_joint_not_named_within_the_joint_timeout_is_missing(quarter_car):
+    """A joint state of part of the chain needs the rest named within joint_timeout of it, and a joint state of
+    the node's missed (skipped, the node behind) still counts for that."""
+    est = fed(quarter_car, joint_timeout=0.5)  # (both joints at 0 s)
+    est.on_odometry(0.6, 2.0)
+    out = est.on_joint_state(0.6, ["shoulder"], [0.1])
+    assert isinstance(out, Rejection) and out.reason == "missing joint 'elbow'" and not out.ignored
+    est.on_skipped_joint_state(["elbow"], "superseded", 0.65, [0.3])
+    est.on_odometry(0.7, 2.0)
+    out = est.on_joint_state(0.7, ["shoulder", "gripper"], [0.1, 9.0])
+    assert not isinstance(out, Rejection) and out.theta.tolist() == [0.1, 0.3]
 
 
 def test_extra_joints_are_ignored(quarter_car):

@@ -5,6 +5,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from pathlib import Path
 
@@ -53,6 +54,35 @@ def test_a_drivers_joint_prefix_is_found_and_taken(ros):
     _, err = proc.communicate(timeout=20)
     warning = next((line for line in err.splitlines() if "no estimate for" in line), "")
     assert "they are the model's joints with the prefix 'left_': joint_prefix:=left_" in warning, err[-2000:]
+
+
+def test_a_chain_split_across_two_drivers_is_answered(ros):
+    """The shoulder from one driver, the elbow from another, on /joint_states: after the first (the elbow not yet
+    named), each is answered with the pose merged from the other's last position, the estimator's answers to
+    those merged joint states, and the diagnostics say OK."""
+    from mobman_ros.core.model.spec import load_model
+    from mobman_ros.estimator import TipVarianceEstimator
+
+    proc, peer = ros(model_file=QC, diagnostics_period=0.2)
+    peer.wait_for_node()
+    reference, pose, expected = TipVarianceEstimator(load_model(QC)), dict(zip(NAMES, THETA)), []
+    for k in range(40):
+        joint = NAMES[k % 2]
+        t, pose[joint] = 700.0 + 0.01 * k, THETA[k % 2] + 0.01 * k
+        if k:  # (at the first, the elbow is not named yet)
+            reference.on_odometry(t, 2.0)
+            expected.append(reference.on_joint_state(t, NAMES, [pose[name] for name in NAMES]))
+            answered(peer, t, 2.0, [joint], [pose[joint]])
+        else:
+            send(peer, t, 2.0, [joint], [pose[joint]])
+    assert len(peer.poses) == 39
+    for msg, estimate in zip(peer.poses, expected):
+        assert msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 == pytest.approx(estimate.stamp, abs=1e-9)
+        np.testing.assert_allclose(msg.pose.covariance, estimate.pose_covariance.ravel(), rtol=1e-12, atol=0)
+    assert peer.wait_for(lambda: peer.diagnostics and peer.diagnostics[-1].status[0].level == b"\x00", 5)
+    values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values}
+    assert values["dropped_joint_states: missing joint 'elbow'"] == "1", values
+    assert proc.poll() is None
 
 
 def test_a_shared_joint_states_topic_is_no_fault(ros):

@@ -94,10 +94,10 @@ def test_bad_messages_are_dropped_counted_and_survived(ros):
     peer.wait_for_node()
     t = 300.0
     send(peer, t, 2.0)
-    bad = [(["shoulder", "wrist"], THETA), (["shoulder", "elbow", "shoulder"], [0.1, 0.2, 0.3]),
-           (NAMES, [0.1, float("nan")]), (NAMES, [0.1])]
+    bad = [(["shoulder", "elbow", "shoulder"], [0.1, 0.2, 0.3]), (NAMES, [0.1, float("nan")]), (NAMES, [0.1])]
     for k, (names, pos) in enumerate(bad):
         send(peer, t + 0.01 * (k + 1), 2.0, names, pos)
+    peer.send_joints(t + 5.0, ["shoulder", "wrist"], THETA)  # the elbow not named within joint_timeout of it
     peer.send_joints(t - 5.0, NAMES, THETA)  # stamp going backwards
     from rclpy.serialization import serialize_message
 
