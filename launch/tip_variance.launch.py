@@ -12,6 +12,10 @@ from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
 
+#: the topics config/tip_variance.rviz shows, relative: under namespace:=robot1 they are /robot1/...
+RVIZ_TOPICS = ("robot_description", "tip_variance/markers", "tip_variance/pose")
+
+
 def generate_launch_description():
     share = FindPackageShare("mobman_ros")
     default_params = PathJoinSubstitution([share, "config", "tip_variance.params.yaml"])
@@ -29,8 +33,11 @@ def generate_launch_description():
                               description="RViz's fixed frame: the node's frame_id (base_link for a shaken base)"),
         Node(package="mobman_ros", executable="tip_variance", name="tip_variance", output="screen",
              namespace=LaunchConfiguration("namespace"), parameters=[LaunchConfiguration("params_file"), {"model_file": LaunchConfiguration("model_file")}]),
+        # in the node's namespace, the view's topics (absolute in the file) remapped to the node's there
         Node(package="rviz2", executable="rviz2", name="rviz2", output="screen",
+             namespace=LaunchConfiguration("namespace"),
              arguments=["-d", PathJoinSubstitution([share, "config", "tip_variance.rviz"]),
                         "-f", LaunchConfiguration("rviz_fixed_frame")],
+             remappings=[(f"/{topic}", topic) for topic in RVIZ_TOPICS],
              condition=IfCondition(LaunchConfiguration("rviz"))),
     ])

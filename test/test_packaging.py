@@ -32,6 +32,8 @@ def test_launch_file_names_what_exists():
     assert condition == "IfCondition(LaunchConfiguration('rviz'))", condition
     arguments = ast.unparse(rviz["arguments"])
     assert "'tip_variance.rviz'" in arguments and "'-f', LaunchConfiguration('rviz_fixed_frame')" in arguments
+    # in the node's namespace, its view's topics remapped there (resolved by rcl in test_node_on_a_robot)
+    assert ast.unparse(rviz["namespace"]) == "LaunchConfiguration('namespace')" and "remappings" in rviz
     declared = {ast.literal_eval(c.args[0]): {k.arg: k.value for k in c.keywords}
                 for c in _calls(tree, "DeclareLaunchArgument")}
     assert ast.literal_eval(declared["rviz"]["default_value"]) == "false"

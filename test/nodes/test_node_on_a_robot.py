@@ -170,11 +170,49 @@ def test_a_bag_replayed_into_a_namespace_reaches_the_namespaced_node(ros):
 
 def test_the_shipped_params_file_serves_a_namespaced_node(ros):
     """config/tip_variance.params.yaml applies to the node in any namespace (its key is /**/tip_variance; a plain
-    tip_variance key would leave a namespaced node without its model_file): started with it alone, it answers."""
+    tip_variance key would leave a namespaced node without its model_file): started with it alone, it answers.
+    RViz, started there as the launch file starts it, shows its topics."""
     proc, peer = ros(namespace="/robot1", params_file=CONFIG / "tip_variance.params.yaml")
     peer.wait_for_node()
     answered(peer, 960.0, 2.0)
     assert len(peer.poses) == 1 and proc.poll() is None
+    # RViz as the launch file starts it there (namespace and remappings, resolved by rcl) shows this node's topics
+    from mobman_ros.parameters import defaults, resolve_topic
+
+    shown = rviz_topics_resolved("/robot1")
+    published = {name for name, _ in peer.node.get_publisher_names_and_types_by_node("tip_variance", "/robot1")}
+    assert shown["/tip_variance/markers"] == "/robot1/tip_variance/markers" and shown["/tip_variance/pose"] in published
+    assert shown["/tip_variance/markers"] in published
+    assert shown["/robot_description"] == resolve_topic(defaults()["robot_description_topic"], "/robot1")
+    assert rviz_topics_resolved("") == {topic: topic for topic in shown}  # (at the root, the view's own)
+
+
+def rviz_topics_resolved(namespace: str) -> dict[str, str]:
+    """The topics config/tip_variance.rviz shows, as rcl resolves them for RViz started as the launch file starts
+    it (in ``namespace``, with its remappings; the launch file read without `launch`, which is not installed)."""
+    import ast
+
+    import yaml
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from ros_peer import DOMAINS
+
+    tree = ast.parse((CONFIG.parent / "launch" / "tip_variance.launch.py").read_text())
+    relative = next(ast.literal_eval(n.value) for n in ast.walk(tree)
+                    if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "RVIZ_TOPICS")
+    displays = yaml.safe_load((CONFIG / "tip_variance.rviz").read_text())["Visualization Manager"]["Displays"]
+    shown = [d["Topic"]["Value"] for d in displays if "Topic" in d]
+    shown += [d["Description Topic"]["Value"] for d in displays if "Description Topic" in d]
+    remaps = [arg for topic in relative for arg in ("-r", f"/{topic}:={topic}")]
+    context = Context()
+    context.init(["--ros-args", *remaps], domain_id=next(DOMAINS))
+    try:
+        node = Node("rviz2", namespace=namespace or "/", context=context)
+        resolved = {topic: node.resolve_topic_name(topic) for topic in shown}
+        node.destroy_node()
+        return resolved
+    finally:
+        context.shutdown()
 
 
 #: a params file that takes rcl's rules to read: wildcards, nesting, a key given twice, the file's order
