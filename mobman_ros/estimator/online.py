@@ -246,7 +246,7 @@ class TipVarianceEstimator:
         the model's joints, else dropped for ``reason``. Its positions (given its ``stamp``) still count for the
         joints it names, so that a chain split across drivers keeps the skipped driver's latest."""
         self.counters.received["joint_states"] += 1
-        if self._other_joints(names):
+        if self.other_joints(names):
             return self._ignore("joint_states", OTHER_JOINTS)
         if positions:
             self._joint_angles(names, positions, stamp)
@@ -266,8 +266,9 @@ class TipVarianceEstimator:
                     return prefix
         return None
 
-    def _other_joints(self, names) -> bool:
-        """Whether a JointState's names hold none of the model's joints (another publisher's)."""
+    def other_joints(self, names) -> bool:
+        """Whether a JointState's names hold none of the model's joints (another publisher's): what
+        :meth:`on_joint_state` ignores, whatever else the message holds."""
         return self._joint_set.isdisjoint(names)
 
     def _ignore(self, source: str, reason: str) -> Rejection:
@@ -329,7 +330,7 @@ class TipVarianceEstimator:
 
     def _name_map(self, names: tuple) -> _NameMap | str:
         """Where a name list holds the model's joints, or why it cannot be used."""
-        if self._other_joints(names):
+        if self.other_joints(names):
             return OTHER_JOINTS
         index: dict[str, int] = {}
         for i, name in enumerate(names):

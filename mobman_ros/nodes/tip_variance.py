@@ -350,6 +350,9 @@ class TipVarianceNode(Node):
         self.stage.note_input("joint_states", sample.stamp)  # the input rate counts every arrival, answered or not
         if self._dropped_before_model("joint_states"):
             return
+        if self.estimator.other_joints(sample.names):  # another publisher's: ignored now, never taking a backlog place
+            self._use_joint_state(sample)
+            return
         if not self._waiting_joints:
             self._answer_timer.reset()
         self._waiting.append((self._use_joint_state, sample))

@@ -618,6 +618,32 @@ def test_behind_on_a_shared_topic_another_publishers_joint_states_stay_ignored(r
     assert proc.poll() is None
 
 
+def test_another_publishers_joint_states_take_no_place_in_the_backlog(ros):
+    """Behind on a shared /joint_states, ten wheel messages to each of the arm's: the wheels' are ignored as they
+    arrive, so a burst of the arm's within joint_backlog (4, the default) is answered one by one, none
+    superseded."""
+    proc, peer = ros(model_file=QC, diagnostics_period=0.2, marker_rate=0.0, input_depth=1000)
+    peer.wait_for_node()
+    peer.send_odom(700.0, 2.0)
+    peer.spin(0.05)
+    for k in range(4):  # no spinning: the burst queues at the node faster than it answers
+        peer.send_joints(700.0 + 1e-3 * k, NAMES, THETA)
+        for _ in range(10):
+            peer.send_joints(700.0 + 1e-3 * k, ["left_wheel", "right_wheel"], [0.0, 0.0])
+
+    def counts():
+        values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values} if peer.diagnostics else {}
+        return (int(values.get("received_joint_states", 0)), int(values.get("used_joint_states", 0)),
+                int(values.get("dropped_joint_states: superseded by a newer joint state (node behind)", 0)),
+                int(values.get("ignored_joint_states: none of the model's joints", 0)))
+
+    # (best effort: not all of the burst need arrive; what arrives is accounted for)
+    assert peer.wait_for(lambda: (c := counts())[0] >= 30 and c[0] == c[1] + c[2] + c[3], 10), counts()
+    received, used, superseded, ignored = counts()
+    assert superseded == 0 and used == len(peer.poses) >= 2, counts()
+    assert proc.poll() is None
+
+
 def test_a_burst_within_the_backlog_is_answered_one_by_one(ros):
     """A burst of joint states queued at the node at once, within joint_backlog (a stall it can catch up on):
     every one that arrived is answered once, none superseded, and the last answer is the exact steps from one
