@@ -50,7 +50,8 @@ PARAMETERS: dict[str, tuple[Any, str, tuple | None]] = {
     "marker_rate": (10.0, "markers per second at most; 0: with every estimate", (0.0, 1000.0)),
     "marker_exaggeration": (10.0, "scale of the ellipse and arrow markers (mm vibration on an arm of m)",
                             (0.001, 100000.0)),
-    "joint_timeout": (0.5, "s; joint states older than this are stale; a longer gap re-initialises", (1e-3, 3600.0)),
+    "joint_timeout": (0.5, "s; joint states older than this are stale; a longer gap re-initialises; a joint of a chain "
+                           "split across drivers keeps its last position this long", (1e-3, 3600.0)),
     "odom_timeout": (0.5, "s; odometry older than this (relative to a joint state) is stale", (1e-3, 3600.0)),
     "accel_time_constant": (0.1, "s; low-pass time constant of the speed differentiation", (0.0, 100.0)),
     "origin": ([0.0, 0.0, 0.0], "[x, y, z] m of the model origin (vehicle CG or arm mount) in frame_id; [x, z] is "
