@@ -22,7 +22,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .bag.errors import BagError
-from .bag.reader import BagReader, Decoder
+from .bag.cdr import (IMU_DOUBLES, POSE_DOUBLES, JointStateSample, StampedDoubles, decode_joint_state,
+                      decode_stamped_doubles, imu_readings_of)
+from .bag.reader import BagReader, Decoder, cdr_decoder, read_fields
 from .core.dynamics.modes import natural_frequencies
 from .core.dynamics.spatial import build_spatial_model
 from .core.identification.harmonic import (estimate_frequency, excitation_runs, free_modes, required_dwell,
@@ -121,35 +123,71 @@ class _Recording:
 def _read(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignConfig) -> tuple[_Recording, list[str]]:
     joints, imu, tip = _Series(), _Series(), _Series()
     decode = Decoder()
+
+    def joint_fields(raw):
+        msg = decode(raw)
+        return JointStateSample(stamp_seconds(msg.header.stamp), tuple(msg.name), tuple(msg.position))
+
+    def imu_fields(raw):
+        msg = decode(raw)
+        return StampedDoubles(stamp_seconds(msg.header.stamp), msg.header.frame_id, imu_readings(msg))
+
+    def tip_fields(raw):
+        msg = decode(raw)
+        p, q = msg.pose.position, msg.pose.orientation
+        return StampedDoubles(stamp_seconds(msg.header.stamp), msg.header.frame_id,
+                              (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+
+    # topic -> (its type, the hand-written decoder, the fields by the generic decoder)
+    readers = {cfg.joint_states_topic: ("sensor_msgs/msg/JointState", decode_joint_state, joint_fields),
+               cfg.imu_topic: ("sensor_msgs/msg/Imu", _imu_readings, imu_fields),
+               cfg.tip_topic: ("geometry_msgs/msg/PoseStamped", _tip_pose, tip_fields)}
+    fast: dict[int, object] = {}  # channel id -> its hand-written decoder, or None
+    names, index = None, []
     with BagReader(bag_path) as reader:
         for raw in reader:
+            entry = readers.get(raw.topic)
+            if entry is None:
+                continue
+            msgtype, decoder, generic = entry
+            if raw.channel.id not in fast:
+                fast[raw.channel.id] = cdr_decoder(raw, msgtype, decoder)
+            sample = read_fields(raw, fast[raw.channel.id], generic)
             if raw.topic == cfg.joint_states_topic:
-                msg = decode(raw)
-                names = list(msg.name)
-                try:
-                    index = [names.index(name) for name in spec.joint_names]
-                except ValueError as err:
-                    raise BagError(f"{cfg.joint_states_topic}: joint names {names} lack a model joint "
-                                   f"({', '.join(spec.joint_names)})") from err
-                joints.t.append(stamp_seconds(msg.header.stamp))
-                joints.values.append(np.array(msg.position)[index])
+                if sample.names != names:  # (a driver sends the same names every time: mapped once)
+                    try:
+                        index = [sample.names.index(name) for name in spec.joint_names]
+                    except ValueError as err:
+                        raise BagError(f"{cfg.joint_states_topic}: joint names {list(sample.names)} lack a model "
+                                       f"joint ({', '.join(spec.joint_names)})") from err
+                    names = sample.names
+                joints.t.append(sample.stamp)
+                joints.values.append([sample.positions[i] for i in index])
             elif raw.topic == cfg.imu_topic:
-                msg = decode(raw)
-                accel, rates = imu_readings(msg)
-                imu.t.append(stamp_seconds(msg.header.stamp))
+                accel, rates = sample.values
+                imu.t.append(sample.stamp)
                 imu.values.append([*accel, *(rates or (0.0, 0.0, 0.0))])
-                imu.frames.add(msg.header.frame_id)
-            elif raw.topic == cfg.tip_topic:
-                msg = decode(raw)
-                p, q = msg.pose.position, msg.pose.orientation
-                tip.t.append(stamp_seconds(msg.header.stamp))
-                tip.values.append([p.x, p.y, p.z, q.x, q.y, q.z, q.w])
-                tip.frames.add(msg.header.frame_id)
+                imu.frames.add(sample.frame_id)
+            else:
+                tip.t.append(sample.stamp)
+                tip.values.append(sample.values)
+                tip.frames.add(sample.frame_id)
         errors = list(reader.errors)
     for topic, series in ((cfg.joint_states_topic, joints), (cfg.imu_topic, imu), (cfg.tip_topic, tip)):
         if not series.t:
             raise BagError(f"{bag_path}: no messages on {topic}")
     return _Recording(joints, imu, tip), errors
+
+
+def _imu_readings(data: bytes) -> StampedDoubles:
+    """An Imu's stamp, frame and (acceleration, rates or None), by the hand-written decoder."""
+    stamp, frame, values = decode_stamped_doubles(data, IMU_DOUBLES)
+    return StampedDoubles(stamp, frame, imu_readings_of(values))
+
+
+def _tip_pose(data: bytes) -> StampedDoubles:
+    """A PoseStamped's stamp, frame and (position, orientation), by the hand-written decoder."""
+    return decode_stamped_doubles(data, POSE_DOUBLES)
 
 
 #: s, the windows in which the shaken axis is told

@@ -248,3 +248,39 @@ def test_a_payload_the_urdf_lacks_is_identified(tmp_path):
     corrected = yaml.safe_load(out.read_text())
     assert corrected["payload"]["mass"] == pytest.approx(params["payload.mass"]["estimate"])
     assert load_any_model(out).payload.mass == pytest.approx(params["payload.mass"]["estimate"])
+
+
+def test_a_campaign_in_big_endian_cdr_reads_as_the_same_recording(tmp_path):
+    """A campaign's JointState, Imu and PoseStamped go through the hand-written decoders; the same messages in
+    big-endian CDR (which those leave to the generic decoder) read as the same recording, and as rosbags reads
+    the written bag, an independent reader."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from mobman_ros.bag import BagReader, BagWriter
+    from mobman_ros.identification import CampaignConfig, _read
+
+    spec = load_any_model(CONFIG / "ur5e_shaker_actual.yaml")
+    campaign = simulate_campaign(spec, [CampaignTest((0.0, -1.2, 1.5, -1.8, -1.5, 0.0), 40.0, "z", 1.0)],
+                                 rate=100.0, dwell=1.0, move_time=0.5, seed=1)
+    little, big = tmp_path / "little.mcap", tmp_path / "big.mcap"
+    counts = write_campaign_bag(little, spec, campaign)
+    store = get_typestore(Stores.ROS2_JAZZY)
+    recorded = read_with_rosbags(little)
+    with BagReader(little) as reader, BagWriter(big) as out:
+        for raw in reader:
+            message = store.deserialize_cdr(raw.data, raw.msgtype)
+            out.add_topic(raw.topic, raw.msgtype)
+            out.write_raw(raw.topic, bytes(store.serialize_cdr(message, raw.msgtype, little_endian=False)),
+                          raw.log_time_ns)
+    assert all(len(recorded[topic]) == n for topic, n in counts.items())
+    fast, generic = (_read(path, spec, CampaignConfig())[0] for path in (little, big))
+    for name in ("joint_t", "joints", "imu_t", "imu", "tip_t", "tip"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(generic, name), err_msg=name)
+    assert fast.imu_frames == generic.imu_frames == {spec.chain.root} == fast.tip_frames
+    _, tip = recorded["/tip_pose"][-1]
+    assert fast.tip[-1].tolist() == [tip.pose.position.x, tip.pose.position.y, tip.pose.position.z,
+                                     tip.pose.orientation.x, tip.pose.orientation.y, tip.pose.orientation.z,
+                                     tip.pose.orientation.w]
+    _, imu = recorded["/base_imu"][0]
+    assert fast.imu[0].tolist() == [imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z,
+                                    imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z]

@@ -4,7 +4,9 @@
   speed, an acceleration) read only the fields the estimator uses, where a
   generic decoder builds the whole message.
 * :func:`stamped_doubles` writes a message that is a header and float64
-  fields (every estimate's pose, velocity and principal).
+  fields (every estimate's pose, velocity and principal; a simulated IMU's
+  and tip's), :func:`decode_stamped_doubles` reads one (a campaign's IMU and
+  tip), :func:`joint_state` writes a JointState (simulated recordings).
 
 Everything else goes through rosbags (:mod:`.encode`). Each part stays for
 its measured gain of the whole ``mobman-process`` (docs/fast-paths.md,
@@ -53,6 +55,36 @@ class ImuSample(NamedTuple):
     stamp: float  # s
     accel: tuple[float, float, float]  # m/s^2, gravity included
     rates: tuple[float, float, float] | None  # rad/s; None: the message has none (REP-145)
+
+
+class StampedDoubles(NamedTuple):
+    """A message that is a std_msgs/Header and float64 fields: its stamp, frame and fields."""
+
+    stamp: float  # s
+    frame_id: str
+    values: tuple[float, ...]
+
+
+#: sensor_msgs/msg/Imu is a header and 37 doubles: orientation (4) and its covariance (9), angular_velocity (3) and
+#: its covariance (9), linear_acceleration (3) and its covariance (9)
+IMU_DOUBLES = 37
+_IMU_RATES, _IMU_RATES_COVARIANCE, _IMU_ACCEL = slice(13, 16), 16, slice(25, 28)
+#: geometry_msgs/msg/PoseStamped: a header, the position (3) and the orientation (4)
+POSE_DOUBLES = 7
+
+
+def imu_values(accel, rates, accel_variance: float = 0.0) -> np.ndarray:
+    """The 37 doubles of a sensor_msgs/msg/Imu of these readings, no orientation (its covariance[0] -1, REP-145)
+    and, with ``rates`` None, no rates either; ``accel_variance`` on the acceleration covariance's diagonal."""
+    values = np.zeros(IMU_DOUBLES)
+    values[3], values[4] = 1.0, -1.0  # the identity, unknown
+    values[_IMU_ACCEL] = accel
+    values[[28, 32, 36]] = accel_variance
+    if rates is None:
+        values[_IMU_RATES_COVARIANCE] = -1.0
+    else:
+        values[_IMU_RATES] = rates
+    return values
 
 
 class ScalarSample(NamedTuple):
@@ -126,10 +158,10 @@ def _align8(off: int) -> int:
     return off + (-(off - 4) % 8)
 
 
-def _guard(decode: Callable[[bytes], Any]) -> Callable[[bytes], Any]:
-    def wrapped(data: bytes) -> Any:
+def _guard(decode: Callable[..., Any]) -> Callable[..., Any]:
+    def wrapped(data: bytes, *args) -> Any:
         try:
-            return decode(data)
+            return decode(data, *args)
         except (struct.error, UnicodeDecodeError) as err:
             raise CdrError(f"truncated or malformed payload ({len(data)} bytes): {err}") from err
 
@@ -171,15 +203,20 @@ def decode_joint_state(data: bytes) -> JointStateSample:
         off = _align8(off)
     if off + 8 * count > len(data):
         raise CdrError(f"position sequence of {count} in {len(data)} bytes")
+    return JointStateSample(stamp, names, _doubles(count)(data, off))
+
+
+_DOUBLES: dict[int, Callable] = {}  # n -> unpack_from of n little-endian doubles (the struct cache keys on the text)
+
+
+def _doubles(count: int) -> Callable:
+    """unpack_from of ``count`` little-endian doubles."""
     unpack = _DOUBLES.get(count)
     if unpack is None:
         if len(_DOUBLES) > 64:
             _DOUBLES.clear()
         unpack = _DOUBLES[count] = struct.Struct(f"<{count}d").unpack_from
-    return JointStateSample(stamp, names, unpack(data, off))
-
-
-_DOUBLES: dict[int, Callable] = {}  # n -> unpack_from of n little-endian doubles (the struct cache keys on the text)
+    return unpack
 
 
 @_guard
@@ -200,9 +237,64 @@ def decode_accel_x(data: bytes) -> ScalarSample:
     return ScalarSample(stamp, accel)
 
 
+@_guard
+def decode_stamped_doubles(data: bytes, count: int) -> StampedDoubles:
+    """Stamp, frame and the ``count`` float64 fields of a message that is a header and doubles (the inverse of
+    :func:`stamped_doubles`): PoseStamped (:data:`POSE_DOUBLES`), Imu (:data:`IMU_DOUBLES`)."""
+    stamp, end = _header_stamp(data)
+    off = _align8(end)
+    if off + 8 * count > len(data):
+        raise CdrError(f"{count} doubles after the header in {len(data)} bytes")
+    return StampedDoubles(stamp, data[16:end - 1].decode(), _doubles(count)(data, off))
+
+
+def imu_readings_of(values: tuple[float, ...]) -> tuple[tuple[float, ...], tuple[float, ...] | None]:
+    """(linear acceleration, angular rates or None where the message has none, REP-145) of an Imu's 37 doubles."""
+    return values[_IMU_ACCEL], None if values[_IMU_RATES_COVARIANCE] == -1.0 else values[_IMU_RATES]
+
+
+def decode_imu(data: bytes) -> ImuSample:
+    """Stamp, linear acceleration and angular rates (None where the message has none, REP-145) of a
+    sensor_msgs/msg/Imu."""
+    stamp, _, values = decode_stamped_doubles(data, IMU_DOUBLES)
+    return ImuSample(stamp, *imu_readings_of(values))
+
+
+@lru_cache(maxsize=64)  # one per publisher: its frame and names laid out once
+def _joint_state_head(frame_id: str, names: tuple[str, ...]) -> bytes:
+    """A JointState's CDR to the end of its names, the stamp zero (bytes 4-12)."""
+    frame = frame_id.encode()
+    out = bytearray(CDR_LE + bytes(8) + _U32.pack(len(frame) + 1) + frame + b"\0")
+    out += bytes(-(len(out) - 4) % 4) + _U32.pack(len(names))
+    for name in names:
+        encoded = name.encode()
+        out += bytes(-(len(out) - 4) % 4) + _U32.pack(len(encoded) + 1) + encoded + b"\0"
+    return bytes(out)
+
+
+def joint_state(sec: int, nanosec: int, frame_id: str, names, positions, velocities=()) -> bytes:
+    """The CDR of a sensor_msgs/msg/JointState (no efforts); the header and names laid out once per name list.
+
+    Raises
+    ------
+    CdrError
+        If the stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec).
+    """
+    if not (-2 ** 31 <= sec < 2 ** 31 and 0 <= nanosec < 2 ** 32):
+        raise CdrError("a stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec)")
+    out = bytearray(_joint_state_head(frame_id, tuple(names)))
+    out[4:12] = _STAMP.pack(sec, nanosec)
+    for values in (positions, velocities, ()):
+        out += bytes(-(len(out) - 4) % 4) + _U32.pack(len(values))
+        if len(values):
+            out += bytes(-(len(out) - 4) % 8) + np.ascontiguousarray(values, dtype="<f8").tobytes()
+    return bytes(out)
+
+
 #: msgtype -> fast decoder of the fields the estimator reads.
 DECODERS: dict[str, Callable[[bytes], Any]] = {
     "sensor_msgs/msg/JointState": decode_joint_state,
     "nav_msgs/msg/Odometry": decode_odometry_speed,
     "geometry_msgs/msg/AccelWithCovarianceStamped": decode_accel_x,
+    "sensor_msgs/msg/Imu": decode_imu,
 }

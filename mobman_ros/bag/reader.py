@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Schema
 from mcap_ros2.decoder import DecoderFactory
 
+from .cdr import CdrError
 from .errors import BagError
 
 
@@ -359,6 +360,23 @@ class Decoder:
                                f"with schema encoding {raw.schema.encoding!r}")
             self._decoders[raw.schema.id] = decoder
         return decoder(raw.data)
+
+
+def cdr_decoder(raw: RawMessage, msgtype: str, decoder: Callable[[bytes], Any] | None) -> Callable | None:
+    """A hand-written ``decoder`` of ``msgtype`` where the message's channel carries that type in CDR, else None."""
+    return decoder if raw.msgtype == msgtype and raw.channel.message_encoding == "cdr" else None
+
+
+def read_fields(raw: RawMessage, fast: Callable[[bytes], Any] | None, generic: Callable[[RawMessage], Any]) -> Any:
+    """A message's fields by its hand-written decoder ``fast`` (None: none for its channel), or by ``generic`` (from
+    the generic decoder's message) where that cannot read it: big-endian CDR, or a damaged message, which
+    ``generic`` then names."""
+    if fast is not None:
+        try:
+            return fast(raw.data)
+        except CdrError:
+            pass
+    return generic(raw)
 
 
 def decode_messages(messages: Iterable[RawMessage]) -> Iterator[tuple[RawMessage, Any]]:

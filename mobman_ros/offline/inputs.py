@@ -9,13 +9,14 @@ neither can read.
 from __future__ import annotations
 
 from collections import Counter
+from functools import partial
 from itertools import islice
 from pathlib import Path
 from typing import Callable, Collection, Iterable, Iterator, NamedTuple
 
-from ..bag.cdr import DECODERS, CdrError, ImuSample, JointStateSample, ScalarSample
+from ..bag.cdr import DECODERS, ImuSample, JointStateSample, ScalarSample
 from ..bag.errors import BagError
-from ..bag.reader import BagReader, Decoder, RawMessage
+from ..bag.reader import BagReader, Decoder, RawMessage, cdr_decoder, read_fields
 from ..messages import imu_readings, stamp_seconds
 from .fork import FORK, enlarge_buffers, ignore_interrupts
 from .items import (HelperError, ImuInput, InputBatch, InputEnd, JointStateInput, OtherMessage, ScalarInput,
@@ -26,11 +27,6 @@ INPUT_TYPES = {"joint_states": "sensor_msgs/msg/JointState", "odometry": "nav_ms
                "accel": "geometry_msgs/msg/AccelWithCovarianceStamped", "imu": "sensor_msgs/msg/Imu"}
 
 
-def _fast_decoder(raw: RawMessage, kind: str) -> Callable | None:
-    """The hand-written decoder for an input message of this channel, or None (another type or encoding)."""
-    if raw.msgtype == INPUT_TYPES[kind] and raw.channel.message_encoding == "cdr":
-        return DECODERS.get(raw.msgtype)
-    return None
 
 
 def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ImuSample | ScalarSample:
@@ -63,6 +59,7 @@ class _Channel(NamedTuple):
     channel: object
     kind: str | None  # its input kind, None for any other topic
     fast: Callable | None  # its hand-written decoder, if any
+    generic: Callable | None  # its input fields from the generic decoder
 
 
 def input_items(messages: Iterable[RawMessage], kinds: dict[str, str], batch: int = 256) -> Iterator[tuple]:
@@ -80,25 +77,21 @@ def input_items(messages: Iterable[RawMessage], kinds: dict[str, str], batch: in
             entry = channels.get(id(channel))
             if entry is None or entry.channel is not channel:
                 kind = kinds.get(raw.topic)
-                entry = channels[id(channel)] = _Channel(channel, kind, _fast_decoder(raw, kind) if kind else None)
+                msgtype = INPUT_TYPES.get(kind, "")
+                fast = cdr_decoder(raw, msgtype, DECODERS.get(msgtype))
+                entry = channels[id(channel)] = _Channel(channel, kind, fast,
+                                                         partial(_read_sample, decode=decode, kind=kind))
             kind = entry.kind
             if kind is None:
                 out.append(OtherMessage(raw.topic, raw.log_time_ns, raw.msgtype,
                                         raw.channel.metadata.get("offered_qos_profiles", "reliable"),
                                         (raw.schema.encoding, raw.schema.data), raw.data))
                 continue
-            sample = None
-            if entry.fast is not None:
-                try:
-                    sample = entry.fast(raw.data)
-                except CdrError:
-                    pass  # the generic decoder tries (and says what is wrong)
-            if sample is None:
-                try:
-                    sample = _read_sample(raw, decode, kind)
-                except BagError as err:
-                    out.append(UndecodableInput(raw.topic, raw.log_time_ns, kind, str(err)))
-                    continue
+            try:
+                sample = read_fields(raw, entry.fast, entry.generic)
+            except BagError as err:
+                out.append(UndecodableInput(raw.topic, raw.log_time_ns, kind, str(err)))
+                continue
             if kind == "joint_states":
                 out.append(JointStateInput(raw.topic, raw.log_time_ns, *sample))
             elif kind == "imu":

@@ -20,12 +20,12 @@ import numpy as np
 import scipy.linalg
 from scipy.spatial.transform import Rotation
 
+from ..bag.cdr import imu_values, joint_state, stamped_doubles
 from ..bag.writer import BagWriter
 from ..core.dynamics.excitation import GRAVITY
 from ..core.dynamics.spatial import build_spatial_model, spatial_state_space
 from ..core.errors import ModelSpecError
 from ..core.model.robot import BASE_AXES, SpatialModelSpec
-from ..messages import header_ns
 
 #: Topics of a campaign recording.
 CAMPAIGN_TOPICS = {"joint_states": "/joint_states", "imu": "/base_imu", "tip": "/tip_pose"}
@@ -188,20 +188,16 @@ def write_campaign_bag(path: str | Path, spec: SpatialModelSpec, campaign: Campa
     frame = frame_id or spec.chain.root
     tip_frame = tip_frame_id or frame
     names = list(spec.joint_names)
+    tip = np.concatenate([campaign.tip_position, campaign.tip_orientation], axis=1)
     with BagWriter(path) as bag:
         for k, t in enumerate(campaign.times):
             ns = start_ns + int(round(t * 1e9))
-            bag.write(CAMPAIGN_TOPICS["joint_states"], "sensor_msgs/msg/JointState", {
-                "header": header_ns(ns, ""), "name": names, "position": campaign.theta[k].tolist()}, ns, qos="sensor")
-            (ax, ay, az), (wx, wy, wz) = campaign.imu_accel[k].tolist(), campaign.imu_rate[k].tolist()
-            bag.write(CAMPAIGN_TOPICS["imu"], "sensor_msgs/msg/Imu", {
-                "header": header_ns(ns, frame), "orientation": {"w": 1.0},
-                "orientation_covariance": [-1.0] + [0.0] * 8,
-                "angular_velocity": {"x": wx, "y": wy, "z": wz},
-                "linear_acceleration": {"x": ax, "y": ay, "z": az}}, ns, qos="sensor")
-            (px, py, pz), (qx, qy, qz, qw) = campaign.tip_position[k].tolist(), campaign.tip_orientation[k].tolist()
-            bag.write(CAMPAIGN_TOPICS["tip"], "geometry_msgs/msg/PoseStamped", {
-                "header": header_ns(ns, tip_frame),
-                "pose": {"position": {"x": px, "y": py, "z": pz},
-                         "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}}}, ns)
+            sec, nanosec = divmod(ns, 1_000_000_000)
+            bag.write(CAMPAIGN_TOPICS["joint_states"], "sensor_msgs/msg/JointState",
+                      joint_state(sec, nanosec, "", names, campaign.theta[k]), ns, qos="sensor")
+            bag.write(CAMPAIGN_TOPICS["imu"], "sensor_msgs/msg/Imu",
+                      stamped_doubles(sec, nanosec, frame, imu_values(campaign.imu_accel[k], campaign.imu_rate[k])),
+                      ns, qos="sensor")
+            bag.write(CAMPAIGN_TOPICS["tip"], "geometry_msgs/msg/PoseStamped",
+                      stamped_doubles(sec, nanosec, tip_frame, tip[k]), ns)
         return dict(bag.counts)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bag.cdr import imu_values, joint_state, stamped_doubles
 from ..bag.writer import BagWriter
 from ..messages import header_ns
 from ..outputs import default_frame
@@ -16,6 +17,8 @@ JOINT_STATES = "/joint_states"
 ODOM = "/odom"
 TRUTH_TIP = "/ground_truth/tip_deflection"
 TRUTH_COV = "/ground_truth/tip_covariance"
+#: a pose at the origin, unrotated: position (3) and orientation (4)
+IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 
 #: MCAP metadata record describing the ground truth.
 TRUTH_METADATA = "mobman_ground_truth"
@@ -52,25 +55,14 @@ def write_drive_bag(path: str | Path, spec, drive: Drive, *, frame_id: str | Non
             if spec.wheeled:
                 _write_odometry(bag, stamp_ns, frame, distance[k], drive.speed[k])
             _write_joint_state(bag, stamp_ns, names, positions)
-            if imu_topic:
-                bag.write(imu_topic, "sensor_msgs/msg/Imu", {
-                    "header": header_ns(stamp_ns, "base_link"),
-                    "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-                    "orientation_covariance": [-1.0] + [0.0] * 8,  # (no orientation estimate: REP-145)
-                    "angular_velocity": dict(zip("xyz", drive.imu_gyro[k].tolist())),
-                    "angular_velocity_covariance": [0.0] * 9,
-                    "linear_acceleration": dict(zip("xyz", accel[k].tolist())),
-                    "linear_acceleration_covariance": [imu_noise ** 2, 0.0, 0.0, 0.0, imu_noise ** 2, 0.0,
-                                                       0.0, 0.0, imu_noise ** 2]}, stamp_ns)
-            x, y, z = drive.truth_tip[k, :3].tolist()
-            bag.write(TRUTH_TIP, "geometry_msgs/msg/PointStamped", {
-                "header": header_ns(stamp_ns, frame), "point": {"x": x, "y": y, "z": z}}, stamp_ns)
-            cov = drive.truth_covariance[k].ravel().tolist()
-            bag.write(TRUTH_COV, "geometry_msgs/msg/PoseWithCovarianceStamped", {
-                "header": header_ns(stamp_ns, frame),
-                "pose": {"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
-                                  "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
-                         "covariance": cov}}, stamp_ns)
+            sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+            if imu_topic:  # (no orientation estimate: REP-145)
+                bag.write(imu_topic, "sensor_msgs/msg/Imu", stamped_doubles(
+                    sec, nanosec, "base_link", imu_values(accel[k], drive.imu_gyro[k], imu_noise ** 2)), stamp_ns)
+            bag.write(TRUTH_TIP, "geometry_msgs/msg/PointStamped",
+                      stamped_doubles(sec, nanosec, frame, drive.truth_tip[k, :3]), stamp_ns)
+            bag.write(TRUTH_COV, "geometry_msgs/msg/PoseWithCovarianceStamped", stamped_doubles(
+                sec, nanosec, frame, np.concatenate([IDENTITY_POSE, drive.truth_covariance[k].ravel()])), stamp_ns)
         return dict(bag.counts)
 
 
@@ -105,6 +97,6 @@ def _write_odometry(bag: BagWriter, stamp_ns: int, child_frame: str, distance: f
 
 
 def _write_joint_state(bag: BagWriter, stamp_ns: int, names: list[str], positions: list[float]) -> None:
-    bag.write(JOINT_STATES, "sensor_msgs/msg/JointState", {
-        "header": header_ns(stamp_ns, ""), "name": names, "position": positions,
-        "velocity": [0.0] * len(names), "effort": []}, stamp_ns, qos="sensor")
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    bag.write(JOINT_STATES, "sensor_msgs/msg/JointState",
+              joint_state(sec, nanosec, "", names, positions, np.zeros(len(names))), stamp_ns, qos="sensor")

@@ -46,6 +46,73 @@ def test_the_stamped_doubles_encoder_matches_rosbags_and_rclpy(frame):
         stamped_doubles(0, -1, frame, np.zeros(3))
 
 
+@pytest.mark.parametrize("frame", ["", "a", "base_link", "1234567"])
+@pytest.mark.parametrize("names", [[], ["a"], ["shoulder_pan_joint", "elbow"], ["j1", "j22", "j333", "j4444"]])
+def test_the_joint_state_encoder_matches_rosbags_and_rclpy(frame, names):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    from mobman_ros.bag.cdr import joint_state
+    from mobman_ros.bag.encode import serialize, typestore
+
+    T = typestore().types
+    for velocities in (False, True):
+        sec, nanosec = int(RNG.integers(-2 ** 31, 2 ** 31)), int(RNG.integers(0, 10 ** 9))
+        positions = RNG.standard_normal(len(names))
+        speeds = RNG.standard_normal(len(names)) if velocities else np.zeros(0)
+        ours = joint_state(sec, nanosec, frame, names, positions, speeds)
+        header = T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](sec, nanosec), frame)
+        assert ours == serialize(T["sensor_msgs/msg/JointState"](header, list(names), positions, speeds,
+                                                                 np.zeros(0)))
+        ros = deserialize_message(ours, JointState)
+        assert (ros.header.stamp.sec, ros.header.frame_id, list(ros.name)) == (sec, frame, names)
+        assert list(ros.position) == positions.tolist() and list(ros.velocity) == speeds.tolist()
+    with pytest.raises(CdrError, match="stamp"):
+        joint_state(2 ** 31, 0, frame, names, np.zeros(len(names)))
+
+
+@pytest.mark.parametrize("frame", ["", "imu", "base_link", "1234567"])
+def test_the_imu_and_pose_decoders_read_what_rclpy_writes(frame):
+    """Imu (its rates, or none: REP-145) and PoseStamped as rclpy serialises them; and the Imu of imu_values, as
+    stamped_doubles writes it, is the message rosbags serialises of those readings."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu
+
+    from mobman_ros.bag.cdr import (IMU_DOUBLES, POSE_DOUBLES, decode_imu, decode_stamped_doubles, imu_values,
+                                    stamped_doubles)
+    from mobman_ros.bag.encode import serialize, typestore
+
+    for rates in (True, False):
+        imu = Imu()
+        imu.header.stamp.sec, imu.header.stamp.nanosec, imu.header.frame_id = 1_767_225_600, 123_456_789, frame
+        a, w = RNG.standard_normal(3), RNG.standard_normal(3)
+        imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = a.tolist()
+        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = w.tolist()
+        imu.angular_velocity_covariance[0] = 0.01 if rates else -1.0
+        got = decode_imu(serialize_message(imu))
+        assert got.stamp == 1_767_225_600 + 123_456_789e-9 and got.accel == tuple(a)
+        assert got.rates == (tuple(w) if rates else None)
+        ours = stamped_doubles(1, 2, frame, imu_values(a, w if rates else None))
+        T = typestore().types
+        theirs = serialize(T["sensor_msgs/msg/Imu"](
+            T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](1, 2), frame),
+            T["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.0, 1.0), np.array([-1.0] + [0.0] * 8),
+            T["geometry_msgs/msg/Vector3"](*(w if rates else np.zeros(3))),
+            np.array([0.0 if rates else -1.0] + [0.0] * 8), T["geometry_msgs/msg/Vector3"](*a), np.zeros(9)))
+        assert ours == theirs and decode_stamped_doubles(ours, IMU_DOUBLES).frame_id == frame
+    pose = PoseStamped()
+    pose.header.stamp.sec, pose.header.frame_id = 5, frame
+    v = RNG.standard_normal(7)
+    p, q = pose.pose.position, pose.pose.orientation
+    p.x, p.y, p.z, q.x, q.y, q.z, q.w = v.tolist()
+    assert decode_stamped_doubles(serialize_message(pose), POSE_DOUBLES) == (5.0, frame, tuple(v))
+    with pytest.raises(CdrError, match="doubles"):
+        decode_stamped_doubles(serialize_message(pose), POSE_DOUBLES + 1)
+    with pytest.raises(CdrError):
+        decode_stamped_doubles(serialize_message(pose)[:20], POSE_DOUBLES)
+
+
 def test_joint_state_names_follow_every_change():
     # the decoder reuses the names of an unchanged name block: a changed one, in any frame, is parsed afresh
     from rclpy.serialization import serialize_message
