@@ -227,41 +227,80 @@ class _Road:
 @jit
 def _ou_points(h, last, ahead, xi, alpha, variance, out):
     """The exponential road's exact AR(1) from (last, h) through the positions ahead, into out."""
+    previous = h
     for k in range(ahead.size):
         decay = math.exp(-alpha * (ahead[k] - last))
-        h = decay * h + math.sqrt(variance * (1.0 - decay * decay)) * xi[k]
-        out[k] = h
-        last = ahead[k]
+        spread = math.sqrt(variance * (1.0 - decay * decay))
+        for s in range(h.size):
+            out[k, s] = decay * previous[s] + spread * xi[k, s]
+        previous, last = out[k], ahead[k]
 
 
 @jit
-def _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv):
-    """(dq/dt, dp/dt) of the momentum form, p = D qd - F_v^T r, over road heights r."""
-    qd = Dinv @ (p + Fv @ r)
-    return qd, -C @ qd - K @ q + Fd @ r
+def _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv, qd, pd):
+    """(dq/dt, dp/dt) of the momentum form, p = D qd - F_v^T r, over road heights r, into qd and pd; every array
+    (coordinates, realisations). Plain loops, the realisations innermost (contiguous, vectorised): the matrices are
+    a few coordinates square, and numba compiles loops in a fraction of array expressions' time."""
+    f, n = q.shape
+    c = r.shape[0]
+    for i in range(f):
+        for s in range(n):
+            pd[i, s], qd[i, s] = p[i, s], 0.0  # (pd: p + F_v r, for now)
+        for k in range(c):
+            w = Fv[i, k]
+            for s in range(n):
+                pd[i, s] += w * r[k, s]
+    for i in range(f):
+        for k in range(f):
+            w = Dinv[i, k]
+            for s in range(n):
+                qd[i, s] += w * pd[k, s]
+    for i in range(f):
+        for s in range(n):
+            pd[i, s] = 0.0
+    for i in range(f):
+        for k in range(f):
+            wc, wk = C[i, k], K[i, k]
+            for s in range(n):
+                pd[i, s] -= wc * qd[k, s] + wk * q[k, s]
+        for k in range(c):
+            w = Fd[i, k]
+            for s in range(n):
+                pd[i, s] += w * r[k, s]
 
 
 @jit
 def _rk4_road(q, p, r, R, h, Dinv, C, K, Fd, Fv, record_row, out):
-    """RK4 through the sub-steps h from (q, p) over road r; R[2i], R[2i + 1] the road under the corners at
-    sub-step i's middle and end. The state [q, qd, r] after sub-step i into out[record_row[i]] where that is
-    >= 0. Returns the last (q, p, r)."""
-    f = q.shape[0]
+    """RK4 through the sub-steps h from (q, p) over road r, each (coordinates, realisations); R[2i], R[2i + 1]
+    the road under the corners at sub-step i's middle and end. The state [q, qd, r] after sub-step i into
+    out[record_row[i]] where that is >= 0. Returns the last (q, p, r)."""
+    f, n = q.shape
+    q, p = q.copy(), p.copy()
+    stage_q, stage_p = np.empty((f, n)), np.empty((f, n))
+    kq, kp = np.empty((4, f, n)), np.empty((4, f, n))
     for i in range(h.size):
         hi = h[i]
-        r_half, r1 = R[2 * i], R[2 * i + 1]
-        k1q, k1p = _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv)
-        k2q, k2p = _momentum_rate(q + 0.5 * hi * k1q, p + 0.5 * hi * k1p, r_half, Dinv, C, K, Fd, Fv)
-        k3q, k3p = _momentum_rate(q + 0.5 * hi * k2q, p + 0.5 * hi * k2p, r_half, Dinv, C, K, Fd, Fv)
-        k4q, k4p = _momentum_rate(q + hi * k3q, p + hi * k3p, r1, Dinv, C, K, Fd, Fv)
-        q = q + hi / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
-        p = p + hi / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
-        r = r1
+        _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv, kq[0], kp[0])
+        for stage in range(3):  # the midpoint twice, then the end
+            weight = hi if stage == 2 else 0.5 * hi
+            for a in range(f):
+                for s in range(n):
+                    stage_q[a, s] = q[a, s] + weight * kq[stage, a, s]
+                    stage_p[a, s] = p[a, s] + weight * kp[stage, a, s]
+            _momentum_rate(stage_q, stage_p, R[2 * i + stage // 2], Dinv, C, K, Fd, Fv, kq[stage + 1], kp[stage + 1])
+        for a in range(f):
+            for s in range(n):
+                q[a, s] += hi / 6.0 * (kq[0, a, s] + 2.0 * kq[1, a, s] + 2.0 * kq[2, a, s] + kq[3, a, s])
+                p[a, s] += hi / 6.0 * (kp[0, a, s] + 2.0 * kp[1, a, s] + 2.0 * kp[2, a, s] + kp[3, a, s])
+        r = R[2 * i + 1]
         if record_row[i] >= 0:
             row = out[record_row[i]]
-            row[:, :f] = q.T
-            row[:, f:2 * f] = (Dinv @ (p + Fv @ r)).T
-            row[:, 2 * f:] = r.T
+            _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv, stage_q, stage_p)  # (its qd: Dinv (p + F_v r))
+            for s in range(n):
+                for a in range(f):
+                    row[s, a], row[s, f + a] = q[a, s], stage_q[a, s]
+                for k in range(r.shape[0]):
+                    row[s, 2 * f + k] = r[k, s]
     return q, p, r
 
 
@@ -320,10 +359,11 @@ def _road_batch(spec, model, dts: np.ndarray, speeds: np.ndarray, n: int, rng: n
     record_row[(np.cumsum(n_sub) - 1)[np.asarray(record, dtype=np.int64)]] = np.arange(1, len(record) + 1)
 
     r = road.heights(np.zeros(1))[0]  # (corners, n) under the corners at the start
-    q = np.ascontiguousarray(np.linalg.solve(K, Fd @ r))  # resting on the springs, nothing moving
+    q = np.linalg.solve(K, Fd @ r)  # resting on the springs, nothing moving
     p = -Fv @ r
     out = np.empty((len(record) + 1, n, D.shape[0] * 2 + r.shape[0]))
     out[0] = np.vstack([q, Dinv @ (p + Fv @ r), r]).T
+    q = np.ascontiguousarray(q)
     chunk = max(1, CHUNK_VALUES // (2 * r.size))
     for a in range(0, h.size, chunk):
         b = min(h.size, a + chunk)
