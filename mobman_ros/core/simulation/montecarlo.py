@@ -255,10 +255,9 @@ def _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv, qd, pd):
             w = Dinv[i, k]
             for s in range(n):
                 qd[i, s] += w * pd[k, s]
-    for i in range(f):
+    for i in range(f):  # (p + F_v r is read no more)
         for s in range(n):
             pd[i, s] = 0.0
-    for i in range(f):
         for k in range(f):
             wc, wk = C[i, k], K[i, k]
             for s in range(n):
