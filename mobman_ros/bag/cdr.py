@@ -68,7 +68,9 @@ class StampedDoubles(NamedTuple):
 #: sensor_msgs/msg/Imu is a header and 37 doubles: orientation (4) and its covariance (9), angular_velocity (3) and
 #: its covariance (9), linear_acceleration (3) and its covariance (9)
 IMU_DOUBLES = 37
-_IMU_RATES, _IMU_RATES_COVARIANCE, _IMU_ACCEL = slice(13, 16), 16, slice(25, 28)
+_IMU_ORIENTATION_W, _IMU_ORIENTATION_COVARIANCE = 3, 4
+_IMU_RATES, _IMU_RATES_COVARIANCE = slice(13, 16), 16
+_IMU_ACCEL, _IMU_ACCEL_VARIANCES = slice(25, 28), [28, 32, 36]  # (the covariance's diagonal)
 #: geometry_msgs/msg/PoseStamped: a header, the position (3) and the orientation (4)
 POSE_DOUBLES = 7
 
@@ -77,9 +79,9 @@ def imu_values(accel, rates, accel_variance: float = 0.0) -> np.ndarray:
     """The 37 doubles of a sensor_msgs/msg/Imu of these readings, no orientation (its covariance[0] -1, REP-145)
     and, with ``rates`` None, no rates either; ``accel_variance`` on the acceleration covariance's diagonal."""
     values = np.zeros(IMU_DOUBLES)
-    values[3], values[4] = 1.0, -1.0  # the identity, unknown
+    values[_IMU_ORIENTATION_W], values[_IMU_ORIENTATION_COVARIANCE] = 1.0, -1.0  # the identity, unknown
     values[_IMU_ACCEL] = accel
-    values[[28, 32, 36]] = accel_variance
+    values[_IMU_ACCEL_VARIANCES] = accel_variance
     if rates is None:
         values[_IMU_RATES_COVARIANCE] = -1.0
     else:
@@ -113,10 +115,15 @@ def stamped_doubles(sec: int, nanosec: int, frame_id: str, values: np.ndarray) -
     CdrError
         If the stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec).
     """
+    head = _stamped_head(frame_id)
+    return head[:4] + _stamp(sec, nanosec) + head[12:] + np.ascontiguousarray(values, dtype="<f8").tobytes()
+
+
+def _stamp(sec: int, nanosec: int) -> bytes:
+    """A builtin_interfaces/Time's CDR, or a CdrError if it does not fit one (int32 sec, uint32 nanosec)."""
     if not (-2 ** 31 <= sec < 2 ** 31 and 0 <= nanosec < 2 ** 32):
         raise CdrError("a stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec)")
-    head = _stamped_head(frame_id)
-    return head[:4] + _STAMP.pack(sec, nanosec) + head[12:] + np.ascontiguousarray(values, dtype="<f8").tobytes()
+    return _STAMP.pack(sec, nanosec)
 
 
 def _check_encapsulation(data: bytes) -> None:
@@ -260,7 +267,7 @@ def decode_imu(data: bytes) -> ImuSample:
     return ImuSample(stamp, *imu_readings_of(values))
 
 
-@lru_cache(maxsize=64)  # one per publisher: its frame and names laid out once
+@lru_cache(maxsize=64)  # one per publisher: its frame and names laid out once (docs/fast-paths.md)
 def _joint_state_head(frame_id: str, names: tuple[str, ...]) -> bytes:
     """A JointState's CDR to the end of its names, the stamp zero (bytes 4-12)."""
     frame = frame_id.encode()
@@ -280,10 +287,8 @@ def joint_state(sec: int, nanosec: int, frame_id: str, names, positions, velocit
     CdrError
         If the stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec).
     """
-    if not (-2 ** 31 <= sec < 2 ** 31 and 0 <= nanosec < 2 ** 32):
-        raise CdrError("a stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec)")
     out = bytearray(_joint_state_head(frame_id, tuple(names)))
-    out[4:12] = _STAMP.pack(sec, nanosec)
+    out[4:12] = _stamp(sec, nanosec)
     for values in (positions, velocities, ()):
         out += bytes(-(len(out) - 4) % 4) + _U32.pack(len(values))
         if len(values):
