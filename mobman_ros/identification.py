@@ -130,7 +130,7 @@ def _read(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignConfig) -> 
 
     def imu_fields(raw):
         msg = decode(raw)
-        return StampedDoubles(stamp_seconds(msg.header.stamp), msg.header.frame_id, imu_readings(msg))
+        return _ImuReading(stamp_seconds(msg.header.stamp), msg.header.frame_id, *imu_readings(msg))
 
     def tip_fields(raw):
         msg = decode(raw)
@@ -164,9 +164,8 @@ def _read(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignConfig) -> 
                 joints.t.append(sample.stamp)
                 joints.values.append([sample.positions[i] for i in index])
             elif raw.topic == cfg.imu_topic:
-                accel, rates = sample.values
                 imu.t.append(sample.stamp)
-                imu.values.append([*accel, *(rates or (0.0, 0.0, 0.0))])
+                imu.values.append([*sample.accel, *(sample.rates or (0.0, 0.0, 0.0))])
                 imu.frames.add(sample.frame_id)
             else:
                 tip.t.append(sample.stamp)
@@ -179,10 +178,19 @@ def _read(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignConfig) -> 
     return _Recording(joints, imu, tip), errors
 
 
-def _imu_readings(data: bytes) -> StampedDoubles:
-    """An Imu's stamp, frame and (acceleration, rates or None), by the hand-written decoder."""
+class _ImuReading(NamedTuple):
+    """What the identification reads of an Imu."""
+
+    stamp: float  # s
+    frame_id: str
+    accel: tuple[float, float, float]  # m/s^2
+    rates: tuple[float, float, float] | None  # rad/s; None: the message has none (REP-145)
+
+
+def _imu_readings(data: bytes) -> _ImuReading:
+    """An Imu's stamp, frame, acceleration and rates, by the hand-written decoder."""
     stamp, frame, values = decode_stamped_doubles(data, IMU_DOUBLES)
-    return StampedDoubles(stamp, frame, imu_readings_of(values))
+    return _ImuReading(stamp, frame, *imu_readings_of(values))
 
 
 def _tip_pose(data: bytes) -> StampedDoubles:
