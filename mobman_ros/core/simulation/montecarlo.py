@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -236,11 +237,24 @@ def _ou_points(h, last, ahead, xi, alpha, variance, out):
         previous, last = out[k], ahead[k]
 
 
+class _RoadDynamics(NamedTuple):
+    """The momentum form's matrices, C-contiguous: D^-1, C and K (f, f), the springs' and dampers' road inputs F_d,
+    F_v (f, corners)."""
+
+    Dinv: np.ndarray
+    C: np.ndarray
+    K: np.ndarray
+    Fd: np.ndarray
+    Fv: np.ndarray
+
+
 @jit
-def _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv, qd, pd):
+def _momentum_rate(q, p, r, m, qd, pd):
     """(dq/dt, dp/dt) of the momentum form, p = D qd - F_v^T r, over road heights r, into qd and pd; every array
-    (coordinates, realisations). Plain loops, the realisations innermost (contiguous, vectorised): the matrices are
-    a few coordinates square, and numba compiles loops in a fraction of array expressions' time."""
+    (coordinates, realisations), ``m`` a :class:`_RoadDynamics`. Plain loops, the realisations innermost
+    (contiguous, vectorised): the matrices are a few coordinates square, and numba compiles loops in a fraction of
+    array expressions' time."""
+    Dinv, C, K, Fd, Fv = m
     f, n = q.shape
     c = r.shape[0]
     for i in range(f):
@@ -269,24 +283,24 @@ def _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv, qd, pd):
 
 
 @jit
-def _rk4_road(q, p, r, R, h, Dinv, C, K, Fd, Fv, record_row, out):
-    """RK4 through the sub-steps h from (q, p) over road r, each (coordinates, realisations); R[2i], R[2i + 1]
-    the road under the corners at sub-step i's middle and end. The state [q, qd, r] after sub-step i into
-    out[record_row[i]] where that is >= 0. Returns the last (q, p, r)."""
+def _rk4_road(q, p, r, R, h, m, record_row, out):
+    """RK4 through the sub-steps h from (q, p) over road r, each (coordinates, realisations), ``m`` a
+    :class:`_RoadDynamics`; R[2i], R[2i + 1] the road under the corners at sub-step i's middle and end. The state
+    [q, qd, r] after sub-step i into out[record_row[i]] where that is >= 0. Returns the last (q, p, r)."""
     f, n = q.shape
     q, p = q.copy(), p.copy()
     stage_q, stage_p = np.empty((f, n)), np.empty((f, n))
     kq, kp = np.empty((4, f, n)), np.empty((4, f, n))
     for i in range(h.size):
         hi = h[i]
-        _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv, kq[0], kp[0])
+        _momentum_rate(q, p, r, m, kq[0], kp[0])
         for stage in range(3):  # the midpoint twice, then the end
             weight = hi if stage == 2 else 0.5 * hi
             for a in range(f):
                 for s in range(n):
                     stage_q[a, s] = q[a, s] + weight * kq[stage, a, s]
                     stage_p[a, s] = p[a, s] + weight * kp[stage, a, s]
-            _momentum_rate(stage_q, stage_p, R[2 * i + stage // 2], Dinv, C, K, Fd, Fv, kq[stage + 1], kp[stage + 1])
+            _momentum_rate(stage_q, stage_p, R[2 * i + stage // 2], m, kq[stage + 1], kp[stage + 1])
         for a in range(f):
             for s in range(n):
                 q[a, s] += hi / 6.0 * (kq[0, a, s] + 2.0 * kq[1, a, s] + 2.0 * kq[2, a, s] + kq[3, a, s])
@@ -294,7 +308,7 @@ def _rk4_road(q, p, r, R, h, Dinv, C, K, Fd, Fv, record_row, out):
         r = R[2 * i + 1]
         if record_row[i] >= 0:
             row = out[record_row[i]]
-            _momentum_rate(q, p, r, Dinv, C, K, Fd, Fv, stage_q, stage_p)  # (its qd: Dinv (p + F_v r))
+            _momentum_rate(q, p, r, m, stage_q, stage_p)  # (its qd: Dinv (p + F_v r))
             for s in range(n):
                 for a in range(f):
                     row[s, a], row[s, f + a] = q[a, s], stage_q[a, s]
@@ -362,6 +376,7 @@ def _road_batch(spec, model, dts: np.ndarray, speeds: np.ndarray, n: int, rng: n
     p = -Fv @ r
     out = np.empty((len(record) + 1, n, D.shape[0] * 2 + r.shape[0]))
     out[0] = np.vstack([q, Dinv @ (p + Fv @ r), r]).T
+    dynamics = _RoadDynamics(Dinv, C, K, Fd, Fv)
     q = np.ascontiguousarray(q)
     chunk = max(1, CHUNK_VALUES // (2 * r.size))
     for a in range(0, h.size, chunk):
@@ -369,7 +384,7 @@ def _road_batch(spec, model, dts: np.ndarray, speeds: np.ndarray, n: int, rng: n
         distances = np.empty(2 * (b - a))  # each sub-step's middle and end, in turn
         distances[0::2] = start[a:b] + 0.5 * v[a:b] * h[a:b]
         distances[1::2] = start[a:b] + v[a:b] * h[a:b]
-        q, p, r = _rk4_road(q, p, r, road.heights(distances), h[a:b], Dinv, C, K, Fd, Fv, record_row[a:b], out)
+        q, p, r = _rk4_road(q, p, r, road.heights(distances), h[a:b], dynamics, record_row[a:b], out)
         if forward_only:
             road.drop_before(start[b])
     return out
