@@ -374,11 +374,13 @@ class TipVarianceEstimator:
             if abs(value) > MAX_JOINT_POSITION:
                 return f"position of {joint!r} beyond +-{MAX_JOINT_POSITION:g} rad", False
             theta.append(value)
+        fault = _stamp_fault(stamp)  # (a stamp no estimate can carry must not age the other drivers' joints)
         if name_map.complete:
-            self._held, self._held_at = theta, [stamp] * len(theta)
+            if fault is None:
+                self._held, self._held_at = theta, [stamp] * len(theta)
             return theta, False
-        if not math.isfinite(stamp):
-            return "non-finite stamp", True
+        if fault is not None:
+            return fault, True
         held, held_at = list(self._held), list(self._held_at)  # (new lists: the core may keep the last pose)
         for j, slot in enumerate(name_map.slots):
             if slot >= 0:
@@ -401,10 +403,9 @@ class TipVarianceEstimator:
         theta, partial = self._joint_angles(names, positions, stamp)
         if isinstance(theta, str):
             return (self._ignore if theta == OTHER_JOINTS else self._reject)("joint_states", theta)
-        if not math.isfinite(stamp):
-            return self._reject("joint_states", "non-finite stamp")
-        if not -MAX_STAMP <= stamp < MAX_STAMP:
-            return self._reject("joint_states", "stamp beyond builtin_interfaces/Time")
+        fault = _stamp_fault(stamp)
+        if fault is not None:
+            return self._reject("joint_states", fault)
         order = self._joint_order.check(stamp)
         if order == "behind":
             if partial:
@@ -458,6 +459,15 @@ class TipVarianceEstimator:
         if abs(speed) <= self._rest_speed:
             return "at rest"
         return "stationary"
+
+
+def _stamp_fault(stamp: float) -> str | None:
+    """Why a joint state's stamp is unusable, or None."""
+    if not math.isfinite(stamp):
+        return "non-finite stamp"
+    if not -MAX_STAMP <= stamp < MAX_STAMP:
+        return "stamp beyond builtin_interfaces/Time"
+    return None
 
 
 def _first_set(*values):

@@ -76,6 +76,15 @@ def test_a_joint_not_named_within_the_joint_timeout_is_missing(quarter_car):
     est.on_odometry(0.7, 2.0)
     out = est.on_joint_state(0.7, ["shoulder", "gripper"], [0.1, 9.0])
     assert not isinstance(out, Rejection) and out.theta.tolist() == [0.1, 0.3]
+    # a joint state stamped where no estimate can be (NaN, beyond builtin_interfaces/Time) is dropped for that and
+    # leaves the merge as it was: the elbow's last position still counts, stamped 0.65 s
+    for stamp, reason in ((math.nan, "non-finite stamp"), (1e12, "stamp beyond builtin_interfaces/Time")):
+        for names in (["elbow"], NAMES):
+            out = est.on_joint_state(stamp, names, [9.0] * len(names))
+            assert isinstance(out, Rejection) and out.reason == reason and not out.ignored
+    est.on_odometry(0.8, 2.0)
+    out = est.on_joint_state(0.8, ["shoulder"], [0.2])
+    assert not isinstance(out, Rejection) and out.theta.tolist() == [0.2, 0.3]
 
 
 def test_extra_joints_are_ignored(quarter_car):
