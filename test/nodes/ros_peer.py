@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import time
+from typing import NamedTuple
 
 import yaml
 
@@ -155,3 +156,20 @@ def answered(peer, t, speed, names=NAMES, positions=THETA):
     before = len(peer.poses)
     send(peer, t, speed, names, positions)
     assert peer.wait_for(lambda: len(peer.poses) > before, 5), f"no pose for the step at {t} s"
+
+
+class JointStateCounts(NamedTuple):
+    """The joint states' accounting in the last /diagnostics report (0 where it has no such entry)."""
+
+    received: int
+    used: int
+    superseded: int  # dropped: a newer one had arrived, the node behind
+    ignored: int  # another publisher's (none of the model's joints)
+
+
+def joint_state_counts(peer) -> JointStateCounts:
+    values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values} if peer.diagnostics else {}
+    return JointStateCounts(*(int(values.get(key, 0)) for key in (
+        "received_joint_states", "used_joint_states",
+        "dropped_joint_states: superseded by a newer joint state (node behind)",
+        "ignored_joint_states: none of the model's joints")))

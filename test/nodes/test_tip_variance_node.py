@@ -16,7 +16,7 @@ from planar_reference.transient import TransientPropagator
 from mobman_ros.messages import ROS_COVARIANCE_INDEX, ROS_COVARIANCE_SIGN
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ros_peer import NAMES, THETA, answered, send  # noqa: E402
+from ros_peer import NAMES, THETA, answered, joint_state_counts, send  # noqa: E402
 
 QC = str(CONFIG / "quarter_car_two_link.yaml")
 HC = str(CONFIG / "half_car_two_link.yaml")
@@ -604,15 +604,10 @@ def test_behind_on_a_shared_topic_another_publishers_joint_states_stay_ignored(r
         peer.send_joints(700.0 + 1e-4 * k, NAMES, [0.3, 0.5])
         peer.send_joints(700.0 + 1e-4 * k, ["left_wheel", "right_wheel"], [0.0, 0.0])
 
-    def counts():
-        values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values} if peer.diagnostics else {}
-        return (int(values.get("received_joint_states", 0)), int(values.get("used_joint_states", 0)),
-                int(values.get("dropped_joint_states: superseded by a newer joint state (node behind)", 0)),
-                int(values.get("ignored_joint_states: none of the model's joints", 0)))
-
     # (best effort: not all of the burst need arrive; what arrives is accounted for)
-    assert peer.wait_for(lambda: (c := counts())[0] >= 1.5 * n and c[0] == c[1] + c[2] + c[3], 10), counts()
-    received, used, superseded, ignored = counts()
+    assert peer.wait_for(lambda: (c := joint_state_counts(peer)).received >= 1.5 * n
+                         and c.received == c.used + c.superseded + c.ignored, 10), joint_state_counts(peer)
+    received, used, superseded, ignored = joint_state_counts(peer)
     assert superseded > 0 and used + superseded <= n  # only the arm's are superseded
     assert ignored >= received - n  # every wheel message that arrived
     assert proc.poll() is None
@@ -631,16 +626,11 @@ def test_another_publishers_joint_states_take_no_place_in_the_backlog(ros):
         for _ in range(10):
             peer.send_joints(700.0 + 1e-3 * k, ["left_wheel", "right_wheel"], [0.0, 0.0])
 
-    def counts():
-        values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values} if peer.diagnostics else {}
-        return (int(values.get("received_joint_states", 0)), int(values.get("used_joint_states", 0)),
-                int(values.get("dropped_joint_states: superseded by a newer joint state (node behind)", 0)),
-                int(values.get("ignored_joint_states: none of the model's joints", 0)))
-
     # (best effort: not all of the burst need arrive; what arrives is accounted for)
-    assert peer.wait_for(lambda: (c := counts())[0] >= 30 and c[0] == c[1] + c[2] + c[3], 10), counts()
-    received, used, superseded, ignored = counts()
-    assert superseded == 0 and used == len(peer.poses) >= 2, counts()
+    assert peer.wait_for(lambda: (c := joint_state_counts(peer)).received >= 30
+                         and c.received == c.used + c.superseded + c.ignored, 10), joint_state_counts(peer)
+    counts = joint_state_counts(peer)
+    assert counts.superseded == 0 and counts.used == len(peer.poses) >= 2, counts
     assert proc.poll() is None
 
 
@@ -656,15 +646,11 @@ def test_a_burst_within_the_backlog_is_answered_one_by_one(ros):
     for k in range(n):  # no spinning: the burst queues at the node faster than it answers
         peer.send_joints(700.0 + 1e-4 * k, NAMES, [0.3 + 1e-3 * (k % 7), 0.5])
 
-    def counts():
-        values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values} if peer.diagnostics else {}
-        return (int(values.get("received_joint_states", 0)), int(values.get("used_joint_states", 0)),
-                int(values.get("dropped_joint_states: superseded by a newer joint state (node behind)", 0)))
-
     # best effort: not all of the burst need arrive; what arrives is answered
-    assert peer.wait_for(lambda: counts()[0] >= 50 and counts()[0] == counts()[1] == len(by_stamp(peer)), 10), (
-        counts(), len(by_stamp(peer)))
-    assert counts()[2] == 0
+    assert peer.wait_for(lambda: (c := joint_state_counts(peer)).received >= 50
+                         and c.received == c.used == len(by_stamp(peer)), 10), (joint_state_counts(peer),
+                                                                                len(by_stamp(peer)))
+    assert joint_state_counts(peer).superseded == 0
     stamps = sorted(by_stamp(peer))
     theta_of = {round(700.0 + 1e-4 * k, 6): [0.3 + 1e-3 * (k % 7), 0.5] for k in range(n)}
     ref_prop = TransientPropagator(load_model(QC))
@@ -690,16 +676,12 @@ def test_joint_states_faster_than_the_node_are_coalesced(ros):
     assert peer.wait_for(lambda: last in by_stamp(peer), 10), "the newest joint state was not answered"
     assert proc.poll() is None
 
-    def counts():
-        values = {v.key: v.value for v in peer.diagnostics[-1].status[0].values} if peer.diagnostics else {}
-        return (int(values.get("received_joint_states", 0)), int(values.get("used_joint_states", 0)),
-                int(values.get("dropped_joint_states: superseded by a newer joint state (node behind)", 0)))
-
     # (best effort with a 100-deep queue: not all of the burst need arrive; all that arrives is accounted for;
     # a diagnostics message may predate the last answers: wait for one that has them all)
-    assert peer.wait_for(lambda: counts()[0] >= 100 and counts()[0] == counts()[1] + counts()[2]
-                         and counts()[1] == len(by_stamp(peer)), 5), (counts(), len(by_stamp(peer)))
-    received, used, skipped = counts()
+    assert peer.wait_for(lambda: (c := joint_state_counts(peer)).received >= 100
+                         and c.received == c.used + c.superseded and c.used == len(by_stamp(peer)), 5), (
+        joint_state_counts(peer), len(by_stamp(peer)))
+    received, used, skipped, _ = joint_state_counts(peer)
     assert skipped > 0, "nothing was coalesced: the burst was answered one by one"
     # the input rate is of what arrived (stamps 0.1 ms apart, some lost on the way: about 1e4 * received / n Hz),
     # not of what was answered (a few over the burst's 40 ms: about 100 Hz)
