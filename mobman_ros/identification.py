@@ -14,6 +14,7 @@ rate carries a steady sine, else the accelerometer axis that moves most.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -144,6 +145,7 @@ def _read(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignConfig) -> 
                cfg.tip_topic: ("geometry_msgs/msg/PoseStamped", _tip_pose, tip_fields)}
     fast: dict[int, object] = {}  # channel id -> its hand-written decoder, or None
     names, index = None, []
+    left_out, why = Counter(), {}  # topic -> undecodable messages left out, and the last one's reason
     with BagReader(bag_path) as reader:
         for raw in reader:
             entry = readers.get(raw.topic)
@@ -152,7 +154,12 @@ def _read(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignConfig) -> 
             msgtype, decoder, generic = entry
             if raw.channel.id not in fast:
                 fast[raw.channel.id] = cdr_decoder(raw, msgtype, decoder)
-            sample = read_fields(raw, fast[raw.channel.id], generic)
+            try:
+                sample = read_fields(raw, fast[raw.channel.id], generic)
+            except BagError as err:
+                left_out[raw.topic] += 1
+                why[raw.topic] = str(err)
+                continue
             if raw.topic == cfg.joint_states_topic:
                 if sample.names != names:  # (a driver sends the same names every time: mapped once)
                     try:
@@ -172,6 +179,7 @@ def _read(bag_path: str | Path, spec: SpatialModelSpec, cfg: CampaignConfig) -> 
                 tip.values.append(sample.values)
                 tip.frames.add(sample.frame_id)
         errors = list(reader.errors)
+    errors += [f"{topic}: {n} undecodable message(s) left out ({why[topic]})" for topic, n in left_out.items()]
     for topic, series in ((cfg.joint_states_topic, joints), (cfg.imu_topic, imu), (cfg.tip_topic, tip)):
         if not series.t:
             raise BagError(f"{bag_path}: no messages on {topic}")

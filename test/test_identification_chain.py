@@ -284,3 +284,27 @@ def test_a_campaign_in_big_endian_cdr_reads_as_the_same_recording(tmp_path):
     _, imu = recorded["/base_imu"][0]
     assert fast.imu[0].tolist() == [imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z,
                                     imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z]
+
+
+def test_a_damaged_message_is_left_out_and_named(tmp_path):
+    """A campaign bag with one message of each topic cut short: the recording is the rest, and the notes name what
+    was left out, per topic, and why (no traceback out of mobman-identify)."""
+    from mobman_ros.bag import BagReader, BagWriter
+    from mobman_ros.identification import CampaignConfig, _read
+
+    spec = load_any_model(CONFIG / "ur5e_shaker_actual.yaml")
+    campaign = simulate_campaign(spec, [CampaignTest((0.0, -1.2, 1.5, -1.8, -1.5, 0.0), 40.0, "z", 1.0)],
+                                 rate=100.0, dwell=1.0, move_time=0.5, seed=1)
+    whole, damaged = tmp_path / "whole.mcap", tmp_path / "damaged.mcap"
+    write_campaign_bag(whole, spec, campaign)
+    with BagReader(whole) as reader, BagWriter(damaged) as out:
+        for k, raw in enumerate(reader):  # (messages 30-32: one of each topic, written in turn)
+            out.add_topic(raw.topic, raw.msgtype)
+            out.write_raw(raw.topic, raw.data[:20] if k in (30, 31, 32) else raw.data, raw.log_time_ns)
+    intact, _ = _read(whole, spec, CampaignConfig())
+    rest, notes = _read(damaged, spec, CampaignConfig())
+    for name in ("joint_t", "joints", "imu_t", "imu", "tip_t", "tip"):
+        np.testing.assert_array_equal(getattr(rest, name), np.delete(getattr(intact, name), 10, axis=0),
+                                      err_msg=name)
+    assert sorted(note.split(":")[0] for note in notes) == ["/base_imu", "/joint_states", "/tip_pose"]
+    assert all("1 undecodable message(s) left out" in note for note in notes), notes

@@ -369,14 +369,24 @@ def cdr_decoder(raw: RawMessage, msgtype: str, decoder: Callable[[bytes], Any] |
 
 def read_fields(raw: RawMessage, fast: Callable[[bytes], Any] | None, generic: Callable[[RawMessage], Any]) -> Any:
     """A message's fields by its hand-written decoder ``fast`` (None: none for its channel), or by ``generic`` (from
-    the generic decoder's message) where that cannot read it: big-endian CDR, or a damaged message, which
-    ``generic`` then names."""
+    the generic decoder's message) where that cannot read it: big-endian CDR, or a damaged message.
+
+    Raises
+    ------
+    BagError
+        If neither reads the message, saying why (any failure of the generic decoder is the message's fault).
+    """
     if fast is not None:
         try:
             return fast(raw.data)
         except CdrError:
             pass
-    return generic(raw)
+    try:
+        return generic(raw)
+    except BagError:
+        raise
+    except Exception as err:  # noqa: BLE001 - a damaged message may fail the decoder anywhere
+        raise BagError(f"{type(err).__name__}: {err}") from err
 
 
 def decode_messages(messages: Iterable[RawMessage]) -> Iterator[tuple[RawMessage, Any]]:

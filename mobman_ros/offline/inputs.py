@@ -35,24 +35,19 @@ def _read_sample(raw, decode: Decoder, kind: str) -> JointStateSample | ImuSampl
     Raises
     ------
     BagError
-        If the message is of another type, or cannot be decoded as its type.
+        If the message is of another type (any other failure: :func:`~mobman_ros.bag.reader.read_fields` says it).
     """
     expected = INPUT_TYPES[kind]
     if raw.msgtype and raw.msgtype != expected:
         raise BagError(f"the topic carries {raw.msgtype}, not {expected}")
-    try:
-        msg = decode(raw)
-        stamp = stamp_seconds(msg.header.stamp)
-        if kind == "joint_states":
-            return JointStateSample(stamp, tuple(msg.name), tuple(msg.position))
-        if kind == "imu":
-            return ImuSample(stamp, *imu_readings(msg))
-        value = {"odometry": lambda: msg.twist.twist.linear.x, "accel": lambda: msg.accel.accel.linear.x}[kind]()
-        return ScalarSample(stamp, float(value))
-    except BagError:
-        raise
-    except Exception as err:  # noqa: BLE001 - any decoder failure is the message's fault
-        raise BagError(f"{type(err).__name__}: {err}") from err
+    msg = decode(raw)
+    stamp = stamp_seconds(msg.header.stamp)
+    if kind == "joint_states":
+        return JointStateSample(stamp, tuple(msg.name), tuple(msg.position))
+    if kind == "imu":
+        return ImuSample(stamp, *imu_readings(msg))
+    value = {"odometry": lambda: msg.twist.twist.linear.x, "accel": lambda: msg.accel.accel.linear.x}[kind]()
+    return ScalarSample(stamp, float(value))
 
 
 class _Channel(NamedTuple):
