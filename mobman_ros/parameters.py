@@ -290,7 +290,8 @@ def _node_blocks(pairs: _Pairs, path: Path, prefix: str = ""):
     """(node key, [(parameter, value), ...]) of every ros__parameters block, in the file's order; the key is the
     nested keys joined as rcl joins them (a ``/`` between two, unless the first ends with one), made absolute."""
     for key, value in pairs:
-        name = str(key) if not prefix else prefix + str(key) if prefix.endswith("/") else f"{prefix}/{key}"
+        separator = "" if not prefix or prefix.endswith("/") else "/"
+        name = f"{prefix}{separator}{key}"
         if not isinstance(value, _Pairs):
             raise ParameterError(f"{name} (in {path}): a node name or namespace maps to its block")
         for inner, params in value:
