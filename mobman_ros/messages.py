@@ -4,12 +4,11 @@ One place decides what every output message says, for the node and
 ``mobman-process`` alike, so live and offline outputs are the same bytes.
 The messages of every estimate (pose, velocity, principal, markers) are
 built here as CDR payloads from the estimate's values: the node publishes
-them and ``mobman-process`` writes them. The pose, velocity and principal are
-written by :func:`mobman_ros.bag.cdr.stamped_doubles`; the markers are
-rosbags message objects serialised by rosbags
-(:func:`mobman_ros.bag.encode.serialize`). The occasional ones (diagnostics, /tf_static) are plain mappings, which the bag
-writer encodes and the node fills into rclpy messages
-(:func:`fill_ros_message`).
+them and ``mobman-process`` writes them, by the hand-written encoders of
+:mod:`mobman_ros.bag.cdr` (:func:`~mobman_ros.bag.cdr.stamped_doubles`,
+:func:`~mobman_ros.bag.cdr.marker_array`). The occasional ones
+(diagnostics, /tf_static) are plain mappings, which the bag writer encodes
+and the node fills into rclpy messages (:func:`fill_ros_message`).
 
 Topics (relative names; the node publishes them under its own namespace
 ``tip_variance/``):
@@ -34,8 +33,7 @@ from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
-from .bag.cdr import stamped_doubles
-from .bag.encode import serialize, typestore
+from .bag.cdr import Marker, marker_array, stamped_doubles
 from .core.kernels import moments as M
 from .estimator.core import Estimate
 from .estimator.online import OTHER_JOINTS, Counters
@@ -116,80 +114,15 @@ def header_ns(stamp_ns: int, frame_id: str) -> dict[str, Any]:
     return {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": frame_id}
 
 
-def _header(stamp: tuple[int, int], frame_id: str) -> Any:
-    T = typestore().types
-    return T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](*stamp), frame_id)
-
-
-def _vector3(cls: str, xyz) -> Any:
-    return typestore().types[cls](*(float(v) for v in xyz))
-
-
-def pose_payload(stamp: tuple[int, int], frame_id: str, position, orientation, covariance: np.ndarray) -> bytes:
-    """PoseWithCovarianceStamped (CDR): position (x, y, z) m, orientation (x, y, z, w), covariance (36,)."""
-    T = typestore().types
-    pose = T["geometry_msgs/msg/Pose"](_vector3("geometry_msgs/msg/Point", position),
-                                       T["geometry_msgs/msg/Quaternion"](*(float(v) for v in orientation)))
-    return serialize(T["geometry_msgs/msg/PoseWithCovarianceStamped"](
-        _header(stamp, frame_id), T["geometry_msgs/msg/PoseWithCovariance"](pose, _doubles(covariance))))
-
-
-def twist_payload(stamp: tuple[int, int], frame_id: str, covariance: np.ndarray) -> bytes:
-    """TwistWithCovarianceStamped (CDR) of a zero mean twist and its covariance (36,)."""
-    T = typestore().types
-    zero = _vector3("geometry_msgs/msg/Vector3", (0.0, 0.0, 0.0))
-    return serialize(T["geometry_msgs/msg/TwistWithCovarianceStamped"](
-        _header(stamp, frame_id),
-        T["geometry_msgs/msg/TwistWithCovariance"](T["geometry_msgs/msg/Twist"](zero, zero), _doubles(covariance))))
-
-
 def vector3_payload(stamp: tuple[int, int], frame_id: str, vector) -> bytes:
     """Vector3Stamped (CDR)."""
-    return serialize(typestore().types["geometry_msgs/msg/Vector3Stamped"](
-        _header(stamp, frame_id), _vector3("geometry_msgs/msg/Vector3", vector)))
-
-
-def _doubles(values) -> np.ndarray:
-    return np.ascontiguousarray(values, dtype=np.float64)
+    return stamped_doubles(*stamp, frame_id, np.asarray(vector, dtype=float))
 
 
 # visualization_msgs/Marker type constants
-ARROW, SPHERE, LINE_STRIP, SPHERE_LIST, TEXT_VIEW_FACING = 0, 2, 4, 7, 9
+SPHERE, LINE_STRIP, TEXT_VIEW_FACING = 2, 4, 9
 MARKER_NS = "tip_variance"
-
-
-def _marker(stamp: tuple[int, int], frame_id: str, marker_id: int, kind: int, *, points=(),
-            position=(0.0, 0.0, 0.0), orientation=(0.0, 0.0, 0.0, 1.0), scale=(0.01, 0.01, 0.01),
-            color=(1.0, 1.0, 1.0, 1.0), text: str = "") -> Any:
-    """A visualization_msgs/Marker (action ADD, namespace MARKER_NS, no lifetime, no texture or mesh); ``points``
-    (n, 3) or a sequence of (x, y, z)."""
-    T = typestore().types
-    point = T["geometry_msgs/msg/Point"]
-    empty = np.zeros(0, dtype=np.uint8)
-    header = _header(stamp, frame_id)
-    return T["visualization_msgs/msg/Marker"](
-        header, MARKER_NS, marker_id, kind, 0,
-        T["geometry_msgs/msg/Pose"](_vector3("geometry_msgs/msg/Point", position),
-                                    T["geometry_msgs/msg/Quaternion"](*(float(v) for v in orientation))),
-        _vector3("geometry_msgs/msg/Vector3", scale), T["std_msgs/msg/ColorRGBA"](*(float(v) for v in color)),
-        T["builtin_interfaces/msg/Duration"](0, 0), False,
-        [point(*xyz) for xyz in np.asarray(points, dtype=float).reshape(-1, 3).tolist()], [], "",
-        T["sensor_msgs/msg/CompressedImage"](header, "", empty), [], text, "",
-        T["visualization_msgs/msg/MeshFile"]("", empty), False)
-
-
-def _marker_array(markers: list) -> bytes:
-    return serialize(typestore().types["visualization_msgs/msg/MarkerArray"](markers))
-
-
-def warm_up() -> None:
-    """Build rosbags' serialisers of the per-estimate types (~0.3 s on a first call) now, not on the first
-    estimate: a node busy with that would lose the inputs that queue meanwhile."""
-    stamp = (0, 0)
-    pose_payload(stamp, "", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), np.zeros(36))
-    twist_payload(stamp, "", np.zeros(36))
-    vector3_payload(stamp, "", (0.0, 0.0, 0.0))
-    _marker_array([_marker(stamp, "", 0, LINE_STRIP, points=np.zeros((2, 3)), text="")])
+_NO_POINTS = np.zeros((0, 3))
 
 
 def _label(major_sigma: float, regime: str, note: str) -> str:
@@ -263,15 +196,16 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
     p = est.principal
     semi = p.ellipsoid_semi_axes(sigma_scale) * exaggeration
     centre = tuple(est.tip_position.tolist())
-    stamp = stamp_parts(est.stamp)
+    sec, nanosec = stamp_parts(est.stamp)
     major = math.sqrt(max(float(p.variances[0]), 0.0))
-    return _marker_array([
-        _marker(stamp, frame_id, 0, SPHERE, position=centre, orientation=_quaternion(p.axes),
-                scale=tuple(float(max(2.0 * a, 1e-6)) for a in semi), color=(1.0, 0.3, 0.1, 0.6)),
-        _marker(stamp, frame_id, 2, LINE_STRIP, points=est.joint_positions, scale=(0.02, 0.0, 0.0),
-                color=(0.3, 0.6, 1.0, 1.0)),
-        _marker(stamp, frame_id, 3, TEXT_VIEW_FACING, position=(centre[0], centre[1], centre[2] + 0.15),
-                scale=(0.0, 0.0, 0.06), text=_label(major, est.regime, note)),
+    upright, origin = (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0)
+    return marker_array([
+        Marker(sec, nanosec, frame_id, MARKER_NS, 0, SPHERE, centre, _quaternion(p.axes),
+               tuple(float(max(2.0 * a, 1e-6)) for a in semi), (1.0, 0.3, 0.1, 0.6), _NO_POINTS, ""),
+        Marker(sec, nanosec, frame_id, MARKER_NS, 2, LINE_STRIP, origin, upright, (0.02, 0.0, 0.0),
+               (0.3, 0.6, 1.0, 1.0), est.joint_positions, ""),
+        Marker(sec, nanosec, frame_id, MARKER_NS, 3, TEXT_VIEW_FACING, (centre[0], centre[1], centre[2] + 0.15),
+               upright, (0.0, 0.0, 0.06), (1.0, 1.0, 1.0, 1.0), _NO_POINTS, _label(major, est.regime, note)),
     ])
 
 

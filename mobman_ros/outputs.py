@@ -50,14 +50,9 @@ class OutputConfig:
 
 
 class OutputStage:
-    """Decides which output messages an estimate, or a tick of time, produces.
+    """Decides which output messages an estimate, or a tick of time, produces."""
 
-    ``warm_up``: build the message serialisers now, as a node wants (not on its first estimate, which would keep it
-    from the inputs that queue meanwhile); mobman-process's stages build them on first use, its writing process
-    meanwhile the estimator loads its kernels.
-    """
-
-    def __init__(self, config: OutputConfig, *, warm_up: bool = True) -> None:
+    def __init__(self, config: OutputConfig) -> None:
         self.config = config
         self._last_marker: float | None = None
         self._last_diag: float | None = None
@@ -67,8 +62,6 @@ class OutputStage:
         self.last_cost = 0.0
         self._topics = {name: self.topic(name) for name in ("pose", "velocity", "principal", "markers")}
         self.marker_note = ""  # a second line of the marker label (the node's speed limit and settled gate)
-        if warm_up:
-            messages.warm_up()
 
     def topic(self, name: str) -> str:
         """Full topic of output ``name`` (pose, velocity, principal, markers)."""

@@ -6,7 +6,8 @@
 * :func:`stamped_doubles` writes a message that is a header and float64
   fields (every estimate's pose, velocity and principal; a simulated IMU's
   and tip's), :func:`decode_stamped_doubles` reads one (a campaign's IMU and
-  tip), :func:`joint_state` writes a JointState (simulated recordings).
+  tip), :func:`joint_state` writes a JointState (simulated recordings),
+  :func:`marker_array` the markers of an estimate.
 
 Everything else goes through rosbags (:mod:`.encode`). Each part stays for
 its measured gain of the whole ``mobman-process`` (docs/fast-paths.md,
@@ -267,15 +268,29 @@ def decode_imu(data: bytes) -> ImuSample:
     return ImuSample(stamp, *imu_readings_of(values))
 
 
+def _put_u32(out: bytearray, value: int) -> None:
+    """A uint32 (a sequence's length), aligned."""
+    out += bytes(-(len(out) - 4) % 4) + _U32.pack(value)
+
+
+def _put_string(out: bytearray, text: str) -> None:
+    encoded = text.encode()
+    _put_u32(out, len(encoded) + 1)
+    out += encoded + b"\0"
+
+
+def _put_stamp(out: bytearray, sec: int, nanosec: int) -> None:
+    out += bytes(-(len(out) - 4) % 4) + _stamp(sec, nanosec)
+
+
 @lru_cache(maxsize=64)  # one per publisher: its frame and names laid out once (docs/fast-paths.md)
 def _joint_state_head(frame_id: str, names: tuple[str, ...]) -> bytes:
     """A JointState's CDR to the end of its names, the stamp zero (bytes 4-12)."""
-    frame = frame_id.encode()
-    out = bytearray(CDR_LE + bytes(8) + _U32.pack(len(frame) + 1) + frame + b"\0")
-    out += bytes(-(len(out) - 4) % 4) + _U32.pack(len(names))
+    out = bytearray(CDR_LE + bytes(8))
+    _put_string(out, frame_id)
+    _put_u32(out, len(names))
     for name in names:
-        encoded = name.encode()
-        out += bytes(-(len(out) - 4) % 4) + _U32.pack(len(encoded) + 1) + encoded + b"\0"
+        _put_string(out, name)
     return bytes(out)
 
 
@@ -293,6 +308,66 @@ def joint_state(sec: int, nanosec: int, frame_id: str, names, positions, velocit
         out += bytes(-(len(out) - 4) % 4) + _U32.pack(len(values))
         if len(values):
             out += bytes(-(len(out) - 4) % 8) + np.ascontiguousarray(values, dtype="<f8").tobytes()
+    return bytes(out)
+
+
+class Marker(NamedTuple):
+    """The fields of a visualization_msgs/msg/Marker that :func:`marker_array` writes; the others stay at their
+    defaults (action ADD, no lifetime, per-point colours, texture or mesh)."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    ns: str
+    id: int
+    type: int
+    position: tuple[float, float, float]  # m
+    orientation: tuple[float, float, float, float]  # x, y, z, w
+    scale: tuple[float, float, float]
+    color: tuple[float, float, float, float]  # r, g, b, a
+    points: np.ndarray  # (n, 3), m
+    text: str
+
+
+_MARKER_IDS = struct.Struct("<iii")  # id, type, action
+_MARKER_POSE_SCALE = struct.Struct("<10d")  # position, orientation, scale
+_MARKER_COLOR_LIFETIME = struct.Struct("<4fiI?")  # color (float32), lifetime (0), frame_locked (False)
+
+
+def marker_array(markers: list[Marker]) -> bytes:
+    """The CDR of a visualization_msgs/msg/MarkerArray (the markers of every estimate: cheaper than building and
+    serialising rosbags' message objects, docs/fast-paths.md).
+
+    Raises
+    ------
+    CdrError
+        If a stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec).
+    """
+    out = bytearray(CDR_LE)
+    _put_u32(out, len(markers))
+    for m in markers:
+        _put_stamp(out, m.sec, m.nanosec)
+        _put_string(out, m.frame_id)
+        _put_string(out, m.ns)
+        out += bytes(-(len(out) - 4) % 4) + _MARKER_IDS.pack(m.id, m.type, 0)
+        out += bytes(-(len(out) - 4) % 8) + _MARKER_POSE_SCALE.pack(*m.position, *m.orientation, *m.scale)
+        out += _MARKER_COLOR_LIFETIME.pack(*m.color, 0, 0, False)
+        points = np.ascontiguousarray(m.points, dtype="<f8").reshape(-1, 3)
+        _put_u32(out, len(points))
+        if len(points):
+            out += bytes(-(len(out) - 4) % 8) + points.tobytes()
+        _put_u32(out, 0)  # colors
+        _put_string(out, "")  # texture_resource
+        _put_stamp(out, 0, 0)  # texture: header, format, data
+        _put_string(out, "")
+        _put_string(out, "")
+        _put_u32(out, 0)
+        _put_u32(out, 0)  # uv_coordinates
+        _put_string(out, m.text)
+        _put_string(out, "")  # mesh_resource
+        _put_string(out, "")  # mesh_file: filename, data
+        _put_u32(out, 0)
+        out += b"\0"  # mesh_use_embedded_materials
     return bytes(out)
 
 

@@ -29,7 +29,7 @@ class Outputs:
     """
 
     def __init__(self, path: str | Path, config: OutputConfig) -> None:
-        self.stage = OutputStage(config, warm_up=False)  # (the run's bookkeeping too: rates, regime, diagnostics)
+        self.stage = OutputStage(config)  # (the run's bookkeeping too: rates, regime, diagnostics)
         self._writer = BagWriter(path)
         self._init_batches()
 
@@ -107,7 +107,7 @@ class ForkedOutputs(Outputs):
     """
 
     def __init__(self, path: str | Path, config: OutputConfig) -> None:
-        self.stage = OutputStage(config, warm_up=False)
+        self.stage = OutputStage(config)
         self._conn, child_end = FORK.Pipe()
         self._child = FORK.Process(target=_write_outputs, args=(child_end, path, config), daemon=True)
         self._child.start()

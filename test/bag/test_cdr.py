@@ -1,4 +1,4 @@
-"""Hand-written CDR (the input decoders, the per-estimate encoder): against rclpy's serialiser and rosbags."""
+"""Hand-written CDR (the input decoders, the per-estimate encoders): against rclpy's serialiser and rosbags."""
 
 import math
 import struct
@@ -69,6 +69,55 @@ def test_the_joint_state_encoder_matches_rosbags_and_rclpy(frame, names):
         assert list(ros.position) == positions.tolist() and list(ros.velocity) == speeds.tolist()
     with pytest.raises(CdrError, match="stamp"):
         joint_state(2 ** 31, 0, frame, names, np.zeros(len(names)))
+
+
+@pytest.mark.parametrize("frame", ["", "a", "base_footprint", "1234567"])
+@pytest.mark.parametrize("ns", ["", "tip_variance", "abc"])
+def test_the_marker_array_encoder_matches_rosbags_and_rclpy(frame, ns):
+    # every alignment pad of the frame, the namespace, the label and the points' count: the bytes rosbags
+    # serialises for the same markers (its message objects, every other field at its default), and what rclpy
+    # reads back
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    from mobman_ros.bag.cdr import Marker, marker_array
+    from mobman_ros.bag.encode import serialize, typestore
+
+    T = typestore().types
+    empty = np.zeros(0, dtype=np.uint8)
+
+    def theirs(m: Marker):
+        header = T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](m.sec, m.nanosec), m.frame_id)
+        default_header = T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](0, 0), "")
+        return T["visualization_msgs/msg/Marker"](
+            header, m.ns, m.id, m.type, 0,
+            T["geometry_msgs/msg/Pose"](T["geometry_msgs/msg/Point"](*m.position),
+                                        T["geometry_msgs/msg/Quaternion"](*m.orientation)),
+            T["geometry_msgs/msg/Vector3"](*m.scale), T["std_msgs/msg/ColorRGBA"](*m.color),
+            T["builtin_interfaces/msg/Duration"](0, 0), False,
+            [T["geometry_msgs/msg/Point"](*xyz) for xyz in m.points.tolist()], [], "",
+            T["sensor_msgs/msg/CompressedImage"](default_header, "", empty), [], m.text, "",
+            T["visualization_msgs/msg/MeshFile"]("", empty), False)
+
+    for count in range(6):
+        markers = []
+        for i in range(count):
+            sec, nanosec = int(RNG.integers(-2 ** 31, 2 ** 31)), int(RNG.integers(0, 10 ** 9))
+            v = RNG.standard_normal(10)
+            points = RNG.standard_normal((int(RNG.integers(0, 9)), 3))
+            text = ["", "x", "major sigma 1.25 mm, stationary\nspeed limit 1.3 m/s", "\u03c3 \u00b1 2"][i % 4]
+            markers.append(Marker(sec, nanosec, frame, ns, int(RNG.integers(-2 ** 31, 2 ** 31)), int(i * 2),
+                                  tuple(v[:3]), tuple(v[3:7]), tuple(v[7:]),
+                                  tuple(RNG.uniform(0, 1, 4).astype(np.float32).tolist()), points, text))
+        ours = marker_array(markers)
+        assert ours == serialize(T["visualization_msgs/msg/MarkerArray"]([theirs(m) for m in markers]))
+        ros = deserialize_message(ours, MarkerArray).markers
+        assert [(m.header.stamp.sec, m.header.frame_id, m.ns, m.id, m.text) for m in ros] == [
+            (m.sec, frame, ns, m.id, m.text) for m in markers]
+        assert all([[p.x, p.y, p.z] for p in r.points] == m.points.tolist() for r, m in zip(ros, markers))
+    with pytest.raises(CdrError, match="stamp"):
+        marker_array([Marker(2 ** 31, 0, frame, ns, 0, 2, (0.0,) * 3, (0.0,) * 4, (0.0,) * 3, (0.0,) * 4,
+                             np.zeros((0, 3)), "")])
 
 
 @pytest.mark.parametrize("frame", ["", "imu", "base_link", "1234567"])
