@@ -82,8 +82,8 @@ def frequency_domain_covariance(D, C, K, spectrum, inputs, tau=0.0):
     for w, z in zip(wn, xi):  # fine panels across each resonance peak
         pts.append(w + z * w * np.linspace(-12, 12, 97))
     w_osc = 3000.0 * wmax if tau > 0 else 0.0
-    if tau > 0:
-        pts.append(np.arange(0.0, w_osc, np.pi / (4.0 * tau)))
+    if tau > 0:  # a panel a period: 16 points integrate a period of a sine to ~1e-13
+        pts.append(np.arange(0.0, w_osc, 2.0 * np.pi / tau))
     pts.append(np.geomspace(wmax / 1e3, 1e4 * wmax, 600))
     edges = np.unique(np.concatenate(pts))
     edges = edges[edges >= 0.0]

@@ -23,14 +23,16 @@ from mobman_ros.sim.drive import imu_samples
 THETA = [0.3, 0.5]
 
 
-def imu_velocity_variance(model, speed: float) -> float:
-    """int S_v dw over all w, per unit road variance: a fine trapezoid to 1e5 rad/s (the delays make S_v
-    oscillate with a period of 5-10 rad/s) and the tail beyond, where S_v falls as A / w^2, in closed form from
-    its incoherent level."""
-    W = 1e5
-    w = np.linspace(0.0, W, 2000001)
+def imu_velocity_variance(model, speed: float, W: float = 1e5) -> float:
+    """int S_v dw over all w, per unit road variance: a fine trapezoid (0.05 rad/s) to W rad/s (the delays make
+    S_v oscillate with a period of 5-10 rad/s) and the tail beyond, where S_v falls as A / w^2, in closed form
+    from its incoherent level; what the tail leaves falls as 1 / W^2."""
+    w = np.linspace(0.0, W, int(round(W / 0.05)) + 1)
     level = imu_velocity_spectrum(model, speed, np.array([W]), coherent=False)[0]
-    return 2.0 * (integrate.trapezoid(imu_velocity_spectrum(model, speed, w), w) + level * W)
+    step = 200_000  # the spectrum a chunk at a time (sharing their ends): its arrays stay in the caches
+    body = sum(integrate.trapezoid(imu_velocity_spectrum(model, speed, w[i:i + step + 1]), w[i:i + step + 1])
+               for i in range(0, len(w) - 1, step))
+    return 2.0 * (body + level * W)
 
 
 @pytest.mark.parametrize("name", ["quarter_car_two_link.yaml", "half_car_two_link.yaml"])
@@ -39,8 +41,8 @@ def test_the_imu_velocity_spectrum_integrates_to_the_lyapunov_variance(name):
     model = build_spatial_model(spec, THETA)
     P = spatial_stationary_covariance(spec, THETA, 2.0).state_covariance
     f, h = model.n_free, list(model.coordinates).index("heave")
-    total = imu_velocity_variance(model, 2.0) * spec.road.variance
-    assert total == pytest.approx(P[f + h, f + h], rel=1e-8)  # (reached 1.3e-12 and 1.3e-9)
+    total = imu_velocity_variance(model, 2.0, W=1e4) * spec.road.variance
+    assert total == pytest.approx(P[f + h, f + h], rel=1e-8)  # (reached 1.3e-9 and 4.7e-10)
 
 
 def test_the_full_car_spectrum_integrates_to_the_lyapunov_variance(tmp_path):
