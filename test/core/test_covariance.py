@@ -47,8 +47,9 @@ def test_nonwheeled_equals_frequency_integral(theta):
                                              lambda w, f=f: np.tile(f.astype(complex), (w.size, 1)))
         Rq += rq
         Rv += rv
-    np.testing.assert_allclose(cov.joint_covariance[0], Rq, rtol=1e-6, atol=1e-6 * np.abs(Rq).max())
-    np.testing.assert_allclose(cov.joint_velocity_covariance[0], Rv, rtol=1e-6, atol=1e-6 * np.abs(Rv).max())
+    # (reached 1.5e-14 and 4.9e-15 of the largest entry)
+    np.testing.assert_allclose(cov.joint_covariance[0], Rq, rtol=1e-12, atol=1e-12 * np.abs(Rq).max())
+    np.testing.assert_allclose(cov.joint_velocity_covariance[0], Rv, rtol=1e-12, atol=1e-12 * np.abs(Rv).max())
 
 
 def road_psd(road, v):
@@ -63,10 +64,11 @@ def test_quarter_car_equals_frequency_integral(quarter_car, theta, speed):
     fd, fv = m.road_stiffness_inputs[0], m.road_damping_inputs[0]
     Rq, Rv = frequency_domain_covariance(m.mass[0], m.damping, m.stiffness, road_psd(quarter_car.road, speed),
                                          lambda w: fd + 1j * w[:, None] * fv)
-    np.testing.assert_allclose(cov.joint_covariance[0], Rq, rtol=1e-6, atol=1e-6 * np.abs(Rq).max())
-    np.testing.assert_allclose(cov.joint_velocity_covariance[0], Rv, rtol=1e-6, atol=1e-6 * np.abs(Rv).max())
+    # (reached 1.6e-14, 2.3e-14 and 1.6e-14 of the largest entry)
+    np.testing.assert_allclose(cov.joint_covariance[0], Rq, rtol=1e-12, atol=1e-12 * np.abs(Rq).max())
+    np.testing.assert_allclose(cov.joint_velocity_covariance[0], Rv, rtol=1e-12, atol=1e-12 * np.abs(Rv).max())
     J = m.tip_jacobian[0, :2]
-    np.testing.assert_allclose(cov.tip_covariance[0], J @ Rq @ J.T, rtol=1e-6, atol=1e-6 * np.abs(Rq).max())
+    np.testing.assert_allclose(cov.tip_covariance[0], J @ Rq @ J.T, rtol=1e-12, atol=1e-12 * np.abs(Rq).max())
 
 
 @pytest.mark.parametrize("theta", POSES)
@@ -80,7 +82,9 @@ def test_half_car_equals_frequency_integral(half_car, theta, speed):
     g_trail = lambda w: m.road_stiffness_inputs[trail] + 1j * w[:, None] * m.road_damping_inputs[trail]  # noqa: E731
     Rq, Rv = frequency_domain_covariance(m.mass[0], m.damping, m.stiffness, road_psd(half_car.road, speed),
                                          lambda w: g_lead(w) + g_trail(w) * np.exp(-1j * w * tau)[:, None], tau=tau)
-    np.testing.assert_allclose(cov.joint_covariance[0], Rq, rtol=1e-6, atol=1e-6 * np.abs(Rq).max())
+    # (reached 4.1e-13 and 1.5e-6 of the largest entry: the reference's velocity integral, whose tail beyond
+    # the resolved oscillation of the delay decays only as 1 / omega^2, is the coarser)
+    np.testing.assert_allclose(cov.joint_covariance[0], Rq, rtol=1e-11, atol=1e-11 * np.abs(Rq).max())
     np.testing.assert_allclose(cov.joint_velocity_covariance[0], Rv, rtol=1e-6, atol=1e-6 * np.abs(Rv).max())
 
 
