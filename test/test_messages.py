@@ -133,7 +133,7 @@ def test_markers_payload_draws_the_estimate(estimate, frame):
     assert len(in_plane) == 2 and semi[3 - sum(in_plane)] <= 1e-6
     for i in in_plane:
         d = semi[i] * axes[[0, 2], i]
-        assert d @ np.linalg.inv(cov) @ d == pytest.approx(k ** 2, rel=1e-6)
+        assert d @ np.linalg.inv(cov) @ d == pytest.approx(k ** 2, rel=1e-12)  # (reached 1e-15)
     np.testing.assert_array_equal([(p.x, p.y, p.z) for p in links.points], estimate.joint_positions)
     assert not estimate.joint_positions[:, 1].any()
     major_mm = math.sqrt(np.linalg.eigvalsh(cov)[-1]) / scale * 1e3

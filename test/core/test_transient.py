@@ -22,13 +22,13 @@ def test_steady_speed_reaches_the_stationary_solution(which, request):
     for _ in range(1500):  # 15 s at 4 m/s
         prop.step(0.01, theta, speed=4.0)
     ref = stationary_covariance(build_linear_model(spec, theta), 4.0)
-    np.testing.assert_allclose(prop.result().tip_covariance, ref.tip_covariance, rtol=1e-6)
+    np.testing.assert_allclose(prop.result().tip_covariance, ref.tip_covariance, rtol=1e-11)  # (reached 3e-13)
     # and started already moving, it stays there
     prop.initialize(theta, speed=4.0)
     for _ in range(50):
         prop.step(0.01, theta, speed=4.0)
-    np.testing.assert_allclose(prop.result().state_covariance, ref.state_covariance, rtol=1e-8,
-                               atol=1e-10 * np.abs(ref.state_covariance).max())
+    np.testing.assert_allclose(prop.result().state_covariance, ref.state_covariance, rtol=1e-11,
+                               atol=1e-11 * np.abs(ref.state_covariance).max())  # (reached 5e-14)
 
 
 def test_modulated_single_link_against_duhamel_quadrature():
