@@ -42,16 +42,36 @@ def pytest_sessionstart(session):
     """Compile (first run on a machine) or load the numerical kernels once, before any test.
 
     Otherwise the first node started by a test would spend its start-up
-    compiling while the test's timeouts run.
+    compiling while the test's timeouts run. A first compile takes over a
+    minute on one core. After the linearisation, which every model needs,
+    a forked process compiles the half car's modal kernels (the longest
+    chain, each needing the one before) into numba's cache, while this
+    process compiles the other models'. Then every model is warmed up here,
+    from the cache. (pytest-xdist's workers, whose threads make a fork
+    unsafe, find the cache filled by the controller: this hook runs before
+    it starts them.)
     """
+    from mobman_ros.core.dynamics.spatial import build_spatial_model
+    from mobman_ros.core.model.robot import as_chain, is_spatial
+    from mobman_ros.core.model.spec import read_model_file
     from mobman_ros.estimator import TipVarianceEstimator
 
-    from mobman_ros.core.model.robot import is_spatial
-    from mobman_ros.core.model.spec import read_model_file
-
-    for model in sorted(CONFIG.glob("*.yaml")):
-        if not model.name.endswith(".params.yaml") and not is_spatial(read_model_file(model)):
+    models = [model for model in sorted(CONFIG.glob("*.yaml"))
+              if not model.name.endswith(".params.yaml") and not is_spatial(read_model_file(model))]
+    half_car = CONFIG / "half_car_two_link.yaml"
+    build_spatial_model(as_chain(load_model(half_car)), [0.1, 0.1])
+    child = os.fork() if hasattr(os, "fork") and "PYTEST_XDIST_WORKER" not in os.environ else None
+    if child == 0:
+        try:
+            TipVarianceEstimator(load_model(half_car)).warm_up()
+        finally:
+            os._exit(0)  # (nothing of pytest's runs in the child)
+    for model in models:
+        if model != half_car:
             TipVarianceEstimator(load_model(model)).warm_up()
+    if child:
+        os.waitpid(child, 0)
+    TipVarianceEstimator(load_model(half_car)).warm_up()
 
 
 @pytest.fixture(scope="session")
