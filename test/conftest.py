@@ -42,8 +42,8 @@ def pytest_sessionstart(session):
     """Compile (first run on a machine) or load the numerical kernels once, before any test.
 
     Otherwise the first node started by a test would spend its start-up
-    compiling while the test's timeouts run. A first compile takes over a
-    minute on one core. After the linearisation, which every model needs,
+    compiling while the test's timeouts run. A first compile is long, and
+    numba compiles on one core. After the linearisation, which every model needs,
     a forked process compiles the half car's modal kernels (the longest
     chain, each needing the one before) into numba's cache, while this
     process compiles the other models'. Then every model is warmed up here,

@@ -82,7 +82,7 @@ def frequency_domain_covariance(D, C, K, spectrum, inputs, tau=0.0):
     for w, z in zip(wn, xi):  # fine panels across each resonance peak
         pts.append(w + z * w * np.linspace(-12, 12, 97))
     w_osc = 3000.0 * wmax if tau > 0 else 0.0
-    if tau > 0:  # a panel a period (an eighth of one reached no better: the half car's R_qq to 3e-13)
+    if tau > 0:  # a panel a period of e^{-i omega tau}: 16 Gauss-Legendre points resolve one
         pts.append(np.arange(0.0, w_osc, 2.0 * np.pi / tau))
     pts.append(np.geomspace(wmax / 1e3, 1e4 * wmax, 600))
     edges = np.unique(np.concatenate(pts))

@@ -268,9 +268,15 @@ def decode_imu(data: bytes) -> ImuSample:
     return ImuSample(stamp, *imu_readings_of(values))
 
 
+def _pad(out: bytearray, size: int) -> None:
+    """Zeros to the next multiple of ``size`` bytes, counted from the end of the encapsulation header."""
+    out += bytes(-(len(out) - 4) % size)
+
+
 def _put_u32(out: bytearray, value: int) -> None:
     """A uint32 (a sequence's length), aligned."""
-    out += bytes(-(len(out) - 4) % 4) + _U32.pack(value)
+    _pad(out, 4)
+    out += _U32.pack(value)
 
 
 def _put_string(out: bytearray, text: str) -> None:
@@ -280,7 +286,8 @@ def _put_string(out: bytearray, text: str) -> None:
 
 
 def _put_stamp(out: bytearray, sec: int, nanosec: int) -> None:
-    out += bytes(-(len(out) - 4) % 4) + _stamp(sec, nanosec)
+    _pad(out, 4)
+    out += _stamp(sec, nanosec)
 
 
 @lru_cache(maxsize=64)  # one per publisher: its frame and names laid out once (docs/fast-paths.md)
@@ -305,9 +312,10 @@ def joint_state(sec: int, nanosec: int, frame_id: str, names, positions, velocit
     out = bytearray(_joint_state_head(frame_id, tuple(names)))
     out[4:12] = _stamp(sec, nanosec)
     for values in (positions, velocities, ()):
-        out += bytes(-(len(out) - 4) % 4) + _U32.pack(len(values))
+        _put_u32(out, len(values))
         if len(values):
-            out += bytes(-(len(out) - 4) % 8) + np.ascontiguousarray(values, dtype="<f8").tobytes()
+            _pad(out, 8)
+            out += np.ascontiguousarray(values, dtype="<f8").tobytes()
     return bytes(out)
 
 
@@ -349,13 +357,16 @@ def marker_array(markers: list[Marker]) -> bytes:
         _put_stamp(out, m.sec, m.nanosec)
         _put_string(out, m.frame_id)
         _put_string(out, m.ns)
-        out += bytes(-(len(out) - 4) % 4) + _MARKER_IDS.pack(m.id, m.type, 0)
-        out += bytes(-(len(out) - 4) % 8) + _MARKER_POSE_SCALE.pack(*m.position, *m.orientation, *m.scale)
+        _pad(out, 4)
+        out += _MARKER_IDS.pack(m.id, m.type, 0)
+        _pad(out, 8)
+        out += _MARKER_POSE_SCALE.pack(*m.position, *m.orientation, *m.scale)
         out += _MARKER_COLOR_LIFETIME.pack(*m.color, 0, 0, False)
         points = np.ascontiguousarray(m.points, dtype="<f8").reshape(-1, 3)
         _put_u32(out, len(points))
         if len(points):
-            out += bytes(-(len(out) - 4) % 8) + points.tobytes()
+            _pad(out, 8)
+            out += points.tobytes()
         _put_u32(out, 0)  # colors
         _put_string(out, "")  # texture_resource
         _put_stamp(out, 0, 0)  # texture: header, format, data

@@ -46,8 +46,9 @@ class Outputs:
             self._flush()
 
     def estimate(self, est: Estimate, log_ns: int) -> None:
-        """An estimate's messages: the pose, velocity and principal built here (where the estimator runs), the
-        markers when due by the writer (the split that keeps two processes about equally busy)."""
+        """An estimate's messages: the pose, velocity and principal built here (where the estimator runs: an
+        estimate pickles dearer than its three payloads), the markers when due by the writer (off the estimator's
+        process, the busier one)."""
         stage = self.stage
         self._add(MessagesOp(log_ns, stage.estimate_messages(est)))
         if stage.marker_due(est.stamp):
