@@ -199,13 +199,16 @@ def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exag
     sec, nanosec = stamp_parts(est.stamp)
     major = math.sqrt(max(float(p.variances[0]), 0.0))
     upright, origin = (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0)
+    head = {"sec": sec, "nanosec": nanosec, "frame_id": frame_id, "ns": MARKER_NS}
     return marker_array([
-        Marker(sec, nanosec, frame_id, MARKER_NS, 0, SPHERE, centre, _quaternion(p.axes),
-               tuple(float(max(2.0 * a, 1e-6)) for a in semi), (1.0, 0.3, 0.1, 0.6), _NO_POINTS, ""),
-        Marker(sec, nanosec, frame_id, MARKER_NS, 2, LINE_STRIP, origin, upright, (0.02, 0.0, 0.0),
-               (0.3, 0.6, 1.0, 1.0), est.joint_positions, ""),
-        Marker(sec, nanosec, frame_id, MARKER_NS, 3, TEXT_VIEW_FACING, (centre[0], centre[1], centre[2] + 0.15),
-               upright, (0.0, 0.0, 0.06), (1.0, 1.0, 1.0, 1.0), _NO_POINTS, _label(major, est.regime, note)),
+        Marker(**head, id=0, type=SPHERE, position=centre, orientation=_quaternion(p.axes),
+               scale=tuple(float(max(2.0 * a, 1e-6)) for a in semi), color=(1.0, 0.3, 0.1, 0.6),
+               points=_NO_POINTS, text=""),
+        Marker(**head, id=2, type=LINE_STRIP, position=origin, orientation=upright, scale=(0.02, 0.0, 0.0),
+               color=(0.3, 0.6, 1.0, 1.0), points=est.joint_positions, text=""),
+        Marker(**head, id=3, type=TEXT_VIEW_FACING, position=(centre[0], centre[1], centre[2] + 0.15),
+               orientation=upright, scale=(0.0, 0.0, 0.06), color=(1.0, 1.0, 1.0, 1.0), points=_NO_POINTS,
+               text=_label(major, est.regime, note)),
     ])
 
 

@@ -106,9 +106,11 @@ def test_the_marker_array_encoder_matches_rosbags_and_rclpy(frame, ns):
             v = RNG.standard_normal(10)
             points = RNG.standard_normal((int(RNG.integers(0, 9)), 3))
             text = ["", "x", "major sigma 1.25 mm, stationary\nspeed limit 1.3 m/s", "\u03c3 \u00b1 2"][i % 4]
-            markers.append(Marker(sec, nanosec, frame, ns, int(RNG.integers(-2 ** 31, 2 ** 31)), int(i * 2),
-                                  tuple(v[:3]), tuple(v[3:7]), tuple(v[7:]),
-                                  tuple(RNG.uniform(0, 1, 4).astype(np.float32).tolist()), points, text))
+            markers.append(Marker(sec=sec, nanosec=nanosec, frame_id=frame, ns=ns,
+                                  id=int(RNG.integers(-2 ** 31, 2 ** 31)), type=int(i * 2), position=tuple(v[:3]),
+                                  orientation=tuple(v[3:7]), scale=tuple(v[7:]),
+                                  color=tuple(RNG.uniform(0, 1, 4).astype(np.float32).tolist()), points=points,
+                                  text=text))
         ours = marker_array(markers)
         assert ours == serialize(T["visualization_msgs/msg/MarkerArray"]([theirs(m) for m in markers]))
         ros = deserialize_message(ours, MarkerArray).markers
@@ -116,8 +118,9 @@ def test_the_marker_array_encoder_matches_rosbags_and_rclpy(frame, ns):
             (m.sec, frame, ns, m.id, m.text) for m in markers]
         assert all([[p.x, p.y, p.z] for p in r.points] == m.points.tolist() for r, m in zip(ros, markers))
     with pytest.raises(CdrError, match="stamp"):
-        marker_array([Marker(2 ** 31, 0, frame, ns, 0, 2, (0.0,) * 3, (0.0,) * 4, (0.0,) * 3, (0.0,) * 4,
-                             np.zeros((0, 3)), "")])
+        marker_array([Marker(sec=2 ** 31, nanosec=0, frame_id=frame, ns=ns, id=0, type=2, position=(0.0,) * 3,
+                             orientation=(0.0,) * 4, scale=(0.0,) * 3, color=(0.0,) * 4, points=np.zeros((0, 3)),
+                             text="")])
 
 
 @pytest.mark.parametrize("frame", ["", "imu", "base_link", "1234567"])
