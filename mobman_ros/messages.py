@@ -29,11 +29,12 @@ Topics (relative names; the node publishes them under its own namespace
 from __future__ import annotations
 
 import math
+import struct
 from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
-from .bag.cdr import Marker, marker_array, stamped_doubles
+from .bag.cdr import Marker, marker_array, stamped_doubles, stamped_head
 from .core.kernels import moments as M
 from .estimator.core import Estimate
 from .estimator.online import OTHER_JOINTS, Counters
@@ -136,7 +137,7 @@ def _label(major_sigma: float, regime: str, note: str) -> str:
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     """(x, y, z, w), w >= 0, of a rotation matrix orthonormal to rounding (the chain's, eigh's axes): Shepperd's
     method, from the largest of the four squared components."""
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(R, dtype=float).tolist()
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R.tolist()
     trace = m00 + m11 + m22
     if trace >= max(m00, m11, m22):
         s = 2.0 * math.sqrt(1.0 + trace)
@@ -155,7 +156,7 @@ def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
 
 def _turned(rotation_vector, q: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
     """The quaternion of a small rotation (a rotation vector, rad, in the same axes) applied after q; w >= 0."""
-    a, b, c = (float(v) for v in rotation_vector)
+    a, b, c = rotation_vector
     angle = math.sqrt(a * a + b * b + c * c)
     k = 0.5 - angle * angle / 48.0 if angle < 1e-4 else math.sin(0.5 * angle) / angle  # sin(angle / 2) / angle
     pw, px, py, pz = math.cos(0.5 * angle), k * a, k * b, k * c
@@ -172,16 +173,18 @@ def estimate_payloads(est: Estimate, frame_id: str) -> tuple[bytes, bytes, bytes
     * velocity: the mean twist zero, the 6 x 6 velocity covariance;
     * principal: Vector3Stamped of the major, middle and minor variances, m^2 (the axes: the ellipsoid marker).
     """
-    sec, nanosec = stamp_parts(est.stamp)
-    moments = est.moments
-    pose = np.empty(43)
-    pose[:3] = est.nominal_tip[:3, 3] + moments[M.MEAN:M.MEAN + 3]
-    pose[3:7] = _turned(moments[M.MEAN + 3:M.MEAN + 6], _quaternion(est.nominal_tip[:3, :3]))
-    pose[7:] = moments[M.POSE:M.POSE + 36]
-    twist = np.zeros(42)
-    twist[6:] = moments[M.TWIST:M.TWIST + 36]
-    return (stamped_doubles(sec, nanosec, frame_id, pose), stamped_doubles(sec, nanosec, frame_id, twist),
-            stamped_doubles(sec, nanosec, frame_id, moments[M.VARIANCES:M.VARIANCES + 3]))
+    head = stamped_head(*stamp_parts(est.stamp), frame_id)
+    moments, tip = est.moments.astype("<f8", copy=False), est.nominal_tip
+    mx, my, mz, *rotation = moments[M.MEAN:M.MEAN + 6].tolist()
+    x, y, z = tip[:3, 3].tolist()
+    frame = _POSE_FRAME.pack(x + mx, y + my, z + mz, *_turned(rotation, _quaternion(tip[:3, :3])))
+    return (head + frame + moments[M.POSE:M.POSE + 36].tobytes(),
+            head + _ZERO_TWIST + moments[M.TWIST:M.TWIST + 36].tobytes(),
+            head + moments[M.VARIANCES:M.VARIANCES + 3].tobytes())
+
+
+_POSE_FRAME = struct.Struct("<7d")  # position, orientation (x, y, z, w)
+_ZERO_TWIST = bytes(6 * 8)  # the mean twist
 
 
 def markers_payload(est: Estimate, frame_id: str, sigma_scale: float = 3.0, exaggeration: float = 1.0,

@@ -227,6 +227,34 @@ def without_cost(diagnostics_cdr):
             for s in msg.status]
 
 
+def test_estimates_cross_to_the_writer_bit_for_bit(drive_bag, tmp_path):
+    # the writing process rebuilds each estimate from the batch's columns: every field must come back exactly
+    # (its messages are built from it), through a pickle as the pipe carries it, in every regime of the drive
+    import pickle
+
+    from mobman_ros.estimator import EstimatorConfig
+    from mobman_ros.offline.items import EstimateTable
+
+    spec, _, path = drive_bag
+    estimates = []
+    process_bag(path, spec, tmp_path / "out.mcap", estimator=EstimatorConfig(mode="transient"), jobs=1,
+                observer=estimates.append)
+    assert {est.regime for est in estimates} == {"at rest", "accelerating", "stationary"}
+    table = pickle.loads(pickle.dumps(EstimateTable.of(estimates), protocol=pickle.HIGHEST_PROTOCOL))
+    assert len(table) == len(estimates) > 100
+    rebuilt = list(table)
+    assert len(rebuilt) == len(estimates)
+    for want, got in zip(estimates, rebuilt):
+        for name in want.__dataclass_fields__:
+            a, b = getattr(want, name), getattr(got, name)
+            assert type(a) is type(b), name
+            if type(a) is np.ndarray:
+                assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
+            else:
+                assert a == b, name
+    assert len(EstimateTable.of([])) == 0 and list(EstimateTable.of([])) == []
+
+
 @pytest.mark.parametrize("model,mode", [("quarter_car_two_link", "transient"), ("half_car_two_link", "stationary"),
                                         ("nonwheeled_two_link", "transient")])
 def test_second_process_writes_the_same_bag(tmp_path, model, mode):

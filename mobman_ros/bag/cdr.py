@@ -116,8 +116,14 @@ def stamped_doubles(sec: int, nanosec: int, frame_id: str, values: np.ndarray) -
     CdrError
         If the stamp does not fit builtin_interfaces/Time (int32 sec, uint32 nanosec).
     """
+    return stamped_head(sec, nanosec, frame_id) + np.ascontiguousarray(values, dtype="<f8").tobytes()
+
+
+def stamped_head(sec: int, nanosec: int, frame_id: str) -> bytes:
+    """The first part of a :func:`stamped_doubles` message, up to its doubles: followed by the doubles'
+    little-endian bytes, it is the message. Raises as :func:`stamped_doubles`."""
     head = _stamped_head(frame_id)
-    return head[:4] + _stamp(sec, nanosec) + head[12:] + np.ascontiguousarray(values, dtype="<f8").tobytes()
+    return head[:4] + _stamp(sec, nanosec) + head[12:]
 
 
 def _stamp(sec: int, nanosec: int) -> bytes:

@@ -1,14 +1,19 @@
-"""What travels between the stages of offline processing (and between their processes): small named tuples.
+"""What travels between the stages of offline processing (and between their processes): small named tuples, and
+a batch's estimates as columns (:class:`EstimateTable`).
 
-Named tuples cross a pipe at the cost of plain tuples (they pickle as their
-values plus a class reference), and every reader names the field it reads.
+Named tuples cross a pipe in about the bytes of plain tuples (their values
+plus a class reference), and every reader names the field it reads.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
+import numpy as np
+
+from ..estimator.core import Estimate
 
 
 # -- input items, in log-time order, from the reader to the estimator's loop -----------------------------------
@@ -79,11 +84,11 @@ class HelperError(NamedTuple):
 
 
 # -- output ops, in output order, from the estimator's loop to the writer --------------------------------------
-class MarkersOp(NamedTuple):
-    """An estimate whose markers are due: built by the writer (they cost several times the other messages)."""
+class EstimateOp(NamedTuple):
+    """The next of the batch's estimates: its pose, velocity and principal messages, and its markers when due."""
 
     log_ns: int
-    estimate: object  # an Estimate
+    markers: bool
 
 
 class MessagesOp(NamedTuple):
@@ -111,9 +116,38 @@ class RawOp(NamedTuple):
 
 
 class OutputBatch(NamedTuple):
-    """A full batch to the writing process: the ops in order."""
+    """A full batch to the writer: the ops in order, and the estimates their :class:`EstimateOp` take in turn."""
 
     ops: list
+    estimates: Sequence[Estimate]
+
+
+_ESTIMATE_FIELDS = tuple(field.name for field in dataclasses.fields(Estimate))
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimateTable:
+    """Estimates as one column per field: how a batch's estimates cross to the writing process. The array fields
+    are stacked into one array each, which pickles at the cost of its bytes (one Estimate pickles dearer than the
+    messages built from it); the others are lists. Row ``i`` reads back as the ``i``-th estimate, every field bit
+    for bit."""
+
+    columns: dict  # field name -> (k, ...) array or list, in Estimate's field order
+
+    @classmethod
+    def of(cls, estimates: Sequence[Estimate]) -> "EstimateTable":
+        """The table of ``estimates`` (of one model: the same array shapes), in order."""
+        columns = {}
+        for name in _ESTIMATE_FIELDS:
+            values = [getattr(est, name) for est in estimates]
+            columns[name] = np.array(values) if values and type(values[0]) is np.ndarray else values
+        return cls(columns)
+
+    def __len__(self) -> int:
+        return len(self.columns["stamp"])
+
+    def __getitem__(self, i: int) -> Estimate:
+        return Estimate(*[column[i] for column in self.columns.values()])
 
 
 class WriterAnswer(NamedTuple):

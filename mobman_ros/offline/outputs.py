@@ -5,14 +5,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..bag.encode import typestore
 from ..bag.errors import BagError
 from ..bag.writer import BagWriter
 from ..estimator.core import Estimate
 from ..outputs import OutputConfig, OutputStage
-from .fork import FORK, ignore_interrupts
-from .items import MarkersOp, MessagesOp, OtherMessage, OutputBatch, RawOp, TopicOp, WriterAnswer
+from .fork import FORK, enlarge_buffers, ignore_interrupts
+from .items import EstimateOp, EstimateTable, MessagesOp, OtherMessage, OutputBatch, RawOp, TopicOp, WriterAnswer
 
-_BATCH = 1024  # output ops per hand-over to the writing process
+_BATCH = 256  # output ops per hand-over to the writing process
 
 
 def _qos(topic: str) -> str:
@@ -23,9 +24,9 @@ def _qos(topic: str) -> str:
 class Outputs:
     """The outputs, built and written in this process.
 
-    An estimate's pose, velocity and principal are built as it comes, its
-    markers where they are written; the outputs wait as ops (:mod:`.items`),
-    in order, and are written a batch at a time (:meth:`write_batch`).
+    The outputs wait as ops (:mod:`.items`), in order, with the estimates
+    they take; a batch at a time, their messages are built and written
+    (:meth:`write_batch`).
     """
 
     def __init__(self, path: str | Path, config: OutputConfig) -> None:
@@ -39,6 +40,7 @@ class Outputs:
 
     def _new_batch(self) -> None:
         self._ops: list[tuple] = []
+        self._estimates: list[Estimate] = []
 
     def _add(self, op) -> None:
         self._ops.append(op)
@@ -46,13 +48,10 @@ class Outputs:
             self._flush()
 
     def estimate(self, est: Estimate, log_ns: int) -> None:
-        """An estimate's messages: the pose, velocity and principal built here (where the estimator runs: an
-        estimate pickles dearer than its three payloads), the markers when due by the writer (off the estimator's
-        process, the busier one)."""
-        stage = self.stage
-        self._add(MessagesOp(log_ns, stage.estimate_messages(est)))
-        if stage.marker_due(est.stamp):
-            self._add(MarkersOp(log_ns, est))
+        """An estimate's messages, built by the writer (off the estimator's process, the busier one); whether its
+        markers are due is decided here, in the estimates' order."""
+        self._estimates.append(est)
+        self._add(EstimateOp(log_ns, self.stage.marker_due(est.stamp)))
 
     def messages(self, items, log_ns: int) -> None:
         self._add(MessagesOp(log_ns, list(items)))
@@ -65,18 +64,22 @@ class Outputs:
         self._add(RawOp(message.topic, message.data, message.log_ns))
 
     def _flush(self) -> None:
-        self.write_batch(OutputBatch(self._ops))
+        self.write_batch(OutputBatch(self._ops, self._estimates))
         self._new_batch()
 
     def write_batch(self, batch: OutputBatch) -> None:
         """Build the batch's messages and write them, in the order of its ops."""
-        writer = self._writer
+        writer, stage = self._writer, self.stage
+        estimates = iter(batch.estimates)
         for op in batch.ops:
             kind = type(op)
-            if kind is MessagesOp:
+            if kind is EstimateOp:
+                est = next(estimates)
+                self._write(stage.estimate_messages(est), op.log_ns)
+                if op.markers:
+                    self._write([stage.markers_message(est)], op.log_ns)
+            elif kind is MessagesOp:
                 self._write(op.items, op.log_ns)
-            elif kind is MarkersOp:
-                self._write([self.stage.markers_message(op.estimate)], op.log_ns)
             elif kind is TopicOp:
                 writer.add_topic(op.topic, op.msgtype, op.qos, schema=op.schema)
             elif kind is RawOp:
@@ -101,7 +104,7 @@ class Outputs:
 
 
 class ForkedOutputs(Outputs):
-    """The same outputs, written (and the markers built) by a forked process: the estimator goes on meanwhile.
+    """The same outputs, built and written by a forked process: the estimator goes on meanwhile.
 
     Each full batch crosses to the child, which runs :meth:`Outputs.write_batch` on it: the same code on the same
     ops in the same order, so the bag holds the same bytes as with one process.
@@ -110,6 +113,8 @@ class ForkedOutputs(Outputs):
     def __init__(self, path: str | Path, config: OutputConfig) -> None:
         self.stage = OutputStage(config)
         self._conn, child_end = FORK.Pipe()
+        for end in (self._conn, child_end):
+            enlarge_buffers(end)
         self._child = FORK.Process(target=_write_outputs, args=(child_end, path, config), daemon=True)
         self._child.start()
         child_end.close()
@@ -131,7 +136,7 @@ class ForkedOutputs(Outputs):
 
     def _flush(self) -> None:
         try:
-            self._conn.send(OutputBatch(self._ops))
+            self._conn.send(OutputBatch(self._ops, EstimateTable.of(self._estimates)))
         except (BrokenPipeError, EOFError):
             self._answer()  # raises with the child's reason
             raise BagError("the writing process ended early") from None
@@ -166,6 +171,7 @@ def _write_outputs(conn, path: str | Path, config: OutputConfig) -> None:
         conn.send(WriterAnswer(False, str(err)))
         return
     conn.send(WriterAnswer(True, None))
+    typestore()  # built while the estimator starts up, not at the first batch: the /tf_static and diagnostics need it
     try:
         while (batch := conn.recv()) is not None:
             sink.write_batch(batch)
