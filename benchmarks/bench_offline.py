@@ -119,6 +119,11 @@ def main() -> None:
             print(f"  jobs {jobs}, {mode:<10} command {own:5.2f} s = {seconds / own:6.1f}x real time "
                   f"({own / n_joint_states * 1e6:5.1f} us per joint state); whole command {wall:5.2f} s "
                   f"= {seconds / wall:6.1f}x{rng}")
+            # each round's whole command against half the floor's whole command of the same round (the machine's
+            # speed drifts between rounds, less within one): >= 1 meets "half the floor"
+            ratios = [2.0 * f / w for f, w in zip(floors_whole, walls)]
+            print(f"  {'':<20} against half the floor, round by round: {np.median(ratios):.2f} "
+                  f"({min(ratios):.2f}-{max(ratios):.2f}; >= 1 in {sum(r >= 1.0 for r in ratios)} of {len(ratios)})")
             if jobs == 1 and mode == "transient":
                 reference = own
         for jobs, mode in configs:
