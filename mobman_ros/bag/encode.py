@@ -1,9 +1,7 @@
-"""CDR encoding through rosbags' typestore (a public API): of its message objects, and of mappings.
+"""CDR encoding of messages given as mappings, through rosbags' typestore (a public API).
 
-:func:`serialize` encodes a message object of :func:`typestore`'s types
-(how :mod:`mobman_ros.messages` builds the per-estimate outputs). For a
-message given as a mapping (:func:`encoder_for`), the mapping's fields are
-those of the .msg; a field left out takes its default (zero, empty, or a
+For a message given as a mapping (:func:`encoder_for`), the mapping's fields
+are those of the .msg; a field left out takes its default (zero, empty, or a
 default nested message), as ROS does. Types the typestore lacks are
 registered from the definitions this package finds (:mod:`.msgdefs`).
 """
@@ -28,11 +26,6 @@ def typestore():
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
-
-
-def serialize(message: Any) -> bytes:
-    """The CDR payload (little-endian) of a message object of :func:`typestore`'s types."""
-    return bytes(typestore().serialize_cdr(message, message.__msgtype__))
 
 
 def _defaults(msgtype: str, definition: str) -> dict[str, dict[str, str]]:

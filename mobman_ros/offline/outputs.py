@@ -48,8 +48,8 @@ class Outputs:
             self._flush()
 
     def estimate(self, est: Estimate, log_ns: int) -> None:
-        """An estimate's messages, built by the writer (off the estimator's process, the busier one); whether its
-        markers are due is decided here, in the estimates' order."""
+        """An estimate's messages, built when its batch is written (at jobs 2 by the writing process, off the
+        estimator's, the busier one); whether its markers are due is decided here, in the estimates' order."""
         self._estimates.append(est)
         self._add(EstimateOp(log_ns, self.stage.marker_due(est.stamp)))
 
@@ -171,8 +171,8 @@ def _write_outputs(conn, path: str | Path, config: OutputConfig) -> None:
         conn.send(WriterAnswer(False, str(err)))
         return
     conn.send(WriterAnswer(True, None))
-    typestore()  # built while the estimator starts up, not at the first batch: the /tf_static and diagnostics need it
     try:
+        typestore()  # built while the estimator starts up, not at the first batch (/tf_static, the diagnostics)
         while (batch := conn.recv()) is not None:
             sink.write_batch(batch)
         conn.send(WriterAnswer(True, sink._finish()))

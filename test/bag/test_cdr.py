@@ -11,6 +11,13 @@ from mobman_ros.bag.cdr import CdrError, decode_accel_x, decode_joint_state, dec
 RNG = np.random.default_rng(11)
 
 
+def serialize(message) -> bytes:
+    """rosbags' CDR (little-endian) of one of its message objects: the reference the encoders are checked against."""
+    from mobman_ros.bag.encode import typestore
+
+    return bytes(typestore().serialize_cdr(message, message.__msgtype__))
+
+
 @pytest.mark.parametrize("frame", ["", "a", "ab", "odom", "base_footprint", "tip_frame_7", "1234567"])
 def test_the_stamped_doubles_encoder_matches_rosbags_and_rclpy(frame):
     # a header + doubles, for every alignment pad of the frame id: the bytes rosbags serialises for the same
@@ -19,7 +26,7 @@ def test_the_stamped_doubles_encoder_matches_rosbags_and_rclpy(frame):
     from rclpy.serialization import deserialize_message
 
     from mobman_ros.bag.cdr import stamped_doubles
-    from mobman_ros.bag.encode import serialize, typestore
+    from mobman_ros.bag.encode import typestore
 
     T = typestore().types
     for i in range(5):
@@ -53,7 +60,7 @@ def test_the_joint_state_encoder_matches_rosbags_and_rclpy(frame, names):
     from sensor_msgs.msg import JointState
 
     from mobman_ros.bag.cdr import joint_state
-    from mobman_ros.bag.encode import serialize, typestore
+    from mobman_ros.bag.encode import typestore
 
     T = typestore().types
     for velocities in (False, True):
@@ -81,7 +88,7 @@ def test_the_marker_array_encoder_matches_rosbags_and_rclpy(frame, ns):
     from visualization_msgs.msg import MarkerArray
 
     from mobman_ros.bag.cdr import Marker, marker_array
-    from mobman_ros.bag.encode import serialize, typestore
+    from mobman_ros.bag.encode import typestore
 
     T = typestore().types
     empty = np.zeros(0, dtype=np.uint8)
@@ -133,7 +140,7 @@ def test_the_imu_and_pose_decoders_read_what_rclpy_writes(frame):
 
     from mobman_ros.bag.cdr import (IMU_DOUBLES, POSE_DOUBLES, decode_imu, decode_stamped_doubles, imu_values,
                                     stamped_doubles)
-    from mobman_ros.bag.encode import serialize, typestore
+    from mobman_ros.bag.encode import typestore
 
     for rates in (True, False):
         imu = Imu()
