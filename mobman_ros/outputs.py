@@ -95,8 +95,12 @@ class OutputStage:
         self.last_cost = est.update_seconds
 
     def on_estimate(self, est: Estimate) -> list[Output]:
-        """Outputs for one estimate: pose, velocity, principal, and the markers when due."""
+        """Note an estimate (:meth:`note_estimate`) and return its outputs (:meth:`estimate_outputs`)."""
         self.note_estimate(est)
+        return self.estimate_outputs(est)
+
+    def estimate_outputs(self, est: Estimate) -> list[Output]:
+        """Outputs for one estimate: pose, velocity, principal, and the markers when due (estimates in order)."""
         items = self.estimate_messages(est)
         if self.marker_due(est.stamp):
             items.append(self.markers_message(est))

@@ -85,10 +85,9 @@ class HelperError(NamedTuple):
 
 # -- output ops, in output order, from the estimator's loop to the writer --------------------------------------
 class EstimateOp(NamedTuple):
-    """The next of the batch's estimates: its pose, velocity and principal messages, and its markers when due."""
+    """The next of the batch's estimates: its outputs (pose, velocity, principal, and the markers when due)."""
 
     log_ns: int
-    markers: bool
 
 
 class MessagesOp(NamedTuple):
@@ -132,7 +131,7 @@ class EstimateTable:
     messages built from it); the others are lists. Row ``i`` reads back as the ``i``-th estimate, every field bit
     for bit."""
 
-    columns: dict  # field name -> (k, ...) array or list, in Estimate's field order
+    columns: dict  # Estimate's field name -> (k, ...) array or list
 
     @classmethod
     def of(cls, estimates: Sequence[Estimate]) -> "EstimateTable":
@@ -147,7 +146,7 @@ class EstimateTable:
         return len(self.columns["stamp"])
 
     def __getitem__(self, i: int) -> Estimate:
-        return Estimate(*[column[i] for column in self.columns.values()])
+        return Estimate(**{name: column[i] for name, column in self.columns.items()})
 
 
 class WriterAnswer(NamedTuple):

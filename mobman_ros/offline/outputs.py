@@ -49,9 +49,9 @@ class Outputs:
 
     def estimate(self, est: Estimate, log_ns: int) -> None:
         """An estimate's messages, built when its batch is written (at jobs 2 by the writing process, off the
-        estimator's, the busier one); whether its markers are due is decided here, in the estimates' order."""
+        estimator's, the busier one)."""
         self._estimates.append(est)
-        self._add(EstimateOp(log_ns, self.stage.marker_due(est.stamp)))
+        self._add(EstimateOp(log_ns))
 
     def messages(self, items, log_ns: int) -> None:
         self._add(MessagesOp(log_ns, list(items)))
@@ -74,10 +74,7 @@ class Outputs:
         for op in batch.ops:
             kind = type(op)
             if kind is EstimateOp:
-                est = next(estimates)
-                self._write(stage.estimate_messages(est), op.log_ns)
-                if op.markers:
-                    self._write([stage.markers_message(est)], op.log_ns)
+                self._write(stage.estimate_outputs(next(estimates)), op.log_ns)
             elif kind is MessagesOp:
                 self._write(op.items, op.log_ns)
             elif kind is TopicOp:
