@@ -150,9 +150,6 @@ def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None 
         # run and the interpreter's last ones at exit do not walk it (docs/fast-paths.md)
         gc.freeze()
         atexit.register(gc.freeze)
-        # the numerical kernels' first loads build thousands more objects that live as long: collections start
-        # after 10^5 more live objects (not 700), so none walks them (a command's garbage is freed by its counts)
-        gc.set_threshold(100_000, 10, 10)
     try:
         return main(attach_negative_lists(sys.argv[1:] if argv is None else argv))
     except CliError as err:
