@@ -11,14 +11,16 @@ from __future__ import annotations
 def one_blas_thread() -> None:
     """Limit numpy's and scipy's BLAS libraries to one thread (threadpoolctl).
 
-    scipy's is a library of its own, loaded with scipy.linalg, and the compiled kernels' matrix products and
-    LAPACK calls go through it (numba binds scipy's BLAS), so it is loaded here first: a limit reaches only the
-    libraries loaded when it is set.
+    scipy's is a library of its own, loaded with scipy's cython_blas, and the compiled kernels' matrix products
+    and LAPACK calls go through it (numba binds scipy's BLAS), so it is loaded here first: a limit reaches only
+    the libraries loaded when it is set.
     """
     import importlib
 
     from threadpoolctl import threadpool_limits
 
-    for module in ("numpy", "scipy.linalg"):  # each loads its BLAS
-        importlib.import_module(module)
+    from .core.kernels.lapack import load_scipy_lapack
+
+    importlib.import_module("numpy")  # loads numpy's BLAS
+    load_scipy_lapack()
     threadpool_limits(1, user_api="blas")

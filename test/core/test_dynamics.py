@@ -129,6 +129,9 @@ def test_modes_of_a_matrix_with_real_and_complex_eigenvalues_equal_numpys():
     np.testing.assert_allclose(modes.lam, np.linalg.eigvals(A), rtol=1e-12)
     np.testing.assert_allclose(modes.V @ np.diag(modes.lam) @ modes.W, A, rtol=0, atol=1e-12)
     assert np.sum(modes.lam.imag != 0.0) == 4 and np.allclose(modes.V[:, modes.lam.imag == 0.0].imag, 0.0)
+    lam, V = np.linalg.eig(A)  # the same LAPACK call: dgeev's real output packed and made complex again
+    np.testing.assert_array_equal(modes.lam, lam)
+    np.testing.assert_array_equal(modes.V, V)
     with pytest.raises(NumericalError, match="non-finite"):
         mechanical_modes(np.full((3, 3), np.nan))
     for bad in (np.nan, np.inf):  # refined from usable modes too: the refinement refuses it, dgeev names it
@@ -136,6 +139,27 @@ def test_modes_of_a_matrix_with_real_and_complex_eigenvalues_equal_numpys():
         B[2, 5] = bad
         with pytest.raises(NumericalError, match="non-finite"):
             mechanical_modes(B, near=modes)
+
+
+def test_a_matrix_whose_eigenvalues_do_not_converge_is_refused_pose_by_pose(monkeypatch):
+    """LAPACK's dgeev can fail to converge on one matrix of a batch, and numpy's eig then raises for the whole
+    batch: that pose is not usable (its W NaN), the others' modes are still found, each as on its own."""
+    A = np.stack([damped_system(3, s) for s in range(3)])
+    alone = [mechanical_modes(A[p])[0] for p in (0, 2)]
+    eig = np.linalg.eig
+
+    def eig_failing_on_the_second(a):
+        if any(np.array_equal(m, A[1]) for m in a.reshape(-1, *A.shape[1:])):
+            raise np.linalg.LinAlgError("Eigenvalues did not converge")
+        return eig(a)
+
+    monkeypatch.setattr(np.linalg, "eig", eig_failing_on_the_second)
+    modes, ok = mechanical_modes(A)
+    assert ok.tolist() == [True, False, True]
+    assert np.isnan(modes.W[1]).all()
+    for p, single in zip((0, 2), alone):
+        np.testing.assert_array_equal(modes.lam[p], single.lam)
+        np.testing.assert_array_equal(modes.V[p], single.V)
 
 
 def test_an_exactly_singular_eigenvector_matrix_is_refused_pose_by_pose():

@@ -187,3 +187,54 @@ def test_tip_moments_equal_numpys():
     kernels.tip_moments(bad, mean, J, Jb, out)
     assert out[M.VALID] == 0.0
     assert not semidefinite(out[M.POSE:M.POSE + 36].reshape(6, 6), out[M.TWIST:M.TWIST + 36].reshape(6, 6))
+
+
+def _python(code: str) -> list[str]:
+    """Lines ``code`` prints in a fresh interpreter (what it imports is its own)."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.split()
+
+
+def test_the_kernels_run_on_scipys_lapack_loaded_without_scipy_linalg():
+    """The kernels' matrix products and LAPACK calls (numba binds scipy's cython_blas and cython_lapack) work in a
+    process that never imported scipy.linalg: the exponential against scipy's, computed after; the two modules
+    are scipy's own files, the same objects an import of them gives later, and one_blas_thread limits scipy's BLAS
+    library, loaded with them, to one thread."""
+    lines = _python("""
+import os, sys
+import numpy as np
+from mobman_ros.blas import one_blas_thread
+from mobman_ros.core import kernels
+one_blas_thread()
+A = np.array([[-1.0, 2.0, 0.3], [-3.0, -0.5, 1.0], [0.2, -1.0, -2.0]])
+E = kernels.expm(A)  # its Pade solve is LAPACK's dgesv, its products BLAS's dgemm
+print('scipy.linalg' in sys.modules)
+from threadpoolctl import threadpool_info
+scipys = [i['num_threads'] for i in threadpool_info() if 'scipy.libs' in i['filepath']]
+import scipy.linalg
+import scipy.linalg.cython_lapack as cython_lapack
+print(abs(E - scipy.linalg.expm(A)).max() / abs(E).max())
+module = sys.modules['scipy.linalg.cython_lapack']
+print(cython_lapack is module, os.path.dirname(module.__file__) == os.path.dirname(scipy.linalg.__file__))
+print(scipys == [1])
+""")
+    assert lines[0] == "False"
+    assert float(lines[1]) < 2e-14  # reached: 8.5e-15 (scaling and squaring against scipy's)
+    assert lines[2:] == ["True", "True", "True"]
+
+
+def test_scipys_lapack_already_imported_is_kept():
+    """Where scipy.linalg came first (its import loaded the two modules, or not), the loader imports them the usual
+    way: the package holds them as its attributes."""
+    lines = _python("""
+import sys
+import scipy.linalg
+from mobman_ros.core.kernels.lapack import MODULES, load_scipy_lapack
+load_scipy_lapack()
+print(all(sys.modules[name] is getattr(scipy.linalg, name.rpartition('.')[2]) for name in MODULES))
+""")
+    assert lines == ["True"]

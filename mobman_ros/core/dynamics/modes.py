@@ -37,7 +37,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgeev
 
 from .. import kernels
 from ..kernels.records import Modes, RefineSettings
@@ -197,7 +196,7 @@ def mechanical_modes(A: np.ndarray, near: ModalDynamics | None = None) -> tuple[
 
 
 def _eigendecomposed(flat: np.ndarray) -> tuple[np.ndarray, ...]:
-    """lam, V, W, usable of (P, N, N) matrices by LAPACK's dgeev.
+    """lam, V, W, usable of (P, N, N) matrices by LAPACK's dgeev (numpy's eig, one call for the batch).
 
     Raises
     ------
@@ -206,12 +205,19 @@ def _eigendecomposed(flat: np.ndarray) -> tuple[np.ndarray, ...]:
     """
     if not np.isfinite(flat).all():
         raise NumericalError("state matrix: non-finite entries")
-    P, n = flat.shape[:2]
-    wr, wi, vr = np.empty((P, n)), np.empty((P, n)), np.empty((P, n, n))
-    converged = np.empty(P, dtype=bool)
-    for p in range(P):  # LAPACK's own eig, not numpy's wrapper, whose per-call checks cost more (docs/fast-paths.md)
-        wr[p], wi[p], _, vr[p], info = dgeev(flat[p], compute_vl=0)
-        converged[p] = info == 0
+    converged = np.ones(flat.shape[0], dtype=bool)
+    try:
+        w, v = np.linalg.eig(flat)
+    except np.linalg.LinAlgError:  # dgeev did not converge for some matrix: find which
+        w, v = np.zeros(flat.shape[:2], dtype=complex), np.zeros(flat.shape, dtype=complex)
+        for p in range(flat.shape[0]):
+            try:
+                w[p], v[p] = np.linalg.eig(flat[p])
+            except np.linalg.LinAlgError:
+                converged[p] = False
+    wr, wi = np.ascontiguousarray(w.real), np.ascontiguousarray(w.imag)
+    # dgeev's real form: a pair wi_j > 0, wi_{j+1} < 0 is stored as vr_j = Re v_j, vr_{j+1} = Im v_j = -Im v_{j+1}
+    vr = np.ascontiguousarray(np.where(wi[:, None, :] < 0.0, -v.imag, v.real))
     return kernels.real_modes(wr, wi, vr, converged, COND_LIMIT)
 
 
