@@ -224,7 +224,8 @@ def test_the_state_at_a_speed_equals_its_parts(tmp_path, kind, monkeypatch):
     from mobman_ros.core.dynamics import spatial as spatial_module
     from mobman_ros.core.dynamics.modes import ModalDynamics, mechanical_modes, mechanical_rate
     from mobman_ros.core.errors import ModelSpecError
-    from mobman_ros.core.dynamics.spatial import build_spatial_model, spatial_state_space, state_at_pose, state_at_speed
+    from mobman_ros.core.dynamics.spatial import (build_spatial_model, spatial_state_space, state_at_pose,
+                                                  state_at_speed, stationary_state_covariance)
     from mobman_ros.core.model.robot import parse_spatial_model
 
     monkeypatch.setattr(spatial_module, "DIRECT_STATES", 0)
@@ -244,6 +245,8 @@ def test_the_state_at_a_speed_equals_its_parts(tmp_path, kind, monkeypatch):
         want = spatial_state_space(model, speed)
         for got, exact in zip((ss.A, ss.noise_inputs, ss.accel_input), (want.A, want.noise_inputs, want.accel_input)):
             np.testing.assert_array_equal(got, exact)
+        np.testing.assert_array_equal(stationary_state_covariance(model, speed, state_space=ss),
+                                      stationary_state_covariance(model, speed))  # as the propagator starts
         assert isinstance(dynamics, ModalDynamics)
         A = want.A
         np.testing.assert_allclose((dynamics.V * dynamics.lam) @ dynamics.W, A, rtol=0,

@@ -693,9 +693,11 @@ def spatial_stationary_covariance(spec, theta, speed: float = 0.0, *,
     return spatial_covariance_from_state(model, stationary_state_covariance(model, speed))
 
 
-def stationary_state_covariance(model: SpatialLinearModel, speed: float = 0.0) -> np.ndarray:
+def stationary_state_covariance(model: SpatialLinearModel, speed: float = 0.0, *,
+                                state_space: SpatialStateSpace | None = None) -> np.ndarray:
     """(..., N, N) stationary covariance of the state [q, qd, road heights] of ``model`` at ``speed`` (m/s); raises as
-    :func:`spatial_stationary_covariance`."""
+    :func:`spatial_stationary_covariance`. ``state_space``: the model's at ``speed`` where it is at hand
+    (:func:`state_at_speed`'s), else it is built."""
     spec = model.spec
     speed = float(speed)
     if not np.isfinite(speed):
@@ -704,7 +706,7 @@ def stationary_state_covariance(model: SpatialLinearModel, speed: float = 0.0) -
         return rest_state_covariance(model)
     if _dense_suffices(spec, speed) and _pose_free_terms(spec).damped:
         return _direct_stationary_state(model, speed)
-    ss = spatial_state_space(model, speed)
+    ss = spatial_state_space(model, speed) if state_space is None else state_space
     modes, ok = model.mechanical_modes
     if spec.wheeled:
         P, road_ok = _steady_road_state(model, ss, modes, speed)

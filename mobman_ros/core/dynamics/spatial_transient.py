@@ -115,7 +115,7 @@ class SpatialTransientPropagator:
             N = state.state_space.A.shape[0]
             self.P = np.zeros((N, N))
         else:
-            self.P = stationary_state_covariance(self.model, speed).copy()
+            self.P = stationary_state_covariance(self.model, speed, state_space=state.state_space).copy()
         self.mean = np.zeros(state.state_space.A.shape[0])
         f = self.model.n_free
         if forward_accel:
