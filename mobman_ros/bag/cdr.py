@@ -7,7 +7,8 @@
   fields (every estimate's pose, velocity and principal; a simulated IMU's
   and tip's), :func:`decode_stamped_doubles` reads one (a campaign's IMU and
   tip), :func:`joint_state` writes a JointState (simulated recordings),
-  :func:`marker_array` the markers of an estimate.
+  :func:`marker_array` the markers of an estimate, :func:`diagnostic_array`
+  and :func:`tf_message` the diagnostics and /tf_static from their mappings.
 
 Everything else goes through rosbags (:mod:`.encode`). Each part stays for
 its measured gain of the whole ``mobman-process`` (docs/fast-paths.md,
@@ -23,7 +24,7 @@ terminating NUL, then the bytes and the NUL.
 from __future__ import annotations
 
 import struct
-from functools import lru_cache
+from functools import lru_cache, wraps
 from typing import Any, Callable, NamedTuple
 
 import numpy as np
@@ -386,6 +387,84 @@ def marker_array(markers: list[Marker]) -> bytes:
         _put_u32(out, 0)
         out += b"\0"  # mesh_use_embedded_materials
     return bytes(out)
+
+
+def _encoder(msgtype: str) -> Callable:
+    """A mapping encoder that names its type when a mapping does not fit it (a CdrError, as rosbags' is a
+    BagError)."""
+    def wrap(encode: Callable[[Any], bytes]) -> Callable[[Any], bytes]:
+        @wraps(encode)
+        def checked(message) -> bytes:
+            try:
+                return encode(message)
+            except CdrError:
+                raise
+            except (AttributeError, TypeError, ValueError, struct.error) as err:
+                raise CdrError(f"cannot encode a {msgtype}: {type(err).__name__}: {err}") from err
+        return checked
+    return wrap
+
+
+def _text(value) -> str:
+    return "" if value is None else str(value)
+
+
+def _put_header(out: bytearray, header) -> None:
+    """A std_msgs/Header from its mapping (a field left out is zero or empty, as for rosbags' encoder)."""
+    header = header or {}
+    stamp = header.get("stamp") or {}
+    _put_stamp(out, int(stamp.get("sec") or 0), int(stamp.get("nanosec") or 0))
+    _put_string(out, _text(header.get("frame_id")))
+
+
+@_encoder("diagnostic_msgs/msg/DiagnosticArray")
+def diagnostic_array(message) -> bytes:
+    """The CDR of a diagnostic_msgs/msg/DiagnosticArray given as a mapping (:func:`mobman_ros.messages.
+    diagnostics_message`'s), the bytes rosbags' encoder gives (no typestore to build: docs/fast-paths.md)."""
+    out = bytearray(CDR_LE)
+    _put_header(out, message.get("header"))
+    statuses = message.get("status") or ()
+    _put_u32(out, len(statuses))
+    for status in statuses:
+        level = status.get("level") or 0
+        out.append(level[0] if isinstance(level, (bytes, bytearray)) else int(level))  # a byte: no alignment
+        for field in ("name", "message", "hardware_id"):
+            _put_string(out, _text(status.get(field)))
+        values = status.get("values") or ()
+        _put_u32(out, len(values))
+        for pair in values:
+            _put_string(out, _text(pair.get("key")))
+            _put_string(out, _text(pair.get("value")))
+    return bytes(out)
+
+
+_TRANSFORM = struct.Struct("<7d")  # translation x, y, z; rotation x, y, z, w
+
+
+@_encoder("tf2_msgs/msg/TFMessage")
+def tf_message(message) -> bytes:
+    """The CDR of a tf2_msgs/msg/TFMessage given as a mapping (:func:`mobman_ros.messages.tf_static_message`'s),
+    the bytes rosbags' encoder gives; a rotation's w left out is 1, as the .msg says."""
+    out = bytearray(CDR_LE)
+    transforms = message.get("transforms") or ()
+    _put_u32(out, len(transforms))
+    for stamped in transforms:
+        _put_header(out, stamped.get("header"))
+        _put_string(out, _text(stamped.get("child_frame_id")))
+        transform = stamped.get("transform") or {}
+        translation, rotation = transform.get("translation") or {}, transform.get("rotation") or {}
+        w = rotation.get("w")
+        _pad(out, 8)
+        out += _TRANSFORM.pack(*(float(translation.get(k) or 0.0) for k in "xyz"),
+                               *(float(rotation.get(k) or 0.0) for k in "xyz"), 1.0 if w is None else float(w))
+    return bytes(out)
+
+
+#: msgtype -> hand-written encoder of its mapping (the writer's, before rosbags' generic one)
+ENCODERS: dict[str, Callable[[Any], bytes]] = {
+    "diagnostic_msgs/msg/DiagnosticArray": diagnostic_array,
+    "tf2_msgs/msg/TFMessage": tf_message,
+}
 
 
 #: msgtype -> fast decoder of the fields the estimator reads.

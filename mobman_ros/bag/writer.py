@@ -7,6 +7,7 @@ from typing import Any, Mapping
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
+from .cdr import ENCODERS
 from .encode import encoder_for
 from .errors import BagError
 from .mcap_writer import McapWriter
@@ -17,14 +18,15 @@ _COMPRESSION = {"zstd": "zstd", "lz4": "lz4", "none": ""}  # the option's names 
 
 
 class _Channel:
-    """A registered topic: its MCAP channel id, type, encoders and the next sequence number."""
+    """A registered topic: its MCAP channel id, type, whether mappings of it can be encoded, and the next sequence
+    number."""
 
-    __slots__ = ("channel_id", "msgtype", "encoder", "sequence")
+    __slots__ = ("channel_id", "msgtype", "encodable", "sequence")
 
-    def __init__(self, channel_id: int, msgtype: str, encoder: Any) -> None:
+    def __init__(self, channel_id: int, msgtype: str, encodable: bool) -> None:
         self.channel_id = channel_id
         self.msgtype = msgtype
-        self.encoder = encoder  # rosbags (bag.encode); None for a copied schema, written raw only
+        self.encodable = encodable  # False for a copied schema, written raw only
         self.sequence = 0
 
 
@@ -49,7 +51,8 @@ class BagWriter:
             raise BagError(f"compression: must be one of {', '.join(_COMPRESSION)}, got {compression!r}")
         self._writer = McapWriter(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self._writer.start(profile="ros2", library="mobman_ros")
-        self._schemas: dict[str, tuple[int, Any]] = {}
+        self._schemas: dict[str, tuple[int, bool]] = {}  # msgtype -> schema id, whether its mappings can be encoded
+        self._encoders: dict[str, Any] = {}  # msgtype -> its mapping encoder, built at its first mapping
         self._channels: dict[str, _Channel] = {}
         self._closed = False
 
@@ -64,14 +67,11 @@ class BagWriter:
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
-    def _schema(self, msgtype: str, given: tuple[str, bytes] | None = None) -> tuple[int, Any]:
+    def _schema(self, msgtype: str, given: tuple[str, bytes] | None = None) -> tuple[int, bool]:
         if msgtype not in self._schemas:
             encoding, data = given if given is not None else (SchemaEncoding.ROS2, schema_text(msgtype).encode())
             schema_id = self._writer.register_schema(msgtype, encoding, data)
-            encoder = None
-            if given is None:  # a copied schema is only ever written raw
-                encoder = encoder_for(msgtype, data.decode())
-            self._schemas[msgtype] = (schema_id, encoder)
+            self._schemas[msgtype] = (schema_id, given is None)  # a copied schema is only ever written raw
         return self._schemas[msgtype]
 
     def add_topic(self, topic: str, msgtype: str, qos: str = "reliable",
@@ -86,10 +86,10 @@ class BagWriter:
             if self._channels[topic].msgtype != msgtype:
                 raise BagError(f"topic {topic} already has type {self._channels[topic].msgtype}, not {msgtype}")
             return
-        schema_id, encoder = self._schema(msgtype, schema)
+        schema_id, encodable = self._schema(msgtype, schema)
         metadata = {"offered_qos_profiles": PROFILES.get(qos, qos)}
         channel_id = self._writer.register_channel(topic, MessageEncoding.CDR, schema_id, metadata)
-        self._channels[topic] = _Channel(channel_id, msgtype, encoder)
+        self._channels[topic] = _Channel(channel_id, msgtype, encodable)
 
     def write(self, topic: str, msgtype: str, message: Mapping[str, Any] | Any, log_time_ns: int,
               *, qos: str = "reliable") -> None:
@@ -102,18 +102,23 @@ class BagWriter:
             self.add_topic(topic, msgtype, qos)  # registers it, or says why it cannot
             channel = self._channels[topic]
         if type(message) is not bytes:
-            message = self._encode(topic, channel, message)
+            message = self._encoder(topic, channel)(message)
         self._append(channel, message, log_time_ns)
 
     def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """Write an already CDR-encoded message to a registered topic."""
         self._append(self._channels[topic], data, log_time_ns)
 
-    @staticmethod
-    def _encode(topic: str, channel: "_Channel", message: Any) -> bytes:
-        if channel.encoder is None:
+    def _encoder(self, topic: str, channel: "_Channel"):
+        """The mapping encoder of the channel's type: hand-written (:data:`.cdr.ENCODERS`) or rosbags' generic one,
+        built when a mapping of the type is first written (a bag of payloads alone never builds a typestore)."""
+        if not channel.encodable:
             raise BagError(f"topic {topic}: type {channel.msgtype} was registered from a copied schema; write it raw")
-        return channel.encoder(message)
+        encoder = self._encoders.get(channel.msgtype)
+        if encoder is None:
+            msgtype = channel.msgtype
+            encoder = self._encoders[msgtype] = ENCODERS.get(msgtype) or encoder_for(msgtype, schema_text(msgtype))
+        return encoder
 
     def _append(self, channel: "_Channel", data: bytes, log_time_ns: int) -> None:
         log_time_ns = int(log_time_ns)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..bag.encode import typestore
 from ..bag.errors import BagError
 from ..bag.writer import BagWriter
 from ..estimator.core import Estimate
@@ -169,7 +168,6 @@ def _write_outputs(conn, path: str | Path, config: OutputConfig) -> None:
         return
     conn.send(WriterAnswer(True, None))
     try:
-        typestore()  # built while the estimator starts up, not at the first batch (/tf_static, the diagnostics)
         while (batch := conn.recv()) is not None:
             sink.write_batch(batch)
         conn.send(WriterAnswer(True, sink._finish()))

@@ -228,3 +228,75 @@ def test_decoders_reject_damaged_payloads():
     with pytest.raises(CdrError, match="little-endian"):
         decode_joint_state(b"\x00\x00\x00\x00" + data[4:])  # big-endian: left to the generic decoder
     assert math.isfinite(decode_joint_state(data).positions[1])
+
+
+@pytest.mark.parametrize("frame", ["", "a", "base_footprint", "1234567"])
+def test_the_diagnostics_and_tf_encoders_match_rosbags_and_rclpy(frame):
+    # every alignment pad of the strings, the byte level between them, the statuses' and values' counts: the
+    # bytes rosbags serialises for the same messages (its message objects), and what rclpy reads back (the
+    # TFMessage: rosbags, as tf2_msgs is not among rclpy's wheels)
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from mobman_ros.bag.cdr import diagnostic_array, tf_message
+    from mobman_ros.bag.encode import typestore
+
+    T = typestore().types
+    texts = ["", "x", "ab", "abc", "rate_joint_states_hz", "\u03c3 \u00b1 2", "dropped_odometry: speed 2.0 m/s"]
+    for count in range(4):
+        sec, nanosec = int(RNG.integers(-2 ** 31, 2 ** 31)), int(RNG.integers(0, 10 ** 9))
+        statuses = [{"level": int(RNG.integers(0, 4)), "name": texts[i % 7], "message": texts[(i + 3) % 7],
+                     "hardware_id": texts[(i + 5) % 7],
+                     "values": [{"key": texts[(i + k) % 7], "value": texts[(2 * k) % 7]} for k in range(i + count)]}
+                    for i in range(count)]
+        mapping = {"header": {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": frame}, "status": statuses}
+        header = T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](sec, nanosec), frame)
+        theirs = T["diagnostic_msgs/msg/DiagnosticArray"](header, [T["diagnostic_msgs/msg/DiagnosticStatus"](
+            s["level"], s["name"], s["message"], s["hardware_id"],
+            [T["diagnostic_msgs/msg/KeyValue"](v["key"], v["value"]) for v in s["values"]]) for s in statuses])
+        ours = diagnostic_array(mapping)
+        assert ours == serialize(theirs)
+        ros = deserialize_message(ours, DiagnosticArray)
+        assert [(s.level, s.name, [v.key for v in s.values]) for s in ros.status] == [
+            (bytes([s["level"]]), s["name"], [v["key"] for v in s["values"]]) for s in statuses]
+
+        v = RNG.standard_normal((count, 7))
+        transforms = [{"header": {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": frame},
+                       "child_frame_id": texts[i % 7],
+                       "transform": {"translation": dict(zip("xyz", v[i, :3].tolist())),
+                                     "rotation": dict(zip("xyzw", v[i, 3:].tolist()))}} for i in range(count)]
+        theirs = T["tf2_msgs/msg/TFMessage"]([T["geometry_msgs/msg/TransformStamped"](
+            header, t["child_frame_id"], T["geometry_msgs/msg/Transform"](
+                T["geometry_msgs/msg/Vector3"](*v[i, :3]), T["geometry_msgs/msg/Quaternion"](*v[i, 3:])))
+            for i, t in enumerate(transforms)])
+        ours = tf_message({"transforms": transforms})
+        assert ours == serialize(theirs)
+        ros = typestore().deserialize_cdr(ours, "tf2_msgs/msg/TFMessage").transforms
+        assert [(t.child_frame_id, t.transform.rotation.w) for t in ros] == [
+            (t["child_frame_id"], t["transform"]["rotation"]["w"]) for t in transforms]
+
+
+def test_the_diagnostics_and_tf_encoders_fill_defaults_as_rosbags_encoder_does():
+    """A field a mapping leaves out is zero or empty (a rotation's w 1, as the .msg says), as for the generic
+    encoder the writer uses for every other type; a value that fits no field is a CdrError naming the type."""
+    from mobman_ros.bag.cdr import ENCODERS
+    from mobman_ros.bag.encode import encoder_for
+    from mobman_ros.bag.msgdefs import schema_text
+
+    cases = {"diagnostic_msgs/msg/DiagnosticArray": [
+                 {}, {"header": {}}, {"status": [{}]}, {"status": [{"level": b"\x02", "values": [{}]}]},
+                 {"header": {"frame_id": "odom"}, "status": [{"name": "n", "values": [{"key": "k"}]}]}],
+             "tf2_msgs/msg/TFMessage": [
+                 {}, {"transforms": [{}]}, {"transforms": [{"transform": {"rotation": {"x": 0.5}}}]},
+                 {"transforms": [{"header": {"stamp": {"sec": 3}}, "child_frame_id": "tip",
+                                  "transform": {"translation": {"y": 2.0}}}]}]}
+    for msgtype, mappings in cases.items():
+        generic = encoder_for(msgtype, schema_text(msgtype))
+        for mapping in mappings:
+            assert ENCODERS[msgtype](mapping) == generic(mapping), mapping
+    with pytest.raises(CdrError, match="DiagnosticArray"):
+        ENCODERS["diagnostic_msgs/msg/DiagnosticArray"]({"status": [{"level": 256}]})
+    with pytest.raises(CdrError, match="TFMessage"):
+        ENCODERS["tf2_msgs/msg/TFMessage"]({"transforms": [{"transform": {"translation": {"x": "far"}}}]})
+    with pytest.raises(CdrError, match="stamp"):
+        ENCODERS["tf2_msgs/msg/TFMessage"]({"transforms": [{"header": {"stamp": {"sec": 2 ** 31}}}]})

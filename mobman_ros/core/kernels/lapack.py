@@ -4,8 +4,8 @@ numba binds the kernels' matrix products and LAPACK calls to scipy's ``cython_bl
 extension modules. Importing them the usual way runs ``scipy.linalg``'s package first, and with it scipy's array
 API layer, which clones numpy's namespace and so imports numpy.f2py and numpy.testing. The two extension modules
 need none of that: they are loaded from scipy's own files under their own names. An import of them later
-(``import scipy.linalg.cython_lapack``, ``from scipy.linalg import cython_lapack``) finds them; only the attribute
-of a scipy.linalg imported afterwards is missing, as nothing but Cython code reads them.
+(``import scipy.linalg.cython_lapack``, ``from scipy.linalg import cython_lapack``) finds them; only their attributes
+on a scipy.linalg imported afterwards are missing (``scipy.linalg.cython_lapack`` by attribute alone fails).
 """
 
 from __future__ import annotations
