@@ -115,8 +115,8 @@ def test_an_undamped_mode_is_named():
 
 
 def test_modes_of_a_matrix_with_real_and_complex_eigenvalues_equal_numpys():
-    """LAPACK's real output made complex as numpy's eig does: the same eigenvalues in the same order, the pairs
-    conjugate, V diag(lam) W = A; a non-finite matrix is named, not solved."""
+    """LAPACK's modes as numpy's eig gives them: the same eigenvalues in the same order, the pairs conjugate,
+    V diag(lam) W = A; a non-finite matrix is named, not solved."""
     from mobman_ros.core.errors import NumericalError
 
     rng = np.random.default_rng(7)
@@ -129,7 +129,7 @@ def test_modes_of_a_matrix_with_real_and_complex_eigenvalues_equal_numpys():
     np.testing.assert_allclose(modes.lam, np.linalg.eigvals(A), rtol=1e-12)
     np.testing.assert_allclose(modes.V @ np.diag(modes.lam) @ modes.W, A, rtol=0, atol=1e-12)
     assert np.sum(modes.lam.imag != 0.0) == 4 and np.allclose(modes.V[:, modes.lam.imag == 0.0].imag, 0.0)
-    lam, V = np.linalg.eig(A)  # the same LAPACK call: dgeev's real output packed and made complex again
+    lam, V = np.linalg.eig(A)  # the modes are LAPACK's as numpy's eig returns them, in its order
     np.testing.assert_array_equal(modes.lam, lam)
     np.testing.assert_array_equal(modes.V, V)
     with pytest.raises(NumericalError, match="non-finite"):
@@ -171,8 +171,8 @@ def test_an_exactly_singular_eigenvector_matrix_is_refused_pose_by_pose():
     vr = rng.normal(size=(4, 4, 4))
     vr[1, :, 3] = 0.0
     vr[3, :, 3] = vr[3, :, 0]
-    wr, wi = -rng.uniform(1.0, 2.0, (4, 4)), np.zeros((4, 4))
-    lam, V, W, ok = kernels.real_modes(wr, wi, vr, np.ones(4, dtype=bool), 1e12)
+    W, ok = kernels.inverse_modes(vr.astype(complex), np.ones(4, dtype=bool), 1e12)
+    V = vr
     assert ok.tolist() == [True, False, True, False]
     assert np.isnan(W[1]).all()
     for p in (0, 2):

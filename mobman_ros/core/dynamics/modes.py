@@ -207,18 +207,17 @@ def _eigendecomposed(flat: np.ndarray) -> tuple[np.ndarray, ...]:
         raise NumericalError("state matrix: non-finite entries")
     converged = np.ones(flat.shape[0], dtype=bool)
     try:
-        w, v = np.linalg.eig(flat)
+        lam, V = np.linalg.eig(flat)
     except np.linalg.LinAlgError:  # dgeev did not converge for some matrix: find which
-        w, v = np.zeros(flat.shape[:2], dtype=complex), np.zeros(flat.shape, dtype=complex)
+        lam, V = np.zeros(flat.shape[:2], dtype=complex), np.zeros(flat.shape, dtype=complex)
         for p in range(flat.shape[0]):
             try:
-                w[p], v[p] = np.linalg.eig(flat[p])
+                lam[p], V[p] = np.linalg.eig(flat[p])
             except np.linalg.LinAlgError:
                 converged[p] = False
-    wr, wi = np.ascontiguousarray(w.real), np.ascontiguousarray(w.imag)
-    # dgeev's real form: a pair wi_j > 0, wi_{j+1} < 0 is stored as vr_j = Re v_j, vr_{j+1} = Im v_j = -Im v_{j+1}
-    vr = np.ascontiguousarray(np.where(wi[:, None, :] < 0.0, -v.imag, v.real))
-    return kernels.real_modes(wr, wi, vr, converged, COND_LIMIT)
+    lam, V = (np.ascontiguousarray(x, dtype=np.complex128) for x in (lam, V))  # (real where every mode is)
+    W, ok = kernels.inverse_modes(V, converged, COND_LIMIT)
+    return lam, V, W, ok
 
 
 def mechanical_rate(A: np.ndarray, B: np.ndarray, J: np.ndarray) -> float:

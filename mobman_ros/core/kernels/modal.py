@@ -45,31 +45,14 @@ def _empty_modes(P, N):
 
 
 @_jit
-def real_modes(wr, wi, vr, converged, limit):
-    """Modes of real matrices from LAPACK dgeev's real output, for each pose: lam = wr + i wi, V the complex
-    eigenvectors (a pair wi_j > 0, wi_{j+1} < 0 keeps vr_j +- i vr_{j+1}, as numpy's eig), W = V^-1, and where
-    the modal form is usable (dgeev ``converged`` and the 1-norm condition of V below ``limit``).
-
-    wr, wi : (P, N); vr : (P, N, N) eigenvectors as columns. An exactly singular V (a defective matrix) is not
-    usable, its W NaN.
-    """
-    P, N = wr.shape
-    lam, V, W, ok = _empty_modes(P, N)
+def inverse_modes(V, converged, limit):
+    """W = V^-1 of each pose's complex eigenvectors V (P, N, N, as columns: LAPACK dgeev's, as numpy's eig gives
+    them) and where the modal form is usable (dgeev ``converged`` and the 1-norm condition of V below ``limit``).
+    An exactly singular V (a defective matrix) is not usable, its W NaN."""
+    P, N = V.shape[:2]
+    W = np.empty((P, N, N), dtype=np.complex128)
+    ok = np.empty(P, dtype=np.bool_)
     for p in range(P):
-        j = 0
-        while j < N:
-            if wi[p, j] != 0.0 and j + 1 < N:
-                for i in range(N):
-                    V[p, i, j] = vr[p, i, j] + 1j * vr[p, i, j + 1]
-                    V[p, i, j + 1] = vr[p, i, j] - 1j * vr[p, i, j + 1]
-                lam[p, j] = wr[p, j] + 1j * wi[p, j]
-                lam[p, j + 1] = wr[p, j + 1] + 1j * wi[p, j + 1]
-                j += 2
-            else:
-                for i in range(N):
-                    V[p, i, j] = vr[p, i, j]
-                lam[p, j] = wr[p, j]
-                j += 1
         ok[p] = converged[p]
         if ok[p]:
             try:
@@ -80,7 +63,7 @@ def real_modes(wr, wi, vr, converged, limit):
             ok[p] = _condition_ok(V[p], W[p], limit)
         else:
             W[p] = np.nan
-    return lam, V, W, ok
+    return W, ok
 
 
 @_jit
@@ -629,7 +612,7 @@ def _refine_into(A, seed, settings, out):
 @_jit
 def refined_modes(A, seed, settings):
     """Modes of real (P, N, N) A refined from the modes of a nearby matrix (``seed``, lam0, V0, W0 as
-    :func:`real_modes` gives them: a pair's vectors side by side, the one with Im lam > 0 first), in real
+    LAPACK's dgeev gives them: a pair's vectors side by side, the one with Im lam > 0 first), in real
     arithmetic; ``settings`` a :class:`~.records.RefineSettings`.
 
     Newton's iteration for the block diagonalisation: with T = V^-1 A V in the real basis of the seed's modes,
@@ -637,9 +620,8 @@ def refined_modes(A, seed, settings):
     Sylvester equations T_II E_IJ - E_IJ T_JJ = -T_IJ, solved in the blocks' own eigenvectors) and re-inverts V,
     so the coupling falls quadratically. It stops when what is left after a step, estimated as the coupling times
     the step's largest correction, is below ``tol`` of the largest |eigenvalue| (LAPACK's dgeev's backward error
-    is of the order of tol ~ 1e-15). Returns lam,
-    V, W as :func:`real_modes` does and, per system, whether it converged within ``max_iter`` steps to usable
-    modes (the condition of V below ``limit``): False where the matrix is too far from the seed's, where two
+    is of the order of tol ~ 1e-15). Returns lam, V, W in the seed's layout and, per system, whether it converged
+    within ``max_iter`` steps to usable modes (the condition of V below ``limit``): False where the matrix is too far from the seed's, where two
     modes meet, or where a pair's eigenvalues turn real; there the caller decomposes afresh.
     """
     lam0, V0, W0 = seed.lam, seed.V, seed.W
