@@ -154,6 +154,7 @@ class EstimateCore:
         self._prop: SpatialTransientPropagator | None = None
         self._last_speed = 0.0
         self._stationary: _Stationary | None = None
+        self._propagated: _Propagated | None = None
 
     def warm_up(self) -> None:
         """Throwaway updates of each kind, on a core of their own (loads or compiles every kernel an update uses,
@@ -210,11 +211,27 @@ class EstimateCore:
                 n_sub = 1 if gap <= max_step else math.ceil(gap / max_step - 1e-9)
                 for _ in range(n_sub):
                     self._prop.step(gap / n_sub, pose.array, step_speed, accel, model=model)
-            moments = np.empty(M.TIP_MOMENTS_SIZE)
-            kernels.tip_moments(self._prop.P, self._prop.mean, model.tip_jacobian, model.tip_jacobian_body, moments)
+            P, mean = self._prop.P, self._prop.mean
+            last = self._propagated
+            if last is None or last.P is not P or last.mean is not mean or last.model is not model:
+                # (else a step left P and mean where they were: a stationary start held)
+                moments = np.empty(M.TIP_MOMENTS_SIZE)
+                kernels.tip_moments(P, mean, model.tip_jacobian, model.tip_jacobian_body, moments)
+                last = self._propagated = _Propagated(P, mean, model, moments)
+            moments = last.moments.copy()
         self._last_speed = speed
         return Estimate(stamp, pose.array, speed, accel, regime, pose.nominal_tip, moments, pose.joint_positions,
                         time.perf_counter() - t0)
+
+
+class _Propagated(NamedTuple):
+    """The propagator's last P and mean (the arrays themselves: a step that changes them makes new ones) and the
+    tip's moments from them."""
+
+    P: np.ndarray
+    mean: np.ndarray
+    model: SpatialLinearModel
+    moments: np.ndarray
 
 
 class _Stationary(NamedTuple):

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from planar_reference.builder import build_linear_model
+from mobman_ros.core.model.robot import as_chain
 from mobman_ros.core.dynamics.spatial import spatial_stationary_covariance
 from mobman_ros.core.dynamics.spatial_transient import SpatialTransientPropagator
 from planar_reference.transient import TransientPropagator
@@ -13,15 +14,50 @@ from core.test_spatial import (SPATIAL_ARM, SPATIAL_THETA, full_car, planar_as_s
 
 
 def test_steady_driving_keeps_the_stationary_covariance(tmp_path):
-    """Started stationary at a constant speed, steps of any length keep it: the delay lines' steady state."""
+    """Started stationary at a constant speed, steps of any length, each stepped through, keep it: the delay lines'
+    steady state."""
     spec = full_car(tmp_path)
     for speed in (1.3, -0.8):
         ref = spatial_stationary_covariance(spec, SPATIAL_THETA, speed).state_covariance
-        prop = SpatialTransientPropagator(spec)
+        prop = SpatialTransientPropagator(spec, hold=False)
         prop.initialize(SPATIAL_THETA, speed)
         for dt in (0.01, 0.003, 0.05, 0.02, 0.3, 1.0):
             prop.step(dt, SPATIAL_THETA, speed)
         np.testing.assert_allclose(prop.P, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("kind", ["full_car", "shaken_base"])
+def test_a_stationary_start_is_held_where_every_step_would_leave_it(tmp_path, nonwheeled, kind):
+    """Started from the stationary solution, the steps of its pose and speed leave P as it is (the same array), where
+    a propagator stepping through each of them (hold False) keeps it to rounding, with a driver's stamp jitter. The
+    mean stays at the static deflection of a constant acceleration and follows a changing one as the stepping
+    propagator's does. A new speed, then a new pose, end the hold, and the two go on together."""
+    if kind == "full_car":
+        spec, theta, v, accel = full_car(tmp_path), SPATIAL_THETA, 1.3, 0.4
+    else:
+        spec, theta, v, accel = as_chain(nonwheeled), [0.2, 0.9], 0.0, 0.0
+    other = [a + 0.2 for a in theta]
+    jittered = 0.01 + 1e-4 * np.random.default_rng(5).uniform(-1.0, 1.0, 200)
+    changing = accel + 0.3 * np.sin(0.1 * np.arange(1, 201)) if accel else np.zeros(200)
+    schedule = ([(theta, dt, v, accel) for dt in jittered] + [(theta, 0.01, v, a) for a in changing]
+                + [(theta, 0.01, 1.1 * v, 0.0)] * 100 + [(other, 0.01, 1.1 * v, 0.0)] * 100)
+    held, stepped = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec, hold=False)
+    for prop in (held, stepped):
+        prop.initialize(theta, v, forward_accel=accel)
+    start, start_mean = held.P, held.mean
+    if accel:
+        assert np.abs(start_mean).max() > 0.0  # the static deflection
+    mean_scale = max(np.abs(start_mean).max(), 1e-300)
+    for k, (pose, dt, speed, a) in enumerate(schedule):
+        for prop in (held, stepped):
+            prop.step(dt, pose, speed, a)
+        if k < 300:
+            assert held.P is start, f"step {k}"
+            assert (held.mean is start_mean) == (k < 200 or not accel), f"step {k}"
+        np.testing.assert_allclose(held.P, stepped.P, rtol=0, atol=5e-13 * np.abs(stepped.P).max(),
+                                   err_msg=f"step {k}")
+        np.testing.assert_allclose(held.mean, stepped.mean, rtol=0, atol=5e-13 * mean_scale, err_msg=f"step {k}")
+    assert held.P is not start  # the new speed (the shaken base: the new pose) ended the hold
 
 
 def test_held_delay_lines_give_the_covariance_of_lines_advanced_every_step(tmp_path):
@@ -40,7 +76,7 @@ def test_held_delay_lines_give_the_covariance_of_lines_advanced_every_step(tmp_p
     schedule = ([(SPATIAL_THETA, 0.01, 0.01 * k + 0.005, 1.0) for k in range(140)]  # to 1.4 m/s
                 + [(SPATIAL_THETA, 0.01, 1.4, 0.0)] * 560 + [(SPATIAL_THETA, 0.02, 1.4, 0.0)] * 50
                 + [(SPATIAL_THETA, dt, 1.4, 0.0) for dt in jittered] + [(other, 0.01, 1.4, 0.0)] * 400 + [(other, 0.01, 1.2, 0.0)] * 400 + [(other, 0.01, -1.2, 0.0)] * 300)
-    held, advanced = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec, hold_lines=False)
+    held, advanced = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec, hold=False)
     for prop in (held, advanced):
         prop.initialize(SPATIAL_THETA, 0.0)
     was_held, mean_scale = [], 0.0

@@ -325,3 +325,33 @@ def test_a_stamp_no_output_message_can_carry_is_dropped(quarter_car):
     out = est.on_joint_state(top, NAMES, [0.1, 0.2])
     assert isinstance(out, Rejection) and out.reason == "stamp beyond builtin_interfaces/Time"
     assert est.counters.rejected[("joint_states", "stamp beyond builtin_interfaces/Time")] == 1
+
+
+def test_moments_are_reused_only_while_the_covariance_and_mean_stay(half_car):
+    """Transient, the arm held at a steady speed (the propagator holds its stationary start): every estimate's
+    moments are those of the propagator's covariance and mean of that moment, computed afresh here, through the
+    held stretch (the moments reused), an acceleration that changes at that speed (the mean moves, the covariance
+    stays), a new speed and a new pose."""
+    from mobman_ros.core import kernels
+    from mobman_ros.core.kernels import moments as M
+
+    est = TipVarianceEstimator(half_car, EstimatorConfig(mode="transient"))
+    accels = [None] * 50 + [0.3 * math.sin(0.1 * k) for k in range(1, 51)] + [None] * 100
+    speeds = [2.0] * 100 + [2.2] * 50 + [2.2] * 50
+    poses = [[0.1, 0.2]] * 150 + [[0.4, 0.2]] * 50
+    held = []
+    for k, (a, v, theta) in enumerate(zip(accels, speeds, poses)):
+        t = 0.01 * k
+        est.on_odometry(t, v)
+        if a is not None:
+            assert est.on_accel(t, a) is None
+        out = est.on_joint_state(t, NAMES, theta)
+        assert not isinstance(out, Rejection), out
+        prop, model = est._core._prop, est._core._pose.model
+        fresh = np.empty(M.TIP_MOMENTS_SIZE)
+        kernels.tip_moments(prop.P, prop.mean, model.tip_jacobian, model.tip_jacobian_body, fresh)
+        np.testing.assert_array_equal(out.moments, fresh, err_msg=f"joint state {k}")
+        held.append((prop.P, prop.mean))
+    assert all(P is held[0][0] for P, _ in held[:100]) and held[100][0] is not held[0][0]
+    assert all(mean is held[0][1] for _, mean in held[:50]) and held[50][1] is not held[0][1]
+    assert np.abs(held[99][1]).max() > 0.0  # the acceleration deflected it

@@ -56,6 +56,17 @@ class _SteadyLines(NamedTuple):
     responses: np.ndarray  # (N, C) the lines' X side by side
 
 
+class _StationaryStart(NamedTuple):
+    """The state (pose and speed), direction of travel and forward acceleration whose stationary solution the
+    propagator started from, and that solution's P and mean (the arrays: ones set from outside are not it)."""
+
+    state: StateAtSpeed
+    direction: float
+    forward_accel: float
+    P: np.ndarray
+    mean: np.ndarray
+
+
 class SpatialTransientPropagator:
     """Step-by-step covariance and mean of a spatial model at a changing pose and speed.
 
@@ -67,11 +78,12 @@ class SpatialTransientPropagator:
     >>> prop.result().principal.variances                       # doctest: +SKIP
     """
 
-    def __init__(self, spec, *, hold_lines: bool = True) -> None:
-        """``hold_lines`` False: advance the delay lines through every step, never holding them steady
-        (:class:`_SteadyLines`; the same covariance to rounding, as the tests check)."""
+    def __init__(self, spec, *, hold: bool = True) -> None:
+        """``hold`` False: advance the delay lines and the covariance through every step, never holding the lines
+        steady (:class:`_SteadyLines`) nor a stationary start where it is (the same covariance to rounding, as the
+        tests check)."""
         self.spec = spec
-        self._hold = hold_lines
+        self._hold = hold
         self.time = 0.0
         self.P: np.ndarray | None = None
         self.mean: np.ndarray | None = None
@@ -83,6 +95,7 @@ class SpatialTransientPropagator:
         self._direction = 1.0
         self._kept: _KeptSteps | None = None  # the steps of the last state of a constant intensity
         self._steady: _SteadyLines | None = None  # the lines while they hold only steady driving
+        self._stationary: _StationaryStart | None = None  # what P and mean are the stationary solution of
         if spec.wheeled:
             self._n_corners = len(spec.vehicle.corners)
 
@@ -120,6 +133,10 @@ class SpatialTransientPropagator:
         f = self.model.n_free
         if forward_accel:
             self.mean[:f] = spatial_mean_deflection(self.model, forward_accel)
+        stationary = self._hold and self.spec.modulation is None and not (self.spec.wheeled and
+                                                                          abs(speed) <= REST_SPEED)
+        self._stationary = (_StationaryStart(state, math.copysign(1.0, speed), forward_accel, self.P, self.mean)
+                            if stationary else None)
         if self.spec.wheeled:
             self._direction = 1.0 if speed >= 0.0 else -1.0
             self._restart_lines(state, speed, steady=abs(speed) > REST_SPEED)
@@ -159,6 +176,17 @@ class SpatialTransientPropagator:
         """
         dt, speed, forward_accel = checked_step(self.P, dt, speed, forward_accel)
         state = self._prepare(theta, speed, model)
+        start = self._stationary
+        if start is not None:
+            if start.state is state and start.direction == math.copysign(1.0, speed) and start.P is self.P:
+                # a stationary process's covariance stays where it is (a step of its state gives P back, to
+                # rounding); the mean too while the acceleration is the one whose static deflection it started at
+                if forward_accel != start.forward_accel or self.mean is not start.mean:
+                    Phi, _, gamma = self._constant_step(state, dt, speed)
+                    self.mean = Phi @ self.mean + gamma * forward_accel
+                self.time += dt
+                return
+            self._stationary = None
         ss, dynamics = state.state_space, state.dynamics
         if self.spec.modulation is not None:
             Phi, gamma = dynamics.discretize(dt, ss.accel_input)
@@ -168,14 +196,14 @@ class SpatialTransientPropagator:
                      for weight, rate in modulation_squared_terms(self.spec.modulation))
             self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         elif not self._lines:  # a constant intensity over the step: a shaken base, or no corner behind another
-            Phi, Qd, gamma = self._kept_step(state, dt, lambda: undelayed_intensity(self.spec, ss, speed))
+            Phi, Qd, gamma = self._constant_step(state, dt, speed)
             self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
         else:
             steady = self._steady
             if steady is not None and (state is not steady.state or math.copysign(1.0, speed) != steady.direction):
                 self._release_lines()
             if self._steady is not None:
-                Phi, Qd, gamma = self._kept_step(state, dt, None)
+                Phi, Qd, gamma = self._constant_step(state, dt, speed)
                 self.P, self.mean = kernels.propagate(self.P, self.mean, Phi, Qd, gamma, forward_accel)
             else:
                 self._line_step(state, dt, speed, forward_accel)
@@ -219,6 +247,13 @@ class SpatialTransientPropagator:
         for line, group in zip(self._lines, self._groups):
             line.start_steady(steady.state.dynamics, B[:, group.corners], steady.speed, steady.direction)
         self._steady, self._kept = None, None
+
+    def _constant_step(self, state: StateAtSpeed, dt: float, speed: float) -> tuple:
+        """(Phi, Qd, gamma) of a step at ``state`` whose noise intensity is constant: no delay lines (a shaken base,
+        or no corner behind another), or held ones."""
+        if self._lines:
+            return self._kept_step(state, dt, None)
+        return self._kept_step(state, dt, lambda: undelayed_intensity(self.spec, state.state_space, speed))
 
     def _kept_step(self, state: StateAtSpeed, dt: float, intensity) -> tuple:
         """(Phi, Qd, gamma) of a step of ``dt`` s whose noise intensity is constant (``intensity()`` its Q; None:
