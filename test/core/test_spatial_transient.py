@@ -26,14 +26,15 @@ def test_steady_driving_keeps_the_stationary_covariance(tmp_path):
         np.testing.assert_allclose(prop.P, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
 
 
-@pytest.mark.parametrize("kind", ["full_car", "shaken_base"])
+@pytest.mark.parametrize("kind", ["full_car", "full_car_unforced", "shaken_base"])
 def test_a_stationary_start_is_held_where_every_step_would_leave_it(tmp_path, nonwheeled, kind):
     """Started from the stationary solution, the steps of its pose and speed leave P as it is (the same array), where
     a propagator stepping through each of them (hold False) keeps it to rounding, with a driver's stamp jitter. The
     mean stays at the static deflection of a constant acceleration and follows a changing one as the stepping
-    propagator's does. A new speed, then a new pose, end the hold, and the two go on together."""
-    if kind == "full_car":
-        spec, theta, v, accel = full_car(tmp_path), SPATIAL_THETA, 1.3, 0.4
+    propagator's does (its delay lines started then; unforced, only when the hold ends). A new speed, then a new
+    pose, end the hold, and the two go on together."""
+    if kind.startswith("full_car"):
+        spec, theta, v, accel = full_car(tmp_path), SPATIAL_THETA, 1.3, (0.4 if kind == "full_car" else 0.0)
     else:
         spec, theta, v, accel = as_chain(nonwheeled), [0.2, 0.9], 0.0, 0.0
     other = [a + 0.2 for a in theta]
@@ -53,6 +54,7 @@ def test_a_stationary_start_is_held_where_every_step_would_leave_it(tmp_path, no
             prop.step(dt, pose, speed, a)
         if k < 300:
             assert held.P is start, f"step {k}"
+            assert bool(held._lines) == (kind == "full_car" and k >= 200), f"step {k}"  # started when needed
             assert (held.mean is start_mean) == (k < 200 or not accel), f"step {k}"
         np.testing.assert_allclose(held.P, stepped.P, rtol=0, atol=5e-13 * np.abs(stepped.P).max(),
                                    err_msg=f"step {k}")

@@ -25,8 +25,8 @@ import numpy as np
 
 from .. import kernels
 from .excitation import REST_SPEED, modulation_squared_terms
-from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, delay_columns, delayed_road_noise,
-                      delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
+from .spatial import (SpatialCovariance, SpatialLinearModel, StateAtSpeed, build_spatial_model, delay_columns,
+                      delayed_road_noise, delayed_road_step, rest_state_covariance, spatial_covariance_from_state,
                       spatial_mean_deflection, state_at_pose, state_at_speed, stationary_state_covariance,
                       undelayed_intensity)
 from .delay import DelayLine, checked_step, delay_pieces, split_step
@@ -57,14 +57,17 @@ class _SteadyLines(NamedTuple):
 
 
 class _StationaryStart(NamedTuple):
-    """The state (pose and speed), direction of travel and forward acceleration whose stationary solution the
-    propagator started from, and that solution's P and mean (the arrays: ones set from outside are not it)."""
+    """The stationary solution the propagator started from: its model (pose), |v| and direction of travel, the
+    forward acceleration whose static deflection the mean started at, and its P and mean (the arrays: ones set from
+    outside are not it). While the steps keep to it, the state's dynamics and the delay lines wait: ``stepping``
+    True once a step has needed them."""
 
-    state: StateAtSpeed
-    direction: float
+    model: SpatialLinearModel
+    speed: float  # m/s, signed
     forward_accel: float
     P: np.ndarray
     mean: np.ndarray
+    stepping: bool = False
 
 
 class SpatialTransientPropagator:
@@ -120,26 +123,57 @@ class SpatialTransientPropagator:
         linear model at ``theta`` (saves a rebuild).
         """
         speed = float(speed)
-        state = self._prepare(theta, speed, model)
         self.time = 0.0
-        if self.spec.wheeled and abs(speed) <= REST_SPEED:
-            self.P = rest_state_covariance(self.model)
-        elif self.spec.modulation is not None:  # a modulated shaking starts from rest, its envelope at 0
-            N = state.state_space.A.shape[0]
-            self.P = np.zeros((N, N))
+        held = self._hold and self.spec.modulation is None and not (self.spec.wheeled and abs(speed) <= REST_SPEED)
+        if held:  # the state's dynamics and the delay lines wait for a step that needs them (_start_stepping)
+            self._model_at(theta, model)
+            self.P = stationary_state_covariance(self.model, speed).copy()
         else:
-            self.P = stationary_state_covariance(self.model, speed, state_space=state.state_space).copy()
-        self.mean = np.zeros(state.state_space.A.shape[0])
+            state = self._prepare(theta, speed, model)
+            if self.spec.wheeled and abs(speed) <= REST_SPEED:
+                self.P = rest_state_covariance(self.model)
+            elif self.spec.modulation is not None:  # a modulated shaking starts from rest, its envelope at 0
+                self.P = np.zeros(state.state_space.A.shape)
+            else:
+                self.P = stationary_state_covariance(self.model, speed, state_space=state.state_space).copy()
+        self.mean = np.zeros(self.P.shape[0])
         f = self.model.n_free
         if forward_accel:
             self.mean[:f] = spatial_mean_deflection(self.model, forward_accel)
-        stationary = self._hold and self.spec.modulation is None and not (self.spec.wheeled and
-                                                                          abs(speed) <= REST_SPEED)
-        self._stationary = (_StationaryStart(state, math.copysign(1.0, speed), forward_accel, self.P, self.mean)
-                            if stationary else None)
         if self.spec.wheeled:
             self._direction = 1.0 if speed >= 0.0 else -1.0
+        self._lines, self._steady, self._kept = [], None, None
+        self._stationary = _StationaryStart(self.model, speed, forward_accel, self.P, self.mean) if held else None
+        if self.spec.wheeled and not held:
             self._restart_lines(state, speed, steady=abs(speed) > REST_SPEED)
+
+    def _model_at(self, theta, model: SpatialLinearModel | None) -> None:
+        """Keep ``model`` (or the model built at ``theta``, refined from the last) if it is not the one in use."""
+        if model is None:
+            theta = np.array(theta, dtype=float)  # our own: the model keeps it
+            if self.model is not None and self.model.theta.tolist() == theta.ravel().tolist():
+                return
+            model = build_spatial_model(self.spec, theta, self.model)
+        if model is not self.model:
+            self.model, self._state_key = model, None
+
+    def _keeps_to(self, start: _StationaryStart, theta, speed: float, model: SpatialLinearModel | None) -> bool:
+        """Whether a step at ``theta`` (``model``) and ``speed`` is one of the stationary start's."""
+        if start.P is not self.P or abs(speed) != abs(start.speed) or (
+                math.copysign(1.0, speed) != math.copysign(1.0, start.speed)):
+            return False
+        if model is not None:
+            return model is start.model
+        return start.model.theta.tolist() == np.asarray(theta, dtype=float).ravel().tolist()
+
+    def _start_stepping(self, start: _StationaryStart) -> StateAtSpeed:
+        """The stationary start's state, and its delay lines as a start of the lines would have made them (once)."""
+        state = self._prepare(start.model.theta, start.speed, start.model)
+        if not start.stepping:
+            self._stationary = start._replace(stepping=True)
+            if self.spec.wheeled:
+                self._restart_lines(state, start.speed, steady=True)
+        return state
 
     def _restart_lines(self, state: StateAtSpeed, speed: float, steady: bool) -> None:
         """One delay line per leading corner and distance, for the direction of travel."""
@@ -175,18 +209,19 @@ class SpatialTransientPropagator:
             If called before :meth:`initialize`.
         """
         dt, speed, forward_accel = checked_step(self.P, dt, speed, forward_accel)
-        state = self._prepare(theta, speed, model)
         start = self._stationary
         if start is not None:
-            if start.state is state and start.direction == math.copysign(1.0, speed) and start.P is self.P:
+            if self._keeps_to(start, theta, speed, model):
                 # a stationary process's covariance stays where it is (a step of its state gives P back, to
                 # rounding); the mean too while the acceleration is the one whose static deflection it started at
                 if forward_accel != start.forward_accel or self.mean is not start.mean:
-                    Phi, _, gamma = self._constant_step(state, dt, speed)
+                    Phi, _, gamma = self._constant_step(self._start_stepping(start), dt, speed)
                     self.mean = Phi @ self.mean + gamma * forward_accel
                 self.time += dt
                 return
+            self._start_stepping(start)
             self._stationary = None
+        state = self._prepare(theta, speed, model)
         ss, dynamics = state.state_space, state.dynamics
         if self.spec.modulation is not None:
             Phi, gamma = dynamics.discretize(dt, ss.accel_input)
