@@ -103,13 +103,12 @@ class SpatialTransientPropagator:
             self._n_corners = len(spec.vehicle.corners)
 
     def _prepare(self, theta, speed: float, model: SpatialLinearModel | None = None) -> StateAtSpeed:
-        if model is not None and model is not self.model:
+        if model is None and not _at_pose(self.model, theta):
+            # (a copy of theta: the model keeps it)
+            self.model, self._state = state_at_pose(self.spec, np.array(theta, dtype=float), speed, self.model)
+            self._state_key = abs(speed)
+        elif model is not None and model is not self.model:
             self.model, self._state_key = model, None
-        elif model is None:
-            theta = np.array(theta, dtype=float)  # our own: the model keeps it
-            if self.model is None or self.model.theta.tolist() != theta.ravel().tolist():
-                self.model, self._state = state_at_pose(self.spec, theta, speed, self.model)
-                self._state_key = abs(speed)
         if self._state_key != abs(speed):
             self._state = state_at_speed(self.model, speed)
             self._state_key = abs(speed)
@@ -149,12 +148,9 @@ class SpatialTransientPropagator:
 
     def _model_at(self, theta, model: SpatialLinearModel | None) -> None:
         """Keep ``model`` (or the model built at ``theta``, refined from the last) if it is not the one in use."""
-        if model is None:
-            theta = np.array(theta, dtype=float)  # our own: the model keeps it
-            if self.model is not None and self.model.theta.tolist() == theta.ravel().tolist():
-                return
-            model = build_spatial_model(self.spec, theta, self.model)
-        if model is not self.model:
+        if model is None and not _at_pose(self.model, theta):
+            model = build_spatial_model(self.spec, np.array(theta, dtype=float), self.model)
+        if model is not None and model is not self.model:
             self.model, self._state_key = model, None
 
     def _keeps_to(self, start: _StationaryStart, theta, speed: float, model: SpatialLinearModel | None) -> bool:
@@ -162,9 +158,7 @@ class SpatialTransientPropagator:
         if start.P is not self.P or abs(speed) != abs(start.speed) or (
                 math.copysign(1.0, speed) != math.copysign(1.0, start.speed)):
             return False
-        if model is not None:
-            return model is start.model
-        return start.model.theta.tolist() == np.asarray(theta, dtype=float).ravel().tolist()
+        return model is start.model if model is not None else _at_pose(start.model, theta)
 
     def _start_stepping(self, start: _StationaryStart) -> StateAtSpeed:
         """The stationary start's state, and its delay lines as a start of the lines would have made them (once)."""
@@ -331,3 +325,8 @@ class SpatialTransientPropagator:
     def mean_tip(self) -> np.ndarray:
         """(6,) mean tip [displacement; rotation] deflection, level measure (root frame for a shaken base)."""
         return self.model.tip_jacobian @ self.mean[:self.model.n_free]
+
+
+def _at_pose(model: SpatialLinearModel | None, theta) -> bool:
+    """Whether ``model`` (None: none yet) is the linear model at joint positions ``theta``."""
+    return model is not None and model.theta.tolist() == np.asarray(theta, dtype=float).ravel().tolist()
