@@ -31,8 +31,8 @@ def test_a_stationary_start_is_held_where_every_step_would_leave_it(tmp_path, no
     """Started from the stationary solution, the steps of its pose and speed leave P as it is (the same array), where
     a propagator stepping through each of them (hold False) keeps it to rounding, with a driver's stamp jitter. The
     mean stays at the static deflection of a constant acceleration and follows a changing one as the stepping
-    propagator's does (its delay lines started then; unforced, only when the hold ends). A new speed, then a new
-    pose, end the hold, and the two go on together."""
+    propagator's does (its delay lines started then; unforced, only when the hold ends). A new speed (unforced: a
+    reversal at the same |v|), then a new pose, end the hold, and the two go on together."""
     if kind.startswith("full_car"):
         spec, theta, v, accel = full_car(tmp_path), SPATIAL_THETA, 1.3, (0.4 if kind == "full_car" else 0.0)
     else:
@@ -40,8 +40,9 @@ def test_a_stationary_start_is_held_where_every_step_would_leave_it(tmp_path, no
     other = [a + 0.2 for a in theta]
     jittered = 0.01 + 1e-4 * np.random.default_rng(5).uniform(-1.0, 1.0, 200)
     changing = accel + 0.3 * np.sin(0.1 * np.arange(1, 201)) if accel else np.zeros(200)
+    then = -v if kind == "full_car_unforced" else 1.1 * v  # a reversal at the same |v|, or a new speed
     schedule = ([(theta, dt, v, accel) for dt in jittered] + [(theta, 0.01, v, a) for a in changing]
-                + [(theta, 0.01, 1.1 * v, 0.0)] * 100 + [(other, 0.01, 1.1 * v, 0.0)] * 100)
+                + [(theta, 0.01, then, 0.0)] * 100 + [(other, 0.01, then, 0.0)] * 100)
     held, stepped = SpatialTransientPropagator(spec), SpatialTransientPropagator(spec, hold=False)
     for prop in (held, stepped):
         prop.initialize(theta, v, forward_accel=accel)
@@ -59,7 +60,7 @@ def test_a_stationary_start_is_held_where_every_step_would_leave_it(tmp_path, no
         np.testing.assert_allclose(held.P, stepped.P, rtol=0, atol=5e-13 * np.abs(stepped.P).max(),
                                    err_msg=f"step {k}")
         np.testing.assert_allclose(held.mean, stepped.mean, rtol=0, atol=5e-13 * mean_scale, err_msg=f"step {k}")
-    assert held.P is not start  # the new speed (the shaken base: the new pose) ended the hold
+    assert held.P is not start  # the new speed or the reversal (the shaken base: the new pose) ended the hold
 
 
 def test_held_delay_lines_give_the_covariance_of_lines_advanced_every_step(tmp_path):

@@ -57,10 +57,10 @@ class _SteadyLines(NamedTuple):
 
 
 class _StationaryStart(NamedTuple):
-    """The stationary solution the propagator started from: its model (pose), |v| and direction of travel, the
-    forward acceleration whose static deflection the mean started at, and its P and mean (the arrays: ones set from
-    outside are not it). While the steps keep to it, the state's dynamics and the delay lines wait: ``stepping``
-    True once a step has needed them."""
+    """The stationary solution the propagator started from: its model (pose), speed, the forward acceleration whose
+    static deflection the mean started at, and its P and mean (the arrays: ones set from outside are not it). While
+    the steps keep to it, the state's dynamics and the delay lines wait: ``stepping`` True once a step has needed
+    them."""
 
     model: SpatialLinearModel
     speed: float  # m/s, signed
@@ -155,8 +155,8 @@ class SpatialTransientPropagator:
 
     def _keeps_to(self, start: _StationaryStart, theta, speed: float, model: SpatialLinearModel | None) -> bool:
         """Whether a step at ``theta`` (``model``) and ``speed`` is one of the stationary start's."""
-        if start.P is not self.P or abs(speed) != abs(start.speed) or (
-                math.copysign(1.0, speed) != math.copysign(1.0, start.speed)):
+        # (the signed speed: |v| and direction; a held start of a wheeled model is never at rest, so never at -0.0)
+        if start.P is not self.P or speed != start.speed:
             return False
         return model is start.model if model is not None else _at_pose(start.model, theta)
 
